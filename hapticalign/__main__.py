@@ -1,0 +1,5 @@
+import sys
+
+from hapticalign.cli import main
+
+sys.exit(main())

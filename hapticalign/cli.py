@@ -1,0 +1,79 @@
+"""The one console script: ``hapticalign <command> [<subcommand>] ...``.
+
+Each command lives in the part that owns it, as a module with ``add_arguments(parser)`` and
+``run(args) -> int``. Only the chosen command's module is imported, so ``hapticalign estimate``
+never pays for (or depends on) zenoh or torch. To add a command, add one row to ``COMMANDS``.
+
+Exit codes: 0 success, 1 the work ran but some of it failed (e.g. a session got an error), 2 usage
+or configuration error.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from hapticalign import __version__
+from hapticalign.errors import HapticAlignError
+
+# command -> (module, help) or {subcommand: (module, help)}
+COMMANDS: dict[str, object] = {
+    "estimate": ("hapticalign.models.estimate_cli", "estimate T_W_D from JSON Lines sessions (offline contract)"),
+}
+
+
+def _top_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="hapticalign", description="Markerless haptic-device-to-headset alignment.")
+    parser.add_argument("--version", action="version", version=f"hapticalign {__version__}")
+    lines = []
+    for name, entry in COMMANDS.items():
+        if isinstance(entry, dict):
+            for sub, (_, text) in entry.items():
+                lines.append(f"  {name} {sub:<12} {text}")
+        else:
+            lines.append(f"  {name:<18} {entry[1]}")
+    parser.epilog = "commands:\n" + "\n".join(lines)
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.add_argument("command", nargs="?", help="one of the commands below")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    top = _top_parser()
+    if not argv or argv[0] in ("-h", "--help", "--version"):
+        top.parse_args(argv)
+        top.print_help()
+        return 2 if not argv else 0
+    name, rest = argv[0], argv[1:]
+    entry = COMMANDS.get(name)
+    prog = f"hapticalign {name}"
+    if entry is None:
+        top.print_usage(sys.stderr)
+        print(f"hapticalign: unknown command {name!r}", file=sys.stderr)
+        return 2
+    if isinstance(entry, dict):
+        if not rest or rest[0] not in entry:
+            subs = ", ".join(entry)
+            print(f"usage: hapticalign {name} {{{subs}}} ...", file=sys.stderr)
+            return 0 if rest and rest[0] in ("-h", "--help") else 2
+        prog += f" {rest[0]}"
+        module_name, text = entry[rest[0]]
+        rest = rest[1:]
+    else:
+        module_name, text = entry
+    module = importlib.import_module(module_name)
+    parser = argparse.ArgumentParser(prog=prog, description=text)
+    module.add_arguments(parser)
+    args = parser.parse_args(rest)
+    try:
+        return int(module.run(args) or 0)
+    except HapticAlignError as exc:
+        print(f"hapticalign {name}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
