@@ -1,0 +1,282 @@
+"""The daemon's configuration: one TOML file, then environment variables, then command-line flags.
+
+Precedence (later wins): built-in defaults < TOML file < ``HAPTICALIGN_<SECTION>_<KEY>`` environment
+variables < flags. The file is ``--config FILE``, else ``$HAPTICALIGN_CONFIG``, else
+``/etc/hapticalign/hapticalign.toml`` when it exists. Every setting, its unit and its default are
+documented once, here, in the dataclass field metadata (``hapticalign daemon --print-config``
+prints the effective configuration). An unknown key, a value of the wrong type or an impossible
+value raises ConfigError naming the key, before anything starts.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hapticalign.conventions import WORLD_CONVENTIONS
+from hapticalign.errors import ConfigError
+
+DEFAULT_CONFIG_PATH = Path("/etc/hapticalign/hapticalign.toml")
+ENV_PREFIX = "HAPTICALIGN_"
+
+
+def _opt(default, doc: str, *, lo=None, hi=None, choices=None, lo_open=False):
+    meta = {"doc": doc, "lo": lo, "hi": hi, "choices": choices, "lo_open": lo_open}
+    if isinstance(default, list):
+        return field(default_factory=lambda: list(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass
+class DeviceConfig:
+    url: str = _opt("", "stylus device URL for hapticalign.drivers.open_device (e.g. a serial port or pty path); required")
+    debounce_ms: float = _opt(10.0, "button debounce (ms)", lo=0.0, hi=1000.0)
+    ring_seconds: float = _opt(10.0, "how much stylus history the device reader keeps (s)", lo=1.0, hi=600.0)
+
+
+@dataclass
+class ZenohConfig:
+    config_file: str = _opt("", "zenoh config file (JSON5, zenoh's own format); empty: loopback-only peer")
+    mode: str = _opt("peer", "zenoh mode", choices=("peer", "client", "router"))
+    connect: list = _opt([], "zenoh endpoints to connect to, e.g. tcp/127.0.0.1:7447")
+    listen: list = _opt([], "zenoh endpoints to listen on; empty and no config file: tcp/127.0.0.1:0 (loopback only)")
+
+
+@dataclass
+class XrConfig:
+    world_convention: str = _opt("openxr", "axes of every world quantity on zenoh", choices=tuple(c for c in WORLD_CONVENTIONS if c != "internal") + ("internal",))
+    clock: str = _opt("estimate", "source clock of t_ns: 'estimate' (offset to host learned from arrivals) or 'host' (already host CLOCK_MONOTONIC)", choices=("estimate", "host"))
+    hand_lag_ms: float = _opt(40.0, "hand tracking lag: the fingertip sample showing the hand at a press is stamped this much later (ms)", lo=0.0, hi=1000.0)
+    hmd_lag_ms: float = _opt(0.0, "the same for the HMD pose (ms)", lo=0.0, hi=1000.0)
+    max_payload_bytes: int = _opt(16384, "larger zenoh payloads are rejected unread (bytes)", lo=256, hi=16 * 1024 * 1024)
+    min_confidence: float = _opt(0.5, "fingertip samples below this confidence count as untracked", lo=0.0, hi=1.0)
+    buffer_seconds: float = _opt(10.0, "HMD / fingertip history kept for alignment and pre-roll (s)", lo=1.0, hi=600.0)
+
+
+@dataclass
+class CaptureConfig:
+    window_ms: float = _opt(100.0, "median window around the lag-corrected press time (ms)", lo=1.0, hi=2000.0)
+    stale_ms: float = _opt(150.0, "no fingertip / HMD sample this close to the press time: stale, rejected (ms)", lo=1.0, hi=10000.0)
+    max_wait_ms: float = _opt(500.0, "longest wait for the samples after the window before judging them stale (ms)", lo=0.0, hi=10000.0)
+    max_speed_m_s: float = _opt(0.05, "stylus faster than this around the press: rejected as moving (m/s)", lo=0.0, lo_open=True)
+    speed_window_ms: float = _opt(150.0, "stylus speed is checked this long before and after the press (ms)", lo=1.0, hi=5000.0)
+    min_separation_m: float = _opt(0.032, "fingertip closer than this to an accepted press: rejected (m; paper §3.4: 3.2 cm)", lo=0.0, hi=1.0)
+
+
+@dataclass
+class SessionConfig:
+    method: str = _opt("geometric", "estimator name for hapticalign.models.estimators.get_estimator")
+    min_presses: int = _opt(6, "estimate from this many accepted presses on (a 6-DOF pose needs 6)", lo=6, hi=100)
+    finish_count: int = _opt(9, "finish the session at this many accepted presses", lo=6, hi=100)
+    sigma_target_mm: float = _opt(0.0, "finish as soon as every per-axis position σ is below this (mm); 0: off", lo=0.0, hi=1000.0)
+    auto_start: bool = _opt(True, "a button-1 press while idle starts a session")
+    cancel_hold_s: float = _opt(1.5, "button 2 held at least this long cancels the session (s)", lo=0.1, hi=30.0)
+    depth_spread_target_m: float = _opt(0.08, "guidance: wanted spread of presses along {D} z, the depth (m; paper §4)", lo=0.0, hi=1.0)
+    roll_spread_target_deg: float = _opt(60.0, "guidance: wanted spread of stylus roll between presses (deg; paper §4)", lo=0.0, hi=360.0)
+
+
+@dataclass
+class PublishConfig:
+    stylus_rate_hz: float = _opt(100.0, "rate of <prefix>/stylus once calibrated (Hz)", lo=1.0, hi=1000.0)
+    status_interval_s: float = _opt(1.0, "status is published on every change and at least this often (s)", lo=0.05, hi=60.0)
+
+
+@dataclass
+class RecordingConfig:
+    enabled: bool = _opt(True, "record every session to MCAP")
+    dir: str = _opt("records", "records directory (one MCAP file per calibration session)")
+    pre_roll_s: float = _opt(5.0, "stream history written before the session's first message (s)", lo=0.0, hi=60.0)
+    flush_interval_s: float = _opt(1.0, "MCAP chunks are flushed at least this often (s)", lo=0.05, hi=1.0)
+
+
+@dataclass
+class DaemonConfig:
+    station: str = _opt("default", "station name: zenoh key prefix hapticalign/<station>")
+    device: DeviceConfig = field(default_factory=DeviceConfig)
+    zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+    xr: XrConfig = field(default_factory=XrConfig)
+    capture: CaptureConfig = field(default_factory=CaptureConfig)
+    session: SessionConfig = field(default_factory=SessionConfig)
+    publish: PublishConfig = field(default_factory=PublishConfig)
+    recording: RecordingConfig = field(default_factory=RecordingConfig)
+
+    @property
+    def prefix(self) -> str:
+        return f"hapticalign/{self.station}"
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _coerce(key: str, value, ftype, meta: dict, *, from_text: bool):
+    """Check (and, for env/flag text, convert) one value; ConfigError names the key."""
+    if from_text and isinstance(value, str):
+        text = value.strip()
+        try:
+            if ftype is bool:
+                if text.lower() in ("1", "true", "yes", "on"):
+                    value = True
+                elif text.lower() in ("0", "false", "no", "off"):
+                    value = False
+                else:
+                    raise ValueError
+            elif ftype is int:
+                value = int(text)
+            elif ftype is float:
+                value = float(text)
+            elif ftype is list:
+                value = [s.strip() for s in text.split(",") if s.strip()]
+        except ValueError:
+            raise ConfigError(f"{key}: {value!r} is not a {ftype.__name__}") from None
+    if ftype is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+    elif ftype is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+    elif ftype is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: must be finite, got {value!r}")
+    elif ftype is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+    elif ftype is list:
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(f"{key}: expected a list of strings, got {value!r}")
+        value = list(value)
+    lo, hi, choices = meta.get("lo"), meta.get("hi"), meta.get("choices")
+    if lo is not None and (value <= lo if meta.get("lo_open") else value < lo):
+        raise ConfigError(f"{key}: {value!r} is impossible; must be {'>' if meta.get('lo_open') else '>='} {lo}")
+    if hi is not None and value > hi:
+        raise ConfigError(f"{key}: {value!r} is impossible; must be <= {hi}")
+    if choices is not None and value not in choices:
+        raise ConfigError(f"{key}: {value!r} is not one of {', '.join(choices)}")
+    return value
+
+
+def _fields(cls) -> dict[str, tuple[type, dict]]:
+    hints = typing.get_type_hints(cls)
+    return {f.name: (hints[f.name], dict(f.metadata)) for f in dataclasses.fields(cls)}
+
+
+def apply_overrides(cfg: DaemonConfig, values: dict, *, source: str, from_text: bool = False) -> None:
+    """Apply ``{"station": ..., "xr": {"hand_lag_ms": ...}}`` onto cfg, validating every key."""
+    if not isinstance(values, dict):
+        raise ConfigError(f"{source}: expected a table of settings")
+    top = _fields(DaemonConfig)
+    for name, value in values.items():
+        if name not in top:
+            raise ConfigError(f"{source}: unknown key {name!r} (known: {', '.join(top)})")
+        ftype, meta = top[name]
+        if dataclasses.is_dataclass(ftype):
+            if not isinstance(value, dict):
+                raise ConfigError(f"{name}: expected a table [{name}], got {value!r}")
+            sub = getattr(cfg, name)
+            known = _fields(ftype)
+            for key, v in value.items():
+                if key not in known:
+                    raise ConfigError(f"{source}: unknown key {name}.{key} (known in [{name}]: {', '.join(known)})")
+                st, smeta = known[key]
+                setattr(sub, key, _coerce(f"{name}.{key}", v, st, smeta, from_text=from_text))
+        else:
+            setattr(cfg, name, _coerce(name, value, ftype, meta, from_text=from_text))
+
+
+def env_overrides(environ: dict | None = None) -> dict:
+    """``HAPTICALIGN_XR_HAND_LAG_MS=30`` -> ``{"xr": {"hand_lag_ms": "30"}}``; unknown names are errors."""
+    environ = os.environ if environ is None else environ
+    out: dict = {}
+    top = _fields(DaemonConfig)
+    sections = {n for n, (t, _) in top.items() if dataclasses.is_dataclass(t)}
+    for var, text in environ.items():
+        if not var.startswith(ENV_PREFIX) or var == ENV_PREFIX + "CONFIG":
+            continue
+        rest = var[len(ENV_PREFIX):].lower()
+        section = next((s for s in sorted(sections, key=len, reverse=True) if rest.startswith(s + "_")), None)
+        if section is not None:
+            out.setdefault(section, {})[rest[len(section) + 1:]] = text
+        elif rest in top:
+            out[rest] = text
+        else:
+            raise ConfigError(f"environment variable {var}: no such setting")
+    return out
+
+
+def check(cfg: DaemonConfig) -> DaemonConfig:
+    """Cross-field checks that no single key can make."""
+    if cfg.session.finish_count < cfg.session.min_presses:
+        raise ConfigError(
+            f"session.finish_count: {cfg.session.finish_count} is impossible; must be >= session.min_presses ({cfg.session.min_presses})"
+        )
+    if not cfg.station or any(c in cfg.station for c in "/*$?# "):
+        raise ConfigError(f"station: {cfg.station!r} is not a single zenoh key chunk (no / * $ ? # or spaces)")
+    return cfg
+
+
+def load_config(path: str | os.PathLike | None = None, *, environ: dict | None = None, flags: dict | None = None) -> DaemonConfig:
+    """The effective configuration: defaults < file < environment < flags (``{"device": {"url": ...}}``)."""
+    environ = os.environ if environ is None else environ
+    cfg = DaemonConfig()
+    if path is None and environ.get(ENV_PREFIX + "CONFIG"):
+        path = environ[ENV_PREFIX + "CONFIG"]
+    if path is None and DEFAULT_CONFIG_PATH.is_file():
+        path = DEFAULT_CONFIG_PATH
+    if path is not None:
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ConfigError(f"config file {p}: not found") from None
+        except OSError as exc:
+            raise ConfigError(f"config file {p}: cannot be read: {exc.strerror}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"config file {p}: not valid TOML: {exc}") from None
+        apply_overrides(cfg, data, source=str(p))
+    apply_overrides(cfg, env_overrides(environ), source="environment", from_text=True)
+    if flags:
+        apply_overrides(cfg, flags, source="command line")
+    return check(cfg)
+
+
+def describe() -> list[tuple[str, object, str]]:
+    """(key, default, doc) for every setting, in file order: the one place settings are documented."""
+    rows = []
+    for name, (ftype, meta) in _fields(DaemonConfig).items():
+        if dataclasses.is_dataclass(ftype):
+            for key, (_, smeta) in _fields(ftype).items():
+                rows.append((f"{name}.{key}", getattr(ftype(), key), smeta["doc"]))
+        else:
+            rows.append((name, getattr(DaemonConfig(), name), meta["doc"]))
+    return rows
+
+
+def to_toml(cfg: DaemonConfig) -> str:
+    """The configuration as TOML (what ``--print-config`` shows), with each key's doc as a comment."""
+    def fmt(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, list):
+            return "[" + ", ".join(fmt(x) for x in v) + "]"
+        return repr(v)
+
+    lines = []
+    sections = []
+    for name, (ftype, meta) in _fields(DaemonConfig).items():
+        if dataclasses.is_dataclass(ftype):
+            sections.append((name, ftype))
+        else:
+            lines.append(f"# {meta['doc']}\n{name} = {fmt(getattr(cfg, name))}")
+    for name, ftype in sections:
+        lines.append(f"\n[{name}]")
+        for key, (_, smeta) in _fields(ftype).items():
+            lines.append(f"# {smeta['doc']}\n{key} = {fmt(getattr(getattr(cfg, name), key))}")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,69 @@
+"""The one zenoh.Config builder every hapticalign process uses (daemon, simulated headset, bench, tests).
+
+The ecosystem's way: a zenoh config file (``zenoh.Config.from_file``, zenoh's own JSON5 format)
+when given, then ``--connect`` / ``--listen`` overrides. Without a file the session is a peer that
+listens on loopback only (``tcp/127.0.0.1:0``), never on every interface, and multicast scouting
+is off so that concurrent processes and tests on one machine only meet when told to connect.
+With a file, the file decides everything except the endpoints given as overrides.
+"""
+from __future__ import annotations
+
+import json
+import socket
+from pathlib import Path
+from typing import Iterable
+
+from hapticalign.errors import ConfigError
+
+LOOPBACK_LISTEN = "tcp/127.0.0.1:0"
+MODES = ("peer", "client", "router")
+
+
+def build_config(config_file: str | Path | None = None, connect: Iterable[str] = (), listen: Iterable[str] = (), mode: str = "peer"):
+    """A zenoh.Config: the file (if any) + endpoint overrides; loopback-only, no multicast scouting by default.
+
+    ``mode`` applies only without a file (a file's own ``mode`` wins). Errors are ConfigError.
+    """
+    import zenoh
+
+    connect, listen = [str(e) for e in connect], [str(e) for e in listen]
+    if config_file:
+        path = Path(config_file)
+        if not path.is_file():
+            raise ConfigError(f"zenoh.config_file: {path} not found")
+        try:
+            conf = zenoh.Config.from_file(str(path))
+        except Exception as exc:  # zenoh raises its own ZError / ValueError text
+            raise ConfigError(f"zenoh.config_file: {path}: {exc}") from None
+    else:
+        if mode not in MODES:
+            raise ConfigError(f"zenoh.mode: {mode!r} is not one of {', '.join(MODES)}")
+        conf = zenoh.Config()
+        _insert(conf, "mode", mode, "zenoh.mode")
+        _insert(conf, "scouting/multicast/enabled", False, "zenoh scouting")
+        if not listen and mode != "client":
+            listen = [LOOPBACK_LISTEN]
+    if connect:
+        _insert(conf, "connect/endpoints", connect, "zenoh.connect")
+    if listen:
+        _insert(conf, "listen/endpoints", listen, "zenoh.listen")
+    return conf
+
+
+def _insert(conf, key: str, value, name: str) -> None:
+    try:
+        conf.insert_json5(key, json.dumps(value))
+    except Exception as exc:
+        raise ConfigError(f"{name}: {value!r} rejected by zenoh: {exc}") from None
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A currently free TCP port on loopback, for a test or a bench to give one zenoh peer to listen on."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def loopback_endpoint(port: int | None = None) -> str:
+    """``tcp/127.0.0.1:<port>`` (a free one when not given)."""
+    return f"tcp/127.0.0.1:{free_tcp_port() if port is None else port}"
