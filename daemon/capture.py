@@ -1,0 +1,170 @@
+"""One capture: a button-1 press turned into a core.Press, or rejected with a reason.
+
+At a press at host time T the stylus state is the one at T (the button event carries it). The
+fingertip is the median of the tracked samples whose host-aligned time lies within ±window/2 of
+T + hand_lag (hand tracking shows the hand late); the HMD likewise around T + hmd_lag. A capture is
+rejected, never silently used, when (checked in this order):
+
+- ``stale``: no fingertip or HMD sample within ``stale_ms`` of its target time (stream stopped,
+  or a clock that does not fit), or no stylus states around the press;
+- ``hand_untracked``: fewer than half the fingertip samples in the window are tracked (with
+  confidence >= min_confidence);
+- ``moving``: the stylus moved faster than ``max_speed_m_s`` within ±speed_window of T (the
+  paper's §5 failure: a hand moving during the press spoils fingertip tracking);
+- ``too_close``: the fingertip is closer than ``min_separation_m`` (3.2 cm, paper §3.4) to an
+  accepted press.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from hapticalign.core import Press, StylusState
+from hapticalign.daemon.config import CaptureConfig, XrConfig
+from hapticalign.daemon.payloads import WorldSample
+from hapticalign.daemon.streams import SampleBuffer, StylusHistory
+
+REJECT_REASONS = ("stale", "hand_untracked", "moving", "too_close")
+
+
+@dataclass
+class PressTrigger:
+    """A button-1 press waiting to be captured (host / device clocks, ns)."""
+
+    host_time_ns: int
+    device_time_ns: int
+    state: StylusState | None
+
+
+@dataclass
+class CaptureResult:
+    """The decision for one press: ``press`` when accepted, ``reason`` / ``detail`` when not.
+
+    ``info`` holds what was measured (sample counts, speeds, distances, window times) for the
+    session record.
+    """
+
+    trigger: PressTrigger
+    accepted: bool
+    press: Press | None = None
+    reason: str | None = None
+    detail: str = ""
+    info: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        out = {
+            "host_time_ns": int(self.trigger.host_time_ns),
+            "device_time_ns": int(self.trigger.device_time_ns),
+            "accepted": self.accepted,
+            "reason": self.reason,
+            "detail": self.detail,
+            "info": self.info,
+        }
+        if self.press is not None:
+            out["press"] = self.press.to_json()
+        return out
+
+
+class Capturer:
+    """Turns PressTriggers into CaptureResults from the stream buffers (internal {W}, metres)."""
+
+    def __init__(self, capture: CaptureConfig, xr: XrConfig, *, fingertip: SampleBuffer, hmd: SampleBuffer, stylus: StylusHistory):
+        self.cfg = capture
+        self.xr = xr
+        self.fingertip = fingertip
+        self.hmd = hmd
+        self.stylus = stylus
+
+    def _half_ns(self) -> int:
+        return int(self.cfg.window_ms * 0.5e6)
+
+    def targets(self, t_ns: int) -> tuple[int, int]:
+        """Host times the fingertip and HMD windows are centred on."""
+        return t_ns + int(self.xr.hand_lag_ms * 1e6), t_ns + int(self.xr.hmd_lag_ms * 1e6)
+
+    def ready(self, trigger: PressTrigger, now_ns: int) -> bool:
+        """True once every window is complete (a later sample exists) or the wait ran out."""
+        tf, th = self.targets(trigger.host_time_ns)
+        half = self._half_ns()
+        speed_end = trigger.host_time_ns + int(self.cfg.speed_window_ms * 1e6)
+        last = max(tf, th) + half
+        if now_ns >= last + int(self.cfg.max_wait_ms * 1e6):
+            return True
+        nf, nh, ns = self.fingertip.newest_host_ns(), self.hmd.newest_host_ns(), self.stylus.newest_host_ns()
+        return (nf is not None and nf > tf + half) and (nh is not None and nh > th + half) and (ns is not None and ns >= speed_end)
+
+    def deadline_ns(self, trigger: PressTrigger) -> int:
+        tf, th = self.targets(trigger.host_time_ns)
+        return max(tf, th) + self._half_ns() + int(self.cfg.max_wait_ms * 1e6)
+
+    def _window(self, buf: SampleBuffer, target: int) -> tuple[list[WorldSample], int | None]:
+        half = self._half_ns()
+        samples = buf.window(target - half, target + half)
+        if samples:
+            return samples, 0
+        near, dist = buf.nearest(target)
+        if near is not None and dist <= int(self.cfg.stale_ms * 1e6):
+            return [near], dist
+        return [], dist
+
+    def capture(self, trigger: PressTrigger, accepted: Sequence[Press]) -> CaptureResult:
+        t = trigger.host_time_ns
+        tf, th = self.targets(t)
+        info: dict = {"fingertip_target_ns": tf, "hmd_target_ns": th}
+
+        def reject(reason: str, detail: str) -> CaptureResult:
+            return CaptureResult(trigger, False, reason=reason, detail=detail, info=info)
+
+        fing, fdist = self._window(self.fingertip, tf)
+        hmd, hdist = self._window(self.hmd, th)
+        info.update(fingertip_samples=len(fing), hmd_samples=len(hmd))
+        if not fing:
+            return reject("stale", _stale_text("fingertip", fdist, self.cfg.stale_ms))
+        if not hmd:
+            return reject("stale", _stale_text("HMD", hdist, self.cfg.stale_ms))
+        state = trigger.state or self.stylus.state_at(t)
+        sw = int(self.cfg.speed_window_ms * 1e6)
+        speed = self.stylus.max_speed(t - sw, t + sw)
+        if state is None or speed is None:
+            return reject("stale", "no stylus states around the press")
+
+        good = [s for s in fing if s.tracked and (s.confidence is None or s.confidence >= self.xr.min_confidence)]
+        info["fingertip_tracked"] = len(good)
+        if len(good) * 2 < len(fing) or not good:
+            return reject("hand_untracked", f"hand not tracked at the press: {len(good)} of {len(fing)} fingertip samples tracked; keep the hand in view")
+
+        info["max_speed_m_s"] = round(speed, 5)
+        if speed > self.cfg.max_speed_m_s:
+            return reject("moving", f"stylus moved at {speed * 100:.1f} cm/s around the press (limit {self.cfg.max_speed_m_s * 100:.1f} cm/s); hold still while pressing")
+
+        fingertip = np.median(np.array([s.position for s in good]), axis=0)
+        hmd_pos = np.median(np.array([s.position for s in hmd]), axis=0)
+        oris = [s.orientation for s in good if s.orientation is not None]
+        f_ori = Rotation.concatenate(oris).mean() if oris else None
+
+        if accepted:
+            d = np.linalg.norm(np.array([p.fingertip_position for p in accepted]) - fingertip, axis=1)
+            k = int(np.argmin(d))
+            info["nearest_accepted_m"] = round(float(d[k]), 5)
+            if d[k] < self.cfg.min_separation_m:
+                return reject("too_close", f"{d[k] * 100:.1f} cm from accepted press {k + 1} (at least {self.cfg.min_separation_m * 100:.1f} cm); press somewhere else")
+
+        press = Press(
+            hmd_position=hmd_pos,
+            fingertip_position=fingertip,
+            pen_position=np.asarray(state.position, dtype=float),
+            pen_orientation=state.orientation,
+            fingertip_orientation=f_ori,
+            device_time_ns=int(trigger.device_time_ns or state.device_time_ns),
+            host_time_ns=int(t),
+        )
+        return CaptureResult(trigger, True, press=press, info=info)
+
+
+def _stale_text(what: str, dist_ns: int | None, stale_ms: float) -> str:
+    if dist_ns is None:
+        return f"no {what} samples received yet; is the XR app publishing?"
+    return f"nearest {what} sample is {dist_ns / 1e6:.0f} ms from the press (limit {stale_ms:.0f} ms); stream stopped or late"

@@ -1,0 +1,214 @@
+"""Incoming zenoh payloads: size cap, strict JSON, schema check, finite values, world convention -> internal.
+
+Every rejection is a PayloadError (an InputError) carrying ``reason``, one of REASONS, so the daemon
+can count malformed input per reason and per key in its status without stopping.
+Outgoing messages are built here too so the schemas and the converters sit in one place.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from hapticalign import conventions
+from hapticalign.core import ABSURD_WORLD_M, Estimate, Pose, as_quaternion, as_vector3
+from hapticalign.errors import InputError
+
+REASONS = ("too_large", "not_json", "non_finite", "schema", "value")
+JSON_ENCODING = "application/json"
+
+
+class PayloadError(InputError):
+    """An incoming payload that was not used; ``reason`` is one of REASONS."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class WorldSample:
+    """One HMD or fingertip sample in internal {W} (m); times int64 ns.
+
+    ``source_time_ns`` is the sender's ``t_ns`` on its own clock; ``host_time_ns`` is host
+    CLOCK_MONOTONIC on arrival. ``orientation`` is R_W_H / R_W_F (None when not sent).
+    """
+
+    source_time_ns: int
+    host_time_ns: int
+    position: np.ndarray
+    orientation: Rotation | None
+    tracked: bool = True
+    confidence: float | None = None
+    seq: int | None = None
+
+    def to_json(self) -> dict:
+        out = {
+            "source_time_ns": int(self.source_time_ns),
+            "host_time_ns": int(self.host_time_ns),
+            "position": self.position.tolist(),
+            "tracked": bool(self.tracked),
+        }
+        if self.orientation is not None:
+            out["orientation"] = self.orientation.as_quat().tolist()
+        if self.confidence is not None:
+            out["confidence"] = float(self.confidence)
+        if self.seq is not None:
+            out["seq"] = int(self.seq)
+        return out
+
+
+@lru_cache(maxsize=None)
+def schema(name: str) -> dict:
+    """The published JSON Schema ``daemon/schemas/<name>.json`` as a dict."""
+    text = resources.files("hapticalign.daemon.schemas").joinpath(f"{name}.json").read_text(encoding="utf-8")
+    return json.loads(text)
+
+
+@lru_cache(maxsize=None)
+def _validator(name: str):
+    import jsonschema
+
+    cls = jsonschema.validators.validator_for(schema(name))
+    return cls(schema(name))
+
+
+def _reject_constant(token: str):
+    raise PayloadError("non_finite", f"{token} is not a number JSON allows")
+
+
+def _finite_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise PayloadError("non_finite", f"number {text[:40]} overflows to infinity")
+    return value
+
+
+def decode(payload: bytes, schema_name: str, *, max_bytes: int) -> dict:
+    """Size cap, strict JSON (no NaN / Infinity), then the named schema; PayloadError otherwise."""
+    if len(payload) > max_bytes:
+        raise PayloadError("too_large", f"payload of {len(payload)} bytes exceeds the {max_bytes}-byte cap")
+    try:
+        text = bytes(payload).decode("utf-8")
+        obj = json.loads(text, parse_constant=_reject_constant, parse_float=_finite_float)
+    except PayloadError:
+        raise
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise PayloadError("not_json", f"not JSON: {exc}") from None
+    errors = sorted(_validator(schema_name).iter_errors(obj), key=lambda e: list(e.absolute_path))
+    if errors:
+        e = errors[0]
+        where = "/".join(str(p) for p in e.absolute_path) or "(top level)"
+        raise PayloadError("schema", f"does not match schema {schema_name}: at {where}: {e.message[:200]}")
+    return obj
+
+
+def _world_position(value, name: str, convention: str) -> np.ndarray:
+    p = as_vector3(value, name, limit_m=ABSURD_WORLD_M)
+    return conventions.position_to_internal(p, convention)
+
+
+def _world_rotation(value, name: str, convention: str) -> Rotation:
+    return conventions.rotation_to_internal(as_quaternion(value, name), convention)
+
+
+def parse_hmd(payload: bytes, *, convention: str, host_time_ns: int, max_bytes: int, schema_name: str = "hmd") -> WorldSample:
+    """``<prefix>/xr/hmd`` -> WorldSample in internal {W}."""
+    obj = decode(payload, schema_name, max_bytes=max_bytes)
+    try:
+        return WorldSample(
+            source_time_ns=int(obj["t_ns"]),
+            host_time_ns=int(host_time_ns),
+            position=_world_position(obj["position"], "position", convention),
+            orientation=_world_rotation(obj["orientation"], "orientation", convention),
+            seq=obj.get("seq"),
+        )
+    except PayloadError:
+        raise
+    except InputError as exc:
+        raise PayloadError("value", str(exc)) from None
+
+
+def parse_fingertip(payload: bytes, *, convention: str, host_time_ns: int, max_bytes: int) -> WorldSample:
+    """``<prefix>/xr/fingertip`` -> WorldSample in internal {W}; position is checked even when untracked."""
+    obj = decode(payload, "fingertip", max_bytes=max_bytes)
+    try:
+        ori = obj.get("orientation")
+        return WorldSample(
+            source_time_ns=int(obj["t_ns"]),
+            host_time_ns=int(host_time_ns),
+            position=_world_position(obj["position"], "position", convention),
+            orientation=None if ori is None else _world_rotation(ori, "orientation", convention),
+            tracked=bool(obj["tracked"]),
+            confidence=None if obj.get("confidence") is None else float(obj["confidence"]),
+            seq=obj.get("seq"),
+        )
+    except PayloadError:
+        raise
+    except InputError as exc:
+        raise PayloadError("value", str(exc)) from None
+
+
+def parse_command(payload: bytes | None, *, max_bytes: int) -> dict:
+    """Optional payload of a ``cmd/*`` query; empty means {}."""
+    if not payload:
+        return {}
+    return decode(payload, "command", max_bytes=max_bytes)
+
+
+def encode(obj: dict) -> bytes:
+    """Outgoing JSON: compact, and NaN refused (the schemas promise finite numbers or null)."""
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode("utf-8")
+
+
+def _clean_list(values) -> list:
+    return [None if not math.isfinite(float(v)) else float(v) for v in np.asarray(values, dtype=float).ravel()]
+
+
+def base_pose_message(est: Estimate, *, convention: str, station: str, session_id: str, n_presses: int, final: bool,
+                      t_ns: int, unix_time_ns: int, model_sha256: str | None) -> dict:
+    """The ``<prefix>/base_pose`` message (schema base_pose) for an internal-{W} Estimate."""
+    pose = conventions.world_pose_from_internal(est.pose, convention)
+    msg = {
+        "t_ns": int(t_ns),
+        "unix_time_ns": int(unix_time_ns),
+        "station": station,
+        "session_id": session_id,
+        "convention": convention,
+        "position": pose.translation.tolist(),
+        "orientation": pose.quat_xyzw.tolist(),
+        "position_std_m": _clean_list(conventions.axis_std_from_internal(est.position_std_m, convention)),
+        "rotation_std_deg": _clean_list(conventions.axis_std_from_internal(est.rotation_std_deg, convention)),
+        "method": est.method,
+        "model_sha256": model_sha256,
+        "n_presses": int(n_presses),
+        "outliers": [int(i) for i in est.outliers],
+        "warnings": [str(w) for w in est.warnings],
+        "final": bool(final),
+    }
+    if est.residuals_m is not None:
+        msg["residuals_m"] = _clean_list(est.residuals_m)
+    return msg
+
+
+def stylus_message(T_W_P: Pose, *, convention: str, host_time_ns: int, device_time_ns: int, buttons: int) -> dict:
+    """The ``<prefix>/stylus`` message (schema stylus)."""
+    pose = conventions.world_pose_from_internal(T_W_P, convention)
+    return {
+        "t_ns": int(host_time_ns),
+        "device_time_ns": int(device_time_ns),
+        "convention": convention,
+        "position": pose.translation.tolist(),
+        "orientation": pose.quat_xyzw.tolist(),
+        "buttons": int(buttons),
+    }
+
+
+def pose_from_message(msg: dict, *, convention: str) -> Pose:
+    """Back from a base_pose / stylus / hmd-shaped message to an internal-{W} Pose (for clients and tests)."""
+    return conventions.world_pose_to_internal(Pose.from_quat(msg["position"], msg["orientation"]), convention)

@@ -1,0 +1,1 @@
+"""JSON Schemas of every zenoh payload (a package so the wheel carries them)."""

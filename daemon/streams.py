@@ -1,0 +1,217 @@
+"""Time-aligned histories of the input streams, all on the host's CLOCK_MONOTONIC (int64 ns).
+
+- ClockOffset maps a source clock (the XR app's ``t_ns``) onto the host clock. It keeps the
+  smallest ``host_arrival - source_time`` seen in a sliding window: transport delay is never
+  negative, so the fastest sample bounds the offset best (the usual min-delay filter). A constant
+  part of the delay cannot be told from an offset this way; the per-stream lag settings cover it.
+- SampleBuffer holds HMD or fingertip WorldSamples and answers "which samples fall in this host
+  time window".
+- StylusHistory holds the device's StylusStates for the speed check around a press.
+All are thread-safe: zenoh callbacks and the device reader thread write, the capture worker reads.
+"""
+from __future__ import annotations
+
+import bisect
+import threading
+from collections import deque
+from typing import Callable
+
+import numpy as np
+
+from hapticalign.core import StylusState
+from hapticalign.daemon.payloads import WorldSample
+
+
+class ClockOffset:
+    """Source clock -> host clock: ``host ≈ source + offset_ns``.
+
+    ``fixed_ns`` pins the offset (the source already stamps host CLOCK_MONOTONIC: 0).
+    """
+
+    def __init__(self, window_s: float = 10.0, fixed_ns: int | None = None):
+        self._window_ns = int(window_s * 1e9)
+        self._fixed = fixed_ns
+        self._lock = threading.Lock()
+        # Monotone deque of (arrival, delta) with increasing delta: its head is the window minimum.
+        self._mins: deque[tuple[int, int]] = deque()
+
+    def observe(self, source_time_ns: int, host_arrival_ns: int) -> None:
+        delta = int(host_arrival_ns) - int(source_time_ns)
+        with self._lock:
+            while self._mins and self._mins[-1][1] >= delta:
+                self._mins.pop()
+            self._mins.append((int(host_arrival_ns), delta))
+            while self._mins and self._mins[0][0] < host_arrival_ns - self._window_ns:
+                self._mins.popleft()
+
+    @property
+    def offset_ns(self) -> int | None:
+        """Current estimate (None before the first sample)."""
+        if self._fixed is not None:
+            return self._fixed
+        with self._lock:
+            return self._mins[0][1] if self._mins else None
+
+    def to_host(self, source_time_ns: int) -> int | None:
+        off = self.offset_ns
+        return None if off is None else int(source_time_ns) + off
+
+
+class SampleBuffer:
+    """A bounded history of one stream's WorldSamples, queried on the host clock.
+
+    Samples are kept in source-time order (late arrivals are inserted where they belong).
+    """
+
+    def __init__(self, name: str, *, keep_s: float = 10.0, clock: ClockOffset | None = None):
+        self.name = name
+        self.clock = clock or ClockOffset()
+        self._keep_ns = int(keep_s * 1e9)
+        self._lock = threading.Lock()
+        self._cond = threading.Condition(self._lock)
+        self._times: list[int] = []
+        self._samples: list[WorldSample] = []
+        self.received = 0
+        self.last_arrival_ns: int | None = None
+        self._seq_last: int | None = None
+        self.seq_gaps = 0
+        self._arrivals: deque[int] = deque(maxlen=64)
+
+    def add(self, sample: WorldSample) -> None:
+        self.clock.observe(sample.source_time_ns, sample.host_time_ns)
+        with self._cond:
+            t = sample.source_time_ns
+            if not self._times or t >= self._times[-1]:
+                self._times.append(t)
+                self._samples.append(sample)
+            else:
+                i = bisect.bisect_right(self._times, t)
+                self._times.insert(i, t)
+                self._samples.insert(i, sample)
+            cut = bisect.bisect_left(self._times, self._times[-1] - self._keep_ns)
+            if cut > len(self._times) // 2 and cut > 256:
+                del self._times[:cut]
+                del self._samples[:cut]
+            self.received += 1
+            self.last_arrival_ns = sample.host_time_ns
+            self._arrivals.append(sample.host_time_ns)
+            if sample.seq is not None:
+                if self._seq_last is not None and sample.seq > self._seq_last + 1:
+                    self.seq_gaps += sample.seq - self._seq_last - 1
+                self._seq_last = sample.seq
+            self._cond.notify_all()
+
+    def window(self, start_host_ns: int, end_host_ns: int) -> list[WorldSample]:
+        """Samples whose source time, mapped to the host clock, lies in [start, end]."""
+        off = self.clock.offset_ns
+        if off is None:
+            return []
+        with self._lock:
+            i = bisect.bisect_left(self._times, start_host_ns - off)
+            j = bisect.bisect_right(self._times, end_host_ns - off)
+            return self._samples[i:j]
+
+    def newest_host_ns(self) -> int | None:
+        """Host-clock time of the newest sample (by source time), None when empty."""
+        off = self.clock.offset_ns
+        with self._lock:
+            if not self._times or off is None:
+                return None
+            return self._times[-1] + off
+
+    def nearest(self, host_ns: int) -> tuple[WorldSample | None, int | None]:
+        """The sample closest in time to host_ns and its distance (ns)."""
+        off = self.clock.offset_ns
+        with self._lock:
+            if not self._times or off is None:
+                return None, None
+            t = host_ns - off
+            i = bisect.bisect_left(self._times, t)
+            best = min((k for k in (i - 1, i) if 0 <= k < len(self._times)), key=lambda k: abs(self._times[k] - t))
+            return self._samples[best], abs(self._times[best] - t)
+
+    def since(self, host_ns: int) -> list[WorldSample]:
+        """Samples that arrived at or after host_ns (arrival clock), for the pre-roll."""
+        with self._lock:
+            return [s for s in self._samples if s.host_time_ns >= host_ns]
+
+    def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        with self._cond:
+            return self._cond.wait_for(predicate, timeout_s)
+
+    def rate_hz(self) -> float:
+        with self._lock:
+            a = list(self._arrivals)
+        if len(a) < 2 or a[-1] == a[0]:
+            return 0.0
+        return (len(a) - 1) / ((a[-1] - a[0]) * 1e-9)
+
+    def stats(self, now_ns: int) -> dict:
+        return {
+            "received": self.received,
+            "rate_hz": round(self.rate_hz(), 2),
+            "age_ms": None if self.last_arrival_ns is None else round((now_ns - self.last_arrival_ns) / 1e6, 1),
+            "clock_offset_ns": self.clock.offset_ns,
+            "seq_gaps": self.seq_gaps,
+        }
+
+
+class StylusHistory:
+    """Recent StylusStates by host time, for the speed check around a press."""
+
+    def __init__(self, keep_s: float = 10.0):
+        self._keep_ns = int(keep_s * 1e9)
+        self._lock = threading.Lock()
+        self._times: deque[int] = deque()
+        self._pos: deque[np.ndarray] = deque()
+        self._states: deque[StylusState] = deque()
+
+    def add(self, state: StylusState) -> None:
+        with self._lock:
+            self._times.append(int(state.host_time_ns))
+            self._pos.append(np.asarray(state.position, dtype=float))
+            self._states.append(state)
+            while self._times and self._times[0] < self._times[-1] - self._keep_ns:
+                self._times.popleft()
+                self._pos.popleft()
+                self._states.popleft()
+
+    def latest(self) -> StylusState | None:
+        with self._lock:
+            return self._states[-1] if self._states else None
+
+    def state_at(self, host_ns: int) -> StylusState | None:
+        """The newest state at or before host_ns (the first one if all are later)."""
+        with self._lock:
+            if not self._times:
+                return None
+            i = bisect.bisect_right(self._times, host_ns) - 1
+            return self._states[max(i, 0)]
+
+    def newest_host_ns(self) -> int | None:
+        with self._lock:
+            return self._times[-1] if self._times else None
+
+    def max_speed(self, start_ns: int, end_ns: int, step_s: float = 0.02) -> float | None:
+        """Largest speed (m/s) over [start, end], from displacements over ``step_s`` segments.
+
+        Segments rather than sample-to-sample differences: 1 kHz position quantisation would
+        otherwise read as speed. None when there are fewer than two states in the window.
+        """
+        with self._lock:
+            i = bisect.bisect_left(self._times, start_ns)
+            j = bisect.bisect_right(self._times, end_ns)
+            if j - i < 2:
+                return None
+            t = np.fromiter((self._times[k] for k in range(i, j)), dtype=np.int64, count=j - i)
+            p = np.array([self._pos[k] for k in range(i, j)])
+        step_ns = int(step_s * 1e9)
+        if t[-1] - t[0] <= step_ns:
+            dt = (t[-1] - t[0]) * 1e-9
+            return float(np.linalg.norm(p[-1] - p[0]) / dt) if dt > 0 else None
+        k = np.searchsorted(t, t + step_ns)
+        valid = k < len(t)
+        a, b = np.nonzero(valid)[0], k[valid]
+        dt = (t[b] - t[a]) * 1e-9
+        speeds = np.linalg.norm(p[b] - p[a], axis=1) / dt
+        return float(speeds.max())
