@@ -1,0 +1,379 @@
+"""``geometric``: a MAP fit of T_W_D and the user's fingertip offset to all presses at once.
+
+Model (all in metres; {W} internal): press i measures the fingertip
+
+    fᵢ = R_W_D (pᵢ + Rᵢ o) + t_W_D + eᵢ,
+
+with (pᵢ, Rᵢ) = T_D_P from the device, o the fingertip position in {P} (unknown, one per session,
+weak Gaussian prior around ``stylus.NOMINAL_FINGERTIP_OFFSET_P``) and e the stacked fingertip
+errors with the correlated covariance of ``FingertipNoiseModel`` (view-ray white part, grip
+jitter, smooth tracker bias). Unlike the deterministic chain the fingertip's *rotation* is never
+used: the grip's rotation varies between users (paper §2), its position on the button does not.
+
+Steps: closed-form starts (Kabsch on the nominal offset, over all presses and every triple, scored
+robustly); a Gauss-Newton search over the subsets that leave out up to ``max_outliers`` presses
+(linearised, χ² goodness of fit and a likelihood-ratio test per dropped press); a
+``scipy.optimize.least_squares`` refit on the inliers. The covariance is the inverse Gauss-Newton
+information, inflated by a per-session variance factor when the residuals exceed the noise model.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import combinations
+from typing import Sequence
+
+import numpy as np
+from scipy.linalg import solve_triangular
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+from scipy.stats import chi2
+
+from hapticalign.core import Estimate, Pose, Press
+from hapticalign.errors import ConfigError, EstimationError
+from hapticalign.models.estimators.base import Estimator, validate_presses
+from hapticalign.models.estimators.closed_form import kabsch
+from hapticalign.models.estimators.noise import FingertipNoiseModel
+from hapticalign.stylus import FINGERTIP_OFFSET_PRIOR_STD_M, NOMINAL_FINGERTIP_OFFSET_P
+
+N_PARAMS = 9  # δθ (3, rad), t (3, m), o (3, m)
+# Beyond this rotation σ (deg, any axis) the presses do not determine the device's orientation.
+DEGENERATE_ROTATION_STD_DEG = 20.0
+# The Touch's workspace (paper §2.4, 431 W × 348 H × 165 D mm) as a box in {D} for the predicted error.
+_WS_HALF = np.array([0.2155, 0.174, 0.0825])
+_WS_CENTRE = np.array([0.0, 0.045, -0.014])
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(…, 3) → (…, 3, 3) cross-product matrices."""
+    z = np.zeros(v.shape[:-1])
+    return np.stack(
+        [np.stack([z, -v[..., 2], v[..., 1]], -1), np.stack([v[..., 2], z, -v[..., 0]], -1), np.stack([-v[..., 1], v[..., 0], z], -1)],
+        -2,
+    )
+
+
+def _left_jacobian(phi: np.ndarray) -> np.ndarray:
+    """SO(3) left Jacobian: d/dφ of exp([φ]×)R·x is −[exp([φ]×)R·x]× · J_l(φ)."""
+    theta = float(np.linalg.norm(phi))
+    k = _skew(phi)
+    if theta < 1e-8:
+        return np.eye(3) + 0.5 * k
+    return np.eye(3) + (1 - np.cos(theta)) / theta**2 * k + (theta - np.sin(theta)) / theta**3 * (k @ k)
+
+
+@dataclass
+class _State:
+    rotation: Rotation  # R_W_D
+    t: np.ndarray  # t_W_D (m)
+    o: np.ndarray  # fingertip offset in {P} (m)
+
+
+class _Session:
+    """The numbers of one session, arranged for the fit."""
+
+    def __init__(self, presses: Sequence[Press], noise: FingertipNoiseModel, o_prior: np.ndarray, o_std: np.ndarray):
+        self.n = len(presses)
+        self.f = np.array([p.fingertip_position for p in presses], dtype=float)
+        self.h = np.array([p.hmd_position for p in presses], dtype=float)
+        self.p = np.array([p.pen_position for p in presses], dtype=float)
+        self.rp = np.stack([p.pen_orientation.as_matrix() for p in presses])
+        self.cov = noise.stacked_covariance(self.h, self.f)
+        self.o_prior = o_prior
+        self.o_std = o_std
+
+    @staticmethod
+    def rows(idx) -> np.ndarray:
+        idx = np.asarray(idx, dtype=int)
+        return (3 * idx[:, None] + np.arange(3)).ravel()
+
+    def whitener(self, idx):
+        rows = self.rows(idx)
+        return np.linalg.cholesky(self.cov[np.ix_(rows, rows)])
+
+    def points_D(self, o: np.ndarray, idx=None) -> np.ndarray:
+        """Fingertip positions in {D} implied by offset o (m)."""
+        idx = slice(None) if idx is None else idx
+        return self.p[idx] + self.rp[idx] @ o
+
+    def residual_and_jacobian(self, state: _State, idx, chol, phi=None):
+        """Whitened residuals (predicted − measured, then prior rows) and their Jacobian in x = (φ, t, o)."""
+        a = self.points_D(state.o, idx)
+        R = state.rotation.as_matrix()
+        ra = a @ R.T
+        pred = ra + state.t
+        raw = (pred - self.f[idx]).ravel()
+        m = len(a)
+        j = np.zeros((3 * m, N_PARAMS))
+        jl = np.eye(3) if phi is None else _left_jacobian(phi)
+        jr = -_skew(ra) @ jl
+        j[:, 0:3] = jr.reshape(3 * m, 3)
+        j[:, 3:6] = np.tile(np.eye(3), (m, 1))
+        j[:, 6:9] = (R @ self.rp[idx]).reshape(3 * m, 3)
+        r_w = solve_triangular(chol, raw, lower=True)
+        j_w = solve_triangular(chol, j, lower=True)
+        prior_r = (state.o - self.o_prior) / self.o_std
+        prior_j = np.zeros((3, N_PARAMS))
+        prior_j[:, 6:9] = np.diag(1.0 / self.o_std)
+        return np.concatenate([r_w, prior_r]), np.vstack([j_w, prior_j])
+
+
+def _dof(m: int) -> int:
+    return 3 * m + 3 - N_PARAMS
+
+
+class GeometricEstimator(Estimator):
+    """MAP fit of R_W_D, t_W_D and the fingertip offset in {P}; robust, with calibrated covariance.
+
+    Options (defaults in brackets):
+
+    * ``noise``: a ``FingertipNoiseModel`` [its defaults], or its fields given one by one
+      (``along_ray_std_m``, ``across_ray_std_m``, ``jitter_std_m``, ``bias_std_m``, ...), metres.
+    * ``offset_prior_P`` [NOMINAL_FINGERTIP_OFFSET_P], ``offset_prior_std_m``
+      [FINGERTIP_OFFSET_PRIOR_STD_M]: the prior on the fingertip offset in {P}, metres.
+    * ``max_outliers`` [3]: most presses dropped as gross errors; ``min_inliers`` [5] kept at least.
+    * ``alpha`` [0.01]: false-alarm rate of the χ² goodness-of-fit test (a drop is tested at
+      ``alpha``/N per press, Bonferroni).
+    * ``variance_prior_dof`` [10]: how many residual degrees of freedom the noise model is worth
+      when the per-session variance factor s² = max(1, (ν₀ + χ²)/(ν₀ + ν)) is estimated.
+    * warnings: ``cluster_radius_m`` [0.05] (all presses within it of their centre),
+      ``depth_spread_m`` [0.02] (σ of the presses along the mean view ray),
+      ``offset_prior_ratio`` [0.7] (posterior/prior σ of the offset above it: stylus rotation
+      too small to observe the offset).
+    """
+
+    name = "geometric"
+
+    def __init__(
+        self,
+        *,
+        noise: FingertipNoiseModel | None = None,
+        offset_prior_P=None,
+        offset_prior_std_m=None,
+        max_outliers: int = 3,
+        min_inliers: int = 5,
+        alpha: float = 0.01,
+        variance_prior_dof: float = 10.0,
+        cluster_radius_m: float = 0.05,
+        depth_spread_m: float = 0.02,
+        offset_prior_ratio: float = 0.7,
+        **noise_fields,
+    ):
+        if noise is not None and noise_fields:
+            raise ConfigError("give either noise= or its fields, not both")
+        try:
+            self.noise = noise or FingertipNoiseModel(**noise_fields)
+        except TypeError as exc:
+            raise ConfigError(f"geometric: unknown option: {exc}") from None
+        self.o_prior = np.asarray(NOMINAL_FINGERTIP_OFFSET_P if offset_prior_P is None else offset_prior_P, dtype=float)
+        self.o_std = np.asarray(FINGERTIP_OFFSET_PRIOR_STD_M if offset_prior_std_m is None else offset_prior_std_m, dtype=float)
+        if self.o_prior.shape != (3,) or self.o_std.shape != (3,) or np.any(self.o_std <= 0):
+            raise ConfigError("geometric: offset_prior_P and offset_prior_std_m must be 3 numbers (σ > 0), metres")
+        if int(max_outliers) < 0 or int(min_inliers) < 4:
+            raise ConfigError("geometric: max_outliers must be ≥ 0 and min_inliers ≥ 4")
+        if not 0 < alpha < 0.5:
+            raise ConfigError(f"geometric: alpha must lie in (0, 0.5), got {alpha}")
+        self.max_outliers = int(max_outliers)
+        self.min_inliers = int(min_inliers)
+        self.alpha = float(alpha)
+        self.nu0 = float(variance_prior_dof)
+        self.cluster_radius_m = float(cluster_radius_m)
+        self.depth_spread_m = float(depth_spread_m)
+        self.offset_prior_ratio = float(offset_prior_ratio)
+
+    # -- the pieces -------------------------------------------------------------------------
+
+    def _start(self, s: _Session) -> tuple[_State, np.ndarray]:
+        """Best closed-form start (Kabsch with the nominal offset) and its robust inlier guess."""
+        a = s.points_D(s.o_prior)
+        cands = [kabsch(a, s.f)]
+        if s.n <= 12:
+            cands += [kabsch(a[list(c)], s.f[list(c)]) for c in combinations(range(s.n), 3)]
+        cut = chi2.ppf(0.99, 3)
+        best, best_cost, best_m = None, np.inf, None
+        o_cov = np.diag(s.o_std**2)
+        blocks = [s.cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(s.n)]
+        for pose in cands:
+            if pose is None:
+                continue
+            R = pose.rotation.as_matrix()
+            r = pose.apply(a) - s.f
+            m = np.empty(s.n)
+            for i in range(s.n):
+                g = R @ s.rp[i]
+                c = blocks[i] + g @ o_cov @ g.T
+                m[i] = r[i] @ np.linalg.solve(c, r[i])
+            cost = float(np.minimum(m, cut).sum())
+            if cost < best_cost:
+                best, best_cost, best_m = pose, cost, m
+        if best is None:
+            raise EstimationError("degenerate geometry: the fingertip positions are collinear or coincide; no rotation is defined")
+        keep = max(s.n - self.max_outliers, min(self.min_inliers, s.n))
+        inliers = np.flatnonzero(best_m < cut)
+        if len(inliers) < keep:
+            inliers = np.sort(np.argsort(best_m)[:keep])
+        return _State(best.rotation, best.translation.copy(), s.o_prior.copy()), inliers
+
+    def _refine(self, s: _Session, state: _State, idx) -> _State:
+        """Nonlinear MAP fit on the presses ``idx`` (scipy least_squares, Levenberg-Marquardt)."""
+        chol = s.whitener(idx)
+        r0 = state.rotation
+
+        def unpack(x):
+            return _State(Rotation.from_rotvec(x[:3]) * r0, x[3:6], x[6:9])
+
+        def fun(x):
+            return s.residual_and_jacobian(unpack(x), idx, chol, x[:3])[0]
+
+        def jac(x):
+            return s.residual_and_jacobian(unpack(x), idx, chol, x[:3])[1]
+
+        x0 = np.concatenate([np.zeros(3), state.t, state.o])
+        sol = least_squares(fun, x0, jac=jac, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
+        if not np.all(np.isfinite(sol.x)):
+            raise EstimationError("the fit diverged (non-finite parameters)")
+        return unpack(sol.x)
+
+    def _linear_chi2(self, s: _Session, state: _State, idx) -> float:
+        """χ² of the presses ``idx`` after one Gauss-Newton step from ``state``."""
+        r, j = s.residual_and_jacobian(state, idx, s.whitener(idx))
+        dx, *_ = np.linalg.lstsq(j, -r, rcond=None)
+        return float(np.sum((r + j @ dx) ** 2))
+
+    def _select(self, s: _Session, state: _State) -> np.ndarray:
+        """The inlier set: leave out the fewest presses for which the rest fits the noise model."""
+        n = s.n
+        kmax = max(0, min(self.max_outliers, n - self.min_inliers))
+        best: dict[int, tuple[float, tuple]] = {}
+
+        def best_of(k: int) -> tuple[float, tuple]:
+            if k not in best:
+                scored = [(self._linear_chi2(s, state, list(c)), c) for c in combinations(range(n), n - k)]
+                best[k] = min(scored, key=lambda x: x[0])
+            return best[k]
+
+        drop_cut = chi2.ppf(1 - self.alpha / n, 3)
+        k_sel = 0
+        for k in range(1, kmax + 1):
+            chi_prev = best_of(k_sel)[0]
+            if chi_prev <= chi2.ppf(1 - self.alpha, _dof(n - k_sel)):
+                break
+            chi_k = best_of(k)[0]
+            s2 = max(1.0, (self.nu0 + chi_k) / (self.nu0 + _dof(n - k)))
+            if (chi_prev - chi_k) / s2 > drop_cut:
+                k_sel = k
+            else:
+                break
+        return np.array(best_of(k_sel)[1], dtype=int)
+
+    # -- the estimator ----------------------------------------------------------------------
+
+    def estimate(self, presses: Sequence[Press]) -> Estimate:
+        presses = list(presses) if presses is not None else None
+        validate_presses(presses)
+        s = _Session(presses, self.noise, self.o_prior, self.o_std)
+        state, inliers = self._start(s)
+        state = self._refine(s, state, inliers)
+        for _ in range(3):
+            chosen = self._select(s, state)
+            state = self._refine(s, state, chosen)
+            if np.array_equal(chosen, inliers):
+                break
+            inliers = chosen
+        inliers = chosen
+        return self._report(s, state, inliers)
+
+    def _report(self, s: _Session, state: _State, inliers: np.ndarray) -> Estimate:
+        r, j = s.residual_and_jacobian(state, inliers, s.whitener(inliers))
+        info = j.T @ j
+        try:
+            cov9 = np.linalg.inv(info)
+        except np.linalg.LinAlgError:
+            raise EstimationError("degenerate geometry: the presses do not determine the pose (singular information)") from None
+        chi_sq = float(r @ r)
+        nu = _dof(len(inliers))
+        s2 = max(1.0, (self.nu0 + chi_sq) / (self.nu0 + nu))
+        cov9 *= s2
+        cov6 = cov9[:6, :6]
+        rot_std_deg = np.degrees(np.sqrt(np.diag(cov6)[:3]))
+        pos_std = np.sqrt(np.diag(cov6)[3:])
+        if not np.all(np.isfinite(cov6)) or np.max(rot_std_deg) > DEGENERATE_ROTATION_STD_DEG:
+            raise EstimationError(
+                f"degenerate geometry: rotation σ {np.max(rot_std_deg):.3g}° exceeds {DEGENERATE_ROTATION_STD_DEG}°; "
+                "press at places spread in all three directions"
+            )
+        pose = Pose(state.rotation, state.t)
+        pred = pose.apply(s.points_D(state.o))
+        dist = np.linalg.norm(pred - s.f, axis=1)
+        outliers = [i for i in range(s.n) if i not in set(inliers.tolist())]
+        residuals = dist.copy()
+        residuals[outliers] = np.nan
+        o_std_post = np.sqrt(np.diag(cov9)[6:])
+        warnings = self._warnings(s, inliers, cov9 / s2, s2)
+        extras = {
+            "fingertip_offset_P": state.o.tolist(),
+            "fingertip_offset_std_m": o_std_post.tolist(),
+            "outlier_residuals_m": [float(dist[i]) for i in outliers],
+            "chi2": chi_sq,
+            "dof": nu,
+            "variance_factor": s2,
+            "predicted_workspace_error_m": predicted_workspace_error(pose, cov6),
+        }
+        return Estimate(
+            pose=pose,
+            method=self.name,
+            position_std_m=pos_std,
+            rotation_std_deg=rot_std_deg,
+            covariance=cov6,
+            residuals_m=residuals,
+            outliers=outliers,
+            warnings=warnings,
+            extras=extras,
+        )
+
+    def _warnings(self, s: _Session, inliers: np.ndarray, cov9_model: np.ndarray, s2: float) -> list[str]:
+        out = []
+        f = s.f[inliers]
+        radius = float(np.max(np.linalg.norm(f - f.mean(axis=0), axis=1)))
+        if radius < self.cluster_radius_m:
+            out.append(
+                f"clustered presses: all within {radius * 100:.1f} cm of their centre "
+                f"(warning below {self.cluster_radius_m * 100:.0f} cm); spread them over the workspace"
+            )
+        rays = f - s.h[inliers]
+        norms = np.linalg.norm(rays, axis=1)
+        if np.all(norms > 0):
+            u = (rays / norms[:, None]).mean(axis=0)
+            if np.linalg.norm(u) > 0:
+                u /= np.linalg.norm(u)
+                depth = float(np.std(f @ u))
+                if depth < self.depth_spread_m:
+                    out.append(
+                        f"little spread in depth: the presses spread {depth * 1000:.1f} mm (σ) along the view direction "
+                        f"(warning below {self.depth_spread_m * 1000:.0f} mm); press nearer and farther too"
+                    )
+        ratio = np.sqrt(np.diag(cov9_model)[6:]) / s.o_std
+        if np.max(ratio) > self.offset_prior_ratio:
+            rots = Rotation.from_matrix(s.rp[inliers])
+            spread = max(float(np.degrees((rots[i].inv() * rots).magnitude().max())) for i in range(len(rots)))
+            axis = "xyz"[int(np.argmax(ratio))]
+            out.append(
+                f"too little stylus rotation to observe the fingertip offset: the pen turned at most {spread:.0f}° "
+                f"between presses, so the offset along {{P}} {axis} rests on the prior "
+                f"(posterior/prior σ {np.max(ratio):.2f}); turn the stylus more between presses"
+            )
+        if s2 > 2.0:
+            out.append(f"residuals are {np.sqrt(s2):.1f}× the noise model's; σ inflated accordingly")
+        return out
+
+
+def predicted_workspace_error(pose: Pose, cov6: np.ndarray) -> float:
+    """RMS predicted position error (m) over the Touch's workspace box, from the pose covariance.
+
+    A point x_D maps with error Jacobian [−[R x]×, I]; the figure is the RMS of sqrt(trace) over a
+    3×3×3 grid of the published 431 × 348 × 165 mm workspace (target registration error, not FRE).
+    """
+    grid = np.array(np.meshgrid(*[[-1.0, 0.0, 1.0]] * 3, indexing="ij")).reshape(3, -1).T * _WS_HALF + _WS_CENTRE
+    rx = pose.rotation.apply(grid)
+    jac = np.concatenate([-_skew(rx), np.broadcast_to(np.eye(3), (len(grid), 3, 3))], axis=2)
+    var = np.einsum("nij,jk,nik->n", jac, cov6, jac)
+    return float(np.sqrt(np.mean(var)))

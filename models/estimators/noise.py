@@ -1,0 +1,91 @@
+"""What the geometric estimator assumes about a tracked fingertip's error (world {W}, metres).
+
+A hand tracker locates a fingertip far better across its line of sight than along it (depth from
+a head-mounted camera), so each press gets a view-ray covariance built from the HMD→fingertip ray.
+On top of that white part sit two terms that make the presses of one session correlated:
+
+* a per-press jitter of the grip (the fingertip rolls a little on the button between presses),
+  isotropic, independent between presses;
+* a spatially smooth systematic bias of the tracker (Abdlkarim et al. 2023: much of the Quest 2's
+  1.1 cm fingertip error is systematic, lens-distortion-like), modelled as a zero-mean Gaussian
+  field with squared-exponential correlation over ``bias_length_m``. A bias shared by all presses
+  is indistinguishable from a shift of the device, so residuals cannot reveal it; only this prior
+  term keeps the reported translation σ honest.
+
+The defaults are assumptions sized to published hand-tracking figures (≈1 cm total error, depth
+several times worse than lateral); a lab that has measured its tracker should pass its own.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# Closer than this (m) the HMD→fingertip ray direction is meaningless; fall back to isotropic.
+_MIN_RAY_M = 0.02
+
+
+@dataclass(frozen=True)
+class FingertipNoiseModel:
+    """Fingertip measurement error model; every field in metres (1σ).
+
+    ``along_ray_std_m`` / ``across_ray_std_m``: white error along / across the HMD→fingertip ray at
+    ``reference_range_m``; both grow linearly with range by ``range_growth`` per metre beyond it.
+    ``jitter_std_m``: per-press grip variation (isotropic). ``bias_std_m``: per-axis σ of the smooth
+    systematic bias, correlated between two presses d apart by exp(−d²/(2·bias_length_m²)).
+    """
+
+    along_ray_std_m: float = 0.006
+    across_ray_std_m: float = 0.0025
+    reference_range_m: float = 0.45
+    range_growth: float = 0.0
+    jitter_std_m: float = 0.0015
+    bias_std_m: float = 0.004
+    bias_length_m: float = 0.25
+
+    def __post_init__(self) -> None:
+        from hapticalign.errors import ConfigError
+
+        for name in ("along_ray_std_m", "across_ray_std_m", "reference_range_m", "bias_length_m"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigError(f"noise model {name}: must be a positive number of metres, got {v!r}")
+        for name in ("range_growth", "jitter_std_m", "bias_std_m"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ConfigError(f"noise model {name}: must be ≥ 0, got {v!r}")
+
+    def white_covariances(self, hmd_W: np.ndarray, fingertip_W: np.ndarray) -> np.ndarray:
+        """(N, 3, 3) independent part per press: view-ray white error plus grip jitter (m²)."""
+        hmd_W = np.atleast_2d(np.asarray(hmd_W, dtype=float))
+        fingertip_W = np.atleast_2d(np.asarray(fingertip_W, dtype=float))
+        ray = fingertip_W - hmd_W
+        rng = np.linalg.norm(ray, axis=1)
+        scale = 1.0 + self.range_growth * np.maximum(rng - self.reference_range_m, 0.0)
+        out = np.empty((len(ray), 3, 3))
+        for i, (d, s) in enumerate(zip(ray, scale)):
+            along, across = self.along_ray_std_m * s, self.across_ray_std_m * s
+            if rng[i] < _MIN_RAY_M:
+                c = np.eye(3) * along**2
+            else:
+                u = d / rng[i]
+                uu = np.outer(u, u)
+                c = along**2 * uu + across**2 * (np.eye(3) - uu)
+            out[i] = c + np.eye(3) * self.jitter_std_m**2
+        return out
+
+    def bias_covariance(self, fingertip_W: np.ndarray) -> np.ndarray:
+        """(3N, 3N) covariance of the shared smooth bias between the presses (m²)."""
+        f = np.atleast_2d(np.asarray(fingertip_W, dtype=float))
+        d2 = np.sum((f[:, None, :] - f[None, :, :]) ** 2, axis=-1)
+        k = self.bias_std_m**2 * np.exp(-0.5 * d2 / self.bias_length_m**2)
+        return np.kron(k, np.eye(3))
+
+    def stacked_covariance(self, hmd_W: np.ndarray, fingertip_W: np.ndarray) -> np.ndarray:
+        """(3N, 3N) covariance of all fingertip errors of a session, stacked press by press (m²)."""
+        white = self.white_covariances(hmd_W, fingertip_W)
+        n = len(white)
+        cov = self.bias_covariance(fingertip_W)
+        for i in range(n):
+            cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] += white[i]
+        return cov
