@@ -19,6 +19,9 @@ from hapticalign.errors import HapticAlignError
 # command -> (module, help) or {subcommand: (module, help)}
 COMMANDS: dict[str, object] = {
     "estimate": ("hapticalign.models.estimate_cli", "estimate T_W_D from JSON Lines sessions (offline contract)"),
+    "bench": {
+        "estimators": ("hapticalign.bench.estimators", "accuracy of each estimator vs the Fisher bound on simulated sessions"),
+    },
 }
 
 

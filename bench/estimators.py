@@ -1,0 +1,166 @@
+"""``hapticalign bench estimators``: accuracy of every estimator and the Fisher bound on the same sessions.
+
+Sessions come from the physical-setup simulator (``hapticalign.sim_devices.physical``) with its
+default noise; for each method it prints the distance error (RMSE, mean, median, p99.9, mm), the
+per-axis position RMSE (mm), the per-axis rotation RMSE (deg) both as the paper defines it (Euler,
+Unity axes) and as the left rotation vector in internal {W}, and the σ calibration: the RMS of
+error/σ per axis (1 is ideal). The Fisher rows are the first-order bound for the simulator's white
+fingertip noise, with the user's true offset known and unknown (marginalised, no prior).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from hapticalign.bench import metrics
+from hapticalign.errors import HapticAlignError
+from hapticalign.models.estimators import fisher_bound, get_estimator
+
+DEFAULT_METHODS = ("geometric", "deterministic")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--profile", choices=("desk", "paper"), default="desk", help="device placements [desk]")
+    parser.add_argument("--sessions", type=int, default=1000, help="number of simulated sessions [1000]")
+    parser.add_argument("--seed", type=int, default=0, help="random seed [0]")
+    parser.add_argument("--methods", default=",".join(DEFAULT_METHODS), help="comma-separated methods [geometric,deterministic]")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+
+
+def _user_offset(sim) -> np.ndarray | None:
+    """The simulated user's true fingertip offset in {P} (m), wherever the simulator keeps it."""
+    for holder in (sim.user, getattr(sim.user, "grip", None)):
+        for name in ("fingertip_offset_P", "offset_P", "fingertip_offset"):
+            value = getattr(holder, name, None) if holder is not None else None
+            if value is not None:
+                return np.asarray(value, dtype=float)
+    return None
+
+
+def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, methods=DEFAULT_METHODS) -> dict:
+    """Simulate ``sessions`` sessions, estimate each with every method, return the figures (mm, deg)."""
+    from hapticalign.sim_devices.physical import simulate_press_session
+
+    rng = np.random.default_rng(seed)
+    estimators = {m: get_estimator(m) for m in methods}
+    rows = {m: {"t": [], "r": [], "t_true": [], "r_true": [], "pstd": [], "rstd": [], "outliers": 0, "failures": 0, "seconds": 0.0} for m in methods}
+    bounds = {"known": [], "unknown": []}
+    truths_t, truths_r = [], []
+    gross_total = gross_found = 0
+    for _ in range(sessions):
+        sim = simulate_press_session(rng, placement=profile)
+        truths_t.append(sim.truth.translation)
+        truths_r.append(sim.truth.rotation)
+        covs = np.array([sim.noise.fingertip_white_covariance(p.hmd_position, f) for p, f in zip(sim.presses, sim.true_fingertips_W)])
+        offset = _user_offset(sim)
+        try:
+            bounds["known"].append(fisher_bound(sim.presses, sim.truth, covs, offset_known=True, offset_P=offset))
+            bounds["unknown"].append(fisher_bound(sim.presses, sim.truth, covs, offset_known=False, offset_P=offset))
+        except HapticAlignError:
+            pass
+        gross = set(int(i) for i in getattr(sim, "gross_indices", []) or [])
+        gross_total += len(gross)
+        for m, est in estimators.items():
+            row = rows[m]
+            t0 = time.perf_counter()
+            try:
+                e = est.estimate(sim.presses)
+            except HapticAlignError:
+                row["failures"] += 1
+                continue
+            finally:
+                row["seconds"] += time.perf_counter() - t0
+            row["t"].append(e.pose.translation)
+            row["r"].append(e.pose.rotation)
+            row["t_true"].append(sim.truth.translation)
+            row["r_true"].append(sim.truth.rotation)
+            row["pstd"].append(e.position_std_m)
+            row["rstd"].append(e.rotation_std_deg)
+            row["outliers"] += len(e.outliers)
+            if m == "geometric":
+                gross_found += len(gross & set(e.outliers))
+    out = {"profile": profile, "sessions": sessions, "seed": seed, "methods": {}, "fisher": {}}
+    for m, row in rows.items():
+        if not row["t"]:
+            out["methods"][m] = {"failures": row["failures"]}
+            continue
+        table = metrics.pose_error_table(
+            np.array(row["t"]), Rotation.concatenate(row["r"]), np.array(row["t_true"]), Rotation.concatenate(row["r_true"])
+        )
+        dist = metrics.summary(table["distance"] * 1000)
+        z_pos = table["position_signed"] / np.array(row["pstd"])
+        z_rot = table["rotvec_deg"] / np.array(row["rstd"])
+        out["methods"][m] = {
+            "distance_mm": {k: dist[k] for k in ("rmse", "mean", "median", "p99.9", "max")},
+            "position_rmse_mm": (metrics.rmse(table["position_signed"]) * 1000).tolist(),
+            "rotation_euler_rmse_deg": metrics.rmse(table["euler_axis_deg"]).tolist(),
+            "rotation_rotvec_rmse_deg": metrics.rmse(table["rotvec_deg"]).tolist(),
+            "geodesic_rmse_deg": float(metrics.rmse(table["geodesic_deg"])),
+            "sigma_ratio_position": metrics.rmse(z_pos).tolist(),
+            "sigma_ratio_rotation": metrics.rmse(z_rot).tolist(),
+            "failures": row["failures"],
+            "outliers_reported": row["outliers"],
+            "ms_per_session": 1000 * row["seconds"] / max(1, len(row["t"]) + row["failures"]),
+        }
+    if "geometric" in rows:
+        out["methods"]["geometric"]["gross_errors_injected"] = gross_total
+        out["methods"]["geometric"]["gross_errors_flagged"] = gross_found
+    for k, covs in bounds.items():
+        if covs:
+            c = np.array(covs)
+            pos_var = np.mean(np.diagonal(c, axis1=1, axis2=2)[:, 3:], axis=0)
+            rot_var = np.mean(np.diagonal(c, axis1=1, axis2=2)[:, :3], axis=0)
+            out["fisher"][k] = {
+                "distance_rmse_mm": float(np.sqrt(pos_var.sum()) * 1000),
+                "position_rmse_mm": (np.sqrt(pos_var) * 1000).tolist(),
+                "rotation_rotvec_rmse_deg": np.degrees(np.sqrt(rot_var)).tolist(),
+                "sessions": len(covs),
+            }
+    return out
+
+
+def _fmt3(v, digits=3) -> str:
+    return " ".join(f"{x:.{digits}f}" for x in v)
+
+
+def format_table(res: dict) -> str:
+    lines = [
+        f"estimators on {res['sessions']} simulated '{res['profile']}' sessions (seed {res['seed']}, default noise)",
+        "distance error mm: RMSE mean median p99.9 | position RMSE mm (W x fwd, y left, z up) | "
+        "rotation RMSE deg: Euler (paper, Unity x y z) | δθ (W x y z) | error/σ RMS pos, rot",
+    ]
+    for m, r in res["methods"].items():
+        if "distance_mm" not in r:
+            lines.append(f"  {m:<14} all {r['failures']} sessions failed")
+            continue
+        d = r["distance_mm"]
+        lines.append(
+            f"  {m:<14} {d['rmse']:.3f} {d['mean']:.3f} {d['median']:.3f} {d['p99.9']:.3f} | {_fmt3(r['position_rmse_mm'])} | "
+            f"{_fmt3(r['rotation_euler_rmse_deg'], 4)} | {_fmt3(r['rotation_rotvec_rmse_deg'], 4)} | "
+            f"{_fmt3(r['sigma_ratio_position'], 2)}, {_fmt3(r['sigma_ratio_rotation'], 2)}"
+        )
+        extra = f"failures {r['failures']}, outliers reported {r['outliers_reported']}, {r['ms_per_session']:.1f} ms/session"
+        if "gross_errors_injected" in r:
+            extra += f", gross errors flagged {r['gross_errors_flagged']}/{r['gross_errors_injected']}"
+        lines.append(f"  {'':<14} {extra}")
+    for k, b in res["fisher"].items():
+        lines.append(
+            f"  fisher ({k:<7} offset, white noise) distance RMSE {b['distance_rmse_mm']:.3f} mm | position {_fmt3(b['position_rmse_mm'])} mm"
+            f" | δθ {_fmt3(b['rotation_rotvec_rmse_deg'], 4)} deg"
+        )
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.sessions < 1:
+        print("hapticalign bench estimators: error: --sessions must be ≥ 1", file=sys.stderr)
+        return 2
+    methods = tuple(m for m in args.methods.split(",") if m)
+    res = run_benchmark(args.profile, args.sessions, args.seed, methods)
+    print(json.dumps(res) if args.json else format_table(res))
+    return 0

@@ -1,0 +1,148 @@
+"""``hapticalign estimate``: JSON Lines sessions in, one JSON line per session out (the offline contract).
+
+Input, one session per line: ``{"presses": [{"hmd_position": [x,y,z], "fingertip_position": [x,y,z],
+"fingertip_orientation": [x,y,z,w], "pen_position": [x,y,z], "pen_orientation": [x,y,z,w]}, ...]}``
+with world quantities in the ``--world`` convention (metres) and the pen pose T_D_P in {D}
+(metres). ``fingertip_orientation`` is optional except for ``deterministic``. An ``"id"`` on the
+session is echoed back.
+
+Output, exactly one line per input line, in order: the pose of {D} in {W} in the same convention
+(``position``, ``orientation`` x, y, z, w), ``method``, ``position_std_m``, ``rotation_std_deg``
+(per axis of that convention), ``covariance`` (6×6, δθ rad then δt m, same axes), ``outliers``,
+``warnings``, ``residuals_m`` and method extras; or ``{"error": "..."}``.
+
+Exit status: 0 every line got a pose, 1 some got errors, 2 usage error (unknown method or world,
+unreadable file, bad ``--model``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+import numpy as np
+
+from hapticalign import conventions
+from hapticalign.core import Press, press_from_json
+from hapticalign.errors import ConfigError, EstimationError, HapticAlignError, InputError
+from hapticalign.models.estimators import available_methods, get_estimator
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--method", default="geometric", help="estimation method (geometric, deterministic, network, ...) [geometric]")
+    parser.add_argument("--world", default="openxr", help="world convention of the input and output: openxr or unity [openxr]")
+    parser.add_argument("--model", default=None, metavar="PATH", help="model file for methods that load one (network)")
+    parser.add_argument("file", nargs="?", default="-", metavar="FILE|-", help="JSON Lines input, '-' for stdin [-]")
+
+
+def session_from_json(obj, world: str) -> tuple[list[Press], object]:
+    """Validated internal-convention presses (and the session's id, if any) from one parsed line."""
+    if not isinstance(obj, dict):
+        raise InputError(f"expected a JSON object with 'presses', got {type(obj).__name__}")
+    if "presses" not in obj:
+        raise InputError("missing field 'presses'")
+    raw = obj["presses"]
+    if not isinstance(raw, list):
+        raise InputError(f"'presses': expected a list, got {type(raw).__name__}")
+    presses = []
+    for i, item in enumerate(raw):
+        # Validated in the caller's convention first (the axis maps preserve norms), then converted.
+        p = press_from_json(item, i)
+        presses.append(
+            Press(
+                hmd_position=conventions.position_to_internal(p.hmd_position, world),
+                fingertip_position=conventions.position_to_internal(p.fingertip_position, world),
+                pen_position=p.pen_position,
+                pen_orientation=p.pen_orientation,
+                fingertip_orientation=None
+                if p.fingertip_orientation is None
+                else conventions.rotation_to_internal(p.fingertip_orientation, world),
+            )
+        )
+    return presses, obj.get("id")
+
+
+def estimate_to_json(est, world: str) -> dict:
+    """The Estimate as the output line's object, world quantities in ``world``."""
+    out = est.to_json()
+    pose = conventions.world_pose_from_internal(est.pose, world)
+    out["position"] = pose.translation.tolist()
+    out["orientation"] = pose.quat_xyzw.tolist()
+    out["position_std_m"] = conventions.axis_std_from_internal(est.position_std_m, world).tolist()
+    out["rotation_std_deg"] = conventions.axis_std_from_internal(est.rotation_std_deg, world).tolist()
+    if est.covariance is not None:
+        out["covariance"] = conventions.world_covariance_from_internal(np.asarray(est.covariance), world).tolist()
+    return out
+
+
+def _finite_json(obj):
+    # JSON has no NaN/inf; the contract's consumers get null instead.
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_json(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return _finite_json(obj.item())
+    return obj
+
+
+def process_line(line: str, estimator, world: str) -> dict:
+    """One input line → one output object (a pose or an error); never raises for bad input."""
+    text = line.strip()
+    if not text:
+        return {"error": "empty line: expected one JSON session object"}
+    try:
+        obj = json.loads(text)
+    except (json.JSONDecodeError, ValueError) as exc:
+        return {"error": f"not valid JSON: {exc}"}
+    sid = obj.get("id") if isinstance(obj, dict) else None
+    try:
+        presses, sid = session_from_json(obj, world)
+        est = estimator.estimate(presses)
+        out = estimate_to_json(est, world)
+    except (InputError, EstimationError) as exc:
+        out = {"error": str(exc)}
+    except HapticAlignError as exc:
+        out = {"error": f"{type(exc).__name__}: {exc}"}
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        # Numerical trouble deep in a solver is this session's problem, not the run's.
+        out = {"error": f"estimation failed: {type(exc).__name__}: {exc}"}
+    if sid is not None:
+        out = {"id": sid, **out}
+    return _finite_json(out)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.world not in conventions.WORLD_CONVENTIONS or args.world == "internal":
+        print(f"hapticalign estimate: error: unknown --world {args.world!r}; expected openxr or unity", file=sys.stderr)
+        return 2
+    options = {} if args.model is None else {"model": args.model}
+    try:
+        estimator = get_estimator(args.method, **options)
+    except ConfigError as exc:
+        if args.model is not None and args.method in available_methods():
+            exc = ConfigError(f"method {args.method!r} takes no --model ({exc})")
+        print(f"hapticalign estimate: error: {exc}", file=sys.stderr)
+        return 2
+    except HapticAlignError as exc:
+        print(f"hapticalign estimate: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        stream = sys.stdin if args.file == "-" else open(args.file, encoding="utf-8", errors="replace")
+    except OSError as exc:
+        print(f"hapticalign estimate: error: cannot read {args.file}: {exc.strerror}", file=sys.stderr)
+        return 2
+    failed = 0
+    try:
+        for line in stream:
+            out = process_line(line, estimator, args.world)
+            failed += "error" in out
+            sys.stdout.write(json.dumps(out) + "\n")
+            sys.stdout.flush()
+    finally:
+        if stream is not sys.stdin:
+            stream.close()
+    return 1 if failed else 0
