@@ -1,0 +1,35 @@
+"""``hapticalign dataset build``: simulate collection sessions and write a training dataset (.npz)."""
+from __future__ import annotations
+
+import time
+
+from hapticalign.models.network import dataset
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--profile", choices=dataset.PROFILES, default="paper",
+                   help="paper: one user, the paper's placement × 74 biases; desk: new placement + user per group")
+    p.add_argument("--groups", type=int, default=74, help="collection sessions (base configurations); paper: 74")
+    p.add_argument("--samples-per-group", type=int, default=10000, help="samples per configuration (paper: 10,000)")
+    p.add_argument("--duration", type=float, default=120.0, help="seconds of stylus motion per collection session")
+    p.add_argument("--split", choices=("random", "group"), default=None,
+                   help="random: the paper's 4:1 over samples; group: whole configurations held out (default per profile)")
+    p.add_argument("--label", choices=("qr", "true"), default=None,
+                   help="training label: the QR-measured pose (paper) or the true one (default per profile)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="output .npz (keep it under data/ or runs/, git-ignored)")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def run(args) -> int:
+    split = args.split or ("random" if args.profile == "paper" else "group")
+    label = args.label or ("qr" if args.profile == "paper" else "true")
+    src = dataset.SimulatorSource(profile=args.profile, groups=args.groups, seed=args.seed, duration_s=args.duration)
+    t0 = time.time()
+    ds = dataset.build(src, args.samples_per_group, seed=args.seed, split=split, label=label,
+                       meta={"source": "simulator", "profile": args.profile, "duration_s": args.duration},
+                       progress=not args.no_progress)
+    path = dataset.save_dataset(ds, args.out)
+    print(f"wrote {path}: {ds['meta']['samples']} samples from {ds['meta']['groups']} collections "
+          f"({int(ds['test'].sum())} test, split={split}, label={label}) in {time.time() - t0:.1f} s")
+    return 0

@@ -1,0 +1,118 @@
+"""The ``network`` estimator: runs a shipped ``.onnx`` in onnxruntime. Never imports torch.
+
+    get_estimator("network")                 # the shipped default model
+    get_estimator("network", model=PATH)     # another .onnx, with its card PATH.json beside it
+
+The card's sha256 must match the ``.onnx`` file, or loading fails (a model swapped or corrupted
+on disk is refused, not run). Per-session σ: the network gives none, so ``position_std_m`` /
+``rotation_std_deg`` are the per-axis RMSE the card's scoreboard measured on held-out data
+(NaN when the card has none), and ``extras`` names the model and its sha256 for provenance.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import onnxruntime as ort
+from scipy.spatial.transform import Rotation
+
+from hapticalign.core import Estimate, Pose, Press
+from hapticalign.errors import ConfigError, InputError
+from hapticalign.models.estimators import Estimator, validate_presses
+from hapticalign.models.network import inputs, recipes
+
+SHIPPED_DIR = Path(__file__).resolve().parents[1] / "shipped"
+DEFAULT_MODEL = SHIPPED_DIR / "refine.onnx"
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def load_card(model_path: str | Path) -> dict:
+    """Read and check the card beside ``model_path``; ConfigError naming the file when unusable."""
+    p = Path(model_path)
+    if not p.exists():
+        raise ConfigError(f"network model {p} does not exist")
+    card_p = p.with_suffix(".json")
+    if not card_p.exists():
+        raise ConfigError(f"network model {p}: no model card {card_p.name} beside it")
+    try:
+        card = json.loads(card_p.read_text())
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"model card {card_p}: not JSON ({exc})") from None
+    for key in ("sha256", "recipe", "input", "output"):
+        if key not in card:
+            raise ConfigError(f"model card {card_p}: missing {key!r}")
+    digest = _sha256(p)
+    if digest != card["sha256"]:
+        raise ConfigError(f"network model {p}: sha256 {digest[:12]}… does not match its card's {card['sha256'][:12]}…")
+    recipes.check_recipe(card["recipe"])
+    return card
+
+
+class NetworkEstimator(Estimator):
+    """T_W_D from 6–9 presses with a shipped network (see the module docstring)."""
+
+    name = "network"
+
+    def __init__(self, model: str | Path | None = None, threads: int = 1):
+        self.model_path = Path(model) if model is not None else DEFAULT_MODEL
+        self.card = load_card(self.model_path)
+        self.recipe = self.card["recipe"]
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = int(threads)
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        try:
+            self.session = ort.InferenceSession(str(self.model_path), sess_options=opts, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own types for a broken graph
+            raise ConfigError(f"network model {self.model_path}: onnxruntime cannot load it ({exc})") from None
+        self.input_name = self.session.get_inputs()[0].name
+        board = self.card.get("scoreboard") or {}
+        self.position_std_m = np.asarray(board.get("position_rmse_m", [np.nan] * 3), dtype=float)
+        self.rotation_std_deg = np.asarray(board.get("rotation_rmse_deg", [np.nan] * 3), dtype=float)
+
+    def encode(self, hmd_W, fingertip_W, pen_position_D, pen_quat_D, counts) -> recipes.Encoded:
+        return recipes.encode(self.recipe, hmd_W, fingertip_W, pen_position_D, pen_quat_D, counts)
+
+    def run(self, x: np.ndarray) -> np.ndarray:
+        """Raw network outputs for inputs (B, 10, 13) float32."""
+        return self.session.run(None, {self.input_name: np.ascontiguousarray(x, dtype=np.float32)})[0]
+
+    def estimate_batch(self, hmd_W, fingertip_W, pen_position_D, pen_quat_D, counts) -> tuple[np.ndarray, Rotation]:
+        """Many sessions at once: arrays (B, ≤9, 3|4), counts (B,) → positions (B, 3) m, R_W_D (B)."""
+        enc = self.encode(hmd_W, fingertip_W, pen_position_D, pen_quat_D, counts)
+        return recipes.decode(self.recipe, enc, self.run(enc.x))
+
+    def estimate(self, presses: Sequence[Press]) -> Estimate:
+        validate_presses(presses)
+        presses = list(presses)
+        warnings = []
+        if len(presses) > inputs.MAX_PRESSES:
+            warnings.append(f"the network takes at most {inputs.MAX_PRESSES} presses; used the last {inputs.MAX_PRESSES} of {len(presses)}")
+            presses = presses[-inputs.MAX_PRESSES :]
+        hmd, tip, pen, quat = inputs.press_arrays(presses)
+        if not inputs.fingertips_separated(tip):
+            warnings.append(
+                f"some fingertip positions are within {inputs.MIN_FINGERTIP_SEPARATION_M * 100:.1f} cm of each other; "
+                "the network was trained on presses farther apart"
+            )
+        pos, rot = self.estimate_batch(hmd[None], tip[None], pen[None], quat[None], np.array([len(presses)]))
+        if not np.all(np.isfinite(pos)):
+            raise InputError("network output is not finite for these presses")
+        return Estimate(
+            pose=Pose(rot[0], pos[0]),
+            method=self.name,
+            position_std_m=self.position_std_m,
+            rotation_std_deg=self.rotation_std_deg,
+            warnings=warnings,
+            extras={"model": self.model_path.name, "model_sha256": self.card["sha256"], "recipe": self.recipe},
+        )
