@@ -19,8 +19,13 @@ from hapticalign.errors import HapticAlignError
 # command -> (module, help) or {subcommand: (module, help)}
 COMMANDS: dict[str, object] = {
     "estimate": ("hapticalign.models.estimate_cli", "estimate T_W_D from JSON Lines sessions (offline contract)"),
+    "dataset": {"build": ("hapticalign.models.network.dataset_cli", "simulate collection sessions into a training dataset")},
+    "train": ("hapticalign.models.network.train_cli", "train a network recipe (resumable)"),
+    "export": ("hapticalign.models.network.export_cli", "export a checkpoint to ONNX + model card"),
     "bench": {
         "estimators": ("hapticalign.bench.estimators", "accuracy of each estimator vs the Fisher bound on simulated sessions"),
+        "accuracy": ("hapticalign.bench.accuracy", "the paper's tables for every method; regenerates docs/benchmarks.md"),
+        "latency": ("hapticalign.bench.latency", "onnxruntime latency and batched throughput of the network"),
     },
 }
 
