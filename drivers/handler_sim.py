@@ -1,0 +1,77 @@
+"""An in-process simulated Touch: frames from the physical-setup simulator's scripted user, encoded
+and decoded through the real protocol code, paced in real time (no pty, no thread).
+
+URL format:  sim://[?seed=N][&rate=HZ][&faults=SPEC][&clock=scenario|monotonic|wall][&placement=NAME]
+             [&n_presses=N][&joints=0|1]
+Example:     open_device("sim://?seed=3&rate=1000&faults=garbage=0.01;bitflip=0.001")
+
+Inside the URL, separate fault items with ';' (',' works too when the URL is quoted whole).
+Faults: garbage, bitflip, truncate, drop, stall (see hapticalign.sim_devices.touch.faults);
+unplug and eperm need a port and live in ``hapticalign sim touch --pty``.
+"""
+from __future__ import annotations
+
+import time
+import urllib.parse
+
+from hapticalign.drivers.device import StreamDevice
+from hapticalign.errors import ConfigError, DeviceError
+
+OPTIONS = {"seed", "rate", "faults", "clock", "placement", "n_presses", "joints"}
+
+
+def make_scenario(seed: int, **kwargs):
+    """The physical-setup simulator's Scenario (imported late: only sim:// and `sim touch` need it)."""
+    try:
+        from hapticalign.sim_devices.physical import Scenario
+    except ImportError as exc:
+        raise DeviceError(f"sim://: the physical-setup simulator is not available ({exc})") from None
+    return Scenario(seed, **kwargs)
+
+
+class SimDevice(StreamDevice):
+    """Generates the bytes due by now on each read, so decode cost and timing are the real ones."""
+
+    def __init__(self, url: str, timeout: float = 0.1, scenario=None) -> None:
+        super().__init__(url, timeout)
+        from hapticalign.sim_devices.touch import FrameSource, clock_offset, parse_faults
+
+        query = urllib.parse.parse_qs(urllib.parse.urlsplit(url).query)
+        unknown = set(query) - OPTIONS
+        if unknown:
+            raise DeviceError(f"{url}: unknown option(s) {', '.join(sorted(unknown))} (known: {', '.join(sorted(OPTIONS))})")
+        q = {k: v[-1] for k, v in query.items()}
+        try:
+            seed = int(q.get("seed", 0))
+            rate = float(q.get("rate", 1000))
+            faults = parse_faults(q.get("faults", "").replace(";", ","))
+            clock = q.get("clock", "scenario")
+            joints = q.get("joints", "1") not in ("0", "false", "no")
+            kwargs = {}
+            if "placement" in q:
+                kwargs["placement"] = q["placement"]
+            if "n_presses" in q:
+                kwargs["n_presses"] = int(q["n_presses"])
+        except (ValueError, ConfigError) as exc:
+            raise DeviceError(f"{url}: {exc}") from None
+        if faults.unplug or faults.eperm:
+            raise DeviceError(f"{url}: unplug and eperm need a port: use `hapticalign sim touch --pty --faults ...`")
+        if scenario is None:
+            scenario = make_scenario(seed, **kwargs)
+        self.source = FrameSource(scenario, rate, faults, seed=seed, joints=joints,
+                                  clock_offset_ns=clock_offset(clock))
+        self.source.start(time.monotonic_ns())
+
+    def _read(self, timeout: float) -> bytes:
+        if self.source.finished:
+            raise DeviceError(f"{self.url}: the scenario has ended")
+        chunks = self.source.due(time.monotonic_ns())
+        if chunks:
+            return b"".join(chunks)
+        wait = (self.source.next_due_ns() - time.monotonic_ns()) / 1e9
+        time.sleep(max(0.0, min(wait, timeout)))
+        return b"".join(self.source.due(time.monotonic_ns()))
+
+
+def open_url(url: str, timeout: float = 0.1, **options) -> SimDevice:
+    return SimDevice(url, timeout, scenario=options.get("scenario"))

@@ -1,0 +1,265 @@
+"""``DeviceReader``: a thread that keeps a stylus device open, turns its states into events and
+remembers the last seconds of them (python-can Notifier style: listeners off one reader thread).
+
+Listeners get every StylusState, every debounced ButtonEvent and every ConnectionEvent, called
+from the reader thread (keep them short; an exception in one is logged and counted, never fatal).
+Bad frames are counted, never raised; a vanished or stalled port is closed and reopened with
+exponential backoff, and ``connected`` / ConnectionEvent say so.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from typing import Callable
+
+from hapticalign.core import StylusState
+from hapticalign.drivers.device import StylusDevice
+from hapticalign.drivers.events import ButtonEvent, ConnectionEvent
+from hapticalign.drivers.ring import StateRing
+from hapticalign.drivers.url import open_device
+from hapticalign.errors import DeviceError, DevicePermissionError
+
+log = logging.getLogger("hapticalign.drivers")
+
+DECODER_COUNTERS = ("frames", "crc_failures", "resyncs", "bytes_skipped", "invalid_frames", "unsupported_version",
+                    "gaps", "lost_frames")
+BUTTONS = (1, 2)
+
+
+class DeviceReader:
+    """Reads ``url`` on a thread. ``start()``/``stop()`` (idempotent) or use as a context manager.
+
+    ``debounce_ms``: a button level must hold this long (device time) before its edge is reported;
+    the event carries the first sample of the new level. ``ring_seconds``: history kept for
+    ``state_at``/``speed``, sized at ``expected_rate_hz``. ``stall_s``: no frame for this long on an
+    open port counts a stall and reopens the port. ``open_options`` go to ``open_device``.
+    """
+
+    def __init__(self, url: str, *, debounce_ms: float = 10.0, ring_seconds: float = 10.0,
+                 reconnect_backoff: tuple = (0.1, 2.0), stall_s: float = 1.0, expected_rate_hz: float = 1000.0,
+                 poll_s: float = 0.05, open_options: dict | None = None,
+                 device_factory: Callable[..., StylusDevice] | None = None) -> None:
+        self.url = url
+        self.debounce_ns = int(debounce_ms * 1e6)
+        self.backoff_min, self.backoff_max = float(reconnect_backoff[0]), float(reconnect_backoff[1])
+        self.stall_ns = int(stall_s * 1e9)
+        self.poll_s = poll_s
+        self._open_options = dict(open_options or {})
+        self._factory = device_factory or open_device
+        self.ring = StateRing(int(ring_seconds * expected_rate_hz * 1.2) + 16)
+        self._rate_hint = expected_rate_hz
+        self._listeners: list = []
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._dev: StylusDevice | None = None
+        self._connected = False
+        self._connected_since = 0
+        self._connected_total_ns = 0
+        self._closed_counters = {k: 0 for k in DECODER_COUNTERS}
+        self._connects = 0
+        self._stalls = 0
+        self._button_events = 0
+        self._listener_errors = 0
+        self.last_error = ""
+        # debounce state per button: accepted level, candidate level and its first state
+        self._level: dict[int, bool] | None = None
+        self._candidate: dict[int, StylusState | None] = {b: None for b in BUTTONS}
+
+    # -- listeners ---------------------------------------------------------------------------
+    def add_listener(self, fn: Callable) -> None:
+        with self._lock:
+            self._listeners.append(fn)
+
+    def remove_listener(self, fn: Callable) -> None:
+        with self._lock:
+            if fn in self._listeners:
+                self._listeners.remove(fn)
+
+    def _emit(self, event) -> None:
+        for fn in list(self._listeners):
+            try:
+                fn(event)
+            except Exception:  # a listener's bug must not stop the stylus stream
+                self._listener_errors += 1
+                log.exception("listener %r failed on %s", fn, type(event).__name__)
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def start(self) -> "DeviceReader":
+        if self._thread is None:
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, name=f"device-reader {self.url}", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        t, self._thread = self._thread, None
+        if t is not None:
+            t.join(timeout=2.0)
+        self._close("stopped")
+
+    def __enter__(self) -> "DeviceReader":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    @property
+    def connected(self) -> bool:
+        return self._connected
+
+    def wait_connected(self, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self._connected:
+                return True
+            time.sleep(0.005)
+        return self._connected
+
+    # -- queries -----------------------------------------------------------------------------
+    def latest(self) -> StylusState | None:
+        return self.ring.latest()
+
+    def state_at(self, host_time_ns: int) -> StylusState | None:
+        """State at a host monotonic time (ns), interpolated between neighbours; None outside the
+        history or across a gap longer than 50 ms (a stall or an unplug)."""
+        return self.ring.state_at(int(host_time_ns), max_gap_ns=50_000_000)
+
+    def speed(self, host_time_ns: int, window_s: float) -> float:
+        """Stylus speed (m/s) in a window of ``window_s`` centred on ``host_time_ns``; NaN without data."""
+        return self.ring.speed(int(host_time_ns), window_s)
+
+    def stats(self) -> dict:
+        now = time.monotonic_ns()
+        out = dict(self._closed_counters)
+        dev = self._dev
+        if dev is not None:
+            for k, v in dev.stats().items():
+                if k in out:
+                    out[k] += v
+        connected_ns = self._connected_total_ns + (now - self._connected_since if self._connected else 0)
+        out.update(
+            rate_hz=float(self.ring.count_since(now - 1_000_000_000)),
+            button_events=self._button_events,
+            connected=self._connected,
+            connected_s=connected_ns / 1e9,
+            reconnects=max(0, self._connects - 1),
+            stalls=self._stalls,
+            listener_errors=self._listener_errors,
+            last_error=self.last_error,
+        )
+        return out
+
+    # -- thread ------------------------------------------------------------------------------
+    def _open(self) -> bool:
+        try:
+            dev = self._factory(self.url, timeout=self.poll_s, **self._open_options)
+        except DevicePermissionError as exc:
+            self._note_error(str(exc), level=logging.ERROR)
+            return False
+        except DeviceError as exc:
+            self._note_error(str(exc))
+            return False
+        self._dev = dev
+        self._connects += 1
+        self._connected = True
+        self._connected_since = time.monotonic_ns()
+        self._level = None  # a press across a reconnect is not a clean edge: re-learn the level
+        self._emit(ConnectionEvent(True, self.url, "reconnected" if self._connects > 1 else "opened",
+                                   self._connected_since))
+        return True
+
+    def _wait_for_node(self) -> bool:
+        """For a local path that does not exist (unplugged), wait for it to reappear and return True,
+        so the port reopens within ~20 ms of udev (or the simulator) recreating it, whatever the backoff."""
+        if "://" in self.url:
+            return False
+        path = self.url.split("?", 1)[0]
+        if os.path.exists(path):
+            return False
+        while not self._stop.is_set() and not os.path.exists(path):
+            self._stop.wait(0.02)
+        return True
+
+    def _note_error(self, text: str, level: int = logging.INFO) -> None:
+        if text != self.last_error:
+            log.log(level, "%s", text)
+        self.last_error = text
+
+    def _close(self, reason: str) -> None:
+        dev, self._dev = self._dev, None
+        if dev is None:
+            return
+        for k, v in dev.stats().items():
+            if k in self._closed_counters:
+                self._closed_counters[k] += v
+        dev.shutdown()
+        if self._connected:
+            now = time.monotonic_ns()
+            self._connected_total_ns += now - self._connected_since
+            self._connected = False
+            self._emit(ConnectionEvent(False, self.url, reason, now))
+
+    def _run(self) -> None:
+        backoff = self.backoff_min
+        while not self._stop.is_set():
+            if self._dev is None:
+                if self._open():
+                    backoff = self.backoff_min
+                    last_frame = time.monotonic_ns()
+                elif self._wait_for_node():
+                    continue
+                else:
+                    self._stop.wait(backoff)
+                    backoff = min(self.backoff_max, backoff * 2)
+                    continue
+            try:
+                state = self._dev.recv(self.poll_s)
+            except DeviceError as exc:
+                self._note_error(str(exc))
+                self._close(f"disconnected: {exc}")
+                continue
+            now = time.monotonic_ns()
+            if state is None:
+                if now - last_frame > self.stall_ns:
+                    self._stalls += 1
+                    self._note_error(f"{self.url}: stalled, no frame for {(now - last_frame) / 1e9:.1f} s; reopening")
+                    self._close("stalled")
+                continue
+            last_frame = now
+            self._handle_state(state)
+            # drain whatever is already decoded without another wait
+            while self._dev is not None:
+                try:
+                    more = self._dev.recv(0.0)
+                except DeviceError as exc:
+                    self._note_error(str(exc))
+                    self._close(f"disconnected: {exc}")
+                    break
+                if more is None:
+                    break
+                self._handle_state(more)
+
+    def _handle_state(self, s: StylusState) -> None:
+        self.ring.append(s)
+        self._emit(s)
+        if self._level is None:
+            self._level = {b: bool(s.buttons & (1 << (b - 1))) for b in BUTTONS}
+            self._candidate = {b: None for b in BUTTONS}
+            return
+        for b in BUTTONS:
+            level = bool(s.buttons & (1 << (b - 1)))
+            cand = self._candidate[b]
+            if level == self._level[b]:
+                self._candidate[b] = None
+                continue
+            if cand is None:
+                self._candidate[b] = cand = s
+            if s.device_time_ns - cand.device_time_ns >= self.debounce_ns:
+                self._level[b] = level
+                self._candidate[b] = None
+                self._button_events += 1
+                self._emit(ButtonEvent(b, level, cand.device_time_ns, cand.host_time_ns, cand))

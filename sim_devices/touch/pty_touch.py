@@ -1,0 +1,181 @@
+"""The simulated Touch on a real pty: what a bridge or a microcontroller would look like to the daemon.
+
+Writes protocol frames at ``rate_hz`` to the master side of a pty; readers open the slave path
+(``pty_path``) or the stable symlink ``link``. ``unplug()`` closes the pty (readers see the port
+vanish, the link is removed, as udev removes /dev/hapticalign-touch); ``replug()`` opens a new pty
+behind the same link. A writer thread keeps time; ticks that fall due while it slept are written
+together, so the average rate is exact and device times stay on the tick grid.
+"""
+from __future__ import annotations
+
+import os
+import threading
+import time
+import tty
+
+from hapticalign.sim_devices.touch.faults import parse_faults
+from hapticalign.sim_devices.touch.source import FrameSource
+
+CLOCKS = ("scenario", "monotonic", "wall")
+
+
+def clock_offset(clock: "str | int") -> int:
+    """Device-time offset (ns): 0 for scenario time, now for 'monotonic' or 'wall', or an int as given."""
+    if isinstance(clock, int):
+        return clock
+    if clock == "scenario":
+        return 0
+    if clock == "monotonic":
+        return time.monotonic_ns()
+    if clock == "wall":
+        return time.time_ns()
+    raise ValueError(f"clock must be one of {CLOCKS} or an int offset in ns, got {clock!r}")
+
+
+class SimTouch:
+    """Simulated Touch on a pty. ``start()``/``stop()``; ``pty_path``; ``link``; ``unplug()``/``replug()``."""
+
+    def __init__(self, scenario, rate_hz: float = 1000.0, faults=None, *, link: str | None = None,
+                 seed: int = 0, clock: "str | int" = "scenario", loop: bool = True, joints: bool = True,
+                 first_sequence: int = 0) -> None:
+        self.faults = parse_faults(faults)
+        self.link = link
+        self._clock = clock
+        self.source = FrameSource(scenario, rate_hz, self.faults, seed=seed, loop=loop, joints=joints,
+                                  first_sequence=first_sequence)
+        self.pty_path: str | None = None
+        self._master: int | None = None
+        self._slave: int | None = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._plan: list = []  # [(elapsed_s, "unplug"|"replug")]
+        self.frames_written = 0
+        self.frames_dropped = 0
+        self.bytes_written = 0
+        self.unplugs = 0
+        self.started_ns = 0
+        self.write_log: list | None = None  # optional [(first device_time_ns in chunk, write monotonic ns)]
+
+    # -- pty ---------------------------------------------------------------------------------
+    def _open_pty(self) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)  # before any reader: no echo, no CR/NL translation of binary frames
+        os.set_blocking(master, False)
+        path = os.ttyname(slave)
+        if self.faults.eperm:
+            os.chmod(path, 0)
+        self._master, self._slave, self.pty_path = master, slave, path
+        if self.link:
+            tmp = f"{self.link}.tmp{os.getpid()}"
+            if os.path.lexists(tmp):
+                os.unlink(tmp)
+            os.symlink(path, tmp)
+            os.replace(tmp, self.link)
+
+    def _close_pty(self) -> None:
+        if self.link and os.path.islink(self.link):
+            try:
+                os.unlink(self.link)
+            except FileNotFoundError:
+                pass
+        for fd in (self._master, self._slave):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        self._master = self._slave = None
+        self.pty_path = None
+
+    @property
+    def plugged(self) -> bool:
+        return self._master is not None
+
+    def unplug(self) -> None:
+        """Close the pty as a USB unplug would: readers get an error, the link disappears."""
+        with self._lock:
+            if self._master is not None:
+                self._close_pty()
+                self.unplugs += 1
+
+    def replug(self) -> None:
+        """A new pty behind the same link (its /dev/pts number usually differs)."""
+        with self._lock:
+            if self._master is None:
+                self._open_pty()
+
+    # -- run ---------------------------------------------------------------------------------
+    def start(self) -> "SimTouch":
+        if self._thread is not None:
+            return self
+        self._open_pty()
+        self.started_ns = time.monotonic_ns()
+        self.source.clock_offset_ns = clock_offset(self._clock)
+        self.source.start(self.started_ns)
+        plan = []
+        for at, dur in self.faults.unplug:
+            plan += [(at, "unplug"), (at + dur, "replug")]
+        self._plan = sorted(plan)
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="sim-touch", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        with self._lock:
+            self._close_pty()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive() and not self.source.finished
+
+    def __enter__(self) -> "SimTouch":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def _run(self) -> None:
+        src = self.source
+        while not self._stop.is_set() and not src.finished:
+            now = time.monotonic_ns()
+            elapsed = (now - self.started_ns) / 1e9
+            while self._plan and self._plan[0][0] <= elapsed:
+                _, action = self._plan.pop(0)
+                self.unplug() if action == "unplug" else self.replug()
+            chunks = src.due(now)
+            if chunks:
+                self._write(chunks)
+            delay = (src.next_due_ns() - time.monotonic_ns()) / 1e9
+            if delay > 0:
+                self._stop.wait(delay)
+
+    def _write(self, chunks: list[bytes]) -> None:
+        with self._lock:
+            if self._master is None:
+                self.frames_dropped += len(chunks)
+                return
+            data = b"".join(chunks)
+            try:
+                n = os.write(self._master, data)
+            except (BlockingIOError, OSError):
+                # nobody is reading and the pty buffer is full: a real device's frames are lost too
+                self.frames_dropped += len(chunks)
+                return
+            if self.write_log is not None:
+                self.write_log.append((time.monotonic_ns(), n))
+            self.bytes_written += n
+            self.frames_written += len(chunks) if n == len(data) else 0
+            if n < len(data):
+                self.frames_dropped += len(chunks)
+
+    def stats(self) -> dict:
+        return {"frames_written": self.frames_written, "frames_dropped": self.frames_dropped,
+                "bytes_written": self.bytes_written, "unplugs": self.unplugs, "pty_path": self.pty_path,
+                "link": self.link, "frames_encoded": self.source.frames_encoded,
+                "frames_suppressed": self.source.frames_suppressed}

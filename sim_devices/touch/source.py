@@ -1,0 +1,120 @@
+"""Frames of the simulated Touch, paced by a clock: the part shared by the pty, HID and sim:// forms.
+
+Tick k samples the scenario at t = k / rate_hz (scenario time, looping if asked) and stamps it
+with device time ``clock_offset_ns + k * period_ns``. With ``clock_offset_ns`` = the host's
+monotonic time at start, device time equals the host monotonic clock, so another process on the
+same machine (a simulated headset, a benchmark) agrees on time.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from hapticalign.drivers.protocol import (STATUS_CALIBRATED, STATUS_INKWELL, encode_frame, encode_hid_report,
+                                          frame_from_pose)
+from hapticalign.sim_devices.touch.faults import FaultSpec, parse_faults
+
+MAX_CATCH_UP = 1000  # ticks; after a long suspend, skip ahead rather than flood the port
+INKWELL_RADIUS_M = 0.01
+
+
+class FrameSource:
+    """Encodes tick after tick from ``scenario`` (stylus_pose(t) -> Pose T_D_P, buttons(t), joints(t))."""
+
+    def __init__(self, scenario, rate_hz: float = 1000.0, faults: "FaultSpec | str | None" = None, *,
+                 seed: int = 0, clock_offset_ns: int = 0, loop: bool = True, joints: bool = True,
+                 hid: bool = False, first_sequence: int = 0) -> None:
+        if rate_hz <= 0:
+            raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
+        self.scenario = scenario
+        self.rate_hz = float(rate_hz)
+        self.period_ns = int(round(1e9 / rate_hz))
+        self.faults = parse_faults(faults)
+        self.rng = np.random.default_rng(seed)
+        self.clock_offset_ns = int(clock_offset_ns)
+        self.loop = loop
+        self.joints = joints
+        self.hid = hid
+        self.first_sequence = first_sequence
+        self.k = 0
+        self.t0_ns: int | None = None
+        self.frames_encoded = 0
+        self.frames_suppressed = 0
+        self.home = getattr(scenario, "inkwell_position_m", None)
+
+    @property
+    def duration_s(self) -> float:
+        return float(getattr(self.scenario, "duration_s", float("inf")))
+
+    @property
+    def finished(self) -> bool:
+        return not self.loop and self.k * self.period_ns / 1e9 > self.duration_s
+
+    def start(self, now_ns: int) -> None:
+        self.t0_ns = int(now_ns)
+        self.k = 0
+
+    def next_due_ns(self) -> int:
+        return self.t0_ns + self.k * self.period_ns
+
+    def scenario_time_s(self, k: int) -> float:
+        t = k * self.period_ns / 1e9
+        d = self.duration_s
+        return t % d if self.loop and np.isfinite(d) and d > 0 else min(t, d)
+
+    def frame(self, k: int):
+        t = self.scenario_time_s(k)
+        pose = self.scenario.stylus_pose(t)
+        joints = self.scenario.joints(t) if self.joints and hasattr(self.scenario, "joints") else None
+        if joints is not None and len(joints) < 6:
+            joints = None
+        status = STATUS_CALIBRATED
+        if self.home is not None and np.linalg.norm(pose.translation - self.home) < INKWELL_RADIUS_M:
+            status |= STATUS_INKWELL
+        return frame_from_pose(self.first_sequence + k, self.clock_offset_ns + k * self.period_ns, pose,
+                               int(self.scenario.buttons(t)), status, joints)
+
+    def due(self, now_ns: int) -> list[bytes]:
+        """Encoded chunks (stream bytes or HID reports) for every tick due by ``now_ns``, faults applied."""
+        if self.t0_ns is None:
+            self.start(now_ns)
+        n = (now_ns - self.t0_ns) // self.period_ns + 1 - self.k
+        if n <= 0:
+            return []
+        if n > MAX_CATCH_UP:
+            self.frames_suppressed += n - MAX_CATCH_UP
+            self.k += n - MAX_CATCH_UP
+            n = MAX_CATCH_UP
+        out = []
+        for _ in range(n):
+            k = self.k
+            self.k += 1
+            if self.finished:
+                break
+            out.extend(self._emit(k))
+        return out
+
+    def _emit(self, k: int) -> list[bytes]:
+        f = self.faults
+        if f.stall and f.stalled(k * self.period_ns / 1e9):
+            self.frames_suppressed += 1
+            return []
+        if f.drop and self.rng.random() < f.drop:
+            self.frames_suppressed += 1
+            return []
+        frame = self.frame(k)
+        data = encode_hid_report(frame) if self.hid else encode_frame(frame)
+        self.frames_encoded += 1
+        if not f.any_frame_fault:
+            return [data]
+        out = []
+        if f.garbage and self.rng.random() < f.garbage:
+            out.append(self.rng.bytes(int(self.rng.integers(1, 65))))
+        if f.bitflip and self.rng.random() < f.bitflip:
+            b = bytearray(data)
+            bit = int(self.rng.integers(0, len(b) * 8))
+            b[bit // 8] ^= 1 << (bit % 8)
+            data = bytes(b)
+        if f.truncate and self.rng.random() < f.truncate:
+            data = data[: int(self.rng.integers(1, len(data)))]
+        out.append(data)
+        return out
