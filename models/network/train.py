@@ -188,7 +188,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            running += float(loss) * len(b)
+            running += float(loss.detach()) * len(b)
             n += len(b)
             if s % 50 == 0:
                 bar.set_postfix(loss=f"{running / n:.3e}")

@@ -1,0 +1,89 @@
+"""Tiny end to end: collections → dataset → train (loss falls, resumable) → ONNX → `network` estimator."""
+import json
+
+import numpy as np
+import pytest
+
+from hapticalign.errors import ConfigError
+from hapticalign.models.estimators import get_estimator
+from hapticalign.models.network import dataset
+from hapticalign.models.network.export import export
+from hapticalign.models.network.train import TrainConfig, train
+
+from network_fixtures import FixtureSource, random_session
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    d = tmp_path_factory.mktemp("net")
+    ds = dataset.build(FixtureSource(groups=6, seed=1), 400, seed=1, split="group", label="true")
+    return d, dataset.save_dataset(ds, d / "tiny.npz")
+
+
+def test_dataset_layout_and_split(tiny_data):
+    _, path = tiny_data
+    ds = dataset.load_dataset(path)
+    assert ds["hmd_W"].shape == (2400, 9, 3) and ds["pen_quat_D"].shape == (2400, 9, 4)
+    assert set(np.unique(ds["counts"])) == {6, 7, 8, 9}
+    # group split: no configuration on both sides
+    assert not set(ds["group"][ds["test"]]) & set(ds["group"][~ds["test"]])
+    for b in range(0, 2400, 97):
+        n = ds["counts"][b]
+        assert np.all(ds["fingertip_W"][b, n:] == 0)
+        tips = ds["fingertip_W"][b, :n]
+        d = np.linalg.norm(tips[:, None] - tips[None], axis=-1)[np.triu_indices(n, 1)]
+        assert np.all(d > 0.032)
+
+
+@pytest.mark.parametrize("recipe", ["paper", "refine"])
+def test_tiny_train_export_estimate(tiny_data, recipe):
+    d, path = tiny_data
+    cfg = TrainConfig(recipe=recipe, data=str(path), out=str(d / recipe), epochs=4, batch_size=64, lr=2e-3,
+                      warmup_steps=20, seed=3, threads=1, progress=False, shared=(16, 32, 64), head=(64, 32))
+    ckpt = train(cfg)
+    losses = [h["train_loss"] for h in ckpt["history"]]
+    # paper regresses the absolute pose from scratch; refine starts from an accurate pre-fit
+    assert len(losses) == 4 and losses[-1] < (0.5 if recipe == "paper" else 0.9) * losses[0], losses
+    assert ckpt["model_args"]["shared"] == [16, 32, 64]
+
+    # resume: asking for 5 epochs continues from epoch 4, not from scratch
+    cfg5 = TrainConfig(**{**cfg.__dict__, "epochs": 5})
+    ckpt5 = train(cfg5, resume=True)
+    assert [h["epoch"] for h in ckpt5["history"]] == [1, 2, 3, 4, 5]
+    assert ckpt5["history"][:4] == ckpt["history"]
+
+    onnx_path = d / f"{recipe}.onnx"
+    card = export(d / recipe, onnx_path)
+    assert card["onnx"]["parity_max_abs_1000"] < 1e-5
+    assert card["recipe"] == recipe and card["epochs"] == 5
+    est = get_estimator("network", model=str(onnx_path))
+    presses, base = random_session(np.random.default_rng(9), 7, noise_m=0.003)
+    e = est.estimate(presses)
+    assert e.method == "network" and np.all(np.isfinite(e.pose.translation))
+    assert e.extras["model_sha256"] == card["sha256"]
+    if recipe == "refine":  # the pre-fit alone is within centimetres; the tiny net must not ruin it
+        assert np.linalg.norm(e.pose.translation - base.translation) < 0.05
+
+
+def test_same_seed_same_run(tiny_data):
+    d, path = tiny_data
+    runs = []
+    for k in range(2):
+        cfg = TrainConfig(recipe="paper", data=str(path), out=str(d / f"seed{k}"), epochs=1, batch_size=128,
+                          seed=5, threads=1, progress=False, shared=(8, 16), head=(16,))
+        runs.append(train(cfg)["history"][0]["train_loss"])
+    assert runs[0] == runs[1]
+
+
+def test_tampered_model_is_refused(tiny_data, tmp_path):
+    d, _ = tiny_data
+    src = next(d.glob("*.onnx"), None)
+    assert src is not None
+    bad = tmp_path / "bad.onnx"
+    bad.write_bytes(src.read_bytes() + b"\0")
+    (tmp_path / "bad.json").write_text(src.with_suffix(".json").read_text())
+    with pytest.raises(ConfigError, match="sha256"):
+        get_estimator("network", model=str(bad))
+    with pytest.raises(ConfigError, match="no model card"):
+        (tmp_path / "bad.json").unlink()
+        get_estimator("network", model=str(bad))
