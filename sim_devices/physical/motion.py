@@ -1,0 +1,132 @@
+"""Shared motion pieces: minimum-jerk profiles, the head looking at the fingertip, pen poses a hand holds."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from hapticalign.core import Pose
+from hapticalign.errors import InputError
+from hapticalign.sim_devices.physical.kinematics import TouchKinematics
+from hapticalign.sim_devices.physical.user import SimUser
+
+# Assumed: how a right-handed user holds the stylus, in {D}: the back end up, toward the user
+# and to the right; the top (buttons) facing up and away from the user.
+_BACK_END_D = np.array([0.25, 0.75, 0.60])
+_TOP_HINT_D = np.array([0.0, 0.6, -0.8])
+# Assumed spread of the pen orientation between presses (uniform, ± deg about x, y, z of {P}).
+PEN_ORIENTATION_SPREAD_DEG = np.array([25.0, 30.0, 35.0])
+
+
+def _held_orientation() -> Rotation:
+    z = _BACK_END_D / np.linalg.norm(_BACK_END_D)
+    y = _TOP_HINT_D - (_TOP_HINT_D @ z) * z
+    y /= np.linalg.norm(y)
+    return Rotation.from_matrix(np.column_stack([np.cross(y, z), y, z]))
+
+
+R_D_P_HELD = _held_orientation()
+
+
+def min_jerk(s):
+    """Minimum-jerk phase 0→1 for normalised time s in [0, 1] (zero velocity and acceleration at the ends)."""
+    s = np.clip(s, 0.0, 1.0)
+    return s**3 * (10 - 15 * s + 6 * s * s)
+
+
+def look_at(eye_W: np.ndarray, target_W: np.ndarray, roll_rad: float = 0.0) -> Rotation:
+    """R_W_H for a head at eye_W looking at target_W: x_H forward along the gaze, z_H up-ish."""
+    x = np.asarray(target_W, dtype=float) - np.asarray(eye_W, dtype=float)
+    x /= np.linalg.norm(x)
+    y = np.cross([0.0, 0.0, 1.0], x)
+    y /= np.linalg.norm(y)
+    z = np.cross(x, y)
+    return Rotation.from_matrix(np.column_stack([x, y, z])) * Rotation.from_rotvec([roll_rad, 0.0, 0.0])
+
+
+def hmd_from_eye(user: SimUser, eye_W: np.ndarray, target_W: np.ndarray, roll_rad: float = 0.0) -> Pose:
+    """T_W_H of the headset worn by ``user`` whose eyes are at eye_W and look at target_W."""
+    rot = look_at(eye_W, target_W, roll_rad)
+    return Pose(rot, np.asarray(eye_W, dtype=float) + rot.apply(user.hmd_offset_H))
+
+
+def sample_pen_orientation(rng: np.random.Generator) -> Rotation:
+    """A stylus orientation R_D_P a hand holding the pen would give."""
+    angles = rng.uniform(-PEN_ORIENTATION_SPREAD_DEG, PEN_ORIENTATION_SPREAD_DEG)
+    return R_D_P_HELD * Rotation.from_euler("XYZ", angles, degrees=True)
+
+
+@dataclass(frozen=True)
+class PressTarget:
+    """The true state at one press: joints, T_D_P, the grip T_P_F and the fingertip T_W_F."""
+
+    joints: np.ndarray
+    T_D_P: Pose
+    grip: Pose
+    T_W_F: Pose
+
+
+def sample_press_targets(
+    rng: np.random.Generator,
+    kin: TouchKinematics,
+    T_W_D: Pose,
+    user: SimUser,
+    n: int,
+    *,
+    min_separation_m: float = 0.032,
+    cluster_radius_m: float | None = None,
+    max_tries: int = 50_000,
+) -> list[PressTarget]:
+    """n reachable press poses with their fingertips ≥ min_separation_m apart, or, in clustered
+    mode, all within cluster_radius_m of one reference point (paper §3.4; no separation rule)."""
+    T_D_W = T_W_D.inverse()
+
+    def from_pen(T_D_P: Pose, grip: Pose) -> PressTarget | None:
+        q = kin.inverse(T_D_P)
+        if q is None:
+            return None
+        T_D_P = kin.forward(q)
+        return PressTarget(q, T_D_P, grip, T_W_D @ T_D_P @ grip)
+
+    def anywhere() -> PressTarget | None:
+        p = kin.positions(kin.sample_joints(rng, 1))[0]
+        return from_pen(Pose(sample_pen_orientation(rng), p), user.press_grip(rng))
+
+    def near(ref_W: np.ndarray) -> PressTarget | None:
+        d = rng.normal(size=3)
+        f_W = ref_W + d / np.linalg.norm(d) * cluster_radius_m * rng.uniform() ** (1 / 3)
+        rot, grip = sample_pen_orientation(rng), user.press_grip(rng)
+        return from_pen(Pose(rot, T_D_W.apply(f_W) - rot.apply(grip.translation)), grip)
+
+    ref = None
+    if cluster_radius_m is not None:
+        if cluster_radius_m <= 0:
+            raise InputError(f"cluster_radius_m: must be > 0, got {cluster_radius_m}")
+        for _ in range(max_tries):
+            first = anywhere()
+            if first is not None:
+                ref = first.T_W_F.translation
+                break
+    out: list[PressTarget] = []
+    for _ in range(max_tries):
+        t = anywhere() if ref is None else near(ref)
+        if t is None:
+            continue
+        f = t.T_W_F.translation
+        if ref is None and any(np.linalg.norm(f - o.T_W_F.translation) < min_separation_m for o in out):
+            continue
+        if ref is not None and np.linalg.norm(f - ref) > cluster_radius_m:
+            continue
+        out.append(t)
+        if len(out) == n:
+            return out
+    raise InputError(
+        f"could not place {n} presses (min_separation_m={min_separation_m}, cluster_radius_m={cluster_radius_m})"
+    )
+
+
+def slerp_pose(a: Pose, b: Pose, s: float) -> Pose:
+    """Interpolate two poses: linear in translation, slerp in rotation (s in [0, 1])."""
+    rots = Rotation.concatenate([a.rotation, b.rotation])
+    return Pose(Slerp([0.0, 1.0], rots)([float(s)])[0], (1 - s) * a.translation + s * b.translation)
