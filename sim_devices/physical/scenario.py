@@ -1,0 +1,201 @@
+"""One seeded, time-continuous scripted calibration for the simulated Touch and headset.
+
+The simulated Touch (1 kHz on a pty) and the simulated headset (zenoh) each build
+``Scenario(seed, ...)`` with the same arguments and so see the same world: everything is drawn from
+``numpy.random.default_rng(seed)`` in a fixed order. Time ``t_s`` runs from 0 to ``duration_s``.
+
+Script: the stylus starts in the inkwell, is lifted out, and visits each press pose on a
+minimum-jerk path; it is held still for ``hold_s`` centred on each press (button 1 goes down at the
+press time and stays down ``button_hold_s``), except for the presses in ``moving_press_indices``,
+which it passes through at speed. Optionally button 2 is tapped at the end.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from hapticalign.core import Pose
+from hapticalign.errors import InputError
+from hapticalign.sim_devices.physical.kinematics import TouchKinematics
+from hapticalign.sim_devices.physical.motion import hmd_from_eye, sample_press_targets
+from hapticalign.sim_devices.physical.noise import NoiseProfile
+from hapticalign.sim_devices.physical.session import HEAD_POSITION_STD_M, HEAD_ROLL_STD_DEG, resolve_placement
+from hapticalign.sim_devices.physical.trajectory import Trajectory
+from hapticalign.sim_devices.physical.user import SimUser, sample_user
+
+BUTTON_1 = 0x1
+BUTTON_2 = 0x2
+# Assumed: head sway while pressing (amplitude σ per axis, m; frequencies Hz).
+HEAD_SWAY_STD_M = 0.006
+HEAD_SWAY_HZ = (0.1, 0.4)
+# Joint-space swing (rad) of a press passed at speed, and how long the pass takes (s).
+MOVING_SWING_RAD = 0.12
+MOVING_PASS_S = 0.35
+# Dropouts near a press only when the press is listed as untracked (± this, s).
+PRESS_VISIBLE_MARGIN_S = 0.4
+
+
+class Scenario:
+    """See the module docstring. All poses are true unless a method says ``measure``."""
+
+    def __init__(
+        self,
+        seed: int,
+        *,
+        placement="desk",
+        n_presses: int = 8,
+        noise: NoiseProfile | None = None,
+        moving_press_indices=(),
+        untracked_press_indices=(),
+        gross_press_indices=(),
+        user: SimUser | None = None,
+        cluster_radius_m: float | None = None,
+        min_separation_m: float = 0.032,
+        hold_s: float = 0.5,
+        button_hold_s: float = 0.15,
+        move_s: tuple[float, float] = (1.0, 2.0),
+        lead_in_s: float = 1.0,
+        end_tap: bool = True,
+    ) -> None:
+        self.seed = int(seed)
+        rng = np.random.default_rng(self.seed)
+        self.noise = NoiseProfile.default() if noise is None else noise
+        self.n_presses = int(n_presses)
+        for name, idx in (("moving_press_indices", moving_press_indices),
+                          ("untracked_press_indices", untracked_press_indices),
+                          ("gross_press_indices", gross_press_indices)):
+            bad = [i for i in idx if not 0 <= int(i) < self.n_presses]
+            if bad:
+                raise InputError(f"{name}: {bad} outside 0…{self.n_presses - 1}")
+        if button_hold_s >= hold_s:
+            raise InputError(f"button_hold_s ({button_hold_s}) must be shorter than hold_s ({hold_s})")
+        self.moving_press_indices = tuple(sorted(int(i) for i in moving_press_indices))
+        self.untracked_press_indices = tuple(sorted(int(i) for i in untracked_press_indices))
+        self.gross_press_indices = tuple(sorted(int(i) for i in gross_press_indices))
+        self.button_hold_s = float(button_hold_s)
+        self.kin = TouchKinematics()
+        self.user = sample_user(rng) if user is None else user
+        self.truth: Pose = resolve_placement(rng, placement, self.user)
+        self.targets = sample_press_targets(
+            rng, self.kin, self.truth, self.user, self.n_presses,
+            min_separation_m=min_separation_m, cluster_radius_m=cluster_radius_m,
+        )
+        self.session_noise = self.noise.sample_session(rng)
+
+        traj = Trajectory(self.kin, self.kin.home_joints_rad, self.user.grip)
+        traj.hold(lead_in_s)
+        press_times = []
+        for i, tgt in enumerate(self.targets):
+            if i in self.moving_press_indices:
+                swing = self._swing(rng, tgt.joints)
+                traj.move(rng.uniform(*move_s), tgt.joints - swing, tgt.grip)
+                press_times.append(traj.end_time + MOVING_PASS_S / 2)
+                traj.move(MOVING_PASS_S, tgt.joints + swing)
+            else:
+                traj.move(rng.uniform(*move_s), tgt.joints, tgt.grip)
+                press_times.append(traj.end_time + hold_s / 2)
+                traj.hold(hold_s)
+        self.press_times_s = np.array(press_times)
+        traj.hold(0.5)
+        self.end_tap_time_s = traj.end_time if end_tap else None
+        traj.hold(0.5 + (self.button_hold_s if end_tap else 0.0))
+        self.trajectory = traj
+        self.duration_s = traj.end_time
+
+        self._eye0 = rng.normal(0.0, HEAD_POSITION_STD_M, 3)
+        self._sway_amp = rng.normal(0.0, HEAD_SWAY_STD_M, (3, 3))
+        self._sway_hz = rng.uniform(*HEAD_SWAY_HZ, (3, 3))
+        self._sway_phase = rng.uniform(0, 2 * np.pi, (3, 3))
+        self._roll = np.radians(rng.normal(0.0, HEAD_ROLL_STD_DEG))
+        self._dropouts = self._draw_dropouts(rng)
+        self._gross_vectors = {i: self.session_noise.gross_error(rng) for i in self.gross_press_indices}
+
+    # -- script construction -------------------------------------------------------------------
+    def _swing(self, rng: np.random.Generator, q: np.ndarray) -> np.ndarray:
+        for _ in range(200):
+            d = np.zeros(6)
+            v = rng.normal(size=3)
+            d[:3] = v / np.linalg.norm(v) * MOVING_SWING_RAD
+            if self.kin.reachable(np.vstack([q - d, q + d])).all():
+                return d
+        raise InputError("could not find a reachable fast pass through a moving press")
+
+    def _draw_dropouts(self, rng: np.random.Generator) -> list[tuple[float, float]]:
+        out = []
+        rate = self.noise.dropout_rate_hz
+        if rate > 0:
+            t = rng.exponential(1.0 / rate)
+            while t < self.duration_s:
+                dur = rng.uniform(*self.noise.dropout_duration_s)
+                near = np.abs(self.press_times_s - np.clip(self.press_times_s, t, t + dur)) < PRESS_VISIBLE_MARGIN_S
+                if not near.any():
+                    out.append((t, t + dur))
+                t += dur + rng.exponential(1.0 / rate)
+        for i in self.untracked_press_indices:
+            tp = self.press_times_s[i]
+            out.append((tp - PRESS_VISIBLE_MARGIN_S, tp + PRESS_VISIBLE_MARGIN_S))
+        return sorted(out)
+
+    # -- truth ---------------------------------------------------------------------------------
+    @property
+    def true_fingertips_W(self) -> np.ndarray:
+        """(N, 3) true fingertip positions (m, {W}) at the presses."""
+        return np.array([t.T_W_F.translation for t in self.targets])
+
+    @property
+    def dropouts(self) -> list[tuple[float, float]]:
+        """Intervals (s) in which the hand is occluded (in the hand's own time, before latency)."""
+        return list(self._dropouts)
+
+    def joints(self, t_s: float) -> np.ndarray:
+        """Touch joints (rad, (waist, shoulder, elbow, yaw, pitch, roll)) at t."""
+        return self.trajectory.joints(t_s)
+
+    def stylus_pose(self, t_s: float) -> Pose:
+        """T_D_P (m) at t."""
+        return self.trajectory.stylus_pose(t_s)
+
+    def buttons(self, t_s: float) -> int:
+        """Button bitmask at t: bit 0 = button 1 (each press), bit 1 = button 2 (end tap)."""
+        mask = 0
+        if np.any((self.press_times_s <= t_s) & (t_s < self.press_times_s + self.button_hold_s)):
+            mask |= BUTTON_1
+        if self.end_tap_time_s is not None and self.end_tap_time_s <= t_s < self.end_tap_time_s + self.button_hold_s:
+            mask |= BUTTON_2
+        return mask
+
+    def fingertip_pose_true(self, t_s: float) -> Pose:
+        """T_W_F at t."""
+        return self.truth @ self.trajectory.stylus_pose(t_s) @ self.trajectory.grip(t_s)
+
+    def eye_position(self, t_s: float) -> np.ndarray:
+        sway = self._sway_amp * np.sin(2 * np.pi * self._sway_hz * t_s + self._sway_phase)
+        return self._eye0 + sway.sum(axis=1)
+
+    def hmd_pose(self, t_s: float) -> Pose:
+        """T_W_H at t: the head near the origin, looking at the fingertip."""
+        return hmd_from_eye(self.user, self.eye_position(t_s), self.fingertip_pose_true(t_s).translation, self._roll)
+
+    # -- measurements --------------------------------------------------------------------------
+    def is_tracked(self, t_s: float) -> bool:
+        """Whether the hand tracker sees the hand in the frame it delivers at t (latency applied)."""
+        shown = t_s - self.noise.latency_s
+        return not any(a <= shown < b for a, b in self._dropouts)
+
+    def measure_hmd(self, t_s: float, rng: np.random.Generator) -> Pose:
+        """T_W_H as the headset reports it at t."""
+        return self.session_noise.measure_hmd(rng, self.hmd_pose(t_s))
+
+    def measure_fingertip(self, t_s: float, rng: np.random.Generator) -> tuple[Pose | None, bool]:
+        """T_W_F as hand tracking reports it at t: the hand at t − latency, with its errors.
+
+        Returns (None, False) while the hand is occluded.
+        """
+        if not self.is_tracked(t_s):
+            return None, False
+        shown = t_s - self.noise.latency_s
+        pose, _ = self.session_noise.measure_fingertip(rng, self.fingertip_pose_true(shown), self.hmd_pose(shown).translation)
+        for i, vec in self._gross_vectors.items():
+            tp = self.press_times_s[i]
+            if abs(shown - tp) < PRESS_VISIBLE_MARGIN_S:
+                pose = Pose(pose.rotation, pose.translation + vec)
+        return pose, True
