@@ -10,7 +10,7 @@ import numpy as np
 from hapticalign.core import Pose
 from hapticalign.errors import InputError
 from hapticalign.sim_devices.physical.kinematics import TouchKinematics
-from hapticalign.sim_devices.physical.motion import hmd_from_eye, sample_press_targets
+from hapticalign.sim_devices.physical.motion import look_at_many, sample_press_targets
 from hapticalign.sim_devices.physical.noise import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import HEAD_SWAY_HZ, HEAD_SWAY_STD_M
 from hapticalign.sim_devices.physical.session import HEAD_POSITION_STD_M, resolve_placement
@@ -81,43 +81,53 @@ def simulate_collection(
     sway_hz = rng.uniform(*HEAD_SWAY_HZ, (3, 3))
     sway_phase = rng.uniform(0, 2 * np.pi, (3, 3))
 
-    def fingertip(t: float) -> Pose:
-        return truth @ traj.stylus_pose(t) @ traj.grip(t)
-
-    def hmd(t: float) -> Pose:
-        eye = eye0 + (sway_amp * np.sin(2 * np.pi * sway_hz * t + sway_phase)).sum(axis=1)
-        return hmd_from_eye(user, eye, fingertip(t).translation)
+    def world(t: np.ndarray):
+        """Pen T_D_P, fingertip T_W_F and HMD T_W_H at the times, all true, vectorised."""
+        q, off, r_pf = traj.sample(t)
+        p_dp, r_dp = kin.positions(q), kin.rotations(q)
+        f_pos = truth.apply(p_dp + r_dp.apply(off))
+        f_rot = truth.rotation * r_dp * r_pf
+        eye = eye0 + (sway_amp[None] * np.sin(2 * np.pi * sway_hz[None] * t[:, None, None] + sway_phase[None])).sum(axis=2)
+        h_rot = look_at_many(eye, f_pos)
+        return p_dp, r_dp, f_pos, f_rot, eye + h_rot.apply(user.hmd_offset_H), h_rot
 
     # The first samples show the hand before t = 0: start the clock one latency in.
-    times = noise.latency_s + np.arange(int(duration_s * rate_hz)) / rate_hz
+    times = noise.latency_s + np.arange(int(round(duration_s * rate_hz))) / rate_hz
     n = len(times)
-    out = {k: np.full((n, d), np.nan) for k, d in
-           (("hmd_W", 3), ("hmd_quat_W", 4), ("fingertip_W", 3), ("fingertip_quat_W", 4),
-            ("pen_position_D", 3), ("pen_quat_D", 4), ("fingertip_true_W", 3))}
-    tracked = np.ones(n, dtype=bool)
-    gross = np.zeros(n, dtype=bool)
-    occluded_until = -1.0
-    for k, t in enumerate(times):
-        T_D_P = traj.stylus_pose(t)
-        h = sn.measure_hmd(rng, hmd(t))
-        out["pen_position_D"][k], out["pen_quat_D"][k] = T_D_P.translation, T_D_P.quat_xyzw
-        out["hmd_W"][k], out["hmd_quat_W"][k] = h.translation, h.quat_xyzw
-        out["fingertip_true_W"][k] = fingertip(t).translation
-        shown = t - noise.latency_s
-        if noise.dropout_rate_hz > 0 and shown >= occluded_until and rng.random() < noise.dropout_rate_hz / rate_hz:
-            occluded_until = shown + rng.uniform(*noise.dropout_duration_s)
-        if shown < occluded_until:
-            tracked[k] = False
-            continue
-        f, gross[k] = sn.measure_fingertip(rng, fingertip(shown), hmd(shown).translation)
-        out["fingertip_W"][k], out["fingertip_quat_W"][k] = f.translation, f.quat_xyzw
+    p_dp, r_dp, f_true, _, h_pos, h_rot = world(times)
+    _, _, f_shown, f_rot_shown, h_shown, _ = world(times - noise.latency_s)
+    h_meas, h_rot_meas = sn.measure_hmds(rng, h_pos, h_rot)
+    f_meas, f_rot_meas, gross = sn.measure_fingertips(rng, f_shown, f_rot_shown, h_shown)
+    tracked = _tracked_mask(rng, times - noise.latency_s, noise)
+    f_meas[~tracked] = np.nan
+    f_quat = f_rot_meas.as_quat()
+    f_quat[~tracked] = np.nan
     return Collection(
         time_ns=np.round(times * 1e9).astype(np.int64),
         tracked=tracked,
         truth=truth,
         truth_qr=sn.measure_qr(rng, truth, eye0),
         user=user,
-        gross=gross,
+        gross=gross & tracked,
         noise=noise,
-        **out,
+        hmd_W=h_meas,
+        hmd_quat_W=h_rot_meas.as_quat(),
+        fingertip_W=f_meas,
+        fingertip_quat_W=f_quat,
+        pen_position_D=p_dp,
+        pen_quat_D=r_dp.as_quat(),
+        fingertip_true_W=f_true,
     )
+
+
+def _tracked_mask(rng: np.random.Generator, shown_s: np.ndarray, noise: NoiseProfile) -> np.ndarray:
+    """False where the hand is occluded: dropouts start as a Poisson process and last 0.1–0.5 s."""
+    tracked = np.ones(len(shown_s), dtype=bool)
+    if noise.dropout_rate_hz <= 0 or len(shown_s) == 0:
+        return tracked
+    t = shown_s[0] + rng.exponential(1.0 / noise.dropout_rate_hz)
+    while t < shown_s[-1]:
+        dur = rng.uniform(*noise.dropout_duration_s)
+        tracked[(shown_s >= t) & (shown_s < t + dur)] = False
+        t += dur + rng.exponential(1.0 / noise.dropout_rate_hz)
+    return tracked

@@ -45,6 +45,15 @@ def look_at(eye_W: np.ndarray, target_W: np.ndarray, roll_rad: float = 0.0) -> R
     return Rotation.from_matrix(np.column_stack([x, y, z])) * Rotation.from_rotvec([roll_rad, 0.0, 0.0])
 
 
+def look_at_many(eye_W: np.ndarray, target_W: np.ndarray) -> Rotation:
+    """Vectorised look_at without roll: R_W_H (N) for eyes (N, 3) looking at targets (N, 3)."""
+    x = np.asarray(target_W, dtype=float) - np.asarray(eye_W, dtype=float)
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    y = np.cross([0.0, 0.0, 1.0], x)
+    y /= np.linalg.norm(y, axis=1, keepdims=True)
+    return Rotation.from_matrix(np.stack([x, y, np.cross(x, y)], axis=-1))
+
+
 def hmd_from_eye(user: SimUser, eye_W: np.ndarray, target_W: np.ndarray, roll_rad: float = 0.0) -> Pose:
     """T_W_H of the headset worn by ``user`` whose eyes are at eye_W and look at target_W."""
     rot = look_at(eye_W, target_W, roll_rad)

@@ -141,6 +141,35 @@ class SessionNoise:
         d_rot = Rotation.from_rotvec(np.radians(rng.normal(0.0, p.fingertip_rot_sigma_deg, 3)))
         return Pose(T_W_F_true.rotation * self.rot_bias * d_rot, pos), bool(gross)
 
+    def measure_fingertips(
+        self, rng: np.random.Generator, positions_W: np.ndarray, rotations_W: Rotation, hmd_W: np.ndarray
+    ) -> tuple[np.ndarray, Rotation, np.ndarray]:
+        """Vectorised measure_fingertip for N samples: (positions (N, 3), rotations, gross (N,) bool)."""
+        p = self.profile
+        f = np.asarray(positions_W, dtype=float)
+        n = len(f)
+        ray = f - np.asarray(hmd_W, dtype=float)
+        u = ray / np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)
+        z = rng.standard_normal((n, 3))
+        # σa·z + (σl − σa)(u·z)u has covariance σa² I + (σl² − σa²) u uᵀ.
+        white = p.fingertip_sigma_across_m * z + (p.fingertip_sigma_along_m - p.fingertip_sigma_across_m) * (
+            np.sum(u * z, axis=1, keepdims=True) * u)
+        out = f + self.bias_at(f, hmd_W).reshape(n, 3) + white
+        gross = rng.random(n) < p.gross_error_prob
+        if gross.any():
+            d = rng.normal(size=(int(gross.sum()), 3))
+            d /= np.linalg.norm(d, axis=1, keepdims=True)
+            out[gross] += d * rng.uniform(*p.gross_error_m, (len(d), 1))
+        d_rot = Rotation.from_rotvec(np.radians(rng.normal(0.0, p.fingertip_rot_sigma_deg, (n, 3))))
+        return out, rotations_W * self.rot_bias * d_rot, gross
+
+    def measure_hmds(self, rng: np.random.Generator, positions_W: np.ndarray, rotations_W: Rotation) -> tuple[np.ndarray, Rotation]:
+        """Vectorised measure_hmd for N samples."""
+        p = self.profile
+        n = len(positions_W)
+        d_rot = Rotation.from_rotvec(np.radians(rng.normal(0.0, p.hmd_rot_sigma_deg, (n, 3))))
+        return np.asarray(positions_W) + rng.normal(0.0, p.hmd_sigma_m, (n, 3)), rotations_W * d_rot
+
     def measure_hmd(self, rng: np.random.Generator, T_W_H_true: Pose) -> Pose:
         p = self.profile
         d_rot = Rotation.from_rotvec(np.radians(rng.normal(0.0, p.hmd_rot_sigma_deg, 3)))

@@ -5,6 +5,7 @@ import bisect
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Pose
 from hapticalign.sim_devices.physical.kinematics import TouchKinematics
@@ -65,6 +66,22 @@ class Trajectory:
     def grip(self, t_s: float) -> Pose:
         seg, s = self._segment(t_s)
         return seg.g0 if seg.g0 is seg.g1 else slerp_pose(seg.g0, seg.g1, s)
+
+    def sample(self, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, Rotation]:
+        """Vectorised: joints (N, 6), grip offsets (N, 3) and grip rotations R_P_F at the times."""
+        t = np.asarray(times_s, dtype=float)
+        idx = np.clip(np.searchsorted(self._starts, t, side="right") - 1, 0, len(self.segments) - 1)
+        t0 = np.array([g.t0 for g in self.segments])[idx]
+        t1 = np.array([g.t1 for g in self.segments])[idx]
+        s = min_jerk(np.where(t1 > t0, (t - t0) / np.where(t1 > t0, t1 - t0, 1.0), 0.0))[:, None]
+        q0 = np.array([g.q0 for g in self.segments])[idx]
+        q1 = np.array([g.q1 for g in self.segments])[idx]
+        o0 = np.array([g.g0.translation for g in self.segments])[idx]
+        o1 = np.array([g.g1.translation for g in self.segments])[idx]
+        r0 = Rotation.concatenate([g.g0.rotation for g in self.segments])
+        rel = np.array([(g.g0.rotation.inv() * g.g1.rotation).as_rotvec() for g in self.segments])
+        rot = r0[idx] * Rotation.from_rotvec(rel[idx] * s)
+        return q0 + (q1 - q0) * s, o0 + (o1 - o0) * s, rot
 
     def stylus_pose(self, t_s: float) -> Pose:
         return self.kin.forward(self.joints(t_s))
