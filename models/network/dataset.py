@@ -53,7 +53,7 @@ class SimulatorSource:
         from hapticalign.sim_devices import physical
 
         rng = np.random.default_rng([self.seed, PROFILES.index(self.profile)])
-        user = physical.sample_user(rng)
+        user = paper_user(self.seed)
         for g in range(self.groups):
             if self.profile == "paper":
                 placement = physical.sample_placement(rng, "paper", g % len(physical.PAPER_BIASES))
@@ -65,6 +65,14 @@ class SimulatorSource:
                 noise=physical.NoiseProfile.default(),
             )
             yield g, col
+
+
+def paper_user(seed: int = 0):
+    """The one simulated user of the ``paper`` profile (the paper collected from a single user);
+    the accuracy benchmark's ``paper`` protocol uses the same user."""
+    from hapticalign.sim_devices import physical
+
+    return physical.sample_user(np.random.default_rng([seed, 101]))
 
 
 def samples_from_collection(rng: np.random.Generator, col, n_samples: int, *, label: str = "qr") -> dict:
