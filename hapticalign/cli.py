@@ -27,6 +27,9 @@ COMMANDS: dict[str, object] = {
         "accuracy": ("hapticalign.bench.accuracy", "the paper's tables for every method; regenerates docs/benchmarks.md"),
         "latency": ("hapticalign.bench.latency", "onnxruntime latency and batched throughput of the network"),
     },
+    "sim": {
+        "xr": ("hapticalign.sim_devices.xr", "simulated headset: HMD + fingertip streams over zenoh from a seeded scenario"),
+    },
 }
 
 

@@ -1,0 +1,70 @@
+"""Command-line options shared by ``hapticalign sim xr``, ``sim scene`` and ``demo``: the scenario and zenoh.
+
+The same options with the same values build the same Scenario in every process (same seed, same
+world), and the same zenoh config through the shared builder (loopback only by default).
+"""
+from __future__ import annotations
+
+import argparse
+
+from hapticalign.errors import ConfigError
+
+NOISE_PROFILES = ("low", "default", "none")
+
+
+def _indices(text: str) -> tuple[int, ...]:
+    if not text:
+        return ()
+    try:
+        return tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated press indices, got {text!r}") from None
+
+
+def add_scenario_arguments(parser: argparse.ArgumentParser, *, default_noise: str = "low") -> None:
+    g = parser.add_argument_group("scenario (the same values give the same world in every process)")
+    g.add_argument("--seed", type=int, default=1, help="scenario seed (default 1)")
+    g.add_argument("--placement", choices=("desk", "paper"), default="desk", help="device placement profile")
+    g.add_argument("--presses", type=int, default=8, help="presses in the script (default 8)")
+    g.add_argument("--noise", choices=NOISE_PROFILES, default=default_noise,
+                   help=f"measurement noise profile (default {default_noise})")
+    g.add_argument("--moving", type=_indices, default=(), metavar="I,J", help="presses made while moving")
+    g.add_argument("--untracked", type=_indices, default=(), metavar="I,J", help="presses with the hand occluded")
+
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("zenoh")
+    g.add_argument("--station", default="default", help="station name: keys under hapticalign/<station>")
+    g.add_argument("--zenoh-config", default=None, metavar="FILE", help="a zenoh JSON5 config file")
+    g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447")
+    g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="default: tcp/127.0.0.1:0 (loopback only)")
+    g.add_argument("--convention", choices=("openxr", "unity"), default="openxr", help="world convention of the XR app")
+
+
+def noise_profile(name: str):
+    from hapticalign.sim_devices.physical.noise import NoiseProfile
+
+    try:
+        return {"low": NoiseProfile.low, "default": NoiseProfile.default, "none": NoiseProfile.noise_free}[name]()
+    except KeyError:
+        raise ConfigError(f"noise: {name!r} is not one of {', '.join(NOISE_PROFILES)}") from None
+
+
+def scenario_from_args(args):
+    from hapticalign.sim_devices.physical.scenario import Scenario
+
+    return Scenario(
+        args.seed,
+        placement=args.placement,
+        n_presses=args.presses,
+        noise=noise_profile(args.noise),
+        moving_press_indices=args.moving,
+        untracked_press_indices=args.untracked,
+    )
+
+
+def zenoh_config_from_args(args):
+    from hapticalign.daemon.zenoh_config import build_config
+
+    return build_config(args.zenoh_config, connect=args.connect, listen=args.listen)

@@ -1,0 +1,98 @@
+"""One clock for a simulated scene: host CLOCK_MONOTONIC (int ns) → scenario time (s).
+
+Every simulated device in a scene samples the same Scenario through one Timeline, so the Touch on
+its pty and the headset on zenoh see the same world at the same instant. Before ``release()`` the
+world is frozen at scenario time 0 (the user holds the stylus still and has not started pressing),
+so a scene can wait for the daemon to come up without losing a press; after release scenario time
+runs with the host clock, and stops at ``duration_s`` (or wraps, with ``loop``).
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+
+class Timeline:
+    """Maps host monotonic ns to scenario seconds; thread-safe."""
+
+    def __init__(self, duration_s: float, *, loop: bool = False) -> None:
+        if not duration_s > 0:
+            raise ValueError(f"duration_s must be > 0, got {duration_s!r}")
+        self.duration_s = float(duration_s)
+        self.loop = loop
+        self._release_ns: int | None = None
+        self._lock = threading.Lock()
+        self._released = threading.Event()
+
+    def release(self, at_ns: int | None = None) -> int:
+        """Start scenario time (0 at ``at_ns``, default now). Idempotent: returns the release time."""
+        with self._lock:
+            if self._release_ns is None:
+                self._release_ns = time.monotonic_ns() if at_ns is None else int(at_ns)
+                self._released.set()
+            return self._release_ns
+
+    @property
+    def release_ns(self) -> int | None:
+        return self._release_ns
+
+    def wait_released(self, timeout: float | None = None) -> bool:
+        return self._released.wait(timeout)
+
+    def scenario_time_s(self, host_ns: int) -> float:
+        """Scenario time at host monotonic ``host_ns``: 0 before release, clamped or wrapped after."""
+        r = self._release_ns
+        if r is None or host_ns <= r:
+            return 0.0
+        t = (host_ns - r) / 1e9
+        if self.loop:
+            return t % self.duration_s
+        return min(t, self.duration_s)
+
+    def host_ns(self, scenario_t_s: float) -> int | None:
+        """Host monotonic ns of scenario time ``t`` (first pass), None before release."""
+        r = self._release_ns
+        return None if r is None else r + int(round(scenario_t_s * 1e9))
+
+    def finished(self, host_ns: int) -> bool:
+        r = self._release_ns
+        return (not self.loop) and r is not None and (host_ns - r) / 1e9 >= self.duration_s
+
+
+class TimelineScenario:
+    """The Scenario as the simulated Touch sees it through a Timeline.
+
+    The Touch asks for ``stylus_pose(t)`` with ``t`` counted from its own start (``origin_ns``
+    on host monotonic); this maps that onto the shared scenario time. Everything else is the
+    wrapped Scenario's. ``duration_s`` is infinite until release, so the Touch keeps sending while
+    the world is frozen, then ends with the script.
+    """
+
+    def __init__(self, scenario, timeline: Timeline, origin_ns: int) -> None:
+        self._scenario = scenario
+        self._timeline = timeline
+        self.origin_ns = int(origin_ns)
+
+    def _t(self, t_s: float) -> float:
+        return self._timeline.scenario_time_s(self.origin_ns + int(round(t_s * 1e9)))
+
+    @property
+    def duration_s(self) -> float:
+        r = self._timeline.release_ns
+        if r is None or self._timeline.loop:
+            return math.inf
+        return (r - self.origin_ns) / 1e9 + self._timeline.duration_s
+
+    def stylus_pose(self, t_s: float):
+        return self._scenario.stylus_pose(self._t(t_s))
+
+    def buttons(self, t_s: float) -> int:
+        return self._scenario.buttons(self._t(t_s))
+
+    def joints(self, t_s: float):
+        fn = getattr(self._scenario, "joints", None)
+        return None if fn is None else fn(self._t(t_s))
+
+    def __getattr__(self, name: str):
+        return getattr(self._scenario, name)

@@ -1,0 +1,304 @@
+"""The simulated headset: HMD pose and index-fingertip samples over zenoh, as the XR app sends them.
+
+Samples come from the Scenario's measurement models (``measure_hmd``, ``measure_fingertip``:
+noise, hand-tracking latency, occlusion dropouts, gross outliers are all the physical
+simulator's) at the NoiseProfile's rates (HMD ``hmd_rate_hz``, hand ``hand_rate_hz``). This
+module adds what the XR app and the network add:
+
+- the app's own clock: ``t_ns`` is host CLOCK_MONOTONIC + ``source_offset_ns`` (a seeded offset
+  by default), so the daemon has to synchronise clocks the way it must with a real headset;
+- a transport delay per sample (uniform in ``transport_delay_s``, assumed 1–4 ms on a LAN),
+  published in capture order;
+- untracked frames: while the tracker has lost the hand the app still sends a sample, with
+  ``tracked: false``, confidence 0 and the joint snapped to the origin (what trackers do);
+- the world convention of the app (``openxr`` default, or ``unity``), metres.
+
+Keys (``<prefix>`` = ``hapticalign/<station>``): ``<prefix>/xr/hmd``, ``<prefix>/xr/fingertip``
+and, with ``publish_truth``, ``<prefix>/sim/truth`` (the scenario's true T_W_D, ``"sim": true``,
+also served by a queryable). Encoding application/json on every sample.
+"""
+from __future__ import annotations
+
+import heapq
+import json
+import logging
+import threading
+import time
+
+import numpy as np
+
+from hapticalign import conventions
+from hapticalign.core import Pose
+
+log = logging.getLogger(__name__)
+
+JSON = "application/json"
+DEFAULT_TRANSPORT_DELAY_S = (0.001, 0.004)  # assumed: Wi-Fi/LAN one-way delay of a small UDP/TCP sample
+TRUTH_PERIOD_S = 1.0
+
+
+def key_prefix(station: str = "default") -> str:
+    return f"hapticalign/{station}"
+
+
+def _rates(scenario) -> tuple[float, float]:
+    noise = getattr(scenario, "noise", None)
+    hmd = float(getattr(noise, "hmd_rate_hz", 60.0))
+    hand = float(getattr(noise, "hand_rate_hz", 30.0))
+    return hmd, hand
+
+
+def pose_message(pose_W: Pose, *, t_ns: int, convention: str, seq: int | None = None, sim: bool = False) -> dict:
+    """An hmd-shaped message (schema ``hapticalign.xr.Hmd``) for a pose in internal {W}."""
+    ext = conventions.world_pose_from_internal(pose_W, convention)
+    msg = {"t_ns": int(t_ns), "position": ext.translation.tolist(), "orientation": ext.quat_xyzw.tolist()}
+    if seq is not None:
+        msg["seq"] = int(seq)
+    if sim:
+        msg["sim"] = True
+    return msg
+
+
+def fingertip_message(pose_W: Pose | None, tracked: bool, *, t_ns: int, convention: str, seq: int) -> dict:
+    """A fingertip message (schema ``hapticalign.xr.Fingertip``); untracked joints sit at the origin."""
+    if pose_W is None or not tracked:
+        return {"t_ns": int(t_ns), "position": [0.0, 0.0, 0.0], "tracked": False, "confidence": 0.0, "seq": int(seq)}
+    ext = conventions.world_pose_from_internal(pose_W, convention)
+    return {
+        "t_ns": int(t_ns),
+        "position": ext.translation.tolist(),
+        "orientation": ext.quat_xyzw.tolist(),
+        "tracked": True,
+        "confidence": 1.0,
+        "seq": int(seq),
+    }
+
+
+class SimHeadset:
+    """Publishes a Scenario's HMD and fingertip streams on an open zenoh session.
+
+    ``timeline`` (hapticalign.sim_devices.timeline.Timeline) is the scene's shared clock; without
+    one, scenario time starts when ``start()`` is called. Thread: one publisher thread.
+    """
+
+    def __init__(
+        self,
+        scenario,
+        session,
+        *,
+        prefix: str = "hapticalign/default",
+        convention: str = "openxr",
+        seed: int = 0,
+        timeline=None,
+        hmd_rate_hz: float | None = None,
+        hand_rate_hz: float | None = None,
+        source_offset_ns: int | None = None,
+        transport_delay_s: tuple[float, float] = DEFAULT_TRANSPORT_DELAY_S,
+        publish_truth: bool = False,
+    ) -> None:
+        from hapticalign.sim_devices.timeline import Timeline
+
+        conventions.axis_map(convention)  # InputError early for an unknown convention
+        self.scenario = scenario
+        self.session = session
+        self.prefix = prefix.rstrip("/")
+        self.convention = convention
+        self.rng = np.random.default_rng(seed)
+        default_hmd, default_hand = _rates(scenario)
+        self.hmd_rate_hz = float(hmd_rate_hz or default_hmd)
+        self.hand_rate_hz = float(hand_rate_hz or default_hand)
+        if self.hmd_rate_hz <= 0 or self.hand_rate_hz <= 0:
+            raise ValueError("rates must be > 0 Hz")
+        lo, hi = transport_delay_s
+        if not 0 <= lo <= hi:
+            raise ValueError(f"transport_delay_s must be (min, max) with 0 <= min <= max, got {transport_delay_s}")
+        self.transport_delay_s = (float(lo), float(hi))
+        # A headset's clock has nothing to do with the host's: a seeded offset of minutes to hours.
+        self.source_offset_ns = int(np.random.default_rng([seed, 7]).integers(60, 36_000) * 1_000_000_000
+                                    if source_offset_ns is None else source_offset_ns)
+        self._own_timeline = timeline is None
+        self.timeline = timeline or Timeline(float(getattr(scenario, "duration_s", 60.0)))
+        self.publish_truth = publish_truth
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._pubs: dict = {}
+        self._queryable = None
+        self.counts = {"hmd": 0, "fingertip": 0, "fingertip_untracked": 0, "truth": 0, "late_ms_max": 0.0}
+
+    # --- lifecycle -----------------------------------------------------------------------------
+
+    def start(self) -> "SimHeadset":
+        import zenoh
+
+        if self._thread is not None:
+            return self
+        enc = zenoh.Encoding.APPLICATION_JSON
+        self._pubs = {
+            "hmd": self.session.declare_publisher(f"{self.prefix}/xr/hmd", encoding=enc),
+            "fingertip": self.session.declare_publisher(f"{self.prefix}/xr/fingertip", encoding=enc),
+        }
+        if self.publish_truth:
+            key = f"{self.prefix}/sim/truth"
+            self._pubs["truth"] = self.session.declare_publisher(key, encoding=enc)
+            self._queryable = self.session.declare_queryable(key, self._answer_truth)
+        if self._own_timeline:
+            self.timeline.release()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="sim-xr", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        for obj in [*self._pubs.values(), self._queryable]:
+            if obj is not None:
+                try:
+                    obj.undeclare()
+                except Exception:  # session already closed: nothing left to undeclare
+                    pass
+        self._pubs, self._queryable = {}, None
+
+    def __enter__(self) -> "SimHeadset":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def stats(self) -> dict:
+        return dict(self.counts, hmd_rate_hz=self.hmd_rate_hz, hand_rate_hz=self.hand_rate_hz,
+                    source_offset_ns=self.source_offset_ns, convention=self.convention)
+
+    # --- samples -------------------------------------------------------------------------------
+
+    def truth_message(self) -> dict:
+        return pose_message(self.scenario.truth, t_ns=time.monotonic_ns() + self.source_offset_ns,
+                            convention=self.convention, sim=True)
+
+    def _answer_truth(self, query) -> None:
+        import zenoh
+
+        try:
+            query.reply(query.key_expr, json.dumps(self.truth_message()).encode(), encoding=zenoh.Encoding.APPLICATION_JSON)
+        except Exception:
+            log.exception("sim/truth query could not be answered")
+
+    def _sample(self, kind: str, host_ns: int, seq: int) -> bytes:
+        t_s = self.timeline.scenario_time_s(host_ns)
+        t_ns = host_ns + self.source_offset_ns
+        if kind == "hmd":
+            msg = pose_message(self.scenario.measure_hmd(t_s, self.rng), t_ns=t_ns, convention=self.convention, seq=seq)
+        else:
+            pose, tracked = self.scenario.measure_fingertip(t_s, self.rng)
+            msg = fingertip_message(pose, tracked, t_ns=t_ns, convention=self.convention, seq=seq)
+            if not msg["tracked"]:
+                self.counts["fingertip_untracked"] += 1
+        return json.dumps(msg, separators=(",", ":")).encode()
+
+    def _run(self) -> None:
+        periods = {"hmd": int(1e9 / self.hmd_rate_hz), "fingertip": int(1e9 / self.hand_rate_hz)}
+        if self.publish_truth:
+            periods["truth"] = int(TRUTH_PERIOD_S * 1e9)
+        start = time.monotonic_ns()
+        next_capture = {k: start for k in periods}
+        seq = {k: 0 for k in periods}
+        last_publish = {k: 0 for k in periods}
+        outbox: list[tuple[int, int, str, bytes]] = []  # (publish host ns, order, key, payload)
+        order = 0
+        lo, hi = self.transport_delay_s
+        while not self._stop.is_set():
+            now = time.monotonic_ns()
+            for kind, due in next_capture.items():
+                while due <= now:
+                    if kind == "truth":
+                        payload = json.dumps(self.truth_message()).encode()
+                        publish_at = due
+                    else:
+                        payload = self._sample(kind, due, seq[kind])
+                        publish_at = due + int(self.rng.uniform(lo, hi) * 1e9)
+                    # keep capture order per stream: a later sample never overtakes an earlier one
+                    publish_at = max(publish_at, last_publish[kind])
+                    last_publish[kind] = publish_at
+                    heapq.heappush(outbox, (publish_at, order, kind, payload))
+                    order += 1
+                    seq[kind] += 1
+                    due += periods[kind]
+                next_capture[kind] = due
+            now = time.monotonic_ns()
+            while outbox and outbox[0][0] <= now:
+                publish_at, _, kind, payload = heapq.heappop(outbox)
+                try:
+                    self._pubs[kind].put(payload)
+                except Exception as exc:  # session closing under us: stop quietly
+                    if not self._stop.is_set():
+                        log.error("sim xr: publish on %s failed: %s", kind, exc)
+                    return
+                self.counts["truth" if kind == "truth" else kind] += 1
+                self.counts["late_ms_max"] = max(self.counts["late_ms_max"], (now - publish_at) / 1e6)
+            wake = min([*next_capture.values(), *(o[0] for o in outbox[:1])])
+            delay = (wake - time.monotonic_ns()) / 1e9
+            if delay > 0:
+                self._stop.wait(delay)
+
+
+# --- `hapticalign sim xr` ------------------------------------------------------------------------
+
+
+def add_arguments(parser) -> None:
+    from hapticalign.sim_devices.scene_args import add_scenario_arguments, add_zenoh_arguments
+
+    add_scenario_arguments(parser)
+    add_zenoh_arguments(parser)
+    parser.add_argument("--truth", action="store_true", help="also publish <prefix>/sim/truth (simulation only)")
+    parser.add_argument("--loop", action="store_true", help="repeat the script until stopped")
+    parser.add_argument("--linger", type=float, default=1.0, metavar="S", help="keep publishing S seconds after the script")
+
+
+def run(args) -> int:
+    import sys
+
+    import zenoh
+
+    from hapticalign.sim_devices.scene_args import scenario_from_args, zenoh_config_from_args
+    from hapticalign.sim_devices.timeline import Timeline
+
+    scenario = scenario_from_args(args)
+    conf = zenoh_config_from_args(args)
+    stop = install_stop_signals()
+    timeline = Timeline(scenario.duration_s, loop=args.loop)
+    with zenoh.open(conf) as session:
+        headset = SimHeadset(scenario, session, prefix=key_prefix(args.station), convention=args.convention,
+                             seed=args.seed, timeline=timeline, publish_truth=args.truth)
+        headset.start()
+        timeline.release()
+        print(f"sim xr: publishing {headset.prefix}/xr/hmd at {headset.hmd_rate_hz:g} Hz and "
+              f"{headset.prefix}/xr/fingertip at {headset.hand_rate_hz:g} Hz for {scenario.duration_s:.1f} s",
+              file=sys.stderr, flush=True)
+        try:
+            while not stop.wait(0.05):
+                if timeline.finished(time.monotonic_ns() - int(args.linger * 1e9)):
+                    break
+        finally:
+            headset.stop()
+        print(f"sim xr: done: {json.dumps(headset.stats())}", file=sys.stderr)
+    return 0
+
+
+def install_stop_signals() -> threading.Event:
+    """An Event set by SIGTERM or SIGINT, so a simulator ends cleanly under a supervisor or Ctrl-C."""
+    import signal
+
+    stop = threading.Event()
+
+    def handler(signum, frame):
+        stop.set()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+    return stop

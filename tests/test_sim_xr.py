@@ -1,0 +1,172 @@
+"""The simulated headset on real zenoh sessions over loopback: rates, encoding, schemas, clock,
+world convention, untracked frames, and the sim/truth key + queryable."""
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+import zenoh
+
+from hapticalign import conventions
+from hapticalign.core import Pose
+from hapticalign.daemon import payloads
+from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+from hapticalign.sim_devices.physical.noise import NoiseProfile
+from hapticalign.sim_devices.physical.scenario import Scenario
+from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
+from hapticalign.sim_devices.xr import SimHeadset, fingertip_message
+
+PREFIX = "hapticalign/test-xr"
+
+
+@pytest.fixture()
+def sessions():
+    ep = loopback_endpoint()
+    with zenoh.open(build_config(listen=[ep])) as pub, zenoh.open(build_config(connect=[ep])) as sub:
+        yield pub, sub
+
+
+class Collector:
+    def __init__(self, session, key):
+        self.samples = []
+        self._lock = threading.Lock()
+        self.sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample):
+        with self._lock:
+            self.samples.append((str(sample.key_expr), str(sample.encoding), time.monotonic_ns(), sample.payload.to_bytes()))
+
+    def on(self, suffix):
+        with self._lock:
+            return [(t, json.loads(p), enc) for k, enc, t, p in self.samples if k.endswith(suffix)]
+
+
+def wait_connected(col, pub_session, timeout=3.0):
+    """Publish probes until the subscriber side sees one (zenoh routes declarations asynchronously)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        pub_session.put(f"{PREFIX}/probe", b"{}")
+        time.sleep(0.05)
+        if col.on("/probe"):
+            return
+    raise AssertionError("zenoh sessions on loopback did not connect")
+
+
+def run_headset(sessions, scenario, seconds, **kw):
+    pub, sub = sessions
+    col = Collector(sub, f"{PREFIX}/**")
+    wait_connected(col, pub)
+    headset = SimHeadset(scenario, pub, prefix=PREFIX, **kw).start()
+    time.sleep(seconds)
+    headset.stop()
+    time.sleep(0.05)
+    return headset, col
+
+
+def test_streams_at_their_rates_valid_json_schema_and_encoding(sessions):
+    sc = Scenario(3, noise=NoiseProfile.low())
+    headset, col = run_headset(sessions, sc, 1.0, seed=3)
+    hmd, tips = col.on("/xr/hmd"), col.on("/xr/fingertip")
+    assert 50 <= len(hmd) <= 66 and 24 <= len(tips) <= 34, (len(hmd), len(tips))
+    assert {enc for _, _, enc in hmd + tips} == {"application/json"}
+    for _, msg, _ in hmd:
+        payloads.decode(json.dumps(msg).encode(), "hmd", max_bytes=4096)
+    for _, msg, _ in tips:
+        payloads.decode(json.dumps(msg).encode(), "fingertip", max_bytes=4096)
+    # sequence numbers arrive in order, without gaps
+    assert [m["seq"] for _, m, _ in hmd] == list(range(len(hmd)))
+    assert [m["seq"] for _, m, _ in tips] == list(range(len(tips)))
+    assert headset.stats()["hmd"] == len(hmd)
+
+
+def test_t_ns_is_the_headset_clock_with_a_small_transport_delay(sessions):
+    sc = Scenario(4, noise=NoiseProfile.low())
+    offset = 123_456_000_000_000
+    _, col = run_headset(sessions, sc, 0.8, seed=4, source_offset_ns=offset, transport_delay_s=(0.002, 0.003))
+    delays_ms = np.array([(arrival - (m["t_ns"] - offset)) / 1e6 for arrival, m, _ in col.on("/xr/hmd")])
+    assert delays_ms.min() >= 2.0, delays_ms.min()  # never earlier than the simulated transport delay
+    assert np.median(delays_ms) < 10.0, np.median(delays_ms)
+
+
+@pytest.mark.parametrize("convention", ["openxr", "unity"])
+def test_samples_are_the_scenario_world_in_the_app_convention(sessions, convention):
+    sc = Scenario(5, noise=NoiseProfile.noise_free())
+    timeline = Timeline(sc.duration_s)
+    release = timeline.release()
+    offset = 10**12
+    _, col = run_headset(sessions, sc, 0.5, seed=5, timeline=timeline, convention=convention, source_offset_ns=offset)
+    hmd, tips = col.on("/xr/hmd"), col.on("/xr/fingertip")
+    assert hmd and tips
+    for _, m, _ in hmd[:10]:
+        t_s = timeline.scenario_time_s(m["t_ns"] - offset)
+        got = conventions.world_pose_to_internal(Pose.from_quat(m["position"], m["orientation"]), convention)
+        want = sc.hmd_pose(t_s)
+        np.testing.assert_allclose(got.translation, want.translation, atol=1e-9)
+    for _, m, _ in tips[:10]:
+        t_s = timeline.scenario_time_s(m["t_ns"] - offset)
+        got = conventions.position_to_internal(m["position"], convention)
+        np.testing.assert_allclose(got, sc.fingertip_pose_true(t_s).translation, atol=1e-9)
+    assert release == timeline.release()  # the headset did not restart a shared timeline
+
+
+def test_an_occluded_hand_is_sent_untracked_at_the_origin(sessions):
+    sc = Scenario(6, noise=NoiseProfile.low(), untracked_press_indices=(0,))
+    timeline = Timeline(sc.duration_s)
+    # start the world 0.2 s before the first press: the hand is occluded around it
+    timeline.release(time.monotonic_ns() - int((sc.press_times_s[0] - 0.2) * 1e9))
+    headset, col = run_headset(sessions, sc, 0.4, seed=6, timeline=timeline)
+    tips = [m for _, m, _ in col.on("/xr/fingertip")]
+    assert tips and all(m["tracked"] is False and m["position"] == [0.0, 0.0, 0.0] and m["confidence"] == 0.0
+                        for m in tips)
+    assert headset.stats()["fingertip_untracked"] == len(tips)
+    payloads.decode(json.dumps(tips[0]).encode(), "fingertip", max_bytes=4096)
+
+
+def test_truth_is_published_marked_as_sim_and_answered_to_a_query(sessions):
+    pub, sub = sessions
+    sc = Scenario(7, noise=NoiseProfile.low())
+    col = Collector(sub, f"{PREFIX}/**")
+    wait_connected(col, pub)
+    headset = SimHeadset(sc, pub, prefix=PREFIX, publish_truth=True, convention="unity").start()
+    try:
+        time.sleep(0.2)
+        replies = list(sub.get(f"{PREFIX}/sim/truth", timeout=2.0))
+    finally:
+        headset.stop()
+    assert len(replies) == 1 and replies[0].ok is not None
+    msg = json.loads(replies[0].ok.payload.to_bytes())
+    assert msg["sim"] is True and str(replies[0].ok.encoding) == "application/json"
+    got = conventions.world_pose_to_internal(Pose.from_quat(msg["position"], msg["orientation"]), "unity")
+    np.testing.assert_allclose(got.as_matrix(), sc.truth.as_matrix(), atol=1e-12)
+    pushed = col.on("/sim/truth")
+    assert pushed and pushed[0][1]["sim"] is True
+
+
+def test_timeline_scenario_freezes_the_touch_until_release_then_follows_the_script():
+    sc = Scenario(8, noise=NoiseProfile.low())
+    timeline = Timeline(sc.duration_s)
+    origin = 1_000_000_000
+    view = TimelineScenario(sc, timeline, origin)
+    assert view.duration_s == float("inf")
+    np.testing.assert_allclose(view.stylus_pose(5.0).translation, sc.stylus_pose(0.0).translation)
+    assert view.buttons(sc.press_times_s[0]) == 0  # no press while frozen
+    timeline.release(origin + 2_000_000_000)  # script starts 2 s after the Touch did
+    t_touch = 2.0 + sc.press_times_s[0] + 0.01
+    assert view.buttons(t_touch) & 1
+    np.testing.assert_allclose(view.stylus_pose(t_touch).translation, sc.stylus_pose(t_touch - 2.0).translation)
+    assert view.duration_s == pytest.approx(2.0 + sc.duration_s)
+    assert view.truth is sc.truth and view.press_times_s is sc.press_times_s  # the rest is the scenario's
+
+
+def test_untracked_message_shape_without_a_pose():
+    m = fingertip_message(None, False, t_ns=5, convention="openxr", seq=2)
+    assert m == {"t_ns": 5, "position": [0.0, 0.0, 0.0], "tracked": False, "confidence": 0.0, "seq": 2}
+
+
+def test_bad_settings_are_refused():
+    sc = Scenario(9, noise=NoiseProfile.low())
+    with pytest.raises(Exception, match="convention"):
+        SimHeadset(sc, None, convention="directx")
+    with pytest.raises(ValueError, match="transport_delay_s"):
+        SimHeadset(sc, None, transport_delay_s=(0.004, 0.001))
