@@ -22,14 +22,20 @@ COMMANDS: dict[str, object] = {
     "dataset": {"build": ("hapticalign.models.network.dataset_cli", "simulate collection sessions into a training dataset")},
     "train": ("hapticalign.models.network.train_cli", "train a network recipe (resumable)"),
     "export": ("hapticalign.models.network.export_cli", "export a checkpoint to ONNX + model card"),
+    "device": {"monitor": ("hapticalign.drivers.monitor_cli", "read a stylus device URL and print its frame statistics")},
+    "daemon": ("hapticalign.daemon.cli", "run the station daemon: stylus + zenoh in, base pose out, sessions to MCAP"),
     "bench": {
         "estimators": ("hapticalign.bench.estimators", "accuracy of each estimator vs the Fisher bound on simulated sessions"),
         "accuracy": ("hapticalign.bench.accuracy", "the paper's tables for every method; regenerates docs/benchmarks.md"),
         "latency": ("hapticalign.bench.latency", "onnxruntime latency and batched throughput of the network"),
+        "drivers": ("hapticalign.bench.drivers", "driver layer: 1 kHz pty loss/CPU/latency, random bytes, replug resume"),
     },
     "sim": {
+        "touch": ("hapticalign.sim_devices.touch.cli", "simulated Touch on a pty at 1 kHz driven by a scenario, with fault injection"),
         "xr": ("hapticalign.sim_devices.xr", "simulated headset: HMD + fingertip streams over zenoh from a seeded scenario"),
+        "scene": ("hapticalign.sim_devices.scene", "one seeded scene: simulated Touch on a pty + headset on zenoh, shared clock"),
     },
+    "demo": ("hapticalign.daemon.demo", "scene + daemon as separate processes: 8 scripted presses, truth vs estimate"),
 }
 
 

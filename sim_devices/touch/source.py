@@ -39,7 +39,8 @@ class FrameSource:
         self.t0_ns: int | None = None
         self.frames_encoded = 0
         self.frames_suppressed = 0
-        self.home = getattr(scenario, "inkwell_position_m", None)
+        # {D} has its origin at the inkwell, so a docked stylus reports ~0 (hapticalign.core)
+        self.home = np.asarray(getattr(scenario, "inkwell_position_m", np.zeros(3)), dtype=float)
 
     @property
     def duration_s(self) -> float:

@@ -1,0 +1,218 @@
+"""``hapticalign bench drivers``: the driver layer's targets, measured (issue 3).
+
+1. 1 kHz over a real pty for ``--seconds`` (default 60): the simulated Touch runs in its own
+   process (``hapticalign sim touch --pty --clock monotonic``), so this process's CPU time is the
+   decode cost: lost frames (sequence gaps on a clean link), decode CPU as % of one core, and
+   sample-due → state-available latency p50/p99/max (device time is the host monotonic time at
+   which the tick fell due, so this bounds frame-written → state-available from above).
+2. ``--random-mb`` (default 10) of random bytes through the stream decoder: exceptions and
+   frames accepted (false frames).
+3. Random bytes interleaved with intact frames (the test vectors and random frames) in random
+   chunk sizes: intact frames decoded out of those sent.
+4. Unplug then replug (``--replugs`` times, in-process): time from the port coming back to the
+   first decoded state.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hapticalign.core import Pose, StylusState
+from hapticalign.drivers import protocol as p
+from hapticalign.drivers.reader import DeviceReader
+
+VECTORS = Path(__file__).resolve().parents[1] / "docs" / "protocol-vectors.json"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--seconds", type=float, default=60.0, help="length of the 1 kHz pty run (s)")
+    parser.add_argument("--rate", type=float, default=1000.0, help="frame rate of the pty run (Hz)")
+    parser.add_argument("--random-mb", type=float, default=10.0, help="MB of random bytes for the false-frame test")
+    parser.add_argument("--interleaved", type=int, default=20000, help="intact frames in the interleaved test")
+    parser.add_argument("--replugs", type=int, default=5, help="unplug/replug cycles")
+    parser.add_argument("--seed", type=int, default=3)
+    parser.add_argument("--json", action="store_true", help="print one JSON object with every figure")
+
+
+def bench_pty(seconds: float, rate: float, seed: int) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        link = os.path.join(tmp, "touch")
+        cmd = [sys.executable, "-m", "hapticalign", "sim", "touch", "--pty", "--link", link, "--rate", str(rate),
+               "--seed", str(seed), "--clock", "monotonic", "--seconds", str(seconds + 30)]
+        sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            path = sim.stdout.readline().strip()
+            if not path:
+                raise RuntimeError(f"sim touch did not start: {sim.stderr.read()}")
+            n_max = int(seconds * rate * 1.1) + 1000
+            lat = np.empty(n_max, dtype=np.int64)
+            count = [0]
+            recording = threading.Event()
+
+            def on_event(ev) -> None:
+                if recording.is_set() and isinstance(ev, StylusState) and count[0] < n_max:
+                    lat[count[0]] = ev.host_time_ns - ev.device_time_ns
+                    count[0] += 1
+
+            reader = DeviceReader(link, stall_s=5.0)
+            reader.add_listener(on_event)
+            reader.start()
+            if not reader.wait_connected(5.0):
+                raise RuntimeError(f"could not open {link}: {reader.stats()['last_error']}")
+            time.sleep(0.5)  # let the first buffer flush settle
+            s0 = reader.stats()
+            recording.set()
+            wall0, cpu0 = time.monotonic(), time.process_time()
+            time.sleep(seconds)
+            wall1, cpu1 = time.monotonic(), time.process_time()
+            recording.clear()
+            s1 = reader.stats()
+            reader.stop()
+        finally:
+            sim.terminate()
+            sim.wait(timeout=10)
+    frames = s1["frames"] - s0["frames"]
+    l_ms = lat[: count[0]] / 1e6
+    return {
+        "seconds": round(wall1 - wall0, 3),
+        "frames": frames,
+        "expected_frames": int(round((wall1 - wall0) * rate)),
+        "lost_frames": s1["lost_frames"] - s0["lost_frames"],
+        "gaps": s1["gaps"] - s0["gaps"],
+        "crc_failures": s1["crc_failures"] - s0["crc_failures"],
+        "resyncs": s1["resyncs"] - s0["resyncs"],
+        "decode_cpu_percent_of_one_core": round(100.0 * (cpu1 - cpu0) / (wall1 - wall0), 2),
+        "latency_ms_p50": round(float(np.percentile(l_ms, 50)), 3),
+        "latency_ms_p99": round(float(np.percentile(l_ms, 99)), 3),
+        "latency_ms_max": round(float(l_ms.max()), 3),
+    }
+
+
+def bench_random(mb: float, seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    dec = p.StreamDecoder()
+    exceptions = 0
+    accepted = 0
+    total = int(mb * 1e6)
+    t0 = time.perf_counter()
+    done = 0
+    while done < total:
+        chunk = rng.bytes(min(65536, total - done))
+        done += len(chunk)
+        try:
+            accepted += len(dec.feed(chunk))
+        except Exception:  # the target is "no exception": count, do not stop
+            exceptions += 1
+    dt = time.perf_counter() - t0
+    return {"bytes": total, "exceptions": exceptions, "false_frames": accepted, "crc_failures": dec.crc_failures,
+            "MB_per_s": round(total / 1e6 / dt, 1)}
+
+
+def _random_frame(rng, seq: int) -> p.Frame:
+    pose = Pose(__import__("scipy").spatial.transform.Rotation.random(random_state=rng), rng.uniform(-0.2, 0.2, 3))
+    joints = rng.uniform(-2, 2, 6) if rng.random() < 0.5 else None
+    return p.frame_from_pose(seq, int(rng.integers(0, 2**62)), pose, int(rng.integers(0, 4)), 2, joints)
+
+
+def bench_interleaved(n: int, seed: int) -> dict:
+    rng = np.random.default_rng(seed + 1)
+    vec = json.loads(VECTORS.read_text())["vectors"]
+    intact = [bytes.fromhex(v["hex"]) for v in vec if v["kind"] == "frame" and "fields" in v]
+    stream = bytearray()
+    sent = []
+    for i in range(n):
+        stream += rng.bytes(int(rng.integers(0, 200)))
+        if i % 10 == 0:
+            data = intact[i // 10 % len(intact)]
+            sent.append(p.decode_frame(data).sequence)
+        else:
+            fr = _random_frame(rng, 100000 + i)
+            data = p.encode_frame(fr)
+            sent.append(fr.sequence)
+        stream += data
+    dec = p.StreamDecoder()
+    got = []
+    i = 0
+    while i < len(stream):
+        k = int(rng.integers(1, 300))
+        got += [f.sequence for f in dec.feed(bytes(stream[i:i + k]))]
+        i += k
+    # the random bytes may, very rarely, hide a frame's sync inside a false header that then
+    # swallows it; every such loss would show here
+    missing = len(sent) - sum(1 for a, b in zip(sent, got) if a == b) if len(got) == len(sent) else None
+    return {"intact_frames": len(sent), "decoded": len(got), "in_order_and_equal": got == sent,
+            "missing": missing if missing is not None else len(sent) - len(got), "bytes": len(stream)}
+
+
+def bench_replug(cycles: int, seed: int) -> dict:
+    from hapticalign.drivers.handler_sim import make_scenario
+    from hapticalign.sim_devices.touch import SimTouch
+
+    with tempfile.TemporaryDirectory() as tmp:
+        link = os.path.join(tmp, "touch")
+        sim = SimTouch(make_scenario(seed), 1000.0, link=link).start()
+        first_after = {}
+        lock = threading.Lock()
+
+        def on_event(ev) -> None:
+            if isinstance(ev, StylusState):
+                with lock:
+                    if "t" in first_after and "got" not in first_after and ev.host_time_ns > first_after["t"]:
+                        first_after["got"] = ev.host_time_ns
+
+        reader = DeviceReader(link)
+        reader.add_listener(on_event)
+        reader.start()
+        reader.wait_connected(5.0)
+        times = []
+        try:
+            for _ in range(cycles):
+                time.sleep(0.3)
+                sim.unplug()
+                time.sleep(0.5)
+                with lock:
+                    first_after.clear()
+                    first_after["t"] = time.monotonic_ns()
+                sim.replug()
+                deadline = time.monotonic() + 5.0
+                while "got" not in first_after and time.monotonic() < deadline:
+                    time.sleep(0.001)
+                times.append((first_after.get("got", first_after["t"] + 5_000_000_000) - first_after["t"]) / 1e6)
+        finally:
+            reader.stop()
+            sim.stop()
+    return {"cycles": cycles, "resume_ms_max": round(max(times), 1), "resume_ms_median": round(float(np.median(times)), 1),
+            "reconnects": reader.stats()["reconnects"]}
+
+
+def run(args) -> int:
+    out = {}
+    out["random"] = r = bench_random(args.random_mb, args.seed)
+    if not args.json:
+        print(f"random bytes: {r['bytes'] / 1e6:.1f} MB, {r['exceptions']} exceptions, {r['false_frames']} false frames "
+              f"accepted ({r['crc_failures']} candidate headers failed CRC), {r['MB_per_s']} MB/s  [target: 0 exceptions, <= 1 false frame]")
+    out["interleaved"] = r = bench_interleaved(args.interleaved, args.seed)
+    if not args.json:
+        print(f"interleaved: {r['decoded']} of {r['intact_frames']} intact frames decoded, in order and equal: "
+              f"{r['in_order_and_equal']}  [target: every intact frame]")
+    out["replug"] = r = bench_replug(args.replugs, args.seed)
+    if not args.json:
+        print(f"unplug/replug: decoding resumed {r['resume_ms_median']} ms (median), {r['resume_ms_max']} ms (max) after "
+              f"the port came back, {r['cycles']} cycles  [target: <= 1000 ms]")
+    out["pty"] = r = bench_pty(args.seconds, args.rate, args.seed)
+    if not args.json:
+        print(f"pty {args.rate:.0f} Hz for {r['seconds']} s: {r['frames']} frames ({r['expected_frames']} due), "
+              f"{r['lost_frames']} lost in {r['gaps']} gaps, decode CPU {r['decode_cpu_percent_of_one_core']} % of one core, "
+              f"due->state latency p50 {r['latency_ms_p50']} ms, p99 {r['latency_ms_p99']} ms, max {r['latency_ms_max']} ms  "
+              f"[targets: 0 lost, <= 5 %, p99 <= 2 ms]")
+    if args.json:
+        print(json.dumps(out))
+    return 0

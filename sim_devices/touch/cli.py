@@ -1,0 +1,67 @@
+"""``hapticalign sim touch --pty [--link PATH] [--rate 1000] [--seed N] [--faults SPEC]``.
+
+Emulates the Touch on a real pty, driven by the physical-setup simulator's scripted user, and
+prints the pty path (then keeps ``--link`` pointing at the current pty across unplug/replug).
+Runs until Ctrl-C or SIGTERM, or ``--seconds``; ``--once`` stops at the end of the scenario.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+
+from hapticalign.errors import ConfigError
+from hapticalign.sim_devices.touch.faults import __doc__ as FAULTS_DOC
+from hapticalign.sim_devices.touch.faults import parse_faults
+from hapticalign.sim_devices.touch.pty_touch import CLOCKS, SimTouch
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--pty", action="store_true", required=True, help="emulate on a pty (the only transport a process can offer here)")
+    parser.add_argument("--link", help="keep a symlink at PATH to the current pty (e.g. /tmp/hapticalign-touch)")
+    parser.add_argument("--rate", type=float, default=1000.0, help="frames per second (default 1000, the servo rate)")
+    parser.add_argument("--seed", type=int, default=0, help="scenario and fault seed")
+    parser.add_argument("--faults", default="", help="fault spec, e.g. garbage=0.01,bitflip=0.001,stall=2+0.5,unplug=4+1,eperm")
+    parser.add_argument("--clock", default="scenario", choices=CLOCKS,
+                        help="device time: scenario time from 0, or the host's monotonic / wall clock (to share time with another process)")
+    parser.add_argument("--placement", default=None, help="scenario placement name (see hapticalign.sim_devices.physical)")
+    parser.add_argument("--presses", type=int, default=8, help="presses in the scenario")
+    parser.add_argument("--no-joints", action="store_true", help="send no joint or gimbal angles")
+    parser.add_argument("--seconds", type=float, default=None, help="stop after this many seconds")
+    parser.add_argument("--once", action="store_true", help="stop at the end of the scenario instead of looping")
+    parser.epilog = FAULTS_DOC
+    parser.formatter_class = __import__("argparse").RawDescriptionHelpFormatter
+
+
+def run(args) -> int:
+    from hapticalign.drivers.handler_sim import make_scenario
+
+    if args.rate <= 0:
+        raise ConfigError(f"--rate must be > 0, got {args.rate}")
+    faults = parse_faults(args.faults)
+    kwargs = {"n_presses": args.presses}
+    if args.placement:
+        kwargs["placement"] = args.placement
+    scenario = make_scenario(args.seed, **kwargs)
+    sim = SimTouch(scenario, args.rate, faults, link=args.link, seed=args.seed, clock=args.clock,
+                   loop=not args.once, joints=not args.no_joints)
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    sim.start()
+    print(sim.pty_path, flush=True)
+    if args.link:
+        print(f"link {args.link} -> {sim.pty_path}", file=sys.stderr, flush=True)
+    try:
+        while not done.wait(0.1):
+            if args.seconds is not None and (sim.source.k * sim.source.period_ns) / 1e9 >= args.seconds:
+                break
+            if not sim.running:
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        sim.stop()
+    st = sim.stats()
+    print(f"sim touch: {st['frames_written']} frames written, {st['frames_dropped']} dropped, "
+          f"{st['unplugs']} unplugs", file=sys.stderr)
+    return 0
