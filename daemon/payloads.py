@@ -142,7 +142,7 @@ def parse_fingertip(payload: bytes, *, convention: str, host_time_ns: int, max_b
         return WorldSample(
             source_time_ns=int(obj["t_ns"]),
             host_time_ns=int(host_time_ns),
-            position=_world_position(obj["position"], "position", convention),
+            position=np.zeros(3) if "position" not in obj else _world_position(obj["position"], "position", convention),
             orientation=None if ori is None else _world_rotation(ori, "orientation", convention),
             tracked=bool(obj["tracked"]),
             confidence=None if obj.get("confidence") is None else float(obj["confidence"]),

@@ -1,0 +1,76 @@
+"""``hapticalign daemon``: run one station's daemon until SIGTERM / SIGINT.
+
+Flags override the configuration file and the environment (see hapticalign.daemon.config).
+On SIGTERM the open session recording is finished (summary and index) before the process exits.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+
+from hapticalign.daemon.config import load_config, to_toml
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE", help="TOML configuration (default $HAPTICALIGN_CONFIG or /etc/hapticalign/hapticalign.toml if present)")
+    parser.add_argument("--device", metavar="URL", help="stylus device URL (device.url)")
+    parser.add_argument("--station", metavar="S", help="station name: keys hapticalign/<S>/... (station)")
+    parser.add_argument("--connect", metavar="E", action="append", help="zenoh endpoint to connect to (repeatable; zenoh.connect)")
+    parser.add_argument("--listen", metavar="E", action="append", help="zenoh endpoint to listen on (repeatable; zenoh.listen)")
+    parser.add_argument("--zenoh-config", metavar="FILE", help="zenoh's own JSON5 config file (zenoh.config_file)")
+    parser.add_argument("--record-dir", metavar="D", help="records directory (recording.dir)")
+    parser.add_argument("--no-record", action="store_true", help="do not record sessions (recording.enabled = false)")
+    parser.add_argument("--method", metavar="M", help="estimator: geometric, deterministic, network, ... (session.method)")
+    parser.add_argument("--convention", metavar="C", choices=("openxr", "unity", "internal"), help="world convention on zenoh (xr.world_convention)")
+    parser.add_argument("--print-config", action="store_true", help="print the effective configuration as TOML and exit")
+    parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+
+
+def flags_from_args(args) -> dict:
+    flags: dict = {}
+
+    def put(section, key, value):
+        if value is not None:
+            (flags.setdefault(section, {}) if section else flags)[key] = value
+
+    put(None, "station", args.station)
+    put("device", "url", args.device)
+    put("zenoh", "connect", args.connect)
+    put("zenoh", "listen", args.listen)
+    put("zenoh", "config_file", args.zenoh_config)
+    put("recording", "dir", args.record_dir)
+    if args.no_record:
+        put("recording", "enabled", False)
+    put("session", "method", args.method)
+    put("xr", "world_convention", args.convention)
+    return flags
+
+
+def run(args) -> int:
+    cfg = load_config(args.config, flags=flags_from_args(args))
+    if args.print_config:
+        sys.stdout.write(to_toml(cfg))
+        return 0
+    logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    from hapticalign.daemon.service import Daemon
+
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    daemon = Daemon(cfg)
+    daemon.start()
+    try:
+        # Wake up now and then: a bare Event.wait would delay the signal handler on some Pythons.
+        while not stop.wait(0.5):
+            pass
+    finally:
+        daemon.stop()
+    return 0

@@ -1,0 +1,683 @@
+"""The daemon process: device reader + zenoh front + capture worker + publishers + session recording.
+
+Threads: the device reader calls ``_on_device`` for every StylusState / ButtonEvent /
+ConnectionEvent; zenoh calls ``_on_hmd`` / ``_on_fingertip`` / ``_on_query_*``; one worker
+thread owns the calibration session (captures, estimates, commands, status). Nothing a peer
+sends can stop it: every callback catches everything, malformed payloads are counted per reason
+and key and shown in status, and a failing recorder only turns into a status line.
+
+Zenoh keys (docs/zenoh-api.md), prefix ``hapticalign/<station>``: in ``xr/hmd``, ``xr/fingertip``
+(and, recorded only, ``xr/ground_truth``, ``sim/truth``); out ``base_pose`` (+ queryable),
+``status`` (+ queryable), ``stylus``; queryable ``cmd/<start|cancel|finish|reset>``; liveliness
+token ``alive``. Every sample carries encoding application/json.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import socket
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hapticalign import __version__
+from hapticalign.core import Estimate, Pose, StylusState
+from hapticalign.daemon import payloads
+from hapticalign.daemon.capture import Capturer, CaptureResult, PressTrigger
+from hapticalign.daemon.config import DaemonConfig
+from hapticalign.daemon.payloads import JSON_ENCODING, PayloadError, WorldSample
+from hapticalign.daemon.session import CalibrationSession
+from hapticalign.daemon.streams import ClockOffset, SampleBuffer, StylusHistory
+from hapticalign.daemon.zenoh_config import build_config
+from hapticalign.errors import ConfigError, EstimationError, HapticAlignError, InputError
+
+log = logging.getLogger("hapticalign.daemon")
+
+COMMANDS = ("start", "cancel", "finish", "reset")
+# MCAP topics (docs/daemon.md) and the schema each is registered with.
+TOPICS = {
+    "/stylus/state": "hapticalign.StylusState",
+    "/stylus/button": "hapticalign.ButtonEvent",
+    "/device/connection": "hapticalign.ConnectionEvent",
+    "/xr/hmd": "hapticalign.XrSample",
+    "/xr/fingertip": "hapticalign.XrSample",
+    "/xr/ground_truth": "hapticalign.XrSample",
+    "/sim/truth": "hapticalign.XrSample",
+    "/xr/malformed": "hapticalign.Malformed",
+    "/capture": "hapticalign.Capture",
+    "/network/input": "hapticalign.NetworkInput",
+    "/base_pose": "hapticalign.BasePose",
+    "/status": "hapticalign.Status",
+    "/command": "hapticalign.CommandRecord",
+}
+# Foxglove frame names for the 3D view.
+FRAMES = {"world": "world", "device": "device", "stylus": "stylus", "hmd": "hmd", "fingertip": "fingertip"}
+# A flood of garbage must not fill the disk: malformed payloads recorded per session at most.
+MAX_MALFORMED_RECORDED = 1000
+STYLUS_POSE_RECORD_HZ = 50.0
+
+
+def _state_json(s: StylusState) -> dict:
+    out = {
+        "device_time_ns": int(s.device_time_ns),
+        "host_time_ns": int(s.host_time_ns),
+        "position": np.asarray(s.position, dtype=float).tolist(),
+        "orientation": s.orientation.as_quat().tolist(),
+        "buttons": int(s.buttons),
+        "flags": int(s.flags),
+        "sequence": int(s.sequence),
+    }
+    if s.joints_rad is not None:
+        out["joints_rad"] = np.asarray(s.joints_rad, dtype=float).tolist()
+    return out
+
+
+@dataclass
+class _Job:
+    kind: str                     # "press", "command", "button2"
+    payload: object = None
+    source: str = ""
+    done: threading.Event = field(default_factory=threading.Event)
+    reply: dict | None = None
+
+
+class Malformed:
+    """Counts refused payloads per reason and per key (thread-safe)."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self.total = 0
+        self.by_reason: dict[str, int] = {r: 0 for r in payloads.REASONS}
+        self.by_key: dict[str, int] = {}
+        self.last_error: str | None = None
+
+    def add(self, key: str, err: PayloadError) -> None:
+        with self._lock:
+            self.total += 1
+            self.by_reason[err.reason] = self.by_reason.get(err.reason, 0) + 1
+            self.by_key[key] = self.by_key.get(key, 0) + 1
+            self.last_error = f"{key}: {err.reason}: {str(err)[:200]}"
+
+    def to_json(self) -> dict:
+        with self._lock:
+            return {"total": self.total, "by_reason": dict(self.by_reason), "by_key": dict(self.by_key), "last_error": self.last_error}
+
+
+class Daemon:
+    """One station's daemon. ``start()`` brings everything up; ``stop()`` (idempotent) finishes cleanly.
+
+    ``reader`` (anything with ``add_listener/start/stop/connected/stats``) and ``estimator``
+    (``.estimate(presses)``) may be injected; by default they come from hapticalign.drivers and
+    hapticalign.models.estimators per the configuration.
+    """
+
+    def __init__(self, cfg: DaemonConfig, *, reader=None, estimator=None, zenoh_conf=None, recorder_factory=None):
+        self.cfg = cfg
+        self.prefix = cfg.prefix
+        self._mono = time.monotonic_ns
+        self._wall_offset = time.time_ns() - time.monotonic_ns()
+        self._reader = reader
+        self._estimator = estimator
+        self._zconf = zenoh_conf
+        self._recorder_factory = recorder_factory
+        self.model_sha256: str | None = None
+
+        fixed = 0 if cfg.xr.clock == "host" else None
+        self.hmd = SampleBuffer("hmd", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed))
+        self.fingertip = SampleBuffer("fingertip", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed))
+        self.stylus = StylusHistory(keep_s=max(cfg.device.ring_seconds, 2.0))
+        self.capturer = Capturer(cfg.capture, cfg.xr, fingertip=self.fingertip, hmd=self.hmd, stylus=self.stylus)
+        self.session: CalibrationSession | None = None
+        self.malformed = Malformed()
+
+        self._lock = threading.RLock()          # session, calibration, status fields
+        self._jobs: queue.Queue[_Job] = queue.Queue()
+        self._pending: deque[PressTrigger] = deque()
+        self._stop = threading.Event()
+        self._stopped = False
+        self._started = False
+        self._status_dirty = threading.Event()
+        self._worker: threading.Thread | None = None
+
+        self.calibration: Estimate | None = None      # last finished estimate: drives <prefix>/stylus
+        self.last_base_pose: dict | None = None       # last published base_pose message
+        self._device = {"connected": False, "url": cfg.device.url, "reason": "not started"}
+        self._button2_down_ns: int | None = None
+        self._last_stylus_pub = 0
+        self._last_stylus_rec = 0
+        self.last_error: str | None = None
+        self.internal_errors = 0
+        self.stylus_states = 0
+        self.stylus_published = 0
+        self.button_events = 0
+
+        self._rec_lock = threading.RLock()
+        self._recorder = None
+        self._recording = {"enabled": cfg.recording.enabled, "path": None, "ok": True, "error": None, "files": 0}
+        self._preroll: deque[tuple[str, dict, int]] = deque()
+        self._malformed_recorded = 0
+
+        self._zs = None
+        self._pubs: dict[str, object] = {}
+        self._decls: list = []
+
+    # ------------------------------------------------------------------ life cycle
+    def start(self) -> "Daemon":
+        import zenoh
+
+        if self._started:
+            return self
+        if self._estimator is None:
+            from hapticalign.models.estimators import get_estimator
+
+            self._estimator = get_estimator(self.cfg.session.method)
+        self.model_sha256 = getattr(self._estimator, "model_sha256", None)
+        if self._reader is None:
+            if not self.cfg.device.url:
+                raise ConfigError("device.url: not set; give --device URL or [device] url in the config file")
+            from hapticalign.drivers import DeviceReader
+
+            self._reader = DeviceReader(self.cfg.device.url, debounce_ms=self.cfg.device.debounce_ms,
+                                        ring_seconds=self.cfg.device.ring_seconds, reconnect_backoff=(0.1, 2.0))
+        conf = self._zconf if self._zconf is not None else build_config(
+            self.cfg.zenoh.config_file or None, self.cfg.zenoh.connect, self.cfg.zenoh.listen, self.cfg.zenoh.mode)
+        try:
+            self._zs = zenoh.open(conf)
+        except Exception as exc:
+            raise ConfigError(f"zenoh: cannot open a session with this configuration: {exc}") from None
+        zs, p = self._zs, self.prefix
+        for name in ("base_pose", "status", "stylus"):
+            self._pubs[name] = zs.declare_publisher(f"{p}/{name}", encoding=JSON_ENCODING)
+        self._decls += [
+            zs.declare_subscriber(f"{p}/xr/hmd", self._on_hmd),
+            zs.declare_subscriber(f"{p}/xr/fingertip", self._on_fingertip),
+            zs.declare_subscriber(f"{p}/xr/ground_truth", lambda s: self._on_truth(s, "/xr/ground_truth")),
+            zs.declare_subscriber(f"{p}/sim/truth", lambda s: self._on_truth(s, "/sim/truth")),
+            zs.declare_queryable(f"{p}/base_pose", self._on_query_base_pose),
+            zs.declare_queryable(f"{p}/status", self._on_query_status),
+            zs.declare_queryable(f"{p}/cmd/*", self._on_query_cmd),
+        ]
+        self.session = CalibrationSession(self.cfg.session, self._estimator.estimate)
+        self._worker = threading.Thread(target=self._work, name="hapticalign-worker", daemon=True)
+        self._worker.start()
+        self._reader.add_listener(self._on_device)
+        self._reader.start()
+        self._decls.append(zs.liveliness().declare_token(f"{p}/alive"))
+        self._started = True
+        self._status_dirty.set()
+        log.info("hapticalign daemon up: station %s, device %s, method %s", self.cfg.station, self.cfg.device.url, self.cfg.session.method)
+        return self
+
+    def stop(self) -> None:
+        """Stop everything; the open recording is finished (summary and index written)."""
+        if self._stopped:
+            return
+        self._stopped = True
+        self._stop.set()
+        if self._reader is not None:
+            try:
+                self._reader.stop()
+            except Exception:
+                log.exception("device reader stop failed")
+        if self._worker is not None:
+            self._worker.join(timeout=2.0)
+        self._close_recording("daemon stopped")
+        for d in reversed(self._decls):
+            try:
+                d.undeclare()
+            except Exception:
+                pass
+        for pub in self._pubs.values():
+            try:
+                pub.undeclare()
+            except Exception:
+                pass
+        if self._zs is not None:
+            try:
+                self._zs.close()
+            except Exception:
+                pass
+        log.info("hapticalign daemon stopped")
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    def run_until(self, stop_event: threading.Event) -> None:
+        stop_event.wait()
+        self.stop()
+
+    # ------------------------------------------------------------------ time helpers
+    def _now(self) -> int:
+        return self._mono()
+
+    def _unix(self, mono_ns: int) -> int:
+        return int(mono_ns) + self._wall_offset
+
+    # ------------------------------------------------------------------ device side
+    def _on_device(self, event) -> None:
+        try:
+            if isinstance(event, StylusState):
+                self._on_state(event)
+            elif hasattr(event, "button"):
+                self._on_button(event)
+            elif hasattr(event, "connected"):
+                self._on_connection(event)
+        except Exception as exc:  # the reader thread must never die on us
+            self._internal_error("device event", exc)
+
+    def _on_state(self, s: StylusState) -> None:
+        self.stylus.add(s)
+        self.stylus_states += 1
+        t = int(s.host_time_ns)
+        self._record("/stylus/state", _state_json(s), t)
+        if t - self._last_stylus_rec >= 1e9 / STYLUS_POSE_RECORD_HZ:
+            self._last_stylus_rec = t
+            self._record_pose("/pose/stylus", s.T_D_P, "device", "stylus", t)
+        cal = self.calibration
+        if cal is not None and t - self._last_stylus_pub >= 1e9 / self.cfg.publish.stylus_rate_hz * 0.95:
+            self._last_stylus_pub = t
+            msg = payloads.stylus_message(cal.pose @ s.T_D_P, convention=self.cfg.xr.world_convention,
+                                          host_time_ns=t, device_time_ns=int(s.device_time_ns), buttons=int(s.buttons))
+            self._pubs["stylus"].put(payloads.encode(msg))
+            self.stylus_published += 1
+
+    def _on_button(self, ev) -> None:
+        self.button_events += 1
+        t = int(ev.host_time_ns)
+        self._record("/stylus/button", {"button": int(ev.button), "pressed": bool(ev.pressed),
+                                        "device_time_ns": int(ev.device_time_ns), "host_time_ns": t}, t)
+        if ev.button == 1 and ev.pressed:
+            self._jobs.put(_Job("press", PressTrigger(t, int(ev.device_time_ns), getattr(ev, "state", None)), source="button 1"))
+        elif ev.button == 2:
+            if ev.pressed:
+                self._button2_down_ns = t
+            elif self._button2_down_ns is not None:
+                held_s = (t - self._button2_down_ns) * 1e-9
+                self._button2_down_ns = None
+                cmd = "cancel" if held_s >= self.cfg.session.cancel_hold_s else "finish"
+                self._jobs.put(_Job("command", cmd, source=f"button 2 ({'held' if cmd == 'cancel' else 'click'} {held_s:.2f} s)"))
+
+    def _on_connection(self, ev) -> None:
+        with self._lock:
+            self._device = {"connected": bool(ev.connected), "url": str(getattr(ev, "url", self.cfg.device.url)),
+                            "reason": str(getattr(ev, "reason", ""))}
+        t = int(getattr(ev, "host_time_ns", self._now()))
+        self._record("/device/connection", {**self._device, "host_time_ns": t}, t)
+        log.info("device %s: %s", "connected" if ev.connected else "gone", self._device["reason"])
+        self._status_dirty.set()
+
+    # ------------------------------------------------------------------ zenoh side
+    def _on_hmd(self, sample) -> None:
+        self._on_world(sample, self.hmd, "/xr/hmd", payloads.parse_hmd, "hmd")
+
+    def _on_fingertip(self, sample) -> None:
+        self._on_world(sample, self.fingertip, "/xr/fingertip", payloads.parse_fingertip, "fingertip")
+
+    def _on_world(self, sample, buf: SampleBuffer | None, topic: str, parse, frame: str) -> None:
+        now = self._now()
+        key = str(sample.key_expr)
+        data = b""
+        try:
+            data = sample.payload.to_bytes()
+            ws: WorldSample = parse(data, convention=self.cfg.xr.world_convention, host_time_ns=now,
+                                    max_bytes=self.cfg.xr.max_payload_bytes)
+        except PayloadError as err:
+            self._on_malformed(key, err, len(data), now)
+            return
+        except Exception as exc:
+            self._internal_error(key, exc)
+            return
+        try:
+            if buf is not None:
+                buf.add(ws)
+            self._record(topic, ws.to_json(), now)
+            if ws.tracked:
+                rot = ws.orientation if ws.orientation is not None else Pose.identity().rotation
+                self._record_pose(f"/pose/{frame}", Pose(rot, ws.position), "world", frame, now)
+        except Exception as exc:
+            self._internal_error(key, exc)
+
+    def _on_truth(self, sample, topic: str) -> None:
+        self._on_world(sample, None, topic, payloads.parse_hmd, topic.strip("/").replace("/", "_"))
+
+    def _on_malformed(self, key: str, err: PayloadError, size: int, now: int) -> None:
+        self.malformed.add(key, err)
+        if self._malformed_recorded < MAX_MALFORMED_RECORDED:
+            self._malformed_recorded += 1
+            self._record("/xr/malformed", {"key": key, "reason": err.reason, "detail": str(err)[:300], "size": int(size), "host_time_ns": now}, now)
+        self._status_dirty.set()
+
+    def _on_query_base_pose(self, query) -> None:
+        try:
+            msg = self.last_base_pose
+            if msg is None:
+                query.reply_err(payloads.encode({"error": "not calibrated yet", "station": self.cfg.station}), encoding=JSON_ENCODING)
+            else:
+                query.reply(query.key_expr, payloads.encode(msg), encoding=JSON_ENCODING)
+        except Exception as exc:
+            self._internal_error("base_pose query", exc)
+
+    def _on_query_status(self, query) -> None:
+        try:
+            query.reply(query.key_expr, payloads.encode(self.status()), encoding=JSON_ENCODING)
+        except Exception as exc:
+            self._internal_error("status query", exc)
+
+    def _on_query_cmd(self, query) -> None:
+        key = str(query.key_expr)
+        name = key.rsplit("/", 1)[-1]
+        try:
+            if name not in COMMANDS:
+                reply = {"ok": False, "command": name, "state": self._state(), "error": f"unknown command {name!r}; expected one of {', '.join(COMMANDS)}"}
+            else:
+                try:
+                    payloads.parse_command(query.payload.to_bytes() if query.payload is not None else None,
+                                           max_bytes=self.cfg.xr.max_payload_bytes)
+                except PayloadError as err:
+                    self.malformed.add(key, err)
+                    self._status_dirty.set()
+                    reply = {"ok": False, "command": name, "state": self._state(), "error": f"bad command payload: {err}"}
+                else:
+                    job = _Job("command", name, source="zenoh")
+                    self._jobs.put(job)
+                    if not job.done.wait(5.0):
+                        reply = {"ok": False, "command": name, "state": self._state(), "error": "daemon busy; command queued"}
+                    else:
+                        reply = job.reply
+            query.reply(query.key_expr, payloads.encode(reply), encoding=JSON_ENCODING)
+        except Exception as exc:
+            self._internal_error(f"command {key}", exc)
+
+    # ------------------------------------------------------------------ the worker
+    def _work(self) -> None:
+        last_status = 0
+        interval = int(self.cfg.publish.status_interval_s * 1e9)
+        while not self._stop.is_set():
+            timeout = 0.002 if self._pending else 0.05
+            try:
+                job = self._jobs.get(timeout=timeout)
+            except queue.Empty:
+                job = None
+            try:
+                if job is not None:
+                    self._run_job(job)
+                self._process_pending()
+                now = self._now()
+                if self._status_dirty.is_set() or now - last_status >= interval:
+                    self._status_dirty.clear()
+                    last_status = now
+                    self._publish_status()
+            except Exception as exc:
+                self._internal_error("worker", exc)
+                if job is not None and not job.done.is_set():
+                    job.reply = {"ok": False, "command": str(job.payload), "state": self._state(), "error": f"internal error: {exc}"}
+                    job.done.set()
+        # Presses whose samples never came are judged on what is there, so none is lost silently.
+        try:
+            self._process_pending(force=True)
+        except Exception as exc:
+            self._internal_error("worker shutdown", exc)
+
+    def _run_job(self, job: _Job) -> None:
+        if job.kind == "press":
+            with self._lock:
+                if self.session.state != "collecting":
+                    if not self.cfg.session.auto_start:
+                        self._status_note("press ignored: no session; send cmd/start first")
+                        job.done.set()
+                        return
+                    self._command("start", "auto-start (button 1)")
+            self._pending.append(job.payload)
+        elif job.kind == "command":
+            job.reply = self._command(str(job.payload), job.source)
+        job.done.set()
+
+    def _process_pending(self, force: bool = False) -> None:
+        while self._pending:
+            trig = self._pending[0]
+            if not force and not self.capturer.ready(trig, self._now()):
+                return
+            self._pending.popleft()
+            ready_ns = self._now()
+            with self._lock:
+                if self.session.state != "collecting":
+                    continue
+                result = self.capturer.capture(trig, self.session.presses)
+                t0 = time.perf_counter()
+                outcome = self.session.add(result)
+                est_ms = (time.perf_counter() - t0) * 1e3
+                index = self.session.captures
+            self._record("/capture", {"index": index, **result.to_json()}, ready_ns)
+            if not result.accepted:
+                log.info("press %d rejected (%s): %s", index, result.reason, result.detail)
+            if outcome.estimate is not None:
+                timing = {"press_t_ns": int(trig.host_time_ns), "ready_t_ns": int(ready_ns), "estimate_ms": round(est_ms, 3)}
+                self._publish_estimate(outcome.estimate, final=outcome.finished, timing=timing)
+            elif outcome.estimate_error:
+                self._status_note(f"estimate failed: {outcome.estimate_error}")
+            if outcome.finished:
+                self._on_finished(outcome.finish_reason)
+            self._status_dirty.set()
+
+    def _command(self, name: str, source: str) -> dict:
+        """Run one session command (worker thread only); returns the command reply."""
+        err = None
+        with self._lock:
+            s = self.session
+            try:
+                if name == "start":
+                    if s.state == "collecting":
+                        raise InputError(f"session {s.session_id} is already collecting; cancel or finish it first")
+                    self._pending.clear()
+                    s.start()
+                    self._open_recording()
+                elif name == "cancel":
+                    s.cancel()
+                    self._pending.clear()
+                elif name == "finish":
+                    if self._pending:
+                        self._process_pending(force=True)
+                    if s.state == "collecting":
+                        est = s.finish(source)
+                        self._publish_estimate(est, final=True, timing=None)
+                elif name == "reset":
+                    self._pending.clear()
+                    s.reset()
+                    self.calibration = None
+                    self.last_base_pose = None
+                else:
+                    raise InputError(f"unknown command {name!r}")
+            except (InputError, EstimationError) as exc:
+                err = str(exc)
+            reply = {"ok": err is None, "command": name, "state": s.state, "session_id": s.session_id}
+            if err:
+                reply["error"] = err
+        now = self._now()
+        self._record("/command", {"command": name, "source": source, "ok": err is None, "error": err or "", "host_time_ns": now}, now)
+        if err is None and name in ("cancel", "finish", "reset"):
+            self._on_finished(name if name != "finish" else source)
+        elif err:
+            self._status_note(f"{name} ({source}): {err}")
+        self._status_dirty.set()
+        return reply
+
+    def _on_finished(self, reason: str | None) -> None:
+        """A session ended (finished, cancelled, reset): final status into the file, then close it."""
+        self._publish_status()
+        self._close_recording(reason or "finished")
+
+    def _status_note(self, text: str) -> None:
+        with self._lock:
+            self.last_error = text
+        log.info("%s", text)
+
+    def _internal_error(self, where: str, exc: BaseException) -> None:
+        self.internal_errors += 1
+        self.last_error = f"{where}: {type(exc).__name__}: {exc}"
+        log.warning("internal error in %s: %s", where, exc, exc_info=not isinstance(exc, HapticAlignError))
+
+    # ------------------------------------------------------------------ publishing
+    def _publish_estimate(self, est: Estimate, *, final: bool, timing: dict | None) -> None:
+        now = self._now()
+        with self._lock:
+            msg = payloads.base_pose_message(
+                est, convention=self.cfg.xr.world_convention, station=self.cfg.station,
+                session_id=self.session.session_id or "", n_presses=len(self.session.presses), final=final,
+                t_ns=now, unix_time_ns=self._unix(now), model_sha256=self.model_sha256)
+            if timing:
+                msg["timing"] = timing
+            self.last_base_pose = msg
+            if final:
+                self.calibration = est
+        self._pubs["base_pose"].put(payloads.encode(msg))
+        self._record("/base_pose", msg, now)
+        self._record_pose("/pose/base", est.pose, "world", "device", now)
+        tensor = est.extras.get("input_tensor") if isinstance(est.extras, dict) else None
+        if tensor is not None:
+            arr = np.asarray(tensor, dtype=float)
+            self._record("/network/input", {"shape": list(arr.shape), "values": arr.tolist(),
+                                            "model_sha256": self.model_sha256, "n_presses": len(self.session.presses)}, now)
+        log.info("base pose published (%d presses, final=%s)", msg["n_presses"], final)
+
+    def _state(self) -> str:
+        return self.session.state if self.session else "idle"
+
+    def status(self) -> dict:
+        """The status message (schema status)."""
+        now = self._now()
+        with self._lock:
+            snap = self.session.snapshot() if self.session else {"state": "idle", "session_id": None, "presses": {}, "rejections": []}
+            guidance = self.session.guidance() if self.session else {"next": "", "hints": []}
+            device = dict(self._device)
+            est = self.last_base_pose
+        try:
+            device["stats"] = dict(self._reader.stats()) if self._reader is not None else {}
+            device["connected"] = bool(getattr(self._reader, "connected", device["connected"]))
+        except Exception:
+            device["stats"] = {}
+        with self._rec_lock:
+            recording = dict(self._recording)
+        return {
+            "t_ns": now,
+            "unix_time_ns": self._unix(now),
+            "station": self.cfg.station,
+            "software_version": __version__,
+            "method": self.cfg.session.method,
+            "state": snap["state"],
+            "session_id": snap["session_id"],
+            "calibrated": self.calibration is not None,
+            "device": device,
+            "streams": {"hmd": self.hmd.stats(now), "fingertip": self.fingertip.stats(now),
+                        "stylus": {"received": self.stylus_states, "published": self.stylus_published, "buttons": self.button_events}},
+            "presses": snap["presses"],
+            "rejections": snap["rejections"],
+            "finish_reason": snap.get("finish_reason"),
+            "guidance": guidance,
+            "estimate": est,
+            "malformed": self.malformed.to_json(),
+            "recording": recording,
+            "internal_errors": self.internal_errors,
+            "last_error": self.last_error,
+        }
+
+    def _publish_status(self) -> None:
+        msg = self.status()
+        self._pubs["status"].put(payloads.encode(msg))
+        self._record("/status", msg, msg["t_ns"])
+
+    # ------------------------------------------------------------------ recording
+    def _metadata(self) -> dict:
+        return {
+            "config": self.cfg.to_dict(),
+            "software_version": __version__,
+            "model_sha256": self.model_sha256 or "",
+            "station": self.cfg.station,
+            "host": socket.gethostname(),
+            "method": self.cfg.session.method,
+            "session_id": self.session.session_id if self.session else "",
+            "world_convention_recorded": "internal",
+            "world_convention_published": self.cfg.xr.world_convention,
+            "log_time_clock": "host CLOCK_MONOTONIC ns",
+            "wall_minus_monotonic_ns": self._wall_offset,
+        }
+
+    def _open_recording(self) -> None:
+        if not self.cfg.recording.enabled:
+            return
+        self._close_recording("new session")
+        sid = self.session.session_id
+        path = Path(self.cfg.recording.dir) / f"{self.cfg.station}-{sid}.mcap"
+        try:
+            factory = self._recorder_factory
+            if factory is None:
+                from hapticalign.daemon.recorder import SessionRecorder as factory
+            rec = factory(path, self._metadata(), flush_interval_s=self.cfg.recording.flush_interval_s)
+        except Exception as exc:
+            with self._rec_lock:
+                self._recording.update(ok=False, error=f"cannot record session {sid}: {exc}", path=None)
+            log.error("recording disabled for session %s: %s", sid, exc)
+            return
+        with self._rec_lock:
+            self._recorder = rec
+            self._recording.update(ok=True, error=None, path=str(path), files=self._recording["files"] + 1)
+            self._malformed_recorded = 0
+            backlog = list(self._preroll)
+            self._preroll.clear()
+            for topic, msg, t in backlog:
+                self._write(topic, msg, t)
+
+    def _close_recording(self, reason: str) -> None:
+        with self._rec_lock:
+            rec, self._recorder = self._recorder, None
+        if rec is None:
+            return
+        try:
+            rec.close()
+            log.info("session recording closed (%s): %s", reason, self._recording.get("path"))
+        except Exception as exc:
+            with self._rec_lock:
+                self._recording.update(ok=False, error=f"closing recording failed: {exc}")
+            log.error("closing recording failed: %s", exc)
+
+    def _record(self, topic: str, msg: dict, t_ns: int) -> None:
+        with self._rec_lock:
+            if self._recorder is not None:
+                self._write(topic, msg, t_ns)
+            elif self.cfg.recording.enabled and self.cfg.recording.pre_roll_s > 0 and topic in _PREROLL_TOPICS:
+                self._preroll.append((topic, msg, t_ns))
+                cut = t_ns - int(self.cfg.recording.pre_roll_s * 1e9)
+                while self._preroll and self._preroll[0][2] < cut:
+                    self._preroll.popleft()
+
+    def _record_pose(self, topic: str, pose: Pose, parent: str, child: str, t_ns: int) -> None:
+        with self._rec_lock:
+            rec = self._recorder
+            if rec is None:
+                return
+            try:
+                rec.write_pose(topic, pose, parent_frame=FRAMES[parent], child_frame=FRAMES[child], time_ns=int(t_ns))
+            except Exception as exc:
+                self._recording_failed(exc)
+
+    def _write(self, topic: str, msg: dict, t_ns: int) -> None:
+        try:
+            self._recorder.write(topic, msg, int(t_ns), schema=TOPICS[topic])
+        except Exception as exc:
+            self._recording_failed(exc)
+
+    def _recording_failed(self, exc: BaseException) -> None:
+        if self._recording.get("ok", True):
+            log.error("recording failed; calibration goes on without it: %s", exc)
+        self._recording.update(ok=False, error=str(exc))
+
+
+_PREROLL_TOPICS = frozenset({"/stylus/state", "/stylus/button", "/device/connection", "/xr/hmd", "/xr/fingertip",
+                             "/xr/ground_truth", "/sim/truth", "/xr/malformed"})

@@ -1,0 +1,89 @@
+"""Test support for the daemon tests (not a test module): one scene = a seeded Scenario driving the
+simulated Touch on a real pty and a small headset feeder on zenoh, both on the host monotonic clock.
+
+The feeder publishes what ``hapticalign sim xr`` publishes (schemas hmd / fingertip, openxr
+convention, t_ns on the host monotonic clock, the fingertip showing the hand ``latency`` earlier),
+plus test-only faults: a fingertip gap around chosen presses (stale samples) and malformed payloads.
+"""
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import numpy as np
+
+from hapticalign import conventions
+from hapticalign.daemon.zenoh_config import build_config
+
+
+class XrFeeder:
+    """Publishes ``scenario``'s HMD (hmd_rate_hz) and fingertip (hand_rate_hz) on ``<prefix>/xr/*``."""
+
+    def __init__(self, scenario, prefix: str, endpoint: str, *, t0_ns: int, convention: str = "openxr",
+                 stale_press_indices=(), gap_s: float = 0.45, seed: int = 1):
+        import zenoh
+
+        self.sc = scenario
+        self.prefix = prefix
+        self.t0_ns = t0_ns
+        self.conv = convention
+        self.rng = np.random.default_rng(seed)
+        self.gaps = [(scenario.press_times_s[i] - gap_s, scenario.press_times_s[i] + gap_s) for i in stale_press_indices]
+        self.session = zenoh.open(build_config(connect=[endpoint]))
+        self.hmd_pub = self.session.declare_publisher(f"{prefix}/xr/hmd", encoding="application/json")
+        self.fing_pub = self.session.declare_publisher(f"{prefix}/xr/fingertip", encoding="application/json")
+        self.raw_pub = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self.sent = {"hmd": 0, "fingertip": 0}
+        self.seq = {"hmd": 0, "fingertip": 0}
+
+    def start(self):
+        self._thread.start()
+        return self
+
+    def stop(self):
+        self._stop.set()
+        self._thread.join(timeout=2)
+        self.session.close()
+
+    def put_raw(self, key_suffix: str, payload: bytes) -> None:
+        self.session.put(f"{self.prefix}/{key_suffix}", payload, encoding="application/json")
+
+    def _pose_msg(self, pose, now):
+        p = conventions.world_pose_from_internal(pose, self.conv)
+        return {"t_ns": now, "position": p.translation.tolist(), "orientation": p.quat_xyzw.tolist()}
+
+    def _run(self):
+        hmd_dt = 1.0 / self.sc.noise.hmd_rate_hz
+        hand_dt = 1.0 / self.sc.noise.hand_rate_hz
+        next_h = next_f = 0.0
+        while not self._stop.is_set():
+            now = time.monotonic_ns()
+            t = (now - self.t0_ns) / 1e9
+            if t > self.sc.duration_s + 1.0:
+                break
+            t = min(max(t, 0.0), self.sc.duration_s)
+            if t >= next_h:
+                next_h = t + hmd_dt
+                msg = self._pose_msg(self.sc.measure_hmd(t, self.rng), now)
+                msg["seq"] = self.seq["hmd"]
+                self.seq["hmd"] += 1
+                self.hmd_pub.put(json.dumps(msg))
+                self.sent["hmd"] += 1
+            if t >= next_f:
+                next_f = t + hand_dt
+                if not any(a <= t <= b for a, b in self.gaps):
+                    pose, tracked = self.sc.measure_fingertip(t, self.rng)
+                    if tracked:
+                        msg = self._pose_msg(pose, now)
+                        msg["tracked"] = True
+                        msg["confidence"] = 0.9
+                    else:
+                        msg = {"t_ns": now, "tracked": False, "position": [0.0, 0.0, 0.0], "confidence": 0.0}
+                    msg["seq"] = self.seq["fingertip"]
+                    self.seq["fingertip"] += 1
+                    self.fing_pub.put(json.dumps(msg))
+                    self.sent["fingertip"] += 1
+            self._stop.wait(0.002)
