@@ -1,0 +1,107 @@
+"""The scene: one Scenario drives the simulated Touch (real pty, read by the real DeviceReader) and the
+simulated headset (real zenoh on loopback) on one clock. Checked: both show the same world at the
+same host instant, the world waits for release, and the CLI reports and gives up cleanly."""
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import zenoh
+
+from hapticalign import conventions
+from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+from hapticalign.drivers import ButtonEvent, DeviceReader
+from hapticalign.sim_devices.physical.noise import NoiseProfile
+from hapticalign.sim_devices.physical.scenario import Scenario
+from hapticalign.sim_devices.scene import Scene
+
+PREFIX = "hapticalign/test-scene"
+
+
+def test_touch_and_headset_show_the_same_world_at_the_same_instant(tmp_path):
+    sc = Scenario(11, noise=NoiseProfile.noise_free(), n_presses=6)
+    ep = loopback_endpoint()
+    tips, presses = [], []
+    lock = threading.Lock()
+
+    def on_tip(sample):
+        with lock:
+            tips.append(json.loads(sample.payload.to_bytes()))
+
+    def on_event(ev):
+        if isinstance(ev, ButtonEvent) and ev.pressed and ev.button == 1:
+            presses.append(ev)
+
+    with zenoh.open(build_config(listen=[ep])) as a, zenoh.open(build_config(connect=[ep])) as b:
+        b.declare_subscriber(f"{PREFIX}/xr/fingertip", on_tip)
+        link = str(tmp_path / "touch")
+        with Scene(sc, a, prefix=PREFIX, link=link, seed=11) as scene:
+            assert os.path.islink(link)
+            with DeviceReader(link) as reader:
+                reader.add_listener(on_event)
+                time.sleep(0.5)
+                assert presses == [] and reader.connected  # frozen world: no press before release
+                frozen = reader.latest()
+                np.testing.assert_allclose(frozen.position, sc.stylus_pose(0.0).translation, atol=1e-4)
+                release = scene.release()
+                deadline = time.monotonic() + sc.press_times_s[0] + 3.0
+                while not presses and time.monotonic() < deadline:
+                    time.sleep(0.02)
+            offset = scene.headset.source_offset_ns
+    assert presses, "no button press came through the pty"
+    press = presses[0]
+    # the press reaches the host when the shared timeline says it happens (pty + debounce slack)
+    expected_ns = release + int(sc.press_times_s[0] * 1e9)
+    assert -2e6 <= press.host_time_ns - expected_ns <= 30e6, (press.host_time_ns - expected_ns) / 1e6
+    # the device reports the scenario's stylus pose at that instant
+    t_press = (press.host_time_ns - release) / 1e9
+    np.testing.assert_allclose(press.state.position, sc.stylus_pose(t_press).translation, atol=2e-3)
+    # and the headset's fingertip sample nearest that host time shows the same world
+    with lock:
+        near = min(tips, key=lambda m: abs((m["t_ns"] - offset) - press.host_time_ns))
+    t_tip = ((near["t_ns"] - offset) - release) / 1e9
+    assert abs(t_tip - t_press) < 0.05
+    seen = conventions.position_to_internal(near["position"], "openxr")
+    np.testing.assert_allclose(seen, sc.fingertip_pose_true(t_tip).translation, atol=1e-9)
+    # the fingertip is where the stylus (through T_W_D) and the grip put it
+    via_device = sc.truth.apply(sc.stylus_pose(t_tip).translation)
+    assert np.linalg.norm(seen - via_device) < 0.08  # fingertip within a grip's length of the gimbal
+
+
+def test_scene_cli_prints_ready_and_gives_up_without_a_daemon(tmp_path):
+    link = tmp_path / "touch"
+    proc = subprocess.run(
+        [sys.executable, "-m", "hapticalign", "sim", "scene", "--seed", "3", "--link", str(link),
+         "--station", "test-scene-cli", "--wait-for-daemon", "0.5"],
+        capture_output=True, text=True, timeout=30,
+    )
+    lines = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
+    assert proc.returncode == 1, proc.stderr
+    assert lines[0]["event"] == "ready" and lines[0]["link"] == str(link)
+    assert lines[0]["prefix"] == "hapticalign/test-scene-cli" and len(lines[0]["press_times_s"]) == 8
+    assert lines[-1]["event"] == "done" and lines[-1]["ok"] is False
+    assert "no daemon on hapticalign/test-scene-cli/alive" in proc.stderr
+    assert not link.exists()  # the pty link is removed on the way out
+
+
+def test_scene_waits_for_the_daemon_liveliness_token_then_releases(tmp_path):
+    ep = loopback_endpoint()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hapticalign", "sim", "scene", "--seed", "3", "--link", str(tmp_path / "t"),
+         "--station", "test-scene-live", "--listen", ep, "--wait-for-daemon", "20", "--settle", "0.1"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        assert json.loads(proc.stdout.readline())["event"] == "ready"
+        with zenoh.open(build_config(connect=[ep])) as s:
+            token = s.liveliness().declare_token("hapticalign/test-scene-live/alive")
+            line = json.loads(proc.stdout.readline())
+            assert line["event"] == "released" and line["at_ns"] > 0
+            token.undeclare()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+    assert proc.returncode == 0, proc.stderr.read()
