@@ -85,54 +85,60 @@ def sample_press_targets(
     *,
     min_separation_m: float = 0.032,
     cluster_radius_m: float | None = None,
-    max_tries: int = 50_000,
+    max_tries: int = 3_000,
 ) -> list[PressTarget]:
     """n reachable press poses with their fingertips ≥ min_separation_m apart, or, in clustered
-    mode, all within cluster_radius_m of one reference point (paper §3.4; no separation rule)."""
+    mode, all within cluster_radius_m of one reference point (paper §3.4; no separation rule).
+
+    Raises InputError after ``max_tries`` consecutive candidates fail to fit.
+    """
     T_D_W = T_W_D.inverse()
 
-    def from_pen(T_D_P: Pose, grip: Pose) -> PressTarget | None:
+    def candidate() -> tuple[Pose, Pose]:
+        """A pen pose and grip: anywhere in reach, or with the fingertip near the reference."""
+        rot, grip = sample_pen_orientation(rng), user.press_grip(rng)
+        if ref is None:
+            return Pose(rot, kin.positions(kin.sample_joints(rng, 1))[0]), grip
+        d = rng.normal(size=3)
+        f_W = ref + d / np.linalg.norm(d) * cluster_radius_m * rng.uniform() ** (1 / 3)
+        return Pose(rot, T_D_W.apply(f_W) - rot.apply(grip.translation)), grip
+
+    def accept(T_D_P: Pose, grip: Pose, chosen: list[PressTarget]) -> PressTarget | None:
+        f = (T_W_D @ T_D_P @ grip).translation
+        if ref is None and any(np.linalg.norm(f - o.T_W_F.translation) < min_separation_m for o in chosen):
+            return None
+        if ref is not None and np.linalg.norm(f - ref) > cluster_radius_m:
+            return None
         q = kin.inverse(T_D_P)
         if q is None:
             return None
         T_D_P = kin.forward(q)
         return PressTarget(q, T_D_P, grip, T_W_D @ T_D_P @ grip)
 
-    def anywhere() -> PressTarget | None:
-        p = kin.positions(kin.sample_joints(rng, 1))[0]
-        return from_pen(Pose(sample_pen_orientation(rng), p), user.press_grip(rng))
-
-    def near(ref_W: np.ndarray) -> PressTarget | None:
-        d = rng.normal(size=3)
-        f_W = ref_W + d / np.linalg.norm(d) * cluster_radius_m * rng.uniform() ** (1 / 3)
-        rot, grip = sample_pen_orientation(rng), user.press_grip(rng)
-        return from_pen(Pose(rot, T_D_W.apply(f_W) - rot.apply(grip.translation)), grip)
-
     ref = None
     if cluster_radius_m is not None:
         if cluster_radius_m <= 0:
             raise InputError(f"cluster_radius_m: must be > 0, got {cluster_radius_m}")
         for _ in range(max_tries):
-            first = anywhere()
+            first = accept(*candidate(), [])
             if first is not None:
                 ref = first.T_W_F.translation
                 break
     out: list[PressTarget] = []
-    for _ in range(max_tries):
-        t = anywhere() if ref is None else near(ref)
+    misses = 0
+    while len(out) < n and misses < max_tries:
+        t = accept(*candidate(), out)
         if t is None:
-            continue
-        f = t.T_W_F.translation
-        if ref is None and any(np.linalg.norm(f - o.T_W_F.translation) < min_separation_m for o in out):
-            continue
-        if ref is not None and np.linalg.norm(f - ref) > cluster_radius_m:
+            misses += 1
             continue
         out.append(t)
-        if len(out) == n:
-            return out
-    raise InputError(
-        f"could not place {n} presses (min_separation_m={min_separation_m}, cluster_radius_m={cluster_radius_m})"
-    )
+        misses = 0
+    if len(out) < n:
+        raise InputError(
+            f"could not place {n} presses (min_separation_m={min_separation_m}, "
+            f"cluster_radius_m={cluster_radius_m}): only {len(out)} fit"
+        )
+    return out
 
 
 def slerp_pose(a: Pose, b: Pose, s: float) -> Pose:

@@ -1,0 +1,51 @@
+"""The simulated Touch: workspace size, the inkwell origin, forward/inverse consistency."""
+import numpy as np
+import pytest
+
+from hapticalign.sim_devices.physical import PUBLISHED_WORKSPACE_MM, TouchKinematics
+
+
+def test_workspace_matches_published_size_within_15_percent_per_axis():
+    ext = TouchKinematics().workspace_extent(200_000)
+    ratio = ext / PUBLISHED_WORKSPACE_MM
+    assert np.all(np.abs(ratio - 1.0) < 0.15), f"W×H×D {ext.round()} mm vs {PUBLISHED_WORKSPACE_MM}"
+
+
+def test_stylus_in_the_inkwell_reports_the_origin_with_pen_axes_aligned_to_the_device():
+    kin = TouchKinematics()
+    pose = kin.forward(kin.home_joints_rad)
+    assert np.allclose(pose.translation, 0.0, atol=1e-12)
+    assert pose.rotation.magnitude() < 1e-12
+
+
+def test_inverse_reproduces_every_sampled_pose():
+    kin = TouchKinematics()
+    q = kin.sample_joints(np.random.default_rng(4), 300)
+    assert np.all(kin.reachable(q))
+    for qq in q:
+        pose = kin.forward(qq)
+        back = kin.inverse(pose)
+        assert back is not None
+        again = kin.forward(back)
+        assert np.allclose(again.translation, pose.translation, atol=1e-9)
+        assert (again.rotation.inv() * pose.rotation).magnitude() < 1e-8
+
+
+def test_sampled_joints_respect_limits_and_unreachable_poses_are_refused():
+    kin = TouchKinematics()
+    q = kin.sample_joints(np.random.default_rng(1), 1000)
+    assert np.all(q >= kin.limits_rad[:, 0]) and np.all(q <= kin.limits_rad[:, 1])
+    far = kin.forward(kin.home_joints_rad)
+    far = type(far)(far.rotation, np.array([0.0, 0.0, 0.6]))  # 0.6 m in front: beyond both links
+    assert kin.inverse(far) is None
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_forward_is_smooth_in_each_arm_joint(axis):
+    kin = TouchKinematics()
+    q = kin.home_joints_rad + np.array([0.1, 0.4, 0.6, 0, 0, 0])
+    dq = np.zeros(6)
+    dq[axis] = 1e-4
+    step = np.linalg.norm(kin.forward(q + dq).translation - kin.forward(q).translation)
+    # A link of ≤ 0.27 m moves at most 0.27 m per rad.
+    assert 0 < step < 0.27 * 1e-4 + 1e-12
