@@ -201,7 +201,10 @@ def env_overrides(environ: dict | None = None) -> dict:
         rest = var[len(ENV_PREFIX):].lower()
         section = next((s for s in sorted(sections, key=len, reverse=True) if rest.startswith(s + "_")), None)
         if section is not None:
-            out.setdefault(section, {})[rest[len(section) + 1:]] = text
+            key = rest[len(section) + 1:]
+            if key not in _fields(top[section][0]):
+                raise ConfigError(f"environment variable {var}: no such setting {section}.{key}")
+            out.setdefault(section, {})[key] = text
         elif rest in top:
             out[rest] = text
         else:
@@ -239,7 +242,14 @@ def load_config(path: str | os.PathLike | None = None, *, environ: dict | None =
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"config file {p}: not valid TOML: {exc}") from None
         apply_overrides(cfg, data, source=str(p))
-    apply_overrides(cfg, env_overrides(environ), source="environment", from_text=True)
+    for name, value in env_overrides(environ).items():
+        items = value.items() if isinstance(value, dict) else [(None, value)]
+        for key, text in items:
+            var = ENV_PREFIX + (name if key is None else f"{name}_{key}").upper()
+            try:
+                apply_overrides(cfg, {name: text} if key is None else {name: {key: text}}, source="environment", from_text=True)
+            except ConfigError as exc:
+                raise ConfigError(f"environment variable {var}: {exc}") from None
     if flags:
         apply_overrides(cfg, flags, source="command line")
     return check(cfg)

@@ -1,0 +1,115 @@
+"""Capture at a button press from synthetic streams: alignment with the hand lag, window median, rejections."""
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from hapticalign.core import Press, StylusState
+from hapticalign.daemon.capture import Capturer, PressTrigger
+from hapticalign.daemon.config import CaptureConfig, XrConfig
+from hapticalign.daemon.payloads import WorldSample
+from hapticalign.daemon.streams import SampleBuffer, StylusHistory
+
+MS = 1_000_000
+T = 10_000 * MS            # press time (host ns)
+SRC_OFF = 123_456 * MS     # XR clock = host - SRC_OFF
+
+
+def make(*, hand=lambda t: np.array([0.3, 0.0, 0.0]), tracked=lambda t: True, stylus_v=0.0, hand_gap=None,
+         stop_at=None, lag_ms=40.0):
+    xr = XrConfig(hand_lag_ms=lag_ms)
+    cap = CaptureConfig()
+    f, h, s = SampleBuffer("f"), SampleBuffer("h"), StylusHistory()
+    for k in range(-1000, 1000):               # stylus 1 kHz around T, moving at stylus_v m/s along x
+        t = T + k * MS
+        s.add(StylusState(device_time_ns=t + 5, host_time_ns=t, position=np.array([stylus_v * k * 1e-3, 0.05, 0.0]),
+                          orientation=Rotation.from_euler("z", 20, degrees=True)))
+    for k in range(-30, 30):                   # fingertip 30 Hz, HMD 60 Hz, arriving 2 ms after capture
+        t = T + int(k * 1e9 / 30)
+        if stop_at is not None and t > stop_at:
+            break
+        if hand_gap and hand_gap[0] <= t <= hand_gap[1]:
+            continue
+        shown = t - int(lag_ms * MS)          # the sample stamped t shows the hand at t - lag
+        f.add(WorldSample(t - SRC_OFF, t + 2 * MS, hand(shown), None, tracked=tracked(shown), confidence=0.9))
+    for k in range(-60, 60):
+        t = T + int(k * 1e9 / 60)
+        h.add(WorldSample(t - SRC_OFF, t + 2 * MS, np.array([0.0, 0.0, 0.1]), Rotation.identity()))
+    return Capturer(cap, xr, fingertip=f, hmd=h, stylus=s)
+
+
+def trigger(c):
+    return PressTrigger(T, T + 5, c.stylus.state_at(T))
+
+
+def test_accepted_press_uses_lag_and_median():
+    # The hand rests at A only while it presses (±60 ms of T, in the hand's own time) and is at B
+    # otherwise; the tracker's samples show it 200 ms late. With the lag applied the window sees A.
+    A, B = np.array([0.3, 0.0, 0.0]), np.array([0.3, 0.2, 0.0])
+    hand = lambda t: A if abs(t - T) <= 60 * MS else B
+    c = make(hand=hand, lag_ms=200.0)
+    trig = trigger(c)
+    assert c.ready(trig, T)      # every window already has a later sample
+    r = c.capture(trig, [])
+    assert r.accepted, r.detail
+    assert np.allclose(r.press.fingertip_position, A)
+    assert np.allclose(r.press.hmd_position, [0.0, 0.0, 0.1])
+    assert np.allclose(r.press.pen_position, [0.0, 0.05, 0.0])
+    assert r.press.host_time_ns == T and r.press.device_time_ns == T + 5
+    assert r.info["fingertip_samples"] >= 2 and r.info["fingertip_target_ns"] == T + 200 * MS
+    # the same streams read without the lag give the hand before the press
+    c0 = make(hand=hand, lag_ms=200.0)
+    c0.xr = XrConfig(hand_lag_ms=0.0)
+    assert np.allclose(c0.capture(trigger(c0), []).press.fingertip_position, B)
+
+
+def test_one_outlier_in_window_is_voted_down_by_the_median():
+    c = make(hand=lambda t: np.array([0.3, 0.0, 0.0]) + (np.array([0, 0, 0.2]) if abs(t - T) < 15 * MS else 0))
+    r = c.capture(trigger(c), [])
+    assert r.accepted and np.allclose(r.press.fingertip_position, [0.3, 0, 0])
+
+
+def test_untracked_hand_rejected():
+    c = make(tracked=lambda t: abs(t - T) > 300 * MS)
+    r = c.capture(trigger(c), [])
+    assert not r.accepted and r.reason == "hand_untracked" and "tracked" in r.detail
+
+
+def test_stale_when_the_stream_stopped():
+    c = make(stop_at=T - 400 * MS)
+    trig = trigger(c)
+    assert not c.ready(trig, T + 100 * MS)            # still waiting for samples after the window
+    assert c.ready(trig, c.deadline_ns(trig))          # but not forever
+    r = c.capture(trig, [])
+    assert not r.accepted and r.reason == "stale" and "ms from the press" in r.detail
+
+
+def test_stale_when_no_stream_at_all():
+    c = make()
+    c.fingertip = SampleBuffer("empty")
+    r = c.capture(trigger(c), [])
+    assert r.reason == "stale" and "no fingertip samples" in r.detail
+
+
+def test_gap_shorter_than_stale_uses_nearest_sample():
+    c = make(hand_gap=(T - 20 * MS, T + 100 * MS))
+    r = c.capture(trigger(c), [])
+    assert r.accepted and r.info["fingertip_samples"] == 1
+
+
+def test_moving_stylus_rejected():
+    c = make(stylus_v=0.2)
+    r = c.capture(trigger(c), [])
+    assert not r.accepted and r.reason == "moving" and "20.0 cm/s" in r.detail
+    assert make(stylus_v=0.01).capture(trigger(make(stylus_v=0.01)), []).accepted
+
+
+def test_too_close_to_an_accepted_press():
+    c = make()
+    near = Press(hmd_position=np.zeros(3), fingertip_position=np.array([0.3, 0.02, 0.0]),
+                 pen_position=np.zeros(3), pen_orientation=Rotation.identity())
+    far = Press(hmd_position=np.zeros(3), fingertip_position=np.array([0.3, 0.05, 0.0]),
+                pen_position=np.zeros(3), pen_orientation=Rotation.identity())
+    r = c.capture(trigger(c), [far, near])
+    assert not r.accepted and r.reason == "too_close" and "press 2" in r.detail
+    assert c.capture(trigger(c), [far]).accepted
+    assert r.to_json()["reason"] == "too_close"

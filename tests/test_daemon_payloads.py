@@ -1,0 +1,98 @@
+"""Incoming zenoh payloads: size cap, strict JSON, schemas, finite values, convention -> internal."""
+import json
+
+import jsonschema
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from hapticalign import conventions
+from hapticalign.core import Estimate, Pose
+from hapticalign.daemon import payloads
+from hapticalign.daemon.payloads import PayloadError, parse_fingertip, parse_hmd
+
+CAP = 4096
+
+
+def fing(obj):
+    return parse_fingertip(json.dumps(obj).encode(), convention="openxr", host_time_ns=7, max_bytes=CAP)
+
+
+def test_hmd_openxr_and_unity_to_internal():
+    # 1 m straight ahead: -z in OpenXR, +z in Unity, +x internally.
+    for conv, pos in (("openxr", [0, 0, -1]), ("unity", [0, 0, 1])):
+        s = parse_hmd(json.dumps({"t_ns": 5, "position": pos, "orientation": [0, 0, 0, 1]}).encode(),
+                      convention=conv, host_time_ns=9, max_bytes=CAP)
+        assert np.allclose(s.position, [1, 0, 0]) and s.source_time_ns == 5 and s.host_time_ns == 9
+        assert s.orientation.magnitude() < 1e-9
+
+
+def test_fingertip_fields():
+    q = Rotation.from_euler("z", 30, degrees=True).as_quat().tolist()
+    s = fing({"t_ns": 1, "position": [0.1, 0.2, -0.3], "orientation": q, "tracked": True, "confidence": 0.8, "seq": 4})
+    assert np.allclose(s.position, conventions.position_to_internal([0.1, 0.2, -0.3], "openxr"))
+    assert s.tracked and s.confidence == 0.8 and s.seq == 4 and s.orientation is not None
+    # an untracked sample may leave the position out
+    s = fing({"t_ns": 2, "tracked": False})
+    assert not s.tracked
+
+
+@pytest.mark.parametrize("raw, reason", [
+    (b"not json at all", "not_json"),
+    (b"\xff\xfe\x00", "not_json"),
+    (b'{"t_ns": 1, "tracked": true', "not_json"),
+    (b'[1, 2, 3]', "schema"),
+    (b'{"t_ns": 1, "tracked": true}', "schema"),                      # tracked needs a position
+    (b'{"t_ns": "1", "position": [0, 0, 0], "tracked": true}', "schema"),
+    (b'{"t_ns": 1, "position": [0, 0], "tracked": true}', "schema"),
+    (b'{"t_ns": 1, "position": [0, 0, 0], "tracked": true, "extra": 1}', "schema"),
+    (b'{"t_ns": 1, "position": [0, 0, 0], "tracked": true, "confidence": 2}', "schema"),
+    (b'{"t_ns": 1, "position": [NaN, 0, 0], "tracked": true}', "non_finite"),
+    (b'{"t_ns": 1, "position": [Infinity, 0, 0], "tracked": true}', "non_finite"),
+    (b'{"t_ns": 1, "position": [1e999, 0, 0], "tracked": true}', "non_finite"),
+    (b'{"t_ns": 1, "position": [0, 0, 500], "tracked": true}', "value"),   # mm sent as m
+    (b'{"t_ns": 1, "position": [0, 0, 0], "orientation": [0, 0, 0, 2], "tracked": true}', "value"),
+    (b'{"t_ns": 1, "position": [0, 0, 0], "tracked": true, "pad": "' + b"x" * CAP + b'"}', "too_large"),
+])
+def test_malformed_rejected_with_reason(raw, reason):
+    with pytest.raises(PayloadError) as e:
+        parse_fingertip(raw, convention="openxr", host_time_ns=0, max_bytes=CAP)
+    assert e.value.reason == reason
+    assert str(e.value)
+
+
+def test_deeply_nested_json_is_not_json_not_a_crash():
+    raw = b"[" * 100000 + b"]" * 100000
+    with pytest.raises(PayloadError) as e:
+        parse_hmd(raw, convention="openxr", host_time_ns=0, max_bytes=10**6)
+    assert e.value.reason in ("not_json", "schema")
+
+
+def test_outgoing_messages_match_their_schemas_and_round_trip():
+    truth = Pose(Rotation.from_euler("xyz", [5, -10, 170], degrees=True), np.array([0.4, 0.05, -0.3]))
+    est = Estimate(pose=truth, method="geometric", position_std_m=np.array([0.001, 0.002, 0.003]),
+                   rotation_std_deg=np.array([0.1, 0.2, 0.3]), residuals_m=np.array([0.001, np.nan, 0.002]), outliers=[1])
+    for conv in ("openxr", "unity"):
+        msg = payloads.base_pose_message(est, convention=conv, station="s", session_id="x", n_presses=7, final=True,
+                                         t_ns=1, unix_time_ns=2, model_sha256=None)
+        jsonschema.validate(msg, payloads.schema("base_pose"))
+        assert msg["residuals_m"][1] is None
+        back = payloads.pose_from_message(json.loads(payloads.encode(msg)), convention=conv)
+        assert np.allclose(back.as_matrix(), truth.as_matrix(), atol=1e-12)
+        st = payloads.stylus_message(truth, convention=conv, host_time_ns=3, device_time_ns=4, buttons=1)
+        jsonschema.validate(st, payloads.schema("stylus"))
+    with pytest.raises(ValueError):
+        payloads.encode({"x": float("nan")})
+
+
+def test_every_schema_is_a_valid_json_schema():
+    from importlib import resources
+
+    names = [p.name[:-5] for p in resources.files("hapticalign.daemon.schemas").iterdir() if p.name.endswith(".json")]
+    assert {"hmd", "fingertip", "base_pose", "status", "stylus", "command"} <= set(names)
+    titles = set()
+    for n in names:
+        s = payloads.schema(n)
+        jsonschema.validators.validator_for(s).check_schema(s)
+        assert s["title"] not in titles, f"schema title {s['title']} used twice"
+        titles.add(s["title"])

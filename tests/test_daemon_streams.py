@@ -1,0 +1,71 @@
+"""Clock offset estimation and time-aligned buffers on the host clock."""
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from hapticalign.core import StylusState
+from hapticalign.daemon.payloads import WorldSample
+from hapticalign.daemon.streams import ClockOffset, SampleBuffer, StylusHistory
+
+MS = 1_000_000
+
+
+def sample(src, host, x=0.0, tracked=True, seq=None):
+    return WorldSample(source_time_ns=src, host_time_ns=host, position=np.array([x, 0, 0]), orientation=None, tracked=tracked, seq=seq)
+
+
+def test_clock_offset_takes_the_fastest_arrival_in_the_window():
+    c = ClockOffset(window_s=1.0)
+    assert c.offset_ns is None
+    offset = -3_600 * 10**9   # source clock one hour ahead
+    delays = [5, 2, 9, 3, 7]
+    for k, d in enumerate(delays):
+        src = k * 10 * MS
+        c.observe(src, src - offset + d * MS)
+    assert c.offset_ns == -offset + 2 * MS
+    assert c.to_host(0) == -offset + 2 * MS
+    # the 2 ms sample leaves the window: the next best takes over
+    c.observe(2000 * MS, 2000 * MS - offset + 4 * MS)
+    assert c.offset_ns == -offset + 4 * MS
+    assert ClockOffset(fixed_ns=0).offset_ns == 0
+
+
+def test_buffer_window_on_host_clock_and_out_of_order():
+    b = SampleBuffer("f", keep_s=10)
+    off = 1_000 * MS
+    for k in [0, 1, 2, 4, 3, 5]:               # 3 arrives late
+        b.add(sample(k * 10 * MS, k * 10 * MS + off + (20 * MS if k == 3 else 0), x=k))
+    assert b.clock.offset_ns == off
+    got = b.window(off + 15 * MS, off + 41 * MS)
+    assert [s.position[0] for s in got] == [2, 3, 4]
+    near, dist = b.nearest(off + 33 * MS)
+    assert near.position[0] == 3 and dist == 3 * MS
+    assert b.newest_host_ns() == off + 50 * MS
+    assert b.received == 6
+
+
+def test_buffer_counts_sequence_gaps_and_trims():
+    b = SampleBuffer("h", keep_s=1)
+    for k in range(0, 3000):
+        if k in (10, 11):
+            continue
+        b.add(sample(k * MS, k * MS, seq=k))
+    assert b.seq_gaps == 2
+    assert len(b.window(0, 10**12)) < 2000        # older than keep_s got dropped
+    assert b.window(2000 * MS, 2999 * MS)[0].position[0] == 0
+
+
+def state(t_ns, x):
+    return StylusState(device_time_ns=t_ns, host_time_ns=t_ns, position=np.array([x, 0.0, 0.0]), orientation=Rotation.identity())
+
+
+def test_stylus_speed_around_a_time():
+    h = StylusHistory(keep_s=5)
+    for k in range(2000):                        # 1 kHz: still, then 0.2 m/s from t = 1 s
+        t = k * MS
+        x = 0.0 if k < 1000 else (k - 1000) * 1e-3 * 0.2
+        h.add(state(t, x + (1e-5 if k % 2 else 0)))   # quantisation jitter
+    assert h.max_speed(200 * MS, 800 * MS) < 0.002
+    assert abs(h.max_speed(1200 * MS, 1800 * MS) - 0.2) < 0.01
+    assert h.max_speed(900 * MS, 1100 * MS) > 0.1
+    assert h.state_at(1500 * MS + 300).host_time_ns == 1500 * MS
+    assert h.max_speed(5000 * MS, 6000 * MS) is None
