@@ -47,6 +47,10 @@ class StylusDevice:
         if self._closed:
             raise DeviceError(f"{self.url}: device is shut down")
         timeout = self.timeout if timeout is None else timeout
+        state = self._recv_internal(timeout)  # the common case: one read, one state
+        if state is not None:
+            self._track_sequence(state.sequence)
+            return state
         deadline = time.monotonic() + timeout
         while True:
             remaining = max(0.0, deadline - time.monotonic())
@@ -83,14 +87,15 @@ class StylusDevice:
         return out
 
     def _track_sequence(self, seq: int) -> None:
-        if self._last_seq is not None:
-            step = (seq - self._last_seq) % SEQ_MOD
+        last = self._last_seq
+        self._last_seq = seq
+        if last is not None and seq != last + 1:
+            step = (seq - last) % SEQ_MOD
             if step != 1:
                 self.gaps += 1
                 # a step "backwards" is a device restart, not 4 billion lost frames
                 if step < SEQ_MOD // 2:
                     self.lost_frames += step - 1
-        self._last_seq = seq
 
     def __enter__(self):
         return self

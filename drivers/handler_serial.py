@@ -63,25 +63,23 @@ class SerialDevice(StreamDevice):
     def _read(self, timeout: float) -> bytes:
         try:
             if self._fd is not None:
+                # select + one os.read on pyserial's (non-blocking) fd: a third of pyserial.read's cost
                 ready, _, _ = select.select([self._fd], [], [], timeout)
                 if not ready:
                     return b""
-                n = self._ser.in_waiting
-                # readable with nothing waiting: the other end has gone (pty closed, USB unplugged)
-                return self._ser.read(n) if n else self._read_or_gone()
+                try:
+                    data = os.read(self._fd, READ_CHUNK)
+                except BlockingIOError:
+                    return b""
+                if not data:
+                    raise DeviceError(f"{self.url}: device disconnected (end of file)")
+                return data
             return self._ser.read(self._ser.in_waiting or 1)
+        except DeviceError:
+            raise
         except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
-            # pyserial reports a vanished port as SerialException/OSError, or TypeError when closed under it
+            # a vanished port: EIO on a pty whose master closed, SerialException from pyserial
             raise DeviceError(f"{self.url}: device disconnected ({exc})") from None
-
-    def _read_or_gone(self) -> bytes:
-        try:
-            data = os.read(self._fd, READ_CHUNK)
-        except BlockingIOError:
-            return b""
-        if not data:
-            raise DeviceError(f"{self.url}: device disconnected (end of file)")
-        return data
 
     def _send_internal(self, data: bytes) -> None:
         try:

@@ -36,11 +36,14 @@ class SimDevice(StreamDevice):
         super().__init__(url, timeout)
         from hapticalign.sim_devices.touch import FrameSource, clock_offset, parse_faults
 
-        query = urllib.parse.parse_qs(urllib.parse.urlsplit(url).query)
-        unknown = set(query) - OPTIONS
+        # split by hand: parse_qs would turn the '+' of stall=AT+DUR into a space
+        q = {}
+        for item in filter(None, urllib.parse.urlsplit(url).query.split("&")):
+            key, _, value = item.partition("=")
+            q[urllib.parse.unquote(key)] = urllib.parse.unquote(value)
+        unknown = set(q) - OPTIONS
         if unknown:
             raise DeviceError(f"{url}: unknown option(s) {', '.join(sorted(unknown))} (known: {', '.join(sorted(OPTIONS))})")
-        q = {k: v[-1] for k, v in query.items()}
         try:
             seed = int(q.get("seed", 0))
             rate = float(q.get("rate", 1000))

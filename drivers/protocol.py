@@ -89,25 +89,16 @@ class Frame:
 
     def rotation_matrix(self) -> np.ndarray:
         """R_D_P as a 3×3 array (rows × columns), from the column-major wire order."""
-        return np.asarray(self.rotation_cm, dtype=float).reshape(3, 3, order="F")
+        return np.array(self.rotation_cm).reshape(3, 3, order="F")
 
     def to_state(self, host_time_ns: int) -> StylusState:
-        """The SI StylusState: T_D_P in metres, quaternion via scipy, joints = arm + gimbal (NaN if absent)."""
+        """The SI StylusState: T_D_P in metres, rotation via scipy, joints = arm + gimbal (NaN if absent)."""
         joints = None
         if self.joints_rad is not None or self.gimbal_rad is not None:
             nan3 = (math.nan, math.nan, math.nan)
-            joints = np.array((self.joints_rad or nan3) + (self.gimbal_rad or nan3), dtype=float)
-        return StylusState(
-            device_time_ns=self.device_time_ns,
-            host_time_ns=int(host_time_ns),
-            position=np.array(self.position_mm, dtype=float) * 0.001,
-            # validated orthonormal in decode_payload, so scipy's orthogonalisation is not needed
-            orientation=Rotation.from_matrix(self.rotation_matrix(), assume_valid=True),
-            buttons=self.buttons,
-            flags=self.status,
-            sequence=self.sequence,
-            joints_rad=joints,
-        )
+            joints = np.array((self.joints_rad or nan3) + (self.gimbal_rad or nan3))
+        return DecodedStylusState(self.device_time_ns, int(host_time_ns), np.array(self.position_mm) * 0.001, None,
+                                  self.buttons, self.status, self.sequence, joints, rotation_cm=self.rotation_cm)
 
     def to_json(self) -> dict:
         out = {
@@ -137,6 +128,40 @@ class Frame:
             joints_rad=None if j is None else tuple(float(v) for v in j),
             gimbal_rad=None if g is None else tuple(float(v) for v in g),
         )
+
+
+class DecodedStylusState(StylusState):
+    """A StylusState whose ``orientation`` Rotation is built from the wire matrix on first access.
+
+    scipy's Rotation constructor costs more than all the rest of decoding together, and at 1 kHz
+    most states are only buffered, never looked at; the conversion itself is the same
+    (``Rotation.from_matrix`` on the column-major matrix, validated orthonormal on decode).
+    Behaves as a StylusState everywhere (fields, equality, ``dataclasses.replace``).
+    """
+
+    def __init__(self, device_time_ns, host_time_ns, position, orientation=None, buttons=0, flags=0, sequence=0,
+                 joints_rad=None, *, rotation_cm=None) -> None:
+        if orientation is None and rotation_cm is None:
+            raise ValueError("DecodedStylusState needs an orientation or the wire rotation_cm")
+        sa = object.__setattr__
+        sa(self, "device_time_ns", device_time_ns)
+        sa(self, "host_time_ns", host_time_ns)
+        sa(self, "position", position)
+        sa(self, "_orientation", orientation)
+        sa(self, "_rotation_cm", rotation_cm)
+        sa(self, "buttons", buttons)
+        sa(self, "flags", flags)
+        sa(self, "sequence", sequence)
+        sa(self, "joints_rad", joints_rad)
+
+    @property
+    def orientation(self) -> Rotation:
+        r = self._orientation
+        if r is None:
+            m = np.array(self._rotation_cm).reshape(3, 3, order="F")
+            r = Rotation.from_matrix(m, assume_valid=True)
+            object.__setattr__(self, "_orientation", r)
+        return r
 
 
 def frame_from_pose(
@@ -218,12 +243,12 @@ def decode_payload(payload) -> Frame:
         raise FrameError(f"length {n} does not match content 0x{content:02x} (expected {PAYLOAD_SIZES[content]})")
     pos = v[6:9]
     rot = v[9:18]
-    if not all(math.isfinite(x) for x in pos) or not all(math.isfinite(x) for x in rot):
+    # pure-Python checks: ~10x cheaper than numpy on 9 numbers, and this runs 1000 times a second
+    if not all(map(math.isfinite, v[6:18])):
         raise FrameError("position or rotation contains NaN or inf")
     if pos[0] * pos[0] + pos[1] * pos[1] + pos[2] * pos[2] > ABSURD_DEVICE_MM * ABSURD_DEVICE_MM:
         raise FrameError(f"position {pos} mm is outside any Touch workspace")
-    m = np.array(rot, dtype=float).reshape(3, 3, order="F")
-    if np.abs(m.T @ m - np.eye(3)).max() > ORTHONORMAL_TOLERANCE or np.linalg.det(m) <= 0:
+    if not _is_rotation(rot):
         raise FrameError("rotation is not a proper orthonormal matrix")
     off = BASE_PAYLOAD_SIZE
     joints = gimbal = None
@@ -233,9 +258,20 @@ def decode_payload(payload) -> Frame:
     if content & CONTENT_GIMBAL:
         gimbal = _ANGLES.unpack_from(payload, off)
     for angles in (joints, gimbal):
-        if angles is not None and not all(math.isfinite(x) for x in angles):
+        if angles is not None and not all(map(math.isfinite, angles)):
             raise FrameError("joint or gimbal angles contain NaN or inf")
     return Frame(seq, t_ns, pos, rot, buttons, status, joints, gimbal)
+
+
+def _is_rotation(c) -> bool:
+    """Columns orthonormal within ORTHONORMAL_TOLERANCE and right-handed (det > 0)."""
+    a, b, d = c[0:3], c[3:6], c[6:9]
+    tol = ORTHONORMAL_TOLERANCE
+    for u, w, target in ((a, a, 1.0), (b, b, 1.0), (d, d, 1.0), (a, b, 0.0), (a, d, 0.0), (b, d, 0.0)):
+        if abs(u[0] * w[0] + u[1] * w[1] + u[2] * w[2] - target) > tol:
+            return False
+    # (a x b) . d is the determinant
+    return (a[1] * b[2] - a[2] * b[1]) * d[0] + (a[2] * b[0] - a[0] * b[2]) * d[1] + (a[0] * b[1] - a[1] * b[0]) * d[2] > 0
 
 
 def decode_frame(data) -> Frame:

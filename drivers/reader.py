@@ -67,19 +67,19 @@ class DeviceReader:
         # debounce state per button: accepted level, candidate level and its first state
         self._level: dict[int, bool] | None = None
         self._candidate: dict[int, StylusState | None] = {b: None for b in BUTTONS}
+        self._steady = 0  # buttons of the previous state
 
     # -- listeners ---------------------------------------------------------------------------
     def add_listener(self, fn: Callable) -> None:
         with self._lock:
-            self._listeners.append(fn)
+            self._listeners = self._listeners + [fn]
 
     def remove_listener(self, fn: Callable) -> None:
         with self._lock:
-            if fn in self._listeners:
-                self._listeners.remove(fn)
+            self._listeners = [f for f in self._listeners if f is not fn]
 
     def _emit(self, event) -> None:
-        for fn in list(self._listeners):
+        for fn in self._listeners:  # replaced, never mutated: safe to iterate while others add
             try:
                 fn(event)
             except Exception:  # a listener's bug must not stop the stylus stream
@@ -222,26 +222,15 @@ class DeviceReader:
                 self._note_error(str(exc))
                 self._close(f"disconnected: {exc}")
                 continue
-            now = time.monotonic_ns()
             if state is None:
+                now = time.monotonic_ns()
                 if now - last_frame > self.stall_ns:
                     self._stalls += 1
                     self._note_error(f"{self.url}: stalled, no frame for {(now - last_frame) / 1e9:.1f} s; reopening")
                     self._close("stalled")
                 continue
-            last_frame = now
+            last_frame = state.host_time_ns
             self._handle_state(state)
-            # drain whatever is already decoded without another wait
-            while self._dev is not None:
-                try:
-                    more = self._dev.recv(0.0)
-                except DeviceError as exc:
-                    self._note_error(str(exc))
-                    self._close(f"disconnected: {exc}")
-                    break
-                if more is None:
-                    break
-                self._handle_state(more)
 
     def _handle_state(self, s: StylusState) -> None:
         self.ring.append(s)
@@ -249,7 +238,11 @@ class DeviceReader:
         if self._level is None:
             self._level = {b: bool(s.buttons & (1 << (b - 1))) for b in BUTTONS}
             self._candidate = {b: None for b in BUTTONS}
+            self._steady = s.buttons
             return
+        if s.buttons == self._steady and self._candidate[1] is None and self._candidate[2] is None:
+            return
+        self._steady = s.buttons
         for b in BUTTONS:
             level = bool(s.buttons & (1 << (b - 1)))
             cand = self._candidate[b]

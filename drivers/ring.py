@@ -17,7 +17,6 @@ class StateRing:
         self._host = np.zeros(self.capacity, dtype=np.int64)
         self._dev = np.zeros(self.capacity, dtype=np.int64)
         self._pos = np.zeros((self.capacity, 3))
-        self._quat = np.zeros((self.capacity, 4))
         self._states: list = [None] * self.capacity
         self._n = 0
         self._head = 0  # next write index
@@ -32,7 +31,6 @@ class StateRing:
             self._host[i] = s.host_time_ns
             self._dev[i] = s.device_time_ns
             self._pos[i] = s.position
-            self._quat[i] = s.orientation.as_quat()
             self._states[i] = s
             self._head = (i + 1) % self.capacity
             self._n = min(self._n + 1, self.capacity)
@@ -47,9 +45,9 @@ class StateRing:
             return None if self._n == 0 else self._states[(self._head - 1) % self.capacity]
 
     def _ordered(self):
-        """Chronological copies (host, device, pos, quat, index into _states)."""
+        """Chronological copies (host, device, pos, index into _states)."""
         idx = (np.arange(self._n) + (self._head - self._n)) % self.capacity
-        return self._host[idx], self._dev[idx], self._pos[idx], self._quat[idx], idx
+        return self._host[idx], self._dev[idx], self._pos[idx], idx
 
     def count_since(self, host_time_ns: int) -> int:
         with self._lock:
@@ -62,7 +60,7 @@ class StateRing:
         with self._lock:
             if self._n == 0:
                 return None
-            host, dev, pos, quat, idx = self._ordered()
+            host, dev, pos, idx = self._ordered()
             j = int(np.searchsorted(host, host_time_ns, side="left"))
             if j < self._n and host[j] == host_time_ns:
                 return self._states[idx[j]]
@@ -77,10 +75,10 @@ class StateRing:
                 if abs(int(host[near]) - host_time_ns) > max_gap_ns:
                     return None
                 return self._states[idx[near]]
-            base = self._states[idx[a]]
+            base, other = self._states[idx[a]], self._states[idx[b]]
         span = float(host[b] - host[a])
         w = (host_time_ns - host[a]) / span
-        rot = Slerp([0.0, 1.0], Rotation.from_quat(quat[[a, b]]))([w])[0]
+        rot = Slerp([0.0, 1.0], Rotation.concatenate([base.orientation, other.orientation]))([w])[0]
         return StylusState(
             device_time_ns=int(dev[a] + round(w * (dev[b] - dev[a]))),
             host_time_ns=int(host_time_ns),
@@ -97,7 +95,7 @@ class StateRing:
         sensor quantisation between neighbouring samples does not read as motion. NaN if < 2 samples."""
         half = int(window_s * 0.5e9)
         with self._lock:
-            host, dev, pos, _, _ = self._ordered()
+            host, dev, pos, _ = self._ordered()
         lo = np.searchsorted(host, host_time_ns - half, side="left")
         hi = np.searchsorted(host, host_time_ns + half, side="right")
         if hi - lo < 2:
