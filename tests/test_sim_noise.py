@@ -110,3 +110,11 @@ def test_qr_ground_truth_within_2_5_mm_plus_size_error():
     bound = prof.qr_position_m * np.sqrt(3) + prof.qr_size_error * prof.qr_distance_m
     assert np.linalg.norm(errs, axis=1).max() <= bound
     assert np.abs(errs).max() > 0.002  # it does fluctuate by millimetres
+
+
+def test_bias_covariance_matches_the_spread_of_session_biases():
+    prof = NoiseProfile.default()
+    rng = np.random.default_rng(12)
+    biases = np.array([prof.sample_session(rng).bias_at(TIP, HMD) for _ in range(4000)])
+    assert np.allclose(np.cov(biases.T), prof.fingertip_bias_covariance(), atol=0.12 * prof.fingertip_bias_covariance().max())
+    assert np.allclose(NoiseProfile.low().fingertip_bias_covariance(), 0.0)

@@ -128,3 +128,22 @@ def test_same_seed_gives_the_same_session_in_another_process():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     here = simulate_press_session(np.random.default_rng(77)).to_json()
     assert json.loads(out) == json.loads(json.dumps(here))
+
+
+def test_json_in_another_world_convention_converts_world_values_only():
+    from hapticalign.conventions import position_to_internal, quat_to_internal, world_pose_to_internal
+    from hapticalign.core import Pose
+
+    s = simulate_press_session(np.random.default_rng(21))
+    internal = s.to_json()
+    xr = s.to_json("openxr")
+    for a, b in zip(internal["presses"], xr["presses"]):
+        assert np.allclose(position_to_internal(b["fingertip_position"], "openxr"), a["fingertip_position"])
+        assert np.allclose(position_to_internal(b["hmd_position"], "openxr"), a["hmd_position"])
+        qa, qb = np.array(a["fingertip_orientation"]), quat_to_internal(b["fingertip_orientation"], "openxr")
+        assert abs(abs(qa @ qb) - 1) < 1e-12
+        assert a["pen_position"] == b["pen_position"] and a["pen_orientation"] == b["pen_orientation"]
+    t = s.truth_json("unity")
+    back = world_pose_to_internal(Pose.from_quat(t["position"], t["orientation"]), "unity")
+    assert np.allclose(back.as_matrix(), s.truth.as_matrix())
+    assert not np.allclose(t["position"], s.truth.translation)

@@ -81,6 +81,15 @@ class NoiseProfile:
         a2, l2 = self.fingertip_sigma_across_m**2, self.fingertip_sigma_along_m**2
         return a2 * np.eye(3) + (l2 - a2) * np.outer(u, u)
 
+    def fingertip_bias_covariance(self) -> np.ndarray:
+        """Covariance (3×3, m², {W}) of the systematic fingertip error over sessions.
+
+        Within one session the constant part is shared by every press and the smooth part is
+        correlated over ``bias_length_scale_m``: it does not average out over presses. Per axis
+        the variance is fingertip_bias_std_m² + fingertip_bias_field_m².
+        """
+        return (self.fingertip_bias_std_m**2 + self.fingertip_bias_field_m**2) * np.eye(3)
+
     def sample_session(self, rng: np.random.Generator) -> "SessionNoise":
         """Draw this session's systematic errors (the bias field) once."""
         k = 4

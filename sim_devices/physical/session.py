@@ -4,8 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from hapticalign.conventions import position_from_internal, quat_from_internal, world_pose_from_internal
 from hapticalign.core import Press, Pose
 from hapticalign.errors import InputError
 from hapticalign.sim_devices.physical.kinematics import TouchKinematics
@@ -42,9 +42,22 @@ class SimSession:
     true_hmd: list[Pose] = field(default_factory=list)
     joints: np.ndarray | None = None
 
-    def to_json(self) -> dict:
-        """The session as one ``hapticalign estimate`` input object (internal world convention)."""
-        return {"presses": [p.to_json() for p in self.presses]}
+    def to_json(self, convention: str = "internal") -> dict:
+        """The session as one ``hapticalign estimate`` input object, world values in ``convention``
+        (internal, openxr or unity); the pen pose stays in {D}."""
+        out = []
+        for p in self.presses:
+            d = p.to_json()
+            for key in ("hmd_position", "fingertip_position"):
+                d[key] = position_from_internal(d[key], convention).tolist()
+            if "fingertip_orientation" in d:
+                d["fingertip_orientation"] = quat_from_internal(d["fingertip_orientation"], convention).tolist()
+            out.append(d)
+        return {"presses": out}
+
+    def truth_json(self, convention: str = "internal") -> dict:
+        """T_W_D as ``{"position", "orientation"}`` in ``convention``."""
+        return world_pose_from_internal(self.truth, convention).to_json()
 
 
 def resolve_placement(rng: np.random.Generator, placement, user: SimUser) -> Pose:
