@@ -58,8 +58,8 @@ class SimulatorSource:
             if self.profile == "paper":
                 placement = physical.sample_placement(rng, "paper", g % len(physical.PAPER_BIASES))
             else:
-                placement = physical.sample_placement(rng, "desk", None)
                 user = physical.sample_user(rng)
+                placement = physical.sample_placement(rng, "desk", None, user=user)
             col = physical.simulate_collection(
                 rng, placement=placement, user=user, duration_s=self.duration_s, rate_hz=self.rate_hz,
                 noise=physical.NoiseProfile.default(),
@@ -106,11 +106,26 @@ def samples_from_collection(rng: np.random.Generator, col, n_samples: int, *, la
     }
 
 
+def add_gross_errors(rng: np.random.Generator, ds: dict, fraction: float, size_m=(0.01, 0.03), most: int = 3) -> int:
+    """Displace 1…``most`` fingertip rows of a ``fraction`` of the samples by ``size_m`` (random
+    direction), like the paper's §3.5 noise; in place on ``ds``; returns how many samples got one."""
+    n = len(ds["counts"])
+    hit = np.flatnonzero(rng.random(n) < fraction)
+    for b in hit:
+        k = int(rng.integers(1, most + 1))
+        rows = rng.choice(int(ds["counts"][b]), size=k, replace=False)
+        d = rng.normal(size=(k, 3))
+        d *= (rng.uniform(*size_m, size=k) / np.linalg.norm(d, axis=1))[:, None]
+        ds["fingertip_W"][b, rows] += d.astype(ds["fingertip_W"].dtype)
+    return len(hit)
+
+
 def build(
     source: CollectionSource,
     samples_per_group: int,
     *,
     seed: int = 0,
+    gross_fraction: float = 0.0,
     split: str = "random",
     test_fraction: float = 0.2,
     label: str = "qr",
@@ -139,6 +154,7 @@ def build(
         raise InputError("the source gave no collection sessions")
     ds = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     ds["group"] = np.concatenate(groups)
+    gross = add_gross_errors(rng, ds, gross_fraction) if gross_fraction > 0 else 0
     n = len(ds["group"])
     if split == "random":
         test = np.zeros(n, dtype=bool)
@@ -151,6 +167,7 @@ def build(
     ds["meta"] = {
         **(meta or {}), "seed": seed, "split": split, "test_fraction": test_fraction, "label": label,
         "samples": n, "groups": int(len(np.unique(ds["group"]))), "samples_per_group": samples_per_group,
+        "gross_fraction": gross_fraction, "samples_with_added_gross_errors": gross,
     }
     return ds
 

@@ -16,6 +16,8 @@ def add_arguments(p) -> None:
                    help="random: the paper's 4:1 over samples; group: whole configurations held out (default per profile)")
     p.add_argument("--label", choices=("qr", "true"), default=None,
                    help="training label: the QR-measured pose (paper) or the true one (default per profile)")
+    p.add_argument("--gross-fraction", type=float, default=0.0,
+                   help="fraction of samples given 1-3 fingertip errors of 1-3 cm (augmentation) [0]")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output .npz (keep it under data/ or runs/, git-ignored)")
     p.add_argument("--no-progress", action="store_true")
@@ -27,6 +29,7 @@ def run(args) -> int:
     src = dataset.SimulatorSource(profile=args.profile, groups=args.groups, seed=args.seed, duration_s=args.duration)
     t0 = time.time()
     ds = dataset.build(src, args.samples_per_group, seed=args.seed, split=split, label=label,
+                       gross_fraction=args.gross_fraction,
                        meta={"source": "simulator", "profile": args.profile, "duration_s": args.duration},
                        progress=not args.no_progress)
     path = dataset.save_dataset(ds, args.out)

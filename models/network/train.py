@@ -149,9 +149,9 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
     test_idx = np.flatnonzero(ds["test"])
     if len(train_idx) == 0 or len(test_idx) == 0:
         raise InputError(f"{cfg.data}: needs both train and test samples (has {len(train_idx)} / {len(test_idx)})")
-    if cfg.max_train:
-        train_idx = train_idx[: cfg.max_train]
     rng_eval = np.random.default_rng(cfg.seed)
+    if cfg.max_train and cfg.max_train < len(train_idx):
+        train_idx = np.sort(np.random.default_rng([cfg.seed, 1]).choice(train_idx, size=cfg.max_train, replace=False))
     eval_idx = np.sort(rng_eval.choice(test_idx, size=min(cfg.eval_max, len(test_idx)), replace=False))
 
     torch.manual_seed(cfg.seed)

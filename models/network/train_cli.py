@@ -16,7 +16,7 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--threads", type=int, default=d.threads, help="torch CPU threads")
     p.add_argument("--device", default=d.device, help="auto (CUDA when present), cpu, cuda")
-    p.add_argument("--max-train", type=int, default=0, help="use only the first N training samples (0: all)")
+    p.add_argument("--max-train", type=int, default=0, help="use a seeded random subset of N training samples (0: all)")
     p.add_argument("--time-budget", type=float, default=0.0, help="stop after the epoch that passes this many seconds")
     p.add_argument("--shared", type=int, nargs="+", default=list(d.shared), help="shared-MLP widths")
     p.add_argument("--head", type=int, nargs="+", default=list(d.head), help="dense head widths")
