@@ -49,3 +49,15 @@ def test_forward_is_smooth_in_each_arm_joint(axis):
     step = np.linalg.norm(kin.forward(q + dq).translation - kin.forward(q).translation)
     # A link of ≤ 0.27 m moves at most 0.27 m per rad.
     assert 0 < step < 0.27 * 1e-4 + 1e-12
+
+
+def test_openhaptics_joint_convention_round_trips_and_follows_the_driver_mapping():
+    from hapticalign.sim_devices.physical.kinematics import from_openhaptics_joints, to_openhaptics_joints
+
+    kin = TouchKinematics()
+    q = kin.sample_joints(np.random.default_rng(3), 200)
+    oh = to_openhaptics_joints(q)
+    assert np.allclose(from_openhaptics_joints(oh), q, atol=1e-12)
+    # arm: waist = −j0, shoulder = j1, elbow = j2 − j1 (omni_state.cpp)
+    assert np.allclose(-oh[:, 0], q[:, 0]) and np.allclose(oh[:, 1], q[:, 1])
+    assert np.allclose(oh[:, 2] - oh[:, 1], q[:, 2])

@@ -4,7 +4,12 @@ Used by the device simulators, the dataset builder and the benchmarks. Parameter
 are listed in docs/simulation.md.
 """
 from hapticalign.sim_devices.physical.collection import Collection, simulate_collection
-from hapticalign.sim_devices.physical.kinematics import PUBLISHED_WORKSPACE_MM, TouchKinematics
+from hapticalign.sim_devices.physical.kinematics import (
+    PUBLISHED_WORKSPACE_MM,
+    TouchKinematics,
+    from_openhaptics_joints,
+    to_openhaptics_joints,
+)
 from hapticalign.sim_devices.physical.noise import NoiseProfile, SessionNoise
 from hapticalign.sim_devices.physical.placement import PAPER_BIASES, paper_base_placement, sample_placement
 from hapticalign.sim_devices.physical.scenario import BUTTON_1, BUTTON_2, Scenario
@@ -28,4 +33,6 @@ __all__ = [
     "sample_placement",
     "sample_user",
     "simulate_press_session",
+    "from_openhaptics_joints",
+    "to_openhaptics_joints",
 ]

@@ -66,6 +66,31 @@ TABLE_Y_M = float(REACH_BOX_M[1, 0]) - 0.020
 _HOME_PHI = HOME_JOINTS_RAD[1] + HOME_JOINTS_RAD[2] + ELBOW_OFFSET_RAD
 
 
+# Our gimbal yaw zero in the URDF's yaw range (the middle of 3.92…8.83 rad, assumed).
+_URDF_YAW_AT_ZERO = (3.92 + 8.83) / 2
+
+
+def to_openhaptics_joints(joints_rad) -> np.ndarray:
+    """Our joint vector(s) → OpenHaptics ``HD_CURRENT_JOINT_ANGLES`` + ``HD_CURRENT_GIMBAL_ANGLES``
+    (rad), through the URDF ↔ OpenHaptics mapping of ``omni_state.cpp`` (physical-facts.md):
+    waist = −j0, shoulder = j1, elbow = j2 − j1, yaw = −g0 + π, pitch = −g1 − 3π/4, roll = −g2 − π.
+    Where our gimbal zeros sit in the URDF's ranges is assumed, so the gimbal values are too."""
+    q = np.asarray(joints_rad, dtype=float)
+    w, s, e, y, p, r = np.moveaxis(q, -1, 0)
+    return np.stack([-w, s, e + s, np.pi - (y + _URDF_YAW_AT_ZERO), -p - 0.75 * np.pi, -r - np.pi], axis=-1)
+
+
+def from_openhaptics_joints(oh_rad) -> np.ndarray:
+    """Inverse of to_openhaptics_joints."""
+    j = np.asarray(oh_rad, dtype=float)
+    j0, j1, j2, g0, g1, g2 = np.moveaxis(j, -1, 0)
+    yaw = np.pi - g0 - _URDF_YAW_AT_ZERO
+    def wrap(a):
+        return (a + np.pi) % (2 * np.pi) - np.pi
+
+    return np.stack([-j0, j1, j2 - j1, wrap(yaw), -g1 - 0.75 * np.pi, wrap(-g2 - np.pi)], axis=-1)
+
+
 def _wrap(a: float) -> float:
     return float((a + np.pi) % (2 * np.pi) - np.pi)
 
