@@ -19,7 +19,7 @@ $(BUILD)/test_frame_encoder: test_frame_encoder.c frame_encoder.c frame_encoder.
 	$(CC) $(CFLAGS) -o $@ test_frame_encoder.c frame_encoder.c
 
 test: $(BUILD)/test_frame_encoder
-	./$(BUILD)/test_frame_encoder $(VECTORS)
+	$(abspath $(BUILD))/test_frame_encoder $(VECTORS)
 
 bridge: $(BUILD)/hapticalign_bridge
 

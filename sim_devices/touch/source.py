@@ -48,6 +48,7 @@ class FrameSource:
 
     @property
     def finished(self) -> bool:
+        """True once every tick up to duration_s has been emitted (never when looping)."""
         return not self.loop and self.k * self.period_ns / 1e9 > self.duration_s
 
     def start(self, now_ns: int) -> None:
@@ -88,9 +89,9 @@ class FrameSource:
         out = []
         for _ in range(n):
             k = self.k
-            self.k += 1
-            if self.finished:
+            if not self.loop and k * self.period_ns / 1e9 > self.duration_s:
                 break
+            self.k += 1
             out.extend(self._emit(k))
         return out
 

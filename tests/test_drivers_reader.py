@@ -1,0 +1,202 @@
+"""DeviceReader on real ptys (and the simulated HID device): events, debounce, ring buffer,
+counters, reconnect after unplug, stall recovery, listener faults."""
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from hapticalign.core import StylusState
+from hapticalign.drivers import ButtonEvent, ConnectionEvent, DeviceReader, open_device
+from hapticalign.drivers import protocol as p
+from hapticalign.sim_devices.touch import SimHidBus, SimHidTouch, SimTouch
+from touch_placeholder import PlaceholderScenario
+
+
+class Collect:
+    def __init__(self):
+        self.events = []
+        self.lock = threading.Lock()
+
+    def __call__(self, ev):
+        with self.lock:
+            self.events.append(ev)
+
+    def of(self, kind):
+        with self.lock:
+            return [e for e in self.events if isinstance(e, kind)]
+
+
+def wait_for(pred, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.01)
+    return pred()
+
+
+@pytest.fixture
+def sim(tmp_path):
+    s = SimTouch(PlaceholderScenario(duration_s=1.2, press_times_s=(0.3, 0.8), hold_s=0.1), 1000,
+                 link=str(tmp_path / "touch"), loop=True)
+    s.start()
+    yield s
+    s.stop()
+
+
+def test_button_edges_carry_the_first_sample_of_the_new_level(sim):
+    c = Collect()
+    r = DeviceReader(sim.link, debounce_ms=10)
+    r.add_listener(c)
+    with r:
+        assert wait_for(lambda: len(c.of(ButtonEvent)) >= 4, 5.0)
+        st = r.stats()
+    presses = [e for e in c.of(ButtonEvent) if e.pressed]
+    releases = [e for e in c.of(ButtonEvent) if not e.pressed]
+    assert presses and releases
+    period = 1.2e9
+    for e in presses:
+        assert e.button == 1 and e.state.buttons & 1
+        assert isinstance(e.state, StylusState) and e.device_time_ns == e.state.device_time_ns
+        assert round((e.device_time_ns % period) / 1e6) in (300, 800)  # the scripted press instants, in ms
+    for e in releases:
+        assert round((e.device_time_ns % period) / 1e6) in (400, 900)
+    assert st["button_events"] >= 4
+    assert isinstance(c.of(ConnectionEvent)[0], ConnectionEvent) and c.of(ConnectionEvent)[0].connected
+
+
+def test_a_glitch_shorter_than_the_debounce_is_not_a_press(tmp_path):
+    sc = PlaceholderScenario(duration_s=1.0, press_times_s=(0.2,), hold_s=0.004)  # 4 ms blip
+    with SimTouch(sc, 1000, link=str(tmp_path / "t")) as s:
+        c = Collect()
+        with DeviceReader(s.link, debounce_ms=10) as r:
+            r.add_listener(c)
+            assert wait_for(lambda: r.stats()["frames"] > 2100, 5.0)
+    assert c.of(ButtonEvent) == []
+
+
+def test_ring_buffer_interpolates_and_measures_speed(sim):
+    with DeviceReader(sim.link, ring_seconds=2.0) as r:
+        assert wait_for(lambda: r.stats()["frames"] > 600)
+        latest = r.latest()
+        assert latest is not None
+        a = r.state_at(latest.host_time_ns - 200_000_000)
+        assert a is not None and isinstance(a, StylusState)
+        # the placeholder circles with a 50 mm radius every 2 s: 0.157 m/s in x-y plus z motion
+        v = r.speed(latest.host_time_ns - 100_000_000, 0.1)
+        assert 0.10 < v < 0.25
+        assert r.state_at(latest.host_time_ns + 10_000_000_000) is None
+        assert r.state_at(latest.host_time_ns - 60_000_000_000) is None
+
+
+def test_state_at_interpolates_between_neighbours():
+    from hapticalign.drivers.ring import StateRing
+    from hapticalign.core import Pose
+    from scipy.spatial.transform import Rotation
+    ring = StateRing(10)
+    for i, (pos, deg) in enumerate([([0, 0, 0], 0), ([0.01, 0, 0], 10)]):
+        fr = p.frame_from_pose(i, i * 1_000_000, Pose(Rotation.from_euler("z", deg, degrees=True), pos))
+        ring.append(fr.to_state(1_000 + i * 1_000_000))
+    mid = ring.state_at(1_000 + 250_000, max_gap_ns=10_000_000)
+    np.testing.assert_allclose(mid.position, [0.0025, 0, 0], atol=1e-9)
+    assert abs(mid.orientation.as_euler("xyz", degrees=True)[2] - 2.5) < 1e-4
+    assert mid.device_time_ns == 250_000
+    assert ring.state_at(1_000 + 250_000, max_gap_ns=100_000) is None  # neighbours too far apart
+
+
+def test_speed_of_a_still_stylus_is_near_zero(tmp_path):
+    with SimTouch(PlaceholderScenario(still=True), 1000, link=str(tmp_path / "t")) as s:
+        with DeviceReader(s.link) as r:
+            assert wait_for(lambda: r.stats()["frames"] > 300)
+            assert r.speed(r.latest().host_time_ns - 50_000_000, 0.1) < 1e-4
+
+
+def test_faults_are_counted_and_never_raised(tmp_path):
+    with SimTouch(PlaceholderScenario(), 1000, faults="garbage=0.05,bitflip=0.02,truncate=0.02,drop=0.01",
+                  link=str(tmp_path / "t"), seed=4) as s:
+        with DeviceReader(s.link) as r:
+            assert wait_for(lambda: r.stats()["frames"] > 1000)
+            st = r.stats()
+    assert 800 < st["rate_hz"] < 1100
+    assert st["crc_failures"] > 0 and st["resyncs"] > 0 and st["gaps"] > 0 and st["lost_frames"] >= st["gaps"]
+    assert st["connected"] and st["reconnects"] == 0
+
+
+def test_unplug_replug_resumes_within_a_second_without_restart(sim):
+    c = Collect()
+    r = DeviceReader(sim.link, reconnect_backoff=(0.1, 2.0))
+    r.add_listener(c)
+    with r:
+        assert wait_for(lambda: r.stats()["frames"] > 100)
+        sim.unplug()
+        assert wait_for(lambda: not r.connected, 2.0)
+        time.sleep(2.5)  # long enough for the backoff to reach its maximum
+        back = time.monotonic_ns()
+        sim.replug()
+        assert wait_for(lambda: r.latest() is not None and r.latest().host_time_ns > back, 3.0)
+        resume_s = (r.latest().host_time_ns - back) / 1e9
+        st = r.stats()
+    assert resume_s < 1.0
+    conn = c.of(ConnectionEvent)
+    assert [e.connected for e in conn[:3]] == [True, False, True]
+    assert "disconnected" in conn[1].reason and conn[2].reason == "reconnected"
+    assert st["reconnects"] == 1
+
+
+def test_a_stall_is_counted_and_the_port_reopened(tmp_path):
+    with SimTouch(PlaceholderScenario(), 1000, faults="stall=0.3+0.8", link=str(tmp_path / "t")) as s:
+        c = Collect()
+        with DeviceReader(s.link, stall_s=0.3) as r:
+            r.add_listener(c)
+            assert wait_for(lambda: r.stats()["stalls"] >= 1, 3.0)
+            assert wait_for(lambda: r.connected and r.latest() is not None
+                            and time.monotonic_ns() - r.latest().host_time_ns < 50_000_000, 3.0)
+    assert any(e.reason == "stalled" for e in c.of(ConnectionEvent) if not e.connected)
+
+
+def test_a_failing_listener_does_not_stop_the_stream(sim):
+    def bad(ev):
+        raise RuntimeError("listener bug")
+    good = Collect()
+    with DeviceReader(sim.link) as r:
+        r.add_listener(bad)
+        r.add_listener(good)
+        assert wait_for(lambda: len(good.of(StylusState)) > 200)
+        assert r.stats()["listener_errors"] > 200
+        r.remove_listener(bad)
+
+
+def test_stop_is_idempotent_and_a_missing_device_reports_its_error(tmp_path):
+    r = DeviceReader(str(tmp_path / "nothing"))
+    r.start()
+    time.sleep(0.2)
+    assert not r.connected and "no such device" in r.stats()["last_error"]
+    r.stop()
+    r.stop()
+
+
+def test_reader_over_simulated_hid_with_unplug():
+    bus = SimHidBus()
+    touch = SimHidTouch(PlaceholderScenario(), bus, 1000).start()
+    try:
+        with DeviceReader("hid://2988:0302", open_options={"hid_module": bus}) as r:
+            assert wait_for(lambda: r.stats()["frames"] > 200)
+            touch.unplug()
+            assert wait_for(lambda: not r.connected, 2.0)
+            touch.replug()
+            assert wait_for(lambda: r.connected and r.stats()["reconnects"] == 1, 3.0)
+    finally:
+        touch.stop()
+
+
+def test_reader_counters_add_up_across_reconnects(sim):
+    with DeviceReader(sim.link) as r:
+        assert wait_for(lambda: r.stats()["frames"] > 200)
+        sim.unplug()
+        assert wait_for(lambda: not r.connected)
+        before = r.stats()["frames"]
+        sim.replug()
+        assert wait_for(lambda: r.stats()["frames"] > before + 100)
+        st = r.stats()
+        assert st["reconnects"] == 1 and st["connected_s"] > 0.2
