@@ -120,3 +120,20 @@ def test_device_monitor_on_nothing_exits_1_with_the_error(tmp_path, capsys):
 def test_sim_touch_cli_rejects_bad_faults(capsys):
     assert cli_main(["sim", "touch", "--pty", "--faults", "gremlins=1"]) == 2
     assert "unknown fault 'gremlins'" in capsys.readouterr().err
+
+
+def test_udev_rule_lines_are_well_formed():
+    """No udevadm here: check each rule line's KEY==/= "value" syntax and the ids it names."""
+    import re
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "systemd" / "99-hapticalign-touch.rules").read_text()
+    rules = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    assert len(rules) >= 5
+    pair = re.compile(r'^\s*([A-Z_]+(\{[A-Za-z_]+\})?)\s*(==|!=|\+=|=)\s*"([^"]*)"\s*$')
+    for ln in rules:
+        for part in ln.split(", "):
+            assert pair.match(part), f"bad udev key/value: {part!r} in {ln!r}"
+        assert 'MODE="0666"' not in ln
+    assert any('ATTRS{idVendor}=="2988"' in ln and 'ATTRS{idProduct}=="0302"' in ln for ln in rules)
+    assert any('ATTRS{idVendor}=="0301"' in ln for ln in rules)
+    assert any('SUBSYSTEM=="hidraw"' in ln for ln in rules)
