@@ -34,6 +34,7 @@ COMMANDS: dict[str, object] = {
         "touch": ("hapticalign.sim_devices.touch.cli", "simulated Touch on a pty at 1 kHz driven by a scenario, with fault injection"),
         "xr": ("hapticalign.sim_devices.xr", "simulated headset: HMD + fingertip streams over zenoh from a seeded scenario"),
         "scene": ("hapticalign.sim_devices.scene", "one seeded scene: simulated Touch on a pty + headset on zenoh, shared clock"),
+        "sessions": ("hapticalign.sim_devices.physical.cli", "simulated press sessions as `estimate` input lines (+ truth)"),
     },
     "demo": ("hapticalign.daemon.demo", "scene + daemon as separate processes: 8 scripted presses, truth vs estimate"),
 }
