@@ -27,3 +27,24 @@ def kabsch(points_a: np.ndarray, points_b: np.ndarray, weights: np.ndarray | Non
     r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
     rot = Rotation.from_matrix(r)
     return Pose(rot, cb - rot.apply(ca))
+
+
+def kabsch_many(points_a: np.ndarray, points_b: np.ndarray, subsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unweighted Kabsch on many index subsets at once: (rotation matrices (K, 3, 3), translations (K, 3)).
+
+    ``subsets`` (K, m) indexes the rows of the points; subsets whose points are collinear are left out.
+    """
+    a = np.asarray(points_a, dtype=float)[subsets]
+    b = np.asarray(points_b, dtype=float)[subsets]
+    ca, cb = a.mean(axis=1), b.mean(axis=1)
+    h = np.einsum("kni,knj->kij", a - ca[:, None], b - cb[:, None])
+    u, s, vt = np.linalg.svd(h)
+    ok = s[:, 1] > 1e-9 * np.maximum(s[:, 0], 1e-300)
+    v = np.swapaxes(vt, 1, 2)
+    d = np.sign(np.linalg.det(v @ np.swapaxes(u, 1, 2)))
+    d[d == 0] = 1.0
+    fix = np.ones((len(d), 3))
+    fix[:, 2] = d
+    r = np.einsum("kij,kj,klj->kil", v, fix, u)
+    t = cb - np.einsum("kij,kj->ki", r, ca)
+    return r[ok], t[ok]

@@ -23,7 +23,6 @@ from itertools import combinations
 from typing import Sequence
 
 import numpy as np
-from scipy.linalg import solve_triangular
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
@@ -31,7 +30,7 @@ from scipy.stats import chi2
 from hapticalign.core import Estimate, Pose, Press
 from hapticalign.errors import ConfigError, EstimationError
 from hapticalign.models.estimators.base import Estimator, validate_presses
-from hapticalign.models.estimators.closed_form import kabsch
+from hapticalign.models.estimators.closed_form import kabsch, kabsch_many
 from hapticalign.models.estimators.noise import FingertipNoiseModel
 from hapticalign.stylus import FINGERTIP_OFFSET_PRIOR_STD_M, NOMINAL_FINGERTIP_OFFSET_P
 
@@ -80,22 +79,29 @@ class _Session:
         self.cov = noise.stacked_covariance(self.h, self.f)
         self.o_prior = o_prior
         self.o_std = o_std
+        self._whiteners: dict[tuple, np.ndarray] = {}
 
     @staticmethod
     def rows(idx) -> np.ndarray:
         idx = np.asarray(idx, dtype=int)
         return (3 * idx[:, None] + np.arange(3)).ravel()
 
-    def whitener(self, idx):
-        rows = self.rows(idx)
-        return np.linalg.cholesky(self.cov[np.ix_(rows, rows)])
+    def whitener(self, idx) -> np.ndarray:
+        """W with Wᵀ W = C⁻¹ over the presses ``idx`` (inverse Cholesky factor, cached)."""
+        key = tuple(int(i) for i in idx)
+        w = self._whiteners.get(key)
+        if w is None:
+            rows = self.rows(key)
+            w = np.linalg.inv(np.linalg.cholesky(self.cov[np.ix_(rows, rows)]))
+            self._whiteners[key] = w
+        return w
 
     def points_D(self, o: np.ndarray, idx=None) -> np.ndarray:
         """Fingertip positions in {D} implied by offset o (m)."""
         idx = slice(None) if idx is None else idx
         return self.p[idx] + self.rp[idx] @ o
 
-    def residual_and_jacobian(self, state: _State, idx, chol, phi=None):
+    def residual_and_jacobian(self, state: _State, idx, white, phi=None):
         """Whitened residuals (predicted − measured, then prior rows) and their Jacobian in x = (φ, t, o)."""
         a = self.points_D(state.o, idx)
         R = state.rotation.as_matrix()
@@ -109,8 +115,8 @@ class _Session:
         j[:, 0:3] = jr.reshape(3 * m, 3)
         j[:, 3:6] = np.tile(np.eye(3), (m, 1))
         j[:, 6:9] = (R @ self.rp[idx]).reshape(3 * m, 3)
-        r_w = solve_triangular(chol, raw, lower=True)
-        j_w = solve_triangular(chol, j, lower=True)
+        r_w = white @ raw
+        j_w = white @ j
         prior_r = (state.o - self.o_prior) / self.o_std
         prior_j = np.zeros((3, N_PARAMS))
         prior_j[:, 6:9] = np.diag(1.0 / self.o_std)
@@ -131,9 +137,10 @@ class GeometricEstimator(Estimator):
     * ``offset_prior_P`` [NOMINAL_FINGERTIP_OFFSET_P], ``offset_prior_std_m``
       [FINGERTIP_OFFSET_PRIOR_STD_M]: the prior on the fingertip offset in {P}, metres.
     * ``max_outliers`` [3]: most presses dropped as gross errors; ``min_inliers`` [5] kept at least.
-    * ``alpha`` [0.01]: false-alarm rate of the χ² goodness-of-fit test (a drop is tested at
-      ``alpha``/N per press, Bonferroni).
-    * ``variance_prior_dof`` [10]: how many residual degrees of freedom the noise model is worth
+    * ``alpha`` [0.01]: false-alarm rate of the outlier test per session: leaving a press out must
+      lower χ² by more than χ²₃(1 − ``alpha``/N) (Bonferroni over the presses), after scaling by
+      the variance factor of the cleanest subset.
+    * ``variance_prior_dof`` [5]: how many residual degrees of freedom the noise model is worth
       when the per-session variance factor s² = max(1, (ν₀ + χ²)/(ν₀ + ν)) is estimated.
     * warnings: ``cluster_radius_m`` [0.05] (all presses within it of their centre),
       ``depth_spread_m`` [0.02] (σ of the presses along the mean view ray),
@@ -152,7 +159,7 @@ class GeometricEstimator(Estimator):
         max_outliers: int = 3,
         min_inliers: int = 5,
         alpha: float = 0.01,
-        variance_prior_dof: float = 10.0,
+        variance_prior_dof: float = 5.0,
         cluster_radius_m: float = 0.05,
         depth_spread_m: float = 0.02,
         offset_prior_ratio: float = 0.7,
@@ -183,49 +190,51 @@ class GeometricEstimator(Estimator):
     # -- the pieces -------------------------------------------------------------------------
 
     def _start(self, s: _Session) -> tuple[_State, np.ndarray]:
-        """Best closed-form start (Kabsch with the nominal offset) and its robust inlier guess."""
+        """Best closed-form start (Kabsch with the nominal offset) and its robust inlier guess.
+
+        Candidates: all presses, and every triple (≤ 12 presses), so that up to N − 3 gross
+        errors cannot spoil every start; each is scored by a truncated χ² over all presses.
+        """
         a = s.points_D(s.o_prior)
-        cands = [kabsch(a, s.f)]
+        rots, trans = [], []
+        full = kabsch(a, s.f)
+        if full is not None:
+            rots.append(full.rotation.as_matrix())
+            trans.append(full.translation)
         if s.n <= 12:
-            cands += [kabsch(a[list(c)], s.f[list(c)]) for c in combinations(range(s.n), 3)]
-        cut = chi2.ppf(0.99, 3)
-        best, best_cost, best_m = None, np.inf, None
-        o_cov = np.diag(s.o_std**2)
-        blocks = [s.cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(s.n)]
-        for pose in cands:
-            if pose is None:
-                continue
-            R = pose.rotation.as_matrix()
-            r = pose.apply(a) - s.f
-            m = np.empty(s.n)
-            for i in range(s.n):
-                g = R @ s.rp[i]
-                c = blocks[i] + g @ o_cov @ g.T
-                m[i] = r[i] @ np.linalg.solve(c, r[i])
-            cost = float(np.minimum(m, cut).sum())
-            if cost < best_cost:
-                best, best_cost, best_m = pose, cost, m
-        if best is None:
+            r3, t3 = kabsch_many(a, s.f, np.array(list(combinations(range(s.n), 3))))
+            rots.extend(r3)
+            trans.extend(t3)
+        if not rots:
             raise EstimationError("degenerate geometry: the fingertip positions are collinear or coincide; no rotation is defined")
+        rots, trans = np.array(rots), np.array(trans)
+        blocks = np.stack([s.cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(s.n)])
+        g = np.einsum("kij,njl->knil", rots, s.rp)  # R Rᵢ: (K, N, 3, 3)
+        c = blocks[None] + np.einsum("knij,j,knlj->knil", g, s.o_std**2, g)
+        r = np.einsum("kij,nj->kni", rots, a) + trans[:, None, :] - s.f[None]
+        m = np.einsum("kni,kni->kn", r, np.linalg.solve(c, r[..., None])[..., 0])
+        cut = chi2.ppf(0.99, 3)
+        k = int(np.argmin(np.minimum(m, cut).sum(axis=1)))
+        best_m = m[k]
         keep = max(s.n - self.max_outliers, min(self.min_inliers, s.n))
         inliers = np.flatnonzero(best_m < cut)
         if len(inliers) < keep:
             inliers = np.sort(np.argsort(best_m)[:keep])
-        return _State(best.rotation, best.translation.copy(), s.o_prior.copy()), inliers
+        return _State(Rotation.from_matrix(rots[k]), trans[k].copy(), s.o_prior.copy()), inliers
 
     def _refine(self, s: _Session, state: _State, idx) -> _State:
         """Nonlinear MAP fit on the presses ``idx`` (scipy least_squares, Levenberg-Marquardt)."""
-        chol = s.whitener(idx)
+        white = s.whitener(idx)
         r0 = state.rotation
 
         def unpack(x):
             return _State(Rotation.from_rotvec(x[:3]) * r0, x[3:6], x[6:9])
 
         def fun(x):
-            return s.residual_and_jacobian(unpack(x), idx, chol, x[:3])[0]
+            return s.residual_and_jacobian(unpack(x), idx, white, x[:3])[0]
 
         def jac(x):
-            return s.residual_and_jacobian(unpack(x), idx, chol, x[:3])[1]
+            return s.residual_and_jacobian(unpack(x), idx, white, x[:3])[1]
 
         x0 = np.concatenate([np.zeros(3), state.t, state.o])
         sol = least_squares(fun, x0, jac=jac, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
@@ -253,13 +262,22 @@ class GeometricEstimator(Estimator):
 
         drop_cut = chi2.ppf(1 - self.alpha / n, 3)
         k_sel = 0
+        s2 = None
         for k in range(1, kmax + 1):
-            chi_prev = best_of(k_sel)[0]
-            if chi_prev <= chi2.ppf(1 - self.alpha, _dof(n - k_sel)):
+            # Likelihood ratio of leaving one more press out (a Grubbs-style test: the global χ²
+            # misses a single 2 cm error among 9 presses too often to gate on it).
+            gain = best_of(k_sel)[0] - best_of(k)[0]
+            if gain <= drop_cut:
                 break
-            chi_k = best_of(k)[0]
-            s2 = max(1.0, (self.nu0 + chi_k) / (self.nu0 + _dof(n - k)))
-            if (chi_prev - chi_k) / s2 > drop_cut:
+            if s2 is None:
+                # Noise scale from the cleanest subset, so that outliers still in the set do not
+                # inflate it and mask each other; its χ² is corrected for having dropped the
+                # kmax worst presses (the mean of χ²₃ truncated at the kept fraction's quantile),
+                # so that tracking merely noisier than modelled does not get good presses dropped.
+                q = chi2.ppf((n - kmax) / n, 3)
+                trim = chi2.cdf(q, 5) / chi2.cdf(q, 3)
+                s2 = max(1.0, (self.nu0 + best_of(kmax)[0] / trim) / (self.nu0 + _dof(n - kmax)))
+            if gain / s2 > drop_cut:
                 k_sel = k
             else:
                 break

@@ -6,11 +6,12 @@ On top of that white part sit two terms that make the presses of one session cor
 
 * a per-press jitter of the grip (the fingertip rolls a little on the button between presses),
   isotropic, independent between presses;
-* a spatially smooth systematic bias of the tracker (Abdlkarim et al. 2023: much of the Quest 2's
-  1.1 cm fingertip error is systematic, lens-distortion-like), modelled as a zero-mean Gaussian
-  field with squared-exponential correlation over ``bias_length_m``. A bias shared by all presses
-  is indistinguishable from a shift of the device, so residuals cannot reveal it; only this prior
-  term keeps the reported translation σ honest.
+* a systematic bias of the tracker (Abdlkarim et al. 2023: much of the Quest 2's 1.1 cm fingertip
+  error is systematic, lens-distortion-like; a hand model too small for the user shifts every
+  point), modelled as a constant per session (``bias_std_m``) plus a zero-mean smooth Gaussian
+  field with squared-exponential correlation over ``bias_length_m`` (``bias_field_std_m``). A
+  bias shared by all presses is indistinguishable from a shift of the device, so residuals cannot
+  reveal it; only this prior term keeps the reported translation σ honest.
 
 The defaults are assumptions sized to published hand-tracking figures (≈1 cm total error, depth
 several times worse than lateral); a lab that has measured its tracker should pass its own.
@@ -31,8 +32,9 @@ class FingertipNoiseModel:
 
     ``along_ray_std_m`` / ``across_ray_std_m``: white error along / across the HMD→fingertip ray at
     ``reference_range_m``; both grow linearly with range by ``range_growth`` per metre beyond it.
-    ``jitter_std_m``: per-press grip variation (isotropic). ``bias_std_m``: per-axis σ of the smooth
-    systematic bias, correlated between two presses d apart by exp(−d²/(2·bias_length_m²)).
+    ``jitter_std_m``: per-press grip variation (isotropic). ``bias_std_m``: per-axis σ of the
+    bias shared by every press of the session. ``bias_field_std_m``: per-axis σ of the smooth
+    part, correlated between two presses d apart by exp(−d²/(2·bias_length_m²)).
     """
 
     along_ray_std_m: float = 0.006
@@ -40,7 +42,8 @@ class FingertipNoiseModel:
     reference_range_m: float = 0.45
     range_growth: float = 0.0
     jitter_std_m: float = 0.0015
-    bias_std_m: float = 0.004
+    bias_std_m: float = 0.003
+    bias_field_std_m: float = 0.0025
     bias_length_m: float = 0.25
 
     def __post_init__(self) -> None:
@@ -50,7 +53,7 @@ class FingertipNoiseModel:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ConfigError(f"noise model {name}: must be a positive number of metres, got {v!r}")
-        for name in ("range_growth", "jitter_std_m", "bias_std_m"):
+        for name in ("range_growth", "jitter_std_m", "bias_std_m", "bias_field_std_m"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ConfigError(f"noise model {name}: must be ≥ 0, got {v!r}")
@@ -78,7 +81,7 @@ class FingertipNoiseModel:
         """(3N, 3N) covariance of the shared smooth bias between the presses (m²)."""
         f = np.atleast_2d(np.asarray(fingertip_W, dtype=float))
         d2 = np.sum((f[:, None, :] - f[None, :, :]) ** 2, axis=-1)
-        k = self.bias_std_m**2 * np.exp(-0.5 * d2 / self.bias_length_m**2)
+        k = self.bias_std_m**2 + self.bias_field_std_m**2 * np.exp(-0.5 * d2 / self.bias_length_m**2)
         return np.kron(k, np.eye(3))
 
     def stacked_covariance(self, hmd_W: np.ndarray, fingertip_W: np.ndarray) -> np.ndarray:
