@@ -7,7 +7,8 @@ The simulated Touch (1 kHz on a pty) and the simulated headset (zenoh) each buil
 Script: the stylus starts in the inkwell, is lifted out, and visits each press pose on a
 minimum-jerk path; it is held still for ``hold_s`` centred on each press (button 1 goes down at the
 press time and stays down ``button_hold_s``), except for the presses in ``moving_press_indices``,
-which it passes through at speed. Optionally button 2 is tapped at the end.
+which it passes through at speed. Optionally button 2 is tapped ``end_tap_delay_s`` after the last
+press's still window (a user does not tap at once; a daemon finishes the session on that tap).
 """
 from __future__ import annotations
 
@@ -55,6 +56,7 @@ class Scenario:
         move_s: tuple[float, float] = (1.0, 2.0),
         lead_in_s: float = 1.0,
         end_tap: bool = True,
+        end_tap_delay_s: float = 1.5,
     ) -> None:
         self.seed = int(seed)
         rng = np.random.default_rng(self.seed)
@@ -95,7 +97,7 @@ class Scenario:
                 press_times.append(traj.end_time + hold_s / 2)
                 traj.hold(hold_s)
         self.press_times_s = np.array(press_times)
-        traj.hold(0.5)
+        traj.hold(end_tap_delay_s)
         self.end_tap_time_s = traj.end_time if end_tap else None
         traj.hold(0.5 + (self.button_hold_s if end_tap else 0.0))
         self.trajectory = traj
