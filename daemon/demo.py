@@ -1,0 +1,405 @@
+"""``hapticalign demo`` (= ``make demo``): the whole product end to end on one machine, in under a minute.
+
+Three processes meet over zenoh on loopback: the simulated scene (``hapticalign sim scene``: the
+Touch on a real pty, the headset on zenoh, one seeded world), the daemon (``hapticalign daemon``,
+reading the pty through the driver layer and the headset streams through zenoh), and this process,
+an independent zenoh subscriber waiting for the final ``<prefix>/base_pose``. The scripted user
+presses 8 times and taps button 2 to finish. Then the daemon is stopped with SIGTERM (its MCAP is
+finished), the session file is read back with the mcap reader, the accepted presses in it are
+re-estimated with every other available method, and a summary is printed: truth vs estimate (mm,
+deg), σ, per-press residuals and rejections, the MCAP path.
+
+Exit status 0 when every part worked (both processes started and stopped cleanly, a final base
+pose arrived over zenoh, the recording reads back complete), 1 otherwise, with the reason.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import queue
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hapticalign.core import Pose, pose_error, press_from_json
+from hapticalign.errors import HapticAlignError
+
+DEFAULT_STATION = "demo"
+DEFAULT_METHOD = "geometric"
+DEFAULT_TIMEOUT_S = 55.0
+METHODS = ("geometric", "deterministic", "network")
+CONVENTION = "openxr"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--seed", type=int, default=1, help="scenario seed: device placement, user, press script (default 1)")
+    parser.add_argument("--method", default=None, help=f"the daemon's estimator (default: the daemon's, {DEFAULT_METHOD})")
+    parser.add_argument("--record-dir", default=None, metavar="DIR", help="where the session MCAP goes (default: a new temporary folder)")
+    parser.add_argument("--listen", default=None, metavar="ENDPOINT",
+                        help="zenoh endpoint the scene listens on and the others connect to (default tcp/127.0.0.1:<free port>)")
+    parser.add_argument("--station", default=DEFAULT_STATION, help=f"station name (default {DEFAULT_STATION})")
+    parser.add_argument("--noise", choices=("low", "default"), default="low", help="measurement noise of the scene (default low)")
+    parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, help=f"give up after this many seconds (default {DEFAULT_TIMEOUT_S:g})")
+    parser.add_argument("--json", action="store_true", help="print one JSON object (truth, estimate, mcap, ...) instead of the text summary")
+    parser.add_argument("--keep", action="store_true", help="keep the temporary folder (pty link, process logs)")
+
+
+class DemoFailure(Exception):
+    """A part of the demo that did not work; the message says which and why."""
+
+
+class _Lines:
+    """Reads a child's stdout JSON lines on a thread."""
+
+    def __init__(self, stream):
+        self.q: queue.Queue = queue.Queue()
+        self._t = threading.Thread(target=self._pump, args=(stream,), daemon=True)
+        self._t.start()
+
+    def _pump(self, stream) -> None:
+        for line in stream:
+            line = line.strip()
+            if line.startswith("{"):
+                try:
+                    self.q.put(json.loads(line))
+                except ValueError:
+                    pass
+        self.q.put(None)
+
+    def next_event(self, timeout: float) -> dict | None:
+        try:
+            return self.q.get(timeout=max(0.0, timeout))
+        except queue.Empty:
+            return None
+
+
+class _Observer:
+    """The independent zenoh subscriber: base_pose and status as the XR app would see them."""
+
+    def __init__(self, session, prefix: str):
+        self.final = threading.Event()
+        self.base_poses: list[dict] = []
+        self.last_status: dict | None = None
+        self.first_arrival_ns: int | None = None
+        self._lock = threading.Lock()
+        self._subs = [
+            session.declare_subscriber(f"{prefix}/base_pose", self._on_pose),
+            session.declare_subscriber(f"{prefix}/status", self._on_status),
+        ]
+
+    def _on_pose(self, sample) -> None:
+        try:
+            msg = json.loads(sample.payload.to_bytes())
+        except ValueError:
+            return
+        with self._lock:
+            self.base_poses.append(msg)
+        if msg.get("final"):
+            self.final.set()
+
+    def _on_status(self, sample) -> None:
+        try:
+            msg = json.loads(sample.payload.to_bytes())
+        except ValueError:
+            return
+        with self._lock:
+            self.last_status = msg
+
+    def final_pose(self) -> dict | None:
+        with self._lock:
+            finals = [m for m in self.base_poses if m.get("final")]
+            return finals[-1] if finals else None
+
+
+def _python_cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "hapticalign", *args]
+
+
+def _stop(proc: subprocess.Popen | None, timeout: float = 10.0) -> int | None:
+    if proc is None:
+        return None
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+    return proc.returncode
+
+
+def _tail(path: Path, n: int = 15) -> str:
+    try:
+        lines = path.read_text(errors="replace").splitlines()
+    except OSError:
+        return ""
+    return "\n".join("    " + line for line in lines[-n:])
+
+
+def _mm(values) -> list[float | None]:
+    return [None if v is None else round(float(v) * 1e3, 2) for v in values]
+
+
+def _std_to_internal(std_ext) -> list:
+    """Per-axis σ published in the CONVENTION's axes -> internal {W} axes (a signed permutation)."""
+    from hapticalign.conventions import axis_map
+
+    values = [np.nan if v is None else float(v) for v in std_ext]
+    return [None if not np.isfinite(v) else float(v) for v in np.abs(axis_map(CONVENTION)) @ np.array(values)]
+
+
+def _pose_json(pose: Pose) -> dict:
+    return {"position_m": [round(float(v), 6) for v in pose.translation],
+            "orientation_xyzw": [round(float(v), 6) for v in pose.quat_xyzw]}
+
+
+def _error_json(est: Pose, truth: Pose) -> dict:
+    dpos, angle = pose_error(est, truth)
+    return {"position_error_mm": round(float(np.linalg.norm(dpos)) * 1e3, 2),
+            "position_error_xyz_mm": _mm(dpos), "rotation_error_deg": round(angle, 3)}
+
+
+def _reestimate(presses_json: list[dict], methods, truth: Pose) -> dict:
+    """Each method on the captured presses (internal {W}); failures are reported, not raised."""
+    from hapticalign.models.estimators import get_estimator
+
+    presses = [press_from_json(p, i) for i, p in enumerate(presses_json)]
+    out = {}
+    for name in methods:
+        t0 = time.perf_counter()
+        try:
+            est = get_estimator(name).estimate(presses)
+        except Exception as exc:  # an unavailable model or a degenerate set is a result to report
+            out[name] = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+            continue
+        out[name] = {"ok": True, **_error_json(est.pose, truth),
+                     "position_std_mm": _mm(est.position_std_m),
+                     "rotation_std_deg": [round(float(v), 3) for v in est.rotation_std_deg],
+                     "estimate_ms": round((time.perf_counter() - t0) * 1e3, 2)}
+    return out
+
+
+def _read_session(path: Path) -> dict:
+    from hapticalign.daemon.recording_reader import read_recording
+
+    rec = read_recording(path)
+    captures = [m.message for m in rec.messages("/capture")]
+    return {
+        "path": str(path),
+        "complete": rec.complete,
+        "warnings": rec.warnings,
+        "messages": rec.message_count,
+        "topics": {t: i.count for t, i in sorted(rec.topics.items())},
+        "captures": captures,
+        "base_poses": [m.message for m in rec.messages("/base_pose")],
+    }
+
+
+def run_demo(args) -> dict:
+    """Run the demo; returns the result object (``ok`` False with ``error`` when a part failed)."""
+    import zenoh
+
+    from hapticalign.daemon import payloads
+    from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+
+    t_start = time.monotonic()
+    deadline = t_start + args.timeout
+    work = Path(tempfile.mkdtemp(prefix="hapticalign-demo-"))
+    record_dir = Path(args.record_dir) if args.record_dir else work / "records"
+    record_dir.mkdir(parents=True, exist_ok=True)
+    endpoint = args.listen or loopback_endpoint()
+    prefix = f"hapticalign/{args.station}"
+    link = work / "touch"
+    scene_log, daemon_log = work / "scene.log", work / "daemon.log"
+    result: dict = {"ok": False, "seed": args.seed, "station": args.station, "endpoint": endpoint,
+                    "record_dir": str(record_dir), "work_dir": str(work)}
+    scene = daemon = None
+    try:
+        with zenoh.open(build_config(connect=[endpoint], listen=[])) as session:
+            # The scene listens; it holds its world still until the daemon's liveliness token appears.
+            with open(scene_log, "w") as slog:
+                scene = subprocess.Popen(
+                    _python_cli("sim", "scene", "--seed", str(args.seed), "--noise", args.noise, "--link", str(link),
+                                "--station", args.station, "--listen", endpoint, "--convention", CONVENTION,
+                                "--wait-for-daemon", str(max(5.0, args.timeout - 10)), "--settle", "1.0",
+                                "--linger", "3.0"),
+                    stdout=subprocess.PIPE, stderr=slog, text=True)
+            lines = _Lines(scene.stdout)
+            ready = lines.next_event(min(20.0, deadline - time.monotonic()))
+            if not ready or ready.get("event") != "ready":
+                raise DemoFailure(f"the scene did not start (log {scene_log}):\n{_tail(scene_log)}")
+            truth = payloads.pose_from_message(ready["truth"], convention=CONVENTION)
+            result.update(truth={"convention": "internal", **_pose_json(truth)},
+                          truth_openxr=ready["truth"], press_times_s=ready["press_times_s"])
+
+            observer = _Observer(session, prefix)
+            env = dict(os.environ, HAPTICALIGN_SESSION_FINISH_COUNT=str(len(ready["press_times_s"])))
+            env.pop("HAPTICALIGN_CONFIG", None)
+            daemon_args = ["daemon", "--device", str(link), "--station", args.station, "--connect", endpoint,
+                           "--record-dir", str(record_dir), "--convention", CONVENTION]
+            if args.method:
+                daemon_args += ["--method", args.method]
+            with open(daemon_log, "w") as dlog:
+                daemon = subprocess.Popen(_python_cli(*daemon_args), stdout=dlog, stderr=subprocess.STDOUT,
+                                          text=True, env=env)
+
+            released = None
+            while released is None:
+                if daemon.poll() is not None:
+                    raise DemoFailure(f"the daemon exited early with status {daemon.returncode}:\n{_tail(daemon_log)}")
+                if time.monotonic() > deadline:
+                    raise DemoFailure(f"the scene never saw the daemon come up; daemon log {daemon_log}:\n{_tail(daemon_log)}")
+                released = lines.next_event(0.1) if scene.poll() is None or not lines.q.empty() else {}
+            if released.get("event") != "released":
+                raise DemoFailure(f"the scene stopped before the script started ({released.get('reason', 'exited')}); "
+                                  f"scene log {scene_log}:\n{_tail(scene_log)}")
+            while not observer.final.wait(0.1):
+                if daemon.poll() is not None:
+                    raise DemoFailure(f"the daemon exited early with status {daemon.returncode}:\n{_tail(daemon_log)}")
+                if time.monotonic() > deadline:
+                    st = observer.last_status or {}
+                    raise DemoFailure(
+                        f"no final base pose within {args.timeout:g} s (state {st.get('state')}, presses "
+                        f"{st.get('presses')}, rejections {st.get('rejections')}); daemon log {daemon_log}:\n"
+                        f"{_tail(daemon_log)}")
+            final = observer.final_pose()
+            # the daemon publishes its closing status right after the final pose
+            settle = time.monotonic() + 1.0
+            while time.monotonic() < settle and (observer.last_status or {}).get("state") == "collecting":
+                time.sleep(0.05)
+            status = observer.last_status or {}
+        # The session file is finished when the session ends; SIGTERM closes the daemon cleanly.
+        daemon_rc = _stop(daemon)
+        scene_rc = _stop(scene)
+        daemon = scene = None
+        result.update(daemon_exit=daemon_rc, scene_exit=scene_rc)
+        if daemon_rc != 0:
+            raise DemoFailure(f"the daemon did not stop cleanly (exit {daemon_rc}):\n{_tail(daemon_log)}")
+        if scene_rc not in (0, None):
+            raise DemoFailure(f"the scene did not stop cleanly (exit {scene_rc}):\n{_tail(scene_log)}")
+
+        est_pose = payloads.pose_from_message(final, convention=CONVENTION)
+        method = final["method"]
+        result["estimate"] = {
+            "method": method, "convention": "internal", **_pose_json(est_pose), **_error_json(est_pose, truth),
+            "n_presses": final["n_presses"], "session_id": final["session_id"],
+            # published per axis of the openxr world; relabelled to internal {W} axes like everything here
+            "position_std_mm": _mm(_std_to_internal(final["position_std_m"])),
+            "rotation_std_deg": [None if v is None else round(float(v), 3) for v in _std_to_internal(final["rotation_std_deg"])],
+            "outliers": final.get("outliers", []), "warnings": final.get("warnings", []),
+            "received_over_zenoh": True,
+        }
+        files = sorted(record_dir.glob(f"{args.station}-*.mcap"), key=lambda p: p.stat().st_mtime)
+        wanted = [p for p in files if final["session_id"] and final["session_id"] in p.name] or files
+        if not wanted:
+            raise DemoFailure(f"no session recording in {record_dir}")
+        mcap = _read_session(wanted[-1])
+        result["mcap"] = mcap["path"]
+        result["recording"] = {k: mcap[k] for k in ("complete", "warnings", "messages", "topics")}
+        if not mcap["complete"]:
+            raise DemoFailure(f"the recording {mcap['path']} is not complete: {mcap['warnings']}")
+
+        residuals = final.get("residuals_m") or []
+        presses, accepted_json, k = [], [], 0
+        for cap in mcap["captures"]:
+            row = {"index": cap.get("index"), "accepted": bool(cap.get("accepted")),
+                   "reason": cap.get("reason") or "", "detail": cap.get("detail") or ""}
+            if row["accepted"] and "press" in cap:
+                row["residual_mm"] = (None if k >= len(residuals) or residuals[k] is None
+                                      else round(residuals[k] * 1e3, 2))
+                row["outlier"] = k in set(final.get("outliers", []))
+                accepted_json.append(cap["press"])
+                k += 1
+            presses.append(row)
+        result["presses"] = presses
+        result["rejections"] = [p for p in presses if not p["accepted"]]
+        others = [m for m in METHODS if m != method]
+        result["methods"] = _reestimate(accepted_json, [method, *others], truth)
+        recording_status = status.get("recording") or {}
+        result["status"] = {"state": status.get("state"), "finish_reason": status.get("finish_reason"),
+                            "malformed": (status.get("malformed") or {}).get("total"),
+                            "recording_ok": recording_status.get("ok"), "recording_error": recording_status.get("error"),
+                            "internal_errors": status.get("internal_errors"), "last_error": status.get("last_error")}
+        if recording_status.get("ok") is False:
+            raise DemoFailure(f"the daemon reported a recording error: {recording_status.get('error')}")
+        result["ok"] = True
+    except DemoFailure as exc:
+        result["error"] = str(exc)
+    except HapticAlignError as exc:
+        result["error"] = f"{type(exc).__name__}: {exc}"
+    finally:
+        _stop(daemon)
+        _stop(scene)
+        result["elapsed_s"] = round(time.monotonic() - t_start, 2)
+        if not args.keep and result.get("ok"):
+            shutil.rmtree(work / "touch", ignore_errors=True)
+            for log in (scene_log, daemon_log):
+                log.unlink(missing_ok=True)
+            if not args.record_dir:
+                result["work_dir"] = str(work)  # the recording is still inside it
+    return result
+
+
+def format_summary(r: dict) -> str:
+    out = []
+    add = out.append
+    add(f"hapticalign demo: seed {r['seed']}, station {r['station']}, zenoh {r['endpoint']}")
+    if "truth" in r:
+        t = r["truth"]
+        add(f"  truth     T_W_D  position {_fmt3(t['position_m'])} m  orientation {_fmt4(t['orientation_xyzw'])} (internal {{W}})")
+    e = r.get("estimate")
+    if e:
+        add(f"  estimate  T_W_D  position {_fmt3(e['position_m'])} m  orientation {_fmt4(e['orientation_xyzw'])}"
+            f"  ({e['method']}, {e['n_presses']} presses, received over zenoh)")
+        add(f"  error     {e['position_error_mm']:.2f} mm, {e['rotation_error_deg']:.3f} deg"
+            f"   (x y z: {_fmt3(e['position_error_xyz_mm'], 2)} mm)")
+        add(f"  sigma     position {_fmt3(e['position_std_mm'], 2)} mm, rotation {_fmt3(e['rotation_std_deg'], 3)} deg (internal axes)")
+    if r.get("presses"):
+        add("  presses:")
+        for p in r["presses"]:
+            if p["accepted"]:
+                res = "-" if p.get("residual_mm") is None else f"{p['residual_mm']:.2f} mm"
+                add(f"    #{p['index']:<2} accepted  residual {res}{'  (outlier)' if p.get('outlier') else ''}")
+            else:
+                add(f"    #{p['index']:<2} rejected  {p['reason']}: {p['detail']}")
+    if r.get("methods"):
+        add("  methods on the same captured presses:")
+        for name, m in r["methods"].items():
+            if m["ok"]:
+                add(f"    {name:<14} {m['position_error_mm']:8.2f} mm  {m['rotation_error_deg']:7.3f} deg"
+                    f"   sigma {_fmt3(m['position_std_mm'], 2)} mm")
+            else:
+                add(f"    {name:<14} unavailable: {m['error']}")
+    if r.get("mcap"):
+        rec = r.get("recording", {})
+        add(f"  MCAP      {r['mcap']}  ({rec.get('messages')} messages on {len(rec.get('topics', {}))} topics, "
+            f"{'complete' if rec.get('complete') else 'INCOMPLETE'})")
+    add(f"  {'OK' if r.get('ok') else 'FAILED'} in {r.get('elapsed_s')} s")
+    if r.get("error"):
+        add(f"  error: {r['error']}")
+    return "\n".join(out)
+
+
+def _fmt3(v, nd: int = 4) -> str:
+    return "[" + " ".join("-" if x is None else f"{x:.{nd}f}" for x in v) + "]"
+
+
+def _fmt4(v) -> str:
+    return "[" + " ".join(f"{x:.4f}" for x in v) + "]"
+
+
+def run(args) -> int:
+    result = run_demo(args)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(format_summary(result))
+    return 0 if result.get("ok") else 1

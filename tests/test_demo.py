@@ -1,0 +1,53 @@
+"""`hapticalign demo` end to end: scene and daemon as separate processes over a real pty and zenoh on
+loopback, this test's process reading the result; the session MCAP read back with the mcap reader."""
+import json
+import subprocess
+import sys
+
+from hapticalign.daemon.demo import format_summary
+from hapticalign.daemon.recording_reader import read_recording
+
+
+def _demo(*args, timeout=90):
+    return subprocess.run([sys.executable, "-m", "hapticalign", "demo", *args],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_demo_calibrates_end_to_end_and_records_the_session(tmp_path):
+    proc = _demo("--json", "--seed", "3", "--record-dir", str(tmp_path), "--station", "test-demo")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    r = json.loads(proc.stdout)
+    assert r["ok"] and r["elapsed_s"] < 60
+    assert {"truth", "estimate", "mcap"} <= set(r)
+    est = r["estimate"]
+    assert est["received_over_zenoh"] and est["n_presses"] == 8 and est["method"] == "geometric"
+    # low-noise scene: the configured method lands near the truth (figures measured ~3-7 mm, ~1 deg)
+    assert est["position_error_mm"] < 20 and est["rotation_error_deg"] < 5, est
+    # the presses in the recording are the ones the daemon estimated from: same method, same answer
+    again = r["methods"]["geometric"]
+    assert abs(again["position_error_mm"] - est["position_error_mm"]) < 0.05
+    assert r["methods"]["deterministic"]["ok"]
+    assert len(r["presses"]) == 8 and all("residual_mm" in p for p in r["presses"] if p["accepted"])
+
+    rec = read_recording(r["mcap"])
+    assert rec.complete and r["mcap"].startswith(str(tmp_path))
+    assert rec.session["station"] == "test-demo"
+    assert rec.count("/capture") == 8 and rec.count("/base_pose") >= 1
+    assert rec.topics["/tf"].schema == "foxglove.FrameTransform"
+    # the 1 kHz stylus stream is recorded in order from the pre-roll to the end; frames the pty
+    # dropped while the daemon was busy are the driver's to count (device stats), not a recorder loss
+    seqs = [m.message["sequence"] for m in rec.messages("/stylus/state")]
+    assert len(seqs) > 5000 and all(b > a for a, b in zip(seqs, seqs[1:]))
+    assert len(seqs) >= 0.8 * (seqs[-1] - seqs[0] + 1)
+    assert rec.count("/xr/hmd") > 300 and rec.count("/xr/fingertip") > 150
+
+    text = format_summary(r)
+    assert "truth" in text and "estimate" in text and r["mcap"] in text and "OK in" in text
+
+
+def test_demo_exits_non_zero_and_says_why_when_a_part_fails(tmp_path):
+    proc = _demo("--seed", "3", "--record-dir", str(tmp_path), "--station", "test-demo-fail", "--method", "nosuch",
+                 timeout=60)
+    assert proc.returncode == 1
+    assert "FAILED" in proc.stdout and "daemon exited early" in proc.stdout
+    assert "nosuch" in proc.stdout  # the daemon's own error is shown
