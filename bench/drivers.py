@@ -1,10 +1,11 @@
 """``hapticalign bench drivers``: the driver layer's targets, measured (issue 3).
 
 1. 1 kHz over a real pty for ``--seconds`` (default 60): the simulated Touch runs in its own
-   process (``hapticalign sim touch --pty --clock monotonic``), so this process's CPU time is the
-   decode cost: lost frames (sequence gaps on a clean link), decode CPU as % of one core, and
-   sample-due → state-available latency p50/p99/max (device time is the host monotonic time at
-   which the tick fell due, so this bounds frame-written → state-available from above).
+   process (``hapticalign sim touch --pty --clock monotonic --precompute --write-log``), so this
+   process's CPU time is the decode cost: lost frames (sequence gaps on a clean link, with the
+   emitter's own skips shown apart), decode CPU as % of one core, and frame written → state
+   available p50/p99/max (the emitter logs the monotonic time after each write; the clock is
+   shared). Tick-due → state is shown too: it adds the emitter's own lateness.
 2. ``--random-mb`` (default 10) of random bytes through the stream decoder: exceptions and
    frames accepted (false frames).
 3. Random bytes interleaved with intact frames (the test vectors and random frames) in random
@@ -45,22 +46,27 @@ def add_arguments(parser) -> None:
 def bench_pty(seconds: float, rate: float, seed: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         link = os.path.join(tmp, "touch")
+        log_path = os.path.join(tmp, "writes.npy")
         cmd = [sys.executable, "-m", "hapticalign", "sim", "touch", "--pty", "--link", link, "--rate", str(rate),
-               "--seed", str(seed), "--clock", "monotonic", "--seconds", str(seconds + 30)]
+               "--seed", str(seed), "--clock", "monotonic", "--seconds", str(seconds + 30), "--precompute",
+               "--write-log", log_path, "--stats-json"]
         sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             path = sim.stdout.readline().strip()
             if not path:
                 raise RuntimeError(f"sim touch did not start: {sim.stderr.read()}")
-            n_max = int(seconds * rate * 1.1) + 1000
-            lat = np.empty(n_max, dtype=np.int64)
+            n_max = int(seconds * rate * 1.2) + 1000
+            seqs = np.empty(n_max, dtype=np.int64)
+            hosts = np.empty(n_max, dtype=np.int64)
+            dues = np.empty(n_max, dtype=np.int64)
             count = [0]
             recording = threading.Event()
 
             def on_event(ev) -> None:
                 if recording.is_set() and isinstance(ev, StylusState) and count[0] < n_max:
-                    lat[count[0]] = ev.host_time_ns - ev.device_time_ns
-                    count[0] += 1
+                    i = count[0]
+                    seqs[i], hosts[i], dues[i] = ev.sequence, ev.host_time_ns, ev.device_time_ns
+                    count[0] = i + 1
 
             reader = DeviceReader(link, stall_s=5.0)
             reader.add_listener(on_event)
@@ -78,21 +84,40 @@ def bench_pty(seconds: float, rate: float, seed: int) -> dict:
             reader.stop()
         finally:
             sim.terminate()
-            sim.wait(timeout=10)
-    frames = s1["frames"] - s0["frames"]
-    l_ms = lat[: count[0]] / 1e6
+            _, err = sim.communicate(timeout=30)
+        sim_stats = next((json.loads(ln) for ln in err.splitlines() if ln.startswith("{")), {})
+        writes = np.load(log_path) if os.path.exists(log_path) else np.zeros((0, 3), dtype=np.int64)
+    n = count[0]
+    seqs, hosts, dues = seqs[:n], hosts[:n], dues[:n]
+    # frame written -> state available: the write that carried each sequence number
+    write_ns = np.full(n, -1, dtype=np.int64)
+    if len(writes):
+        order = np.argsort(writes[:, 1])
+        w = writes[order]
+        j = np.searchsorted(w[:, 1], seqs, side="right") - 1
+        ok = (j >= 0) & (seqs < w[np.clip(j, 0, None), 1] + w[np.clip(j, 0, None), 2])
+        write_ns[ok] = w[j[ok], 0]
+    have = write_ns >= 0
+    wr_ms = (hosts[have] - write_ns[have]) / 1e6
+    due_ms = (hosts - dues) / 1e6
+    seq_span = int(seqs[-1] - seqs[0] + 1) if n else 0
     return {
         "seconds": round(wall1 - wall0, 3),
-        "frames": frames,
-        "expected_frames": int(round((wall1 - wall0) * rate)),
+        "frames": s1["frames"] - s0["frames"],
+        "sequence_span": seq_span,
         "lost_frames": s1["lost_frames"] - s0["lost_frames"],
         "gaps": s1["gaps"] - s0["gaps"],
         "crc_failures": s1["crc_failures"] - s0["crc_failures"],
         "resyncs": s1["resyncs"] - s0["resyncs"],
+        "emitter_ticks_skipped": sim_stats.get("frames_suppressed"),
+        "emitter_frames_dropped": sim_stats.get("frames_dropped"),
         "decode_cpu_percent_of_one_core": round(100.0 * (cpu1 - cpu0) / (wall1 - wall0), 2),
-        "latency_ms_p50": round(float(np.percentile(l_ms, 50)), 3),
-        "latency_ms_p99": round(float(np.percentile(l_ms, 99)), 3),
-        "latency_ms_max": round(float(l_ms.max()), 3),
+        "write_to_state_ms_p50": round(float(np.percentile(wr_ms, 50)), 3) if len(wr_ms) else None,
+        "write_to_state_ms_p99": round(float(np.percentile(wr_ms, 99)), 3) if len(wr_ms) else None,
+        "write_to_state_ms_max": round(float(wr_ms.max()), 3) if len(wr_ms) else None,
+        "due_to_state_ms_p50": round(float(np.percentile(due_ms, 50)), 3) if n else None,
+        "due_to_state_ms_p99": round(float(np.percentile(due_ms, 99)), 3) if n else None,
+        "load_average_1min": round(os.getloadavg()[0], 2),
     }
 
 
@@ -209,10 +234,13 @@ def run(args) -> int:
               f"the port came back, {r['cycles']} cycles  [target: <= 1000 ms]")
     out["pty"] = r = bench_pty(args.seconds, args.rate, args.seed)
     if not args.json:
-        print(f"pty {args.rate:.0f} Hz for {r['seconds']} s: {r['frames']} frames ({r['expected_frames']} due), "
-              f"{r['lost_frames']} lost in {r['gaps']} gaps, decode CPU {r['decode_cpu_percent_of_one_core']} % of one core, "
-              f"due->state latency p50 {r['latency_ms_p50']} ms, p99 {r['latency_ms_p99']} ms, max {r['latency_ms_max']} ms  "
-              f"[targets: 0 lost, <= 5 %, p99 <= 2 ms]")
+        print(f"pty {args.rate:.0f} Hz for {r['seconds']} s: {r['frames']} frames over a sequence span of "
+              f"{r['sequence_span']}, {r['lost_frames']} lost in {r['gaps']} gaps (emitter: {r['emitter_ticks_skipped']} "
+              f"ticks skipped falling behind, {r['emitter_frames_dropped']} dropped on a full pty), "
+              f"decode CPU {r['decode_cpu_percent_of_one_core']} % of one core, write->state p50 "
+              f"{r['write_to_state_ms_p50']} ms, p99 {r['write_to_state_ms_p99']} ms, max {r['write_to_state_ms_max']} ms "
+              f"(tick due->state p99 {r['due_to_state_ms_p99']} ms), load average {r['load_average_1min']} on "
+              f"{os.cpu_count()} CPUs  [targets: 0 lost, <= 5 %, p99 <= 2 ms]")
     if args.json:
         print(json.dumps(out))
     return 0

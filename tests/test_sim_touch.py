@@ -44,7 +44,8 @@ def test_frame_source_keeps_the_tick_grid_and_loops_the_scenario():
     frames = [decode_frame(c) for c in chunks]
     assert [f.sequence for f in frames] == list(range(1000))
     assert frames[7].device_time_ns == 10**12 + 7_000_000
-    np.testing.assert_allclose(frames[100].position_mm, frames[600].position_mm, atol=1e-3)  # looped at 0.5 s
+    assert src.ticks_per_loop == 501  # ticks 0 .. 500 cover t = 0 .. 0.5 s, then it starts again
+    assert frames[100].position_mm == frames[601].position_mm and frames[100].position_mm != frames[600].position_mm
     assert src.due(999_999_999) == []
 
 

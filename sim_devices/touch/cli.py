@@ -29,6 +29,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-joints", action="store_true", help="send no joint or gimbal angles")
     parser.add_argument("--seconds", type=float, default=None, help="stop after this many seconds")
     parser.add_argument("--once", action="store_true", help="stop at the end of the scenario instead of looping")
+    parser.add_argument("--precompute", action="store_true",
+                        help="sample the whole scenario before starting, so the emitter itself stays light (benchmarks)")
+    parser.add_argument("--write-log", metavar="PATH",
+                        help="at exit, save (monotonic ns after write, first sequence, ticks) per write as .npy (benchmarks)")
+    parser.add_argument("--stats-json", action="store_true", help="at exit, print the emitter's counters as JSON on stderr")
     parser.epilog = FAULTS_DOC
     parser.formatter_class = __import__("argparse").RawDescriptionHelpFormatter
 
@@ -45,6 +50,10 @@ def run(args) -> int:
     scenario = make_scenario(args.seed, **kwargs)
     sim = SimTouch(scenario, args.rate, faults, link=args.link, seed=args.seed, clock=args.clock,
                    loop=not args.once, joints=not args.no_joints)
+    if args.precompute:
+        sim.source.precompute()
+    if args.write_log:
+        sim.write_log = []
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
     sim.start()
@@ -62,6 +71,12 @@ def run(args) -> int:
     finally:
         sim.stop()
     st = sim.stats()
+    if args.write_log:
+        import numpy as np
+        np.save(args.write_log, np.array(sim.write_log, dtype=np.int64).reshape(-1, 3))
+    if args.stats_json:
+        import json
+        print(json.dumps(st), file=sys.stderr)
     print(f"sim touch: {st['frames_written']} frames written, {st['frames_dropped']} dropped, "
-          f"{st['unplugs']} unplugs", file=sys.stderr)
+          f"{st['unplugs']} unplugs, {st['frames_suppressed']} ticks skipped (fell behind or faults)", file=sys.stderr)
     return 0

@@ -55,7 +55,8 @@ class SimTouch:
         self.bytes_written = 0
         self.unplugs = 0
         self.started_ns = 0
-        self.write_log: list | None = None  # optional [(first device_time_ns in chunk, write monotonic ns)]
+        # optional: [(monotonic ns after the write, first sequence, ticks)] per write, for benchmarks
+        self.write_log: list | None = None
 
     # -- pty ---------------------------------------------------------------------------------
     def _open_pty(self) -> None:
@@ -148,14 +149,15 @@ class SimTouch:
             while self._plan and self._plan[0][0] <= elapsed:
                 _, action = self._plan.pop(0)
                 self.unplug() if action == "unplug" else self.replug()
+            k0 = src.k
             chunks = src.due(now)
             if chunks:
-                self._write(chunks)
+                self._write(chunks, k0, src.k)
             delay = (src.next_due_ns() - time.monotonic_ns()) / 1e9
             if delay > 0:
                 self._stop.wait(delay)
 
-    def _write(self, chunks: list[bytes]) -> None:
+    def _write(self, chunks: list[bytes], k0: int = 0, k1: int = 0) -> None:
         with self._lock:
             if self._master is None:
                 self.frames_dropped += len(chunks)
@@ -168,7 +170,7 @@ class SimTouch:
                 self.frames_dropped += len(chunks)
                 return
             if self.write_log is not None:
-                self.write_log.append((time.monotonic_ns(), n))
+                self.write_log.append((time.monotonic_ns(), self.source.first_sequence + k0, k1 - k0))
             self.bytes_written += n
             self.frames_written += len(chunks) if n == len(data) else 0
             if n < len(data):
@@ -178,4 +180,5 @@ class SimTouch:
         return {"frames_written": self.frames_written, "frames_dropped": self.frames_dropped,
                 "bytes_written": self.bytes_written, "unplugs": self.unplugs, "pty_path": self.pty_path,
                 "link": self.link, "frames_encoded": self.source.frames_encoded,
+                "ticks": self.source.k,
                 "frames_suppressed": self.source.frames_suppressed}

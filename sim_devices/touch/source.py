@@ -7,14 +7,17 @@ same machine (a simulated headset, a benchmark) agrees on time.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
-from hapticalign.drivers.protocol import (STATUS_CALIBRATED, STATUS_INKWELL, encode_frame, encode_hid_report,
+from hapticalign.drivers.protocol import (STATUS_CALIBRATED, Frame, STATUS_INKWELL, encode_frame, encode_hid_report,
                                           frame_from_pose)
 from hapticalign.sim_devices.touch.faults import FaultSpec, parse_faults
 
 MAX_CATCH_UP = 1000  # ticks; after a long suspend, skip ahead rather than flood the port
 INKWELL_RADIUS_M = 0.01
+MAX_CACHE = 200_000  # ticks of scenario samples kept (~60 MB); beyond that each tick is computed
 
 
 class FrameSource:
@@ -22,7 +25,7 @@ class FrameSource:
 
     def __init__(self, scenario, rate_hz: float = 1000.0, faults: "FaultSpec | str | None" = None, *,
                  seed: int = 0, clock_offset_ns: int = 0, loop: bool = True, joints: bool = True,
-                 hid: bool = False, first_sequence: int = 0) -> None:
+                 hid: bool = False, first_sequence: int = 0, cache: bool = True) -> None:
         if rate_hz <= 0:
             raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
         self.scenario = scenario
@@ -37,6 +40,7 @@ class FrameSource:
         self.first_sequence = first_sequence
         self.k = 0
         self.t0_ns: int | None = None
+        self._cache: dict | None = {} if cache else None
         self.frames_encoded = 0
         self.frames_suppressed = 0
         # {D} has its origin at the inkwell, so a docked stylus reports ~0 (hapticalign.core)
@@ -58,12 +62,25 @@ class FrameSource:
     def next_due_ns(self) -> int:
         return self.t0_ns + self.k * self.period_ns
 
-    def scenario_time_s(self, k: int) -> float:
-        t = k * self.period_ns / 1e9
+    @property
+    def ticks_per_loop(self) -> int | None:
         d = self.duration_s
-        return t % d if self.loop and np.isfinite(d) and d > 0 else min(t, d)
+        return int(d * 1e9 // self.period_ns) + 1 if np.isfinite(d) and d > 0 else None
 
-    def frame(self, k: int):
+    def scenario_time_s(self, k: int) -> float:
+        """Scenario time of tick k: looping restarts on a tick, so tick k and k + ticks_per_loop agree."""
+        n = self.ticks_per_loop
+        if self.loop and n:
+            k %= n
+        return min(k * self.period_ns / 1e9, self.duration_s) if n else k * self.period_ns / 1e9
+
+    def _sample(self, k: int) -> Frame:
+        """The scenario at tick k as a Frame with sequence and time 0 (cached: scenarios are costly)."""
+        n = self.ticks_per_loop
+        key = k % n if self.loop and n else k
+        cached = self._cache.get(key) if self._cache is not None else None
+        if cached is not None:
+            return cached
         t = self.scenario_time_s(k)
         pose = self.scenario.stylus_pose(t)
         joints = self.scenario.joints(t) if self.joints and hasattr(self.scenario, "joints") else None
@@ -72,8 +89,23 @@ class FrameSource:
         status = STATUS_CALIBRATED
         if self.home is not None and np.linalg.norm(pose.translation - self.home) < INKWELL_RADIUS_M:
             status |= STATUS_INKWELL
-        return frame_from_pose(self.first_sequence + k, self.clock_offset_ns + k * self.period_ns, pose,
-                               int(self.scenario.buttons(t)), status, joints)
+        fr = frame_from_pose(0, 0, pose, int(self.scenario.buttons(t)), status, joints)
+        if self._cache is not None and len(self._cache) < MAX_CACHE:
+            self._cache[key] = fr
+        return fr
+
+    def precompute(self) -> None:
+        """Sample one whole loop now, so the run itself only encodes (for a light emitter in benchmarks)."""
+        n = self.ticks_per_loop
+        if n is None or n > MAX_CACHE:
+            raise ValueError("precompute needs a finite scenario of at most "
+                             f"{MAX_CACHE} ticks, this one has {n}")
+        for k in range(n):
+            self._sample(k)
+
+    def frame(self, k: int) -> Frame:
+        return dataclasses.replace(self._sample(k), sequence=(self.first_sequence + k) & 0xFFFFFFFF,
+                                   device_time_ns=self.clock_offset_ns + k * self.period_ns)
 
     def due(self, now_ns: int) -> list[bytes]:
         """Encoded chunks (stream bytes or HID reports) for every tick due by ``now_ns``, faults applied."""
