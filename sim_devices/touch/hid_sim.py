@@ -182,8 +182,8 @@ class SimHidTouch:
     def start(self) -> "SimHidTouch":
         if self._thread is None:
             self.replug()
-            self.source.clock_offset_ns = clock_offset(self._clock)
             self.started_ns = time.monotonic_ns()
+            self.source.clock_offset_ns = self.started_ns if self._clock == "monotonic" else clock_offset(self._clock)
             self.source.start(self.started_ns)
             self._stop.clear()
             self._thread = threading.Thread(target=self._run, name="sim-hid-touch", daemon=True)

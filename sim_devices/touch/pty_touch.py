@@ -112,7 +112,8 @@ class SimTouch:
             return self
         self._open_pty()
         self.started_ns = time.monotonic_ns()
-        self.source.clock_offset_ns = clock_offset(self._clock)
+        # 'monotonic': tick k is due at exactly started_ns + k * period, and stamped so
+        self.source.clock_offset_ns = self.started_ns if self._clock == "monotonic" else clock_offset(self._clock)
         self.source.start(self.started_ns)
         plan = []
         for at, dur in self.faults.unplug:

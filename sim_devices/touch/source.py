@@ -17,7 +17,8 @@ from hapticalign.sim_devices.touch.faults import FaultSpec, parse_faults
 
 MAX_CATCH_UP = 1000  # ticks; after a long suspend, skip ahead rather than flood the port
 INKWELL_RADIUS_M = 0.01
-MAX_CACHE = 200_000  # ticks of scenario samples kept (~60 MB); beyond that each tick is computed
+# Ticks of scenario samples kept when looping (~0.7 kB each); a longer loop is computed every tick.
+MAX_CACHE = 60_000
 
 
 class FrameSource:
@@ -25,7 +26,7 @@ class FrameSource:
 
     def __init__(self, scenario, rate_hz: float = 1000.0, faults: "FaultSpec | str | None" = None, *,
                  seed: int = 0, clock_offset_ns: int = 0, loop: bool = True, joints: bool = True,
-                 hid: bool = False, first_sequence: int = 0, cache: bool = True) -> None:
+                 hid: bool = False, first_sequence: int = 0, cache: bool | None = None) -> None:
         if rate_hz <= 0:
             raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
         self.scenario = scenario
@@ -40,7 +41,9 @@ class FrameSource:
         self.first_sequence = first_sequence
         self.k = 0
         self.t0_ns: int | None = None
-        self._cache: dict | None = {} if cache else None
+        # Caching assumes the scenario is a pure function of t; only a loop ever hits the cache, so
+        # by default only a looping source keeps one (a timeline-driven view runs once, uncached).
+        self._cache: dict | None = {} if (loop if cache is None else cache) else None
         self.frames_encoded = 0
         self.frames_suppressed = 0
         # {D} has its origin at the inkwell, so a docked stylus reports ~0 (hapticalign.core)
@@ -96,6 +99,8 @@ class FrameSource:
 
     def precompute(self) -> None:
         """Sample one whole loop now, so the run itself only encodes (for a light emitter in benchmarks)."""
+        if self._cache is None:
+            self._cache = {}
         n = self.ticks_per_loop
         if n is None or n > MAX_CACHE:
             raise ValueError("precompute needs a finite scenario of at most "
