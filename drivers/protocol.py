@@ -70,6 +70,9 @@ ABSURD_DEVICE_MM = ABSURD_DEVICE_M * 1000.0
 
 _BASE = struct.Struct("<BBBBIq3f9f")
 _ANGLES = struct.Struct("<3f")
+# one struct per content value: a whole payload in a single unpack
+_FULL = {c: struct.Struct("<BBBBIq3f9f" + "3f" * ((size - BASE_PAYLOAD_SIZE) // ANGLES_SIZE))
+         for c, size in PAYLOAD_SIZES.items()}
 _CRC = struct.Struct("<I")
 _HEAD = struct.Struct("<BB")
 
@@ -97,7 +100,8 @@ class Frame:
         if self.joints_rad is not None or self.gimbal_rad is not None:
             nan3 = (math.nan, math.nan, math.nan)
             joints = np.array((self.joints_rad or nan3) + (self.gimbal_rad or nan3))
-        return DecodedStylusState(self.device_time_ns, int(host_time_ns), np.array(self.position_mm) * 0.001, None,
+        x, y, z = self.position_mm
+        return DecodedStylusState(self.device_time_ns, int(host_time_ns), np.array((x * 0.001, y * 0.001, z * 0.001)), None,
                                   self.buttons, self.status, self.sequence, joints, rotation_cm=self.rotation_cm)
 
     def to_json(self) -> dict:
@@ -230,36 +234,34 @@ def encode_hid_report(frame: Frame) -> bytes:
     return body + bytes(HID_REPORT_SIZE - len(body))
 
 
-def decode_payload(payload) -> Frame:
-    """Decode and validate a v1 payload; FrameError names what is wrong."""
-    n = len(payload)
+def decode_payload(payload, offset: int = 0, length: int | None = None) -> Frame:
+    """Decode and validate a v1 payload (``length`` bytes at ``offset``); FrameError names what is wrong."""
+    n = len(payload) - offset if length is None else length
     if n < BASE_PAYLOAD_SIZE:
         raise FrameError(f"payload of {n} bytes is shorter than the {BASE_PAYLOAD_SIZE}-byte v1 base")
-    v = _BASE.unpack_from(payload, 0)
-    content, buttons, status, reserved, seq, t_ns = v[:6]
+    content = payload[offset]
     if content & ~(CONTENT_JOINTS | CONTENT_GIMBAL):
         raise FrameError(f"unknown content bits 0x{content:02x}")
     if PAYLOAD_SIZES[content] != n:
         raise FrameError(f"length {n} does not match content 0x{content:02x} (expected {PAYLOAD_SIZES[content]})")
+    v = _FULL[content].unpack_from(payload, offset)
+    _, buttons, status, _, seq, t_ns = v[:6]
     pos = v[6:9]
     rot = v[9:18]
     # pure-Python checks: ~10x cheaper than numpy on 9 numbers, and this runs 1000 times a second
-    if not all(map(math.isfinite, v[6:18])):
-        raise FrameError("position or rotation contains NaN or inf")
+    if not all(map(math.isfinite, v[6:])):
+        raise FrameError("a position, rotation or angle value is NaN or inf")
     if pos[0] * pos[0] + pos[1] * pos[1] + pos[2] * pos[2] > ABSURD_DEVICE_MM * ABSURD_DEVICE_MM:
         raise FrameError(f"position {pos} mm is outside any Touch workspace")
     if not _is_rotation(rot):
         raise FrameError("rotation is not a proper orthonormal matrix")
-    off = BASE_PAYLOAD_SIZE
     joints = gimbal = None
-    if content & CONTENT_JOINTS:
-        joints = _ANGLES.unpack_from(payload, off)
-        off += ANGLES_SIZE
-    if content & CONTENT_GIMBAL:
-        gimbal = _ANGLES.unpack_from(payload, off)
-    for angles in (joints, gimbal):
-        if angles is not None and not all(map(math.isfinite, angles)):
-            raise FrameError("joint or gimbal angles contain NaN or inf")
+    if content == CONTENT_JOINTS:
+        joints = v[18:21]
+    elif content == CONTENT_GIMBAL:
+        gimbal = v[18:21]
+    elif content:
+        joints, gimbal = v[18:21], v[21:24]
     return Frame(seq, t_ns, pos, rot, buttons, status, joints, gimbal)
 
 
@@ -294,7 +296,7 @@ def _decode_body(body: bytes) -> Frame:
         raise FrameError("CRC mismatch")
     if version != VERSION:
         raise FrameError(f"unsupported protocol version {version} (this driver reads version {VERSION})")
-    return decode_payload(body[2 : 2 + length])
+    return decode_payload(body, 2, length)
 
 
 def decode_hid_report(report) -> Frame:
@@ -380,7 +382,7 @@ class StreamDecoder:
                 del buf[:total]
                 continue
             try:
-                frame = decode_payload(bytes(buf[HEADER_SIZE : HEADER_SIZE + length]))
+                frame = decode_payload(buf, HEADER_SIZE, length)
             except FrameError as exc:
                 self.invalid += 1
                 self.last_error = str(exc)
