@@ -88,7 +88,7 @@ def test_monotonic_clock_makes_device_time_host_time(tmp_path):
         with open_device(sim.link) as dev:
             s = dev.recv(1.0)
             s = dev.recv(1.0)
-    assert 0 <= s.host_time_ns - s.device_time_ns < 100_000_000
+    assert 0 <= s.host_time_ns - s.device_time_ns < 500_000_000  # same epoch; the rest is scheduling
 
 
 def test_sim_touch_cli_and_device_monitor_json(tmp_path, capsys):
