@@ -1,0 +1,508 @@
+"""Offline replay of a recorded calibration session through the daemon's own capture code.
+
+A session file (``hapticalign.daemon.recorder`` / the daemon's MCAP) holds the raw streams — stylus
+states, button events, HMD and fingertip samples, device connection events, zenoh commands — and
+what the daemon decided: one ``/capture`` per press (accepted or rejected and why) and every
+``/base_pose`` it published. ``replay`` feeds the raw streams, in log-time order (host monotonic
+ns, the daemon's arrival clock), into the same building blocks the service runs
+(``streams.SampleBuffer`` / ``StylusHistory`` / ``ClockOffset``, ``capture.Capturer``,
+``session.CalibrationSession``), with the same rules the service applies around them:
+
+- a stylus state is filed under its device time mapped to the host clock (min-delay offset,
+  reset on reconnect; never later than its read time nor more than 1 s earlier);
+- button 1 down is a press at the recorded press time, with the state of that device sample;
+  while no session collects, it starts one (``session.auto_start``); button 2 clicked finishes,
+  held ``cancel_hold_s`` cancels; recorded zenoh commands run at their log time;
+- a press is captured as soon as its windows are complete (``Capturer.ready``, checked at every
+  message time and at the wait deadline), in press order; a finish first judges pending presses;
+  at the end of the file pending presses are judged on what is there (as at daemon stop).
+
+It then re-estimates (the recorded method, or another one) and compares with the recording: per
+press accepted/rejected and the reason, and the final pose. **Tolerance** (``Tolerance``): the
+decisions must be identical; the final pose must agree within 0.1 mm and 0.01° (replay uses the
+recorded samples bit for bit, so a deterministic estimator reproduces the pose to ~1e-9 m; the
+slack only absorbs float summation order). ``ReplayReport.ok`` is False beyond that.
+
+Frames and units: poses are T_W_D in internal {W} (metres, quaternion x, y, z, w); the recorded
+base_pose messages, published in the station's world convention, are converted back with
+``payloads.pose_from_message``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from hapticalign.core import Estimate, Pose, StylusState, pose_error
+from hapticalign.daemon.capture import Capturer, CaptureResult, PressTrigger
+from hapticalign.daemon.config import DaemonConfig, apply_overrides, check
+from hapticalign.daemon.payloads import WorldSample, pose_from_message
+from hapticalign.daemon.recording_reader import Recording, read_recording
+from hapticalign.daemon.session import CalibrationSession
+from hapticalign.daemon.streams import ClockOffset, SampleBuffer, StylusHistory
+from hapticalign.errors import ConfigError, EstimationError, InputError, RecordingError
+
+log = logging.getLogger(__name__)
+
+# The topics replay needs from a calibration session, and the ones it only compares against.
+RAW_TOPICS = ("/stylus/state", "/stylus/button", "/xr/hmd", "/xr/fingertip")
+MAX_DEVICE_LAG_NS = 1_000_000_000
+CONFIG_SOURCES = ("recorded", "current")
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """How far a replay may drift from the recording and still pass: mm and degrees on the final pose."""
+
+    position_mm: float = 0.1
+    rotation_deg: float = 0.01
+
+
+@dataclass
+class PressOutcome:
+    """One replayed capture next to the recorded one (``recorded`` None when the file has none)."""
+
+    index: int
+    press_time_ns: int
+    accepted: bool
+    reason: str | None
+    detail: str
+    info: dict
+    press: dict | None
+    recorded: dict | None
+
+    @property
+    def matches(self) -> bool:
+        r = self.recorded
+        return r is not None and bool(r.get("accepted")) == self.accepted and r.get("reason") == self.reason
+
+    def to_json(self) -> dict:
+        out = {"index": self.index, "press_time_ns": self.press_time_ns, "accepted": self.accepted,
+               "reason": self.reason, "detail": self.detail, "info": self.info, "press": self.press,
+               "recorded": None if self.recorded is None else {
+                   "accepted": bool(self.recorded.get("accepted")), "reason": self.recorded.get("reason"),
+                   "detail": self.recorded.get("detail", "")},
+               "match": self.matches}
+        return out
+
+
+def estimate_json(est: Estimate, n_presses: int) -> dict:
+    """An estimate in internal {W}: position m, quaternion (x, y, z, w) with w >= 0, σ per axis."""
+    q = est.pose.quat_xyzw
+    q = -q if q[3] < 0 else q
+    out = {"n_presses": int(n_presses), "method": est.method, "position": est.pose.translation.tolist(),
+           "orientation": q.tolist(), "position_std_m": np.asarray(est.position_std_m, dtype=float).tolist(),
+           "rotation_std_deg": np.asarray(est.rotation_std_deg, dtype=float).tolist(),
+           "outliers": [int(i) for i in est.outliers]}
+    return out
+
+
+def difference(a: Pose, b: Pose) -> dict:
+    """``a`` against ``b``: position difference (mm, norm and per {W} axis) and geodesic angle (deg)."""
+    dpos, ang = pose_error(a, b)
+    return {"position_mm": float(np.linalg.norm(dpos) * 1e3), "position_axes_mm": (dpos * 1e3).tolist(),
+            "rotation_deg": float(ang)}
+
+
+@dataclass
+class ReplayReport:
+    """What a replay found; ``to_json()`` is the ``hapticalign replay --json`` output."""
+
+    path: str
+    complete: bool
+    warnings: list[str]
+    config_source: str
+    method: str
+    recorded_method: str
+    presses: list[PressOutcome]
+    estimates: list[dict]
+    state: str
+    finish_reason: str | None
+    estimate: Estimate | None
+    estimate_error: str | None
+    recorded_final: dict | None
+    recorded_captures: int
+    truth: dict | None
+    tolerance: Tolerance
+    session: dict = field(default_factory=dict)
+
+    @property
+    def final_pose(self) -> Pose | None:
+        return None if self.estimate is None else self.estimate.pose
+
+    def recorded_pose(self) -> Pose | None:
+        msg = self.recorded_final
+        if msg is None:
+            return None
+        return pose_from_message(msg, convention=msg.get("convention", "internal"))
+
+    def pose_difference(self) -> dict | None:
+        """Replayed final pose against the recorded final pose (None when either is missing)."""
+        rec = self.recorded_pose()
+        if rec is None or self.estimate is None:
+            return None
+        return difference(self.estimate.pose, rec)
+
+    def problems(self) -> list[str]:
+        """Every way the replay disagrees with the recording beyond the tolerance; empty when it agrees."""
+        out = []
+        recorded = [p for p in self.presses if p.recorded is not None]
+        for p in self.presses:
+            if p.recorded is None:
+                out.append(f"press {p.index}: replay {'accepted' if p.accepted else 'rejected (' + str(p.reason) + ')'} it; the recording has no capture for it")
+            elif not p.matches:
+                r = p.recorded
+                out.append(f"press {p.index}: replay {'accepted' if p.accepted else 'rejected (' + str(p.reason) + ')'} it, "
+                           f"the recording {'accepted' if r.get('accepted') else 'rejected (' + str(r.get('reason')) + ')'} it")
+        if self.recorded_captures > len(recorded):
+            out.append(f"the recording has {self.recorded_captures} captures, replay made {len(self.presses)}")
+        rec = self.recorded_pose()
+        if rec is not None and self.estimate is None:
+            out.append(f"the recording has a final pose, replay has none ({self.estimate_error or 'too few presses'})")
+        elif rec is None and self.estimate is not None and self.state == "finished":
+            out.append("replay finished with a pose; the recording has none")
+        diff = self.pose_difference()
+        if diff is not None:
+            if diff["position_mm"] > self.tolerance.position_mm:
+                out.append(f"final position differs by {diff['position_mm']:.4f} mm (tolerance {self.tolerance.position_mm} mm)")
+            if diff["rotation_deg"] > self.tolerance.rotation_deg:
+                out.append(f"final rotation differs by {diff['rotation_deg']:.5f}° (tolerance {self.tolerance.rotation_deg}°)")
+        return out
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems()
+
+    def to_json(self) -> dict:
+        truth_err = None
+        if self.truth is not None and self.estimate is not None:
+            truth_err = difference(self.estimate.pose, Pose.from_quat(self.truth["position"], self.truth["orientation"]))
+        return {
+            "path": self.path,
+            "complete": self.complete,
+            "warnings": list(self.warnings),
+            "session_id": self.session.get("session_id"),
+            "software_version": self.session.get("software_version"),
+            "config_source": self.config_source,
+            "method": self.method,
+            "recorded_method": self.recorded_method,
+            "presses": [p.to_json() for p in self.presses],
+            "accepted": sum(p.accepted for p in self.presses),
+            "rejected": {r: sum(1 for p in self.presses if not p.accepted and p.reason == r)
+                         for r in sorted({p.reason for p in self.presses if not p.accepted})},
+            "estimates": list(self.estimates),
+            "state": self.state,
+            "finish_reason": self.finish_reason,
+            "estimate": None if self.estimate is None else estimate_json(self.estimate, sum(p.accepted for p in self.presses)),
+            "estimate_error": self.estimate_error,
+            "recorded": {
+                "captures": self.recorded_captures,
+                "final": None if self.recorded_pose() is None else {
+                    **self.recorded_pose().to_json(), "n_presses": self.recorded_final.get("n_presses"),
+                    "method": self.recorded_final.get("method")},
+            },
+            "difference": self.pose_difference(),
+            "truth_error": truth_err,
+            "tolerance": dataclasses.asdict(self.tolerance),
+            "problems": self.problems(),
+            "ok": self.ok,
+        }
+
+
+# ---------------------------------------------------------------------------------- loading
+
+
+def load_session(path: str | Path) -> Recording:
+    """Read a session file; RecordingError naming what is wrong when it is not a usable calibration session.
+
+    A truncated file (a killed daemon) is read up to its last complete record, with a warning
+    (``Recording.warnings``); a corrupt or foreign file raises.
+    """
+    rec = read_recording(path, allow_truncated=True, require_session=True)
+    meta = rec.session
+    if meta.get("mode") == "collect":
+        raise RecordingError(f"{rec.path}: a collect-mode recording (training data), not a calibration session; "
+                             "use `hapticalign dataset build --recordings` on it")
+    if not isinstance(meta.get("config"), dict):
+        raise RecordingError(f"{rec.path}: session metadata has no daemon configuration ('config'); not a daemon session")
+    missing = [t for t in RAW_TOPICS if rec.count(t) == 0]
+    if missing and rec.complete:
+        raise RecordingError(f"{rec.path}: no {', '.join(missing)} messages; replay needs the raw stylus and XR streams")
+    if missing:
+        rec.warnings.append(f"{rec.path}: nothing readable on {', '.join(missing)} before the cut")
+    return rec
+
+
+def config_from_recording(rec: Recording, source: str = "recorded") -> tuple[DaemonConfig, list[str]]:
+    """The configuration to replay with: the recorded one, or this version's built-in defaults.
+
+    Keys the recording has but this version does not know are skipped with a warning (a newer
+    or older daemon wrote it); a recorded value this version refuses raises ConfigError.
+    """
+    if source not in CONFIG_SOURCES:
+        raise ConfigError(f"config source {source!r} is not one of {', '.join(CONFIG_SOURCES)}")
+    cfg = DaemonConfig()
+    notes: list[str] = []
+    if source == "current":
+        return check(cfg), notes
+    recorded = rec.session.get("config") or {}
+    known = cfg.to_dict()
+    for section, values in recorded.items():
+        if section not in known:
+            notes.append(f"recorded setting {section!r} unknown to this version; ignored")
+            continue
+        if not isinstance(values, dict):
+            apply_overrides(cfg, {section: values}, source=f"{rec.path} metadata")
+            continue
+        for key, value in values.items():
+            if key not in known[section]:
+                notes.append(f"recorded setting {section}.{key} unknown to this version; ignored")
+                continue
+            apply_overrides(cfg, {section: {key: value}}, source=f"{rec.path} metadata")
+    return check(cfg), notes
+
+
+# ---------------------------------------------------------------------------------- decoding
+
+
+def _rotation(q) -> Rotation:
+    return Rotation.from_quat(np.asarray(q, dtype=float))
+
+
+def state_from_json(m: dict) -> StylusState:
+    """A recorded ``/stylus/state`` message back to a core.StylusState."""
+    joints = m.get("joints_rad")
+    return StylusState(
+        device_time_ns=int(m["device_time_ns"]), host_time_ns=int(m["host_time_ns"]),
+        position=np.asarray(m["position"], dtype=float), orientation=_rotation(m["orientation"]),
+        buttons=int(m.get("buttons", 0)), flags=int(m.get("flags", 0)), sequence=int(m.get("sequence", 0)),
+        joints_rad=None if joints is None else np.asarray(joints, dtype=float))
+
+
+def sample_from_json(m: dict) -> WorldSample:
+    """A recorded ``/xr/hmd`` or ``/xr/fingertip`` message (internal {W}) back to a WorldSample."""
+    ori = m.get("orientation")
+    return WorldSample(
+        source_time_ns=int(m["source_time_ns"]), host_time_ns=int(m["host_time_ns"]),
+        position=np.asarray(m["position"], dtype=float), orientation=None if ori is None else _rotation(ori),
+        tracked=bool(m.get("tracked", True)), confidence=None if m.get("confidence") is None else float(m["confidence"]),
+        seq=m.get("seq"))
+
+
+def _press_json(result: CaptureResult) -> dict | None:
+    p = result.press
+    if p is None:
+        return None
+    return {"fingertip_W": np.asarray(p.fingertip_position).tolist(), "hmd_W": np.asarray(p.hmd_position).tolist(),
+            "pen_position_D": np.asarray(p.pen_position).tolist(), "pen_orientation_D": p.pen_orientation.as_quat().tolist()}
+
+
+# ---------------------------------------------------------------------------------- the replay
+
+
+class _Replayer:
+    """The service's event handling, driven by recorded messages instead of threads (see module doc)."""
+
+    def __init__(self, cfg: DaemonConfig, estimator, states_by_device_time: dict[int, StylusState]):
+        self.cfg = cfg
+        fixed = 0 if cfg.xr.clock == "host" else None
+        self.hmd = SampleBuffer("hmd", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed))
+        self.fingertip = SampleBuffer("fingertip", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed))
+        self.stylus = StylusHistory(keep_s=max(cfg.device.ring_seconds, 2.0))
+        self.device_clock = ClockOffset(window_s=10.0)
+        self.capturer = Capturer(cfg.capture, cfg.xr, fingertip=self.fingertip, hmd=self.hmd, stylus=self.stylus)
+        self.session = CalibrationSession(cfg.session, estimator.estimate)
+        self.states = states_by_device_time
+        self.pending: deque[PressTrigger] = deque()
+        self.results: list[tuple[int, CaptureResult]] = []
+        self.estimates: list[dict] = []
+        self.commands: list[dict] = []
+        self.button2_down_ns: int | None = None
+
+    # --- the service's rules -------------------------------------------------------------------
+    def _device_to_host(self, device_ns: int, host_ns: int) -> int:
+        t = self.device_clock.to_host(device_ns)
+        return host_ns if t is None or t > host_ns or host_ns - t > MAX_DEVICE_LAG_NS else t
+
+    def on_state(self, m: dict) -> None:
+        s = state_from_json(m)
+        self.device_clock.observe(s.device_time_ns, s.host_time_ns)
+        self.stylus.add(s, self._device_to_host(s.device_time_ns, s.host_time_ns))
+
+    def on_connection(self, m: dict) -> None:
+        if m.get("connected"):
+            self.device_clock = ClockOffset(window_s=10.0)
+
+    def on_button(self, m: dict, now: int) -> None:
+        t = int(m.get("press_time_ns", m["host_time_ns"]))
+        button, pressed = int(m["button"]), bool(m["pressed"])
+        if button == 1 and pressed:
+            if self.session.state != "collecting":
+                if not self.cfg.session.auto_start:
+                    return
+                self.command("start", "auto-start (button 1)", now)
+            self.pending.append(PressTrigger(t, int(m["device_time_ns"]), self.states.get(int(m["device_time_ns"]))))
+        elif button == 2:
+            if pressed:
+                self.button2_down_ns = t
+            elif self.button2_down_ns is not None:
+                held_s = (t - self.button2_down_ns) * 1e-9
+                self.button2_down_ns = None
+                cmd = "cancel" if held_s >= self.cfg.session.cancel_hold_s else "finish"
+                self.command(cmd, f"button 2 ({'held' if cmd == 'cancel' else 'click'} {held_s:.2f} s)", now)
+
+    def command(self, name: str, source: str, now: int) -> None:
+        s = self.session
+        err = None
+        try:
+            if name == "start":
+                if s.state == "collecting":
+                    raise InputError(f"session {s.session_id} is already collecting")
+                self.pending.clear()
+                s.start()
+            elif name == "cancel":
+                s.cancel()
+                self.pending.clear()
+            elif name == "finish":
+                if self.pending:
+                    self.process(now, force=True)
+                if s.state == "collecting":
+                    est = s.finish(source)
+                    self._note_estimate(est)
+            elif name == "reset":
+                self.pending.clear()
+                s.reset()
+        except (InputError, EstimationError) as exc:
+            err = str(exc)
+        self.commands.append({"command": name, "source": source, "ok": err is None, "error": err or "", "t_ns": now})
+
+    def _note_estimate(self, est: Estimate) -> None:
+        n = len(self.session.presses)
+        if not self.estimates or self.estimates[-1]["n_presses"] != n or self.estimates[-1]["position"] != est.pose.translation.tolist():
+            self.estimates.append(estimate_json(est, n))
+
+    def process(self, now: int, force: bool = False) -> None:
+        while self.pending:
+            trig = self.pending[0]
+            if not force and not self.capturer.ready(trig, now):
+                return
+            self.pending.popleft()
+            if self.session.state != "collecting":
+                continue
+            result = self.capturer.capture(trig, self.session.presses)
+            outcome = self.session.add(result)
+            self.results.append((self.session.captures, result))
+            if outcome.estimate is not None:
+                self._note_estimate(outcome.estimate)
+
+    def advance(self, now: int) -> None:
+        """Judge presses whose wait ran out before ``now`` at their deadline, then those ready at ``now``."""
+        while self.pending and self.capturer.deadline_ns(self.pending[0]) <= now:
+            self.process(self.capturer.deadline_ns(self.pending[0]))
+        self.process(now)
+
+
+def replay(rec: Recording, *, estimator=None, method: str | None = None, model: str | None = None,
+           config_source: str = "recorded", cfg: DaemonConfig | None = None,
+           tolerance: Tolerance = Tolerance()) -> ReplayReport:
+    """Replay ``rec`` (from ``load_session``) and compare with what it recorded (see the module doc).
+
+    ``method`` / ``model`` pick another estimator than the recorded one (``model``: an ONNX file
+    for ``network``); ``estimator`` may be injected. ``config_source`` ``current`` replays with this
+    version's defaults instead of the recorded configuration (what the golden tests do, so a
+    changed default shows); ``cfg`` overrides both.
+    """
+    warnings = list(rec.warnings)
+    if cfg is None:
+        cfg, notes = config_from_recording(rec, config_source)
+        warnings += notes
+    else:
+        config_source = "given"
+    recorded_method = str(rec.session.get("method") or cfg.session.method)
+    name = method or recorded_method
+    if estimator is None:
+        from hapticalign.models.estimators import get_estimator
+
+        estimator = get_estimator(name, **({"model": model} if model else {}))
+
+    # A button event carries the state of its first sample; that state may be logged after it.
+    raw_states = {}
+    for m in rec.messages("/stylus/state"):
+        raw_states.setdefault(int(m.message.get("device_time_ns", -1)), m.message)
+    r = _Replayer(cfg, estimator, _LazyStates(raw_states))
+
+    recorded_captures: dict[int, dict] = {}
+    base_poses: list[dict] = []
+    truth = None
+    for m in rec.messages():
+        now = m.log_time_ns
+        topic, msg = m.topic, m.message
+        try:
+            if topic in ("/stylus/state", "/xr/hmd", "/xr/fingertip", "/stylus/button"):
+                r.advance(now)
+            if topic == "/stylus/state":
+                r.on_state(msg)
+            elif topic == "/xr/hmd":
+                r.hmd.add(sample_from_json(msg))
+            elif topic == "/xr/fingertip":
+                r.fingertip.add(sample_from_json(msg))
+            elif topic == "/stylus/button":
+                r.on_button(msg, now)
+            elif topic == "/device/connection":
+                r.on_connection(msg)
+            elif topic == "/command" and msg.get("source") == "zenoh" and msg.get("ok"):
+                r.advance(now)
+                r.command(str(msg["command"]), "zenoh", now)
+            elif topic == "/capture":
+                recorded_captures[int(msg["index"])] = msg
+            elif topic == "/base_pose":
+                base_poses.append(msg)
+            elif topic in ("/sim/truth", "/xr/ground_truth") and truth is None:
+                truth = {"source": topic, "position": msg["position"], "orientation": msg["orientation"]}
+        except (KeyError, TypeError, ValueError) as exc:
+            raise RecordingError(f"{rec.path}: message on {topic} at log time {now} ns is not what the daemon writes: "
+                                 f"{type(exc).__name__}: {exc}") from None
+        if topic in ("/stylus/state", "/xr/hmd", "/xr/fingertip"):
+            r.process(now)
+    r.process(0, force=True)
+
+    finals = [b for b in base_poses if b.get("final")]
+    recorded_final = finals[-1] if finals else None
+    presses = []
+    for idx, res in r.results:
+        presses.append(PressOutcome(idx, int(res.trigger.host_time_ns), res.accepted, res.reason, res.detail,
+                                    dict(res.info), _press_json(res), recorded_captures.get(idx)))
+    s = r.session
+    return ReplayReport(
+        path=rec.path, complete=rec.complete, warnings=warnings, config_source=config_source,
+        method=getattr(estimator, "name", name), recorded_method=recorded_method, presses=presses,
+        estimates=r.estimates, state=s.state, finish_reason=s.finish_reason,
+        estimate=s.estimate,
+        estimate_error=s.estimate_error, recorded_final=recorded_final, recorded_captures=len(recorded_captures),
+        truth=truth, tolerance=tolerance, session=rec.session)
+
+
+class _LazyStates:
+    """device time -> StylusState, decoded on first use (a press needs only a handful)."""
+
+    def __init__(self, raw: dict[int, dict]):
+        self._raw = raw
+        self._done: dict[int, StylusState] = {}
+
+    def get(self, key: int):
+        if key not in self._done:
+            m = self._raw.get(key)
+            if m is None:
+                return None
+            self._done[key] = state_from_json(m)
+        return self._done[key]
+
+
+def replay_file(path: str | Path, **kwargs) -> ReplayReport:
+    """``load_session`` + ``replay``."""
+    return replay(load_session(path), **kwargs)

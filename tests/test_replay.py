@@ -1,0 +1,124 @@
+"""Offline replay: the CLI, its exit codes, and clear errors for corrupt, truncated and foreign files."""
+import io
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+from mcap.writer import Writer
+
+from hapticalign import cli
+from hapticalign.daemon.recorder import SessionRecorder
+from hapticalign.daemon.replay import load_session, replay, replay_file
+from hapticalign.errors import RecordingError
+
+SESSIONS = Path(__file__).parent / "sessions"
+CLEAN = SESSIONS / "clean.mcap"
+
+
+def run_cli(argv, capsys):
+    rc = cli.main(argv)
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_cli_json_report_agrees_with_the_recording(capsys):
+    rc, out, _ = run_cli(["replay", str(CLEAN), "--json"], capsys)
+    assert rc == 0
+    j = json.loads(out)
+    assert j["ok"] and j["problems"] == [] and j["state"] == "finished"
+    assert j["accepted"] == 8 and all(p["match"] for p in j["presses"])
+    assert j["difference"]["position_mm"] < 1e-3 and j["difference"]["rotation_deg"] < 1e-3
+    assert j["recorded"]["final"]["n_presses"] == 8
+
+
+def test_cli_text_report_names_each_rejection(capsys):
+    rc, out, _ = run_cli(["replay", str(SESSIONS / "moving.mcap")], capsys)
+    assert rc == 0
+    assert out.count("replay rejected (moving)") == 2 and "cm/s" in out and "agrees with the recording" in out
+
+
+def test_another_method_beyond_the_tolerance_exits_nonzero(capsys):
+    rc, out, _ = run_cli(["replay", str(CLEAN), "--method", "deterministic", "--json"], capsys)
+    j = json.loads(out)
+    assert j["method"] == "deterministic" and j["recorded_method"] == "geometric"
+    assert rc == 1 and not j["ok"] and any("final position differs" in p for p in j["problems"])
+    # with a tolerance wide enough the same comparison passes
+    rc, out, _ = run_cli(["replay", str(CLEAN), "--method", "deterministic", "--json", "--tolerance-mm", "1000",
+                          "--tolerance-deg", "180"], capsys)
+    assert rc == 0 and json.loads(out)["ok"]
+
+
+def test_corrupt_file_is_named(tmp_path, capsys):
+    data = bytearray(CLEAN.read_bytes())
+    mid = len(data) // 2
+    data[mid:mid + 64] = b"\xff" * 64
+    bad = tmp_path / "corrupt.mcap"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(RecordingError, match="corrupt"):
+        load_session(bad)
+    rc, _, err = run_cli(["replay", str(bad)], capsys)
+    assert rc == 2 and "corrupt" in err and "corrupt.mcap" in err
+
+
+def test_not_an_mcap_file(tmp_path, capsys):
+    p = tmp_path / "notes.mcap"
+    p.write_text("hello, this is text\n")
+    rc, _, err = run_cli(["replay", str(p)], capsys)
+    assert rc == 2 and "not an MCAP file" in err
+    rc, _, err = run_cli(["replay", str(tmp_path / "absent.mcap")], capsys)
+    assert rc == 2 and "no such recording" in err
+
+
+def test_foreign_mcap_is_refused(tmp_path, capsys):
+    p = tmp_path / "foreign.mcap"
+    with open(p, "wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2", library="someone-else")
+        sid = w.register_schema(name="std_msgs/String", encoding="jsonschema", data=b"{}")
+        cid = w.register_channel(topic="/chatter", message_encoding="json", schema_id=sid)
+        w.add_message(channel_id=cid, log_time=1, data=b'{"data": "hi"}', publish_time=1)
+        w.finish()
+    rc, _, err = run_cli(["replay", str(p)], capsys)
+    assert rc == 2 and "not a hapticalign session" in err and "someone-else" in err
+
+
+def test_a_recorder_file_that_is_not_a_daemon_session_is_refused(tmp_path):
+    p = tmp_path / "other.mcap"
+    with SessionRecorder(p, {"station": "x"}) as rec:
+        rec.write("/status", {"state": "idle"}, 1, schema="hapticalign.Status")
+    with pytest.raises(RecordingError, match="no daemon configuration"):
+        load_session(p)
+
+
+def test_a_session_without_raw_streams_is_refused(tmp_path):
+    src = load_session(CLEAN)
+    p = tmp_path / "no_streams.mcap"
+    with SessionRecorder(p, dict(src.session)) as rec:
+        for m in src.messages(["/capture", "/base_pose"]):
+            rec.write(m.topic, m.message, m.log_time_ns, schema=m.schema)
+    with pytest.raises(RecordingError, match="/stylus/state"):
+        load_session(p)
+
+
+def test_truncated_file_replays_what_can_be_read_with_a_warning(tmp_path, capsys):
+    """A daemon killed mid-write leaves no summary: the presses before the cut are replayed, with a warning."""
+    data = CLEAN.read_bytes()
+    cut = tmp_path / "killed.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    rep = replay_file(cut)
+    assert not rep.complete and any("truncated" in w for w in rep.warnings)
+    full = replay_file(CLEAN)
+    assert 0 < len(rep.presses) < len(full.presses)
+    for a, b in zip(rep.presses, full.presses):
+        assert (a.accepted, a.reason) == (b.accepted, b.reason)
+    rc, out, err = run_cli(["replay", str(cut)], capsys)
+    assert "warning" in err and "truncated" in err
+    # the recording's own captures before the cut agree; its final pose is lost with the cut
+    j = rep.to_json()
+    assert all(p["match"] for p in j["presses"] if p["recorded"] is not None)
+
+
+def test_replay_with_this_versions_defaults(tmp_path):
+    rep = replay(load_session(CLEAN), config_source="current")
+    assert rep.ok and rep.config_source == "current"
