@@ -144,7 +144,7 @@ class GeometricEstimator(Estimator):
       when the per-session variance factor s² = max(1, (ν₀ + χ²)/(ν₀ + ν)) is estimated.
     * warnings: ``cluster_radius_m`` [0.05] (all presses within it of their centre),
       ``depth_spread_m`` [0.02] (σ of the presses along the mean view ray),
-      ``offset_prior_ratio`` [0.7] (posterior/prior σ of the offset above it: stylus rotation
+      ``offset_prior_ratio`` [0.8] (posterior/prior σ of the offset above it: stylus rotation
       too small to observe the offset).
     """
 
@@ -162,7 +162,7 @@ class GeometricEstimator(Estimator):
         variance_prior_dof: float = 5.0,
         cluster_radius_m: float = 0.05,
         depth_spread_m: float = 0.02,
-        offset_prior_ratio: float = 0.7,
+        offset_prior_ratio: float = 0.8,
         **noise_fields,
     ):
         if noise is not None and noise_fields:

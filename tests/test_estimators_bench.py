@@ -1,0 +1,38 @@
+"""``hapticalign bench estimators`` runs end to end and reports what it promises (no timing asserted)."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from hapticalign.bench.estimators import format_table, run_benchmark
+
+
+def test_benchmark_figures_are_consistent():
+    res = run_benchmark("desk", sessions=12, seed=3)
+    geo, det = res["methods"]["geometric"], res["methods"]["deterministic"]
+    for m in (geo, det):
+        d = m["distance_mm"]
+        assert 0 < d["median"] <= d["p99.9"] <= d["max"] and d["mean"] <= d["rmse"]
+        assert len(m["position_rmse_mm"]) == 3 and len(m["rotation_euler_rmse_deg"]) == 3
+        assert m["failures"] == 0
+    known, unknown = res["fisher"]["known"], res["fisher"]["unknown"]
+    assert known["sessions"] == unknown["sessions"] == 12
+    # Knowing the offset can only help; the bound is a bound on the white part the estimator also faces.
+    assert known["distance_rmse_mm"] <= unknown["distance_rmse_mm"]
+    assert np.all(np.array(geo["sigma_ratio_position"]) > 0)
+    text = format_table(res)
+    assert "geometric" in text and "fisher (known" in text and "fisher (unknown" in text
+
+
+def test_bench_command_prints_json():
+    out = subprocess.run(
+        [sys.executable, "-m", "hapticalign", "bench", "estimators", "--sessions", "3", "--seed", "1", "--json", "--methods", "geometric"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout)
+    assert res["sessions"] == 3 and list(res["methods"]) == ["geometric"]
+    bad = subprocess.run([sys.executable, "-m", "hapticalign", "bench", "estimators", "--methods", "nope", "--sessions", "1"],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "unknown estimation method" in bad.stderr
