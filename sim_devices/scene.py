@@ -14,6 +14,7 @@ supervising process (``hapticalign demo``, tests) can follow it.
 from __future__ import annotations
 
 import json
+import os
 import sys
 import threading
 import time
@@ -124,6 +125,9 @@ def add_arguments(parser) -> None:
                         help="seconds between the daemon appearing and the first movement (default 1)")
     parser.add_argument("--linger", type=float, default=1.0, metavar="S", help="keep running S seconds after the script")
     parser.add_argument("--no-truth", action="store_true", help="do not publish <prefix>/sim/truth")
+    parser.add_argument("--nice", type=int, default=0, metavar="N",
+                        help="lower this process's CPU priority by N: the simulated devices stand in for external "
+                             "hardware and should not starve the daemon on a busy machine")
 
 
 def run(args) -> int:
@@ -131,6 +135,8 @@ def run(args) -> int:
 
     from hapticalign.sim_devices.scene_args import scenario_from_args, zenoh_config_from_args
 
+    if args.nice:
+        os.nice(args.nice)
     scenario = scenario_from_args(args)
     conf = zenoh_config_from_args(args)
     stop = install_stop_signals()

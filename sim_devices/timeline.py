@@ -65,8 +65,8 @@ class TimelineScenario:
 
     The Touch asks for ``stylus_pose(t)`` with ``t`` counted from its own start (``origin_ns``
     on host monotonic); this maps that onto the shared scenario time. Everything else is the
-    wrapped Scenario's. ``duration_s`` is infinite until release, so the Touch keeps sending while
-    the world is frozen, then ends with the script.
+    wrapped Scenario's. ``duration_s`` is infinite: a real Touch never stops sending, so before
+    release it reports the frozen start and after the script the last pose, until stopped.
     """
 
     def __init__(self, scenario, timeline: Timeline, origin_ns: int) -> None:
@@ -79,10 +79,13 @@ class TimelineScenario:
 
     @property
     def duration_s(self) -> float:
+        return math.inf
+
+    @property
+    def script_end_s(self) -> float | None:
+        """Touch time (s from its start) at which the script ends; None before release."""
         r = self._timeline.release_ns
-        if r is None or self._timeline.loop:
-            return math.inf
-        return (r - self.origin_ns) / 1e9 + self._timeline.duration_s
+        return None if r is None else (r - self.origin_ns) / 1e9 + self._timeline.duration_s
 
     def stylus_pose(self, t_s: float):
         return self._scenario.stylus_pose(self._t(t_s))

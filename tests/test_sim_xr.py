@@ -155,7 +155,11 @@ def test_timeline_scenario_freezes_the_touch_until_release_then_follows_the_scri
     t_touch = 2.0 + sc.press_times_s[0] + 0.01
     assert view.buttons(t_touch) & 1
     np.testing.assert_allclose(view.stylus_pose(t_touch).translation, sc.stylus_pose(t_touch - 2.0).translation)
-    assert view.duration_s == pytest.approx(2.0 + sc.duration_s)
+    assert view.script_end_s == pytest.approx(2.0 + sc.duration_s)
+    # after the script the Touch keeps reporting the last pose, as a real one would
+    assert view.duration_s == float("inf")
+    np.testing.assert_allclose(view.stylus_pose(2.0 + sc.duration_s + 30).translation,
+                               sc.stylus_pose(sc.duration_s).translation)
     assert view.truth is sc.truth and view.press_times_s is sc.press_times_s  # the rest is the scenario's
 
 
