@@ -87,3 +87,19 @@ def test_tampered_model_is_refused(tiny_data, tmp_path):
     with pytest.raises(ConfigError, match="no model card"):
         (tmp_path / "bad.json").unlink()
         get_estimator("network", model=str(bad))
+
+
+@pytest.mark.parametrize("profile", ["paper", "desk"])
+def test_simulator_collections_build_a_dataset(profile):
+    src = dataset.SimulatorSource(profile=profile, groups=2, seed=4, duration_s=15.0)
+    ds = dataset.build(src, 50, seed=4, split="group" if profile == "desk" else "random",
+                       label="qr" if profile == "paper" else "true", gross_fraction=0.5)
+    assert ds["fingertip_W"].shape == (100, 9, 3) and np.all(np.isfinite(ds["fingertip_W"]))  # untracked rows never drawn
+    assert ds["meta"]["samples_with_added_gross_errors"] > 20
+    if profile == "paper":  # the label is the QR measurement, not the truth; placements are the paper's biases
+        assert np.all(np.linalg.norm(ds["label_position_W"] - ds["truth_position_W"], axis=1) > 0)
+        from hapticalign.sim_devices.physical import PAPER_BIASES, paper_base_placement
+
+        np.testing.assert_allclose(ds["truth_position_W"][0], paper_base_placement().translation + PAPER_BIASES[0])
+    else:
+        np.testing.assert_array_equal(ds["label_position_W"], ds["truth_position_W"])
