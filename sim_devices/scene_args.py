@@ -30,6 +30,8 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, *, default_noise: st
                    help=f"measurement noise profile (default {default_noise})")
     g.add_argument("--moving", type=_indices, default=(), metavar="I,J", help="presses made while moving")
     g.add_argument("--untracked", type=_indices, default=(), metavar="I,J", help="presses with the hand occluded")
+    g.add_argument("--gross", type=_indices, default=(), metavar="I,J",
+                   help="presses whose fingertip sample carries a gross 1-3 cm tracking error")
 
 
 def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
@@ -61,6 +63,7 @@ def scenario_from_args(args):
         noise=noise_profile(args.noise),
         moving_press_indices=args.moving,
         untracked_press_indices=args.untracked,
+        gross_press_indices=args.gross,
     )
 
 

@@ -83,6 +83,10 @@ def test_scene_cli_prints_ready_and_gives_up_without_a_daemon(tmp_path):
     assert lines[0]["event"] == "ready" and lines[0]["link"] == str(link)
     assert lines[0]["prefix"] == "hapticalign/test-scene-cli" and len(lines[0]["press_times_s"]) == 8
     assert lines[-1]["event"] == "done" and lines[-1]["ok"] is False
+    # the world it announces is the Scenario any other process builds from the same seed
+    same = Scenario(3, noise=NoiseProfile.low())
+    np.testing.assert_allclose(lines[0]["truth_internal"]["position"], same.truth.translation, atol=1e-12)
+    np.testing.assert_allclose(lines[0]["press_times_s"], same.press_times_s, atol=1e-12)
     assert "no daemon on hapticalign/test-scene-cli/alive" in proc.stderr
     assert not link.exists()  # the pty link is removed on the way out
 
