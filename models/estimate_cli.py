@@ -26,7 +26,7 @@ import numpy as np
 from hapticalign import conventions
 from hapticalign.core import Press, press_from_json
 from hapticalign.errors import ConfigError, EstimationError, HapticAlignError, InputError
-from hapticalign.models.estimators import available_methods, get_estimator
+from hapticalign.models.estimators import get_estimator
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -123,8 +123,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         estimator = get_estimator(args.method, **options)
     except ConfigError as exc:
-        if args.model is not None and args.method in available_methods():
-            exc = ConfigError(f"method {args.method!r} takes no --model ({exc})")
+        if args.model is not None and "unexpected keyword argument 'model'" in str(exc):
+            exc = ConfigError(f"method {args.method!r} takes no --model")
         print(f"hapticalign estimate: error: {exc}", file=sys.stderr)
         return 2
     except HapticAlignError as exc:
