@@ -73,6 +73,7 @@ class TimelineScenario:
         self._scenario = scenario
         self._timeline = timeline
         self.origin_ns = int(origin_ns)
+        self._cache: dict = {}
 
     def _t(self, t_s: float) -> float:
         return self._timeline.scenario_time_s(self.origin_ns + int(round(t_s * 1e9)))
@@ -87,15 +88,26 @@ class TimelineScenario:
         r = self._timeline.release_ns
         return None if r is None else (r - self.origin_ns) / 1e9 + self._timeline.duration_s
 
+    def _cached(self, name: str, t_s: float):
+        # Frozen before release and still after the script: the same scenario time tick after
+        # tick, so one evaluation serves them all (a pose costs ~0.15 ms; the Touch asks 1000×/s).
+        t = self._t(t_s)
+        hit = self._cache.get(name)
+        if hit is not None and hit[0] == t:
+            return hit[1]
+        fn = getattr(self._scenario, name, None)
+        value = None if fn is None else fn(t)
+        self._cache[name] = (t, value)
+        return value
+
     def stylus_pose(self, t_s: float):
-        return self._scenario.stylus_pose(self._t(t_s))
+        return self._cached("stylus_pose", t_s)
 
     def buttons(self, t_s: float) -> int:
-        return self._scenario.buttons(self._t(t_s))
+        return self._cached("buttons", t_s)
 
     def joints(self, t_s: float):
-        fn = getattr(self._scenario, "joints", None)
-        return None if fn is None else fn(self._t(t_s))
+        return self._cached("joints", t_s)
 
     def __getattr__(self, name: str):
         return getattr(self._scenario, name)
