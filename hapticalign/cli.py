@@ -35,8 +35,10 @@ COMMANDS: dict[str, object] = {
         "xr": ("hapticalign.sim_devices.xr", "simulated headset: HMD + fingertip streams over zenoh from a seeded scenario"),
         "scene": ("hapticalign.sim_devices.scene", "one seeded scene: simulated Touch on a pty + headset on zenoh, shared clock"),
         "sessions": ("hapticalign.sim_devices.physical.cli", "simulated press sessions as `estimate` input lines (+ truth)"),
+        "replay": ("hapticalign.sim_devices.replay", "play a recorded session back live: Touch on a pty + headset on zenoh"),
     },
     "demo": ("hapticalign.daemon.demo", "scene + daemon as separate processes: 8 scripted presses, truth vs estimate"),
+    "replay": ("hapticalign.daemon.replay_cli", "replay a recorded session through the capture code; compare decisions and pose"),
 }
 
 
