@@ -29,6 +29,7 @@ COMMANDS: dict[str, object] = {
         "accuracy": ("hapticalign.bench.accuracy", "the paper's tables for every method; regenerates docs/benchmarks.md"),
         "latency": ("hapticalign.bench.latency", "onnxruntime latency and batched throughput of the network"),
         "drivers": ("hapticalign.bench.drivers", "driver layer: 1 kHz pty loss/CPU/latency, random bytes, replug resume"),
+        "recorder": ("hapticalign.bench.recorder", "MCAP recording: bytes per minute, write/flush cost, CPU at 1 kHz + 60 + 30 Hz"),
     },
     "sim": {
         "touch": ("hapticalign.sim_devices.touch.cli", "simulated Touch on a pty at 1 kHz driven by a scenario, with fault injection"),
