@@ -236,7 +236,7 @@ def run(args) -> int:
     if not args.json:
         print(f"pty {args.rate:.0f} Hz for {r['seconds']} s: {r['frames']} frames over a sequence span of "
               f"{r['sequence_span']}, {r['lost_frames']} lost in {r['gaps']} gaps (emitter: {r['emitter_ticks_skipped']} "
-              f"ticks skipped falling behind, {r['emitter_frames_dropped']} dropped on a full pty), "
+              f"ticks skipped falling behind, {r['emitter_frames_dropped']} dropped beyond its 250 ms backlog), "
               f"decode CPU {r['decode_cpu_percent_of_one_core']} % of one core, write->state p50 "
               f"{r['write_to_state_ms_p50']} ms, p99 {r['write_to_state_ms_p99']} ms, max {r['write_to_state_ms_max']} ms "
               f"(tick due->state p99 {r['due_to_state_ms_p99']} ms), load average {r['load_average_1min']} on "

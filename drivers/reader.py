@@ -52,6 +52,7 @@ class DeviceReader:
         self._rate_hint = expected_rate_hz
         self._listeners: list = []
         self._lock = threading.Lock()
+        self._stats_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._dev: StylusDevice | None = None
@@ -134,12 +135,13 @@ class DeviceReader:
 
     def stats(self) -> dict:
         now = time.monotonic_ns()
-        out = dict(self._closed_counters)
-        dev = self._dev
-        if dev is not None:
-            for k, v in dev.stats().items():
-                if k in out:
-                    out[k] += v
+        with self._stats_lock:  # not while _close folds a device's counters in
+            out = dict(self._closed_counters)
+            dev = self._dev
+            if dev is not None:
+                for k, v in dev.stats().items():
+                    if k in out:
+                        out[k] += v
         connected_ns = self._connected_total_ns + (now - self._connected_since if self._connected else 0)
         out.update(
             rate_hz=float(self.ring.count_since(now - 1_000_000_000)),
@@ -190,12 +192,13 @@ class DeviceReader:
         self.last_error = text
 
     def _close(self, reason: str) -> None:
-        dev, self._dev = self._dev, None
-        if dev is None:
-            return
-        for k, v in dev.stats().items():
-            if k in self._closed_counters:
-                self._closed_counters[k] += v
+        with self._stats_lock:
+            dev, self._dev = self._dev, None
+            if dev is None:
+                return
+            for k, v in dev.stats().items():
+                if k in self._closed_counters:
+                    self._closed_counters[k] += v
         dev.shutdown()
         if self._connected:
             now = time.monotonic_ns()

@@ -8,6 +8,7 @@ together, so the average rate is exact and device times stay on the tick grid.
 """
 from __future__ import annotations
 
+import collections
 import os
 import threading
 import time
@@ -37,7 +38,7 @@ class SimTouch:
 
     def __init__(self, scenario, rate_hz: float = 1000.0, faults=None, *, link: str | None = None,
                  seed: int = 0, clock: "str | int" = "scenario", loop: bool = True, joints: bool = True,
-                 first_sequence: int = 0) -> None:
+                 first_sequence: int = 0, backlog_s: float = 0.25) -> None:
         self.faults = parse_faults(faults)
         self.link = link
         self._clock = clock
@@ -50,6 +51,11 @@ class SimTouch:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._plan: list = []  # [(elapsed_s, "unplug"|"replug")]
+        self._pending: collections.deque = collections.deque()  # (chunk, sequence) not yet written
+        self._pending_off = 0  # bytes of the first pending chunk already written
+        self._pending_bytes = 0
+        # bytes of backlog allowed: backlog_s of the largest frames
+        self._backlog_max = int(backlog_s * rate_hz * 96) + 96
         self.frames_written = 0
         self.frames_dropped = 0
         self.bytes_written = 0
@@ -88,6 +94,10 @@ class SimTouch:
                     pass
         self._master = self._slave = None
         self.pty_path = None
+        self.frames_dropped += sum(1 for _ in self._pending)
+        self._pending.clear()
+        self._pending_off = 0
+        self._pending_bytes = 0
 
     @property
     def plugged(self) -> bool:
@@ -150,32 +160,61 @@ class SimTouch:
             while self._plan and self._plan[0][0] <= elapsed:
                 _, action = self._plan.pop(0)
                 self.unplug() if action == "unplug" else self.replug()
-            k0 = src.k
             chunks = src.due(now)
             if chunks:
-                self._write(chunks, k0, src.k)
+                self._write(chunks, src.last_sequences)
+            elif self._pending:
+                with self._lock:
+                    if self._master is not None:
+                        self._flush_pending()
             delay = (src.next_due_ns() - time.monotonic_ns()) / 1e9
             if delay > 0:
                 self._stop.wait(delay)
 
-    def _write(self, chunks: list[bytes], k0: int = 0, k1: int = 0) -> None:
+    def _write(self, chunks: list[bytes], seqs: list[int]) -> None:
+        """Queue chunks and write what the pty takes. Unwritten bytes wait (up to ``backlog_s`` of
+        frames, oldest dropped beyond that), as a real USB serial path buffers far more than a
+        pty's 4 KB: a reader stalled for a few tens of ms must not lose frames on a clean link."""
         with self._lock:
             if self._master is None:
                 self.frames_dropped += len(chunks)
                 return
-            data = b"".join(chunks)
-            try:
-                n = os.write(self._master, data)
-            except (BlockingIOError, OSError):
-                # nobody is reading and the pty buffer is full: a real device's frames are lost too
-                self.frames_dropped += len(chunks)
-                return
-            if self.write_log is not None:
-                self.write_log.append((time.monotonic_ns(), self.source.first_sequence + k0, k1 - k0))
-            self.bytes_written += n
-            self.frames_written += len(chunks) if n == len(data) else 0
-            if n < len(data):
-                self.frames_dropped += len(chunks)
+            self._pending.extend(zip(chunks, seqs))
+            self._pending_bytes += sum(map(len, chunks))
+            while self._pending_bytes > self._backlog_max and len(self._pending) > 1:
+                # never drop a chunk already partly written: that would cut a frame in two
+                i = 1 if self._pending_off else 0
+                chunk, _ = self._pending[i]
+                del self._pending[i]
+                self._pending_bytes -= len(chunk)
+                self.frames_dropped += 1
+            self._flush_pending()
+
+    def _flush_pending(self) -> None:
+        if not self._pending:
+            return
+        data = b"".join(c for c, _ in self._pending)[self._pending_off:]
+        try:
+            n = os.write(self._master, data)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            return
+        now = time.monotonic_ns()
+        self.bytes_written += n
+        self._pending_bytes -= n
+        done = []
+        left = n + self._pending_off
+        while self._pending and len(self._pending[0][0]) <= left:
+            chunk, seq = self._pending.popleft()
+            left -= len(chunk)
+            done.append(seq)
+        self._pending_off = left
+        self.frames_written += len(done)
+        if self.write_log is not None and done:
+            for seq in done:
+                if seq >= 0:
+                    self.write_log.append((now, seq, 1))
 
     def stats(self) -> dict:
         return {"frames_written": self.frames_written, "frames_dropped": self.frames_dropped,

@@ -44,6 +44,7 @@ class FrameSource:
         # Caching assumes the scenario is a pure function of t; only a loop ever hits the cache, so
         # by default only a looping source keeps one (a timeline-driven view runs once, uncached).
         self._cache: dict | None = {} if (loop if cache is None else cache) else None
+        self.last_sequences: list[int] = []
         self.frames_encoded = 0
         self.frames_suppressed = 0
         # {D} has its origin at the inkwell, so a docked stylus reports ~0 (hapticalign.core)
@@ -113,9 +114,11 @@ class FrameSource:
                                    device_time_ns=self.clock_offset_ns + k * self.period_ns)
 
     def due(self, now_ns: int) -> list[bytes]:
-        """Encoded chunks (stream bytes or HID reports) for every tick due by ``now_ns``, faults applied."""
+        """Encoded chunks (stream bytes or HID reports) for every tick due by ``now_ns``, faults applied.
+        ``last_sequences`` then holds each chunk's sequence number (-1 for injected garbage)."""
         if self.t0_ns is None:
             self.start(now_ns)
+        self.last_sequences = seqs = []
         n = (now_ns - self.t0_ns) // self.period_ns + 1 - self.k
         if n <= 0:
             return []
@@ -129,7 +132,11 @@ class FrameSource:
             if not self.loop and k * self.period_ns / 1e9 > self.duration_s:
                 break
             self.k += 1
-            out.extend(self._emit(k))
+            chunks = self._emit(k)
+            if chunks:
+                seqs.extend([-1] * (len(chunks) - 1))
+                seqs.append((self.first_sequence + k) & 0xFFFFFFFF)
+                out.extend(chunks)
         return out
 
     def _emit(self, k: int) -> list[bytes]:
