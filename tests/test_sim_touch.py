@@ -139,3 +139,19 @@ def test_udev_rule_lines_are_well_formed():
     assert any('ATTRS{idVendor}=="2988"' in ln and 'ATTRS{idProduct}=="0302"' in ln for ln in rules)
     assert any('ATTRS{idVendor}=="0301"' in ln for ln in rules)
     assert any('SUBSYSTEM=="hidraw"' in ln for ln in rules)
+
+
+def test_a_reader_pausing_longer_than_the_pty_buffer_loses_nothing(tmp_path):
+    """~40 frames fill a pty; the emitter's backlog bridges a 150 ms pause (150 frames)."""
+    with SimTouch(PlaceholderScenario(), 1000, link=str(tmp_path / "t")) as sim:
+        with open_device(sim.link, timeout=0.1) as dev:
+            first = dev.recv(1.0)
+            time.sleep(0.15)
+            last = first
+            deadline = time.monotonic() + 3.0
+            while time.monotonic() < deadline and last.sequence < first.sequence + 400:
+                s = dev.recv(0.1)
+                last = s or last
+            st = dev.stats()
+    assert last.sequence >= first.sequence + 400
+    assert st["gaps"] == 0 and st["lost_frames"] == 0 and sim.frames_dropped == 0
