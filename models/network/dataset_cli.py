@@ -4,6 +4,7 @@ from __future__ import annotations
 import time
 
 from hapticalign.models.network import dataset
+from hapticalign.models.network import mcap_source
 
 
 def add_arguments(p) -> None:
@@ -21,17 +22,20 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output .npz (keep it under data/ or runs/, git-ignored)")
     p.add_argument("--no-progress", action="store_true")
+    mcap_source.add_arguments(p)  # --recordings: collect-mode MCAP recordings (issue 6)
 
 
 def run(args) -> int:
     split = args.split or ("random" if args.profile == "paper" else "group")
     label = args.label or ("qr" if args.profile == "paper" else "true")
     src = dataset.SimulatorSource(profile=args.profile, groups=args.groups, seed=args.seed, duration_s=args.duration)
+    src = mcap_source.source_from_args(args) or src
     t0 = time.time()
     ds = dataset.build(src, args.samples_per_group, seed=args.seed, split=split, label=label,
                        gross_fraction=args.gross_fraction,
                        meta={"source": "simulator", "profile": args.profile, "duration_s": args.duration},
                        progress=not args.no_progress)
+    ds["meta"].update(mcap_source.provenance(args))
     path = dataset.save_dataset(ds, args.out)
     print(f"wrote {path}: {ds['meta']['samples']} samples from {ds['meta']['groups']} collections "
           f"({int(ds['test'].sum())} test, split={split}, label={label}) in {time.time() - t0:.1f} s")
