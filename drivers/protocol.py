@@ -147,16 +147,10 @@ class DecodedStylusState(StylusState):
                  joints_rad=None, *, rotation_cm=None) -> None:
         if orientation is None and rotation_cm is None:
             raise ValueError("DecodedStylusState needs an orientation or the wire rotation_cm")
-        sa = object.__setattr__
-        sa(self, "device_time_ns", device_time_ns)
-        sa(self, "host_time_ns", host_time_ns)
-        sa(self, "position", position)
-        sa(self, "_orientation", orientation)
-        sa(self, "_rotation_cm", rotation_cm)
-        sa(self, "buttons", buttons)
-        sa(self, "flags", flags)
-        sa(self, "sequence", sequence)
-        sa(self, "joints_rad", joints_rad)
+        # one dict update instead of nine frozen-dataclass setattrs: this runs 1000 times a second
+        self.__dict__.update(device_time_ns=device_time_ns, host_time_ns=host_time_ns, position=position,
+                             _orientation=orientation, _rotation_cm=rotation_cm, buttons=buttons, flags=flags,
+                             sequence=sequence, joints_rad=joints_rad)
 
     @property
     def orientation(self) -> Rotation:
@@ -164,7 +158,7 @@ class DecodedStylusState(StylusState):
         if r is None:
             m = np.array(self._rotation_cm).reshape(3, 3, order="F")
             r = Rotation.from_matrix(m, assume_valid=True)
-            object.__setattr__(self, "_orientation", r)
+            self.__dict__["_orientation"] = r
         return r
 
 
