@@ -357,3 +357,15 @@ def test_estimators_reject_bad_press_objects_with_press_and_field(method):
         est.estimate([presses[0], {"hmd_position": [0, 0, 0]}] + presses[2:])
     with pytest.raises(HapticAlignError):
         est.estimate(None)
+
+
+def test_long_sessions_are_fast_paths_not_exhaustive_searches():
+    # 30 presses (C(30, 3) = 4060 subsets): the greedy search still finds three gross errors.
+    rng = np.random.default_rng(80)
+    est = get_estimator("geometric", **LOW_NOISE)
+    clean, truth, _ = make_session(rng, 30)
+    presses, idx = _with_gross(rng, clean, 3, (0.02, 0.03), across=False)
+    e = est.estimate(presses)
+    assert e.outliers == idx
+    dp, _, ang = errors(e, truth)
+    assert np.linalg.norm(dp) < 1e-4 and ang < 0.01

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from itertools import combinations
+from math import comb
 from typing import Sequence
 
 import numpy as np
@@ -35,6 +36,8 @@ from hapticalign.models.estimators.noise import FingertipNoiseModel
 from hapticalign.stylus import FINGERTIP_OFFSET_PRIOR_STD_M, NOMINAL_FINGERTIP_OFFSET_P
 
 N_PARAMS = 9  # δθ (3, rad), t (3, m), o (3, m)
+# Leave-k-out subsets tried exhaustively up to this many (C(9, 3) = 84); beyond it, greedily.
+MAX_SUBSETS = 300
 # Beyond this rotation σ (deg, any axis) the presses do not determine the device's orientation.
 DEGENERATE_ROTATION_STD_DEG = 20.0
 # The Touch's workspace (paper §2.4, 431 W × 348 H × 165 D mm) as a box in {D} for the predicted error.
@@ -256,7 +259,13 @@ class GeometricEstimator(Estimator):
 
         def best_of(k: int) -> tuple[float, tuple]:
             if k not in best:
-                scored = [(self._linear_chi2(s, state, list(c)), c) for c in combinations(range(n), n - k)]
+                if comb(n, k) <= MAX_SUBSETS:
+                    subsets = combinations(range(n), n - k)
+                else:
+                    # Long sessions: grow the left-out set greedily from the best smaller one.
+                    kept = best_of(k - 1)[1]
+                    subsets = (tuple(i for i in kept if i != j) for j in kept)
+                scored = [(self._linear_chi2(s, state, list(c)), c) for c in subsets]
                 best[k] = min(scored, key=lambda x: x[0])
             return best[k]
 
