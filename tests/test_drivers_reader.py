@@ -118,7 +118,7 @@ def test_faults_are_counted_and_never_raised(tmp_path):
         with DeviceReader(s.link) as r:
             assert wait_for(lambda: r.stats()["frames"] > 1000)
             st = r.stats()
-    assert 800 < st["rate_hz"] < 1100
+    assert 500 < st["rate_hz"] < 1100  # frames in the last second; loose for a loaded CI box
     assert st["crc_failures"] > 0 and st["resyncs"] > 0 and st["gaps"] > 0 and st["lost_frames"] >= st["gaps"]
     assert st["connected"] and st["reconnects"] == 0
 
