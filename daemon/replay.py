@@ -152,7 +152,10 @@ class ReplayReport:
         """Every way the replay disagrees with the recording beyond the tolerance; empty when it agrees."""
         out = []
         recorded = [p for p in self.presses if p.recorded is not None]
+        last_recorded = max((p.index for p in recorded), default=0)
         for p in self.presses:
+            if p.recorded is None and not self.complete and p.index > last_recorded:
+                continue  # judged after the cut: the daemon's decision was lost with the rest of the file
             if p.recorded is None:
                 out.append(f"press {p.index}: replay {'accepted' if p.accepted else 'rejected (' + str(p.reason) + ')'} it; the recording has no capture for it")
             elif not p.matches:
