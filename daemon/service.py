@@ -31,6 +31,7 @@ from hapticalign.daemon import payloads
 from hapticalign.daemon.capture import Capturer, CaptureResult, PressTrigger
 from hapticalign.daemon.config import DaemonConfig
 from hapticalign.daemon.payloads import JSON_ENCODING, PayloadError, WorldSample
+from hapticalign.daemon.recording_pipe import RecordingPipe
 from hapticalign.daemon.session import CalibrationSession
 from hapticalign.daemon.streams import ClockOffset, SampleBuffer, StylusHistory
 from hapticalign.daemon.zenoh_config import build_config
@@ -56,7 +57,8 @@ TOPICS = {
     "/command": "hapticalign.CommandRecord",
 }
 # Foxglove frame names for the 3D view.
-FRAMES = {"world": "world", "device": "device", "stylus": "stylus", "hmd": "hmd", "fingertip": "fingertip"}
+FRAMES = {"world": "world", "device": "device", "stylus": "stylus", "hmd": "hmd", "fingertip": "fingertip",
+          "sim_truth": "device_sim_truth", "xr_ground_truth": "device_ground_truth"}
 # A flood of garbage must not fill the disk: malformed payloads recorded per session at most.
 MAX_MALFORMED_RECORDED = 1000
 STYLUS_POSE_RECORD_HZ = 50.0
@@ -131,6 +133,9 @@ class Daemon:
         self.hmd = SampleBuffer("hmd", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed))
         self.fingertip = SampleBuffer("fingertip", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed))
         self.stylus = StylusHistory(keep_s=max(cfg.device.ring_seconds, 2.0))
+        # Device clock -> host clock. The port delivers frames in bursts stamped with one read time;
+        # the device's own tick times mapped through the min-delay offset do not bunch.
+        self.device_clock = ClockOffset(window_s=10.0)
         self.capturer = Capturer(cfg.capture, cfg.xr, fingertip=self.fingertip, hmd=self.hmd, stylus=self.stylus)
         self.session: CalibrationSession | None = None
         self.malformed = Malformed()
@@ -148,7 +153,7 @@ class Daemon:
         self.last_base_pose: dict | None = None       # last published base_pose message
         self._device = {"connected": False, "url": cfg.device.url, "reason": "not started"}
         self._button2_down_ns: int | None = None
-        self._last_stylus_pub = 0
+        self._next_stylus_pub = 0
         self._last_stylus_rec = 0
         self.last_error: str | None = None
         self.internal_errors = 0
@@ -156,11 +161,12 @@ class Daemon:
         self.stylus_published = 0
         self.button_events = 0
 
-        self._rec_lock = threading.RLock()
-        self._recorder = None
-        self._recording = {"enabled": cfg.recording.enabled, "path": None, "ok": True, "error": None, "files": 0}
-        self._preroll: deque[tuple[str, dict, int]] = deque()
         self._malformed_recorded = 0
+        self.recording = RecordingPipe(
+            schemas={**TOPICS}, preroll_topics=_PREROLL_TOPICS, pre_roll_s=cfg.recording.pre_roll_s,
+            flush_interval_s=cfg.recording.flush_interval_s, enabled=cfg.recording.enabled, factory=recorder_factory,
+            encoders={"/stylus/state": _state_json, "/xr/hmd": _sample_json, "/xr/fingertip": _sample_json,
+                      "/xr/ground_truth": _sample_json, "/sim/truth": _sample_json})
 
         self._zs = None
         self._pubs: dict[str, object] = {}
@@ -226,7 +232,7 @@ class Daemon:
                 log.exception("device reader stop failed")
         if self._worker is not None:
             self._worker.join(timeout=2.0)
-        self._close_recording("daemon stopped")
+        self.recording.stop()
         for d in reversed(self._decls):
             try:
                 d.undeclare()
@@ -273,17 +279,27 @@ class Daemon:
         except Exception as exc:  # the reader thread must never die on us
             self._internal_error("device event", exc)
 
+    def _device_to_host(self, device_ns: int, host_ns: int) -> int:
+        t = self.device_clock.to_host(device_ns)
+        # Never later than the read (a device clock that jumped) and never absurdly earlier.
+        return host_ns if t is None or t > host_ns or host_ns - t > 1_000_000_000 else t
+
     def _on_state(self, s: StylusState) -> None:
-        self.stylus.add(s)
+        self.device_clock.observe(s.device_time_ns, s.host_time_ns)
+        t = self._device_to_host(s.device_time_ns, s.host_time_ns)
+        self.stylus.add(s, t)
         self.stylus_states += 1
-        t = int(s.host_time_ns)
-        self._record("/stylus/state", _state_json(s), t)
+        self._record("/stylus/state", s, t)
         if t - self._last_stylus_rec >= 1e9 / STYLUS_POSE_RECORD_HZ:
             self._last_stylus_rec = t
             self._record_pose("/pose/stylus", s.T_D_P, "device", "stylus", t)
         cal = self.calibration
-        if cal is not None and t - self._last_stylus_pub >= 1e9 / self.cfg.publish.stylus_rate_hz * 0.95:
-            self._last_stylus_pub = t
+        if cal is not None and t >= self._next_stylus_pub:
+            # Due times on a fixed grid: the average rate is the configured one whatever the device rate.
+            period = int(1e9 / self.cfg.publish.stylus_rate_hz)
+            self._next_stylus_pub += period
+            if self._next_stylus_pub <= t:
+                self._next_stylus_pub = t + period
             msg = payloads.stylus_message(cal.pose @ s.T_D_P, convention=self.cfg.xr.world_convention,
                                           host_time_ns=t, device_time_ns=int(s.device_time_ns), buttons=int(s.buttons))
             self._pubs["stylus"].put(payloads.encode(msg))
@@ -291,9 +307,10 @@ class Daemon:
 
     def _on_button(self, ev) -> None:
         self.button_events += 1
-        t = int(ev.host_time_ns)
+        t = self._device_to_host(int(ev.device_time_ns), int(ev.host_time_ns))
         self._record("/stylus/button", {"button": int(ev.button), "pressed": bool(ev.pressed),
-                                        "device_time_ns": int(ev.device_time_ns), "host_time_ns": t}, t)
+                                        "device_time_ns": int(ev.device_time_ns), "host_time_ns": int(ev.host_time_ns),
+                                        "press_time_ns": t}, t)
         if ev.button == 1 and ev.pressed:
             self._jobs.put(_Job("press", PressTrigger(t, int(ev.device_time_ns), getattr(ev, "state", None)), source="button 1"))
         elif ev.button == 2:
@@ -306,6 +323,8 @@ class Daemon:
                 self._jobs.put(_Job("command", cmd, source=f"button 2 ({'held' if cmd == 'cancel' else 'click'} {held_s:.2f} s)"))
 
     def _on_connection(self, ev) -> None:
+        if ev.connected:
+            self.device_clock = ClockOffset(window_s=10.0)   # a replugged device may restart its clock
         with self._lock:
             self._device = {"connected": bool(ev.connected), "url": str(getattr(ev, "url", self.cfg.device.url)),
                             "reason": str(getattr(ev, "reason", ""))}
@@ -338,7 +357,7 @@ class Daemon:
         try:
             if buf is not None:
                 buf.add(ws)
-            self._record(topic, ws.to_json(), now)
+            self._record(topic, ws, now)
             if ws.tracked:
                 rot = ws.orientation if ws.orientation is not None else Pose.identity().rotation
                 self._record_pose(f"/pose/{frame}", Pose(rot, ws.position), "world", frame, now)
@@ -563,8 +582,7 @@ class Daemon:
             device["connected"] = bool(getattr(self._reader, "connected", device["connected"]))
         except Exception:
             device["stats"] = {}
-        with self._rec_lock:
-            recording = dict(self._recording)
+        recording = self.recording.status()
         return {
             "t_ns": now,
             "unix_time_ns": self._unix(now),
@@ -610,73 +628,22 @@ class Daemon:
         }
 
     def _open_recording(self) -> None:
-        if not self.cfg.recording.enabled:
-            return
-        self._close_recording("new session")
         sid = self.session.session_id
-        path = Path(self.cfg.recording.dir) / f"{self.cfg.station}-{sid}.mcap"
-        try:
-            factory = self._recorder_factory
-            if factory is None:
-                from hapticalign.daemon.recorder import SessionRecorder as factory
-            rec = factory(path, self._metadata(), flush_interval_s=self.cfg.recording.flush_interval_s)
-        except Exception as exc:
-            with self._rec_lock:
-                self._recording.update(ok=False, error=f"cannot record session {sid}: {exc}", path=None)
-            log.error("recording disabled for session %s: %s", sid, exc)
-            return
-        with self._rec_lock:
-            self._recorder = rec
-            self._recording.update(ok=True, error=None, path=str(path), files=self._recording["files"] + 1)
-            self._malformed_recorded = 0
-            backlog = list(self._preroll)
-            self._preroll.clear()
-            for topic, msg, t in backlog:
-                self._write(topic, msg, t)
+        self._malformed_recorded = 0
+        self.recording.open(Path(self.cfg.recording.dir) / f"{self.cfg.station}-{sid}.mcap", self._metadata())
 
     def _close_recording(self, reason: str) -> None:
-        with self._rec_lock:
-            rec, self._recorder = self._recorder, None
-        if rec is None:
-            return
-        try:
-            rec.close()
-            log.info("session recording closed (%s): %s", reason, self._recording.get("path"))
-        except Exception as exc:
-            with self._rec_lock:
-                self._recording.update(ok=False, error=f"closing recording failed: {exc}")
-            log.error("closing recording failed: %s", exc)
+        self.recording.close(reason)
 
-    def _record(self, topic: str, msg: dict, t_ns: int) -> None:
-        with self._rec_lock:
-            if self._recorder is not None:
-                self._write(topic, msg, t_ns)
-            elif self.cfg.recording.enabled and self.cfg.recording.pre_roll_s > 0 and topic in _PREROLL_TOPICS:
-                self._preroll.append((topic, msg, t_ns))
-                cut = t_ns - int(self.cfg.recording.pre_roll_s * 1e9)
-                while self._preroll and self._preroll[0][2] < cut:
-                    self._preroll.popleft()
+    def _record(self, topic: str, msg, t_ns: int) -> None:
+        self.recording.log(topic, msg, t_ns)
 
     def _record_pose(self, topic: str, pose: Pose, parent: str, child: str, t_ns: int) -> None:
-        with self._rec_lock:
-            rec = self._recorder
-            if rec is None:
-                return
-            try:
-                rec.write_pose(topic, pose, parent_frame=FRAMES[parent], child_frame=FRAMES[child], time_ns=int(t_ns))
-            except Exception as exc:
-                self._recording_failed(exc)
+        self.recording.pose(topic, pose, FRAMES[parent], FRAMES[child], t_ns)
 
-    def _write(self, topic: str, msg: dict, t_ns: int) -> None:
-        try:
-            self._recorder.write(topic, msg, int(t_ns), schema=TOPICS[topic])
-        except Exception as exc:
-            self._recording_failed(exc)
 
-    def _recording_failed(self, exc: BaseException) -> None:
-        if self._recording.get("ok", True):
-            log.error("recording failed; calibration goes on without it: %s", exc)
-        self._recording.update(ok=False, error=str(exc))
+def _sample_json(ws: WorldSample) -> dict:
+    return ws.to_json()
 
 
 _PREROLL_TOPICS = frozenset({"/stylus/state", "/stylus/button", "/device/connection", "/xr/hmd", "/xr/fingertip",

@@ -157,22 +157,34 @@ class SampleBuffer:
 
 
 class StylusHistory:
-    """Recent StylusStates by host time, for the speed check around a press."""
+    """Recent StylusStates on the host clock, for the speed check around a press.
+
+    Each state is filed under a host time (by default its ``host_time_ns``; the service passes the
+    device time mapped onto the host clock, which does not bunch when the port delivers frames in
+    bursts). Speeds use the device's own sample times, so a burst read in one go is not mistaken
+    for a fast movement.
+    """
 
     def __init__(self, keep_s: float = 10.0):
         self._keep_ns = int(keep_s * 1e9)
         self._lock = threading.Lock()
         self._times: deque[int] = deque()
+        self._dev: deque[int] = deque()
         self._pos: deque[np.ndarray] = deque()
         self._states: deque[StylusState] = deque()
 
-    def add(self, state: StylusState) -> None:
+    def add(self, state: StylusState, host_ns: int | None = None) -> None:
+        t = int(state.host_time_ns if host_ns is None else host_ns)
         with self._lock:
-            self._times.append(int(state.host_time_ns))
+            if self._times and t < self._times[-1]:
+                t = self._times[-1]          # keep the index sorted across an offset update
+            self._times.append(t)
+            self._dev.append(int(state.device_time_ns))
             self._pos.append(np.asarray(state.position, dtype=float))
             self._states.append(state)
             while self._times and self._times[0] < self._times[-1] - self._keep_ns:
                 self._times.popleft()
+                self._dev.popleft()
                 self._pos.popleft()
                 self._states.popleft()
 
@@ -193,7 +205,7 @@ class StylusHistory:
             return self._times[-1] if self._times else None
 
     def max_speed(self, start_ns: int, end_ns: int, step_s: float = 0.02) -> float | None:
-        """Largest speed (m/s) over [start, end], from displacements over ``step_s`` segments.
+        """Largest speed (m/s) over host times [start, end], from displacements over ``step_s`` segments.
 
         Segments rather than sample-to-sample differences: 1 kHz position quantisation would
         otherwise read as speed. None when there are fewer than two states in the window.
@@ -203,7 +215,9 @@ class StylusHistory:
             j = bisect.bisect_right(self._times, end_ns)
             if j - i < 2:
                 return None
-            t = np.fromiter((self._times[k] for k in range(i, j)), dtype=np.int64, count=j - i)
+            t = np.fromiter((self._dev[k] for k in range(i, j)), dtype=np.int64, count=j - i)
+            if np.any(np.diff(t) <= 0):   # no usable device clock: fall back to host times
+                t = np.fromiter((self._times[k] for k in range(i, j)), dtype=np.int64, count=j - i)
             p = np.array([self._pos[k] for k in range(i, j)])
         step_ns = int(step_s * 1e9)
         if t[-1] - t[0] <= step_ns:

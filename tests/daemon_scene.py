@@ -18,15 +18,16 @@ from hapticalign.daemon.zenoh_config import build_config
 
 
 class XrFeeder:
-    """Publishes ``scenario``'s HMD (hmd_rate_hz) and fingertip (hand_rate_hz) on ``<prefix>/xr/*``."""
+    """Publishes ``scenario``'s HMD (hmd_rate_hz) and fingertip (hand_rate_hz) on ``<prefix>/xr/*``,
+    at the scenario time of ``timeline`` (hapticalign.sim_devices.timeline.Timeline)."""
 
-    def __init__(self, scenario, prefix: str, endpoint: str, *, t0_ns: int, convention: str = "openxr",
+    def __init__(self, scenario, prefix: str, endpoint: str, *, timeline, convention: str = "openxr",
                  stale_press_indices=(), gap_s: float = 0.45, seed: int = 1):
         import zenoh
 
         self.sc = scenario
         self.prefix = prefix
-        self.t0_ns = t0_ns
+        self.timeline = timeline
         self.conv = convention
         self.rng = np.random.default_rng(seed)
         self.gaps = [(scenario.press_times_s[i] - gap_s, scenario.press_times_s[i] + gap_s) for i in stale_press_indices]
@@ -49,31 +50,34 @@ class XrFeeder:
         self.session.close()
 
     def put_raw(self, key_suffix: str, payload: bytes) -> None:
-        self.session.put(f"{self.prefix}/{key_suffix}", payload, encoding="application/json")
+        import zenoh
+
+        # BLOCK: the test counts every malformed payload, so none may be dropped on the way
+        self.session.put(f"{self.prefix}/{key_suffix}", payload, encoding="application/json",
+                         congestion_control=zenoh.CongestionControl.BLOCK)
 
     def _pose_msg(self, pose, now):
         p = conventions.world_pose_from_internal(pose, self.conv)
         return {"t_ns": now, "position": p.translation.tolist(), "orientation": p.quat_xyzw.tolist()}
 
     def _run(self):
-        hmd_dt = 1.0 / self.sc.noise.hmd_rate_hz
-        hand_dt = 1.0 / self.sc.noise.hand_rate_hz
-        next_h = next_f = 0.0
+        hmd_dt = int(1e9 / self.sc.noise.hmd_rate_hz)
+        hand_dt = int(1e9 / self.sc.noise.hand_rate_hz)
+        next_h = next_f = time.monotonic_ns()
         while not self._stop.is_set():
             now = time.monotonic_ns()
-            t = (now - self.t0_ns) / 1e9
-            if t > self.sc.duration_s + 1.0:
+            if self.timeline.finished(now - 1_000_000_000):
                 break
-            t = min(max(t, 0.0), self.sc.duration_s)
-            if t >= next_h:
-                next_h = t + hmd_dt
+            t = self.timeline.scenario_time_s(now)
+            if now >= next_h:
+                next_h = max(next_h + hmd_dt, now - hmd_dt)
                 msg = self._pose_msg(self.sc.measure_hmd(t, self.rng), now)
                 msg["seq"] = self.seq["hmd"]
                 self.seq["hmd"] += 1
                 self.hmd_pub.put(json.dumps(msg))
                 self.sent["hmd"] += 1
-            if t >= next_f:
-                next_f = t + hand_dt
+            if now >= next_f:
+                next_f = max(next_f + hand_dt, now - hand_dt)
                 if not any(a <= t <= b for a, b in self.gaps):
                     pose, tracked = self.sc.measure_fingertip(t, self.rng)
                     if tracked:
@@ -87,3 +91,40 @@ class XrFeeder:
                     self.fing_pub.put(json.dumps(msg))
                     self.sent["fingertip"] += 1
             self._stop.wait(0.002)
+
+
+class DaemonProcess:
+    """``hapticalign daemon`` as its own process (as in production and the demo), output to a log file."""
+
+    def __init__(self, tmp_path, *, device: str, endpoint: str, station: str, toml: str = "", extra=()):
+        import os
+        import subprocess
+        import sys
+
+        self.config = tmp_path / f"{station}.toml"
+        self.config.write_text(toml)
+        self.log = open(tmp_path / f"{station}.log", "w+")
+        env = {k: v for k, v in os.environ.items() if not k.startswith("HAPTICALIGN_")}
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "hapticalign", "daemon", "--config", str(self.config), "--device", device,
+             "--listen", endpoint, "--station", station, "--record-dir", str(tmp_path / "records"), *extra],
+            stdout=self.log, stderr=subprocess.STDOUT, env=env)
+
+    def log_text(self) -> str:
+        self.log.flush()
+        self.log.seek(0)
+        return self.log.read()
+
+    def terminate(self, timeout: float = 5.0) -> int:
+        import signal
+        import subprocess
+
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+                raise AssertionError("daemon did not stop on SIGTERM:\n" + self.log_text()[-3000:])
+        return self.proc.returncode
