@@ -12,6 +12,7 @@
    chunk sizes: intact frames decoded out of those sent.
 4. Unplug then replug (``--replugs`` times, in-process): time from the port coming back to the
    first decoded state.
+5. Decoding alone (no I/O, no thread) in µs per frame, to tell decode cost from wake-up cost.
 """
 from __future__ import annotations
 
@@ -141,6 +142,25 @@ def bench_random(mb: float, seed: int) -> dict:
             "MB_per_s": round(total / 1e6 / dt, 1)}
 
 
+def bench_decode_only(n: int, seed: int) -> dict:
+    """Decoding alone (bytes -> StylusState, no I/O, no thread), on frames from the scenario."""
+    from hapticalign.drivers.handler_sim import make_scenario
+    from hapticalign.sim_devices.touch import FrameSource
+
+    src = FrameSource(make_scenario(seed), 1000.0)
+    src.start(0)
+    chunks = []
+    while len(chunks) < n:
+        chunks += src.due(len(chunks) * src.period_ns + 999 * src.period_ns)
+    dec = p.StreamDecoder()
+    t0 = time.process_time()
+    for c in chunks:
+        for f in dec.feed(c):
+            f.to_state(0)
+    us = (time.process_time() - t0) / len(chunks) * 1e6
+    return {"frames": len(chunks), "us_per_frame": round(us, 2), "percent_of_one_core_at_1kHz": round(us / 10.0, 2)}
+
+
 def _random_frame(rng, seq: int) -> p.Frame:
     pose = Pose(__import__("scipy").spatial.transform.Rotation.random(random_state=rng), rng.uniform(-0.2, 0.2, 3))
     joints = rng.uniform(-2, 2, 6) if rng.random() < 0.5 else None
@@ -220,6 +240,10 @@ def bench_replug(cycles: int, seed: int) -> dict:
 
 def run(args) -> int:
     out = {}
+    out["decode_only"] = r = bench_decode_only(5000, args.seed)
+    if not args.json:
+        print(f"decode only (bytes -> StylusState, no I/O): {r['us_per_frame']} us per frame = "
+              f"{r['percent_of_one_core_at_1kHz']} % of one core at 1 kHz, over {r['frames']} frames")
     out["random"] = r = bench_random(args.random_mb, args.seed)
     if not args.json:
         print(f"random bytes: {r['bytes'] / 1e6:.1f} MB, {r['exceptions']} exceptions, {r['false_frames']} false frames "
