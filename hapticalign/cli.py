@@ -24,6 +24,10 @@ COMMANDS: dict[str, object] = {
     "export": ("hapticalign.models.network.export_cli", "export a checkpoint to ONNX + model card"),
     "device": {"monitor": ("hapticalign.drivers.monitor_cli", "read a stylus device URL and print its frame statistics")},
     "daemon": ("hapticalign.daemon.cli", "run the station daemon: stylus + zenoh in, base pose out, sessions to MCAP"),
+    "config": {
+        "check": ("hapticalign.daemon.config_cli", "validate a daemon TOML file and print the effective configuration"),
+        "defaults": ("hapticalign.daemon.config_defaults_cli", "print the default configuration file, every setting documented"),
+    },
     "bench": {
         "estimators": ("hapticalign.bench.estimators", "accuracy of each estimator vs the Fisher bound on simulated sessions"),
         "accuracy": ("hapticalign.bench.accuracy", "the paper's tables for every method; regenerates docs/benchmarks.md"),

@@ -1,0 +1,82 @@
+"""``hapticalign config check FILE``: validate a daemon configuration and print the effective one.
+
+Effective = built-in defaults < FILE < ``HAPTICALIGN_*`` environment variables (the precedence of
+``hapticalign daemon``, whose command-line flags would come last). An unknown key, a wrong type or
+an impossible value is an error naming the key (exit 2). The zenoh config file it names, if any,
+is parsed by zenoh itself. Warnings (exit 0) point at settings that work but that a lab service
+should not run with: listening beyond loopback without a zenoh config file (no TLS, no access
+control), or no device URL.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from hapticalign.daemon.config import load_config, to_toml
+from hapticalign.daemon.reload import flatten
+
+LOOPBACK_HOSTS = ("127.0.0.1", "[::1]", "localhost")
+
+
+DEFAULTS_HEADER = """\
+# hapticalign daemon configuration: every setting, with its default value and unit.
+#
+# Installed as /etc/hapticalign/<station>.toml for the unit hapticalign@<station>.service (and read
+# as /etc/hapticalign/hapticalign.toml by a plain `hapticalign daemon`). Precedence, later wins:
+# these defaults < this file < HAPTICALIGN_<SECTION>_<KEY> environment variables < command-line
+# flags. The unit passes --station %i and --record-dir /var/lib/hapticalign/%i as flags, so
+# `station` and `recording.dir` here only matter outside systemd.
+# Check a file with:  hapticalign config check /etc/hapticalign/<station>.toml
+# Regenerate this file with:  hapticalign config defaults > systemd/hapticalign.toml
+# Delete any line to keep its default; unknown keys are errors.
+"""
+
+
+def defaults_text() -> str:
+    """The documented default configuration file (systemd/hapticalign.toml)."""
+    from hapticalign.daemon.config import DaemonConfig
+
+    return DEFAULTS_HEADER + "\n" + to_toml(DaemonConfig())
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE", help="TOML configuration to check")
+    parser.add_argument("--no-env", action="store_true", help="ignore HAPTICALIGN_* environment variables")
+    parser.add_argument("--json", action="store_true", help="print the effective configuration as JSON (flat keys)")
+
+
+def warnings_for(cfg) -> list[str]:
+    """Settings that are valid but unwise for a service on a lab network."""
+    out = []
+    if not cfg.device.url:
+        out.append("device.url is empty: the daemon will not start without --device")
+    if not cfg.zenoh.config_file:
+        for ep in cfg.zenoh.listen:
+            host = ep.split("/", 1)[-1].rsplit(":", 1)[0]
+            if host not in LOOPBACK_HOSTS:
+                out.append(f"zenoh.listen {ep!r} is not loopback and no zenoh.config_file sets TLS or access control "
+                           "(see systemd/zenoh-lab-tls.json5)")
+    return out
+
+
+def check_file(path: str, *, environ: dict | None = None):
+    """(effective DaemonConfig, warnings); raises ConfigError naming the key."""
+    cfg = load_config(path, environ=environ)
+    if cfg.zenoh.config_file:
+        from hapticalign.daemon.zenoh_config import build_config
+
+        build_config(cfg.zenoh.config_file, cfg.zenoh.connect, cfg.zenoh.listen, cfg.zenoh.mode)
+    return cfg, warnings_for(cfg)
+
+
+def run(args) -> int:
+    cfg, warns = check_file(args.file, environ={} if args.no_env else None)
+    if args.json:
+        sys.stdout.write(json.dumps(flatten(cfg), indent=2) + "\n")
+    else:
+        sys.stdout.write(f"# {args.file}: valid. Effective configuration (defaults < file < environment):\n")
+        sys.stdout.write(to_toml(cfg))
+    for w in warns:
+        print(f"hapticalign config check: warning: {w}", file=sys.stderr)
+    return 0
