@@ -67,6 +67,53 @@ class SimulatorSource:
             yield g, col
 
 
+@dataclass
+class PressStream:
+    """A press session seen as a collection (the same fields), e.g. a recorded calibration session."""
+
+    time_ns: np.ndarray
+    hmd_W: np.ndarray
+    fingertip_W: np.ndarray
+    pen_position_D: np.ndarray
+    pen_quat_D: np.ndarray
+    tracked: np.ndarray
+    truth: object
+    truth_qr: object
+
+    @classmethod
+    def from_presses(cls, presses, truth, truth_qr=None) -> "PressStream":
+        return cls(
+            time_ns=np.array([p.device_time_ns for p in presses], dtype=np.int64),
+            hmd_W=np.array([p.hmd_position for p in presses]),
+            fingertip_W=np.array([p.fingertip_position for p in presses]),
+            pen_position_D=np.array([p.pen_position for p in presses]),
+            pen_quat_D=np.array([p.pen_orientation.as_quat() for p in presses]),
+            tracked=np.ones(len(presses), dtype=bool),
+            truth=truth, truth_qr=truth if truth_qr is None else truth_qr,
+        )
+
+
+@dataclass
+class SimulatedPressSource:
+    """Long simulated press sessions (``presses`` still presses each, at spread-out places), one per
+    group, each with a new ``desk`` placement and a new user: what a lab that records its own
+    calibration sessions against a reference pose would train on. Samples are then drawn from each
+    session's presses like from a collection's stream. Labels are the true pose (no QR here)."""
+
+    groups: int = 1000
+    presses: int = 60
+    seed: int = 0
+    profile: str = "desk"
+
+    def collections(self) -> Iterator[tuple[int, object]]:
+        from hapticalign.sim_devices import physical
+
+        rng = np.random.default_rng([self.seed, 11])
+        for g in range(self.groups):
+            sim = physical.simulate_press_session(rng, placement=self.profile, n_presses=self.presses, min_separation_m=0.0)
+            yield g, PressStream.from_presses(sim.presses, sim.truth)
+
+
 def paper_user(seed: int = 0):
     """The one simulated user of the ``paper`` profile (the paper collected from a single user);
     the accuracy benchmark's ``paper`` protocol uses the same user."""

@@ -8,6 +8,9 @@ from hapticalign.models.network import mcap_source
 
 
 def add_arguments(p) -> None:
+    p.add_argument("--source", choices=("collections", "presses"), default="collections",
+                   help="collections: simulated §2.3 collection sessions; presses: long simulated press sessions [collections]")
+    p.add_argument("--presses", type=int, default=60, help="presses per session with --source presses [60]")
     p.add_argument("--profile", choices=dataset.PROFILES, default="paper",
                    help="paper: one user, the paper's placement × 74 biases; desk: new placement + user per group")
     p.add_argument("--groups", type=int, default=74, help="collection sessions (base configurations); paper: 74")
@@ -28,12 +31,17 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     split = args.split or ("random" if args.profile == "paper" else "group")
     label = args.label or ("qr" if args.profile == "paper" else "true")
-    src = dataset.SimulatorSource(profile=args.profile, groups=args.groups, seed=args.seed, duration_s=args.duration)
+    if args.source == "presses":
+        src = dataset.SimulatedPressSource(groups=args.groups, presses=args.presses, seed=args.seed, profile=args.profile)
+        label = "true"
+    else:
+        src = dataset.SimulatorSource(profile=args.profile, groups=args.groups, seed=args.seed, duration_s=args.duration)
     src = mcap_source.source_from_args(args) or src
     t0 = time.time()
     ds = dataset.build(src, args.samples_per_group, seed=args.seed, split=split, label=label,
                        gross_fraction=args.gross_fraction,
-                       meta={"source": "simulator", "profile": args.profile, "duration_s": args.duration},
+                       meta={"source": f"simulator {args.source}", "profile": args.profile, "duration_s": args.duration,
+                             "presses_per_session": args.presses if args.source == "presses" else None},
                        progress=not args.no_progress)
     ds["meta"].update(mcap_source.provenance(args))
     path = dataset.save_dataset(ds, args.out)

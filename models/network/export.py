@@ -36,11 +36,11 @@ def sha256_file(path: str | Path) -> str:
 def contract(recipe: str) -> dict:
     """The input/output contract written into the card (what runtime and other tools rely on)."""
     rows = "hmd_W·s (3), fingertip_W·s (3), pen_position_D·s (3), pen_quat_D xyzw with w≥0 (4)"
-    if recipe == "refine":
+    if recipe in ("refine", "hybrid"):
         rows = (f"hmd in pre-fit frame D0·s (3), fingertip residual in D0·{recipes.RESIDUAL_SCALE:g} (3), "
                 "pen_position_D·s (3), pen_quat_D xyzw with w≥0 (4)")
     out = "T_W_D: position_W·s (3), quaternion xyzw (4, normalise)"
-    if recipe == "refine":
+    if recipe in ("refine", "hybrid"):
         out = (f"T_D0_D: translation·{recipes.RESIDUAL_SCALE:g} (3), (R[:,0]−e1, R[:,1]−e2)·{recipes.ROTATION_SCALE:g} (6); "
                "T_W_D = T_W_D0 · T_D0_D")
     return {

@@ -9,6 +9,10 @@ RESIDUAL_SCALE, stylus position × POSITION_SCALE and quaternion; still 10 × 13
 Output 9 = the correction T_D0_D: translation in {D0} × RESIDUAL_SCALE (3), then the first two
 columns of R_D0_D minus those of the identity, × ROTATION_SCALE (6, the continuous 6D
 representation of Zhou et al. 2019), so a zero output means "keep the pre-fit".
+
+``hybrid`` (ours): ``refine``'s layout and output, but {D0} comes from ``canonical.gn_fit``, a
+robust view-ray-weighted Gauss–Newton fit (the geometric estimator's model, vectorised), so the
+network refines a fit that is already close to the geometric optimum.
 """
 from __future__ import annotations
 
@@ -25,7 +29,7 @@ RESIDUAL_SCALE = 50.0
 # 1° of correction → ≈ 0.17 per 6D element, the weight of ≈ 3.5 mm at the workspace's edge.
 ROTATION_SCALE = 10.0
 
-RECIPES = ("paper", "refine")
+RECIPES = ("paper", "refine", "hybrid")
 
 
 @dataclass
@@ -38,7 +42,7 @@ class Encoded:
 
 
 def output_size(recipe: str) -> int:
-    return {"paper": 7, "refine": 9}[check_recipe(recipe)]
+    return {"paper": 7, "refine": 9, "hybrid": 9}[check_recipe(recipe)]
 
 
 def check_recipe(recipe: str) -> str:
@@ -53,7 +57,10 @@ def encode(recipe: str, hmd_W, fingertip_W, pen_position_D, pen_quat_D, counts) 
     counts = np.asarray(counts)
     if recipe == "paper":
         return Encoded(inputs.pad(inputs.rows(hmd_W, fingertip_W, pen_position_D, pen_quat_D), counts))
-    r, t, o, r_pen = canonical.prefit(fingertip_W, pen_position_D, pen_quat_D, counts)
+    if recipe == "refine":
+        r, t, o, r_pen = canonical.prefit(fingertip_W, pen_position_D, pen_quat_D, counts)
+    else:
+        r, t, o, r_pen = canonical.gn_fit(hmd_W, fingertip_W, pen_position_D, pen_quat_D, counts)
     f_D0 = canonical.to_fit_frame(np.asarray(fingertip_W, dtype=float), r, t)
     h_D0 = canonical.to_fit_frame(np.asarray(hmd_W, dtype=float), r, t)
     pen = np.asarray(pen_position_D, dtype=float)

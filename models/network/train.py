@@ -92,10 +92,11 @@ def encode_dataset(recipe: str, ds: dict, idx: np.ndarray, chunk: int = 50000) -
 
 
 @torch.no_grad()
-def evaluate(model, recipe, ds, idx, device) -> dict:
-    """Errors against the *true* T_W_D on samples ``idx``: position (mm) and geodesic angle (deg)."""
+def evaluate(model, recipe, ds, idx, device, encoded=None) -> dict:
+    """Errors against the *true* T_W_D on samples ``idx``: position (mm) and geodesic angle (deg).
+    ``encoded``: ``encode_dataset``'s result for ``idx`` when already computed."""
     model.eval()
-    x, _, encs = encode_dataset(recipe, ds, idx)
+    x, _, encs = encoded if encoded is not None else encode_dataset(recipe, ds, idx)
     ys = []
     for s in range(0, len(x), 8192):
         ys.append(model(torch.from_numpy(x[s : s + 8192]).to(device)).cpu().numpy())
@@ -167,6 +168,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
     x, y, _ = encode_dataset(cfg.recipe, ds, train_idx)
     log(out, f"recipe={cfg.recipe} data={cfg.data} train={len(x)} test={len(test_idx)} params={count_parameters(model)} "
         f"device={device} threads={torch.get_num_threads()} encode_s={time.time() - t0:.1f} start_epoch={start_epoch}")
+    eval_encoded = encode_dataset(cfg.recipe, ds, eval_idx)
     xt, yt = torch.from_numpy(x), torch.from_numpy(y)
     steps_per_epoch = math.ceil(len(x) / cfg.batch_size)
     total = steps_per_epoch * cfg.epochs
@@ -194,7 +196,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
                 bar.set_postfix(loss=f"{running / n:.3e}")
         epoch_s = time.time() - te
         elapsed += epoch_s
-        metrics = evaluate(model, cfg.recipe, ds, eval_idx, device)
+        metrics = evaluate(model, cfg.recipe, ds, eval_idx, device, eval_encoded)
         history.append({"epoch": epoch + 1, "train_loss": running / n, "epoch_s": round(epoch_s, 1), **metrics})
         ckpt = {
             "model_args": margs.to_dict(), "model": model.state_dict(), "optimizer": opt.state_dict(),

@@ -6,7 +6,7 @@ from hapticalign.models.network.train import TrainConfig
 
 def add_arguments(p) -> None:
     d = TrainConfig()
-    p.add_argument("--recipe", choices=("paper", "refine"), default=d.recipe)
+    p.add_argument("--recipe", choices=("paper", "refine", "hybrid"), default=d.recipe)
     p.add_argument("--data", default=d.data, help="dataset .npz from `hapticalign dataset build`")
     p.add_argument("--out", default=d.out, help="run folder (checkpoint, progress.log)")
     p.add_argument("--epochs", type=int, default=d.epochs)
