@@ -504,7 +504,9 @@ class Daemon:
                 elif name == "finish":
                     if self._pending:
                         self._process_pending(force=True)
-                    if s.state == "collecting":
+                    if s.state == "finished" and s.finish_reason in ("count", "sigma") and source.startswith("button 2"):
+                        pass   # the gesture came after the session finished by itself: nothing to do
+                    else:
                         est = s.finish(source)
                         self._publish_estimate(est, final=True, timing=None)
                 elif name == "reset":

@@ -1,0 +1,118 @@
+"""Session commands, queryables, liveliness and a clean SIGTERM, against the daemon process and a
+simulated Touch on a real pty (stylus resting, no presses)."""
+import json
+import time
+import uuid
+
+import numpy as np
+import pytest
+import zenoh
+from mcap.reader import make_reader
+from scipy.spatial.transform import Rotation
+
+from daemon_scene import DaemonProcess
+from hapticalign.core import Pose
+from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+from hapticalign.sim_devices.touch import SimTouch
+
+pytestmark = pytest.mark.timeout(60)
+
+
+class Resting:
+    """The stylus lying still out of the inkwell, no buttons, forever."""
+
+    duration_s = float("inf")
+
+    def stylus_pose(self, t):
+        return Pose(Rotation.from_euler("x", 30, degrees=True), np.array([0.02, 0.05, -0.03]))
+
+    def buttons(self, t):
+        return 0
+
+
+def ask(session, key, payload=None):
+    replies = list(session.get(key, payload=payload, timeout=5.0))
+    assert replies, f"no reply on {key}"
+    r = replies[0]
+    if r.ok is not None:
+        assert str(r.ok.encoding) == "application/json"
+        return True, json.loads(r.ok.payload.to_bytes())
+    return False, json.loads(r.err.payload.to_bytes())
+
+
+def test_commands_queryables_liveliness_and_sigterm(tmp_path):
+    ep, link = loopback_endpoint(), tmp_path / "touch"
+    touch = SimTouch(Resting(), rate_hz=250.0, clock="monotonic", link=str(link)).start()
+    station = "c" + uuid.uuid4().hex[:8]
+    prefix = f"hapticalign/{station}"
+    daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station)
+    client = zenoh.open(build_config(connect=[ep]))
+    try:
+        end = time.monotonic() + 20
+        while time.monotonic() < end:
+            alive = list(client.liveliness().get(f"{prefix}/alive", timeout=1.0))
+            if any(r.ok is not None for r in alive):
+                break
+            assert daemon.proc.poll() is None, daemon.log_text()
+            time.sleep(0.1)
+        else:
+            raise AssertionError("no liveliness token:\n" + daemon.log_text())
+        cmd = lambda name, payload=None: ask(client, f"{prefix}/cmd/{name}", payload)[1]
+
+        ok, err = ask(client, f"{prefix}/base_pose")
+        assert not ok and "not calibrated" in err["error"]
+        r = cmd("finish")
+        assert r["ok"] is False and "nothing to finish" in r["error"] and r["state"] == "idle"
+        r = cmd("start")
+        assert r["ok"] and r["state"] == "collecting" and r["session_id"]
+        first = r["session_id"]
+        r = cmd("start")
+        assert not r["ok"] and "already collecting" in r["error"]
+        r = cmd("bogus")
+        assert not r["ok"] and "unknown command" in r["error"]
+        r = cmd("cancel", b"{not json")
+        assert not r["ok"] and "bad command payload" in r["error"]
+        r = cmd("finish", json.dumps({"reason": "x"}).encode())
+        assert not r["ok"] and "at least 6" in r["error"]
+        ok, st = ask(client, f"{prefix}/status")
+        assert ok and st["state"] == "collecting" and st["session_id"] == first
+        assert "6 more presses" in st["guidance"]["next"]
+        assert st["malformed"]["by_reason"]["not_json"] == 1
+        assert st["device"]["connected"] and st["recording"]["path"]
+        r = cmd("cancel")
+        assert r["ok"] and r["state"] == "cancelled"
+        r = cmd("start", json.dumps({"reason": "second try"}).encode())
+        assert r["ok"] and r["session_id"] != first
+        time.sleep(0.5)
+        # SIGTERM mid-session: stops quickly, leaves a complete file, the token goes away
+        t0 = time.monotonic()
+        assert daemon.terminate(timeout=5.0) == 0, daemon.log_text()
+        assert time.monotonic() - t0 < 3.0
+        assert not [r for r in client.liveliness().get(f"{prefix}/alive", timeout=1.0) if r.ok is not None]
+    finally:
+        if daemon.proc.poll() is None:
+            daemon.proc.kill()
+        client.close()
+        touch.stop()
+    files = sorted((tmp_path / "records").glob("*.mcap"))
+    assert len(files) == 2, files
+    for f in files:
+        with open(f, "rb") as fh:
+            reader = make_reader(fh)
+            assert reader.get_summary() is not None, f"{f.name} has no summary"
+            topics = {ch.topic for _, ch, _ in reader.iter_messages()}
+        assert {"/stylus/state", "/command", "/status"} <= topics, topics
+
+
+def test_bad_configuration_exits_2_naming_the_key(tmp_path):
+    import subprocess
+    import sys
+
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[capture]\nwindow_ms = -1\n")
+    p = subprocess.run([sys.executable, "-m", "hapticalign", "daemon", "--config", str(cfg), "--device", "/dev/null"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "capture.window_ms" in p.stderr
+    p = subprocess.run([sys.executable, "-m", "hapticalign", "daemon", "--print-config", "--station", "s9"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0 and 'station = "s9"' in p.stdout
