@@ -59,11 +59,12 @@ def test_sigkilled_daemon_leaves_a_recording_readable_up_to_the_last_second(tmp_
     rec = read_recording(path)
     assert not rec.complete and any("truncated" in w for w in rec.warnings)
     assert rec.session["station"] == STATION
-    assert rec.count("/capture") >= 2
+    assert rec.count("/capture") >= 2, rec.topics
     states = list(rec.messages("/stylus/state"))
     last = max(m.log_time_ns for m in states)  # the daemon logs on host CLOCK_MONOTONIC
     lost_s = (killed_at - last) / 1e9
     print(f"daemon SIGKILL: last stylus state {lost_s:.3f} s before the kill")
     assert 0 <= lost_s <= 1.0, f"the last {lost_s:.3f} s before the kill are missing (limit 1 s)"
     seqs = [m.message["sequence"] for m in states]
-    assert all(b > a for a, b in zip(seqs, seqs[1:]))
+    back = [(i, a, b) for i, (a, b) in enumerate(zip(seqs, seqs[1:])) if b <= a]
+    assert not back, f"stylus sequence goes back at {back[:5]} of {len(seqs)}"
