@@ -33,6 +33,8 @@ from hapticalign.core import Pose
 from hapticalign.daemon.replay import Tolerance
 
 LIVE_TOLERANCE = Tolerance(position_mm=1.0, rotation_deg=0.1)
+# A tick samples the script this long after a recorded state's time (ns): safely on the state.
+TICK_LEAD_NS = 100_000
 XR_TOPICS = {"/xr/hmd": "xr/hmd", "/xr/fingertip": "xr/fingertip", "/sim/truth": "sim/truth", "/xr/ground_truth": "xr/ground_truth"}
 
 
@@ -58,6 +60,7 @@ class RecordedStylus:
         steps = np.diff(dev)
         self.rate_hz = float(1e9 / np.median(steps)) if len(steps) else 1000.0
         self.duration_s = max(float(self._t_ns[-1]) / 1e9, 0.0)
+        self.first_t_ns = int(self._t_ns[0])
 
     def _index(self, t_s: float) -> int:
         i = int(np.searchsorted(self._t_ns, int(round(t_s * 1e9)), side="right")) - 1
@@ -136,7 +139,15 @@ class LiveReplay:
         return self
 
     def release(self) -> int:
-        return self.timeline.release()
+        """Start playback on the Touch's tick grid, so tick k sends recorded state k at its own time.
+
+        Without the alignment each state would go out up to one period late (the next tick), a
+        shift of the press time against the XR samples the daemon would see as a different window.
+        """
+        period = self.touch.source.period_ns
+        base = self._view.origin_ns - self.script.first_t_ns - TICK_LEAD_NS
+        m = -(-(time.monotonic_ns() - base) // period)
+        return self.timeline.release(base + m * period)
 
     def finished(self, linger_s: float = 0.0) -> bool:
         return self.timeline.finished(time.monotonic_ns() - int(linger_s * 1e9))

@@ -53,15 +53,18 @@ def test_what_each_golden_session_covers():
     few = load("too_few")
     assert few["estimate"] is None and few["state"] == "collecting" and few["accepted"] == 5
     for n in NAMES:
-        assert load(n)["ok"], f"{n}: replay disagreed with the recording when the expected file was made"
+        assert all(p["match"] for p in load(n)["presses"]), f"{n}: replay decided otherwise than the recording"
 
 
-def test_replay_reproduces_each_recorded_decision_and_pose():
-    """With the recorded configuration, replay agrees with what the live daemon decided (within the tolerance)."""
+def test_replay_reproduces_each_recorded_decision():
+    """With the recorded configuration, replay decides every press as the live daemon did.
+
+    (The recorded poses come from the estimator of the day the sessions were recorded; pose agreement
+    with a fresh recording is checked in test_replay_live.)"""
     for p in SESSION_FILES:
         rep = replay(load_session(p))
-        assert rep.ok, (p.name, rep.problems())
         assert rep.recorded_captures == len(rep.presses) > 0
+        assert all(x.matches for x in rep.presses), (p.name, rep.problems())
 
 
 def test_a_changed_capture_threshold_changes_a_golden_output():
