@@ -182,7 +182,8 @@ class Daemon:
             from hapticalign.models.estimators import get_estimator
 
             self._estimator = get_estimator(self.cfg.session.method)
-        self.model_sha256 = getattr(self._estimator, "model_sha256", None)
+        card = getattr(self._estimator, "card", None)
+        self.model_sha256 = getattr(self._estimator, "model_sha256", None) or (card.get("sha256") if isinstance(card, dict) else None)
         if self._reader is None:
             if not self.cfg.device.url:
                 raise ConfigError("device.url: not set; give --device URL or [device] url in the config file")
@@ -552,7 +553,8 @@ class Daemon:
             msg = payloads.base_pose_message(
                 est, convention=self.cfg.xr.world_convention, station=self.cfg.station,
                 session_id=self.session.session_id or "", n_presses=len(self.session.presses), final=final,
-                t_ns=now, unix_time_ns=self._unix(now), model_sha256=self.model_sha256)
+                t_ns=now, unix_time_ns=self._unix(now),
+                model_sha256=(est.extras or {}).get("model_sha256") or self.model_sha256)
             if timing:
                 msg["timing"] = timing
             self.last_base_pose = msg
@@ -561,12 +563,26 @@ class Daemon:
         self._pubs["base_pose"].put(payloads.encode(msg))
         self._record("/base_pose", msg, now)
         self._record_pose("/pose/base", est.pose, "world", "device", now)
-        tensor = est.extras.get("input_tensor") if isinstance(est.extras, dict) else None
+        tensor = self._network_input(list(self.session.presses))
         if tensor is not None:
-            arr = np.asarray(tensor, dtype=float)
-            self._record("/network/input", {"shape": list(arr.shape), "values": arr.tolist(),
+            self._record("/network/input", {"shape": list(tensor.shape), "values": tensor.tolist(),
                                             "model_sha256": self.model_sha256, "n_presses": len(self.session.presses)}, now)
         log.info("base pose published (%d presses, final=%s)", msg["n_presses"], final)
+
+    def _network_input(self, presses) -> np.ndarray | None:
+        """The tensor the network ran on (its own public encoder), None for other methods."""
+        encode = getattr(self._estimator, "encode", None)
+        if encode is None or not presses:
+            return None
+        try:
+            from hapticalign.models.network import inputs
+
+            ps = presses[-inputs.MAX_PRESSES:]
+            hmd, tip, pen, quat = inputs.press_arrays(ps)
+            return np.asarray(encode(hmd[None], tip[None], pen[None], quat[None], np.array([len(ps)])).x, dtype=float)
+        except Exception as exc:
+            self._internal_error("network input for the record", exc)
+            return None
 
     def _state(self) -> str:
         return self.session.state if self.session else "idle"

@@ -1,0 +1,73 @@
+"""Service pieces without a device: the recording pipe (pre-roll, order, failures) and the network input record."""
+import time
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from scipy.spatial.transform import Rotation
+
+from hapticalign.core import Press
+from hapticalign.daemon.config import load_config
+from hapticalign.daemon.recording_pipe import RecordingPipe
+from hapticalign.daemon.service import TOPICS, Daemon
+from hapticalign.models.estimators import get_estimator
+
+MS = 1_000_000
+
+
+def topics_and_times(path):
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None
+        return [(ch.topic, m.log_time) for _, ch, m in reader.iter_messages(log_time_order=False)]
+
+
+def wait_idle(pipe):
+    end = time.monotonic() + 5
+    while pipe.status()["queued"] and time.monotonic() < end:
+        time.sleep(0.01)
+
+
+def test_pre_roll_then_session_then_nothing(tmp_path):
+    pipe = RecordingPipe(schemas=TOPICS, preroll_topics={"/xr/hmd"}, pre_roll_s=1.0, flush_interval_s=0.2)
+    for k in range(30):                      # 3 s of stream at 10 Hz before the session
+        pipe.log("/xr/hmd", {"k": k}, k * 100 * MS)
+    pipe.log("/capture", {"k": -1}, 2950 * MS)        # not a pre-roll topic: dropped between sessions
+    path = tmp_path / "s.mcap"
+    pipe.open(path, {"station": "x"})
+    pipe.log("/capture", {"index": 1}, 3000 * MS)
+    pipe.close("done")
+    pipe.log("/xr/hmd", {"k": 99}, 4000 * MS)         # after the session: pre-roll again, not in the file
+    wait_idle(pipe)
+    got = topics_and_times(path)
+    hmd_times = [t for topic, t in got if topic == "/xr/hmd"]
+    assert min(hmd_times) >= 1900 * MS and max(hmd_times) == 2900 * MS   # only the last second
+    assert [t for topic, t in got if topic == "/capture"] == [3000 * MS]
+    assert pipe.status()["ok"] and pipe.status()["files"] == 1
+    pipe.stop()
+
+
+def test_recorder_that_cannot_be_created_is_a_status_not_a_crash(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    pipe = RecordingPipe(schemas=TOPICS, preroll_topics=(), pre_roll_s=0, flush_interval_s=0.2)
+    pipe.open(blocker / "sub" / "s.mcap", {})
+    pipe.log("/capture", {"index": 1}, 1)
+    wait_idle(pipe)
+    st = pipe.status()
+    assert not st["ok"] and "cannot record" in st["error"]
+    pipe.stop()
+
+
+def press(i):
+    return Press(hmd_position=np.zeros(3), fingertip_position=np.array([0.4, 0.04 * i, -0.2]),
+                 pen_position=np.array([0.01 * i, 0.02, -0.01 * i]), pen_orientation=Rotation.from_euler("xyz", [i * 5, 0, i * 7], degrees=True))
+
+
+@pytest.mark.parametrize("method, shape", [("network", (1, 10, 13)), ("geometric", None)])
+def test_network_input_is_recorded_only_for_the_network(method, shape):
+    d = Daemon(load_config(environ={}, flags={"recording": {"enabled": False}}), estimator=get_estimator(method), reader=object())
+    x = d._network_input([press(i) for i in range(7)])
+    assert (x is None) if shape is None else (x.shape == shape and np.all(np.isfinite(x)))
+    assert d.internal_errors == 0
+    d.recording.stop()
