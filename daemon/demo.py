@@ -340,11 +340,12 @@ def run_demo(args) -> dict:
         _stop(scene)
         result["elapsed_s"] = round(time.monotonic() - t_start, 2)
         if not args.keep and result.get("ok"):
-            shutil.rmtree(work / "touch", ignore_errors=True)
-            for log in (scene_log, daemon_log):
-                log.unlink(missing_ok=True)
-            if not args.record_dir:
-                result["work_dir"] = str(work)  # the recording is still inside it
+            if args.record_dir:
+                shutil.rmtree(work, ignore_errors=True)
+                result.pop("work_dir", None)
+            else:  # the recording lives inside the work folder: keep it, drop the rest
+                for log in (scene_log, daemon_log):
+                    log.unlink(missing_ok=True)
     return result
 
 
