@@ -115,3 +115,16 @@ def test_refine_input_does_not_depend_on_where_the_device_stands():
     a = recipes.encode("refine", arr["hmd"], arr["tip"], arr["pen"], arr["quat"], counts).x
     b = recipes.encode("refine", moved["hmd"], moved["tip"], moved["pen"], moved["quat"], counts).x
     assert np.max(np.abs(a - b)) < 1e-4
+
+
+def test_gn_fit_is_exact_without_noise_and_resists_a_gross_error():
+    arr, counts = session_arrays(np.random.default_rng(7), 30, noise_m=0.0)
+    r, t, o, _ = canonical.gn_fit(arr["hmd"], arr["tip"], arr["pen"], arr["quat"], counts)
+    np.testing.assert_allclose(t, arr["pos"], atol=1e-6)
+    bad = arr["tip"].copy()
+    bad[:, 0] += np.array([0.03, 0.0, 0.0])  # one press 3 cm off in every session
+    _, t_k, _, _ = canonical.prefit(bad, arr["pen"], arr["quat"], counts)
+    _, t_g, _, _ = canonical.gn_fit(arr["hmd"], bad, arr["pen"], arr["quat"], counts)
+    err_k = np.linalg.norm(t_k - arr["pos"], axis=1)
+    err_g = np.linalg.norm(t_g - arr["pos"], axis=1)
+    assert np.median(err_g) < 0.5 * np.median(err_k)

@@ -77,10 +77,11 @@ def to_fit_frame(points_W: np.ndarray, r_W_D0: np.ndarray, t_W_D0: np.ndarray) -
 # 2.5 mm, grip jitter 1.5 mm).
 GN_ALONG_STD_M = (0.006**2 + 0.0015**2) ** 0.5
 GN_ACROSS_STD_M = (0.0025**2 + 0.0015**2) ** 0.5
-GN_ITERATIONS = 6
+GN_ITERATIONS = 8
 # Huber threshold on a press's whitened residual norm: beyond it the press's weight falls as 1/r,
 # so a 1–3 cm gross error cannot drag the fit.
 GN_HUBER = 3.0
+GN_TUKEY = 6.0
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -111,7 +112,7 @@ def gn_fit(hmd_W, fingertip_W, pen_position_D, pen_quat_D, counts, iterations: i
     whiten = (np.eye(3) - uu) / GN_ACROSS_STD_M + uu / GN_ALONG_STD_M  # Σ^(-1/2), (B, N, 3, 3)
     prior = 1.0 / np.asarray(FINGERTIP_OFFSET_PRIOR_STD_M) ** 2
     eye = np.broadcast_to(np.eye(3), (b, n, 3, 3))
-    for _ in range(iterations):
+    for it in range(iterations):
         x = p + (r_pen @ o[:, None, :, None])[..., 0]
         rx = (r[:, None] @ x[..., None])[..., 0]
         res = f - (rx + t[:, None, :])
@@ -119,7 +120,10 @@ def gn_fit(hmd_W, fingertip_W, pen_position_D, pen_quat_D, counts, iterations: i
         jw = whiten @ jac
         rw = (whiten @ res[..., None])[..., 0]
         norm = np.linalg.norm(rw, axis=-1)
-        wt = w_mask * np.where(norm <= GN_HUBER, 1.0, GN_HUBER / np.maximum(norm, 1e-12))
+        if it < iterations // 2:
+            wt = w_mask * np.where(norm <= GN_HUBER, 1.0, GN_HUBER / np.maximum(norm, 1e-12))
+        else:  # redescending (Tukey) once the Huber fit is close: a gross error gets no weight
+            wt = w_mask * np.where(norm < GN_TUKEY, (1 - (norm / GN_TUKEY) ** 2) ** 2, 0.0) + 1e-9
         jw2 = jw.reshape(b, n * 3, 9)
         jwt = np.swapaxes(jw2 * np.repeat(wt, 3, axis=1)[..., None], 1, 2)  # (B, 9, 3N), weighted
         hess = jwt @ jw2
