@@ -148,6 +148,8 @@ class Daemon:
         self._started = False
         self._status_dirty = threading.Event()
         self._worker: threading.Thread | None = None
+        # Stamped on every turn of the worker loop (at most ~50 ms apart): the systemd watchdog's pulse.
+        self.heartbeat_ns: int = time.monotonic_ns()
 
         self.calibration: Estimate | None = None      # last finished estimate: drives <prefix>/stylus
         self.last_base_pose: dict | None = None       # last published base_pose message
@@ -421,6 +423,7 @@ class Daemon:
         last_status = 0
         interval = int(self.cfg.publish.status_interval_s * 1e9)
         while not self._stop.is_set():
+            self.heartbeat_ns = self._now()
             timeout = 0.002 if self._pending else 0.05
             try:
                 job = self._jobs.get(timeout=timeout)
