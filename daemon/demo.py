@@ -144,8 +144,15 @@ def _tail(path: Path, n: int = 15) -> str:
     return "\n".join("    " + line for line in lines[-n:])
 
 
+def _finite(v, scale: float = 1.0, nd: int = 3) -> float | None:
+    """A rounded float, or None for missing / NaN / inf (the JSON output stays strict JSON)."""
+    if v is None or not np.isfinite(float(v)):
+        return None
+    return round(float(v) * scale, nd)
+
+
 def _mm(values) -> list[float | None]:
-    return [None if v is None else round(float(v) * 1e3, 2) for v in values]
+    return [_finite(v, 1e3, 2) for v in values]
 
 
 def _std_to_internal(std_ext) -> list:
@@ -182,7 +189,7 @@ def _reestimate(presses_json: list[dict], methods, truth: Pose) -> dict:
             continue
         out[name] = {"ok": True, **_error_json(est.pose, truth),
                      "position_std_mm": _mm(est.position_std_m),
-                     "rotation_std_deg": [round(float(v), 3) for v in est.rotation_std_deg],
+                     "rotation_std_deg": [_finite(v) for v in est.rotation_std_deg],
                      "estimate_ms": round((time.perf_counter() - t0) * 1e3, 2)}
     return out
 
@@ -281,6 +288,18 @@ def run_demo(args) -> dict:
         scene_rc = _stop(scene)
         daemon = scene = None
         result.update(daemon_exit=daemon_rc, scene_exit=scene_rc)
+        done = None
+        while (event := lines.next_event(1.0)) is not None:
+            done = event if event.get("event") == "done" else done
+        device_stats = (status.get("device") or {}).get("stats") or {}
+        result["links"] = {
+            "touch_frames_written": ((done or {}).get("touch") or {}).get("frames_written"),
+            "touch_frames_dropped": ((done or {}).get("touch") or {}).get("frames_dropped"),
+            "daemon_frames": device_stats.get("frames"),
+            "daemon_lost_frames": device_stats.get("lost_frames"),
+            "hmd_published": ((done or {}).get("headset") or {}).get("hmd"),
+            "fingertip_published": ((done or {}).get("headset") or {}).get("fingertip"),
+        }
         if daemon_rc != 0:
             raise DemoFailure(f"the daemon did not stop cleanly (exit {daemon_rc}):\n{_tail(daemon_log)}")
         if scene_rc not in (0, None):
@@ -293,7 +312,7 @@ def run_demo(args) -> dict:
             "n_presses": final["n_presses"], "session_id": final["session_id"],
             # published per axis of the openxr world; relabelled to internal {W} axes like everything here
             "position_std_mm": _mm(_std_to_internal(final["position_std_m"])),
-            "rotation_std_deg": [None if v is None else round(float(v), 3) for v in _std_to_internal(final["rotation_std_deg"])],
+            "rotation_std_deg": [_finite(v) for v in _std_to_internal(final["rotation_std_deg"])],
             "outliers": final.get("outliers", []), "warnings": final.get("warnings", []),
             "received_over_zenoh": True,
         }
@@ -379,6 +398,11 @@ def format_summary(r: dict) -> str:
                     f"   sigma {_fmt3(m['position_std_mm'], 2)} mm")
             else:
                 add(f"    {name:<14} unavailable: {m['error']}")
+    if r.get("links"):
+        k = r["links"]
+        add(f"  links     pty: {k['touch_frames_written']} frames written, {k['touch_frames_dropped']} dropped by the pty, "
+            f"{k['daemon_lost_frames']} missing at the daemon; zenoh: {k['hmd_published']} HMD + "
+            f"{k['fingertip_published']} fingertip samples")
     if r.get("mcap"):
         rec = r.get("recording", {})
         add(f"  MCAP      {r['mcap']}  ({rec.get('messages')} messages on {len(rec.get('topics', {}))} topics, "
@@ -400,7 +424,7 @@ def _fmt4(v) -> str:
 def run(args) -> int:
     result = run_demo(args)
     if args.json:
-        print(json.dumps(result))
+        print(json.dumps(result, allow_nan=False))
     else:
         print(format_summary(result))
     return 0 if result.get("ok") else 1

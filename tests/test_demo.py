@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from hapticalign.daemon.demo import format_summary
 from hapticalign.daemon.recording_reader import read_recording
 
@@ -16,7 +18,7 @@ def _demo(*args, timeout=90):
 def test_demo_calibrates_end_to_end_and_records_the_session(tmp_path):
     proc = _demo("--json", "--seed", "3", "--record-dir", str(tmp_path), "--station", "test-demo")
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    r = json.loads(proc.stdout)
+    r = json.loads(proc.stdout, parse_constant=lambda c: pytest.fail(f"--json printed {c}, not JSON"))
     assert r["ok"] and r["elapsed_s"] < 60
     assert {"truth", "estimate", "mcap"} <= set(r)
     est = r["estimate"]
@@ -40,6 +42,9 @@ def test_demo_calibrates_end_to_end_and_records_the_session(tmp_path):
     assert len(seqs) > 5000 and all(b > a for a, b in zip(seqs, seqs[1:]))
     assert len(seqs) >= 0.8 * (seqs[-1] - seqs[0] + 1)
     assert rec.count("/xr/hmd") > 300 and rec.count("/xr/fingertip") > 150
+
+    links = r["links"]
+    assert links["hmd_published"] > 300 and links["touch_frames_written"] > 5000
 
     text = format_summary(r)
     assert "truth" in text and "estimate" in text and r["mcap"] in text and "OK in" in text
