@@ -28,3 +28,35 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) build *.egg-info
+
+# ---- lab workstation service (docs/service.md) -------------------------------------------------
+# sudo make install STATION=lab1: a venv at SVC_PREFIX with the daemon (no torch), the unit, the
+# udev rule, /etc/hapticalign/<station>.toml (kept if it exists) and the lab TLS zenoh sample.
+# install-files alone copies only the files (DESTDIR-aware; the tests stage it into a temp root).
+STATION ?= default
+SVC_PREFIX ?= /opt/hapticalign
+DESTDIR ?=
+SVC_UNITDIR ?= /etc/systemd/system
+SVC_UDEVDIR ?= /etc/udev/rules.d
+SVC_CONFDIR ?= /etc/hapticalign
+
+.PHONY: install install-venv install-files
+
+install: install-venv install-files
+	@if [ -z "$(DESTDIR)" ] && command -v systemctl >/dev/null; then systemctl daemon-reload; fi
+	@if [ -z "$(DESTDIR)" ] && command -v udevadm >/dev/null; then udevadm control --reload && udevadm trigger --subsystem-match=tty --subsystem-match=hidraw; fi
+	@echo "next: edit $(SVC_CONFDIR)/$(STATION).toml ([device] url), then: systemctl enable --now hapticalign@$(STATION).service"
+
+install-venv:
+	$(PYTHON) -m venv $(DESTDIR)$(SVC_PREFIX)
+	$(DESTDIR)$(SVC_PREFIX)/bin/pip install -q --upgrade pip
+	$(DESTDIR)$(SVC_PREFIX)/bin/pip install -q .
+
+install-files:
+	install -d $(DESTDIR)$(SVC_UNITDIR) $(DESTDIR)$(SVC_UDEVDIR) $(DESTDIR)$(SVC_CONFDIR) $(DESTDIR)$(SVC_PREFIX)/share/doc/hapticalign
+	sed 's#/opt/hapticalign/#$(SVC_PREFIX)/#g' systemd/hapticalign@.service > $(DESTDIR)$(SVC_UNITDIR)/hapticalign@.service
+	chmod 0644 $(DESTDIR)$(SVC_UNITDIR)/hapticalign@.service
+	install -m 0644 systemd/99-hapticalign-touch.rules $(DESTDIR)$(SVC_UDEVDIR)/99-hapticalign-touch.rules
+	test -e $(DESTDIR)$(SVC_CONFDIR)/$(STATION).toml || install -m 0644 systemd/hapticalign.toml $(DESTDIR)$(SVC_CONFDIR)/$(STATION).toml
+	install -m 0644 systemd/zenoh-lab-tls.json5 $(DESTDIR)$(SVC_CONFDIR)/zenoh-lab-tls.json5.sample
+	install -m 0644 docs/service.md $(DESTDIR)$(SVC_PREFIX)/share/doc/hapticalign/service.md

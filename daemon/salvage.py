@@ -1,0 +1,151 @@
+"""Leave no half-written session file behind: trim a cut-short MCAP to whole records, then finish it.
+
+A session file is cut short when the daemon is killed (SIGKILL, power loss) or its disk fills up
+or fails mid-write. ``repair(path)``:
+
+1. a complete file (footer + end magic) is left alone;
+2. otherwise the file is cut back to the end of its last whole MCAP record (a partial record
+   from a short write is dropped), so every byte left is valid MCAP;
+3. then it is rebuilt through the mcap writer into ``<name>.repair`` (same schemas, channels,
+   messages with their times and sequence numbers, metadata, plus a ``hapticalign.repair``
+   metadata record saying what happened) and renamed over the original: a complete file with
+   summary and index. On a disk that is still full the rebuild fails; the trimmed file stays
+   (readable to its last whole chunk, like a crash file) and nothing else is left;
+4. a file too short to hold even the MCAP header and session metadata is removed.
+
+``repair_dir(records_dir)`` does this for every ``*.mcap`` there (the daemon's start-up and the
+recording-failure path call it); it never touches a file another writer holds open, which the
+caller guarantees by naming only files of sessions that ended.
+"""
+from __future__ import annotations
+
+import io
+import logging
+import os
+import struct
+from pathlib import Path
+
+from mcap.exceptions import EndOfFile
+from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from hapticalign.errors import RecordingError
+
+log = logging.getLogger("hapticalign.daemon")
+
+MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
+OP_FOOTER = 0x02
+REPAIR_METADATA = "hapticalign.repair"
+
+
+def whole_prefix(data: bytes) -> tuple[int, bool]:
+    """(bytes up to the end of the last whole record, whether the file is complete)."""
+    if len(data) < len(MAGIC) or data[: len(MAGIC)] != MAGIC:
+        return 0, False
+    pos, size = len(MAGIC), len(data)
+    while size - pos >= 9:
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        end = pos + 9 + length
+        if end > size:
+            break
+        if opcode == OP_FOOTER:
+            return (end + len(MAGIC), True) if data[end:end + len(MAGIC)] == MAGIC else (pos, False)
+        pos = end
+    return pos, False
+
+
+def _records(prefix: bytes) -> list:
+    out = []
+    try:
+        for rec in StreamReader(io.BytesIO(prefix), validate_crcs=True).records:
+            out.append(rec)
+    except EndOfFile:
+        pass  # the prefix ends on a record boundary
+    return out
+
+
+def _rebuild(records: list, dest: Path, note: dict) -> int:
+    header = next((r for r in records if isinstance(r, Header)), None)
+    if header is None:
+        raise RecordingError("no MCAP header")
+    with open(dest, "xb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD)
+        w.start(profile=header.profile, library=header.library)
+        schema_ids, channel_ids, n = {0: 0}, {}, 0
+        for r in records:
+            if isinstance(r, Schema):
+                schema_ids[r.id] = w.register_schema(r.name, r.encoding, r.data)
+            elif isinstance(r, Channel):
+                channel_ids[r.id] = w.register_channel(r.topic, r.message_encoding, schema_ids.get(r.schema_id, 0),
+                                                       dict(r.metadata))
+            elif isinstance(r, Message) and r.channel_id in channel_ids:
+                w.add_message(channel_ids[r.channel_id], r.log_time, r.data, r.publish_time, r.sequence)
+                n += 1
+            elif isinstance(r, Metadata):
+                w.add_metadata(r.name, dict(r.metadata))
+            elif isinstance(r, Attachment):
+                w.add_attachment(r.log_time, r.create_time, r.name, r.media_type, r.data)
+        w.add_metadata(REPAIR_METADATA, {k: str(v) for k, v in note.items()})
+        w.finish()
+        f.flush()
+        os.fsync(f.fileno())
+    return n
+
+
+def repair(path: str | os.PathLike) -> dict:
+    """Make ``path`` a whole MCAP file (see the module doc). Returns what was done:
+    ``{"path", "action": "complete" | "rebuilt" | "trimmed" | "removed", "messages", "detail"}``."""
+    path = Path(path)
+    data = path.read_bytes()
+    end, complete = whole_prefix(data)
+    if complete:
+        return {"path": str(path), "action": "complete", "messages": None, "detail": ""}
+    records = _records(data[:end]) if end else []
+    has_session = any(isinstance(r, Header) for r in records) and any(isinstance(r, Metadata) for r in records)
+    if not has_session:
+        path.unlink()
+        log.warning("removed %s: cut short before its header and session metadata (%d bytes)", path, len(data))
+        return {"path": str(path), "action": "removed", "messages": 0, "detail": f"{len(data)} bytes, no session header"}
+    if end < len(data):
+        with open(path, "r+b") as f:
+            f.truncate(end)
+            os.fsync(f.fileno())
+    tmp = path.with_name(path.name + ".repair")
+    note = {"original_bytes": len(data), "whole_bytes": end, "reason": "file was not finished (killed or write failed)"}
+    try:
+        if tmp.exists():
+            tmp.unlink()
+        n = _rebuild(records, tmp, note)
+        os.replace(tmp, path)
+    except (OSError, RecordingError, ValueError) as exc:
+        try:
+            tmp.unlink()
+        except FileNotFoundError:
+            pass
+        n = sum(isinstance(r, Message) for r in records)
+        log.warning("trimmed %s to its %d whole bytes (%d messages); could not finish it: %s", path, end, n, exc)
+        return {"path": str(path), "action": "trimmed", "messages": n, "detail": str(exc)}
+    log.info("repaired %s: %d messages, summary and index written (%d bytes cut)", path, n, len(data) - end)
+    return {"path": str(path), "action": "rebuilt", "messages": n, "detail": f"{len(data) - end} bytes cut"}
+
+
+def repair_dir(directory: str | os.PathLike, *, exclude=()) -> list[dict]:
+    """``repair`` every ``*.mcap`` in ``directory`` except ``exclude``; a missing directory is no work.
+    Leftover ``*.repair`` files (a rebuild interrupted) are removed."""
+    d = Path(directory)
+    if not d.is_dir():
+        return []
+    skip = {Path(p).resolve() for p in exclude}
+    out = []
+    for stale in d.glob("*.mcap.repair"):
+        stale.unlink(missing_ok=True)
+    for p in sorted(d.glob("*.mcap")):
+        if p.resolve() in skip:
+            continue
+        try:
+            out.append(repair(p))
+        except OSError as exc:
+            out.append({"path": str(p), "action": "failed", "messages": None, "detail": str(exc)})
+            log.error("cannot repair %s: %s", p, exc)
+    return out

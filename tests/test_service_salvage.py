@@ -1,0 +1,87 @@
+"""Cut-short session files (killed daemon, full disk) are trimmed to whole records and finished."""
+import resource
+
+import pytest
+
+from hapticalign.daemon.recorder import SessionRecorder
+from hapticalign.daemon.recording_reader import read_recording
+from hapticalign.daemon.salvage import REPAIR_METADATA, repair, repair_dir, whole_prefix
+
+
+def _session(path, n_flushes=4, per_flush=50):
+    rec = SessionRecorder(path, {"station": "t", "session_id": "s1"}, flush_interval_s=60.0)
+    k = 0
+    for _ in range(n_flushes):
+        for _ in range(per_flush):
+            rec.write("/status", {"state": "collecting", "k": k}, 1_000 + k, schema={"title": "t.K", "type": "object"})
+            k += 1
+        rec.flush()
+    rec.close()
+    return k
+
+
+def test_complete_file_is_left_alone(tmp_path):
+    p = tmp_path / "a.mcap"
+    _session(p)
+    before = p.read_bytes()
+    assert repair(p)["action"] == "complete" and p.read_bytes() == before
+
+
+@pytest.mark.parametrize("cut", [0.35, 0.6, 0.8, 0.97])
+def test_cut_file_is_rebuilt_whole_with_every_whole_message(tmp_path, cut):
+    full = tmp_path / "full.mcap"
+    n = _session(full)
+    data = full.read_bytes()
+    p = tmp_path / "cut.mcap"
+    p.write_bytes(data[: int(len(data) * cut)])
+    expect = read_recording(p).message_count        # what the crash reader recovers
+    res = repair(p)
+    assert res["action"] == "rebuilt" and res["messages"] == expect
+    rec = read_recording(p, allow_truncated=False)  # now complete: summary + index
+    assert rec.complete and rec.message_count == expect <= n
+    if cut < 0.5:
+        assert expect < n
+    assert rec.session["session_id"] == "s1" and REPAIR_METADATA in rec.metadata
+    ks = [m.message["k"] for m in rec.messages("/status")]
+    assert ks == list(range(expect))                # in order, none invented
+    assert not list(tmp_path.glob("*.repair"))
+
+
+def test_too_short_to_hold_a_session_is_removed(tmp_path):
+    p = tmp_path / "stub.mcap"
+    p.write_bytes(b"\x89MCAP0\r\n\x01\x05")
+    assert repair(p)["action"] == "removed" and not p.exists()
+
+
+def test_full_disk_during_rebuild_leaves_the_trimmed_file_readable(tmp_path):
+    full = tmp_path / "full.mcap"
+    _session(full)
+    data = full.read_bytes()
+    p = tmp_path / "cut.mcap"
+    p.write_bytes(data[: int(len(data) * 0.7)] + b"\x05\xff\xff")   # a short write at the end
+    end, complete = whole_prefix(p.read_bytes())
+    assert not complete and end < len(data) * 0.7
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (64, hard))   # any new file past 64 bytes fails: EFBIG
+    try:
+        res = repair(p)
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+    assert res["action"] == "trimmed" and "too large" in res["detail"].lower()
+    assert p.stat().st_size == end and not list(tmp_path.glob("*.repair"))
+    assert read_recording(p).message_count == res["messages"] > 0
+
+
+def test_repair_dir_skips_the_open_file_and_clears_leftovers(tmp_path):
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    _session(a)
+    _session(b)
+    a.write_bytes(a.read_bytes()[:-100])
+    (tmp_path / "x.mcap.repair").write_bytes(b"junk")
+    b_before = b.read_bytes()
+    b.write_bytes(b_before[:-50])
+    out = repair_dir(tmp_path, exclude=[b])
+    assert [r["action"] for r in out] == ["rebuilt"]
+    assert read_recording(a).complete and not read_recording(b).complete
+    assert not (tmp_path / "x.mcap.repair").exists()
+    assert repair_dir(tmp_path / "missing") == []

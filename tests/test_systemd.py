@@ -1,0 +1,94 @@
+"""The service unit passes systemd-analyze verify and rates at an exposure of 3.0 or lower.
+
+Runs where systemd-analyze exists (it does on the lab workstations and on CI); the unit's
+ExecStart points at the install location, so the test verifies a copy pointing at this checkout's
+console script.
+"""
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+UNIT = ROOT / "systemd" / "hapticalign@.service"
+ANALYZE = shutil.which("systemd-analyze")
+needs_analyze = pytest.mark.skipif(ANALYZE is None, reason="systemd-analyze not installed on this machine")
+
+
+def _instance(tmp_path: Path) -> Path:
+    script = Path(sys.executable).with_name("hapticalign")
+    text = UNIT.read_text().replace("/opt/hapticalign/bin/hapticalign", str(script))
+    out = tmp_path / "hapticalign@lab1.service"
+    out.write_text(text)
+    return out
+
+
+@needs_analyze
+def test_unit_verifies(tmp_path):
+    res = subprocess.run([ANALYZE, "verify", str(_instance(tmp_path))], capture_output=True, text=True)
+    problems = [line for line in (res.stdout + res.stderr).splitlines() if "hapticalign@" in line]
+    assert res.returncode == 0 and not problems, res.stdout + res.stderr
+
+
+@needs_analyze
+def test_unit_exposure_at_most_3(tmp_path):
+    res = subprocess.run(
+        [ANALYZE, "security", "--offline=yes", "--threshold=30", str(_instance(tmp_path))],
+        capture_output=True,
+        text=True,
+    )
+    match = re.search(r"Overall exposure level for \S+: ([0-9.]+)", res.stdout + res.stderr)
+    assert match, res.stdout + res.stderr
+    assert float(match.group(1)) <= 3.0, match.group(0)
+    assert res.returncode == 0
+
+
+def test_unit_is_notify_with_watchdog_and_hardening():
+    text = UNIT.read_text()
+    for line in (
+        "Type=notify",
+        "Restart=on-failure",
+        "NoNewPrivileges=yes",
+        "ProtectSystem=strict",
+        "DynamicUser=yes",
+        "StateDirectory=hapticalign/%i",
+        "DevicePolicy=closed",
+    ):
+        assert line in text.splitlines(), line
+    assert re.search(r"^WatchdogSec=\d+", text, re.M)
+
+
+def test_unit_does_not_loop_on_a_config_error_and_stops_fast():
+    text = UNIT.read_text()
+    lines = text.splitlines()
+    assert "RestartPreventExitStatus=2" in lines           # hapticalign exits 2 on a ConfigError
+    stop = int(re.search(r"^TimeoutStopSec=(\d+)", text, re.M).group(1))
+    watchdog = int(re.search(r"^WatchdogSec=(\d+)", text, re.M).group(1))
+    assert stop <= 5 and watchdog >= 4                    # the daemon pings every quarter interval
+    assert "ExecReload=/bin/kill -HUP $MAINPID" in lines
+    assert "IPAddressAllow=localhost" in lines and "IPAddressDeny=any" in lines
+
+
+def test_make_install_files_stages_unit_rule_and_config(tmp_path):
+    make = shutil.which("make")
+    if make is None:
+        pytest.skip("make not installed")
+    root = tmp_path / "root"
+    res = subprocess.run([make, "-s", "install-files", f"DESTDIR={root}", "STATION=lab1", "SVC_PREFIX=/srv/ha"],
+                         cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout + res.stderr
+    unit = (root / "etc/systemd/system/hapticalign@.service").read_text()
+    assert "ExecStart=/srv/ha/bin/hapticalign daemon --config /etc/hapticalign/%i.toml" in unit
+    assert (root / "etc/udev/rules.d/99-hapticalign-touch.rules").is_file()
+    conf = root / "etc/hapticalign/lab1.toml"
+    assert conf.read_text() == (ROOT / "systemd/hapticalign.toml").read_text()
+    assert (root / "etc/hapticalign/zenoh-lab-tls.json5.sample").is_file()
+    assert (root / "srv/ha/share/doc/hapticalign/service.md").is_file()
+    # an edited station file survives a re-install
+    conf.write_text('[device]\nurl = "/dev/hapticalign-touch"\n')
+    res = subprocess.run([make, "-s", "install-files", f"DESTDIR={root}", "STATION=lab1", "SVC_PREFIX=/srv/ha"],
+                         cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == 0 and "hapticalign-touch" in conf.read_text()
