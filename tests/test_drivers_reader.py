@@ -200,3 +200,20 @@ def test_reader_counters_add_up_across_reconnects(sim):
         assert wait_for(lambda: r.stats()["frames"] > before + 100)
         st = r.stats()
         assert st["reconnects"] == 1 and st["connected_s"] > 0.2
+
+
+def test_ring_accepts_plain_stylus_states_and_returns_them_at_their_time():
+    from scipy.spatial.transform import Rotation
+    from hapticalign.drivers.ring import StateRing
+    ring = StateRing(4)
+    for i in range(6):  # wraps around
+        ring.append(StylusState(i * 10, 100 + i * 10, np.array([i, 0.0, 0.0]) * 0.01,
+                                Rotation.from_euler("y", 5 * i, degrees=True), buttons=i % 2, sequence=i,
+                                joints_rad=np.arange(6.0) if i % 2 else None))
+    assert len(ring) == 4 and ring.latest().sequence == 5
+    s = ring.state_at(130, max_gap_ns=20)
+    assert s.sequence == 3 and s.buttons == 1 and s.device_time_ns == 30
+    np.testing.assert_allclose(s.joints_rad, np.arange(6.0))
+    assert abs(s.orientation.as_euler("xyz", degrees=True)[1] - 15) < 1e-6
+    assert ring.state_at(110, max_gap_ns=5) is None  # overwritten: older than the buffer
+    assert ring.state_at(120, max_gap_ns=5).joints_rad is None
