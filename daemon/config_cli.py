@@ -40,6 +40,17 @@ def defaults_text() -> str:
     return DEFAULTS_HEADER + "\n" + to_toml(DaemonConfig())
 
 
+def settings_table() -> str:
+    """Every setting as a Markdown table (docs/service.md): key, default, live on SIGHUP or restart, meaning."""
+    from hapticalign.daemon.config import describe
+    from hapticalign.daemon.reload import RELOADABLE
+
+    rows = ["| key | default | on SIGHUP | meaning (unit) |", "|---|---|---|---|"]
+    for key, default, doc in describe():
+        rows.append(f"| `{key}` | `{json.dumps(default)}` | {'live' if key in RELOADABLE else 'restart'} | {doc.replace('|', '/')} |")
+    return "\n".join(rows) + "\n"
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", metavar="FILE", help="TOML configuration to check")
     parser.add_argument("--no-env", action="store_true", help="ignore HAPTICALIGN_* environment variables")

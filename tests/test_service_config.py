@@ -87,3 +87,12 @@ def test_reload_applies_safe_settings_in_place_and_keeps_the_rest():
 
 def test_reloadable_keys_exist():
     assert RELOADABLE <= set(flatten(DaemonConfig()))
+
+
+def test_docs_list_every_setting_with_its_default():
+    from hapticalign.daemon.config_cli import settings_table
+
+    text = (ROOT / "docs" / "service.md").read_text()
+    begin, end = "<!-- settings:begin -->\n", "<!-- settings:end -->"
+    assert text[text.index(begin) + len(begin):text.index(end)] == settings_table(), \
+        "docs/service.md settings table is stale: hapticalign config defaults --markdown"
