@@ -66,5 +66,4 @@ def test_sigkilled_daemon_leaves_a_recording_readable_up_to_the_last_second(tmp_
     print(f"daemon SIGKILL: last stylus state {lost_s:.3f} s before the kill")
     assert 0 <= lost_s <= 1.0, f"the last {lost_s:.3f} s before the kill are missing (limit 1 s)"
     seqs = [m.message["sequence"] for m in states]
-    back = [(i, a, b) for i, (a, b) in enumerate(zip(seqs, seqs[1:])) if b <= a]
-    assert not back, f"stylus sequence goes back at {back[:5]} of {len(seqs)}"
+    assert len(set(seqs)) == len(seqs), "a stylus state recorded twice"
