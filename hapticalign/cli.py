@@ -34,6 +34,7 @@ COMMANDS: dict[str, object] = {
         "latency": ("hapticalign.bench.latency", "onnxruntime latency and batched throughput of the network"),
         "drivers": ("hapticalign.bench.drivers", "driver layer: 1 kHz pty loss/CPU/latency, random bytes, replug resume"),
         "recorder": ("hapticalign.bench.recorder", "MCAP recording: bytes per minute, write/flush cost, CPU at 1 kHz + 60 + 30 Hz"),
+        "daemon": ("hapticalign.bench.daemon", "daemon process under load: states/samples lost, CPU, RSS, press->pose p99, MCAP bytes/min"),
     },
     "sim": {
         "touch": ("hapticalign.sim_devices.touch.cli", "simulated Touch on a pty at 1 kHz driven by a scenario, with fault injection"),
@@ -99,6 +100,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        # A reader such as `| head` closed the pipe: not an error of ours, and no trace.
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":
