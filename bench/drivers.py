@@ -40,11 +40,55 @@ def add_arguments(parser) -> None:
     parser.add_argument("--random-mb", type=float, default=10.0, help="MB of random bytes for the false-frame test")
     parser.add_argument("--interleaved", type=int, default=20000, help="intact frames in the interleaved test")
     parser.add_argument("--replugs", type=int, default=5, help="unplug/replug cycles")
+    parser.add_argument("--baseline-seconds", type=float, default=15.0,
+                        help="first read the same pty with a bare select/read loop this long (0: skip), to show "
+                             "the machine's own scheduling latency beside the reader's")
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--json", action="store_true", help="print one JSON object with every figure")
 
 
-def bench_pty(seconds: float, rate: float, seed: int) -> dict:
+def _bare_loop(path: str, seconds: float) -> list:
+    """The floor: select + os.read + decode sequence numbers only, no thread, no states, no ring.
+    Shows what the machine's scheduling alone does to latency, to read the reader's figures against."""
+    import select
+
+    import serial
+
+    ser = serial.serial_for_url(path, timeout=0.1)
+    fd = ser.fileno()
+    ser.reset_input_buffer()
+    dec = p.StreamDecoder()
+    rec = []
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        ready, _, _ = select.select([fd], [], [], 0.1)
+        if ready:
+            try:
+                data = os.read(fd, 4096)
+            except BlockingIOError:
+                continue
+            now = time.monotonic_ns()
+            rec += [(f.sequence, now) for f in dec.feed(data)]
+    ser.close()
+    return rec
+
+
+def _write_to_state_ms(seqs: np.ndarray, hosts: np.ndarray, writes: np.ndarray) -> np.ndarray:
+    """Host receive time minus the emitter's write time, per sequence number found in the write log."""
+    if not len(writes) or not len(seqs):
+        return np.zeros(0)
+    order = np.argsort(writes[:, 1])
+    w = writes[order]
+    j = np.clip(np.searchsorted(w[:, 1], seqs, side="right") - 1, 0, None)
+    ok = (seqs >= w[j, 1]) & (seqs < w[j, 1] + w[j, 2])
+    return (hosts[ok] - w[j[ok], 0]) / 1e6
+
+
+def _pct(x: np.ndarray, q: float):
+    return round(float(np.percentile(x, q)), 3) if len(x) else None
+
+
+def bench_pty(seconds: float, rate: float, seed: int, baseline_s: float = 0.0) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         link = os.path.join(tmp, "touch")
         log_path = os.path.join(tmp, "writes.npy")
@@ -56,6 +100,7 @@ def bench_pty(seconds: float, rate: float, seed: int) -> dict:
             path = sim.stdout.readline().strip()
             if not path:
                 raise RuntimeError(f"sim touch did not start: {sim.stderr.read()}")
+            bare = _bare_loop(link, baseline_s) if baseline_s > 0 else []
             n_max = int(seconds * rate * 1.2) + 1000
             seqs = np.empty(n_max, dtype=np.int64)
             hosts = np.empty(n_max, dtype=np.int64)
@@ -90,16 +135,9 @@ def bench_pty(seconds: float, rate: float, seed: int) -> dict:
         writes = np.load(log_path) if os.path.exists(log_path) else np.zeros((0, 3), dtype=np.int64)
     n = count[0]
     seqs, hosts, dues = seqs[:n], hosts[:n], dues[:n]
-    # frame written -> state available: the write that carried each sequence number
-    write_ns = np.full(n, -1, dtype=np.int64)
-    if len(writes):
-        order = np.argsort(writes[:, 1])
-        w = writes[order]
-        j = np.searchsorted(w[:, 1], seqs, side="right") - 1
-        ok = (j >= 0) & (seqs < w[np.clip(j, 0, None), 1] + w[np.clip(j, 0, None), 2])
-        write_ns[ok] = w[j[ok], 0]
-    have = write_ns >= 0
-    wr_ms = (hosts[have] - write_ns[have]) / 1e6
+    wr_ms = _write_to_state_ms(seqs, hosts, writes)
+    bare_ms = _write_to_state_ms(np.array([a for a, _ in bare], dtype=np.int64),
+                                 np.array([b for _, b in bare], dtype=np.int64), writes)
     due_ms = (hosts - dues) / 1e6
     seq_span = int(seqs[-1] - seqs[0] + 1) if n else 0
     return {
@@ -113,9 +151,13 @@ def bench_pty(seconds: float, rate: float, seed: int) -> dict:
         "emitter_ticks_skipped": sim_stats.get("frames_suppressed"),
         "emitter_frames_dropped": sim_stats.get("frames_dropped"),
         "decode_cpu_percent_of_one_core": round(100.0 * (cpu1 - cpu0) / (wall1 - wall0), 2),
-        "write_to_state_ms_p50": round(float(np.percentile(wr_ms, 50)), 3) if len(wr_ms) else None,
-        "write_to_state_ms_p99": round(float(np.percentile(wr_ms, 99)), 3) if len(wr_ms) else None,
-        "write_to_state_ms_max": round(float(wr_ms.max()), 3) if len(wr_ms) else None,
+        "write_to_state_ms_p50": _pct(wr_ms, 50),
+        "write_to_state_ms_p99": _pct(wr_ms, 99),
+        "write_to_state_ms_max": _pct(wr_ms, 100),
+        "bare_loop_seconds": baseline_s,
+        "bare_loop_ms_p50": _pct(bare_ms, 50),
+        "bare_loop_ms_p99": _pct(bare_ms, 99),
+        "bare_loop_ms_max": _pct(bare_ms, 100),
         "due_to_state_ms_p50": round(float(np.percentile(due_ms, 50)), 3) if n else None,
         "due_to_state_ms_p99": round(float(np.percentile(due_ms, 99)), 3) if n else None,
         "load_average_1min": round(os.getloadavg()[0], 2),
@@ -256,7 +298,7 @@ def run(args) -> int:
     if not args.json:
         print(f"unplug/replug: decoding resumed {r['resume_ms_median']} ms (median), {r['resume_ms_max']} ms (max) after "
               f"the port came back, {r['cycles']} cycles  [target: <= 1000 ms]")
-    out["pty"] = r = bench_pty(args.seconds, args.rate, args.seed)
+    out["pty"] = r = bench_pty(args.seconds, args.rate, args.seed, args.baseline_seconds)
     if not args.json:
         print(f"pty {args.rate:.0f} Hz for {r['seconds']} s: {r['frames']} frames over a sequence span of "
               f"{r['sequence_span']}, {r['lost_frames']} lost in {r['gaps']} gaps (emitter: {r['emitter_ticks_skipped']} "
@@ -265,6 +307,9 @@ def run(args) -> int:
               f"{r['write_to_state_ms_p50']} ms, p99 {r['write_to_state_ms_p99']} ms, max {r['write_to_state_ms_max']} ms "
               f"(tick due->state p99 {r['due_to_state_ms_p99']} ms), load average {r['load_average_1min']} on "
               f"{os.cpu_count()} CPUs  [targets: 0 lost, <= 5 %, p99 <= 2 ms]")
+        if r["bare_loop_seconds"]:
+            print(f"  baseline, bare select/read loop on the same pty for {r['bare_loop_seconds']} s: write->receipt p50 "
+                  f"{r['bare_loop_ms_p50']} ms, p99 {r['bare_loop_ms_p99']} ms, max {r['bare_loop_ms_max']} ms")
     if args.json:
         print(json.dumps(out))
     return 0
