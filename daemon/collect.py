@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from hapticalign import __version__
-from hapticalign.core import Pose, StylusState
+from hapticalign.core import StylusState
 from hapticalign.daemon import payloads
 from hapticalign.daemon.config import DaemonConfig, load_config
 from hapticalign.daemon.payloads import PayloadError

@@ -101,7 +101,12 @@ def check_session(session: str | Path) -> list[str]:
         expected = json.loads(exp.read_text(encoding="utf-8"))
     except ValueError as exc:
         return [f"{exp}: not valid JSON ({exc})"]
-    return [f"{session.name}: {d}" for d in diff(expected, replay_golden(session))]
+    found = diff(expected, replay_golden(session))
+    if not found:
+        return []
+    head = (f"{session.name}: {len(found)} difference(s) from {exp.name}. If the change is intended (a new threshold, "
+            f"a changed estimator), run `hapticalign replay --regenerate {session.parent}` and review `git diff {session.parent}`")
+    return [head] + [f"{session.name}: {d}" for d in found]
 
 
 def check_dir(directory: str | Path) -> dict[str, list[str]]:
