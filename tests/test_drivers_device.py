@@ -222,3 +222,52 @@ def test_sim_url_uses_the_physical_scenario_by_default():
 def test_bad_urls_say_what_is_wrong(url, match):
     with pytest.raises(DeviceError, match=match):
         open_device(url, scenario=PlaceholderScenario()) if url.startswith("sim") else open_device(url)
+
+
+def test_simulated_hidapi_handle_keeps_hidapi_semantics():
+    bus = SimHidBus()
+    touch = SimHidTouch(PlaceholderScenario(), bus, 50, serial="S9")
+    h = bus.device()
+    with pytest.raises(ValueError, match="not open"):
+        h.read(96, 10)
+    with pytest.raises(OSError, match="open failed"):
+        h.open(0x2988, 0x0302)  # not plugged yet
+    touch.start()
+    try:
+        info = bus.enumerate(0x2988, 0x0302)
+        assert [d["serial_number"] for d in info] == ["S9"] and bus.enumerate(0x1234) == []
+        h.open_path(info[0]["path"])
+        t0 = time.monotonic()
+        rep = []
+        while not rep and time.monotonic() - t0 < 1.0:
+            rep = h.read(96, 100)
+        assert len(rep) == 96 and rep[0] == p.HID_REPORT_ID and all(isinstance(b, int) for b in rep)
+        h.set_nonblocking(1)
+        while h.read(96):
+            pass  # drain
+        t0 = time.monotonic()
+        assert h.read(96) == [] and time.monotonic() - t0 < 0.01  # non-blocking: at once
+        h.set_nonblocking(0)
+        assert h.write(b"\x00\x01") == 2
+        assert h.get_serial_number_string() == "S9"
+        touch.unplug()
+        with pytest.raises(OSError, match="read error"):
+            h.read(96, 50)
+        h.close()
+        with pytest.raises(ValueError, match="not open"):
+            h.read(96, 10)
+    finally:
+        touch.stop()
+
+
+def test_simulated_hidapi_read_times_out_with_an_empty_list():
+    bus = SimHidBus()
+    touch = SimHidTouch(PlaceholderScenario(), bus, 1000, faults="stall=0+5").start()
+    try:
+        h = bus.device()
+        h.open(0x2988, 0x0302)
+        t0 = time.monotonic()
+        assert h.read(96, 80) == []
+        assert 0.07 < time.monotonic() - t0 < 0.5
+    finally:
+        touch.stop()
