@@ -1,6 +1,6 @@
-"""The real daemon SIGKILLed in the middle of a calibration: its session MCAP is readable with the
-mcap reader up to the last flush interval before the kill (scene and daemon as separate processes,
-real pty, zenoh on loopback)."""
+"""The real daemon stopped in the middle of a calibration, on one running scene (separate processes,
+real pty, zenoh on loopback): after SIGTERM its session MCAP is complete (summary and index);
+after SIGKILL it is readable with the mcap reader up to the last flush interval before the kill."""
 import json
 import os
 import signal
@@ -21,49 +21,80 @@ def _cli(*args):
     return [sys.executable, "-m", "hapticalign", *args]
 
 
-def test_sigkilled_daemon_leaves_a_recording_readable_up_to_the_last_second(tmp_path):
+class _Accepted:
+    """Follows the daemon's status: how many presses the current session has accepted."""
+
+    def __init__(self, session):
+        self.count = 0
+        self.changed = threading.Condition()
+        session.declare_subscriber(f"hapticalign/{STATION}/status", self._on)
+
+    def _on(self, sample):
+        n = json.loads(sample.payload.to_bytes()).get("presses", {}).get("accepted", 0)
+        with self.changed:
+            self.count = n
+            self.changed.notify_all()
+
+    def wait_for(self, n, timeout):
+        with self.changed:
+            return self.changed.wait_for(lambda: self.count >= n, timeout)
+
+    def reset(self):
+        with self.changed:
+            self.count = 0
+
+
+def _daemon(link, ep, records):
+    return subprocess.Popen(_cli("daemon", "--device", str(link), "--station", STATION, "--connect", ep,
+                                 "--record-dir", str(records)),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def test_sigterm_then_sigkill_mid_session(tmp_path):
     ep = loopback_endpoint()
-    link, records = tmp_path / "touch", tmp_path / "records"
+    link = tmp_path / "touch"
     scene = subprocess.Popen(
-        _cli("sim", "scene", "--seed", "4", "--link", str(link), "--station", STATION, "--listen", ep,
-             "--wait-for-daemon", "30", "--settle", "1.0"),
+        _cli("sim", "scene", "--seed", "4", "--presses", "9", "--link", str(link), "--station", STATION,
+             "--listen", ep, "--wait-for-daemon", "30", "--settle", "1.0"),
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    daemon = None
+    procs = []
     try:
         assert json.loads(scene.stdout.readline())["event"] == "ready"
-        accepted = threading.Event()
-
-        def on_status(sample):
-            msg = json.loads(sample.payload.to_bytes())
-            if msg.get("presses", {}).get("accepted", 0) >= 2:
-                accepted.set()
-
         with zenoh.open(build_config(connect=[ep], listen=[])) as session:
-            session.declare_subscriber(f"hapticalign/{STATION}/status", on_status)
-            daemon = subprocess.Popen(
-                _cli("daemon", "--device", str(link), "--station", STATION, "--connect", ep,
-                     "--record-dir", str(records)),
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            assert accepted.wait(45), "the daemon never accepted two presses"
-            time.sleep(1.5)  # mid-session: more stylus states after the last press
+            accepted = _Accepted(session)
+            # 1. SIGTERM after two accepted presses: the daemon finishes the file on the way out
+            first = _daemon(link, ep, tmp_path / "term")
+            procs.append(first)
+            assert accepted.wait_for(2, 45), "the first daemon never accepted two presses"
+            first.send_signal(signal.SIGTERM)
+            assert first.wait(timeout=15) == 0
+            # 2. a second daemon on the same scene, SIGKILLed mid-session
+            accepted.reset()
+            second = _daemon(link, ep, tmp_path / "kill")
+            procs.append(second)
+            assert accepted.wait_for(2, 45), "the second daemon never accepted two presses"
+            time.sleep(1.0)  # more stylus states after the last press
             killed_at = time.monotonic_ns()
-            os.kill(daemon.pid, signal.SIGKILL)
-            assert daemon.wait(timeout=10) == -signal.SIGKILL
+            os.kill(second.pid, signal.SIGKILL)
+            assert second.wait(timeout=10) == -signal.SIGKILL
     finally:
-        for proc in (daemon, scene):
-            if proc is not None and proc.poll() is None:
+        for proc in (*procs, scene):
+            if proc.poll() is None:
                 proc.terminate()
                 proc.wait(timeout=10)
 
-    (path,) = records.glob(f"{STATION}-*.mcap")
-    rec = read_recording(path)
+    (term_path,) = (tmp_path / "term").glob(f"{STATION}-*.mcap")
+    done = read_recording(term_path, allow_truncated=False)
+    assert done.complete and done.warnings == [] and done.count("/capture") >= 2
+
+    (kill_path,) = (tmp_path / "kill").glob(f"{STATION}-*.mcap")
+    rec = read_recording(kill_path)
     assert not rec.complete and any("truncated" in w for w in rec.warnings)
     assert rec.session["station"] == STATION
     assert rec.count("/capture") >= 2, rec.topics
     states = list(rec.messages("/stylus/state"))
     last = max(m.log_time_ns for m in states)  # the daemon logs on host CLOCK_MONOTONIC
     lost_s = (killed_at - last) / 1e9
-    print(f"daemon SIGKILL: last stylus state {lost_s:.3f} s before the kill")
     assert 0 <= lost_s <= 1.0, f"the last {lost_s:.3f} s before the kill are missing (limit 1 s)"
     seqs = [m.message["sequence"] for m in states]
     assert len(set(seqs)) == len(seqs), "a stylus state recorded twice"
