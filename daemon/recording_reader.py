@@ -146,7 +146,8 @@ def read_recording(
     allow_truncated: bool = True,
     require_session: bool = True,
 ) -> Recording:
-    """Read a whole session file. ``source`` is a path or the file's bytes."""
+    """Read a whole session file into memory (a session is minutes: ~8 MB a minute, see
+    docs/recording.md). ``source`` is a path or the file's bytes."""
     if isinstance(source, (bytes, bytearray, memoryview)):
         data, name = bytes(source), "<bytes>"
     else:
