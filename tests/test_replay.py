@@ -118,3 +118,41 @@ def test_truncated_file_replays_what_can_be_read_with_a_warning(tmp_path, capsys
 def test_replay_with_this_versions_defaults(tmp_path):
     rep = replay(load_session(CLEAN), config_source="current")
     assert rep.config_source == "current" and all(p.matches for p in rep.presses) and len(rep.presses) == 8
+
+
+WRITER = r"""
+import sys, time
+from hapticalign.daemon.recorder import SessionRecorder
+from hapticalign.daemon.replay import load_session
+src = load_session(sys.argv[1])
+msgs = list(src.messages())
+rec = SessionRecorder(sys.argv[2], dict(src.session), flush_interval_s=0.2)
+for m in msgs[: int(len(msgs) * float(sys.argv[3]))]:
+    rec.write(m.topic, m.message, m.log_time_ns, schema=m.schema)
+time.sleep(0.6)          # the recorder's timer flushes what was written
+print("written", flush=True)
+for m in msgs[int(len(msgs) * float(sys.argv[3])):]:
+    rec.write(m.topic, m.message, m.log_time_ns, schema=m.schema)   # still buffered when the kill comes
+time.sleep(60)
+"""
+
+
+def test_a_recording_killed_mid_write_replays_up_to_the_kill(tmp_path):
+    """SIGKILL on a process still writing the session: no summary, the buffered tail lost; replay warns and goes on."""
+    import signal
+    import subprocess
+    import sys
+
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(CLEAN), str(path), "0.7"], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "written"
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    rep = replay_file(path)
+    assert not rep.complete and any("truncated" in w for w in rep.warnings)
+    full = replay_file(CLEAN)
+    assert 3 <= len(rep.presses) <= len(full.presses)
+    assert [(p.accepted, p.reason) for p in rep.presses] == [(p.accepted, p.reason) for p in full.presses[: len(rep.presses)]]
+    assert not [p for p in rep.problems() if "differs" in p or "rejected" in p]
