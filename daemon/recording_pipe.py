@@ -19,6 +19,7 @@ log = logging.getLogger("hapticalign.daemon")
 
 # Stop queueing (and count the loss) rather than grow without bound if the disk stalls.
 MAX_QUEUE = 200_000
+POLL_S = 0.02
 
 
 class RecordingPipe:
@@ -59,13 +60,13 @@ class RecordingPipe:
         if len(self._q) >= MAX_QUEUE:
             self._state["dropped"] += 1
             return
+        # No wake-up per message (an Event.set costs as much as the rest of this call): the writer
+        # polls every POLL_S; only open/close wake it at once.
         self._q.append(("msg", topic, obj, int(t_ns)))
-        self._wake.set()
 
     def pose(self, topic: str, pose, parent: str, child: str, t_ns: int) -> None:
         if self.enabled and self._recording:
             self._q.append(("pose", topic, pose, parent, child, int(t_ns)))
-            self._wake.set()
 
     def open(self, path: Path, metadata: dict) -> None:
         if not self.enabled:
@@ -95,7 +96,7 @@ class RecordingPipe:
     # ------------------------------------------------------------------ the writer thread
     def _run(self) -> None:
         while True:
-            self._wake.wait(0.2)
+            self._wake.wait(POLL_S)
             self._wake.clear()
             while self._q:
                 item = self._q.popleft()

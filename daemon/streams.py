@@ -170,7 +170,6 @@ class StylusHistory:
         self._lock = threading.Lock()
         self._times: deque[int] = deque()
         self._dev: deque[int] = deque()
-        self._pos: deque[np.ndarray] = deque()
         self._states: deque[StylusState] = deque()
 
     def add(self, state: StylusState, host_ns: int | None = None) -> None:
@@ -179,13 +178,12 @@ class StylusHistory:
             if self._times and t < self._times[-1]:
                 t = self._times[-1]          # keep the index sorted across an offset update
             self._times.append(t)
-            self._dev.append(int(state.device_time_ns))
-            self._pos.append(np.asarray(state.position, dtype=float))
+            self._dev.append(state.device_time_ns)
             self._states.append(state)
-            while self._times and self._times[0] < self._times[-1] - self._keep_ns:
+            cut = t - self._keep_ns
+            while self._times[0] < cut:
                 self._times.popleft()
                 self._dev.popleft()
-                self._pos.popleft()
                 self._states.popleft()
 
     def latest(self) -> StylusState | None:
@@ -218,7 +216,7 @@ class StylusHistory:
             t = np.fromiter((self._dev[k] for k in range(i, j)), dtype=np.int64, count=j - i)
             if np.any(np.diff(t) <= 0):   # no usable device clock: fall back to host times
                 t = np.fromiter((self._times[k] for k in range(i, j)), dtype=np.int64, count=j - i)
-            p = np.array([self._pos[k] for k in range(i, j)])
+            p = np.array([self._states[k].position for k in range(i, j)], dtype=float)
         step_ns = int(step_s * 1e9)
         if t[-1] - t[0] <= step_ns:
             dt = (t[-1] - t[0]) * 1e-9

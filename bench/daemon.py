@@ -1,0 +1,217 @@
+"""``hapticalign bench daemon``: the daemon process under a realistic load, measured from outside.
+
+Setup: ``hapticalign daemon`` as its own process; in this process a looping Scenario drives the
+simulated Touch on a real pty (1 kHz by default) and the simulated headset on zenoh (HMD 60 Hz,
+fingertip 30 Hz, own clock, transport delay), and an independent zenoh client listens. The
+scripted user calibrates again and again (8 presses, the session finishes at the 8th; the next
+press starts the next session). After a warm-up, for ``--seconds`` the bench counts:
+
+- stylus states: frames the simulator wrote whole vs frames the daemon decoded, the sequence
+  gaps and CRC failures the daemon saw (frames the simulator could not write because the pty was
+  full are reported apart: that is the simulator or the machine falling behind, before the daemon);
+- zenoh samples: published by the headset vs received by the daemon, and the daemon's sequence gaps;
+- the daemon's CPU (% of one core, from /proc/<pid>/stat) and its largest RSS;
+- press -> base pose: from the press (the button edge's device time on the host clock) to the
+  base_pose sample arriving at the client, and from the capture being ready (its last sample in)
+  to arrival; p50 / p99 / max;
+- MCAP bytes per minute of the records written in the window.
+
+Nothing is asserted: the figures are printed (``--json``: one JSON object) for the docs.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--seconds", type=float, default=60.0, help="measured window (s, default 60)")
+    parser.add_argument("--warmup", type=float, default=3.0, help="seconds of load before measuring")
+    parser.add_argument("--seed", type=int, default=9, help="scenario seed")
+    parser.add_argument("--method", default="geometric", help="estimator the daemon runs")
+    parser.add_argument("--touch-rate", type=float, default=1000.0, help="simulated Touch rate (Hz)")
+    parser.add_argument("--keep", action="store_true", help="keep the records directory and logs")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _cpu_s(pid: int) -> float:
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _rss_mb(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def _pct(values, q):
+    return None if not values else round(float(np.percentile(values, q)), 2)
+
+
+def run(args) -> int:
+    import zenoh
+
+    from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+    from hapticalign.sim_devices.physical import NoiseProfile
+    from hapticalign.sim_devices.physical.scenario import Scenario
+    from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
+    from hapticalign.sim_devices.touch import SimTouch
+    from hapticalign.sim_devices.xr import SimHeadset
+
+    work = Path(tempfile.mkdtemp(prefix="hapticalign-bench-daemon-"))
+    station = "bench" + uuid.uuid4().hex[:6]
+    prefix = f"hapticalign/{station}"
+    ep, link, records = loopback_endpoint(), work / "touch", work / "records"
+    (work / "daemon.toml").write_text("[session]\nfinish_count = 8\n")
+    log = open(work / "daemon.log", "w+")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("HAPTICALIGN_")}
+    proc = subprocess.Popen([sys.executable, "-m", "hapticalign", "daemon", "--config", str(work / "daemon.toml"),
+                             "--device", str(link), "--listen", ep, "--station", station, "--record-dir", str(records),
+                             "--method", args.method, "--log-level", "WARNING"], stdout=log, stderr=subprocess.STDOUT, env=env)
+
+    sc = Scenario(args.seed, n_presses=8, noise=NoiseProfile.default(), move_s=(0.5, 0.8))
+    timeline = Timeline(sc.duration_s, loop=True)
+    view = TimelineScenario(sc, timeline, 0)
+    touch = SimTouch(view, args.touch_rate, link=str(link), clock="monotonic", loop=False)
+    client = zenoh.open(build_config(connect=[ep]))
+    xr = zenoh.open(build_config(connect=[ep]))
+    poses: list[tuple[int, dict]] = []
+    lock = threading.Lock()
+
+    def on_pose(sample):
+        t = time.monotonic_ns()
+        with lock:
+            poses.append((t, json.loads(sample.payload.to_bytes())))
+
+    sub = client.declare_subscriber(f"{prefix}/base_pose", on_pose)
+
+    def status() -> dict | None:
+        try:
+            for r in client.get(f"{prefix}/status", timeout=2.0):
+                if r.ok is not None:
+                    return json.loads(r.ok.payload.to_bytes())
+        except Exception:
+            return None
+        return None
+
+    headset = None
+    try:
+        touch.start()
+        view.origin_ns = touch.started_ns
+        headset = SimHeadset(sc, xr, prefix=prefix, seed=args.seed, timeline=timeline).start()
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            if proc.poll() is not None:
+                raise RuntimeError("daemon exited:\n" + log_text(log))
+            st = status()
+            if st and st["device"]["connected"] and st["streams"]["hmd"]["received"] > 0:
+                break
+            time.sleep(0.2)
+        else:
+            raise RuntimeError("daemon did not come up:\n" + log_text(log))
+        timeline.release()
+        time.sleep(args.warmup)
+
+        s0, h0, t0s = status(), dict(headset.counts), touch.stats()
+        cpu0, wall0 = _cpu_s(proc.pid), time.monotonic()
+        files0 = {p.name for p in records.glob("*.mcap")}
+        rss = []
+        with lock:
+            n_pose0 = len(poses)
+        while time.monotonic() - wall0 < args.seconds:
+            rss.append(_rss_mb(proc.pid))
+            time.sleep(min(1.0, max(0.0, args.seconds - (time.monotonic() - wall0))))
+        cpu1, wall1 = _cpu_s(proc.pid), time.monotonic()
+        t1s = touch.stats()
+        h1 = dict(headset.counts)
+        time.sleep(0.3)   # samples in flight arrive
+        s1 = status()
+        with lock:
+            window = poses[n_pose0:]
+    finally:
+        if headset is not None:
+            headset.stop()
+        touch.stop()
+        sub.undeclare()
+        client.close()
+        xr.close()
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+    dur = wall1 - wall0
+    d0, d1 = s0["device"]["stats"], s1["device"]["stats"]
+    lat_press = [(t - m["timing"]["press_t_ns"]) / 1e6 for t, m in window if m.get("timing")]
+    lat_ready = [(t - m["timing"]["ready_t_ns"]) / 1e6 for t, m in window if m.get("timing")]
+    est_ms = [m["timing"]["estimate_ms"] for _, m in window if m.get("timing")]
+    new_files = [p for p in records.glob("*.mcap") if p.name not in files0]
+    mcap_bytes = sum(p.stat().st_size for p in new_files)
+    streams0, streams1 = s0["streams"], s1["streams"]
+    out = {
+        "seconds": round(dur, 1),
+        "touch_rate_hz": args.touch_rate,
+        "method": args.method,
+        "stylus": {
+            "sim_written_whole": t1s["frames_written"] - t0s["frames_written"],
+            "sim_dropped_pty_full": t1s["frames_dropped"] - t0s["frames_dropped"],
+            "daemon_decoded": d1["frames"] - d0["frames"],
+            "daemon_sequence_gaps_frames": d1["lost_frames"] - d0["lost_frames"],
+            "daemon_crc_failures": d1["crc_failures"] - d0["crc_failures"],
+        },
+        "zenoh": {
+            kind: {
+                "published": h1[kind] - h0[kind],
+                "received": streams1[kind]["received"] - streams0[kind]["received"],
+                "sequence_gaps": streams1[kind]["seq_gaps"] - streams0[kind]["seq_gaps"],
+            } for kind in ("hmd", "fingertip")
+        },
+        "daemon_cpu_percent_of_one_core": round(100.0 * (cpu1 - cpu0) / dur, 1),
+        "daemon_rss_mb_max": round(max(rss), 1) if rss else None,
+        "press_to_base_pose_ms": {"n": len(lat_press), "p50": _pct(lat_press, 50), "p99": _pct(lat_press, 99),
+                                  "max": _pct(lat_press, 100)},
+        "capture_ready_to_base_pose_ms": {"n": len(lat_ready), "p50": _pct(lat_ready, 50), "p99": _pct(lat_ready, 99),
+                                          "max": _pct(lat_ready, 100)},
+        "estimator_ms": {"p50": _pct(est_ms, 50), "p99": _pct(est_ms, 99)},
+        "mcap_bytes_per_minute": int(mcap_bytes / (dur / 60.0)),
+        "mcap_files": len(new_files),
+        "sessions_finished_in_window": sum(1 for _, m in window if m.get("final")),
+        "daemon_internal_errors": s1.get("internal_errors"),
+        "recording_ok": s1["recording"]["ok"],
+        "load_average": os.getloadavg()[0],
+    }
+    if args.keep:
+        out["work_dir"] = str(work)
+    else:
+        import shutil
+
+        shutil.rmtree(work, ignore_errors=True)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"hapticalign bench daemon: {out['seconds']} s, Touch at {args.touch_rate:.0f} Hz, method {args.method}")
+        for k, v in out.items():
+            if k not in ("seconds", "touch_rate_hz", "method"):
+                print(f"  {k}: {v}")
+    return 0
+
+
+def log_text(log) -> str:
+    log.flush()
+    log.seek(0)
+    return log.read()[-3000:]
