@@ -12,9 +12,9 @@ used: the grip's rotation varies between users (paper §2), its position on the 
 
 Steps: closed-form starts (Kabsch on the nominal offset, over all presses and every triple, scored
 robustly); a Gauss-Newton search over the subsets that leave out up to ``max_outliers`` presses
-(linearised, χ² goodness of fit and a likelihood-ratio test per dropped press); a
+(linearised; a likelihood-ratio test per dropped press against a robust noise scale); a
 ``scipy.optimize.least_squares`` refit on the inliers. The covariance is the inverse Gauss-Newton
-information, inflated by a per-session variance factor when the residuals exceed the noise model.
+information, with the white part scaled by a per-session variance factor from the residuals.
 """
 from __future__ import annotations
 
@@ -79,7 +79,13 @@ class _Session:
         self.h = np.array([p.hmd_position for p in presses], dtype=float)
         self.p = np.array([p.pen_position for p in presses], dtype=float)
         self.rp = np.stack([p.pen_orientation.as_matrix() for p in presses])
-        self.cov = noise.stacked_covariance(self.h, self.f)
+        white = noise.white_covariances(self.h, self.f)
+        self.white_cov = np.zeros((3 * self.n, 3 * self.n))
+        for i, c in enumerate(white):
+            self.white_cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = c
+        self.bias_cov = noise.bias_covariance(self.f)
+        self.white_scale = 1.0
+        self.cov = self.white_cov + self.bias_cov
         self.o_prior = o_prior
         self.o_std = o_std
         self._whiteners: dict[tuple, np.ndarray] = {}
@@ -88,6 +94,12 @@ class _Session:
     def rows(idx) -> np.ndarray:
         idx = np.asarray(idx, dtype=int)
         return (3 * idx[:, None] + np.arange(3)).ravel()
+
+    def set_white_scale(self, scale: float) -> None:
+        """Scale the independent (white + jitter) part of the covariance; the bias part stays."""
+        self.white_scale = float(scale)
+        self.cov = self.white_scale * self.white_cov + self.bias_cov
+        self._whiteners.clear()
 
     def whitener(self, idx) -> np.ndarray:
         """W with Wᵀ W = C⁻¹ over the presses ``idx`` (inverse Cholesky factor, cached)."""
@@ -144,7 +156,8 @@ class GeometricEstimator(Estimator):
       lower χ² by more than χ²₃(1 − ``alpha``/N) (Bonferroni over the presses), after scaling by
       the variance factor of the cleanest subset.
     * ``variance_prior_dof`` [5]: how many residual degrees of freedom the noise model is worth
-      when the per-session variance factor s² = max(1, (ν₀ + χ²)/(ν₀ + ν)) is estimated.
+      when the per-session factor λ on the white part of the covariance is estimated from the
+      residuals (λ = (ν₀ + λ·χ²_data + χ²_prior)/(ν₀ + ν), iterated, clipped to 0.01…100).
     * warnings: ``cluster_radius_m`` [0.05] (all presses within it of their centre),
       ``depth_spread_m`` [0.02] (σ of the presses along the mean view ray),
       ``offset_prior_ratio`` [0.8] (posterior/prior σ of the offset above it: stylus rotation
@@ -300,14 +313,37 @@ class GeometricEstimator(Estimator):
         s = _Session(presses, self.noise, self.o_prior, self.o_std)
         state, inliers = self._start(s)
         state = self._refine(s, state, inliers)
-        for _ in range(3):
+        for _ in range(4):
+            scale = s.white_scale
+            if scale > 1.0:
+                # Judge outliers against the noise model, not against a scale they inflated
+                # themselves; _select has its own robust scale for sessions noisier than modelled.
+                s.set_white_scale(1.0)
             chosen = self._select(s, state)
+            if scale > 1.0:
+                s.set_white_scale(scale)
             state = self._refine(s, state, chosen)
-            if np.array_equal(chosen, inliers):
+            scale = self._white_scale(s, state, chosen)
+            settled = abs(np.log(scale / s.white_scale)) < 0.05
+            if not settled:
+                s.set_white_scale(scale)
+                state = self._refine(s, state, chosen)
+            if np.array_equal(chosen, inliers) and settled:
                 break
             inliers = chosen
-        inliers = chosen
-        return self._report(s, state, inliers)
+        return self._report(s, state, chosen)
+
+    def _white_scale(self, s: _Session, state: _State, idx) -> float:
+        """Per-session variance factor of the white part, from the residuals (clipped to 0.01…100).
+
+        λ = (ν₀ + λ·χ²_data + χ²_prior)/(ν₀ + ν): a posterior-mean-like blend of the noise model
+        (worth ν₀ degrees of freedom) and this session's residuals; iterated by the caller. The
+        bias part is not scaled: one session's residuals cannot see an error shared by its presses.
+        """
+        r, _ = s.residual_and_jacobian(state, idx, s.whitener(idx))
+        data, prior = float(r[:-3] @ r[:-3]), float(r[-3:] @ r[-3:])
+        lam = (self.nu0 + s.white_scale * data + prior) / (self.nu0 + _dof(len(idx)))
+        return float(np.clip(lam, 0.01, 100.0))
 
     def _report(self, s: _Session, state: _State, inliers: np.ndarray) -> Estimate:
         r, j = s.residual_and_jacobian(state, inliers, s.whitener(inliers))
@@ -318,8 +354,7 @@ class GeometricEstimator(Estimator):
             raise EstimationError("degenerate geometry: the presses do not determine the pose (singular information)") from None
         chi_sq = float(r @ r)
         nu = _dof(len(inliers))
-        s2 = max(1.0, (self.nu0 + chi_sq) / (self.nu0 + nu))
-        cov9 *= s2
+        s2 = s.white_scale
         cov6 = cov9[:6, :6]
         rot_std_deg = np.degrees(np.sqrt(np.diag(cov6)[:3]))
         pos_std = np.sqrt(np.diag(cov6)[3:])
@@ -335,7 +370,7 @@ class GeometricEstimator(Estimator):
         residuals = dist.copy()
         residuals[outliers] = np.nan
         o_std_post = np.sqrt(np.diag(cov9)[6:])
-        warnings = self._warnings(s, inliers, cov9 / s2, s2)
+        warnings = self._warnings(s, inliers, cov9, s2)
         extras = {
             "fingertip_offset_P": state.o.tolist(),
             "fingertip_offset_std_m": o_std_post.tolist(),
@@ -357,7 +392,7 @@ class GeometricEstimator(Estimator):
             extras=extras,
         )
 
-    def _warnings(self, s: _Session, inliers: np.ndarray, cov9_model: np.ndarray, s2: float) -> list[str]:
+    def _warnings(self, s: _Session, inliers: np.ndarray, cov9: np.ndarray, s2: float) -> list[str]:
         out = []
         f = s.f[inliers]
         radius = float(np.max(np.linalg.norm(f - f.mean(axis=0), axis=1)))
@@ -378,7 +413,7 @@ class GeometricEstimator(Estimator):
                         f"little spread in depth: the presses spread {depth * 1000:.1f} mm (σ) along the view direction "
                         f"(warning below {self.depth_spread_m * 1000:.0f} mm); press nearer and farther too"
                     )
-        ratio = np.sqrt(np.diag(cov9_model)[6:]) / s.o_std
+        ratio = np.sqrt(np.diag(cov9)[6:]) / s.o_std
         if np.max(ratio) > self.offset_prior_ratio:
             rots = Rotation.from_matrix(s.rp[inliers])
             spread = max(float(np.degrees((rots[i].inv() * rots).magnitude().max())) for i in range(len(rots)))
@@ -388,8 +423,8 @@ class GeometricEstimator(Estimator):
                 f"between presses, so the offset along {{P}} {axis} rests on the prior "
                 f"(posterior/prior σ {np.max(ratio):.2f}); turn the stylus more between presses"
             )
-        if s2 > 2.0:
-            out.append(f"residuals are {np.sqrt(s2):.1f}× the noise model's; σ inflated accordingly")
+        if s2 > 4.0:
+            out.append(f"residuals are {np.sqrt(s2):.1f}× the noise model's white part; σ inflated accordingly")
         return out
 
 
