@@ -1,0 +1,528 @@
+"""``hapticalign bench soak``: simulated lab use with faults injected, counted.
+
+Topology, all on loopback: a zenoh router process; ``hapticalign daemon`` as its own process
+(peer, connects to the router; reads the simulated Touch through a pty link); the simulated headset
+and a monitor as zenoh clients of the router. For ``--minutes`` it repeats calibrations (one seeded
+7-press Scenario each, finish at 7 accepted presses or on the end tap with at least 6) and injects
+one fault per calibration, drawn at random (``--faults``):
+
+- ``unplug``: the Touch's pty vanishes for 0.3–0.8 s between two presses; survived when status
+  showed the device gone with the session still collecting and the same session then finished;
+- ``zenoh``: the router is SIGKILLed and restarted between calibrations; survived when the next
+  calibration finishes with the same daemon process (no restart);
+- ``flood``: 10,000 malformed payloads (not JSON, wrong schema, NaN, oversize) during a calibration;
+  survived when the calibration finishes and the daemon counted the refused payloads;
+- ``sigkill``: the daemon is SIGKILLed mid-session and started again; survived when the new process
+  comes up and the next calibration finishes. The killed session's file is repaired at restart.
+
+At the end the daemon gets SIGTERM (the stop time is measured), every MCAP file in the records
+directory is read back with the mcap reader (``allow_truncated=False``: whole files only), and
+one JSON object reports sessions completed, faults injected and survived, messages rejected, MCAP
+files whole, and the daemon's RSS (after its first calibration, and at the end).
+"""
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import uuid
+from pathlib import Path
+
+FAULTS = ("unplug", "zenoh", "flood", "sigkill")
+FLOOD_N = 10_000
+ROUTER_CODE = """
+import json, signal, sys, threading, zenoh
+c = zenoh.Config()
+c.insert_json5("mode", '"router"')
+c.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:" + sys.argv[1]]))
+c.insert_json5("scouting/multicast/enabled", "false")
+s = zenoh.open(c)
+print("ready", flush=True)
+stop = threading.Event()
+signal.signal(signal.SIGTERM, lambda *a: stop.set())
+stop.wait()
+s.close()
+"""
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--minutes", type=float, default=30.0, help="how long to run (min)")
+    parser.add_argument("--faults", default=",".join(FAULTS), help=f"faults to draw from (comma list of {', '.join(FAULTS)}; 'none' for none)")
+    parser.add_argument("--schedule", default="", help="fixed fault per calibration instead of random draws, e.g. none,unplug,zenoh,flood,sigkill,none")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--touch-hz", type=float, default=250.0, help="simulated Touch rate (Hz); 1000 on an idle machine")
+    parser.add_argument("--workdir", help="keep the records, logs and results here (default: a temp dir, removed)")
+    parser.add_argument("--json", action="store_true", help="print only the JSON result")
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_port(port: int, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return True
+        time.sleep(0.05)
+    return False
+
+
+def rss_kb(pid: int) -> int | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+class Router:
+    """A zenoh router in its own process on tcp/127.0.0.1:<port>; ``kill()`` is a SIGKILL."""
+
+    def __init__(self, port: int):
+        self.port = port
+        self.proc: subprocess.Popen | None = None
+        self.restarts = 0
+
+    def start(self) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-c", ROUTER_CODE, str(self.port)], stdout=subprocess.PIPE,
+                                     stderr=subprocess.DEVNULL, text=True)
+        if self.proc.stdout.readline().strip() != "ready" or not _wait_port(self.port, 10):
+            raise RuntimeError("zenoh router did not start")
+
+    def kill(self) -> None:
+        if self.proc and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+    def stop(self) -> None:
+        if self.proc and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+
+class DaemonProc:
+    """``hapticalign daemon`` in its own process, log appended to ``log``."""
+
+    def __init__(self, workdir: Path, *, link: str, router_port: int, station: str, toml: str = "", env=None):
+        self.workdir = workdir
+        self.link = link
+        self.router_port = router_port
+        self.station = station
+        self.records = workdir / "records"
+        self.config = workdir / f"{station}.toml"
+        self.config.write_text(toml)
+        self.log_path = workdir / f"{station}.log"
+        self.env = {k: v for k, v in (env or os.environ).items() if not k.startswith("HAPTICALIGN_")}
+        self.proc: subprocess.Popen | None = None
+        self.starts = 0
+
+    def start(self, extra_env: dict | None = None, preexec_fn=None) -> None:
+        log = open(self.log_path, "a")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "hapticalign", "daemon", "--config", str(self.config), "--device", self.link,
+             "--connect", f"tcp/127.0.0.1:{self.router_port}", "--station", self.station,
+             "--record-dir", str(self.records)],
+            stdout=log, stderr=subprocess.STDOUT, env={**self.env, **(extra_env or {})}, preexec_fn=preexec_fn)
+        log.close()
+        self.starts += 1
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def kill(self) -> None:
+        self.proc.kill()
+        self.proc.wait()
+
+    def terminate(self, timeout: float = 10.0) -> tuple[int | None, float]:
+        """SIGTERM; (exit status, seconds until it exited)."""
+        t0 = time.monotonic()
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+                return None, time.monotonic() - t0
+        return self.proc.returncode, time.monotonic() - t0
+
+    def log_text(self) -> str:
+        try:
+            return self.log_path.read_text(errors="replace")
+        except OSError:
+            return ""
+
+
+class Monitor:
+    """A zenoh client of the router: base_pose messages, status queries, and the flood sender."""
+
+    def __init__(self, router_port: int, prefix: str):
+        import zenoh
+
+        from hapticalign.daemon.zenoh_config import build_config
+
+        self.zenoh = zenoh
+        self.prefix = prefix
+        self.session = zenoh.open(build_config(connect=[f"tcp/127.0.0.1:{router_port}"], mode="client"))
+        self.base_poses: list[dict] = []
+        self._lock = threading.Lock()
+        self._sub = self.session.declare_subscriber(f"{prefix}/base_pose", self._on_pose)
+
+    def _on_pose(self, sample) -> None:
+        try:
+            msg = json.loads(sample.payload.to_bytes())
+        except ValueError:
+            return
+        with self._lock:
+            self.base_poses.append(msg)
+
+    def finals(self) -> list[dict]:
+        with self._lock:
+            return [m for m in self.base_poses if m.get("final")]
+
+    def status(self, timeout: float = 1.0) -> dict | None:
+        try:
+            replies = list(self.session.get(f"{self.prefix}/status", timeout=timeout))
+        except Exception:
+            return None
+        for r in replies:
+            if r.ok is not None:
+                try:
+                    return json.loads(r.ok.payload.to_bytes())
+                except ValueError:
+                    return None
+        return None
+
+    def command(self, name: str) -> dict | None:
+        try:
+            for r in self.session.get(f"{self.prefix}/cmd/{name}", timeout=5.0):
+                if r.ok is not None:
+                    return json.loads(r.ok.payload.to_bytes())
+        except Exception:
+            return None
+        return None
+
+    def wait_status(self, pred, timeout: float, poll: float = 0.1) -> dict | None:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            st = self.status()
+            if st is not None and pred(st):
+                return st
+            time.sleep(poll)
+        return None
+
+    def flood(self, n: int = FLOOD_N, max_payload: int = 16384) -> int:
+        """``n`` malformed payloads on xr/hmd and xr/fingertip; returns how many were sent."""
+        bad = [b"{this is not json", json.dumps({"t_ns": 1, "position": [0, 0, 0]}).encode(),
+               b'{"t_ns": 1, "position": [NaN, 0, 0], "orientation": [0, 0, 0, 1]}',
+               b'{"t_ns": 1, "pad": "' + b"x" * (max_payload + 1) + b'"}']
+        weights = [4, 3, 2, 1]  # oversize ones are few: each is 16 kB through the router
+        kinds = [k for k, w in enumerate(weights) for _ in range(w)]
+        keys = [f"{self.prefix}/xr/hmd", f"{self.prefix}/xr/fingertip"]
+        for i in range(n):
+            self.session.put(keys[i % 2], bad[kinds[i % len(kinds)]], encoding="application/json",
+                             congestion_control=self.zenoh.CongestionControl.BLOCK)
+        return n
+
+    def close(self) -> None:
+        try:
+            self._sub.undeclare()
+        except Exception:
+            pass
+        self.session.close()
+
+
+def _scenario(seed: int):
+    from hapticalign.sim_devices.physical import NoiseProfile
+    from hapticalign.sim_devices.physical.scenario import Scenario
+
+    return Scenario(seed, n_presses=7, noise=NoiseProfile.low(), move_s=(0.45, 0.65), hold_s=0.4,
+                    lead_in_s=0.5, end_tap_delay_s=0.8)
+
+
+class Soak:
+    """The run; ``result()`` is the report. Tests drive ``calibration(fault)`` themselves."""
+
+    DAEMON_TOML = "[session]\nfinish_count = 7\n[recording]\npre_roll_s = 1.0\n"
+
+    def __init__(self, workdir: Path, *, seed: int = 1, touch_hz: float = 250.0, log=print):
+        import zenoh
+
+        from hapticalign.daemon.zenoh_config import build_config
+
+        self.workdir = Path(workdir)
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.rng = random.Random(seed)
+        self.seed = seed
+        self.touch_hz = touch_hz
+        self.say = log
+        self.station = "soak" + uuid.uuid4().hex[:6]
+        self.prefix = f"hapticalign/{self.station}"
+        self.link = str(self.workdir / "touch")
+        self.router = Router(_port())
+        self.router.start()
+        self.daemon = DaemonProc(self.workdir, link=self.link, router_port=self.router.port, station=self.station,
+                                 toml=self.DAEMON_TOML)
+        self.xr_session = zenoh.open(build_config(connect=[f"tcp/127.0.0.1:{self.router.port}"], mode="client"))
+        self.monitor = Monitor(self.router.port, self.prefix)
+        self.counts = {"calibrations": 0, "sessions_completed": 0, "sessions_killed": 0,
+                       "faults_injected": {f: 0 for f in FAULTS}, "faults_survived": {f: 0 for f in FAULTS},
+                       "messages_rejected": 0, "flood_sent": 0, "failures": []}
+        self._rejected_by_process = 0
+        self.rss: list[dict] = []          # per daemon process: {"pid", "start_kb", "end_kb"}
+        self.stop_s: float | None = None
+        self.stop_status: int | None = None
+        self._n = 0
+        self._pending_kill = False
+        self.daemon.start()
+        self._await_daemon(first=True)
+
+    # ------------------------------------------------------------------ helpers
+    def _await_daemon(self, *, first: bool = False, timeout: float = 60.0) -> dict:
+        st = self.monitor.wait_status(lambda s: True, timeout)
+        if st is None:
+            raise RuntimeError("daemon never answered status:\n" + self.daemon.log_text()[-3000:])
+        self.rss.append({"pid": self.daemon.pid, "start_kb": None, "end_kb": None})
+        return st
+
+    def _note_rejected(self, st: dict | None) -> None:
+        if st is not None:
+            self._rejected_by_process = max(self._rejected_by_process, int(st.get("malformed", {}).get("total", 0)))
+
+    def _bank_rejected(self) -> None:
+        self.counts["messages_rejected"] += self._rejected_by_process
+        self._rejected_by_process = 0
+
+    def _fail(self, what: str) -> None:
+        self.counts["failures"].append(what)
+        self.say(f"soak: FAILED: {what}")
+
+    # ------------------------------------------------------------------ one calibration
+    def calibration(self, fault: str | None = None) -> dict:
+        """One scripted calibration with ``fault`` injected; returns what happened."""
+        from hapticalign.sim_devices.scene import Scene
+
+        self._n += 1
+        self.counts["calibrations"] += 1
+        if fault:
+            self.counts["faults_injected"][fault] += 1
+        out = {"n": self._n, "fault": fault, "completed": False, "survived": None}
+        pid_before = self.daemon.pid
+        if fault == "zenoh":
+            # Between calibrations: a restart mid-session starves the captures of XR samples by design.
+            self.router.kill()
+            time.sleep(self.rng.uniform(0.3, 1.0))
+            self.router.start()
+            self.router.restarts += 1
+        # A new scenario each time, but one headset: the same app clock throughout (seed fixed).
+        sc = _scenario(self.seed * 1000 + self._n)
+        finals_before = len(self.monitor.finals())
+        scene = Scene(sc, self.xr_session, prefix=self.prefix, link=self.link, publish_truth=False,
+                      touch_rate_hz=self.touch_hz, seed=self.seed).start()
+        try:
+            st = self.monitor.status()
+            if st is not None and st.get("state") == "collecting":
+                # presses left over from a killed or starved calibration opened a session: end it
+                self.monitor.command("cancel")
+            ready = self.monitor.wait_status(lambda s: s["device"]["connected"] and s["state"] != "collecting"
+                                             and (s["streams"]["hmd"]["age_ms"] or 1e9) < 500
+                                             and (s["streams"]["fingertip"]["age_ms"] or 1e9) < 500, 30.0)
+            if ready is None:
+                self._fail(f"calibration {self._n}: daemon not ready with the device (fault {fault})")
+                return out
+            scene.release()
+            t_rel = time.monotonic()
+            press_t = [t_rel + t for t in sc.press_times_s]
+            observed = {}
+            if fault == "unplug":
+                observed = self._unplug_between(scene, press_t)
+            elif fault == "flood":
+                self._wait_until(press_t[1] + 0.2)
+                before = (self.monitor.status() or {}).get("malformed", {}).get("total", 0)
+                self.counts["flood_sent"] += self.monitor.flood()
+                observed["malformed_before"] = before
+            elif fault == "sigkill":
+                self._wait_until(press_t[2] + 0.4)
+                st = self.monitor.status()
+                self._note_rejected(st)
+                self.rss[-1]["end_kb"] = rss_kb(self.daemon.pid)
+                self.daemon.kill()
+                self._bank_rejected()
+                self.counts["sessions_killed"] += 1
+                self.daemon.start()
+                self._await_daemon()
+            deadline = t_rel + sc.duration_s + 8.0
+            while time.monotonic() < deadline and len(self.monitor.finals()) == finals_before:
+                time.sleep(0.1)
+            st = self.monitor.status()
+            self._note_rejected(st)
+            completed = len(self.monitor.finals()) > finals_before
+            out["completed"] = completed
+            if completed:
+                self.counts["sessions_completed"] += 1
+                if self.rss[-1]["start_kb"] is None:
+                    self.rss[-1]["start_kb"] = rss_kb(self.daemon.pid)
+            elif fault != "sigkill":
+                self._fail(f"calibration {self._n} (fault {fault}) did not finish: "
+                           f"{st and {k: st[k] for k in ('state', 'presses', 'device', 'last_error')}}")
+            if fault == "unplug":
+                out["survived"] = bool(completed and observed.get("saw_gone") and observed.get("same_session"))
+                out.update(observed)
+            elif fault == "flood":
+                after = (st or {}).get("malformed", {}).get("total", 0)
+                out["rejected"] = after - observed["malformed_before"]
+                out["survived"] = bool(completed and out["rejected"] > 0)
+            elif fault == "zenoh":
+                out["survived"] = bool(completed and self.daemon.pid == pid_before and self.daemon.alive())
+            elif fault == "sigkill":
+                out["survived"] = None      # judged by the next calibration, on the new process
+            if fault != "sigkill" and self._pending_kill:
+                self._pending_kill = False
+                if completed:
+                    self.counts["faults_survived"]["sigkill"] += 1
+                else:
+                    self._fail(f"calibration {self._n}: no calibration finished after the SIGKILL restart")
+            if fault == "sigkill":
+                self._pending_kill = True
+            elif fault and out["survived"]:
+                self.counts["faults_survived"][fault] += 1
+            elif fault and out["survived"] is False:
+                self._fail(f"calibration {self._n}: fault {fault} not survived: {out}")
+        finally:
+            scene.stop()
+        return out
+
+    def _wait_until(self, t: float) -> None:
+        dt = t - time.monotonic()
+        if dt > 0:
+            time.sleep(dt)
+
+    def _unplug_between(self, scene, press_t: list[float]) -> dict:
+        """Unplug after press 3 was captured, replug before press 4; watch status meanwhile."""
+        self._wait_until(press_t[2] + 0.3)
+        before = self.monitor.status() or {}
+        scene.touch.unplug()
+        t_un = time.monotonic()
+        seen = self.monitor.wait_status(lambda s: not s["device"]["connected"], 1.5, poll=0.05)
+        self._wait_until(t_un + self.rng.uniform(0.3, 0.8))
+        scene.touch.replug()
+        back = self.monitor.wait_status(lambda s: s["device"]["connected"], 5.0, poll=0.05)
+        return {"saw_gone": seen is not None, "gone_reason": seen and seen["device"].get("reason"),
+                "same_session": bool(seen and before.get("session_id") and seen["session_id"] == before["session_id"]
+                                     and seen["state"] == "collecting"),
+                "reconnected": back is not None}
+
+    # ------------------------------------------------------------------ the run
+    def run(self, minutes: float, faults: list[str], schedule: list[str] | None = None) -> None:
+        end = time.monotonic() + minutes * 60
+        k = 0
+        while True:
+            if schedule is not None:
+                if k >= len(schedule):
+                    break
+                f = schedule[k]
+            else:
+                if time.monotonic() >= end:
+                    break
+                # every other calibration clean, so a fault's aftermath is seen by a clean session
+                f = self.rng.choice(faults) if faults and k % 2 else None
+            res = self.calibration(None if f in (None, "none") else f)
+            self.say(f"soak: calibration {res['n']}: fault={res['fault']} completed={res['completed']} survived={res['survived']}")
+            k += 1
+
+    def finish(self) -> dict:
+        from hapticalign.daemon.recording_reader import read_recording
+        from hapticalign.errors import RecordingError
+
+        st = self.monitor.status()
+        self._note_rejected(st)
+        self.rss[-1]["end_kb"] = rss_kb(self.daemon.pid)
+        self.stop_status, self.stop_s = self.daemon.terminate()
+        self._bank_rejected()
+        files = sorted((self.workdir / "records").glob("*.mcap"))
+        whole, bad, repaired = 0, [], 0
+        for f in files:
+            try:
+                rec = read_recording(f, allow_truncated=False)
+                whole += 1
+                repaired += "hapticalign.repair" in rec.metadata
+            except RecordingError as exc:
+                bad.append(f"{f.name}: {exc}")
+        self.monitor.close()
+        self.xr_session.close()
+        self.router.stop()
+        longest = max((r for r in self.rss if r["start_kb"] and r["end_kb"]), key=lambda r: r["end_kb"], default=None)
+        growth = None if longest is None else 100.0 * (longest["end_kb"] - longest["start_kb"]) / longest["start_kb"]
+        c = self.counts
+        return {
+            "station": self.station,
+            "calibrations": c["calibrations"],
+            "sessions_completed": c["sessions_completed"],
+            "sessions_killed": c["sessions_killed"],
+            "faults_injected": c["faults_injected"],
+            "faults_survived": c["faults_survived"],
+            "messages_rejected": c["messages_rejected"],
+            "flood_sent": c["flood_sent"],
+            "router_restarts": self.router.restarts,
+            "daemon_starts": self.daemon.starts,
+            "mcap_files": len(files),
+            "mcap_whole": whole,
+            "mcap_repaired": repaired,
+            "mcap_not_whole": bad,
+            "rss_kb": self.rss,
+            "rss_growth_pct": None if growth is None else round(growth, 1),
+            "sigterm_exit_status": self.stop_status,
+            "sigterm_stop_s": None if self.stop_s is None else round(self.stop_s, 3),
+            "failures": c["failures"],
+        }
+
+
+def run(args) -> int:
+    faults = [] if args.faults.strip() in ("", "none") else [f.strip() for f in args.faults.split(",")]
+    unknown = [f for f in faults if f not in FAULTS]
+    schedule = [s.strip() for s in args.schedule.split(",")] if args.schedule else None
+    unknown += [s for s in schedule or [] if s not in FAULTS and s != "none"]
+    if unknown:
+        from hapticalign.errors import InputError
+
+        raise InputError(f"unknown fault(s) {unknown}; expected {', '.join(FAULTS)} or none")
+    say = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
+    tmp = None
+    workdir = Path(args.workdir) if args.workdir else Path(tmp := tempfile.mkdtemp(prefix="hapticalign-soak-"))
+    soak = Soak(workdir, seed=args.seed, touch_hz=args.touch_hz, log=say)
+    t0 = time.monotonic()
+    try:
+        soak.run(args.minutes, faults, schedule)
+    finally:
+        result = soak.finish()
+        result["wall_s"] = round(time.monotonic() - t0, 1)
+        if tmp:
+            import shutil
+
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            (workdir / "soak-result.json").write_text(json.dumps(result, indent=2))
+    print(json.dumps(result, indent=None if args.json else 2))
+    ok = (not result["failures"] and result["mcap_whole"] == result["mcap_files"]
+          and result["sigterm_exit_status"] == 0 and result["sigterm_stop_s"] is not None and result["sigterm_stop_s"] <= 2.0)
+    return 0 if ok else 1
