@@ -23,7 +23,6 @@ import sys
 import tempfile
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -31,7 +30,6 @@ from hapticalign.core import Pose, StylusState
 from hapticalign.drivers import protocol as p
 from hapticalign.drivers.reader import DeviceReader
 
-VECTORS = Path(__file__).resolve().parents[1] / "docs" / "protocol-vectors.json"
 
 
 def add_arguments(parser) -> None:
@@ -211,7 +209,11 @@ def _random_frame(rng, seq: int) -> p.Frame:
 
 def bench_interleaved(n: int, seed: int) -> dict:
     rng = np.random.default_rng(seed + 1)
-    vec = json.loads(VECTORS.read_text())["vectors"]
+    # the same vectors as docs/protocol-vectors.json (a test keeps the file equal to build()), which
+    # an installed wheel does not carry
+    from hapticalign.drivers.vectors import build
+
+    vec = build()["vectors"]
     intact = [bytes.fromhex(v["hex"]) for v in vec if v["kind"] == "frame" and "fields" in v]
     stream = bytearray()
     sent = []
