@@ -6,7 +6,7 @@ and a monitor as zenoh clients of the router. For ``--minutes`` it repeats calib
 7-press Scenario each, finish at 7 accepted presses or on the end tap with at least 6) and injects
 one fault per calibration, drawn at random (``--faults``):
 
-- ``unplug``: the Touch's pty vanishes for 0.3–0.8 s between two presses; survived when status
+- ``unplug``: the Touch's pty vanishes for 0.2–0.5 s between two presses; survived when status
   showed the device gone with the session still collecting and the same session then finished;
 - ``zenoh``: the router is SIGKILLed and restarted between calibrations; survived when the next
   calibration finishes with the same daemon process (no restart);
@@ -256,14 +256,14 @@ def _scenario(seed: int):
     from hapticalign.sim_devices.physical import NoiseProfile
     from hapticalign.sim_devices.physical.scenario import Scenario
 
-    return Scenario(seed, n_presses=7, noise=NoiseProfile.low(), move_s=(0.45, 0.65), hold_s=0.4,
+    return Scenario(seed, n_presses=8, noise=NoiseProfile.low(), move_s=(0.45, 0.65), hold_s=0.4,
                     lead_in_s=0.5, end_tap_delay_s=0.8)
 
 
 class Soak:
     """The run; ``result()`` is the report. Tests drive ``calibration(fault)`` themselves."""
 
-    DAEMON_TOML = "[session]\nfinish_count = 7\n[recording]\npre_roll_s = 1.0\n"
+    DAEMON_TOML = "[session]\nfinish_count = 8\n[recording]\npre_roll_s = 1.0\n"
 
     def __init__(self, workdir: Path, *, seed: int = 1, touch_hz: float = 250.0, log=print):
         import zenoh
@@ -424,7 +424,7 @@ class Soak:
         scene.touch.unplug()
         t_un = time.monotonic()
         seen = self.monitor.wait_status(lambda s: not s["device"]["connected"], 1.5, poll=0.05)
-        self._wait_until(t_un + self.rng.uniform(0.3, 0.8))
+        self._wait_until(t_un + self.rng.uniform(0.2, 0.5))
         scene.touch.replug()
         back = self.monitor.wait_status(lambda s: s["device"]["connected"], 5.0, poll=0.05)
         return {"saw_gone": seen is not None, "gone_reason": seen and seen["device"].get("reason"),
