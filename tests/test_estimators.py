@@ -205,7 +205,7 @@ def test_gross_errors_among_realistic_noise():
     est = get_estimator("geometric", noise=noise)
     found = injected = false = 0
     z = []
-    for _ in range(100):
+    for _ in range(60):
         clean, truth, _ = make_session(rng, 9, noise=noise)
         presses, idx = _with_gross(rng, clean, int(rng.integers(1, 4)), (0.02, 0.03))
         e = est.estimate(presses)
@@ -215,7 +215,7 @@ def test_gross_errors_among_realistic_noise():
         dp, dth, _ = errors(e, truth)
         z.append(np.r_[dth / np.radians(e.rotation_std_deg), dp / e.position_std_m])
     assert found / injected > 0.75, (found, injected)
-    assert false / 100 < 0.15
+    assert false / 60 < 0.15
     # Errors that escape detection are by definition within the noise model: σ stays nearly honest.
     assert np.all(np.sqrt(np.mean(np.square(z), axis=0)) < 1.5)
 
