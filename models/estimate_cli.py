@@ -17,6 +17,7 @@ unreadable file, bad ``--model``).
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import math
 import sys
@@ -131,7 +132,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"hapticalign estimate: error: {exc}", file=sys.stderr)
         return 2
     try:
-        stream = sys.stdin if args.file == "-" else open(args.file, encoding="utf-8", errors="replace")
+        if args.file == "-":
+            # Bytes that are not UTF-8 must spoil one line (an error line), not end the run.
+            buf = getattr(sys.stdin, "buffer", None)
+            stream = io.TextIOWrapper(buf, encoding="utf-8", errors="replace") if buf is not None else sys.stdin
+        else:
+            stream = open(args.file, encoding="utf-8", errors="replace")
     except OSError as exc:
         print(f"hapticalign estimate: error: cannot read {args.file}: {exc.strerror}", file=sys.stderr)
         return 2
@@ -143,6 +149,6 @@ def run(args: argparse.Namespace) -> int:
             sys.stdout.write(json.dumps(out) + "\n")
             sys.stdout.flush()
     finally:
-        if stream is not sys.stdin:
+        if args.file != "-":
             stream.close()
     return 1 if failed else 0

@@ -152,3 +152,14 @@ def test_console_script_reads_a_file(tmp_path, sessions):
     assert_pose_close(lines[0], sessions[0][1], "unity")
     bad = subprocess.run([sys.executable, "-m", "hapticalign", "estimate", "--bogus"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2
+
+
+def test_bytes_that_are_not_utf8_spoil_only_their_line(sessions):
+    good = json.dumps(session_json(sessions[0][0], "openxr")).encode()
+    res = subprocess.run(
+        [sys.executable, "-m", "hapticalign", "estimate"], input=b'{"presses": [\xff\xfe]}\n' + good + b"\n",
+        capture_output=True, timeout=60,
+    )
+    lines = [json.loads(x) for x in res.stdout.decode().splitlines()]
+    assert res.returncode == 1 and len(lines) == 2
+    assert "error" in lines[0] and "position" in lines[1]
