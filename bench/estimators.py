@@ -93,16 +93,19 @@ def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, me
             np.array(row["t"]), Rotation.concatenate(row["r"]), np.array(row["t_true"]), Rotation.concatenate(row["r_true"])
         )
         dist = metrics.summary(table["distance"] * 1000)
-        z_pos = table["position_signed"] / np.array(row["pstd"])
-        z_rot = table["rotvec_deg"] / np.array(row["rstd"])
+        pstd, rstd = np.array(row["pstd"], dtype=float), np.array(row["rstd"], dtype=float)
+        # A method that reports no σ (zero or NaN) has no calibration to show.
+        has_sigma = bool(np.all(np.isfinite(pstd)) and np.all(pstd > 0) and np.all(np.isfinite(rstd)) and np.all(rstd > 0))
+        z_pos = table["position_signed"] / pstd if has_sigma else None
+        z_rot = table["rotvec_deg"] / rstd if has_sigma else None
         out["methods"][m] = {
             "distance_mm": {k: dist[k] for k in ("rmse", "mean", "median", "p99.9", "max")},
             "position_rmse_mm": (metrics.rmse(table["position_signed"]) * 1000).tolist(),
             "rotation_euler_rmse_deg": metrics.rmse(table["euler_axis_deg"]).tolist(),
             "rotation_rotvec_rmse_deg": metrics.rmse(table["rotvec_deg"]).tolist(),
             "geodesic_rmse_deg": float(metrics.rmse(table["geodesic_deg"])),
-            "sigma_ratio_position": metrics.rmse(z_pos).tolist(),
-            "sigma_ratio_rotation": metrics.rmse(z_rot).tolist(),
+            "sigma_ratio_position": metrics.rmse(z_pos).tolist() if has_sigma else None,
+            "sigma_ratio_rotation": metrics.rmse(z_rot).tolist() if has_sigma else None,
             "failures": row["failures"],
             "outliers_reported": row["outliers"],
             "ms_per_session": 1000 * row["seconds"] / max(1, len(row["t"]) + row["failures"]),
@@ -142,7 +145,7 @@ def format_table(res: dict) -> str:
         lines.append(
             f"  {m:<14} {d['rmse']:.3f} {d['mean']:.3f} {d['median']:.3f} {d['p99.9']:.3f} | {_fmt3(r['position_rmse_mm'])} | "
             f"{_fmt3(r['rotation_euler_rmse_deg'], 4)} | {_fmt3(r['rotation_rotvec_rmse_deg'], 4)} | "
-            f"{_fmt3(r['sigma_ratio_position'], 2)}, {_fmt3(r['sigma_ratio_rotation'], 2)}"
+            + (f"{_fmt3(r['sigma_ratio_position'], 2)}, {_fmt3(r['sigma_ratio_rotation'], 2)}" if r["sigma_ratio_position"] else "no σ")
         )
         extra = f"failures {r['failures']}, outliers reported {r['outliers_reported']}, {r['ms_per_session']:.1f} ms/session"
         if "gross_errors_injected" in r:
