@@ -46,7 +46,10 @@ def _discover(name: str) -> None:
     except (ImportError, ValueError):
         found = False
     if found:
-        importlib.import_module(module)
+        try:
+            importlib.import_module(module)
+        except ImportError as exc:
+            raise ConfigError(f"estimation method {name!r} cannot be loaded: {exc}") from None
 
 
 def available_methods() -> list[str]:
