@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import typing
 
 from hapticalign.daemon.config import DaemonConfig
 
@@ -73,3 +74,14 @@ def apply_reload(live: DaemonConfig, new: DaemonConfig) -> ReloadResult:
     for key in restart:
         log.warning("reload: %s changed in the configuration but needs a restart; the running value is kept", key)
     return ReloadResult(applied, restart)
+
+
+def reloader(live: DaemonConfig, load) -> "typing.Callable[[], str]":
+    """The SIGHUP action for a running daemon: ``load()`` the configuration again (same file,
+    environment and flags; raises ConfigError on any problem, changing nothing), apply what is safe
+    to ``live``, and return the one-line summary."""
+    def reload() -> str:
+        result = apply_reload(live, load())
+        return result.summary()
+
+    return reload

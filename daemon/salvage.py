@@ -93,26 +93,36 @@ def _rebuild(records: list, dest: Path, note: dict) -> int:
     return n
 
 
-def repair(path: str | os.PathLike) -> dict:
+def repair(path: str | os.PathLike, *, trust_bytes: int | None = None) -> dict:
     """Make ``path`` a whole MCAP file (see the module doc). Returns what was done:
-    ``{"path", "action": "complete" | "rebuilt" | "trimmed" | "removed", "messages", "detail"}``."""
+    ``{"path", "action": "complete" | "rebuilt" | "trimmed" | "removed", "messages", "detail"}``.
+
+    ``trust_bytes``: only the first this many bytes are known good (the size at the last flush that
+    succeeded); anything after them is dropped even if it looks like records, since a failed write
+    may have left a hole that later writes went on after."""
     path = Path(path)
     data = path.read_bytes()
-    end, complete = whole_prefix(data)
+    size0 = len(data)
+    if trust_bytes is not None and trust_bytes < len(data):
+        data = data[:trust_bytes]
+        end, complete = whole_prefix(data)
+        complete = False
+    else:
+        end, complete = whole_prefix(data)
     if complete:
         return {"path": str(path), "action": "complete", "messages": None, "detail": ""}
     records = _records(data[:end]) if end else []
     has_session = any(isinstance(r, Header) for r in records) and any(isinstance(r, Metadata) for r in records)
     if not has_session:
         path.unlink()
-        log.warning("removed %s: cut short before its header and session metadata (%d bytes)", path, len(data))
-        return {"path": str(path), "action": "removed", "messages": 0, "detail": f"{len(data)} bytes, no session header"}
-    if end < len(data):
+        log.warning("removed %s: cut short before its header and session metadata (%d bytes)", path, size0)
+        return {"path": str(path), "action": "removed", "messages": 0, "detail": f"{size0} bytes, no session header"}
+    if end < size0:
         with open(path, "r+b") as f:
             f.truncate(end)
             os.fsync(f.fileno())
     tmp = path.with_name(path.name + ".repair")
-    note = {"original_bytes": len(data), "whole_bytes": end, "reason": "file was not finished (killed or write failed)"}
+    note = {"original_bytes": size0, "whole_bytes": end, "reason": "file was not finished (killed or write failed)"}
     try:
         if tmp.exists():
             tmp.unlink()
@@ -126,8 +136,8 @@ def repair(path: str | os.PathLike) -> dict:
         n = sum(isinstance(r, Message) for r in records)
         log.warning("trimmed %s to its %d whole bytes (%d messages); could not finish it: %s", path, end, n, exc)
         return {"path": str(path), "action": "trimmed", "messages": n, "detail": str(exc)}
-    log.info("repaired %s: %d messages, summary and index written (%d bytes cut)", path, n, len(data) - end)
-    return {"path": str(path), "action": "rebuilt", "messages": n, "detail": f"{len(data) - end} bytes cut"}
+    log.info("repaired %s: %d messages, summary and index written (%d bytes cut)", path, n, size0 - end)
+    return {"path": str(path), "action": "rebuilt", "messages": n, "detail": f"{size0 - end} bytes cut"}
 
 
 def repair_dir(directory: str | os.PathLike, *, exclude=()) -> list[dict]:
@@ -149,3 +159,70 @@ def repair_dir(directory: str | os.PathLike, *, exclude=()) -> list[dict]:
             out.append({"path": str(p), "action": "failed", "messages": None, "detail": str(exc)})
             log.error("cannot repair %s: %s", p, exc)
     return out
+
+
+def _session_recorder():
+    from hapticalign.daemon.recorder import SessionRecorder
+
+    return SessionRecorder
+
+
+class SalvagingRecorder:
+    """A SessionRecorder (same constructor, same methods) that cleans up after a failed disk.
+
+    It remembers the file size after the last flush that succeeded. If creating the file fails
+    part-way (a full disk while writing the header), or the file cannot be finished, or any write
+    or flush failed before ``close()``, the file is cut back to that known-good size and repaired
+    (``repair``) before the error is passed on, so the caller still reports it and nothing
+    half-written stays behind. The daemon gets it as ``recorder_factory``.
+    """
+
+    def __init__(self, path, metadata: dict, flush_interval_s: float = 1.0, **kw):
+        cls = _session_recorder()
+        self.path = Path(path)
+        existed = self.path.exists()
+        try:
+            self._rec = _Flushing(self, path, metadata, flush_interval_s, base=cls, **kw)
+        except Exception:
+            if not existed and self.path.exists():
+                self._salvage(None)
+            raise
+        self.good_bytes = self._size()
+
+    def _size(self) -> int | None:
+        try:
+            return self.path.stat().st_size
+        except OSError:
+            return None
+
+    def _salvage(self, trust: int | None) -> None:
+        try:
+            repair(self.path, trust_bytes=trust)
+        except Exception as exc:  # the original error is what the caller must see
+            log.error("could not clean up %s after a recording failure: %s", self.path, exc)
+
+    def __getattr__(self, name):
+        return getattr(self._rec, name)
+
+    def close(self) -> None:
+        failed = None
+        try:
+            self._rec.close()
+        except Exception as exc:
+            failed = exc
+        if failed is not None or self._rec.stats().get("error"):
+            self._salvage(self.good_bytes)
+        if failed is not None:
+            raise failed
+
+
+def _Flushing(owner: SalvagingRecorder, path, metadata, flush_interval_s, *, base, **kw):
+    """An instance of a subclass of ``base`` whose successful flushes update ``owner.good_bytes``."""
+
+    class Flushing(base):
+        def flush(self) -> None:
+            super().flush()
+            if not self.stats().get("error"):
+                owner.good_bytes = owner._size()
+
+    return Flushing(path, metadata, flush_interval_s, **kw)

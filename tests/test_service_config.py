@@ -96,3 +96,19 @@ def test_docs_list_every_setting_with_its_default():
     begin, end = "<!-- settings:begin -->\n", "<!-- settings:end -->"
     assert text[text.index(begin) + len(begin):text.index(end)] == settings_table(), \
         "docs/service.md settings table is stale: hapticalign config defaults --markdown"
+
+
+def test_reloader_validates_the_whole_file_before_changing_anything(tmp_path):
+    from hapticalign.daemon.reload import reloader
+
+    f = tmp_path / "s.toml"
+    f.write_text("[capture]\nwindow_ms = 90.0\n")
+    live = load_config(f, environ={})
+    reload = reloader(live, lambda: load_config(f, environ={}))
+    f.write_text("[capture]\nwindow_ms = 70.0\nstale_ms = -5.0\n")
+    with pytest.raises(ConfigError, match="capture.stale_ms"):
+        reload()
+    assert live.capture.window_ms == 90.0
+    f.write_text("[capture]\nwindow_ms = 70.0\n")
+    assert reload() == "applied capture.window_ms=70.0" and live.capture.window_ms == 70.0
+    assert reload() == "no change"

@@ -85,3 +85,66 @@ def test_repair_dir_skips_the_open_file_and_clears_leftovers(tmp_path):
     assert read_recording(a).complete and not read_recording(b).complete
     assert not (tmp_path / "x.mcap.repair").exists()
     assert repair_dir(tmp_path / "missing") == []
+
+
+def _limited(limit):
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, hard))
+    return lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+
+
+def test_salvaging_recorder_leaves_a_whole_file_when_the_disk_fills_mid_session(tmp_path):
+    from hapticalign.daemon.salvage import SalvagingRecorder
+    from hapticalign.errors import RecordingError
+
+    p = tmp_path / "s.mcap"
+    restore = _limited(30_000)
+    errors = []
+    try:
+        rec = SalvagingRecorder(p, {"station": "t", "session_id": "s2"}, flush_interval_s=60.0)
+        rng = __import__("random").Random(1)
+        for k in range(4000):
+            try:   # incompressible payloads, so the limit is reached for sure
+                rec.write("/status", {"k": k, "noise": "%030x" % rng.getrandbits(120)}, 1000 + k,
+                          schema={"title": "t.K", "type": "object"})
+                if k % 100 == 99:
+                    rec.flush()
+            except RecordingError as exc:
+                errors.append(str(exc))
+        with pytest.raises((RecordingError, OSError)):   # the error still reaches the caller
+            rec.close()
+    finally:
+        restore()
+    assert errors and "too large" in errors[0].lower()
+    data = p.read_bytes()
+    assert whole_prefix(data)[0] == len(data) <= 30_000      # no half-written record
+    got = read_recording(p)
+    ks = [m.message["k"] for m in got.messages("/status")]
+    assert ks and ks == list(range(len(ks)))                 # what is there is the start, in order
+    assert got.session["session_id"] == "s2"
+
+
+def test_salvaging_recorder_removes_a_file_the_full_disk_cut_inside_its_header(tmp_path):
+    from hapticalign.daemon.salvage import SalvagingRecorder
+    from hapticalign.errors import RecordingError
+
+    p = tmp_path / "h.mcap"
+    restore = _limited(20)
+    try:
+        with pytest.raises(RecordingError):
+            SalvagingRecorder(p, {"station": "t", "session_id": "s3"})
+    finally:
+        restore()
+    assert not p.exists()
+
+
+def test_salvaging_recorder_is_a_plain_recorder_when_all_goes_well(tmp_path):
+    from hapticalign.daemon.salvage import SalvagingRecorder
+
+    p = tmp_path / "ok.mcap"
+    rec = SalvagingRecorder(p, {"station": "t", "session_id": "s4"}, flush_interval_s=0.1)
+    for k in range(100):
+        rec.write("/status", {"k": k}, 1000 + k, schema={"title": "t.K", "type": "object"})
+    rec.close()
+    got = read_recording(p, allow_truncated=False)
+    assert got.count("/status") == 100 and "hapticalign.repair" not in got.metadata
