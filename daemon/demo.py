@@ -212,10 +212,9 @@ def _read_session(path: Path) -> dict:
 
 def run_demo(args) -> dict:
     """Run the demo; returns the result object (``ok`` False with ``error`` when a part failed)."""
-    import zenoh
-
     from hapticalign.daemon import payloads
     from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+    from hapticalign.sim_devices.scene_args import open_session
 
     t_start = time.monotonic()
     deadline = t_start + args.timeout
@@ -228,9 +227,9 @@ def run_demo(args) -> dict:
     scene_log, daemon_log = work / "scene.log", work / "daemon.log"
     result: dict = {"ok": False, "seed": args.seed, "station": args.station, "endpoint": endpoint,
                     "record_dir": str(record_dir), "work_dir": str(work)}
-    scene = daemon = None
+    scene = daemon = lines = None
     try:
-        with zenoh.open(build_config(connect=[endpoint], listen=[])) as session:
+        with open_session(build_config(connect=[endpoint], listen=[])) as session:
             # The scene listens; it holds its world still until the daemon's liveliness token appears.
             with open(scene_log, "w") as slog:
                 scene = subprocess.Popen(
@@ -357,6 +356,11 @@ def run_demo(args) -> dict:
     finally:
         _stop(daemon)
         _stop(scene)
+        if lines is not None and "links" not in result:
+            # a failed run: the scene's own counters say whether the Touch or the reader fell behind
+            while (event := lines.next_event(1.0)) is not None:
+                if event.get("event") == "done":
+                    result["scene_stats"] = {k: event.get(k) for k in ("touch", "headset")}
         result["elapsed_s"] = round(time.monotonic() - t_start, 2)
         if not args.keep and result.get("ok"):
             if args.record_dir:
@@ -407,6 +411,8 @@ def format_summary(r: dict) -> str:
         rec = r.get("recording", {})
         add(f"  MCAP      {r['mcap']}  ({rec.get('messages')} messages on {len(rec.get('topics', {}))} topics, "
             f"{'complete' if rec.get('complete') else 'INCOMPLETE'})")
+    if r.get("scene_stats"):
+        add(f"  scene     {json.dumps(r['scene_stats'])}")
     add(f"  {'OK' if r.get('ok') else 'FAILED'} in {r.get('elapsed_s')} s")
     if r.get("error"):
         add(f"  error: {r['error']}")

@@ -131,9 +131,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    import zenoh
-
-    from hapticalign.sim_devices.scene_args import scenario_from_args, zenoh_config_from_args
+    from hapticalign.sim_devices.scene_args import open_session, scenario_from_args, zenoh_config_from_args
 
     if args.nice:
         os.nice(args.nice)
@@ -141,7 +139,7 @@ def run(args) -> int:
     conf = zenoh_config_from_args(args)
     stop = install_stop_signals()
     prefix = key_prefix(args.station)
-    with zenoh.open(conf) as session:
+    with open_session(conf) as session:
         scene = Scene(scenario, session, prefix=prefix, link=args.link, convention=args.convention, seed=args.seed,
                       touch_clock=args.touch_clock, publish_truth=not args.no_truth)
         scene.start()

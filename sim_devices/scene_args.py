@@ -71,3 +71,13 @@ def zenoh_config_from_args(args):
     from hapticalign.daemon.zenoh_config import build_config
 
     return build_config(args.zenoh_config, connect=args.connect, listen=args.listen)
+
+
+def open_session(conf):
+    """``zenoh.open`` with its failure (an endpoint in use, a bad address) as a ConfigError naming it."""
+    import zenoh
+
+    try:
+        return zenoh.open(conf)
+    except Exception as exc:  # zenoh raises ZError with the endpoint and the OS reason in the text
+        raise ConfigError(f"zenoh: cannot open a session: {str(exc).split(' at /')[0]}") from None

@@ -263,16 +263,14 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     import sys
 
-    import zenoh
-
-    from hapticalign.sim_devices.scene_args import scenario_from_args, zenoh_config_from_args
+    from hapticalign.sim_devices.scene_args import open_session, scenario_from_args, zenoh_config_from_args
     from hapticalign.sim_devices.timeline import Timeline
 
     scenario = scenario_from_args(args)
     conf = zenoh_config_from_args(args)
     stop = install_stop_signals()
     timeline = Timeline(scenario.duration_s, loop=args.loop)
-    with zenoh.open(conf) as session:
+    with open_session(conf) as session:
         headset = SimHeadset(scenario, session, prefix=key_prefix(args.station), convention=args.convention,
                              seed=args.seed, timeline=timeline, publish_truth=args.truth)
         headset.start()

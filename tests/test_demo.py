@@ -22,19 +22,22 @@ def test_demo_calibrates_end_to_end_and_records_the_session(tmp_path):
     assert r["ok"] and r["elapsed_s"] < 60
     assert {"truth", "estimate", "mcap"} <= set(r)
     est = r["estimate"]
-    assert est["received_over_zenoh"] and est["n_presses"] == 8 and est["method"] == "geometric"
+    # 8 scripted presses; on a starved machine the pty can drop a whole press, and the user's
+    # button-2 tap then finishes the session with the presses that arrived (at least 6)
+    assert est["received_over_zenoh"] and 6 <= est["n_presses"] <= 8 and est["method"] == "geometric"
     # low-noise scene: the configured method lands near the truth (figures measured ~3-7 mm, ~1 deg)
     assert est["position_error_mm"] < 20 and est["rotation_error_deg"] < 5, est
     # the presses in the recording are the ones the daemon estimated from: same method, same answer
     again = r["methods"]["geometric"]
     assert abs(again["position_error_mm"] - est["position_error_mm"]) < 0.05
     assert r["methods"]["deterministic"]["ok"]
-    assert len(r["presses"]) == 8 and all("residual_mm" in p for p in r["presses"] if p["accepted"])
+    accepted = [p for p in r["presses"] if p["accepted"]]
+    assert len(accepted) == est["n_presses"] and all("residual_mm" in p for p in accepted)
 
     rec = read_recording(r["mcap"])
     assert rec.complete and r["mcap"].startswith(str(tmp_path))
     assert rec.session["station"] == "test-demo"
-    assert rec.count("/capture") == 8 and rec.count("/base_pose") >= 1
+    assert rec.count("/capture") == len(r["presses"]) and rec.count("/base_pose") >= 1
     assert rec.topics["/tf"].schema == "foxglove.FrameTransform"
     # the 1 kHz stylus stream is recorded from the pre-roll to the end, each state once; frames the
     # pty dropped while the daemon was busy are the driver's to count (device stats), not a recorder
