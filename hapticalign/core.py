@@ -13,6 +13,7 @@ edges only (``hapticalign.conventions``, the drivers).
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -32,8 +33,19 @@ QUAT_NORM_TOLERANCE = 1e-3
 MIN_PRESSES = 6
 
 
+def _numbers_only(value, name: str, expected: str) -> None:
+    """JSON strings and booleans are not numbers, even where numpy would coerce them."""
+    if isinstance(value, (str, bytes, bool)):
+        raise InputError(f"{name}: expected {expected}, got {value!r}")
+    if isinstance(value, (list, tuple)):
+        for item in value:
+            if isinstance(item, bool) or not isinstance(item, numbers.Real):
+                raise InputError(f"{name}: expected {expected}, got {value!r}")
+
+
 def as_vector3(value, name: str, *, limit_m: float | None = None) -> np.ndarray:
     """Validate a 3-vector (finite, right length, not absurd) and return it as float64."""
+    _numbers_only(value, name, "3 numbers")
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
@@ -52,6 +64,7 @@ def as_vector3(value, name: str, *, limit_m: float | None = None) -> np.ndarray:
 
 def as_quaternion(value, name: str) -> Rotation:
     """Validate a unit quaternion (x, y, z, w) and return it as a Rotation."""
+    _numbers_only(value, name, "4 numbers (x, y, z, w)")
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):

@@ -48,6 +48,9 @@ GOOD = {
         ("pen_orientation", [0, 0, 0, 2], "norm 2 is not 1"),
         ("pen_orientation", [0, 0, 1], "expected 4 numbers"),
         ("pen_orientation", [0, 0, 0, float("inf")], "NaN or inf"),
+        ("hmd_position", ["0.1", 0, 0], "expected 3 numbers"),
+        ("hmd_position", [True, 0, 0], "expected 3 numbers"),
+        ("pen_orientation", [0, 0, 0, True], "expected 4 numbers"),
     ],
 )
 def test_bad_press_fields_name_press_and_field(field, value, needle):
