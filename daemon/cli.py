@@ -1,7 +1,10 @@
 """``hapticalign daemon``: run one station's daemon until SIGTERM / SIGINT.
 
 Flags override the configuration file and the environment (see hapticalign.daemon.config).
-On SIGTERM the open session recording is finished (summary and index) before the process exits.
+At start, session files a killed daemon left cut short are repaired (hapticalign.daemon.salvage);
+the main thread then runs the systemd supervisor loop (readiness, watchdog, STATUS; a no-op
+outside systemd) and SIGHUP reloads the safe settings (hapticalign.daemon.reload). On SIGTERM the
+open session recording is finished (summary and index) before the process exits.
 """
 from __future__ import annotations
 
@@ -50,27 +53,36 @@ def flags_from_args(args) -> dict:
 
 
 def run(args) -> int:
-    cfg = load_config(args.config, flags=flags_from_args(args))
+    flags = flags_from_args(args)
+    cfg = load_config(args.config, flags=flags)
     if args.print_config:
         sys.stdout.write(to_toml(cfg))
         return 0
     logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    from hapticalign.daemon.reload import reloader
+    from hapticalign.daemon.salvage import SalvagingRecorder, repair_dir
     from hapticalign.daemon.service import Daemon
+    from hapticalign.daemon.supervisor import Supervisor
 
-    stop = threading.Event()
+    log = logging.getLogger("hapticalign.daemon")
+    stop, hup = threading.Event(), threading.Event()
 
     def on_signal(signum, frame):
-        stop.set()
+        (hup if signum == signal.SIGHUP else stop).set()
 
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
-    daemon = Daemon(cfg)
+    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+        signal.signal(sig, on_signal)
+    if cfg.recording.enabled:
+        # Files a killed daemon left cut short: trimmed to whole records and finished, before anything new.
+        for r in repair_dir(cfg.recording.dir):
+            if r.get("action") != "complete":
+                log.warning("session file %s: %s (%s)", r.get("path"), r.get("action"), r.get("detail"))
+    daemon = Daemon(cfg, recorder_factory=SalvagingRecorder)
     daemon.start()
     try:
-        # Wake up now and then: a bare Event.wait would delay the signal handler on some Pythons.
-        while not stop.wait(0.5):
-            pass
+        supervisor = Supervisor(daemon, reload=reloader(cfg, lambda: load_config(args.config, flags=flags)))
+        supervisor.run(stop, hup)
     finally:
         daemon.stop()
     return 0

@@ -20,6 +20,7 @@ log = logging.getLogger("hapticalign.daemon")
 # Stop queueing (and count the loss) rather than grow without bound if the disk stalls.
 MAX_QUEUE = 200_000
 POLL_S = 0.02
+PREROLL_FLUSH_EVERY = 500
 
 
 class RecordingPipe:
@@ -139,8 +140,17 @@ class RecordingPipe:
             with self._lock:
                 self._state.update(ok=True, error=None, path=str(path), files=self._state["files"] + 1)
             backlog, self._preroll = self._preroll, deque()
-            for topic, obj, t in backlog:
+            flush = getattr(self._rec, "flush", None)
+            for k, (topic, obj, t) in enumerate(backlog, 1):
                 self._write(topic, obj, t)
+                # The pre-roll lands in one burst: flush it in slices so a disk that fills up
+                # (or a crash) early in the session still leaves whole chunks of it behind.
+                if flush is not None and k % PREROLL_FLUSH_EVERY == 0:
+                    try:
+                        flush()
+                    except Exception as exc:
+                        self._failed(str(exc))
+                        break
         elif kind == "close":
             self._finish(item[1])
 
