@@ -1,0 +1,165 @@
+"""Test support for the service tests (not a test module): a stand-in for systemd's notify socket
+and ``hapticalign daemon`` as its own process with a given environment."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+
+class NotifyReceiver:
+    """Binds an AF_UNIX datagram socket as systemd does and collects (monotonic s, [assignments])."""
+
+    def __init__(self, path: str):
+        self.path = path
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(path)
+        self.sock.settimeout(0.2)
+        self.msgs: list[tuple[float, list[str]]] = []
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self):
+        while not self._stop.is_set():
+            try:
+                data = self.sock.recv(65536)
+            except socket.timeout:
+                continue
+            except OSError:
+                return
+            self.msgs.append((time.monotonic(), data.decode().split("\n")))
+
+    def lines(self) -> list[str]:
+        return [line for _, lines in list(self.msgs) for line in lines]
+
+    def times(self, assignment: str) -> list[float]:
+        return [t for t, lines in list(self.msgs) if assignment in lines]
+
+    def wait(self, pred, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if pred(self):
+                return True
+            time.sleep(0.05)
+        return False
+
+    def close(self):
+        self._stop.set()
+        self._t.join(1)
+        self.sock.close()
+
+
+class Daemon:
+    """``hapticalign daemon`` in its own process; its output goes to ``<tmp>/<station>.log``."""
+
+    def __init__(self, tmp_path, *, device: str, endpoint: str, station: str, toml: str = "", env=None,
+                 record_dir=None, preexec_fn=None, extra=()):
+        self.config = tmp_path / f"{station}.toml"
+        self.config.write_text(toml)
+        self.records = record_dir if record_dir is not None else tmp_path / "records"
+        self.log_path = tmp_path / f"{station}.log"
+        base = {k: v for k, v in os.environ.items() if not k.startswith(("HAPTICALIGN_", "NOTIFY_SOCKET", "WATCHDOG_"))}
+        log = open(self.log_path, "w")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "hapticalign", "daemon", "--config", str(self.config), "--device", device,
+             "--listen", endpoint, "--station", station, "--record-dir", str(self.records), *extra],
+            stdout=log, stderr=subprocess.STDOUT, env={**base, **(env or {})}, preexec_fn=preexec_fn)
+        log.close()
+        self.prefix = f"hapticalign/{station}"
+
+    def log_text(self) -> str:
+        return self.log_path.read_text(errors="replace")
+
+    def signal(self, sig) -> None:
+        self.proc.send_signal(sig)
+
+    def terminate(self, timeout: float = 10.0) -> tuple[int, float]:
+        """SIGTERM; (exit status, seconds from the signal to the exit)."""
+        t0 = time.monotonic()
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+                raise AssertionError("daemon did not stop on SIGTERM:\n" + self.log_text()[-3000:])
+        return self.proc.returncode, time.monotonic() - t0
+
+
+class Client:
+    """A zenoh peer on the daemon's endpoint: status and commands by query, base_pose by subscription."""
+
+    def __init__(self, endpoint: str, prefix: str):
+        import zenoh
+
+        from hapticalign.daemon.zenoh_config import build_config
+
+        self.session = zenoh.open(build_config(connect=[endpoint]))
+        self.prefix = prefix
+        self.base_poses: list[dict] = []
+        self._sub = self.session.declare_subscriber(f"{prefix}/base_pose",
+                                                    lambda s: self.base_poses.append(json.loads(s.payload.to_bytes())))
+
+    def _get(self, key: str, timeout: float = 2.0):
+        try:
+            for r in self.session.get(key, timeout=timeout):
+                if r.ok is not None:
+                    return json.loads(r.ok.payload.to_bytes())
+        except Exception:
+            return None
+        return None
+
+    def status(self):
+        return self._get(f"{self.prefix}/status", 1.0)
+
+    def command(self, name: str):
+        return self._get(f"{self.prefix}/cmd/{name}", 6.0)
+
+    def wait_status(self, pred, timeout: float, proc=None):
+        end = time.monotonic() + timeout
+        st = None
+        while time.monotonic() < end:
+            if proc is not None and proc.poll() is not None:
+                raise AssertionError(f"daemon exited with {proc.returncode}")
+            st = self.status()
+            if st is not None and pred(st):
+                return st
+            time.sleep(0.1)
+        raise AssertionError(f"status never matched; last: {st and {k: st.get(k) for k in ('state', 'device', 'recording', 'last_error')}}")
+
+    def close(self):
+        self._sub.undeclare()
+        self.session.close()
+
+
+PR_SET_MDWE, PR_GET_MDWE, PR_MDWE_REFUSE_EXEC_GAIN = 65, 66, 1
+
+
+def deny_write_execute_supported() -> bool:
+    """Whether this kernel has PR_SET_MDWE (Linux >= 6.3): what MemoryDenyWriteExecute=yes enforces."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    return libc.prctl(PR_GET_MDWE, 0, 0, 0, 0) >= 0
+
+
+def preexec(*, file_size_limit: int | None = None, deny_write_execute: bool = True):
+    """A preexec_fn for the daemon: W^X memory as under MemoryDenyWriteExecute=yes (where the kernel
+    has it) and, optionally, RLIMIT_FSIZE so that writes past the limit fail as on a full disk."""
+    def pre():
+        import ctypes
+        import resource
+
+        if deny_write_execute:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_MDWE, PR_MDWE_REFUSE_EXEC_GAIN, 0, 0, 0)
+        if file_size_limit is not None:
+            resource.setrlimit(resource.RLIMIT_FSIZE, (file_size_limit, resource.getrlimit(resource.RLIMIT_FSIZE)[1]))
+    return pre
