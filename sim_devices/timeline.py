@@ -60,6 +60,10 @@ class Timeline:
         return (not self.loop) and r is not None and (host_ns - r) / 1e9 >= self.duration_s
 
 
+# Ticks further apart than this (s) mean the Touch skipped some: clicks in between get latched.
+SKIP_S = 0.005
+
+
 class TimelineScenario:
     """The Scenario as the simulated Touch sees it through a Timeline.
 
@@ -74,6 +78,8 @@ class TimelineScenario:
         self._timeline = timeline
         self.origin_ns = int(origin_ns)
         self._cache: dict = {}
+        self._prev_button_t: float | None = None
+        self._latched: dict[int, float] = {}  # button bit -> scenario time it is held until
 
     def _t(self, t_s: float) -> float:
         return self._timeline.scenario_time_s(self.origin_ns + int(round(t_s * 1e9)))
@@ -104,7 +110,37 @@ class TimelineScenario:
         return self._cached("stylus_pose", t_s)
 
     def buttons(self, t_s: float) -> int:
-        return self._cached("buttons", t_s)
+        """The button mask at Touch time ``t_s``, with clicks the simulator skipped over latched.
+
+        When this process is starved the Touch skips ticks to stay on time; a 150 ms click can
+        fall entirely between two ticks it does evaluate. A real Touch's firmware never misses a
+        click for lack of host CPU, so a click that began since the last evaluated tick is
+        reported from now on, for its full length (the stylus is held still around a click).
+        """
+        t = self._t(t_s)
+        mask = int(self._cached("buttons", t_s))
+        prev, self._prev_button_t = self._prev_button_t, t
+        if prev is not None and t - prev > SKIP_S:
+            for bit, start, hold in self._clicks():
+                if prev < start <= t:
+                    self._latched[bit] = t + hold
+        for bit, until in list(self._latched.items()):
+            if t < until:
+                mask |= bit
+            else:
+                del self._latched[bit]
+        return mask
+
+    def _clicks(self) -> list[tuple[int, float, float]]:
+        """(button bit, start s, length s) of every scripted click; empty if the scenario has none."""
+        hold = float(getattr(self._scenario, "button_hold_s", 0.0) or 0.0)
+        if hold <= 0:
+            return []
+        out = [(1, float(t), hold) for t in getattr(self._scenario, "press_times_s", ())]
+        end_tap = getattr(self._scenario, "end_tap_time_s", None)
+        if end_tap is not None:
+            out.append((2, float(end_tap), hold))
+        return out
 
     def joints(self, t_s: float):
         return self._cached("joints", t_s)
