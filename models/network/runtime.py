@@ -25,7 +25,7 @@ from hapticalign.models.estimators import Estimator, validate_presses
 from hapticalign.models.network import inputs, recipes
 
 SHIPPED_DIR = Path(__file__).resolve().parents[1] / "shipped"
-DEFAULT_MODEL = SHIPPED_DIR / "refine.onnx"
+DEFAULT_MODEL = SHIPPED_DIR / "hybrid.onnx"
 
 
 def _sha256(path: Path) -> str:
