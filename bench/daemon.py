@@ -39,6 +39,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=int, default=9, help="scenario seed")
     parser.add_argument("--method", default="geometric", help="estimator the daemon runs")
     parser.add_argument("--touch-rate", type=float, default=1000.0, help="simulated Touch rate (Hz)")
+    parser.add_argument("--no-record", action="store_true", help="run the daemon with recording off (its share of the CPU)")
     parser.add_argument("--keep", action="store_true", help="keep the records directory and logs")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -80,7 +81,8 @@ def run(args) -> int:
     env = {k: v for k, v in os.environ.items() if not k.startswith("HAPTICALIGN_")}
     proc = subprocess.Popen([sys.executable, "-m", "hapticalign", "daemon", "--config", str(work / "daemon.toml"),
                              "--device", str(link), "--listen", ep, "--station", station, "--record-dir", str(records),
-                             "--method", args.method, "--log-level", "WARNING"], stdout=log, stderr=subprocess.STDOUT, env=env)
+                             "--method", args.method, "--log-level", "WARNING", *(["--no-record"] if args.no_record else [])],
+                            stdout=log, stderr=subprocess.STDOUT, env=env)
 
     sc = Scenario(args.seed, n_presses=8, noise=NoiseProfile.default(), move_s=(0.5, 0.8))
     timeline = Timeline(sc.duration_s, loop=True)
@@ -192,6 +194,7 @@ def run(args) -> int:
         "mcap_files": len(new_files),
         "sessions_finished_in_window": sum(1 for _, m in window if m.get("final")),
         "daemon_internal_errors": s1.get("internal_errors"),
+        "recording": not args.no_record,
         "recording_ok": s1["recording"]["ok"],
         "load_average": os.getloadavg()[0],
     }

@@ -62,6 +62,7 @@ FRAMES = {"world": "world", "device": "device", "stylus": "stylus", "hmd": "hmd"
 # A flood of garbage must not fill the disk: malformed payloads recorded per session at most.
 MAX_MALFORMED_RECORDED = 1000
 STYLUS_POSE_RECORD_HZ = 50.0
+MIN_STATUS_GAP_NS = 50_000_000
 
 
 def _state_json(s: StylusState) -> dict:
@@ -235,6 +236,11 @@ class Daemon:
                 log.exception("device reader stop failed")
         if self._worker is not None:
             self._worker.join(timeout=2.0)
+        if self._pubs:
+            try:
+                self._publish_status()   # the last word, on zenoh and in the file
+            except Exception as exc:
+                self._internal_error("final status", exc)
         self.recording.stop()
         for d in reversed(self._decls):
             try:
@@ -348,11 +354,14 @@ class Daemon:
         key = str(sample.key_expr)
         data = b""
         try:
+            size = len(sample.payload)
+            if size > self.cfg.xr.max_payload_bytes:   # refused before it is even copied out of zenoh
+                raise PayloadError("too_large", f"payload of {size} bytes exceeds the {self.cfg.xr.max_payload_bytes}-byte cap")
             data = sample.payload.to_bytes()
             ws: WorldSample = parse(data, convention=self.cfg.xr.world_convention, host_time_ns=now,
                                     max_bytes=self.cfg.xr.max_payload_bytes)
         except PayloadError as err:
-            self._on_malformed(key, err, len(data), now)
+            self._on_malformed(key, err, len(sample.payload), now)
             return
         except Exception as exc:
             self._internal_error(key, exc)
@@ -434,7 +443,8 @@ class Daemon:
                     self._run_job(job)
                 self._process_pending()
                 now = self._now()
-                if self._status_dirty.is_set() or now - last_status >= interval:
+                # On change, but at most every MIN_STATUS_GAP_NS: a flood of bad payloads marks it dirty each time.
+                if (self._status_dirty.is_set() and now - last_status >= MIN_STATUS_GAP_NS) or now - last_status >= interval:
                     self._status_dirty.clear()
                     last_status = now
                     self._publish_status()
