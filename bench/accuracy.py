@@ -63,6 +63,9 @@ PAPER_T7 = {(1, 3): (0.731, 0.367, 0.092), (2, 3): (0.731, 0.368, 0.092), (3, 3)
 PAPER_NOISE_FREE = (2.726, 0.850, 0.842, 2.449, 0.731, 0.368, 0.092)
 PAPER_T8 = {"network": PAPER_NOISE_FREE, "deterministic": (30.854, 23.778, 16.228, 12.084, 17.817, 4.648, 4.465)}
 
+# The paper's figures sit beside the rows of the faithful reproduction.
+PAPER_NET = "network:paper"
+
 SIZES = {  # sessions: main, per cluster radius, per noise condition
     "full": {"main": 1000, "cluster": 150, "noise": 60},
     "quick": {"main": 40, "cluster": 6, "noise": 3},
@@ -201,7 +204,7 @@ def table1(cond: Condition, methods: list[str], paper_col: bool) -> str:
         for k in LABEL:
             s = metrics.summary(e[k])
             ours = [f(s[x]) for x in ("min", "mean", "max", "median", "p99.9", "rmse")]
-            paper = PAPER_T1.get(k) if (paper_col and m.startswith("network")) else None
+            paper = PAPER_T1.get(k) if (paper_col and m == PAPER_NET) else None
             pp = " / ".join(f(v) for v in paper) if paper else "–"
             rows.append([m, LABEL[k], *ours, pp])
     return table(["method", "metric", "min", "mean", "max", "median", "99.9 %", "RMSE", "paper (min / mean / max / median / 99.9 %)"], rows)
@@ -224,7 +227,7 @@ def by_count(cond: Condition, methods: list[str], paper_col: bool) -> str:
                 continue
             sub = {k: e[k][sel] for k in ("distance", "x", "y", "z", "rx", "ry", "rz", "geodesic")}
             vals = summary_row(sub)
-            paper = (PAPER_T3[n] + PAPER_T4[n]) if (paper_col and m.startswith("network")) else None
+            paper = (PAPER_T3[n] + PAPER_T4[n]) if (paper_col and m == PAPER_NET) else None
             rows.append([m, str(n), str(int(sel.sum())), *[f(v) for v in vals],
                          " / ".join(f(v) for v in paper) if paper else "–"])
     return table(["method", "N", "sessions", "dist RMSE mm", "x mm", "y mm", "z mm", "rx °", "ry °", "rz °", "geodesic °",
@@ -237,7 +240,7 @@ def cond_table(conds: dict, methods: list[str], keyfmt, paper: dict | None, pape
         for m in methods:
             e = errors(cond, m)
             vals = summary_row(e)
-            p = paper.get(key) if (paper and m.startswith("network")) else None
+            p = paper.get(key) if (paper and m == PAPER_NET) else None
             rows.append([keyfmt(key), m, str(e["n"]), *[f(v) for v in vals], " / ".join(f(v) for v in p) if p else "–"])
     return rows
 
@@ -380,7 +383,7 @@ def write_markdown(res: dict, out: Path) -> Path:
         f"Sessions: {s['main']} per protocol for the main tables, {s['cluster']} per cluster radius, {s['noise']} per "
         "noise condition. Per-axis figures use the paper's (Unity) axes: x right, y up, z forward; rotation errors are "
         "the paper's (Euler per axis, wrapped to ±180°) plus the geodesic angle. The paper's column is its own figure "
-        "(its Tables 1–8), shown beside the network rows.",
+        "(its Tables 1–8), shown beside the `network:paper` rows (the faithful reproduction).",
         "",
         "Protocols: **paper** — the paper's single user and its placement with the 74 translation biases (the `paper` "
         "network trained on exactly these placements, like the paper's own test split); **desk** — held-out desk "
@@ -409,7 +412,7 @@ def write_markdown(res: dict, out: Path) -> Path:
         rows = []
         for m in methods:
             vals = summary_row(errors(main, m))[:7]
-            key = "network" if m.startswith("network") else m
+            key = "network" if m == PAPER_NET else m
             p = PAPER_T8.get(key) if proto == "paper" else None
             rows.append([m, *[f(v) for v in vals], " / ".join(f(v) for v in p) if p else "–"])
         parts += ["", "### Table 8 — network vs deterministic", "",
