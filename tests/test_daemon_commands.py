@@ -116,3 +116,46 @@ def test_bad_configuration_exits_2_naming_the_key(tmp_path):
     p = subprocess.run([sys.executable, "-m", "hapticalign", "daemon", "--print-config", "--station", "s9"],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 0 and 'station = "s9"' in p.stdout
+
+
+class Gestures(Resting):
+    """Button 1 tapped at 3.0 s (starts a session), button 2 held 2 s from 4.0 s (cancels it).
+    (Late enough for a reader in its reconnect backoff, at most 2 s, to have attached.)"""
+
+    def buttons(self, t):
+        return (1 if 3.0 <= t < 3.15 else 0) | (2 if 4.0 <= t < 6.0 else 0)
+
+
+def test_button_gestures_start_and_cancel(tmp_path):
+    ep, link = loopback_endpoint(), tmp_path / "touch"
+    station = "g" + uuid.uuid4().hex[:8]
+    prefix = f"hapticalign/{station}"
+    daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station,
+                           toml="[capture]\nmax_wait_ms = 100\n")
+    client = zenoh.open(build_config(connect=[ep]))
+    touch = None
+    try:
+        end = time.monotonic() + 20
+        while time.monotonic() < end:       # the daemon up and waiting for its device
+            assert daemon.proc.poll() is None, daemon.log_text()
+            if any(r.ok is not None for r in client.liveliness().get(f"{prefix}/alive", timeout=1.0)):
+                break
+            time.sleep(0.1)
+        touch = SimTouch(Gestures(), rate_hz=250.0, clock="monotonic", link=str(link)).start()
+        states = []
+        end = time.monotonic() + 15
+        while time.monotonic() < end:
+            ok, st = ask(client, f"{prefix}/status")
+            states.append(st["state"])
+            if st["state"] == "cancelled":
+                break
+            time.sleep(0.1)
+        assert "collecting" in states and states[-1] == "cancelled", states
+        # the one press had no headset behind it: rejected as stale, with its reason
+        assert [r["reason"] for r in st["rejections"]] == ["stale"]
+        assert st["finish_reason"] == "cancelled"
+    finally:
+        if touch is not None:
+            touch.stop()
+        client.close()
+        assert daemon.terminate() == 0, daemon.log_text()
