@@ -189,7 +189,8 @@ class SimHeadset:
         except Exception:
             log.exception("sim/truth query could not be answered")
 
-    def _sample(self, kind: str, host_ns: int, seq: int) -> bytes:
+    def _sample(self, kind: str, host_ns: int, seq: int) -> tuple[bytes, bool]:
+        """(payload, untracked) for the sample captured at host monotonic ``host_ns``."""
         t_s = self.timeline.scenario_time_s(host_ns)
         t_ns = host_ns + self.source_offset_ns
         if kind == "hmd":
@@ -197,9 +198,7 @@ class SimHeadset:
         else:
             pose, tracked = self.scenario.measure_fingertip(t_s, self.rng)
             msg = fingertip_message(pose, tracked, t_ns=t_ns, convention=self.convention, seq=seq)
-            if not msg["tracked"]:
-                self.counts["fingertip_untracked"] += 1
-        return json.dumps(msg, separators=(",", ":")).encode()
+        return json.dumps(msg, separators=(",", ":")).encode(), not msg.get("tracked", True)
 
     def _run(self) -> None:
         periods = {"hmd": int(1e9 / self.hmd_rate_hz), "fingertip": int(1e9 / self.hand_rate_hz)}
@@ -209,7 +208,7 @@ class SimHeadset:
         next_capture = {k: start for k in periods}
         seq = {k: 0 for k in periods}
         last_publish = {k: 0 for k in periods}
-        outbox: list[tuple[int, int, str, bytes]] = []  # (publish host ns, order, key, payload)
+        outbox: list[tuple[int, int, str, bytes, bool]] = []  # (publish host ns, order, key, payload, untracked)
         order = 0
         lo, hi = self.transport_delay_s
         while not self._stop.is_set():
@@ -217,29 +216,30 @@ class SimHeadset:
             for kind, due in next_capture.items():
                 while due <= now:
                     if kind == "truth":
-                        payload = json.dumps(self.truth_message()).encode()
+                        payload, untracked = json.dumps(self.truth_message()).encode(), False
                         publish_at = due
                     else:
-                        payload = self._sample(kind, due, seq[kind])
+                        payload, untracked = self._sample(kind, due, seq[kind])
                         publish_at = due + int(self.rng.uniform(lo, hi) * 1e9)
                     # keep capture order per stream: a later sample never overtakes an earlier one
                     publish_at = max(publish_at, last_publish[kind])
                     last_publish[kind] = publish_at
-                    heapq.heappush(outbox, (publish_at, order, kind, payload))
+                    heapq.heappush(outbox, (publish_at, order, kind, payload, untracked))
                     order += 1
                     seq[kind] += 1
                     due += periods[kind]
                 next_capture[kind] = due
             now = time.monotonic_ns()
             while outbox and outbox[0][0] <= now:
-                publish_at, _, kind, payload = heapq.heappop(outbox)
+                publish_at, _, kind, payload, untracked = heapq.heappop(outbox)
                 try:
                     self._pubs[kind].put(payload)
                 except Exception as exc:  # session closing under us: stop quietly
                     if not self._stop.is_set():
                         log.error("sim xr: publish on %s failed: %s", kind, exc)
                     return
-                self.counts["truth" if kind == "truth" else kind] += 1
+                self.counts[kind] += 1
+                self.counts["fingertip_untracked"] += untracked
                 self.counts["late_ms_max"] = max(self.counts["late_ms_max"], (now - publish_at) / 1e6)
             wake = min([*next_capture.values(), *(o[0] for o in outbox[:1])])
             delay = (wake - time.monotonic_ns()) / 1e9

@@ -53,14 +53,21 @@ def wait_connected(col, pub_session, timeout=3.0):
     raise AssertionError("zenoh sessions on loopback did not connect")
 
 
-def run_headset(sessions, scenario, seconds, **kw):
+def run_headset(sessions, scenario, seconds, *, start_at_s=None, **kw):
+    """Publish for ``seconds``; with ``start_at_s`` the shared timeline starts at that scenario time."""
     pub, sub = sessions
     col = Collector(sub, f"{PREFIX}/**")
     wait_connected(col, pub)
+    if start_at_s is not None:
+        kw["timeline"].release(time.monotonic_ns() - int(start_at_s * 1e9))
     headset = SimHeadset(scenario, pub, prefix=PREFIX, **kw).start()
     time.sleep(seconds)
     headset.stop()
-    time.sleep(0.05)
+    # let what was published arrive before the test compares counts
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline and (len(col.on("/xr/hmd")) < headset.stats()["hmd"]
+                                           or len(col.on("/xr/fingertip")) < headset.stats()["fingertip"]):
+        time.sleep(0.02)
     return headset, col
 
 
@@ -113,9 +120,8 @@ def test_samples_are_the_scenario_world_in_the_app_convention(sessions, conventi
 def test_an_occluded_hand_is_sent_untracked_at_the_origin(sessions):
     sc = Scenario(6, noise=NoiseProfile.low(), untracked_press_indices=(0,))
     timeline = Timeline(sc.duration_s)
-    # start the world 0.2 s before the first press: the hand is occluded around it
-    timeline.release(time.monotonic_ns() - int((sc.press_times_s[0] - 0.2) * 1e9))
-    headset, col = run_headset(sessions, sc, 0.4, seed=6, timeline=timeline)
+    # start the world 0.2 s before the first press: the hand is occluded around it (±0.4 s)
+    headset, col = run_headset(sessions, sc, 0.3, seed=6, timeline=timeline, start_at_s=sc.press_times_s[0] - 0.2)
     tips = [m for _, m, _ in col.on("/xr/fingertip")]
     assert tips and all(m["tracked"] is False and m["position"] == [0.0, 0.0, 0.0] and m["confidence"] == 0.0
                         for m in tips)
