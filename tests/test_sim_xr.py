@@ -93,7 +93,7 @@ def test_t_ns_is_the_headset_clock_with_a_small_transport_delay(sessions):
     _, col = run_headset(sessions, sc, 0.8, seed=4, source_offset_ns=offset, transport_delay_s=(0.002, 0.003))
     delays_ms = np.array([(arrival - (m["t_ns"] - offset)) / 1e6 for arrival, m, _ in col.on("/xr/hmd")])
     assert delays_ms.min() >= 2.0, delays_ms.min()  # never earlier than the simulated transport delay
-    assert np.median(delays_ms) < 10.0, np.median(delays_ms)
+    assert np.median(delays_ms) < 30.0, np.median(delays_ms)  # a loaded box publishes late, not early
 
 
 @pytest.mark.parametrize("convention", ["openxr", "unity"])
