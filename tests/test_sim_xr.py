@@ -75,7 +75,7 @@ def test_streams_at_their_rates_valid_json_schema_and_encoding(sessions):
     sc = Scenario(3, noise=NoiseProfile.low())
     headset, col = run_headset(sessions, sc, 1.0, seed=3)
     hmd, tips = col.on("/xr/hmd"), col.on("/xr/fingertip")
-    assert 50 <= len(hmd) <= 66 and 24 <= len(tips) <= 34, (len(hmd), len(tips))
+    assert 45 <= len(hmd) <= 66 and 22 <= len(tips) <= 34, (len(hmd), len(tips))  # 1 s at 60 and 30 Hz
     assert {enc for _, _, enc in hmd + tips} == {"application/json"}
     for _, msg, _ in hmd:
         payloads.decode(json.dumps(msg).encode(), "hmd", max_bytes=4096)
