@@ -51,19 +51,23 @@ def test_touch_and_headset_show_the_same_world_at_the_same_instant(tmp_path):
                 while not presses and time.monotonic() < deadline:
                     time.sleep(0.02)
             offset = scene.headset.source_offset_ns
+            touch_started_ns = scene.touch.started_ns
     assert presses, "no button press came through the pty"
     press = presses[0]
-    # the press reaches the host when the shared timeline says it happens (pty + debounce slack)
+    # the Touch stamps device time on its own tick grid from its start (clock "scenario"), so the
+    # press maps back onto host time exactly, however late the pty delivered it
+    press_host_ns = touch_started_ns + press.device_time_ns
     expected_ns = release + int(sc.press_times_s[0] * 1e9)
-    assert -2e6 <= press.host_time_ns - expected_ns <= 30e6, (press.host_time_ns - expected_ns) / 1e6
+    assert -2e6 <= press_host_ns - expected_ns <= 2e6, (press_host_ns - expected_ns) / 1e6
+    assert 0 <= press.host_time_ns - press_host_ns < 500e6  # delivered through the pty, not before
     # the device reports the scenario's stylus pose at that instant
-    t_press = (press.host_time_ns - release) / 1e9
-    np.testing.assert_allclose(press.state.position, sc.stylus_pose(t_press).translation, atol=2e-3)
+    t_press = (press_host_ns - release) / 1e9
+    np.testing.assert_allclose(press.state.position, sc.stylus_pose(t_press).translation, atol=1e-4)
     # and the headset's fingertip sample nearest that host time shows the same world
     with lock:
-        near = min(tips, key=lambda m: abs((m["t_ns"] - offset) - press.host_time_ns))
+        near = min(tips, key=lambda m: abs((m["t_ns"] - offset) - press_host_ns))
     t_tip = ((near["t_ns"] - offset) - release) / 1e9
-    assert abs(t_tip - t_press) < 0.05
+    assert abs(t_tip - t_press) < 0.02  # one 30 Hz frame apart at most
     seen = conventions.position_to_internal(near["position"], "openxr")
     np.testing.assert_allclose(seen, sc.fingertip_pose_true(t_tip).translation, atol=1e-9)
     # the fingertip is where the stylus (through T_W_D) and the grip put it
