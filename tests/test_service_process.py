@@ -1,0 +1,169 @@
+"""`hapticalign daemon` as systemd runs it: a real process, a notify socket standing in for systemd's,
+the simulated Touch on a pty appearing late, zenoh on loopback."""
+import shutil
+import signal
+import time
+import uuid
+
+import pytest
+
+from hapticalign.daemon.recorder import SessionRecorder
+from hapticalign.daemon.recording_reader import read_recording
+from hapticalign.daemon.salvage import whole_prefix
+from hapticalign.daemon.zenoh_config import loopback_endpoint
+from hapticalign.sim_devices.physical import NoiseProfile
+from hapticalign.sim_devices.physical.scenario import Scenario
+from hapticalign.sim_devices.touch import SimTouch
+from service_support import Client, Daemon, NotifyReceiver, preexec
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def _station():
+    return "s" + uuid.uuid4().hex[:8]
+
+
+def _cut_file(path):
+    rec = SessionRecorder(path, {"station": "old", "session_id": "old"}, flush_interval_s=60.0)
+    for k in range(200):
+        rec.write("/status", {"k": k}, 1000 + k, schema={"title": "t.K", "type": "object"})
+        if k % 50 == 49:
+            rec.flush()
+    rec.close()
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * 0.6)])
+
+
+def test_ready_waits_for_the_device_then_watchdog_stopping_and_a_clean_stop_under_2_s(tmp_path):
+    n = NotifyReceiver(str(tmp_path / "notify"))
+    link, ep, station = tmp_path / "touch", loopback_endpoint(), _station()
+    records = tmp_path / "records"
+    records.mkdir()
+    _cut_file(records / "old-session.mcap")          # left by a killed daemon
+    d = Daemon(tmp_path, device=str(link), endpoint=ep, station=station, record_dir=records,
+               env={"NOTIFY_SOCKET": n.path, "WATCHDOG_USEC": "2000000"})
+    client = Client(ep, d.prefix)
+    touch = None
+    try:
+        # no device yet: alive (pings, start timeout extended), says why, not READY
+        assert n.wait(lambda r: any(l.startswith("STATUS=starting:") and "waiting for it" in l for l in r.lines()), 30), \
+            n.lines() + [d.log_text()[-2000:]]
+        assert n.wait(lambda r: len(r.times("WATCHDOG=1")) >= 2, 5), n.lines()
+        assert any(l.startswith("EXTEND_TIMEOUT_USEC=") for l in n.lines())
+        assert "READY=1" not in n.lines()
+        st = client.wait_status(lambda s: True, 10, d.proc)
+        assert not st["device"]["connected"] and st["state"] == "idle"
+        # the leftover file was finished at start-up
+        assert read_recording(records / "old-session.mcap", allow_truncated=False).complete
+        # the Touch appears: READY
+        touch = SimTouch(Scenario(2, n_presses=6), rate_hz=250.0, link=str(link), loop=True).start()
+        assert n.wait(lambda r: "READY=1" in r.lines(), 15), n.lines()[-10:] + [d.log_text()[-2000:]]
+        t_ready = n.times("READY=1")[0]
+        ready_line = next(lines for _, lines in n.msgs if "READY=1" in lines)
+        assert any(l.startswith("STATUS=") and "device connected" in l for l in ready_line)
+        # pings every quarter of WatchdogSec, from the main loop
+        time.sleep(2.0)
+        pings = [t for t in n.times("WATCHDOG=1") if t > t_ready]
+        assert len(pings) >= 3, pings
+        assert max(b - a for a, b in zip(pings, pings[1:])) < 1.0
+        # a session with its file open, then SIGTERM: out within 2 s, file finished
+        reply = client.command("start")
+        assert reply and reply["ok"], reply
+        st = client.wait_status(lambda s: s["state"] == "collecting" and s["recording"]["path"], 10, d.proc)
+        time.sleep(1.5)
+        code, took = d.terminate()
+        assert code == 0 and took <= 2.0, (code, took, d.log_text()[-2000:])
+        assert n.wait(lambda r: "STOPPING=1" in r.lines(), 2)
+        rec = read_recording(st["recording"]["path"], allow_truncated=False)
+        assert rec.complete and rec.count("/stylus/state") > 100 and rec.count("/status") > 0
+    finally:
+        if touch:
+            touch.stop()
+        client.close()
+        if d.proc.poll() is None:
+            d.terminate()
+        n.close()
+
+
+def test_sighup_applies_safe_settings_and_keeps_running_on_a_bad_file(tmp_path):
+    n = NotifyReceiver(str(tmp_path / "notify"))
+    link, ep, station = tmp_path / "touch", loopback_endpoint(), _station()
+    touch = SimTouch(Scenario(2, n_presses=6), rate_hz=250.0, link=str(link), loop=True).start()
+    d = Daemon(tmp_path, device=str(link), endpoint=ep, station=station, toml="[capture]\nwindow_ms = 100.0\n",
+               env={"NOTIFY_SOCKET": n.path})
+    try:
+        assert n.wait(lambda r: "READY=1" in r.lines(), 30), d.log_text()[-2000:]
+        d.config.write_text("[capture]\nwindow_ms = 80.0\n[session]\nmethod = \"network\"\n")
+        d.signal(signal.SIGHUP)
+        assert n.wait(lambda r: any("STATUS=reloaded:" in l for l in r.lines()), 10), n.lines()[-5:]
+        line = next(l for l in n.lines() if "STATUS=reloaded:" in l)
+        assert "capture.window_ms=80.0" in line and "needs a restart (not applied): session.method" in line
+        assert "RELOADING=1" in n.lines() and n.lines().count("READY=1") >= 2
+        d.config.write_text("[capture]\nwindow_ms = -1.0\n")
+        d.signal(signal.SIGHUP)
+        assert n.wait(lambda r: any("reload refused" in l and "capture.window_ms" in l for l in r.lines()), 10)
+        time.sleep(0.5)
+        assert d.proc.poll() is None
+        log = d.log_text()
+        assert "configuration reloaded: applied capture.window_ms=80.0" in log
+        assert "configuration reload refused" in log
+    finally:
+        code, _ = d.terminate()
+        touch.stop()
+        n.close()
+    assert code == 0
+
+
+@pytest.mark.parametrize("case", ["unwritable", "disk_full"])
+def test_recording_trouble_is_reported_and_calibration_goes_on(tmp_path, case):
+    """The records directory cannot be created / the disk fills up mid-session (RLIMIT_FSIZE makes
+    every write past the limit fail with EFBIG, as ENOSPC would): status and log say so, the base pose
+    is still published, and no file is left with a half-written record. The daemon runs with
+    write+execute memory denied (PR_SET_MDWE, as the unit's MemoryDenyWriteExecute=yes), a whole
+    calibration through."""
+    import zenoh
+
+    from hapticalign.daemon.zenoh_config import build_config
+    from hapticalign.sim_devices.scene import Scene
+
+    sc = Scenario(9, n_presses=6, noise=NoiseProfile.low(), move_s=(0.5, 0.7), hold_s=0.4, lead_in_s=0.5)
+    link, ep, station = tmp_path / "touch", loopback_endpoint(), _station()
+    if case == "unwritable":
+        blocker = tmp_path / "not-a-dir"
+        blocker.write_text("a file where the records directory should be")
+        records, pre = blocker / "records", preexec()
+    else:
+        records, pre = tmp_path / "records", preexec(file_size_limit=40_000)
+    d = Daemon(tmp_path, device=str(link), endpoint=ep, station=station, record_dir=records, preexec_fn=pre,
+               toml="[session]\nfinish_count = 6\n[recording]\nflush_interval_s = 0.2\n")
+    xr = zenoh.open(build_config(connect=[ep]))
+    client = Client(ep, d.prefix)
+    scene = Scene(sc, xr, prefix=d.prefix, link=str(link), publish_truth=False, touch_rate_hz=250.0).start()
+    try:
+        client.wait_status(lambda s: s["device"]["connected"] and s["streams"]["fingertip"]["received"] > 5, 30, d.proc)
+        scene.release()
+        st = client.wait_status(lambda s: s["state"] == "finished", sc.duration_s + 15, d.proc)
+        assert st["presses"]["accepted"] == 6, st["rejections"]
+        end = time.monotonic() + 3.0   # the subscriber may see the base pose a moment after the status reply
+        while not any(m["final"] for m in client.base_poses) and time.monotonic() < end:
+            time.sleep(0.05)
+        assert any(m["final"] for m in client.base_poses), client.base_poses
+        assert st["recording"]["ok"] is False and st["recording"]["error"], st["recording"]
+        want = "Not a directory" if case == "unwritable" else "too large"
+        assert want.lower() in st["recording"]["error"].lower(), st["recording"]
+    finally:
+        scene.stop()
+        client.close()
+        xr.close()
+        code, took = d.terminate()
+    assert code == 0 and took <= 2.0
+    log = d.log_text()
+    assert "recording" in log.lower() and want.lower() in log.lower()
+    if case == "disk_full":
+        files = list(records.glob("*.mcap"))
+        assert files, "the session file should exist (cut short by the full disk)"
+        for f in files:
+            data = f.read_bytes()
+            assert whole_prefix(data)[0] == len(data), f"{f.name}: a half-written record was left"
+            assert read_recording(f).message_count > 0
+        assert not list(records.glob("*.repair"))
