@@ -404,9 +404,9 @@ def format_summary(r: dict) -> str:
                 add(f"    {name:<14} unavailable: {m['error']}")
     if r.get("links"):
         k = r["links"]
-        add(f"  links     pty: {k['touch_frames_written']} frames written, {k['touch_frames_dropped']} dropped by the pty, "
-            f"{k['daemon_lost_frames']} missing at the daemon; zenoh: {k['hmd_published']} HMD + "
-            f"{k['fingertip_published']} fingertip samples")
+        add(f"  links     pty: {k['touch_frames_written']} frames written, {k['touch_frames_dropped']} dropped unread "
+            f"(mostly before the daemon opened the port), {k['daemon_lost_frames']} missing in the daemon's stream; "
+            f"zenoh: {k['hmd_published']} HMD + {k['fingertip_published']} fingertip samples")
     if r.get("mcap"):
         rec = r.get("recording", {})
         add(f"  MCAP      {r['mcap']}  ({rec.get('messages')} messages on {len(rec.get('topics', {}))} topics, "
