@@ -392,13 +392,13 @@ class Daemon:
             if msg is None:
                 query.reply_err(payloads.encode({"error": "not calibrated yet", "station": self.cfg.station}), encoding=JSON_ENCODING)
             else:
-                query.reply(query.key_expr, payloads.encode(msg), encoding=JSON_ENCODING)
+                query.reply(f"{self.prefix}/base_pose", payloads.encode(msg), encoding=JSON_ENCODING)
         except Exception as exc:
             self._internal_error("base_pose query", exc)
 
     def _on_query_status(self, query) -> None:
         try:
-            query.reply(query.key_expr, payloads.encode(self.status()), encoding=JSON_ENCODING)
+            query.reply(f"{self.prefix}/status", payloads.encode(self.status()), encoding=JSON_ENCODING)
         except Exception as exc:
             self._internal_error("status query", exc)
 
@@ -406,6 +406,11 @@ class Daemon:
         key = str(query.key_expr)
         name = key.rsplit("/", 1)[-1]
         try:
+            if any(c in key for c in "*$") or not key.startswith(f"{self.prefix}/cmd/"):
+                # A wildcard query (``**``, ``cmd/*``) must never fire a command: only an exact key does.
+                query.reply_err(payloads.encode({"ok": False, "error": "commands need an exact key <prefix>/cmd/<name>"}),
+                                encoding=JSON_ENCODING)
+                return
             if name not in COMMANDS:
                 reply = {"ok": False, "command": name, "state": self._state(), "error": f"unknown command {name!r}; expected one of {', '.join(COMMANDS)}"}
             else:
@@ -423,7 +428,7 @@ class Daemon:
                         reply = {"ok": False, "command": name, "state": self._state(), "error": "daemon busy; command queued"}
                     else:
                         reply = job.reply
-            query.reply(query.key_expr, payloads.encode(reply), encoding=JSON_ENCODING)
+            query.reply(f"{self.prefix}/cmd/{name}", payloads.encode(reply), encoding=JSON_ENCODING)
         except Exception as exc:
             self._internal_error(f"command {key}", exc)
 
