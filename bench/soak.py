@@ -294,6 +294,7 @@ class Soak:
         self.stop_status: int | None = None
         self._n = 0
         self._pending_kill = False
+        self.history: list[dict] = []      # per calibration: n, fault, completed, pid, rss_kb
         self.daemon.start()
         self._await_daemon(first=True)
 
@@ -385,6 +386,7 @@ class Soak:
             elif fault != "sigkill":
                 self._fail(f"calibration {self._n} (fault {fault}) did not finish: "
                            f"{st and {k: st[k] for k in ('state', 'presses', 'device', 'last_error')}}")
+            out["pid"], out["rss_kb"] = self.daemon.pid, rss_kb(self.daemon.pid)
             if fault == "unplug":
                 out["survived"] = bool(completed and observed.get("saw_gone") and observed.get("same_session"))
                 out.update(observed)
@@ -410,6 +412,7 @@ class Soak:
                 self._fail(f"calibration {self._n}: fault {fault} not survived: {out}")
         finally:
             scene.stop()
+            self.history.append({k: out.get(k) for k in ("n", "fault", "completed", "pid", "rss_kb")})
         return out
 
     def _wait_until(self, t: float) -> None:
@@ -494,6 +497,7 @@ class Soak:
             "sigterm_exit_status": self.stop_status,
             "sigterm_stop_s": None if self.stop_s is None else round(self.stop_s, 3),
             "failures": c["failures"],
+            "per_calibration": self.history,
         }
 
 
