@@ -63,6 +63,12 @@ def test_commands_queryables_liveliness_and_sigterm(tmp_path):
         assert not ok and "not calibrated" in err["error"]
         r = cmd("finish")
         assert r["ok"] is False and "nothing to finish" in r["error"] and r["state"] == "idle"
+        # wildcard queries get answers only on the daemon's own keys and fire no command
+        for sel in (f"{prefix}/cmd/*", "**"):
+            replies = list(client.get(sel, timeout=3.0))
+            assert all(str(r.ok.key_expr).startswith(prefix + "/") for r in replies if r.ok is not None)
+            assert not any(r.ok is not None and "/cmd/" in str(r.ok.key_expr) for r in replies)
+        assert ask(client, f"{prefix}/status")[1]["state"] == "idle"
         r = cmd("start")
         assert r["ok"] and r["state"] == "collecting" and r["session_id"]
         first = r["session_id"]
