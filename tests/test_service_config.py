@@ -1,5 +1,6 @@
 """`hapticalign config check`, the shipped default file, and what SIGHUP may change."""
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -15,8 +16,33 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_FILE = ROOT / "systemd" / "hapticalign.toml"
 
 
-def cli(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "hapticalign", *args], capture_output=True, text=True, env=env)
+class Result:
+    def __init__(self, returncode, stdout, stderr):
+        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
+
+
+@pytest.fixture
+def cli(capsys, monkeypatch):
+    """The console script's own main(), in this process (one real subprocess run is below)."""
+    from hapticalign.cli import main
+
+    def run(*args, env=None):
+        for k in [k for k in os.environ if k.startswith("HAPTICALIGN_")]:
+            monkeypatch.delenv(k)
+        for k, v in (env or {}).items():
+            monkeypatch.setenv(k, v)
+        capsys.readouterr()
+        code = main(list(args))
+        out = capsys.readouterr()
+        return Result(code, out.out, out.err)
+
+    return run
+
+
+def test_console_script_check_runs(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "hapticalign", "config", "check", str(DEFAULT_FILE), "--no-env"],
+                         capture_output=True, text=True)
+    assert res.returncode == 0 and "valid" in res.stdout and "device.url is empty" in res.stderr
 
 
 def test_shipped_default_file_documents_every_setting_with_its_default():
@@ -28,10 +54,10 @@ def test_shipped_default_file_documents_every_setting_with_its_default():
         assert f"\n{key.split('.')[-1]} = " in text, key
 
 
-def test_check_prints_the_effective_configuration_with_env_over_file(tmp_path):
+def test_check_prints_the_effective_configuration_with_env_over_file(tmp_path, cli):
     f = tmp_path / "lab1.toml"
     f.write_text('[device]\nurl = "/dev/hapticalign-touch"\n[capture]\nwindow_ms = 80.0\n')
-    env = {"PATH": "/usr/bin:/bin", "HAPTICALIGN_CAPTURE_WINDOW_MS": "60"}
+    env = {"HAPTICALIGN_CAPTURE_WINDOW_MS": "60"}
     res = cli("config", "check", str(f), "--json", env=env)
     assert res.returncode == 0, res.stderr
     eff = json.loads(res.stdout)
@@ -49,7 +75,7 @@ def test_check_prints_the_effective_configuration_with_env_over_file(tmp_path):
     ("station = \"a/b\"\n", "station"),
     ("[device\n", "not valid TOML"),
 ])
-def test_check_names_the_bad_key(tmp_path, body, named):
+def test_check_names_the_bad_key(tmp_path, body, named, cli):
     f = tmp_path / "bad.toml"
     f.write_text(body)
     res = cli("config", "check", str(f), "--no-env")

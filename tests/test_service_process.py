@@ -17,6 +17,8 @@ from hapticalign.sim_devices.touch import SimTouch
 from service_support import Client, Daemon, NotifyReceiver, preexec
 
 pytestmark = pytest.mark.timeout(120)
+# The looping simulated Touch presses its button now and then: sessions start only when told here.
+NO_AUTO_START = "[session]\nauto_start = false\n"
 
 
 def _station():
@@ -40,7 +42,7 @@ def test_ready_waits_for_the_device_then_watchdog_stopping_and_a_clean_stop_unde
     records = tmp_path / "records"
     records.mkdir()
     _cut_file(records / "old-session.mcap")          # left by a killed daemon
-    d = Daemon(tmp_path, device=str(link), endpoint=ep, station=station, record_dir=records,
+    d = Daemon(tmp_path, device=str(link), endpoint=ep, station=station, record_dir=records, toml=NO_AUTO_START,
                env={"NOTIFY_SOCKET": n.path, "WATCHDOG_USEC": "2000000"})
     client = Client(ep, d.prefix)
     touch = None
@@ -114,13 +116,33 @@ def test_sighup_applies_safe_settings_and_keeps_running_on_a_bad_file(tmp_path):
     assert code == 0
 
 
-@pytest.mark.parametrize("case", ["unwritable", "disk_full"])
-def test_recording_trouble_is_reported_and_calibration_goes_on(tmp_path, case):
-    """The records directory cannot be created / the disk fills up mid-session (RLIMIT_FSIZE makes
-    every write past the limit fail with EFBIG, as ENOSPC would): status and log say so, the base pose
-    is still published, and no file is left with a half-written record. The daemon runs with
-    write+execute memory denied (PR_SET_MDWE, as the unit's MemoryDenyWriteExecute=yes), a whole
-    calibration through."""
+def test_unwritable_records_dir_is_reported_and_the_daemon_goes_on(tmp_path):
+    link, ep, station = tmp_path / "touch", loopback_endpoint(), _station()
+    blocker = tmp_path / "not-a-dir"
+    blocker.write_text("a file where the records directory should be")
+    touch = SimTouch(Scenario(2, n_presses=6), rate_hz=250.0, link=str(link), loop=True).start()
+    d = Daemon(tmp_path, device=str(link), endpoint=ep, station=station, record_dir=blocker / "records",
+               preexec_fn=preexec(), toml=NO_AUTO_START)
+    c = Client(ep, d.prefix)
+    try:
+        c.wait_status(lambda s: s["device"]["connected"], 30, d.proc)
+        assert c.command("start")["ok"]
+        st = c.wait_status(lambda s: s["recording"]["ok"] is False, 10, d.proc)
+        assert st["state"] == "collecting" and "not a directory" in st["recording"]["error"].lower(), st["recording"]
+        assert c.command("cancel")["ok"] and c.command("start")["ok"]
+    finally:
+        c.close()
+        code, took = d.terminate()
+        touch.stop()
+    assert code == 0 and took <= 2.0
+    assert "recording" in d.log_text().lower() and "not a directory" in d.log_text().lower()
+
+
+def test_full_disk_mid_session_calibration_goes_on_and_no_half_written_file(tmp_path):
+    """The disk fills up mid-session (RLIMIT_FSIZE makes every write past the limit fail with EFBIG,
+    as ENOSPC would): status and log say so, the base pose is still published, and no file is left
+    with a half-written record. The daemon runs with write+execute memory denied (PR_SET_MDWE, as
+    the unit's MemoryDenyWriteExecute=yes), a whole calibration through."""
     import zenoh
 
     from hapticalign.daemon.zenoh_config import build_config
@@ -128,13 +150,9 @@ def test_recording_trouble_is_reported_and_calibration_goes_on(tmp_path, case):
 
     sc = Scenario(9, n_presses=6, noise=NoiseProfile.low(), move_s=(0.5, 0.7), hold_s=0.4, lead_in_s=0.5)
     link, ep, station = tmp_path / "touch", loopback_endpoint(), _station()
-    if case == "unwritable":
-        blocker = tmp_path / "not-a-dir"
-        blocker.write_text("a file where the records directory should be")
-        records, pre = blocker / "records", preexec()
-    else:
-        records, pre = tmp_path / "records", preexec(file_size_limit=40_000)
-    d = Daemon(tmp_path, device=str(link), endpoint=ep, station=station, record_dir=records, preexec_fn=pre,
+    records = tmp_path / "records"
+    d = Daemon(tmp_path, device=str(link), endpoint=ep, station=station, record_dir=records,
+               preexec_fn=preexec(file_size_limit=40_000),
                toml="[session]\nfinish_count = 6\n[recording]\nflush_interval_s = 0.2\n")
     xr = zenoh.open(build_config(connect=[ep]))
     client = Client(ep, d.prefix)
@@ -148,22 +166,18 @@ def test_recording_trouble_is_reported_and_calibration_goes_on(tmp_path, case):
         while not any(m["final"] for m in client.base_poses) and time.monotonic() < end:
             time.sleep(0.05)
         assert any(m["final"] for m in client.base_poses), client.base_poses
-        assert st["recording"]["ok"] is False and st["recording"]["error"], st["recording"]
-        want = "Not a directory" if case == "unwritable" else "too large"
-        assert want.lower() in st["recording"]["error"].lower(), st["recording"]
+        assert st["recording"]["ok"] is False and "too large" in st["recording"]["error"].lower(), st["recording"]
     finally:
         scene.stop()
         client.close()
         xr.close()
         code, took = d.terminate()
     assert code == 0 and took <= 2.0
-    log = d.log_text()
-    assert "recording" in log.lower() and want.lower() in log.lower()
-    if case == "disk_full":
-        files = list(records.glob("*.mcap"))
-        assert files, "the session file should exist (cut short by the full disk)"
-        for f in files:
-            data = f.read_bytes()
-            assert whole_prefix(data)[0] == len(data), f"{f.name}: a half-written record was left"
-            assert read_recording(f).message_count > 0
-        assert not list(records.glob("*.repair"))
+    assert "too large" in d.log_text().lower()
+    files = list(records.glob("*.mcap"))
+    assert files, "the session file should exist (cut short by the full disk)"
+    for f in files:
+        data = f.read_bytes()
+        assert whole_prefix(data)[0] == len(data), f"{f.name}: a half-written record was left"
+        assert read_recording(f).message_count > 0
+    assert not list(records.glob("*.repair"))

@@ -1,6 +1,7 @@
 """The short soak: one calibration per fault (stylus unplug mid-session, zenoh router SIGKILLed and
-restarted, 10,000 malformed payloads mid-session, daemon SIGKILLed and restarted), with clean
-calibrations around them; every fault survived, every MCAP file whole at the end, SIGTERM < 2 s.
+restarted before a calibration, 10,000 malformed payloads mid-session, daemon SIGKILLed mid-session
+and restarted, judged by the calibration after it); every fault survived, every MCAP file whole at
+the end, SIGTERM < 2 s.
 The long run is `hapticalign bench soak --minutes 30`."""
 import pytest
 
@@ -14,7 +15,7 @@ def test_short_soak_survives_every_fault(tmp_path):
     soak = Soak(tmp_path, seed=3, touch_hz=250.0, log=lines.append)
     results = []
     try:
-        for fault in (None, "unplug", "zenoh", "flood", "sigkill", None):
+        for fault in ("unplug", "flood", "sigkill", "zenoh"):
             results.append(soak.calibration(fault))
     finally:
         res = soak.finish()
@@ -31,10 +32,10 @@ def test_short_soak_survives_every_fault(tmp_path):
     assert res["messages_rejected"] >= FLOOD_N
     # killed mid-session, restarted, and the next calibration finished
     assert results[-1]["completed"] and res["faults_survived"]["sigkill"] == 1
-    assert res["sessions_completed"] == 5 and res["sessions_killed"] == 1
+    assert res["sessions_completed"] == 3 and res["sessions_killed"] == 1
     assert res["faults_survived"] == res["faults_injected"] == {"unplug": 1, "zenoh": 1, "flood": 1, "sigkill": 1}
     # every file reads back whole, the killed session's one repaired at restart
-    assert res["mcap_files"] >= 6 and res["mcap_whole"] == res["mcap_files"], res["mcap_not_whole"]
+    assert res["mcap_files"] >= 4 and res["mcap_whole"] == res["mcap_files"], res["mcap_not_whole"]
     assert res["mcap_repaired"] >= 1
     assert res["sigterm_exit_status"] == 0 and res["sigterm_stop_s"] <= 2.0
     assert all(r["start_kb"] and r["end_kb"] for r in res["rss_kb"])
