@@ -113,8 +113,23 @@ def _world_position(value, name: str, convention: str) -> np.ndarray:
     return conventions.position_to_internal(p, convention)
 
 
+@lru_cache(maxsize=None)
+def _axis_rotations(convention: str):
+    """(R_M, R_M⁻¹) when the axis map is a proper rotation, else None (Unity's mirror)."""
+    m = conventions.axis_map(convention)
+    if np.linalg.det(m) < 0:
+        return None
+    r = Rotation.from_matrix(m)
+    return r, r.inv()
+
+
 def _world_rotation(value, name: str, convention: str) -> Rotation:
-    return conventions.rotation_to_internal(as_quaternion(value, name), convention)
+    r = as_quaternion(value, name)
+    rot = _axis_rotations(convention)
+    if rot is None:
+        return conventions.rotation_to_internal(r, convention)
+    # M R Mᵀ as a product of rotations: the same map as conventions.rotation_to_internal, 3x cheaper
+    return rot[0] * r * rot[1]
 
 
 def parse_hmd(payload: bytes, *, convention: str, host_time_ns: int, max_bytes: int, schema_name: str = "hmd") -> WorldSample:
@@ -207,6 +222,36 @@ def stylus_message(T_W_P: Pose, *, convention: str, host_time_ns: int, device_ti
         "orientation": pose.quat_xyzw.tolist(),
         "buttons": int(buttons),
     }
+
+
+class StylusProjector:
+    """T_W_P = T_W_D @ T_D_P in an external world convention, with the constant parts done once.
+
+    ``world_pose_from_internal`` conjugates a pose by the axis map M; for a fixed calibration the
+    product M^T R_W_D is fixed, so each stylus sample costs one Rotation product (a proper M) and a
+    3x3 matrix-vector product instead of two conversions. Improper maps (Unity) take the general path.
+    """
+
+    def __init__(self, T_W_D: Pose, convention: str):
+        self.T_W_D = T_W_D
+        self.convention = convention
+        m = conventions.axis_map(convention)
+        self._proper = np.linalg.det(m) > 0
+        if self._proper:
+            r_m = Rotation.from_matrix(m)
+            self._left = r_m.inv() * T_W_D.rotation          # M^T R_W_D, as a rotation
+            self._right = r_m
+        self._B = m.T @ T_W_D.rotation.as_matrix()
+        self._c = m.T @ T_W_D.translation
+
+    def __call__(self, T_D_P: Pose, *, host_time_ns: int, device_time_ns: int, buttons: int) -> dict:
+        if not self._proper:
+            return stylus_message(self.T_W_D @ T_D_P, convention=self.convention, host_time_ns=host_time_ns,
+                                  device_time_ns=device_time_ns, buttons=buttons)
+        rot = self._left * T_D_P.rotation * self._right
+        pos = self._B @ T_D_P.translation + self._c
+        return {"t_ns": int(host_time_ns), "device_time_ns": int(device_time_ns), "convention": self.convention,
+                "position": pos.tolist(), "orientation": rot.as_quat().tolist(), "buttons": int(buttons)}
 
 
 def pose_from_message(msg: dict, *, convention: str) -> Pose:

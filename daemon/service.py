@@ -153,6 +153,7 @@ class Daemon:
         self.heartbeat_ns: int = time.monotonic_ns()
 
         self.calibration: Estimate | None = None      # last finished estimate: drives <prefix>/stylus
+        self._stylus_projector: payloads.StylusProjector | None = None
         self.last_base_pose: dict | None = None       # last published base_pose message
         self._device = {"connected": False, "url": cfg.device.url, "reason": "not started"}
         self._button2_down_ns: int | None = None
@@ -302,15 +303,14 @@ class Daemon:
         if t - self._last_stylus_rec >= 1e9 / STYLUS_POSE_RECORD_HZ:
             self._last_stylus_rec = t
             self._record_pose("/pose/stylus", s.T_D_P, "device", "stylus", t)
-        cal = self.calibration
-        if cal is not None and t >= self._next_stylus_pub:
+        proj = self._stylus_projector
+        if proj is not None and t >= self._next_stylus_pub:
             # Due times on a fixed grid: the average rate is the configured one whatever the device rate.
             period = int(1e9 / self.cfg.publish.stylus_rate_hz)
             self._next_stylus_pub += period
             if self._next_stylus_pub <= t:
                 self._next_stylus_pub = t + period
-            msg = payloads.stylus_message(cal.pose @ s.T_D_P, convention=self.cfg.xr.world_convention,
-                                          host_time_ns=t, device_time_ns=int(s.device_time_ns), buttons=int(s.buttons))
+            msg = proj(s.T_D_P, host_time_ns=t, device_time_ns=int(s.device_time_ns), buttons=int(s.buttons))
             self._pubs["stylus"].put(payloads.encode(msg))
             self.stylus_published += 1
 
@@ -532,6 +532,7 @@ class Daemon:
                     self._pending.clear()
                     s.reset()
                     self.calibration = None
+                    self._stylus_projector = None
                     self.last_base_pose = None
                 else:
                     raise InputError(f"unknown command {name!r}")
@@ -578,6 +579,7 @@ class Daemon:
             self.last_base_pose = msg
             if final:
                 self.calibration = est
+                self._stylus_projector = payloads.StylusProjector(est.pose, self.cfg.xr.world_convention)
         self._pubs["base_pose"].put(payloads.encode(msg))
         self._record("/base_pose", msg, now)
         self._record_pose("/pose/base", est.pose, "world", "device", now)

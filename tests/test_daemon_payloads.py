@@ -96,3 +96,27 @@ def test_every_schema_is_a_valid_json_schema():
         jsonschema.validators.validator_for(s).check_schema(s)
         assert s["title"] not in titles, f"schema title {s['title']} used twice"
         titles.add(s["title"])
+
+
+@pytest.mark.parametrize("conv", ["openxr", "unity", "internal"])
+def test_stylus_projector_matches_the_general_conversion(conv):
+    cal = Pose(Rotation.from_euler("xyz", [3, -8, 171], degrees=True), np.array([0.45, 0.02, -0.31]))
+    proj = payloads.StylusProjector(cal, conv)
+    for k in range(5):
+        T_D_P = Pose(Rotation.from_euler("xyz", [20 * k, -10, 7 * k], degrees=True), np.array([0.01 * k, 0.05, -0.02]))
+        fast = proj(T_D_P, host_time_ns=1, device_time_ns=2, buttons=3)
+        ref = payloads.stylus_message(cal @ T_D_P, convention=conv, host_time_ns=1, device_time_ns=2, buttons=3)
+        assert np.allclose(fast["position"], ref["position"], atol=1e-12)
+        q1, q2 = np.array(fast["orientation"]), np.array(ref["orientation"])
+        assert min(np.abs(q1 - q2).max(), np.abs(q1 + q2).max()) < 1e-9
+        jsonschema.validate(fast, payloads.schema("stylus"))
+
+
+@pytest.mark.parametrize("conv", ["openxr", "unity", "internal"])
+def test_incoming_rotation_matches_the_conventions_module(conv):
+    for r in Rotation.random(10, random_state=3):
+        q = r.as_quat().tolist()
+        s = parse_hmd(json.dumps({"t_ns": 1, "position": [0.1, 0.2, 0.3], "orientation": q}).encode(),
+                      convention=conv, host_time_ns=0, max_bytes=CAP)
+        ref = conventions.rotation_to_internal(Rotation.from_quat(q), conv)
+        assert (s.orientation.inv() * ref).magnitude() < 1e-9
