@@ -66,6 +66,7 @@ class Supervisor:
         self.ready_sent = False
         self.stalled = False
         self.reloads = 0
+        self._last_error: str | None = None
 
     def worker_alive(self) -> bool:
         """The worker turned its loop within ``stall_s``."""
@@ -86,9 +87,9 @@ class Supervisor:
         if self.stalled:
             log.warning("session worker running again")
             self.stalled = False
+        st = self.daemon.status()          # a status that cannot be built is no sign of health either
         if self.notifier.watchdog_due():
             self.notifier.watchdog()
-        st = self.daemon.status()
         line = status_line(st)
         if not self.ready_sent:
             if st.get("device", {}).get("connected"):
@@ -120,7 +121,12 @@ class Supervisor:
                 if hup is not None and hup.is_set():
                     hup.clear()
                     self.do_reload()
-                self.step()
+                try:
+                    self.step()
+                except Exception as exc:  # no ping this turn; the watchdog decides if it persists
+                    if str(exc) != self._last_error:
+                        log.exception("supervisor: %s", exc)
+                        self._last_error = str(exc)
                 stop.wait(self.poll_s)
         finally:
             self.notifier.stopping("stopping: finishing recordings")

@@ -100,8 +100,6 @@ def test_a_daemon_without_heartbeat_is_refused():
 def test_run_reloads_on_hup_and_says_stopping(rx):
     path, s = rx
     clock = time.monotonic_ns
-    d = StandIn(clock)
-    d.connected = True
     calls = []
 
     def reload():
@@ -151,3 +149,24 @@ def test_status_line_names_the_trouble():
     assert "session abc: 4 accepted, 1 rejected" in line
     assert "stylus device /dev/x gone (disconnected: EIO); waiting for it" in line
     assert "RECORDING FAILED: No space left on device" in line and "7 malformed" in line
+
+
+def test_a_status_that_fails_stops_the_pings_but_not_the_loop(rx):
+    path, s = rx
+
+    class Broken:
+        heartbeat_ns = property(lambda self: time.monotonic_ns())
+
+        def status(self):
+            raise RuntimeError("status cannot be built")
+
+    sup = Supervisor(Broken(), Notifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "400000"}), poll_s=0.02)
+    stop = threading.Event()
+    t = threading.Thread(target=sup.run, args=(stop,))
+    t.start()
+    time.sleep(0.3)
+    stop.set()
+    t.join(2)
+    msgs = drain(s)
+    assert not t.is_alive()
+    assert "WATCHDOG=1" not in msgs and msgs[-1].startswith("STOPPING=1")
