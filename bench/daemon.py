@@ -6,15 +6,16 @@ fingertip 30 Hz, own clock, transport delay), and an independent zenoh client li
 scripted user calibrates again and again (8 presses, the session finishes at the 8th; the next
 press starts the next session). After a warm-up, for ``--seconds`` the bench counts:
 
-- stylus states: frames the simulator wrote whole vs frames the daemon decoded, the sequence
-  gaps and CRC failures the daemon saw (frames the simulator could not write because the pty was
-  full are reported apart: that is the simulator or the machine falling behind, before the daemon);
-- zenoh samples: published by the headset vs received by the daemon, and the daemon's sequence gaps;
+- stylus states (whole run): the sequence gaps and CRC failures the daemon saw between its first
+  and last frame (the loss figure), beside the frames the simulator wrote whole and those it could
+  not write because the pty was full (before the daemon attached, or the machine falling behind);
+- zenoh samples (whole run): published by the headset vs received by the daemon, and its sequence gaps;
 - the daemon's CPU (% of one core, from /proc/<pid>/stat) and its largest RSS;
 - press -> base pose: from the press (the button edge's device time on the host clock) to the
   base_pose sample arriving at the client, and from the capture being ready (its last sample in)
   to arrival; p50 / p99 / max;
-- MCAP bytes per minute of the records written in the window.
+- MCAP bytes per minute: all session files over the time from the first press to the end (the
+  sessions follow each other with a few seconds between them).
 
 Nothing is asserted: the figures are printed (``--json``: one JSON object) for the docs.
 """
@@ -125,11 +126,10 @@ def run(args) -> int:
         else:
             raise RuntimeError("daemon did not come up:\n" + log_text(log))
         timeline.release()
+        released = time.monotonic()
         time.sleep(args.warmup)
 
-        s0, h0, t0s = status(), dict(headset.counts), touch.stats()
         cpu0, wall0 = _cpu_s(proc.pid), time.monotonic()
-        files0 = {p.name for p in records.glob("*.mcap")}
         rss = []
         with lock:
             n_pose0 = len(poses)
@@ -137,15 +137,19 @@ def run(args) -> int:
             rss.append(_rss_mb(proc.pid))
             time.sleep(min(1.0, max(0.0, args.seconds - (time.monotonic() - wall0))))
         cpu1, wall1 = _cpu_s(proc.pid), time.monotonic()
-        t1s = touch.stats()
-        h1 = dict(headset.counts)
-        time.sleep(0.3)   # samples in flight arrive
-        s1 = status()
         with lock:
             window = poses[n_pose0:]
+        # Losses are counted over the whole run: stop both sources, let what is in flight arrive
+        # (and the daemon's half-second stats cache refresh), then compare totals.
+        headset.stop()
+        touch.stop()
+        stopped = time.monotonic()
+        t1s, h1 = touch.stats(), dict(headset.counts)
+        time.sleep(1.0)
+        s1 = status()
     finally:
         if headset is not None:
-            headset.stop()
+            headset.stop()   # idempotent
         touch.stop()
         sub.undeclare()
         client.close()
@@ -158,29 +162,33 @@ def run(args) -> int:
                 proc.kill()
 
     dur = wall1 - wall0
-    d0, d1 = s0["device"]["stats"], s1["device"]["stats"]
+    d1 = s1["device"]["stats"]
     lat_press = [(t - m["timing"]["press_t_ns"]) / 1e6 for t, m in window if m.get("timing")]
     lat_ready = [(t - m["timing"]["ready_t_ns"]) / 1e6 for t, m in window if m.get("timing")]
     est_ms = [m["timing"]["estimate_ms"] for _, m in window if m.get("timing")]
-    new_files = [p for p in records.glob("*.mcap") if p.name not in files0]
-    mcap_bytes = sum(p.stat().st_size for p in new_files)
-    streams0, streams1 = s0["streams"], s1["streams"]
+    files = list(records.glob("*.mcap"))
+    mcap_bytes = sum(p.stat().st_size for p in files)
+    recorded_s = max(1e-9, stopped - released)
+    streams1 = s1["streams"]
     out = {
         "seconds": round(dur, 1),
         "touch_rate_hz": args.touch_rate,
         "method": args.method,
-        "stylus": {
-            "sim_written_whole": t1s["frames_written"] - t0s["frames_written"],
-            "sim_dropped_pty_full": t1s["frames_dropped"] - t0s["frames_dropped"],
-            "daemon_decoded": d1["frames"] - d0["frames"],
-            "daemon_sequence_gaps_frames": d1["lost_frames"] - d0["lost_frames"],
-            "daemon_crc_failures": d1["crc_failures"] - d0["crc_failures"],
+        "stylus_whole_run": {
+            "sim_written_whole": t1s["frames_written"],
+            "sim_dropped_pty_full": t1s["frames_dropped"],
+            "daemon_decoded": d1["frames"],
+            "daemon_sequence_gaps_frames": d1["lost_frames"],
+            "daemon_crc_failures": d1["crc_failures"],
+            "daemon_listener_states": s1["streams"]["stylus"]["received"],
         },
-        "zenoh": {
+        # Samples published before the daemon's subscription matched never count as lost: the loss
+        # figure is the sequence numbers missing between the first and the last sample received.
+        "zenoh_whole_run": {
             kind: {
-                "published": h1[kind] - h0[kind],
-                "received": streams1[kind]["received"] - streams0[kind]["received"],
-                "sequence_gaps": streams1[kind]["seq_gaps"] - streams0[kind]["seq_gaps"],
+                "published": h1[kind],
+                "received": streams1[kind]["received"],
+                "lost_sequence_gaps": streams1[kind]["seq_gaps"],
             } for kind in ("hmd", "fingertip")
         },
         "daemon_cpu_percent_of_one_core": round(100.0 * (cpu1 - cpu0) / dur, 1),
@@ -190,8 +198,8 @@ def run(args) -> int:
         "capture_ready_to_base_pose_ms": {"n": len(lat_ready), "p50": _pct(lat_ready, 50), "p99": _pct(lat_ready, 99),
                                           "max": _pct(lat_ready, 100)},
         "estimator_ms": {"p50": _pct(est_ms, 50), "p99": _pct(est_ms, 99)},
-        "mcap_bytes_per_minute": int(mcap_bytes / (dur / 60.0)),
-        "mcap_files": len(new_files),
+        "mcap_bytes_per_minute": int(mcap_bytes / (recorded_s / 60.0)),
+        "mcap_files": len(files),
         "sessions_finished_in_window": sum(1 for _, m in window if m.get("final")),
         "daemon_internal_errors": s1.get("internal_errors"),
         "recording": not args.no_record,

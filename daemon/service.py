@@ -156,6 +156,7 @@ class Daemon:
         self._stylus_projector: payloads.StylusProjector | None = None
         self.last_base_pose: dict | None = None       # last published base_pose message
         self._device = {"connected": False, "url": cfg.device.url, "reason": "not started"}
+        self._device_stats: tuple[int, dict] = (-(10**18), {})
         self._button2_down_ns: int | None = None
         self._next_stylus_pub = 0
         self._last_stylus_rec = 0
@@ -616,7 +617,10 @@ class Daemon:
             device = dict(self._device)
             est = self.last_base_pose
         try:
-            device["stats"] = dict(self._reader.stats()) if self._reader is not None else {}
+            # The reader's counters walk its ring buffer: refreshed at most every 0.5 s, not per status.
+            if self._reader is not None and now - self._device_stats[0] >= 500_000_000:
+                self._device_stats = (now, dict(self._reader.stats()))
+            device["stats"] = self._device_stats[1]
             device["connected"] = bool(getattr(self._reader, "connected", device["connected"]))
         except Exception:
             device["stats"] = {}
