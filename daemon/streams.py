@@ -28,21 +28,30 @@ class ClockOffset:
     ``fixed_ns`` pins the offset (the source already stamps host CLOCK_MONOTONIC: 0).
     """
 
-    def __init__(self, window_s: float = 10.0, fixed_ns: int | None = None):
+    def __init__(self, window_s: float = 10.0, fixed_ns: int | None = None, jump_s: float = 5.0):
         self._window_ns = int(window_s * 1e9)
+        self._jump_ns = int(jump_s * 1e9)
         self._fixed = fixed_ns
         self._lock = threading.Lock()
         # Monotone deque of (arrival, delta) with increasing delta: its head is the window minimum.
         self._mins: deque[tuple[int, int]] = deque()
+        self.resets = 0
 
-    def observe(self, source_time_ns: int, host_arrival_ns: int) -> None:
+    def observe(self, source_time_ns: int, host_arrival_ns: int) -> bool:
+        """Add one arrival; True when it showed the source clock jumped (restarted app, new epoch)
+        by more than ``jump_s`` (far beyond any transport stall) and the estimate started afresh."""
         delta = int(host_arrival_ns) - int(source_time_ns)
         with self._lock:
+            reset = bool(self._mins) and self._fixed is None and abs(delta - self._mins[0][1]) > self._jump_ns
+            if reset:
+                self._mins.clear()
+                self.resets += 1
             while self._mins and self._mins[-1][1] >= delta:
                 self._mins.pop()
             self._mins.append((int(host_arrival_ns), delta))
             while self._mins and self._mins[0][0] < host_arrival_ns - self._window_ns:
                 self._mins.popleft()
+            return reset
 
     @property
     def offset_ns(self) -> int | None:
@@ -78,8 +87,12 @@ class SampleBuffer:
         self._arrivals: deque[int] = deque(maxlen=64)
 
     def add(self, sample: WorldSample) -> None:
-        self.clock.observe(sample.source_time_ns, sample.host_time_ns)
+        jumped = self.clock.observe(sample.source_time_ns, sample.host_time_ns)
         with self._cond:
+            if jumped:   # samples on the old epoch cannot be aligned with the new one
+                self._times.clear()
+                self._samples.clear()
+                self._seq_last = None
             t = sample.source_time_ns
             if not self._times or t >= self._times[-1]:
                 self._times.append(t)
@@ -153,6 +166,7 @@ class SampleBuffer:
             "age_ms": None if self.last_arrival_ns is None else round((now_ns - self.last_arrival_ns) / 1e6, 1),
             "clock_offset_ns": self.clock.offset_ns,
             "seq_gaps": self.seq_gaps,
+            "clock_resets": self.clock.resets,
         }
 
 

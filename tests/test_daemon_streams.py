@@ -69,3 +69,19 @@ def test_stylus_speed_around_a_time():
     assert h.max_speed(900 * MS, 1100 * MS) > 0.1
     assert h.state_at(1500 * MS + 300).host_time_ns == 1500 * MS
     assert h.max_speed(5000 * MS, 6000 * MS) is None
+
+
+def test_a_restarted_source_clock_is_followed_at_once():
+    b = SampleBuffer("f", keep_s=10)
+    for k in range(50):                         # app clock one hour ahead
+        b.add(sample(3600_000 * MS + k * 10 * MS, k * 10 * MS + 2 * MS, x=k))
+    assert b.clock.offset_ns == -3600_000 * MS + 2 * MS
+    for k in range(50, 60):                     # the app restarts: its clock starts again near 0
+        b.add(sample((k - 50) * 10 * MS, k * 10 * MS + 2 * MS, x=k))
+    assert b.clock.offset_ns == 500 * MS + 2 * MS and b.clock.resets == 1
+    got = b.window(550 * MS, 600 * MS)
+    assert [s.position[0] for s in got] == [55, 56, 57, 58, 59]
+    # small delay changes never reset
+    c = ClockOffset()
+    for k, d in enumerate([1, 30, 2, 250, 3]):
+        assert c.observe(k * MS, k * MS + d * MS) is False
