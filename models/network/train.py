@@ -1,7 +1,8 @@
 """Train a recipe on a built dataset (``hapticalign train``); nanoGPT-style single loop.
 
 Resumable: ``<out>/ckpt.pt`` holds the model args, weights, optimizer state, epoch, RNG seed and
-history, and is rewritten after every epoch; ``--resume`` continues from it. The learning rate
+history, and is rewritten after every epoch; ``--resume`` continues from it. ``ckpt_best.pt`` is
+the epoch with the lowest held-out distance RMSE so far (export either). The learning rate
 follows a deterministic warmup + cosine schedule over ``epochs`` and the epoch's shuffle comes
 from ``seed + epoch``, so a resumed run is the run it continues. CUDA is used when present.
 
@@ -206,6 +207,10 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
         tmp = out / "ckpt.pt.tmp"
         torch.save(ckpt, tmp)
         os.replace(tmp, ckpt_path)
+        # Also keep the epoch with the lowest held-out distance RMSE (later epochs can overfit).
+        if metrics["dist_rmse_mm"] <= min(h["dist_rmse_mm"] for h in history):
+            torch.save(ckpt, tmp)
+            os.replace(tmp, out / "ckpt_best.pt")
         log(out, json.dumps(history[-1]))
         if cfg.time_budget_s and elapsed >= cfg.time_budget_s and epoch + 1 < cfg.epochs:
             log(out, f"time budget {cfg.time_budget_s:.0f}s spent after epoch {epoch + 1}; resume with --resume")
