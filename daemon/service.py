@@ -622,6 +622,8 @@ class Daemon:
                 self._device_stats = (now, dict(self._reader.stats()))
             device["stats"] = self._device_stats[1]
             device["connected"] = bool(getattr(self._reader, "connected", device["connected"]))
+            if not device["connected"] and device["stats"].get("last_error"):
+                device["reason"] = str(device["stats"]["last_error"])   # why it cannot be opened
         except Exception:
             device["stats"] = {}
         recording = self.recording.status()
