@@ -14,7 +14,6 @@ token ``alive``. Every sample carries encoding application/json.
 from __future__ import annotations
 
 import logging
-import os
 import queue
 import socket
 import threading
@@ -28,7 +27,7 @@ import numpy as np
 from hapticalign import __version__
 from hapticalign.core import Estimate, Pose, StylusState
 from hapticalign.daemon import payloads
-from hapticalign.daemon.capture import Capturer, CaptureResult, PressTrigger
+from hapticalign.daemon.capture import Capturer, PressTrigger
 from hapticalign.daemon.config import DaemonConfig
 from hapticalign.daemon.payloads import JSON_ENCODING, PayloadError, WorldSample
 from hapticalign.daemon.recording_pipe import RecordingPipe

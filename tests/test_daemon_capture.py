@@ -1,6 +1,5 @@
 """Capture at a button press from synthetic streams: alignment with the hand lag, window median, rejections."""
 import numpy as np
-import pytest
 from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Press, StylusState
