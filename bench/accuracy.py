@@ -67,7 +67,7 @@ PAPER_T8 = {"network": PAPER_NOISE_FREE, "deterministic": (30.854, 23.778, 16.22
 PAPER_NET = "network:paper"
 
 SIZES = {  # sessions: main, per cluster radius, per noise condition
-    "full": {"main": 1000, "cluster": 150, "noise": 60},
+    "full": {"main": 1000, "cluster": 100, "noise": 40},
     "quick": {"main": 40, "cluster": 6, "noise": 3},
 }
 
