@@ -153,7 +153,7 @@ def test_full_disk_mid_session_calibration_goes_on_and_no_half_written_file(tmp_
     records = tmp_path / "records"
     d = Daemon(tmp_path, device=str(link), endpoint=ep, station=station, record_dir=records,
                preexec_fn=preexec(file_size_limit=40_000),
-               toml="[session]\nfinish_count = 6\n[recording]\nflush_interval_s = 0.2\n")
+               toml="[session]\nfinish_count = 6\n[recording]\nflush_interval_s = 0.2\npre_roll_s = 0.5\n")
     xr = zenoh.open(build_config(connect=[ep]))
     client = Client(ep, d.prefix)
     scene = Scene(sc, xr, prefix=d.prefix, link=str(link), publish_truth=False, touch_rate_hz=250.0).start()
