@@ -351,7 +351,11 @@ class SessionRecorder:
                 raise RecordingError(f"{self._name}: could not finish the recording: {exc}") from None
             finally:
                 if self._own_stream:
-                    self._stream.close()
+                    try:
+                        self._stream.close()
+                    except OSError as exc:
+                        # closing flushes the last buffered bytes: a full disk shows up here too
+                        raise RecordingError(f"{self._name}: could not close the recording: {exc}") from None
         if self._thread is not threading.current_thread():
             self._thread.join(timeout=5)
 

@@ -269,3 +269,18 @@ def test_reader_recovers_what_a_truncated_file_holds():
     assert "truncated" in cut.warnings[0]
     with pytest.raises(RecordingError, match="before the MCAP header"):
         read_recording(data[:12])
+
+
+def test_a_full_disk_at_close_is_a_recording_error_not_a_bare_oserror(tmp_path, monkeypatch):
+    rec = SessionRecorder(tmp_path / "s.mcap", {"station": "t"})
+    rec.write("/status", {"state": "idle"}, 1, schema={"title": "status", "type": "object"})
+    real_close = rec._stream.close
+
+    def full_disk_close():
+        real_close()
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(rec._stream, "close", full_disk_close)
+    with pytest.raises(RecordingError, match="could not close the recording.*No space left"):
+        rec.close()
+    rec.close()  # idempotent after the failure
