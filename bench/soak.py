@@ -25,7 +25,6 @@ from __future__ import annotations
 import json
 import os
 import random
-import signal
 import socket
 import subprocess
 import sys
@@ -34,6 +33,8 @@ import threading
 import time
 import uuid
 from pathlib import Path
+
+from hapticalign.processes import stop_process
 
 FAULTS = ("unplug", "zenoh", "flood", "sigkill")
 FLOOD_N = 10_000
@@ -154,17 +155,8 @@ class DaemonProc:
         self.proc.wait()
 
     def terminate(self, timeout: float = 10.0) -> tuple[int | None, float]:
-        """SIGTERM; (exit status, seconds until it exited)."""
-        t0 = time.monotonic()
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-                return None, time.monotonic() - t0
-        return self.proc.returncode, time.monotonic() - t0
+        """SIGTERM; (exit status or None if it had to be killed, seconds until it exited)."""
+        return stop_process(self.proc, timeout)
 
     def log_text(self) -> str:
         try:

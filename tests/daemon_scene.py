@@ -116,15 +116,9 @@ class DaemonProcess:
         return self.log.read()
 
     def terminate(self, timeout: float = 5.0) -> int:
-        import signal
-        import subprocess
+        from hapticalign.processes import stop_process
 
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-                raise AssertionError("daemon did not stop on SIGTERM:\n" + self.log_text()[-3000:])
-        return self.proc.returncode
+        code, _ = stop_process(self.proc, timeout)
+        if code is None:
+            raise AssertionError("daemon did not stop on SIGTERM:\n" + self.log_text()[-3000:])
+        return code

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
 import threading
 import time
+
+from hapticalign.processes import stop_process
 
 
 class NotifyReceiver:
@@ -81,16 +82,10 @@ class Daemon:
 
     def terminate(self, timeout: float = 10.0) -> tuple[int, float]:
         """SIGTERM; (exit status, seconds from the signal to the exit)."""
-        t0 = time.monotonic()
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-                raise AssertionError("daemon did not stop on SIGTERM:\n" + self.log_text()[-3000:])
-        return self.proc.returncode, time.monotonic() - t0
+        code, took = stop_process(self.proc, timeout)
+        if code is None:
+            raise AssertionError("daemon did not stop on SIGTERM:\n" + self.log_text()[-3000:])
+        return code, took
 
 
 class Client:
