@@ -20,6 +20,7 @@ from hapticalign.models.network import dataset
 from hapticalign.models.network.mcap_source import McapSource, read_collection
 from hapticalign.sim_devices import xr as simxr
 from hapticalign.sim_devices.physical import NoiseProfile, Scenario
+from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.touch import SimTouch
 
 pytestmark = pytest.mark.timeout(120)
@@ -30,14 +31,20 @@ def test_collect_records_stylus_xr_and_ground_truth_from_live_devices(tmp_path):
     ep, link = loopback_endpoint(), tmp_path / "touch"
     cfg = load_config(environ={}, flags={"station": "c" + uuid.uuid4().hex[:6], "device": {"url": str(link)},
                                          "zenoh": {"listen": [ep]}})
-    touch = SimTouch(sc, rate_hz=500, link=str(link), loop=True).start()
+    # One timeline for both devices, released once both run: the pairing check below needs the
+    # stylus and the hand to see the same instant however long the startup takes under load.
+    timeline = Timeline(sc.duration_s)
+    view = TimelineScenario(sc, timeline, 0)
+    touch = SimTouch(view, rate_hz=500, link=str(link), loop=True).start()
+    view.origin_ns = touch.started_ns
     path = tmp_path / "collect.mcap"
     col = Collector(cfg, path).start()
     xs = zenoh.open(build_config(connect=[ep]))
-    head = simxr.SimHeadset(sc, xs, prefix=cfg.prefix, seed=1)
+    head = simxr.SimHeadset(sc, xs, prefix=cfg.prefix, seed=1, timeline=timeline)
     gt = xs.declare_publisher(f"{cfg.prefix}/xr/ground_truth", encoding="application/json")
     try:
         head.start()
+        timeline.release()
         for _ in range(6):
             gt.put(json.dumps(simxr.pose_message(sc.truth, t_ns=time.monotonic_ns() + head.source_offset_ns, convention="openxr")))
             xs.put(f"{cfg.prefix}/xr/fingertip", b"{not json")  # refused, counted, not recorded
