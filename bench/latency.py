@@ -4,7 +4,9 @@ Figures (all measured here, none assumed): one session through ``NetworkEstimato
 (validation, input build, pre-fit for ``refine``, onnxruntime, decoding) and the bare
 onnxruntime call on one (1, 10, 13) input, both in one session with one intra-op thread, p50 /
 p90 / p99 in ms; then batched throughput in sessions/s for the bare call and end to end
-(``estimate_batch``). Sessions come from the physical-setup simulator.
+(``estimate_batch``), by default with one intra-op thread per CPU (batch work, e.g. scoring a data
+set, gets the whole machine; the daemon's single-session path stays on one thread). Sessions come
+from the physical-setup simulator.
 """
 from __future__ import annotations
 
@@ -23,7 +25,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", default=None, help=f"model .onnx [{DEFAULT_MODEL.name}, the shipped default]")
     p.add_argument("--repeats", type=int, default=2000, help="single-session calls timed [2000]")
     p.add_argument("--batch", type=int, default=4096, help="sessions per batched call [4096]")
-    p.add_argument("--threads", type=int, default=1, help="intra-op threads for the batched runs [1]")
+    p.add_argument("--threads", type=int, default=os.cpu_count() or 1,
+                   help="intra-op threads for the batched runs [one per CPU]")
+    p.add_argument("--batch-repeats", type=int, default=20, help="batched calls timed; the median counts [20]")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
 
@@ -43,7 +47,7 @@ def _sessions(rng, n):
     return out
 
 
-def run_benchmark(model=None, repeats=2000, batch=4096, threads=1, seed=0) -> dict:
+def run_benchmark(model=None, repeats=2000, batch=4096, threads=1, seed=0, batch_repeats=20) -> dict:
     rng = np.random.default_rng(seed)
     one = NetworkEstimator(model=model, threads=1)
     sessions = _sessions(rng, 64)
@@ -74,7 +78,7 @@ def run_benchmark(model=None, repeats=2000, batch=4096, threads=1, seed=0) -> di
     xb = many.encode(*big, bc).x
     many.run(xb)
     t_batch, t_e2e = [], []
-    for _ in range(5):
+    for _ in range(batch_repeats):
         t0 = time.perf_counter()
         many.run(xb)
         t_batch.append(time.perf_counter() - t0)
@@ -84,7 +88,7 @@ def run_benchmark(model=None, repeats=2000, batch=4096, threads=1, seed=0) -> di
     return {
         "model": str(one.model_path), "recipe": one.recipe, "cpu_count": os.cpu_count(),
         "single_session_estimate": _percentiles(t_est), "single_onnxruntime_run": _percentiles(t_ort),
-        "batch": batch, "threads": threads,
+        "batch": batch, "threads": threads, "batch_repeats": batch_repeats,
         "batched_onnxruntime_sessions_per_s": float(batch / np.median(t_batch)),
         "batched_end_to_end_sessions_per_s": float(batch / np.median(t_e2e)),
     }
@@ -102,6 +106,6 @@ def format_result(r: dict) -> str:
 
 
 def run(args) -> int:
-    r = run_benchmark(args.model, args.repeats, args.batch, args.threads, args.seed)
+    r = run_benchmark(args.model, args.repeats, args.batch, args.threads, args.seed, args.batch_repeats)
     print(json.dumps(r) if args.json else format_result(r))
     return 0

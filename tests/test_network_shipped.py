@@ -57,3 +57,14 @@ def test_estimate_command_uses_the_shipped_default_without_torch():
                           "--model", str(other)], input=line + "\n", capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["model"] == "paper.onnx"
+
+
+def test_latency_bench_times_both_paths_with_the_threads_asked_for():
+    from hapticalign.bench.latency import format_result, run_benchmark
+
+    r = run_benchmark(repeats=20, batch=256, threads=2, batch_repeats=2)
+    assert r["threads"] == 2 and r["batch"] == 256 and r["batch_repeats"] == 2
+    for key in ("single_session_estimate", "single_onnxruntime_run"):
+        assert 0 < r[key]["p50_ms"] <= r[key]["p90_ms"] <= r[key]["p99_ms"]
+    assert r["batched_onnxruntime_sessions_per_s"] > 0 and r["batched_end_to_end_sessions_per_s"] > 0
+    assert "2 thread(s)" in format_result(r)
