@@ -29,6 +29,7 @@ import numpy as np
 
 from hapticalign import conventions
 from hapticalign.core import Pose
+from hapticalign.sim_devices.worker import SimWorker
 
 log = logging.getLogger(__name__)
 
@@ -74,7 +75,7 @@ def fingertip_message(pose_W: Pose | None, tracked: bool, *, t_ns: int, conventi
     }
 
 
-class SimHeadset:
+class SimHeadset(SimWorker):
     """Publishes a Scenario's HMD and fingertip streams on an open zenoh session.
 
     ``timeline`` (hapticalign.sim_devices.timeline.Timeline) is the scene's shared clock; without
@@ -119,19 +120,18 @@ class SimHeadset:
         self._own_timeline = timeline is None
         self.timeline = timeline or Timeline(float(getattr(scenario, "duration_s", 60.0)))
         self.publish_truth = publish_truth
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._init_worker()
         self._pubs: dict = {}
         self._queryable = None
         self.counts = {"hmd": 0, "fingertip": 0, "fingertip_untracked": 0, "truth": 0, "late_ms_max": 0.0}
 
     # --- lifecycle -----------------------------------------------------------------------------
 
-    def start(self) -> "SimHeadset":
+    thread_name = "sim-xr"
+
+    def _on_start(self) -> None:
         import zenoh
 
-        if self._thread is not None:
-            return self
         enc = zenoh.Encoding.APPLICATION_JSON
         self._pubs = {
             "hmd": self.session.declare_publisher(f"{self.prefix}/xr/hmd", encoding=enc),
@@ -143,16 +143,8 @@ class SimHeadset:
             self._queryable = self.session.declare_queryable(key, self._answer_truth)
         if self._own_timeline:
             self.timeline.release()
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="sim-xr", daemon=True)
-        self._thread.start()
-        return self
 
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+    def _on_stop(self) -> None:
         for obj in [*self._pubs.values(), self._queryable]:
             if obj is not None:
                 try:
@@ -160,12 +152,6 @@ class SimHeadset:
                 except Exception:  # session already closed: nothing left to undeclare
                     pass
         self._pubs, self._queryable = {}, None
-
-    def __enter__(self) -> "SimHeadset":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
     @property
     def running(self) -> bool:

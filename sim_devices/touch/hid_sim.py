@@ -17,6 +17,7 @@ import time
 from hapticalign.sim_devices.touch.faults import parse_faults
 from hapticalign.sim_devices.touch.pty_touch import clock_offset
 from hapticalign.sim_devices.touch.source import FrameSource
+from hapticalign.sim_devices.worker import SimWorker
 
 HIDRAW_QUEUE = 64
 TOUCH_VID, TOUCH_PID = 0x2988, 0x0302
@@ -140,7 +141,7 @@ class SimHidHandle:
         return ""
 
 
-class SimHidTouch:
+class SimHidTouch(SimWorker):
     """The simulated Touch as a HID device on ``bus``; a thread produces reports at ``rate_hz``."""
 
     _count = 0
@@ -156,8 +157,7 @@ class SimHidTouch:
         self._clock = clock
         self.source = FrameSource(scenario, rate_hz, self.faults, seed=seed, loop=loop, joints=joints, hid=True)
         self._handles: set = set()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._init_worker()
         self.plugged = False
         self.reports_sent = 0
 
@@ -179,29 +179,16 @@ class SimHidTouch:
                 h._disconnect()
             self._handles.clear()
 
-    def start(self) -> "SimHidTouch":
-        if self._thread is None:
-            self.replug()
-            self.started_ns = time.monotonic_ns()
-            self.source.clock_offset_ns = self.started_ns if self._clock == "monotonic" else clock_offset(self._clock)
-            self.source.start(self.started_ns)
-            self._stop.clear()
-            self._thread = threading.Thread(target=self._run, name="sim-hid-touch", daemon=True)
-            self._thread.start()
-        return self
+    thread_name = "sim-hid-touch"
 
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+    def _on_start(self) -> None:
+        self.replug()
+        self.started_ns = time.monotonic_ns()
+        self.source.clock_offset_ns = self.started_ns if self._clock == "monotonic" else clock_offset(self._clock)
+        self.source.start(self.started_ns)
+
+    def _on_stop(self) -> None:
         self.unplug()
-
-    def __enter__(self) -> "SimHidTouch":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
     def _run(self) -> None:
         src = self.source

@@ -15,6 +15,7 @@ import time
 import tty
 
 from hapticalign.sim_devices.touch.faults import parse_faults
+from hapticalign.sim_devices.worker import SimWorker
 from hapticalign.sim_devices.touch.source import FrameSource
 
 CLOCKS = ("scenario", "monotonic", "wall")
@@ -33,7 +34,7 @@ def clock_offset(clock: "str | int") -> int:
     raise ValueError(f"clock must be one of {CLOCKS} or an int offset in ns, got {clock!r}")
 
 
-class SimTouch:
+class SimTouch(SimWorker):
     """Simulated Touch on a pty. ``start()``/``stop()``; ``pty_path``; ``link``; ``unplug()``/``replug()``."""
 
     def __init__(self, scenario, rate_hz: float = 1000.0, faults=None, *, link: str | None = None,
@@ -48,8 +49,7 @@ class SimTouch:
         self._master: int | None = None
         self._slave: int | None = None
         self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._init_worker()
         self._plan: list = []  # [(elapsed_s, "unplug"|"replug")]
         self._pending: collections.deque = collections.deque()  # (chunk, sequence) not yet written
         self._pending_off = 0  # bytes of the first pending chunk already written
@@ -117,9 +117,9 @@ class SimTouch:
                 self._open_pty()
 
     # -- run ---------------------------------------------------------------------------------
-    def start(self) -> "SimTouch":
-        if self._thread is not None:
-            return self
+    thread_name = "sim-touch"
+
+    def _on_start(self) -> None:
         self._open_pty()
         self.started_ns = time.monotonic_ns()
         # 'monotonic': tick k is due at exactly started_ns + k * period, and stamped so
@@ -129,28 +129,14 @@ class SimTouch:
         for at, dur in self.faults.unplug:
             plan += [(at, "unplug"), (at + dur, "replug")]
         self._plan = sorted(plan)
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="sim-touch", daemon=True)
-        self._thread.start()
-        return self
 
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+    def _on_stop(self) -> None:
         with self._lock:
             self._close_pty()
 
     @property
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive() and not self.source.finished
-
-    def __enter__(self) -> "SimTouch":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
     def _run(self) -> None:
         src = self.source
