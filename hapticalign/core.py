@@ -258,3 +258,29 @@ class Estimate:
             out["residuals_m"] = [clean(float(r)) for r in np.asarray(self.residuals_m, dtype=float)]
         out.update(self.extras)
         return out
+
+
+@dataclass
+class CollectionSamples:
+    """A collection session (paper §2.3) as periodic samples, N of them, as the devices report them:
+    what the dataset builder needs, whether simulated or read from a recording.
+
+    ``time_ns`` int64; ``hmd_W`` (N, 3) m and ``hmd_quat_W`` (N, 4) R_W_H; ``fingertip_W`` (N, 3) m
+    and ``fingertip_quat_W`` (N, 4) R_W_F, NaN where ``tracked`` is False; ``pen_position_D``
+    (N, 3) m and ``pen_quat_D`` (N, 4): T_D_P. ``truth`` is T_W_D, ``truth_qr`` T_W_D as the QR code
+    measured it (the label a lab has).
+    """
+
+    time_ns: np.ndarray
+    hmd_W: np.ndarray
+    hmd_quat_W: np.ndarray
+    fingertip_W: np.ndarray
+    fingertip_quat_W: np.ndarray
+    pen_position_D: np.ndarray
+    pen_quat_D: np.ndarray
+    tracked: np.ndarray
+    truth: Pose
+    truth_qr: Pose
+
+    def __len__(self) -> int:
+        return len(self.time_ns)

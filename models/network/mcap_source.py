@@ -22,28 +22,15 @@ from typing import Iterator, Sequence
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from hapticalign.core import Pose
+from hapticalign.core import CollectionSamples, Pose
 from hapticalign.errors import InputError, RecordingError
 
 
 @dataclass
-class RecordedCollection:
-    """One collection session read from a recording (the fields ``dataset`` uses, plus times)."""
+class RecordedCollection(CollectionSamples):
+    """One collection session read from a recording (``time_ns`` on the host clock) and its file."""
 
-    time_ns: np.ndarray
-    hmd_W: np.ndarray
-    hmd_quat_W: np.ndarray
-    fingertip_W: np.ndarray
-    fingertip_quat_W: np.ndarray
-    pen_position_D: np.ndarray
-    pen_quat_D: np.ndarray
-    tracked: np.ndarray
-    truth: Pose
-    truth_qr: Pose
     path: str = ""
-
-    def __len__(self) -> int:
-        return len(self.time_ns)
 
 
 def _mean_pose(msgs: list[dict]) -> Pose:

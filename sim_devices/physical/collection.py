@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hapticalign.core import Pose
+from hapticalign.core import CollectionSamples, Pose
 from hapticalign.errors import InputError
 from hapticalign.sim_devices.physical.kinematics import TouchKinematics
 from hapticalign.sim_devices.physical.motion import look_at_many, sample_press_targets
@@ -22,33 +22,16 @@ WAYPOINT_MOVE_S = (0.8, 1.6)
 
 
 @dataclass
-class Collection:
-    """Periodic samples (N of them), all measured values as the devices report them.
-
-    ``time_ns`` int64 (device clock, from 0); ``hmd_W`` (N, 3) m; ``hmd_quat_W`` (N, 4) R_W_H;
-    ``fingertip_W`` (N, 3) m and ``fingertip_quat_W`` (N, 4) R_W_F, NaN where ``tracked`` is
-    False; ``pen_position_D`` (N, 3) m and ``pen_quat_D`` (N, 4): T_D_P. ``truth`` is T_W_D,
-    ``truth_qr`` T_W_D as the QR code measured it once; ``fingertip_true_W`` (N, 3) the hand's
-    true position at each sample time.
+class Collection(CollectionSamples):
+    """A simulated collection (``CollectionSamples``; ``time_ns`` on the device clock, from 0), plus
+    what only a simulation knows: the user, ``fingertip_true_W`` (N, 3) the hand's true position at
+    each sample time, ``gross`` (N,) which samples got a gross tracking error, and the noise profile.
     """
 
-    time_ns: np.ndarray
-    hmd_W: np.ndarray
-    hmd_quat_W: np.ndarray
-    fingertip_W: np.ndarray
-    fingertip_quat_W: np.ndarray
-    pen_position_D: np.ndarray
-    pen_quat_D: np.ndarray
-    tracked: np.ndarray
-    truth: Pose
-    truth_qr: Pose
     user: SimUser
     fingertip_true_W: np.ndarray
     gross: np.ndarray
     noise: NoiseProfile
-
-    def __len__(self) -> int:
-        return len(self.time_ns)
 
 
 def simulate_collection(
