@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hapticalign.core import CollectionSamples, Pose
+from hapticalign.core import CollectionSamples
 from hapticalign.errors import InputError
 from hapticalign.sim_devices.physical.kinematics import TouchKinematics
 from hapticalign.sim_devices.physical.motion import look_at_many, sample_press_targets
