@@ -156,6 +156,10 @@ class SessionRecorder:
         self._channels: dict[str, tuple[int, str]] = {}  # topic -> (channel id, schema name)
         self._counts: dict[str, int] = {}
         self._known = {**_packaged_schemas(), **foxglove.SCHEMAS}
+        # (topic, schema name) -> channel id for writes already checked: serialising the schema
+        # to compare it costs more than the rest of a write, and /stylus/state comes at 1 kHz.
+        # Only named schemas are cached; register_schema empties it, so a redefinition is caught.
+        self._checked: dict[tuple[str, str], int] = {}
         self._closed = False
         self._dirty = False
         self._error: str | None = None
@@ -198,6 +202,7 @@ class SessionRecorder:
             raise RecordingError(f"schema {name!r}: expected a JSON Schema object, got {type(json_schema).__name__}")
         with self._lock:
             self._known[name] = json_schema
+            self._checked.clear()
 
     def _schema_for(self, schema: str | dict, topic: str) -> tuple[str, bytes]:
         if isinstance(schema, dict):
@@ -213,6 +218,10 @@ class SessionRecorder:
         return name, json.dumps(body, sort_keys=True, separators=(",", ":")).encode()
 
     def _channel_id(self, topic: str, schema: str | dict) -> int:
+        if isinstance(schema, str):
+            channel_id = self._checked.get((topic, schema))
+            if channel_id is not None:
+                return channel_id
         name, data = self._schema_for(schema, topic)
         existing = self._channels.get(topic)
         if existing is not None:
@@ -221,6 +230,8 @@ class SessionRecorder:
                 raise RecordingError(
                     f"topic {topic!r} is recorded with schema {registered!r}; refusing a message with schema {name!r}"
                 )
+            if isinstance(schema, str):
+                self._checked[(topic, schema)] = channel_id
             return channel_id
         if name in self._schema_ids:
             schema_id, known_data = self._schema_ids[name]
@@ -234,6 +245,8 @@ class SessionRecorder:
         )
         self._channels[topic] = (channel_id, name)
         self._counts[topic] = 0
+        if isinstance(schema, str):
+            self._checked[(topic, schema)] = channel_id
         return channel_id
 
     def write(

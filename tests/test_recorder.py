@@ -82,6 +82,23 @@ def test_schema_change_on_a_topic_is_refused_and_nothing_recorded_is_lost():
     assert [m.message["t_ns"] for m in out.messages("/hmd")] == [1, 4]
 
 
+def test_a_schema_redefined_after_writes_is_refused_on_its_topic():
+    # writes by name skip re-serialising the schema once checked; a redefinition must still be caught
+    buf = io.BytesIO()
+    rec = recorder(buf)
+    rec.register_schema("hapticalign.T", {"title": "hapticalign.T", "type": "object"})
+    for i in range(3):
+        rec.write("/t", {"i": i}, i + 1, schema="hapticalign.T")
+    rec.register_schema("hapticalign.T", {"title": "hapticalign.T", "type": "object", "required": ["i"]})
+    with pytest.raises(RecordingError, match="refusing"):
+        rec.write("/t", {"i": 3}, 4, schema="hapticalign.T")
+    with pytest.raises(RecordingError, match=r"'/t'.*hapticalign.T.*hapticalign.Other"):
+        rec.write("/t", {"i": 4}, 5, schema="hapticalign.Other")
+    rec.close()
+    out = read_recording(buf.getvalue())
+    assert [m.message["i"] for m in out.messages("/t")] == [0, 1, 2]
+
+
 def test_inline_schema_is_registered_under_its_title():
     buf = io.BytesIO()
     schema = {"title": "hapticalign.Test", "type": "object", "properties": {"x": {"type": "number"}}}
