@@ -12,19 +12,19 @@ used: the grip's rotation varies between users (paper §2), its position on the 
 
 Steps: closed-form starts (Kabsch on the nominal offset, over all presses and every triple, scored
 robustly); a Gauss-Newton search over the subsets that leave out up to ``max_outliers`` presses
-(linearised; a likelihood-ratio test per dropped press against a robust noise scale); a
-``scipy.optimize.least_squares`` refit on the inliers. The covariance is the inverse Gauss-Newton
+(linearised once, every subset scored in one batch; a likelihood-ratio test per dropped press
+against a robust noise scale); a Levenberg-Marquardt refit on the inliers. The covariance is the inverse Gauss-Newton
 information, with the white part scaled by a per-session variance factor from the residuals.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from itertools import combinations
 from math import comb
 from typing import Sequence
 
 import numpy as np
-from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
@@ -43,6 +43,22 @@ DEGENERATE_ROTATION_STD_DEG = 20.0
 # The Touch's workspace (paper §2.4, 431 W × 348 H × 165 D mm) as a box in {D} for the predicted error.
 _WS_HALF = np.array([0.2155, 0.174, 0.0825])
 _WS_CENTRE = np.array([0.0, 0.045, -0.014])
+# Refit (Levenberg-Marquardt) stops when a step changes no parameter by more than this relative
+# amount, or lowers χ² by less than this fraction: both far below anything the noise can resolve.
+_REFINE_XTOL = 1e-12
+_REFINE_FTOL = 1e-14
+_REFINE_MAX_ITER = 100
+
+
+# scipy.stats quantiles cost ~0.1 ms a call; the few arguments a session needs repeat endlessly.
+@lru_cache(maxsize=1024)
+def _chi2_ppf(q: float, dof: int) -> float:
+    return float(chi2.ppf(q, dof))
+
+
+@lru_cache(maxsize=1024)
+def _chi2_cdf(x: float, dof: int) -> float:
+    return float(chi2.cdf(x, dof))
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -54,20 +70,15 @@ def _skew(v: np.ndarray) -> np.ndarray:
     )
 
 
-def _left_jacobian(phi: np.ndarray) -> np.ndarray:
-    """SO(3) left Jacobian: d/dφ of exp([φ]×)R·x is −[exp([φ]×)R·x]× · J_l(φ)."""
-    theta = float(np.linalg.norm(phi))
-    k = _skew(phi)
-    if theta < 1e-8:
-        return np.eye(3) + 0.5 * k
-    return np.eye(3) + (1 - np.cos(theta)) / theta**2 * k + (theta - np.sin(theta)) / theta**3 * (k @ k)
-
-
 @dataclass
 class _State:
-    rotation: Rotation  # R_W_D
+    R: np.ndarray  # R_W_D as a 3×3 matrix (the fit's inner loops multiply matrices, not Rotations)
     t: np.ndarray  # t_W_D (m)
     o: np.ndarray  # fingertip offset in {P} (m)
+
+    @property
+    def rotation(self) -> Rotation:
+        return Rotation.from_matrix(self.R)
 
 
 class _Session:
@@ -116,26 +127,53 @@ class _Session:
         idx = slice(None) if idx is None else idx
         return self.p[idx] + self.rp[idx] @ o
 
-    def residual_and_jacobian(self, state: _State, idx, white, phi=None):
-        """Whitened residuals (predicted − measured, then prior rows) and their Jacobian in x = (φ, t, o)."""
+    def residual_and_jacobian(self, state: _State, idx, white):
+        """Whitened residuals (predicted − measured, then prior rows) and their Jacobian in x = (φ, t, o).
+
+        φ is a left rotation increment at the state (R ← exp([φ]×) R, taken at φ = 0).
+        """
+        raw, j = self.raw_linearisation(state, idx)
+        prior_r, prior_j = self.prior_rows(state)
+        return np.concatenate([white @ raw, prior_r]), np.vstack([white @ j, prior_j])
+
+    def raw_linearisation(self, state: _State, idx=None) -> tuple[np.ndarray, np.ndarray]:
+        """Unwhitened residuals (3m,) and Jacobian (3m, 9) of the presses ``idx`` (all when None)."""
         a = self.points_D(state.o, idx)
-        R = state.rotation.as_matrix()
+        R = state.R
         ra = a @ R.T
-        pred = ra + state.t
-        raw = (pred - self.f[idx]).ravel()
+        raw = (ra + state.t - (self.f if idx is None else self.f[idx])).ravel()
         m = len(a)
-        j = np.zeros((3 * m, N_PARAMS))
-        jl = np.eye(3) if phi is None else _left_jacobian(phi)
-        jr = -_skew(ra) @ jl
-        j[:, 0:3] = jr.reshape(3 * m, 3)
-        j[:, 3:6] = np.tile(np.eye(3), (m, 1))
-        j[:, 6:9] = (R @ self.rp[idx]).reshape(3 * m, 3)
-        r_w = white @ raw
-        j_w = white @ j
-        prior_r = (state.o - self.o_prior) / self.o_std
+        j = np.empty((m, 3, N_PARAMS))
+        j[:, :, 0:3] = -_skew(ra)
+        j[:, :, 3:6] = np.eye(3)
+        j[:, :, 6:9] = R @ (self.rp if idx is None else self.rp[idx])
+        return raw, j.reshape(3 * m, N_PARAMS)
+
+    def prior_rows(self, state: _State) -> tuple[np.ndarray, np.ndarray]:
+        """The offset prior as 3 whitened residual rows and their Jacobian."""
         prior_j = np.zeros((3, N_PARAMS))
         prior_j[:, 6:9] = np.diag(1.0 / self.o_std)
-        return np.concatenate([r_w, prior_r]), np.vstack([j_w, prior_j])
+        return (state.o - self.o_prior) / self.o_std, prior_j
+
+    def subset_chi2(self, raw: np.ndarray, j: np.ndarray, prior_r: np.ndarray, prior_j: np.ndarray, subsets: np.ndarray) -> np.ndarray:
+        """χ² of each subset (K, m) of presses after one Gauss-Newton step from one linearisation.
+
+        ``raw`` / ``j``: unwhitened residuals and Jacobian of all presses (``raw_linearisation``).
+        All K subsets at once: batched Cholesky of each subset's covariance, then the part of the
+        whitened residual that the whitened Jacobian's column space cannot explain (QR).
+        """
+        subsets = np.asarray(subsets, dtype=int)
+        k, m = subsets.shape
+        rows = (3 * subsets[:, :, None] + np.arange(3)).reshape(k, 3 * m)
+        cov = self.cov[rows[:, :, None], rows[:, None, :]]
+        lower = np.linalg.cholesky(cov)
+        rhs = np.concatenate([raw[rows][..., None], j[rows]], axis=2)
+        w = np.linalg.solve(lower, rhs)
+        b = np.concatenate([w[:, :, 0], np.broadcast_to(prior_r, (k, 3))], axis=1)
+        a = np.concatenate([w[:, :, 1:], np.broadcast_to(prior_j, (k, 3, N_PARAMS))], axis=1)
+        q, _ = np.linalg.qr(a)
+        left = b - np.einsum("kij,kj->ki", q, np.einsum("kij,ki->kj", q, b))
+        return np.einsum("ki,ki->k", left, left)
 
 
 def _dof(m: int) -> int:
@@ -229,60 +267,89 @@ class GeometricEstimator(Estimator):
         c = blocks[None] + np.einsum("knij,j,knlj->knil", g, s.o_std**2, g)
         r = np.einsum("kij,nj->kni", rots, a) + trans[:, None, :] - s.f[None]
         m = np.einsum("kni,kni->kn", r, np.linalg.solve(c, r[..., None])[..., 0])
-        cut = chi2.ppf(0.99, 3)
+        cut = _chi2_ppf(0.99, 3)
         k = int(np.argmin(np.minimum(m, cut).sum(axis=1)))
         best_m = m[k]
         keep = max(s.n - self.max_outliers, min(self.min_inliers, s.n))
         inliers = np.flatnonzero(best_m < cut)
         if len(inliers) < keep:
             inliers = np.sort(np.argsort(best_m)[:keep])
-        return _State(Rotation.from_matrix(rots[k]), trans[k].copy(), s.o_prior.copy()), inliers
+        return _State(rots[k].copy(), trans[k].copy(), s.o_prior.copy()), inliers
 
     def _refine(self, s: _Session, state: _State, idx) -> _State:
-        """Nonlinear MAP fit on the presses ``idx`` (scipy least_squares, Levenberg-Marquardt)."""
+        """Nonlinear MAP fit on the presses ``idx``: Levenberg-Marquardt on (φ, t, o).
+
+        The rotation is relinearised at every accepted step (R ← exp([φ]×) R, so φ = 0 and the
+        left Jacobian is I); Marquardt's diagonal scaling. Nine parameters and ≤ 30 rows: plain
+        numpy is some 20× cheaper here than scipy.optimize.least_squares' per-call machinery.
+        """
         white = s.whitener(idx)
-        r0 = state.rotation
+        prior_j = s.prior_rows(state)[1]
 
-        def unpack(x):
-            return _State(Rotation.from_rotvec(x[:3]) * r0, x[3:6], x[6:9])
+        def linearise(st: _State):
+            raw, j = s.raw_linearisation(st, idx)
+            prior_r = (st.o - s.o_prior) / s.o_std
+            r = np.concatenate([white @ raw, prior_r])
+            return r, np.vstack([white @ j, prior_j])
 
-        def fun(x):
-            return s.residual_and_jacobian(unpack(x), idx, white, x[:3])[0]
-
-        def jac(x):
-            return s.residual_and_jacobian(unpack(x), idx, white, x[:3])[1]
-
-        x0 = np.concatenate([np.zeros(3), state.t, state.o])
-        sol = least_squares(fun, x0, jac=jac, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
-        if not np.all(np.isfinite(sol.x)):
+        r, j = linearise(state)
+        cost = float(r @ r)
+        lam = 1e-3
+        for _ in range(_REFINE_MAX_ITER):
+            h = j.T @ j
+            g = j.T @ r
+            d = np.diag(h).copy()
+            d[d <= 0] = 1.0
+            try:
+                dx = -np.linalg.solve(h + lam * np.diag(d), g)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            if not np.all(np.isfinite(dx)):
+                raise EstimationError("the fit diverged (non-finite parameters)")
+            if -(2.0 * g @ dx + dx @ h @ dx) <= _REFINE_FTOL * max(cost, 1e-300):
+                break   # the local model promises nothing more: converged (saves a futile evaluation)
+            trial = _State(Rotation.from_rotvec(dx[:3]).as_matrix() @ state.R, state.t + dx[3:6], state.o + dx[6:9])
+            r_new, j_new = linearise(trial)
+            c_new = float(r_new @ r_new)
+            if c_new <= cost:
+                drop = cost - c_new
+                scale = np.linalg.norm(np.concatenate([state.t, state.o])) + 1.0
+                state, r, j, cost = trial, r_new, j_new, c_new
+                lam = max(lam * 0.1, 1e-12)
+                if np.linalg.norm(dx) <= _REFINE_XTOL * scale or drop <= _REFINE_FTOL * max(cost, 1e-300):
+                    break
+            else:
+                lam *= 10.0
+                if lam > 1e10:
+                    break   # no step lowers χ² any more: at the minimum to round-off
+        if not (np.all(np.isfinite(state.R)) and np.all(np.isfinite(state.t)) and np.all(np.isfinite(state.o))):
             raise EstimationError("the fit diverged (non-finite parameters)")
-        return unpack(sol.x)
-
-    def _linear_chi2(self, s: _Session, state: _State, idx) -> float:
-        """χ² of the presses ``idx`` after one Gauss-Newton step from ``state``."""
-        r, j = s.residual_and_jacobian(state, idx, s.whitener(idx))
-        dx, *_ = np.linalg.lstsq(j, -r, rcond=None)
-        return float(np.sum((r + j @ dx) ** 2))
+        return state
 
     def _select(self, s: _Session, state: _State) -> np.ndarray:
         """The inlier set: leave out the fewest presses for which the rest fits the noise model."""
         n = s.n
         kmax = max(0, min(self.max_outliers, n - self.min_inliers))
         best: dict[int, tuple[float, tuple]] = {}
+        # One linearisation of every press serves every subset (they differ only in which rows count).
+        raw, j = s.raw_linearisation(state)
+        prior_r, prior_j = s.prior_rows(state)
 
         def best_of(k: int) -> tuple[float, tuple]:
             if k not in best:
                 if comb(n, k) <= MAX_SUBSETS:
-                    subsets = combinations(range(n), n - k)
+                    subsets = list(combinations(range(n), n - k))
                 else:
                     # Long sessions: grow the left-out set greedily from the best smaller one.
                     kept = best_of(k - 1)[1]
-                    subsets = (tuple(i for i in kept if i != j) for j in kept)
-                scored = [(self._linear_chi2(s, state, list(c)), c) for c in subsets]
-                best[k] = min(scored, key=lambda x: x[0])
+                    subsets = [tuple(i for i in kept if i != jj) for jj in kept]
+                scores = s.subset_chi2(raw, j, prior_r, prior_j, np.array(subsets, dtype=int))
+                i = int(np.argmin(scores))   # the first of equal scores, as min() over the list was
+                best[k] = (float(scores[i]), subsets[i])
             return best[k]
 
-        drop_cut = chi2.ppf(1 - self.alpha / n, 3)
+        drop_cut = _chi2_ppf(1 - self.alpha / n, 3)
         k_sel = 0
         s2 = None
         for k in range(1, kmax + 1):
@@ -296,8 +363,8 @@ class GeometricEstimator(Estimator):
                 # inflate it and mask each other; its χ² is corrected for having dropped the
                 # kmax worst presses (the mean of χ²₃ truncated at the kept fraction's quantile),
                 # so that tracking merely noisier than modelled does not get good presses dropped.
-                q = chi2.ppf((n - kmax) / n, 3)
-                trim = chi2.cdf(q, 5) / chi2.cdf(q, 3)
+                q = _chi2_ppf((n - kmax) / n, 3)
+                trim = _chi2_cdf(q, 5) / _chi2_cdf(q, 3)
                 s2 = max(1.0, (self.nu0 + best_of(kmax)[0] / trim) / (self.nu0 + _dof(n - kmax)))
             if gain / s2 > drop_cut:
                 k_sel = k
