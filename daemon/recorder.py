@@ -258,12 +258,16 @@ class SessionRecorder:
         schema: str | dict,
         publish_time_ns: int | None = None,
     ) -> None:
-        """Append one JSON message on ``topic`` at ``log_time_ns`` (int ns, ≥ 0)."""
+        """Append one JSON message on ``topic`` at ``log_time_ns`` (int ns, ≥ 0).
+
+        ``message`` is a dict, or ``bytes`` holding it already encoded as compact UTF-8 JSON (what
+        ``encode_json`` would give; the caller answers for it), written as they are.
+        """
         if not isinstance(topic, str) or not topic:
             raise RecordingError(f"topic must be a non-empty string, got {topic!r}")
         log_t = self._time(log_time_ns, topic, "log_time_ns")
         pub_t = log_t if publish_time_ns is None else self._time(publish_time_ns, topic, "publish_time_ns")
-        data = encode_json(message, f"topic {topic!r}")
+        data = message if type(message) is bytes else encode_json(message, f"topic {topic!r}")
         with self._lock:
             self._check_open()
             channel_id = self._channel_id(topic, schema)

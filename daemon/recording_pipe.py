@@ -27,8 +27,8 @@ class RecordingPipe:
     """``log()`` / ``pose()`` from any thread; ``open()`` / ``close()`` from the session worker.
 
     ``schemas`` maps topic -> schema name for ``SessionRecorder.write``; ``encoders`` maps a
-    topic to a function turning the logged object into its JSON dict (run on the writer thread,
-    so the caller's thread does not pay for it).
+    topic to a function turning the logged object into its JSON dict, or into that dict already
+    encoded as compact JSON bytes (run on the writer thread, so the caller's thread does not pay for it).
     """
 
     def __init__(self, *, schemas: dict[str, str], preroll_topics, pre_roll_s: float, flush_interval_s: float,

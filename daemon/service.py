@@ -14,6 +14,7 @@ token ``alive``. Every sample carries encoding application/json.
 from __future__ import annotations
 
 import logging
+import math
 import queue
 import socket
 import threading
@@ -64,12 +65,18 @@ STYLUS_POSE_RECORD_HZ = 50.0
 MIN_STATUS_GAP_NS = 50_000_000
 
 
+def _quat(s: StylusState) -> tuple:
+    q = getattr(s, "quat_xyzw", None)   # a decoded state has it without building a Rotation
+    return q if q is not None else tuple(s.orientation.as_quat().tolist())
+
+
 def _state_json(s: StylusState) -> dict:
+    """The /stylus/state record (schema hapticalign.StylusState): T_D_P (m, quaternion x,y,z,w), ns times."""
     out = {
         "device_time_ns": int(s.device_time_ns),
         "host_time_ns": int(s.host_time_ns),
         "position": np.asarray(s.position, dtype=float).tolist(),
-        "orientation": s.orientation.as_quat().tolist(),
+        "orientation": list(_quat(s)),
         "buttons": int(s.buttons),
         "flags": int(s.flags),
         "sequence": int(s.sequence),
@@ -77,6 +84,26 @@ def _state_json(s: StylusState) -> dict:
     if s.joints_rad is not None:
         out["joints_rad"] = np.asarray(s.joints_rad, dtype=float).tolist()
     return out
+
+
+_STATE_FMT = ('{"device_time_ns":%d,"host_time_ns":%d,"position":[%r,%r,%r],"orientation":[%r,%r,%r,%r],'
+              '"buttons":%d,"flags":%d,"sequence":%d')
+
+
+def _state_record(s: StylusState):
+    """``_state_json(s)`` already encoded: the very bytes the recorder's compact json.dumps gives, built
+    by one %-format (json.dumps was the largest cost of recording 1 kHz states). Anything not finite
+    goes back to the dict, for the recorder to refuse with its usual error."""
+    pos = np.asarray(s.position, dtype=float).tolist()
+    q = _quat(s)
+    j = s.joints_rad
+    jl = None if j is None else np.asarray(j, dtype=float).tolist()
+    if not all(map(math.isfinite, pos + list(q) + (jl or []))) or len(pos) != 3 or len(q) != 4:
+        return _state_json(s)
+    text = _STATE_FMT % (s.device_time_ns, s.host_time_ns, *pos, *q, s.buttons, s.flags, s.sequence)
+    if jl is not None:
+        text += ',"joints_rad":[' + ",".join(map(repr, jl)) + "]"
+    return (text + "}").encode()
 
 
 @dataclass
@@ -169,7 +196,7 @@ class Daemon:
         self.recording = RecordingPipe(
             schemas={**TOPICS}, preroll_topics=_PREROLL_TOPICS, pre_roll_s=cfg.recording.pre_roll_s,
             flush_interval_s=cfg.recording.flush_interval_s, enabled=cfg.recording.enabled, factory=recorder_factory,
-            encoders={"/stylus/state": _state_json, "/xr/hmd": _sample_json, "/xr/fingertip": _sample_json,
+            encoders={"/stylus/state": _state_record, "/xr/hmd": _sample_json, "/xr/fingertip": _sample_json,
                       "/xr/ground_truth": _sample_json, "/sim/truth": _sample_json})
 
         self._zs = None

@@ -1,0 +1,60 @@
+"""/stylus/state records: the pre-encoded bytes are exactly what json.dumps makes of the dict,
+the orientation is scipy's from the wire matrix, and a non-finite state is still refused."""
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from hapticalign.core import Pose, StylusState
+from hapticalign.daemon import service
+from hapticalign.daemon.recorder import SessionRecorder, encode_json
+from hapticalign.daemon.recording_reader import read_recording
+from hapticalign.drivers import protocol as p
+from hapticalign.errors import RecordingError
+
+
+def _states():
+    rng = np.random.default_rng(5)
+    for k, rot in enumerate(Rotation.random(300, random_state=rng)):
+        joints = None if k % 3 == 0 else rng.uniform(-2, 2, 6)
+        pose = Pose(rot, rng.uniform(-0.2, 0.2, 3))
+        frame = p.frame_from_pose(k * 7919, 1_000_000 * k - 5, pose, buttons=k % 4, joints_rad=joints)
+        yield p.decode_frame(p.encode_frame(frame)).to_state(10**12 + k)
+    # states that did not come off the wire: a plain StylusState and one with numpy scalars
+    yield StylusState(3, 4, np.array([0.1, -0.0, 1e-5]), Rotation.from_euler("z", 90, degrees=True), 1, 2, 3)
+    yield StylusState(np.int64(5), np.int64(6), [np.float64(0.25), 0.5, 0.75], Rotation.identity(), np.int64(2), 0, 9,
+                      np.linspace(0, 1, 6))
+
+
+def test_state_record_is_byte_for_byte_the_compact_json_of_the_dict():
+    for s in _states():
+        rec = service._state_record(s)
+        assert isinstance(rec, bytes)
+        assert rec == encode_json(service._state_json(s), "x")
+
+
+def test_recorded_orientation_is_scipys_quaternion_of_the_wire_matrix():
+    for s in list(_states())[:50]:
+        m = np.array(s._rotation_cm).reshape(3, 3, order="F")
+        expected = Rotation.from_matrix(m, assume_valid=True).as_quat().tolist()
+        assert json.loads(service._state_record(s))["orientation"] == expected
+
+
+def test_a_state_with_nan_joints_is_refused_by_the_recorder_and_the_next_one_recorded():
+    arm_only = p.decode_frame(p.encode_frame(p.Frame(1, 10, (1.0, 2.0, 3.0), (1, 0, 0, 0, 1, 0, 0, 0, 1),
+                                                     joints_rad=(0.1, 0.2, 0.3)))).to_state(20)
+    assert math.isnan(arm_only.joints_rad[3])
+    msg = service._state_record(arm_only)
+    assert isinstance(msg, dict)  # not pre-encoded: the recorder's own check names the problem
+    buf = io.BytesIO()
+    rec = SessionRecorder(buf, {}, flush_interval_s=10)
+    with pytest.raises(RecordingError, match="'/stylus/state'.*NaN"):
+        rec.write("/stylus/state", msg, 1, schema="hapticalign.StylusState")
+    good = next(_states())
+    rec.write("/stylus/state", service._state_record(good), 2, schema="hapticalign.StylusState")
+    rec.close()
+    (m,) = read_recording(buf.getvalue()).messages("/stylus/state")
+    assert m.message == service._state_json(good)
