@@ -115,6 +115,10 @@ class _Job:
     reply: dict | None = None
 
 
+# Queued by the stream callbacks while a press is pending, so the worker looks at it at once.
+_WAKE = _Job("wake")
+
+
 class Malformed:
     """Counts refused payloads per reason and per key (thread-safe)."""
 
@@ -396,6 +400,8 @@ class Daemon:
         try:
             if buf is not None:
                 buf.add(ws)
+                if self._pending:
+                    self._jobs.put(_WAKE)   # a press waits on this stream: judge it now, not at a poll
             self._record(topic, ws, now)
             if ws.tracked:
                 rot = ws.orientation if ws.orientation is not None else Pose.identity().rotation
@@ -465,13 +471,13 @@ class Daemon:
         interval = int(self.cfg.publish.status_interval_s * 1e9)
         while not self._stop.is_set():
             self.heartbeat_ns = self._now()
-            timeout = 0.002 if self._pending else 0.05
+            timeout = self._pending_wait_s() if self._pending else 0.05
             try:
                 job = self._jobs.get(timeout=timeout)
             except queue.Empty:
                 job = None
             try:
-                if job is not None:
+                if job is not None and job is not _WAKE:
                     self._run_job(job)
                 self._process_pending()
                 now = self._now()
@@ -490,6 +496,23 @@ class Daemon:
             self._process_pending(force=True)
         except Exception as exc:
             self._internal_error("worker shutdown", exc)
+
+    def _pending_wait_s(self) -> float:
+        """How long the worker may sleep with a press pending (s).
+
+        HMD / fingertip samples wake it themselves (``_WAKE``); the stylus does not, so until the
+        speed window's end it sleeps up to that time, then polls every 0.5 ms for the state that
+        closes it (it comes within a device read, ~1 ms). At most 50 ms: the heartbeat.
+        """
+        trig = self._pending[0]
+        now = self._now()
+        newest = self.stylus.newest_host_ns()
+        due = self.capturer.stylus_due_ns(trig)
+        if newest is None or newest < due:
+            wait_ns = max(500_000, due - now)
+        else:
+            wait_ns = self.capturer.deadline_ns(trig) - now
+        return min(0.05, max(0.0005, wait_ns / 1e9))
 
     def _run_job(self, job: _Job) -> None:
         if job.kind == "press":
