@@ -86,15 +86,25 @@ class Capturer:
         return t_ns + int(self.xr.hand_lag_ms * 1e6), t_ns + int(self.xr.hmd_lag_ms * 1e6)
 
     def ready(self, trigger: PressTrigger, now_ns: int) -> bool:
-        """True once every window is complete (a later sample exists) or the wait ran out."""
+        """True once every window is complete or the wait ran out.
+
+        A stream's window is complete when a sample past its end is in, or when the newest sample
+        is so close to the end that the stream's next one (a period later, see ``_complete``)
+        must fall after it: waiting for that next sample would add up to a whole period (33 ms
+        for 30 Hz hand tracking) without adding anything to the window. The stylus must reach
+        the end of the speed window.
+        """
         tf, th = self.targets(trigger.host_time_ns)
         half = self._half_ns()
-        speed_end = trigger.host_time_ns + int(self.cfg.speed_window_ms * 1e6)
         last = max(tf, th) + half
         if now_ns >= last + int(self.cfg.max_wait_ms * 1e6):
             return True
-        nf, nh, ns = self.fingertip.newest_host_ns(), self.hmd.newest_host_ns(), self.stylus.newest_host_ns()
-        return (nf is not None and nf > tf + half) and (nh is not None and nh > th + half) and (ns is not None and ns >= speed_end)
+        ns = self.stylus.newest_host_ns()
+        return (ns is not None and ns >= self.stylus_due_ns(trigger)) and _complete(self.fingertip, tf + half) and _complete(self.hmd, th + half)
+
+    def stylus_due_ns(self, trigger: PressTrigger) -> int:
+        """Host time of the last stylus state the speed check needs (the speed window's end)."""
+        return trigger.host_time_ns + int(self.cfg.speed_window_ms * 1e6)
 
     def deadline_ns(self, trigger: PressTrigger) -> int:
         tf, th = self.targets(trigger.host_time_ns)
@@ -162,6 +172,33 @@ class Capturer:
             host_time_ns=int(t),
         )
         return CaptureResult(trigger, True, press=press, info=info)
+
+
+# The next sample counts as certain to fall past a window's end when the newest lies within this
+# fraction of a period of it: real frame times jitter by a small part of a period, not by three quarters.
+_PERIOD_MARGIN = 0.25
+# Source-time span (ns) of recent samples the period is taken from (median interval).
+_PERIOD_SPAN_NS = 300_000_000
+
+
+def _complete(buf: SampleBuffer, end_ns: int) -> bool:
+    """True when no sample still to come can fall at or before ``end_ns`` (host clock).
+
+    Either a sample past the end is in, or the newest is within ``_PERIOD_MARGIN`` of a period of
+    the end: samples come in source-time order at the stream's period (median interval of the
+    recent ones), so the next one lands past the end. A stream that stalled or has fewer than
+    three recent samples waits for a sample past the end, as before.
+    """
+    newest = buf.newest_host_ns()
+    if newest is None:
+        return False
+    if newest > end_ns:
+        return True
+    recent = buf.window(newest - _PERIOD_SPAN_NS, newest)
+    if len(recent) < 3:
+        return False
+    period = float(np.median(np.diff([s.source_time_ns for s in recent])))
+    return period > 0 and newest + (1.0 - _PERIOD_MARGIN) * period > end_ns
 
 
 def _stale_text(what: str, dist_ns: int | None, stale_ms: float) -> str:

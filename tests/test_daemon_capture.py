@@ -112,3 +112,46 @@ def test_too_close_to_an_accepted_press():
     assert not r.accepted and r.reason == "too_close" and "press 2" in r.detail
     assert c.capture(trigger(c), [far]).accepted
     assert r.to_json()["reason"] == "too_close"
+
+
+def _stylus_until(end_ns):
+    s = StylusHistory()
+    for k in range(-1000, 1000):
+        t = T + k * MS
+        if t > end_ns:
+            break
+        s.add(StylusState(device_time_ns=t + 5, host_time_ns=t, position=np.array([0.0, 0.05, 0.0]),
+                          orientation=Rotation.from_euler("z", 20, degrees=True)))
+    return s
+
+
+def test_a_window_is_complete_without_the_sample_after_it_when_the_next_cannot_fall_inside():
+    # Fingertip at 30 Hz, aligned times T + 2 ms + k·33.3 ms; window end T + 90 ms (lag 40 + half of 100).
+    # The last sample inside is at T + 68.7 ms; the next, due 33 ms later, falls past the end, so the
+    # capture need not wait for it (it would arrive ~T + 104 ms, after the stylus window's end).
+    c = make(stop_at=T + 70 * MS)
+    trig = trigger(c)
+    assert c.ready(trig, T + 101 * MS)
+    assert len(c.fingertip.window(T - 10 * MS, T + 90 * MS)) == 3
+    # ... but the stylus window (±100 ms) still has to be complete.
+    c.stylus = _stylus_until(T + 99 * MS)
+    assert not c.ready(trig, T + 101 * MS)
+    c.stylus = _stylus_until(T + 100 * MS)
+    assert c.ready(trig, T + 101 * MS)
+
+
+def test_a_window_whose_next_sample_may_still_fall_inside_waits_for_it():
+    # Lag 60 ms: window end T + 110 ms. Newest at T + 68.7 ms: the next (T + 102 ms) lands inside: wait.
+    c = make(stop_at=T + 70 * MS, lag_ms=60.0)
+    trig = trigger(c)
+    assert not c.ready(trig, T + 150 * MS)
+    # With the T + 102 ms sample in, the one after (T + 135 ms) falls outside: complete.
+    c = make(stop_at=T + 103 * MS, lag_ms=60.0)
+    assert c.ready(trigger(c), T + 150 * MS)
+    # A stream with too few samples to know its period waits for one past the end.
+    few = SampleBuffer("few")
+    for k in (2,):
+        t = T + int(k * 1e9 / 30)
+        few.add(WorldSample(t - SRC_OFF, t + 2 * MS, np.array([0.3, 0.0, 0.0]), None, tracked=True, confidence=0.9))
+    c.fingertip = few
+    assert not c.ready(trigger(c), T + 150 * MS)
