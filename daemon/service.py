@@ -226,8 +226,11 @@ class Daemon:
 
             self._reader = DeviceReader(self.cfg.device.url, debounce_ms=self.cfg.device.debounce_ms,
                                         ring_seconds=self.cfg.device.ring_seconds, reconnect_backoff=(0.1, 2.0))
+        # No zenoh SHM: the daemon's inputs are small, and a local peer's large (or oversize, refused)
+        # payloads would otherwise map that peer's 16 MiB pool into the daemon (docs/service.md, soak).
         conf = self._zconf if self._zconf is not None else build_config(
-            self.cfg.zenoh.config_file or None, self.cfg.zenoh.connect, self.cfg.zenoh.listen, self.cfg.zenoh.mode)
+            self.cfg.zenoh.config_file or None, self.cfg.zenoh.connect, self.cfg.zenoh.listen, self.cfg.zenoh.mode,
+            shared_memory=False)
         try:
             self._zs = zenoh.open(conf)
         except Exception as exc:

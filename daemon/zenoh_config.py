@@ -19,10 +19,15 @@ LOOPBACK_LISTEN = "tcp/127.0.0.1:0"
 MODES = ("peer", "client", "router")
 
 
-def build_config(config_file: str | Path | None = None, connect: Iterable[str] = (), listen: Iterable[str] = (), mode: str = "peer"):
+def build_config(config_file: str | Path | None = None, connect: Iterable[str] = (), listen: Iterable[str] = (), mode: str = "peer",
+                 shared_memory: bool = True):
     """A zenoh.Config: the file (if any) + endpoint overrides; loopback-only, no multicast scouting by default.
 
-    ``mode`` applies only without a file (a file's own ``mode`` wins). Errors are ConfigError.
+    ``mode`` and ``shared_memory`` apply only without a file (the file's own settings win).
+    ``shared_memory=False`` turns zenoh's SHM transport off: payloads from processes on this host
+    then arrive as copies over the socket instead of through a mapping of the sender's SHM pool
+    (16 MiB by default, used for every message over 3 KiB), which would otherwise count in this
+    process's RSS for as long as the sender lives. Errors are ConfigError.
     """
     import zenoh
 
@@ -41,6 +46,8 @@ def build_config(config_file: str | Path | None = None, connect: Iterable[str] =
         conf = zenoh.Config()
         _insert(conf, "mode", mode, "zenoh.mode")
         _insert(conf, "scouting/multicast/enabled", False, "zenoh scouting")
+        if not shared_memory:
+            _insert(conf, "transport/shared_memory/enabled", False, "zenoh shared memory")
         if not listen and mode != "client":
             listen = [LOOPBACK_LISTEN]
     if connect:
