@@ -37,7 +37,7 @@ def kabsch_many(points_a: np.ndarray, points_b: np.ndarray, subsets: np.ndarray)
     a = np.asarray(points_a, dtype=float)[subsets]
     b = np.asarray(points_b, dtype=float)[subsets]
     ca, cb = a.mean(axis=1), b.mean(axis=1)
-    h = np.einsum("kni,knj->kij", a - ca[:, None], b - cb[:, None])
+    h = np.swapaxes(a - ca[:, None], 1, 2) @ (b - cb[:, None])
     u, s, vt = np.linalg.svd(h)
     ok = s[:, 1] > 1e-9 * np.maximum(s[:, 0], 1e-300)
     v = np.swapaxes(vt, 1, 2)
@@ -45,6 +45,6 @@ def kabsch_many(points_a: np.ndarray, points_b: np.ndarray, subsets: np.ndarray)
     d[d == 0] = 1.0
     fix = np.ones((len(d), 3))
     fix[:, 2] = d
-    r = np.einsum("kij,kj,klj->kil", v, fix, u)
-    t = cb - np.einsum("kij,kj->ki", r, ca)
+    r = (v * fix[:, None, :]) @ np.swapaxes(u, 1, 2)
+    t = cb - (r @ ca[..., None])[..., 0]
     return r[ok], t[ok]

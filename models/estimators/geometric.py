@@ -263,9 +263,9 @@ class GeometricEstimator(Estimator):
             raise EstimationError("degenerate geometry: the fingertip positions are collinear or coincide; no rotation is defined")
         rots, trans = np.array(rots), np.array(trans)
         blocks = np.stack([s.cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(s.n)])
-        g = np.einsum("kij,njl->knil", rots, s.rp)  # R Rᵢ: (K, N, 3, 3)
-        c = blocks[None] + np.einsum("knij,j,knlj->knil", g, s.o_std**2, g)
-        r = np.einsum("kij,nj->kni", rots, a) + trans[:, None, :] - s.f[None]
+        g = rots[:, None] @ s.rp[None]  # R Rᵢ: (K, N, 3, 3)
+        c = blocks[None] + (g * s.o_std**2) @ np.swapaxes(g, -1, -2)
+        r = a[None] @ np.swapaxes(rots, 1, 2) + trans[:, None, :] - s.f[None]
         m = np.einsum("kni,kni->kn", r, np.linalg.solve(c, r[..., None])[..., 0])
         cut = _chi2_ppf(0.99, 3)
         k = int(np.argmin(np.minimum(m, cut).sum(axis=1)))
