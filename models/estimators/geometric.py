@@ -284,13 +284,24 @@ class GeometricEstimator(Estimator):
         numpy is some 20× cheaper here than scipy.optimize.least_squares' per-call machinery.
         """
         white = s.whitener(idx)
+        sel = np.asarray(idx, dtype=int)
+        p, rp, f = s.p[sel], s.rp[sel], s.f[sel]
+        m3 = 3 * len(sel)
         prior_j = s.prior_rows(state)[1]
+        jt = white @ np.tile(np.eye(3), (len(sel), 1))   # the t columns do not change with the state
 
         def linearise(st: _State):
-            raw, j = s.raw_linearisation(st, idx)
-            prior_r = (st.o - s.o_prior) / s.o_std
-            r = np.concatenate([white @ raw, prior_r])
-            return r, np.vstack([white @ j, prior_j])
+            # raw_linearisation + residual_and_jacobian, with what stays fixed over the fit hoisted.
+            ra = (p + rp @ st.o) @ st.R.T
+            r = np.empty(m3 + 3)
+            r[:m3] = white @ (ra + st.t - f).ravel()
+            r[m3:] = (st.o - s.o_prior) / s.o_std
+            j = np.empty((m3 + 3, N_PARAMS))
+            j[:m3, 0:3] = white @ (-_skew(ra)).reshape(m3, 3)
+            j[:m3, 3:6] = jt
+            j[:m3, 6:9] = white @ (st.R @ rp).reshape(m3, 3)
+            j[m3:] = prior_j
+            return r, j
 
         r, j = linearise(state)
         cost = float(r @ r)
@@ -353,6 +364,8 @@ class GeometricEstimator(Estimator):
         k_sel = 0
         s2 = None
         for k in range(1, kmax + 1):
+            if best_of(k_sel)[0] <= drop_cut:
+                break   # no subset's χ² is below 0: no gain can pass the test, so none is searched
             # Likelihood ratio of leaving one more press out (a Grubbs-style test: the global χ²
             # misses a single 2 cm error among 9 presses too often to gate on it).
             gain = best_of(k_sel)[0] - best_of(k)[0]
