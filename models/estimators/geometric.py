@@ -13,8 +13,9 @@ used: the grip's rotation varies between users (paper §2), its position on the 
 Steps: closed-form starts (Kabsch on the nominal offset, over all presses and every triple, scored
 robustly); a Gauss-Newton search over the subsets that leave out up to ``max_outliers`` presses
 (linearised once, every subset scored in one batch; a likelihood-ratio test per dropped press
-against a robust noise scale); a Levenberg-Marquardt refit on the inliers. The covariance is the inverse Gauss-Newton
-information, with the white part scaled by a per-session variance factor from the residuals.
+against a robust noise scale); a Levenberg-Marquardt refit on the inliers. The covariance is the
+inverse Gauss-Newton information, with the white part scaled by a per-session variance factor
+from the residuals.
 """
 from __future__ import annotations
 
@@ -43,6 +44,7 @@ DEGENERATE_ROTATION_STD_DEG = 20.0
 # The Touch's workspace (paper §2.4, 431 W × 348 H × 165 D mm) as a box in {D} for the predicted error.
 _WS_HALF = np.array([0.2155, 0.174, 0.0825])
 _WS_CENTRE = np.array([0.0, 0.045, -0.014])
+_WS_GRID = np.array(np.meshgrid(*[[-1.0, 0.0, 1.0]] * 3, indexing="ij")).reshape(3, -1).T * _WS_HALF + _WS_CENTRE
 # Refit (Levenberg-Marquardt) stops when a step changes no parameter by more than this relative
 # amount, or lowers χ² by less than this fraction: both far below anything the noise can resolve.
 _REFINE_XTOL = 1e-12
@@ -306,29 +308,31 @@ class GeometricEstimator(Estimator):
         r, j = linearise(state)
         cost = float(r @ r)
         lam = 1e-3
+        diag = np.diag_indices(N_PARAMS)
         for _ in range(_REFINE_MAX_ITER):
             h = j.T @ j
             g = j.T @ r
-            d = np.diag(h).copy()
-            d[d <= 0] = 1.0
+            d = h[diag]
+            damped = h.copy()
+            damped[diag] += lam * np.where(d > 0, d, 1.0)   # Marquardt: damping scaled per parameter
             try:
-                dx = -np.linalg.solve(h + lam * np.diag(d), g)
+                dx = -np.linalg.solve(damped, g)
             except np.linalg.LinAlgError:
                 lam *= 10.0
                 continue
-            if not np.all(np.isfinite(dx)):
+            if not np.isfinite(dx).all():
                 raise EstimationError("the fit diverged (non-finite parameters)")
-            if -(2.0 * g @ dx + dx @ h @ dx) <= _REFINE_FTOL * max(cost, 1e-300):
+            if -(2.0 * (g @ dx) + dx @ h @ dx) <= _REFINE_FTOL * max(cost, 1e-300):
                 break   # the local model promises nothing more: converged (saves a futile evaluation)
             trial = _State(Rotation.from_rotvec(dx[:3]).as_matrix() @ state.R, state.t + dx[3:6], state.o + dx[6:9])
             r_new, j_new = linearise(trial)
             c_new = float(r_new @ r_new)
             if c_new <= cost:
                 drop = cost - c_new
-                scale = np.linalg.norm(np.concatenate([state.t, state.o])) + 1.0
+                scale = float(np.sqrt(state.t @ state.t + state.o @ state.o)) + 1.0
                 state, r, j, cost = trial, r_new, j_new, c_new
                 lam = max(lam * 0.1, 1e-12)
-                if np.linalg.norm(dx) <= _REFINE_XTOL * scale or drop <= _REFINE_FTOL * max(cost, 1e-300):
+                if float(np.sqrt(dx @ dx)) <= _REFINE_XTOL * scale or drop <= _REFINE_FTOL * max(cost, 1e-300):
                     break
             else:
                 lam *= 10.0
@@ -514,8 +518,7 @@ def predicted_workspace_error(pose: Pose, cov6: np.ndarray) -> float:
     A point x_D maps with error Jacobian [−[R x]×, I]; the figure is the RMS of sqrt(trace) over a
     3×3×3 grid of the published 431 × 348 × 165 mm workspace (target registration error, not FRE).
     """
-    grid = np.array(np.meshgrid(*[[-1.0, 0.0, 1.0]] * 3, indexing="ij")).reshape(3, -1).T * _WS_HALF + _WS_CENTRE
-    rx = pose.rotation.apply(grid)
-    jac = np.concatenate([-_skew(rx), np.broadcast_to(np.eye(3), (len(grid), 3, 3))], axis=2)
+    rx = pose.rotation.apply(_WS_GRID)
+    jac = np.concatenate([-_skew(rx), np.broadcast_to(np.eye(3), (len(_WS_GRID), 3, 3))], axis=2)
     var = np.einsum("nij,jk,nik->n", jac, cov6, jac)
     return float(np.sqrt(np.mean(var)))
