@@ -6,6 +6,9 @@ per-axis position RMSE (mm), the per-axis rotation RMSE (deg) both as the paper 
 Unity axes) and as the left rotation vector in internal {W}, and the σ calibration: the RMS of
 error/σ per axis (1 is ideal). The Fisher rows are the first-order bound for the simulator's white
 fingertip noise, with the user's true offset known and unknown (marginalised, no prior).
+
+``--latency``: instead, the wall time of one ``estimate`` as the daemon calls it (on the first 6, 7,
+8, 9 presses of each simulated session), p50 / p99 / max per press count.
 """
 from __future__ import annotations
 
@@ -30,6 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed [0]")
     parser.add_argument("--methods", default=",".join(DEFAULT_METHODS), help="comma-separated methods [geometric,deterministic]")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    parser.add_argument("--latency", action="store_true",
+                        help="time each estimate as the daemon calls it (presses 6…9 of 9-press sessions) instead of the accuracy table")
 
 
 def _user_offset(sim) -> np.ndarray | None:
@@ -127,6 +132,52 @@ def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, me
     return out
 
 
+def run_latency(profile: str = "desk", sessions: int = 100, seed: int = 0, methods=DEFAULT_METHODS,
+                min_presses: int = 6, max_presses: int = 9) -> dict:
+    """Wall time (ms) of one ``estimate`` per press count, as the daemon runs it: on the first
+    ``min_presses``…``max_presses`` presses of each simulated session, one call each (after one
+    untimed warm-up call per method). p50 / p99 / max per press count and over all calls."""
+    from hapticalign.sim_devices.physical import simulate_press_session
+
+    rng = np.random.default_rng(seed)
+    sims = [simulate_press_session(rng, placement=profile, n_presses=max_presses) for _ in range(sessions)]
+    out = {"profile": profile, "sessions": sessions, "seed": seed, "presses": [min_presses, max_presses], "methods": {}}
+    for m in methods:
+        est = get_estimator(m)
+        try:
+            est.estimate(sims[0].presses)
+        except HapticAlignError:
+            pass
+        times: dict[int, list[float]] = {k: [] for k in range(min_presses, max_presses + 1)}
+        failures = 0
+        for sim in sims:
+            for k in times:
+                t0 = time.perf_counter()
+                try:
+                    est.estimate(sim.presses[:k])
+                except HapticAlignError:
+                    failures += 1
+                times[k].append((time.perf_counter() - t0) * 1e3)
+
+        def figures(v):
+            return {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "max": float(np.max(v)), "n": len(v)}
+
+        out["methods"][m] = {"by_presses": {str(k): figures(v) for k, v in times.items()},
+                             "all": figures(np.concatenate(list(times.values()))), "failures": failures}
+    return out
+
+
+def format_latency(res: dict) -> str:
+    lo, hi = res["presses"]
+    lines = [f"estimate wall time, ms, on presses {lo}…{hi} of {res['sessions']} simulated '{res['profile']}' sessions "
+             f"(seed {res['seed']}): p50 / p99 / max"]
+    for m, r in res["methods"].items():
+        cells = [f"{k}: {v['p50']:.2f} / {v['p99']:.2f} / {v['max']:.2f}" for k, v in r["by_presses"].items()]
+        a = r["all"]
+        lines.append(f"  {m:<14} all {a['p50']:.2f} / {a['p99']:.2f} / {a['max']:.2f} (n {a['n']}, failures {r['failures']}) | " + " | ".join(cells))
+    return "\n".join(lines)
+
+
 def _fmt3(v, digits=3) -> str:
     return " ".join(f"{x:.{digits}f}" for x in v)
 
@@ -164,6 +215,10 @@ def run(args: argparse.Namespace) -> int:
         print("hapticalign bench estimators: error: --sessions must be ≥ 1", file=sys.stderr)
         return 2
     methods = tuple(m for m in args.methods.split(",") if m)
+    if args.latency:
+        res = run_latency(args.profile, args.sessions, args.seed, methods)
+        print(json.dumps(res) if args.json else format_latency(res))
+        return 0
     res = run_benchmark(args.profile, args.sessions, args.seed, methods)
     print(json.dumps(res) if args.json else format_table(res))
     return 0

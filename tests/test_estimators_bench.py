@@ -36,3 +36,14 @@ def test_bench_command_prints_json():
     bad = subprocess.run([sys.executable, "-m", "hapticalign", "bench", "estimators", "--methods", "nope", "--sessions", "1"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "unknown estimation method" in bad.stderr
+
+
+def test_latency_mode_times_every_press_count_as_the_daemon_calls_it():
+    from hapticalign.bench.estimators import format_latency, run_latency
+
+    res = run_latency("desk", sessions=3, seed=2, methods=("geometric",))
+    r = res["methods"]["geometric"]
+    assert list(r["by_presses"]) == ["6", "7", "8", "9"] and r["all"]["n"] == 12 and r["failures"] == 0
+    for v in [*r["by_presses"].values(), r["all"]]:
+        assert 0 < v["p50"] <= v["p99"] <= v["max"]
+    assert "geometric" in format_latency(res) and "9: " in format_latency(res)
