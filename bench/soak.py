@@ -80,13 +80,32 @@ def _wait_port(port: int, timeout: float) -> bool:
 
 
 def rss_kb(pid: int) -> int | None:
+    """VmRSS of ``pid`` (kB), None when it is gone."""
+    split = rss_split(pid)
+    return None if split is None else split.get("rss")
+
+
+_RSS_FIELDS = {"VmRSS": "rss", "RssAnon": "anon", "RssFile": "file", "RssShmem": "shmem"}
+
+
+def rss_split(pid: int) -> dict | None:
+    """VmRSS of ``pid`` and its parts (kB): ``anon`` (the process's own heap, Python and native),
+    ``file`` (mapped libraries) and ``shmem`` (shared memory it maps: zenoh's SHM pools of other
+    processes on this host count here). None when the process is gone."""
     try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
+        text = Path(f"/proc/{pid}/status").read_text()
     except OSError:
         return None
-    return None
+    out = {}
+    for line in text.splitlines():
+        name = line.split(":", 1)[0]
+        if name in _RSS_FIELDS:
+            out[_RSS_FIELDS[name]] = int(line.split()[1])
+    return out or None
+
+
+def _growth_pct(a: int | None, b: int | None) -> float | None:
+    return None if not a or b is None else round(100.0 * (b - a) / a, 1)
 
 
 class Router:
@@ -117,8 +136,16 @@ class Router:
                 self.kill()
 
 
+# The environment systemd/hapticalign@.service gives the daemon, so the soak measures what ships:
+# two malloc arenas instead of up to 8 per core. The daemon's threads (zenoh's runtime, the
+# recorder, the device reader, the worker) each got an arena of their own, and after a flood
+# every one kept its free pages: measured in the soak, malloc's in-use bytes stayed at 29-30 MB
+# while its retained free bytes went 4.7 -> 16.2 MB with the default and 2.7 -> 9.1 MB with 2.
+DAEMON_ENV = {"MALLOC_ARENA_MAX": "2"}
+
+
 class DaemonProc:
-    """``hapticalign daemon`` in its own process, log appended to ``log``."""
+    """``hapticalign daemon`` in its own process (environment as under systemd: DAEMON_ENV), log appended to ``log``."""
 
     def __init__(self, workdir: Path, *, link: str, router_port: int, station: str, toml: str = "", env=None):
         self.workdir = workdir
@@ -139,7 +166,7 @@ class DaemonProc:
             [sys.executable, "-m", "hapticalign", "daemon", "--config", str(self.config), "--device", self.link,
              "--connect", f"tcp/127.0.0.1:{self.router_port}", "--station", self.station,
              "--record-dir", str(self.records)],
-            stdout=log, stderr=subprocess.STDOUT, env={**self.env, **(extra_env or {})}, preexec_fn=preexec_fn)
+            stdout=log, stderr=subprocess.STDOUT, env={**self.env, **DAEMON_ENV, **(extra_env or {})}, preexec_fn=preexec_fn)
         log.close()
         self.starts += 1
 
@@ -252,6 +279,41 @@ def _scenario(seed: int):
                     lead_in_s=0.5, end_tap_delay_s=0.8)
 
 
+def _process_rss(r: dict) -> None:
+    """Derived figures of one daemon process's RSS record (in place).
+
+    ``growth_pct``: VmRSS from warm-up (after its first finished calibration) to its end;
+    ``anon_growth_pct``: the same for RssAnon alone (its own heap, without mapped shared memory);
+    ``after_flood2_growth_pct``: VmRSS from just after its 2nd flood to its end. A leak keeps
+    growing after the 2nd flood; an allocator high-water mark or a bounded mapping does not.
+    """
+    start, end, floods = r.get("start") or {}, r.get("end") or {}, r.get("floods") or []
+    r["growth_pct"] = _growth_pct(r.get("start_kb"), r.get("end_kb"))
+    r["anon_growth_pct"] = _growth_pct(start.get("anon"), end.get("anon"))
+    r["after_flood2_growth_pct"] = _growth_pct(floods[1]["rss"], r.get("end_kb")) if len(floods) >= 2 else None
+    r["after_flood2_anon_growth_pct"] = _growth_pct(floods[1]["anon"], end.get("anon")) if len(floods) >= 2 else None
+
+
+def _rss_summary(procs: list[dict]) -> dict:
+    """The worst of each growth figure over the processes, and the process with the most floods."""
+    def worst(key):
+        vals = [p[key] for p in procs if p.get(key) is not None]
+        return max(vals) if vals else None
+
+    most = max(procs, key=lambda p: (len(p.get("floods") or []), p.get("calibrations", 0)), default=None)
+    return {
+        "worst_growth_pct": worst("growth_pct"),
+        "worst_anon_growth_pct": worst("anon_growth_pct"),
+        "worst_after_flood2_growth_pct": worst("after_flood2_growth_pct"),
+        "worst_after_flood2_anon_growth_pct": worst("after_flood2_anon_growth_pct"),
+        "no_flood_worst_growth_pct": max((p["growth_pct"] for p in procs if not p.get("floods") and p.get("growth_pct") is not None), default=None),
+        "most_floods": None if most is None else {
+            "pid": most["pid"], "calibrations": most.get("calibrations"), "start": most.get("start"), "end": most.get("end"),
+            "after_each_flood": most.get("floods"), "growth_pct": most.get("growth_pct"),
+            "after_flood2_growth_pct": most.get("after_flood2_growth_pct"), "anon_growth_pct": most.get("anon_growth_pct")},
+    }
+
+
 class Soak:
     """The run; ``result()`` is the report. Tests drive ``calibration(fault)`` themselves."""
 
@@ -281,7 +343,7 @@ class Soak:
                        "faults_injected": {f: 0 for f in FAULTS}, "faults_survived": {f: 0 for f in FAULTS},
                        "messages_rejected": 0, "flood_sent": 0, "failures": []}
         self._rejected_by_process = 0
-        self.rss: list[dict] = []          # per daemon process: {"pid", "start_kb", "end_kb"}
+        self.rss: list[dict] = []          # per daemon process: _process_rss() entries
         self.stop_s: float | None = None
         self.stop_status: int | None = None
         self._n = 0
@@ -295,8 +357,14 @@ class Soak:
         st = self.monitor.wait_status(lambda s: True, timeout)
         if st is None:
             raise RuntimeError("daemon never answered status:\n" + self.daemon.log_text()[-3000:])
-        self.rss.append({"pid": self.daemon.pid, "start_kb": None, "end_kb": None})
+        self.rss.append({"pid": self.daemon.pid, "start_kb": None, "end_kb": None, "start": None, "end": None,
+                         "calibrations": 0, "floods": []})
         return st
+
+    def _sample_end(self) -> None:
+        split = rss_split(self.daemon.pid)
+        self.rss[-1]["end"] = split
+        self.rss[-1]["end_kb"] = split and split.get("rss")
 
     def _note_rejected(self, st: dict | None) -> None:
         if st is not None:
@@ -358,7 +426,7 @@ class Soak:
                 self._wait_until(press_t[2] + 0.4)
                 st = self.monitor.status()
                 self._note_rejected(st)
-                self.rss[-1]["end_kb"] = rss_kb(self.daemon.pid)
+                self._sample_end()
                 self.daemon.kill()
                 self._bank_rejected()
                 self.counts["sessions_killed"] += 1
@@ -371,14 +439,19 @@ class Soak:
             self._note_rejected(st)
             completed = len(self.monitor.finals()) > finals_before
             out["completed"] = completed
+            split = rss_split(self.daemon.pid)
+            proc = self.rss[-1]
+            proc["calibrations"] += 1
+            if fault == "flood" and split:
+                proc["floods"].append({"n": self._n, **split})
             if completed:
                 self.counts["sessions_completed"] += 1
-                if self.rss[-1]["start_kb"] is None:
-                    self.rss[-1]["start_kb"] = rss_kb(self.daemon.pid)
+                if proc["start_kb"] is None:     # warm-up: the process's first finished calibration
+                    proc["start"], proc["start_kb"] = split, split and split.get("rss")
             elif fault != "sigkill":
                 self._fail(f"calibration {self._n} (fault {fault}) did not finish: "
                            f"{st and {k: st[k] for k in ('state', 'presses', 'device', 'last_error')}}")
-            out["pid"], out["rss_kb"] = self.daemon.pid, rss_kb(self.daemon.pid)
+            out["pid"], out["rss_kb"] = self.daemon.pid, split and split.get("rss")
             if fault == "unplug":
                 out["survived"] = bool(completed and observed.get("saw_gone") and observed.get("same_session"))
                 out.update(observed)
@@ -405,6 +478,8 @@ class Soak:
         finally:
             scene.stop()
             self.history.append({k: out.get(k) for k in ("n", "fault", "completed", "pid", "rss_kb")})
+            if out.get("rss_kb") is not None:
+                self.history[-1]["shmem_kb"] = (split or {}).get("shmem")
         return out
 
     def _wait_until(self, t: float) -> None:
@@ -442,7 +517,9 @@ class Soak:
                 # every other calibration clean, so a fault's aftermath is seen by a clean session
                 f = self.rng.choice(faults) if faults and k % 2 else None
             res = self.calibration(None if f in (None, "none") else f)
-            self.say(f"soak: calibration {res['n']}: fault={res['fault']} completed={res['completed']} survived={res['survived']}")
+            h = self.history[-1]
+            self.say(f"soak: calibration {res['n']}: fault={res['fault']} completed={res['completed']} survived={res['survived']}"
+                     f" pid={h.get('pid')} rss_kb={h.get('rss_kb')} shmem_kb={h.get('shmem_kb')}")
             k += 1
 
     def finish(self) -> dict:
@@ -451,7 +528,7 @@ class Soak:
 
         st = self.monitor.status()
         self._note_rejected(st)
-        self.rss[-1]["end_kb"] = rss_kb(self.daemon.pid)
+        self._sample_end()
         self.stop_status, self.stop_s = self.daemon.terminate()
         self._bank_rejected()
         files = sorted((self.workdir / "records").glob("*.mcap"))
@@ -466,8 +543,10 @@ class Soak:
         self.monitor.close()
         self.xr_session.close()
         self.router.stop()
+        for r in self.rss:
+            _process_rss(r)
         longest = max((r for r in self.rss if r["start_kb"] and r["end_kb"]), key=lambda r: r["end_kb"], default=None)
-        growth = None if longest is None else 100.0 * (longest["end_kb"] - longest["start_kb"]) / longest["start_kb"]
+        growth = None if longest is None else longest["growth_pct"]
         c = self.counts
         return {
             "station": self.station,
@@ -485,7 +564,8 @@ class Soak:
             "mcap_repaired": repaired,
             "mcap_not_whole": bad,
             "rss_kb": self.rss,
-            "rss_growth_pct": None if growth is None else round(growth, 1),
+            "rss_growth_pct": growth,
+            "rss_summary": _rss_summary(self.rss),
             "sigterm_exit_status": self.stop_status,
             "sigterm_stop_s": None if self.stop_s is None else round(self.stop_s, 3),
             "failures": c["failures"],

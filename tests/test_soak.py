@@ -39,3 +39,17 @@ def test_short_soak_survives_every_fault(tmp_path):
     assert res["mcap_repaired"] >= 1
     assert res["sigterm_exit_status"] == 0 and res["sigterm_stop_s"] <= 2.0
     assert all(r["start_kb"] and r["end_kb"] for r in res["rss_kb"])
+    # RSS after the flood is sampled, split: the oversize payloads came from a local SHM-enabled
+    # sender, and the daemon maps none of its pool (before: 16-35 MB of shmem in its RSS)
+    floods = [f for r in res["rss_kb"] for f in r["floods"]]
+    assert len(floods) == 1 and floods[0]["anon"] > 0, res["rss_kb"]
+    assert all(f["shmem"] < 1024 for f in floods), floods
+    assert res["rss_summary"]["most_floods"]["after_each_flood"] == floods
+
+
+def test_daemon_zenoh_config_has_no_shared_memory():
+    """The daemon's built-in zenoh config turns SHM off; other processes keep zenoh's default."""
+    from hapticalign.daemon.zenoh_config import build_config
+
+    assert build_config(shared_memory=False).get_json("transport/shared_memory/enabled") == "false"
+    assert build_config().get_json("transport/shared_memory/enabled") == "true"
