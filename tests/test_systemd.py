@@ -72,6 +72,15 @@ def test_unit_does_not_loop_on_a_config_error_and_stops_fast():
     assert "IPAddressAllow=localhost" in lines and "IPAddressDeny=any" in lines
 
 
+def test_unit_environment_is_the_soaks():
+    """The soak launches the daemon with the unit's malloc setting, so its RSS figures are the service's."""
+    from hapticalign.bench.soak import DAEMON_ENV
+
+    env = dict(line.split("=", 2)[1:] for line in UNIT.read_text().splitlines() if line.startswith("Environment="))
+    assert env.get("MALLOC_ARENA_MAX") == "2"
+    assert all(env.get(k) == v for k, v in DAEMON_ENV.items()), (env, DAEMON_ENV)
+
+
 def test_make_install_files_stages_unit_rule_and_config(tmp_path):
     make = shutil.which("make")
     if make is None:
