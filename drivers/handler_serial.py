@@ -1,12 +1,21 @@
 """Serial-line transport through pyserial: a device path, a pty, ``loop://`` or ``socket://``.
 
 URL format:  PATH | loop:// | socket://HOST:PORT | any other pyserial URL (rfc2217://, spy://, ...)
-             optional query on paths: ``?baudrate=N`` (ignored by USB CDC-ACM and ptys)
+             optional query on paths: ``?baudrate=N`` (ignored by USB CDC-ACM and ptys),
+             ``?batch_frames=N`` (frames per wake-up on a terminal, default BATCH_FRAMES; 1: no batching)
 Example:     open_device("/dev/hapticalign-touch")   # the udev symlink (systemd/99-hapticalign-touch.rules)
              open_device("socket://127.0.0.1:7777")  # a bridge writing frames to TCP
 
 Opening clears whatever the kernel buffered before we came (stale frames with stale times).
 A vanished port raises DeviceError from ``recv``; EACCES raises DevicePermissionError naming the fix.
+
+Batched wake-ups (terminals: USB CDC-ACM, ptys): while frames come faster than one per
+``BATCH_MAX_PERIOD_NS``, the port's VMIN is set to ``batch_frames`` whole frames (at most 255
+bytes), so the kernel wakes the reader once per batch instead of once per frame: at 1 kHz a
+wake-up costs several times the decoding, and the first frame of a batch waits at most
+``batch_frames - 1`` frame periods. A batch cut short (the stream slows or stops) is read when
+``recv``'s timeout runs out, and a slower stream turns batching off. ``batch_frames=1``: one
+wake-up per frame, as before. Other transports (sockets, ``loop://``) are never batched.
 """
 from __future__ import annotations
 
@@ -18,6 +27,12 @@ import urllib.parse
 
 import serial
 
+try:
+    import termios
+except ImportError:  # not posix: no batching
+    termios = None
+
+from hapticalign.drivers import protocol
 from hapticalign.drivers.device import StreamDevice
 from hapticalign.errors import DeviceError, DevicePermissionError
 
@@ -27,6 +42,10 @@ PERMISSION_FIX = (
     "sudo udevadm control --reload && sudo udevadm trigger"
 )
 READ_CHUNK = 4096
+BATCH_FRAMES = 2
+# Batch only a stream at least this fast (~670 Hz), so the first frame of a batch waits ≤ 1.5 ms.
+BATCH_MAX_PERIOD_NS = 1_500_000
+MAX_VMIN = 255  # VMIN is one byte
 
 
 def _split(url: str) -> tuple[str, dict]:
@@ -40,7 +59,8 @@ def _split(url: str) -> tuple[str, dict]:
 class SerialDevice(StreamDevice):
     """Frames from a pyserial port (posix ports are read with select on their fd: no per-call reconfigure)."""
 
-    def __init__(self, url: str, timeout: float = 0.1, baudrate: int | None = None) -> None:
+    def __init__(self, url: str, timeout: float = 0.1, baudrate: int | None = None,
+                 batch_frames: int | None = None) -> None:
         super().__init__(url, timeout)
         port, opts = _split(url)
         baud = int(opts.get("baudrate", baudrate or 115200))
@@ -59,12 +79,62 @@ class SerialDevice(StreamDevice):
         except (serial.SerialException, OSError) as exc:
             self._ser.close()
             raise DeviceError(f"{url}: cannot clear the input buffer: {exc}") from None
+        batch = opts.get("batch_frames", BATCH_FRAMES if batch_frames is None else batch_frames)
+        try:
+            self.batch_frames = int(batch)
+        except ValueError:
+            self.batch_frames = 0
+        if self.batch_frames < 1:
+            self._ser.close()
+            raise DeviceError(f"{url}: batch_frames must be a whole number ≥ 1, got {batch!r}")
+        self._tty_attrs = None
+        if termios is not None and self._fd is not None and self.batch_frames > 1:
+            try:
+                if os.isatty(self._fd):
+                    self._tty_attrs = termios.tcgetattr(self._fd)
+            except (termios.error, OSError):
+                self._tty_attrs = None
+        self.vmin = 0                 # as pyserial leaves it: wake on any byte
+        self._last_dev_ns: int | None = None
+        self.batched_reads = 0
+
+    def _set_vmin(self, vmin: int) -> None:
+        attrs = self._tty_attrs
+        attrs[6][termios.VMIN] = vmin
+        attrs[6][termios.VTIME] = 0
+        try:
+            termios.tcsetattr(self._fd, termios.TCSANOW, attrs)
+        except (termios.error, OSError):
+            self._tty_attrs = None    # cannot tune this port: plain wake-ups from now on
+            return
+        self.vmin = vmin
+
+    def _frames_read(self, frames: list) -> None:
+        if self._tty_attrs is None:
+            return
+        last = self._last_dev_ns
+        self._last_dev_ns = frames[-1].device_time_ns
+        first = frames[0].device_time_ns if last is None else last
+        n = len(frames) if last is None else len(frames) + 1
+        fast = n > 1 and 0 < (self._last_dev_ns - first) <= BATCH_MAX_PERIOD_NS * (n - 1)
+        if fast:
+            f = frames[-1]
+            size = protocol.HEADER_SIZE + protocol.BASE_PAYLOAD_SIZE + protocol.CRC_SIZE + protocol.ANGLES_SIZE * (
+                (f.joints_rad is not None) + (f.gimbal_rad is not None))
+            k = min(self.batch_frames, MAX_VMIN // size)
+            want = k * size if k > 1 else 0
+        else:
+            want = 0
+        if want != self.vmin:
+            self._set_vmin(want)
 
     def _read(self, timeout: float) -> bytes:
         try:
             if self._fd is not None:
-                # select + one os.read on pyserial's (non-blocking) fd: a third of pyserial.read's cost
+                # select + os.read on pyserial's (non-blocking) fd: a third of pyserial.read's cost
                 ready, _, _ = select.select([self._fd], [], [], timeout)
+                if self.vmin > 1:
+                    return self._read_batch(bool(ready))
                 if not ready:
                     return b""
                 try:
@@ -80,6 +150,36 @@ class SerialDevice(StreamDevice):
         except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
             # a vanished port: EIO on a pty whose master closed, SerialException from pyserial
             raise DeviceError(f"{self.url}: device disconnected ({exc})") from None
+
+    def _read_batch(self, ready: bool) -> bytes:
+        """Everything buffered. With VMIN > 64 a terminal read returns at most 64 bytes (the tty
+        layer's copy buffer), so read until the buffer is empty; when select timed out with
+        fewer than VMIN bytes there (a batch cut short), this takes those too."""
+        parts = []
+        n = 0
+        while n < READ_CHUNK:
+            try:
+                chunk = os.read(self._fd, READ_CHUNK)
+            except BlockingIOError:
+                break
+            if not chunk:
+                if parts:
+                    break
+                raise DeviceError(f"{self.url}: device disconnected (end of file)")
+            parts.append(chunk)
+            n += len(chunk)
+        if not ready and not parts:
+            return b""
+        self.batched_reads += 1
+        if not ready:
+            self._last_dev_ns = None   # the stream paused: learn its rate again before batching
+            self._set_vmin(0)
+        return parts[0] if len(parts) == 1 else b"".join(parts)
+
+    def _backend_counters(self) -> dict:
+        out = super()._backend_counters()
+        out["batched_reads"] = self.batched_reads
+        return out
 
     def _send_internal(self, data: bytes) -> None:
         try:
@@ -104,4 +204,4 @@ def _map_open_error(url: str, exc: Exception) -> DeviceError:
 
 
 def open_url(url: str, timeout: float = 0.1, **options) -> SerialDevice:
-    return SerialDevice(url, timeout, baudrate=options.get("baudrate"))
+    return SerialDevice(url, timeout, baudrate=options.get("baudrate"), batch_frames=options.get("batch_frames"))

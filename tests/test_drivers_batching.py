@@ -1,0 +1,90 @@
+"""Batched wake-ups on a terminal: VMIN follows the stream (whole frames while it is fast, off when it
+slows), and no frame is lost or held back once the stream pauses."""
+import os
+import pty
+import termios
+import time
+import tty
+
+import pytest
+from scipy.spatial.transform import Rotation
+
+from hapticalign.core import Pose
+from hapticalign.drivers import open_device
+from hapticalign.drivers import protocol as p
+from hapticalign.errors import DeviceError
+
+
+def _frame(seq: int, period_ns: int = 1_000_000) -> bytes:
+    pose = Pose(Rotation.from_euler("z", seq, degrees=True), [0.01, 0.02, 0.03])
+    return p.encode_frame(p.frame_from_pose(seq, seq * period_ns, pose, joints_rad=[0.1] * 6))
+
+
+@pytest.fixture
+def port():
+    master, slave = pty.openpty()
+    tty.setraw(slave)
+    path = os.ttyname(slave)
+    yield master, path
+    os.close(master)
+    os.close(slave)
+
+
+def _recv_all(dev, n: int, timeout: float = 2.0) -> list:
+    out, end = [], time.monotonic() + timeout
+    while len(out) < n and time.monotonic() < end:
+        s = dev.recv(0.05)
+        if s is not None:
+            out.append(s)
+    return out
+
+
+def test_fast_stream_is_read_in_whole_frame_batches_then_a_pause_gives_up_the_last(port):
+    master, path = port
+    dev = open_device(path, timeout=0.05)
+    try:
+        size = len(_frame(0))
+        assert size == 96 and dev.vmin == 0
+        os.write(master, _frame(0) + _frame(1))
+        got = _recv_all(dev, 2)
+        assert dev.vmin == 2 * size   # 1 ms apart: two frames per wake-up from now on
+        assert termios.tcgetattr(dev._fd)[6][termios.VMIN] == 2 * size
+        for seq in range(2, 12):
+            os.write(master, _frame(seq))
+        got += _recv_all(dev, 10)
+        assert dev.vmin == 2 * size and dev.stats()["batched_reads"] >= 1
+        os.write(master, _frame(12))  # alone: short of a batch, the stream pauses
+        t0 = time.monotonic()
+        got += _recv_all(dev, 1)
+        assert time.monotonic() - t0 < 0.5   # given up when recv's timeout ran out
+        assert [s.sequence for s in got] == list(range(13))
+        assert dev.stats()["lost_frames"] == 0
+        assert dev.vmin == 0          # the batch was cut short: plain wake-ups until fast again
+        assert termios.tcgetattr(dev._fd)[6][termios.VMIN] == 0
+    finally:
+        dev.shutdown()
+
+
+def test_slow_stream_and_batch_frames_1_are_not_batched(port):
+    master, path = port
+    dev = open_device(path, timeout=0.05)
+    try:
+        os.write(master, _frame(0, 10_000_000) + _frame(1, 10_000_000) + _frame(2, 10_000_000))
+        assert [s.sequence for s in _recv_all(dev, 3)] == [0, 1, 2]
+        assert dev.vmin == 0          # 100 Hz: a batch would hold frames 10 ms
+    finally:
+        dev.shutdown()
+    dev = open_device(path + "?batch_frames=1", timeout=0.05)
+    try:
+        os.write(master, b"".join(_frame(k) for k in range(5)))
+        assert [s.sequence for s in _recv_all(dev, 5)] == list(range(5))
+        assert dev.vmin == 0
+    finally:
+        dev.shutdown()
+
+
+def test_bad_batch_frames_is_refused_by_name(port):
+    _, path = port
+    for bad in ("0", "two"):
+        with pytest.raises(DeviceError, match="batch_frames"):
+            open_device(path + "?batch_frames=" + bad)
