@@ -6,7 +6,8 @@ the stylus and the headset in one view. The field layout follows the schemas pub
 foxglove/foxglove-sdk (``schemas/jsonschema``); optional fields we never write are left out.
 
 Times are Foxglove ``time`` objects ``{"sec", "nsec"}`` built from int64 nanoseconds; positions
-in metres and quaternions (x, y, z, w) in the parent frame, as everywhere in this package.
+in metres and quaternions (x, y, z, w) in the parent frame, as everywhere in this package. A pose
+here is a Pose or anything with its ``translation`` and ``quat_xyzw``.
 """
 from __future__ import annotations
 

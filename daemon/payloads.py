@@ -17,6 +17,7 @@ from scipy.spatial.transform import Rotation
 
 from hapticalign import conventions
 from hapticalign.core import ABSURD_WORLD_M, Estimate, Pose, as_quaternion, as_vector3
+from hapticalign.drivers.protocol import quat_from_rotation_cm
 from hapticalign.errors import InputError
 
 REASONS = ("too_large", "not_json", "non_finite", "schema", "value")
@@ -100,12 +101,72 @@ def decode(payload: bytes, schema_name: str, *, max_bytes: int) -> dict:
         raise
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise PayloadError("not_json", f"not JSON: {exc}") from None
+    fast = _FAST_CHECKS.get(schema_name)
+    if fast is not None and fast(obj):
+        return obj
     errors = sorted(_validator(schema_name).iter_errors(obj), key=lambda e: list(e.absolute_path))
     if errors:
         e = errors[0]
         where = "/".join(str(p) for p in e.absolute_path) or "(top level)"
         raise PayloadError("schema", f"does not match schema {schema_name}: at {where}: {e.message[:200]}")
     return obj
+
+
+# Hand-written equivalents of the hmd and fingertip JSON Schemas (which stay the contract and the
+# documentation): jsonschema costs ~100 µs per sample, these a few µs. They only say "valid";
+# anything else goes through jsonschema, so a rejection carries jsonschema's own message.
+# tests/test_daemon_payloads_fast.py holds them to the schemas on good and bad payloads.
+def _is_number(v) -> bool:
+    return type(v) is int or type(v) is float          # JSON numbers; a bool is not one
+
+
+def _is_integer(v) -> bool:
+    return type(v) is int or (type(v) is float and v.is_integer())
+
+
+def _numbers(v, n: int) -> bool:
+    return type(v) is list and len(v) == n and all(type(x) is int or type(x) is float for x in v)
+
+
+def _optional_common(o: dict) -> bool:
+    seq = o.get("seq")
+    if seq is not None or "seq" in o:
+        if not (_is_integer(seq) and seq >= 0):
+            return False
+    return "sim" not in o or type(o["sim"]) is bool
+
+
+_HMD_KEYS = frozenset(("t_ns", "position", "orientation", "seq", "sim"))
+_FINGERTIP_KEYS = frozenset(("t_ns", "position", "orientation", "tracked", "confidence", "seq", "sim"))
+
+
+def _hmd_valid(o) -> bool:
+    """True only where schemas/hmd.json accepts ``o``."""
+    return (type(o) is dict and _HMD_KEYS.issuperset(o) and "t_ns" in o and "position" in o and "orientation" in o
+            and _is_integer(o["t_ns"]) and _numbers(o["position"], 3) and _numbers(o["orientation"], 4)
+            and _optional_common(o))
+
+
+def _fingertip_valid(o) -> bool:
+    """True only where schemas/fingertip.json accepts ``o``."""
+    if not (type(o) is dict and _FINGERTIP_KEYS.issuperset(o) and "t_ns" in o and "tracked" in o
+            and _is_integer(o["t_ns"]) and type(o["tracked"]) is bool and _optional_common(o)):
+        return False
+    if "position" in o:
+        if not _numbers(o["position"], 3):
+            return False
+    elif o["tracked"]:
+        return False
+    if "orientation" in o and not _numbers(o["orientation"], 4):
+        return False
+    if "confidence" in o:
+        c = o["confidence"]
+        if not (_is_number(c) and 0 <= c <= 1):
+            return False
+    return True
+
+
+_FAST_CHECKS = {"hmd": _hmd_valid, "fingertip": _fingertip_valid}
 
 
 def _world_position(value, name: str, convention: str) -> np.ndarray:
@@ -228,8 +289,11 @@ class StylusProjector:
     """T_W_P = T_W_D @ T_D_P in an external world convention, with the constant parts done once.
 
     ``world_pose_from_internal`` conjugates a pose by the axis map M; for a fixed calibration the
-    product M^T R_W_D is fixed, so each stylus sample costs one Rotation product (a proper M) and a
-    3x3 matrix-vector product instead of two conversions. Improper maps (Unity) take the general path.
+    product B = M^T R_W_D is fixed, so each stylus sample is p_ext = B p + M^T t_W_D and
+    R_ext = B R_D_P M. ``project`` does that on plain floats (position in m, quaternion x,y,z,w),
+    without scipy objects: it runs at the stylus publish rate on the device reader thread. A proper
+    M composes quaternions (q_B ⊗ q ⊗ q_M, as ``Rotation.__mul__``); an improper one (Unity's
+    mirror) goes through the matrix.
     """
 
     def __init__(self, T_W_D: Pose, convention: str):
@@ -241,17 +305,56 @@ class StylusProjector:
             r_m = Rotation.from_matrix(m)
             self._left = r_m.inv() * T_W_D.rotation          # M^T R_W_D, as a rotation
             self._right = r_m
+            self._ql = tuple(self._left.as_quat().tolist())
+            self._qr = tuple(r_m.as_quat().tolist())
         self._B = m.T @ T_W_D.rotation.as_matrix()
         self._c = m.T @ T_W_D.translation
+        self._Bl = self._B.tolist()
+        self._cl = self._c.tolist()
+        self._Ml = m.tolist()
 
     def __call__(self, T_D_P: Pose, *, host_time_ns: int, device_time_ns: int, buttons: int) -> dict:
-        if not self._proper:
-            return stylus_message(self.T_W_D @ T_D_P, convention=self.convention, host_time_ns=host_time_ns,
-                                  device_time_ns=device_time_ns, buttons=buttons)
-        rot = self._left * T_D_P.rotation * self._right
-        pos = self._B @ T_D_P.translation + self._c
+        return self.project(T_D_P.translation, T_D_P.rotation.as_quat(), host_time_ns=host_time_ns,
+                            device_time_ns=device_time_ns, buttons=buttons)
+
+    def project(self, position, quat_xyzw, *, host_time_ns: int, device_time_ns: int, buttons: int) -> dict:
+        """The ``<prefix>/stylus`` message for T_D_P given as position (m) and quaternion (x, y, z, w) in {D}."""
+        px, py, pz = (float(v) for v in position)
+        (b0, b1, b2), c = self._Bl, self._cl
+        pos = [b0[0] * px + b0[1] * py + b0[2] * pz + c[0], b1[0] * px + b1[1] * py + b1[2] * pz + c[1],
+               b2[0] * px + b2[1] * py + b2[2] * pz + c[2]]
+        q = tuple(float(v) for v in quat_xyzw)
+        if self._proper:
+            rot = _qmul(_qmul(self._ql, q), self._qr)
+        else:
+            r = _matmul(_matmul(self._Bl, _quat_matrix(q)), self._Ml)
+            rot = quat_from_rotation_cm((r[0][0], r[1][0], r[2][0], r[0][1], r[1][1], r[2][1], r[0][2], r[1][2], r[2][2]))
         return {"t_ns": int(host_time_ns), "device_time_ns": int(device_time_ns), "convention": self.convention,
-                "position": pos.tolist(), "orientation": rot.as_quat().tolist(), "buttons": int(buttons)}
+                "position": pos, "orientation": list(rot), "buttons": int(buttons)}
+
+
+def _qmul(p, q) -> tuple:
+    """Hamilton product p ⊗ q of (x, y, z, w) quaternions (scipy's composition order: p * q)."""
+    px, py, pz, pw = p
+    qx, qy, qz, qw = q
+    return (pw * qx + qw * px + py * qz - pz * qy,
+            pw * qy + qw * py + pz * qx - px * qz,
+            pw * qz + qw * pz + px * qy - py * qx,
+            pw * qw - px * qx - py * qy - pz * qz)
+
+
+def _quat_matrix(q) -> list:
+    """Rotation matrix (rows) of a unit quaternion (x, y, z, w)."""
+    x, y, z, w = q
+    n = x * x + y * y + z * z + w * w
+    s = 2.0 / n
+    return [[1 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w)],
+            [s * (x * y + z * w), 1 - s * (x * x + z * z), s * (y * z - x * w)],
+            [s * (x * z - y * w), s * (y * z + x * w), 1 - s * (x * x + y * y)]]
+
+
+def _matmul(a, b) -> list:
+    return [[a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j] for j in range(3)] for i in range(3)]
 
 
 def pose_from_message(msg: dict, *, convention: str) -> Pose:

@@ -120,3 +120,23 @@ def test_incoming_rotation_matches_the_conventions_module(conv):
                       convention=conv, host_time_ns=0, max_bytes=CAP)
         ref = conventions.rotation_to_internal(Rotation.from_quat(q), conv)
         assert (s.orientation.inv() * ref).magnitude() < 1e-9
+
+
+@pytest.mark.parametrize("conv", ["openxr", "unity", "internal"])
+def test_stylus_projector_on_plain_floats_matches_the_general_conversion(conv):
+    # the daemon's path: position and the wire quaternion of a decoded state, no Pose built
+    from hapticalign.drivers import protocol
+
+    cal = Pose(Rotation.from_euler("xyz", [-12, 33, -95], degrees=True), np.array([-0.2, 0.4, 1.1]))
+    proj = payloads.StylusProjector(cal, conv)
+    for k, rot in enumerate(Rotation.random(200, random_state=4)):
+        T_D_P = Pose(rot, np.array([0.1, -0.05, 0.02]) * (k % 7 - 3))
+        s = protocol.decode_frame(protocol.encode_frame(protocol.frame_from_pose(k, 9, T_D_P))).to_state(1)
+        fast = proj.project(s.position, s.quat_xyzw, host_time_ns=1, device_time_ns=2, buttons=3)
+        ref = payloads.stylus_message(cal @ s.T_D_P, convention=conv, host_time_ns=1, device_time_ns=2, buttons=3)
+        assert fast.keys() == ref.keys() and fast["convention"] == conv
+        assert np.allclose(fast["position"], ref["position"], atol=1e-12)
+        q1, q2 = np.array(fast["orientation"]), np.array(ref["orientation"])
+        assert min(np.abs(q1 - q2).max(), np.abs(q1 + q2).max()) < 1e-9
+        assert all(type(v) is float for v in fast["position"] + fast["orientation"])
+    jsonschema.validate(fast, payloads.schema("stylus"))

@@ -1,0 +1,77 @@
+"""The hand-written hmd / fingertip checks accept exactly what the published JSON Schemas accept,
+and a payload they do not accept gets jsonschema's own error."""
+import copy
+import itertools
+import json
+
+import jsonschema
+import pytest
+
+from hapticalign.daemon import payloads
+from hapticalign.daemon.payloads import PayloadError
+
+GOOD = {
+    "hmd": [
+        {"t_ns": 1, "position": [0.1, 1.6, -0.3], "orientation": [0, 0, 0, 1]},
+        {"t_ns": 123456789012345, "position": [0, 0, 0], "orientation": [0.5, 0.5, 0.5, 0.5], "seq": 0, "sim": True},
+        {"t_ns": 7.0, "position": [1, 2, 3], "orientation": [0.0, 1.0, 0.0, 0.0], "seq": 4.0, "sim": False},
+    ],
+    "fingertip": [
+        {"t_ns": 1, "tracked": True, "position": [0.1, 1.2, -0.3]},
+        {"t_ns": 2, "tracked": False},
+        {"t_ns": 3, "tracked": False, "position": [0, 0, 0], "orientation": [0, 0, 0, 1], "confidence": 0, "seq": 9},
+        {"t_ns": 4, "tracked": True, "position": [1, 2, 3], "confidence": 1, "sim": True, "seq": 2.0},
+        {"t_ns": 5, "tracked": True, "position": [1.5, 2, 3], "confidence": 0.5, "orientation": [1, 0, 0, 0]},
+    ],
+}
+# values that break each type in some way: strings, bools for numbers, null, nested, fractional ints
+ODD = ["1", True, False, None, [], {}, [1, 2], [1, 2, 3], [1, 2, 3, 4], [1, 2, 3, 4, 5], ["a", 2, 3],
+       [True, 0, 0], [None, 0, 0], [[0], 0, 0], [0, 0, "0", 0], 0, 1, -1, 0.5, 1.5, -0.1, 2, 1e300, 3.0, -3.0]
+
+
+def _variants(name):
+    extra = "confidence" if name == "hmd" else "bogus"
+    for good in GOOD[name]:
+        yield good
+        for key in list(good) + ["seq", "sim", "orientation", "position", "confidence", extra]:
+            d = copy.deepcopy(good)
+            d.pop(key, None)
+            yield d
+            for v in ODD:
+                d = copy.deepcopy(good)
+                d[key] = v
+                yield d
+        for a, b in itertools.combinations(list(good), 2):   # two fields gone at once
+            yield {k: v for k, v in good.items() if k not in (a, b)}
+    yield from ([], "x", 1, None, [GOOD[name][0]])
+
+
+@pytest.mark.parametrize("name", ["hmd", "fingertip"])
+def test_the_fast_check_agrees_with_the_json_schema(name):
+    validator = jsonschema.validators.validator_for(payloads.schema(name))(payloads.schema(name))
+    fast = payloads._FAST_CHECKS[name]
+    n_valid = n = 0
+    for obj in _variants(name):
+        ok = validator.is_valid(obj)
+        assert fast(obj) == ok, (name, obj)
+        n += 1
+        n_valid += ok
+    assert n > 300 and 20 < n_valid < n - 100   # both kinds well represented
+
+
+@pytest.mark.parametrize("name", ["hmd", "fingertip"])
+def test_a_rejected_payload_carries_jsonschemas_message(name):
+    validator = jsonschema.validators.validator_for(payloads.schema(name))(payloads.schema(name))
+    seen = 0
+    for obj in _variants(name):
+        if validator.is_valid(obj):
+            assert payloads.decode(json.dumps(obj).encode(), name, max_bytes=1 << 16) == obj
+            continue
+        e = sorted(validator.iter_errors(obj), key=lambda e: list(e.absolute_path))[0]
+        where = "/".join(str(p) for p in e.absolute_path) or "(top level)"
+        with pytest.raises(PayloadError) as exc:
+            payloads.decode(json.dumps(obj).encode(), name, max_bytes=1 << 16)
+        assert exc.value.reason == "schema"
+        assert str(exc.value) == f"does not match schema {name}: at {where}: {e.message[:200]}"
+        seen += 1
+    assert seen > 100
