@@ -86,6 +86,17 @@ def _state_json(s: StylusState) -> dict:
     return out
 
 
+class _StatePose:
+    """A state's T_D_P as the recorder's pose writer reads it (``translation`` m, ``quat_xyzw``),
+    without the scipy Rotation a Pose needs (50 Hz on the device reader thread)."""
+
+    __slots__ = ("translation", "quat_xyzw")
+
+    def __init__(self, s: StylusState):
+        self.translation = np.asarray(s.position, dtype=float)
+        self.quat_xyzw = _quat(s)
+
+
 _STATE_FMT = ('{"device_time_ns":%d,"host_time_ns":%d,"position":[%r,%r,%r],"orientation":[%r,%r,%r,%r],'
               '"buttons":%d,"flags":%d,"sequence":%d')
 
@@ -336,7 +347,7 @@ class Daemon:
         self._record("/stylus/state", s, t)
         if t - self._last_stylus_rec >= 1e9 / STYLUS_POSE_RECORD_HZ:
             self._last_stylus_rec = t
-            self._record_pose("/pose/stylus", s.T_D_P, "device", "stylus", t)
+            self._record_pose("/pose/stylus", _StatePose(s), "device", "stylus", t)
         proj = self._stylus_projector
         if proj is not None and t >= self._next_stylus_pub:
             # Due times on a fixed grid: the average rate is the configured one whatever the device rate.
@@ -344,7 +355,8 @@ class Daemon:
             self._next_stylus_pub += period
             if self._next_stylus_pub <= t:
                 self._next_stylus_pub = t + period
-            msg = proj(s.T_D_P, host_time_ns=t, device_time_ns=int(s.device_time_ns), buttons=int(s.buttons))
+            msg = proj.project(s.position, _quat(s), host_time_ns=t, device_time_ns=int(s.device_time_ns),
+                               buttons=int(s.buttons))
             self._pubs["stylus"].put(payloads.encode(msg))
             self.stylus_published += 1
 
