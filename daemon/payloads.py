@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hapticalign import conventions
-from hapticalign.core import ABSURD_WORLD_M, Estimate, Pose, as_quaternion, as_vector3
+from hapticalign.core import ABSURD_WORLD_M, QUAT_NORM_TOLERANCE, Estimate, Pose, as_quaternion, as_vector3
 from hapticalign.drivers.protocol import quat_from_rotation_cm
 from hapticalign.errors import InputError
 
@@ -169,8 +169,21 @@ def _fingertip_valid(o) -> bool:
 _FAST_CHECKS = {"hmd": _hmd_valid, "fingertip": _fingertip_valid}
 
 
+@lru_cache(maxsize=None)
+def _axis_rows(convention: str) -> tuple:
+    return tuple(tuple(row) for row in conventions.axis_map(convention).tolist())
+
+
 def _world_position(value, name: str, convention: str) -> np.ndarray:
-    p = as_vector3(value, name, limit_m=ABSURD_WORLD_M)
+    if _numbers(value, 3):
+        # plain floats: the checks of as_vector3 and M @ p without numpy's per-call overhead (M holds
+        # only 0 and ±1, so the products are exact and the result is the same)
+        x, y, z = (float(v) for v in value)
+        n2 = x * x + y * y + z * z
+        if math.isfinite(n2) and n2 <= ABSURD_WORLD_M * ABSURD_WORLD_M:
+            (a, b, c), (d, e, f), (g, h, i) = _axis_rows(convention)
+            return np.array((a * x + b * y + c * z, d * x + e * y + f * z, g * x + h * y + i * z))
+    p = as_vector3(value, name, limit_m=ABSURD_WORLD_M)   # anything else, and every error message
     return conventions.position_to_internal(p, convention)
 
 
@@ -184,8 +197,27 @@ def _axis_rotations(convention: str):
     return r, r.inv()
 
 
+@lru_cache(maxsize=None)
+def _axis_quats(convention: str):
+    rot = _axis_rotations(convention)
+    return None if rot is None else (tuple(rot[0].as_quat().tolist()), tuple(rot[1].as_quat().tolist()))
+
+
 def _world_rotation(value, name: str, convention: str) -> Rotation:
-    r = as_quaternion(value, name)
+    if _numbers(value, 4):
+        # plain floats: as_quaternion's checks, then M R Mᵀ on the quaternion (q_M ⊗ q ⊗ q_M⁻¹, or
+        # through the matrix for a mirror), so only one Rotation is built instead of three
+        q = tuple(float(v) for v in value)
+        norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        if math.isfinite(norm) and abs(norm - 1.0) <= QUAT_NORM_TOLERANCE:
+            qm = _axis_quats(convention)
+            if qm is not None:
+                return Rotation.from_quat(_qmul(_qmul(qm[0], q), qm[1]))
+            m = _axis_rows(convention)
+            r = _matmul(_matmul(m, _quat_matrix(q)), [list(col) for col in zip(*m)])
+            return Rotation.from_quat(quat_from_rotation_cm(
+                (r[0][0], r[1][0], r[2][0], r[0][1], r[1][1], r[2][1], r[0][2], r[1][2], r[2][2])))
+    r = as_quaternion(value, name)   # anything else, and every error message
     rot = _axis_rotations(convention)
     if rot is None:
         return conventions.rotation_to_internal(r, convention)

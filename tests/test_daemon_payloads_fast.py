@@ -75,3 +75,37 @@ def test_a_rejected_payload_carries_jsonschemas_message(name):
         assert str(exc.value) == f"does not match schema {name}: at {where}: {e.message[:200]}"
         seen += 1
     assert seen > 100
+
+
+@pytest.mark.parametrize("conv", ["openxr", "unity", "internal"])
+def test_world_conversion_on_plain_floats_matches_the_numpy_and_scipy_path(conv):
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from hapticalign import conventions
+    from hapticalign.core import ABSURD_WORLD_M, as_quaternion, as_vector3
+
+    rng = np.random.default_rng(8)
+    for k, r in enumerate(Rotation.random(300, random_state=rng)):
+        p = (rng.uniform(-3, 3, 3)).tolist()
+        if k % 3 == 0:
+            p = [int(v) for v in p]        # JSON integers too
+        q = (r.as_quat() * (1 + rng.uniform(-5e-4, 5e-4))).tolist()   # within the norm tolerance
+        fast_p = payloads._world_position(p, "position", conv)
+        ref_p = conventions.position_to_internal(as_vector3(p, "position", limit_m=ABSURD_WORLD_M), conv)
+        assert fast_p.tolist() == ref_p.tolist()      # M holds 0 and ±1: exactly equal
+        fast_r = payloads._world_rotation(q, "orientation", conv)
+        ref_r = conventions.rotation_to_internal(as_quaternion(q, "orientation"), conv)
+        assert (fast_r.inv() * ref_r).magnitude() < 1e-12
+
+
+@pytest.mark.parametrize("value, name, match", [
+    ([0, 0, 100.001], "position", "absurd"), ([1e100, 1e100, 0], "position", "absurd"),
+    ([0, 0, 0, 1.01], "orientation", "norm"), ([0, 0, 0, 0], "orientation", "norm"),
+])
+def test_world_conversion_refuses_what_the_core_checks_refuse_with_their_message(value, name, match):
+    from hapticalign.errors import InputError
+
+    fn = payloads._world_position if name == "position" else payloads._world_rotation
+    with pytest.raises(InputError, match=match):
+        fn(value, name, "openxr")
