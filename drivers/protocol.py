@@ -288,7 +288,15 @@ def decode_payload(payload, offset: int = 0, length: int | None = None) -> Frame
         gimbal = v[18:21]
     elif content:
         joints, gimbal = v[18:21], v[21:24]
-    return Frame(seq, t_ns, pos, rot, buttons, status, joints, gimbal)
+    # the frozen dataclass's __init__ sets each field through object.__setattr__; one dict update
+    # gives the same Frame for a third of the cost (1 kHz)
+    f = _new_frame(Frame)
+    f.__dict__.update(sequence=seq, device_time_ns=t_ns, position_mm=pos, rotation_cm=rot, buttons=buttons,
+                      status=status, joints_rad=joints, gimbal_rad=gimbal)
+    return f
+
+
+_new_frame = object.__new__
 
 
 def _is_rotation(c) -> bool:
