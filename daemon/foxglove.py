@@ -11,7 +11,9 @@ here is a Pose or anything with its ``translation`` and ``quat_xyzw``.
 """
 from __future__ import annotations
 
+import json
 import math
+from functools import lru_cache
 
 from hapticalign.core import Pose
 from hapticalign.errors import RecordingError
@@ -142,3 +144,35 @@ def pose_from_message(message: dict) -> Pose:
     else:
         p, q = message["translation"], message["rotation"]
     return Pose.from_quat([p["x"], p["y"], p["z"]], [q["x"], q["y"], q["z"], q["w"]])
+
+
+_PIF_FMT = ('{"timestamp":{"sec":%d,"nsec":%d},"frame_id":%s,"pose":{"position":{"x":%r,"y":%r,"z":%r},'
+            '"orientation":{"x":%r,"y":%r,"z":%r,"w":%r}}}')
+_TF_FMT = ('{"timestamp":{"sec":%d,"nsec":%d},"parent_frame_id":%s,"child_frame_id":%s,'
+           '"translation":{"x":%r,"y":%r,"z":%r},"rotation":{"x":%r,"y":%r,"z":%r,"w":%r}}')
+
+
+@lru_cache(maxsize=256)
+def _json_str(name: str) -> str:
+    return json.dumps(str(name))
+
+
+def _pose_values(pose, what: str) -> tuple:
+    x, y, z = (float(v) for v in pose.translation)
+    qx, qy, qz, qw = (float(v) for v in pose.quat_xyzw)
+    if not math.isfinite(x + y + z + qx + qy + qz + qw) and not all(map(math.isfinite, (x, y, z, qx, qy, qz, qw))):
+        raise RecordingError(f"{what}: pose contains NaN or inf: {[x, y, z, qx, qy, qz, qw]}")
+    return x, y, z, qx, qy, qz, qw
+
+
+def pose_messages_json(pose, *, parent_frame: str, child_frame: str, time_ns: int) -> tuple[bytes, bytes]:
+    """``pose_in_frame`` (in ``parent_frame``) and ``frame_transform`` of one pose, already encoded:
+    the same bytes as compact ``json.dumps`` of those dicts, from one %-format each (poses are
+    recorded at 140 Hz, and json.dumps of the nested dicts was most of their cost)."""
+    t = time_from_ns(time_ns)
+    v = _pose_values(pose, f"PoseInFrame in {parent_frame!r}")
+    sec, nsec = t["sec"], t["nsec"]
+    parent = _json_str(parent_frame)
+    in_frame = _PIF_FMT % (sec, nsec, parent, *v)
+    transform = _TF_FMT % (sec, nsec, parent, _json_str(child_frame), *v)
+    return in_frame.encode(), transform.encode()

@@ -265,7 +265,10 @@ class SessionRecorder:
         """
         if not isinstance(topic, str) or not topic:
             raise RecordingError(f"topic must be a non-empty string, got {topic!r}")
-        log_t = self._time(log_time_ns, topic, "log_time_ns")
+        if type(log_time_ns) is int and 0 <= log_time_ns < 2**64:   # the common case, checked inline
+            log_t = log_time_ns
+        else:
+            log_t = self._time(log_time_ns, topic, "log_time_ns")
         pub_t = log_t if publish_time_ns is None else self._time(publish_time_ns, topic, "publish_time_ns")
         data = message if type(message) is bytes else encode_json(message, f"topic {topic!r}")
         with self._lock:
@@ -284,8 +287,8 @@ class SessionRecorder:
         """``pose`` = T_parent_child as foxglove.PoseInFrame on ``topic`` and FrameTransform on /tf."""
         if topic == foxglove.TF_TOPIC:
             raise RecordingError(f"topic {topic!r} is the transform channel; give the pose its own topic")
-        in_frame = foxglove.pose_in_frame(pose, frame_id=parent_frame, time_ns=time_ns)
-        transform = foxglove.frame_transform(pose, parent_frame=parent_frame, child_frame=child_frame, time_ns=time_ns)
+        in_frame, transform = foxglove.pose_messages_json(pose, parent_frame=parent_frame, child_frame=child_frame,
+                                                          time_ns=time_ns)
         with self._lock:
             self.write(topic, in_frame, time_ns, schema=foxglove.POSE_IN_FRAME)
             self.write(foxglove.TF_TOPIC, transform, time_ns, schema=foxglove.FRAME_TRANSFORM)

@@ -45,6 +45,7 @@ class RecordingPipe:
         self._stop = threading.Event()
         self._preroll: deque = deque()
         self._rec = None
+        self._rec_write = None
         self._recording = False          # as seen by producers: a file is (being) opened
         self._state = {"enabled": enabled, "path": None, "ok": True, "error": None, "files": 0,
                        "messages": 0, "dropped": 0}
@@ -137,6 +138,8 @@ class RecordingPipe:
                 log.error("recording disabled for this session: %s", exc)
                 self._preroll.clear()
                 return
+            # looked up once: a wrapping recorder (salvage) forwards attributes through __getattr__
+            self._rec_write = self._rec.write
             with self._lock:
                 self._state.update(ok=True, error=None, path=str(path), files=self._state["files"] + 1)
             backlog, self._preroll = self._preroll, deque()
@@ -158,7 +161,7 @@ class RecordingPipe:
         enc = self._encoders.get(topic)
         msg = enc(obj) if enc is not None else obj
         try:
-            self._rec.write(topic, msg, t, schema=self.schemas[topic])
+            self._rec_write(topic, msg, t, schema=self.schemas[topic])
             self._state["messages"] += 1
         except Exception as exc:
             self._failed(str(exc))

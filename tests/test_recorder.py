@@ -301,3 +301,23 @@ def test_a_full_disk_at_close_is_a_recording_error_not_a_bare_oserror(tmp_path, 
     with pytest.raises(RecordingError, match="could not close the recording.*No space left"):
         rec.close()
     rec.close()  # idempotent after the failure
+
+
+def test_pre_encoded_pose_messages_are_the_compact_json_of_the_foxglove_dicts():
+    from hapticalign.daemon.recorder import encode_json
+
+    rng = np.random.default_rng(2)
+    names = [("world", "stylus"), ("device", "fingertip"), ('we"ird', "främé\\x")]
+    for k, rot in enumerate(Rotation.random(200, random_state=rng)):
+        pose = Pose(rot, rng.normal(size=3) * 10.0 ** rng.integers(-6, 3))
+        parent, child = names[k % 3]
+        t = int(rng.integers(0, 2**62))
+        in_frame, transform = foxglove.pose_messages_json(pose, parent_frame=parent, child_frame=child, time_ns=t)
+        assert in_frame == encode_json(foxglove.pose_in_frame(pose, frame_id=parent, time_ns=t), "x")
+        assert transform == encode_json(
+            foxglove.frame_transform(pose, parent_frame=parent, child_frame=child, time_ns=t), "x")
+    bad = Pose(Rotation.identity(), [0.0, float("nan"), 0.0])
+    with pytest.raises(RecordingError, match="NaN or inf"):
+        foxglove.pose_messages_json(bad, parent_frame="world", child_frame="x", time_ns=1)
+    with pytest.raises(RecordingError, match="negative"):
+        foxglove.pose_messages_json(Pose.identity(), parent_frame="world", child_frame="x", time_ns=-1)
