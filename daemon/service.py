@@ -352,8 +352,11 @@ class Daemon:
         return host_ns if t is None or t > host_ns or host_ns - t > 1_000_000_000 else t
 
     def _on_state(self, s: StylusState) -> None:
-        self.device_clock.observe(s.device_time_ns, s.host_time_ns)
-        t = self._device_to_host(s.device_time_ns, s.host_time_ns)
+        host_ns = s.host_time_ns
+        t = self.device_clock.observe_to_host(s.device_time_ns, host_ns)
+        # as _device_to_host: never later than the read, never absurdly earlier
+        if t > host_ns or host_ns - t > 1_000_000_000:
+            t = host_ns
         self.stylus.add(s, t)
         self.stylus_states += 1
         self._record("/stylus/state", s, t)

@@ -40,18 +40,30 @@ class ClockOffset:
     def observe(self, source_time_ns: int, host_arrival_ns: int) -> bool:
         """Add one arrival; True when it showed the source clock jumped (restarted app, new epoch)
         by more than ``jump_s`` (far beyond any transport stall) and the estimate started afresh."""
-        delta = int(host_arrival_ns) - int(source_time_ns)
         with self._lock:
-            reset = bool(self._mins) and self._fixed is None and abs(delta - self._mins[0][1]) > self._jump_ns
-            if reset:
-                self._mins.clear()
-                self.resets += 1
-            while self._mins and self._mins[-1][1] >= delta:
-                self._mins.pop()
-            self._mins.append((int(host_arrival_ns), delta))
-            while self._mins and self._mins[0][0] < host_arrival_ns - self._window_ns:
-                self._mins.popleft()
-            return reset
+            return self._observe(int(source_time_ns), int(host_arrival_ns))
+
+    def _observe(self, source_time_ns: int, host_arrival_ns: int) -> bool:
+        delta = host_arrival_ns - source_time_ns
+        mins = self._mins
+        reset = bool(mins) and self._fixed is None and abs(delta - mins[0][1]) > self._jump_ns
+        if reset:
+            mins.clear()
+            self.resets += 1
+        while mins and mins[-1][1] >= delta:
+            mins.pop()
+        mins.append((host_arrival_ns, delta))
+        while mins[0][0] < host_arrival_ns - self._window_ns:
+            mins.popleft()
+        return reset
+
+    def observe_to_host(self, source_time_ns: int, host_arrival_ns: int) -> int:
+        """``observe`` this arrival, then ``to_host(source_time_ns)``, under one lock (1 kHz)."""
+        source_time_ns = int(source_time_ns)
+        with self._lock:
+            self._observe(source_time_ns, int(host_arrival_ns))
+            off = self._fixed
+            return source_time_ns + (self._mins[0][1] if off is None else off)
 
     @property
     def offset_ns(self) -> int | None:

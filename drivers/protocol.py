@@ -274,8 +274,9 @@ def decode_payload(payload, offset: int = 0, length: int | None = None) -> Frame
     _, buttons, status, _, seq, t_ns = v[:6]
     pos = v[6:9]
     rot = v[9:18]
-    # pure-Python checks: ~10x cheaper than numpy on 9 numbers, and this runs 1000 times a second
-    if not all(map(math.isfinite, v[6:])):
+    # pure-Python checks: ~10x cheaper than numpy on 9 numbers, and this runs 1000 times a second.
+    # A NaN or inf anywhere makes the sum NaN or inf, and float32 values cannot overflow it.
+    if not math.isfinite(sum(v[6:])):
         raise FrameError("a position, rotation or angle value is NaN or inf")
     if pos[0] * pos[0] + pos[1] * pos[1] + pos[2] * pos[2] > ABSURD_DEVICE_MM * ABSURD_DEVICE_MM:
         raise FrameError(f"position {pos} mm is outside any Touch workspace")

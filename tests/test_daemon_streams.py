@@ -85,3 +85,20 @@ def test_a_restarted_source_clock_is_followed_at_once():
     c = ClockOffset()
     for k, d in enumerate([1, 30, 2, 250, 3]):
         assert c.observe(k * MS, k * MS + d * MS) is False
+
+
+def test_observe_to_host_is_observe_then_to_host():
+    import random
+
+    from hapticalign.daemon.streams import ClockOffset
+
+    rnd = random.Random(3)
+    for fixed in (None, 0, 123):
+        a, b = ClockOffset(window_s=0.05, fixed_ns=fixed), ClockOffset(window_s=0.05, fixed_ns=fixed)
+        host = 10**12
+        for k in range(3000):
+            host += rnd.randint(0, 2_000_000)
+            src = host - 5_000_000 - rnd.randint(0, 3_000_000) + (7 * 10**9 if k > 2000 else 0)   # a clock jump too
+            b.observe(src, host)
+            assert a.observe_to_host(src, host) == b.to_host(src)
+        assert a.resets == b.resets and a.offset_ns == b.offset_ns
