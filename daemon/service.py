@@ -532,14 +532,16 @@ class Daemon:
 
         HMD / fingertip samples wake it themselves (``_WAKE``); the stylus does not, so until the
         speed window's end it sleeps up to that time, then polls every 0.5 ms for the state that
-        closes it (it comes within a device read, ~1 ms). At most 50 ms: the heartbeat.
+        closes it (it comes within a device read, ~1 ms), every 2 ms once that state is over 5 ms
+        late (a stalled reader: faster polls would only take the GIL from it). At most 50 ms: the
+        heartbeat.
         """
         trig = self._pending[0]
         now = self._now()
         newest = self.stylus.newest_host_ns()
         due = self.capturer.stylus_due_ns(trig)
         if newest is None or newest < due:
-            wait_ns = max(500_000, due - now)
+            wait_ns = due - now if now < due else (500_000 if now - due < 5_000_000 else 2_000_000)
         else:
             wait_ns = self.capturer.deadline_ns(trig) - now
         return min(0.05, max(0.0005, wait_ns / 1e9))
