@@ -13,7 +13,7 @@ used: the grip's rotation varies between users (paper §2), its position on the 
 Steps: closed-form starts (Kabsch on the nominal offset, over all presses and every triple, scored
 robustly); a Gauss-Newton search over the subsets that leave out up to ``max_outliers`` presses
 (linearised once, every subset scored in one batch; a likelihood-ratio test per dropped press
-against a robust noise scale); a Levenberg-Marquardt refit on the inliers. The covariance is the
+against a robust noise scale); a Levenberg-Marquardt refit on the inliers (scipy.optimize.least_squares). The covariance is the
 inverse Gauss-Newton information, with the white part scaled by a per-session variance factor
 from the residuals.
 """
@@ -26,6 +26,7 @@ from math import comb
 from typing import Sequence
 
 import numpy as np
+from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
@@ -45,12 +46,6 @@ DEGENERATE_ROTATION_STD_DEG = 20.0
 _WS_HALF = np.array([0.2155, 0.174, 0.0825])
 _WS_CENTRE = np.array([0.0, 0.045, -0.014])
 _WS_GRID = np.array(np.meshgrid(*[[-1.0, 0.0, 1.0]] * 3, indexing="ij")).reshape(3, -1).T * _WS_HALF + _WS_CENTRE
-# Refit (Levenberg-Marquardt) stops when a step changes no parameter by more than this relative
-# amount, or lowers χ² by less than this fraction: both far below anything the noise can resolve.
-_REFINE_XTOL = 1e-12
-_REFINE_FTOL = 1e-14
-_REFINE_MAX_ITER = 100
-
 
 # scipy.stats quantiles cost ~0.1 ms a call; the few arguments a session needs repeat endlessly.
 @lru_cache(maxsize=1024)
@@ -70,6 +65,15 @@ def _skew(v: np.ndarray) -> np.ndarray:
     out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
     out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
     return out
+
+
+def _left_jacobian(phi: np.ndarray) -> np.ndarray:
+    """SO(3) left Jacobian: d/dφ of exp([φ]×)R·x is −[exp([φ]×)R·x]× · J_l(φ)."""
+    theta = float(np.sqrt(phi @ phi))
+    k = _skew(phi)
+    if theta < 1e-8:
+        return np.eye(3) + 0.5 * k
+    return np.eye(3) + (1 - np.cos(theta)) / theta**2 * k + (theta - np.sin(theta)) / theta**3 * (k @ k)
 
 
 @dataclass
@@ -279,68 +283,47 @@ class GeometricEstimator(Estimator):
         return _State(rots[k].copy(), trans[k].copy(), s.o_prior.copy()), inliers
 
     def _refine(self, s: _Session, state: _State, idx) -> _State:
-        """Nonlinear MAP fit on the presses ``idx``: Levenberg-Marquardt on (φ, t, o).
+        """Nonlinear MAP fit on the presses ``idx``: scipy.optimize.least_squares (MINPACK
+        Levenberg-Marquardt) over x = (φ, t, o) with R = exp([φ]×)·R₀, analytic Jacobian.
 
-        The rotation is relinearised at every accepted step (R ← exp([φ]×) R, so φ = 0 and the
-        left Jacobian is I); Marquardt's diagonal scaling. Nine parameters and ≤ 30 rows: plain
-        numpy is some 20× cheaper here than scipy.optimize.least_squares' per-call machinery.
+        Residuals and Jacobian come from one evaluation per x (MINPACK asks for the Jacobian at
+        the point it has just evaluated), with what stays fixed over the fit hoisted out.
         """
         white = s.whitener(idx)
         sel = np.asarray(idx, dtype=int)
         p, rp, f = s.p[sel], s.rp[sel], s.f[sel]
         m3 = 3 * len(sel)
         prior_j = s.prior_rows(state)[1]
-        jt = white @ np.tile(np.eye(3), (len(sel), 1))   # the t columns do not change with the state
+        jt = white @ np.tile(np.eye(3), (len(sel), 1))   # the t columns do not change with x
+        r0 = state.R
+        cache: dict = {}
 
-        def linearise(st: _State):
-            # raw_linearisation + residual_and_jacobian, with what stays fixed over the fit hoisted.
-            ra = (p + rp @ st.o) @ st.R.T
+        def evaluate(x: np.ndarray):
+            key = x.tobytes()
+            hit = cache.get(key)
+            if hit is not None:
+                return hit
+            phi, t, o = x[:3], x[3:6], x[6:9]
+            R = Rotation.from_rotvec(phi).as_matrix() @ r0
+            ra = (p + rp @ o) @ R.T
             r = np.empty(m3 + 3)
-            r[:m3] = white @ (ra + st.t - f).ravel()
-            r[m3:] = (st.o - s.o_prior) / s.o_std
+            r[:m3] = white @ (ra + t - f).ravel()
+            r[m3:] = (o - s.o_prior) / s.o_std
             j = np.empty((m3 + 3, N_PARAMS))
-            j[:m3, 0:3] = white @ (-_skew(ra)).reshape(m3, 3)
+            j[:m3, 0:3] = white @ (-_skew(ra) @ _left_jacobian(phi)).reshape(m3, 3)
             j[:m3, 3:6] = jt
-            j[:m3, 6:9] = white @ (st.R @ rp).reshape(m3, 3)
+            j[:m3, 6:9] = white @ (R @ rp).reshape(m3, 3)
             j[m3:] = prior_j
-            return r, j
+            cache.clear()
+            cache[key] = (r, j, R)
+            return cache[key]
 
-        r, j = linearise(state)
-        cost = float(r @ r)
-        lam = 1e-3
-        diag = np.diag_indices(N_PARAMS)
-        for _ in range(_REFINE_MAX_ITER):
-            h = j.T @ j
-            g = j.T @ r
-            d = h[diag]
-            damped = h.copy()
-            damped[diag] += lam * np.where(d > 0, d, 1.0)   # Marquardt: damping scaled per parameter
-            try:
-                dx = -np.linalg.solve(damped, g)
-            except np.linalg.LinAlgError:
-                lam *= 10.0
-                continue
-            if not np.isfinite(dx).all():
-                raise EstimationError("the fit diverged (non-finite parameters)")
-            if -(2.0 * (g @ dx) + dx @ h @ dx) <= _REFINE_FTOL * max(cost, 1e-300):
-                break   # the local model promises nothing more: converged (saves a futile evaluation)
-            trial = _State(Rotation.from_rotvec(dx[:3]).as_matrix() @ state.R, state.t + dx[3:6], state.o + dx[6:9])
-            r_new, j_new = linearise(trial)
-            c_new = float(r_new @ r_new)
-            if c_new <= cost:
-                drop = cost - c_new
-                scale = float(np.sqrt(state.t @ state.t + state.o @ state.o)) + 1.0
-                state, r, j, cost = trial, r_new, j_new, c_new
-                lam = max(lam * 0.1, 1e-12)
-                if float(np.sqrt(dx @ dx)) <= _REFINE_XTOL * scale or drop <= _REFINE_FTOL * max(cost, 1e-300):
-                    break
-            else:
-                lam *= 10.0
-                if lam > 1e10:
-                    break   # no step lowers χ² any more: at the minimum to round-off
-        if not (np.all(np.isfinite(state.R)) and np.all(np.isfinite(state.t)) and np.all(np.isfinite(state.o))):
+        x0 = np.concatenate([np.zeros(3), state.t, state.o])
+        sol = least_squares(lambda x: evaluate(x)[0], x0, jac=lambda x: evaluate(x)[1], method="lm",
+                            xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
+        if not np.all(np.isfinite(sol.x)):
             raise EstimationError("the fit diverged (non-finite parameters)")
-        return state
+        return _State(evaluate(sol.x)[2], sol.x[3:6].copy(), sol.x[6:9].copy())
 
     def _select(self, s: _Session, state: _State) -> np.ndarray:
         """The inlier set: leave out the fewest presses for which the rest fits the noise model."""
