@@ -365,6 +365,20 @@ class StylusProjector:
                 "position": pos, "orientation": list(rot), "buttons": int(buttons)}
 
 
+_STYLUS_FMT = ('{"t_ns":%d,"device_time_ns":%d,"convention":%s,"position":[%r,%r,%r],'
+               '"orientation":[%r,%r,%r,%r],"buttons":%d}')
+
+
+def stylus_payload(msg: dict) -> bytes:
+    """``encode(msg)`` for a ``project`` message: the same bytes from one %-format (100 Hz on the
+    device reader thread); anything not finite goes to ``encode``, which refuses it."""
+    pos, rot = msg["position"], msg["orientation"]
+    if len(pos) != 3 or len(rot) != 4 or not math.isfinite(sum(pos) + sum(rot)):
+        return encode(msg)
+    return (_STYLUS_FMT % (msg["t_ns"], msg["device_time_ns"], json.dumps(msg["convention"]), *pos, *rot,
+                           msg["buttons"])).encode()
+
+
 def _qmul(p, q) -> tuple:
     """Hamilton product p ⊗ q of (x, y, z, w) quaternions (scipy's composition order: p * q)."""
     px, py, pz, pw = p

@@ -30,6 +30,7 @@ from hapticalign.core import Estimate, Pose, StylusState
 from hapticalign.daemon import payloads
 from hapticalign.daemon.capture import Capturer, PressTrigger
 from hapticalign.daemon.config import DaemonConfig
+from hapticalign.daemon.controls import Button2Gesture, run_command
 from hapticalign.daemon.payloads import JSON_ENCODING, PayloadError, WorldSample
 from hapticalign.daemon.recording_pipe import RecordingPipe
 from hapticalign.daemon.session import CalibrationSession
@@ -210,7 +211,7 @@ class Daemon:
         self.last_base_pose: dict | None = None       # last published base_pose message
         self._device = {"connected": False, "url": cfg.device.url, "reason": "not started"}
         self._device_stats: tuple[int, dict] = (-(10**18), {})
-        self._button2_down_ns: int | None = None
+        self._button2 = Button2Gesture(cfg.session)
         self._next_stylus_pub = 0
         self._last_stylus_rec = 0
         self.last_error: str | None = None
@@ -372,7 +373,7 @@ class Daemon:
                 self._next_stylus_pub = t + period
             msg = proj.project(s.position, _quat(s), host_time_ns=t, device_time_ns=int(s.device_time_ns),
                                buttons=int(s.buttons))
-            self._pubs["stylus"].put(payloads.encode(msg))
+            self._pubs["stylus"].put(payloads.stylus_payload(msg))
             self.stylus_published += 1
 
     def _on_button(self, ev) -> None:
@@ -384,13 +385,9 @@ class Daemon:
         if ev.button == 1 and ev.pressed:
             self._jobs.put(_Job("press", PressTrigger(t, int(ev.device_time_ns), getattr(ev, "state", None)), source="button 1"))
         elif ev.button == 2:
-            if ev.pressed:
-                self._button2_down_ns = t
-            elif self._button2_down_ns is not None:
-                held_s = (t - self._button2_down_ns) * 1e-9
-                self._button2_down_ns = None
-                cmd = "cancel" if held_s >= self.cfg.session.cancel_hold_s else "finish"
-                self._jobs.put(_Job("command", cmd, source=f"button 2 ({'held' if cmd == 'cancel' else 'click'} {held_s:.2f} s)"))
+            gesture = self._button2.update(bool(ev.pressed), t)
+            if gesture is not None:
+                self._jobs.put(_Job("command", gesture[0], source=gesture[1]))
 
     def _on_connection(self, ev) -> None:
         if ev.connected:
@@ -593,31 +590,15 @@ class Daemon:
         with self._lock:
             s = self.session
             try:
+                est = run_command(name, source, s, self._pending, self._process_pending)
                 if name == "start":
-                    if s.state == "collecting":
-                        raise InputError(f"session {s.session_id} is already collecting; cancel or finish it first")
-                    self._pending.clear()
-                    s.start()
                     self._open_recording()
-                elif name == "cancel":
-                    s.cancel()
-                    self._pending.clear()
-                elif name == "finish":
-                    if self._pending:
-                        self._process_pending(force=True)
-                    if s.state == "finished" and s.finish_reason in ("count", "sigma") and source.startswith("button 2"):
-                        pass   # the gesture came after the session finished by itself: nothing to do
-                    else:
-                        est = s.finish(source)
-                        self._publish_estimate(est, final=True, timing=None)
+                elif name == "finish" and est is not None:
+                    self._publish_estimate(est, final=True, timing=None)
                 elif name == "reset":
-                    self._pending.clear()
-                    s.reset()
                     self.calibration = None
                     self._stylus_projector = None
                     self.last_base_pose = None
-                else:
-                    raise InputError(f"unknown command {name!r}")
             except (InputError, EstimationError) as exc:
                 err = str(exc)
             reply = {"ok": err is None, "command": name, "state": s.state, "session_id": s.session_id}

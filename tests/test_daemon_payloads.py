@@ -140,3 +140,17 @@ def test_stylus_projector_on_plain_floats_matches_the_general_conversion(conv):
         assert min(np.abs(q1 - q2).max(), np.abs(q1 + q2).max()) < 1e-9
         assert all(type(v) is float for v in fast["position"] + fast["orientation"])
     jsonschema.validate(fast, payloads.schema("stylus"))
+
+
+def test_stylus_payload_is_the_compact_json_encode_gives():
+    cal = Pose(Rotation.from_euler("xyz", [5, 6, 7], degrees=True), np.array([0.3, 0.2, -0.1]))
+    for conv in ("openxr", "unity", "internal"):
+        proj = payloads.StylusProjector(cal, conv)
+        for k, rot in enumerate(Rotation.random(50, random_state=6)):
+            msg = proj.project([0.01 * k, -0.2, 1e-7], rot.as_quat(), host_time_ns=10**15 + k, device_time_ns=k,
+                               buttons=k % 4)
+            assert payloads.stylus_payload(msg) == payloads.encode(msg)
+            assert json.loads(payloads.stylus_payload(msg)) == msg
+    bad = dict(msg, position=[0.0, float("nan"), 0.0])
+    with pytest.raises(ValueError):
+        payloads.stylus_payload(bad)
