@@ -41,6 +41,7 @@ from scipy.spatial.transform import Rotation
 from hapticalign.core import Estimate, Pose, StylusState, pose_error
 from hapticalign.daemon.capture import Capturer, CaptureResult, PressTrigger
 from hapticalign.daemon.config import DaemonConfig, apply_overrides, check
+from hapticalign.daemon.controls import Button2Gesture, run_command
 from hapticalign.daemon.payloads import WorldSample, pose_from_message
 from hapticalign.daemon.recording_reader import Recording, read_recording
 from hapticalign.daemon.session import CalibrationSession
@@ -325,7 +326,7 @@ class _Replayer:
         self.results: list[tuple[int, CaptureResult]] = []
         self.estimates: list[dict] = []
         self.commands: list[dict] = []
-        self.button2_down_ns: int | None = None
+        self.button2 = Button2Gesture(cfg.session)
 
     # --- the service's rules -------------------------------------------------------------------
     def _device_to_host(self, device_ns: int, host_ns: int) -> int:
@@ -351,35 +352,16 @@ class _Replayer:
                 self.command("start", "auto-start (button 1)", now)
             self.pending.append(PressTrigger(t, int(m["device_time_ns"]), self.states.get(int(m["device_time_ns"]))))
         elif button == 2:
-            if pressed:
-                self.button2_down_ns = t
-            elif self.button2_down_ns is not None:
-                held_s = (t - self.button2_down_ns) * 1e-9
-                self.button2_down_ns = None
-                cmd = "cancel" if held_s >= self.cfg.session.cancel_hold_s else "finish"
-                self.command(cmd, f"button 2 ({'held' if cmd == 'cancel' else 'click'} {held_s:.2f} s)", now)
+            gesture = self.button2.update(pressed, t)
+            if gesture is not None:
+                self.command(*gesture, now)
 
     def command(self, name: str, source: str, now: int) -> None:
-        s = self.session
         err = None
         try:
-            if name == "start":
-                if s.state == "collecting":
-                    raise InputError(f"session {s.session_id} is already collecting")
-                self.pending.clear()
-                s.start()
-            elif name == "cancel":
-                s.cancel()
-                self.pending.clear()
-            elif name == "finish":
-                if self.pending:
-                    self.process(now, force=True)
-                if s.state == "collecting":
-                    est = s.finish(source)
-                    self._note_estimate(est)
-            elif name == "reset":
-                self.pending.clear()
-                s.reset()
+            est = run_command(name, source, self.session, self.pending, lambda force: self.process(now, force=force))
+            if est is not None:
+                self._note_estimate(est)
         except (InputError, EstimationError) as exc:
             err = str(exc)
         self.commands.append({"command": name, "source": source, "ok": err is None, "error": err or "", "t_ns": now})
