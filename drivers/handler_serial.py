@@ -2,20 +2,19 @@
 
 URL format:  PATH | loop:// | socket://HOST:PORT | any other pyserial URL (rfc2217://, spy://, ...)
              optional query on paths: ``?baudrate=N`` (ignored by USB CDC-ACM and ptys),
-             ``?batch_frames=N`` (frames per wake-up on a terminal, default BATCH_FRAMES; 1: no batching)
+             ``?batch_frames=N`` (frames per wake-up on a terminal; default 1, no batching)
 Example:     open_device("/dev/hapticalign-touch")   # the udev symlink (systemd/99-hapticalign-touch.rules)
              open_device("socket://127.0.0.1:7777")  # a bridge writing frames to TCP
 
 Opening clears whatever the kernel buffered before we came (stale frames with stale times).
 A vanished port raises DeviceError from ``recv``; EACCES raises DevicePermissionError naming the fix.
 
-Batched wake-ups (terminals: USB CDC-ACM, ptys): while frames come faster than one per
-``BATCH_MAX_PERIOD_NS``, the port's VMIN is set to ``batch_frames`` whole frames (at most 255
-bytes), so the kernel wakes the reader once per batch instead of once per frame: at 1 kHz a
-wake-up costs several times the decoding, and the first frame of a batch waits at most
-``batch_frames - 1`` frame periods. A batch cut short (the stream slows or stops) is read when
-``recv``'s timeout runs out, and a slower stream turns batching off. ``batch_frames=1``: one
-wake-up per frame, as before. Other transports (sockets, ``loop://``) are never batched.
+Batched wake-ups (terminals: USB CDC-ACM, ptys; opt-in, ``?batch_frames=2``): while frames come
+faster than one per ``BATCH_MAX_PERIOD_NS``, the port's VMIN is set to ``batch_frames`` whole
+frames (at most 255 bytes), so the reader wakes once per batch instead of once per frame, and the
+first frame of a batch waits ``batch_frames - 1`` frame periods longer. A batch cut short (the
+stream slows or stops) is read when ``recv``'s timeout runs out, and a slower stream turns
+batching off. The default, 1, wakes once per frame. Sockets and ``loop://`` are never batched.
 """
 from __future__ import annotations
 
@@ -42,7 +41,9 @@ PERMISSION_FIX = (
     "sudo udevadm control --reload && sudo udevadm trigger"
 )
 READ_CHUNK = 4096
-BATCH_FRAMES = 2
+# Off by default: batching two frames saves ~1.5 % of a core at 1 kHz (hapticalign bench drivers)
+# but delays half the frames, and so button edges, by a frame period (write->state p99 2.5 ms vs 1.4).
+BATCH_FRAMES = 1
 # Batch only a stream at least this fast (~670 Hz), so the first frame of a batch waits ≤ 1.5 ms.
 BATCH_MAX_PERIOD_NS = 1_500_000
 MAX_VMIN = 255  # VMIN is one byte

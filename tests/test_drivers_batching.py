@@ -41,7 +41,7 @@ def _recv_all(dev, n: int, timeout: float = 2.0) -> list:
 
 def test_fast_stream_is_read_in_whole_frame_batches_then_a_pause_gives_up_the_last(port):
     master, path = port
-    dev = open_device(path, timeout=0.05)
+    dev = open_device(path + "?batch_frames=2", timeout=0.05)
     try:
         size = len(_frame(0))
         assert size == 96 and dev.vmin == 0
@@ -67,15 +67,16 @@ def test_fast_stream_is_read_in_whole_frame_batches_then_a_pause_gives_up_the_la
 
 def test_slow_stream_and_batch_frames_1_are_not_batched(port):
     master, path = port
-    dev = open_device(path, timeout=0.05)
+    dev = open_device(path, timeout=0.05, batch_frames=2)
     try:
         os.write(master, _frame(0, 10_000_000) + _frame(1, 10_000_000) + _frame(2, 10_000_000))
         assert [s.sequence for s in _recv_all(dev, 3)] == [0, 1, 2]
         assert dev.vmin == 0          # 100 Hz: a batch would hold frames 10 ms
     finally:
         dev.shutdown()
-    dev = open_device(path + "?batch_frames=1", timeout=0.05)
+    dev = open_device(path, timeout=0.05)   # the default: one wake-up per frame
     try:
+        assert dev.batch_frames == 1
         os.write(master, b"".join(_frame(k) for k in range(5)))
         assert [s.sequence for s in _recv_all(dev, 5)] == list(range(5))
         assert dev.vmin == 0
