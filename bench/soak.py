@@ -13,7 +13,11 @@ one fault per calibration, drawn at random (``--faults``):
 - ``flood``: 10,000 malformed payloads (not JSON, wrong schema, NaN, oversize) during a calibration;
   survived when the calibration finishes and the daemon counted the refused payloads;
 - ``sigkill``: the daemon is SIGKILLed mid-session and started again; survived when the new process
-  comes up and the next calibration finishes. The killed session's file is repaired at restart.
+  comes up and the next calibration finishes. The killed session's file is repaired at restart;
+- ``xr_restart``: the XR app restarts between calibrations, so its clock starts a new epoch (the
+  source timestamps jump by 1–60 minutes, forwards or backwards); survived when the
+  calibration finishes with no press rejected as stale and the daemon's status counts the jump
+  (``streams.*.clock_resets``: the offset estimate started afresh).
 
 At the end the daemon gets SIGTERM (the stop time is measured), every MCAP file in the records
 directory is read back with the mcap reader (``allow_truncated=False``: whole files only), and
@@ -36,7 +40,7 @@ from pathlib import Path
 
 from hapticalign.processes import stop_process
 
-FAULTS = ("unplug", "zenoh", "flood", "sigkill")
+FAULTS = ("unplug", "zenoh", "flood", "sigkill", "xr_restart")
 FLOOD_N = 10_000
 ROUTER_CODE = """
 import json, signal, sys, threading, zenoh
@@ -348,6 +352,7 @@ class Soak:
         self.stop_status: int | None = None
         self._n = 0
         self._pending_kill = False
+        self._xr_offset_ns: int | None = None   # the headset's clock epoch; xr_restart moves it
         self.history: list[dict] = []      # per calibration: n, fault, completed, pid, rss_kb
         self.daemon.start()
         self._await_daemon(first=True)
@@ -365,6 +370,11 @@ class Soak:
         split = rss_split(self.daemon.pid)
         self.rss[-1]["end"] = split
         self.rss[-1]["end_kb"] = split and split.get("rss")
+
+    def _xr_clock_resets(self) -> int:
+        """Clock resets the daemon counted on its HMD and fingertip streams (status), 0 if unknown."""
+        streams = (self.monitor.status() or {}).get("streams", {})
+        return sum(int((streams.get(k) or {}).get("clock_resets", 0)) for k in ("hmd", "fingertip"))
 
     def _note_rejected(self, st: dict | None) -> None:
         if st is not None:
@@ -399,7 +409,15 @@ class Soak:
         sc = _scenario(self.seed * 1000 + self._n)
         finals_before = len(self.monitor.finals())
         scene = Scene(sc, self.xr_session, prefix=self.prefix, link=self.link, publish_truth=False,
-                      touch_rate_hz=self.touch_hz, seed=self.seed).start()
+                      touch_rate_hz=self.touch_hz, seed=self.seed)
+        if self._xr_offset_ns is None:
+            self._xr_offset_ns = scene.headset.source_offset_ns
+        resets_before = None
+        if fault == "xr_restart":
+            resets_before = self._xr_clock_resets()
+            self._xr_offset_ns += int(self.rng.uniform(60, 3600) * 1e9) * self.rng.choice((-1, 1))
+        scene.headset.source_offset_ns = self._xr_offset_ns
+        scene.start()
         try:
             st = self.monitor.status()
             if st is not None and st.get("state") == "collecting":
@@ -463,6 +481,11 @@ class Soak:
                 out["survived"] = bool(completed and self.daemon.pid == pid_before and self.daemon.alive())
             elif fault == "sigkill":
                 out["survived"] = None      # judged by the next calibration, on the new process
+            elif fault == "xr_restart":
+                stale = [r for r in (st or {}).get("rejections", []) if r.get("reason") == "stale"]
+                out["clock_resets"] = self._xr_clock_resets() - resets_before
+                out["stale_rejections"] = len(stale)
+                out["survived"] = bool(completed and out["clock_resets"] > 0 and not stale)
             if fault != "sigkill" and self._pending_kill:
                 self._pending_kill = False
                 if completed:

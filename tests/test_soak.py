@@ -1,6 +1,7 @@
 """The short soak: one calibration per fault (stylus unplug mid-session, zenoh router SIGKILLed and
 restarted before a calibration, 10,000 malformed payloads mid-session, daemon SIGKILLed mid-session
-and restarted, judged by the calibration after it); every fault survived, every MCAP file whole at
+and restarted, judged by the calibration after it; the XR app restarted with a new clock epoch);
+every fault survived, every MCAP file whole at
 the end, SIGTERM < 2 s.
 The long run is `hapticalign bench soak --minutes 30`."""
 import pytest
@@ -15,7 +16,7 @@ def test_short_soak_survives_every_fault(tmp_path):
     soak = Soak(tmp_path, seed=3, touch_hz=250.0, log=lines.append)
     results = []
     try:
-        for fault in ("unplug", "flood", "sigkill", "zenoh"):
+        for fault in ("unplug", "flood", "sigkill", "zenoh", "xr_restart"):
             results.append(soak.calibration(fault))
     finally:
         res = soak.finish()
@@ -27,13 +28,17 @@ def test_short_soak_survives_every_fault(tmp_path):
     assert u["saw_gone"] and u["same_session"] and u["reconnected"] and u["completed"], u
     # the router came back and the same daemon process calibrated again
     assert by_fault["zenoh"]["completed"] and res["router_restarts"] == 1 and res["daemon_starts"] == 2
+    # the headset's clock jumped by minutes: the daemon started its offset afresh, nothing went stale
+    x = by_fault["xr_restart"]
+    assert x["completed"] and x["clock_resets"] > 0 and x["stale_rejections"] == 0, x
     # every malformed payload was refused and counted, and the calibration still finished
     assert by_fault["flood"]["completed"] and by_fault["flood"]["rejected"] == FLOOD_N
     assert res["messages_rejected"] >= FLOOD_N
     # killed mid-session, restarted, and the next calibration finished
-    assert results[-1]["completed"] and res["faults_survived"]["sigkill"] == 1
-    assert res["sessions_completed"] == 3 and res["sessions_killed"] == 1
-    assert res["faults_survived"] == res["faults_injected"] == {"unplug": 1, "zenoh": 1, "flood": 1, "sigkill": 1}
+    assert by_fault["zenoh"]["completed"] and res["faults_survived"]["sigkill"] == 1
+    assert res["sessions_completed"] == 4 and res["sessions_killed"] == 1
+    assert res["faults_survived"] == res["faults_injected"] == {"unplug": 1, "zenoh": 1, "flood": 1, "sigkill": 1,
+                                                                "xr_restart": 1}
     # every file reads back whole, the killed session's one repaired at restart
     assert res["mcap_files"] >= 4 and res["mcap_whole"] == res["mcap_files"], res["mcap_not_whole"]
     assert res["mcap_repaired"] >= 1
