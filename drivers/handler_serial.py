@@ -14,12 +14,14 @@ faster than one per ``BATCH_MAX_PERIOD_NS``, the port's VMIN is set to ``batch_f
 frames (at most 255 bytes), so the reader wakes once per batch instead of once per frame, and the
 first frame of a batch waits ``batch_frames - 1`` frame periods longer. A batch cut short (the
 stream slows or stops) is read when ``recv``'s timeout runs out, and a slower stream turns
-batching off. The default, 1, wakes once per frame. Sockets and ``loop://`` are never batched.
+batching off. The default, 1, wakes once per frame, the read itself blocking (VMIN 0, VTIME = the
+timeout in tenths of a second; no select before it). Sockets and ``loop://`` are never batched.
 """
 from __future__ import annotations
 
 import errno
 import io
+import math
 import os
 import select
 import urllib.parse
@@ -89,15 +91,58 @@ class SerialDevice(StreamDevice):
             self._ser.close()
             raise DeviceError(f"{url}: batch_frames must be a whole number ≥ 1, got {batch!r}")
         self._tty_attrs = None
-        if termios is not None and self._fd is not None and self.batch_frames > 1:
+        self._blocking_vtime: int | None = None   # set: a terminal read blocking, VMIN 0, this VTIME
+        if termios is not None and self._fd is not None:
             try:
                 if os.isatty(self._fd):
                     self._tty_attrs = termios.tcgetattr(self._fd)
             except (termios.error, OSError):
                 self._tty_attrs = None
         self.vmin = 0                 # as pyserial leaves it: wake on any byte
+        if self._tty_attrs is not None and self.batch_frames == 1:
+            self._tty_attrs = self._set_blocking_reads(self._tty_attrs)
         self._last_dev_ns: int | None = None
         self.batched_reads = 0
+
+    def _set_blocking_reads(self, attrs):
+        """One syscall per wake-up instead of two: a blocking read with VMIN 0 and VTIME returns as
+        soon as a byte is in or after VTIME tenths of a second, so no select before it (each
+        blocking call also gives up and retakes the GIL). None when the port refuses."""
+        attrs[6][termios.VMIN] = 0
+        attrs[6][termios.VTIME] = 0
+        try:
+            termios.tcsetattr(self._fd, termios.TCSANOW, attrs)
+            os.set_blocking(self._fd, True)
+        except (termios.error, OSError):
+            return None
+        self._blocking_vtime = 0
+        return attrs
+
+    def _set_vtime(self, timeout: float) -> None:
+        # VTIME counts tenths of a second (at most 25.5 s): a timeout rounds up to the next tenth
+        vtime = 0 if timeout <= 0 else min(255, max(1, math.ceil(timeout * 10.0 - 1e-9)))
+        if vtime != self._blocking_vtime:
+            attrs = self._tty_attrs
+            attrs[6][termios.VTIME] = vtime
+            try:
+                termios.tcsetattr(self._fd, termios.TCSANOW, attrs)
+            except termios.error as exc:
+                raise DeviceError(f"{self.url}: device disconnected ({exc})") from None
+            self._blocking_vtime = vtime
+
+    def _read_blocking(self, timeout: float) -> bytes:
+        self._set_vtime(timeout)
+        data = os.read(self._fd, READ_CHUNK)
+        if data:
+            return data
+        # nothing: the VTIME ran out, or the line hung up (then it reads as ready and empty at once)
+        ready, _, _ = select.select([self._fd], [], [], 0)
+        if not ready:
+            return b""
+        data = os.read(self._fd, READ_CHUNK)
+        if not data:
+            raise DeviceError(f"{self.url}: device disconnected (end of file)")
+        return data
 
     def _set_vmin(self, vmin: int) -> None:
         attrs = self._tty_attrs
@@ -111,7 +156,7 @@ class SerialDevice(StreamDevice):
         self.vmin = vmin
 
     def _frames_read(self, frames: list) -> None:
-        if self._tty_attrs is None:
+        if self._tty_attrs is None or self._blocking_vtime is not None:
             return
         last = self._last_dev_ns
         self._last_dev_ns = frames[-1].device_time_ns
@@ -131,6 +176,8 @@ class SerialDevice(StreamDevice):
 
     def _read(self, timeout: float) -> bytes:
         try:
+            if self._blocking_vtime is not None:
+                return self._read_blocking(timeout)
             if self._fd is not None:
                 # select + os.read on pyserial's (non-blocking) fd: a third of pyserial.read's cost
                 ready, _, _ = select.select([self._fd], [], [], timeout)

@@ -89,3 +89,32 @@ def test_bad_batch_frames_is_refused_by_name(port):
     for bad in ("0", "two"):
         with pytest.raises(DeviceError, match="batch_frames"):
             open_device(path + "?batch_frames=" + bad)
+
+
+def test_unbatched_terminal_reads_block_in_the_read_itself_and_still_time_out_and_see_a_hang_up():
+    master, slave = pty.openpty()
+    tty.setraw(slave)
+    dev = open_device(os.ttyname(slave), timeout=0.05)
+    try:
+        assert dev.vmin == 0 and os.get_blocking(dev._fd)
+        assert termios.tcgetattr(dev._fd)[6][termios.VMIN] == 0
+        os.write(master, b"".join(_frame(k) for k in range(5)))
+        got = _recv_all(dev, 5)
+        assert [s.sequence for s in got] == [0, 1, 2, 3, 4]
+        assert termios.tcgetattr(dev._fd)[6][termios.VTIME] == 1   # 0.05 s rounds up to a tenth
+        t0 = time.monotonic()
+        assert dev.recv(0.05) is None
+        assert 0.04 <= time.monotonic() - t0 < 0.5
+        assert dev.recv(0) is None                                  # VTIME 0: a plain poll
+        os.write(master, _frame(5))
+        assert _recv_all(dev, 1)[0].sequence == 5
+        os.close(master)
+        master = None
+        with pytest.raises(DeviceError, match="disconnected"):
+            for _ in range(20):
+                dev.recv(0.05)
+    finally:
+        dev.shutdown()
+        if master is not None:
+            os.close(master)
+        os.close(slave)
