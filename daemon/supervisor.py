@@ -13,6 +13,7 @@
 """
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 import time
@@ -23,6 +24,15 @@ from hapticalign.daemon.sd_notify import Notifier
 log = logging.getLogger("hapticalign.daemon")
 
 DEFAULT_POLL_S = 0.25
+
+
+def freeze_startup_heap() -> None:
+    """Move everything start-up built (modules, scipy/onnxruntime/zenoh objects, the estimator) out
+    of the cyclic collector's reach. Those hundreds of thousands of objects live as long as the
+    process, yet every full collection walked them all (~80 ms holding the GIL, a burst of late
+    stylus frames behind it). Refcounting still frees them; only cycle detection skips them."""
+    gc.collect()
+    gc.freeze()
 
 
 def status_line(st: dict) -> str:
@@ -116,6 +126,7 @@ class Supervisor:
             self.notifier.send("READY=1")
 
     def run(self, stop: threading.Event, hup: threading.Event | None = None) -> None:
+        freeze_startup_heap()   # the daemon is up: start-up is over
         try:
             while not stop.is_set():
                 if hup is not None and hup.is_set():
