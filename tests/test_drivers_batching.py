@@ -14,6 +14,8 @@ from hapticalign.drivers import open_device
 from hapticalign.drivers import protocol as p
 from hapticalign.errors import DeviceError
 
+from driver_support import recv_n
+
 
 def _frame(seq: int, period_ns: int = 1_000_000) -> bytes:
     pose = Pose(Rotation.from_euler("z", seq, degrees=True), [0.01, 0.02, 0.03])
@@ -30,15 +32,6 @@ def port():
     os.close(slave)
 
 
-def _recv_all(dev, n: int, timeout: float = 2.0) -> list:
-    out, end = [], time.monotonic() + timeout
-    while len(out) < n and time.monotonic() < end:
-        s = dev.recv(0.05)
-        if s is not None:
-            out.append(s)
-    return out
-
-
 def test_fast_stream_is_read_in_whole_frame_batches_then_a_pause_gives_up_the_last(port):
     master, path = port
     dev = open_device(path + "?batch_frames=2", timeout=0.05)
@@ -46,16 +39,16 @@ def test_fast_stream_is_read_in_whole_frame_batches_then_a_pause_gives_up_the_la
         size = len(_frame(0))
         assert size == 96 and dev.vmin == 0
         os.write(master, _frame(0) + _frame(1))
-        got = _recv_all(dev, 2)
+        got = recv_n(dev, 2, timeout=2.0)
         assert dev.vmin == 2 * size   # 1 ms apart: two frames per wake-up from now on
         assert termios.tcgetattr(dev._fd)[6][termios.VMIN] == 2 * size
         for seq in range(2, 12):
             os.write(master, _frame(seq))
-        got += _recv_all(dev, 10)
+        got += recv_n(dev, 10, timeout=2.0)
         assert dev.vmin == 2 * size and dev.stats()["batched_reads"] >= 1
         os.write(master, _frame(12))  # alone: short of a batch, the stream pauses
         t0 = time.monotonic()
-        got += _recv_all(dev, 1)
+        got += recv_n(dev, 1, timeout=2.0)
         assert time.monotonic() - t0 < 0.5   # given up when recv's timeout ran out
         assert [s.sequence for s in got] == list(range(13))
         assert dev.stats()["lost_frames"] == 0
@@ -70,7 +63,7 @@ def test_slow_stream_and_batch_frames_1_are_not_batched(port):
     dev = open_device(path, timeout=0.05, batch_frames=2)
     try:
         os.write(master, _frame(0, 10_000_000) + _frame(1, 10_000_000) + _frame(2, 10_000_000))
-        assert [s.sequence for s in _recv_all(dev, 3)] == [0, 1, 2]
+        assert [s.sequence for s in recv_n(dev, 3, timeout=2.0)] == [0, 1, 2]
         assert dev.vmin == 0          # 100 Hz: a batch would hold frames 10 ms
     finally:
         dev.shutdown()
@@ -78,7 +71,7 @@ def test_slow_stream_and_batch_frames_1_are_not_batched(port):
     try:
         assert dev.batch_frames == 1
         os.write(master, b"".join(_frame(k) for k in range(5)))
-        assert [s.sequence for s in _recv_all(dev, 5)] == list(range(5))
+        assert [s.sequence for s in recv_n(dev, 5, timeout=2.0)] == list(range(5))
         assert dev.vmin == 0
     finally:
         dev.shutdown()
@@ -99,7 +92,7 @@ def test_unbatched_terminal_reads_block_in_the_read_itself_and_still_time_out_an
         assert dev.vmin == 0 and os.get_blocking(dev._fd)
         assert termios.tcgetattr(dev._fd)[6][termios.VMIN] == 0
         os.write(master, b"".join(_frame(k) for k in range(5)))
-        got = _recv_all(dev, 5)
+        got = recv_n(dev, 5, timeout=2.0)
         assert [s.sequence for s in got] == [0, 1, 2, 3, 4]
         assert termios.tcgetattr(dev._fd)[6][termios.VTIME] == 1   # 0.05 s rounds up to a tenth
         t0 = time.monotonic()
@@ -107,7 +100,7 @@ def test_unbatched_terminal_reads_block_in_the_read_itself_and_still_time_out_an
         assert 0.04 <= time.monotonic() - t0 < 0.5
         assert dev.recv(0) is None                                  # VTIME 0: a plain poll
         os.write(master, _frame(5))
-        assert _recv_all(dev, 1)[0].sequence == 5
+        assert recv_n(dev, 1, timeout=2.0)[0].sequence == 5
         os.close(master)
         master = None
         with pytest.raises(DeviceError, match="disconnected"):

@@ -15,21 +15,13 @@ from hapticalign.drivers import open_device
 from hapticalign.drivers import protocol as p
 from hapticalign.errors import DeviceError, DevicePermissionError
 from hapticalign.sim_devices.touch import SimHidBus, SimHidTouch, SimTouch
+from driver_support import recv_n
 from touch_placeholder import PlaceholderScenario
 
 
 def frames(n, start=0):
     return [p.frame_from_pose(start + i, 1000 * i, Pose(Rotation.from_euler("z", i, degrees=True), [0.01 * i, 0, 0]), i % 4)
             for i in range(n)]
-
-
-def recv_n(dev, n, timeout=3.0):
-    out, deadline = [], time.monotonic() + timeout
-    while len(out) < n and time.monotonic() < deadline:
-        s = dev.recv(0.05)
-        if s is not None:
-            out.append(s)
-    return out
 
 
 def test_loop_url_decodes_what_is_sent_and_counts_garbage():
