@@ -25,7 +25,7 @@ from scipy.spatial.transform import Rotation
 from hapticalign.core import Press, StylusState
 from hapticalign.daemon.config import CaptureConfig, XrConfig
 from hapticalign.daemon.payloads import WorldSample
-from hapticalign.daemon.streams import SampleBuffer, StylusHistory
+from hapticalign.daemon.streams import ClockOffset, SampleBuffer, StylusHistory
 
 REJECT_REASONS = ("stale", "hand_untracked", "moving", "too_close")
 
@@ -77,6 +77,16 @@ class Capturer:
         self.fingertip = fingertip
         self.hmd = hmd
         self.stylus = stylus
+
+    @classmethod
+    def from_config(cls, cfg) -> "Capturer":
+        """A capturer over fresh stream histories sized and clocked from a ``DaemonConfig``
+        (``xr.clock``, ``xr.buffer_seconds``, ``device.ring_seconds``): the daemon's and replay's."""
+        fixed = 0 if cfg.xr.clock == "host" else None
+        return cls(cfg.capture, cfg.xr,
+                   fingertip=SampleBuffer("fingertip", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed)),
+                   hmd=SampleBuffer("hmd", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed)),
+                   stylus=StylusHistory(keep_s=max(cfg.device.ring_seconds, 2.0)))
 
     def _half_ns(self) -> int:
         return int(self.cfg.window_ms * 0.5e6)

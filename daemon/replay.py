@@ -45,7 +45,7 @@ from hapticalign.daemon.controls import Button2Gesture, run_command
 from hapticalign.daemon.payloads import WorldSample, pose_from_message
 from hapticalign.daemon.recording_reader import Recording, read_recording
 from hapticalign.daemon.session import CalibrationSession
-from hapticalign.daemon.streams import ClockOffset, SampleBuffer, StylusHistory
+from hapticalign.daemon.streams import ClockOffset
 from hapticalign.errors import ConfigError, EstimationError, InputError, RecordingError
 
 log = logging.getLogger(__name__)
@@ -314,12 +314,9 @@ class _Replayer:
 
     def __init__(self, cfg: DaemonConfig, estimator, states_by_device_time: dict[int, StylusState]):
         self.cfg = cfg
-        fixed = 0 if cfg.xr.clock == "host" else None
-        self.hmd = SampleBuffer("hmd", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed))
-        self.fingertip = SampleBuffer("fingertip", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed))
-        self.stylus = StylusHistory(keep_s=max(cfg.device.ring_seconds, 2.0))
+        self.capturer = Capturer.from_config(cfg)
+        self.hmd, self.fingertip, self.stylus = self.capturer.hmd, self.capturer.fingertip, self.capturer.stylus
         self.device_clock = ClockOffset(window_s=10.0)
-        self.capturer = Capturer(cfg.capture, cfg.xr, fingertip=self.fingertip, hmd=self.hmd, stylus=self.stylus)
         self.session = CalibrationSession(cfg.session, estimator.estimate)
         self.states = states_by_device_time
         self.pending: deque[PressTrigger] = deque()

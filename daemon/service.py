@@ -34,7 +34,7 @@ from hapticalign.daemon.controls import Button2Gesture, run_command
 from hapticalign.daemon.payloads import JSON_ENCODING, PayloadError, WorldSample
 from hapticalign.daemon.recording_pipe import RecordingPipe
 from hapticalign.daemon.session import CalibrationSession
-from hapticalign.daemon.streams import ClockOffset, SampleBuffer, StylusHistory
+from hapticalign.daemon.streams import ClockOffset, SampleBuffer
 from hapticalign.daemon.zenoh_config import build_config
 from hapticalign.errors import ConfigError, EstimationError, HapticAlignError, InputError
 
@@ -184,14 +184,11 @@ class Daemon:
         self._recorder_factory = recorder_factory
         self.model_sha256: str | None = None
 
-        fixed = 0 if cfg.xr.clock == "host" else None
-        self.hmd = SampleBuffer("hmd", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed))
-        self.fingertip = SampleBuffer("fingertip", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed))
-        self.stylus = StylusHistory(keep_s=max(cfg.device.ring_seconds, 2.0))
+        self.capturer = Capturer.from_config(cfg)
+        self.hmd, self.fingertip, self.stylus = self.capturer.hmd, self.capturer.fingertip, self.capturer.stylus
         # Device clock -> host clock. The port delivers frames in bursts stamped with one read time;
         # the device's own tick times mapped through the min-delay offset do not bunch.
         self.device_clock = ClockOffset(window_s=10.0)
-        self.capturer = Capturer(cfg.capture, cfg.xr, fingertip=self.fingertip, hmd=self.hmd, stylus=self.stylus)
         self.session: CalibrationSession | None = None
         self.malformed = Malformed()
 
