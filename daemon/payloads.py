@@ -17,7 +17,6 @@ from scipy.spatial.transform import Rotation
 
 from hapticalign import conventions
 from hapticalign.core import ABSURD_WORLD_M, QUAT_NORM_TOLERANCE, Estimate, Pose, as_quaternion, as_vector3
-from hapticalign.drivers.protocol import quat_from_rotation_cm
 from hapticalign.errors import InputError
 
 REASONS = ("too_large", "not_json", "non_finite", "schema", "value")
@@ -197,27 +196,8 @@ def _axis_rotations(convention: str):
     return r, r.inv()
 
 
-@lru_cache(maxsize=None)
-def _axis_quats(convention: str):
-    rot = _axis_rotations(convention)
-    return None if rot is None else (tuple(rot[0].as_quat().tolist()), tuple(rot[1].as_quat().tolist()))
-
-
 def _world_rotation(value, name: str, convention: str) -> Rotation:
-    if _numbers(value, 4):
-        # plain floats: as_quaternion's checks, then M R Mᵀ on the quaternion (q_M ⊗ q ⊗ q_M⁻¹, or
-        # through the matrix for a mirror), so only one Rotation is built instead of three
-        q = tuple(float(v) for v in value)
-        norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        if math.isfinite(norm) and abs(norm - 1.0) <= QUAT_NORM_TOLERANCE:
-            qm = _axis_quats(convention)
-            if qm is not None:
-                return Rotation.from_quat(_qmul(_qmul(qm[0], q), qm[1]))
-            m = _axis_rows(convention)
-            r = _matmul(_matmul(m, _quat_matrix(q)), [list(col) for col in zip(*m)])
-            return Rotation.from_quat(quat_from_rotation_cm(
-                (r[0][0], r[1][0], r[2][0], r[0][1], r[1][1], r[2][1], r[0][2], r[1][2], r[2][2])))
-    r = as_quaternion(value, name)   # anything else, and every error message
+    r = as_quaternion(value, name)
     rot = _axis_rotations(convention)
     if rot is None:
         return conventions.rotation_to_internal(r, convention)
@@ -321,11 +301,8 @@ class StylusProjector:
     """T_W_P = T_W_D @ T_D_P in an external world convention, with the constant parts done once.
 
     ``world_pose_from_internal`` conjugates a pose by the axis map M; for a fixed calibration the
-    product B = M^T R_W_D is fixed, so each stylus sample is p_ext = B p + M^T t_W_D and
-    R_ext = B R_D_P M. ``project`` does that on plain floats (position in m, quaternion x,y,z,w),
-    without scipy objects: it runs at the stylus publish rate on the device reader thread. A proper
-    M composes quaternions (q_B ⊗ q ⊗ q_M, as ``Rotation.__mul__``); an improper one (Unity's
-    mirror) goes through the matrix.
+    product M^T R_W_D is fixed, so each stylus sample costs one Rotation product (a proper M) and a
+    3x3 matrix-vector product instead of two conversions. Improper maps (Unity) take the general path.
     """
 
     def __init__(self, T_W_D: Pose, convention: str):
@@ -337,13 +314,8 @@ class StylusProjector:
             r_m = Rotation.from_matrix(m)
             self._left = r_m.inv() * T_W_D.rotation          # M^T R_W_D, as a rotation
             self._right = r_m
-            self._ql = tuple(self._left.as_quat().tolist())
-            self._qr = tuple(r_m.as_quat().tolist())
         self._B = m.T @ T_W_D.rotation.as_matrix()
         self._c = m.T @ T_W_D.translation
-        self._Bl = self._B.tolist()
-        self._cl = self._c.tolist()
-        self._Ml = m.tolist()
 
     def __call__(self, T_D_P: Pose, *, host_time_ns: int, device_time_ns: int, buttons: int) -> dict:
         return self.project(T_D_P.translation, T_D_P.rotation.as_quat(), host_time_ns=host_time_ns,
@@ -351,18 +323,13 @@ class StylusProjector:
 
     def project(self, position, quat_xyzw, *, host_time_ns: int, device_time_ns: int, buttons: int) -> dict:
         """The ``<prefix>/stylus`` message for T_D_P given as position (m) and quaternion (x, y, z, w) in {D}."""
-        px, py, pz = (float(v) for v in position)
-        (b0, b1, b2), c = self._Bl, self._cl
-        pos = [b0[0] * px + b0[1] * py + b0[2] * pz + c[0], b1[0] * px + b1[1] * py + b1[2] * pz + c[1],
-               b2[0] * px + b2[1] * py + b2[2] * pz + c[2]]
-        q = tuple(float(v) for v in quat_xyzw)
-        if self._proper:
-            rot = _qmul(_qmul(self._ql, q), self._qr)
-        else:
-            r = _matmul(_matmul(self._Bl, _quat_matrix(q)), self._Ml)
-            rot = quat_from_rotation_cm((r[0][0], r[1][0], r[2][0], r[0][1], r[1][1], r[2][1], r[0][2], r[1][2], r[2][2]))
+        if not self._proper:
+            return stylus_message(self.T_W_D @ Pose.from_quat(position, quat_xyzw), convention=self.convention,
+                                  host_time_ns=host_time_ns, device_time_ns=device_time_ns, buttons=buttons)
+        rot = self._left * Rotation.from_quat(quat_xyzw) * self._right
+        pos = self._B @ np.asarray(position, dtype=float) + self._c
         return {"t_ns": int(host_time_ns), "device_time_ns": int(device_time_ns), "convention": self.convention,
-                "position": pos, "orientation": list(rot), "buttons": int(buttons)}
+                "position": pos.tolist(), "orientation": rot.as_quat().tolist(), "buttons": int(buttons)}
 
 
 _STYLUS_FMT = ('{"t_ns":%d,"device_time_ns":%d,"convention":%s,"position":[%r,%r,%r],'
@@ -377,30 +344,6 @@ def stylus_payload(msg: dict) -> bytes:
         return encode(msg)
     return (_STYLUS_FMT % (msg["t_ns"], msg["device_time_ns"], json.dumps(msg["convention"]), *pos, *rot,
                            msg["buttons"])).encode()
-
-
-def _qmul(p, q) -> tuple:
-    """Hamilton product p ⊗ q of (x, y, z, w) quaternions (scipy's composition order: p * q)."""
-    px, py, pz, pw = p
-    qx, qy, qz, qw = q
-    return (pw * qx + qw * px + py * qz - pz * qy,
-            pw * qy + qw * py + pz * qx - px * qz,
-            pw * qz + qw * pz + px * qy - py * qx,
-            pw * qw - px * qx - py * qy - pz * qz)
-
-
-def _quat_matrix(q) -> list:
-    """Rotation matrix (rows) of a unit quaternion (x, y, z, w)."""
-    x, y, z, w = q
-    n = x * x + y * y + z * z + w * w
-    s = 2.0 / n
-    return [[1 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w)],
-            [s * (x * y + z * w), 1 - s * (x * x + z * z), s * (y * z - x * w)],
-            [s * (x * z - y * w), s * (y * z + x * w), 1 - s * (x * x + y * y)]]
-
-
-def _matmul(a, b) -> list:
-    return [[a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j] for j in range(3)] for i in range(3)]
 
 
 def pose_from_message(msg: dict, *, convention: str) -> Pose:

@@ -67,7 +67,7 @@ MIN_STATUS_GAP_NS = 50_000_000
 
 
 def _quat(s: StylusState) -> tuple:
-    q = getattr(s, "quat_xyzw", None)   # a decoded state has it without building a Rotation
+    q = getattr(s, "quat_xyzw", None)   # a decoded state keeps it once computed
     return q if q is not None else tuple(s.orientation.as_quat().tolist())
 
 

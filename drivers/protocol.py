@@ -163,35 +163,12 @@ class DecodedStylusState(StylusState):
 
     @property
     def quat_xyzw(self) -> tuple:
-        """R_D_P as a quaternion (x, y, z, w) of Python floats, without building a Rotation when the
-        wire matrix is at hand: the same numbers as ``orientation.as_quat()``."""
+        """R_D_P as a quaternion (x, y, z, w) of Python floats (scipy's ``as_quat``), kept once computed."""
         q = self.__dict__.get("_quat")
         if q is None:
-            rc, r = self._rotation_cm, self._orientation
-            q = quat_from_rotation_cm(rc) if rc is not None and r is None else tuple(r.as_quat().tolist())
+            q = tuple(self.orientation.as_quat().tolist())
             self.__dict__["_quat"] = q
         return q
-
-
-def quat_from_rotation_cm(c) -> tuple:
-    """Quaternion (x, y, z, w) from 9 column-major rotation numbers, in plain Python.
-
-    The algorithm of scipy's ``Rotation.from_matrix(m, assume_valid=True).as_quat()`` (Shepperd's:
-    the largest of the diagonal and the trace picks the branch, first one on ties, then normalise),
-    so it returns the same floats, at a fifth of the cost of creating the Rotation (1 kHz path).
-    """
-    m00, m10, m20, m01, m11, m21, m02, m12, m22 = c
-    tr = m00 + m11 + m22
-    if m00 >= m11 and m00 >= m22 and m00 >= tr:
-        x, y, z, w = 1.0 - tr + 2.0 * m00, m10 + m01, m20 + m02, m21 - m12
-    elif m11 >= m22 and m11 >= tr:
-        x, y, z, w = m10 + m01, 1.0 - tr + 2.0 * m11, m21 + m12, m02 - m20
-    elif m22 >= tr:
-        x, y, z, w = m20 + m02, m21 + m12, 1.0 - tr + 2.0 * m22, m10 - m01
-    else:
-        x, y, z, w = m21 - m12, m02 - m20, m10 - m01, 1.0 + tr
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    return (x / n, y / n, z / n, w / n)
 
 
 def frame_from_pose(

@@ -123,8 +123,8 @@ def test_incoming_rotation_matches_the_conventions_module(conv):
 
 
 @pytest.mark.parametrize("conv", ["openxr", "unity", "internal"])
-def test_stylus_projector_on_plain_floats_matches_the_general_conversion(conv):
-    # the daemon's path: position and the wire quaternion of a decoded state, no Pose built
+def test_stylus_projector_matches_the_general_conversion(conv):
+    # the daemon's path: position and the wire quaternion of a decoded state
     from hapticalign.drivers import protocol
 
     cal = Pose(Rotation.from_euler("xyz", [-12, 33, -95], degrees=True), np.array([-0.2, 0.4, 1.1]))
