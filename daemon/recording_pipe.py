@@ -32,7 +32,8 @@ class RecordingPipe:
     """
 
     def __init__(self, *, schemas: dict[str, str], preroll_topics, pre_roll_s: float, flush_interval_s: float,
-                 enabled: bool = True, factory: Callable | None = None, encoders: dict | None = None):
+                 enabled: bool = True, factory: Callable | None = None, encoders: dict | None = None,
+                 prepare: dict | None = None):
         self.schemas = schemas
         self.preroll_topics = frozenset(preroll_topics)
         self.pre_roll_ns = int(pre_roll_s * 1e9)
@@ -40,6 +41,8 @@ class RecordingPipe:
         self.enabled = enabled
         self._factory = factory
         self._encoders = encoders or {}
+        # topic -> callable(list of objects): run once per drained batch, before any is encoded
+        self._prepare = prepare or {}
         self._q: deque = deque()
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -101,13 +104,24 @@ class RecordingPipe:
             self._wake.wait(POLL_S)
             self._wake.clear()
             while self._q:
-                item = self._q.popleft()
-                try:
-                    self._handle(item)
-                except Exception as exc:  # never let one bad message end recording for good
-                    self._failed(f"{item[0]} {item[1] if len(item) > 1 else ''}: {exc}")
+                batch = [self._q.popleft() for _ in range(len(self._q))]
+                self._prepare_batch(batch)
+                for item in batch:
+                    try:
+                        self._handle(item)
+                    except Exception as exc:  # never let one bad message end recording for good
+                        self._failed(f"{item[0]} {item[1] if len(item) > 1 else ''}: {exc}")
             if self._stop.is_set() and not self._q:
                 break
+
+    def _prepare_batch(self, batch: list) -> None:
+        for topic, prepare in self._prepare.items():
+            objs = [item[2] for item in batch if item[0] == "msg" and item[1] == topic]
+            if objs:
+                try:
+                    prepare(objs)
+                except Exception as exc:  # the encoder then does the work one by one
+                    log.warning("recording: preparing %s failed: %s", topic, exc)
 
     def _handle(self, item) -> None:
         kind = item[0]

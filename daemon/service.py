@@ -30,17 +30,17 @@ from hapticalign.core import Estimate, Pose, StylusState
 from hapticalign.daemon import payloads
 from hapticalign.daemon.capture import Capturer, PressTrigger
 from hapticalign.daemon.config import DaemonConfig
-from hapticalign.daemon.controls import Button2Gesture, run_command
+from hapticalign.daemon.controls import COMMANDS, Button2Gesture, run_command
 from hapticalign.daemon.payloads import JSON_ENCODING, PayloadError, WorldSample
 from hapticalign.daemon.recording_pipe import RecordingPipe
 from hapticalign.daemon.session import CalibrationSession
 from hapticalign.daemon.streams import ClockOffset, SampleBuffer
 from hapticalign.daemon.zenoh_config import build_config
+from hapticalign.drivers.protocol import fill_quats
 from hapticalign.errors import ConfigError, EstimationError, HapticAlignError, InputError
 
 log = logging.getLogger("hapticalign.daemon")
 
-COMMANDS = ("start", "cancel", "finish", "reset")
 # MCAP topics (docs/daemon.md) and the schema each is registered with.
 TOPICS = {
     "/stylus/state": "hapticalign.StylusState",
@@ -221,6 +221,7 @@ class Daemon:
         self.recording = RecordingPipe(
             schemas={**TOPICS}, preroll_topics=_PREROLL_TOPICS, pre_roll_s=cfg.recording.pre_roll_s,
             flush_interval_s=cfg.recording.flush_interval_s, enabled=cfg.recording.enabled, factory=recorder_factory,
+            prepare={"/stylus/state": fill_quats},
             encoders={"/stylus/state": _state_record, "/xr/hmd": _sample_json, "/xr/fingertip": _sample_json,
                       "/xr/ground_truth": _sample_json, "/sim/truth": _sample_json})
 

@@ -171,6 +171,20 @@ class DecodedStylusState(StylusState):
         return q
 
 
+def fill_quats(states) -> None:
+    """Give many decoded states their ``quat_xyzw`` with one scipy call over their wire matrices
+    (the recorder's 1 kHz path: a Rotation per state costs tens of µs, a batch of 20 about the same
+    as one). The numbers are those of each state's own ``orientation.as_quat()``."""
+    todo = [s for s in states if isinstance(s, DecodedStylusState) and "_quat" not in s.__dict__
+            and s._orientation is None and s._rotation_cm is not None]
+    if not todo:
+        return
+    # column-major on the wire: a C-order reshape gives each matrix transposed
+    m = np.array([s._rotation_cm for s in todo], dtype=float).reshape(len(todo), 3, 3).transpose(0, 2, 1)
+    for s, q in zip(todo, Rotation.from_matrix(m, assume_valid=True).as_quat().tolist()):
+        s.__dict__["_quat"] = tuple(q)
+
+
 def frame_from_pose(
     sequence: int,
     device_time_ns: int,

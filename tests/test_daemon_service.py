@@ -47,6 +47,32 @@ def test_pre_roll_then_session_then_nothing(tmp_path):
     pipe.stop()
 
 
+def test_prepare_sees_each_message_of_its_topic_once_and_a_failure_only_costs_the_shortcut(tmp_path):
+    seen = []
+
+    def prepare(objs):
+        seen.append(list(objs))
+        if objs[0]["k"] == 100:
+            raise RuntimeError("no shortcut this time")
+
+    pipe = RecordingPipe(schemas=TOPICS, preroll_topics={"/xr/hmd"}, pre_roll_s=1.0, flush_interval_s=0.2,
+                         prepare={"/xr/hmd": prepare})
+    path = tmp_path / "s.mcap"
+    pipe.open(path, {"station": "x"})
+    wait_idle(pipe)
+    for k in range(5):
+        pipe.log("/xr/hmd", {"k": k}, (k + 1) * MS)
+    pipe.log("/capture", {"index": 1}, 6 * MS)
+    wait_idle(pipe)
+    pipe.log("/xr/hmd", {"k": 100}, 7 * MS)
+    pipe.close("done")
+    wait_idle(pipe)
+    assert [o["k"] for batch in seen for o in batch] == [0, 1, 2, 3, 4, 100]   # only its topic, each once
+    assert [t for topic, t in topics_and_times(path) if topic == "/xr/hmd"] == [1 * MS, 2 * MS, 3 * MS, 4 * MS, 5 * MS, 7 * MS]
+    assert pipe.status()["ok"]
+    pipe.stop()
+
+
 def test_recorder_that_cannot_be_created_is_a_status_not_a_crash(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")

@@ -19,3 +19,16 @@ def test_decoded_state_quat_matches_its_orientation_and_follows_a_given_one():
     other = Rotation.from_euler("x", 30, degrees=True)
     t = p.DecodedStylusState(1, 2, np.zeros(3), other, rotation_cm=frame.rotation_cm)
     assert t.quat_xyzw == pytest.approx(tuple(other.as_quat().tolist()), abs=0)
+
+
+def test_fill_quats_gives_each_state_its_own_scipy_quaternion_in_one_call():
+    rots = Rotation.random(50, random_state=3)
+    states = [p.decode_frame(p.encode_frame(p.frame_from_pose(k, k, Pose(r, [0.0, 0.01, 0.0])))).to_state(k)
+              for k, r in enumerate(rots)]
+    given = p.DecodedStylusState(1, 2, np.zeros(3), Rotation.from_euler("x", 30, degrees=True))
+    p.fill_quats(states + [given, "not a state"])
+    for s in states:
+        assert "_quat" in s.__dict__                       # filled by the batch
+        assert s.quat_xyzw == tuple(s.orientation.as_quat().tolist())
+    assert "_quat" not in given.__dict__                   # an orientation given: left to its own
+    assert given.quat_xyzw == tuple(given.orientation.as_quat().tolist())
