@@ -123,7 +123,7 @@ def test_incoming_rotation_matches_the_conventions_module(conv):
 
 
 @pytest.mark.parametrize("conv", ["openxr", "unity", "internal"])
-def test_stylus_projector_matches_the_general_conversion(conv):
+def test_stylus_projector_from_a_decoded_states_wire_quaternion(conv):
     # the daemon's path: position and the wire quaternion of a decoded state
     from hapticalign.drivers import protocol
 
