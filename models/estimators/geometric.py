@@ -287,35 +287,21 @@ class GeometricEstimator(Estimator):
         Levenberg-Marquardt) over x = (φ, t, o) with R = exp([φ]×)·R₀, analytic Jacobian.
 
         Residuals and Jacobian come from one evaluation per x (MINPACK asks for the Jacobian at
-        the point it has just evaluated), with what stays fixed over the fit hoisted out.
+        the point it has just evaluated): the session's linearisation at that state, its rotation
+        columns taken through the SO(3) left Jacobian of φ.
         """
         white = s.whitener(idx)
-        sel = np.asarray(idx, dtype=int)
-        p, rp, f = s.p[sel], s.rp[sel], s.f[sel]
-        m3 = 3 * len(sel)
-        prior_j = s.prior_rows(state)[1]
-        jt = white @ np.tile(np.eye(3), (len(sel), 1))   # the t columns do not change with x
         r0 = state.R
         cache: dict = {}
 
         def evaluate(x: np.ndarray):
             key = x.tobytes()
-            hit = cache.get(key)
-            if hit is not None:
-                return hit
-            phi, t, o = x[:3], x[3:6], x[6:9]
-            R = Rotation.from_rotvec(phi).as_matrix() @ r0
-            ra = (p + rp @ o) @ R.T
-            r = np.empty(m3 + 3)
-            r[:m3] = white @ (ra + t - f).ravel()
-            r[m3:] = (o - s.o_prior) / s.o_std
-            j = np.empty((m3 + 3, N_PARAMS))
-            j[:m3, 0:3] = white @ (-_skew(ra) @ _left_jacobian(phi)).reshape(m3, 3)
-            j[:m3, 3:6] = jt
-            j[:m3, 6:9] = white @ (R @ rp).reshape(m3, 3)
-            j[m3:] = prior_j
-            cache.clear()
-            cache[key] = (r, j, R)
+            if key not in cache:
+                st = _State(Rotation.from_rotvec(x[:3]).as_matrix() @ r0, x[3:6], x[6:9])
+                r, j = s.residual_and_jacobian(st, idx, white)
+                j[:, 0:3] = j[:, 0:3] @ _left_jacobian(x[:3])
+                cache.clear()
+                cache[key] = (r, j, st)
             return cache[key]
 
         x0 = np.concatenate([np.zeros(3), state.t, state.o])
@@ -323,7 +309,8 @@ class GeometricEstimator(Estimator):
                             xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
         if not np.all(np.isfinite(sol.x)):
             raise EstimationError("the fit diverged (non-finite parameters)")
-        return _State(evaluate(sol.x)[2], sol.x[3:6].copy(), sol.x[6:9].copy())
+        st = evaluate(sol.x)[2]
+        return _State(st.R, st.t.copy(), st.o.copy())
 
     def _select(self, s: _Session, state: _State) -> np.ndarray:
         """The inlier set: leave out the fewest presses for which the rest fits the noise model."""
