@@ -168,21 +168,8 @@ def _fingertip_valid(o) -> bool:
 _FAST_CHECKS = {"hmd": _hmd_valid, "fingertip": _fingertip_valid}
 
 
-@lru_cache(maxsize=None)
-def _axis_rows(convention: str) -> tuple:
-    return tuple(tuple(row) for row in conventions.axis_map(convention).tolist())
-
-
 def _world_position(value, name: str, convention: str) -> np.ndarray:
-    if _numbers(value, 3):
-        # plain floats: the checks of as_vector3 and M @ p without numpy's per-call overhead (M holds
-        # only 0 and ±1, so the products are exact and the result is the same)
-        x, y, z = (float(v) for v in value)
-        n2 = x * x + y * y + z * z
-        if math.isfinite(n2) and n2 <= ABSURD_WORLD_M * ABSURD_WORLD_M:
-            (a, b, c), (d, e, f), (g, h, i) = _axis_rows(convention)
-            return np.array((a * x + b * y + c * z, d * x + e * y + f * z, g * x + h * y + i * z))
-    p = as_vector3(value, name, limit_m=ABSURD_WORLD_M)   # anything else, and every error message
+    p = as_vector3(value, name, limit_m=ABSURD_WORLD_M)
     return conventions.position_to_internal(p, convention)
 
 
