@@ -40,6 +40,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=int, default=9, help="scenario seed")
     parser.add_argument("--method", default="geometric", help="estimator the daemon runs")
     parser.add_argument("--touch-rate", type=float, default=1000.0, help="simulated Touch rate (Hz)")
+    parser.add_argument("--align", choices=("centred", "before"), default=None,
+                        help="the daemon's capture.align (default: the daemon's own default)")
     parser.add_argument("--no-record", action="store_true", help="run the daemon with recording off (its share of the CPU)")
     parser.add_argument("--keep", action="store_true", help="keep the records directory and logs")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -77,7 +79,7 @@ def run(args) -> int:
     station = "bench" + uuid.uuid4().hex[:6]
     prefix = f"hapticalign/{station}"
     ep, link, records = loopback_endpoint(), work / "touch", work / "records"
-    (work / "daemon.toml").write_text("[session]\nfinish_count = 8\n")
+    (work / "daemon.toml").write_text("[session]\nfinish_count = 8\n" + (f'[capture]\nalign = "{args.align}"\n' if args.align else ""))
     log = open(work / "daemon.log", "w+")
     env = {k: v for k, v in os.environ.items() if not k.startswith("HAPTICALIGN_")}
     proc = subprocess.Popen([sys.executable, "-m", "hapticalign", "daemon", "--config", str(work / "daemon.toml"),
@@ -168,6 +170,7 @@ def run(args) -> int:
     est_ms = [m["timing"]["estimate_ms"] for _, m in window if m.get("timing")]
     files = list(records.glob("*.mcap"))
     mcap_bytes = sum(p.stat().st_size for p in files)
+    captures = _capture_decisions(files)
     recorded_s = max(1e-9, stopped - released)
     streams1 = s1["streams"]
     out = {
@@ -200,8 +203,10 @@ def run(args) -> int:
         "estimator_ms": {"p50": _pct(est_ms, 50), "p99": _pct(est_ms, 99)},
         "mcap_bytes_per_minute": int(mcap_bytes / (recorded_s / 60.0)),
         "mcap_files": len(files),
+        "captures_whole_run": captures,
         "sessions_finished_in_window": sum(1 for _, m in window if m.get("final")),
         "daemon_internal_errors": s1.get("internal_errors"),
+        "capture_align": args.align or "daemon default",
         "recording": not args.no_record,
         "recording_ok": s1["recording"]["ok"],
         "load_average": os.getloadavg()[0],
@@ -220,6 +225,26 @@ def run(args) -> int:
             if k not in ("seconds", "touch_rate_hz", "method"):
                 print(f"  {k}: {v}")
     return 0
+
+
+def _capture_decisions(files) -> dict:
+    """Accepted presses and rejections by reason over the recorded sessions (the /capture records)."""
+    from hapticalign.daemon.recording_reader import read_recording
+
+    out: dict = {"accepted": 0, "rejected": {}}
+    for path in files:
+        try:
+            rec = read_recording(path)
+        except Exception as exc:  # a file cut by the daemon's stop: count what the others say
+            out.setdefault("unreadable", []).append(f"{path.name}: {exc}")
+            continue
+        for m in rec.messages("/capture"):
+            if m.message.get("accepted"):
+                out["accepted"] += 1
+            else:
+                r = m.message.get("reason") or "?"
+                out["rejected"][r] = out["rejected"].get(r, 0) + 1
+    return out
 
 
 def log_text(log) -> str:

@@ -1,15 +1,30 @@
 """One capture: a button-1 press turned into a core.Press, or rejected with a reason.
 
-At a press at host time T the stylus state is the one at T (the button event carries it). The
-fingertip is the median of the tracked samples whose host-aligned time lies within ±window/2 of
-T + hand_lag (hand tracking shows the hand late); the HMD likewise around T + hmd_lag. A capture is
-rejected, never silently used, when (checked in this order):
+Times are host-clock ns (XR samples mapped onto it, see streams.ClockOffset); positions are in
+the internal world frame {W}, metres. At a press at host time T the stylus state is the one at T
+(the button event carries it). Hand tracking shows the hand ``hand_lag`` late: the fingertip
+sample stamped t shows the hand at t - hand_lag. ``capture.align`` picks which samples describe
+the fingertip at the press:
+
+- ``centred`` (default): the fingertip is the median of the tracked samples stamped within
+  ±window/2 of T + hand_lag (they show the hand at T ± window/2); the HMD likewise around
+  T + hmd_lag; the stylus speed is checked within ±speed_window of T. The capture can only be
+  judged once samples from after the press are in (≈ T + hand_lag + window/2, T + speed_window).
+- ``before``: the user holds still while pressing, so samples showing the hand just before the
+  press describe it at the press. The fingertip and HMD samples are those stamped in
+  [T - window, T]; the stylus must be still over [T - hand_lag - window, T], everything those
+  fingertip samples show up to the press (or [T - speed_window, T] when that is longer). No
+  sample after T is needed.
+
+Every window is a (start, end) pair from ``Capturer.windows``; its target time, for ``stale`` and
+the record, is its centre. A capture is rejected, never silently used, when (checked in this
+order):
 
 - ``stale``: no fingertip or HMD sample within ``stale_ms`` of its target time (stream stopped,
   or a clock that does not fit), or no stylus states around the press;
 - ``hand_untracked``: fewer than half the fingertip samples in the window are tracked (with
   confidence >= min_confidence);
-- ``moving``: the stylus moved faster than ``max_speed_m_s`` within ±speed_window of T (the
+- ``moving``: the stylus moved faster than ``max_speed_m_s`` within the speed interval (the
   paper's §5 failure: a hand moving during the press spoils fingertip tracking);
 - ``too_close``: the fingertip is closer than ``min_separation_m`` (3.2 cm, paper §3.4) to an
   accepted press.
@@ -68,6 +83,16 @@ class CaptureResult:
         return out
 
 
+@dataclass(frozen=True)
+class CaptureWindows:
+    """For one press: the host-time spans (start, end; ns, both included) whose fingertip and HMD
+    samples are taken, and the one the stylus must be still over."""
+
+    fingertip: tuple[int, int]
+    hmd: tuple[int, int]
+    speed: tuple[int, int]
+
+
 class Capturer:
     """Turns PressTriggers into CaptureResults from the stream buffers (internal {W}, metres)."""
 
@@ -88,12 +113,23 @@ class Capturer:
                    hmd=SampleBuffer("hmd", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed)),
                    stylus=StylusHistory(keep_s=max(cfg.device.ring_seconds, 2.0)))
 
-    def _half_ns(self) -> int:
-        return int(self.cfg.window_ms * 0.5e6)
+    def windows(self, t_ns: int) -> CaptureWindows:
+        """The fingertip, HMD and stylus-speed intervals for a press at host time ``t_ns``."""
+        lag_f, lag_h = int(self.xr.hand_lag_ms * 1e6), int(self.xr.hmd_lag_ms * 1e6)
+        sw = int(self.cfg.speed_window_ms * 1e6)
+        if self.cfg.align == "before":
+            w = int(self.cfg.window_ms * 1e6)
+            return CaptureWindows(fingertip=(t_ns - w, t_ns), hmd=(t_ns - w, t_ns),
+                                  speed=(t_ns - max(lag_f + w, sw), t_ns))
+        half = int(self.cfg.window_ms * 0.5e6)
+        tf, th = t_ns + lag_f, t_ns + lag_h
+        return CaptureWindows(fingertip=(tf - half, tf + half), hmd=(th - half, th + half),
+                              speed=(t_ns - sw, t_ns + sw))
 
     def targets(self, t_ns: int) -> tuple[int, int]:
         """Host times the fingertip and HMD windows are centred on."""
-        return t_ns + int(self.xr.hand_lag_ms * 1e6), t_ns + int(self.xr.hmd_lag_ms * 1e6)
+        win = self.windows(t_ns)
+        return _centre(win.fingertip), _centre(win.hmd)
 
     def ready(self, trigger: PressTrigger, now_ns: int) -> bool:
         """True once every window is complete or the wait ran out.
@@ -102,52 +138,51 @@ class Capturer:
         is so close to the end that the stream's next one (a period later, see ``_complete``)
         must fall after it: waiting for that next sample would add up to a whole period (33 ms
         for 30 Hz hand tracking) without adding anything to the window. The stylus must reach
-        the end of the speed window.
+        the end of the speed interval.
         """
-        tf, th = self.targets(trigger.host_time_ns)
-        half = self._half_ns()
-        last = max(tf, th) + half
-        if now_ns >= last + int(self.cfg.max_wait_ms * 1e6):
+        if now_ns >= self.deadline_ns(trigger):
             return True
+        win = self.windows(trigger.host_time_ns)
         ns = self.stylus.newest_host_ns()
-        return (ns is not None and ns >= self.stylus_due_ns(trigger)) and _complete(self.fingertip, tf + half) and _complete(self.hmd, th + half)
+        return (ns is not None and ns >= win.speed[1]) and _complete(self.fingertip, win.fingertip[1]) and _complete(self.hmd, win.hmd[1])
 
     def stylus_due_ns(self, trigger: PressTrigger) -> int:
-        """Host time of the last stylus state the speed check needs (the speed window's end)."""
-        return trigger.host_time_ns + int(self.cfg.speed_window_ms * 1e6)
+        """Host time of the last stylus state the speed check needs (the speed interval's end)."""
+        return self.windows(trigger.host_time_ns).speed[1]
 
     def deadline_ns(self, trigger: PressTrigger) -> int:
-        tf, th = self.targets(trigger.host_time_ns)
-        return max(tf, th) + self._half_ns() + int(self.cfg.max_wait_ms * 1e6)
+        """Host time after which the capture is judged with whatever samples are in."""
+        win = self.windows(trigger.host_time_ns)
+        return max(win.fingertip[1], win.hmd[1]) + int(self.cfg.max_wait_ms * 1e6)
 
-    def _window(self, buf: SampleBuffer, target: int) -> tuple[list[WorldSample], int | None]:
-        half = self._half_ns()
-        samples = buf.window(target - half, target + half)
+    def _window(self, buf: SampleBuffer, span: tuple[int, int]) -> tuple[list[WorldSample], int | None]:
+        samples = buf.window(*span)
         if samples:
             return samples, 0
-        near, dist = buf.nearest(target)
+        near, dist = buf.nearest(_centre(span))
         if near is not None and dist <= int(self.cfg.stale_ms * 1e6):
             return [near], dist
         return [], dist
 
     def capture(self, trigger: PressTrigger, accepted: Sequence[Press]) -> CaptureResult:
         t = trigger.host_time_ns
-        tf, th = self.targets(t)
-        info: dict = {"fingertip_target_ns": tf, "hmd_target_ns": th}
+        win = self.windows(t)
+        info: dict = {"fingertip_target_ns": _centre(win.fingertip), "hmd_target_ns": _centre(win.hmd)}
+        if self.cfg.align != "centred":   # the default's records stay as they were (golden sessions)
+            info["align"] = self.cfg.align
 
         def reject(reason: str, detail: str) -> CaptureResult:
             return CaptureResult(trigger, False, reason=reason, detail=detail, info=info)
 
-        fing, fdist = self._window(self.fingertip, tf)
-        hmd, hdist = self._window(self.hmd, th)
+        fing, fdist = self._window(self.fingertip, win.fingertip)
+        hmd, hdist = self._window(self.hmd, win.hmd)
         info.update(fingertip_samples=len(fing), hmd_samples=len(hmd))
         if not fing:
             return reject("stale", _stale_text("fingertip", fdist, self.cfg.stale_ms))
         if not hmd:
             return reject("stale", _stale_text("HMD", hdist, self.cfg.stale_ms))
         state = trigger.state or self.stylus.state_at(t)
-        sw = int(self.cfg.speed_window_ms * 1e6)
-        speed = self.stylus.max_speed(t - sw, t + sw)
+        speed = self.stylus.max_speed(*win.speed)
         if state is None or speed is None:
             return reject("stale", "no stylus states around the press")
 
@@ -209,6 +244,10 @@ def _complete(buf: SampleBuffer, end_ns: int) -> bool:
         return False
     period = float(np.median(np.diff([s.source_time_ns for s in recent])))
     return period > 0 and newest + (1.0 - _PERIOD_MARGIN) * period > end_ns
+
+
+def _centre(span: tuple[int, int]) -> int:
+    return (span[0] + span[1]) // 2
 
 
 def _stale_text(what: str, dist_ns: int | None, stale_ms: float) -> str:

@@ -59,6 +59,10 @@ class XrConfig:
 
 @dataclass
 class CaptureConfig:
+    align: str = _opt("centred", "which samples stand for the fingertip at a press: 'centred' = those showing the hand around "
+                      "the press (waits ≈ hand_lag + window/2 after it); 'before' = those stamped in the window before the "
+                      "press, the stylus still for hand_lag + window before it (no wait after the press)",
+                      choices=("centred", "before"))
     window_ms: float = _opt(100.0, "median window around the lag-corrected press time (ms)", lo=1.0, hi=2000.0)
     stale_ms: float = _opt(150.0, "no fingertip / HMD sample this close to the press time: stale, rejected (ms)", lo=1.0, hi=10000.0)
     max_wait_ms: float = _opt(1000.0, "longest wait for the samples after the window before judging them stale (ms)", lo=0.0, hi=10000.0)

@@ -155,3 +155,96 @@ def test_a_window_whose_next_sample_may_still_fall_inside_waits_for_it():
         few.add(WorldSample(t - SRC_OFF, t + 2 * MS, np.array([0.3, 0.0, 0.0]), None, tracked=True, confidence=0.9))
     c.fingertip = few
     assert not c.ready(trigger(c), T + 150 * MS)
+
+
+# ---------------------------------------------------------------- capture.align = "before"
+
+def make_before(*, hand=lambda t: np.array([0.3, 0.0, 0.0]), stylus_x=lambda t: 0.0, f_last=T - 1 * MS,
+                h_last=T - 1 * MS, stylus_end=T, lag_ms=40.0, **cap):
+    """Streams that end at the press: the newest fingertip (30 Hz) and HMD (60 Hz) samples lie at the
+    host-aligned times ``f_last`` / ``h_last``, the stylus (1 kHz, x = stylus_x(t)) at ``stylus_end``."""
+    xr = XrConfig(hand_lag_ms=lag_ms)
+    f, h, s = SampleBuffer("f"), SampleBuffer("h"), StylusHistory()
+    for k in range(-1000, 1000):
+        t = T + k * MS
+        if t > stylus_end:
+            break
+        s.add(StylusState(device_time_ns=t + 5, host_time_ns=t, position=np.array([stylus_x(t), 0.05, 0.0]),
+                          orientation=Rotation.from_euler("z", 20, degrees=True)))
+    for k in range(30, -1, -1):               # aligned time = stamp + 2 ms (the fastest arrival's delay)
+        t = f_last - int(k * 1e9 / 30) - 2 * MS
+        f.add(WorldSample(t - SRC_OFF, t + 2 * MS, hand(t + 2 * MS - int(lag_ms * MS)), None, tracked=True, confidence=0.9))
+    for k in range(60, -1, -1):
+        t = h_last - int(k * 1e9 / 60) - 2 * MS
+        h.add(WorldSample(t - SRC_OFF, t + 2 * MS, np.array([0.0, 0.0, 0.1]), Rotation.identity()))
+    return Capturer(CaptureConfig(align="before", **cap), xr, fingertip=f, hmd=h, stylus=s)
+
+
+def test_before_needs_nothing_after_the_press_and_takes_the_median_before_it():
+    # The hand rests at A, with a little noise per sample, during everything the samples stamped in
+    # [T - 100 ms, T] show ([T - 140, T - 40] ms in the hand's own time), and is at B otherwise.
+    A, B = np.array([0.3, 0.0, 0.0]), np.array([0.3, 0.2, 0.0])
+    rng = np.random.default_rng(3)
+    noise = {}
+
+    def hand(t):
+        return (A if T - 140 * MS <= t <= T - 40 * MS else B) + noise.setdefault(t, rng.normal(0.0, 1e-3, 3))
+
+    c = make_before(hand=hand)
+    assert c.fingertip.newest_host_ns() <= T and c.hmd.newest_host_ns() <= T and c.stylus.newest_host_ns() == T
+    trig = trigger(c)
+    assert c.ready(trig, T)
+    assert c.stylus_due_ns(trig) == T and c.deadline_ns(trig) == T + 1000 * MS
+    r = c.capture(trig, [])
+    assert r.accepted, r.detail
+    inside = c.fingertip.window(T - 100 * MS, T)
+    assert len(inside) == 3 and r.info["fingertip_samples"] == 3
+    assert np.allclose(r.press.fingertip_position, np.median([s.position for s in inside], axis=0))
+    assert np.linalg.norm(r.press.fingertip_position - A) < 5e-3
+    assert np.allclose(r.press.hmd_position, [0.0, 0.0, 0.1])
+    assert r.info["align"] == "before"
+    assert r.info["fingertip_target_ns"] == r.info["hmd_target_ns"] == T - 50 * MS
+    # "centred" on the same streams still waits for samples after the press
+    c.cfg.align = "centred"
+    assert not c.ready(trig, T) and "align" not in c.capture(trig, []).info
+
+
+def test_before_rejects_motion_over_what_the_samples_show_but_not_after_the_press():
+    def moving_in(a_ms, b_ms):                   # 20 cm/s between T + a and T + b, still elsewhere
+        return lambda t: 0.2 * (min(max(t, T + a_ms * MS), T + b_ms * MS) - (T + a_ms * MS)) / 1e9
+
+    def capture(**kw):
+        c = make_before(**kw)
+        return c.capture(trigger(c), [])
+
+    r = capture(stylus_x=moving_in(-130, -100))
+    assert not r.accepted and r.reason == "moving" and "20.0 cm/s" in r.detail
+    # still over [T - 140 ms, T]: motion before that interval or after the press does not reject
+    assert capture(stylus_x=moving_in(-300, -160)).accepted
+    r = capture(stylus_x=moving_in(1, 200), stylus_end=T + 300 * MS)
+    assert r.accepted and r.info["max_speed_m_s"] < 0.01
+    # a speed window longer than hand_lag + window reaches further back
+    r = capture(stylus_x=moving_in(-300, -160), speed_window_ms=300.0)
+    assert not r.accepted and r.reason == "moving"
+
+
+def test_before_waits_for_the_fingertip_to_reach_the_press_but_not_past_the_max_wait():
+    c = make_before(f_last=T - 60 * MS)
+    trig = trigger(c)
+    assert not c.ready(trig, T + 10 * MS)
+    assert not c.ready(trig, T + 999 * MS)
+    assert c.ready(trig, T + 1000 * MS) and c.ready(trig, c.deadline_ns(trig))
+    # the HMD and the stylus hold it up the same way
+    for kw in ({"h_last": T - 30 * MS}, {"stylus_end": T - 1 * MS}):
+        c = make_before(**kw)
+        assert not c.ready(trigger(c), T + 10 * MS)
+
+
+def test_before_stale_rule_measures_from_the_window_centre():
+    # No fingertip sample in [T - 100 ms, T]: the newest, at T - 101 ms, is 51 ms from the centre.
+    c = make_before(f_last=T - 101 * MS)
+    r = c.capture(trigger(c), [])
+    assert r.accepted and r.info["fingertip_samples"] == 1
+    c = make_before(f_last=T - 201 * MS)     # 151 ms from the centre: past stale_ms
+    r = c.capture(trigger(c), [])
+    assert not r.accepted and r.reason == "stale" and "151 ms" in r.detail
