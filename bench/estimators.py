@@ -20,9 +20,9 @@ import time
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from hapticalign.bench import metrics
+from hapticalign.bench import bounds, metrics
 from hapticalign.errors import HapticAlignError
-from hapticalign.models.estimators import fisher_bound, get_estimator
+from hapticalign.models.estimators import get_estimator
 
 DEFAULT_METHODS = ("geometric", "deterministic")
 
@@ -37,16 +37,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="time each estimate as the daemon calls it (presses 6…9 of 9-press sessions) instead of the accuracy table")
 
 
-def _user_offset(sim) -> np.ndarray | None:
-    """The simulated user's true fingertip offset in {P} (m), wherever the simulator keeps it."""
-    for holder in (sim.user, getattr(sim.user, "grip", None)):
-        for name in ("fingertip_offset_P", "offset_P", "fingertip_offset"):
-            value = getattr(holder, name, None) if holder is not None else None
-            if value is not None:
-                return np.asarray(value, dtype=float)
-    return None
-
-
 def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, methods=DEFAULT_METHODS) -> dict:
     """Simulate ``sessions`` sessions, estimate each with every method, return the figures (mm, deg)."""
     from hapticalign.sim_devices.physical import simulate_press_session
@@ -54,20 +44,14 @@ def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, me
     rng = np.random.default_rng(seed)
     estimators = {m: get_estimator(m) for m in methods}
     rows = {m: {"t": [], "r": [], "t_true": [], "r_true": [], "pstd": [], "rstd": [], "outliers": 0, "failures": 0, "seconds": 0.0} for m in methods}
-    bounds = {"known": [], "unknown": []}
+    per_session_bounds = []
     truths_t, truths_r = [], []
     gross_total = gross_found = 0
     for _ in range(sessions):
         sim = simulate_press_session(rng, placement=profile)
         truths_t.append(sim.truth.translation)
         truths_r.append(sim.truth.rotation)
-        covs = np.array([sim.noise.fingertip_white_covariance(p.hmd_position, f) for p, f in zip(sim.presses, sim.true_fingertips_W)])
-        offset = _user_offset(sim)
-        try:
-            bounds["known"].append(fisher_bound(sim.presses, sim.truth, covs, offset_known=True, offset_P=offset))
-            bounds["unknown"].append(fisher_bound(sim.presses, sim.truth, covs, offset_known=False, offset_P=offset))
-        except HapticAlignError:
-            pass
+        per_session_bounds.append(bounds.session_bounds(sim))
         gross = set(int(i) for i in getattr(sim, "gross_indices", []) or [])
         gross_total += len(gross)
         for m, est in estimators.items():
@@ -118,17 +102,7 @@ def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, me
     if "geometric" in rows:
         out["methods"]["geometric"]["gross_errors_injected"] = gross_total
         out["methods"]["geometric"]["gross_errors_flagged"] = gross_found
-    for k, covs in bounds.items():
-        if covs:
-            c = np.array(covs)
-            pos_var = np.mean(np.diagonal(c, axis1=1, axis2=2)[:, 3:], axis=0)
-            rot_var = np.mean(np.diagonal(c, axis1=1, axis2=2)[:, :3], axis=0)
-            out["fisher"][k] = {
-                "distance_rmse_mm": float(np.sqrt(pos_var.sum()) * 1000),
-                "position_rmse_mm": (np.sqrt(pos_var) * 1000).tolist(),
-                "rotation_rotvec_rmse_deg": np.degrees(np.sqrt(rot_var)).tolist(),
-                "sessions": len(covs),
-            }
+    out["fisher"] = bounds.summarise(per_session_bounds)
     return out
 
 
@@ -204,7 +178,7 @@ def format_table(res: dict) -> str:
         lines.append(f"  {'':<14} {extra}")
     for k, b in res["fisher"].items():
         lines.append(
-            f"  fisher ({k:<7} offset, white noise) distance RMSE {b['distance_rmse_mm']:.3f} mm | position {_fmt3(b['position_rmse_mm'])} mm"
+            f"  bound ({bounds.BOUNDS[k][2]}) distance RMSE {b['distance_rmse_mm']:.3f} mm | position {_fmt3(b['position_rmse_mm'])} mm"
             f" | δθ {_fmt3(b['rotation_rotvec_rmse_deg'], 4)} deg"
         )
     return "\n".join(lines)

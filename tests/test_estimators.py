@@ -286,12 +286,18 @@ def test_all_presses_at_one_place_is_an_estimation_error():
 
 # -- the Fisher bound ---------------------------------------------------------------------------------
 
+WHITE = FingertipNoiseModel(bias_std_m=0.0, bias_field_std_m=0.0, jitter_std_m=0.0)
+
+
+def _white_session(seed: int, n: int):
+    """A session with white fingertip noise only, and each press's covariance under it."""
+    presses, truth, true_f = make_session(np.random.default_rng(seed), n, noise=WHITE)
+    return presses, truth, WHITE.white_covariances(np.array([p.hmd_position for p in presses]), true_f)
+
 
 def test_fisher_bound_orders_and_matches_the_estimator_on_white_noise():
-    rng = np.random.default_rng(60)
-    white = FingertipNoiseModel(bias_std_m=0.0, bias_field_std_m=0.0, jitter_std_m=0.0)
-    presses, truth, true_f = make_session(rng, 9, noise=white)
-    covs = white.white_covariances(np.array([p.hmd_position for p in presses]), true_f)
+    presses, truth, covs = _white_session(60, 9)
+    white = WHITE
     known = fisher_bound(presses, truth, covs, offset_known=True)
     unknown = fisher_bound(presses, truth, covs, offset_known=False)
     with_prior = fisher_bound(presses, truth, covs, offset_known=False, offset_prior_std_m=[0.006, 0.006, 0.012])
@@ -369,3 +375,18 @@ def test_long_sessions_are_fast_paths_not_exhaustive_searches():
     assert e.outliers == idx
     dp, _, ang = errors(e, truth)
     assert np.linalg.norm(dp) < 1e-4 and ang < 0.01
+
+
+def test_fisher_bound_with_a_shared_bias_adds_it_to_the_translation():
+    presses, truth, covs = _white_session(61, 8)
+    base = fisher_bound(presses, truth, covs, offset_known=True)
+    n = len(presses)
+    np.testing.assert_allclose(fisher_bound(presses, truth, covs, offset_known=True, bias_covariance=np.zeros((3 * n, 3 * n))),
+                               base, rtol=1e-9, atol=1e-15)
+    # a bias every press shares moves them all like a shift of the device: it stays whole in t
+    s2 = 0.003**2
+    shared = fisher_bound(presses, truth, covs, offset_known=True, bias_covariance=s2 * np.kron(np.ones((n, n)), np.eye(3)))
+    np.testing.assert_allclose(shared[3:, 3:], base[3:, 3:] + s2 * np.eye(3), rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(shared[:3, :3], base[:3, :3], rtol=1e-6, atol=1e-12)
+    with pytest.raises(InputError, match="bias_covariance"):
+        fisher_bound(presses, truth, covs, offset_known=True, bias_covariance=np.zeros((3, 3)))

@@ -16,13 +16,14 @@ def test_benchmark_figures_are_consistent():
         assert 0 < d["median"] <= d["p99.9"] <= d["max"] and d["mean"] <= d["rmse"]
         assert len(m["position_rmse_mm"]) == 3 and len(m["rotation_euler_rmse_deg"]) == 3
         assert m["failures"] == 0
-    known, unknown = res["fisher"]["known"], res["fisher"]["unknown"]
-    assert known["sessions"] == unknown["sessions"] == 12
-    # Knowing the offset can only help; the bound is a bound on the white part the estimator also faces.
-    assert known["distance_rmse_mm"] <= unknown["distance_rmse_mm"]
+    fb = res["fisher"]
+    assert {b["sessions"] for b in fb.values()} == {12} and set(fb) == {"known", "unknown", "known_full", "unknown_full"}
+    # Knowing the offset can only help; a bias the presses share can only add to the white noise.
+    assert fb["known"]["distance_rmse_mm"] <= fb["unknown"]["distance_rmse_mm"] <= fb["unknown_full"]["distance_rmse_mm"]
+    assert fb["known"]["distance_rmse_mm"] < fb["known_full"]["distance_rmse_mm"] <= fb["unknown_full"]["distance_rmse_mm"]
     assert np.all(np.array(geo["sigma_ratio_position"]) > 0)
     text = format_table(res)
-    assert "geometric" in text and "fisher (known" in text and "fisher (unknown" in text
+    assert "geometric" in text and "bound (offset known, white" in text and "full noise model" in text
 
 
 def test_bench_command_prints_json():

@@ -118,3 +118,18 @@ def test_bias_covariance_matches_the_spread_of_session_biases():
     biases = np.array([prof.sample_session(rng).bias_at(TIP, HMD) for _ in range(4000)])
     assert np.allclose(np.cov(biases.T), prof.fingertip_bias_covariance(), atol=0.12 * prof.fingertip_bias_covariance().max())
     assert np.allclose(NoiseProfile.low().fingertip_bias_covariance(), 0.0)
+
+
+def test_joint_bias_covariance_between_samples_matches_the_spread_of_session_biases():
+    prof = NoiseProfile.default()
+    rng = np.random.default_rng(13)
+    hmd = np.zeros((4, 3))
+    tips = np.array([[0.5, 0.0, -0.4], [0.55, 0.05, -0.4], [0.45, -0.1, -0.3], [0.6, 0.2, -0.2]])
+    joint = prof.fingertip_bias_joint_covariance(hmd, tips)
+    assert joint.shape == (12, 12)
+    np.testing.assert_allclose(joint[:3, :3], prof.fingertip_bias_covariance())  # each sample's own block
+    draws = np.array([prof.sample_session(rng).bias_at(tips, hmd).reshape(-1) for _ in range(10000)])
+    # exact second moment of the simulator's bias, to the Monte-Carlo error (σ ≈ 2e-7 m² here)
+    np.testing.assert_allclose(draws.T @ draws / len(draws), joint, atol=1.2e-6)
+    # nearer samples share more of the smooth part; the constant part is shared by all
+    assert joint[0, 3] > joint[0, 9] > prof.fingertip_bias_std_m**2 * 0.99

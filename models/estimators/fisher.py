@@ -4,6 +4,11 @@ With R ← exp([δθ]×)R, press i's fingertip fᵢ = R(pᵢ + Rᵢo) + t has th
 [−[R(pᵢ + Rᵢo)]×, I, R Rᵢ] in (δθ, t, o); the information is F = Σ Jᵢᵀ Σᵢ⁻¹ Jᵢ and any unbiased
 estimator's covariance is ⪰ F⁻¹ (Cramér-Rao). With the offset known the o columns are dropped;
 unknown, it is marginalised (the 6×6 block of the 9×9 inverse), optionally with a Gaussian prior.
+
+With ``bias_covariance`` the errors are no longer independent: a systematic error shared between
+presses (3N×3N) is added to the white blocks, C = diag(Σᵢ) + B, and F = Jᵀ C⁻¹ J over the stacked
+3N rows. For a Gaussian bias this is the bound of the marginal model, the bias integrated out: a
+part shared by every press is indistinguishable from a shift of the device and stays in t.
 """
 from __future__ import annotations
 
@@ -23,12 +28,14 @@ def fisher_bound(
     offset_known: bool,
     offset_P=None,
     offset_prior_std_m=None,
+    bias_covariance=None,
 ) -> np.ndarray:
     """6×6 lower bound on Cov(δθ [rad, left, {W}], δt [m]) of T_W_D.
 
     ``covariances`` (N, 3, 3): each fingertip's error covariance in {W} (m²), independent between
     presses. ``offset_P``: the true fingertip offset in {P} (m) [nominal]. ``offset_prior_std_m``:
     when the offset is unknown, a per-axis prior σ (m) to include; None for the pure Fisher bound.
+    ``bias_covariance`` (3N, 3N): an error shared between presses (m², {W}, press-major), or None.
     """
     covs = np.asarray(covariances, dtype=float)
     n = len(presses)
@@ -36,16 +43,25 @@ def fisher_bound(
         raise InputError(f"covariances: expected shape ({n}, 3, 3), got {covs.shape}")
     o = np.asarray(NOMINAL_FINGERTIP_OFFSET_P if offset_P is None else offset_P, dtype=float)
     R = truth.rotation.as_matrix()
-    info = np.zeros((9, 9))
-    for p, c in zip(presses, covs):
+    J = np.zeros((n, 3, 9))
+    for j, p in zip(J, presses):
         rp = p.pen_orientation.as_matrix()
         x = R @ (np.asarray(p.pen_position, dtype=float) + rp @ o)
-        j = np.zeros((3, 9))
         j[:, 0:3] = -np.array([[0, -x[2], x[1]], [x[2], 0, -x[0]], [-x[1], x[0], 0]])
         j[:, 3:6] = np.eye(3)
         j[:, 6:9] = R @ rp
-        info += j.T @ np.linalg.solve(c, j)
     try:
+        if bias_covariance is None:
+            info = np.einsum("nai,nab,nbj->ij", J, np.linalg.inv(covs), J)
+        else:
+            b = np.asarray(bias_covariance, dtype=float)
+            if b.shape != (3 * n, 3 * n):
+                raise InputError(f"bias_covariance: expected shape ({3 * n}, {3 * n}), got {b.shape}")
+            c = b.copy()
+            for i in range(n):
+                c[3 * i:3 * i + 3, 3 * i:3 * i + 3] += covs[i]
+            Js = J.reshape(3 * n, 9)
+            info = Js.T @ np.linalg.solve(c, Js)
         if offset_known:
             return np.linalg.inv(info[:6, :6])
         if offset_prior_std_m is not None:

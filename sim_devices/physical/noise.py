@@ -90,6 +90,25 @@ class NoiseProfile:
         """
         return (self.fingertip_bias_std_m**2 + self.fingertip_bias_field_m**2) * np.eye(3)
 
+    def fingertip_bias_joint_covariance(self, hmd_W, fingertip_W) -> np.ndarray:
+        """Covariance (3N×3N, m², {W}) of the systematic fingertip error over N samples of one session.
+
+        The exact second moment of ``SessionNoise.bias_at`` over sessions: the constant part is
+        shared by every sample (fingertip_bias_std_m² per axis); the smooth part, a sum of k
+        sinusoids of the HMD→fingertip vector r with Gaussian amplitudes, random phases and
+        wavevectors uniform in direction with magnitude κ·u (κ = 2π / bias_length_scale_m,
+        u ~ U(0.7, 1.3)), has covariance fingertip_bias_field_m² · E_u[sinc(κ u |rᵢ − rⱼ|)] per axis.
+        """
+        rel = np.asarray(fingertip_W, dtype=float) - np.asarray(hmd_W, dtype=float)
+        d = np.linalg.norm(rel[:, None, :] - rel[None, :, :], axis=-1)
+        u = np.linspace(0.7, 1.3, 61)  # E_u by the trapezoid rule; np.sinc is sin(πx)/(πx)
+        x = (2 * np.pi / self.bias_length_scale_m) * d[..., None] * u / np.pi
+        w = np.full(len(u), 1.0)
+        w[[0, -1]] = 0.5
+        field = (np.sinc(x) @ w) / w.sum()
+        scalar = self.fingertip_bias_std_m**2 + self.fingertip_bias_field_m**2 * field
+        return np.kron(scalar, np.eye(3))
+
     def sample_session(self, rng: np.random.Generator) -> "SessionNoise":
         """Draw this session's systematic errors (the bias field) once."""
         k = 4

@@ -1,0 +1,31 @@
+"""``hapticalign bench accuracy --quick``: the scoreboard's code path end to end (no figure asserted
+beyond what must hold whatever the training: orderings of the bounds and the tables' presence)."""
+import json
+
+import numpy as np
+
+from hapticalign.bench import accuracy
+
+
+def test_quick_scoreboard_covers_every_protocol_and_both_kinds_of_bound(tmp_path):
+    methods = {k: v for k, v in accuracy.default_methods().items() if k in ("deterministic", "geometric", accuracy.PAPER_NET)}
+    res = accuracy.run_benchmark(seed=2, quick=True, method_args=methods, progress=lambda *_: None)
+    assert set(res["main"]) == {"paper", "desk"}
+    for proto, fb in res["fisher"].items():
+        # the shared bias can only add to what white noise allows; knowing the offset can only help
+        assert fb["known"]["distance_rmse_mm"] < fb["known_full"]["distance_rmse_mm"], proto
+        assert fb["unknown"]["distance_rmse_mm"] < fb["unknown_full"]["distance_rmse_mm"], proto
+        assert fb["known_full"]["distance_rmse_mm"] <= fb["unknown_full"]["distance_rmse_mm"], proto
+    # the paper's own protocol: held-out samples of the shipped paper network's training set
+    assert "split_error" not in res, res.get("split_error")
+    label, truth = res["split"]["label"], res["split"]["truth"]
+    assert len(label.sessions) == accuracy.SIZES["quick"]["split"] and label.results is truth.results
+    assert res["split_meta"]["check"].startswith("not checked")  # --quick draws other samples
+    card = accuracy.card_figures(res, accuracy.PAPER_NET)
+    assert card["paper_split_vs_label"]["samples"] == accuracy.SIZES["quick"]["split"]
+    assert np.isfinite(card["desk"]["distance_rmse_over_bound_known_full"])
+    text = accuracy.write_markdown(res, tmp_path).read_text()
+    for heading in ("Protocol `paper split`", "Protocol `paper` — fresh sessions", "Protocol `desk` — held-out placements",
+                    "full noise model", "Table 8"):
+        assert heading in text, heading
+    json.dumps(card)  # the card's figures are plain JSON
