@@ -103,3 +103,32 @@ def test_simulator_collections_build_a_dataset(profile):
         np.testing.assert_allclose(ds["truth_position_W"][0], paper_base_placement().translation + PAPER_BIASES[0])
     else:
         np.testing.assert_array_equal(ds["label_position_W"], ds["truth_position_W"])
+
+
+def test_paper_shift_augmentation_is_one_recording_moved_by_each_bias():
+    from hapticalign.sim_devices.physical import PAPER_BIASES
+
+    shift = list(dataset.SimulatorSource(profile="paper", groups=3, seed=5, duration_s=10.0).collections())
+    (_, a), (_, b), (_, c) = shift
+    ok = a.tracked
+    np.testing.assert_allclose(b.fingertip_W[ok] - a.fingertip_W[ok], np.broadcast_to(PAPER_BIASES[1] - PAPER_BIASES[0], (ok.sum(), 3)), atol=1e-12)
+    np.testing.assert_array_equal(b.hmd_W, a.hmd_W)  # the headset stays; the device moves
+    np.testing.assert_array_equal(c.pen_position_D, a.pen_position_D)
+    qr_error = [col.truth_qr.translation - col.truth.translation for col in (a, b, c)]
+    np.testing.assert_allclose(qr_error[1], qr_error[0], atol=1e-12)  # one QR measurement, as in the paper
+    np.testing.assert_allclose(b.truth.translation - a.truth.translation, PAPER_BIASES[1] - PAPER_BIASES[0], atol=1e-12)
+
+    sessions = list(dataset.SimulatorSource(profile="paper", groups=2, seed=5, duration_s=10.0, augmentation="sessions").collections())
+    errs = [col.truth_qr.translation - col.truth.translation for _, col in sessions]
+    assert np.linalg.norm(errs[1] - errs[0]) > 1e-6  # a QR measurement per placement
+    with pytest.raises(ConfigError, match="augmentation"):
+        dataset.SimulatorSource(profile="paper", augmentation="mirror")
+
+
+def test_a_rebuilt_dataset_has_the_fingerprint_of_the_first():
+    src = dict(profile="paper", groups=2, seed=6, duration_s=8.0)
+    one = dataset.build(dataset.SimulatorSource(**src), 40, seed=6)
+    two = dataset.build(dataset.SimulatorSource(**src), 40, seed=6)
+    other = dataset.build(dataset.SimulatorSource(**src), 40, seed=7)
+    assert one["meta"]["fingerprint"] == two["meta"]["fingerprint"] != other["meta"]["fingerprint"]
+    assert one["fingertip_quat_W"].shape == (80, 9, 4)

@@ -15,17 +15,20 @@ raw rows (S, 9, ...) in metres, ``counts``, labels and truth, ``group``, ``test`
 """
 from __future__ import annotations
 
+import hashlib
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Iterable, Iterator, Protocol
 
 import numpy as np
 
+from hapticalign.core import Pose
 from hapticalign.errors import ConfigError, InputError
 from hapticalign.models.network import inputs
 
 PROFILES = ("paper", "desk")
+AUGMENTATIONS = ("shift", "sessions")
 
 
 class CollectionSource(Protocol):
@@ -38,9 +41,16 @@ class CollectionSource(Protocol):
 class SimulatorSource:
     """Simulated collection sessions from ``hapticalign.sim_devices.physical``.
 
-    ``paper``: the paper's protocol — one user, the paper's base placement shifted by each of the
-    74 translation biases (§2.3), one collection per bias. ``desk``: a new desk placement (with
-    yaw) and a new simulated user per group.
+    ``paper``: the paper's protocol — one user, the paper's base placement and its 74 translation
+    biases (§2.3). ``augmentation`` says how a bias enters:
+
+    * ``shift`` (the paper's way): one collection at the base placement, recorded once with one QR
+      measurement; each bias is added to that recording's fingertip positions and to both labels
+      (the device moves, the headset stays), so the 74 configurations share one noise realisation.
+    * ``sessions`` (ours, stricter): a separate collection per biased placement, each with its own
+      noise and its own QR measurement.
+
+    ``desk``: a new desk placement (with yaw) and a new simulated user per group.
     """
 
     profile: str = "paper"
@@ -48,12 +58,25 @@ class SimulatorSource:
     seed: int = 0
     duration_s: float = 120.0
     rate_hz: float = 30.0
+    augmentation: str = "shift"
+
+    def __post_init__(self) -> None:
+        if self.augmentation not in AUGMENTATIONS:
+            raise ConfigError(f"augmentation must be one of {', '.join(AUGMENTATIONS)}, got {self.augmentation!r}")
 
     def collections(self) -> Iterator[tuple[int, object]]:
         from hapticalign.sim_devices import physical
 
         rng = np.random.default_rng([self.seed, PROFILES.index(self.profile)])
         user = paper_user(self.seed)
+        if self.profile == "paper" and self.augmentation == "shift":
+            col = physical.simulate_collection(
+                rng, placement=physical.paper_base_placement(), user=user, duration_s=self.duration_s,
+                rate_hz=self.rate_hz, noise=physical.NoiseProfile.default(),
+            )
+            for g in range(self.groups):
+                yield g, shifted_collection(col, physical.PAPER_BIASES[g % len(physical.PAPER_BIASES)])
+            return
         for g in range(self.groups):
             if self.profile == "paper":
                 placement = physical.sample_placement(rng, "paper", g % len(physical.PAPER_BIASES))
@@ -65,6 +88,18 @@ class SimulatorSource:
                 noise=physical.NoiseProfile.default(),
             )
             yield g, col
+
+
+def shifted_collection(col, bias_W):
+    """``col`` with the device moved by ``bias_W`` (m, {W}): fingertip positions and both labels
+    shifted, the headset's samples and the stylus in {D} unchanged (the paper's augmentation)."""
+    b = np.asarray(bias_W, dtype=float)
+
+    def move(pose):
+        return Pose(pose.rotation, pose.translation + b)
+
+    return replace(col, fingertip_W=np.asarray(col.fingertip_W, dtype=float) + b, truth=move(col.truth),
+                   truth_qr=move(col.truth_qr))
 
 
 @dataclass
@@ -140,7 +175,11 @@ def samples_from_collection(rng: np.random.Generator, col, n_samples: int, *, la
 
     quat = np.asarray(col.pen_quat_D, dtype=float)[keep][safe]
     quat = np.where(valid, quat, 0.0).astype(np.float32)
+    extra = {}
+    if getattr(col, "fingertip_quat_W", None) is not None:  # only the deterministic chain needs it
+        extra["fingertip_quat_W"] = np.where(valid, np.asarray(col.fingertip_quat_W, dtype=float)[keep][safe], 0.0).astype(np.float32)
     return {
+        **extra,
         "hmd_W": take(col.hmd_W),
         "fingertip_W": take(col.fingertip_W),
         "pen_position_D": take(col.pen_position_D),
@@ -212,11 +251,21 @@ def build(
         test = np.isin(ds["group"], held)
     ds["test"] = test
     ds["meta"] = {
+        "fingerprint": fingerprint(ds),
         **(meta or {}), "seed": seed, "split": split, "test_fraction": test_fraction, "label": label,
         "samples": n, "groups": int(len(np.unique(ds["group"]))), "samples_per_group": samples_per_group,
         "gross_fraction": gross_fraction, "samples_with_added_gross_errors": gross,
     }
     return ds
+
+
+def fingerprint(ds: dict) -> str:
+    """sha256 of the arrays a training run reads (REQUIRED, in order): lets a consumer that rebuilds
+    the dataset from its meta check that it got the very samples the model was trained on."""
+    h = hashlib.sha256()
+    for k in REQUIRED:
+        h.update(np.ascontiguousarray(ds[k]).tobytes())
+    return h.hexdigest()
 
 
 def save_dataset(ds: dict, path: str | Path) -> Path:
@@ -231,6 +280,7 @@ def save_dataset(ds: dict, path: str | Path) -> Path:
 
 REQUIRED = ("hmd_W", "fingertip_W", "pen_position_D", "pen_quat_D", "counts", "truth_position_W", "truth_quat_W",
             "label_position_W", "label_quat_W", "group", "test")
+OPTIONAL = ("fingertip_quat_W",)
 
 
 def load_dataset(path: str | Path) -> dict:
@@ -241,7 +291,7 @@ def load_dataset(path: str | Path) -> dict:
         missing = [k for k in REQUIRED if k not in z.files]
         if missing:
             raise InputError(f"{p}: not a hapticalign dataset (missing {', '.join(missing)})")
-        ds = {k: z[k] for k in REQUIRED}
+        ds = {k: z[k] for k in REQUIRED + OPTIONAL if k in z.files}
         ds["meta"] = json.loads(str(z["meta"])) if "meta" in z.files else {}
     ds["counts"] = ds["counts"].astype(np.int64)
     return ds

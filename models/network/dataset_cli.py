@@ -15,6 +15,9 @@ def add_arguments(p) -> None:
                    help="paper: one user, the paper's placement × 74 biases; desk: new placement + user per group")
     p.add_argument("--groups", type=int, default=74, help="collection sessions (base configurations); paper: 74")
     p.add_argument("--samples-per-group", type=int, default=10000, help="samples per configuration (paper: 10,000)")
+    p.add_argument("--augmentation", choices=dataset.AUGMENTATIONS, default="shift",
+                   help="paper profile: shift = one recording, each bias added to it (the paper's way); "
+                        "sessions = a separate simulated collection per biased placement [shift]")
     p.add_argument("--duration", type=float, default=120.0, help="seconds of stylus motion per collection session")
     p.add_argument("--split", choices=("random", "group"), default=None,
                    help="random: the paper's 4:1 over samples; group: whole configurations held out (default per profile)")
@@ -35,12 +38,14 @@ def run(args) -> int:
         src = dataset.SimulatedPressSource(groups=args.groups, presses=args.presses, seed=args.seed, profile=args.profile)
         label = "true"
     else:
-        src = dataset.SimulatorSource(profile=args.profile, groups=args.groups, seed=args.seed, duration_s=args.duration)
+        src = dataset.SimulatorSource(profile=args.profile, groups=args.groups, seed=args.seed, duration_s=args.duration,
+                                      augmentation=args.augmentation)
     src = mcap_source.source_from_args(args) or src
     t0 = time.time()
     ds = dataset.build(src, args.samples_per_group, seed=args.seed, split=split, label=label,
                        gross_fraction=args.gross_fraction,
                        meta={"source": f"simulator {args.source}", "profile": args.profile, "duration_s": args.duration,
+                             "augmentation": args.augmentation if args.profile == "paper" and args.source == "collections" else None,
                              "presses_per_session": args.presses if args.source == "presses" else None},
                        progress=not args.no_progress)
     ds["meta"].update(mcap_source.provenance(args))
