@@ -29,9 +29,11 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from hapticalign.bench import metrics
+from hapticalign.bench import bounds, metrics
+from hapticalign.bench.bounds import BOUNDS
+from hapticalign.core import Pose, Press
 from hapticalign.errors import HapticAlignError
-from hapticalign.models.estimators import fisher_bound, get_estimator
+from hapticalign.models.estimators import get_estimator
 
 SHIPPED = Path(__file__).resolve().parents[1] / "models" / "shipped"
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -66,10 +68,12 @@ PAPER_T8 = {"network": PAPER_NOISE_FREE, "deterministic": (30.854, 23.778, 16.22
 # The paper's figures sit beside the rows of the faithful reproduction.
 PAPER_NET = "network:paper"
 
-SIZES = {  # sessions: main, per cluster radius, per noise condition
-    "full": {"main": 1000, "cluster": 100, "noise": 40},
-    "quick": {"main": 40, "cluster": 6, "noise": 3},
+SIZES = {  # sessions: main, per cluster radius, per noise condition; split: test samples per method
+    "full": {"main": 1000, "cluster": 100, "noise": 40, "split": 2000},
+    "quick": {"main": 40, "cluster": 6, "noise": 3, "split": 100},
 }
+# --quick rebuilds the split with fewer samples per configuration (same code path, other samples).
+QUICK_SPLIT_SAMPLES_PER_GROUP = 200
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -126,6 +130,76 @@ def simulate(protocol: str, rng: np.random.Generator, n: int, **kw) -> list:
     return out
 
 
+@dataclass
+class SplitSample:
+    """One held-out sample of a training set seen as a session: its presses and a reference pose."""
+
+    presses: list
+    truth: Pose
+
+
+def paper_split(card: dict, n: int, rng: np.random.Generator, quick: bool) -> tuple[dict, dict]:
+    """The paper's own protocol: the held-out 20 % of the ``paper`` network's training set, rebuilt
+    from its card (same source, seed and split), ``n`` samples of it as sessions. Returns
+    (Condition against the QR label — what the paper measured —, Condition against the true pose)
+    sharing one results dict, and the dataset's meta."""
+    from hapticalign.models.network import dataset
+
+    d = card["data"]
+    if d.get("source") not in ("simulator", "simulator collections") or d.get("profile") != "paper":
+        raise HapticAlignError(f"the paper split is rebuilt from a simulated paper dataset; this card's is {d.get('source')!r}")
+    per_group = QUICK_SPLIT_SAMPLES_PER_GROUP if quick else d["samples_per_group"]
+    src = dataset.SimulatorSource(profile="paper", groups=d["groups"], seed=d["seed"], duration_s=d["duration_s"],
+                                  augmentation=d.get("augmentation") or "sessions")
+    ds = dataset.build(src, per_group, seed=d["seed"], split=d["split"], test_fraction=d["test_fraction"], label=d["label"])
+    if quick:
+        check = "not checked (--quick draws fewer samples per configuration)"
+    elif not d.get("fingerprint"):
+        check = "not checked (the card records no dataset fingerprint)"
+    elif d["fingerprint"] != ds["meta"]["fingerprint"]:
+        raise HapticAlignError("the rebuilt paper split is not the one the model was trained on (dataset fingerprint "
+                               "differs: the simulator changed since training); retrain the paper recipe")
+    else:
+        check = "verified (the rebuilt samples match the dataset fingerprint in the card)"
+    whole = whole_split_figures(ds)
+    idx = np.sort(rng.choice(np.flatnonzero(ds["test"]), size=n, replace=False))
+    by_ref = {"label": [], "truth": []}
+    for i in idx:
+        c = int(ds["counts"][i])
+        presses = [Press(hmd_position=ds["hmd_W"][i, k].astype(float), fingertip_position=ds["fingertip_W"][i, k].astype(float),
+                         pen_position=ds["pen_position_D"][i, k].astype(float),
+                         pen_orientation=Rotation.from_quat(ds["pen_quat_D"][i, k].astype(float)),
+                         fingertip_orientation=Rotation.from_quat(ds["fingertip_quat_W"][i, k].astype(float)))
+                   for k in range(c)]
+        for ref in by_ref:
+            pose = Pose.from_quat(ds[f"{ref}_position_W"][i], ds[f"{ref}_quat_W"][i])
+            by_ref[ref].append(SplitSample(presses, pose))
+    label = Condition(by_ref["label"])
+    truth = Condition(by_ref["truth"], results=label.results)
+    return {"label": label, "truth": truth}, {**ds["meta"], "augmentation": src.augmentation,
+                                              "test_samples": int(ds["test"].sum()), "check": check,
+                                              "whole_split": whole}
+
+
+def whole_split_figures(ds: dict) -> dict:
+    """The shipped ``paper`` network on every test sample at once (batched onnxruntime): the figure
+    to set beside the paper's, which is over its whole test split. RMSEs against label and truth."""
+    from hapticalign.models.network.runtime import NetworkEstimator
+
+    est = NetworkEstimator(SHIPPED / "paper.onnx", threads=0)
+    t = ds["test"]
+    pos, rot = est.estimate_batch(ds["hmd_W"][t], ds["fingertip_W"][t], ds["pen_position_D"][t], ds["pen_quat_D"][t],
+                                  ds["counts"][t])
+    out = {"samples": int(t.sum())}
+    for ref in ("label", "truth"):
+        tab = metrics.pose_error_table(pos, rot, ds[f"{ref}_position_W"][t], Rotation.from_quat(ds[f"{ref}_quat_W"][t]))
+        out[ref] = {"distance_rmse_mm": rms(tab["distance"] * 1000), "distance_mean_mm": float(np.mean(tab["distance"]) * 1000),
+                    "distance_median_mm": float(np.median(tab["distance"]) * 1000),
+                    "rotation_rmse_deg_paper_euler": metrics.rmse(tab["euler_axis_deg"]).tolist(),
+                    "geodesic_rmse_deg": rms(tab["geodesic_deg"])}
+    return out
+
+
 def run_methods(cond: Condition, estimators: dict) -> None:
     for name, est in estimators.items():
         t = np.full((len(cond.sessions), 3), np.nan)
@@ -159,22 +233,8 @@ def rms(v) -> float:
 
 
 def fisher(cond: Condition) -> dict:
-    out = {}
-    for known in (True, False):
-        covs = []
-        for s in cond.sessions:
-            c = np.array([s.noise.fingertip_white_covariance(p.hmd_position, f) for p, f in zip(s.presses, s.true_fingertips_W)])
-            try:
-                covs.append(fisher_bound(s.presses, s.truth, c, offset_known=known, offset_P=s.user.fingertip_offset_P))
-            except HapticAlignError:
-                pass
-        diag = np.mean(np.diagonal(np.array(covs), axis1=1, axis2=2), axis=0)
-        out["known" if known else "unknown"] = {
-            "distance_rmse_mm": float(np.sqrt(diag[3:].sum()) * 1000),
-            "geodesic_rmse_deg": float(np.degrees(np.sqrt(diag[:3].sum()))),
-            "sessions": len(covs),
-        }
-    return out
+    """Mean lower bounds over the sessions (``hapticalign.bench.bounds``)."""
+    return bounds.summarise([bounds.session_bounds(s) for s in cond.sessions])
 
 
 # ---------------------------------------------------------------- markdown
@@ -250,11 +310,13 @@ def fisher_table(fb: dict, cond: Condition, methods: list[str]) -> str:
     for m in methods:
         e = errors(cond, m)
         d, g = rms(e["distance"]), rms(e["geodesic"])
-        rows.append([m, f(d), f(d / fb["known"]["distance_rmse_mm"], 2), f(d / fb["unknown"]["distance_rmse_mm"], 2),
-                     f(g), f(g / fb["known"]["geodesic_rmse_deg"], 2), f(g / fb["unknown"]["geodesic_rmse_deg"], 2)])
-    rows.append(["Fisher bound, offset known", f(fb["known"]["distance_rmse_mm"]), "1", "–", f(fb["known"]["geodesic_rmse_deg"]), "1", "–"])
-    rows.append(["Fisher bound, offset unknown", f(fb["unknown"]["distance_rmse_mm"]), "–", "1", f(fb["unknown"]["geodesic_rmse_deg"]), "–", "1"])
-    return table(["method", "dist RMSE mm", "÷ bound (known)", "÷ bound (unknown)", "geodesic RMSE °", "÷ bound (known)", "÷ bound (unknown)"], rows)
+        rows.append([m, f(d), *[f(d / fb[k]["distance_rmse_mm"], 2) for k in BOUNDS],
+                     f(g), *[f(g / fb[k]["geodesic_rmse_deg"], 2) for k in ("known", "known_full")]])
+    for k, (_, _, label) in BOUNDS.items():
+        rows.append([f"bound: {label}", f(fb[k]["distance_rmse_mm"]), *["1" if j == k else "–" for j in BOUNDS],
+                     f(fb[k]["geodesic_rmse_deg"]), *["1" if j == k else "–" for j in ("known", "known_full")]])
+    return table(["method", "dist RMSE mm", "÷ known", "÷ unknown", "÷ known, full", "÷ unknown, full",
+                  "geodesic RMSE °", "÷ known", "÷ known, full"], rows)
 
 
 # ---------------------------------------------------------------- plots
@@ -340,6 +402,18 @@ def run_benchmark(seed: int = 0, quick: bool = False, method_args: dict | None =
                 run_methods(c, estimators)
                 res["noise"][proto][(cnt, round(size * 100))] = c
         progress(f"{proto}: noisy presses ({time.time() - t_start:.0f} s)")
+    paper_card = SHIPPED / "paper.json"
+    if PAPER_NET in estimators and paper_card.exists():
+        try:
+            split, meta = paper_split(json.loads(paper_card.read_text()), sizes["split"],
+                                      np.random.default_rng([seed, 3000]), quick)
+        except HapticAlignError as e:
+            res["split_error"] = str(e)
+            progress(f"paper split: skipped: {e}")
+        else:
+            run_methods(split["label"], estimators)
+            res["split"], res["split_meta"] = split, meta
+            progress(f"paper split: {len(split['label'].sessions)} held-out samples ({time.time() - t_start:.0f} s)")
     res["methods"] = methods
     res["method_args"] = method_args
     res["seconds"] = time.time() - t_start
@@ -359,10 +433,38 @@ def card_figures(res: dict, name: str) -> dict:
             "rotation_rmse_deg_paper_euler": [rms(e["rx"]), rms(e["ry"]), rms(e["rz"])],
             "geodesic_rmse_deg": rms(e["geodesic"]),
             "distance_rmse_over_fisher_known": rms(e["distance"]) / res["fisher"][proto]["known"]["distance_rmse_mm"],
+            "distance_rmse_over_bound_known_full": rms(e["distance"]) / res["fisher"][proto]["known_full"]["distance_rmse_mm"],
         }
+    if "split" in res:
+        out["paper_split_whole"] = res["split_meta"]["whole_split"]
+        for ref, cond in res["split"].items():
+            e = errors(cond, name)
+            out[f"paper_split_vs_{ref}"] = {
+                "samples": e["n"], "failures": e["failures"], "distance_rmse_mm": rms(e["distance"]),
+                "distance_mean_mm": float(np.mean(e["distance"])),
+                "position_rmse_mm_paper_axes": [rms(e["x"]), rms(e["y"]), rms(e["z"])],
+                "rotation_rmse_deg_paper_euler": [rms(e["rx"]), rms(e["ry"]), rms(e["rz"])],
+                "geodesic_rmse_deg": rms(e["geodesic"]),
+            }
     e = errors(res["main"]["desk"], name)
     out["position_rmse_m"] = metrics.rmse(e["signed_W_m"]).tolist()  # internal {W} axes: runtime's σ
     out["rotation_rmse_deg"] = metrics.rmse(e["rotvec_deg"]).tolist()
+    return out
+
+
+def table8(cond: Condition, methods: list[str], paper_col: bool) -> list[str]:
+    rows = []
+    for m in methods:
+        vals = summary_row(errors(cond, m))[:7]
+        key = "network" if m == PAPER_NET else m
+        p = PAPER_T8.get(key) if paper_col else None
+        rows.append([m, *[f(v) for v in vals], " / ".join(f(v) for v in p) if p else "–"])
+    out = [table(["method", "dist RMSE mm", "x mm", "y mm", "z mm", "rx °", "ry °", "rz °", "paper"], rows)]
+    det = "deterministic"
+    if det in methods:
+        d0 = rms(errors(cond, det)["distance"])
+        ratios = ", ".join(f"`{m}` {d0 / rms(errors(cond, m)['distance']):.1f}×" for m in methods if m != det)
+        out += ["", f"Deterministic distance RMSE ÷ each method's: {ratios} (paper: 30.854 / 2.726 = 11.3×)."]
     return out
 
 
@@ -385,18 +487,52 @@ def write_markdown(res: dict, out: Path) -> Path:
         "the paper's (Euler per axis, wrapped to ±180°) plus the geodesic angle. The paper's column is its own figure "
         "(its Tables 1–8), shown beside the `network:paper` rows (the faithful reproduction).",
         "",
-        "Protocols: **paper** — the paper's single user and its placement with the 74 translation biases (the `paper` "
-        "network trained on exactly these placements, like the paper's own test split); **desk** — held-out desk "
-        "placements (yaw ±30°, 1–2° tilt) with new simulated users.",
+        "Protocols: **paper split** — the paper's own evaluation: held-out samples of the `paper` network's training "
+        "set, against its QR label (and the true pose); **paper** — fresh press sessions of the paper's single user "
+        "at its placement moved by one of the 74 translation biases (the placements the `paper` network trained on, "
+        "new noise and new presses), against the true pose; **desk** — held-out desk placements (yaw ±30°, 1–2° tilt) "
+        "with new simulated users, against the true pose.",
         "",
         "Methods: " + ", ".join(f"`{m}`" for m in methods) + " (`network:<name>` = `models/shipped/<name>.onnx`).",
     ]
+    if "split" in res:
+        lab, tru = res["split"]["label"], res["split"]["truth"]
+        m = res["split_meta"]
+        parts += [
+            "", "## Protocol `paper split` — the paper's own evaluation", "",
+            f"{len(lab.sessions)} samples drawn at random from the held-out {m['test_fraction']:.0%} of the `paper` "
+            f"network's training set ({m['test_samples']} test samples), rebuilt from its model card (seed {m['seed']}, "
+            f"{m['groups']} configurations × {m['samples_per_group']} samples, augmentation "
+            f"`{m.get('augmentation') or 'sessions'}`, split `{m['split']}`). As in the paper, train and test samples "
+            "are subsets of the same collection streams. Errors first against the QR-measured label (what the paper "
+            f"measured; its column beside `network:paper`), then against the true pose. Rebuild: {m['check']}.", "",
+            "### The `paper` network on the whole test split (batched), beside the paper's figure", "",
+            table(["against", "samples", "dist RMSE mm", "mean", "median", "rx °", "ry °", "rz °", "geodesic °", "paper"],
+                  [[ref, str(m["whole_split"]["samples"]), f(w["distance_rmse_mm"]), f(w["distance_mean_mm"]),
+                    f(w["distance_median_mm"]), *[f(v) for v in w["rotation_rmse_deg_paper_euler"]], f(w["geodesic_rmse_deg"]),
+                    "2.726 / 2.178 / 1.760 mm; 0.731 / 0.368 / 0.092 °" if ref == "label" else "–"]
+                   for ref, w in ((r, m["whole_split"][r]) for r in ("label", "truth"))]), "",
+            "### Table 1 — against the label", "", table1(lab, methods, True), "",
+            "### Tables 3–4 — RMSE by number of presses, against the label", "", by_count(lab, methods, True), "",
+            "### Table 8 — network vs deterministic, against the label", "", *table8(lab, methods, True), "",
+            "### Against the true pose", "",
+            table(["method", "dist RMSE mm", "x mm", "y mm", "z mm", "rx °", "ry °", "rz °", "geodesic °"],
+                  [[mm, *[f(v) for v in summary_row(errors(tru, mm))]] for mm in methods]),
+        ]
+    if "split_error" in res:
+        parts += ["", "## Protocol `paper split` — the paper's own evaluation", "", f"Not run: {res['split_error']}."]
     for proto in ("paper", "desk"):
         main = res["main"][proto]
-        parts += ["", f"## Protocol `{proto}`", "", f"### Table 1 — error statistics ({len(main.sessions)} sessions)", "",
+        parts += ["", f"## Protocol `{proto}`" + (" — fresh sessions" if proto == "paper" else " — held-out placements"), "", f"### Table 1 — error statistics ({len(main.sessions)} sessions)", "",
                   table1(main, methods, proto == "paper"), "",
                   "### Tables 3–4 — RMSE by number of presses", "", by_count(main, methods, proto == "paper"), "",
-                  "### Fisher bound (first order, white fingertip noise only) and each method's ratio to it", "",
+                  "### Lower bounds and each method's ratio to them", "",
+                  "First order, at the true pose, mean over the sessions (`hapticalign.bench.bounds`). *White noise "
+                  "only* is the Fisher bound for independent fingertip errors (the white part of the simulator's "
+                  "hand-tracking noise). *Full noise model* adds the simulator's systematic fingertip error (the "
+                  "per-session constant bias and the smooth bias field, with their exact covariance between presses) "
+                  "as a Gaussian error the presses share: a shift common to every press looks like a shift of the "
+                  "device, so no estimator can average it out. Gross errors are in neither.", "",
                   fisher_table(res["fisher"][proto], main, methods), "",
                   "### Table 5 / Figure 7 — presses clustered within a radius", ""]
         hdr = ["condition", "method", "sessions", "dist RMSE mm", "x mm", "y mm", "z mm", "rx °", "ry °", "rz °", "geodesic °", "paper"]
@@ -409,19 +545,7 @@ def write_markdown(res: dict, out: Path) -> Path:
             p6 = {k: PAPER_T6[k] + (PAPER_T7.get(k, ())) for k in PAPER_T6}
         parts.append(table(hdr, cond_table(res["noise"][proto], methods, lambda k: f"{k[0]} / {k[1]} cm", p6, slice(None))))
         parts += ["", "Paper column: Table 6 (dist / x / y / z RMSE mm), then Table 7 (rx / ry / rz °) where it has one."]
-        rows = []
-        for m in methods:
-            vals = summary_row(errors(main, m))[:7]
-            key = "network" if m == PAPER_NET else m
-            p = PAPER_T8.get(key) if proto == "paper" else None
-            rows.append([m, *[f(v) for v in vals], " / ".join(f(v) for v in p) if p else "–"])
-        parts += ["", "### Table 8 — network vs deterministic", "",
-                  table(["method", "dist RMSE mm", "x mm", "y mm", "z mm", "rx °", "ry °", "rz °", "paper"], rows)]
-        det = "deterministic"
-        if det in methods:
-            d0 = rms(errors(main, det)["distance"])
-            ratios = ", ".join(f"`{m}` {d0 / rms(errors(main, m)['distance']):.1f}×" for m in methods if m != det)
-            parts += ["", f"Deterministic distance RMSE ÷ each method's: {ratios} (paper: 30.854 / 2.726 = 11.3×)."]
+        parts += ["", "### Table 8 — network vs deterministic", "", *table8(main, methods, proto == "paper")]
     parts += ["", "## Figures", "", "![Figure 7](img/fig7_clusters.png)", "", "![Figure 9](img/fig9_distance_distribution.png)", ""]
     path = out / "benchmarks.md"
     path.write_text("\n".join(parts))
@@ -456,9 +580,21 @@ def run(args) -> int:
             print(f"  {proto:<5} {m:<16} distance RMSE {rms(e['distance']):8.3f} mm  rotation RMSE (Euler x y z) "
                   f"{rms(e['rx']):.3f} {rms(e['ry']):.3f} {rms(e['rz']):.3f} °  geodesic {rms(e['geodesic']):.3f} °  "
                   f"failures {e['failures']}")
+    if "split" in res:
+        w = res["split_meta"]["whole_split"]
+        for ref in ("label", "truth"):
+            print(f"  whole split ({w['samples']} samples) vs {ref:<5} network:paper distance RMSE "
+                  f"{w[ref]['distance_rmse_mm']:8.3f} mm  rotation RMSE (Euler x y z) "
+                  + " ".join(f"{v:.3f}" for v in w[ref]["rotation_rmse_deg_paper_euler"]) + " °")
+    for ref, cond in res.get("split", {}).items():
+        for m in res["methods"]:
+            e = errors(cond, m)
+            print(f"  split vs {ref:<5} {m:<16} distance RMSE {rms(e['distance']):8.3f} mm  rotation RMSE (Euler x y z) "
+                  f"{rms(e['rx']):.3f} {rms(e['ry']):.3f} {rms(e['rz']):.3f} °  failures {e['failures']}")
     for proto, fb in res["fisher"].items():
-        print(f"  {proto:<5} Fisher bound distance RMSE: offset known {fb['known']['distance_rmse_mm']:.3f} mm, "
-              f"unknown {fb['unknown']['distance_rmse_mm']:.3f} mm")
+        print(f"  {proto:<5} bound distance RMSE, white noise: offset known {fb['known']['distance_rmse_mm']:.3f} mm, "
+              f"unknown {fb['unknown']['distance_rmse_mm']:.3f} mm; full noise model: known "
+              f"{fb['known_full']['distance_rmse_mm']:.3f} mm, unknown {fb['unknown_full']['distance_rmse_mm']:.3f} mm")
     if not args.quick and not args.no_cards and args.out is None:
         for c in update_cards(res):
             print(f"  scoreboard written into {c}")
