@@ -6,15 +6,15 @@ the internal world frame {W}, metres. At a press at host time T the stylus state
 sample stamped t shows the hand at t - hand_lag. ``capture.align`` picks which samples describe
 the fingertip at the press:
 
-- ``centred`` (default): the fingertip is the median of the tracked samples stamped within
-  ±window/2 of T + hand_lag (they show the hand at T ± window/2); the HMD likewise around
-  T + hmd_lag; the stylus speed is checked within ±speed_window of T. The capture can only be
-  judged once samples from after the press are in (≈ T + hand_lag + window/2, T + speed_window).
-- ``before``: the user holds still while pressing, so samples showing the hand just before the
-  press describe it at the press. The fingertip and HMD samples are those stamped in
+- ``before`` (default): the user holds still while pressing, so samples showing the hand just
+  before the press describe it at the press. The fingertip and HMD samples are those stamped in
   [T - window, T]; the stylus must be still over [T - hand_lag - window, T], everything those
   fingertip samples show up to the press (or [T - speed_window, T] when that is longer). No
-  sample after T is needed.
+  sample after T is needed, so the pose follows the press by the debounce and the estimate.
+- ``centred``: the fingertip is the median of the tracked samples stamped within ±window/2 of
+  T + hand_lag (they show the hand at T ± window/2); the HMD likewise around T + hmd_lag; the
+  stylus speed is checked within ±speed_window of T. The capture can only be judged once samples
+  from after the press are in (≈ T + hand_lag + window/2 and T + speed_window: ~100 ms).
 
 Every window is a (start, end) pair from ``Capturer.windows``; its target time, for ``stale`` and
 the record, is its centre. A capture is rejected, never silently used, when (checked in this
@@ -168,8 +168,7 @@ class Capturer:
         t = trigger.host_time_ns
         win = self.windows(t)
         info: dict = {"fingertip_target_ns": _centre(win.fingertip), "hmd_target_ns": _centre(win.hmd)}
-        if self.cfg.align != "centred":   # the default's records stay as they were (golden sessions)
-            info["align"] = self.cfg.align
+        info["align"] = self.cfg.align
 
         def reject(reason: str, detail: str) -> CaptureResult:
             return CaptureResult(trigger, False, reason=reason, detail=detail, info=info)

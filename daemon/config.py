@@ -59,15 +59,15 @@ class XrConfig:
 
 @dataclass
 class CaptureConfig:
-    align: str = _opt("centred", "which samples stand for the fingertip at a press: 'centred' = those showing the hand around "
+    align: str = _opt("before", "which samples stand for the fingertip at a press: 'centred' = those showing the hand around "
                       "the press (waits ≈ hand_lag + window/2 after it); 'before' = those stamped in the window before the "
                       "press, the stylus still for hand_lag + window before it (no wait after the press)",
                       choices=("centred", "before"))
-    window_ms: float = _opt(100.0, "median window around the lag-corrected press time (ms)", lo=1.0, hi=2000.0)
+    window_ms: float = _opt(100.0, "length of the fingertip / HMD median window (ms): before the press, or around press + lag (align)", lo=1.0, hi=2000.0)
     stale_ms: float = _opt(150.0, "no fingertip / HMD sample this close to the press time: stale, rejected (ms)", lo=1.0, hi=10000.0)
     max_wait_ms: float = _opt(1000.0, "longest wait for the samples after the window before judging them stale (ms)", lo=0.0, hi=10000.0)
     max_speed_m_s: float = _opt(0.05, "stylus faster than this around the press: rejected as moving (m/s)", lo=0.0, lo_open=True)
-    speed_window_ms: float = _opt(100.0, "stylus speed is checked this long before and after the press (ms)", lo=1.0, hi=5000.0)
+    speed_window_ms: float = _opt(100.0, "stylus speed is checked at least this long before the press, and after it with align = centred (ms)", lo=1.0, hi=5000.0)
     min_separation_m: float = _opt(0.032, "fingertip closer than this to an accepted press: rejected (m; paper §3.4: 3.2 cm)", lo=0.0, hi=1.0)
 
 

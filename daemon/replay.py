@@ -242,6 +242,11 @@ def load_session(path: str | Path) -> Recording:
     return rec
 
 
+# Settings added after recordings existed whose default differs from what their absence meant:
+# a recording without the key was made by a daemon that behaved like this value.
+ABSENT_MEANS = {"capture": {"align": "centred"}}
+
+
 def config_from_recording(rec: Recording, source: str = "recorded") -> tuple[DaemonConfig, list[str]]:
     """The configuration to replay with: the recorded one, or this version's built-in defaults.
 
@@ -255,6 +260,10 @@ def config_from_recording(rec: Recording, source: str = "recorded") -> tuple[Dae
     if source == "current":
         return check(cfg), notes
     recorded = rec.session.get("config") or {}
+    for section, values in ABSENT_MEANS.items():
+        for key, value in values.items():
+            if isinstance(recorded.get(section), dict) and key not in recorded[section]:
+                apply_overrides(cfg, {section: {key: value}}, source="absent from an older recording")
     known = cfg.to_dict()
     for section, values in recorded.items():
         if section not in known:

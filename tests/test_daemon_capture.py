@@ -14,9 +14,10 @@ SRC_OFF = 123_456 * MS     # XR clock = host - SRC_OFF
 
 
 def make(*, hand=lambda t: np.array([0.3, 0.0, 0.0]), tracked=lambda t: True, stylus_v=0.0, hand_gap=None,
-         stop_at=None, lag_ms=40.0):
+         stop_at=None, lag_ms=40.0, align="centred"):
+    """Streams around the press on both sides, read with ``align`` (these tests are about "centred")."""
     xr = XrConfig(hand_lag_ms=lag_ms)
-    cap = CaptureConfig()
+    cap = CaptureConfig(align=align)
     f, h, s = SampleBuffer("f"), SampleBuffer("h"), StylusHistory()
     for k in range(-1000, 1000):               # stylus 1 kHz around T, moving at stylus_v m/s along x
         t = T + k * MS
@@ -206,7 +207,7 @@ def test_before_needs_nothing_after_the_press_and_takes_the_median_before_it():
     assert r.info["fingertip_target_ns"] == r.info["hmd_target_ns"] == T - 50 * MS
     # "centred" on the same streams still waits for samples after the press
     c.cfg.align = "centred"
-    assert not c.ready(trig, T) and "align" not in c.capture(trig, []).info
+    assert not c.ready(trig, T) and c.capture(trig, []).info["align"] == "centred"
 
 
 def test_before_rejects_motion_over_what_the_samples_show_but_not_after_the_press():

@@ -156,3 +156,20 @@ def test_a_recording_killed_mid_write_replays_up_to_the_kill(tmp_path):
     assert 3 <= len(rep.presses) <= len(full.presses)
     assert [(p.accepted, p.reason) for p in rep.presses] == [(p.accepted, p.reason) for p in full.presses[: len(rep.presses)]]
     assert not [p for p in rep.problems() if "differs" in p or "rejected" in p]
+
+
+def test_a_recording_from_before_capture_align_existed_replays_centred():
+    from types import SimpleNamespace
+
+    from hapticalign.daemon.config import DaemonConfig
+    from hapticalign.daemon.recording_reader import read_recording
+    from hapticalign.daemon.replay import config_from_recording
+
+    recorded = DaemonConfig().to_dict()
+    assert recorded["capture"]["align"] == "before"  # this version's default
+    del recorded["capture"]["align"]
+    old = SimpleNamespace(session={"config": recorded}, path="old.mcap")
+    assert config_from_recording(old)[0].capture.align == "centred"
+    assert config_from_recording(old, "current")[0].capture.align == "before"
+    new = read_recording(SESSIONS / "clean.mcap")  # recorded with the key: its own value
+    assert config_from_recording(new)[0].capture.align == new.session["config"]["capture"]["align"] == "before"
