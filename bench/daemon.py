@@ -42,6 +42,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--touch-rate", type=float, default=1000.0, help="simulated Touch rate (Hz)")
     parser.add_argument("--align", choices=("centred", "before"), default=None,
                         help="the daemon's capture.align (default: the daemon's own default)")
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help="another daemon setting, TOML value (e.g. capture.window_ms=80); repeatable")
     parser.add_argument("--no-record", action="store_true", help="run the daemon with recording off (its share of the CPU)")
     parser.add_argument("--keep", action="store_true", help="keep the records directory and logs")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -79,7 +81,7 @@ def run(args) -> int:
     station = "bench" + uuid.uuid4().hex[:6]
     prefix = f"hapticalign/{station}"
     ep, link, records = loopback_endpoint(), work / "touch", work / "records"
-    (work / "daemon.toml").write_text("[session]\nfinish_count = 8\n" + (f'[capture]\nalign = "{args.align}"\n' if args.align else ""))
+    (work / "daemon.toml").write_text(_daemon_toml(args))
     log = open(work / "daemon.log", "w+")
     env = {k: v for k, v in os.environ.items() if not k.startswith("HAPTICALIGN_")}
     proc = subprocess.Popen([sys.executable, "-m", "hapticalign", "daemon", "--config", str(work / "daemon.toml"),
@@ -225,6 +227,20 @@ def run(args) -> int:
             if k not in ("seconds", "touch_rate_hz", "method"):
                 print(f"  {k}: {v}")
     return 0
+
+
+def _daemon_toml(args) -> str:
+    """The bench's daemon configuration: 8 presses a session, plus --align and every --set."""
+    sections: dict[str, list[str]] = {"session": ["finish_count = 8"]}
+    if args.align:
+        sections.setdefault("capture", []).append(f'align = "{args.align}"')
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        section, dot, name = key.strip().partition(".")
+        if not sep or not dot:
+            raise SystemExit(f"hapticalign bench daemon: --set wants SECTION.KEY=VALUE, got {item!r}")
+        sections.setdefault(section, []).append(f"{name} = {value.strip()}")
+    return "".join(f"[{sec}]\n" + "".join(line + "\n" for line in lines) for sec, lines in sections.items())
 
 
 def _capture_decisions(files) -> dict:
