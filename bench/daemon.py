@@ -10,7 +10,9 @@ press starts the next session). After a warm-up, for ``--seconds`` the bench cou
   and last frame (the loss figure), beside the frames the simulator wrote whole and those it could
   not write because the pty was full (before the daemon attached, or the machine falling behind);
 - zenoh samples (whole run): published by the headset vs received by the daemon, and its sequence gaps;
-- the daemon's CPU (% of one core, from /proc/<pid>/stat) and its largest RSS;
+- the daemon's CPU (% of one core, from /proc/<pid>/stat), split by kernel thread name
+  (``hapticalign.threads``; zenoh's own threads keep theirs) and into user / system time, and its
+  largest RSS;
 - press -> base pose: from the press (the button edge's device time on the host clock) to the
   base_pose sample arriving at the client, and from the capture being ready (its last sample in)
   to arrival; p50 / p99 / max;
@@ -53,6 +55,36 @@ def _cpu_s(pid: int) -> float:
     with open(f"/proc/{pid}/stat") as f:
         fields = f.read().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _thread_cpu_s(pid: int) -> dict[int, tuple[str, float, float]]:
+    """tid -> (kernel thread name, user s, system s) for every thread of ``pid`` now."""
+    out = {}
+    tick = os.sysconf("SC_CLK_TCK")
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/stat") as f:
+                head, tail = f.read().rsplit(")", 1)
+        except OSError:   # the thread ended meanwhile
+            continue
+        fields = tail.split()
+        out[int(tid)] = (head.split("(", 1)[1], int(fields[11]) / tick, int(fields[12]) / tick)
+    return out
+
+
+def _thread_shares(t0: dict, t1: dict, cpu_s: float, dur: float) -> dict:
+    """Per kernel thread name, % of one core over the window (threads started in it count from 0),
+    the user / system split, and what threads that ended in the window took."""
+    by_name: dict[str, float] = {}
+    user = system = 0.0
+    for tid, (name, u, sy) in t1.items():
+        u0, s0 = t0.get(tid, (name, 0.0, 0.0))[1:]
+        by_name[name] = by_name.get(name, 0.0) + (u - u0) + (sy - s0)
+        user += u - u0
+        system += sy - s0
+    shares = {k: round(100.0 * v / dur, 1) for k, v in sorted(by_name.items(), key=lambda kv: -kv[1]) if v > 0}
+    return {"threads": shares, "user": round(100.0 * user / dur, 1), "system": round(100.0 * system / dur, 1),
+            "ended_threads": round(100.0 * max(0.0, cpu_s - user - system) / dur, 1)}
 
 
 def _rss_mb(pid: int) -> float:
@@ -133,14 +165,14 @@ def run(args) -> int:
         released = time.monotonic()
         time.sleep(args.warmup)
 
-        cpu0, wall0 = _cpu_s(proc.pid), time.monotonic()
+        cpu0, threads0, wall0 = _cpu_s(proc.pid), _thread_cpu_s(proc.pid), time.monotonic()
         rss = []
         with lock:
             n_pose0 = len(poses)
         while time.monotonic() - wall0 < args.seconds:
             rss.append(_rss_mb(proc.pid))
             time.sleep(min(1.0, max(0.0, args.seconds - (time.monotonic() - wall0))))
-        cpu1, wall1 = _cpu_s(proc.pid), time.monotonic()
+        cpu1, threads1, wall1 = _cpu_s(proc.pid), _thread_cpu_s(proc.pid), time.monotonic()
         with lock:
             window = poses[n_pose0:]
         # Losses are counted over the whole run: stop both sources, let what is in flight arrive
@@ -197,6 +229,7 @@ def run(args) -> int:
             } for kind in ("hmd", "fingertip")
         },
         "daemon_cpu_percent_of_one_core": round(100.0 * (cpu1 - cpu0) / dur, 1),
+        "daemon_cpu_by_thread": _thread_shares(threads0, threads1, cpu1 - cpu0, dur),
         "daemon_rss_mb_max": round(max(rss), 1) if rss else None,
         "press_to_base_pose_ms": {"n": len(lat_press), "p50": _pct(lat_press, 50), "p99": _pct(lat_press, 99),
                                   "max": _pct(lat_press, 100)},

@@ -36,6 +36,7 @@ from hapticalign import __version__
 from hapticalign.core import Pose
 from hapticalign.daemon import foxglove
 from hapticalign.errors import RecordingError
+from hapticalign.threads import named_thread
 
 log = logging.getLogger(__name__)
 
@@ -191,7 +192,7 @@ class SessionRecorder:
             raise
 
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._flush_loop, name=f"mcap-flush {self._name}", daemon=True)
+        self._thread = named_thread(self._flush_loop, f"mcap-flush {self._name}", "ha-mcap-flush")
         self._thread.start()
 
     # --- writing -------------------------------------------------------------------------------

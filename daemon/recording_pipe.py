@@ -15,6 +15,8 @@ from collections import deque
 from pathlib import Path
 from typing import Callable
 
+from hapticalign.threads import named_thread
+
 log = logging.getLogger("hapticalign.daemon")
 
 # Stop queueing (and count the loss) rather than grow without bound if the disk stalls.
@@ -53,7 +55,7 @@ class RecordingPipe:
         self._state = {"enabled": enabled, "path": None, "ok": True, "error": None, "files": 0,
                        "messages": 0, "dropped": 0}
         self._lock = threading.Lock()
-        self._thread = threading.Thread(target=self._run, name="hapticalign-recorder", daemon=True)
+        self._thread = named_thread(self._run, "hapticalign-recorder", "ha-recorder")
         self._thread.start()
 
     # ------------------------------------------------------------------ producers

@@ -38,6 +38,7 @@ from hapticalign.daemon.streams import ClockOffset, SampleBuffer
 from hapticalign.daemon.zenoh_config import build_config
 from hapticalign.drivers.protocol import fill_quats
 from hapticalign.errors import ConfigError, EstimationError, HapticAlignError, InputError
+from hapticalign.threads import named_thread
 
 log = logging.getLogger("hapticalign.daemon")
 
@@ -270,7 +271,7 @@ class Daemon:
             zs.declare_queryable(f"{p}/cmd/*", self._on_query_cmd),
         ]
         self.session = CalibrationSession(self.cfg.session, self._estimator.estimate)
-        self._worker = threading.Thread(target=self._work, name="hapticalign-worker", daemon=True)
+        self._worker = named_thread(self._work, "hapticalign-worker", "ha-worker")
         self._worker.start()
         self._reader.add_listener(self._on_device)
         self._reader.start()

@@ -20,6 +20,7 @@ from hapticalign.drivers.events import ButtonEvent, ConnectionEvent
 from hapticalign.drivers.ring import StateRing
 from hapticalign.drivers.url import open_device
 from hapticalign.errors import DeviceError, DevicePermissionError
+from hapticalign.threads import named_thread
 
 log = logging.getLogger("hapticalign.drivers")
 
@@ -91,7 +92,7 @@ class DeviceReader:
     def start(self) -> "DeviceReader":
         if self._thread is None:
             self._stop.clear()
-            self._thread = threading.Thread(target=self._run, name=f"device-reader {self.url}", daemon=True)
+            self._thread = named_thread(self._run, f"device-reader {self.url}", "ha-reader")
             self._thread.start()
         return self
 
