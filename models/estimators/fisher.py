@@ -15,6 +15,7 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
+from scipy.linalg import block_diag
 
 from hapticalign.core import Pose, Press
 from hapticalign.errors import EstimationError, InputError
@@ -50,18 +51,15 @@ def fisher_bound(
         j[:, 0:3] = -np.array([[0, -x[2], x[1]], [x[2], 0, -x[0]], [-x[1], x[0], 0]])
         j[:, 3:6] = np.eye(3)
         j[:, 6:9] = R @ rp
+    c = block_diag(*covs)
+    if bias_covariance is not None:
+        b = np.asarray(bias_covariance, dtype=float)
+        if b.shape != c.shape:
+            raise InputError(f"bias_covariance: expected shape ({3 * n}, {3 * n}), got {b.shape}")
+        c = c + b
+    Js = J.reshape(3 * n, 9)
     try:
-        if bias_covariance is None:
-            info = np.einsum("nai,nab,nbj->ij", J, np.linalg.inv(covs), J)
-        else:
-            b = np.asarray(bias_covariance, dtype=float)
-            if b.shape != (3 * n, 3 * n):
-                raise InputError(f"bias_covariance: expected shape ({3 * n}, {3 * n}), got {b.shape}")
-            c = b.copy()
-            for i in range(n):
-                c[3 * i:3 * i + 3, 3 * i:3 * i + 3] += covs[i]
-            Js = J.reshape(3 * n, 9)
-            info = Js.T @ np.linalg.solve(c, Js)
+        info = Js.T @ np.linalg.solve(c, Js)
         if offset_known:
             return np.linalg.inv(info[:6, :6])
         if offset_prior_std_m is not None:
