@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.integrate import trapezoid
 from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Pose
@@ -101,11 +102,9 @@ class NoiseProfile:
         """
         rel = np.asarray(fingertip_W, dtype=float) - np.asarray(hmd_W, dtype=float)
         d = np.linalg.norm(rel[:, None, :] - rel[None, :, :], axis=-1)
-        u = np.linspace(0.7, 1.3, 61)  # E_u by the trapezoid rule; np.sinc is sin(πx)/(πx)
-        x = (2 * np.pi / self.bias_length_scale_m) * d[..., None] * u / np.pi
-        w = np.full(len(u), 1.0)
-        w[[0, -1]] = 0.5
-        field = (np.sinc(x) @ w) / w.sum()
+        u = np.linspace(0.7, 1.3, 61)  # np.sinc is sin(πx)/(πx)
+        sinc = np.sinc((2 * np.pi / self.bias_length_scale_m) * d[..., None] * u / np.pi)
+        field = trapezoid(sinc, u, axis=-1) / (u[-1] - u[0])
         scalar = self.fingertip_bias_std_m**2 + self.fingertip_bias_field_m**2 * field
         return np.kron(scalar, np.eye(3))
 
