@@ -41,6 +41,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--baseline-seconds", type=float, default=15.0,
                         help="first read the same pty with a bare select/read loop this long (0: skip), to show "
                              "the machine's own scheduling latency beside the reader's")
+    parser.add_argument("--read-period-ms", type=float, nargs="+", default=[0.0], metavar="P",
+                        help="the reader's read_period_ms for the pty run (0: a wake-up per frame); several values "
+                             "run one after another, for an A/B on the same machine")
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--json", action="store_true", help="print one JSON object with every figure")
 
@@ -86,7 +89,7 @@ def _pct(x: np.ndarray, q: float):
     return round(float(np.percentile(x, q)), 3) if len(x) else None
 
 
-def bench_pty(seconds: float, rate: float, seed: int, baseline_s: float = 0.0) -> dict:
+def bench_pty(seconds: float, rate: float, seed: int, baseline_s: float = 0.0, read_period_ms: float = 0.0) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         link = os.path.join(tmp, "touch")
         log_path = os.path.join(tmp, "writes.npy")
@@ -112,7 +115,7 @@ def bench_pty(seconds: float, rate: float, seed: int, baseline_s: float = 0.0) -
                     seqs[i], hosts[i], dues[i] = ev.sequence, ev.host_time_ns, ev.device_time_ns
                     count[0] = i + 1
 
-            reader = DeviceReader(link, stall_s=5.0)
+            reader = DeviceReader(link, stall_s=5.0, open_options={"read_period_ms": read_period_ms})
             reader.add_listener(on_event)
             reader.start()
             if not reader.wait_connected(5.0):
@@ -148,6 +151,7 @@ def bench_pty(seconds: float, rate: float, seed: int, baseline_s: float = 0.0) -
         "resyncs": s1["resyncs"] - s0["resyncs"],
         "emitter_ticks_skipped": sim_stats.get("frames_suppressed"),
         "emitter_frames_dropped": sim_stats.get("frames_dropped"),
+        "read_period_ms": read_period_ms,
         "decode_cpu_percent_of_one_core": round(100.0 * (cpu1 - cpu0) / (wall1 - wall0), 2),
         "write_to_state_ms_p50": _pct(wr_ms, 50),
         "write_to_state_ms_p99": _pct(wr_ms, 99),
@@ -300,9 +304,14 @@ def run(args) -> int:
     if not args.json:
         print(f"unplug/replug: decoding resumed {r['resume_ms_median']} ms (median), {r['resume_ms_max']} ms (max) after "
               f"the port came back, {r['cycles']} cycles  [target: <= 1000 ms]")
-    out["pty"] = r = bench_pty(args.seconds, args.rate, args.seed, args.baseline_seconds)
-    if not args.json:
-        print(f"pty {args.rate:.0f} Hz for {r['seconds']} s: {r['frames']} frames over a sequence span of "
+    out["pty"] = runs = []
+    for k, period in enumerate(args.read_period_ms):
+        r = bench_pty(args.seconds, args.rate, args.seed, args.baseline_seconds if k == 0 else 0.0, period)
+        runs.append(r)
+        if args.json:
+            continue
+        wake = "a wake-up per frame" if not period else f"reads every {period:g} ms"
+        print(f"pty {args.rate:.0f} Hz for {r['seconds']} s, {wake}: {r['frames']} frames over a sequence span of "
               f"{r['sequence_span']}, {r['lost_frames']} lost in {r['gaps']} gaps (emitter: {r['emitter_ticks_skipped']} "
               f"ticks skipped falling behind, {r['emitter_frames_dropped']} dropped beyond its 250 ms backlog), "
               f"decode CPU {r['decode_cpu_percent_of_one_core']} % of one core, write->state p50 "

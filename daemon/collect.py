@@ -84,10 +84,7 @@ class Collector:
         if self._reader is None:
             if not self.cfg.device.url:
                 raise ConfigError("device.url: not set; give --device URL or [device] url in the config file")
-            from hapticalign.drivers import DeviceReader
-
-            self._reader = DeviceReader(self.cfg.device.url, debounce_ms=self.cfg.device.debounce_ms,
-                                        ring_seconds=self.cfg.device.ring_seconds, reconnect_backoff=(0.1, 2.0))
+            self._reader = self.cfg.device.make_reader()
         self._rec = SessionRecorder(self.path, collect_metadata(self.cfg), flush_interval_s=self.cfg.recording.flush_interval_s)
         conf = self._zconf if self._zconf is not None else build_config(
             self.cfg.zenoh.config_file or None, self.cfg.zenoh.connect, self.cfg.zenoh.listen, self.cfg.zenoh.mode)

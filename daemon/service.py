@@ -245,10 +245,7 @@ class Daemon:
         if self._reader is None:
             if not self.cfg.device.url:
                 raise ConfigError("device.url: not set; give --device URL or [device] url in the config file")
-            from hapticalign.drivers import DeviceReader
-
-            self._reader = DeviceReader(self.cfg.device.url, debounce_ms=self.cfg.device.debounce_ms,
-                                        ring_seconds=self.cfg.device.ring_seconds, reconnect_backoff=(0.1, 2.0))
+            self._reader = self.cfg.device.make_reader()
         # No zenoh SHM: the daemon's inputs are small, and a local peer's large (or oversize, refused)
         # payloads would otherwise map that peer's 16 MiB pool into the daemon (docs/service.md, soak).
         conf = self._zconf if self._zconf is not None else build_config(

@@ -128,13 +128,9 @@ class StreamDevice(StylusDevice):
         frames = self.decoder.feed(data)
         if not frames:
             return None
-        self._frames_read(frames)
         states = [f.to_state(host_ns) for f in frames]
         self._pending.extend(states[1:])
         return states[0]
-
-    def _frames_read(self, frames: list) -> None:
-        """Hook: the frames one ``_read`` brought (a transport may tune its reads to them)."""
 
     def _backend_counters(self) -> dict:
         return self.decoder.counters()

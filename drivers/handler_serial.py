@@ -2,20 +2,21 @@
 
 URL format:  PATH | loop:// | socket://HOST:PORT | any other pyserial URL (rfc2217://, spy://, ...)
              optional query on paths: ``?baudrate=N`` (ignored by USB CDC-ACM and ptys),
-             ``?batch_frames=N`` (frames per wake-up on a terminal; default 1, no batching)
+             ``?read_period_ms=P`` (wake every P ms and take every frame buffered; default 0: a wake per frame)
 Example:     open_device("/dev/hapticalign-touch")   # the udev symlink (systemd/99-hapticalign-touch.rules)
+             open_device("/dev/hapticalign-touch?read_period_ms=2")   # 500 wake-ups a second at 1 kHz
              open_device("socket://127.0.0.1:7777")  # a bridge writing frames to TCP
 
 Opening clears whatever the kernel buffered before we came (stale frames with stale times).
 A vanished port raises DeviceError from ``recv``; EACCES raises DevicePermissionError naming the fix.
 
-Batched wake-ups (terminals: USB CDC-ACM, ptys; opt-in, ``?batch_frames=2``): while frames come
-faster than one per ``BATCH_MAX_PERIOD_NS``, the port's VMIN is set to ``batch_frames`` whole
-frames (at most 255 bytes), so the reader wakes once per batch instead of once per frame, and the
-first frame of a batch waits ``batch_frames - 1`` frame periods longer. A batch cut short (the
-stream slows or stops) is read when ``recv``'s timeout runs out, and a slower stream turns
-batching off. The default, 1, wakes once per frame, the read itself blocking (VMIN 0, VTIME = the
-timeout in tenths of a second; no select before it). Sockets and ``loop://`` are never batched.
+Wake-ups. By default (``read_period_ms`` 0) a port with a file descriptor is read as frames come:
+on a terminal the fd is blocking with VMIN 0 and VTIME = the timeout in tenths of a second, so the
+read itself waits (no select before it). With ``read_period_ms=P`` the fd is non-blocking and read
+on a fixed grid every P ms, taking whatever the kernel buffered since: at 1 kHz a wake-up then
+carries P frames, and the Python work of each wake-up runs once warm instead of once per frame
+(``hapticalign bench drivers``), for at most P ms more between a frame's arrival and its state.
+Ports without a descriptor (``loop://``, ``socket://``) are read as frames come.
 """
 from __future__ import annotations
 
@@ -24,16 +25,16 @@ import io
 import math
 import os
 import select
+import time
 import urllib.parse
 
 import serial
 
 try:
     import termios
-except ImportError:  # not posix: no batching
+except ImportError:  # not posix: pyserial's own reads
     termios = None
 
-from hapticalign.drivers import protocol
 from hapticalign.drivers.device import StreamDevice
 from hapticalign.errors import DeviceError, DevicePermissionError
 
@@ -43,12 +44,8 @@ PERMISSION_FIX = (
     "sudo udevadm control --reload && sudo udevadm trigger"
 )
 READ_CHUNK = 4096
-# Off by default: batching two frames saves ~1.5 % of a core at 1 kHz (hapticalign bench drivers)
-# but delays half the frames, and so button edges, by a frame period (write->state p99 2.5 ms vs 1.4).
-BATCH_FRAMES = 1
-# Batch only a stream at least this fast (~670 Hz), so the first frame of a batch waits ≤ 1.5 ms.
-BATCH_MAX_PERIOD_NS = 1_500_000
-MAX_VMIN = 255  # VMIN is one byte
+READ_PERIOD_MS = 0.0      # the driver's default: a wake-up per frame (the daemon sets its own)
+MAX_READ_PERIOD_MS = 50.0  # beyond this a frame waits longer than any consumer of 1 kHz states allows
 
 
 def _split(url: str) -> tuple[str, dict]:
@@ -63,9 +60,17 @@ class SerialDevice(StreamDevice):
     """Frames from a pyserial port (posix ports are read with select on their fd: no per-call reconfigure)."""
 
     def __init__(self, url: str, timeout: float = 0.1, baudrate: int | None = None,
-                 batch_frames: int | None = None) -> None:
+                 read_period_ms: float | None = None) -> None:
         super().__init__(url, timeout)
         port, opts = _split(url)
+        period = opts.get("read_period_ms", READ_PERIOD_MS if read_period_ms is None else read_period_ms)
+        try:
+            self.read_period_ms = float(period)
+        except (TypeError, ValueError):
+            self.read_period_ms = math.nan
+        if not 0.0 <= self.read_period_ms <= MAX_READ_PERIOD_MS:
+            raise DeviceError(f"{url}: read_period_ms must be a number of milliseconds from 0 to "
+                              f"{MAX_READ_PERIOD_MS:g}, got {period!r}")
         baud = int(opts.get("baudrate", baudrate or 115200))
         try:
             self._ser = serial.serial_for_url(port, baudrate=baud, timeout=timeout)
@@ -82,14 +87,6 @@ class SerialDevice(StreamDevice):
         except (serial.SerialException, OSError) as exc:
             self._ser.close()
             raise DeviceError(f"{url}: cannot clear the input buffer: {exc}") from None
-        batch = opts.get("batch_frames", BATCH_FRAMES if batch_frames is None else batch_frames)
-        try:
-            self.batch_frames = int(batch)
-        except ValueError:
-            self.batch_frames = 0
-        if self.batch_frames < 1:
-            self._ser.close()
-            raise DeviceError(f"{url}: batch_frames must be a whole number ≥ 1, got {batch!r}")
         self._tty_attrs = None
         self._blocking_vtime: int | None = None   # set: a terminal read blocking, VMIN 0, this VTIME
         if termios is not None and self._fd is not None:
@@ -98,11 +95,26 @@ class SerialDevice(StreamDevice):
                     self._tty_attrs = termios.tcgetattr(self._fd)
             except (termios.error, OSError):
                 self._tty_attrs = None
-        self.vmin = 0                 # as pyserial leaves it: wake on any byte
-        if self._tty_attrs is not None and self.batch_frames == 1:
+        # period reads need a descriptor to read without blocking; without one, frames as they come
+        self._period_ns = int(self.read_period_ms * 1e6) if self._fd is not None else 0
+        self._next_read_ns = 0
+        self.period_reads = 0
+        if self._period_ns:
+            self._set_polled_reads()
+        elif self._tty_attrs is not None:
             self._tty_attrs = self._set_blocking_reads(self._tty_attrs)
-        self._last_dev_ns: int | None = None
-        self.batched_reads = 0
+
+    def _set_polled_reads(self) -> None:
+        """Non-blocking reads that return at once (a terminal with VMIN 0, VTIME 0)."""
+        if self._tty_attrs is not None:
+            attrs = self._tty_attrs
+            attrs[6][termios.VMIN] = 0
+            attrs[6][termios.VTIME] = 0
+            try:
+                termios.tcsetattr(self._fd, termios.TCSANOW, attrs)
+            except (termios.error, OSError):
+                pass   # pyserial's own settings also read without waiting on a non-blocking fd
+        os.set_blocking(self._fd, False)
 
     def _set_blocking_reads(self, attrs):
         """One syscall per wake-up instead of two: a blocking read with VMIN 0 and VTIME returns as
@@ -144,45 +156,15 @@ class SerialDevice(StreamDevice):
             raise DeviceError(f"{self.url}: device disconnected (end of file)")
         return data
 
-    def _set_vmin(self, vmin: int) -> None:
-        attrs = self._tty_attrs
-        attrs[6][termios.VMIN] = vmin
-        attrs[6][termios.VTIME] = 0
-        try:
-            termios.tcsetattr(self._fd, termios.TCSANOW, attrs)
-        except (termios.error, OSError):
-            self._tty_attrs = None    # cannot tune this port: plain wake-ups from now on
-            return
-        self.vmin = vmin
-
-    def _frames_read(self, frames: list) -> None:
-        if self._tty_attrs is None or self._blocking_vtime is not None:
-            return
-        last = self._last_dev_ns
-        self._last_dev_ns = frames[-1].device_time_ns
-        first = frames[0].device_time_ns if last is None else last
-        n = len(frames) if last is None else len(frames) + 1
-        fast = n > 1 and 0 < (self._last_dev_ns - first) <= BATCH_MAX_PERIOD_NS * (n - 1)
-        if fast:
-            f = frames[-1]
-            size = protocol.HEADER_SIZE + protocol.BASE_PAYLOAD_SIZE + protocol.CRC_SIZE + protocol.ANGLES_SIZE * (
-                (f.joints_rad is not None) + (f.gimbal_rad is not None))
-            k = min(self.batch_frames, MAX_VMIN // size)
-            want = k * size if k > 1 else 0
-        else:
-            want = 0
-        if want != self.vmin:
-            self._set_vmin(want)
-
     def _read(self, timeout: float) -> bytes:
         try:
+            if self._period_ns:
+                return self._read_on_grid(timeout)
             if self._blocking_vtime is not None:
                 return self._read_blocking(timeout)
             if self._fd is not None:
                 # select + os.read on pyserial's (non-blocking) fd: a third of pyserial.read's cost
                 ready, _, _ = select.select([self._fd], [], [], timeout)
-                if self.vmin > 1:
-                    return self._read_batch(bool(ready))
                 if not ready:
                     return b""
                 try:
@@ -199,34 +181,42 @@ class SerialDevice(StreamDevice):
             # a vanished port: EIO on a pty whose master closed, SerialException from pyserial
             raise DeviceError(f"{self.url}: device disconnected ({exc})") from None
 
-    def _read_batch(self, ready: bool) -> bytes:
-        """Everything buffered. With VMIN > 64 a terminal read returns at most 64 bytes (the tty
-        layer's copy buffer), so read until the buffer is empty; when select timed out with
-        fewer than VMIN bytes there (a batch cut short), this takes those too."""
+    def _read_on_grid(self, timeout: float) -> bytes:
+        """Sleep to the next read time on the P-ms grid (or for ``timeout``, if that comes first),
+        then take everything buffered. The grid keeps the wake-up rate at 1/P whatever a wake-up
+        costs; a reader that fell behind a whole period reads at once and starts the grid anew."""
+        now = time.monotonic_ns()
+        due = self._next_read_ns
+        if due > now:
+            wait_ns = due - now
+            if wait_ns > timeout * 1e9:
+                time.sleep(max(0.0, timeout))
+                return b""
+            time.sleep(wait_ns / 1e9)
+        self._next_read_ns = due + self._period_ns if due + self._period_ns > now else now + self._period_ns
         parts = []
-        n = 0
-        while n < READ_CHUNK:
+        while True:
             try:
                 chunk = os.read(self._fd, READ_CHUNK)
             except BlockingIOError:
                 break
             if not chunk:
-                if parts:
+                # a terminal with VMIN 0 reads as empty when nothing is buffered; a hung-up line
+                # reads as ready and empty
+                if parts or not select.select([self._fd], [], [], 0)[0]:
                     break
-                raise DeviceError(f"{self.url}: device disconnected (end of file)")
+                chunk = os.read(self._fd, READ_CHUNK)
+                if not chunk:
+                    raise DeviceError(f"{self.url}: device disconnected (end of file)")
             parts.append(chunk)
-            n += len(chunk)
-        if not ready and not parts:
-            return b""
-        self.batched_reads += 1
-        if not ready:
-            self._last_dev_ns = None   # the stream paused: learn its rate again before batching
-            self._set_vmin(0)
+            if len(chunk) < READ_CHUNK:
+                break
+        self.period_reads += 1
         return parts[0] if len(parts) == 1 else b"".join(parts)
 
     def _backend_counters(self) -> dict:
         out = super()._backend_counters()
-        out["batched_reads"] = self.batched_reads
+        out["period_reads"] = self.period_reads
         return out
 
     def _send_internal(self, data: bytes) -> None:
@@ -252,4 +242,4 @@ def _map_open_error(url: str, exc: Exception) -> DeviceError:
 
 
 def open_url(url: str, timeout: float = 0.1, **options) -> SerialDevice:
-    return SerialDevice(url, timeout, baudrate=options.get("baudrate"), batch_frames=options.get("batch_frames"))
+    return SerialDevice(url, timeout, baudrate=options.get("baudrate"), read_period_ms=options.get("read_period_ms"))
