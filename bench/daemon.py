@@ -202,6 +202,7 @@ def run(args) -> int:
     lat_press = [(t - m["timing"]["press_t_ns"]) / 1e6 for t, m in window if m.get("timing")]
     lat_ready = [(t - m["timing"]["ready_t_ns"]) / 1e6 for t, m in window if m.get("timing")]
     est_ms = [m["timing"]["estimate_ms"] for _, m in window if m.get("timing")]
+    speculative = sum(bool(m["timing"].get("speculative")) for _, m in window if m.get("timing"))
     files = list(records.glob("*.mcap"))
     mcap_bytes = sum(p.stat().st_size for p in files)
     captures = _capture_decisions(files)
@@ -236,6 +237,7 @@ def run(args) -> int:
         "capture_ready_to_base_pose_ms": {"n": len(lat_ready), "p50": _pct(lat_ready, 50), "p99": _pct(lat_ready, 99),
                                           "max": _pct(lat_ready, 100)},
         "estimator_ms": {"p50": _pct(est_ms, 50), "p99": _pct(est_ms, 99)},
+        "estimates_speculative": f"{speculative} of {len(est_ms)}",
         "mcap_bytes_per_minute": int(mcap_bytes / (recorded_s / 60.0)),
         "mcap_files": len(files),
         "captures_whole_run": captures,

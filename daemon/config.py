@@ -77,6 +77,8 @@ class CaptureConfig:
     max_speed_m_s: float = _opt(0.05, "stylus faster than this around the press: rejected as moving (m/s)", lo=0.0, lo_open=True)
     speed_window_ms: float = _opt(100.0, "stylus speed is checked at least this long before the press, and after it with align = centred (ms)", lo=1.0, hi=5000.0)
     min_separation_m: float = _opt(0.032, "fingertip closer than this to an accepted press: rejected (m; paper §3.4: 3.2 cm)", lo=0.0, hi=1.0)
+    speculate: bool = _opt(True, "align = before: capture and estimate a press at the button's first edge, while the debounce still "
+                                 "confirms it; the result is used only if the confirmed press captures the same (pose sooner by about the debounce)")
 
 
 @dataclass

@@ -34,8 +34,10 @@ from hapticalign.daemon.controls import COMMANDS, Button2Gesture, run_command
 from hapticalign.daemon.payloads import JSON_ENCODING, PayloadError, WorldSample
 from hapticalign.daemon.recording_pipe import RecordingPipe
 from hapticalign.daemon.session import CalibrationSession
+from hapticalign.daemon.speculation import EstimateMemo
 from hapticalign.daemon.streams import ClockOffset, SampleBuffer
 from hapticalign.daemon.zenoh_config import build_config
+from hapticalign.drivers.events import ButtonEdge
 from hapticalign.drivers.protocol import fill_quats
 from hapticalign.errors import ConfigError, EstimationError, HapticAlignError, InputError
 from hapticalign.threads import named_thread
@@ -196,6 +198,9 @@ class Daemon:
         self._lock = threading.RLock()          # session, calibration, status fields
         self._jobs: queue.Queue[_Job] = queue.Queue()
         self._pending: deque[PressTrigger] = deque()
+        self._speculative: PressTrigger | None = None   # a button-1 edge awaiting its speculative capture
+        self._edge: tuple[int, int] | None = None          # (device ns, host ns) of the last button-1 edge
+        self.memo: EstimateMemo | None = None
         self._stop = threading.Event()
         self._stopped = False
         self._started = False
@@ -267,7 +272,10 @@ class Daemon:
             zs.declare_queryable(f"{p}/status", self._on_query_status),
             zs.declare_queryable(f"{p}/cmd/*", self._on_query_cmd),
         ]
-        self.session = CalibrationSession(self.cfg.session, self._estimator.estimate)
+        self.memo = EstimateMemo(self._estimator.estimate)
+        self.session = CalibrationSession(self.cfg.session, self.memo)
+        if hasattr(self._reader, "report_edges"):
+            self._reader.report_edges = True
         self._worker = named_thread(self._work, "hapticalign-worker", "ha-worker")
         self._worker.start()
         self._reader.add_listener(self._on_device)
@@ -336,6 +344,8 @@ class Daemon:
         try:
             if isinstance(event, StylusState):
                 self._on_state(event)
+            elif isinstance(event, ButtonEdge):
+                self._on_edge(event)
             elif hasattr(event, "button"):
                 self._on_button(event)
             elif hasattr(event, "connected"):
@@ -372,9 +382,23 @@ class Daemon:
             self._pubs["stylus"].put(payloads.stylus_payload(msg))
             self.stylus_published += 1
 
+    def _on_edge(self, ev: ButtonEdge) -> None:
+        """Button 1 went down (not yet debounced): let the worker capture and estimate it now."""
+        if ev.button != 1 or not ev.pressed:
+            return
+        t = self._device_to_host(int(ev.device_time_ns), int(ev.host_time_ns))
+        self._edge = (int(ev.device_time_ns), t)
+        cap = self.cfg.capture
+        if cap.speculate and cap.align == "before":
+            self._jobs.put(_Job("speculate", PressTrigger(t, int(ev.device_time_ns), ev.state)))
+
     def _on_button(self, ev) -> None:
         self.button_events += 1
-        t = self._device_to_host(int(ev.device_time_ns), int(ev.host_time_ns))
+        edge = self._edge
+        if edge is not None and edge[0] == int(ev.device_time_ns):
+            t = edge[1]   # the press time its edge was given: a speculative capture then matches
+        else:
+            t = self._device_to_host(int(ev.device_time_ns), int(ev.host_time_ns))
         self._record("/stylus/button", {"button": int(ev.button), "pressed": bool(ev.pressed),
                                         "device_time_ns": int(ev.device_time_ns), "host_time_ns": int(ev.host_time_ns),
                                         "press_time_ns": t}, t)
@@ -423,7 +447,7 @@ class Daemon:
         try:
             if buf is not None:
                 buf.add(ws)
-                if self._pending:
+                if self._pending or self._speculative is not None:
                     self._jobs.put(_WAKE)   # a press waits on this stream: judge it now, not at a poll
             self._record(topic, ws, now)
             if ws.tracked:
@@ -494,7 +518,8 @@ class Daemon:
         interval = int(self.cfg.publish.status_interval_s * 1e9)
         while not self._stop.is_set():
             self.heartbeat_ns = self._now()
-            timeout = self._pending_wait_s() if self._pending else 0.05
+            waiting = self._pending[0] if self._pending else self._speculative
+            timeout = self._pending_wait_s(waiting) if waiting is not None else 0.05
             try:
                 job = self._jobs.get(timeout=timeout)
             except queue.Empty:
@@ -503,6 +528,7 @@ class Daemon:
                 if job is not None and job is not _WAKE:
                     self._run_job(job)
                 self._process_pending()
+                self._process_speculation()
                 now = self._now()
                 # On change, but at most every MIN_STATUS_GAP_NS: a flood of bad payloads marks it dirty each time.
                 if (self._status_dirty.is_set() and now - last_status >= MIN_STATUS_GAP_NS) or now - last_status >= interval:
@@ -520,8 +546,8 @@ class Daemon:
         except Exception as exc:
             self._internal_error("worker shutdown", exc)
 
-    def _pending_wait_s(self) -> float:
-        """How long the worker may sleep with a press pending (s).
+    def _pending_wait_s(self, trig: PressTrigger) -> float:
+        """How long the worker may sleep with a press ``trig`` pending (s).
 
         HMD / fingertip samples wake it themselves (``_WAKE``); the stylus does not, so until the
         speed window's end it sleeps up to that time, then polls every 0.5 ms for the state that
@@ -529,7 +555,6 @@ class Daemon:
         late (a stalled reader: faster polls would only take the GIL from it). At most 50 ms: the
         heartbeat.
         """
-        trig = self._pending[0]
         now = self._now()
         newest = self.stylus.newest_host_ns()
         due = self.capturer.stylus_due_ns(trig)
@@ -540,7 +565,17 @@ class Daemon:
         return min(0.05, max(0.0005, wait_ns / 1e9))
 
     def _run_job(self, job: _Job) -> None:
+        if job.kind == "speculate":
+            with self._lock:
+                due = (self.session.state == "collecting"
+                       and len(self.session.presses) + 1 >= self.cfg.session.min_presses)
+            self._speculative = job.payload if due else None
+            job.done.set()
+            return
         if job.kind == "press":
+            spec = self._speculative
+            if spec is not None and spec.device_time_ns == job.payload.device_time_ns:
+                self._speculative = None   # confirmed before its speculative capture was ready
             with self._lock:
                 if self.session.state != "collecting":
                     if not self.cfg.session.auto_start:
@@ -564,21 +599,35 @@ class Daemon:
                 if self.session.state != "collecting":
                     continue
                 result = self.capturer.capture(trig, self.session.presses)
-                t0 = time.perf_counter()
                 outcome = self.session.add(result)
-                est_ms = (time.perf_counter() - t0) * 1e3
                 index = self.session.captures
             self._record("/capture", {"index": index, **result.to_json()}, ready_ns)
             if not result.accepted:
                 log.info("press %d rejected (%s): %s", index, result.reason, result.detail)
             if outcome.estimate is not None:
-                timing = {"press_t_ns": int(trig.host_time_ns), "ready_t_ns": int(ready_ns), "estimate_ms": round(est_ms, 3)}
+                timing = {"press_t_ns": int(trig.host_time_ns), "ready_t_ns": int(ready_ns),
+                          "estimate_ms": round(self.memo.last_ms, 3), "speculative": self.memo.last_hit}
                 self._publish_estimate(outcome.estimate, final=outcome.finished, timing=timing)
             elif outcome.estimate_error:
                 self._status_note(f"estimate failed: {outcome.estimate_error}")
             if outcome.finished:
                 self._on_finished(outcome.finish_reason)
             self._status_dirty.set()
+
+    def _process_speculation(self) -> None:
+        """Capture the waiting button-1 edge as its press would be, and estimate with it (``memo``),
+        once its samples are in; real presses come first. Nothing in the session changes."""
+        trig = self._speculative
+        if trig is None or self._pending or not self.capturer.ready(trig, self._now()):
+            return
+        self._speculative = None
+        with self._lock:
+            if self.session.state != "collecting":
+                return
+            presses = list(self.session.presses)
+        result = self.capturer.capture(trig, presses)
+        if result.accepted and len(presses) + 1 >= self.cfg.session.min_presses:
+            self.memo.precompute(presses + [result.press])
 
     def _command(self, name: str, source: str) -> dict:
         """Run one session command (worker thread only); returns the command reply."""

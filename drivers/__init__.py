@@ -7,8 +7,8 @@ and returns a ``StylusDevice`` whose ``recv`` gives ``core.StylusState`` in SI u
 ``hapticalign.drivers.protocol`` and docs/protocol.md.
 """
 from hapticalign.drivers.device import StreamDevice, StylusDevice
-from hapticalign.drivers.events import ButtonEvent, ConnectionEvent
+from hapticalign.drivers.events import ButtonEdge, ButtonEvent, ConnectionEvent
 from hapticalign.drivers.reader import DeviceReader
 from hapticalign.drivers.url import open_device
 
-__all__ = ["open_device", "DeviceReader", "ButtonEvent", "ConnectionEvent", "StylusDevice", "StreamDevice"]
+__all__ = ["open_device", "DeviceReader", "ButtonEvent", "ButtonEdge", "ConnectionEvent", "StylusDevice", "StreamDevice"]

@@ -16,7 +16,7 @@ from typing import Callable
 
 from hapticalign.core import StylusState
 from hapticalign.drivers.device import StylusDevice
-from hapticalign.drivers.events import ButtonEvent, ConnectionEvent
+from hapticalign.drivers.events import ButtonEdge, ButtonEvent, ConnectionEvent
 from hapticalign.drivers.ring import StateRing
 from hapticalign.drivers.url import open_device
 from hapticalign.errors import DeviceError, DevicePermissionError
@@ -36,12 +36,14 @@ class DeviceReader:
     the event carries the first sample of the new level. ``ring_seconds``: history kept for
     ``state_at``/``speed``, sized at ``expected_rate_hz``. ``stall_s``: no frame for this long on an
     open port counts a stall and reopens the port. ``open_options`` go to ``open_device``.
+    ``report_edges``: also emit a ``ButtonEdge`` at the first sample of every new level, before
+    the debounce has confirmed it.
     """
 
     def __init__(self, url: str, *, debounce_ms: float = 10.0, ring_seconds: float = 10.0,
                  reconnect_backoff: tuple = (0.1, 2.0), stall_s: float = 1.0, expected_rate_hz: float = 1000.0,
                  poll_s: float = 0.05, open_options: dict | None = None,
-                 device_factory: Callable[..., StylusDevice] | None = None) -> None:
+                 device_factory: Callable[..., StylusDevice] | None = None, report_edges: bool = False) -> None:
         self.url = url
         self.debounce_ns = int(debounce_ms * 1e6)
         self.backoff_min, self.backoff_max = float(reconnect_backoff[0]), float(reconnect_backoff[1])
@@ -49,6 +51,7 @@ class DeviceReader:
         self.poll_s = poll_s
         self._open_options = dict(open_options or {})
         self._factory = device_factory or open_device
+        self.report_edges = bool(report_edges)
         self.ring = StateRing(int(ring_seconds * expected_rate_hz * 1.2) + 16)
         self._rate_hint = expected_rate_hz
         self._listeners: list = []
@@ -255,6 +258,8 @@ class DeviceReader:
                 continue
             if cand is None:
                 self._candidate[b] = cand = s
+                if self.report_edges:
+                    self._emit(ButtonEdge(b, level, s.device_time_ns, s.host_time_ns, s))
             if s.device_time_ns - cand.device_time_ns >= self.debounce_ns:
                 self._level[b] = level
                 self._candidate[b] = None

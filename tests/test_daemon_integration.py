@@ -121,6 +121,9 @@ def test_full_calibration_received_by_an_independent_subscriber(tmp_path):
         assert all(np.isfinite(final["position_std_m"])) and final["session_id"]
         # an estimate after each accepted press from the 6th on
         assert [m["n_presses"] for _, m in client.msgs["base_pose"]] == [6, 7, 8]
+        # estimated while the button was still being debounced (capture.speculate), and said so
+        assert any(m["timing"]["speculative"] for _, m in client.msgs["base_pose"]), \
+            [m["timing"] for _, m in client.msgs["base_pose"]]
         # a late client gets the calibration from the queryable at once
         ok, late = client.get("base_pose")
         assert ok and late == final

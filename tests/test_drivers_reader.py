@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from hapticalign.core import StylusState
-from hapticalign.drivers import ButtonEvent, ConnectionEvent, DeviceReader, open_device
+from hapticalign.drivers import ButtonEdge, ButtonEvent, ConnectionEvent, DeviceReader, open_device
 from hapticalign.drivers import protocol as p
 from hapticalign.sim_devices.touch import SimHidBus, SimHidTouch, SimTouch
 from touch_placeholder import PlaceholderScenario
@@ -74,6 +74,30 @@ def test_a_glitch_shorter_than_the_debounce_is_not_a_press(tmp_path):
             r.add_listener(c)
             assert wait_for(lambda: r.stats()["frames"] > 2100, 5.0)
     assert c.of(ButtonEvent) == []
+
+
+def test_edges_come_at_the_first_sample_before_their_debounced_event_and_a_blip_is_only_an_edge(tmp_path):
+    sc = PlaceholderScenario(duration_s=1.0, press_times_s=(0.2, 0.6), hold_s=0.1)
+    with SimTouch(sc, 1000, link=str(tmp_path / "t")) as s:
+        c = Collect()
+        with DeviceReader(s.link, debounce_ms=10, report_edges=True) as r:
+            r.add_listener(c)
+            assert wait_for(lambda: sum(e.pressed for e in c.of(ButtonEvent)) >= 2, 5.0)
+        with c.lock:
+            order = [e for e in c.events if isinstance(e, (ButtonEdge, ButtonEvent))]
+    for k, ev in enumerate(order):
+        if isinstance(ev, ButtonEvent):
+            edge = next(e for e in reversed(order[:k]) if isinstance(e, ButtonEdge) and e.button == ev.button)
+            assert (edge.pressed, edge.device_time_ns, edge.state) == (ev.pressed, ev.device_time_ns, ev.state)
+    blip = PlaceholderScenario(duration_s=1.0, press_times_s=(0.2,), hold_s=0.004)
+    with SimTouch(blip, 1000, link=str(tmp_path / "b")) as s:
+        c = Collect()
+        with DeviceReader(s.link, debounce_ms=10, report_edges=True) as r:
+            r.add_listener(c)
+            assert wait_for(lambda: r.stats()["frames"] > 1100, 5.0)
+    assert c.of(ButtonEvent) == [] and any(e.pressed for e in c.of(ButtonEdge))
+    with DeviceReader(str(tmp_path / "none")) as r:   # off by default
+        assert r.report_edges is False
 
 
 def test_ring_buffer_interpolates_and_measures_speed(sim):

@@ -1,0 +1,77 @@
+"""Speculative estimates: a press's estimate computed while its button is still being debounced.
+
+With ``capture.align = "before"`` a capture needs nothing from after the press, so the worker can
+capture a press and run the estimator on it as soon as the button's level first changes (the
+reader's ``ButtonEdge``), while the debounce (``device.debounce_ms``) still decides whether it is a
+press at all. When the debounced press comes and its capture gives the same press, the session's
+estimate is the one already computed, and the base pose follows the press by about the estimate's
+time instead of the debounce plus the estimate. A bounce that never becomes a press, or a capture
+that comes out different, only costs the discarded estimate's CPU. Decisions never depend on it:
+the session sees every capture exactly as it would without speculation.
+"""
+from __future__ import annotations
+
+import time
+from typing import Callable, Sequence
+
+import numpy as np
+
+from hapticalign.core import Estimate, Press
+from hapticalign.errors import EstimationError, InputError
+
+
+def press_key(p: Press) -> tuple:
+    """Everything of a press an estimator may read, as bytes: equal keys, equal estimates."""
+    f_ori = p.fingertip_orientation
+    return (np.asarray(p.hmd_position, dtype=float).tobytes(), np.asarray(p.fingertip_position, dtype=float).tobytes(),
+            np.asarray(p.pen_position, dtype=float).tobytes(), p.pen_orientation.as_quat().tobytes(),
+            None if f_ori is None else f_ori.as_quat().tobytes(), int(p.device_time_ns), int(p.host_time_ns))
+
+
+class EstimateMemo:
+    """``estimate_fn`` with one answer kept aside. ``precompute(presses)`` runs it now and keeps the
+    result, or the error it raised; the next call with equal presses is answered from it (once).
+    Counters: ``precomputed``, ``hits``, ``misses`` (calls that had to run the estimator);
+    ``last_ms`` is how long the estimator ran for the last answer given, wherever it ran, and
+    ``last_hit`` whether that answer was the precomputed one."""
+
+    def __init__(self, estimate_fn: Callable[[list], Estimate]):
+        self._fn = estimate_fn
+        self._key: tuple | None = None
+        self._answer: tuple = (None, None)
+        self._answer_ms = 0.0
+        self.precomputed = self.hits = self.misses = 0
+        self.last_ms = 0.0
+        self.last_hit = False
+
+    def precompute(self, presses: Sequence[Press]) -> None:
+        presses = list(presses)
+        t0 = time.perf_counter()
+        try:
+            answer = (self._fn(presses), None)
+        except (InputError, EstimationError) as exc:
+            answer = (None, exc)
+        self._answer_ms = (time.perf_counter() - t0) * 1e3
+        self._key, self._answer = tuple(press_key(p) for p in presses), answer
+        self.precomputed += 1
+
+    def __call__(self, presses: Sequence[Press]) -> Estimate:
+        presses = list(presses)
+        key, self._key = self._key, None
+        if key is not None and len(key) == len(presses) and key == tuple(press_key(p) for p in presses):
+            self.hits += 1
+            self.last_ms, self.last_hit = self._answer_ms, True
+            estimate, error = self._answer
+            if error is not None:
+                raise error
+            return estimate
+        self.misses += 1
+        self.last_hit = False
+        t0 = time.perf_counter()
+        try:
+            return self._fn(presses)
+        finally:
+            self.last_ms = (time.perf_counter() - t0) * 1e3
+
+    def stats(self) -> dict:
+        return {"precomputed": self.precomputed, "hits": self.hits, "misses": self.misses}
