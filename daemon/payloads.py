@@ -54,7 +54,10 @@ class WorldSample:
             "position": self.position.tolist(),
             "tracked": bool(self.tracked),
         }
-        if self.orientation is not None:
+        q = self.__dict__.get("_quat")
+        if q is not None:
+            out["orientation"] = list(q)
+        elif self.orientation is not None:
             out["orientation"] = self.orientation.as_quat().tolist()
         if self.confidence is not None:
             out["confidence"] = float(self.confidence)
@@ -183,8 +186,8 @@ def _axis_rotations(convention: str):
     return r, r.inv()
 
 
-def _world_rotation(value, name: str, convention: str) -> Rotation:
-    r = as_quaternion(value, name)
+def _to_internal(r: Rotation, convention: str) -> Rotation:
+    """Rotation(s) given in ``convention`` -> internal {W}: M R Mᵀ (one or many at once)."""
     rot = _axis_rotations(convention)
     if rot is None:
         return conventions.rotation_to_internal(r, convention)
@@ -192,17 +195,68 @@ def _world_rotation(value, name: str, convention: str) -> Rotation:
     return rot[0] * r * rot[1]
 
 
+def _checked_quaternion(value, name: str) -> tuple:
+    """``value`` (4 JSON numbers, x, y, z, w) once it is known to be a unit quaternion; the checks
+    of ``as_quaternion`` without building a Rotation, which waits until someone needs it. Anything
+    doubtful goes through ``as_quaternion`` itself, so a rejection carries its message."""
+    if type(value) is list and len(value) == 4:
+        n2 = value[0] * value[0] + value[1] * value[1] + value[2] * value[2] + value[3] * value[3]
+        if math.isfinite(n2) and abs(math.sqrt(n2) - 1.0) <= QUAT_NORM_TOLERANCE:
+            return tuple(float(v) for v in value)
+    return tuple(as_quaternion(value, name).as_quat().tolist())
+
+
+class ParsedWorldSample(WorldSample):
+    """A WorldSample whose ``orientation`` Rotation is built from the quaternion as received on first
+    access (``_to_internal``, M R Mᵀ): scipy Rotations cost more than the rest of
+    parsing together, and most samples are only buffered and recorded (``fill_world_quats``
+    converts a recorded batch in one call). Behaves as a WorldSample everywhere."""
+
+    def __init__(self, source_time_ns, host_time_ns, position, received_quat=None, convention="internal",
+                 tracked=True, confidence=None, seq=None) -> None:
+        self.__dict__.update(source_time_ns=source_time_ns, host_time_ns=host_time_ns, position=position,
+                             _orientation=None, _received_quat=received_quat, _convention=convention,
+                             tracked=tracked, confidence=confidence, seq=seq)
+
+    @property
+    def orientation(self) -> Rotation | None:
+        r = self._orientation
+        if r is None and self._received_quat is not None:
+            r = _to_internal(Rotation.from_quat(self._received_quat), self._convention)
+            self.__dict__["_orientation"] = r
+        return r
+
+    @property
+    def quat_xyzw(self) -> tuple | None:
+        """The internal orientation as (x, y, z, w) Python floats (``orientation.as_quat()``), kept once computed."""
+        q = self.__dict__.get("_quat")
+        if q is None and self._received_quat is not None:
+            q = tuple(self.orientation.as_quat().tolist())
+            self.__dict__["_quat"] = q
+        return q
+
+
+def fill_world_quats(samples) -> None:
+    """Give many parsed samples their ``quat_xyzw`` with one scipy conversion per convention (the
+    recorder's path); the numbers are each sample's own ``orientation.as_quat()``."""
+    todo: dict[str, list] = {}
+    for s in samples:
+        if type(s) is ParsedWorldSample and s._received_quat is not None and "_quat" not in s.__dict__ \
+                and s._orientation is None:
+            todo.setdefault(s._convention, []).append(s)
+    for convention, group in todo.items():
+        quats = _to_internal(Rotation.from_quat([s._received_quat for s in group]), convention).as_quat().tolist()
+        for s, q in zip(group, quats):
+            s.__dict__["_quat"] = tuple(q)
+
+
 def parse_hmd(payload: bytes, *, convention: str, host_time_ns: int, max_bytes: int, schema_name: str = "hmd") -> WorldSample:
     """``<prefix>/xr/hmd`` -> WorldSample in internal {W}."""
     obj = decode(payload, schema_name, max_bytes=max_bytes)
     try:
-        return WorldSample(
-            source_time_ns=int(obj["t_ns"]),
-            host_time_ns=int(host_time_ns),
-            position=_world_position(obj["position"], "position", convention),
-            orientation=_world_rotation(obj["orientation"], "orientation", convention),
-            seq=obj.get("seq"),
-        )
+        return ParsedWorldSample(
+            int(obj["t_ns"]), int(host_time_ns), _world_position(obj["position"], "position", convention),
+            _checked_quaternion(obj["orientation"], "orientation"), convention, seq=obj.get("seq"))
     except PayloadError:
         raise
     except InputError as exc:
@@ -214,15 +268,12 @@ def parse_fingertip(payload: bytes, *, convention: str, host_time_ns: int, max_b
     obj = decode(payload, "fingertip", max_bytes=max_bytes)
     try:
         ori = obj.get("orientation")
-        return WorldSample(
-            source_time_ns=int(obj["t_ns"]),
-            host_time_ns=int(host_time_ns),
-            position=np.zeros(3) if "position" not in obj else _world_position(obj["position"], "position", convention),
-            orientation=None if ori is None else _world_rotation(ori, "orientation", convention),
-            tracked=bool(obj["tracked"]),
-            confidence=None if obj.get("confidence") is None else float(obj["confidence"]),
-            seq=obj.get("seq"),
-        )
+        return ParsedWorldSample(
+            int(obj["t_ns"]), int(host_time_ns),
+            np.zeros(3) if "position" not in obj else _world_position(obj["position"], "position", convention),
+            None if ori is None else _checked_quaternion(ori, "orientation"), convention,
+            tracked=bool(obj["tracked"]), confidence=None if obj.get("confidence") is None else float(obj["confidence"]),
+            seq=obj.get("seq"))
     except PayloadError:
         raise
     except InputError as exc:

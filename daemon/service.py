@@ -31,7 +31,7 @@ from hapticalign.daemon import payloads
 from hapticalign.daemon.capture import Capturer, PressTrigger
 from hapticalign.daemon.config import DaemonConfig
 from hapticalign.daemon.controls import COMMANDS, Button2Gesture, run_command
-from hapticalign.daemon.payloads import JSON_ENCODING, PayloadError, WorldSample
+from hapticalign.daemon.payloads import JSON_ENCODING, PayloadError, WorldSample, fill_world_quats
 from hapticalign.daemon.recording_pipe import RecordingPipe
 from hapticalign.daemon.session import CalibrationSession
 from hapticalign.daemon.speculation import EstimateMemo
@@ -99,6 +99,28 @@ class _StatePose:
     def __init__(self, s: StylusState):
         self.translation = np.asarray(s.position, dtype=float)
         self.quat_xyzw = _quat(s)
+
+
+class _SamplePose:
+    """An HMD / fingertip sample's pose in {W} as the recorder's pose writer reads it, worked out
+    there (on the writer thread, after ``fill_world_quats``); identity rotation when none was sent."""
+
+    __slots__ = ("_sample",)
+
+    def __init__(self, ws: WorldSample):
+        self._sample = ws
+
+    @property
+    def translation(self) -> np.ndarray:
+        return np.asarray(self._sample.position, dtype=float)
+
+    @property
+    def quat_xyzw(self) -> tuple:
+        ws = self._sample
+        q = getattr(ws, "quat_xyzw", None)
+        if q is None and ws.orientation is not None:
+            q = tuple(ws.orientation.as_quat().tolist())
+        return q if q is not None else (0.0, 0.0, 0.0, 1.0)
 
 
 _STATE_FMT = ('{"device_time_ns":%d,"host_time_ns":%d,"position":[%r,%r,%r],"orientation":[%r,%r,%r,%r],'
@@ -227,7 +249,8 @@ class Daemon:
         self.recording = RecordingPipe(
             schemas={**TOPICS}, preroll_topics=_PREROLL_TOPICS, pre_roll_s=cfg.recording.pre_roll_s,
             flush_interval_s=cfg.recording.flush_interval_s, enabled=cfg.recording.enabled, factory=recorder_factory,
-            prepare={"/stylus/state": fill_quats},
+            prepare={"/stylus/state": fill_quats, "/xr/hmd": fill_world_quats, "/xr/fingertip": fill_world_quats,
+                     "/xr/ground_truth": fill_world_quats, "/sim/truth": fill_world_quats},
             encoders={"/stylus/state": _state_record, "/xr/hmd": _sample_json, "/xr/fingertip": _sample_json,
                       "/xr/ground_truth": _sample_json, "/sim/truth": _sample_json})
 
@@ -451,8 +474,7 @@ class Daemon:
                     self._jobs.put(_WAKE)   # a press waits on this stream: judge it now, not at a poll
             self._record(topic, ws, now)
             if ws.tracked:
-                rot = ws.orientation if ws.orientation is not None else Pose.identity().rotation
-                self._record_pose(f"/pose/{frame}", Pose(rot, ws.position), "world", frame, now)
+                self._record_pose(f"/pose/{frame}", _SamplePose(ws), "world", frame, now)
         except Exception as exc:
             self._internal_error(key, exc)
 

@@ -94,9 +94,28 @@ def test_world_conversion_on_plain_floats_matches_the_numpy_and_scipy_path(conv)
         fast_p = payloads._world_position(p, "position", conv)
         ref_p = conventions.position_to_internal(as_vector3(p, "position", limit_m=ABSURD_WORLD_M), conv)
         assert fast_p.tolist() == ref_p.tolist()      # M holds 0 and ±1: exactly equal
-        fast_r = payloads._world_rotation(q, "orientation", conv)
+        sample = payloads.ParsedWorldSample(0, 0, fast_p, payloads._checked_quaternion(q, "orientation"), conv)
+        fast_r = sample.orientation                    # built lazily, on first access
         ref_r = conventions.rotation_to_internal(as_quaternion(q, "orientation"), conv)
         assert (fast_r.inv() * ref_r).magnitude() < 1e-12
+        assert sample.quat_xyzw == tuple(fast_r.as_quat().tolist())
+
+
+@pytest.mark.parametrize("conv", ["openxr", "unity", "internal"])
+def test_a_recorded_batch_gets_the_quaternions_each_sample_would_give_alone(conv):
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(9)
+    quats = [tuple(q) for q in Rotation.random(40, random_state=rng).as_quat().tolist()]
+    batch = [payloads.ParsedWorldSample(k, k, np.zeros(3), q, conv) for k, q in enumerate(quats)]
+    alone = [payloads.ParsedWorldSample(k, k, np.zeros(3), q, conv) for k, q in enumerate(quats)]
+    untracked = payloads.ParsedWorldSample(0, 0, np.zeros(3), None, conv, tracked=False)
+    payloads.fill_world_quats(batch + [untracked])
+    assert all(s.__dict__["_orientation"] is None for s in batch)      # no Rotation per sample
+    assert [s.quat_xyzw for s in batch] == [tuple(s.orientation.as_quat().tolist()) for s in alone]
+    assert [s.to_json() for s in batch] == [s.to_json() for s in alone]
+    assert untracked.quat_xyzw is None and "orientation" not in untracked.to_json()
 
 
 @pytest.mark.parametrize("value, name, match", [
@@ -106,6 +125,8 @@ def test_world_conversion_on_plain_floats_matches_the_numpy_and_scipy_path(conv)
 def test_world_conversion_refuses_what_the_core_checks_refuse_with_their_message(value, name, match):
     from hapticalign.errors import InputError
 
-    fn = payloads._world_position if name == "position" else payloads._world_rotation
     with pytest.raises(InputError, match=match):
-        fn(value, name, "openxr")
+        if name == "position":
+            payloads._world_position(value, name, "openxr")
+        else:
+            payloads._checked_quaternion(value, name)
