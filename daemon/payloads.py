@@ -338,34 +338,34 @@ def stylus_message(T_W_P: Pose, *, convention: str, host_time_ns: int, device_ti
 class StylusProjector:
     """T_W_P = T_W_D @ T_D_P in an external world convention, with the constant parts done once.
 
-    ``world_pose_from_internal`` conjugates a pose by the axis map M; for a fixed calibration the
-    product M^T R_W_D is fixed, so each stylus sample costs one Rotation product (a proper M) and a
-    3x3 matrix-vector product instead of two conversions. Improper maps (Unity) take the general path.
+    ``world_pose_from_internal`` conjugates a pose by the axis map M: R_ext = Mᵀ R_W_D R_D_P M and
+    p_ext = Mᵀ (R_W_D p_D_P + t_W_D). For a fixed calibration A = Mᵀ R_W_D and Mᵀ t_W_D are fixed,
+    so a stylus sample costs two 3×3 products and one scipy conversion of the (proper) result to a
+    quaternion, for proper and improper (Unity) maps alike; a decoded state's wire matrix goes in
+    as it is (``project_matrix``).
     """
 
     def __init__(self, T_W_D: Pose, convention: str):
         self.T_W_D = T_W_D
         self.convention = convention
         m = conventions.axis_map(convention)
-        self._proper = np.linalg.det(m) > 0
-        if self._proper:
-            r_m = Rotation.from_matrix(m)
-            self._left = r_m.inv() * T_W_D.rotation          # M^T R_W_D, as a rotation
-            self._right = r_m
-        self._B = m.T @ T_W_D.rotation.as_matrix()
+        self._A = m.T @ T_W_D.rotation.as_matrix()
+        self._M = np.array(m, dtype=float)
         self._c = m.T @ T_W_D.translation
 
     def __call__(self, T_D_P: Pose, *, host_time_ns: int, device_time_ns: int, buttons: int) -> dict:
-        return self.project(T_D_P.translation, T_D_P.rotation.as_quat(), host_time_ns=host_time_ns,
-                            device_time_ns=device_time_ns, buttons=buttons)
+        return self.project_matrix(T_D_P.translation, T_D_P.rotation.as_matrix(), host_time_ns=host_time_ns,
+                                   device_time_ns=device_time_ns, buttons=buttons)
 
     def project(self, position, quat_xyzw, *, host_time_ns: int, device_time_ns: int, buttons: int) -> dict:
         """The ``<prefix>/stylus`` message for T_D_P given as position (m) and quaternion (x, y, z, w) in {D}."""
-        if not self._proper:
-            return stylus_message(self.T_W_D @ Pose.from_quat(position, quat_xyzw), convention=self.convention,
-                                  host_time_ns=host_time_ns, device_time_ns=device_time_ns, buttons=buttons)
-        rot = self._left * Rotation.from_quat(quat_xyzw) * self._right
-        pos = self._B @ np.asarray(position, dtype=float) + self._c
+        return self.project_matrix(position, Rotation.from_quat(quat_xyzw).as_matrix(), host_time_ns=host_time_ns,
+                                   device_time_ns=device_time_ns, buttons=buttons)
+
+    def project_matrix(self, position, R_D_P, *, host_time_ns: int, device_time_ns: int, buttons: int) -> dict:
+        """The same for T_D_P given as position (m) and R_D_P as a 3×3 rotation matrix."""
+        rot = Rotation.from_matrix(self._A @ np.asarray(R_D_P, dtype=float) @ self._M, assume_valid=True)
+        pos = self._A @ np.asarray(position, dtype=float) + self._c
         return {"t_ns": int(host_time_ns), "device_time_ns": int(device_time_ns), "convention": self.convention,
                 "position": pos.tolist(), "orientation": rot.as_quat().tolist(), "buttons": int(buttons)}
 

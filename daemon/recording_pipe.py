@@ -52,6 +52,7 @@ class RecordingPipe:
         self._rec = None
         self._rec_write = None
         self._recording = False          # as seen by producers: a file is (being) opened
+        self._in_hand = 0                # taken off the queue by the writer, not yet written
         self._state = {"enabled": enabled, "path": None, "ok": True, "error": None, "files": 0,
                        "messages": 0, "dropped": 0}
         self._lock = threading.Lock()
@@ -91,7 +92,7 @@ class RecordingPipe:
 
     def status(self) -> dict:
         with self._lock:
-            return dict(self._state, queued=len(self._q))
+            return dict(self._state, queued=len(self._q) + self._in_hand)
 
     def stop(self, timeout: float = 5.0) -> None:
         """Write what is queued, finish the open file, end the thread."""
@@ -107,12 +108,14 @@ class RecordingPipe:
             self._wake.clear()
             while self._q:
                 batch = [self._q.popleft() for _ in range(len(self._q))]
+                self._in_hand = len(batch)
                 self._prepare_batch(batch)
                 for item in batch:
                     try:
                         self._handle(item)
                     except Exception as exc:  # never let one bad message end recording for good
                         self._failed(f"{item[0]} {item[1] if len(item) > 1 else ''}: {exc}")
+                    self._in_hand -= 1
             if self._stop.is_set() and not self._q:
                 break
 

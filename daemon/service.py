@@ -92,13 +92,27 @@ def _state_json(s: StylusState) -> dict:
 
 class _StatePose:
     """A state's T_D_P as the recorder's pose writer reads it (``translation`` m, ``quat_xyzw``),
-    without the scipy Rotation a Pose needs (50 Hz on the device reader thread)."""
+    worked out there: on the writer thread, where ``fill_quats`` has given the state its quaternion
+    with the rest of its batch (50 Hz; nothing of it on the device reader thread)."""
 
-    __slots__ = ("translation", "quat_xyzw")
+    __slots__ = ("_state",)
 
     def __init__(self, s: StylusState):
-        self.translation = np.asarray(s.position, dtype=float)
-        self.quat_xyzw = _quat(s)
+        self._state = s
+
+    @property
+    def translation(self) -> np.ndarray:
+        return np.asarray(self._state.position, dtype=float)
+
+    @property
+    def quat_xyzw(self) -> tuple:
+        return _quat(self._state)
+
+
+def _rotation_matrix(s: StylusState) -> np.ndarray:
+    """R_D_P as a 3×3 matrix: a decoded state's wire matrix as it is, else from its Rotation."""
+    cm = s.__dict__.get("_rotation_cm")
+    return np.array(cm, dtype=float).reshape(3, 3, order="F") if cm is not None else s.orientation.as_matrix()
 
 
 class _SamplePose:
@@ -400,8 +414,8 @@ class Daemon:
             self._next_stylus_pub += period
             if self._next_stylus_pub <= t:
                 self._next_stylus_pub = t + period
-            msg = proj.project(s.position, _quat(s), host_time_ns=t, device_time_ns=int(s.device_time_ns),
-                               buttons=int(s.buttons))
+            msg = proj.project_matrix(s.position, _rotation_matrix(s), host_time_ns=t,
+                                      device_time_ns=int(s.device_time_ns), buttons=int(s.buttons))
             self._pubs["stylus"].put(payloads.stylus_payload(msg))
             self.stylus_published += 1
 

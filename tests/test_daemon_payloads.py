@@ -123,7 +123,7 @@ def test_incoming_rotation_matches_the_conventions_module(conv):
 
 
 @pytest.mark.parametrize("conv", ["openxr", "unity", "internal"])
-def test_stylus_projector_from_a_decoded_states_wire_quaternion(conv):
+def test_stylus_projector_from_a_decoded_states_wire_quaternion_and_matrix(conv):
     # the daemon's path: position and the wire quaternion of a decoded state
     from hapticalign.drivers import protocol
 
@@ -133,8 +133,13 @@ def test_stylus_projector_from_a_decoded_states_wire_quaternion(conv):
         T_D_P = Pose(rot, np.array([0.1, -0.05, 0.02]) * (k % 7 - 3))
         s = protocol.decode_frame(protocol.encode_frame(protocol.frame_from_pose(k, 9, T_D_P))).to_state(1)
         fast = proj.project(s.position, s.quat_xyzw, host_time_ns=1, device_time_ns=2, buttons=3)
+        wire = proj.project_matrix(s.position, np.array(s._rotation_cm).reshape(3, 3, order="F"), host_time_ns=1,
+                                   device_time_ns=2, buttons=3)
         ref = payloads.stylus_message(cal @ s.T_D_P, convention=conv, host_time_ns=1, device_time_ns=2, buttons=3)
-        assert fast.keys() == ref.keys() and fast["convention"] == conv
+        assert fast.keys() == ref.keys() == wire.keys() and fast["convention"] == conv
+        qw = np.array(wire["orientation"])
+        assert np.allclose(wire["position"], ref["position"], atol=1e-12)
+        assert min(np.abs(qw - np.array(ref["orientation"])).max(), np.abs(qw + np.array(ref["orientation"])).max()) < 1e-6
         assert np.allclose(fast["position"], ref["position"], atol=1e-12)
         q1, q2 = np.array(fast["orientation"]), np.array(ref["orientation"])
         assert min(np.abs(q1 - q2).max(), np.abs(q1 + q2).max()) < 1e-9
