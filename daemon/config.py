@@ -35,14 +35,15 @@ def _opt(default, doc: str, *, lo=None, hi=None, choices=None, lo_open=False):
 class DeviceConfig:
     url: str = _opt("", "stylus device URL for hapticalign.drivers.open_device (e.g. a serial port or pty path); required")
     debounce_ms: float = _opt(10.0, "button debounce (ms)", lo=0.0, hi=1000.0)
-    ring_seconds: float = _opt(10.0, "how much stylus history the device reader keeps (s)", lo=1.0, hi=600.0)
-    read_period_ms: float = _opt(2.0, "serial/pty ports: read every this many ms, taking every frame buffered (fewer wake-ups: less CPU, frames up to this much later); 0: a wake-up per frame; a ?read_period_ms= in the URL wins", lo=0.0, hi=50.0)
+    ring_seconds: float = _opt(10.0, "how much stylus history the daemon keeps for captures (s)", lo=1.0, hi=600.0)
+    read_period_ms: float = _opt(4.0, "serial/pty ports: read every this many ms, taking every frame buffered (fewer wake-ups: less CPU, frames up to this much later); 0: a wake-up per frame; a ?read_period_ms= in the URL wins", lo=0.0, hi=50.0)
 
     def make_reader(self):
         """The ``DeviceReader`` these settings describe (not started)."""
         from hapticalign.drivers import DeviceReader
 
-        return DeviceReader(self.url, debounce_ms=self.debounce_ms, ring_seconds=self.ring_seconds,
+        # no ring in the reader: the daemon files every state in its own history (ring_seconds long)
+        return DeviceReader(self.url, debounce_ms=self.debounce_ms, ring_seconds=0,
                             reconnect_backoff=(0.1, 2.0), open_options={"read_period_ms": self.read_period_ms})
 
 

@@ -21,7 +21,7 @@ log = logging.getLogger("hapticalign.daemon")
 
 # Stop queueing (and count the loss) rather than grow without bound if the disk stalls.
 MAX_QUEUE = 200_000
-POLL_S = 0.02
+POLL_S = 0.05
 PREROLL_FLUSH_EVERY = 500
 
 

@@ -34,7 +34,8 @@ class DeviceReader:
 
     ``debounce_ms``: a button level must hold this long (device time) before its edge is reported;
     the event carries the first sample of the new level. ``ring_seconds``: history kept for
-    ``state_at``/``speed``, sized at ``expected_rate_hz``. ``stall_s``: no frame for this long on an
+    ``state_at``/``speed``, sized at ``expected_rate_hz``; 0 keeps none (a listener that keeps
+    its own, as the daemon does: ``latest`` still works, ``state_at`` is None, ``speed`` NaN). ``stall_s``: no frame for this long on an
     open port counts a stall and reopens the port. ``open_options`` go to ``open_device``.
     ``report_edges``: also emit a ``ButtonEdge`` at the first sample of every new level, before
     the debounce has confirmed it.
@@ -52,7 +53,10 @@ class DeviceReader:
         self._open_options = dict(open_options or {})
         self._factory = device_factory or open_device
         self.report_edges = bool(report_edges)
-        self.ring = StateRing(int(ring_seconds * expected_rate_hz * 1.2) + 16)
+        self.ring = StateRing(int(ring_seconds * expected_rate_hz * 1.2) + 16) if ring_seconds > 0 else None
+        self._last_state: StylusState | None = None
+        # without a ring, rate_hz counts states in whole 1 s windows: the current one's end and count, the last one's count
+        self._rate_end = self._rate_n = self._rate_last = 0
         self._rate_hint = expected_rate_hz
         self._listeners: list = []
         self._lock = threading.Lock()
@@ -126,15 +130,19 @@ class DeviceReader:
 
     # -- queries -----------------------------------------------------------------------------
     def latest(self) -> StylusState | None:
-        return self.ring.latest()
+        return self._last_state
 
     def state_at(self, host_time_ns: int) -> StylusState | None:
         """State at a host monotonic time (ns), interpolated between neighbours; None outside the
         history or across a gap longer than 50 ms (a stall or an unplug)."""
+        if self.ring is None:
+            return None
         return self.ring.state_at(int(host_time_ns), max_gap_ns=50_000_000)
 
     def speed(self, host_time_ns: int, window_s: float) -> float:
         """Stylus speed (m/s) in a window of ``window_s`` centred on ``host_time_ns``; NaN without data."""
+        if self.ring is None:
+            return float("nan")
         return self.ring.speed(int(host_time_ns), window_s)
 
     def stats(self) -> dict:
@@ -148,7 +156,7 @@ class DeviceReader:
                         out[k] += v
         connected_ns = self._connected_total_ns + (now - self._connected_since if self._connected else 0)
         out.update(
-            rate_hz=float(self.ring.count_since(now - 1_000_000_000)),
+            rate_hz=float(self.ring.count_since(now - 1_000_000_000)) if self.ring is not None else self._rate_hz(now),
             button_events=self._button_events,
             connected=self._connected,
             connected_s=connected_ns / 1e9,
@@ -158,6 +166,10 @@ class DeviceReader:
             last_error=self.last_error,
         )
         return out
+
+    def _rate_hz(self, now: int) -> float:
+        """States in the last whole second (no ring to count them in)."""
+        return float(self._rate_last) if now < self._rate_end + 1_000_000_000 else 0.0
 
     # -- thread ------------------------------------------------------------------------------
     def _open(self) -> bool:
@@ -240,7 +252,15 @@ class DeviceReader:
             self._handle_state(state)
 
     def _handle_state(self, s: StylusState) -> None:
-        self.ring.append(s)
+        if self.ring is not None:
+            self.ring.append(s)
+        else:
+            if s.host_time_ns < self._rate_end:
+                self._rate_n += 1
+            else:
+                self._rate_last = self._rate_n if s.host_time_ns < self._rate_end + 1_000_000_000 else 0
+                self._rate_end, self._rate_n = s.host_time_ns + 1_000_000_000, 1
+        self._last_state = s
         self._emit(s)
         if self._level is None:
             self._level = {b: bool(s.buttons & (1 << (b - 1))) for b in BUTTONS}

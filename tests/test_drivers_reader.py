@@ -147,6 +147,19 @@ def test_faults_are_counted_and_never_raised(tmp_path):
     assert st["connected"] and st["reconnects"] == 0
 
 
+def test_a_reader_without_a_ring_still_counts_its_rate_and_knows_its_latest_state(tmp_path):
+    with SimTouch(PlaceholderScenario(), 1000, link=str(tmp_path / "t")) as s:
+        c = Collect()
+        with DeviceReader(s.link, ring_seconds=0) as r:
+            r.add_listener(c)
+            assert r.ring is None
+            assert wait_for(lambda: r.stats()["frames"] > 2200)
+            st, latest = r.stats(), r.latest()
+    assert 500 < st["rate_hz"] < 1100
+    assert latest is c.of(StylusState)[-1] or latest.sequence <= c.of(StylusState)[-1].sequence
+    assert r.state_at(latest.host_time_ns) is None and np.isnan(r.speed(latest.host_time_ns, 0.1))
+
+
 def test_unplug_replug_resumes_within_a_second_without_restart(sim):
     c = Collect()
     r = DeviceReader(sim.link, reconnect_backoff=(0.1, 2.0))
