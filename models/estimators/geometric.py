@@ -367,6 +367,7 @@ class GeometricEstimator(Estimator):
         s = _Session(presses, self.noise, self.o_prior, self.o_std)
         state, inliers = self._start(s)
         state = self._refine(s, state, inliers)
+        fitted = (inliers.tolist(), s.white_scale)   # what ``state`` is the optimum of
         for _ in range(4):
             scale = s.white_scale
             if scale > 1.0:
@@ -376,12 +377,15 @@ class GeometricEstimator(Estimator):
             chosen = self._select(s, state)
             if scale > 1.0:
                 s.set_white_scale(scale)
-            state = self._refine(s, state, chosen)
+            if fitted != (chosen.tolist(), s.white_scale):   # the same fit again would not move
+                state = self._refine(s, state, chosen)
+                fitted = (chosen.tolist(), s.white_scale)
             scale = self._white_scale(s, state, chosen)
             settled = abs(np.log(scale / s.white_scale)) < 0.05
             if not settled:
                 s.set_white_scale(scale)
                 state = self._refine(s, state, chosen)
+                fitted = (chosen.tolist(), s.white_scale)
             if np.array_equal(chosen, inliers) and settled:
                 break
             inliers = chosen
