@@ -171,9 +171,27 @@ def _fingertip_valid(o) -> bool:
 _FAST_CHECKS = {"hmd": _hmd_valid, "fingertip": _fingertip_valid}
 
 
+def _plain_numbers(value, n: int) -> bool:
+    """A list of ``n`` JSON numbers (no bool) that fit a float: the fast paths' precondition."""
+    if type(value) is not list or len(value) != n:
+        return False
+    for v in value:
+        if type(v) is float:
+            continue
+        if type(v) is not int or not -2**1023 < v < 2**1023:
+            return False
+    return True
+
+
 def _world_position(value, name: str, convention: str) -> np.ndarray:
-    p = as_vector3(value, name, limit_m=ABSURD_WORLD_M)
-    return conventions.position_to_internal(p, convention)
+    """``value`` (3 JSON numbers, m, in ``convention``) in internal {W}. The checks of ``as_vector3``
+    in plain Python for the common case; anything doubtful goes through it, for its message."""
+    if _plain_numbers(value, 3):
+        x, y, z = float(value[0]), float(value[1]), float(value[2])
+        n2 = x * x + y * y + z * z     # a product overflows to inf, where ** 2 would raise
+        if math.isfinite(n2) and n2 <= ABSURD_WORLD_M * ABSURD_WORLD_M:
+            return conventions.position_to_internal(value, convention)
+    return conventions.position_to_internal(as_vector3(value, name, limit_m=ABSURD_WORLD_M), convention)
 
 
 @lru_cache(maxsize=None)
@@ -199,10 +217,11 @@ def _checked_quaternion(value, name: str) -> tuple:
     """``value`` (4 JSON numbers, x, y, z, w) once it is known to be a unit quaternion; the checks
     of ``as_quaternion`` without building a Rotation, which waits until someone needs it. Anything
     doubtful goes through ``as_quaternion`` itself, so a rejection carries its message."""
-    if type(value) is list and len(value) == 4:
-        n2 = value[0] * value[0] + value[1] * value[1] + value[2] * value[2] + value[3] * value[3]
+    if _plain_numbers(value, 4):
+        q = tuple(float(v) for v in value)
+        n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]
         if math.isfinite(n2) and abs(math.sqrt(n2) - 1.0) <= QUAT_NORM_TOLERANCE:
-            return tuple(float(v) for v in value)
+            return q
     return tuple(as_quaternion(value, name).as_quat().tolist())
 
 

@@ -48,7 +48,7 @@ def as_vector3(value, name: str, *, limit_m: float | None = None) -> np.ndarray:
     _numbers_only(value, name, "3 numbers")
     try:
         arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):   # OverflowError: a JSON integer beyond any float
         raise InputError(f"{name}: expected 3 numbers, got {value!r}") from None
     if arr.shape != (3,):
         raise InputError(f"{name}: expected 3 numbers, got shape {arr.shape}")
@@ -67,7 +67,7 @@ def as_quaternion(value, name: str) -> Rotation:
     _numbers_only(value, name, "4 numbers (x, y, z, w)")
     try:
         arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):   # OverflowError: a JSON integer beyond any float
         raise InputError(f"{name}: expected 4 numbers (x, y, z, w), got {value!r}") from None
     if arr.shape != (4,):
         raise InputError(f"{name}: expected 4 numbers (x, y, z, w), got shape {arr.shape}")

@@ -52,6 +52,8 @@ def test_fingertip_fields():
     (b'{"t_ns": 1, "position": [1e999, 0, 0], "tracked": true}', "non_finite"),
     (b'{"t_ns": 1, "position": [0, 0, 500], "tracked": true}', "value"),   # mm sent as m
     (b'{"t_ns": 1, "position": [0, 0, 0], "orientation": [0, 0, 0, 2], "tracked": true}', "value"),
+    (b'{"t_ns": 1, "position": [1' + b"0" * 400 + b', 0, 0], "tracked": true}', "value"),   # beyond any float
+    (b'{"t_ns": 1, "position": [0, 0, 0], "orientation": [0, 0, 0, 1' + b"0" * 400 + b'], "tracked": true}', "value"),
     (b'{"t_ns": 1, "position": [0, 0, 0], "tracked": true, "pad": "' + b"x" * CAP + b'"}', "too_large"),
 ])
 def test_malformed_rejected_with_reason(raw, reason):
