@@ -201,6 +201,9 @@ def run(args) -> int:
     d1 = s1["device"]["stats"]
     lat_press = [(t - m["timing"]["press_t_ns"]) / 1e6 for t, m in window if m.get("timing")]
     lat_ready = [(t - m["timing"]["ready_t_ns"]) / 1e6 for t, m in window if m.get("timing")]
+    # press -> the estimator starting on it: the edge read, the samples awaited, the worker's turn
+    lat_start = [(m["timing"]["estimate_started_t_ns"] - m["timing"]["press_t_ns"]) / 1e6 for _, m in window
+                 if m.get("timing", {}).get("estimate_started_t_ns")]
     est_ms = [m["timing"]["estimate_ms"] for _, m in window if m.get("timing")]
     speculative = sum(bool(m["timing"].get("speculative")) for _, m in window if m.get("timing"))
     files = list(records.glob("*.mcap"))
@@ -236,7 +239,8 @@ def run(args) -> int:
                                   "max": _pct(lat_press, 100)},
         "capture_ready_to_base_pose_ms": {"n": len(lat_ready), "p50": _pct(lat_ready, 50), "p99": _pct(lat_ready, 99),
                                           "max": _pct(lat_ready, 100)},
-        "estimator_ms": {"p50": _pct(est_ms, 50), "p99": _pct(est_ms, 99)},
+        "press_to_estimate_start_ms": {"p50": _pct(lat_start, 50), "p99": _pct(lat_start, 99), "max": _pct(lat_start, 100)},
+        "estimator_ms": {"p50": _pct(est_ms, 50), "p99": _pct(est_ms, 99), "max": _pct(est_ms, 100)},
         "estimates_speculative": f"{speculative} of {len(est_ms)}",
         "mcap_bytes_per_minute": int(mcap_bytes / (recorded_s / 60.0)),
         "mcap_files": len(files),

@@ -31,42 +31,51 @@ def press_key(p: Press) -> tuple:
 class EstimateMemo:
     """``estimate_fn`` with one answer kept aside. ``precompute(presses)`` runs it now and keeps the
     result, or the error it raised; the next call with equal presses is answered from it (once).
+    Presses are equal when they are the same object (the session's accepted ones) or hold the same
+    numbers (the press captured again once debounced).
     Counters: ``precomputed``, ``hits``, ``misses`` (calls that had to run the estimator);
-    ``last_ms`` is how long the estimator ran for the last answer given, wherever it ran, and
-    ``last_hit`` whether that answer was the precomputed one."""
+    ``last_ms`` is how long the estimator ran for the last answer given, wherever it ran,
+    ``last_started_ns`` when it started (host CLOCK_MONOTONIC), and ``last_hit`` whether that
+    answer was the precomputed one."""
 
     def __init__(self, estimate_fn: Callable[[list], Estimate]):
         self._fn = estimate_fn
-        self._key: tuple | None = None
+        self._presses: list | None = None   # what the kept answer was computed on
         self._answer: tuple = (None, None)
         self._answer_ms = 0.0
+        self._answer_started_ns = 0
         self.precomputed = self.hits = self.misses = 0
         self.last_ms = 0.0
+        self.last_started_ns = 0
         self.last_hit = False
 
     def precompute(self, presses: Sequence[Press]) -> None:
         presses = list(presses)
+        started = time.monotonic_ns()
         t0 = time.perf_counter()
         try:
             answer = (self._fn(presses), None)
         except (InputError, EstimationError) as exc:
             answer = (None, exc)
         self._answer_ms = (time.perf_counter() - t0) * 1e3
-        self._key, self._answer = tuple(press_key(p) for p in presses), answer
+        self._answer_started_ns = started
+        self._presses, self._answer = presses, answer
         self.precomputed += 1
 
     def __call__(self, presses: Sequence[Press]) -> Estimate:
         presses = list(presses)
-        key, self._key = self._key, None
-        if key is not None and len(key) == len(presses) and key == tuple(press_key(p) for p in presses):
+        kept, self._presses = self._presses, None
+        if kept is not None and len(kept) == len(presses) and all(
+                a is b or press_key(a) == press_key(b) for a, b in zip(kept, presses)):
             self.hits += 1
-            self.last_ms, self.last_hit = self._answer_ms, True
+            self.last_ms, self.last_started_ns, self.last_hit = self._answer_ms, self._answer_started_ns, True
             estimate, error = self._answer
             if error is not None:
                 raise error
             return estimate
         self.misses += 1
         self.last_hit = False
+        self.last_started_ns = time.monotonic_ns()
         t0 = time.perf_counter()
         try:
             return self._fn(presses)
