@@ -67,6 +67,11 @@ FRAMES = {"world": "world", "device": "device", "stylus": "stylus", "hmd": "hmd"
 MAX_MALFORMED_RECORDED = 1000
 STYLUS_POSE_RECORD_HZ = 50.0
 MIN_STATUS_GAP_NS = 50_000_000
+# The worker's longest sleep: also how long stream payloads wait to be parsed, at most, so a press
+# finds few of them still to parse (the systemd watchdog's pulse comes at least this often too).
+WORKER_IDLE_S = 0.05
+# Stream payloads waiting for the worker, at most (a flood beyond it is counted and dropped).
+MAX_INBOX_BYTES = 16 * 1024 * 1024
 
 
 def _quat(s: StylusState) -> tuple:
@@ -235,6 +240,11 @@ class Daemon:
         self._jobs: queue.Queue[_Job] = queue.Queue()
         self._pending: deque[PressTrigger] = deque()
         self._speculative: PressTrigger | None = None   # a button-1 edge awaiting its speculative capture
+        # (stream, key, payload bytes, arrival ns) from the zenoh callbacks, parsed by the worker
+        self._inbox: deque = deque()
+        self._inbox_bytes = 0
+        self._inbox_lock = threading.Lock()
+        self.inbox_dropped = 0
         self._edge: tuple[int, int] | None = None          # (device ns, host ns) of the last button-1 edge
         self.memo: EstimateMemo | None = None
         self._stop = threading.Event()
@@ -242,7 +252,7 @@ class Daemon:
         self._started = False
         self._status_dirty = threading.Event()
         self._worker: threading.Thread | None = None
-        # Stamped on every turn of the worker loop (at most ~50 ms apart): the systemd watchdog's pulse.
+        # Stamped on every turn of the worker loop (at most ~WORKER_IDLE_S apart): the systemd watchdog's pulse.
         self.heartbeat_ns: int = time.monotonic_ns()
 
         self.calibration: Estimate | None = None      # last finished estimate: drives <prefix>/stylus
@@ -459,24 +469,58 @@ class Daemon:
 
     # ------------------------------------------------------------------ zenoh side
     def _on_hmd(self, sample) -> None:
-        self._on_world(sample, self.hmd, "/xr/hmd", payloads.parse_hmd, "hmd")
+        self._take(sample, "hmd")
 
     def _on_fingertip(self, sample) -> None:
-        self._on_world(sample, self.fingertip, "/xr/fingertip", payloads.parse_fingertip, "fingertip")
+        self._take(sample, "fingertip")
 
-    def _on_world(self, sample, buf: SampleBuffer | None, topic: str, parse, frame: str) -> None:
+    def _on_truth(self, sample, topic: str) -> None:
+        self._take(sample, topic)
+
+    def _take(self, sample, stream: str) -> None:
+        """zenoh's callback for the input streams: stamp the arrival, refuse an oversize payload
+        unread, and leave the bytes for the worker, which parses them in batches (``_drain_inbox``).
+        Parsing here, one sample per wake-up of zenoh's callback thread, cost several times more."""
         now = self._now()
-        key = str(sample.key_expr)
-        data = b""
         try:
+            key = str(sample.key_expr)
             size = len(sample.payload)
             if size > self.cfg.xr.max_payload_bytes:   # refused before it is even copied out of zenoh
-                raise PayloadError("too_large", f"payload of {size} bytes exceeds the {self.cfg.xr.max_payload_bytes}-byte cap")
-            data = sample.payload.to_bytes()
+                self._on_malformed(key, PayloadError("too_large", f"payload of {size} bytes exceeds the "
+                                                     f"{self.cfg.xr.max_payload_bytes}-byte cap"), size, now)
+                return
+            with self._inbox_lock:   # several zenoh callback threads may add at once
+                if self._inbox_bytes + size > MAX_INBOX_BYTES:
+                    self.inbox_dropped += 1   # the worker is far behind (a flood): counted, never queued without bound
+                    self._status_dirty.set()
+                    return
+                self._inbox_bytes += size
+            self._inbox.append((stream, key, sample.payload.to_bytes(), now))
+            if self._pending or self._speculative is not None:
+                self._jobs.put(_WAKE)   # a press waits on the streams: judge it now, not at a poll
+        except Exception as exc:
+            self._internal_error(f"zenoh sample for {stream}", exc)
+
+    def _drain_inbox(self, limit: int = 5000) -> None:
+        """Parse and file what the stream callbacks left (worker thread), at most ``limit`` per turn."""
+        inbox = self._inbox
+        for _ in range(min(limit, len(inbox))):
+            stream, key, data, now = inbox.popleft()
+            with self._inbox_lock:
+                self._inbox_bytes -= len(data)
+            if stream == "hmd":
+                self._on_world(key, data, now, self.hmd, "/xr/hmd", payloads.parse_hmd, "hmd")
+            elif stream == "fingertip":
+                self._on_world(key, data, now, self.fingertip, "/xr/fingertip", payloads.parse_fingertip, "fingertip")
+            else:
+                self._on_world(key, data, now, None, stream, payloads.parse_hmd, stream.strip("/").replace("/", "_"))
+
+    def _on_world(self, key: str, data: bytes, now: int, buf: SampleBuffer | None, topic: str, parse, frame: str) -> None:
+        try:
             ws: WorldSample = parse(data, convention=self.cfg.xr.world_convention, host_time_ns=now,
                                     max_bytes=self.cfg.xr.max_payload_bytes)
         except PayloadError as err:
-            self._on_malformed(key, err, len(sample.payload), now)
+            self._on_malformed(key, err, len(data), now)
             return
         except Exception as exc:
             self._internal_error(key, exc)
@@ -484,16 +528,11 @@ class Daemon:
         try:
             if buf is not None:
                 buf.add(ws)
-                if self._pending or self._speculative is not None:
-                    self._jobs.put(_WAKE)   # a press waits on this stream: judge it now, not at a poll
             self._record(topic, ws, now)
             if ws.tracked:
                 self._record_pose(f"/pose/{frame}", _SamplePose(ws), "world", frame, now)
         except Exception as exc:
             self._internal_error(key, exc)
-
-    def _on_truth(self, sample, topic: str) -> None:
-        self._on_world(sample, None, topic, payloads.parse_hmd, topic.strip("/").replace("/", "_"))
 
     def _on_malformed(self, key: str, err: PayloadError, size: int, now: int) -> None:
         self.malformed.add(key, err)
@@ -555,12 +594,13 @@ class Daemon:
         while not self._stop.is_set():
             self.heartbeat_ns = self._now()
             waiting = self._pending[0] if self._pending else self._speculative
-            timeout = self._pending_wait_s(waiting) if waiting is not None else 0.05
+            timeout = self._pending_wait_s(waiting) if waiting is not None else WORKER_IDLE_S
             try:
                 job = self._jobs.get(timeout=timeout)
             except queue.Empty:
                 job = None
             try:
+                self._drain_inbox()
                 if job is not None and job is not _WAKE:
                     self._run_job(job)
                 self._process_pending()
@@ -578,6 +618,7 @@ class Daemon:
                     job.done.set()
         # Presses whose samples never came are judged on what is there, so none is lost silently.
         try:
+            self._drain_inbox(limit=len(self._inbox))
             self._process_pending(force=True)
         except Exception as exc:
             self._internal_error("worker shutdown", exc)
@@ -782,7 +823,8 @@ class Daemon:
             "calibrated": self.calibration is not None,
             "device": device,
             "streams": {"hmd": self.hmd.stats(now), "fingertip": self.fingertip.stats(now),
-                        "stylus": {"received": self.stylus_states, "published": self.stylus_published, "buttons": self.button_events}},
+                        "stylus": {"received": self.stylus_states, "published": self.stylus_published, "buttons": self.button_events},
+                        "waiting": len(self._inbox), "dropped_overload": self.inbox_dropped},
             "presses": snap["presses"],
             "rejections": snap["rejections"],
             "finish_reason": snap.get("finish_reason"),

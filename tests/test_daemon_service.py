@@ -97,3 +97,43 @@ def test_network_input_is_recorded_only_for_the_network(method, shape):
     assert (x is None) if shape is None else (x.shape == shape and np.all(np.isfinite(x)))
     assert d.internal_errors == 0
     d.recording.stop()
+
+
+class _FakePayload:
+    def __init__(self, data: bytes):
+        self._data = data
+
+    def __len__(self):
+        return len(self._data)
+
+    def to_bytes(self):
+        return self._data
+
+
+class _FakeSample:
+    def __init__(self, key: str, data: bytes):
+        self.key_expr, self.payload = key, _FakePayload(data)
+
+
+def test_stream_payloads_wait_for_the_worker_and_a_flood_past_the_cap_is_counted_not_queued(monkeypatch):
+    from hapticalign.daemon import service
+
+    monkeypatch.setattr(service, "MAX_INBOX_BYTES", 1000)
+    d = Daemon(load_config(environ={}, flags={"recording": {"enabled": False}}), estimator=get_estimator("geometric"),
+               reader=object())
+    try:
+        good = b'{"t_ns": 5, "position": [0.1, 1.5, 0.2], "orientation": [0, 0, 0, 1]}'
+        d._on_hmd(_FakeSample("hapticalign/default/xr/hmd", good))
+        for _ in range(10):
+            d._on_fingertip(_FakeSample("hapticalign/default/xr/fingertip", b"x" * 300))
+        assert d.hmd.received == 0                      # nothing parsed on zenoh's thread
+        assert len(good) + 3 * 300 <= 1000 < len(good) + 4 * 300
+        assert d.status()["streams"]["waiting"] == 4 and d.inbox_dropped == 7
+        d._drain_inbox()
+        st = d.status()
+        assert d.hmd.received == 1 and st["streams"]["waiting"] == 0 and st["streams"]["dropped_overload"] == 7
+        assert st["malformed"]["by_reason"]["not_json"] == 3 and d._inbox_bytes == 0
+        d._on_fingertip(_FakeSample("hapticalign/default/xr/fingertip", b"y" * 300))   # room again
+        assert st["streams"]["dropped_overload"] == d.inbox_dropped == 7 and len(d._inbox) == 1
+    finally:
+        d.recording.stop()
