@@ -95,51 +95,38 @@ def _state_json(s: StylusState) -> dict:
     return out
 
 
-class _StatePose:
-    """A state's T_D_P as the recorder's pose writer reads it (``translation`` m, ``quat_xyzw``),
-    worked out there: on the writer thread, where ``fill_quats`` has given the state its quaternion
-    with the rest of its batch (50 Hz; nothing of it on the device reader thread)."""
+class _RecordedPose:
+    """A stylus state's T_D_P or an XR sample's pose in {W} as the recorder's pose writer reads it
+    (``translation`` m, ``quat_xyzw``), worked out there: on the writer thread, where ``fill_quats``
+    / ``fill_world_quats`` have given the whole drained batch its quaternions in one scipy call.
+    Nothing of it runs on the device reader thread (50 Hz) or in the stream parsing (90 Hz)."""
 
-    __slots__ = ("_state",)
+    __slots__ = ("_source", "_quat")
 
-    def __init__(self, s: StylusState):
-        self._state = s
+    def __init__(self, source, quat):
+        self._source, self._quat = source, quat
 
     @property
     def translation(self) -> np.ndarray:
-        return np.asarray(self._state.position, dtype=float)
+        return np.asarray(self._source.position, dtype=float)
 
     @property
     def quat_xyzw(self) -> tuple:
-        return _quat(self._state)
+        return self._quat(self._source)
+
+
+def _sample_quat(ws: WorldSample) -> tuple:
+    """An XR sample's orientation as (x, y, z, w); the identity when none was sent."""
+    q = getattr(ws, "quat_xyzw", None)
+    if q is None and ws.orientation is not None:
+        q = tuple(ws.orientation.as_quat().tolist())
+    return q if q is not None else (0.0, 0.0, 0.0, 1.0)
 
 
 def _rotation_matrix(s: StylusState) -> np.ndarray:
     """R_D_P as a 3×3 matrix: a decoded state's wire matrix as it is, else from its Rotation."""
     cm = s.__dict__.get("_rotation_cm")
     return np.array(cm, dtype=float).reshape(3, 3, order="F") if cm is not None else s.orientation.as_matrix()
-
-
-class _SamplePose:
-    """An HMD / fingertip sample's pose in {W} as the recorder's pose writer reads it, worked out
-    there (on the writer thread, after ``fill_world_quats``); identity rotation when none was sent."""
-
-    __slots__ = ("_sample",)
-
-    def __init__(self, ws: WorldSample):
-        self._sample = ws
-
-    @property
-    def translation(self) -> np.ndarray:
-        return np.asarray(self._sample.position, dtype=float)
-
-    @property
-    def quat_xyzw(self) -> tuple:
-        ws = self._sample
-        q = getattr(ws, "quat_xyzw", None)
-        if q is None and ws.orientation is not None:
-            q = tuple(ws.orientation.as_quat().tolist())
-        return q if q is not None else (0.0, 0.0, 0.0, 1.0)
 
 
 _STATE_FMT = ('{"device_time_ns":%d,"host_time_ns":%d,"position":[%r,%r,%r],"orientation":[%r,%r,%r,%r],'
@@ -416,7 +403,7 @@ class Daemon:
         self._record("/stylus/state", s, t)
         if t - self._last_stylus_rec >= 1e9 / STYLUS_POSE_RECORD_HZ:
             self._last_stylus_rec = t
-            self._record_pose("/pose/stylus", _StatePose(s), "device", "stylus", t)
+            self._record_pose("/pose/stylus", _RecordedPose(s, _quat), "device", "stylus", t)
         proj = self._stylus_projector
         if proj is not None and t >= self._next_stylus_pub:
             # Due times on a fixed grid: the average rate is the configured one whatever the device rate.
@@ -530,7 +517,7 @@ class Daemon:
                 buf.add(ws)
             self._record(topic, ws, now)
             if ws.tracked:
-                self._record_pose(f"/pose/{frame}", _SamplePose(ws), "world", frame, now)
+                self._record_pose(f"/pose/{frame}", _RecordedPose(ws, _sample_quat), "world", frame, now)
         except Exception as exc:
             self._internal_error(key, exc)
 

@@ -22,6 +22,14 @@ def _frame(seq: int, period_ns: int = 1_000_000) -> bytes:
     return p.encode_frame(p.frame_from_pose(seq, seq * period_ns, pose, joints_rad=[0.1] * 6))
 
 
+def _hang_up(master: int, dev) -> None:
+    """Close the pty's master side: the device must then report itself disconnected."""
+    os.close(master)
+    with pytest.raises(DeviceError, match="disconnected"):
+        for _ in range(20):
+            dev.recv(0.05)
+
+
 @pytest.fixture
 def port():
     master, slave = pty.openpty()
@@ -54,11 +62,8 @@ def test_period_reads_take_every_frame_buffered_on_a_fixed_grid():
         t0 = time.monotonic()
         assert dev.recv(0.05) is None      # nothing buffered: recv still returns after its timeout
         assert 0.04 <= time.monotonic() - t0 < 0.5
-        os.close(master)
-        master = None
-        with pytest.raises(DeviceError, match="disconnected"):
-            for _ in range(20):
-                dev.recv(0.05)
+        closing, master = master, None
+        _hang_up(closing, dev)
     finally:
         dev.shutdown()
         if master is not None:
@@ -107,11 +112,8 @@ def test_default_terminal_reads_block_in_the_read_itself_and_still_time_out_and_
         assert dev.recv(0) is None                                  # VTIME 0: a plain poll
         os.write(master, _frame(5))
         assert recv_n(dev, 1, timeout=2.0)[0].sequence == 5
-        os.close(master)
-        master = None
-        with pytest.raises(DeviceError, match="disconnected"):
-            for _ in range(20):
-                dev.recv(0.05)
+        closing, master = master, None
+        _hang_up(closing, dev)
     finally:
         dev.shutdown()
         if master is not None:
