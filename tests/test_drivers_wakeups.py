@@ -22,28 +22,43 @@ def _frame(seq: int, period_ns: int = 1_000_000) -> bytes:
     return p.encode_frame(p.frame_from_pose(seq, seq * period_ns, pose, joints_rad=[0.1] * 6))
 
 
-def _hang_up(master: int, dev) -> None:
-    """Close the pty's master side: the device must then report itself disconnected."""
-    os.close(master)
-    with pytest.raises(DeviceError, match="disconnected"):
-        for _ in range(20):
-            dev.recv(0.05)
+class RawPty:
+    """A raw pty pair whose master side a test may hang up (``hang_up``); ``close`` closes what is left."""
+
+    def __init__(self):
+        self.master, self.slave = pty.openpty()
+        tty.setraw(self.slave)
+        self.path = os.ttyname(self.slave)
+
+    def hang_up(self, dev) -> None:
+        """Close the master side: ``dev`` must then report itself disconnected."""
+        master, self.master = self.master, None
+        os.close(master)
+        with pytest.raises(DeviceError, match="disconnected"):
+            for _ in range(20):
+                dev.recv(0.05)
+
+    def close(self) -> None:
+        if self.master is not None:
+            os.close(self.master)
+        os.close(self.slave)
 
 
 @pytest.fixture
-def port():
-    master, slave = pty.openpty()
-    tty.setraw(slave)
-    path = os.ttyname(slave)
-    yield master, path
-    os.close(master)
-    os.close(slave)
+def raw_pty():
+    p = RawPty()
+    yield p
+    p.close()
 
 
-def test_period_reads_take_every_frame_buffered_on_a_fixed_grid():
-    master, slave = pty.openpty()
-    tty.setraw(slave)
-    dev = open_device(os.ttyname(slave) + "?read_period_ms=20", timeout=0.2)
+@pytest.fixture
+def port(raw_pty):
+    return raw_pty.master, raw_pty.path
+
+
+def test_period_reads_take_every_frame_buffered_on_a_fixed_grid(raw_pty):
+    master = raw_pty.master
+    dev = open_device(raw_pty.path + "?read_period_ms=20", timeout=0.2)
     try:
         assert dev.read_period_ms == 20.0 and not os.get_blocking(dev._fd)
         assert termios.tcgetattr(dev._fd)[6][termios.VMIN] == 0
@@ -62,13 +77,9 @@ def test_period_reads_take_every_frame_buffered_on_a_fixed_grid():
         t0 = time.monotonic()
         assert dev.recv(0.05) is None      # nothing buffered: recv still returns after its timeout
         assert 0.04 <= time.monotonic() - t0 < 0.5
-        closing, master = master, None
-        _hang_up(closing, dev)
+        raw_pty.hang_up(dev)
     finally:
         dev.shutdown()
-        if master is not None:
-            os.close(master)
-        os.close(slave)
 
 
 def test_period_reads_never_hold_a_frame_longer_than_the_period(port):
@@ -95,10 +106,9 @@ def test_bad_read_period_is_refused_by_name(port):
             open_device(path + "?read_period_ms=" + bad)
 
 
-def test_default_terminal_reads_block_in_the_read_itself_and_still_time_out_and_see_a_hang_up():
-    master, slave = pty.openpty()
-    tty.setraw(slave)
-    dev = open_device(os.ttyname(slave), timeout=0.05)
+def test_default_terminal_reads_block_in_the_read_itself_and_still_time_out_and_see_a_hang_up(raw_pty):
+    master = raw_pty.master
+    dev = open_device(raw_pty.path, timeout=0.05)
     try:
         assert dev.read_period_ms == 0 and os.get_blocking(dev._fd)
         assert termios.tcgetattr(dev._fd)[6][termios.VMIN] == 0
@@ -112,10 +122,6 @@ def test_default_terminal_reads_block_in_the_read_itself_and_still_time_out_and_
         assert dev.recv(0) is None                                  # VTIME 0: a plain poll
         os.write(master, _frame(5))
         assert recv_n(dev, 1, timeout=2.0)[0].sequence == 5
-        closing, master = master, None
-        _hang_up(closing, dev)
+        raw_pty.hang_up(dev)
     finally:
         dev.shutdown()
-        if master is not None:
-            os.close(master)
-        os.close(slave)
