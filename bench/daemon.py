@@ -242,6 +242,7 @@ def run(args) -> int:
         "press_to_estimate_start_ms": {"p50": _pct(lat_start, 50), "p99": _pct(lat_start, 99), "max": _pct(lat_start, 100)},
         "estimator_ms": {"p50": _pct(est_ms, 50), "p99": _pct(est_ms, 99), "max": _pct(est_ms, 100)},
         "estimates_speculative": f"{speculative} of {len(est_ms)}",
+        "speculation_whole_run": s1.get("speculation"),
         "mcap_bytes_per_minute": int(mcap_bytes / (recorded_s / 60.0)),
         "mcap_files": len(files),
         "captures_whole_run": captures,

@@ -227,6 +227,7 @@ class Daemon:
         self._jobs: queue.Queue[_Job] = queue.Queue()
         self._pending: deque[PressTrigger] = deque()
         self._speculative: PressTrigger | None = None   # a button-1 edge awaiting its speculative capture
+        self._speculated: PressTrigger | None = None    # the edge last estimated on the samples then in
         # (stream, key, payload bytes, arrival ns) from the zenoh callbacks, parsed by the worker
         self._inbox: deque = deque()
         self._inbox_bytes = 0
@@ -680,19 +681,34 @@ class Daemon:
             self._status_dirty.set()
 
     def _process_speculation(self) -> None:
-        """Capture the waiting button-1 edge as its press would be, and estimate with it (``memo``),
-        once its samples are in; real presses come first. Nothing in the session changes."""
+        """Capture the waiting button-1 edge as its press would be, and estimate with it (``memo``);
+        real presses come first, and nothing in the session changes.
+
+        At once on the samples already in, without waiting for the streams to reach the press: a
+        sample still in flight rarely falls in the window, and the wait for the next one (up to a
+        quarter of a hand-tracking period) would otherwise come before the estimate. Once the
+        capture is ready it is taken again, and estimated again only if it came out different.
+        """
         trig = self._speculative
-        if trig is None or self._pending or not self.capturer.ready(trig, self._now()):
+        if trig is None or self._pending:
             return
-        self._speculative = None
+        ready = self.capturer.ready(trig, self._now())
+        first = self._speculated is not trig
+        if not ready and not first:
+            return   # estimated on what was in; waiting for the rest
+        self._speculated = trig
+        if ready:
+            self._speculative = None
         with self._lock:
             if self.session.state != "collecting":
                 return
             presses = list(self.session.presses)
         result = self.capturer.capture(trig, presses)
-        if result.accepted and len(presses) + 1 >= self.cfg.session.min_presses:
-            self.memo.precompute(presses + [result.press])
+        if not (result.accepted and len(presses) + 1 >= self.cfg.session.min_presses):
+            return
+        if not first and self.memo.holds(presses + [result.press]):
+            return   # the complete capture is the one already estimated
+        self.memo.precompute(presses + [result.press])
 
     def _command(self, name: str, source: str) -> dict:
         """Run one session command (worker thread only); returns the command reply."""
@@ -818,6 +834,7 @@ class Daemon:
             "guidance": guidance,
             "estimate": est,
             "malformed": self.malformed.to_json(),
+            "speculation": self.memo.stats() if self.memo is not None else None,
             "recording": recording,
             "internal_errors": self.internal_errors,
             "last_error": self.last_error,

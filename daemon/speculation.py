@@ -62,11 +62,20 @@ class EstimateMemo:
         self._presses, self._answer = presses, answer
         self.precomputed += 1
 
+    def _equal(self, presses: list) -> bool:
+        kept = self._presses
+        return kept is not None and len(kept) == len(presses) and all(
+            a is b or press_key(a) == press_key(b) for a, b in zip(kept, presses))
+
+    def holds(self, presses: Sequence[Press]) -> bool:
+        """True when the answer kept aside is for presses equal to these."""
+        return self._equal(list(presses))
+
     def __call__(self, presses: Sequence[Press]) -> Estimate:
         presses = list(presses)
-        kept, self._presses = self._presses, None
-        if kept is not None and len(kept) == len(presses) and all(
-                a is b or press_key(a) == press_key(b) for a, b in zip(kept, presses)):
+        hit = self._equal(presses)
+        self._presses = None
+        if hit:
             self.hits += 1
             self.last_ms, self.last_started_ns, self.last_hit = self._answer_ms, self._answer_started_ns, True
             estimate, error = self._answer

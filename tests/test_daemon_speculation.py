@@ -33,8 +33,10 @@ def test_an_equal_press_list_is_answered_from_the_precompute_once():
     memo.precompute(presses)
     assert fn.calls == [6]
     again = [_press(i) for i in range(6)]          # equal content, other objects: the re-capture
+    assert memo.holds(again) and not memo.holds(again[:5])
     assert memo(again) == fn(presses) and memo.last_hit
     assert fn.calls == [6, 6] and memo.stats() == {"precomputed": 1, "hits": 1, "misses": 0}
+    assert not memo.holds(again)
     assert memo(again) == fn(presses) and not memo.last_hit   # used once: the next call runs the estimator
     assert memo.stats()["misses"] == 1
 
