@@ -147,3 +147,22 @@ def test_json_in_another_world_convention_converts_world_values_only():
     back = world_pose_to_internal(Pose.from_quat(t["position"], t["orientation"]), "unity")
     assert np.allclose(back.as_matrix(), s.truth.as_matrix())
     assert not np.allclose(t["position"], s.truth.translation)
+
+
+def test_a_minimum_jerk_phase_an_ulp_past_its_end_still_interpolates_the_grip():
+    # min_jerk's polynomial lands up to a few ulps past 1 near the end of a segment; scipy's Slerp
+    # refuses that, and the simulated headset's thread died of it in the middle of a demo
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from hapticalign.core import Pose
+    from hapticalign.sim_devices.physical.motion import min_jerk, slerp_pose
+
+    phase = min_jerk(np.linspace(0.999, 1.0, 200001))
+    past = float(phase.max())
+    assert past > 1.0
+    a = Pose(Rotation.identity(), np.zeros(3))
+    b = Pose(Rotation.from_euler("xyz", [0.1, -0.2, 0.3]), np.array([0.01, 0.02, 0.03]))
+    end = slerp_pose(a, b, past)
+    assert (end.rotation.inv() * b.rotation).magnitude() < 1e-12
+    assert (slerp_pose(a, b, -1e-17).rotation.inv() * a.rotation).magnitude() < 1e-12

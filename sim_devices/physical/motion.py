@@ -144,4 +144,7 @@ def sample_press_targets(
 def slerp_pose(a: Pose, b: Pose, s: float) -> Pose:
     """Interpolate two poses: linear in translation, slerp in rotation (s in [0, 1])."""
     rots = Rotation.concatenate([a.rotation, b.rotation])
-    return Pose(Slerp([0.0, 1.0], rots)([float(s)])[0], (1 - s) * a.translation + s * b.translation)
+    # min_jerk's polynomial can land an ulp past 1 (or 0), which scipy's Slerp refuses: the
+    # simulated headset's thread died of it mid-demo
+    s_rot = min(max(float(s), 0.0), 1.0)
+    return Pose(Slerp([0.0, 1.0], rots)([s_rot])[0], (1 - s) * a.translation + s * b.translation)
