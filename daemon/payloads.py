@@ -365,7 +365,6 @@ class StylusProjector:
     """
 
     def __init__(self, T_W_D: Pose, convention: str):
-        self.T_W_D = T_W_D
         self.convention = convention
         m = conventions.axis_map(convention)
         self._A = m.T @ T_W_D.rotation.as_matrix()

@@ -38,7 +38,7 @@ from hapticalign.daemon.speculation import EstimateMemo
 from hapticalign.daemon.streams import ClockOffset, SampleBuffer
 from hapticalign.daemon.zenoh_config import build_config
 from hapticalign.drivers.events import ButtonEdge
-from hapticalign.drivers.protocol import fill_quats
+from hapticalign.drivers.protocol import fill_quats, rotation_cm
 from hapticalign.errors import ConfigError, EstimationError, HapticAlignError, InputError
 from hapticalign.threads import named_thread
 
@@ -121,12 +121,6 @@ def _sample_quat(ws: WorldSample) -> tuple:
     if q is None and ws.orientation is not None:
         q = tuple(ws.orientation.as_quat().tolist())
     return q if q is not None else (0.0, 0.0, 0.0, 1.0)
-
-
-def _rotation_matrix(s: StylusState) -> np.ndarray:
-    """R_D_P as a 3×3 matrix: a decoded state's wire matrix as it is, else from its Rotation."""
-    cm = s.__dict__.get("_rotation_cm")
-    return np.array(cm, dtype=float).reshape(3, 3, order="F") if cm is not None else s.orientation.as_matrix()
 
 
 _STATE_FMT = ('{"device_time_ns":%d,"host_time_ns":%d,"position":[%r,%r,%r],"orientation":[%r,%r,%r,%r],'
@@ -412,7 +406,8 @@ class Daemon:
             self._next_stylus_pub += period
             if self._next_stylus_pub <= t:
                 self._next_stylus_pub = t + period
-            msg = proj.project_matrix(s.position, _rotation_matrix(s), host_time_ns=t,
+            R_D_P = np.array(rotation_cm(s), dtype=float).reshape(3, 3, order="F")
+            msg = proj.project_matrix(s.position, R_D_P, host_time_ns=t,
                                       device_time_ns=int(s.device_time_ns), buttons=int(s.buttons))
             self._pubs["stylus"].put(payloads.stylus_payload(msg))
             self.stylus_published += 1
@@ -632,8 +627,7 @@ class Daemon:
     def _run_job(self, job: _Job) -> None:
         if job.kind == "speculate":
             with self._lock:
-                due = (self.session.state == "collecting"
-                       and len(self.session.presses) + 1 >= self.cfg.session.min_presses)
+                due = self._estimates_on(self.session.presses)
             self._speculative = job.payload if due else None
             job.done.set()
             return
@@ -700,15 +694,20 @@ class Daemon:
         if ready:
             self._speculative = None
         with self._lock:
-            if self.session.state != "collecting":
+            if not self._estimates_on(self.session.presses):
                 return
             presses = list(self.session.presses)
         result = self.capturer.capture(trig, presses)
-        if not (result.accepted and len(presses) + 1 >= self.cfg.session.min_presses):
+        if not result.accepted:
             return
         if not first and self.memo.holds(presses + [result.press]):
             return   # the complete capture is the one already estimated
         self.memo.precompute(presses + [result.press])
+
+    def _estimates_on(self, presses) -> bool:
+        """A session is collecting and one more accepted press would be estimated on (the
+        ``min_presses``-th on): the presses worth a speculative estimate."""
+        return self.session.state == "collecting" and len(presses) + 1 >= self.cfg.session.min_presses
 
     def _command(self, name: str, source: str) -> dict:
         """Run one session command (worker thread only); returns the command reply."""

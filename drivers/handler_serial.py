@@ -144,10 +144,17 @@ class SerialDevice(StreamDevice):
 
     def _read_blocking(self, timeout: float) -> bytes:
         self._set_vtime(timeout)
-        data = os.read(self._fd, READ_CHUNK)
+        return self._read_buffered()
+
+    def _read_buffered(self) -> bytes:
+        """One read of what the terminal holds: b"" when it holds nothing (VTIME ran out, or a
+        non-blocking fd), DeviceError when the line hung up (it then reads as ready and empty)."""
+        try:
+            data = os.read(self._fd, READ_CHUNK)
+        except BlockingIOError:
+            return b""
         if data:
             return data
-        # nothing: the VTIME ran out, or the line hung up (then it reads as ready and empty at once)
         ready, _, _ = select.select([self._fd], [], [], 0)
         if not ready:
             return b""
@@ -196,18 +203,9 @@ class SerialDevice(StreamDevice):
         self._next_read_ns = due + self._period_ns if due + self._period_ns > now else now + self._period_ns
         parts = []
         while True:
-            try:
-                chunk = os.read(self._fd, READ_CHUNK)
-            except BlockingIOError:
-                break
+            chunk = self._read_buffered()
             if not chunk:
-                # a terminal with VMIN 0 reads as empty when nothing is buffered; a hung-up line
-                # reads as ready and empty
-                if parts or not select.select([self._fd], [], [], 0)[0]:
-                    break
-                chunk = os.read(self._fd, READ_CHUNK)
-                if not chunk:
-                    raise DeviceError(f"{self.url}: device disconnected (end of file)")
+                break
             parts.append(chunk)
             if len(chunk) < READ_CHUNK:
                 break

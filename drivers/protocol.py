@@ -171,6 +171,13 @@ class DecodedStylusState(StylusState):
         return q
 
 
+def rotation_cm(s: StylusState):
+    """R_D_P as 9 column-major numbers: a decoded state's wire matrix as it is (no Rotation built),
+    any other state's from its Rotation."""
+    rc = s.__dict__.get("_rotation_cm") if isinstance(s, DecodedStylusState) else None
+    return rc if rc is not None else s.orientation.as_matrix().reshape(-1, order="F")
+
+
 def fill_quats(states) -> None:
     """Give many decoded states their ``quat_xyzw`` with one scipy call over their wire matrices
     (the recorder's 1 kHz path: a Rotation per state costs tens of µs, a batch of 20 about the same

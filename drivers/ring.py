@@ -12,13 +12,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from hapticalign.core import StylusState
-from hapticalign.drivers.protocol import DecodedStylusState
-
-
-def _rotation_cm(s: StylusState):
-    """R_D_P as 9 column-major numbers, without building a Rotation when the wire matrix is at hand."""
-    rc = s.__dict__.get("_rotation_cm") if isinstance(s, DecodedStylusState) else None
-    return rc if rc is not None else s.orientation.as_matrix().reshape(-1, order="F")
+from hapticalign.drivers.protocol import DecodedStylusState, rotation_cm
 
 
 class StateRing:
@@ -42,7 +36,7 @@ class StateRing:
         return self._n
 
     def append(self, s: StylusState) -> None:
-        rc = _rotation_cm(s)
+        rc = rotation_cm(s)
         with self._lock:
             i = self._head
             self._host[i] = s.host_time_ns
