@@ -205,6 +205,7 @@ def run(args) -> int:
     lat_start = [(m["timing"]["estimate_started_t_ns"] - m["timing"]["press_t_ns"]) / 1e6 for _, m in window
                  if m.get("timing", {}).get("estimate_started_t_ns")]
     est_ms = [m["timing"]["estimate_ms"] for _, m in window if m.get("timing")]
+    est_cpu_ms = [m["timing"]["estimate_cpu_ms"] for _, m in window if "estimate_cpu_ms" in m.get("timing", {})]
     speculative = sum(bool(m["timing"].get("speculative")) for _, m in window if m.get("timing"))
     files = list(records.glob("*.mcap"))
     mcap_bytes = sum(p.stat().st_size for p in files)
@@ -241,6 +242,8 @@ def run(args) -> int:
                                           "max": _pct(lat_ready, 100)},
         "press_to_estimate_start_ms": {"p50": _pct(lat_start, 50), "p99": _pct(lat_start, 99), "max": _pct(lat_start, 100)},
         "estimator_ms": {"p50": _pct(est_ms, 50), "p99": _pct(est_ms, 99), "max": _pct(est_ms, 100)},
+        # the estimator's own thread CPU: what is left of estimator_ms is waiting for the GIL or a core
+        "estimator_cpu_ms": {"p50": _pct(est_cpu_ms, 50), "p99": _pct(est_cpu_ms, 99), "max": _pct(est_cpu_ms, 100)},
         "estimates_speculative": f"{speculative} of {len(est_ms)}",
         "speculation_whole_run": s1.get("speculation"),
         "mcap_bytes_per_minute": int(mcap_bytes / (recorded_s / 60.0)),

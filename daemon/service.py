@@ -666,7 +666,8 @@ class Daemon:
             if outcome.estimate is not None:
                 timing = {"press_t_ns": int(trig.host_time_ns), "ready_t_ns": int(ready_ns),
                           "estimate_started_t_ns": int(self.memo.last_started_ns),
-                          "estimate_ms": round(self.memo.last_ms, 3), "speculative": self.memo.last_hit}
+                          "estimate_ms": round(self.memo.last_ms, 3), "estimate_cpu_ms": round(self.memo.last_cpu_ms, 3),
+                          "speculative": self.memo.last_hit}
                 self._publish_estimate(outcome.estimate, final=outcome.finished, timing=timing)
             elif outcome.estimate_error:
                 self._status_note(f"estimate failed: {outcome.estimate_error}")

@@ -34,7 +34,8 @@ class EstimateMemo:
     Presses are equal when they are the same object (the session's accepted ones) or hold the same
     numbers (the press captured again once debounced).
     Counters: ``precomputed``, ``hits``, ``misses`` (calls that had to run the estimator);
-    ``last_ms`` is how long the estimator ran for the last answer given, wherever it ran,
+    ``last_ms`` is how long the estimator ran for the last answer given, wherever it ran
+    (``last_cpu_ms`` of it on the worker thread's CPU; the rest it waited for the GIL or a core),
     ``last_started_ns`` when it started (host CLOCK_MONOTONIC), and ``last_hit`` whether that
     answer was the precomputed one."""
 
@@ -42,22 +43,23 @@ class EstimateMemo:
         self._fn = estimate_fn
         self._presses: list | None = None   # what the kept answer was computed on
         self._answer: tuple = (None, None)
-        self._answer_ms = 0.0
+        self._answer_ms = self._answer_cpu_ms = 0.0
         self._answer_started_ns = 0
         self.precomputed = self.hits = self.misses = 0
-        self.last_ms = 0.0
+        self.last_ms = self.last_cpu_ms = 0.0
         self.last_started_ns = 0
         self.last_hit = False
 
     def precompute(self, presses: Sequence[Press]) -> None:
         presses = list(presses)
         started = time.monotonic_ns()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         try:
             answer = (self._fn(presses), None)
         except (InputError, EstimationError) as exc:
             answer = (None, exc)
         self._answer_ms = (time.perf_counter() - t0) * 1e3
+        self._answer_cpu_ms = (time.thread_time() - c0) * 1e3
         self._answer_started_ns = started
         self._presses, self._answer = presses, answer
         self.precomputed += 1
@@ -77,7 +79,8 @@ class EstimateMemo:
         self._presses = None
         if hit:
             self.hits += 1
-            self.last_ms, self.last_started_ns, self.last_hit = self._answer_ms, self._answer_started_ns, True
+            self.last_ms, self.last_cpu_ms = self._answer_ms, self._answer_cpu_ms
+            self.last_started_ns, self.last_hit = self._answer_started_ns, True
             estimate, error = self._answer
             if error is not None:
                 raise error
@@ -85,11 +88,12 @@ class EstimateMemo:
         self.misses += 1
         self.last_hit = False
         self.last_started_ns = time.monotonic_ns()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         try:
             return self._fn(presses)
         finally:
             self.last_ms = (time.perf_counter() - t0) * 1e3
+            self.last_cpu_ms = (time.thread_time() - c0) * 1e3
 
     def stats(self) -> dict:
         return {"precomputed": self.precomputed, "hits": self.hits, "misses": self.misses}
