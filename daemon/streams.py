@@ -19,6 +19,7 @@ from typing import Callable
 import numpy as np
 
 from hapticalign.core import StylusState
+from hapticalign.drivers.protocol import DecodedStylusState, rotation_cm
 from hapticalign.daemon.payloads import WorldSample
 
 
@@ -182,6 +183,9 @@ class SampleBuffer:
         }
 
 
+_NO_JOINTS = (float("nan"),) * 6
+
+
 class StylusHistory:
     """Recent StylusStates on the host clock, for the speed check around a press.
 
@@ -189,44 +193,104 @@ class StylusHistory:
     device time mapped onto the host clock, which does not bunch when the port delivers frames in
     bursts). Speeds use the device's own sample times, so a burst read in one go is not mistaken
     for a fast movement.
+
+    The states are kept as numpy columns, as ``drivers.ring.StateRing`` keeps them, not as objects:
+    ten seconds at 1 kHz would otherwise be 20,000 live objects (a state and its attribute dict
+    each) ageing through every generation of the cyclic GC, whose collections hold the GIL for
+    milliseconds per pass and stall the estimate of a press. States wait in a short list and are
+    filed into the columns a batch at a time (one numpy conversion per ``FILE_BATCH`` states
+    instead of a dozen element writes per state), or at once when a query needs them.
     """
+
+    FILE_BATCH = 64
 
     def __init__(self, keep_s: float = 10.0):
         self._keep_ns = int(keep_s * 1e9)
         self._lock = threading.Lock()
-        self._times: deque[int] = deque()
-        self._dev: deque[int] = deque()
-        self._states: deque[StylusState] = deque()
+        self._waiting: list[tuple[int, StylusState]] = []
+        self._cap = 0
+        self._lo = self._hi = 0           # the live rows are [lo, hi)
+        self._alloc(4096)
+
+    def _alloc(self, cap: int) -> None:
+        keep = slice(self._lo, self._hi)
+        old = (self._t, self._dev, self._host, self._pos, self._rot, self._ints, self._joints) if self._cap else None
+        self._t = np.zeros(cap, dtype=np.int64)        # filed host time
+        self._dev = np.zeros(cap, dtype=np.int64)
+        self._host = np.zeros(cap, dtype=np.int64)     # the state's own host_time_ns
+        self._pos = np.zeros((cap, 3))
+        self._rot = np.zeros((cap, 9))                 # R_D_P column-major, as on the wire
+        self._ints = np.zeros((cap, 3), dtype=np.int64)   # buttons, flags, sequence
+        self._joints = np.full((cap, 6), np.nan)       # NaN row: no joints sent
+        n = self._hi - self._lo
+        if old is not None:
+            for new, o in zip((self._t, self._dev, self._host, self._pos, self._rot, self._ints, self._joints), old):
+                new[:n] = o[keep]
+        self._cap, self._lo, self._hi = cap, 0, n
 
     def add(self, state: StylusState, host_ns: int | None = None) -> None:
         t = int(state.host_time_ns if host_ns is None else host_ns)
         with self._lock:
-            if self._times and t < self._times[-1]:
-                t = self._times[-1]          # keep the index sorted across an offset update
-            self._times.append(t)
-            self._dev.append(state.device_time_ns)
-            self._states.append(state)
-            cut = t - self._keep_ns
-            while self._times[0] < cut:
-                self._times.popleft()
-                self._dev.popleft()
-                self._states.popleft()
+            last = self._waiting[-1][0] if self._waiting else (int(self._t[self._hi - 1]) if self._hi > self._lo else None)
+            if last is not None and t < last:
+                t = last          # keep the index sorted across an offset update
+            self._waiting.append((t, state))
+            if len(self._waiting) >= self.FILE_BATCH:
+                self._file()
+
+    def _file(self) -> None:
+        """Move the waiting states into the columns and drop those older than ``keep_s`` (lock held)."""
+        w = self._waiting
+        if not w:
+            return
+        m = len(w)
+        if self._hi + m > self._cap:
+            cut = w[-1][0] - self._keep_ns
+            self._lo += int(np.searchsorted(self._t[self._lo:self._hi], cut, side="left"))
+            live = self._hi - self._lo
+            self._alloc(self._cap * 2 if live + m > self._cap // 2 else self._cap)
+        a, b = self._hi, self._hi + m
+        states = [s for _, s in w]
+        self._t[a:b] = [t for t, _ in w]
+        self._dev[a:b] = [s.device_time_ns for s in states]
+        self._host[a:b] = [s.host_time_ns for s in states]
+        self._pos[a:b] = [s.position for s in states]
+        self._rot[a:b] = [rotation_cm(s) for s in states]
+        self._ints[a:b] = [(s.buttons, s.flags, s.sequence) for s in states]
+        self._joints[a:b] = [_NO_JOINTS if s.joints_rad is None else s.joints_rad for s in states]
+        self._hi = b
+        self._waiting = []
+        cut = int(self._t[b - 1]) - self._keep_ns
+        if self._t[self._lo] < cut:
+            self._lo += int(np.searchsorted(self._t[self._lo:b], cut, side="left"))
+
+    def _state(self, i: int) -> StylusState:
+        joints = self._joints[i]
+        return DecodedStylusState(int(self._dev[i]), int(self._host[i]), self._pos[i].copy(), None,
+                                  *(int(v) for v in self._ints[i]),
+                                  None if np.isnan(joints).all() else joints.copy(),
+                                  rotation_cm=tuple(self._rot[i].tolist()))
 
     def latest(self) -> StylusState | None:
         with self._lock:
-            return self._states[-1] if self._states else None
+            if self._waiting:
+                return self._waiting[-1][1]
+            return self._state(self._hi - 1) if self._hi > self._lo else None
 
     def state_at(self, host_ns: int) -> StylusState | None:
         """The newest state at or before host_ns (the first one if all are later)."""
         with self._lock:
-            if not self._times:
+            self._file()
+            if self._hi == self._lo:
                 return None
-            i = bisect.bisect_right(self._times, host_ns) - 1
-            return self._states[max(i, 0)]
+            i = int(np.searchsorted(self._t[self._lo:self._hi], host_ns, side="right")) - 1
+            return self._state(self._lo + max(i, 0))
 
     def newest_host_ns(self) -> int | None:
         with self._lock:
-            return self._times[-1] if self._times else None
+            if self._waiting:
+                return self._waiting[-1][0]
+            return int(self._t[self._hi - 1]) if self._hi > self._lo else None
 
     def max_speed(self, start_ns: int, end_ns: int, step_s: float = 0.02) -> float | None:
         """Largest speed (m/s) over host times [start, end], from displacements over ``step_s`` segments.
@@ -235,14 +299,16 @@ class StylusHistory:
         otherwise read as speed. None when there are fewer than two states in the window.
         """
         with self._lock:
-            i = bisect.bisect_left(self._times, start_ns)
-            j = bisect.bisect_right(self._times, end_ns)
+            self._file()
+            times = self._t[self._lo:self._hi]
+            i = self._lo + int(np.searchsorted(times, start_ns, side="left"))
+            j = self._lo + int(np.searchsorted(times, end_ns, side="right"))
             if j - i < 2:
                 return None
-            t = np.fromiter((self._dev[k] for k in range(i, j)), dtype=np.int64, count=j - i)
+            t = self._dev[i:j].copy()
             if np.any(np.diff(t) <= 0):   # no usable device clock: fall back to host times
-                t = np.fromiter((self._times[k] for k in range(i, j)), dtype=np.int64, count=j - i)
-            p = np.array([self._states[k].position for k in range(i, j)], dtype=float)
+                t = self._t[i:j].copy()
+            p = self._pos[i:j].copy()
         step_ns = int(step_s * 1e9)
         if t[-1] - t[0] <= step_ns:
             dt = (t[-1] - t[0]) * 1e-9

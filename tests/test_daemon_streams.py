@@ -102,3 +102,51 @@ def test_observe_to_host_is_observe_then_to_host():
             b.observe(src, host)
             assert a.observe_to_host(src, host) == b.to_host(src)
         assert a.resets == b.resets and a.offset_ns == b.offset_ns
+
+
+def test_stylus_history_keeps_numbers_not_state_objects():
+    # 10 s at 1 kHz as objects kept 20,000 of them alive for the cyclic GC to walk: the history
+    # must hold its states as columns, so a state it was given is freed once filed.
+    import gc
+    import weakref
+
+    h = StylusHistory(keep_s=2)
+    refs = []
+    for k in range(300):
+        s = StylusState(device_time_ns=k * MS + 7, host_time_ns=k * MS, position=np.array([k * 1e-4, 0.01, -0.02]),
+                        orientation=Rotation.from_euler("xyz", [k * 0.1, 5.0, -3.0], degrees=True),
+                        buttons=k % 4, flags=1, sequence=k, joints_rad=np.arange(6.0) + k if k % 2 else None)
+        refs.append(weakref.ref(s))
+        h.add(s)
+        del s
+    assert h.state_at(299 * MS) is not None   # files the waiting ones
+    gc.collect()
+    assert sum(r() is not None for r in refs) == 0
+    got = h.state_at(151 * MS)
+    assert (got.device_time_ns, got.host_time_ns, got.buttons, got.flags, got.sequence) == (151 * MS + 7, 151 * MS, 3, 1, 151)
+    np.testing.assert_allclose(got.position, [151e-4, 0.01, -0.02])
+    np.testing.assert_allclose(got.joints_rad, np.arange(6.0) + 151)
+    assert h.state_at(150 * MS).joints_rad is None
+    want = Rotation.from_euler("xyz", [15.1, 5.0, -3.0], degrees=True)
+    assert (got.orientation.inv() * want).magnitude() < 1e-9
+
+
+def test_stylus_history_drops_what_is_older_than_keep_s_and_grows_for_fast_devices():
+    h = StylusHistory(keep_s=1)
+    for k in range(25_000):                       # 10 kHz for 2.5 s: more than the first allocation
+        h.add(state(k * 100_000, 0.0))
+    assert h.newest_host_ns() == 24_999 * 100_000
+    assert h.state_at(0).host_time_ns >= 2_499_900_000 - 1_000_000_000   # older ones are gone
+    assert h.state_at(0).host_time_ns <= 2_499_900_000 - 1_000_000_000 + 64 * 100_000
+    assert h.state_at(2_000_000_000).host_time_ns == 2_000_000_000
+    assert h.latest().host_time_ns == 24_999 * 100_000
+
+
+def test_stylus_history_keeps_its_index_sorted_when_the_filed_time_steps_back():
+    h = StylusHistory()
+    h.add(state(10 * MS, 0.0))
+    h.add(state(20 * MS, 0.001), host_ns=30 * MS)
+    h.add(state(25 * MS, 0.002), host_ns=28 * MS)   # an offset update moved the mapping back
+    assert h.newest_host_ns() == 30 * MS
+    assert h.state_at(29 * MS).host_time_ns == 10 * MS
+    assert h.state_at(30 * MS).host_time_ns == 25 * MS
