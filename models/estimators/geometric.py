@@ -182,6 +182,12 @@ class _Session:
         return np.einsum("ki,ki->k", left, left)
 
 
+@lru_cache(maxsize=256)
+def _subsets(n: int, size: int) -> tuple:
+    """Every ``size``-subset of range(n), in ``itertools.combinations`` order (reused: sessions repeat n)."""
+    return tuple(combinations(range(n), size))
+
+
 def _dof(m: int) -> int:
     return 3 * m + 3 - N_PARAMS
 
@@ -262,7 +268,7 @@ class GeometricEstimator(Estimator):
             rots.append(full.rotation.as_matrix())
             trans.append(full.translation)
         if s.n <= 12:
-            r3, t3 = kabsch_many(a, s.f, np.array(list(combinations(range(s.n), 3))))
+            r3, t3 = kabsch_many(a, s.f, np.array(_subsets(s.n, 3)))
             rots.extend(r3)
             trans.extend(t3)
         if not rots:
@@ -287,21 +293,36 @@ class GeometricEstimator(Estimator):
         Levenberg-Marquardt) over x = (φ, t, o) with R = exp([φ]×)·R₀, analytic Jacobian.
 
         Residuals and Jacobian come from one evaluation per x (MINPACK asks for the Jacobian at
-        the point it has just evaluated): the session's linearisation at that state, its rotation
-        columns taken through the SO(3) left Jacobian of φ.
+        the point it has just evaluated): ``raw_linearisation``'s rows for these presses, whitened,
+        the rotation columns taken through the SO(3) left Jacobian of φ. What does not change
+        with x (the presses' numbers, the whitened translation columns, the prior's Jacobian) is
+        arranged once per fit: the daemon waits on this loop after every press.
         """
+        idx = np.asarray(idx, dtype=int)
         white = s.whitener(idx)
         r0 = state.R
+        p, rp, f = s.p[idx], s.rp[idx], s.f[idx]
+        n = 3 * len(idx)
+        white_t = white @ np.tile(np.eye(3), (len(idx), 1))   # d/dt of the whitened rows
+        prior_j = s.prior_rows(state)[1]
         cache: dict = {}
 
         def evaluate(x: np.ndarray):
             key = x.tobytes()
             if key not in cache:
-                st = _State(Rotation.from_rotvec(x[:3]).as_matrix() @ r0, x[3:6], x[6:9])
-                r, j = s.residual_and_jacobian(st, idx, white)
-                j[:, 0:3] = j[:, 0:3] @ _left_jacobian(x[:3])
+                R = Rotation.from_rotvec(x[:3]).as_matrix() @ r0
+                o = x[6:9]
+                ra = (p + rp @ o) @ R.T
+                r = np.empty(n + 3)
+                r[:n] = white @ (ra + x[3:6] - f).ravel()
+                r[n:] = (o - s.o_prior) / s.o_std
+                j = np.empty((n + 3, N_PARAMS))
+                j[:n, 0:3] = (white @ (-_skew(ra)).reshape(n, 3)) @ _left_jacobian(x[:3])
+                j[:n, 3:6] = white_t
+                j[:n, 6:9] = white @ (R @ rp).reshape(n, 3)
+                j[n:] = prior_j
                 cache.clear()
-                cache[key] = (r, j, st)
+                cache[key] = (r, j, R)
             return cache[key]
 
         x0 = np.concatenate([np.zeros(3), state.t, state.o])
@@ -309,8 +330,7 @@ class GeometricEstimator(Estimator):
                             xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
         if not np.all(np.isfinite(sol.x)):
             raise EstimationError("the fit diverged (non-finite parameters)")
-        st = evaluate(sol.x)[2]
-        return _State(st.R, st.t.copy(), st.o.copy())
+        return _State(evaluate(sol.x)[2], sol.x[3:6].copy(), sol.x[6:9].copy())
 
     def _select(self, s: _Session, state: _State) -> np.ndarray:
         """The inlier set: leave out the fewest presses for which the rest fits the noise model."""
@@ -324,7 +344,7 @@ class GeometricEstimator(Estimator):
         def best_of(k: int) -> tuple[float, tuple]:
             if k not in best:
                 if comb(n, k) <= MAX_SUBSETS:
-                    subsets = list(combinations(range(n), n - k))
+                    subsets = _subsets(n, n - k)
                 else:
                     # Long sessions: grow the left-out set greedily from the best smaller one.
                     kept = best_of(k - 1)[1]

@@ -65,17 +65,14 @@ class FingertipNoiseModel:
         ray = fingertip_W - hmd_W
         rng = np.linalg.norm(ray, axis=1)
         scale = 1.0 + self.range_growth * np.maximum(rng - self.reference_range_m, 0.0)
-        out = np.empty((len(ray), 3, 3))
-        for i, (d, s) in enumerate(zip(ray, scale)):
-            along, across = self.along_ray_std_m * s, self.across_ray_std_m * s
-            if rng[i] < _MIN_RAY_M:
-                c = np.eye(3) * along**2
-            else:
-                u = d / rng[i]
-                uu = np.outer(u, u)
-                c = along**2 * uu + across**2 * (np.eye(3) - uu)
-            out[i] = c + np.eye(3) * self.jitter_std_m**2
-        return out
+        along, across = self.along_ray_std_m * scale, self.across_ray_std_m * scale
+        short = rng < _MIN_RAY_M   # no usable view direction: the along-ray σ every way
+        u = ray / np.where(short, 1.0, rng)[:, None]
+        uu = u[:, :, None] * u[:, None, :]
+        eye = np.eye(3)
+        out = (along**2)[:, None, None] * uu + (across**2)[:, None, None] * (eye - uu)
+        out[short] = eye * (along[short] ** 2)[:, None, None]
+        return out + eye * self.jitter_std_m**2
 
     def bias_covariance(self, fingertip_W: np.ndarray) -> np.ndarray:
         """(3N, 3N) covariance of the shared smooth bias between the presses (m²)."""
