@@ -200,6 +200,8 @@ def run(args) -> int:
     dur = wall1 - wall0
     d1 = s1["device"]["stats"]
     lat_press = [(t - m["timing"]["press_t_ns"]) / 1e6 for t, m in window if m.get("timing")]
+    # press -> the daemon's own stamp just before its put (t_ns): the rest of lat_press is delivery
+    lat_put = [(m["t_ns"] - m["timing"]["press_t_ns"]) / 1e6 for _, m in window if m.get("timing")]
     lat_ready = [(t - m["timing"]["ready_t_ns"]) / 1e6 for t, m in window if m.get("timing")]
     # press -> the estimator starting on it: the edge read, the samples awaited, the worker's turn
     lat_start = [(m["timing"]["estimate_started_t_ns"] - m["timing"]["press_t_ns"]) / 1e6 for _, m in window
@@ -238,6 +240,7 @@ def run(args) -> int:
         "daemon_rss_mb_max": round(max(rss), 1) if rss else None,
         "press_to_base_pose_ms": {"n": len(lat_press), "p50": _pct(lat_press, 50), "p99": _pct(lat_press, 99),
                                   "max": _pct(lat_press, 100)},
+        "press_to_publish_in_daemon_ms": {"p50": _pct(lat_put, 50), "p99": _pct(lat_put, 99), "max": _pct(lat_put, 100)},
         "capture_ready_to_base_pose_ms": {"n": len(lat_ready), "p50": _pct(lat_ready, 50), "p99": _pct(lat_ready, 99),
                                           "max": _pct(lat_ready, 100)},
         "press_to_estimate_start_ms": {"p50": _pct(lat_start, 50), "p99": _pct(lat_start, 99), "max": _pct(lat_start, 100)},
