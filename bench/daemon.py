@@ -2,7 +2,8 @@
 
 Setup: ``hapticalign daemon`` as its own process; in this process a looping Scenario drives the
 simulated Touch on a real pty (1 kHz by default) and the simulated headset on zenoh (HMD 60 Hz,
-fingertip 30 Hz, own clock, transport delay), and an independent zenoh client listens. The
+fingertip 30 Hz, own clock, transport delay), and an independent zenoh subscriber listens in a
+process of its own (``hapticalign.bench.pose_listener``), as an XR app would. The
 scripted user calibrates again and again (8 presses, the session finishes at the 8th; the next
 press starts the next session). After a warm-up, for ``--seconds`` the bench counts:
 
@@ -14,8 +15,8 @@ press starts the next session). After a warm-up, for ``--seconds`` the bench cou
   (``hapticalign.threads``; zenoh's own threads keep theirs) and into user / system time, and its
   largest RSS;
 - press -> base pose: from the press (the button edge's device time on the host clock) to the
-  base_pose sample arriving at the client, and from the capture being ready (its last sample in)
-  to arrival; p50 / p99 / max;
+  base_pose sample arriving at the subscriber, to the daemon's own stamp just before its put
+  (``t_ns``), and from the capture being ready (its last sample in) to arrival; p50 / p99 / max;
 - MCAP bytes per minute: all session files over the time from the first press to the end (the
   sessions follow each other with a few seconds between them).
 
@@ -28,7 +29,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 import uuid
 from pathlib import Path
@@ -127,15 +127,20 @@ def run(args) -> int:
     touch = SimTouch(view, args.touch_rate, link=str(link), clock="monotonic", loop=False)
     client = zenoh.open(build_config(connect=[ep]))
     xr = zenoh.open(build_config(connect=[ep]))
-    poses: list[tuple[int, dict]] = []
-    lock = threading.Lock()
+    # The pose subscriber runs in its own process, as an XR app would: arrivals stamped here would
+    # wait for this process's interpreter lock, which the simulated Touch holds at 1 kHz.
+    poses_file = work / "poses.jsonl"
+    listener = subprocess.Popen([sys.executable, "-m", "hapticalign.bench.pose_listener", "--connect", ep,
+                                 "--key", f"{prefix}/base_pose", "--out", str(poses_file)],
+                                stdout=subprocess.PIPE, stderr=log, env=env, text=True)
+    if listener.stdout.readline().strip() != "ready":
+        raise RuntimeError("the base_pose listener did not start:\n" + log_text(log))
 
-    def on_pose(sample):
-        t = time.monotonic_ns()
-        with lock:
-            poses.append((t, json.loads(sample.payload.to_bytes())))
-
-    sub = client.declare_subscriber(f"{prefix}/base_pose", on_pose)
+    def poses() -> list[tuple[int, dict]]:
+        if not poses_file.exists():
+            return []
+        rows = [json.loads(line) for line in poses_file.read_text(encoding="utf-8").splitlines() if line.endswith("}")]
+        return [(r["rx_t_ns"], r["msg"]) for r in rows]
 
     def status() -> dict | None:
         try:
@@ -167,14 +172,13 @@ def run(args) -> int:
 
         cpu0, threads0, wall0 = _cpu_s(proc.pid), _thread_cpu_s(proc.pid), time.monotonic()
         rss = []
-        with lock:
-            n_pose0 = len(poses)
+        t_begin = time.monotonic_ns()
         while time.monotonic() - wall0 < args.seconds:
             rss.append(_rss_mb(proc.pid))
             time.sleep(min(1.0, max(0.0, args.seconds - (time.monotonic() - wall0))))
         cpu1, threads1, wall1 = _cpu_s(proc.pid), _thread_cpu_s(proc.pid), time.monotonic()
-        with lock:
-            window = poses[n_pose0:]
+        t_end = time.monotonic_ns()
+        window = [(t, m) for t, m in poses() if t_begin <= t <= t_end]
         # Losses are counted over the whole run: stop both sources, let what is in flight arrive
         # (and the daemon's half-second stats cache refresh), then compare totals.
         headset.stop()
@@ -187,7 +191,11 @@ def run(args) -> int:
         if headset is not None:
             headset.stop()   # idempotent
         touch.stop()
-        sub.undeclare()
+        listener.terminate()
+        try:
+            listener.wait(10)
+        except subprocess.TimeoutExpired:
+            listener.kill()
         client.close()
         xr.close()
         if proc.poll() is None:
