@@ -95,6 +95,20 @@ def _rss_mb(pid: int) -> float:
     return float("nan")
 
 
+# the scripted user's time between presses (s): shorter than the scenario's default, for more presses a minute
+MOVE_S = (0.5, 0.8)
+
+
+def _end(proc: subprocess.Popen) -> None:
+    """SIGTERM a helper process and wait for it (idempotent)."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
 def _pct(values, q):
     return None if not values else round(float(np.percentile(values, q)), 2)
 
@@ -107,7 +121,6 @@ def run(args) -> int:
     from hapticalign.sim_devices.physical.scenario import Scenario
     from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
     from hapticalign.sim_devices.touch import SimTouch
-    from hapticalign.sim_devices.xr import SimHeadset
 
     work = Path(tempfile.mkdtemp(prefix="hapticalign-bench-daemon-"))
     station = "bench" + uuid.uuid4().hex[:6]
@@ -121,20 +134,26 @@ def run(args) -> int:
                              "--method", args.method, "--log-level", "WARNING", *(["--no-record"] if args.no_record else [])],
                             stdout=log, stderr=subprocess.STDOUT, env=env)
 
-    sc = Scenario(args.seed, n_presses=8, noise=NoiseProfile.default(), move_s=(0.5, 0.8))
+    sc = Scenario(args.seed, n_presses=8, noise=NoiseProfile.default(), move_s=MOVE_S)
     timeline = Timeline(sc.duration_s, loop=True)
     view = TimelineScenario(sc, timeline, 0)
     touch = SimTouch(view, args.touch_rate, link=str(link), clock="monotonic", loop=False)
     client = zenoh.open(build_config(connect=[ep]))
-    xr = zenoh.open(build_config(connect=[ep]))
+    # The headset is a process of its own, as a real one is a device of its own: on a thread here its
+    # samples waited for the lock the 1 kHz Touch loop holds (up to 10 ms late in a 60 s run), and a
+    # late sample delays its press's capture whatever the daemon does. Same scenario, same timeline.
+    headset_stats = work / "headset.json"
+    headset = subprocess.Popen([sys.executable, "-m", "hapticalign", "sim", "xr", "--seed", str(args.seed),
+                                "--presses", "8", "--noise", "default", "--move-s", ",".join(map(str, MOVE_S)),
+                                "--loop", "--station", station, "--connect", ep, "--release-from-stdin",
+                                "--stats-out", str(headset_stats)],
+                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, env=env, text=True)
     # The pose subscriber runs in its own process, as an XR app would: arrivals stamped here would
     # wait for this process's interpreter lock, which the simulated Touch holds at 1 kHz.
     poses_file = work / "poses.jsonl"
     listener = subprocess.Popen([sys.executable, "-m", "hapticalign.bench.pose_listener", "--connect", ep,
                                  "--key", f"{prefix}/base_pose", "--out", str(poses_file)],
                                 stdout=subprocess.PIPE, stderr=log, env=env, text=True)
-    if listener.stdout.readline().strip() != "ready":
-        raise RuntimeError("the base_pose listener did not start:\n" + log_text(log))
 
     def poses() -> list[tuple[int, dict]]:
         if not poses_file.exists():
@@ -151,11 +170,12 @@ def run(args) -> int:
             return None
         return None
 
-    headset = None
     try:
+        for helper, what in ((listener, "base_pose listener"), (headset, "simulated headset")):
+            if helper.stdout.readline().strip() != "ready":
+                raise RuntimeError(f"the {what} did not start:\n" + log_text(log))
         touch.start()
         view.origin_ns = touch.started_ns
-        headset = SimHeadset(sc, xr, prefix=prefix, seed=args.seed, timeline=timeline).start()
         end = time.monotonic() + 30
         while time.monotonic() < end:
             if proc.poll() is not None:
@@ -166,7 +186,8 @@ def run(args) -> int:
             time.sleep(0.2)
         else:
             raise RuntimeError("daemon did not come up:\n" + log_text(log))
-        timeline.release()
+        headset.stdin.write(f"{timeline.release()}\n")
+        headset.stdin.flush()
         released = time.monotonic()
         time.sleep(args.warmup)
 
@@ -181,29 +202,18 @@ def run(args) -> int:
         window = [(t, m) for t, m in poses() if t_begin <= t <= t_end]
         # Losses are counted over the whole run: stop both sources, let what is in flight arrive
         # (and the daemon's half-second stats cache refresh), then compare totals.
-        headset.stop()
+        _end(headset)
         touch.stop()
         stopped = time.monotonic()
-        t1s, h1 = touch.stats(), dict(headset.counts)
+        t1s, h1 = touch.stats(), json.loads(headset_stats.read_text())
         time.sleep(1.0)
         s1 = status()
     finally:
-        if headset is not None:
-            headset.stop()   # idempotent
+        _end(headset)
         touch.stop()
-        listener.terminate()
-        try:
-            listener.wait(10)
-        except subprocess.TimeoutExpired:
-            listener.kill()
+        _end(listener)
         client.close()
-        xr.close()
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        _end(proc)
 
     dur = wall1 - wall0
     d1 = s1["device"]["stats"]
@@ -243,6 +253,9 @@ def run(args) -> int:
                 "lost_sequence_gaps": streams1[kind]["seq_gaps"],
             } for kind in ("hmd", "fingertip")
         },
+        # how far behind its schedule the simulated headset put a sample (the bench's own process
+        # falling behind): a late sample delays its press's capture, whatever the daemon does
+        "sim_headset_late_ms_max": round(h1.get("late_ms_max", 0.0), 2),
         "daemon_cpu_percent_of_one_core": round(100.0 * (cpu1 - cpu0) / dur, 1),
         "daemon_cpu_by_thread": _thread_shares(threads0, threads1, cpu1 - cpu0, dur),
         "daemon_rss_mb_max": round(max(rss), 1) if rss else None,

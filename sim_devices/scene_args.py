@@ -21,6 +21,16 @@ def _indices(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(f"expected comma-separated press indices, got {text!r}") from None
 
 
+def _seconds_range(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO,HI in seconds, got {text!r}") from None
+    if not 0 < lo <= hi:
+        raise argparse.ArgumentTypeError(f"expected 0 < LO <= HI, got {text!r}")
+    return lo, hi
+
+
 def add_scenario_arguments(parser: argparse.ArgumentParser, *, default_noise: str = "low") -> None:
     g = parser.add_argument_group("scenario (the same values give the same world in every process)")
     g.add_argument("--seed", type=int, default=1, help="scenario seed (default 1)")
@@ -28,6 +38,8 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, *, default_noise: st
     g.add_argument("--presses", type=int, default=8, help="presses in the script (default 8)")
     g.add_argument("--noise", choices=NOISE_PROFILES, default=default_noise,
                    help=f"measurement noise profile (default {default_noise})")
+    g.add_argument("--move-s", type=_seconds_range, default=(1.0, 2.0), metavar="LO,HI",
+                   help="seconds the user takes from one press to the next, drawn in [LO, HI] (default 1,2)")
     g.add_argument("--moving", type=_indices, default=(), metavar="I,J", help="presses made while moving")
     g.add_argument("--untracked", type=_indices, default=(), metavar="I,J", help="presses with the hand occluded")
     g.add_argument("--gross", type=_indices, default=(), metavar="I,J",
@@ -60,6 +72,7 @@ def scenario_from_args(args):
         args.seed,
         placement=args.placement,
         n_presses=args.presses,
+        move_s=tuple(getattr(args, "move_s", (1.0, 2.0))),
         noise=noise_profile(args.noise),
         moving_press_indices=args.moving,
         untracked_press_indices=args.untracked,

@@ -244,10 +244,17 @@ def add_arguments(parser) -> None:
     parser.add_argument("--truth", action="store_true", help="also publish <prefix>/sim/truth (simulation only)")
     parser.add_argument("--loop", action="store_true", help="repeat the script until stopped")
     parser.add_argument("--linger", type=float, default=1.0, metavar="S", help="keep publishing S seconds after the script")
+    parser.add_argument("--release-from-stdin", action="store_true",
+                        help="hold the scene at its start until a line on stdin gives the release time "
+                             "(host CLOCK_MONOTONIC ns), so another process's simulated Touch shares the timeline")
+    parser.add_argument("--stats-out", default=None, metavar="FILE", help="write the publication counts as JSON here at the end")
 
 
 def run(args) -> int:
     import sys
+    from pathlib import Path
+
+    from hapticalign.errors import ConfigError
 
     from hapticalign.sim_devices.scene_args import open_session, scenario_from_args, zenoh_config_from_args
     from hapticalign.sim_devices.timeline import Timeline
@@ -260,7 +267,16 @@ def run(args) -> int:
         headset = SimHeadset(scenario, session, prefix=key_prefix(args.station), convention=args.convention,
                              seed=args.seed, timeline=timeline, publish_truth=args.truth)
         headset.start()
-        timeline.release()
+        if args.release_from_stdin:
+            print("ready", flush=True)
+            line = sys.stdin.readline()
+            try:
+                timeline.release(int(line))
+            except ValueError:
+                headset.stop()
+                raise ConfigError(f"sim xr: expected a release time (ns) on stdin, got {line.strip()!r}") from None
+        else:
+            timeline.release()
         print(f"sim xr: publishing {headset.prefix}/xr/hmd at {headset.hmd_rate_hz:g} Hz and "
               f"{headset.prefix}/xr/fingertip at {headset.hand_rate_hz:g} Hz for {scenario.duration_s:.1f} s",
               file=sys.stderr, flush=True)
@@ -271,6 +287,8 @@ def run(args) -> int:
         finally:
             headset.stop()
         print(f"sim xr: done: {json.dumps(headset.stats())}", file=sys.stderr)
+        if args.stats_out:
+            Path(args.stats_out).write_text(json.dumps(headset.stats()))
     return 0
 
 

@@ -197,3 +197,56 @@ def test_a_click_the_starved_touch_skipped_over_is_still_reported_in_full():
     fresh = TimelineScenario(sc, timeline, 0)
     seen = [fresh.buttons(t) & 1 for t in np.arange(tp - 0.01, tp + hold + 0.01, 0.001)]
     assert sum(seen) == pytest.approx(hold * 1000, abs=2)
+
+
+def test_sim_xr_cli_holds_the_scene_until_stdin_gives_the_release_time_and_writes_its_counts(tmp_path):
+    # How `hapticalign bench daemon` runs the headset in a process of its own on the bench's timeline.
+    import os
+    import subprocess
+    import sys
+
+    ep = loopback_endpoint()
+    stats = tmp_path / "headset.json"
+    with zenoh.open(build_config(listen=[ep])) as sub:
+        got = Collector(sub, "hapticalign/cli-xr/xr/**")
+        proc = subprocess.Popen([sys.executable, "-m", "hapticalign", "sim", "xr", "--seed", "3", "--move-s", "0.5,0.8",
+                                 "--loop", "--station", "cli-xr", "--connect", ep, "--release-from-stdin",
+                                 "--stats-out", str(stats)],
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env={k: v for k, v in os.environ.items() if not k.startswith("HAPTICALIGN_")})
+        try:
+            assert proc.stdout.readline().strip() == "ready"
+            release = time.monotonic_ns() + 200_000_000
+            proc.stdin.write(f"{release}\n")
+            proc.stdin.flush()
+            time.sleep(1.0)
+        finally:
+            proc.terminate()
+            proc.wait(10)
+        assert proc.returncode == 0, proc.stderr.read()
+        counts = json.loads(stats.read_text())
+        assert counts["hmd"] > 30 and counts["fingertip"] > 15
+        assert len(got.on("hmd")) > 30
+
+
+def test_sim_xr_cli_refuses_a_release_time_that_is_not_a_number():
+    import subprocess
+    import sys
+
+    ep = loopback_endpoint()
+    proc = subprocess.run([sys.executable, "-m", "hapticalign", "sim", "xr", "--station", "cli-xr2", "--listen", ep,
+                           "--release-from-stdin"], input="soon\n", capture_output=True, text=True, timeout=60)
+    assert proc.returncode != 0 and "expected a release time (ns) on stdin, got 'soon'" in proc.stderr
+
+
+def test_move_s_wants_two_ordered_positive_seconds():
+    import argparse
+
+    from hapticalign.sim_devices.scene_args import add_scenario_arguments, scenario_from_args
+
+    ap = argparse.ArgumentParser()
+    add_scenario_arguments(ap)
+    assert scenario_from_args(ap.parse_args(["--move-s", "0.5,0.8"])).duration_s < scenario_from_args(ap.parse_args([])).duration_s
+    for bad in ("0.8,0.5", "fast", "0,1"):
+        with pytest.raises(SystemExit):
+            ap.parse_args(["--move-s", bad])
