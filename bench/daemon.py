@@ -139,9 +139,10 @@ def run(args) -> int:
     view = TimelineScenario(sc, timeline, 0)
     touch = SimTouch(view, args.touch_rate, link=str(link), clock="monotonic", loop=False)
     client = zenoh.open(build_config(connect=[ep]))
-    # The headset is a process of its own, as a real one is a device of its own: on a thread here its
-    # samples waited for the lock the 1 kHz Touch loop holds (up to 10 ms late in a 60 s run), and a
-    # late sample delays its press's capture whatever the daemon does. Same scenario, same timeline.
+    # The headset is a process of its own, as a real one is a device of its own, so it never waits on
+    # the lock the 1 kHz Touch loop here holds. Same scenario, same timeline. (Its samples still go out
+    # up to ~10 ms late, standalone too: sim_headset_late_ms_max; a late sample delays its press's
+    # capture whatever the daemon does.)
     headset_stats = work / "headset.json"
     headset = subprocess.Popen([sys.executable, "-m", "hapticalign", "sim", "xr", "--seed", str(args.seed),
                                 "--presses", "8", "--noise", "default", "--move-s", ",".join(map(str, MOVE_S)),
@@ -253,8 +254,8 @@ def run(args) -> int:
                 "lost_sequence_gaps": streams1[kind]["seq_gaps"],
             } for kind in ("hmd", "fingertip")
         },
-        # how far behind its schedule the simulated headset put a sample (the bench's own process
-        # falling behind): a late sample delays its press's capture, whatever the daemon does
+        # how far behind its schedule the simulated headset put a sample: a late sample delays its
+        # press's capture, whatever the daemon does
         "sim_headset_late_ms_max": round(h1.get("late_ms_max", 0.0), 2),
         "daemon_cpu_percent_of_one_core": round(100.0 * (cpu1 - cpu0) / dur, 1),
         "daemon_cpu_by_thread": _thread_shares(threads0, threads1, cpu1 - cpu0, dur),
