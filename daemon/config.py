@@ -80,6 +80,8 @@ class CaptureConfig:
     min_separation_m: float = _opt(0.032, "fingertip closer than this to an accepted press: rejected (m; paper §3.4: 3.2 cm)", lo=0.0, hi=1.0)
     speculate: bool = _opt(True, "align = before: capture and estimate a press at the button's first edge, while the debounce still "
                                  "confirms it; the result is used only if the confirmed press captures the same (pose sooner by about the debounce)")
+    speculate_wait_ms: float = _opt(5.0, "speculate: how long the edge's capture may wait for XR samples stamped before the press "
+                                         "still in flight (ms); one that comes later means estimating again; 0: capture at once", lo=0.0, hi=100.0)
 
 
 @dataclass

@@ -22,6 +22,7 @@ log = logging.getLogger("hapticalign.daemon")
 RELOADABLE = frozenset({
     "capture.align", "capture.window_ms", "capture.stale_ms", "capture.max_wait_ms", "capture.max_speed_m_s",
     "capture.speed_window_ms", "capture.min_separation_m", "capture.speculate",
+    "capture.speculate_wait_ms",
     "session.min_presses", "session.finish_count", "session.sigma_target_mm", "session.auto_start",
     "session.cancel_hold_s", "session.depth_spread_target_m", "session.roll_spread_target_deg",
     "xr.hand_lag_ms", "xr.hmd_lag_ms", "xr.min_confidence", "xr.max_payload_bytes",

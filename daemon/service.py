@@ -221,6 +221,7 @@ class Daemon:
         self._jobs: queue.Queue[_Job] = queue.Queue()
         self._pending: deque[PressTrigger] = deque()
         self._speculative: PressTrigger | None = None   # a button-1 edge awaiting its speculative capture
+        self._speculate_by = 0   # host ns: capture the edge by then even if samples are still in flight
         self._speculated: PressTrigger | None = None    # the edge last estimated on the samples then in
         # (stream, key, payload bytes, arrival ns) from the zenoh callbacks, parsed by the worker
         self._inbox: deque = deque()
@@ -578,6 +579,9 @@ class Daemon:
             self.heartbeat_ns = self._now()
             waiting = self._pending[0] if self._pending else self._speculative
             timeout = self._pending_wait_s(waiting) if waiting is not None else WORKER_IDLE_S
+            if waiting is not None and waiting is self._speculative and self._speculated is not waiting:
+                # the edge's capture is due at the latest when its wait for samples in flight ends
+                timeout = min(timeout, max(0.0005, (self._speculate_by - self._now()) / 1e9))
             try:
                 job = self._jobs.get(timeout=timeout)
             except queue.Empty:
@@ -629,6 +633,7 @@ class Daemon:
             with self._lock:
                 due = self._estimates_on(self.session.presses)
             self._speculative = job.payload if due else None
+            self._speculate_by = self._now() + int(self.cfg.capture.speculate_wait_ms * 1e6)
             job.done.set()
             return
         if job.kind == "press":
@@ -679,18 +684,22 @@ class Daemon:
         """Capture the waiting button-1 edge as its press would be, and estimate with it (``memo``);
         real presses come first, and nothing in the session changes.
 
-        At once on the samples already in, without waiting for the streams to reach the press: a
-        sample still in flight rarely falls in the window, and the wait for the next one (up to a
-        quarter of a hand-tracking period) would otherwise come before the estimate. Once the
-        capture is ready it is taken again, and estimated again only if it came out different.
+        As soon as the capture is ready (the streams have reached the press), or once
+        ``capture.speculate_wait_ms`` has passed since the edge, on the samples then in: a sample
+        stamped before the press that is still in flight (the transport's jitter) would otherwise
+        change the capture after it was estimated, and the estimate must run again once it comes;
+        waiting without bound for the streams could cost up to a quarter of a hand-tracking
+        period. A capture taken before it was ready is taken again once it is, and estimated again
+        only if it came out different.
         """
         trig = self._speculative
         if trig is None or self._pending:
             return
-        ready = self.capturer.ready(trig, self._now())
+        now = self._now()
+        ready = self.capturer.ready(trig, now)
         first = self._speculated is not trig
-        if not ready and not first:
-            return   # estimated on what was in; waiting for the rest
+        if not ready and (not first or now < self._speculate_by):
+            return   # estimated on what was in, or briefly waiting for samples in flight
         self._speculated = trig
         if ready:
             self._speculative = None

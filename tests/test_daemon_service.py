@@ -137,3 +137,61 @@ def test_stream_payloads_wait_for_the_worker_and_a_flood_past_the_cap_is_counted
         assert st["streams"]["dropped_overload"] == d.inbox_dropped == 7 and len(d._inbox) == 1
     finally:
         d.recording.stop()
+
+
+class _StreamsInFlight:
+    """A capturer whose streams have not reached the press until ``ready`` is set; each capture of it
+    gives the same press (the sample in flight, when it comes, falls outside the window)."""
+
+    def __init__(self, p):
+        self.press, self.ready_now, self.captures = p, False, 0
+
+    def ready(self, trig, now_ns):
+        return self.ready_now
+
+    def capture(self, trig, accepted):
+        from hapticalign.daemon.capture import CaptureResult
+
+        self.captures += 1
+        return CaptureResult(trig, True, press=self.press)
+
+
+def test_the_edge_capture_waits_briefly_for_samples_in_flight_then_estimates_once(monkeypatch):
+    # capture.speculate_wait_ms: a capture taken before the streams reach the press and then taken
+    # again when they do may come out different and cost a second estimate; so the edge's capture
+    # waits for them, but never longer than the setting.
+    from hapticalign.daemon.capture import PressTrigger
+    from hapticalign.daemon.service import _Job
+    from hapticalign.daemon.session import CalibrationSession
+    from hapticalign.daemon.speculation import EstimateMemo
+
+    cfg = load_config(environ={}, flags={"recording": {"enabled": False}, "capture": {"speculate_wait_ms": 5.0}})
+    d = Daemon(cfg, estimator=get_estimator("geometric"), reader=object())
+    now = [10_000 * MS]
+    d._mono = lambda: now[0]
+    try:
+        d.memo = EstimateMemo(d._estimator.estimate)     # what start() sets up beside zenoh
+        d.session = CalibrationSession(cfg.session, d.memo)
+        d.session.start()
+        d.session.presses.extend(press(i) for i in range(5))
+        fake = d.capturer = _StreamsInFlight(press(5))
+        trig = PressTrigger(now[0] - 3 * MS, 42, None)
+        d._run_job(_Job("speculate", trig))
+        d._process_speculation()
+        now[0] += 4 * MS                      # still within the wait, streams not there yet
+        d._process_speculation()
+        assert d.memo.precomputed == 0 and fake.captures == 0
+        now[0] += 2 * MS                      # the wait is over: estimate on what is in
+        d._process_speculation()
+        assert d.memo.precomputed == 1 and fake.captures == 1
+        fake.ready_now = True                 # the streams reach the press: captured again, the same press
+        d._process_speculation()
+        assert fake.captures == 2 and d.memo.precomputed == 1
+        assert d.memo.holds(list(d.session.presses) + [fake.press])
+
+        trig2 = PressTrigger(now[0], 43, None)   # streams already there at the edge: at once
+        d._run_job(_Job("speculate", trig2))
+        d._process_speculation()
+        assert d.memo.precomputed == 2 and fake.captures == 3
+    finally:
+        d.recording.stop()
