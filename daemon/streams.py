@@ -208,13 +208,14 @@ class StylusHistory:
         self._keep_ns = int(keep_s * 1e9)
         self._lock = threading.Lock()
         self._waiting: list[tuple[int, StylusState]] = []
-        self._cap = 0
         self._lo = self._hi = 0           # the live rows are [lo, hi)
-        self._alloc(4096)
+        self._columns(4096)
 
-    def _alloc(self, cap: int) -> None:
-        keep = slice(self._lo, self._hi)
-        old = (self._t, self._dev, self._host, self._pos, self._rot, self._ints, self._joints) if self._cap else None
+    _COLUMNS = ("_t", "_dev", "_host", "_pos", "_rot", "_ints", "_joints")
+
+    def _columns(self, cap: int) -> None:
+        """Fresh columns of ``cap`` rows holding the live rows at the top (lock held)."""
+        live = [getattr(self, name)[self._lo:self._hi] for name in self._COLUMNS] if self._hi else None
         self._t = np.zeros(cap, dtype=np.int64)        # filed host time
         self._dev = np.zeros(cap, dtype=np.int64)
         self._host = np.zeros(cap, dtype=np.int64)     # the state's own host_time_ns
@@ -223,10 +224,10 @@ class StylusHistory:
         self._ints = np.zeros((cap, 3), dtype=np.int64)   # buttons, flags, sequence
         self._joints = np.full((cap, 6), np.nan)       # NaN row: no joints sent
         n = self._hi - self._lo
-        if old is not None:
-            for new, o in zip((self._t, self._dev, self._host, self._pos, self._rot, self._ints, self._joints), old):
-                new[:n] = o[keep]
-        self._cap, self._lo, self._hi = cap, 0, n
+        if live is not None:
+            for name, rows in zip(self._COLUMNS, live):
+                getattr(self, name)[:n] = rows
+        self._lo, self._hi = 0, n
 
     def add(self, state: StylusState, host_ns: int | None = None) -> None:
         t = int(state.host_time_ns if host_ns is None else host_ns)
@@ -244,11 +245,11 @@ class StylusHistory:
         if not w:
             return
         m = len(w)
-        if self._hi + m > self._cap:
-            cut = w[-1][0] - self._keep_ns
-            self._lo += int(np.searchsorted(self._t[self._lo:self._hi], cut, side="left"))
-            live = self._hi - self._lo
-            self._alloc(self._cap * 2 if live + m > self._cap // 2 else self._cap)
+        cut = w[-1][0] - self._keep_ns
+        self._lo += int(np.searchsorted(self._t[self._lo:self._hi], cut, side="left"))
+        cap = len(self._t)
+        if self._hi + m > cap:   # out of rows: move the live ones up, into twice the room if they fill half
+            self._columns(cap * 2 if self._hi - self._lo + m > cap // 2 else cap)
         a, b = self._hi, self._hi + m
         states = [s for _, s in w]
         self._t[a:b] = [t for t, _ in w]
@@ -260,9 +261,6 @@ class StylusHistory:
         self._joints[a:b] = [_NO_JOINTS if s.joints_rad is None else s.joints_rad for s in states]
         self._hi = b
         self._waiting = []
-        cut = int(self._t[b - 1]) - self._keep_ns
-        if self._t[self._lo] < cut:
-            self._lo += int(np.searchsorted(self._t[self._lo:b], cut, side="left"))
 
     def _state(self, i: int) -> StylusState:
         joints = self._joints[i]

@@ -144,16 +144,8 @@ class _Session:
 
     def raw_linearisation(self, state: _State, idx=None) -> tuple[np.ndarray, np.ndarray]:
         """Unwhitened residuals (3m,) and Jacobian (3m, 9) of the presses ``idx`` (all when None)."""
-        a = self.points_D(state.o, idx)
-        R = state.R
-        ra = a @ R.T
-        raw = (ra + state.t - (self.f if idx is None else self.f[idx])).ravel()
-        m = len(a)
-        j = np.empty((m, 3, N_PARAMS))
-        j[:, :, 0:3] = -_skew(ra)
-        j[:, :, 3:6] = np.eye(3)
-        j[:, :, 6:9] = R @ (self.rp if idx is None else self.rp[idx])
-        return raw, j.reshape(3 * m, N_PARAMS)
+        sel = slice(None) if idx is None else idx
+        return _linearise(state.R, state.t, state.o, self.p[sel], self.rp[sel], self.f[sel])
 
     def prior_rows(self, state: _State) -> tuple[np.ndarray, np.ndarray]:
         """The offset prior as 3 whitened residual rows and their Jacobian."""
@@ -186,6 +178,18 @@ class _Session:
 def _subsets(n: int, size: int) -> tuple:
     """Every ``size``-subset of range(n), in ``itertools.combinations`` order (reused: sessions repeat n)."""
     return tuple(combinations(range(n), size))
+
+
+def _linearise(R: np.ndarray, t: np.ndarray, o: np.ndarray, p: np.ndarray, rp: np.ndarray, f: np.ndarray):
+    """The model's unwhitened residuals (3m,) and Jacobian (3m, 9) in x = (φ, t, o) at (R, t, o), for
+    presses with pen positions ``p`` (m, 3), pen rotations ``rp`` (m, 3, 3) and fingertips ``f``."""
+    ra = (p + rp @ o) @ R.T
+    m = len(p)
+    j = np.empty((m, 3, N_PARAMS))
+    j[:, :, 0:3] = -_skew(ra)
+    j[:, :, 3:6] = np.eye(3)
+    j[:, :, 6:9] = R @ rp
+    return (ra + t - f).ravel(), j.reshape(3 * m, N_PARAMS)
 
 
 def _dof(m: int) -> int:
@@ -293,17 +297,14 @@ class GeometricEstimator(Estimator):
         Levenberg-Marquardt) over x = (φ, t, o) with R = exp([φ]×)·R₀, analytic Jacobian.
 
         Residuals and Jacobian come from one evaluation per x (MINPACK asks for the Jacobian at
-        the point it has just evaluated): ``raw_linearisation``'s rows for these presses, whitened,
-        the rotation columns taken through the SO(3) left Jacobian of φ. What does not change
-        with x (the presses' numbers, the whitened translation columns, the prior's Jacobian) is
-        arranged once per fit: the daemon waits on this loop after every press.
+        the point it has just evaluated): the model's linearisation (``_linearise``) at that state
+        on these presses, whitened, the rotation columns taken through the SO(3) left Jacobian of φ.
+        The presses' rows are selected once per fit: the daemon waits on this loop after every press.
         """
         idx = np.asarray(idx, dtype=int)
         white = s.whitener(idx)
         r0 = state.R
         p, rp, f = s.p[idx], s.rp[idx], s.f[idx]
-        n = 3 * len(idx)
-        white_t = white @ np.tile(np.eye(3), (len(idx), 1))   # d/dt of the whitened rows
         prior_j = s.prior_rows(state)[1]
         cache: dict = {}
 
@@ -311,18 +312,12 @@ class GeometricEstimator(Estimator):
             key = x.tobytes()
             if key not in cache:
                 R = Rotation.from_rotvec(x[:3]).as_matrix() @ r0
-                o = x[6:9]
-                ra = (p + rp @ o) @ R.T
-                r = np.empty(n + 3)
-                r[:n] = white @ (ra + x[3:6] - f).ravel()
-                r[n:] = (o - s.o_prior) / s.o_std
-                j = np.empty((n + 3, N_PARAMS))
-                j[:n, 0:3] = (white @ (-_skew(ra)).reshape(n, 3)) @ _left_jacobian(x[:3])
-                j[:n, 3:6] = white_t
-                j[:n, 6:9] = white @ (R @ rp).reshape(n, 3)
-                j[n:] = prior_j
+                raw, j = _linearise(R, x[3:6], x[6:9], p, rp, f)
+                j = white @ j
+                j[:, 0:3] = j[:, 0:3] @ _left_jacobian(x[:3])
+                r = np.concatenate([white @ raw, (x[6:9] - s.o_prior) / s.o_std])
                 cache.clear()
-                cache[key] = (r, j, R)
+                cache[key] = (r, np.vstack([j, prior_j]), R)
             return cache[key]
 
         x0 = np.concatenate([np.zeros(3), state.t, state.o])
