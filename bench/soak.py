@@ -221,7 +221,8 @@ class Monitor:
 
     def finals(self) -> list[dict]:
         with self._lock:
-            return [m for m in self.base_poses if m.get("final")]
+            # a calibration restored from the state directory after a restart is no new one
+            return [m for m in self.base_poses if m.get("final") and not m.get("restored")]
 
     def status(self, timeout: float = 1.0) -> dict | None:
         try:
@@ -321,7 +322,8 @@ def _rss_summary(procs: list[dict]) -> dict:
 class Soak:
     """The run; ``result()`` is the report. Tests drive ``calibration(fault)`` themselves."""
 
-    DAEMON_TOML = "[session]\nfinish_count = 8\n[recording]\npre_roll_s = 1.0\n"
+    # check_presses off: every calibration here starts by a button-1 press after the last one finished
+    DAEMON_TOML = "[session]\nfinish_count = 8\ncheck_presses = false\n[recording]\npre_roll_s = 1.0\n"
 
     def __init__(self, workdir: Path, *, seed: int = 1, touch_hz: float = 250.0, log=print):
         import zenoh
@@ -345,7 +347,7 @@ class Soak:
         self.monitor = Monitor(self.router.port, self.prefix)
         self.counts = {"calibrations": 0, "sessions_completed": 0, "sessions_killed": 0,
                        "faults_injected": {f: 0 for f in FAULTS}, "faults_survived": {f: 0 for f in FAULTS},
-                       "messages_rejected": 0, "flood_sent": 0, "failures": []}
+                       "messages_rejected": 0, "flood_sent": 0, "failures": [], "restored_after_sigkill": 0}
         self._rejected_by_process = 0
         self.rss: list[dict] = []          # per daemon process: _process_rss() entries
         self.stop_s: float | None = None
@@ -448,8 +450,11 @@ class Soak:
                 self.daemon.kill()
                 self._bank_rejected()
                 self.counts["sessions_killed"] += 1
+                had = bool((st or {}).get("calibrated"))
                 self.daemon.start()
-                self._await_daemon()
+                back = self._await_daemon()
+                # the calibration before the kill (if any) is back from the state directory
+                self.counts["restored_after_sigkill"] += had and bool((back.get("calibration") or {}).get("restored"))
             deadline = t_rel + sc.duration_s + 8.0
             while time.monotonic() < deadline and len(self.monitor.finals()) == finals_before:
                 time.sleep(0.1)
@@ -576,6 +581,7 @@ class Soak:
             "calibrations": c["calibrations"],
             "sessions_completed": c["sessions_completed"],
             "sessions_killed": c["sessions_killed"],
+            "restored_after_sigkill": c["restored_after_sigkill"],
             "faults_injected": c["faults_injected"],
             "faults_survived": c["faults_survived"],
             "messages_rejected": c["messages_rejected"],

@@ -94,6 +94,9 @@ class SessionConfig:
     cancel_hold_s: float = _opt(1.5, "button 2 held at least this long cancels the session (s)", lo=0.1, hi=30.0)
     depth_spread_target_m: float = _opt(0.08, "guidance: wanted spread of presses along {D} z, the depth (m; paper §4)", lo=0.0, hi=1.0)
     roll_spread_target_deg: float = _opt(60.0, "guidance: wanted spread of stylus roll between presses (deg; paper §4)", lo=0.0, hi=360.0)
+    user: str = _opt("", "user id of the sessions when the start command names none (stored with the calibration, and the grip profile's key); empty: none")
+    check_presses: bool = _opt(True, "after a calibration, a button-1 press outside a session is a check press for the drift watch, not a new session (until the watch raises its alarm or the pose is stale)")
+    state_dir: str = _opt("", "where the last calibration and the grip profiles are stored; empty: $STATE_DIRECTORY (systemd StateDirectory=), else recording.dir")
 
 
 @dataclass

@@ -46,6 +46,7 @@ class WorldSample:
     tracked: bool = True
     confidence: float | None = None
     seq: int | None = None
+    world_id: str | None = None   # HMD only: the XR app's world (anchor or session id), when sent
 
     def to_json(self) -> dict:
         out = {
@@ -63,6 +64,8 @@ class WorldSample:
             out["confidence"] = float(self.confidence)
         if self.seq is not None:
             out["seq"] = int(self.seq)
+        if self.world_id is not None:
+            out["world_id"] = str(self.world_id)
         return out
 
 
@@ -138,7 +141,7 @@ def _optional_common(o: dict) -> bool:
     return "sim" not in o or type(o["sim"]) is bool
 
 
-_HMD_KEYS = frozenset(("t_ns", "position", "orientation", "seq", "sim"))
+_HMD_KEYS = frozenset(("t_ns", "position", "orientation", "seq", "sim", "world_id"))
 _FINGERTIP_KEYS = frozenset(("t_ns", "position", "orientation", "tracked", "confidence", "seq", "sim"))
 
 
@@ -146,7 +149,7 @@ def _hmd_valid(o) -> bool:
     """True only where schemas/hmd.json accepts ``o``."""
     return (type(o) is dict and _HMD_KEYS.issuperset(o) and "t_ns" in o and "position" in o and "orientation" in o
             and _is_integer(o["t_ns"]) and _numbers(o["position"], 3) and _numbers(o["orientation"], 4)
-            and _optional_common(o))
+            and _optional_common(o) and ("world_id" not in o or (type(o["world_id"]) is str and 1 <= len(o["world_id"]) <= 200)))
 
 
 def _fingertip_valid(o) -> bool:
@@ -232,10 +235,10 @@ class ParsedWorldSample(WorldSample):
     converts a recorded batch in one call). Behaves as a WorldSample everywhere."""
 
     def __init__(self, source_time_ns, host_time_ns, position, received_quat=None, convention="internal",
-                 tracked=True, confidence=None, seq=None) -> None:
+                 tracked=True, confidence=None, seq=None, world_id=None) -> None:
         self.__dict__.update(source_time_ns=source_time_ns, host_time_ns=host_time_ns, position=position,
                              _orientation=None, _received_quat=received_quat, _convention=convention,
-                             tracked=tracked, confidence=confidence, seq=seq)
+                             tracked=tracked, confidence=confidence, seq=seq, world_id=world_id)
 
     @property
     def orientation(self) -> Rotation | None:
@@ -275,7 +278,8 @@ def parse_hmd(payload: bytes, *, convention: str, host_time_ns: int, max_bytes: 
     try:
         return ParsedWorldSample(
             int(obj["t_ns"]), int(host_time_ns), _world_position(obj["position"], "position", convention),
-            _checked_quaternion(obj["orientation"], "orientation"), convention, seq=obj.get("seq"))
+            _checked_quaternion(obj["orientation"], "orientation"), convention, seq=obj.get("seq"),
+            world_id=obj.get("world_id"))
     except PayloadError:
         raise
     except InputError as exc:

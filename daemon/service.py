@@ -33,6 +33,7 @@ from hapticalign.daemon.config import DaemonConfig
 from hapticalign.daemon.controls import COMMANDS, Button2Gesture, run_command
 from hapticalign.daemon.payloads import JSON_ENCODING, PayloadError, WorldSample, fill_world_quats
 from hapticalign.daemon.recording_pipe import RecordingPipe
+from hapticalign.daemon.service_lifecycle import LifecycleMixin
 from hapticalign.daemon.session import CalibrationSession
 from hapticalign.daemon.speculation import EstimateMemo
 from hapticalign.daemon.streams import ClockOffset, SampleBuffer
@@ -162,6 +163,7 @@ class _Job:
     source: str = ""
     done: threading.Event = field(default_factory=threading.Event)
     reply: dict | None = None
+    args: dict | None = None      # a command's parsed payload
 
 
 # Queued by the stream callbacks while a press is pending, so the worker looks at it at once.
@@ -190,7 +192,7 @@ class Malformed:
             return {"total": self.total, "by_reason": dict(self.by_reason), "by_key": dict(self.by_key), "last_error": self.last_error}
 
 
-class Daemon:
+class Daemon(LifecycleMixin):
     """One station's daemon. ``start()`` brings everything up; ``stop()`` (idempotent) finishes cleanly.
 
     ``reader`` (anything with ``add_listener/start/stop/connected/stats``) and ``estimator``
@@ -264,6 +266,7 @@ class Daemon:
         self._zs = None
         self._pubs: dict[str, object] = {}
         self._decls: list = []
+        self._life_init()
 
     # ------------------------------------------------------------------ life cycle
     def start(self) -> "Daemon":
@@ -306,6 +309,7 @@ class Daemon:
         self.session = CalibrationSession(self.cfg.session, self.memo)
         if hasattr(self._reader, "report_edges"):
             self._reader.report_edges = True
+        self._life_start()
         self._worker = named_thread(self._work, "hapticalign-worker", "ha-worker")
         self._worker.start()
         self._reader.add_listener(self._on_device)
@@ -510,6 +514,8 @@ class Daemon:
             self._internal_error(key, exc)
             return
         try:
+            if buf is self.hmd and ws.world_id != self._world_seen:
+                self._life_world(ws.world_id)
             if buf is not None:
                 buf.add(ws)
             self._record(topic, ws, now)
@@ -528,7 +534,10 @@ class Daemon:
     def _on_query_base_pose(self, query) -> None:
         try:
             msg = self.last_base_pose
-            if msg is None:
+            refusal = self._life_query_refusal()
+            if refusal is not None:
+                query.reply_err(payloads.encode(refusal), encoding=JSON_ENCODING)
+            elif msg is None:
                 query.reply_err(payloads.encode({"error": "not calibrated yet", "station": self.cfg.station}), encoding=JSON_ENCODING)
             else:
                 query.reply(f"{self.prefix}/base_pose", payloads.encode(msg), encoding=JSON_ENCODING)
@@ -554,14 +563,14 @@ class Daemon:
                 reply = {"ok": False, "command": name, "state": self._state(), "error": f"unknown command {name!r}; expected one of {', '.join(COMMANDS)}"}
             else:
                 try:
-                    payloads.parse_command(query.payload.to_bytes() if query.payload is not None else None,
-                                           max_bytes=self.cfg.xr.max_payload_bytes)
+                    args = payloads.parse_command(query.payload.to_bytes() if query.payload is not None else None,
+                                                  max_bytes=self.cfg.xr.max_payload_bytes)
                 except PayloadError as err:
                     self.malformed.add(key, err)
                     self._status_dirty.set()
                     reply = {"ok": False, "command": name, "state": self._state(), "error": f"bad command payload: {err}"}
                 else:
-                    job = _Job("command", name, source="zenoh")
+                    job = _Job("command", name, source="zenoh", args=args)
                     self._jobs.put(job)
                     if not job.done.wait(5.0):
                         reply = {"ok": False, "command": name, "state": self._state(), "error": "daemon busy; command queued"}
@@ -591,6 +600,7 @@ class Daemon:
                 if job is not None and job is not _WAKE:
                     self._run_job(job)
                 self._process_pending()
+                self._life_process_checks()
                 self._process_speculation()
                 now = self._now()
                 # On change, but at most every MIN_STATUS_GAP_NS: a flood of bad payloads marks it dirty each time.
@@ -607,6 +617,7 @@ class Daemon:
         try:
             self._drain_inbox(limit=len(self._inbox))
             self._process_pending(force=True)
+            self._life_process_checks(force=True)
         except Exception as exc:
             self._internal_error("worker shutdown", exc)
 
@@ -642,6 +653,9 @@ class Daemon:
                 self._speculative = None   # confirmed before its speculative capture was ready
             with self._lock:
                 if self.session.state != "collecting":
+                    if self._life_check_press(job.payload):
+                        job.done.set()
+                        return
                     if not self.cfg.session.auto_start:
                         self._status_note("press ignored: no session; send cmd/start first")
                         job.done.set()
@@ -649,7 +663,7 @@ class Daemon:
                     self._command("start", "auto-start (button 1)")
             self._pending.append(job.payload)
         elif job.kind == "command":
-            job.reply = self._command(str(job.payload), job.source)
+            job.reply = self._command(str(job.payload), job.source, job.args)
         job.done.set()
 
     def _process_pending(self, force: bool = False) -> None:
@@ -719,7 +733,7 @@ class Daemon:
         ``min_presses``-th on): the presses worth a speculative estimate."""
         return self.session.state == "collecting" and len(presses) + 1 >= self.cfg.session.min_presses
 
-    def _command(self, name: str, source: str) -> dict:
+    def _command(self, name: str, source: str, args: dict | None = None) -> dict:
         """Run one session command (worker thread only); returns the command reply."""
         err = None
         with self._lock:
@@ -727,6 +741,7 @@ class Daemon:
             try:
                 est = run_command(name, source, s, self._pending, self._process_pending)
                 if name == "start":
+                    self._life_start_session(args)
                     self._open_recording()
                 elif name == "finish" and est is not None:
                     self._publish_estimate(est, final=True, timing=None)
@@ -734,6 +749,7 @@ class Daemon:
                     self.calibration = None
                     self._stylus_projector = None
                     self.last_base_pose = None
+                    self._life_reset()
             except (InputError, EstimationError) as exc:
                 err = str(exc)
             reply = {"ok": err is None, "command": name, "state": s.state, "session_id": s.session_id}
@@ -774,6 +790,8 @@ class Daemon:
                 model_sha256=(est.extras or {}).get("model_sha256") or self.model_sha256)
             if timing:
                 msg["timing"] = timing
+            if final:
+                self._life_final(est, msg)
             self.last_base_pose = msg
             if final:
                 self.calibration = est
@@ -847,6 +865,7 @@ class Daemon:
             "recording": recording,
             "internal_errors": self.internal_errors,
             "last_error": self.last_error,
+            **self._life_status(),
         }
 
     def _publish_status(self) -> None:

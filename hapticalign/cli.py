@@ -35,6 +35,7 @@ COMMANDS: dict[str, object] = {
         "drivers": ("hapticalign.bench.drivers", "driver layer: 1 kHz pty loss/CPU/latency, random bytes, replug resume"),
         "recorder": ("hapticalign.bench.recorder", "MCAP recording: bytes per minute, write/flush cost, CPU at 1 kHz + 60 + 30 Hz"),
         "soak": ("hapticalign.bench.soak", "fault and soak run: calibrations, unplugs, zenoh restarts, floods, SIGKILL; counts and RSS"),
+        "drift": ("hapticalign.bench.drift", "drift watch: check presses flag a bumped device (1 cm / 2°) within N, no false alarm in M"),
         "daemon": ("hapticalign.bench.daemon", "daemon process under load: states/samples lost, CPU, RSS, press->pose p99, MCAP bytes/min"),
     },
     "sim": {

@@ -64,6 +64,43 @@ def session_from_json(obj, world: str) -> tuple[list[Press], object]:
     return presses, obj.get("id")
 
 
+def offset_prior_from_json(obj: dict) -> tuple[np.ndarray, np.ndarray] | None:
+    """A session line's ``"fingertip_offset_prior": {"mean_m": [x, y, z], "std_m": [sx, sy, sz]}``
+    (the fingertip offset in {P}, metres: a grip profile) as (mean, σ); None when absent.
+    {P} is the stylus's own frame, the same in every world convention."""
+    raw = obj.get("fingertip_offset_prior")
+    if raw is None:
+        return None
+    if not isinstance(raw, dict) or set(raw) - {"mean_m", "std_m"} or not {"mean_m", "std_m"} <= set(raw):
+        raise InputError("'fingertip_offset_prior': expected {\"mean_m\": [x, y, z], \"std_m\": [sx, sy, sz]} (metres, {P})")
+    out = []
+    for key in ("mean_m", "std_m"):
+        v = raw[key]
+        if not isinstance(v, list) or len(v) != 3 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+            raise InputError(f"'fingertip_offset_prior.{key}': expected 3 numbers (metres), got {json.dumps(v)[:80]}")
+        a = np.asarray(v, dtype=float)
+        if not np.all(np.isfinite(a)) or np.any(np.abs(a) > 0.5):
+            raise InputError(f"'fingertip_offset_prior.{key}': {a.tolist()} is not a fingertip offset (finite, within 0.5 m)")
+        out.append(a)
+    if np.any(out[1] <= 0):
+        raise InputError(f"'fingertip_offset_prior.std_m': every σ must be > 0 m, got {out[1].tolist()}")
+    return out[0], out[1]
+
+
+def with_offset_prior(estimator, obj):
+    """``estimator``, or a copy of it whose fingertip-offset prior is the line's own (geometric only)."""
+    prior = offset_prior_from_json(obj) if isinstance(obj, dict) else None
+    if prior is None:
+        return estimator
+    if not hasattr(estimator, "o_prior"):
+        raise InputError(f"'fingertip_offset_prior': method {getattr(estimator, 'name', '?')!r} takes no offset prior (geometric does)")
+    import copy
+
+    est = copy.copy(estimator)
+    est.o_prior, est.o_std = prior
+    return est
+
+
 def estimate_to_json(est, world: str) -> dict:
     """The Estimate as the output line's object, world quantities in ``world``."""
     out = est.to_json()
@@ -102,7 +139,7 @@ def process_line(line: str, estimator, world: str) -> dict:
     sid = obj.get("id") if isinstance(obj, dict) else None
     try:
         presses, sid = session_from_json(obj, world)
-        est = estimator.estimate(presses)
+        est = with_offset_prior(estimator, obj).estimate(presses)
         out = estimate_to_json(est, world)
     except (InputError, EstimationError) as exc:
         out = {"error": str(exc)}

@@ -1,0 +1,169 @@
+"""The daemon's hooks for a calibration that lives on (issue 17): stored and restored, bound to the
+headset's world, watched for drift by check presses, a grip profile per user.
+
+A mixin of ``service.Daemon``: its methods run on the daemon's worker thread (``_life_start`` in
+``start()``, before the worker exists) and use the daemon's publishers, lock, recorder and
+capturer; the logic lives in the pure modules ``calibration_store``, ``calibration_life``,
+``drift_watch`` and ``grip_profile``.
+"""
+from __future__ import annotations
+
+import logging
+import os
+from collections import deque
+from pathlib import Path
+
+from hapticalign.core import Estimate
+from hapticalign.daemon import payloads
+from hapticalign.daemon.calibration_life import CalibrationLife
+from hapticalign.daemon.drift_watch import DriftWatch
+from hapticalign.daemon.payloads import JSON_ENCODING
+
+log = logging.getLogger("hapticalign.daemon")
+
+
+def state_dir(cfg) -> Path:
+    """Where the stored calibration and grip profiles live: ``session.state_dir``, else systemd's
+    ``$STATE_DIRECTORY`` (StateDirectory=; the first when it lists several), else the records directory."""
+    if cfg.session.state_dir:
+        return Path(cfg.session.state_dir)
+    env = os.environ.get("STATE_DIRECTORY", "")
+    if env:
+        return Path(env.split(":")[0])
+    return Path(cfg.recording.dir)
+
+
+class LifecycleMixin:
+    def _life_init(self) -> None:
+        self.life = CalibrationLife(state_dir(self.cfg), self.cfg.station)
+        self.drift: DriftWatch | None = None
+        self._checks: deque = deque()        # check presses waiting for their samples
+        self._world_seen: str | None = None
+        self.user: str | None = self.cfg.session.user or None
+        self._session_user: str | None = None
+
+    # ------------------------------------------------------------------ start: restore
+    def _life_start(self) -> None:
+        """Read the stored calibration; publish it at once unless it waits for its world."""
+        est = self.life.restore()
+        if self.life.store_warning:
+            log.warning("stored calibration: %s", self.life.store_warning)
+            self._status_note(f"stored calibration: {self.life.store_warning}")
+        if est is None:
+            return
+        log.info("stored calibration restored: session %s, %.0f s old, world %s", self.life.record.get("session_id"),
+                 self.life.age_s(self._unix(self._now())) or 0.0, self.life.bound_world_id)
+        with self._lock:
+            self.calibration = est
+            self.drift = DriftWatch(est)
+        self._life_apply()
+
+    def _life_message(self, est: Estimate) -> dict:
+        now = self._now()
+        rec = self.life.record or {}
+        msg = payloads.base_pose_message(
+            est, convention=self.cfg.xr.world_convention, station=self.cfg.station,
+            session_id=rec.get("session_id", ""), n_presses=int(rec.get("n_presses", 0)), final=True,
+            t_ns=now, unix_time_ns=self._unix(now), model_sha256=rec.get("model_sha256"))
+        msg.update(self.life.message_fields(self._unix(now)))
+        return msg
+
+    def _life_apply(self) -> None:
+        """Publish the current calibration as it now stands: usable (projector on, queryable
+        answers) or not (a stale one withdrawn with ``stale: true``; an unconfirmed one held)."""
+        est = self.calibration
+        if est is None:
+            return
+        usable = self.life.usable()
+        msg = self._life_message(est)
+        with self._lock:
+            self._stylus_projector = payloads.StylusProjector(est.pose, self.cfg.xr.world_convention) if usable else None
+            self.last_base_pose = msg if usable else None
+        if usable or self.life.world_state() == "stale":
+            self._pubs["base_pose"].put(payloads.encode(msg))
+            self._record("/base_pose", msg, msg["t_ns"])
+        self._status_dirty.set()
+
+    # ------------------------------------------------------------------ a new final calibration
+    def _life_final(self, est: Estimate, msg: dict) -> None:
+        """A session's final estimate (in ``_publish_estimate``, before it is put): store it, bind
+        it to the world, restart the drift watch; ``msg`` gets the lifecycle fields."""
+        now = self._now()
+        try:
+            self.life.finished(
+                est, station=self.cfg.station, session_id=msg.get("session_id", ""),
+                mcap_path=(self.recording.status() or {}).get("path"), world_convention=self.cfg.xr.world_convention,
+                user=self._session_user, unix_time_ns=self._unix(now), model_sha256=msg.get("model_sha256"),
+                n_presses=int(msg.get("n_presses", 0)))
+        except (OSError, ValueError) as exc:
+            self.life.saved_path = None
+            self._status_note(f"calibration not stored in {self.life.state_dir}: {exc}")
+        self.drift = DriftWatch(est)
+        self._checks.clear()
+        msg.update(self.life.message_fields(self._unix(now)))
+
+    def _life_reset(self) -> None:
+        self.life.forget()
+        self.drift = None
+        self._checks.clear()
+
+    def _life_start_session(self, args: dict | None) -> None:
+        """A session starts: its user is the start command's ``user``, else ``session.user``."""
+        self._session_user = (args or {}).get("user") or self.user
+
+    # ------------------------------------------------------------------ world
+    def _life_world(self, world_id: str | None) -> None:
+        """An HMD sample's world_id differs from the last one seen (worker thread)."""
+        self._world_seen = world_id
+        if self.life.observe_world(world_id):
+            state = self.life.world_state()
+            log.info("calibration %s in world %r", "usable" if self.life.usable() else state, world_id)
+            if state == "stale":
+                self._status_note(self.life.guidance())
+            self._life_apply()
+
+    # ------------------------------------------------------------------ check presses
+    def _life_check_press(self, trig) -> bool:
+        """A button-1 press outside a session: True when it is taken as a check press."""
+        if (not self.cfg.session.check_presses or self.drift is None or self.drift.alarm
+                or not self.life.usable() or self.session.state == "collecting"):
+            return False
+        self._checks.append(trig)
+        return True
+
+    def _life_process_checks(self, force: bool = False) -> None:
+        while self._checks:
+            trig = self._checks[0]
+            if not force and not self.capturer.ready(trig, self._now()):
+                return
+            self._checks.popleft()
+            now = self._now()
+            result = self.capturer.capture(trig, [])
+            if self.drift is None:
+                continue
+            rec = {"check": True, "index": self.drift.checks + 1, **result.to_json()}
+            if result.accepted:
+                r = self.drift.check(result.press)
+                rec["drift"] = {"residual_m": r.residual_m, "d2": r.d2, "d2_baseline": r.d2_rel, "cusum": r.cusum, "alarm": r.alarm}
+                if r.alarm and self.drift.alarm_at == self.drift.checks:
+                    log.warning("drift watch: %s", self.drift.status_json()["guidance"])
+                    self._status_note("drift watch: device moved or tracking degraded; recalibrate")
+            self._record("/capture", rec, now)
+            self._status_dirty.set()
+
+    # ------------------------------------------------------------------ status and query
+    def _life_status(self) -> dict:
+        unix = self._unix(self._now())
+        return {"calibration": self.life.status_json(unix),
+                "drift": None if self.drift is None else self.drift.status_json(),
+                "user": self.user}
+
+    def _life_query_refusal(self) -> dict | None:
+        """Why the base_pose queryable has no current pose to give, when a calibration exists."""
+        if self.calibration is None or self.life.usable():
+            return None
+        return {"error": self.life.guidance(), "stale": self.life.world_state() == "stale",
+                "world": self.life.world_state(), "station": self.cfg.station}
+
+
+__all__ = ["LifecycleMixin", "state_dir", "JSON_ENCODING"]
