@@ -22,7 +22,8 @@ class XrFeeder:
     at the scenario time of ``timeline`` (hapticalign.sim_devices.timeline.Timeline)."""
 
     def __init__(self, scenario, prefix: str, endpoint: str, *, timeline, convention: str = "openxr",
-                 stale_press_indices=(), gap_s: float = 0.45, seed: int = 1):
+                 stale_press_indices=(), gap_s: float = 0.45, seed: int = 1, world_id: str | None = None,
+                 run_on: bool = False):
         import zenoh
 
         self.sc = scenario
@@ -30,6 +31,8 @@ class XrFeeder:
         self.timeline = timeline
         self.conv = convention
         self.rng = np.random.default_rng(seed)
+        self.world_id = world_id      # sent on every HMD sample when set (may be changed while running)
+        self.run_on = run_on          # keep publishing (the scenario's last pose) after the timeline ends
         self.gaps = [(scenario.press_times_s[i] - gap_s, scenario.press_times_s[i] + gap_s) for i in stale_press_indices]
         self.session = zenoh.open(build_config(connect=[endpoint]))
         self.hmd_pub = self.session.declare_publisher(f"{prefix}/xr/hmd", encoding="application/json")
@@ -66,13 +69,15 @@ class XrFeeder:
         next_h = next_f = time.monotonic_ns()
         while not self._stop.is_set():
             now = time.monotonic_ns()
-            if self.timeline.finished(now - 1_000_000_000):
+            if not self.run_on and self.timeline.finished(now - 1_000_000_000):
                 break
             t = self.timeline.scenario_time_s(now)
             if now >= next_h:
                 next_h = max(next_h + hmd_dt, now - hmd_dt)
                 msg = self._pose_msg(self.sc.measure_hmd(t, self.rng), now)
                 msg["seq"] = self.seq["hmd"]
+                if self.world_id is not None:
+                    msg["world_id"] = self.world_id
                 self.seq["hmd"] += 1
                 self.hmd_pub.put(json.dumps(msg))
                 self.sent["hmd"] += 1
