@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Pose
-from hapticalign.daemon.drift_watch import DEFAULT_CAP, DEFAULT_H, DEFAULT_K, DriftWatch
+from hapticalign.daemon.drift_watch import DEFAULT_BASELINE, DEFAULT_CAP, DEFAULT_H, DEFAULT_HV, DEFAULT_K, DEFAULT_KV, DriftWatch
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import get_estimator
 
@@ -31,6 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bump-deg", type=float, default=2.0, help="rotation bump about the device origin (deg) [2]")
     parser.add_argument("--k", type=float, default=DEFAULT_K, help=f"CUSUM reference (d² units) [{DEFAULT_K}]")
     parser.add_argument("--h", type=float, default=DEFAULT_H, help=f"CUSUM alarm threshold [{DEFAULT_H}]")
+    parser.add_argument("--kv", type=float, default=DEFAULT_KV, help=f"vector CUSUM reference (Mahalanobis length) [{DEFAULT_KV}]")
+    parser.add_argument("--hv", type=float, default=DEFAULT_HV, help=f"vector CUSUM alarm threshold [{DEFAULT_HV}]")
+    parser.add_argument("--baseline", type=int, default=DEFAULT_BASELINE, help=f"check presses of the baseline [{DEFAULT_BASELINE}]")
     parser.add_argument("--cap", type=float, default=DEFAULT_CAP, help=f"per-press d² cap [{DEFAULT_CAP}]")
     parser.add_argument("--seed", type=int, default=0, help="random seed [0]")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
@@ -65,12 +68,12 @@ def _bumped(truth: Pose, rng, mm: float, deg: float) -> Pose:
 
 
 def run_benchmark(trials=100, quiet=50, max_after=30, bump_mm=10.0, bump_deg=2.0, k=DEFAULT_K, h=DEFAULT_H,
-                  cap=DEFAULT_CAP, seed=0) -> dict:
+                  cap=DEFAULT_CAP, seed=0, kv=DEFAULT_KV, hv=DEFAULT_HV, baseline=DEFAULT_BASELINE) -> dict:
     from hapticalign.sim_devices.physical import NoiseProfile, sample_placement, sample_user, simulate_press_session
 
     rng = np.random.default_rng(seed)
     est = get_estimator("geometric")
-    out = {"trials": 0, "quiet_presses": quiet, "max_after": max_after, "k": k, "h": h, "cap": cap, "seed": seed,
+    out = {"trials": 0, "quiet_presses": quiet, "max_after": max_after, "k": k, "h": h, "cap": cap, "kv": kv, "hv": hv, "baseline": baseline, "seed": seed,
            "false_alarms": 0, "failed_calibrations": 0, "bumps": {}}
     detect = {f"{bump_mm:g} mm": [], f"{bump_deg:g} deg": []}
     quiet_d2 = []
@@ -84,7 +87,7 @@ def run_benchmark(trials=100, quiet=50, max_after=30, bump_mm=10.0, bump_deg=2.0
             continue
         out["trials"] += 1
         for label, (mm, deg) in ((f"{bump_mm:g} mm", (bump_mm, 0.0)), (f"{bump_deg:g} deg", (0.0, bump_deg))):
-            watch = DriftWatch(cal, k=k, h=h, cap=cap)
+            watch = DriftWatch(cal, k=k, h=h, cap=cap, kv=kv, hv=hv, baseline=baseline)
             sn = NoiseProfile.default().sample_session(rng)
             false = False
             for press in _checks(rng, sn, truth, user, quiet):
@@ -116,7 +119,7 @@ def run_benchmark(trials=100, quiet=50, max_after=30, bump_mm=10.0, bump_deg=2.0
 
 
 def format_table(res: dict) -> str:
-    lines = [f"drift watch (CUSUM k={res['k']:g}, h={res['h']:g}, cap={res['cap']:g}) on {res['trials']} simulated "
+    lines = [f"drift watch (CUSUM k={res['k']:g}, h={res['h']:g}, cap={res['cap']:g}; vector CUSUM kv={res['kv']:g}, hv={res['hv']:g}, baseline {res['baseline']}) on {res['trials']} simulated "
              f"users/placements (seed {res['seed']}, geometric 9-press calibrations, {res['failed_calibrations']} failed)",
              f"no bump: {res['false_alarms']} false alarms in {res['quiet_runs']} runs of {res['quiet_presses']} check presses "
              f"(d² mean {res['quiet_d2_mean']:.2f}, χ²₃ expects 3; p99 {res['quiet_d2_p99']:.1f}, χ²₃ 11.3)"]
@@ -130,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
     if args.trials < 1 or args.quiet < 0 or args.max_after < 1:
         print("hapticalign bench drift: error: --trials and --max-after must be ≥ 1, --quiet ≥ 0", file=sys.stderr)
         return 2
-    res = run_benchmark(args.trials, args.quiet, args.max_after, args.bump_mm, args.bump_deg, args.k, args.h, args.cap, args.seed)
+    res = run_benchmark(args.trials, args.quiet, args.max_after, args.bump_mm, args.bump_deg, args.k, args.h, args.cap,
+                        args.seed, args.kv, args.hv, args.baseline)
     print(json.dumps(res) if args.json else format_table(res))
     return 0

@@ -14,12 +14,17 @@ d² follows χ²₃ (mean 3).
 That distance carries the calibration's own error and the tracker's bias, several mm that stay the
 same press after press; a bump of 1 cm hides in them. So a second distance compares each check
 press with the first ``baseline`` check presses: uᵢ = rᵢ − r̄₀ (r̄₀ their mean), whose covariance
-is the white part and the bias field's variation between places, Wᵢ + W̄/n₀ + σ_field²·I; a bump after the baseline shows in it against mm, not cm.
+is the white part, the bias field's variation between places and the calibration's error carried
+to a place other than the baseline's: Wᵢ + W̄/n₀ + σ_field²·I + (Jᵢ − J̄₀) Σ (Jᵢ − J̄₀)ᵀ; a bump after the baseline shows in it against mm, not cm.
 
-Each distance feeds a one-sided CUSUM (Page): Sₖ = max(0, Sₖ₋₁ + min(dₖ², cap) − k) with
-reference ``k``, alarm at Sₖ > ``h`` in either. The cap keeps one gross hand-tracking glitch (a
-press of 5 cm) from raising the alarm on its own; a device that moved shows in press after press.
-The defaults are those measured in ``hapticalign bench drift`` (docs/benchmarks.md).
+The distance to the calibration feeds a one-sided CUSUM (Page): Sₖ = max(0, Sₖ₋₁ + min(dₖ², cap) − k)
+with reference ``k``, alarm at Sₖ > ``h``; the cap keeps one gross hand-tracking glitch (a press of
+5 cm) from raising the alarm on its own (9: about χ²₃ at 97 %). The residuals against the baseline
+feed a multivariate CUSUM (Crosier 1988) on their whitened vectors zᵢ = Lᵢ⁻¹uᵢ (LᵢLᵢᵀ their
+covariance): Cₖ = ‖Vₖ₋₁ + zₖ‖, Vₖ = 0 if Cₖ ≤ ``kv`` else (Vₖ₋₁ + zₖ)(1 − kv/Cₖ), alarm at
+‖Vₖ‖ > ``hv``: a moved device shifts every press the same way, which adds up in V while the noise
+of single presses, pointing anywhere, does not. ‖V‖ is a Mahalanobis length; a glitch's zₖ is
+capped at √cap. The defaults are those measured in ``hapticalign bench drift`` (docs/benchmarks.md).
 """
 from __future__ import annotations
 
@@ -35,7 +40,9 @@ from hapticalign.stylus import FINGERTIP_OFFSET_PRIOR_STD_M, NOMINAL_FINGERTIP_O
 DEFAULT_K = 4.0
 DEFAULT_H = 15.0
 DEFAULT_CAP = 9.0
-DEFAULT_BASELINE = 5
+DEFAULT_BASELINE = 15
+DEFAULT_KV = 1.0
+DEFAULT_HV = 5.0
 GUIDANCE = ("device moved or tracking degraded: the check presses no longer agree with the calibration; "
             "check the Touch's place and the headset's tracking, then recalibrate (the next button-1 press "
             "starts a session)")
@@ -65,7 +72,8 @@ class DriftWatch:
     """CUSUM on the Mahalanobis distance of check presses against one calibration ``est`` (internal {W})."""
 
     def __init__(self, est: Estimate, *, noise: FingertipNoiseModel | None = None, k: float = DEFAULT_K,
-                 h: float = DEFAULT_H, cap: float = DEFAULT_CAP, baseline: int = DEFAULT_BASELINE):
+                 h: float = DEFAULT_H, cap: float = DEFAULT_CAP, baseline: int = DEFAULT_BASELINE,
+                 kv: float = DEFAULT_KV, hv: float = DEFAULT_HV):
         self.R = est.pose.rotation.as_matrix()
         self.t = np.asarray(est.pose.translation, dtype=float)
         extras = est.extras or {}
@@ -78,9 +86,13 @@ class DriftWatch:
         self.noise = noise or FingertipNoiseModel()
         self.k, self.h, self.cap = float(k), float(h), float(cap)
         self.baseline = max(1, int(baseline))
+        self.kv, self.hv = float(kv), float(hv)
+        self._v = np.zeros(3)
         self._base_r: list[np.ndarray] = []
         self._base_w: list[np.ndarray] = []
-        self._mean: tuple[np.ndarray, np.ndarray] | None = None   # (r̄₀, W̄/n₀) once the baseline is in
+        self._base_j: list[tuple[np.ndarray, np.ndarray]] = []
+        # (r̄₀, W̄/n₀, J̄₀, Ḡ₀) once the baseline is in
+        self._mean: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self.cusum_abs = 0.0
         self.cusum_rel = 0.0
         self.cusum = 0.0
@@ -100,16 +112,20 @@ class DriftWatch:
         h = np.asarray(press.hmd_position, dtype=float)
         return self.noise.white_covariances(h[None], f[None])[0] * self.white_scale
 
+    def jacobians(self, press: Press) -> tuple[np.ndarray, np.ndarray]:
+        """(J 3×6 over the pose's δθ, δt; G = R Rᵢ 3×3 over the offset): how the calibration's
+        errors move this press's predicted fingertip."""
+        rp = press.pen_orientation.as_matrix()
+        x = self.R @ (np.asarray(press.pen_position, dtype=float) + rp @ self.o)
+        return np.hstack([-_skew(x), np.eye(3)]), self.R @ rp
+
+    def _carried(self, j: np.ndarray, g: np.ndarray) -> np.ndarray:
+        return j @ self.cov6 @ j.T + g @ np.diag(self.o_std**2) @ g.T
+
     def covariance(self, press: Press) -> np.ndarray:
         """S (3×3, m²): fingertip noise plus the calibration's uncertainty at this press."""
         f = np.asarray(press.fingertip_position, dtype=float)
-        white = self.white(press)
-        bias = self.noise.bias_covariance(f[None])
-        rp = press.pen_orientation.as_matrix()
-        x = self.R @ (np.asarray(press.pen_position, dtype=float) + rp @ self.o)
-        j = np.hstack([-_skew(x), np.eye(3)])
-        g = self.R @ rp
-        return white + bias + j @ self.cov6 @ j.T + g @ np.diag(self.o_std**2) @ g.T
+        return self.white(press) + self.noise.bias_covariance(f[None]) + self._carried(*self.jacobians(press))
 
     def check(self, press: Press) -> CheckResult:
         """Feed one check press; the alarm, once raised, stays until a new calibration."""
@@ -119,20 +135,30 @@ class DriftWatch:
         d2_rel = None
         if self._mean is not None:
             u = r - self._mean[0]
-            # the tracker's smooth bias field differs between two places of the workspace: once more its variance
+            # the tracker's smooth bias field differs between two places of the workspace: once more its
+            # variance; the calibration's error moves a press elsewhere than the baseline's: (J − J̄₀) Σ (J − J̄₀)ᵀ
             field = np.eye(3) * self.noise.bias_field_std_m**2
-            d2_rel = _finite(float(u @ np.linalg.solve(w + self._mean[1] + field, u)), self.cap)
-            self.cusum_rel = max(0.0, self.cusum_rel + min(d2_rel, self.cap) - self.k)
+            j, g = self.jacobians(press)
+            moved = self._carried(j - self._mean[2], g - self._mean[3])
+            z = np.linalg.solve(np.linalg.cholesky(w + self._mean[1] + field + moved), u)
+            d2_rel = _finite(float(z @ z), self.cap)
+            if not np.all(np.isfinite(z)) or d2_rel > self.cap:
+                z = (z / np.sqrt(d2_rel) if np.all(np.isfinite(z)) else np.zeros(3)) * np.sqrt(self.cap)
+            c = float(np.linalg.norm(self._v + z))
+            self._v = np.zeros(3) if c <= self.kv else (self._v + z) * (1.0 - self.kv / c)
+            self.cusum_rel = float(np.linalg.norm(self._v))
         elif d2 < self.cap:   # a gross glitch does not make the baseline
             self._base_r.append(r)
             self._base_w.append(w)
+            self._base_j.append(self.jacobians(press))
             if len(self._base_r) == self.baseline:
                 n = len(self._base_r)
-                self._mean = (np.mean(self._base_r, axis=0), np.sum(self._base_w, axis=0) / n**2)
+                self._mean = (np.mean(self._base_r, axis=0), np.sum(self._base_w, axis=0) / n**2,
+                              np.mean([a for a, _ in self._base_j], axis=0), np.mean([b for _, b in self._base_j], axis=0))
         self.checks += 1
         self.cusum_abs = max(0.0, self.cusum_abs + min(d2, self.cap) - self.k)
-        self.cusum = max(self.cusum_abs, self.cusum_rel)
-        if not self.alarm and self.cusum > self.h:
+        self.cusum = max(self.cusum_abs / self.h, self.cusum_rel / self.hv)   # 1: the alarm
+        if not self.alarm and self.cusum > 1.0:
             self.alarm, self.alarm_at = True, self.checks
         self.last = CheckResult(float(np.linalg.norm(r)), d2, d2_rel, self.cusum, self.alarm)
         return self.last
@@ -145,7 +171,7 @@ class DriftWatch:
             "cusum": round(self.cusum, 3),
             "cusum_calibration": round(self.cusum_abs, 3),
             "cusum_baseline": None if self._mean is None else round(self.cusum_rel, 3),
-            "threshold": self.h,
+            "threshold": 1.0,
             "alarm": self.alarm,
             "alarm_at_check": self.alarm_at,
             "last_residual_m": None if last is None else round(last.residual_m, 5),

@@ -13,8 +13,10 @@ import os
 from collections import deque
 from pathlib import Path
 
+import numpy as np
+
 from hapticalign.core import Estimate
-from hapticalign.daemon import payloads
+from hapticalign.daemon import grip_profile, payloads
 from hapticalign.daemon.calibration_life import CalibrationLife
 from hapticalign.daemon.drift_watch import DriftWatch
 from hapticalign.daemon.payloads import JSON_ENCODING
@@ -41,6 +43,9 @@ class LifecycleMixin:
         self._world_seen: str | None = None
         self.user: str | None = self.cfg.session.user or None
         self._session_user: str | None = None
+        self._default_prior = None        # the estimator's own offset prior, while a profile's is in use
+        self._session_prior = None        # (mean, σ) of the offset prior of this session (m, {P})
+        self.grip: dict | None = None     # the session user's grip profile, as loaded at start
 
     # ------------------------------------------------------------------ start: restore
     def _life_start(self) -> None:
@@ -100,6 +105,7 @@ class LifecycleMixin:
             self._status_note(f"calibration not stored in {self.life.state_dir}: {exc}")
         self.drift = DriftWatch(est)
         self._checks.clear()
+        self._life_grip_update(est, msg.get("session_id", ""))
         msg.update(self.life.message_fields(self._unix(now)))
 
     def _life_reset(self) -> None:
@@ -108,8 +114,39 @@ class LifecycleMixin:
         self._checks.clear()
 
     def _life_start_session(self, args: dict | None) -> None:
-        """A session starts: its user is the start command's ``user``, else ``session.user``."""
+        """A session starts: its user is the start command's ``user``, else ``session.user``; that
+        user's grip profile, when there is one, is the estimator's offset prior for it."""
         self._session_user = (args or {}).get("user") or self.user
+        est = self._estimator
+        if not hasattr(est, "o_prior"):
+            return   # only geometric estimates the offset
+        if self._default_prior is None:
+            self._default_prior = (est.o_prior, est.o_std)
+        est.o_prior, est.o_std = self._default_prior
+        self.grip = None
+        if self._session_user:
+            try:
+                self.grip = grip_profile.load(self.life.state_dir, self._session_user)
+            except ValueError as exc:
+                self._status_note(f"grip profile: {exc}")
+            if self.grip and self.grip.get("n_sessions"):
+                est.o_prior, est.o_std = np.array(self.grip["mean_m"]), np.array(self.grip["prior_std_m"])
+        self._session_prior = (est.o_prior, est.o_std)
+
+    def _life_grip_update(self, est: Estimate, session_id: str) -> None:
+        """Add a final geometric estimate's own evidence on the offset to its user's profile."""
+        extras = est.extras or {}
+        if not self._session_user or self._session_prior is None or "fingertip_offset_P" not in extras:
+            return
+        own = grip_profile.session_evidence(extras["fingertip_offset_P"], extras["fingertip_offset_std_m"], *self._session_prior)
+        if own is None:
+            self._status_note(f"grip profile of {self._session_user}: this session's presses added nothing to it "
+                              "(too little stylus rotation)")
+            return
+        try:
+            self.grip = grip_profile.add_session(self.life.state_dir, self._session_user, own[0], own[1], session_id)
+        except (OSError, ValueError) as exc:
+            self._status_note(f"grip profile of {self._session_user} not stored: {exc}")
 
     # ------------------------------------------------------------------ world
     def _life_world(self, world_id: str | None) -> None:
@@ -156,7 +193,9 @@ class LifecycleMixin:
         unix = self._unix(self._now())
         return {"calibration": self.life.status_json(unix),
                 "drift": None if self.drift is None else self.drift.status_json(),
-                "user": self.user}
+                "user": self._session_user or self.user,
+                "grip_profile": None if not self.grip else {k: self.grip.get(k) for k in
+                                                           ("user", "n_sessions", "mean_m", "std_m", "prior_std_m")}}
 
     def _life_query_refusal(self) -> dict | None:
         """Why the base_pose queryable has no current pose to give, when a calibration exists."""

@@ -92,6 +92,11 @@ def test_stored_restored_after_sigkill_bound_to_its_world_and_kept_across_a_repl
         assert st["state"] == "finished" and st["session_id"] == final["session_id"]
         assert st["drift"]["alarm"] is False and st["drift"]["last_residual_m"] < 0.01, st["drift"]
         assert st["calibration"]["world"] == "valid" and st["calibration"]["file"] == str(stored)
+        # ada's grip profile: this one session's own evidence on her fingertip offset, σ never below τ (1.5 mm)
+        grip = json.loads((tmp_path / "records" / "grip" / "ada.json").read_text())
+        assert len(grip["sessions"]) == 1 and grip["sessions"][0]["session_id"] == final["session_id"]
+        assert st["user"] == "ada" and st["grip_profile"]["n_sessions"] == 1
+        assert min(st["grip_profile"]["std_m"]) >= 0.0015 and np.allclose(st["grip_profile"]["mean_m"], grip["mean_m"])
 
         # SIGKILL mid-use: nothing is finished, the file is what it was
         daemon.proc.send_signal(signal.SIGKILL)
