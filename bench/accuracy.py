@@ -548,8 +548,16 @@ def write_markdown(res: dict, out: Path) -> Path:
         parts += ["", "### Table 8 — network vs deterministic", "", *table8(main, methods, proto == "paper")]
     parts += ["", "## Figures", "", "![Figure 7](img/fig7_clusters.png)", "", "![Figure 9](img/fig9_distance_distribution.png)", ""]
     path = out / "benchmarks.md"
-    path.write_text("\n".join(parts))
+    text = "\n".join(parts)
+    # figures of other benches live below KEPT_MARKER in the same file: kept as they are
+    old = path.read_text() if path.exists() else ""
+    if KEPT_MARKER in old:
+        text += "\n" + old[old.index(KEPT_MARKER):]
+    path.write_text(text)
     return path
+
+
+KEPT_MARKER = "<!-- kept: written by hand from other benches; bench accuracy keeps what follows -->"
 
 
 def update_cards(res: dict) -> list[str]:

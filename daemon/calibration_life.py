@@ -18,6 +18,7 @@ World binding: a calibration belongs to the ``world_id`` the HMD samples carried
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from hapticalign.core import Estimate
@@ -59,8 +60,13 @@ class CalibrationLife:
         self.saved_path = str(store.save(self.state_dir, self.record))
 
     def forget(self) -> None:
-        """The calibration was reset: nothing current (the file stays, for the record)."""
-        self.record, self.restored = None, False
+        """The calibration was reset: nothing current, and nothing to restore at the next start (the
+        file is moved aside to ``calibration.reset.json``, for the record)."""
+        self.record, self.restored, self.saved_path = None, False, None
+        try:
+            os.replace(self.state_dir / store.FILENAME, self.state_dir / "calibration.reset.json")
+        except OSError:
+            pass   # none stored (or not writable: then it comes back at the next start, as status will show)
 
     # ------------------------------------------------------------------ world
     @property

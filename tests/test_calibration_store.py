@@ -111,3 +111,7 @@ def test_world_binding(tmp_path):
                      user=None, unix_time_ns=10**18, model_sha256=None, n_presses=9)
     unbound.observe_world("anything")
     assert unbound.world_state() == "unbound" and unbound.usable() and "no world_id" in unbound.guidance()
+    # reset: nothing current and nothing to restore, the file kept aside
+    again.forget()
+    assert again.world_state() == "none" and CalibrationLife(tmp_path, "lab1").restore() is None
+    assert (tmp_path / "calibration.reset.json").exists()
