@@ -296,6 +296,7 @@ class Daemon(LifecycleMixin):
         zs, p = self._zs, self.prefix
         for name in ("base_pose", "status", "stylus"):
             self._pubs[name] = zs.declare_publisher(f"{p}/{name}", encoding=JSON_ENCODING)
+        self._life_start()   # before the queryables: the first status already says what was restored
         self._decls += [
             zs.declare_subscriber(f"{p}/xr/hmd", self._on_hmd),
             zs.declare_subscriber(f"{p}/xr/fingertip", self._on_fingertip),
@@ -309,7 +310,6 @@ class Daemon(LifecycleMixin):
         self.session = CalibrationSession(self.cfg.session, self.memo)
         if hasattr(self._reader, "report_edges"):
             self._reader.report_edges = True
-        self._life_start()
         self._worker = named_thread(self._work, "hapticalign-worker", "ha-worker")
         self._worker.start()
         self._reader.add_listener(self._on_device)

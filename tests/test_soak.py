@@ -37,6 +37,8 @@ def test_short_soak_survives_every_fault(tmp_path):
     # killed mid-session, restarted, and the next calibration finished
     assert by_fault["zenoh"]["completed"] and res["faults_survived"]["sigkill"] == 1
     assert res["sessions_completed"] == 4 and res["sessions_killed"] == 1
+    # the calibration made before the kill came back from the state directory (restored: true)
+    assert res["restored_after_sigkill"] == 1
     assert res["faults_survived"] == res["faults_injected"] == {"unplug": 1, "zenoh": 1, "flood": 1, "sigkill": 1,
                                                                 "xr_restart": 1}
     # every file reads back whole, the killed session's one repaired at restart
