@@ -249,6 +249,8 @@ def run_demo(args) -> dict:
             observer = _Observer(session, prefix)
             env = dict(os.environ, HAPTICALIGN_SESSION_FINISH_COUNT=str(len(ready["press_times_s"])))
             env.pop("HAPTICALIGN_CONFIG", None)
+            # a state directory of its own: a calibration stored by an earlier demo is not restored into this one
+            env["HAPTICALIGN_SESSION_STATE_DIR"] = str(work / "state")
             daemon_args = ["daemon", "--device", str(link), "--station", args.station, "--connect", endpoint,
                            "--record-dir", str(record_dir), "--convention", CONVENTION]
             if args.method:

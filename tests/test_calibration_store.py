@@ -115,3 +115,17 @@ def test_world_binding(tmp_path):
     again.forget()
     assert again.world_state() == "none" and CalibrationLife(tmp_path, "lab1").restore() is None
     assert (tmp_path / "calibration.reset.json").exists()
+
+
+def test_an_hmd_sample_carries_its_world_id_into_the_record():
+    from hapticalign.daemon import payloads
+
+    raw = json.dumps({"t_ns": 5, "position": [0, 1.6, 0], "orientation": [0, 0, 0, 1], "world_id": "anchor-1"}).encode()
+    ws = payloads.parse_hmd(raw, convention="openxr", host_time_ns=9, max_bytes=4096)
+    assert ws.world_id == "anchor-1" and ws.to_json()["world_id"] == "anchor-1"
+    plain = payloads.parse_hmd(json.dumps({"t_ns": 5, "position": [0, 1.6, 0], "orientation": [0, 0, 0, 1]}).encode(),
+                               convention="openxr", host_time_ns=9, max_bytes=4096)
+    assert plain.world_id is None and "world_id" not in plain.to_json()
+    with pytest.raises(payloads.PayloadError, match="world_id"):
+        payloads.parse_hmd(json.dumps({"t_ns": 5, "position": [0, 1.6, 0], "orientation": [0, 0, 0, 1], "world_id": ""}).encode(),
+                           convention="openxr", host_time_ns=9, max_bytes=4096)

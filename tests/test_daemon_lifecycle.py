@@ -10,14 +10,15 @@ import threading
 import time
 import uuid
 
+import jsonschema
 import numpy as np
 import pytest
-import zenoh
 
 from daemon_scene import DaemonProcess, XrFeeder
 from hapticalign.core import pose_error
+from hapticalign.daemon import payloads
 from hapticalign.daemon.payloads import pose_from_message
-from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+from hapticalign.daemon.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
@@ -116,6 +117,7 @@ def test_stored_restored_after_sigkill_bound_to_its_world_and_kept_across_a_repl
         feeder.world_id = "anchor-A"
         _until(lambda: len(client.msgs["base_pose"]) > n_before, 5, "the restored pose")
         restored = client.msgs["base_pose"][-1][1]
+        jsonschema.validate(restored, payloads.schema("base_pose"))
         assert restored["restored"] is True and restored["final"] and not restored["stale"]
         assert restored["age_s"] > 0 and restored["session_id"] == final["session_id"]
         assert np.allclose(restored["position"], final["position"], atol=1e-12)
@@ -131,6 +133,7 @@ def test_stored_restored_after_sigkill_bound_to_its_world_and_kept_across_a_repl
         _until(lambda: len(client.msgs["base_pose"]) > n_before, 5, "the withdrawal")
         assert client.msgs["base_pose"][-1][1]["stale"] is True
         st = _status(client)
+        jsonschema.validate(st, payloads.schema("status"))
         assert st["calibration"]["stale"] and st["calibration"]["current_world_id"] == "app-session-2"
         assert "recalibrate" in st["calibration"]["guidance"] and "anchor" in st["calibration"]["guidance"]
         ok, err = client.get("base_pose")

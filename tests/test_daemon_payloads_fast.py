@@ -15,6 +15,7 @@ GOOD = {
         {"t_ns": 1, "position": [0.1, 1.6, -0.3], "orientation": [0, 0, 0, 1]},
         {"t_ns": 123456789012345, "position": [0, 0, 0], "orientation": [0.5, 0.5, 0.5, 0.5], "seq": 0, "sim": True},
         {"t_ns": 7.0, "position": [1, 2, 3], "orientation": [0.0, 1.0, 0.0, 0.0], "seq": 4.0, "sim": False},
+        {"t_ns": 8, "position": [1, 2, 3], "orientation": [0, 0, 0, 1], "world_id": "3f2a9c1e-anchor"},
     ],
     "fingertip": [
         {"t_ns": 1, "tracked": True, "position": [0.1, 1.2, -0.3]},
@@ -26,14 +27,15 @@ GOOD = {
 }
 # values that break each type in some way: strings, bools for numbers, null, nested, fractional ints
 ODD = ["1", True, False, None, [], {}, [1, 2], [1, 2, 3], [1, 2, 3, 4], [1, 2, 3, 4, 5], ["a", 2, 3],
-       [True, 0, 0], [None, 0, 0], [[0], 0, 0], [0, 0, "0", 0], 0, 1, -1, 0.5, 1.5, -0.1, 2, 1e300, 3.0, -3.0]
+       [True, 0, 0], [None, 0, 0], [[0], 0, 0], [0, 0, "0", 0], 0, 1, -1, 0.5, 1.5, -0.1, 2, 1e300, 3.0, -3.0,
+       "", "w" * 200, "w" * 201]
 
 
 def _variants(name):
     extra = "confidence" if name == "hmd" else "bogus"
     for good in GOOD[name]:
         yield good
-        for key in list(good) + ["seq", "sim", "orientation", "position", "confidence", extra]:
+        for key in list(good) + ["seq", "sim", "orientation", "position", "confidence", "world_id", extra]:
             d = copy.deepcopy(good)
             d.pop(key, None)
             yield d
