@@ -52,12 +52,18 @@ class CalibrationLife:
         return store.estimate_from_record(found.record)
 
     def finished(self, est: Estimate, **fields) -> None:
-        """A session's final estimate: bind it to the world now seen and store it (``fields``: the
-        keyword arguments of ``calibration_store.make_record`` except world_id). OSError when the
-        file cannot be written; the calibration is current all the same."""
+        """A session's final estimate: the current calibration, bound to the world now seen
+        (``fields``: the keyword arguments of ``calibration_store.make_record`` except world_id).
+        ``save()`` then stores it."""
         self.record = store.make_record(est, world_id=self.current_world_id, **fields)
         self.restored = False
-        self.saved_path = str(store.save(self.state_dir, self.record))
+        self.saved_path = None
+
+    def save(self) -> None:
+        """Store the current calibration. OSError when the file cannot be written; the calibration
+        is current all the same."""
+        if self.record is not None:
+            self.saved_path = str(store.save(self.state_dir, self.record))
 
     def forget(self) -> None:
         """The calibration was reset: nothing current, and nothing to restore at the next start (the

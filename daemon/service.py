@@ -797,6 +797,8 @@ class Daemon(LifecycleMixin):
                 self.calibration = est
                 self._stylus_projector = payloads.StylusProjector(est.pose, self.cfg.xr.world_convention)
         self._pubs["base_pose"].put(payloads.encode(msg))
+        if final:
+            self._life_store()
         self._record("/base_pose", msg, now)
         self._record_pose("/pose/base", est.pose, "world", "device", now)
         tensor = self._network_input(list(self.session.presses))

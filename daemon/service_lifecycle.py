@@ -40,6 +40,7 @@ class LifecycleMixin:
         self.life = CalibrationLife(state_dir(self.cfg), self.cfg.station)
         self.drift: DriftWatch | None = None
         self._checks: deque = deque()        # check presses waiting for their samples
+        self._final_to_store = None          # (estimate, session id) published, not yet written
         self._world_seen: str | None = None
         self.user: str | None = self.cfg.session.user or None
         self._session_user: str | None = None
@@ -91,22 +92,30 @@ class LifecycleMixin:
 
     # ------------------------------------------------------------------ a new final calibration
     def _life_final(self, est: Estimate, msg: dict) -> None:
-        """A session's final estimate (in ``_publish_estimate``, before it is put): store it, bind
-        it to the world, restart the drift watch; ``msg`` gets the lifecycle fields."""
+        """A session's final estimate (in ``_publish_estimate``, before it is put): bind it to the
+        world, restart the drift watch; ``msg`` gets the lifecycle fields. No file I/O here: the
+        pose goes out first, ``_life_store`` writes it after."""
         now = self._now()
-        try:
-            self.life.finished(
-                est, station=self.cfg.station, session_id=msg.get("session_id", ""),
-                mcap_path=(self.recording.status() or {}).get("path"), world_convention=self.cfg.xr.world_convention,
-                user=self._session_user, unix_time_ns=self._unix(now), model_sha256=msg.get("model_sha256"),
-                n_presses=int(msg.get("n_presses", 0)))
-        except (OSError, ValueError) as exc:
-            self.life.saved_path = None
-            self._status_note(f"calibration not stored in {self.life.state_dir}: {exc}")
+        self.life.finished(
+            est, station=self.cfg.station, session_id=msg.get("session_id", ""),
+            mcap_path=(self.recording.status() or {}).get("path"), world_convention=self.cfg.xr.world_convention,
+            user=self._session_user, unix_time_ns=self._unix(now), model_sha256=msg.get("model_sha256"),
+            n_presses=int(msg.get("n_presses", 0)))
         self.drift = DriftWatch(est)
         self._checks.clear()
-        self._life_grip_update(est, msg.get("session_id", ""))
+        self._final_to_store = (est, msg.get("session_id", ""))
         msg.update(self.life.message_fields(self._unix(now)))
+
+    def _life_store(self) -> None:
+        """After the final pose was put: the calibration file (temp, fsync, rename) and the grip profile."""
+        pending, self._final_to_store = self._final_to_store, None
+        if pending is None:
+            return
+        try:
+            self.life.save()
+        except (OSError, ValueError) as exc:
+            self._status_note(f"calibration not stored in {self.life.state_dir}: {exc}")
+        self._life_grip_update(*pending)
 
     def _life_reset(self) -> None:
         self.life.forget()

@@ -92,6 +92,7 @@ def test_world_binding(tmp_path):
     life.observe_world("anchor-1")
     life.finished(_estimate(), station="lab1", session_id="s", mcap_path=None, world_convention="openxr",
                   user=None, unix_time_ns=10**18, model_sha256=None, n_presses=9)
+    life.save()
     assert life.bound_world_id == "anchor-1" and life.world_state() == "valid"
     assert life.observe_world(None) is False and life.usable()          # a sample without one changes nothing
     assert life.observe_world("app-session-2") is True and life.world_state() == "stale"

@@ -79,8 +79,9 @@ def test_stored_restored_after_sigkill_bound_to_its_world_and_kept_across_a_repl
         final = next(m for _, m in client.msgs["base_pose"] if m["final"])
         assert final["restored"] is False and final["stale"] is False and final["world_id"] == "anchor-A"
         assert final["user"] == "ada" and final["age_s"] == pytest.approx(0.0, abs=1.0)
-        # the file: written before the pose went out, the pose within 5 mm of the simulated truth
-        rec = json.loads(stored.read_text())
+        # the file: written right after the pose went out; the pose within 5 mm of the simulated truth
+        rec = _until(lambda: (lambda r: r if r.get("session_id") == final["session_id"] else None)(
+            json.loads(stored.read_text()) if stored.exists() else {}), 5, "the stored calibration")
         assert rec["session_id"] == final["session_id"] and rec["world_id"] == "anchor-A" and rec["user"] == "ada"
         assert rec["mcap_path"].endswith(f"{station}-{final['session_id']}.mcap") and rec["station"] == station
         assert rec["world_convention"] == "openxr" and rec["method"] == "geometric" and len(rec["residuals_m"]) == 8
