@@ -50,8 +50,8 @@ def paper_euler_errors_deg(r_est_W: Rotation, r_true_W: Rotation) -> np.ndarray:
     Inputs are internal-{W} rotations (e.g. R_W_D); Unity's handedness only flips every angle's
     sign, which the absolute value removes.
     """
-    to_u = conventions.rotation_from_internal(r_est_W, "unity")
-    tr_u = conventions.rotation_from_internal(r_true_W, "unity")
+    to_u = conventions.orientation_from_internal(r_est_W, "unity")
+    tr_u = conventions.orientation_from_internal(r_true_W, "unity")
     return euler_errors_deg(to_u, tr_u, seq="zxy")
 
 

@@ -139,7 +139,11 @@ def _optional_common(o: dict) -> bool:
 
 
 _HMD_KEYS = frozenset(("t_ns", "position", "orientation", "seq", "sim"))
-_FINGERTIP_KEYS = frozenset(("t_ns", "position", "orientation", "tracked", "confidence", "seq", "sim"))
+_FINGERTIP_KEYS = frozenset(("t_ns", "position", "orientation", "tracked", "confidence", "seq", "sim",
+                             "radius_m", "hand", "joint"))
+_HANDS = frozenset(("left", "right"))
+INDEX_TIP_JOINT_NAMES = frozenset(("index_tip", "XR_HAND_JOINT_INDEX_TIP_EXT", "IndexTip"))
+INDEX_TIP_JOINT_ID = 10  # XR_HAND_JOINT_INDEX_TIP_EXT in XrHandJointEXT (XR_EXT_hand_tracking)
 
 
 def _hmd_valid(o) -> bool:
@@ -164,6 +168,14 @@ def _fingertip_valid(o) -> bool:
     if "confidence" in o:
         c = o["confidence"]
         if not (_is_number(c) and 0 <= c <= 1):
+            return False
+    if "radius_m" in o and not (_is_number(o["radius_m"]) and 0 <= o["radius_m"] <= 0.05):
+        return False
+    if "hand" in o and o["hand"] not in _HANDS:
+        return False
+    if "joint" in o:
+        j = o["joint"]
+        if not ((type(j) is str and j in INDEX_TIP_JOINT_NAMES) or (type(j) is int and j == INDEX_TIP_JOINT_ID)):
             return False
     return True
 
@@ -195,22 +207,21 @@ def _world_position(value, name: str, convention: str) -> np.ndarray:
 
 
 @lru_cache(maxsize=None)
-def _axis_rotations(convention: str):
-    """(R_M, R_M⁻¹) when the axis map is a proper rotation, else None (Unity's mirror)."""
-    m = conventions.axis_map(convention)
-    if np.linalg.det(m) < 0:
-        return None
-    r = Rotation.from_matrix(m)
-    return r, r.inv()
+def _world_rotation(convention: str) -> Rotation:
+    """The OpenXR axis map M as a Rotation: the world side of both external conventions."""
+    conventions.axis_map(convention)
+    return Rotation.from_matrix(conventions.axis_map("openxr"))
 
 
 def _to_internal(r: Rotation, convention: str) -> Rotation:
-    """Rotation(s) given in ``convention`` -> internal {W}: M R Mᵀ (one or many at once)."""
-    rot = _axis_rotations(convention)
-    if rot is None:
-        return conventions.rotation_to_internal(r, convention)
-    # M R Mᵀ as a product of rotations: the same map as conventions.rotation_to_internal, 3x cheaper
-    return rot[0] * r * rot[1]
+    """Orientation(s) of a physical frame given in ``convention`` -> internal {W}: M R B (one or
+    many at once), as rotation products: OpenXR M·R; Unity M_openxr·(S R S), where S R S is the
+    quaternion (−x, −y, z, w). The same map as ``conventions.orientation_to_internal``, 3x cheaper."""
+    if convention == "internal":
+        return r
+    if convention == "unity":
+        r = Rotation.from_quat(r.as_quat() * np.array([-1.0, -1.0, 1.0, 1.0]))
+    return _world_rotation(convention) * r
 
 
 def _checked_quaternion(value, name: str) -> tuple:
@@ -227,7 +238,7 @@ def _checked_quaternion(value, name: str) -> tuple:
 
 class ParsedWorldSample(WorldSample):
     """A WorldSample whose ``orientation`` Rotation is built from the quaternion as received on first
-    access (``_to_internal``, M R Mᵀ): scipy Rotations cost more than the rest of
+    access (``_to_internal``, M R B): scipy Rotations cost more than the rest of
     parsing together, and most samples are only buffered and recorded (``fill_world_quats``
     converts a recorded batch in one call). Behaves as a WorldSample everywhere."""
 
@@ -325,6 +336,7 @@ def base_pose_message(est: Estimate, *, convention: str, station: str, session_i
         "station": station,
         "session_id": session_id,
         "convention": convention,
+        "frame_contract": conventions.FRAME_CONTRACT_VERSION,
         "position": pose.translation.tolist(),
         "orientation": pose.quat_xyzw.tolist(),
         "position_std_m": _clean_list(conventions.axis_std_from_internal(est.position_std_m, convention)),
@@ -348,6 +360,7 @@ def stylus_message(T_W_P: Pose, *, convention: str, host_time_ns: int, device_ti
         "t_ns": int(host_time_ns),
         "device_time_ns": int(device_time_ns),
         "convention": convention,
+        "frame_contract": conventions.FRAME_CONTRACT_VERSION,
         "position": pose.translation.tolist(),
         "orientation": pose.quat_xyzw.tolist(),
         "buttons": int(buttons),
@@ -357,18 +370,18 @@ def stylus_message(T_W_P: Pose, *, convention: str, host_time_ns: int, device_ti
 class StylusProjector:
     """T_W_P = T_W_D @ T_D_P in an external world convention, with the constant parts done once.
 
-    ``world_pose_from_internal`` conjugates a pose by the axis map M: R_ext = Mᵀ R_W_D R_D_P M and
-    p_ext = Mᵀ (R_W_D p_D_P + t_W_D). For a fixed calibration A = Mᵀ R_W_D and Mᵀ t_W_D are fixed,
-    so a stylus sample costs two 3×3 products and one scipy conversion of the (proper) result to a
-    quaternion, for proper and improper (Unity) maps alike; a decoded state's wire matrix goes in
-    as it is (``project_matrix``).
+    Only the world side converts (docs/conventions.md): R_ext = Mᵀ R_W_D R_D_P Bᵀ and
+    p_ext = Mᵀ (R_W_D p_D_P + t_W_D), with B the convention's body map (I, or Unity's z mirror).
+    For a fixed calibration A = Mᵀ R_W_D and Mᵀ t_W_D are fixed, so a stylus sample costs two 3×3
+    products and one scipy conversion of the (proper) result to a quaternion; a decoded state's
+    wire matrix goes in as it is (``project_matrix``).
     """
 
     def __init__(self, T_W_D: Pose, convention: str):
         self.convention = convention
         m = conventions.axis_map(convention)
         self._A = m.T @ T_W_D.rotation.as_matrix()
-        self._M = np.array(m, dtype=float)
+        self._B = np.array(conventions.body_map(convention), dtype=float).T
         self._c = m.T @ T_W_D.translation
 
     def __call__(self, T_D_P: Pose, *, host_time_ns: int, device_time_ns: int, buttons: int) -> dict:
@@ -382,13 +395,13 @@ class StylusProjector:
 
     def project_matrix(self, position, R_D_P, *, host_time_ns: int, device_time_ns: int, buttons: int) -> dict:
         """The same for T_D_P given as position (m) and R_D_P as a 3×3 rotation matrix."""
-        rot = Rotation.from_matrix(self._A @ np.asarray(R_D_P, dtype=float) @ self._M, assume_valid=True)
+        rot = Rotation.from_matrix(self._A @ np.asarray(R_D_P, dtype=float) @ self._B, assume_valid=True)
         pos = self._A @ np.asarray(position, dtype=float) + self._c
         return {"t_ns": int(host_time_ns), "device_time_ns": int(device_time_ns), "convention": self.convention,
-                "position": pos.tolist(), "orientation": rot.as_quat().tolist(), "buttons": int(buttons)}
+                "frame_contract": conventions.FRAME_CONTRACT_VERSION, "position": pos.tolist(), "orientation": rot.as_quat().tolist(), "buttons": int(buttons)}
 
 
-_STYLUS_FMT = ('{"t_ns":%d,"device_time_ns":%d,"convention":%s,"position":[%r,%r,%r],'
+_STYLUS_FMT = ('{"t_ns":%d,"device_time_ns":%d,"convention":%s,"frame_contract":%d,"position":[%r,%r,%r],'
                '"orientation":[%r,%r,%r,%r],"buttons":%d}')
 
 
@@ -398,7 +411,7 @@ def stylus_payload(msg: dict) -> bytes:
     pos, rot = msg["position"], msg["orientation"]
     if len(pos) != 3 or len(rot) != 4 or not math.isfinite(sum(pos) + sum(rot)):
         return encode(msg)
-    return (_STYLUS_FMT % (msg["t_ns"], msg["device_time_ns"], json.dumps(msg["convention"]), *pos, *rot,
+    return (_STYLUS_FMT % (msg["t_ns"], msg["device_time_ns"], json.dumps(msg["convention"]), msg["frame_contract"], *pos, *rot,
                            msg["buttons"])).encode()
 
 

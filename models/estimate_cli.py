@@ -58,7 +58,7 @@ def session_from_json(obj, world: str) -> tuple[list[Press], object]:
                 pen_orientation=p.pen_orientation,
                 fingertip_orientation=None
                 if p.fingertip_orientation is None
-                else conventions.rotation_to_internal(p.fingertip_orientation, world),
+                else conventions.orientation_to_internal(p.fingertip_orientation, world),
             )
         )
     return presses, obj.get("id")
@@ -67,6 +67,7 @@ def session_from_json(obj, world: str) -> tuple[list[Press], object]:
 def estimate_to_json(est, world: str) -> dict:
     """The Estimate as the output line's object, world quantities in ``world``."""
     out = est.to_json()
+    out["frame_contract"] = conventions.FRAME_CONTRACT_VERSION
     pose = conventions.world_pose_from_internal(est.pose, world)
     out["position"] = pose.translation.tolist()
     out["orientation"] = pose.quat_xyzw.tolist()

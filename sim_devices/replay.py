@@ -28,7 +28,7 @@ import time
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from hapticalign import conventions
+from hapticalign.sim_devices import xr_frames
 from hapticalign.core import Pose
 from hapticalign.daemon.replay import Tolerance
 
@@ -82,10 +82,9 @@ def xr_payload(topic: str, msg: dict, convention: str) -> bytes:
     out: dict = {"t_ns": int(msg["source_time_ns"])}
     ori = msg.get("orientation")
     if ori is not None:
-        pose = conventions.world_pose_from_internal(Pose.from_quat(msg["position"], ori), convention)
-        out["position"], out["orientation"] = pose.translation.tolist(), pose.quat_xyzw.tolist()
+        out["position"], out["orientation"] = xr_frames.app_pose(Pose.from_quat(msg["position"], ori), convention)
     else:
-        out["position"] = conventions.position_from_internal(np.asarray(msg["position"], dtype=float), convention).tolist()
+        out["position"] = xr_frames.app_position(msg["position"], convention)
     if topic == "/xr/fingertip":
         out["tracked"] = bool(msg.get("tracked", True))
         if msg.get("confidence") is not None:
@@ -105,7 +104,7 @@ class LiveReplay:
         from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
         from hapticalign.sim_devices.touch import SimTouch
 
-        conventions.axis_map(convention)
+        xr_frames.check_convention(convention)
         self.recording = recording
         self.session = session
         self.prefix = prefix.rstrip("/")

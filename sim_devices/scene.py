@@ -19,7 +19,7 @@ import sys
 import threading
 import time
 
-from hapticalign import conventions
+from hapticalign.sim_devices import xr_frames
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.xr import SimHeadset, install_stop_signals, key_prefix
 
@@ -61,13 +61,13 @@ class Scene:
 
     def describe(self) -> dict:
         """What a supervisor needs: where the Touch is, the keys, the truth and the press script."""
-        truth = conventions.world_pose_from_internal(self.scenario.truth, self.convention)
+        position, quat = xr_frames.app_pose(self.scenario.truth, self.convention)
         return {
             "pty": self.touch.pty_path,
             "link": self.touch.link,
             "prefix": self.prefix,
             "convention": self.convention,
-            "truth": {"position": truth.translation.tolist(), "orientation": truth.quat_xyzw.tolist()},
+            "truth": {"position": position, "orientation": quat},
             "truth_internal": self.scenario.truth.to_json(),
             "press_times_s": [float(t) for t in self.scenario.press_times_s],
             "duration_s": float(self.scenario.duration_s),

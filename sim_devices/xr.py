@@ -27,8 +27,8 @@ import time
 
 import numpy as np
 
-from hapticalign import conventions
 from hapticalign.core import Pose
+from hapticalign.sim_devices import xr_frames
 from hapticalign.sim_devices.worker import SimWorker
 
 log = logging.getLogger(__name__)
@@ -51,8 +51,8 @@ def _rates(scenario) -> tuple[float, float]:
 
 def pose_message(pose_W: Pose, *, t_ns: int, convention: str, seq: int | None = None, sim: bool = False) -> dict:
     """An hmd-shaped message (schema ``hapticalign.xr.Hmd``) for a pose in internal {W}."""
-    ext = conventions.world_pose_from_internal(pose_W, convention)
-    msg = {"t_ns": int(t_ns), "position": ext.translation.tolist(), "orientation": ext.quat_xyzw.tolist()}
+    position, quat = xr_frames.app_pose(pose_W, convention)
+    msg = {"t_ns": int(t_ns), "position": position, "orientation": quat}
     if seq is not None:
         msg["seq"] = int(seq)
     if sim:
@@ -64,11 +64,11 @@ def fingertip_message(pose_W: Pose | None, tracked: bool, *, t_ns: int, conventi
     """A fingertip message (schema ``hapticalign.xr.Fingertip``); untracked joints sit at the origin."""
     if pose_W is None or not tracked:
         return {"t_ns": int(t_ns), "position": [0.0, 0.0, 0.0], "tracked": False, "confidence": 0.0, "seq": int(seq)}
-    ext = conventions.world_pose_from_internal(pose_W, convention)
+    position, quat = xr_frames.app_pose(pose_W, convention)
     return {
         "t_ns": int(t_ns),
-        "position": ext.translation.tolist(),
-        "orientation": ext.quat_xyzw.tolist(),
+        "position": position,
+        "orientation": quat,
         "tracked": True,
         "confidence": 1.0,
         "seq": int(seq),
@@ -99,7 +99,7 @@ class SimHeadset(SimWorker):
     ) -> None:
         from hapticalign.sim_devices.timeline import Timeline
 
-        conventions.axis_map(convention)  # InputError early for an unknown convention
+        xr_frames.check_convention(convention)  # InputError early for an unknown convention
         self.scenario = scenario
         self.session = session
         self.prefix = prefix.rstrip("/")

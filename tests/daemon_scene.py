@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from hapticalign import conventions
+from hapticalign.sim_devices import xr_frames
 from hapticalign.daemon.zenoh_config import build_config
 
 
@@ -57,8 +57,8 @@ class XrFeeder:
                          congestion_control=zenoh.CongestionControl.BLOCK)
 
     def _pose_msg(self, pose, now):
-        p = conventions.world_pose_from_internal(pose, self.conv)
-        return {"t_ns": now, "position": p.translation.tolist(), "orientation": p.quat_xyzw.tolist()}
+        position, quat = xr_frames.app_pose(pose, self.conv)
+        return {"t_ns": now, "position": position, "orientation": quat}
 
     def _run(self):
         hmd_dt = int(1e9 / self.sc.noise.hmd_rate_hz)

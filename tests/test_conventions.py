@@ -1,27 +1,82 @@
-"""World conventions: round trips, handedness, and known axes of OpenXR and Unity."""
+"""The frame contract against the outside definitions: hand-worked fixtures and plain-numpy maps.
+
+Expected values come from clients/fixtures/frames.json (typed in from the OpenXR, Unity and
+OpenHaptics definitions) or from the formulas in tests/frame_fixtures.py, never from the inverse
+of the converter under test.
+"""
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from frame_fixtures import CASE_IDS, CASES, place_device_point, quat_angle_deg, quat_matrix, world_point_to_internal
 from hapticalign import conventions as cv
 from hapticalign.core import Pose
 from hapticalign.errors import InputError
 
-
-@pytest.mark.parametrize("conv", ["openxr", "unity", "internal"])
-def test_round_trip_positions_rotations_poses(conv):
-    rng = np.random.default_rng(1)
-    p = rng.normal(size=(10, 3))
-    np.testing.assert_allclose(cv.position_from_internal(cv.position_to_internal(p, conv), conv), p, atol=1e-12)
-    r = Rotation.random(10, random_state=rng)
-    back = cv.rotation_from_internal(cv.rotation_to_internal(r, conv), conv)
-    assert np.all((back.inv() * r).magnitude() < 1e-9)
-    pose = Pose(Rotation.random(random_state=rng), rng.normal(size=3))
-    again = cv.world_pose_from_internal(cv.world_pose_to_internal(pose, conv), conv)
-    np.testing.assert_allclose(again.as_matrix(), pose.as_matrix(), atol=1e-12)
+FRAMES = ("base_pose", "stylus", "fingertip")
 
 
-def test_known_axes():
+def _pose(entry) -> Pose:
+    return Pose.from_quat(entry["position_m"], entry["quat_xyzw"])
+
+
+@pytest.mark.parametrize("conv", ["openxr", "unity"])
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("case", CASES, ids=CASE_IDS)
+def test_worked_examples_come_in(case, frame, conv):
+    """What an app sends for a physical frame lands on the hand-worked internal pose."""
+    got = cv.world_pose_to_internal(_pose(case[frame][conv]), conv)
+    want = case[frame]["internal"]
+    np.testing.assert_allclose(got.translation, want["position_m"], atol=1e-8)
+    assert quat_angle_deg(got.quat_xyzw, want["quat_xyzw"]) < 1e-4
+
+
+@pytest.mark.parametrize("conv", ["openxr", "unity"])
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("case", CASES, ids=CASE_IDS)
+def test_worked_examples_go_out(case, frame, conv):
+    """The internal pose is published as the hand-worked OpenXR / Unity pose."""
+    got = cv.world_pose_from_internal(_pose(case[frame]["internal"]), conv)
+    want = case[frame][conv]
+    np.testing.assert_allclose(got.translation, want["position_m"], atol=1e-8)
+    assert quat_angle_deg(got.quat_xyzw, want["quat_xyzw"]) < 1e-4
+
+
+def test_an_axis_aligned_touch_is_the_identity_in_openxr_and_unity():
+    """A Touch whose axes match the OpenXR world's reads the identity, in both conventions."""
+    internal = _pose(CASES[0]["base_pose"]["internal"])
+    for conv in ("openxr", "unity"):
+        q = cv.world_pose_from_internal(internal, conv).quat_xyzw
+        assert quat_angle_deg(q, [0, 0, 0, 1]) < 1e-6, conv
+
+
+@pytest.mark.parametrize("conv", ["openxr", "unity"])
+@pytest.mark.parametrize("case", CASES, ids=CASE_IDS)
+def test_published_base_pose_places_openhaptics_points(case, conv):
+    """An app applying the published base_pose to a device point (mm -> m) gets the worked point."""
+    pub = cv.world_pose_from_internal(_pose(case["base_pose"]["internal"]), conv)
+    for pt in case["base_pose"]["device_points"]:
+        got = place_device_point(pub.translation, pub.quat_xyzw, np.array(pt["device_mm"]) / 1000.0, conv)
+        np.testing.assert_allclose(got, pt[f"{conv}_m"], atol=1e-8)
+
+
+@pytest.mark.parametrize("conv", ["openxr", "unity"])
+def test_random_placements_map_points_where_plain_numpy_puts_them(conv):
+    """Property: for random T_W_D, the published pose maps OpenHaptics points to where the internal
+    pose puts them, carried into the app's world by the axis rule written in the test."""
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        q_int = rng.normal(size=4)
+        q_int /= np.linalg.norm(q_int)
+        t_int = rng.uniform(-1.0, 1.0, 3)
+        pub = cv.world_pose_from_internal(Pose.from_quat(t_int, q_int), conv)
+        p_D = rng.uniform(-0.2, 0.2, 3)
+        p_W_internal = t_int + quat_matrix(q_int) @ p_D
+        p_W_app = place_device_point(pub.translation, pub.quat_xyzw, p_D, conv)
+        np.testing.assert_allclose(world_point_to_internal(p_W_app, conv), p_W_internal, atol=1e-9)
+
+
+def test_known_world_axes():
     # OpenXR: forward is -z, up is +y, right is +x. Internal: forward +x, left +y, up +z.
     np.testing.assert_allclose(cv.position_to_internal([0, 0, -1], "openxr"), [1, 0, 0])
     np.testing.assert_allclose(cv.position_to_internal([0, 1, 0], "openxr"), [0, 0, 1])
@@ -29,29 +84,24 @@ def test_known_axes():
     # Unity: forward is +z, up +y, right +x (left-handed).
     np.testing.assert_allclose(cv.position_to_internal([0, 0, 1], "unity"), [1, 0, 0])
     np.testing.assert_allclose(cv.position_to_internal([1, 0, 0], "unity"), [0, -1, 0])
-    assert np.linalg.det(cv.axis_map("openxr")) == pytest.approx(1.0)
-    assert np.linalg.det(cv.axis_map("unity")) == pytest.approx(-1.0)
 
 
-def test_rotation_maps_points_consistently():
-    """Rotating a point then converting equals converting both then rotating, in each convention."""
-    rng = np.random.default_rng(2)
-    for conv in ("openxr", "unity"):
-        r_ext = Rotation.random(random_state=rng)
-        p_ext = rng.normal(size=3)
-        r_int = cv.rotation_to_internal(r_ext, conv)
-        np.testing.assert_allclose(
-            r_int.apply(cv.position_to_internal(p_ext, conv)),
-            cv.position_to_internal(r_ext.apply(p_ext), conv),
-            atol=1e-12,
-        )
+def test_unity_yaw_turns_the_gameobject_as_unity_does():
+    """Unity's Quaternion.Euler(0, 90, 0) = (0, sin 45°, 0, cos 45°) turns a GameObject's forward
+    (local +z) to Unity's +x (right). Local +z is OpenHaptics −z, so {D}'s +z then points left:
+    internal +y."""
+    r = cv.orientation_to_internal(Rotation.from_quat([0.0, np.sqrt(0.5), 0.0, np.sqrt(0.5)]), "unity")
+    np.testing.assert_allclose(r.apply([0, 0, 1]), [0, 1, 0], atol=1e-12)
+    np.testing.assert_allclose(r.apply([0, 1, 0]), [0, 0, 1], atol=1e-12)   # up stays up
 
 
-def test_unity_yaw_sense_flips():
-    """A +90° yaw in Unity (left-handed, about +y) turns forward (+z) to right (+x): internal -y."""
-    r_unity = Rotation.from_matrix([[0, 0, 1], [0, 1, 0], [-1, 0, 0]])  # maps +z to +x as Unity does
-    fwd_int = cv.position_to_internal([0, 0, 1], "unity")
-    np.testing.assert_allclose(cv.rotation_to_internal(r_unity, "unity").apply(fwd_int), [0, -1, 0], atol=1e-12)
+def test_an_openxr_index_tip_joint_keeps_its_axes():
+    """XR_EXT_hand_tracking: the joint's −z points toward the finger tip, +y out of the back of the
+    finger. A finger pointing forward, nail up, in OpenXR has the identity orientation; inside,
+    its −z must point forward (+x) and its +y up (+z)."""
+    r = cv.orientation_to_internal(Rotation.identity(), "openxr")
+    np.testing.assert_allclose(r.apply([0, 0, -1]), [1, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(r.apply([0, 1, 0]), [0, 0, 1], atol=1e-12)
 
 
 def test_covariance_and_std_relabel():
@@ -60,6 +110,13 @@ def test_covariance_and_std_relabel():
     # internal (x fwd, y left, z up) -> openxr (x right, y up, z back): variances permute
     np.testing.assert_allclose(np.diag(out), [2.0, 3.0, 1.0, 5.0, 6.0, 4.0])
     np.testing.assert_allclose(cv.axis_std_from_internal([1.0, 2.0, 3.0], "unity"), [2.0, 3.0, 1.0])
+
+
+def test_v1_correction_upgrades_a_relabelled_orientation():
+    """Contract v1 stored M R Mᵀ; right-multiplying by M_openxr gives the v2 value M R B. Checked
+    on the worked axis-aligned case: v1 stored M·I·Mᵀ = I, v2 wants the internal quaternion typed in."""
+    fixed = Rotation.identity() * cv.V1_BODY_CORRECTION
+    assert quat_angle_deg(fixed.as_quat(), CASES[0]["base_pose"]["internal"]["quat_xyzw"]) < 1e-6
 
 
 def test_unknown_convention_is_named():

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from frame_fixtures import CASE_IDS, CASES, quat_angle_deg
 from hapticalign import conventions
 from hapticalign.core import Estimate, Pose
 from hapticalign.daemon import payloads
@@ -14,8 +15,8 @@ from hapticalign.daemon.payloads import PayloadError, parse_fingertip, parse_hmd
 CAP = 4096
 
 
-def fing(obj):
-    return parse_fingertip(json.dumps(obj).encode(), convention="openxr", host_time_ns=7, max_bytes=CAP)
+def fing(obj, conv="openxr"):
+    return parse_fingertip(json.dumps(obj).encode(), convention=conv, host_time_ns=7, max_bytes=CAP)
 
 
 def test_hmd_openxr_and_unity_to_internal():
@@ -24,7 +25,30 @@ def test_hmd_openxr_and_unity_to_internal():
         s = parse_hmd(json.dumps({"t_ns": 5, "position": pos, "orientation": [0, 0, 0, 1]}).encode(),
                       convention=conv, host_time_ns=9, max_bytes=CAP)
         assert np.allclose(s.position, [1, 0, 0]) and s.source_time_ns == 5 and s.host_time_ns == 9
-        assert s.orientation.magnitude() < 1e-9
+        # The identity view looks along its -z: forward, internal +x; its +y is up, internal +z.
+        np.testing.assert_allclose(s.orientation.apply([0, 0, -1]), [1, 0, 0], atol=1e-12)
+        np.testing.assert_allclose(s.orientation.apply([0, 1, 0]), [0, 0, 1], atol=1e-12)
+
+
+@pytest.mark.parametrize("conv", ["openxr", "unity"])
+@pytest.mark.parametrize("case", CASES, ids=CASE_IDS)
+def test_a_fingertip_joint_comes_in_as_the_worked_example(case, conv):
+    """The daemon's fast path on an index-tip joint pose typed in from the frame contract."""
+    ext, want = case["fingertip"][conv], case["fingertip"]["internal"]
+    s = fing({"t_ns": 1, "position": ext["position_m"], "orientation": ext["quat_xyzw"], "tracked": True,
+              "joint": "XR_HAND_JOINT_INDEX_TIP_EXT", "hand": "right", "radius_m": 0.0095}, conv=conv)
+    np.testing.assert_allclose(s.position, want["position_m"], atol=1e-9)
+    assert quat_angle_deg(s.quat_xyzw, want["quat_xyzw"]) < 1e-4
+
+
+def test_optional_joint_fields_are_checked():
+    base = {"t_ns": 1, "position": [0, 0, -0.5], "tracked": True}
+    for good in ({"joint": 10}, {"joint": "IndexTip"}, {"hand": "left"}, {"radius_m": 0.01}):
+        fing({**base, **good})
+    for bad in ({"joint": 9}, {"joint": "thumb_tip"}, {"hand": "both"}, {"radius_m": -0.01}, {"radius_m": "8mm"}):
+        with pytest.raises(PayloadError) as e:
+            fing({**base, **bad})
+        assert e.value.reason == "schema", bad
 
 
 def test_fingertip_fields():
@@ -87,6 +111,28 @@ def test_outgoing_messages_match_their_schemas_and_round_trip():
         payloads.encode({"x": float("nan")})
 
 
+@pytest.mark.parametrize("conv", ["openxr", "unity"])
+@pytest.mark.parametrize("case", CASES, ids=CASE_IDS)
+def test_published_messages_are_the_worked_examples(case, conv):
+    """base_pose and stylus messages, literally: the hand-worked pose in the app's convention."""
+    base = case["base_pose"]["internal"]
+    T_W_D = Pose.from_quat(base["position_m"], base["quat_xyzw"])
+    est = Estimate(pose=T_W_D, method="geometric", position_std_m=np.full(3, 0.001), rotation_std_deg=np.full(3, 0.1))
+    msg = payloads.base_pose_message(est, convention=conv, station="s", session_id="x", n_presses=7, final=True,
+                                     t_ns=1, unix_time_ns=2, model_sha256=None)
+    want = case["base_pose"][conv]
+    np.testing.assert_allclose(msg["position"], want["position_m"], atol=1e-9)
+    assert quat_angle_deg(msg["orientation"], want["quat_xyzw"]) < 1e-4 and msg["frame_contract"] == 2
+    pen = case["stylus"]["T_D_P"]
+    T_D_P = Pose.from_quat(pen["position_m"], pen["quat_xyzw"])
+    want = case["stylus"][conv]
+    for st in (payloads.stylus_message(T_W_D @ T_D_P, convention=conv, host_time_ns=3, device_time_ns=4, buttons=1),
+               json.loads(payloads.stylus_payload(payloads.StylusProjector(T_W_D, conv).project(
+                   pen["position_m"], pen["quat_xyzw"], host_time_ns=3, device_time_ns=4, buttons=1)))):
+        np.testing.assert_allclose(st["position"], want["position_m"], atol=1e-9)
+        assert quat_angle_deg(st["orientation"], want["quat_xyzw"]) < 1e-4 and st["frame_contract"] == 2
+
+
 def test_every_schema_is_a_valid_json_schema():
     from importlib import resources
 
@@ -120,7 +166,7 @@ def test_incoming_rotation_matches_the_conventions_module(conv):
         q = r.as_quat().tolist()
         s = parse_hmd(json.dumps({"t_ns": 1, "position": [0.1, 0.2, 0.3], "orientation": q}).encode(),
                       convention=conv, host_time_ns=0, max_bytes=CAP)
-        ref = conventions.rotation_to_internal(Rotation.from_quat(q), conv)
+        ref = conventions.orientation_to_internal(Rotation.from_quat(q), conv)
         assert (s.orientation.inv() * ref).magnitude() < 1e-9
 
 

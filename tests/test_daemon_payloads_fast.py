@@ -96,7 +96,7 @@ def test_world_conversion_on_plain_floats_matches_the_numpy_and_scipy_path(conv)
         assert fast_p.tolist() == ref_p.tolist()      # M holds 0 and ±1: exactly equal
         sample = payloads.ParsedWorldSample(0, 0, fast_p, payloads._checked_quaternion(q, "orientation"), conv)
         fast_r = sample.orientation                    # built lazily, on first access
-        ref_r = conventions.rotation_to_internal(as_quaternion(q, "orientation"), conv)
+        ref_r = conventions.orientation_to_internal(as_quaternion(q, "orientation"), conv)
         assert (fast_r.inv() * ref_r).magnitude() < 1e-12
         assert sample.quat_xyzw == tuple(fast_r.as_quat().tolist())
 

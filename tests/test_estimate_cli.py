@@ -9,24 +9,15 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from estimator_fixtures import make_session
-from hapticalign import conventions
+from frame_fixtures import (CASE_IDS, CASES, app_session, hand_written_openxr_session, internal_from_app,
+                            mirrored_to_unity, quat_angle_deg)
 from hapticalign.cli import main
 from hapticalign.core import Pose
+from hapticalign.stylus import NOMINAL_FINGERTIP_OFFSET_P
 
 
 def session_json(presses, world, *, with_fingertip_orientation=True):
-    out = []
-    for p in presses:
-        d = {
-            "hmd_position": conventions.position_from_internal(p.hmd_position, world).tolist(),
-            "fingertip_position": conventions.position_from_internal(p.fingertip_position, world).tolist(),
-            "pen_position": p.pen_position.tolist(),
-            "pen_orientation": p.pen_orientation.as_quat().tolist(),
-        }
-        if with_fingertip_orientation:
-            d["fingertip_orientation"] = conventions.rotation_from_internal(p.fingertip_orientation, world).as_quat().tolist()
-        out.append(d)
-    return {"presses": out}
+    return app_session(presses, world, with_fingertip_orientation=with_fingertip_orientation)
 
 
 def run_cli(argv, stdin_text, monkeypatch, capsys):
@@ -44,9 +35,9 @@ def sessions():
 
 
 def assert_pose_close(line, truth: Pose, world):
-    got = conventions.world_pose_to_internal(Pose.from_quat(line["position"], line["orientation"]), world)
-    assert np.linalg.norm(got.translation - truth.translation) < 1e-4
-    assert np.degrees((truth.rotation.inv() * got.rotation).magnitude()) < 0.01
+    p, r = internal_from_app(line["position"], line["orientation"], world)
+    assert np.linalg.norm(p - truth.translation) < 1e-4
+    assert np.degrees((truth.rotation.inv() * Rotation.from_matrix(r)).magnitude()) < 0.01
 
 
 def test_one_line_out_per_line_in_with_errors_in_place(sessions, monkeypatch, capsys):
@@ -92,9 +83,13 @@ def test_unity_and_openxr_inputs_give_the_same_physical_pose(monkeypatch, capsys
             rc, lines, _ = run_cli(["--world", world, "--method", method], json.dumps(session_json(presses, world)) + "\n", monkeypatch, capsys)
             assert rc == 0
             out[world] = lines[0]
-        p_o = conventions.world_pose_to_internal(Pose.from_quat(out["openxr"]["position"], out["openxr"]["orientation"]), "openxr")
-        p_u = conventions.world_pose_to_internal(Pose.from_quat(out["unity"]["position"], out["unity"]["orientation"]), "unity")
-        np.testing.assert_allclose(p_o.as_matrix(), p_u.as_matrix(), atol=1e-8)
+        p_o, r_o = internal_from_app(out["openxr"]["position"], out["openxr"]["orientation"], "openxr")
+        p_u, r_u = internal_from_app(out["unity"]["position"], out["unity"]["orientation"], "unity")
+        np.testing.assert_allclose(p_o, p_u, atol=1e-8)
+        np.testing.assert_allclose(r_o, r_u, atol=1e-8)
+        # Unity is OpenXR's mirror on both sides: quaternion (-x, -y, z, w).
+        qo, qu = out["openxr"]["orientation"], out["unity"]["orientation"]
+        assert quat_angle_deg([-qo[0], -qo[1], qo[2], qo[3]], qu) < 1e-6
         # Both conventions label right, up and forward/back as x, y, z: the same σ per axis.
         np.testing.assert_allclose(out["openxr"]["position_std_m"], out["unity"]["position_std_m"], rtol=1e-6)
         np.testing.assert_allclose(out["openxr"]["rotation_std_deg"], out["unity"]["rotation_std_deg"], rtol=1e-6)
@@ -163,3 +158,20 @@ def test_bytes_that_are_not_utf8_spoil_only_their_line(sessions):
     lines = [json.loads(x) for x in res.stdout.decode().splitlines()]
     assert res.returncode == 1 and len(lines) == 2
     assert "error" in lines[0] and "position" in lines[1]
+
+
+@pytest.mark.parametrize("method", ["geometric", "deterministic"])
+@pytest.mark.parametrize("world", ["openxr", "unity"])
+@pytest.mark.parametrize("case", CASES, ids=CASE_IDS)
+def test_hand_written_sessions_give_the_hand_worked_pose(case, world, method, monkeypatch, capsys):
+    """Presses built from the physical chain alone, in OpenXR and by the mirror in Unity, come back
+    as the worked example's base_pose within 1 mm / 0.5 deg, in the caller's convention."""
+    session = hand_written_openxr_session(case["base_pose"]["openxr"], NOMINAL_FINGERTIP_OFFSET_P)
+    if world == "unity":
+        session = mirrored_to_unity(session)
+    rc, lines, err = run_cli(["--world", world, "--method", method], json.dumps(session) + "\n", monkeypatch, capsys)
+    assert rc == 0, (err, lines)
+    want = case["base_pose"][world]
+    assert np.linalg.norm(np.subtract(lines[0]["position"], want["position_m"])) < 1e-3
+    assert quat_angle_deg(lines[0]["orientation"], want["quat_xyzw"]) < 0.5
+    assert lines[0]["frame_contract"] == 2

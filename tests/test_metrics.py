@@ -31,14 +31,19 @@ def test_euler_columns_are_x_y_z_whatever_the_order():
     np.testing.assert_allclose(metrics.euler_errors_deg(est, truth, seq="zxy"), [[1, 2, 3]], atol=1e-9)
 
 
+# R_W_D of a Touch facing the user with its axes on the world's (x right, y up, z toward the user),
+# written in internal axes (x forward, y left, z up): columns −y, +z, −x.
+FACING = Rotation.from_matrix([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
 def test_paper_euler_uses_unity_axes():
-    # A yaw about internal z (up) is a rotation about Unity's y (up): only the y column moves.
-    truth = Rotation.from_euler("z", 30, degrees=True)
-    est = Rotation.from_euler("z", 35, degrees=True)
+    # The Touch yawed about the vertical ({D}'s +y) is a rotation about Unity's y: only y moves.
+    truth = FACING * Rotation.from_euler("y", 30, degrees=True)
+    est = FACING * Rotation.from_euler("y", 35, degrees=True)
     np.testing.assert_allclose(metrics.paper_euler_errors_deg(est, truth), [[0, 5, 0]], atol=1e-9)
-    # A pitch about internal y (left) is a rotation about Unity's x (right).
-    est = Rotation.from_euler("y", 4, degrees=True)
-    err = metrics.paper_euler_errors_deg(est, Rotation.identity())
+    # Pitched about its own x (right) is a rotation about Unity's x (right).
+    est = FACING * Rotation.from_euler("x", 4, degrees=True)
+    err = metrics.paper_euler_errors_deg(est, FACING)
     assert err[0, 0] == pytest.approx(4.0, abs=1e-6) and err[0, 2] == pytest.approx(0.0, abs=1e-6)
 
 

@@ -83,7 +83,8 @@ def test_the_head_is_near_the_origin_and_looks_at_the_fingertip():
     s = simulate_press_session(np.random.default_rng(10), noise=NoiseProfile.noise_free())
     for h, f in zip(s.true_hmd, s.true_fingertips_W):
         assert np.linalg.norm(h.translation) < 0.15
-        gaze = h.rotation.apply([1.0, 0.0, 0.0])
+        gaze = h.rotation.apply([0.0, 0.0, -1.0])  # {H} is the OpenXR view: it looks along its -z
+        assert h.rotation.apply([0.0, 1.0, 0.0])[2] > 0.5  # and its +y is roughly up
         to_f = (f - h.translation) / np.linalg.norm(f - h.translation)
         assert np.degrees(np.arccos(np.clip(gaze @ to_f, -1, 1))) < 5.0  # HMD origin is a little off the eyes
 

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from hapticalign import conventions
-from hapticalign.core import Pose
+from frame_fixtures import MIRROR_Z, internal_from_app, quat_matrix
 from hapticalign.daemon import payloads
 from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.physical.noise import NoiseProfile
@@ -18,6 +17,12 @@ from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.xr import SimHeadset, fingertip_message
 
 PREFIX = "hapticalign/test-xr"
+
+
+def _openxr(v_internal):
+    """An internal {W} vector (x forward, y left, z up) in OpenXR axes (x right, y up, z back)."""
+    x, y, z = v_internal
+    return np.array([-y, z, -x])
 
 
 @pytest.fixture()
@@ -105,15 +110,30 @@ def test_samples_are_the_scenario_world_in_the_app_convention(sessions, conventi
     _, col = run_headset(sessions, sc, 0.5, seed=5, timeline=timeline, convention=convention, source_offset_ns=offset)
     hmd, tips = col.on("/xr/hmd"), col.on("/xr/fingertip")
     assert hmd and tips
+    tip_at = {}
+    for _, m, _ in tips[:40]:
+        t_s = timeline.scenario_time_s(m["t_ns"] - offset)
+        got, _ = internal_from_app(m["position"], m["orientation"], convention)
+        np.testing.assert_allclose(got, sc.fingertip_pose_true(t_s).translation, atol=1e-9)
+        tip_at[round(t_s, 2)] = np.asarray(m["position"])
+        # The index-tip joint (XR_EXT_hand_tracking) points its -z along the finger: with a pen grip,
+        # along the stylus toward its tip ({P}'s -z), up to the user's grip (here under 30 deg).
+        finger = quat_matrix(m["orientation"]) @ np.array([0.0, 0.0, -1.0])
+        stylus_tip = _openxr((sc.truth @ sc.trajectory.stylus_pose(t_s)).rotation.apply([0.0, 0.0, -1.0]))
+        if convention == "unity":
+            stylus_tip, finger = MIRROR_Z @ stylus_tip, -finger   # Unity's joint has +z toward the tip
+        assert np.degrees(np.arccos(min(1.0, finger @ stylus_tip))) < 30.0
     for _, m, _ in hmd[:10]:
         t_s = timeline.scenario_time_s(m["t_ns"] - offset)
-        got = conventions.world_pose_to_internal(Pose.from_quat(m["position"], m["orientation"]), convention)
-        want = sc.hmd_pose(t_s)
-        np.testing.assert_allclose(got.translation, want.translation, atol=1e-9)
-    for _, m, _ in tips[:10]:
-        t_s = timeline.scenario_time_s(m["t_ns"] - offset)
-        got = conventions.position_to_internal(m["position"], convention)
-        np.testing.assert_allclose(got, sc.fingertip_pose_true(t_s).translation, atol=1e-9)
+        got, _ = internal_from_app(m["position"], m["orientation"], convention)
+        np.testing.assert_allclose(got, sc.hmd_pose(t_s).translation, atol=1e-9)
+        # The view looks along OpenXR's -z (Unity's camera along its +z) at the fingertip, up is +y.
+        forward = quat_matrix(m["orientation"]) @ np.array([0.0, 0.0, -1.0 if convention == "openxr" else 1.0])
+        to_tip = sc.fingertip_pose_true(t_s).translation - sc.hmd_pose(t_s).translation
+        to_tip_app = MIRROR_Z @ _openxr(to_tip) if convention == "unity" else _openxr(to_tip)
+        cos = forward @ to_tip_app / np.linalg.norm(to_tip_app)
+        assert np.degrees(np.arccos(min(1.0, cos))) < 5.0
+        assert (quat_matrix(m["orientation"]) @ [0.0, 1.0, 0.0])[1] > 0.5
     assert release == timeline.release()  # the headset did not restart a shared timeline
 
 
@@ -143,8 +163,14 @@ def test_truth_is_published_marked_as_sim_and_answered_to_a_query(sessions):
     assert len(replies) == 1 and replies[0].ok is not None
     msg = json.loads(replies[0].ok.payload.to_bytes())
     assert msg["sim"] is True and str(replies[0].ok.encoding) == "application/json"
-    got = conventions.world_pose_to_internal(Pose.from_quat(msg["position"], msg["orientation"]), "unity")
-    np.testing.assert_allclose(got.as_matrix(), sc.truth.as_matrix(), atol=1e-12)
+    pos, rot = internal_from_app(msg["position"], msg["orientation"], "unity")
+    np.testing.assert_allclose(pos, sc.truth.translation, atol=1e-12)
+    np.testing.assert_allclose(rot, sc.truth.rotation.as_matrix(), atol=1e-9)
+    # A Touch on a level desk: {D}'s +y is Unity's up (+y), and its +z (toward the user) is the
+    # GameObject's -z (Unity's mirror), i.e. roughly toward the user, Unity's -z.
+    r_u = quat_matrix(msg["orientation"])
+    assert r_u[:, 1] @ [0.0, 1.0, 0.0] > 0.99
+    assert (r_u @ [0.0, 0.0, -1.0])[2] < -0.8
     pushed = col.on("/sim/truth")
     assert pushed and pushed[0][1]["sim"] is True
 

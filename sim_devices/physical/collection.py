@@ -10,7 +10,7 @@ import numpy as np
 from hapticalign.core import CollectionSamples
 from hapticalign.errors import InputError
 from hapticalign.sim_devices.physical.kinematics import TouchKinematics
-from hapticalign.sim_devices.physical.motion import look_at_many, sample_press_targets
+from hapticalign.sim_devices.physical.motion import R_GAZE_VIEW, look_at_many, sample_press_targets
 from hapticalign.sim_devices.physical.noise import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import HEAD_SWAY_HZ, HEAD_SWAY_STD_M
 from hapticalign.sim_devices.physical.session import HEAD_POSITION_STD_M, resolve_placement
@@ -72,7 +72,7 @@ def simulate_collection(
         f_rot = truth.rotation * r_dp * r_pf
         eye = eye0 + (sway_amp[None] * np.sin(2 * np.pi * sway_hz[None] * t[:, None, None] + sway_phase[None])).sum(axis=2)
         h_rot = look_at_many(eye, f_pos)
-        return p_dp, r_dp, f_pos, f_rot, eye + h_rot.apply(user.hmd_offset_H), h_rot
+        return p_dp, r_dp, f_pos, f_rot, eye + h_rot.apply(user.hmd_offset_H), h_rot * R_GAZE_VIEW
 
     # The first samples show the hand before t = 0: start the clock one latency in.
     times = noise.latency_s + np.arange(int(round(duration_s * rate_hz))) / rate_hz

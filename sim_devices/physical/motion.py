@@ -35,6 +35,11 @@ def min_jerk(s):
     return s**3 * (10 - 15 * s + 6 * s * s)
 
 
+# The headset's pose is the OpenXR view: it looks along its own −z, +y up, +x right. In the gaze
+# frame of ``look_at`` (x along the gaze, y left, z up): x_view = −y, y_view = z, z_view = −x.
+R_GAZE_VIEW = Rotation.from_matrix(np.column_stack([[0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0]]))
+
+
 def look_at(eye_W: np.ndarray, target_W: np.ndarray, roll_rad: float = 0.0) -> Rotation:
     """R_W_H for a head at eye_W looking at target_W: x_H forward along the gaze, z_H up-ish."""
     x = np.asarray(target_W, dtype=float) - np.asarray(eye_W, dtype=float)
@@ -55,9 +60,10 @@ def look_at_many(eye_W: np.ndarray, target_W: np.ndarray) -> Rotation:
 
 
 def hmd_from_eye(user: SimUser, eye_W: np.ndarray, target_W: np.ndarray, roll_rad: float = 0.0) -> Pose:
-    """T_W_H of the headset worn by ``user`` whose eyes are at eye_W and look at target_W."""
-    rot = look_at(eye_W, target_W, roll_rad)
-    return Pose(rot, np.asarray(eye_W, dtype=float) + rot.apply(user.hmd_offset_H))
+    """T_W_H of the headset worn by ``user`` whose eyes are at eye_W and look at target_W; {H} has
+    the OpenXR view axes (−z along the gaze, +y up). ``user.hmd_offset_H`` is in the gaze frame."""
+    gaze = look_at(eye_W, target_W, roll_rad)
+    return Pose(gaze * R_GAZE_VIEW, np.asarray(eye_W, dtype=float) + gaze.apply(user.hmd_offset_H))
 
 
 def sample_pen_orientation(rng: np.random.Generator) -> Rotation:

@@ -5,7 +5,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hapticalign.conventions import position_from_internal, quat_from_internal, world_pose_from_internal
 from hapticalign.core import Press, Pose
 from hapticalign.errors import InputError
 from hapticalign.sim_devices.physical.kinematics import TouchKinematics
@@ -13,6 +12,7 @@ from hapticalign.sim_devices.physical.motion import hmd_from_eye, sample_press_t
 from hapticalign.sim_devices.physical.noise import NoiseProfile
 from hapticalign.sim_devices.physical.placement import sample_placement
 from hapticalign.sim_devices.physical.user import SimUser, sample_user
+from hapticalign.sim_devices.xr_frames import app_pose, app_position
 
 # Assumed: the head stays near the origin (paper §2.3): σ of the session's head position and of
 # its movement between presses (m), σ of the head roll (deg).
@@ -48,16 +48,19 @@ class SimSession:
         out = []
         for p in self.presses:
             d = p.to_json()
-            for key in ("hmd_position", "fingertip_position"):
-                d[key] = position_from_internal(d[key], convention).tolist()
-            if "fingertip_orientation" in d:
-                d["fingertip_orientation"] = quat_from_internal(d["fingertip_orientation"], convention).tolist()
+            d["hmd_position"] = app_position(p.hmd_position, convention)
+            if p.fingertip_orientation is not None:
+                d["fingertip_position"], d["fingertip_orientation"] = app_pose(
+                    Pose(p.fingertip_orientation, p.fingertip_position), convention)
+            else:
+                d["fingertip_position"] = app_position(p.fingertip_position, convention)
             out.append(d)
         return {"presses": out}
 
     def truth_json(self, convention: str = "internal") -> dict:
         """T_W_D as ``{"position", "orientation"}`` in ``convention``."""
-        return world_pose_from_internal(self.truth, convention).to_json()
+        position, quat = app_pose(self.truth, convention)
+        return {"position": position, "orientation": quat}
 
 
 def resolve_placement(rng: np.random.Generator, placement, user: SimUser) -> Pose:

@@ -28,8 +28,8 @@ class SimUser:
     """One user.
 
     head_height_m: eye height above the table top (m). arm_length_m: shoulder to fingertip (m).
-    hmd_offset_H: the HMD's tracked origin relative to the eye midpoint, in {H} (x forward,
-    y left, z up; m). fingertip_offset_P: the tracked fingertip point in {P} (m).
+    hmd_offset_H: the HMD's tracked origin relative to the eye midpoint, in the gaze frame (x
+    forward along the gaze, y left, z up; m; ``motion.look_at``). fingertip_offset_P: the tracked fingertip point in {P} (m).
     fingertip_rotation_P: R_P_F. press_offset_std_m / press_rotation_std_deg: how much the grip
     shifts between presses (1σ per axis).
     """
