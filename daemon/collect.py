@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from hapticalign import __version__
+from hapticalign.conventions import FRAME_CONTRACT_VERSION
 from hapticalign.core import StylusState
 from hapticalign.daemon import payloads
 from hapticalign.daemon.config import DaemonConfig, load_config
@@ -54,7 +55,8 @@ def state_json(s: StylusState) -> dict:
 def collect_metadata(cfg: DaemonConfig, **extra) -> dict:
     return {"mode": MODE, "config": cfg.to_dict(), "software_version": __version__, "station": cfg.station,
             "host": socket.gethostname(), "world_convention_recorded": "internal",
-            "world_convention_published": cfg.xr.world_convention, "log_time_clock": "host CLOCK_MONOTONIC ns", **extra}
+            "world_convention_published": cfg.xr.world_convention,
+            "frame_contract": FRAME_CONTRACT_VERSION, "log_time_clock": "host CLOCK_MONOTONIC ns", **extra}
 
 
 class Collector:

@@ -24,8 +24,8 @@ recorded samples bit for bit, so a deterministic estimator reproduces the pose t
 slack only absorbs float summation order). ``ReplayReport.ok`` is False beyond that.
 
 Frames and units: poses are T_W_D in internal {W} (metres, quaternion x, y, z, w); the recorded
-base_pose messages, published in the station's world convention, are converted back with
-``payloads.pose_from_message``.
+base_pose messages, published in the station's world convention, are converted back under the
+frame contract they carry (``recorded_base_pose``: v2 ``payloads.pose_from_message``, or v1).
 """
 from __future__ import annotations
 
@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from hapticalign.conventions import axis_map, position_to_internal
 from hapticalign.core import Estimate, Pose, StylusState, pose_error
 from hapticalign.daemon.capture import Capturer, CaptureResult, PressTrigger
 from hapticalign.daemon.config import DaemonConfig, apply_overrides, check
@@ -140,7 +141,7 @@ class ReplayReport:
         msg = self.recorded_final
         if msg is None:
             return None
-        return pose_from_message(msg, convention=msg.get("convention", "internal"))
+        return recorded_base_pose(msg)
 
     def pose_difference(self) -> dict | None:
         """Replayed final pose against the recorded final pose (None when either is missing)."""
@@ -281,6 +282,18 @@ def config_from_recording(rec: Recording, source: str = "recorded") -> tuple[Dae
 
 
 # ---------------------------------------------------------------------------------- decoding
+
+
+def recorded_base_pose(msg: dict) -> Pose:
+    """A recorded ``/base_pose`` message back to internal T_W_D, under the frame contract it was
+    published with. Messages without ``frame_contract`` are v1 (before 2026-12), whose rotation was
+    published as Mᵀ R M; the XR samples of such a recording are internal values and replay as they are."""
+    convention = msg.get("convention", "internal")
+    if "frame_contract" in msg or convention == "internal":
+        return pose_from_message(msg, convention=convention)
+    m = axis_map(convention)
+    rot = Rotation.from_matrix(m @ _rotation(msg["orientation"]).as_matrix() @ m.T)
+    return Pose(rot, position_to_internal(msg["position"], convention))
 
 
 def _rotation(q) -> Rotation:

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from hapticalign import __version__
+from hapticalign.conventions import FRAME_CONTRACT_VERSION
 from hapticalign.core import Estimate, Pose, StylusState
 from hapticalign.daemon import payloads
 from hapticalign.daemon.capture import Capturer, PressTrigger
@@ -866,6 +867,7 @@ class Daemon:
             "session_id": self.session.session_id if self.session else "",
             "world_convention_recorded": "internal",
             "world_convention_published": self.cfg.xr.world_convention,
+            "frame_contract": FRAME_CONTRACT_VERSION,
             "log_time_clock": "host CLOCK_MONOTONIC ns",
             "wall_minus_monotonic_ns": self._wall_offset,
         }

@@ -18,7 +18,7 @@ axis map of the world (``p_internal = M p_external``):
 ``R_internal = M R B`` covers both, with the body map B = I (OpenXR) or S (Unity). A Unity
 GameObject placed at a Unity ``base_pose`` therefore has local axes = OpenHaptics' with z negated.
 Frame contract v1 (before 2026-12) mapped rotations as ``M R Mᵀ``, which relabels the child's
-axes; ``V1_BODY_CORRECTION`` upgrades orientations recorded under it.
+axes; ``daemon.replay.recorded_base_pose`` still reads base_pose messages published under it.
 """
 from __future__ import annotations
 
@@ -43,10 +43,6 @@ _AXES = {
 _BODY = {"internal": np.eye(3), "openxr": np.eye(3), "unity": _MIRROR_Z}
 
 WORLD_CONVENTIONS = tuple(_AXES)
-
-# Under contract v1 an orientation of a physical frame was stored as M R Mᵀ instead of M R B; for
-# both OpenXR and Unity the correct internal rotation is the v1 one right-multiplied by M_openxr.
-V1_BODY_CORRECTION = Rotation.from_matrix(_OPENXR)
 
 
 def axis_map(convention: str) -> np.ndarray:

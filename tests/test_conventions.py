@@ -112,13 +112,6 @@ def test_covariance_and_std_relabel():
     np.testing.assert_allclose(cv.axis_std_from_internal([1.0, 2.0, 3.0], "unity"), [2.0, 3.0, 1.0])
 
 
-def test_v1_correction_upgrades_a_relabelled_orientation():
-    """Contract v1 stored M R Mᵀ; right-multiplying by M_openxr gives the v2 value M R B. Checked
-    on the worked axis-aligned case: v1 stored M·I·Mᵀ = I, v2 wants the internal quaternion typed in."""
-    fixed = Rotation.identity() * cv.V1_BODY_CORRECTION
-    assert quat_angle_deg(fixed.as_quat(), CASES[0]["base_pose"]["internal"]["quat_xyzw"]) < 1e-6
-
-
 def test_unknown_convention_is_named():
     with pytest.raises(InputError, match="unknown world convention 'ros'"):
         cv.axis_map("ros")

@@ -9,10 +9,13 @@ import numpy as np
 import pytest
 import zenoh
 from mcap.reader import make_reader
+from scipy.spatial.transform import Rotation
 
 from daemon_scene import DaemonProcess, XrFeeder
-from hapticalign.core import pose_error
-from hapticalign.daemon.payloads import pose_from_message
+from frame_fixtures import quat_matrix
+from physics import accepted_presses, assert_pose_explains_presses, base_pose_internal
+from hapticalign.core import Pose, pose_error
+from hapticalign.daemon.recording_reader import read_recording
 from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
@@ -113,8 +116,12 @@ def test_full_calibration_received_by_an_independent_subscriber(tmp_path):
         assert got_final, {k: status[k] for k in ("state", "presses", "rejections", "streams", "device", "last_error")}
         assert status["rejections"] == [] and status["presses"]["accepted"] == 8, status["device"]
         final = next(m for _, m in client.msgs["base_pose"] if m["final"])
-        est = pose_from_message(final, convention="openxr")
+        # decoded by the frame contract written in the tests, not by the daemon's own converter
+        t_est, R_est = base_pose_internal(final)
+        est = Pose(Rotation.from_matrix(R_est), t_est)
         dpos, ang = pose_error(est, sc.truth)
+        # the desk is level: the published rotation sends {D}'s +y to OpenXR's up, +y
+        assert quat_matrix(final["orientation"])[:, 1] @ [0.0, 1.0, 0.0] > np.cos(np.radians(3.0))
         assert np.linalg.norm(dpos) < 0.005, f"{np.linalg.norm(dpos) * 1000:.2f} mm from the truth"
         assert ang < 1.0
         assert final["method"] == "geometric" and final["n_presses"] == 8 and final["station"] == prefix.split("/")[1]
@@ -137,9 +144,11 @@ def test_full_calibration_received_by_an_independent_subscriber(tmp_path):
         rate = (len(t) - 1) / ((t[-1] - t[0]) * 1e-9)
         assert rate >= 95.0, f"stylus at {rate:.1f} Hz"
         _, st = client.msgs["stylus"][-1]
-        w = pose_from_message(st, convention="openxr")
+        w_pos, w_rot = base_pose_internal(st)
         truth_w = est @ sc.stylus_pose(scene.timeline.scenario_time_s(st["t_ns"]))
-        assert np.linalg.norm(w.translation - truth_w.translation) < 0.01
+        assert np.linalg.norm(w_pos - truth_w.translation) < 0.01
+        # the stylus keeps its own axes: its published rotation is the base's times the device's R_D_P
+        assert np.degrees((truth_w.rotation.inv() * Rotation.from_matrix(w_rot)).magnitude()) < 3.0
         assert client.encodings == {"application/json"}
     finally:
         touch_stats = scene.touch.stats()
@@ -156,6 +165,8 @@ def test_full_calibration_received_by_an_independent_subscriber(tmp_path):
     assert counts["/stylus/state"] > 0.8 * TOUCH_HZ * (sc.press_times_s[-1] - sc.press_times_s[0])
     for topic in ("/stylus/button", "/xr/hmd", "/xr/fingertip", "/status", "/sim/truth", "/tf", "/pose/base", "/pose/stylus"):
         assert counts.get(topic, 0) > 0, topic
+    # physics: the pose the subscriber received explains the presses the daemon recorded
+    assert_pose_explains_presses(final, accepted_presses(read_recording(files[0])), median_mm=6.0, max_mm=15.0)
 
 
 def test_rejections_and_malformed_payloads_do_not_disturb_the_session(tmp_path):
@@ -218,8 +229,8 @@ def test_rejections_and_malformed_payloads_do_not_disturb_the_session(tmp_path):
     assert status["presses"]["accepted"] == 6
     # the end-of-script button-2 tap finished the session with an estimate from the 6 good presses
     assert status["state"] == "finished" and status["estimate"]["final"] and status["estimate"]["n_presses"] == 6
-    est = pose_from_message(status["estimate"], convention="openxr")
-    assert np.linalg.norm(pose_error(est, sc.truth)[0]) < 0.02
+    t_est, _ = base_pose_internal(status["estimate"])
+    assert np.linalg.norm(t_est - sc.truth.translation) < 0.02
     m = status["malformed"]
     assert min(sent.values()) >= 10, sent
     assert m["by_reason"] == {**sent, "value": 0}, (m, sent)

@@ -54,9 +54,10 @@ def test_fingertip_truth_follows_device_pen_and_grip_and_the_head_looks_at_it():
         f = sc.fingertip_pose_true(tp)
         assert np.allclose(f.translation, sc.targets[i].T_W_F.translation, atol=1e-9)
         h = sc.hmd_pose(tp)
-        gaze = h.rotation.apply([1.0, 0.0, 0.0])
+        gaze = h.rotation.apply([0.0, 0.0, -1.0])   # {H} is the OpenXR view: it looks along its -z
         to_f = (f.translation - h.translation) / np.linalg.norm(f.translation - h.translation)
         assert gaze @ to_f > np.cos(np.radians(5))
+        assert h.rotation.apply([0.0, 1.0, 0.0])[2] > 0.5   # its +y is roughly up
         assert np.linalg.norm(h.translation) < 0.15
     q = sc.joints(sc.press_times_s[0])
     assert np.allclose(sc.kin.forward(q).translation, sc.stylus_pose(sc.press_times_s[0]).translation)
