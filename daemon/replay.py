@@ -422,6 +422,9 @@ def replay(rec: Recording, *, estimator=None, method: str | None = None, model: 
     changed default shows); ``cfg`` overrides both.
     """
     warnings = list(rec.warnings)
+    if "frame_contract" not in rec.session and rec.session.get("world_convention_published", "internal") != "internal":
+        warnings.append("recorded under frame contract v1 (before 2026-12): its base_pose messages are read by the "
+                        "v1 rule; its XR orientations are taken as recorded (docs/conventions.md)")
     if cfg is None:
         cfg, notes = config_from_recording(rec, config_source)
         warnings += notes

@@ -3,11 +3,14 @@
 Input, one session per line: ``{"presses": [{"hmd_position": [x,y,z], "fingertip_position": [x,y,z],
 "fingertip_orientation": [x,y,z,w], "pen_position": [x,y,z], "pen_orientation": [x,y,z,w]}, ...]}``
 with world quantities in the ``--world`` convention (metres) and the pen pose T_D_P in {D}
-(metres). ``fingertip_orientation`` is optional except for ``deterministic``. An ``"id"`` on the
-session is echoed back.
+(metres). ``fingertip_orientation`` is the index-tip joint's orientation exactly as the runtime
+reports it (OpenXR ``XR_HAND_JOINT_INDEX_TIP_EXT``, Unity ``XRHandJointID.IndexTip``); the joint
+keeps its own axes (frame contract v2, docs/conventions.md). It is optional except for
+``deterministic``, which takes R_F_P relative to that joint frame (the identity: a pen grip). An
+``"id"`` on the session is echoed back.
 
 Output, exactly one line per input line, in order: the pose of {D} in {W} in the same convention
-(``position``, ``orientation`` x, y, z, w), ``method``, ``position_std_m``, ``rotation_std_deg``
+(``position``, ``orientation`` x, y, z, w; {D} keeps the OpenHaptics axes), ``frame_contract``, ``method``, ``position_std_m``, ``rotation_std_deg``
 (per axis of that convention), ``covariance`` (6×6, δθ rad then δt m, same axes), ``outliers``,
 ``warnings``, ``residuals_m`` and method extras; or ``{"error": "..."}``.
 

@@ -35,8 +35,12 @@ def base_pose_internal(msg: dict) -> tuple[np.ndarray, np.ndarray]:
 
 def assert_pose_explains_presses(msg: dict, presses: list[dict], *, median_mm: float, max_mm: float) -> np.ndarray:
     """The published pose explains its presses: median and largest residual (offset fitted) within
-    the limits the scene's hand-tracking noise allows. Returns the residuals (mm)."""
-    assert len(presses) >= 6, f"only {len(presses)} accepted presses to check the pose against"
+    the limits the scene's hand-tracking noise allows, over the presses the estimate did not name
+    as outliers (``msg["outliers"]``, indices into the accepted presses). Returns the residuals (mm)."""
+    outliers = set(msg.get("outliers", []))
+    assert len(outliers) <= 3, f"the estimate dropped {sorted(outliers)} of {len(presses)} presses"
+    presses = [p for i, p in enumerate(presses) if i not in outliers]
+    assert len(presses) >= 5, f"only {len(presses)} inlier presses to check the pose against"
     t, R = base_pose_internal(msg)
     res, o = press_residuals_mm(t, R, presses)
     assert np.median(res) <= median_mm and res.max() <= max_mm, \

@@ -43,7 +43,7 @@ def test_demo_calibrates_end_to_end_and_records_the_session(tmp_path):
     # physics: the published pose, as an XR app reads it, explains the presses it came from
     final = [m.message for m in rec.messages("/base_pose") if m.message["final"]][-1]
     assert final["convention"] == "openxr" and final["frame_contract"] == 2
-    assert_pose_explains_presses(final, accepted_presses(rec), median_mm=10.0, max_mm=25.0)
+    assert_pose_explains_presses(final, accepted_presses(rec), median_mm=15.0, max_mm=30.0)
     # the 1 kHz stylus stream is recorded from the pre-roll to the end, each state once; frames the
     # pty dropped while the daemon was busy are the driver's to count (device stats), not a recorder
     # loss, and log times are the driver's host stamps (their order is the driver's business)

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from hapticalign.daemon import replay_golden
+from physics import accepted_presses, assert_pose_explains_presses
 from hapticalign.daemon.config import DaemonConfig
 from hapticalign.daemon.replay import load_session, replay
 
@@ -75,3 +76,16 @@ def test_a_changed_capture_threshold_changes_a_golden_output():
     expected = json.loads((SESSIONS / "moving.expected.json").read_text())
     problems = replay_golden.diff(expected, replay_golden.golden_view(rep))
     assert any(".presses[2].accepted" in d for d in problems), problems[:5]
+
+
+@pytest.mark.parametrize("name", [n for n in NAMES if n != "too_few"])
+def test_each_golden_pose_explains_its_presses(name):
+    """Physics, not our own earlier output: the base_pose each session published (as an XR app
+    reads it) explains the presses it came from. Limits: the low-noise scenes' fingertip error; the
+    `gross` session's default noise; `clustered` presses leave the offset poorly determined."""
+    rec = load_session(SESSIONS / f"{name}.mcap")
+    finals = [m.message for m in rec.messages("/base_pose") if m.message["final"]]
+    assert finals, f"{name}: no final base_pose recorded"
+    assert finals[-1]["frame_contract"] == 2 and rec.session["frame_contract"] == 2
+    median_mm, max_mm = {"gross": (15.0, 30.0)}.get(name, (8.0, 20.0))
+    assert_pose_explains_presses(finals[-1], accepted_presses(rec), median_mm=median_mm, max_mm=max_mm)

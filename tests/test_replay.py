@@ -173,3 +173,15 @@ def test_a_recording_from_before_capture_align_existed_replays_centred():
     assert config_from_recording(old, "current")[0].capture.align == "before"
     new = read_recording(SESSIONS / "clean.mcap")  # recorded with the key: its own value
     assert config_from_recording(new)[0].capture.align == new.session["config"]["capture"]["align"] == "before"
+
+
+def test_a_recording_made_under_frame_contract_v1_still_replays():
+    """A session recorded before the frame contract fix (no ``frame_contract`` in its metadata, its
+    base_pose published with the v1 rotation rule) replays and agrees with what it published."""
+    path = Path(__file__).parent / "legacy_sessions" / "clean-contract-v1.mcap"
+    rep = replay_file(path)
+    assert "frame_contract" not in rep.session
+    assert any("frame contract v1" in w for w in rep.warnings), rep.warnings
+    assert rep.ok, rep.to_json()
+    diff = rep.pose_difference()
+    assert diff["position_mm"] < 1e-3 and diff["rotation_deg"] < 1e-4, diff
