@@ -6,7 +6,8 @@ world convention still publishes it right; its covariance (6×6 over δθ rad, �
 and σ; residuals (m) and outliers; method and model sha256; session id and MCAP path; the world
 convention it was published in, the headset's ``world_id`` it was made in, the user id and the
 wall-clock time (ns since 1970). A ``sha256`` over the rest of the content tells a damaged file
-from a good one; ``format`` and ``station`` tell a foreign one.
+from a good one; ``format`` and ``station`` tell a foreign one, ``frame_contract`` one written
+under another frame contract (docs/conventions.md).
 
 Writing: a temporary file in the same directory, fsync, rename over the old one, fsync of the
 directory: after a SIGKILL or a power cut the file is the old calibration or the new one, never a
@@ -24,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hapticalign.conventions import FRAME_CONTRACT_VERSION
 from hapticalign.core import Estimate, Pose
 
 FORMAT = "hapticalign.calibration"
@@ -61,6 +63,7 @@ def make_record(est: Estimate, *, station: str, session_id: str, mcap_path: str 
     body = {
         "format": FORMAT,
         "version": VERSION,
+        "frame_contract": FRAME_CONTRACT_VERSION,
         "station": str(station),
         "session_id": str(session_id or ""),
         "mcap_path": None if not mcap_path else str(mcap_path),
@@ -131,6 +134,9 @@ def _check(rec, station: str) -> str | None:
             return "damaged: its sha256 does not match its content"
     except (TypeError, ValueError) as exc:
         return f"damaged: {exc}"
+    if rec.get("frame_contract") != FRAME_CONTRACT_VERSION:
+        return (f"made under frame contract {str(rec.get('frame_contract'))[:20]}, this daemon uses "
+                f"{FRAME_CONTRACT_VERSION} (docs/conventions.md): recalibrate")
     if rec.get("station") != station:
         return f"foreign file: made by station {str(rec.get('station'))[:60]!r}, this is {station!r}"
     try:

@@ -76,6 +76,15 @@ def test_a_damaged_or_foreign_file_is_refused_with_a_warning(tmp_path, mangle, w
     assert got.record is None and words in got.warning and str(path) in got.warning
 
 
+def test_a_file_of_another_frame_contract_is_refused(tmp_path):
+    rec = _record()
+    body = {k: v for k, v in rec.items() if k != "sha256"}
+    body["frame_contract"] = 1          # made by a daemon before the frame contract's version 2
+    store.save(tmp_path, {**body, "sha256": store._digest(body)})
+    got = store.load(tmp_path, station="lab1")
+    assert got.record is None and "frame contract 1" in got.warning
+
+
 def test_another_stations_file_is_foreign(tmp_path):
     store.save(tmp_path, _record(station="lab2"))
     got = store.load(tmp_path, station="lab1")
