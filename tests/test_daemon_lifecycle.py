@@ -15,9 +15,11 @@ import numpy as np
 import pytest
 
 from daemon_scene import DaemonProcess, XrFeeder
+from physics import accepted_presses, assert_pose_explains_presses
 from hapticalign.core import pose_error
 from hapticalign.daemon import payloads
 from hapticalign.daemon.payloads import pose_from_message
+from hapticalign.daemon.recording_reader import read_recording
 from hapticalign.daemon.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
@@ -123,6 +125,8 @@ def test_stored_restored_after_sigkill_bound_to_its_world_and_kept_across_a_repl
         assert restored["age_s"] > 0 and restored["session_id"] == final["session_id"]
         assert np.allclose(restored["position"], final["position"], atol=1e-12)
         assert np.allclose(restored["orientation"], final["orientation"], atol=1e-12)
+        # physics: the restored pose explains the presses its session recorded (offset fitted here)
+        assert_pose_explains_presses(restored, accepted_presses(read_recording(rec["mcap_path"])), median_mm=6.0, max_mm=15.0)
         ok, q = client.get("base_pose")
         assert ok and q["restored"] and q["session_id"] == final["session_id"]
         _until(lambda: client.msgs["stylus"] and client.msgs["stylus"][-1][0] > time.monotonic_ns() - 200e6, 5,
