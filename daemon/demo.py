@@ -50,6 +50,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, help=f"give up after this many seconds (default {DEFAULT_TIMEOUT_S:g})")
     parser.add_argument("--json", action="store_true", help="print one JSON object (truth, estimate, mcap, ...) instead of the text summary")
     parser.add_argument("--keep", action="store_true", help="keep the temporary folder (pty link, process logs)")
+    parser.add_argument("--restart", action="store_true",
+                        help="then start the daemon again: it must publish the stored calibration (restored: true) at once")
 
 
 class DemoFailure(Exception):
@@ -305,6 +307,13 @@ def run_demo(args) -> dict:
             raise DemoFailure(f"the daemon did not stop cleanly (exit {daemon_rc}):\n{_tail(daemon_log)}")
         if scene_rc not in (0, None):
             raise DemoFailure(f"the scene did not stop cleanly (exit {scene_rc}):\n{_tail(scene_log)}")
+        if args.restart:
+            from hapticalign.daemon.demo_restart import restart_check
+
+            result["restart"] = restart_check(daemon_args, env, prefix, final, work / "daemon-restart.log",
+                                              max(10.0, deadline - time.monotonic()))
+            if not result["restart"]["ok"]:
+                raise DemoFailure(f"restart: {result['restart'].get('error')}")
 
         est_pose = payloads.pose_from_message(final, convention=CONVENTION)
         method = final["method"]
@@ -413,6 +422,10 @@ def format_summary(r: dict) -> str:
         rec = r.get("recording", {})
         add(f"  MCAP      {r['mcap']}  ({rec.get('messages')} messages on {len(rec.get('topics', {}))} topics, "
             f"{'complete' if rec.get('complete') else 'INCOMPLETE'})")
+    if r.get("restart"):
+        x = r["restart"]
+        add(f"  restart   {'the stored calibration came back' if x.get('ok') else 'FAILED'}: restored in "
+            f"{x.get('seconds')} s, age {x.get('age_s')} s, same pose: {x.get('same_pose')}")
     if r.get("scene_stats"):
         add(f"  scene     {json.dumps(r['scene_stats'])}")
     add(f"  {'OK' if r.get('ok') else 'FAILED'} in {r.get('elapsed_s')} s")

@@ -65,3 +65,16 @@ def test_demo_exits_non_zero_and_says_why_when_a_part_fails(tmp_path):
     assert proc.returncode == 1
     assert "FAILED" in proc.stdout and "daemon exited early" in proc.stdout
     assert "nosuch" in proc.stdout  # the daemon's own error is shown
+
+
+def test_demo_restart_publishes_the_stored_calibration_again(tmp_path):
+    proc = _demo("--json", "--seed", "3", "--record-dir", str(tmp_path), "--station", "test-restart", "--restart")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    r = json.loads(proc.stdout)
+    x = r["restart"]
+    # the daemon started again on the same state dir: the pose just made, bit for bit, restored: true
+    assert x["ok"] and x["same_pose"] and x["session_id"] == r["estimate"]["session_id"] and x["age_s"] > 0
+    assert x["daemon_exit"] == 0 and x["world_id"] is None      # the simulated headset sends no world_id
+    # physics: that pose is the calibration's, near the scene's true placement (low noise)
+    assert r["estimate"]["position_error_mm"] < 20 and r["estimate"]["rotation_error_deg"] < 5
+    assert "restart   the stored calibration came back" in format_summary(r)
