@@ -35,6 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
+from hapticalign.bench import baselines
+from hapticalign.bench.baselines import ratio
+
 
 def add_arguments(parser) -> None:
     parser.add_argument("--seconds", type=float, default=60.0, help="measured window (s, default 60)")
@@ -47,6 +50,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                         help="another daemon setting, TOML value (e.g. capture.window_ms=80); repeatable")
     parser.add_argument("--no-record", action="store_true", help="run the daemon with recording off (its share of the CPU)")
+    parser.add_argument("--baseline-seconds", type=float, default=15.0,
+                        help="seconds of the bare-reader CPU baseline after the daemon's window (0: none)")
     parser.add_argument("--keep", action="store_true", help="keep the records directory and logs")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -209,6 +214,13 @@ def run(args) -> int:
         t1s, h1 = touch.stats(), json.loads(headset_stats.read_text())
         time.sleep(1.0)
         s1 = status()
+        # The CPU baseline: the daemon gone, a bare reader on the same pty at the same rate.
+        bare = None
+        if args.baseline_seconds > 0:
+            _end(proc)
+            touch.start()
+            bare = baselines.bare_reader_cpu(str(link), args.baseline_seconds, env=env)
+            touch.stop()
     finally:
         _end(headset)
         touch.stop()
@@ -230,6 +242,9 @@ def run(args) -> int:
     speculative = sum(bool(m["timing"].get("speculative")) for _, m in window if m.get("timing"))
     files = list(records.glob("*.mcap"))
     mcap_bytes = sum(p.stat().st_size for p in files)
+    est_floor = baselines.estimator_back_to_back(args.method, baselines.recorded_press_sets(files))
+    cpu_pct = round(100.0 * (cpu1 - cpu0) / dur, 1)
+    p99_press = _pct(lat_press, 99)
     captures = _capture_decisions(files)
     recorded_s = max(1e-9, stopped - released)
     streams1 = s1["streams"]
@@ -257,7 +272,7 @@ def run(args) -> int:
         # how far behind its schedule the simulated headset put a sample: a late sample delays its
         # press's capture, whatever the daemon does
         "sim_headset_late_ms_max": round(h1.get("late_ms_max", 0.0), 2),
-        "daemon_cpu_percent_of_one_core": round(100.0 * (cpu1 - cpu0) / dur, 1),
+        "daemon_cpu_percent_of_one_core": cpu_pct,
         "daemon_cpu_by_thread": _thread_shares(threads0, threads1, cpu1 - cpu0, dur),
         "daemon_rss_mb_max": round(max(rss), 1) if rss else None,
         "press_to_base_pose_ms": {"n": len(lat_press), "p50": _pct(lat_press, 50), "p99": _pct(lat_press, 99),
@@ -270,6 +285,12 @@ def run(args) -> int:
         # the estimator's own thread CPU: what is left of estimator_ms is waiting for the GIL or a core
         "estimator_cpu_ms": {"p50": _pct(est_cpu_ms, 50), "p99": _pct(est_cpu_ms, 99), "max": _pct(est_cpu_ms, 100)},
         "estimates_speculative": f"{speculative} of {len(est_ms)}",
+        # Baselines of this run (bench/baselines.py) and the ratios targets are stated in.
+        "baseline_bare_reader": bare,
+        "baseline_estimator_back_to_back_ms": est_floor,
+        "ratio_cpu_to_bare_reader": ratio(cpu_pct, bare and bare["cpu_percent_of_one_core"]),
+        "ratio_press_to_pose_p99_to_estimator_p99": ratio(p99_press, est_floor["p99"]),
+        "ratio_estimator_p50_in_daemon_to_back_to_back": ratio(_pct(est_ms, 50), est_floor["p50"]),
         "speculation_whole_run": s1.get("speculation"),
         "mcap_bytes_per_minute": int(mcap_bytes / (recorded_s / 60.0)),
         "mcap_files": len(files),
