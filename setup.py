@@ -1,18 +1,11 @@
-"""Maps the design's top-level folders onto sub-packages of the one import name `hapticalign`.
+"""One import name, `hapticalign`, over the design's top-level folders.
 
-`daemon/` installs as `hapticalign.daemon`, never as a bare `daemon` (python-daemon owns that
-name), and likewise for the other parts. Sub-packages are found, so adding a folder with an
-`__init__.py` under a part needs no edit here.
+`daemon/`, `drivers/`, `models/`, `sim_devices/` and `bench/` stay at the top of the tree, where a
+newcomer looks for them, and are reached as `hapticalign.<part>` through committed symlinks
+`hapticalign/<part> -> ../<part>` (never as a bare `daemon`: python-daemon owns that name). Plain
+package discovery follows the links, so static tools and IDEs resolve every import, an editable
+install is a plain path entry, and the wheel holds real files. A new part is a folder plus one link.
 """
 from setuptools import find_packages, setup
 
-PARTS = ("daemon", "drivers", "models", "sim_devices", "bench")
-
-package_dir = {"hapticalign": "hapticalign"}
-packages = ["hapticalign"] + [f"hapticalign.{sub}" for sub in find_packages("hapticalign")]
-for part in PARTS:
-    package_dir[f"hapticalign.{part}"] = part
-    packages.append(f"hapticalign.{part}")
-    packages += [f"hapticalign.{part}.{sub}" for sub in find_packages(part)]
-
-setup(packages=packages, package_dir=package_dir)
+setup(packages=find_packages(include=["hapticalign", "hapticalign.*"]))

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from importlib import resources
 from pathlib import Path
 from typing import Sequence
 
@@ -24,7 +25,8 @@ from hapticalign.errors import ConfigError, InputError
 from hapticalign.models.estimators import Estimator, validate_presses
 from hapticalign.models.network import inputs, recipes
 
-SHIPPED_DIR = Path(__file__).resolve().parents[1] / "shipped"
+# A package of its own, found like the schemas: importlib.resources, in a checkout and a wheel alike.
+SHIPPED_DIR = Path(str(resources.files("hapticalign.models.shipped")))
 DEFAULT_MODEL = SHIPPED_DIR / "hybrid.onnx"
 
 
