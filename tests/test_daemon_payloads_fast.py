@@ -130,3 +130,43 @@ def test_world_conversion_refuses_what_the_core_checks_refuse_with_their_message
             payloads._world_position(value, name, "openxr")
         else:
             payloads._checked_quaternion(value, name)
+
+
+# Hand-written axis maps (docs/conventions.md, the frame contract): internal x forward, y left, z up.
+# OpenXR: x right, y up, -z forward, so internal = (-z, -x, y). Unity = OpenXR mirrored in z.
+M_OPENXR = [[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
+
+
+@pytest.mark.parametrize("conv, given, want", [
+    ("openxr", [1, 2, 3], [-3.0, -1.0, 2.0]),
+    ("openxr", [0.0, 1.6, -0.5], [0.5, 0.0, 1.6]),        # 1.6 m up, 0.5 m forward
+    ("unity", [1, 2, 3], [3.0, -1.0, 2.0]),
+    ("unity", [0.0, 1.6, 0.5], [0.5, 0.0, 1.6]),           # Unity's +z is forward
+    ("internal", [1, 2, 3], [1.0, 2.0, 3.0]),
+])
+def test_world_position_fast_path_lands_where_the_axis_map_written_here_says(conv, given, want):
+    assert payloads._world_position(given, "position", conv).tolist() == want
+
+
+@pytest.mark.xfail(strict=True, reason="frame contract, issue 13")
+@pytest.mark.parametrize("conv, quat", [("openxr", [0, 0, 0, 1]), ("unity", [0, 0, 0, 1]),
+                                        ("openxr", [0, 0.7071067811865476, 0, 0.7071067811865476])])
+def test_world_orientation_fast_path_changes_only_the_world_side(conv, quat):
+    """R_internal = M·R (OpenXR); Unity = (-x, -y, z, w) of the OpenXR quaternion. Physically: a
+    fingertip joint whose -z (toward the tip) points along the OpenXR world's forward (-z) points
+    along internal +x; after a turn of +90 deg about OpenXR +y (up) it points to OpenXR -x, i.e. left,
+    which is internal +y."""
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    q = list(quat)
+    if conv == "unity":
+        q = [-q[0], -q[1], q[2], q[3]]                     # the Unity form of this OpenXR pose
+    sample = payloads.ParsedWorldSample(0, 0, np.zeros(3), payloads._checked_quaternion(q, "orientation"), conv)
+    want = Rotation.from_matrix(M_OPENXR) * Rotation.from_quat(quat)
+    assert (sample.orientation.inv() * want).magnitude() < 1e-9
+    tip = sample.orientation.apply([0.0, 0.0, -1.0])
+    np.testing.assert_allclose(tip, [1, 0, 0] if quat[1] == 0 else [0, 1, 0], atol=1e-9)
+    batch = [payloads.ParsedWorldSample(0, 0, np.zeros(3), tuple(q), conv)]
+    payloads.fill_world_quats(batch)
+    assert (Rotation.from_quat(batch[0].quat_xyzw).inv() * want).magnitude() < 1e-9

@@ -58,3 +58,20 @@ def test_a_state_with_nan_joints_is_refused_by_the_recorder_and_the_next_one_rec
     rec.close()
     (m,) = read_recording(buf.getvalue()).messages("/stylus/state")
     assert m.message == service._state_json(good)
+
+
+def test_a_hand_worked_state_records_as_these_bytes():
+    """A decoded wire frame (90 deg about device +z: the pen's x axis along device +y; 12.5, -25, 50 mm)
+    becomes this record, written out here from the StylusState schema: metres, quaternion x, y, z, w."""
+    frame = p.Frame(42, -7, (12.5, -25.0, 50.0), (0, 1, 0, -1, 0, 0, 0, 0, 1), buttons=1, status=2)  # status -> flags
+    s = p.decode_frame(p.encode_frame(frame)).to_state(1_000)
+    h = math.sqrt(0.5)
+    want = ('{"device_time_ns":-7,"host_time_ns":1000,"position":[0.0125,-0.025,0.05],'
+            f'"orientation":[0.0,0.0,{h!r},{h!r}],"buttons":1,"flags":2,"sequence":42}}')
+    got = service._state_record(s)
+    g = json.loads(got)
+    w = json.loads(want)
+    assert {k: v for k, v in g.items() if k not in ("position", "orientation")} == \
+        {k: v for k, v in w.items() if k not in ("position", "orientation")}
+    assert g["position"] == pytest.approx(w["position"], abs=1e-12)
+    assert g["orientation"] == pytest.approx(w["orientation"], abs=1e-12)

@@ -150,3 +150,13 @@ def test_stylus_history_keeps_its_index_sorted_when_the_filed_time_steps_back():
     assert h.newest_host_ns() == 30 * MS
     assert h.state_at(29 * MS).host_time_ns == 10 * MS
     assert h.state_at(30 * MS).host_time_ns == 25 * MS
+
+
+def test_observe_to_host_maps_by_the_fastest_delay_worked_by_hand():
+    # a source clock 7 s behind the host, samples 10 ms apart arriving 6, 3, 8, 4 ms after their stamps:
+    # the offset is 7 s + 3 ms (the fastest arrival so far), each mapped stamp is stamp + that offset
+    c = ClockOffset(window_s=1.0)
+    got = [c.observe_to_host(k * 10 * MS, 7_000 * MS + k * 10 * MS + d * MS) for k, d in enumerate([6, 3, 8, 4])]
+    assert got == [7_006 * MS, 7_013 * MS, 7_023 * MS, 7_033 * MS]
+    pinned = ClockOffset(fixed_ns=0)
+    assert pinned.observe_to_host(123 * MS, 999 * MS) == 123 * MS      # host clock already: as stamped

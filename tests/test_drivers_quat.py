@@ -32,3 +32,18 @@ def test_fill_quats_gives_each_state_its_own_scipy_quaternion_in_one_call():
         assert s.quat_xyzw == tuple(s.orientation.as_quat().tolist())
     assert "_quat" not in given.__dict__                   # an orientation given: left to its own
     assert given.quat_xyzw == tuple(given.orientation.as_quat().tolist())
+
+
+@pytest.mark.parametrize("rotation_cm, want", [
+    ((1, 0, 0, 0, 1, 0, 0, 0, 1), (0.0, 0.0, 0.0, 1.0)),
+    ((0, 1, 0, -1, 0, 0, 0, 0, 1), (0.0, 0.0, 0.5 ** 0.5, 0.5 ** 0.5)),    # 90 deg about +z (columns: x->+y)
+    ((0, 0, -1, 0, 1, 0, 1, 0, 0), (0.0, 0.5 ** 0.5, 0.0, 0.5 ** 0.5)),    # 90 deg about +y (x->-z)
+    ((1, 0, 0, 0, -1, 0, 0, 0, -1), (1.0, 0.0, 0.0, 0.0)),                 # 180 deg about +x
+])
+def test_a_hand_worked_wire_matrix_gives_this_quaternion_alone_and_in_a_batch(rotation_cm, want):
+    frame = p.decode_frame(p.encode_frame(p.Frame(1, 2, (0.0, 0.0, 0.0), rotation_cm)))
+    alone, batched = frame.to_state(0), frame.to_state(0)
+    p.fill_quats([batched])
+    for q in (alone.quat_xyzw, batched.quat_xyzw):
+        sign = 1.0 if np.dot(q, want) >= 0 else -1.0        # q and -q are the same rotation
+        assert np.allclose(sign * np.array(q), want, atol=1e-7), (q, want)

@@ -1,5 +1,12 @@
-"""The v1 frame protocol: test vectors, SI conversion, and the decoder's resynchronisation."""
+"""The v1 frame protocol: test vectors, SI conversion, and the decoder's resynchronisation.
+
+Expected bytes are built here with ``struct.pack`` from the layout tables in docs/protocol.md,
+never with the encoder under test (the vector file is written by that encoder, so it is checked
+against these bytes too).
+"""
 import json
+import struct
+import zlib
 import subprocess
 import sys
 from pathlib import Path
@@ -15,6 +22,88 @@ from hapticalign.errors import FrameError
 ROOT = Path(__file__).resolve().parents[1]
 VECTORS = json.loads((ROOT / "docs" / "protocol-vectors.json").read_text())["vectors"]
 BY_KIND = {k: [v for v in VECTORS if v["kind"] == k] for k in ("frame", "hid", "stream")}
+
+
+def spec_payload(f: dict) -> bytes:
+    """docs/protocol.md "Payload, version 1", written out: content, buttons, status, reserved (u8 x4),
+    sequence u32, device time i64, position f32 x3 (mm), rotation f32 x9 column-major, then the
+    joint and gimbal angle groups (f32 x3 each, rad) the content bits announce; little-endian."""
+    content = (1 if "joints_rad" in f else 0) | (2 if "gimbal_rad" in f else 0)
+    out = struct.pack("<BBBBIq", content, f["buttons"], f["status"], 0, f["sequence"], f["device_time_ns"])
+    out += struct.pack("<3f", *f["position_mm"]) + struct.pack("<9f", *f["rotation_cm"])
+    for key in ("joints_rad", "gimbal_rad"):
+        if key in f:
+            out += struct.pack("<3f", *f[key])
+    return out
+
+
+def spec_body(f: dict, version: int = 1) -> bytes:
+    """Version, length and payload: what the CRC covers."""
+    payload = spec_payload(f)
+    return struct.pack("<BB", version, len(payload)) + payload
+
+
+def spec_frame(f: dict, version: int = 1) -> bytes:
+    """Stream frame: sync A5 5A, body, CRC-32/ISO-HDLC (zlib.crc32) over the body, u32 little-endian."""
+    body = spec_body(f, version)
+    return b"\xa5\x5a" + body + struct.pack("<I", zlib.crc32(body))
+
+
+def spec_hid_report(f: dict) -> bytes:
+    """HID input report: id 0x01, the frame without its sync, zero-padded to 96 bytes."""
+    body = spec_body(f)
+    rep = b"\x01" + body + struct.pack("<I", zlib.crc32(body))
+    return rep + bytes(96 - len(rep))
+
+
+HOME = {"sequence": 0, "device_time_ns": 0, "position_mm": [0.0, -65.51, -88.11],
+        "rotation_cm": [1, 0, 0, 0, 1, 0, 0, 0, 1], "buttons": 0, "status": 3}
+
+
+def test_the_crc_is_the_documented_one():
+    assert zlib.crc32(b"123456789") == 0xCBF43926  # the check value docs/protocol.md quotes
+
+
+def test_hand_built_frames_have_the_documented_sizes():
+    assert len(spec_frame(HOME)) == 72
+    assert len(spec_frame({**HOME, "joints_rad": [0, 0, 0]})) == 84
+    assert len(spec_frame({**HOME, "joints_rad": [0, 0, 0], "gimbal_rad": [0, 0, 0]})) == 96
+
+
+@pytest.mark.parametrize("vec", [v for v in VECTORS if "fields" in v], ids=lambda v: v["name"])
+def test_each_valid_vector_is_the_documented_layout_and_the_encoder_writes_it(vec):
+    want = spec_hid_report(vec["fields"]) if vec["kind"] == "hid" else spec_frame(vec["fields"])
+    assert bytes.fromhex(vec["hex"]) == want
+    fr = p.Frame.from_json(vec["fields"])
+    assert (p.encode_hid_report(fr) if vec["kind"] == "hid" else p.encode_frame(fr)) == want
+
+
+def test_hand_built_frame_decodes_to_its_fields_in_si():
+    f = {"sequence": 77, "device_time_ns": -5, "position_mm": [100.0, -20.0, 3.5],
+         "rotation_cm": [0, 1, 0, -1, 0, 0, 0, 0, 1],  # 90 deg about +z: the pen's x axis along device +y
+         "buttons": 2, "status": 1, "gimbal_rad": [0.5, -0.25, 1.0]}
+    fr = p.decode_frame(spec_frame(f))
+    s = fr.to_state(42)
+    assert (s.sequence, s.device_time_ns, s.host_time_ns, s.buttons) == (77, -5, 42, 2)
+    np.testing.assert_allclose(s.position, [0.1, -0.02, 0.0035], rtol=1e-6)
+    np.testing.assert_allclose(s.orientation.apply([1, 0, 0]), [0, 1, 0], atol=1e-7)
+    np.testing.assert_allclose(s.orientation.as_quat(), [0, 0, np.sqrt(0.5), np.sqrt(0.5)], atol=1e-7)
+    assert np.all(np.isnan(s.joints_rad[:3]))
+    np.testing.assert_allclose(s.joints_rad[3:], [0.5, -0.25, 1.0])
+    assert p.decode_hid_report(spec_hid_report(f)).sequence == 77
+
+
+@pytest.mark.parametrize("name, make, error", [
+    ("crc", lambda: spec_frame(HOME)[:-1] + bytes([spec_frame(HOME)[-1] ^ 1]), "CRC mismatch"),
+    ("version", lambda: spec_frame(HOME, version=2), "unsupported protocol version 2"),
+    ("mirror", lambda: spec_frame({**HOME, "rotation_cm": [1, 0, 0, 0, 1, 0, 0, 0, -1]}), "orthonormal"),
+    ("far", lambda: spec_frame({**HOME, "position_mm": [2000.0, 0, 0]}), "workspace"),
+    ("hid_id", lambda: b"\x02" + spec_hid_report(HOME)[1:], "report id"),
+])
+def test_hand_built_bad_frames_raise_naming_the_fault(name, make, error):
+    decode = p.decode_hid_report if name.startswith("hid") else p.decode_frame
+    with pytest.raises(FrameError, match=error):
+        decode(make())
 
 
 def test_vector_file_is_what_the_generator_writes():

@@ -1,8 +1,10 @@
 """SessionRecorder + recording_reader: written to memory (or a temp file) and read back with mcap's readers."""
+import hashlib
 import io
 import json
 import threading
 import time
+from pathlib import Path
 
 import jsonschema
 import numpy as np
@@ -123,8 +125,9 @@ def test_write_pose_emits_valid_foxglove_pose_in_frame_and_frame_transform():
     assert out.topics["/tf"].schema == "foxglove.FrameTransform"
     pif = next(out.messages("/base_pose")).message
     tf = next(out.messages("/tf")).message
-    jsonschema.validate(pif, foxglove.POSE_IN_FRAME_SCHEMA)
-    jsonschema.validate(tf, foxglove.FRAME_TRANSFORM_SCHEMA)
+    # Foxglove's own schemas (tests/fixtures/foxglove, from npm @foxglove/schemas), not our copy
+    jsonschema.validate(pif, official_schema("PoseInFrame"))
+    jsonschema.validate(tf, official_schema("FrameTransform"))
     assert pif["timestamp"] == {"sec": 3, "nsec": 500_000_123} and pif["frame_id"] == "world"
     assert (tf["parent_frame_id"], tf["child_frame_id"]) == ("world", "device")
     for msg in (pif, tf):
@@ -134,6 +137,43 @@ def test_write_pose_emits_valid_foxglove_pose_in_frame_and_frame_transform():
     reader = make_reader(io.BytesIO(buf.getvalue()))
     stored = {s.name: json.loads(s.data) for s in reader.get_summary().schemas.values()}
     assert stored["foxglove.PoseInFrame"] == foxglove.POSE_IN_FRAME_SCHEMA
+    # and our copy constrains exactly what Foxglove's does (only its prose may be older)
+    for name, ours in (("PoseInFrame", stored["foxglove.PoseInFrame"]), ("FrameTransform", foxglove.FRAME_TRANSFORM_SCHEMA)):
+        assert _constraints(ours) == _constraints(official_schema(name)), name
+
+
+FOXGLOVE_SCHEMAS = Path(__file__).parent / "fixtures" / "foxglove"
+# sha256 of the files as copied from @foxglove/schemas 2.1.0 (see fixtures/foxglove/README.md)
+FOXGLOVE_SHA256 = {
+    "PoseInFrame": "608bb6dfe9fc59cd285b71756304b9ed27a412f9612031d88e81b9821d213d42",
+    "FrameTransform": "2e69a6dede05bd8f860ac8492cb482c01ced5038281b7e8909648dab2f203c7a",
+}
+
+
+def official_schema(name: str) -> dict:
+    data = (FOXGLOVE_SCHEMAS / f"{name}.json").read_bytes()
+    assert hashlib.sha256(data).hexdigest() == FOXGLOVE_SHA256[name], f"{name}.json is not the pinned Foxglove file"
+    return json.loads(data)
+
+
+def _constraints(schema):
+    """The schema without its prose (description, $comment): what it accepts."""
+    if isinstance(schema, dict):
+        return {k: _constraints(v) for k, v in schema.items() if k not in ("description", "$comment")}
+    if isinstance(schema, list):
+        return [_constraints(v) for v in schema]
+    return schema
+
+
+def test_the_official_foxglove_schemas_refuse_what_foxglove_refuses():
+    """They are real constraints: a negative nsec or a missing quaternion component fails them."""
+    good = {"timestamp": {"sec": 1, "nsec": 2}, "frame_id": "world",
+            "pose": {"position": {"x": 0, "y": 0, "z": 0}, "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}}}
+    jsonschema.validate(good, official_schema("PoseInFrame"))
+    for bad in ({**good, "timestamp": {"sec": 1, "nsec": -1}},
+                {**good, "pose": {**good["pose"], "orientation": {"x": 0, "y": 0, "z": 0}}}):
+        with pytest.raises(jsonschema.ValidationError):
+            jsonschema.validate(bad, official_schema("PoseInFrame"))
 
 
 def test_nan_or_unserialisable_message_is_refused_by_name_and_session_goes_on():
@@ -321,3 +361,30 @@ def test_pre_encoded_pose_messages_are_the_compact_json_of_the_foxglove_dicts():
         foxglove.pose_messages_json(bad, parent_frame="world", child_frame="x", time_ns=1)
     with pytest.raises(RecordingError, match="negative"):
         foxglove.pose_messages_json(Pose.identity(), parent_frame="world", child_frame="x", time_ns=-1)
+
+
+def test_pre_encoded_pose_messages_of_a_hand_worked_pose():
+    """90 deg about +z at (1, -2, 0.5) m, 1.5 s + 1 ns: the Foxglove Time and pose fields, written out."""
+    pose = Pose(Rotation.from_euler("z", 90, degrees=True), [1.0, -2.0, 0.5])
+    in_frame, transform = foxglove.pose_messages_json(pose, parent_frame="world", child_frame="stylus",
+                                                      time_ns=1_500_000_001)
+    h = 0.5 ** 0.5
+    stamp = {"sec": 1, "nsec": 500_000_001}
+    want_pif = {"timestamp": stamp, "frame_id": "world",
+                "pose": {"position": {"x": 1.0, "y": -2.0, "z": 0.5}, "orientation": {"x": 0.0, "y": 0.0, "z": h, "w": h}}}
+    want_tf = {"timestamp": stamp, "parent_frame_id": "world", "child_frame_id": "stylus",
+               "translation": {"x": 1.0, "y": -2.0, "z": 0.5}, "rotation": {"x": 0.0, "y": 0.0, "z": h, "w": h}}
+    for got, want in ((json.loads(in_frame), want_pif), (json.loads(transform), want_tf)):
+        assert _close(got, want)
+
+
+def _close(got, want, tol=1e-12) -> bool:
+    """Nested dicts equal, floats within tol (pytest.approx does not nest into dicts of dicts)."""
+    if isinstance(want, dict):
+        assert isinstance(got, dict) and set(got) == set(want), (got, want)
+        return all(_close(got[k], want[k], tol) for k in want)
+    if isinstance(want, float):
+        assert abs(got - want) <= tol, (got, want)
+        return True
+    assert got == want, (got, want)
+    return True

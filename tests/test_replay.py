@@ -23,7 +23,10 @@ def run_cli(argv, capsys):
 def test_cli_json_report_agrees_with_the_recording(capsys):
     rc, out, _ = run_cli(["replay", str(CLEAN), "--json"], capsys)
     j = json.loads(out)
-    assert rc == (0 if j["ok"] else 1) and j["ok"] == (j["problems"] == [])
+    # the checked-in session is replayed with its own recorded configuration: it must agree
+    assert rc == 0 and j["ok"] and j["problems"] == [], j["problems"]
+    assert j["difference"]["position_mm"] <= j["tolerance"]["position_mm"]
+    assert j["difference"]["rotation_deg"] <= j["tolerance"]["rotation_deg"]
     assert j["state"] == "finished" and j["accepted"] == 8 and all(p["match"] for p in j["presses"])
     assert j["recorded"]["final"]["n_presses"] == 8 and j["difference"] is not None
 
@@ -31,7 +34,8 @@ def test_cli_json_report_agrees_with_the_recording(capsys):
 def test_cli_text_report_names_each_rejection(capsys):
     rc, out, _ = run_cli(["replay", str(SESSIONS / "moving.mcap")], capsys)
     assert out.count("replay rejected (moving)") == 2 and out.count("recorded rejected (moving)") == 2 and "cm/s" in out
-    assert (rc, "agrees with the recording" in out) in ((0, True), (1, False))
+    assert rc == 0 and out.rstrip().splitlines()[-1] == "  replay agrees with the recording", out
+    assert "DIFFERS" not in out and "MISMATCH" not in out
 
 
 def test_another_method_beyond_the_tolerance_exits_nonzero(capsys):
