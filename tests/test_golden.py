@@ -8,7 +8,10 @@ import dataclasses
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
+from mcap.reader import make_reader
+from scipy.spatial.transform import Rotation
 
 from hapticalign.daemon import replay_golden
 from hapticalign.daemon.config import DaemonConfig
@@ -75,3 +78,36 @@ def test_a_changed_capture_threshold_changes_a_golden_output():
     expected = json.loads((SESSIONS / "moving.expected.json").read_text())
     problems = replay_golden.diff(expected, replay_golden.golden_view(rep))
     assert any(".presses[2].accepted" in d for d in problems), problems[:5]
+
+
+def recorded_truth(mcap_path: Path) -> tuple[np.ndarray, Rotation]:
+    """The simulator's true T_W_D as the session file records it on /sim/truth (the daemon's
+    record of the sample: internal {W}, m, quaternion x, y, z, w), read with the mcap reader."""
+    with open(mcap_path, "rb") as f:
+        msgs = [json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/sim/truth"])]
+    assert msgs, f"{mcap_path.name} records no /sim/truth"
+    p = np.array([m["position"] for m in msgs])
+    q = Rotation.from_quat([m["orientation"] for m in msgs])
+    assert np.ptp(p, axis=0).max() < 1e-9 and (q[0].inv() * q).magnitude().max() < 1e-9  # one truth
+    return p[0], q[0]
+
+
+@pytest.mark.parametrize("session", SESSION_FILES, ids=lambda p: p.name)
+def test_each_golden_estimate_lies_within_three_sigma_of_the_recorded_truth(session):
+    """A golden value is only worth keeping if it is right: each expected estimate is within 3σ
+    (its own marginal σ per {W} axis) of the truth the simulator published into the recording,
+    so regenerating with a wrong estimator cannot become the golden value unnoticed."""
+    expected = json.loads(session.with_name(session.name[: -len(".mcap")] + ".expected.json").read_text())
+    est = expected["estimate"]
+    if est is None:
+        assert expected["state"] == "collecting"   # too_few: no pose to check
+        return
+    p_true, r_true = recorded_truth(session)
+    dp = np.asarray(est["position"]) - p_true
+    sigma_p = np.asarray(est["position_std_m"])
+    assert np.all(np.abs(dp) <= 3 * sigma_p), f"position error {dp * 1e3} mm, 3σ {3e3 * sigma_p} mm"
+    # left-multiplied rotation error in {W} (hapticalign.core.Estimate's covariance convention)
+    dtheta = np.degrees((Rotation.from_quat(est["orientation"]) * r_true.inv()).as_rotvec())
+    sigma_r = np.asarray(est["rotation_std_deg"])
+    assert np.all(np.abs(dtheta) <= 3 * sigma_r), f"rotation error {dtheta} deg, 3σ {3 * sigma_r} deg"
+    assert np.linalg.norm(dp) < 0.02 and np.linalg.norm(dtheta) < 5   # and near it in absolute terms
