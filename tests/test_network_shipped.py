@@ -36,7 +36,7 @@ def test_card_matches_the_shipped_file(onnx):
 def test_estimate_command_uses_the_shipped_default_without_torch():
     from network_fixtures import random_session
 
-    presses, _ = random_session(np.random.default_rng(2), 8, noise_m=0.002)
+    presses, truth = random_session(np.random.default_rng(2), 8, noise_m=0.002)
     from hapticalign.conventions import position_from_internal
 
     rows = []
@@ -52,6 +52,12 @@ def test_estimate_command_uses_the_shipped_default_without_torch():
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout.strip().splitlines()[0])
     assert res["method"] == "network" and res["model"] == DEFAULT_MODEL.name and len(res["position"]) == 3
+    # the pose it prints is the true one, in the OpenXR world the presses came in: positions through
+    # the axis map written here (internal = (-z, -x, y) of OpenXR), the limit 3x the card's desk RMSE
+    claim_mm = json.loads(DEFAULT_MODEL.with_suffix(".json").read_text())["scoreboard"]["desk"]["distance_rmse_mm"]
+    x, y, z = res["position"]
+    err_mm = np.linalg.norm(np.array([-z, -x, y]) - truth.translation) * 1e3
+    assert err_mm < 3 * claim_mm, (err_mm, claim_mm)
     other = SHIPPED_DIR / "paper.onnx"
     out = subprocess.run([sys.executable, "-m", "hapticalign", "estimate", "--method", "network", "--world", "openxr",
                           "--model", str(other)], input=line + "\n", capture_output=True, text=True)
@@ -59,12 +65,62 @@ def test_estimate_command_uses_the_shipped_default_without_torch():
     assert json.loads(out.stdout)["model"] == "paper.onnx"
 
 
-def test_latency_bench_times_both_paths_with_the_threads_asked_for():
-    from hapticalign.bench.latency import format_result, run_benchmark
+class ScriptedClock:
+    """A perf_counter whose timed intervals are given: calls alternate start / end, and each end is
+    its start plus the next scripted duration (s). The bench's figures are then known by hand."""
 
-    r = run_benchmark(repeats=20, batch=256, threads=2, batch_repeats=2)
+    def __init__(self, durations_s):
+        self.t, self.durations, self.calls = 100.0, list(durations_s), 0
+
+    def perf_counter(self):
+        self.calls += 1
+        if self.calls % 2 == 0:
+            self.t += self.durations.pop(0)
+        return self.t
+
+
+def test_latency_bench_reports_the_percentiles_and_rates_of_what_it_timed(monkeypatch):
+    from types import SimpleNamespace
+
+    from hapticalign.bench import latency
+
+    # 20 repeats: estimate() takes 1, 2, ..., 20 ms, each onnxruntime run 0.5 ms (interleaved, as timed);
+    # then 2 batch repeats: the batched run 2 s and 4 s, the end-to-end batch 1 s and 3 s
+    script = [x for k in range(1, 21) for x in (k * 1e-3, 0.5e-3)] + [2.0, 1.0, 4.0, 3.0]
+    clock = ScriptedClock(script)
+    monkeypatch.setattr(latency, "time", SimpleNamespace(perf_counter=clock.perf_counter))
+    r = latency.run_benchmark(repeats=20, batch=256, threads=2, batch_repeats=2)
+    assert not clock.durations and clock.calls == 2 * len(script)      # every timed call, and nothing else
     assert r["threads"] == 2 and r["batch"] == 256 and r["batch_repeats"] == 2
-    for key in ("single_session_estimate", "single_onnxruntime_run"):
-        assert 0 < r[key]["p50_ms"] <= r[key]["p90_ms"] <= r[key]["p99_ms"]
-    assert r["batched_onnxruntime_sessions_per_s"] > 0 and r["batched_end_to_end_sessions_per_s"] > 0
-    assert "2 thread(s)" in format_result(r)
+    # numpy's default (linear) percentiles of 1..20 ms, worked by hand: rank (n - 1) q / 100
+    est = r["single_session_estimate"]
+    assert est["p50_ms"] == pytest.approx(10.5) and est["p90_ms"] == pytest.approx(18.1)
+    assert est["p99_ms"] == pytest.approx(19.81)
+    assert r["single_onnxruntime_run"] == pytest.approx({"p50_ms": 0.5, "p90_ms": 0.5, "p99_ms": 0.5})
+    assert r["batched_onnxruntime_sessions_per_s"] == pytest.approx(256 / 3.0)    # median of 2 s and 4 s
+    assert r["batched_end_to_end_sessions_per_s"] == pytest.approx(256 / 2.0)     # median of 1 s and 3 s
+    text = latency.format_result(r)
+    assert "2 thread(s)" in text and "p50 10.500 ms" in text and "p99 19.810 ms" in text
+
+
+# Protocols as the cards' scoreboard ran them (hapticalign bench accuracy): here with other seeds
+# and 60 sessions each, so the RMSE has ~10 % sampling spread; 1.25x the claim allows for that.
+SAMPLING_MARGIN = 1.25
+
+
+@pytest.mark.parametrize("protocol", ["paper", "desk"])
+@pytest.mark.parametrize("onnx", SHIPPED, ids=lambda p: p.name)
+def test_each_shipped_model_is_as_accurate_against_the_truth_as_its_card_claims(onnx, protocol):
+    from hapticalign.bench.accuracy import simulate
+    from hapticalign.models.estimators import get_estimator
+
+    claim = json.loads(onnx.with_suffix(".json").read_text())["scoreboard"][protocol]
+    est = get_estimator("network", model=str(onnx))
+    dist, geo = [], []
+    for s in simulate(protocol, np.random.default_rng([20, 99]), 60):
+        e = est.estimate(s.presses)
+        dist.append(np.linalg.norm(e.pose.translation - s.truth.translation) * 1e3)
+        geo.append(np.degrees((e.pose.rotation * s.truth.rotation.inv()).magnitude()))
+    rmse_mm, rmse_deg = np.sqrt(np.mean(np.square(dist))), np.sqrt(np.mean(np.square(geo)))
+    assert rmse_mm <= SAMPLING_MARGIN * claim["distance_rmse_mm"], (rmse_mm, claim["distance_rmse_mm"])
+    assert rmse_deg <= SAMPLING_MARGIN * claim["geodesic_rmse_deg"], (rmse_deg, claim["geodesic_rmse_deg"])
