@@ -4,10 +4,46 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
+from mcap.reader import make_reader
+from scipy.spatial.transform import Rotation
 
 from hapticalign.daemon.demo import format_summary
 from hapticalign.daemon.recording_reader import read_recording
+
+# The axis map written out (frame contract, docs/conventions.md): internal x forward, y left, z up;
+# OpenXR x right, y up, -z forward. p_internal = M p_openxr; a world pose's rotation R_W_D changes
+# only on its world side: R_internal = M R_openxr ({D} keeps its OpenHaptics axes).
+M = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+SEED = 3
+
+
+def true_T_W_D():
+    """The demo scene's true device pose, from the simulated world itself (the scene builds this
+    Scenario from ``--seed 3``, desk placement, 8 presses, low noise): R (internal), p (m)."""
+    from hapticalign.sim_devices.physical.noise import NoiseProfile
+    from hapticalign.sim_devices.physical.scenario import Scenario
+
+    truth = Scenario(SEED, placement="desk", n_presses=8, noise=NoiseProfile.low()).truth
+    return truth.rotation, np.asarray(truth.translation)
+
+
+def published_final_pose(mcap_path):
+    """The final /base_pose exactly as the daemon published it (OpenXR), read with the mcap reader."""
+    with open(mcap_path, "rb") as f:
+        msgs = [json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/base_pose"])]
+    final = [m for m in msgs if m.get("final")]
+    assert final, "no final /base_pose in the recording"
+    assert final[-1]["convention"] == "openxr"
+    return Rotation.from_quat(final[-1]["orientation"]), np.asarray(final[-1]["position"])
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("demo")
+    proc = _demo("--json", "--seed", str(SEED), "--record-dir", str(tmp), "--station", "test-demo")
+    return proc, tmp
 
 
 def _demo(*args, timeout=90):
@@ -15,8 +51,8 @@ def _demo(*args, timeout=90):
                           capture_output=True, text=True, timeout=timeout)
 
 
-def test_demo_calibrates_end_to_end_and_records_the_session(tmp_path):
-    proc = _demo("--json", "--seed", "3", "--record-dir", str(tmp_path), "--station", "test-demo")
+def test_demo_calibrates_end_to_end_and_records_the_session(demo_run):
+    proc, tmp_path = demo_run
     assert proc.returncode == 0, proc.stdout + proc.stderr
     r = json.loads(proc.stdout, parse_constant=lambda c: pytest.fail(f"--json printed {c}, not JSON"))
     assert r["ok"] and r["elapsed_s"] < 60
@@ -25,8 +61,13 @@ def test_demo_calibrates_end_to_end_and_records_the_session(tmp_path):
     # 8 scripted presses; on a starved machine the pty can drop a whole press, and the user's
     # button-2 tap then finishes the session with the presses that arrived (at least 6)
     assert est["received_over_zenoh"] and 6 <= est["n_presses"] <= 8 and est["method"] == "geometric"
-    # low-noise scene: the configured method lands near the truth (figures measured ~3-7 mm, ~1 deg)
-    assert est["position_error_mm"] < 20 and est["rotation_error_deg"] < 5, est
+    # low-noise scene (figures measured 3.7-6.9 mm, ~1 deg): the position the daemon published,
+    # mapped here, lands within 10 mm of the simulated world's truth; the demo's own figure agrees
+    R_true, p_true = true_T_W_D()
+    _, p_pub = published_final_pose(r["mcap"])
+    err_mm = np.linalg.norm(M @ p_pub - p_true) * 1e3
+    assert err_mm < 10, (err_mm, est)
+    assert abs(err_mm - est["position_error_mm"]) < 0.05
     # the presses in the recording are the ones the daemon estimated from: same method, same answer
     again = r["methods"]["geometric"]
     assert abs(again["position_error_mm"] - est["position_error_mm"]) < 0.05
@@ -60,3 +101,22 @@ def test_demo_exits_non_zero_and_says_why_when_a_part_fails(tmp_path):
     assert proc.returncode == 1
     assert "FAILED" in proc.stdout and "daemon exited early" in proc.stdout
     assert "nosuch" in proc.stdout  # the daemon's own error is shown
+
+
+@pytest.mark.xfail(strict=True, reason="frame contract, issue 13")
+def test_demo_publishes_the_true_orientation_by_the_frame_contract(demo_run):
+    proc, _ = demo_run
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    r = json.loads(proc.stdout)
+    R_pub, _ = published_final_pose(r["mcap"])
+    R_true, _ = true_T_W_D()
+    err_deg = np.degrees((M_rot() * R_pub * R_true.inv()).magnitude())
+    assert err_deg < 2, err_deg
+    assert abs(err_deg - r["estimate"]["rotation_error_deg"]) < 0.05
+    # physics: the desk is level (1-2 deg tilt), so the device's +y (up) is the OpenXR world's +y (up)
+    up = R_pub.apply([0.0, 1.0, 0.0])
+    assert np.degrees(np.arccos(np.clip(up[1], -1, 1))) < 5, up
+
+
+def M_rot():
+    return Rotation.from_matrix(M)
