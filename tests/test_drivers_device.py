@@ -199,7 +199,11 @@ def test_sim_url_paces_frames_in_real_time():
 def test_sim_url_uses_the_physical_scenario_by_default():
     with open_device("sim://?seed=3&rate=1000") as dev:
         s = dev.recv(1.0)
-    assert s is not None and np.linalg.norm(s.position) < 0.5
+    # the physical script starts with the stylus docked: {D}'s origin is the inkwell (docs/protocol.md),
+    # so the first state is at 0 (float32 mm on the wire), flagged in the inkwell and calibrated
+    # (status bits 0 and 1); the placeholder scenario's stylus is 6 cm away, never docked
+    assert s is not None and np.linalg.norm(s.position) < 1e-6, s.position
+    assert s.flags == p.STATUS_INKWELL | p.STATUS_CALIBRATED == 0b11 and s.buttons == 0
 
 
 @pytest.mark.parametrize("url, match", [
@@ -263,3 +267,53 @@ def test_simulated_hidapi_read_times_out_with_an_empty_list():
         assert 0.07 < time.monotonic() - t0 < 0.5
     finally:
         touch.stop()
+
+
+def test_the_simulated_hidapi_has_the_installed_hidapis_names_and_signatures():
+    """The mock must not drift from the real library (cython-hidapi, import ``hid``): every method
+    the simulated handle offers exists on ``hid.device`` with the same parameters and defaults, and
+    the bus's ``enumerate`` / ``device`` are the module's."""
+    import inspect
+
+    hid = pytest.importorskip("hid")
+    from hapticalign.sim_devices.touch.hid_sim import SimHidHandle
+
+    def params(fn):
+        return [(q.name, q.default, q.kind) for q in inspect.signature(fn).parameters.values()]
+
+    ours = [n for n in dir(SimHidHandle) if not n.startswith("_")]
+    assert ours and set(ours) <= set(dir(hid.device)), set(ours) - set(dir(hid.device))
+    for name in ours:
+        assert params(getattr(SimHidHandle, name)) == params(getattr(hid.device, name)), name
+    assert params(SimHidBus.enumerate) == [("self", inspect.Parameter.empty, inspect.Parameter.POSITIONAL_OR_KEYWORD)] + \
+        params(hid.enumerate)
+    assert callable(hid.device) and callable(SimHidBus().device)
+
+
+def test_the_simulated_hidapi_fails_as_the_installed_hidapi_does_without_a_device():
+    """Behaviour taken from the real library on this machine (no Touch attached): the same
+    exception type and message for each call on a handle that is not open, and for opening an
+    absent device."""
+    hid = pytest.importorskip("hid")
+    if hid.enumerate(0x2988, 0x0302):
+        pytest.skip("a real Touch HID is attached")
+
+    def outcome(call):
+        try:
+            return ("ok", call())
+        except Exception as e:   # the type and text are what is compared
+            return (type(e).__name__, str(e))
+
+    calls = {
+        "read": lambda h: h.read(96, 10),
+        "write": lambda h: h.write([0] * 8),
+        "serial": lambda h: h.get_serial_number_string(),
+        "product": lambda h: h.get_product_string(),
+        "manufacturer": lambda h: h.get_manufacturer_string(),
+        "open": lambda h: h.open(0x2988, 0x0302),
+        "open_path": lambda h: h.open_path(b"/dev/hidraw-none"),
+        "set_nonblocking": lambda h: h.set_nonblocking(1),
+        "close": lambda h: h.close(),
+    }
+    for name, call in calls.items():
+        assert outcome(lambda: call(SimHidBus().device())) == outcome(lambda: call(hid.device())), name

@@ -4,7 +4,8 @@ These machines have no /dev/uhid or /dev/hidraw, so ``SimHidBus`` stands in for 
 module: pass it as ``open_device("hid://2988:0302", hid_module=bus)``. Semantics follow
 cython-hidapi on Linux hidraw: ``open`` raises OSError("open failed") when no device matches or
 access is denied; ``read(max_length, timeout_ms)`` returns a list of ints (report id first), []
-on timeout, blocks when timeout_ms is 0 unless non-blocking; reading from an unplugged device raises
+on timeout, blocks when timeout_ms is 0 unless non-blocking; reading, writing, the string getters and
+set_nonblocking on a handle not open raise ValueError("not open"); reading from an unplugged device raises
 OSError("read error"); reading a closed handle raises ValueError("not open"). Each open handle
 queues up to 64 reports, like hidraw, dropping the oldest.
 """
@@ -112,14 +113,15 @@ class SimHidHandle:
                 raise OSError("read error")
             return list(self._queue.popleft()[:max_length])
 
-    def write(self, data) -> int:
+    def write(self, buff) -> int:
         if self._dev is None:
             raise ValueError("not open")
         if self._gone:
             raise OSError("write error")
-        return len(data)
+        return len(buff)
 
     def set_nonblocking(self, v) -> int:
+        self._opened()
         self._nonblocking = bool(v)
         return 0
 
@@ -128,13 +130,20 @@ class SimHidHandle:
             self._dev._handles.discard(self)
             self._dev = None
 
+    def _opened(self) -> "SimHidTouch":
+        if self._dev is None:
+            raise ValueError("not open")   # cython-hidapi 0.15 on a handle not open
+        return self._dev
+
     def get_serial_number_string(self) -> str:
-        return self._dev.serial if self._dev else ""
+        return self._opened().serial
 
     def get_product_string(self) -> str:
+        self._opened()
         return "Touch (simulated)"
 
     def get_manufacturer_string(self) -> str:
+        self._opened()
         return "hapticalign"
 
     def error(self) -> str:
