@@ -93,3 +93,74 @@ def test_addresses():
     assert parse_address("@/org/x") == b"\0/org/x"
     assert parse_address("vsock:2:1234") is None
     assert parse_address("") is None and parse_address(None) is None
+
+
+# sd_notify(3): the datagram is newline-separated VARIABLE=VALUE assignments; variable names are
+# upper-case ASCII letters, digits and underscores; the values below are the documented ones.
+DOCUMENTED = {
+    "READY": r"1", "STOPPING": r"1", "WATCHDOG": r"1", "RELOADING": r"1",
+    "STATUS": r"[^\n]*", "MONOTONIC_USEC": r"[0-9]+", "EXTEND_TIMEOUT_USEC": r"[0-9]+",
+}
+
+
+def _documented(datagram: bytes) -> list[tuple[str, str]]:
+    import re
+
+    text = datagram.decode("utf-8")
+    out = []
+    for line in text.split("\n"):
+        m = re.fullmatch(r"([A-Z][A-Z0-9_]*)=(.*)", line)
+        assert m, f"{line!r} is not VARIABLE=VALUE"
+        name, value = m.groups()
+        assert name in DOCUMENTED and re.fullmatch(DOCUMENTED[name], value), line
+        out.append((name, value))
+    return out
+
+
+def _every_message(n):
+    """Each kind of message the daemon sends, in order, with what it stands for."""
+    return [
+        (lambda: n.ready("up: device connected"), ["--ready", "--status=up: device connected"]),
+        (lambda: n.status("collecting session x"), ["STATUS=collecting session x"]),
+        (n.watchdog, ["WATCHDOG=1"]),
+        (lambda: n.extend_timeout(4.0), ["EXTEND_TIMEOUT_USEC=4000000"]),
+        (n.stopping, ["STOPPING=1"]),
+    ]
+
+
+def test_every_message_is_in_the_documented_datagram_format(receiver):
+    path, s = receiver
+    n = Notifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "10000000"})
+    got = []
+    for send, _ in _every_message(n):
+        assert send()
+        got.append(_documented(s.recv(4096)))
+    assert n.reloading()
+    reload = _documented(s.recv(4096))
+    assert got[0] == [("READY", "1"), ("STATUS", "up: device connected")]
+    assert got[3] == [("EXTEND_TIMEOUT_USEC", "4000000")]     # 4 s in microseconds
+    assert [k for k, _ in reload] == ["RELOADING", "MONOTONIC_USEC"]
+    # MONOTONIC_USEC is CLOCK_MONOTONIC in microseconds (sd_notify(3), for RELOADING=1)
+    import time
+    assert abs(int(reload[1][1]) - time.clock_gettime_ns(time.CLOCK_MONOTONIC) // 1000) < 5_000_000
+    n.close()
+
+
+def test_each_datagram_is_the_one_systemds_own_systemd_notify_sends(receiver):
+    """systemd-notify (systemd's client) writes the same bytes for the same assignments."""
+    import shutil
+    import subprocess
+
+    if shutil.which("systemd-notify") is None:
+        pytest.skip("systemd-notify is not installed (apt-get install systemd)")
+    path, s = receiver
+    n = Notifier({"NOTIFY_SOCKET": path})
+    env = {**os.environ, "NOTIFY_SOCKET": path}
+    for send, args in _every_message(n):
+        assert send()
+        ours = s.recv(4096)
+        # --no-block: no barrier round-trip, which needs a real service manager on the other end
+        r = subprocess.run(["systemd-notify", "--no-block", *args], env=env, capture_output=True, text=True, timeout=10)
+        assert r.returncode == 0, r.stderr
+        assert ours == s.recv(4096), args
+    n.close()
