@@ -119,4 +119,6 @@ def test_tiny_model_trained_from_recorded_collections(recorded):
     rows = np.flatnonzero(col.tracked)[:: max(1, int(col.tracked.sum()) // 8)][:8]
     presses = [Press(col.hmd_W[i], col.fingertip_W[i], col.pen_position_D[i], Rotation.from_quat(col.pen_quat_D[i])) for i in rows]
     e = est.estimate(presses)
-    assert np.all(np.isfinite(e.pose.translation))
+    # against the ground truth the collection recorded (the refine recipe starts from its pre-fit)
+    err_mm = np.linalg.norm(e.pose.translation - col.truth.translation) * 1e3
+    assert err_mm < 50, err_mm

@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from hapticalign.bench.estimators import format_table, run_benchmark
 
@@ -16,7 +17,13 @@ def test_benchmark_figures_are_consistent():
         assert 0 < d["median"] <= d["p99.9"] <= d["max"] and d["mean"] <= d["rmse"]
         assert len(m["position_rmse_mm"]) == 3 and len(m["rotation_euler_rmse_deg"]) == 3
         assert m["failures"] == 0
+    # what the bench is for: each method's accuracy against the truth. docs/estimators.md (1000 desk
+    # sessions): geometric 9.399 mm, deterministic 31.350 mm; 12 sessions sample that within ~±40 %
+    assert 0.6 * 9.399 < geo["distance_mm"]["rmse"] < 1.4 * 9.399, geo["distance_mm"]
+    assert 0.6 * 31.35 < det["distance_mm"]["rmse"] < 1.4 * 31.35, det["distance_mm"]
     fb = res["fisher"]
+    # no estimator that must also find the fingertip offset beats the bound that is given it
+    assert geo["distance_mm"]["rmse"] > fb["known"]["distance_rmse_mm"]
     assert {b["sessions"] for b in fb.values()} == {12} and set(fb) == {"known", "unknown", "known_full", "unknown_full"}
     # Knowing the offset can only help; a bias the presses share can only add to the white noise.
     assert fb["known"]["distance_rmse_mm"] <= fb["unknown"]["distance_rmse_mm"] <= fb["unknown_full"]["distance_rmse_mm"]
@@ -39,12 +46,33 @@ def test_bench_command_prints_json():
     assert bad.returncode == 2 and "unknown estimation method" in bad.stderr
 
 
-def test_latency_mode_times_every_press_count_as_the_daemon_calls_it():
-    from hapticalign.bench.estimators import format_latency, run_latency
+class ScriptedClock:
+    """perf_counter for timed intervals given in advance: calls alternate start / end."""
 
-    res = run_latency("desk", sessions=3, seed=2, methods=("geometric",))
+    def __init__(self, durations_s):
+        self.t, self.durations, self.calls = 50.0, list(durations_s), 0
+
+    def perf_counter(self):
+        self.calls += 1
+        if self.calls % 2 == 0:
+            self.t += self.durations.pop(0)
+        return self.t
+
+
+def test_latency_mode_times_every_press_count_as_the_daemon_calls_it(monkeypatch):
+    from types import SimpleNamespace
+
+    from hapticalign.bench import estimators as eb
+
+    # 3 sessions x press counts 6..9, timed in that order: the k-th call takes k ms (k = 1..12)
+    clock = ScriptedClock([k * 1e-3 for k in range(1, 13)])
+    monkeypatch.setattr(eb, "time", SimpleNamespace(perf_counter=clock.perf_counter))
+    res = eb.run_latency("desk", sessions=3, seed=2, methods=("geometric",))
+    assert not clock.durations and clock.calls == 24            # every estimate timed once, the warm-up not
     r = res["methods"]["geometric"]
-    assert list(r["by_presses"]) == ["6", "7", "8", "9"] and r["all"]["n"] == 12 and r["failures"] == 0
-    for v in [*r["by_presses"].values(), r["all"]]:
-        assert 0 < v["p50"] <= v["p99"] <= v["max"]
-    assert "geometric" in format_latency(res) and "9: " in format_latency(res)
+    assert list(r["by_presses"]) == ["6", "7", "8", "9"] and r["failures"] == 0
+    # numpy linear percentiles worked by hand: 6 presses took 1, 5, 9 ms; all calls 1..12 ms
+    assert r["by_presses"]["6"] == pytest.approx({"p50": 5.0, "p99": 8.92, "max": 9.0, "n": 3})
+    assert r["by_presses"]["9"] == pytest.approx({"p50": 8.0, "p99": 11.92, "max": 12.0, "n": 3})
+    assert r["all"] == pytest.approx({"p50": 6.5, "p99": 11.89, "max": 12.0, "n": 12})
+    assert "geometric" in eb.format_latency(res) and "9: " in eb.format_latency(res)

@@ -59,7 +59,12 @@ def test_tiny_train_export_estimate(tiny_data, recipe):
     est = get_estimator("network", model=str(onnx_path))
     presses, base = random_session(np.random.default_rng(9), 7, noise_m=0.003)
     e = est.estimate(presses)
-    assert e.method == "network" and np.all(np.isfinite(e.pose.translation))
+    assert e.method == "network"
+    # against the true pose: guessing the mean of random_base's placement box (0.3-0.6, -0.3-0.3,
+    # -0.4 - -0.2 m, uniform) misses by ~200 mm RMS, so even the tiny from-scratch net must learn
+    # (measured 39.8 mm); refine starts from the deterministic pre-fit (measured 2.9 mm)
+    err_mm = np.linalg.norm(e.pose.translation - base.translation) * 1e3
+    assert err_mm < (100 if recipe == "paper" else 10), err_mm
     assert e.extras["model_sha256"] == card["sha256"]
     if recipe == "refine":  # the pre-fit alone is within centimetres; the tiny net must not ruin it
         assert np.linalg.norm(e.pose.translation - base.translation) < 0.05

@@ -21,9 +21,21 @@ def test_wheel_has_only_hapticalign_top_level(tmp_path):
         assert f"hapticalign/{part}/__init__.py" in names
 
 
-def test_cli_help_lists_commands():
+# The commands README.md and docs/ tell users to run, written out here (not read from cli.COMMANDS).
+DOCUMENTED_COMMANDS = (
+    "estimate", "dataset build", "train", "export", "device monitor", "daemon", "config check", "config defaults",
+    "bench estimators", "bench accuracy", "bench latency", "bench drivers", "bench recorder", "bench soak",
+    "bench daemon", "sim touch", "sim xr", "sim scene", "sim sessions", "sim replay", "demo", "replay", "collect",
+)
+
+
+def test_cli_help_lists_every_documented_command_with_its_summary():
+    import re
+
     out = subprocess.run([sys.executable, "-m", "hapticalign", "--help"], capture_output=True, text=True, check=True)
-    assert "estimate" in out.stdout
+    listed = {m.group(1).strip() for m in re.finditer(r"^  (\S+(?: \S+)?)\s{2,}\S.*$", out.stdout.split("commands:")[1], re.M)}
+    assert listed == set(DOCUMENTED_COMMANDS), (set(DOCUMENTED_COMMANDS) ^ listed)
+    assert set(DOCUMENTED_COMMANDS) == {label for label, _ in _command_rows()}
 
 
 def _command_rows():
