@@ -265,7 +265,7 @@ def bench_replug(cycles: int, seed: int) -> dict:
         reader.add_listener(on_event)
         reader.start()
         reader.wait_connected(5.0)
-        times = []
+        times, resumed = [], 0
         try:
             for _ in range(cycles):
                 time.sleep(0.3)
@@ -278,11 +278,12 @@ def bench_replug(cycles: int, seed: int) -> dict:
                 deadline = time.monotonic() + 5.0
                 while "got" not in first_after and time.monotonic() < deadline:
                     time.sleep(0.001)
+                resumed += "got" in first_after
                 times.append((first_after.get("got", first_after["t"] + 5_000_000_000) - first_after["t"]) / 1e6)
         finally:
             reader.stop()
             sim.stop()
-    return {"cycles": cycles, "resume_ms_max": round(max(times), 1), "resume_ms_median": round(float(np.median(times)), 1),
+    return {"cycles": cycles, "resumed": resumed, "resume_ms_max": round(max(times), 1), "resume_ms_median": round(float(np.median(times)), 1),
             "reconnects": reader.stats()["reconnects"]}
 
 

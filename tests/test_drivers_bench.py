@@ -15,4 +15,7 @@ def test_interleaved_part_decodes_every_intact_frame():
 
 def test_replug_part_measures_a_resume_time():
     r = bench.bench_replug(1, seed=3)
-    assert r["cycles"] == 1 and r["reconnects"] == 1 and 0 < r["resume_ms_max"] < 5000
+    # a state arrived after the replug (not the bench's 5 s give-up value), within the 1 s the
+    # driver promises (docs/drivers.md; measured there 15.5 ms median, 19.8 ms max: 50x headroom)
+    assert r["cycles"] == 1 and r["reconnects"] == 1 and r["resumed"] == 1
+    assert 0 < r["resume_ms_max"] < 1000
