@@ -15,16 +15,23 @@ def _speed(sc: Scenario, t: float, dt: float = 0.01) -> float:
     return float(np.linalg.norm(b - a) / dt)
 
 
-def test_presses_are_held_still_with_button_1_down_about_150_ms():
+def test_the_hand_drifts_slowly_through_each_press_with_button_1_down_about_150_ms():
     sc = Scenario(1, n_presses=8)
     assert len(sc.press_times_s) == 8 and np.all(np.diff(sc.press_times_s) > 0.5)
     assert 0 < sc.press_times_s[0] and sc.press_times_s[-1] < sc.duration_s
     for i, tp in enumerate(sc.press_times_s):
         assert sc.buttons(tp) & BUTTON_1 and sc.buttons(tp + 0.14) & BUTTON_1
         assert not sc.buttons(tp - 0.01) & BUTTON_1 and not sc.buttons(tp + 0.16) & BUTTON_1
-        for dt in (-0.24, 0.0, 0.24):
-            assert _speed(sc, tp + dt) < 1e-9
+        # 2 cm/s at the press (PRESS_DRIFT_M_S), slower either side, nearly still at +-0.24 s
+        assert _speed(sc, tp, dt=0.002) == pytest.approx(0.02, rel=0.02)
+        assert _speed(sc, tp - 0.14) < 0.012 and _speed(sc, tp + 0.24) < 0.001
         assert np.allclose(sc.stylus_pose(tp).translation, sc.targets[i].T_D_P.translation)
+    still = Scenario(1, n_presses=8, press_drift_m_s=0.0)
+    for tp in still.press_times_s:
+        for dt in (-0.24, 0.0, 0.24):
+            assert _speed(still, tp + dt) < 1e-9
+    # the drift does not change the rest of the world
+    assert np.allclose(still.press_times_s, sc.press_times_s) and np.allclose(still.truth.translation, sc.truth.translation)
     # it moves in between
     mids = 0.5 * (sc.press_times_s[1:] + sc.press_times_s[:-1])
     assert all(_speed(sc, t) > 0.02 for t in mids)
@@ -45,7 +52,7 @@ def test_moving_presses_pass_through_the_press_pose_at_speed():
     assert _speed(sc, tp) > 0.1  # m/s
     assert np.allclose(sc.stylus_pose(tp).translation, sc.targets[2].T_D_P.translation, atol=1e-12)
     assert sc.buttons(tp) & BUTTON_1
-    assert _speed(sc, sc.press_times_s[1]) < 1e-9
+    assert _speed(sc, sc.press_times_s[1]) < 0.03   # a held press only drifts
 
 
 def test_fingertip_truth_follows_device_pen_and_grip_and_the_head_looks_at_it():
@@ -73,9 +80,13 @@ def test_latency_is_visible_in_measured_fingertips():
     assert tracked
     assert np.allclose(meas.translation, sc.fingertip_pose_true(t - 0.040).translation, atol=1e-12)
     assert np.linalg.norm(meas.translation - sc.fingertip_pose_true(t).translation) > 0.002
-    # while the stylus is held still, latency does not matter
+    # at a press the hand drifts: the sample shows where it was 40 ms before
     tp = sc.press_times_s[0]
-    assert np.allclose(sc.measure_fingertip(tp, rng)[0].translation, sc.fingertip_pose_true(tp).translation)
+    assert np.allclose(sc.measure_fingertip(tp, rng)[0].translation, sc.fingertip_pose_true(tp - 0.040).translation)
+    # while the stylus is held still, latency does not matter
+    still = Scenario(5, noise=noise, press_drift_m_s=0.0)
+    tp = still.press_times_s[0]
+    assert np.allclose(still.measure_fingertip(tp, rng)[0].translation, still.fingertip_pose_true(tp).translation)
 
 
 def test_untracked_presses_drop_out_and_listed_gross_presses_are_off_by_1_to_3_cm():

@@ -5,9 +5,11 @@ The simulated Touch (1 kHz on a pty) and the simulated headset (zenoh) each buil
 ``numpy.random.default_rng(seed)`` in a fixed order. Time ``t_s`` runs from 0 to ``duration_s``.
 
 Script: the stylus starts in the inkwell, is lifted out, and visits each press pose on a
-minimum-jerk path; it is held still for ``hold_s`` centred on each press (button 1 goes down at the
-press time and stays down ``button_hold_s``), except for the presses in ``moving_press_indices``,
-which it passes through at speed. Optionally button 2 is tapped ``end_tap_delay_s`` after the last
+minimum-jerk path; for ``hold_s`` centred on each press (button 1 goes down at the press time and
+stays down ``button_hold_s``) the hand drifts slowly through the press pose, at
+``press_drift_m_s`` at the press itself (a hand pressing a button is not a clamp: a wrong hand-lag
+setting then shows in the capture), except for the presses in ``moving_press_indices``, which it
+passes through at speed. ``press_drift_m_s=0`` holds it still. Optionally button 2 is tapped ``end_tap_delay_s`` after the last
 press's still window (a user does not tap at once; a daemon finishes the session on that tap).
 """
 from __future__ import annotations
@@ -18,6 +20,9 @@ from hapticalign.core import Pose
 from hapticalign.errors import InputError
 from hapticalign.sim_devices.physical.kinematics import TouchKinematics
 from hapticalign.sim_devices.physical.motion import hmd_from_eye, sample_press_targets
+
+# Peak / mean speed of a minimum-jerk sweep (at its midpoint): 30 s^2 (1 - s)^2 at s = 1/2.
+MIN_JERK_PEAK = 1.875
 from hapticalign.sim_devices.physical.noise import NoiseProfile
 from hapticalign.sim_devices.physical.session import HEAD_POSITION_STD_M, HEAD_ROLL_STD_DEG, resolve_placement
 from hapticalign.sim_devices.physical.trajectory import Trajectory
@@ -31,6 +36,9 @@ HEAD_SWAY_HZ = (0.1, 0.4)
 # Joint-space swing (rad) of a press passed at speed, and how long the pass takes (s).
 MOVING_SWING_RAD = 0.12
 MOVING_PASS_S = 0.35
+# Assumed: speed (m/s) of the hand's slow drift through a press, at the press (below the daemon's
+# 5 cm/s "moving" limit; a minimum-jerk sweep of ``hold_s``, still at its ends).
+PRESS_DRIFT_M_S = 0.02
 # Dropouts near a press only when the press is listed as untracked (± this, s).
 PRESS_VISIBLE_MARGIN_S = 0.4
 
@@ -57,6 +65,7 @@ class Scenario:
         lead_in_s: float = 1.0,
         end_tap: bool = True,
         end_tap_delay_s: float = 1.5,
+        press_drift_m_s: float = PRESS_DRIFT_M_S,
     ) -> None:
         self.seed = int(seed)
         rng = np.random.default_rng(self.seed)
@@ -83,6 +92,9 @@ class Scenario:
         )
         self.session_noise = self.noise.sample_session(rng)
 
+        self.press_drift_m_s = float(press_drift_m_s)
+        # drift directions from a stream of their own, so the rest of the world is the same with or without
+        drift_rng = np.random.default_rng([self.seed, 0xD41F7])
         traj = Trajectory(self.kin, self.kin.home_joints_rad, self.user.grip)
         traj.hold(lead_in_s)
         press_times = []
@@ -93,9 +105,10 @@ class Scenario:
                 press_times.append(traj.end_time + MOVING_PASS_S / 2)
                 traj.move(MOVING_PASS_S, tgt.joints + swing)
             else:
-                traj.move(rng.uniform(*move_s), tgt.joints, tgt.grip)
+                drift = self._drift(drift_rng, tgt.joints, press_drift_m_s * hold_s / MIN_JERK_PEAK / 2)
+                traj.move(rng.uniform(*move_s), tgt.joints - drift, tgt.grip)
                 press_times.append(traj.end_time + hold_s / 2)
-                traj.hold(hold_s)
+                traj.move(hold_s, tgt.joints + drift)
         self.press_times_s = np.array(press_times)
         traj.hold(end_tap_delay_s)
         self.end_tap_time_s = traj.end_time if end_tap else None
@@ -120,6 +133,23 @@ class Scenario:
             if self.kin.reachable(np.vstack([q - d, q + d])).all():
                 return d
         raise InputError("could not find a reachable fast pass through a moving press")
+
+    def _drift(self, rng: np.random.Generator, q: np.ndarray, half_m: float) -> np.ndarray:
+        """Arm-joint offset d (rad) moving the stylus ``half_m`` (m) in a random direction: the
+        drift runs q - d -> q + d, through the press pose q halfway. Zero for ``half_m`` 0."""
+        d = np.zeros(6)
+        if half_m <= 0:
+            return d
+        p0 = self.kin.forward(q).translation
+        for _ in range(200):
+            v = rng.normal(size=3)
+            d[:3] = v / np.linalg.norm(v) * 1e-3
+            step = np.linalg.norm(self.kin.forward(q + d).translation - p0)
+            if step > 1e-7:
+                d[:3] *= half_m / step            # small: linear in the joints
+                if self.kin.reachable(np.vstack([q - d, q + d])).all():
+                    return d.copy()
+        raise InputError("could not find a reachable drift through a press")
 
     def _draw_dropouts(self, rng: np.random.Generator) -> list[tuple[float, float]]:
         out = []

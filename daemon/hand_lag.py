@@ -1,0 +1,50 @@
+"""The hand-tracking lag measured from the streams themselves: when the fingertip moves, the stylus
+it holds moved ``lag`` earlier.
+
+The stylus speed (|d p / d t| in {D}) and the fingertip speed (in {W}) are the same motion seen by
+two instruments: a rigid T_W_D changes no speed, so neither frame nor calibration is needed. The
+lag is the shift that best lines the fingertip's speed up with the stylus speed ``lag`` before it
+(largest correlation over ``0 … max_lag_ms``). It needs motion: a session whose hand never moves
+has no lag to find (``None``). Times are host ns (the XR samples already mapped onto the host
+clock), positions metres.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def _speeds(times_ns: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Speeds (m/s) between consecutive samples (0 where two share a time)."""
+    dt = np.diff(np.asarray(times_ns, dtype=np.int64)) / 1e9
+    d = np.linalg.norm(np.diff(np.asarray(positions, dtype=float), axis=0), axis=1)
+    return np.where(dt > 0, d / np.where(dt > 0, dt, 1.0), 0.0)
+
+
+def measure_hand_lag_ms(stylus_times_ns, stylus_positions_D, fingertip_times_ns, fingertip_positions_W, *,
+                        max_lag_ms: float = 250.0, step_ms: float = 1.0, min_speed_m_s: float = 0.02) -> float | None:
+    """Hand-tracking lag (ms): the shift L maximising the correlation of the fingertip speed between
+    consecutive fingertip samples (t_i, t_i+1) with the stylus speed between t_i - L and t_i+1 - L
+    (the same finite difference on both, so the 30 Hz differencing smooths both alike). None when
+    the fingertip never moves faster than ``min_speed_m_s`` (nothing to line up)."""
+    ts = np.asarray(stylus_times_ns, dtype=np.int64)
+    ps = np.asarray(stylus_positions_D, dtype=float)
+    tf = np.asarray(fingertip_times_ns, dtype=np.int64)
+    vf = _speeds(tf, fingertip_positions_W)
+    if len(ts) < 2 or len(vf) < 3 or vf.max() < min_speed_m_s:
+        return None
+    best, best_lag = -np.inf, None
+    for lag in np.arange(0.0, max_lag_ms + step_ms / 2, step_ms):
+        at = tf - int(round(lag * 1e6))
+        inside = (at[:-1] >= ts[0]) & (at[1:] <= ts[-1])
+        if inside.sum() < 3:
+            continue
+        shown = np.stack([np.interp(at, ts, ps[:, k]) for k in range(3)], axis=1)
+        s, f = _speeds(at, shown)[inside], vf[inside]
+        s, f = s - s.mean(), f - f.mean()
+        denom = np.linalg.norm(s) * np.linalg.norm(f)
+        if denom <= 0:
+            continue
+        c = float(s @ f / denom)
+        if c > best:
+            best, best_lag = c, float(lag)
+    return best_lag
