@@ -96,7 +96,7 @@ def test_world_conversion_on_plain_floats_matches_the_numpy_and_scipy_path(conv)
         assert fast_p.tolist() == ref_p.tolist()      # M holds 0 and ±1: exactly equal
         sample = payloads.ParsedWorldSample(0, 0, fast_p, payloads._checked_quaternion(q, "orientation"), conv)
         fast_r = sample.orientation                    # built lazily, on first access
-        ref_r = conventions.rotation_to_internal(as_quaternion(q, "orientation"), conv)
+        ref_r = conventions.orientation_to_internal(as_quaternion(q, "orientation"), conv)
         assert (fast_r.inv() * ref_r).magnitude() < 1e-12
         assert sample.quat_xyzw == tuple(fast_r.as_quat().tolist())
 
@@ -148,7 +148,6 @@ def test_world_position_fast_path_lands_where_the_axis_map_written_here_says(con
     assert payloads._world_position(given, "position", conv).tolist() == want
 
 
-@pytest.mark.xfail(strict=True, reason="frame contract, issue 13")
 @pytest.mark.parametrize("conv, quat", [("openxr", [0, 0, 0, 1]), ("unity", [0, 0, 0, 1]),
                                         ("openxr", [0, 0.7071067811865476, 0, 0.7071067811865476])])
 def test_world_orientation_fast_path_changes_only_the_world_side(conv, quat):

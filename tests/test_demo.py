@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from hapticalign.daemon.demo import format_summary
 from hapticalign.daemon.recording_reader import read_recording
+from physics import accepted_presses, assert_pose_explains_presses
 
 # The axis map written out (frame contract, docs/conventions.md): internal x forward, y left, z up;
 # OpenXR x right, y up, -z forward. p_internal = M p_openxr; a world pose's rotation R_W_D changes
@@ -80,6 +81,10 @@ def test_demo_calibrates_end_to_end_and_records_the_session(demo_run):
     assert rec.session["station"] == "test-demo"
     assert rec.count("/capture") == len(r["presses"]) and rec.count("/base_pose") >= 1
     assert rec.topics["/tf"].schema == "foxglove.FrameTransform"
+    # physics: the published pose, as an XR app reads it, explains the presses it came from
+    final = [m.message for m in rec.messages("/base_pose") if m.message["final"]][-1]
+    assert final["convention"] == "openxr" and final["frame_contract"] == 2
+    assert_pose_explains_presses(final, accepted_presses(rec), median_mm=15.0, max_mm=30.0)
     # the 1 kHz stylus stream is recorded from the pre-roll to the end, each state once; frames the
     # pty dropped while the daemon was busy are the driver's to count (device stats), not a recorder
     # loss, and log times are the driver's host stamps (their order is the driver's business)
@@ -103,7 +108,6 @@ def test_demo_exits_non_zero_and_says_why_when_a_part_fails(tmp_path):
     assert "nosuch" in proc.stdout  # the daemon's own error is shown
 
 
-@pytest.mark.xfail(strict=True, reason="frame contract, issue 13")
 def test_demo_publishes_the_true_orientation_by_the_frame_contract(demo_run):
     proc, _ = demo_run
     assert proc.returncode == 0, proc.stdout + proc.stderr

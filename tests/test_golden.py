@@ -14,6 +14,7 @@ from mcap.reader import make_reader
 from scipy.spatial.transform import Rotation
 
 from hapticalign.daemon import replay_golden
+from physics import accepted_presses, assert_pose_explains_presses
 from hapticalign.daemon.config import DaemonConfig
 from hapticalign.daemon.replay import load_session, replay
 
@@ -111,3 +112,16 @@ def test_each_golden_estimate_lies_within_three_sigma_of_the_recorded_truth(sess
     sigma_r = np.asarray(est["rotation_std_deg"])
     assert np.all(np.abs(dtheta) <= 3 * sigma_r), f"rotation error {dtheta} deg, 3σ {3 * sigma_r} deg"
     assert np.linalg.norm(dp) < 0.02 and np.linalg.norm(dtheta) < 5   # and near it in absolute terms
+
+
+@pytest.mark.parametrize("name", [n for n in NAMES if n != "too_few"])
+def test_each_golden_pose_explains_its_presses(name):
+    """Physics, not our own earlier output: the base_pose each session published (as an XR app
+    reads it) explains the presses it came from. Limits: the low-noise scenes' fingertip error; the
+    `gross` session's default noise; `clustered` presses leave the offset poorly determined."""
+    rec = load_session(SESSIONS / f"{name}.mcap")
+    finals = [m.message for m in rec.messages("/base_pose") if m.message["final"]]
+    assert finals, f"{name}: no final base_pose recorded"
+    assert finals[-1]["frame_contract"] == 2 and rec.session["frame_contract"] == 2
+    median_mm, max_mm = {"gross": (15.0, 30.0)}.get(name, (8.0, 20.0))
+    assert_pose_explains_presses(finals[-1], accepted_presses(rec), median_mm=median_mm, max_mm=max_mm)
