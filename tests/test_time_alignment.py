@@ -141,3 +141,17 @@ def test_no_motion_no_lag():
     t = np.arange(0, 2e9, 4e6, dtype=np.int64)
     still = np.zeros((len(t), 3))
     assert measure_hand_lag_ms(t, still, t[::8], still[::8]) is None
+
+
+@pytest.mark.parametrize("name", ["clean", "moving", "untracked", "gross", "too_few", "clustered"])
+def test_the_lag_measured_in_each_golden_recording_is_the_simulators(name):
+    """Real recordings (tests/sessions, the daemon's own MCAPs of the simulated scene, whose hand
+    tracking is 40 ms late: NoiseProfile low / default): jittery 200 Hz pty stamps, zenoh arrival
+    times, occlusions. Measured 36-47 ms."""
+    from pathlib import Path
+
+    from hapticalign.daemon.hand_lag import from_recording
+    from hapticalign.daemon.recording_reader import read_recording
+
+    lag = from_recording(read_recording(Path(__file__).parent / "sessions" / f"{name}.mcap"))
+    assert lag is not None and abs(lag - 40.0) <= 10, lag
