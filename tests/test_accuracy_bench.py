@@ -1,5 +1,6 @@
-"""``hapticalign bench accuracy --quick``: the scoreboard's code path end to end (no figure asserted
-beyond what must hold whatever the training: orderings of the bounds and the tables' presence)."""
+"""``hapticalign bench accuracy --quick``: the scoreboard's code path end to end (the bounds'
+orderings, the tables' presence, and the paper network's errors against the truth as its shipped
+card states them)."""
 import json
 
 import numpy as np
@@ -24,6 +25,14 @@ def test_quick_scoreboard_covers_every_protocol_and_both_kinds_of_bound(tmp_path
     card = accuracy.card_figures(res, accuracy.PAPER_NET)
     assert card["paper_split_vs_label"]["samples"] == accuracy.SIZES["quick"]["split"]
     assert np.isfinite(card["desk"]["distance_rmse_over_bound_known_full"])
+    # the figures a card carries are the network's error against the truth: the quick run's agree
+    # with the shipped paper card's full run (models/shipped/paper.json) within the small sample's spread
+    shipped = json.loads((accuracy.SHIPPED / "paper.json").read_text())["scoreboard"]
+    for proto in ("paper", "desk"):
+        ratio = card[proto]["distance_rmse_mm"] / shipped[proto]["distance_rmse_mm"]
+        assert 0.6 < ratio < 1.5, (proto, card[proto]["distance_rmse_mm"], shipped[proto]["distance_rmse_mm"])
+    ratio = card["paper_split_vs_label"]["distance_rmse_mm"] / shipped["paper_split_vs_label"]["distance_rmse_mm"]
+    assert 0.6 < ratio < 1.5, ratio
     text = accuracy.write_markdown(res, tmp_path).read_text()
     for heading in ("Protocol `paper split`", "Protocol `paper` — fresh sessions", "Protocol `desk` — held-out placements",
                     "full noise model", "Table 8"):
