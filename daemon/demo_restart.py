@@ -1,5 +1,6 @@
 """``hapticalign demo --restart``: after the calibration, the daemon is started again on the same
-state directory and must publish the stored calibration at once, ``restored: true``, the same pose.
+state directory and must publish the stored calibration at once, ``restored: true``, the same pose (to 1e-9 m and
+in the quaternion).
 
 The scene (Touch and headset) is gone by then, so the new daemon waits for its device and hears no
 headset: a calibration made without a ``world_id`` (the simulated headset sends none) is published
@@ -63,7 +64,11 @@ def restart_check(daemon_args: list[str], env: dict, prefix: str, final: dict, l
     if restored is None:
         out["error"] = f"no restored base_pose within {timeout_s:g} s (daemon log {log_path})"
         return out
-    same = restored["position"] == final["position"] and restored["orientation"] == final["orientation"]
+    # the same pose up to the last bits of a quaternion read back from its decimal text (scipy renormalises it)
+    diff = max(max(abs(a - b) for a, b in zip(restored["position"], final["position"])),
+               max(abs(a - b) for a, b in zip(restored["orientation"], final["orientation"])))
+    same = diff < 1e-9
+    out["max_difference"] = diff
     out.update(ok=bool(same and restored["session_id"] == final["session_id"] and code == 0),
                same_pose=same, session_id=restored["session_id"], age_s=restored.get("age_s"),
                world_id=restored.get("world_id"))

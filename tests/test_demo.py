@@ -43,7 +43,8 @@ def published_final_pose(mcap_path):
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("demo")
-    proc = _demo("--json", "--seed", str(SEED), "--record-dir", str(tmp), "--station", "test-demo")
+    # --restart: one demo run serves the restart test too (the restart comes after everything else)
+    proc = _demo("--json", "--seed", str(SEED), "--record-dir", str(tmp), "--station", "test-demo", "--restart")
     return proc, tmp
 
 
@@ -126,12 +127,12 @@ def M_rot():
     return Rotation.from_matrix(M)
 
 
-def test_demo_restart_publishes_the_stored_calibration_again(tmp_path):
-    proc = _demo("--json", "--seed", "3", "--record-dir", str(tmp_path), "--station", "test-restart", "--restart")
+def test_demo_restart_publishes_the_stored_calibration_again(demo_run):
+    proc, _ = demo_run
     assert proc.returncode == 0, proc.stdout + proc.stderr
     r = json.loads(proc.stdout)
     x = r["restart"]
-    # the daemon started again on the same state dir: the pose just made, bit for bit, restored: true
+    # the daemon started again on the same state dir: the pose just made (to 1e-9), restored: true
     assert x["ok"] and x["same_pose"] and x["session_id"] == r["estimate"]["session_id"] and x["age_s"] > 0
     assert x["daemon_exit"] == 0 and x["world_id"] is None      # the simulated headset sends no world_id
     # physics: that pose is the calibration's, near the scene's true placement (low noise)
