@@ -201,7 +201,13 @@ def apply_overrides(cfg: DaemonConfig, values: dict, *, source: str, from_text: 
                 if key not in known:
                     raise ConfigError(f"{source}: unknown key {name}.{key} (known in [{name}]: {', '.join(known)})")
                 st, smeta = known[key]
-                setattr(sub, key, _coerce(f"{name}.{key}", v, st, smeta, from_text=from_text))
+                value_ok = _coerce(f"{name}.{key}", v, st, smeta, from_text=from_text)
+                if (name, key) == ("device", "url") and value_ok:
+                    # a URL that can never open is a configuration error, not a device to wait for
+                    from hapticalign.drivers.url import check_url
+
+                    check_url(value_ok)
+                setattr(sub, key, value_ok)
         else:
             setattr(cfg, name, _coerce(name, value, ftype, meta, from_text=from_text))
 

@@ -56,6 +56,25 @@ def _split(url: str) -> tuple[str, dict]:
     return path, opts
 
 
+def check_path_url(url: str) -> None:
+    """DeviceError unless a path URL's query has only known options with numeric values (the path
+    itself may be absent: that is a device to wait for, not a bad URL)."""
+    path, opts = _split(url)
+    if not path:
+        raise DeviceError(f"{url}: no device path")
+    unknown = set(opts) - {"baudrate", "read_period_ms"}
+    if unknown:
+        raise DeviceError(f"{url}: unknown option(s) {', '.join(sorted(unknown))} (known: baudrate=, read_period_ms=)")
+    for name, value in opts.items():
+        try:
+            ok = math.isfinite(float(value)) and float(value) >= 0
+        except ValueError:
+            ok = False
+        if not ok or (name == "read_period_ms" and float(value) > MAX_READ_PERIOD_MS):
+            raise DeviceError(f"{url}: {name}={value!r} is not a valid number"
+                              + (f" of ms from 0 to {MAX_READ_PERIOD_MS:g}" if name == "read_period_ms" else ""))
+
+
 class SerialDevice(StreamDevice):
     """Frames from a pyserial port (posix ports are read with select on their fd: no per-call reconfigure)."""
 
