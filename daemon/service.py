@@ -36,7 +36,7 @@ from hapticalign.daemon.recording_pipe import RecordingPipe
 from hapticalign.daemon.session import CalibrationSession
 from hapticalign.daemon.speculation import EstimateMemo
 from hapticalign.daemon.streams import ClockOffset, SampleBuffer
-from hapticalign.daemon.zenoh_config import build_config
+from hapticalign.daemon.zenoh_config import UNAUTHENTICATED_WARNING, build_config, security
 from hapticalign.drivers.events import ButtonEdge
 from hapticalign.drivers.protocol import fill_quats, rotation_cm
 from hapticalign.errors import ConfigError, EstimationError, HapticAlignError, InputError
@@ -262,6 +262,7 @@ class Daemon:
                       "/xr/ground_truth": _sample_json, "/sim/truth": _sample_json})
 
         self._zs = None
+        self.zenoh_security: dict | None = None   # zenoh_config.security(): how peers are admitted
         self._pubs: dict[str, object] = {}
         self._decls: list = []
 
@@ -286,6 +287,9 @@ class Daemon:
         conf = self._zconf if self._zconf is not None else build_config(
             self.cfg.zenoh.config_file or None, self.cfg.zenoh.connect, self.cfg.zenoh.listen, self.cfg.zenoh.mode,
             shared_memory=False)
+        self.zenoh_security = security(conf)
+        if not self.zenoh_security["authenticated"]:
+            log.warning(UNAUTHENTICATED_WARNING)
         try:
             self._zs = zenoh.open(conf)
         except Exception as exc:
@@ -845,6 +849,7 @@ class Daemon:
             "malformed": self.malformed.to_json(),
             "speculation": self.memo.stats() if self.memo is not None else None,
             "recording": recording,
+            "zenoh": self.zenoh_security,
             "internal_errors": self.internal_errors,
             "last_error": self.last_error,
         }

@@ -57,6 +57,8 @@ def status_line(st: dict) -> str:
     mal = (st.get("malformed") or {}).get("total", 0)
     if mal:
         parts.append(f"{mal} malformed payloads refused")
+    if (st.get("zenoh") or {}).get("authenticated") is False:
+        parts.append("ZENOH UNAUTHENTICATED")
     return "; ".join(parts)
 
 

@@ -40,6 +40,7 @@ def build_config(config_file: str | Path | None = None, connect: Iterable[str] =
             conf = zenoh.Config.from_file(str(path))
         except Exception as exc:  # zenoh raises its own ZError / ValueError text
             raise ConfigError(f"zenoh.config_file: {path}: {exc}") from None
+        _resolve_dictionary(conf, path)
     else:
         if mode not in MODES:
             raise ConfigError(f"zenoh.mode: {mode!r} is not one of {', '.join(MODES)}")
@@ -55,6 +56,41 @@ def build_config(config_file: str | Path | None = None, connect: Iterable[str] =
     if listen:
         _insert(conf, "listen/endpoints", listen, "zenoh.listen")
     return conf
+
+
+def _resolve_dictionary(conf, path: Path) -> None:
+    """A relative ``transport.auth.usrpwd.dictionary_file`` is taken beside the config file (zenoh
+    would take it from the working directory), so a station's key pair works wherever it lies:
+    /etc/hapticalign/keys/<station>/ or the service's credentials folder."""
+    key = "transport/auth/usrpwd/dictionary_file"
+    value = _get(conf, key)
+    if isinstance(value, str) and value and not Path(value).is_absolute():
+        full = (path.parent / value).resolve()
+        if not full.is_file():
+            raise ConfigError(f"zenoh.config_file: {path}: dictionary_file {value!r}: {full} not found")
+        _insert(conf, key, str(full), "zenoh dictionary_file")
+
+
+def _get(conf, key: str):
+    try:
+        return json.loads(conf.get_json(key))
+    except Exception:
+        return None
+
+
+def security(conf) -> dict:
+    """How a session with ``conf`` admits peers: ``authenticated`` (user-password with a dictionary,
+    or mutual TLS), ``access_control`` (zenoh's ACL enabled) and ``how``."""
+    usrpwd = bool(_get(conf, "transport/auth/usrpwd/dictionary_file"))
+    mtls = _get(conf, "transport/link/tls/enable_mtls") is True
+    acl = bool((_get(conf, "access_control") or {}).get("enabled"))
+    how = [n for n, on in (("usrpwd", usrpwd), ("mtls", mtls)) if on]
+    return {"authenticated": bool(how), "access_control": acl, "how": "+".join(how) or "none"}
+
+
+UNAUTHENTICATED_WARNING = ("zenoh runs WITHOUT authentication: any local process can send commands and feed "
+                           "streams (give the station's keys: --zenoh-config /etc/hapticalign/keys/<station>/zenoh.json5, "
+                           "see `hapticalign keys`)")
 
 
 def _insert(conf, key: str, value, name: str) -> None:

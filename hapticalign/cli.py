@@ -46,6 +46,9 @@ COMMANDS: dict[str, object] = {
     },
     "demo": ("hapticalign.daemon.demo", "scene + daemon as separate processes: 8 scripted presses, truth vs estimate"),
     "replay": ("hapticalign.daemon.replay_cli", "replay a recorded session through the capture code; compare decisions and pose"),
+    "status": ("hapticalign.daemon.status_cli", "a station's state, presses, guidance, last pose, device and streams (--watch: live)"),
+    "cmd": ("hapticalign.daemon.cmd_cli", "send a station start, finish, cancel or reset over zenoh with its credentials"),
+    "keys": ("hapticalign.daemon.keys_cli", "generate a station's zenoh credentials (daemon: 0600; XR apps and operators: 0640)"),
     "collect": ("hapticalign.daemon.collect", "collect mode: record stylus, HMD, fingertip and ground truth for training"),
 }
 

@@ -1,0 +1,149 @@
+"""What the operator's commands share: a zenoh session with the station's credentials, and status text.
+
+Credentials, first found: ``--zenoh-config FILE``; the station's ``client.json5``
+(/etc/hapticalign/keys/<station>/, readable by the XR group; hapticalign.daemon.keys); else a
+plain client session on ``--connect`` (default tcp/127.0.0.1:7447), which only a daemon running
+without authentication (a developer's) admits.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+from hapticalign.daemon.keys import DEFAULT_PORT, KEYS_ROOT
+from hapticalign.errors import HapticAlignError
+
+
+class NoDaemon(HapticAlignError):
+    """No daemon answered for the station (not running, or these credentials are refused)."""
+
+
+def add_session_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--station", default="default", help="station name (default %(default)s)")
+    parser.add_argument("--zenoh-config", metavar="FILE",
+                        help=f"zenoh client config with credentials (default {KEYS_ROOT}/<station>/client.json5 if readable)")
+    parser.add_argument("--connect", metavar="E", action="append",
+                        help=f"daemon endpoint (repeatable; default from the config file, else tcp/127.0.0.1:{DEFAULT_PORT})")
+    parser.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the daemon's answer")
+
+
+def client_config_path(args) -> Path | None:
+    if args.zenoh_config:
+        return Path(args.zenoh_config)
+    default = KEYS_ROOT / args.station / "client.json5"
+    return default if os.access(default, os.R_OK) else None
+
+
+def open_session(args):
+    """(zenoh session, what it authenticates with) for the operator's command line ``args``."""
+    import zenoh
+
+    from hapticalign.daemon.zenoh_config import build_config
+
+    path = client_config_path(args)
+    if path is not None:
+        conf = build_config(path, args.connect or ())
+        how = f"credentials {path}"
+    else:
+        conf = build_config(connect=args.connect or [f"tcp/127.0.0.1:{DEFAULT_PORT}"], mode="client")
+        how = "no credentials"
+    try:
+        return zenoh.open(conf), how
+    except Exception as exc:
+        raise NoDaemon(f"station {args.station}: cannot reach the daemon with {how} ({exc})") from None
+
+
+def query(session, key: str, timeout: float) -> dict:
+    """The first good JSON reply on ``key``; NoDaemon when none came."""
+    errors = []
+    for reply in session.get(key, timeout=timeout):
+        if reply.ok is not None:
+            return json.loads(reply.ok.payload.to_bytes())
+        errors.append(reply.err.payload.to_bytes().decode(errors="replace"))
+    raise NoDaemon(f"no answer on {key} within {timeout:g} s" + (f": {'; '.join(errors)}" if errors else
+                   " (daemon not running, or it refused these credentials)"))
+
+
+def _age(st: dict, t_ns) -> str:
+    if t_ns is None:
+        return "?"
+    return f"{(st['t_ns'] - t_ns) / 1e9:.1f} s ago"
+
+
+def summary(st: dict) -> str:
+    """Several lines for a person at the station: state, presses, guidance, pose, device, streams."""
+    p = st.get("presses") or {}
+    lines = [f"station {st.get('station')}: {st.get('state')}"
+             + (f", session {st['session_id']}" if st.get("session_id") else "")
+             + (", calibrated" if st.get("calibrated") else "")]
+    lines.append(f"  presses: {p.get('accepted', 0)} accepted, {p.get('rejected', 0)} rejected"
+                 f" ({p.get('needed', '?')} more before an estimate, finish at {p.get('finish_count', '?')})")
+    for r in (st.get("rejections") or [])[-3:]:
+        lines.append(f"    rejected press {r.get('index', '?')}: {r['reason']}: {r['detail']}")
+    g = st.get("guidance") or {}
+    if g.get("next"):
+        lines.append(f"  next: {g['next']}")
+    for h in g.get("hints") or []:
+        lines.append(f"    hint: {h.get('text', h) if isinstance(h, dict) else h}")
+    est = st.get("estimate")
+    if est:
+        pos = ", ".join(f"{v:.4f}" for v in est.get("position", []))
+        sd = ", ".join(f"{v * 1000:.1f}" for v in est.get("position_std_m", []))
+        lines.append(f"  last pose: position [{pos}] m ({est.get('convention')}), σ [{sd}] mm, "
+                     f"{est.get('n_presses')} presses, {'final' if est.get('final') else 'provisional'}, {_age(st, est.get('t_ns'))}")
+    else:
+        lines.append("  last pose: none yet")
+    d = st.get("device") or {}
+    stats = d.get("stats") or {}
+    if d.get("connected"):
+        lines.append(f"  device: connected {d.get('url')}: {stats.get('rate_hz', '?')} Hz, {stats.get('gaps', 0)} gaps, "
+                     f"{stats.get('crc_failures', 0)} CRC failures")
+    else:
+        lines.append(f"  device: NOT CONNECTED {d.get('url')} ({d.get('reason')}); waiting for it")
+    streams = st.get("streams") or {}
+    parts = []
+    for name in ("hmd", "fingertip"):
+        s = streams.get(name) or {}
+        parts.append(f"{name} {s.get('rate_hz', 0)} Hz, last {s.get('age_ms')} ms ago")
+    lines.append("  streams: " + "; ".join(parts))
+    rec = st.get("recording") or {}
+    if rec.get("enabled") and not rec.get("ok", True):
+        lines.append(f"  RECORDING FAILED: {rec.get('error')}")
+    z = st.get("zenoh") or {}
+    if z.get("authenticated") is False:
+        lines.append("  zenoh: UNAUTHENTICATED (any local process may command this station)")
+    elif z:
+        lines.append(f"  zenoh: authenticated ({z.get('how')}), access control {'on' if z.get('access_control') else 'off'}")
+    return "\n".join(lines)
+
+
+def press_events(prev: dict | None, st: dict) -> list[str]:
+    """One line per press (and per session start or end) between two status messages."""
+    now = time.strftime("%H:%M:%S")
+    out = []
+    pp = (prev or {}).get("presses") or {}
+    p = st.get("presses") or {}
+    if prev is None or prev.get("session_id") != st.get("session_id"):
+        if st.get("session_id"):
+            out.append(f"{now} session {st['session_id']} {st.get('state')}")
+        pp = {}
+    elif prev.get("state") != st.get("state"):
+        out.append(f"{now} session {st.get('session_id')} {st.get('state')}"
+                   + (f" ({st['finish_reason']})" if st.get("finish_reason") else ""))
+    accepted, rejected = p.get("accepted", 0), p.get("rejected", 0)
+    for n in range(pp.get("accepted", 0) + 1, accepted + 1):
+        est = st.get("estimate") or {}
+        sd = est.get("position_std_m")
+        pose = (f"; pose σ {max(sd) * 1000:.1f} mm" if sd and est.get("n_presses") == accepted else "")
+        out.append(f"{now} press accepted ({n} of {p.get('finish_count', '?')}){pose}")
+    new_rej = (st.get("rejections") or [])[-(rejected - pp.get("rejected", 0)):] if rejected > pp.get("rejected", 0) else []
+    for r in new_rej:
+        out.append(f"{now} press REJECTED: {r['reason']}: {r['detail']}")
+    if out and st.get("state") == "collecting":
+        g = st.get("guidance") or {}
+        if g.get("next"):
+            out.append(f"{now}   next: {g['next']}")
+    return out
