@@ -1,23 +1,37 @@
 /* hapticalign_bridge: reads a 3D Systems Touch through OpenHaptics HDAPI and writes hapticalign
  * stylus frames (docs/protocol.md) at the servo rate to a serial port, a pty or stdout.
  *
- *   hapticalign_bridge [--device NAME] [--out PATH|-] [--baud N] [--no-angles]
+ *   hapticalign_bridge [--device NAME] [--out PATH|- | --listen SOCKET] [--baud N] [--no-angles]
  *     --device  OpenHaptics device name (default: HD_DEFAULT_DEVICE, as set in Touch Setup)
  *     --out     a serial port (/dev/ttyUSB0), a pty slave, a FIFO or '-' for stdout (default '-')
+ *     --listen  serve frames on a Unix stream socket it binds (mode 0660): one reader at a time,
+ *               the next one is accepted when it goes (the daemon: unix://SOCKET)
+ *   Started by systemd through hapticalign-bridge@.socket (LISTEN_FDS=1), it serves the socket
+ *   systemd passes instead; --out and --listen are then refused.
  *
- * Example (the daemon on the same machine through a pty pair made by socat):
- *   socat -d -d pty,raw,echo=0,link=/tmp/touch-in pty,raw,echo=0,link=/tmp/touch-out &
- *   ./build/hapticalign_bridge --out /tmp/touch-in   # then: hapticalign device monitor /tmp/touch-out
+ * The supported station (docs/service.md): hapticalign-bridge@<station>.socket owns
+ * /run/hapticalign/<station>/touch.sock (group hapticalign, 0660), this program runs as
+ * hapticalign-bridge@<station>.service with the Touch, and the daemon reads
+ * unix:///run/hapticalign/<station>/touch.sock. Tests build it against drivers/bridge/hdstub.
+ *
+ * Exit status: 0 on SIGTERM/SIGINT, 1 for a bad output or a failed hdInitDevice/scheduler start,
+ * 2 usage, 3 when OpenHaptics reports a device error while running (HD_DEVICE_FAULT,
+ * HD_COMM_ERROR, HD_COMM_CONFIG_ERROR, HD_TIMER_ERROR: unplugged or failing): systemd restarts it.
  *
  * The servo callback (1 kHz, hdScheduleAsynchronous) only samples and encodes into a lock-free
  * single-producer ring; the main thread writes, so a slow port never stalls the servo loop (frames
  * that do not fit are dropped and show up as sequence gaps on the daemon side).
- * Build: make bridge (needs the OpenHaptics SDK). Not compiled in CI: no SDK there. POSIX only.
+ * Build: make bridge (needs the OpenHaptics SDK). In the tests: make stub-bridge, against the
+ * stub of the HD API in drivers/bridge/hdstub (no SDK there). POSIX only.
  */
 #include <HD/hd.h>
 
 #include <errno.h>
 #include <fcntl.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/un.h>
 #include <signal.h>
 #include <stdatomic.h>
 #include <stdio.h>
@@ -43,6 +57,14 @@ static atomic_uint_fast32_t dropped;
 static uint32_t sequence;
 static int send_angles = 1;
 static volatile sig_atomic_t stop_requested;
+static atomic_uint device_error;   /* an HD device-level error code seen by the servo callback */
+
+/* Errors that mean the device itself is gone or failing (hdDefines.h "Device errors"). Force
+ * errors and the like only mark the frame as a fault: the stylus pose is still good. */
+static int is_device_failure(HDerror code)
+{
+    return code == HD_DEVICE_FAULT || code == HD_COMM_ERROR || code == HD_COMM_CONFIG_ERROR || code == HD_TIMER_ERROR;
+}
 
 static int64_t monotonic_ns(void)
 {
@@ -68,6 +90,10 @@ static HDCallbackCode HDCALLBACK servo_callback(void *unused)
     hdGetIntegerv(HD_CURRENT_INKWELL_SWITCH, &inkwell);
     hdEndFrame(hdGetCurrentDevice());
     HDErrorInfo err = hdGetError();
+    if (HD_DEVICE_ERROR(err) && is_device_failure(err.errorCode)) {
+        atomic_store(&device_error, (unsigned)err.errorCode);
+        return HD_CALLBACK_DONE;
+    }
 
     f.sequence = sequence++;
     f.device_time_ns = t_ns;
@@ -140,19 +166,81 @@ static int open_output(const char *path, long baud)
 
 static void on_signal(int sig) { (void)sig; stop_requested = 1; }
 
+/* The listening socket systemd passed (sd_listen_fds without libsystemd), or -1. */
+static int inherited_listener(void)
+{
+    const char *pid = getenv("LISTEN_PID"), *fds = getenv("LISTEN_FDS");
+    if (!pid || !fds || strtol(pid, NULL, 10) != (long)getpid() || strtol(fds, NULL, 10) != 1)
+        return -1;
+    unsetenv("LISTEN_PID");
+    unsetenv("LISTEN_FDS");
+    unsetenv("LISTEN_FDNAMES");
+    fcntl(3, F_SETFD, FD_CLOEXEC);
+    return 3;
+}
+
+static int bind_listener(const char *path)
+{
+    struct sockaddr_un addr;
+    memset(&addr, 0, sizeof addr);
+    addr.sun_family = AF_UNIX;
+    if (strlen(path) >= sizeof addr.sun_path) {
+        fprintf(stderr, "hapticalign_bridge: socket path too long: %s\n", path);
+        return -1;
+    }
+    strcpy(addr.sun_path, path);
+    int fd = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    if (fd < 0)
+        return -1;
+    unlink(path);  /* a socket left by a killed bridge */
+    mode_t old = umask(0117);  /* 0660: the socket's group (the daemon's) may connect */
+    int rc = bind(fd, (struct sockaddr *)&addr, sizeof addr);
+    umask(old);
+    if (rc < 0 || listen(fd, 4) < 0) {
+        fprintf(stderr, "hapticalign_bridge: cannot listen on %s: %s\n", path, strerror(errno));
+        close(fd);
+        return -1;
+    }
+    return fd;
+}
+
+/* A reader that connected since the last call (non-blocking), or -1. */
+static int accept_reader(int listener)
+{
+    struct pollfd p = {listener, POLLIN, 0};
+    if (poll(&p, 1, 0) <= 0)
+        return -1;
+    int fd = accept(listener, NULL, NULL);
+    if (fd >= 0)
+        fprintf(stderr, "hapticalign_bridge: reader connected\n");
+    return fd;
+}
+
 int main(int argc, char **argv)
 {
-    const char *device = HD_DEFAULT_DEVICE, *out = "-";
+    const char *device = HD_DEFAULT_DEVICE, *out = NULL, *listen_path = NULL;
     long baud = 1000000;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--device") && i + 1 < argc) device = argv[++i];
         else if (!strcmp(argv[i], "--out") && i + 1 < argc) out = argv[++i];
+        else if (!strcmp(argv[i], "--listen") && i + 1 < argc) listen_path = argv[++i];
         else if (!strcmp(argv[i], "--baud") && i + 1 < argc) baud = strtol(argv[++i], NULL, 10);
         else if (!strcmp(argv[i], "--no-angles")) send_angles = 0;
-        else { fprintf(stderr, "usage: %s [--device NAME] [--out PATH|-] [--baud N] [--no-angles]\n", argv[0]); return 2; }
+        else { fprintf(stderr, "usage: %s [--device NAME] [--out PATH|- | --listen SOCKET] [--baud N] [--no-angles]\n", argv[0]); return 2; }
     }
-    int fd = open_output(out, baud);
-    if (fd < 0)
+    int listener = inherited_listener();
+    if (listener >= 0 && (out || listen_path)) {
+        fprintf(stderr, "hapticalign_bridge: started with a socket from systemd; --out/--listen do not apply\n");
+        return 2;
+    }
+    if (out && listen_path) {
+        fprintf(stderr, "hapticalign_bridge: --out and --listen exclude each other\n");
+        return 2;
+    }
+    if (listener < 0 && listen_path && (listener = bind_listener(listen_path)) < 0)
+        return 1;
+    int fd = -1;
+    if (listener < 0 && (fd = open_output(out ? out : "-", baud)) < 0)
         return 1;
 
     HHD hhd = hdInitDevice(device);
@@ -172,12 +260,35 @@ int main(int argc, char **argv)
         hdDisableDevice(hhd);
         return 1;
     }
-    signal(SIGINT, on_signal);
-    signal(SIGTERM, on_signal);
+    /* no SA_RESTART: SIGTERM must interrupt a write blocked on a reader that stopped reading */
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal;
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGTERM, &sa, NULL);
     signal(SIGPIPE, SIG_IGN);
 
     int rc = 0;
+    unsigned long unread = 0;  /* frames made while no reader was connected */
     while (!stop_requested) {
+        unsigned failed = atomic_load(&device_error);
+        if (failed) {
+            fprintf(stderr, "hapticalign_bridge: device error 0x%04x (%s): the Touch is gone or failing\n", failed,
+                    failed == HD_COMM_ERROR ? "HD_COMM_ERROR" : failed == HD_DEVICE_FAULT ? "HD_DEVICE_FAULT"
+                    : failed == HD_COMM_CONFIG_ERROR ? "HD_COMM_CONFIG_ERROR" : "HD_TIMER_ERROR");
+            rc = 3;
+            break;
+        }
+        if (listener >= 0 && fd < 0 && (fd = accept_reader(listener)) < 0) {
+            /* nobody reading: drop what the servo loop made, so a new reader starts with fresh frames */
+            uint32_t head = (uint32_t)atomic_load_explicit(&ring_head, memory_order_acquire);
+            unread += head - (uint32_t)atomic_load_explicit(&ring_tail, memory_order_relaxed);
+            atomic_store_explicit(&ring_tail, head, memory_order_release);
+            struct timespec ts = {0, 1000000};
+            nanosleep(&ts, NULL);
+            continue;
+        }
         uint32_t tail = (uint32_t)atomic_load_explicit(&ring_tail, memory_order_relaxed);
         uint32_t head = (uint32_t)atomic_load_explicit(&ring_head, memory_order_acquire);
         if (tail == head) {
@@ -188,9 +299,17 @@ int main(int argc, char **argv)
         slot_t *s = &ring[tail % RING_FRAMES];
         size_t off = 0;
         while (off < s->len) {
-            ssize_t n = write(fd, s->bytes + off, s->len - off);
+            ssize_t n = listener >= 0 ? send(fd, s->bytes + off, s->len - off, MSG_NOSIGNAL)
+                                      : write(fd, s->bytes + off, s->len - off);
             if (n < 0) {
-                if (errno == EINTR) continue;
+                if (errno == EINTR && !stop_requested) continue;
+                if (errno == EINTR) break;
+                if (listener >= 0) {  /* the reader went: wait for the next one */
+                    fprintf(stderr, "hapticalign_bridge: reader gone (%s)\n", strerror(errno));
+                    close(fd);
+                    fd = -1;
+                    break;
+                }
                 fprintf(stderr, "hapticalign_bridge: write failed: %s\n", strerror(errno));
                 rc = 1;
                 stop_requested = 1;
@@ -203,7 +322,9 @@ int main(int argc, char **argv)
     hdStopScheduler();
     hdUnschedule(handle);
     hdDisableDevice(hhd);
-    fprintf(stderr, "hapticalign_bridge: %u frames sent, %u dropped (ring full)\n",
-            (unsigned)sequence, (unsigned)atomic_load(&dropped));
+    if (listen_path)
+        unlink(listen_path);
+    fprintf(stderr, "hapticalign_bridge: %u frames made, %u dropped (ring full), %lu with no reader\n",
+            (unsigned)sequence, (unsigned)atomic_load(&dropped), unread);
     return rc;
 }

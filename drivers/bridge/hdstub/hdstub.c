@@ -1,0 +1,288 @@
+/* libHD stub: the HD API calls hapticalign_bridge makes, scripted by a trajectory file.
+ *
+ * HDSTUB_TRAJECTORY=FILE (required), one record per line, '#' comments:
+ *   s T_NS M0 .. M15 J0 J1 J2 G0 G1 G2 BUTTONS INKWELL
+ *       from host CLOCK_MONOTONIC T_NS on, the device reports HD_CURRENT_TRANSFORM = M (16 doubles,
+ *       column-major, position in mm, as OpenHaptics reports it), HD_CURRENT_JOINT_ANGLES = J and
+ *       HD_CURRENT_GIMBAL_ANGLES = G (rad), HD_CURRENT_BUTTONS = BUTTONS (HD_DEVICE_BUTTON_* bits),
+ *       HD_CURRENT_INKWELL_SWITCH = INKWELL. Before the first record the first one holds, after the
+ *       last the last one (a Touch keeps reporting where it rests).
+ *   error T_NS CODE
+ *       the first frame at or after T_NS reports CODE (e.g. 0x0302 HD_COMM_ERROR: unplugged) from
+ *       hdGetError, once; a frame more than 0.5 s after T_NS does not (a restarted bridge carries on).
+ * HDSTUB_INIT_ERROR=CODE: hdInitDevice fails with CODE (no Touch there).
+ *
+ * The scheduler is a thread calling the scheduled callbacks every 1/rate s on absolute deadlines.
+ */
+#define _GNU_SOURCE
+#include <HD/hd.h>
+
+#include <pthread.h>
+#include <stdatomic.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+typedef struct {
+    int64_t t_ns;
+    double m[16], joints[3], gimbal[3];
+    int buttons, inkwell;
+} sample_t;
+
+typedef struct {
+    int64_t t_ns;
+    HDerror code;
+    int fired;
+} event_t;
+
+#define MAX_CALLBACKS 4
+#define LATE_NS 500000000LL
+
+static sample_t *samples;
+static size_t n_samples, cur;
+static event_t *events;
+static size_t n_events;
+static HHD device = HD_INVALID_HANDLE;
+static HDErrorInfo pending;   /* one error slot: what hdGetError returns next */
+static int in_frame;
+static unsigned long rate_hz = 1000;
+static struct { HDSchedulerCallback cb; void *data; int active; } callbacks[MAX_CALLBACKS];
+static pthread_t thread;
+static atomic_int running;
+static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
+
+static int64_t now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+static void set_error(HDerror code)
+{
+    pending.errorCode = code;
+    pending.internalErrorCode = (int)code;
+    pending.hHD = device;
+}
+
+static int load(const char *path)
+{
+    FILE *f = fopen(path, "r");
+    if (!f) {
+        fprintf(stderr, "hdstub: cannot open HDSTUB_TRAJECTORY %s\n", path);
+        return -1;
+    }
+    size_t cap = 1024, ecap = 8;
+    samples = malloc(cap * sizeof *samples);
+    events = malloc(ecap * sizeof *events);
+    char line[4096];
+    int lineno = 0;
+    while (fgets(line, sizeof line, f)) {
+        lineno++;
+        char *p = line;
+        while (*p == ' ' || *p == '\t') p++;
+        if (*p == '#' || *p == '\n' || *p == 0) continue;
+        if (!strncmp(p, "error ", 6)) {
+            long long t;
+            unsigned code;
+            if (sscanf(p + 6, "%lld %i", &t, (int *)&code) != 2) goto bad;
+            if (n_events == ecap) events = realloc(events, (ecap *= 2) * sizeof *events);
+            events[n_events++] = (event_t){t, code, 0};
+            continue;
+        }
+        if (strncmp(p, "s ", 2)) goto bad;
+        if (n_samples == cap) samples = realloc(samples, (cap *= 2) * sizeof *samples);
+        sample_t *s = &samples[n_samples];
+        char *end;
+        p += 2;
+        s->t_ns = strtoll(p, &end, 10);
+        if (end == p) goto bad;
+        double v[22];
+        for (int i = 0; i < 22; i++) {
+            p = end;
+            v[i] = strtod(p, &end);
+            if (end == p) goto bad;
+        }
+        memcpy(s->m, v, sizeof s->m);
+        memcpy(s->joints, v + 16, sizeof s->joints);
+        memcpy(s->gimbal, v + 19, sizeof s->gimbal);
+        p = end;
+        s->buttons = (int)strtol(p, &end, 10);
+        if (end == p) goto bad;
+        p = end;
+        s->inkwell = (int)strtol(p, &end, 10);
+        if (end == p) goto bad;
+        n_samples++;
+    }
+    fclose(f);
+    if (!n_samples) {
+        fprintf(stderr, "hdstub: %s has no samples\n", path);
+        return -1;
+    }
+    return 0;
+bad:
+    fprintf(stderr, "hdstub: %s line %d: not a trajectory record\n", path, lineno);
+    fclose(f);
+    return -1;
+}
+
+HHD hdInitDevice(HDstring name)
+{
+    (void)name;
+    const char *fail = getenv("HDSTUB_INIT_ERROR");
+    if (fail && *fail) {
+        set_error((HDerror)strtoul(fail, NULL, 0));
+        return HD_INVALID_HANDLE;
+    }
+    if (device != HD_INVALID_HANDLE) {
+        set_error(HD_DEVICE_ALREADY_INITIATED);
+        return HD_INVALID_HANDLE;
+    }
+    const char *path = getenv("HDSTUB_TRAJECTORY");
+    if (!path || load(path) < 0) {
+        set_error(HD_COMM_CONFIG_ERROR);
+        return HD_INVALID_HANDLE;
+    }
+    device = 1;
+    return device;
+}
+
+void hdDisableDevice(HHD h)
+{
+    if (h != device) { set_error(HD_BAD_HANDLE); return; }
+    device = HD_INVALID_HANDLE;
+}
+
+HHD hdGetCurrentDevice(void) { return device; }
+
+HDErrorInfo hdGetError(void)
+{
+    pthread_mutex_lock(&lock);
+    HDErrorInfo e = pending;
+    pending = (HDErrorInfo){HD_SUCCESS, 0, device};
+    pthread_mutex_unlock(&lock);
+    return e;
+}
+
+void hdBeginFrame(HHD h)
+{
+    if (h != device) { set_error(HD_BAD_HANDLE); return; }
+    if (in_frame) { set_error(HD_ILLEGAL_BEGIN); return; }
+    in_frame = 1;
+    int64_t t = now_ns();
+    while (cur + 1 < n_samples && samples[cur + 1].t_ns <= t) cur++;
+    for (size_t i = 0; i < n_events; i++) {
+        if (!events[i].fired && t >= events[i].t_ns) {
+            events[i].fired = 1;
+            if (t - events[i].t_ns <= LATE_NS) {
+                pthread_mutex_lock(&lock);
+                set_error(events[i].code);
+                pthread_mutex_unlock(&lock);
+            }
+        }
+    }
+}
+
+void hdEndFrame(HHD h)
+{
+    if (h != device) { set_error(HD_BAD_HANDLE); return; }
+    if (!in_frame) { set_error(HD_ILLEGAL_END); return; }
+    in_frame = 0;
+}
+
+void hdGetDoublev(HDenum pname, HDdouble *params)
+{
+    const sample_t *s = &samples[cur];
+    if (!in_frame) { set_error(HD_INVALID_OPERATION); return; }
+    switch (pname) {
+    case HD_CURRENT_TRANSFORM: memcpy(params, s->m, sizeof s->m); break;
+    case HD_CURRENT_JOINT_ANGLES: memcpy(params, s->joints, sizeof s->joints); break;
+    case HD_CURRENT_GIMBAL_ANGLES: memcpy(params, s->gimbal, sizeof s->gimbal); break;
+    default: set_error(HD_INVALID_ENUM);
+    }
+}
+
+void hdGetIntegerv(HDenum pname, HDint *params)
+{
+    const sample_t *s = &samples[cur];
+    if (!in_frame) { set_error(HD_INVALID_OPERATION); return; }
+    switch (pname) {
+    case HD_CURRENT_BUTTONS: *params = s->buttons; break;
+    case HD_CURRENT_INKWELL_SWITCH: *params = s->inkwell; break;
+    default: set_error(HD_INVALID_ENUM);
+    }
+}
+
+HDenum hdCheckCalibration(void) { return HD_CALIBRATION_OK; }
+
+void hdSetSchedulerRate(HDulong n) { if (n > 0) rate_hz = n; else set_error(HD_INVALID_VALUE); }
+
+HDSchedulerHandle hdScheduleAsynchronous(HDSchedulerCallback cb, void *data, HDushort priority)
+{
+    (void)priority;
+    pthread_mutex_lock(&lock);
+    for (int i = 0; i < MAX_CALLBACKS; i++) {
+        if (!callbacks[i].active) {
+            callbacks[i].cb = cb;
+            callbacks[i].data = data;
+            callbacks[i].active = 1;
+            pthread_mutex_unlock(&lock);
+            return (HDSchedulerHandle)(i + 1);
+        }
+    }
+    pthread_mutex_unlock(&lock);
+    set_error(HD_SCHEDULER_FULL);
+    return 0;
+}
+
+void hdUnschedule(HDSchedulerHandle h)
+{
+    pthread_mutex_lock(&lock);
+    if (h >= 1 && h <= MAX_CALLBACKS) callbacks[h - 1].active = 0;
+    else set_error(HD_INVALID_OPERATION);
+    pthread_mutex_unlock(&lock);
+}
+
+static void *servo(void *unused)
+{
+    (void)unused;
+    struct timespec next;
+    clock_gettime(CLOCK_MONOTONIC, &next);
+    long period = (long)(1000000000L / rate_hz);
+    while (atomic_load(&running)) {
+        for (int i = 0; i < MAX_CALLBACKS; i++) {
+            pthread_mutex_lock(&lock);
+            int active = callbacks[i].active;
+            HDSchedulerCallback cb = callbacks[i].cb;
+            void *data = callbacks[i].data;
+            pthread_mutex_unlock(&lock);
+            if (active && cb(data) == HD_CALLBACK_DONE) {
+                pthread_mutex_lock(&lock);
+                callbacks[i].active = 0;
+                pthread_mutex_unlock(&lock);
+            }
+        }
+        next.tv_nsec += period;
+        while (next.tv_nsec >= 1000000000L) { next.tv_nsec -= 1000000000L; next.tv_sec++; }
+        clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL);
+    }
+    return NULL;
+}
+
+void hdStartScheduler(void)
+{
+    if (device == HD_INVALID_HANDLE) { set_error(HD_INVALID_OPERATION); return; }
+    if (atomic_exchange(&running, 1)) return;
+    if (pthread_create(&thread, NULL, servo, NULL) != 0) {
+        atomic_store(&running, 0);
+        set_error(HD_TIMER_ERROR);
+    }
+}
+
+void hdStopScheduler(void)
+{
+    if (atomic_exchange(&running, 0))
+        pthread_join(thread, NULL);
+}
