@@ -9,7 +9,8 @@
  *       last the last one (a Touch keeps reporting where it rests).
  *   error T_NS CODE
  *       the first frame at or after T_NS reports CODE (e.g. 0x0302 HD_COMM_ERROR: unplugged) from
- *       hdGetError, once; a frame more than 0.5 s after T_NS does not (a restarted bridge carries on).
+ *       hdGetError, once, if the device was initialised before T_NS: a bridge started after the
+ *       error (restarted, the Touch plugged back in) carries on with the trajectory.
  * HDSTUB_INIT_ERROR=CODE: hdInitDevice fails with CODE (no Touch there).
  *
  * The scheduler is a thread calling the scheduled callbacks every 1/rate s on absolute deadlines.
@@ -38,13 +39,13 @@ typedef struct {
 } event_t;
 
 #define MAX_CALLBACKS 4
-#define LATE_NS 500000000LL
 
 static sample_t *samples;
 static size_t n_samples, cur;
 static event_t *events;
 static size_t n_events;
 static HHD device = HD_INVALID_HANDLE;
+static int64_t init_ns;
 static HDErrorInfo pending;   /* one error slot: what hdGetError returns next */
 static int in_frame;
 static unsigned long rate_hz = 1000;
@@ -146,6 +147,7 @@ HHD hdInitDevice(HDstring name)
         return HD_INVALID_HANDLE;
     }
     device = 1;
+    init_ns = now_ns();
     return device;
 }
 
@@ -176,7 +178,7 @@ void hdBeginFrame(HHD h)
     for (size_t i = 0; i < n_events; i++) {
         if (!events[i].fired && t >= events[i].t_ns) {
             events[i].fired = 1;
-            if (t - events[i].t_ns <= LATE_NS) {
+            if (events[i].t_ns >= init_ns) {
                 pthread_mutex_lock(&lock);
                 set_error(events[i].code);
                 pthread_mutex_unlock(&lock);
