@@ -30,33 +30,65 @@ clean:
 	rm -rf $(VENV) build *.egg-info
 
 # ---- lab workstation service (docs/service.md) -------------------------------------------------
-# sudo make install STATION=lab1: a venv at SVC_PREFIX with the daemon (no torch), the unit, the
-# udev rule, /etc/hapticalign/<station>.toml (kept if it exists) and the lab TLS zenoh sample.
-# install-files alone copies only the files (DESTDIR-aware; the tests stage it into a temp root).
+# sudo make install STATION=lab1: a venv at SVC_PREFIX with the daemon (no torch), `hapticalign` on
+# PATH, the groups (sysusers.d), the units (daemon, bridge + its socket), the udev rules,
+# /etc/hapticalign/<station>.toml (kept if it exists; [device] url = the bridge's socket), the
+# station's zenoh keys (kept if they exist), the bridge if the OpenHaptics SDK is there, and the
+# lab TLS zenoh sample. install-files / install-keys alone are DESTDIR-aware (the tests stage them
+# into a temp root: nothing is reloaded or created on the host then).
 STATION ?= default
 SVC_PREFIX ?= /opt/hapticalign
 DESTDIR ?=
 SVC_UNITDIR ?= /etc/systemd/system
 SVC_UDEVDIR ?= /etc/udev/rules.d
 SVC_CONFDIR ?= /etc/hapticalign
+SVC_BINDIR ?= /usr/local/bin
+SVC_SYSUSERSDIR ?= /usr/lib/sysusers.d
+KEYS_GROUP ?= hapticalign-xr
+# the hapticalign that writes the keys: the installed one (tests: this checkout's)
+HAPTICALIGN ?= $(DESTDIR)$(SVC_PREFIX)/bin/hapticalign
+OH_INCLUDE ?= /usr/include
+OH_LIB ?= /usr/lib
 
-.PHONY: install install-venv install-files
+.PHONY: install install-venv install-groups install-files install-keys install-bridge
 
-install: install-venv install-files
+install: install-venv install-groups install-files install-keys install-bridge
 	@if [ -z "$(DESTDIR)" ] && command -v systemctl >/dev/null; then systemctl daemon-reload; fi
 	@if [ -z "$(DESTDIR)" ] && command -v udevadm >/dev/null; then udevadm control --reload && udevadm trigger --subsystem-match=tty --subsystem-match=hidraw; fi
-	@echo "next: edit $(SVC_CONFDIR)/$(STATION).toml ([device] url), then: systemctl enable --now hapticalign@$(STATION).service"
+	@echo "next: hapticalign config check $(SVC_CONFDIR)/$(STATION).toml, then:"
+	@echo "      systemctl enable --now hapticalign-bridge@$(STATION).socket hapticalign@$(STATION).service"
+	@echo "      XR apps and operators: usermod -aG $(KEYS_GROUP) USER; they use $(SVC_CONFDIR)/keys/$(STATION)/client.json5"
 
 install-venv:
 	$(PYTHON) -m venv $(DESTDIR)$(SVC_PREFIX)
 	$(DESTDIR)$(SVC_PREFIX)/bin/pip install -q --upgrade pip
 	$(DESTDIR)$(SVC_PREFIX)/bin/pip install -q .
 
+install-groups:
+	install -d $(DESTDIR)$(SVC_SYSUSERSDIR)
+	install -m 0644 systemd/hapticalign.sysusers $(DESTDIR)$(SVC_SYSUSERSDIR)/hapticalign.conf
+	@if [ -z "$(DESTDIR)" ]; then systemd-sysusers $(SVC_SYSUSERSDIR)/hapticalign.conf 2>/dev/null || \
+		{ groupadd -f --system hapticalign && groupadd -f --system hapticalign-xr; }; fi
+
 install-files:
-	install -d $(DESTDIR)$(SVC_UNITDIR) $(DESTDIR)$(SVC_UDEVDIR) $(DESTDIR)$(SVC_CONFDIR) $(DESTDIR)$(SVC_PREFIX)/share/doc/hapticalign
-	sed 's#/opt/hapticalign/#$(SVC_PREFIX)/#g' systemd/hapticalign@.service > $(DESTDIR)$(SVC_UNITDIR)/hapticalign@.service
-	chmod 0644 $(DESTDIR)$(SVC_UNITDIR)/hapticalign@.service
+	install -d $(DESTDIR)$(SVC_UNITDIR) $(DESTDIR)$(SVC_UDEVDIR) $(DESTDIR)$(SVC_CONFDIR) $(DESTDIR)$(SVC_PREFIX)/share/doc/hapticalign $(DESTDIR)$(SVC_BINDIR)
+	for u in hapticalign@.service hapticalign-bridge@.service hapticalign-bridge@.socket; do \
+		sed 's#/opt/hapticalign/#$(SVC_PREFIX)/#g' systemd/$$u > $(DESTDIR)$(SVC_UNITDIR)/$$u && chmod 0644 $(DESTDIR)$(SVC_UNITDIR)/$$u; done
 	install -m 0644 systemd/99-hapticalign-touch.rules $(DESTDIR)$(SVC_UDEVDIR)/99-hapticalign-touch.rules
-	test -e $(DESTDIR)$(SVC_CONFDIR)/$(STATION).toml || install -m 0644 systemd/hapticalign.toml $(DESTDIR)$(SVC_CONFDIR)/$(STATION).toml
+	sed 's#@STATION@#$(STATION)#g' systemd/99-hapticalign-station.rules.in > $(DESTDIR)$(SVC_UDEVDIR)/99-hapticalign-$(STATION).rules
+	chmod 0644 $(DESTDIR)$(SVC_UDEVDIR)/99-hapticalign-$(STATION).rules
+	test -e $(DESTDIR)$(SVC_CONFDIR)/$(STATION).toml || { sed 's#^url = ""$$#url = "unix:///run/hapticalign/$(STATION)/touch.sock"#' \
+		systemd/hapticalign.toml > $(DESTDIR)$(SVC_CONFDIR)/$(STATION).toml && chmod 0644 $(DESTDIR)$(SVC_CONFDIR)/$(STATION).toml; }
 	install -m 0644 systemd/zenoh-lab-tls.json5 $(DESTDIR)$(SVC_CONFDIR)/zenoh-lab-tls.json5.sample
 	install -m 0644 docs/service.md $(DESTDIR)$(SVC_PREFIX)/share/doc/hapticalign/service.md
+	ln -sfn $(SVC_PREFIX)/bin/hapticalign $(DESTDIR)$(SVC_BINDIR)/hapticalign
+
+install-keys:
+	install -d -m 0755 $(DESTDIR)$(SVC_CONFDIR)/keys
+	$(HAPTICALIGN) keys --station $(STATION) --dir $(DESTDIR)$(SVC_CONFDIR)/keys/$(STATION) --group $(KEYS_GROUP)
+
+install-bridge:
+	@if [ -f "$(OH_INCLUDE)/HD/hd.h" ]; then \
+		$(MAKE) -C drivers/bridge bridge BUILD=$(CURDIR)/build/bridge OH_INCLUDE=$(OH_INCLUDE) OH_LIB=$(OH_LIB) && \
+		install -D -m 0755 build/bridge/hapticalign_bridge $(DESTDIR)$(SVC_PREFIX)/bin/hapticalign_bridge; \
+	else echo "no OpenHaptics SDK at $(OH_INCLUDE)/HD/hd.h: the bridge is not built (make install OH_INCLUDE=... OH_LIB=...)"; fi

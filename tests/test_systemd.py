@@ -91,9 +91,16 @@ def test_make_install_files_stages_unit_rule_and_config(tmp_path):
     assert res.returncode == 0, res.stdout + res.stderr
     unit = (root / "etc/systemd/system/hapticalign@.service").read_text()
     assert "ExecStart=/srv/ha/bin/hapticalign daemon --config /etc/hapticalign/%i.toml" in unit
+    assert "ExecStart=/srv/ha/bin/hapticalign_bridge" in (root / "etc/systemd/system/hapticalign-bridge@.service").read_text()
+    assert (root / "etc/systemd/system/hapticalign-bridge@.socket").is_file()
     assert (root / "etc/udev/rules.d/99-hapticalign-touch.rules").is_file()
+    assert "hapticalign-bridge@lab1.service" in (root / "etc/udev/rules.d/99-hapticalign-lab1.rules").read_text()
+    assert (root / "usr/local/bin/hapticalign").readlink() == Path("/srv/ha/bin/hapticalign")   # on PATH
     conf = root / "etc/hapticalign/lab1.toml"
-    assert conf.read_text() == (ROOT / "systemd/hapticalign.toml").read_text()
+    # the defaults, reading the bridge's socket
+    shipped = (ROOT / "systemd/hapticalign.toml").read_text()
+    assert conf.read_text() == shipped.replace('\nurl = ""\n', '\nurl = "unix:///run/hapticalign/lab1/touch.sock"\n')
+    assert conf.read_text() != shipped
     assert (root / "etc/hapticalign/zenoh-lab-tls.json5.sample").is_file()
     assert (root / "srv/ha/share/doc/hapticalign/service.md").is_file()
     # an edited station file survives a re-install
