@@ -121,7 +121,7 @@ def summary(st: dict) -> str:
 
 
 def press_events(prev: dict | None, st: dict) -> list[str]:
-    """One line per press (and per session start or end) between two status messages."""
+    """One line per press (and per session start or end, device gone or back) between two status messages."""
     now = time.strftime("%H:%M:%S")
     out = []
     pp = (prev or {}).get("presses") or {}
@@ -133,6 +133,9 @@ def press_events(prev: dict | None, st: dict) -> list[str]:
     elif prev.get("state") != st.get("state"):
         out.append(f"{now} session {st.get('session_id')} {st.get('state')}"
                    + (f" ({st['finish_reason']})" if st.get("finish_reason") else ""))
+    dev, pdev = st.get("device") or {}, (prev or {}).get("device") or {}
+    if prev is not None and bool(dev.get("connected")) != bool(pdev.get("connected")):
+        out.append(f"{now} device {'connected' if dev.get('connected') else 'GONE (' + str(dev.get('reason')) + ')'}")
     accepted, rejected = p.get("accepted", 0), p.get("rejected", 0)
     for n in range(pp.get("accepted", 0) + 1, accepted + 1):
         est = st.get("estimate") or {}

@@ -12,6 +12,7 @@ within a few centimetres and degrees of the simulator's true placement.
 import json
 import os
 import subprocess
+import sys
 import time
 
 import numpy as np
@@ -97,6 +98,11 @@ def test_calibration_through_the_bridge_survives_an_unplug(tmp_path):
                 time.sleep(0.2)
         subs = [session.declare_subscriber("hapticalign/lab1/status", lambda s: statuses.append(json.loads(s.payload.to_bytes()))),
                 session.declare_subscriber("hapticalign/lab1/base_pose", lambda s: poses.append(json.loads(s.payload.to_bytes())))]
+        # the operator at the station: one line per press, with the station's credentials
+        watch_log = open(tmp_path / "watch.log", "w")
+        watch = subprocess.Popen([sys.executable, "-m", "hapticalign", "status", "--station", "lab1", "--watch",
+                                  "--zenoh-config", str(keys / "client.json5")], stdout=watch_log, stderr=subprocess.STDOUT)
+        watch_log.close()
         timeline = Timeline(scenario.duration_s)
         timeline.release(at_ns=release_ns)
         headset = SimHeadset(scenario, session, prefix="hapticalign/lab1", convention="internal", seed=1, timeline=timeline)
@@ -135,6 +141,19 @@ def test_calibration_through_the_bridge_survives_an_unplug(tmp_path):
         assert err_mm < 30 and err_deg < 5, (err_mm, err_deg)
         for s in subs:
             s.undeclare()
+        time.sleep(1.0)
+        watch.terminate()
+        watch.wait(10)
+        lines = (tmp_path / "watch.log").read_text().splitlines()
+        accepted = [ln for ln in lines if " press accepted (" in ln]
+        rejected = [ln for ln in lines if " press REJECTED: " in ln]
+        assert len(accepted) == st["presses"]["accepted"], lines
+        assert len(rejected) == st["presses"]["rejected"], lines
+        assert accepted[-1].split(" press accepted (")[1].startswith(f"{st['presses']['accepted']} of ")
+        assert any(f"session {session_id} finished" in ln for ln in lines), lines
+        gone = [i for i, ln in enumerate(lines) if " device GONE (" in ln]
+        back = [i for i, ln in enumerate(lines) if ln.endswith(" device connected")]
+        assert gone and back and gone[0] < back[-1], lines          # the operator saw the unplug and the return
     finally:
         if headset is not None:
             headset.stop()
