@@ -62,6 +62,10 @@ def warnings_for(cfg) -> list[str]:
     out = []
     if not cfg.device.url:
         out.append("device.url is empty: the daemon will not start without --device")
+    path = cfg.device.url.split("://", 1)[1] if cfg.device.url.startswith("unix://") else cfg.device.url
+    if path.startswith(("/tmp/", "/var/tmp/")):
+        out.append(f"device.url {cfg.device.url!r} is under /tmp: the unit has PrivateTmp=yes, so the service never "
+                   "sees it (the bridge's socket is unix:///run/hapticalign/<station>/touch.sock)")
     if not cfg.zenoh.config_file:
         for ep in cfg.zenoh.listen:
             host = ep.split("/", 1)[-1].rsplit(":", 1)[0]

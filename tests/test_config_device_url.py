@@ -72,3 +72,13 @@ def test_daemon_waits_for_an_absent_device(tmp_path):
         if c is not None:
             c.close()
         d.terminate()
+
+
+def test_config_check_warns_that_the_unit_cannot_see_a_device_under_tmp(tmp_path):
+    f = tmp_path / "lab1.toml"
+    f.write_text('[device]\nurl = "unix:///tmp/touch-out.sock"\n')
+    r = _hapticalign("config", "check", "--no-env", str(f))
+    assert r.returncode == 0 and "PrivateTmp" in r.stderr, r.stderr
+    f.write_text('[device]\nurl = "unix:///run/hapticalign/lab1/touch.sock"\n')
+    r = _hapticalign("config", "check", "--no-env", str(f))
+    assert r.returncode == 0 and "PrivateTmp" not in r.stderr, r.stderr
