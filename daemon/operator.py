@@ -49,7 +49,9 @@ def open_session(args):
         how = f"credentials {path}"
     else:
         conf = build_config(connect=args.connect or [f"tcp/127.0.0.1:{DEFAULT_PORT}"], mode="client")
-        how = "no credentials"
+        default = KEYS_ROOT / args.station / "client.json5"
+        how = "no credentials" + (f" ({default} is there but not readable by you: join group hapticalign-xr)"
+                                  if default.exists() else "")
     try:
         return zenoh.open(conf), how
     except Exception as exc:
