@@ -150,6 +150,11 @@ def test_unauthenticated_peer_can_neither_command_nor_inject(station, tmp_path):
         assert _wait(lambda: json.loads(got["status"][-1])["malformed"]["total"] >= 1)
         r = _cli("status", "--station", "lab1", "--zenoh-config", client_file, "--json")
         assert r.returncode == 0 and json.loads(r.stdout)["state"] == "collecting", r.stderr
+        # what an XR app also needs through the access control: the daemon's liveliness, the base_pose queryable
+        assert [str(r.ok.key_expr) for r in xr.liveliness().get("hapticalign/lab1/alive", timeout=2.0) if r.ok] \
+            == ["hapticalign/lab1/alive"]
+        replies = list(xr.get("hapticalign/lab1/base_pose", timeout=2.0))
+        assert replies and b"not calibrated" in (replies[0].err or replies[0].ok).payload.to_bytes()
         r = _cli("cmd", "cancel", "--station", "lab1", "--zenoh-config", client_file)
         assert r.returncode == 0 and "cancelled" in r.stdout, r.stdout + r.stderr
     finally:
