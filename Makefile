@@ -49,6 +49,7 @@ KEYS_GROUP ?= hapticalign-xr
 HAPTICALIGN ?= $(DESTDIR)$(SVC_PREFIX)/bin/hapticalign
 OH_INCLUDE ?= /usr/include
 OH_LIB ?= /usr/lib
+BRIDGE_BUILD ?= $(CURDIR)/build/bridge
 
 .PHONY: install install-venv install-groups install-files install-keys install-bridge
 
@@ -89,6 +90,6 @@ install-keys:
 
 install-bridge:
 	@if [ -f "$(OH_INCLUDE)/HD/hd.h" ]; then \
-		$(MAKE) -C drivers/bridge bridge BUILD=$(CURDIR)/build/bridge OH_INCLUDE=$(OH_INCLUDE) OH_LIB=$(OH_LIB) && \
-		install -D -m 0755 build/bridge/hapticalign_bridge $(DESTDIR)$(SVC_PREFIX)/bin/hapticalign_bridge; \
+		$(MAKE) -C drivers/bridge bridge BUILD=$(BRIDGE_BUILD) OH_INCLUDE=$(OH_INCLUDE) OH_LIB=$(OH_LIB) && \
+		install -D -m 0755 $(BRIDGE_BUILD)/hapticalign_bridge $(DESTDIR)$(SVC_PREFIX)/bin/hapticalign_bridge; \
 	else echo "no OpenHaptics SDK at $(OH_INCLUDE)/HD/hd.h: the bridge is not built (make install OH_INCLUDE=... OH_LIB=...)"; fi

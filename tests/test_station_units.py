@@ -168,3 +168,23 @@ def test_units_verify_and_rate_at_most_2(tmp_path):
                              text=True, timeout=120)
         m = re.search(r"Overall exposure level for \S+: ([0-9.]+)", res.stdout + res.stderr)
         assert m and float(m.group(1)) <= 2.0 and res.returncode == 0, res.stdout[-2000:] + res.stderr
+
+
+@pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make") is None, reason="no C compiler or make")
+def test_make_install_bridge_builds_the_sdk_target_and_installs_it(tmp_path):
+    """`make install` builds the bridge with the SDK's `make bridge` (-lHD from OH_LIB); here the HD
+    stub stands in for the SDK's headers and library."""
+    from tests.bridge_support import BRIDGE_DIR, build_stub_bridge
+
+    build_stub_bridge(tmp_path / "stub")                      # the stub libHD.so, as the SDK's lib
+    root = tmp_path / "root"
+    res = subprocess.run(["make", "-s", "install-bridge", f"DESTDIR={root}", "SVC_PREFIX=/srv/ha",
+                          f"OH_INCLUDE={BRIDGE_DIR / 'hdstub'}", f"OH_LIB={tmp_path / 'stub' / 'hdstub'}",
+                          f"BRIDGE_BUILD={tmp_path / 'build'}"], cwd=ROOT, capture_output=True, text=True, timeout=180)
+    assert res.returncode == 0, res.stdout + res.stderr
+    installed = root / "srv/ha/bin/hapticalign_bridge"
+    assert installed.is_file() and stat.S_IMODE(installed.stat().st_mode) == 0o755
+    # without the SDK it says so and installs nothing
+    res = subprocess.run(["make", "-s", "install-bridge", f"DESTDIR={tmp_path / 'root2'}", "OH_INCLUDE=/nonexistent"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and "no OpenHaptics SDK" in res.stdout and not (tmp_path / "root2").exists()
