@@ -40,6 +40,7 @@ from scipy.spatial.transform import Rotation
 from hapticalign.core import Press, StylusState
 from hapticalign.daemon.config import CaptureConfig, XrConfig
 from hapticalign.daemon.payloads import WorldSample
+from hapticalign.daemon.clock_guard import ClockRules
 from hapticalign.daemon.streams import ClockOffset, SampleBuffer, StylusHistory
 
 REJECT_REASONS = ("stale", "hand_untracked", "moving", "too_close")
@@ -109,8 +110,8 @@ class Capturer:
         (``xr.clock``, ``xr.buffer_seconds``, ``device.ring_seconds``): the daemon's and replay's."""
         fixed = 0 if cfg.xr.clock == "host" else None
         return cls(cfg.capture, cfg.xr,
-                   fingertip=SampleBuffer("fingertip", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed)),
-                   hmd=SampleBuffer("hmd", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed)),
+                   fingertip=SampleBuffer("fingertip", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed, rules=ClockRules())),
+                   hmd=SampleBuffer("hmd", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed, rules=ClockRules())),
                    stylus=StylusHistory(keep_s=max(cfg.device.ring_seconds, 2.0)))
 
     def windows(self, t_ns: int) -> CaptureWindows:

@@ -19,7 +19,10 @@ from hapticalign import conventions
 from hapticalign.core import ABSURD_WORLD_M, QUAT_NORM_TOLERANCE, Estimate, Pose, as_quaternion, as_vector3
 from hapticalign.errors import InputError
 
-REASONS = ("too_large", "not_json", "non_finite", "schema", "value")
+# clock: the stamp is an outlier of the stream's clock (daemon/clock_guard.py); range: a position
+# no workspace has (daemon/plausible.py); rate: beyond the per-key budget (daemon/ingest.py).
+REASONS = ("too_large", "not_json", "non_finite", "schema", "value", "clock", "range", "rate")
+INT64_MAX = 2**63 - 1
 JSON_ENCODING = "application/json"
 
 
@@ -103,6 +106,10 @@ def decode(payload: bytes, schema_name: str, *, max_bytes: int) -> dict:
         raise
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise PayloadError("not_json", f"not JSON: {exc}") from None
+    except (ValueError, OverflowError, MemoryError) as exc:
+        # int() of a number with more digits than sys.get_int_max_str_digits() (4300): a ValueError
+        # that is no JSONDecodeError. Anything else json cannot decode is refused the same way.
+        raise PayloadError("not_json", f"not JSON this daemon decodes: {str(exc)[:160]}") from None
     fast = _FAST_CHECKS.get(schema_name)
     if fast is not None and fast(obj):
         return obj
@@ -130,10 +137,15 @@ def _numbers(v, n: int) -> bool:
     return type(v) is list and len(v) == n and all(type(x) is int or type(x) is float for x in v)
 
 
+def _stamp(v) -> bool:
+    """An integer in [0, INT64_MAX] (``t_ns``, ``seq``)."""
+    return _is_integer(v) and 0 <= v <= INT64_MAX
+
+
 def _optional_common(o: dict) -> bool:
     seq = o.get("seq")
     if seq is not None or "seq" in o:
-        if not (_is_integer(seq) and seq >= 0):
+        if not _stamp(seq):
             return False
     return "sim" not in o or type(o["sim"]) is bool
 
@@ -145,14 +157,14 @@ _FINGERTIP_KEYS = frozenset(("t_ns", "position", "orientation", "tracked", "conf
 def _hmd_valid(o) -> bool:
     """True only where schemas/hmd.json accepts ``o``."""
     return (type(o) is dict and _HMD_KEYS.issuperset(o) and "t_ns" in o and "position" in o and "orientation" in o
-            and _is_integer(o["t_ns"]) and _numbers(o["position"], 3) and _numbers(o["orientation"], 4)
+            and _stamp(o["t_ns"]) and _numbers(o["position"], 3) and _numbers(o["orientation"], 4)
             and _optional_common(o))
 
 
 def _fingertip_valid(o) -> bool:
     """True only where schemas/fingertip.json accepts ``o``."""
     if not (type(o) is dict and _FINGERTIP_KEYS.issuperset(o) and "t_ns" in o and "tracked" in o
-            and _is_integer(o["t_ns"]) and type(o["tracked"]) is bool and _optional_common(o)):
+            and _stamp(o["t_ns"]) and type(o["tracked"]) is bool and _optional_common(o)):
         return False
     if "position" in o:
         if not _numbers(o["position"], 3):

@@ -27,7 +27,7 @@ import numpy as np
 
 from hapticalign import __version__
 from hapticalign.core import Estimate, Pose, StylusState
-from hapticalign.daemon import payloads
+from hapticalign.daemon import payloads, plausible
 from hapticalign.daemon.capture import Capturer, PressTrigger
 from hapticalign.daemon.config import DaemonConfig
 from hapticalign.daemon.controls import COMMANDS, Button2Gesture, run_command
@@ -510,9 +510,15 @@ class Daemon:
             self._internal_error(key, exc)
             return
         try:
-            if buf is not None:
-                buf.add(ws)
-            self._record(topic, ws, now)
+            err = plausible.check_sample(ws)
+            if err is not None:
+                self._on_malformed(key, err, len(data), now)
+                return
+            err = buf.add(ws) if buf is not None else None
+            self._record(topic, ws, now)   # a clock outlier too: a replay judges it again as it was judged here
+            if err is not None:
+                self._on_malformed(key, err, len(data), now)
+                return
             if ws.tracked:
                 self._record_pose(f"/pose/{frame}", _RecordedPose(ws, _sample_quat), "world", frame, now)
         except Exception as exc:
@@ -570,6 +576,11 @@ class Daemon:
             query.reply(f"{self.prefix}/cmd/{name}", payloads.encode(reply), encoding=JSON_ENCODING)
         except Exception as exc:
             self._internal_error(f"command {key}", exc)
+            try:   # a query is never left without an answer
+                query.reply_err(payloads.encode({"ok": False, "command": name, "error": f"internal error: {type(exc).__name__}"}),
+                                encoding=JSON_ENCODING)
+            except Exception:
+                pass
 
     # ------------------------------------------------------------------ the worker
     def _work(self) -> None:

@@ -19,17 +19,21 @@ from typing import Callable
 import numpy as np
 
 from hapticalign.core import StylusState
+from hapticalign.daemon.clock_guard import ClockGuard, ClockRules
 from hapticalign.drivers.protocol import DecodedStylusState, rotation_cm
-from hapticalign.daemon.payloads import WorldSample
+from hapticalign.daemon.payloads import PayloadError, WorldSample
 
 
 class ClockOffset:
     """Source clock -> host clock: ``host ≈ source + offset_ns``.
 
     ``fixed_ns`` pins the offset (the source already stamps host CLOCK_MONOTONIC: 0).
+    ``rules`` (clock_guard.ClockRules) turns on the outlier rules for a stream whose stamps come
+    from a peer (``observe_checked``); without them, a jump of more than ``jump_s`` resets.
     """
 
-    def __init__(self, window_s: float = 10.0, fixed_ns: int | None = None, jump_s: float = 5.0):
+    def __init__(self, window_s: float = 10.0, fixed_ns: int | None = None, jump_s: float = 5.0,
+                 rules: ClockRules | None = None):
         self._window_ns = int(window_s * 1e9)
         self._jump_ns = int(jump_s * 1e9)
         self._fixed = fixed_ns
@@ -37,6 +41,30 @@ class ClockOffset:
         # Monotone deque of (arrival, delta) with increasing delta: its head is the window minimum.
         self._mins: deque[tuple[int, int]] = deque()
         self.resets = 0
+        self.guard = None if rules is None else ClockGuard(rules)
+
+    def observe_checked(self, source_time_ns: int, host_arrival_ns: int) -> tuple[str, str]:
+        """``observe`` under the outlier rules (clock_guard): ("ok" | "shift" | "reset" | "outlier",
+        detail). An outlier leaves the estimate as it was; a shift or a reset starts it afresh (a
+        reset is a new epoch, whose samples cannot be aligned with the old ones)."""
+        if self.guard is None:
+            return ("reset" if self.observe(source_time_ns, host_arrival_ns) else "ok"), ""
+        s, a = int(source_time_ns), int(host_arrival_ns)
+        with self._lock:
+            mins = self._mins
+            while mins and mins[0][0] < a - self._window_ns:
+                mins.popleft()    # nothing ordinary for a whole window: the estimate has expired
+            est = self._fixed if self._fixed is not None else (mins[0][1] if mins else None)
+            verdict, detail = self.guard.judge(a - s, a, est, can_reset=self._fixed is None)
+            if verdict == "outlier":
+                return verdict, detail
+            if verdict in ("reset", "shift"):
+                mins.clear()
+                self.resets += 1
+            elif est is not None and a - s < est - self.guard.slew_ns:
+                s = a - (est - self.guard.slew_ns)     # lower the minimum by the slew at most
+            self._observe(s, a, jumps=False)
+            return verdict, detail
 
     def observe(self, source_time_ns: int, host_arrival_ns: int) -> bool:
         """Add one arrival; True when it showed the source clock jumped (restarted app, new epoch)
@@ -44,10 +72,10 @@ class ClockOffset:
         with self._lock:
             return self._observe(int(source_time_ns), int(host_arrival_ns))
 
-    def _observe(self, source_time_ns: int, host_arrival_ns: int) -> bool:
+    def _observe(self, source_time_ns: int, host_arrival_ns: int, jumps: bool = True) -> bool:
         delta = host_arrival_ns - source_time_ns
         mins = self._mins
-        reset = bool(mins) and self._fixed is None and abs(delta - mins[0][1]) > self._jump_ns
+        reset = jumps and bool(mins) and self._fixed is None and abs(delta - mins[0][1]) > self._jump_ns
         if reset:
             mins.clear()
             self.resets += 1
@@ -97,10 +125,17 @@ class SampleBuffer:
         self.last_arrival_ns: int | None = None
         self._seq_last: int | None = None
         self.seq_gaps = 0
+        self.clock_outliers = 0
         self._arrivals: deque[int] = deque(maxlen=64)
 
-    def add(self, sample: WorldSample) -> None:
-        jumped = self.clock.observe(sample.source_time_ns, sample.host_time_ns)
+    def add(self, sample: WorldSample) -> PayloadError | None:
+        """File ``sample``; a clock outlier (``ClockOffset.observe_checked``) is not filed and comes
+        back as a PayloadError (reason ``clock``) for the caller to count, None otherwise."""
+        verdict, detail = self.clock.observe_checked(sample.source_time_ns, sample.host_time_ns)
+        if verdict == "outlier":
+            self.clock_outliers += 1
+            return PayloadError("clock", f"{self.name}: {detail}")
+        jumped = verdict == "reset"    # a "shift" keeps the history: the same clock, a faster path
         with self._cond:
             if jumped:   # samples on the old epoch cannot be aligned with the new one
                 self._times.clear()
@@ -126,6 +161,7 @@ class SampleBuffer:
                     self.seq_gaps += sample.seq - self._seq_last - 1
                 self._seq_last = sample.seq
             self._cond.notify_all()
+        return None
 
     def window(self, start_host_ns: int, end_host_ns: int) -> list[WorldSample]:
         """Samples whose source time, mapped to the host clock, lies in [start, end]."""
@@ -180,6 +216,7 @@ class SampleBuffer:
             "clock_offset_ns": self.clock.offset_ns,
             "seq_gaps": self.seq_gaps,
             "clock_resets": self.clock.resets,
+            "clock_outliers": self.clock_outliers,
         }
 
 
