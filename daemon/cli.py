@@ -60,6 +60,7 @@ def run(args) -> int:
         return 0
     logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    from hapticalign.daemon.record_dir import check_writable
     from hapticalign.daemon.reload import reloader
     from hapticalign.daemon.salvage import SalvagingRecorder, repair_dir
     from hapticalign.daemon.service import Daemon
@@ -74,6 +75,7 @@ def run(args) -> int:
     for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
         signal.signal(sig, on_signal)
     if cfg.recording.enabled:
+        check_writable(cfg.recording.dir)   # refuse to start unrecorded (daemon/record_dir.py)
         # Files a killed daemon left cut short: trimmed to whole records and finished, before anything new.
         for r in repair_dir(cfg.recording.dir):
             if r.get("action") != "complete":

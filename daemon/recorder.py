@@ -139,9 +139,12 @@ class SessionRecorder:
         if self._own_stream:
             self.path: Path | None = Path(path)
             try:
-                self.path.parent.mkdir(parents=True, exist_ok=True)
+                if not self.path.parent.is_dir():
+                    self.path.parent.mkdir(parents=True)   # where a file is in the way: "not a directory", not "exists"
                 self._stream: IO[bytes] = open(self.path, "xb")
             except FileExistsError:
+                if not self.path.parent.is_dir():
+                    raise RecordingError(f"{self.path.parent}: not a directory; cannot create recording {self.path.name}") from None
                 raise RecordingError(f"{self.path}: already exists; a session never overwrites another") from None
             except OSError as exc:
                 raise RecordingError(f"{self.path}: cannot create recording: {exc.strerror or exc}") from None

@@ -27,7 +27,7 @@ import numpy as np
 
 from hapticalign import __version__
 from hapticalign.core import Estimate, Pose, StylusState
-from hapticalign.daemon import payloads, plausible
+from hapticalign.daemon import device_health, payloads, plausible
 from hapticalign.daemon.capture import Capturer, PressTrigger
 from hapticalign.daemon.config import DaemonConfig
 from hapticalign.daemon.controls import COMMANDS, Button2Gesture, run_command
@@ -586,8 +586,12 @@ class Daemon:
     def _work(self) -> None:
         last_status = 0
         interval = int(self.cfg.publish.status_interval_s * 1e9)
+        stalled = False
         while not self._stop.is_set():
             self.heartbeat_ns = self._now()
+            if device_health.is_stalled(self._reader) != stalled:
+                stalled = not stalled
+                self._status_dirty.set()   # a hung device shows at once, not at the next interval
             waiting = self._pending[0] if self._pending else self._speculative
             timeout = self._pending_wait_s(waiting) if waiting is not None else WORKER_IDLE_S
             if waiting is not None and waiting is self._speculative and self._speculated is not waiting:
@@ -832,6 +836,7 @@ class Daemon:
             device["connected"] = bool(getattr(self._reader, "connected", device["connected"]))
             if not device["connected"] and device["stats"].get("last_error"):
                 device["reason"] = str(device["stats"]["last_error"])   # why it cannot be opened
+            device_health.apply(device, self._reader)
         except Exception:
             device["stats"] = {}
         recording = self.recording.status()

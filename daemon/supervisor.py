@@ -38,7 +38,9 @@ def freeze_startup_heap() -> None:
 def status_line(st: dict) -> str:
     """The one-line STATUS= text for a Daemon.status() message."""
     dev = st.get("device") or {}
-    if not dev.get("connected"):
+    if dev.get("state") == "stalled":
+        device = f"stylus device {dev.get('url') or '?'} STALLED ({dev.get('reason')})"
+    elif not dev.get("connected"):
         why = dev.get("reason") or "not connected"
         device = f"stylus device {dev.get('url') or '?'} gone ({why}); waiting for it"
     else:

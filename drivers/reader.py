@@ -70,6 +70,11 @@ class DeviceReader:
         self._closed_counters = {k: 0 for k in DECODER_COUNTERS}
         self._connects = 0
         self._stalls = 0
+        # host ns of the last state read, and of the last open that did not follow a stall: a port
+        # that stays open while its writer is frozen keeps reopening, and must not look fresh
+        self.last_frame_ns = 0
+        self._awaiting_since = 0
+        self._last_close = ""
         self._button_events = 0
         self._listener_errors = 0
         self.last_error = ""
@@ -168,8 +173,19 @@ class DeviceReader:
         return out
 
     def _rate_hz(self, now: int) -> float:
-        """States in the last whole second (no ring to count them in)."""
+        """States in the last whole second (no ring to count them in); 0 once none came for 1 s."""
+        if now - self.last_frame_ns > 1_000_000_000:
+            return 0.0
         return float(self._rate_last) if now < self._rate_end + 1_000_000_000 else 0.0
+
+    def frame_age_s(self, now: int | None = None) -> float | None:
+        """Seconds since the last state was read (or since the port was opened, if none came
+        since); None while the port is closed. A frozen writer on a port that stays open shows
+        here, whatever the reopening after each stall does."""
+        if not self._connected:
+            return None
+        now = time.monotonic_ns() if now is None else now
+        return (now - max(self.last_frame_ns, self._awaiting_since)) / 1e9
 
     # -- thread ------------------------------------------------------------------------------
     def _open(self) -> bool:
@@ -185,6 +201,8 @@ class DeviceReader:
         self._connects += 1
         self._connected = True
         self._connected_since = time.monotonic_ns()
+        if self._last_close != "stalled":
+            self._awaiting_since = self._connected_since
         self._level = None  # a press across a reconnect is not a clean edge: re-learn the level
         self._emit(ConnectionEvent(True, self.url, "reconnected" if self._connects > 1 else "opened",
                                    self._connected_since))
@@ -208,6 +226,7 @@ class DeviceReader:
         self.last_error = text
 
     def _close(self, reason: str) -> None:
+        self._last_close = reason
         with self._stats_lock:
             dev, self._dev = self._dev, None
             if dev is None:
@@ -261,6 +280,7 @@ class DeviceReader:
                 self._rate_last = self._rate_n if s.host_time_ns < self._rate_end + 1_000_000_000 else 0
                 self._rate_end, self._rate_n = s.host_time_ns + 1_000_000_000, 1
         self._last_state = s
+        self.last_frame_ns = s.host_time_ns
         self._emit(s)
         if self._level is None:
             self._level = {b: bool(s.buttons & (1 << (b - 1))) for b in BUTTONS}
