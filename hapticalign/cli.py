@@ -45,6 +45,7 @@ COMMANDS: dict[str, object] = {
         "replay": ("hapticalign.sim_devices.replay", "play a recorded session back live: Touch on a pty + headset on zenoh"),
     },
     "demo": ("hapticalign.daemon.demo", "scene + daemon as separate processes: 8 scripted presses, truth vs estimate"),
+    "recording": {"repair": ("hapticalign.daemon.recording_cli", "repair a session MCAP cut short (SIGKILL, power loss), in place or to a copy")},
     "replay": ("hapticalign.daemon.replay_cli", "replay a recorded session through the capture code; compare decisions and pose"),
     "collect": ("hapticalign.daemon.collect", "collect mode: record stylus, HMD, fingertip and ground truth for training"),
 }
