@@ -38,9 +38,13 @@ import time
 import uuid
 from pathlib import Path
 
+from hapticalign.bench import soak_faults
+from hapticalign.bench.soak_faults import NEW_FAULTS
 from hapticalign.processes import stop_process
 
-FAULTS = ("unplug", "zenoh", "flood", "sigkill", "xr_restart")
+FAULTS = ("unplug", "zenoh", "flood", "sigkill", "xr_restart") + NEW_FAULTS
+# Faults that lose stylus frames by design (the port is gone, the process killed): not in the totals.
+_LOSSY = ("unplug", "sigkill", "frozen")
 FLOOD_N = 10_000
 ROUTER_CODE = """
 import json, signal, sys, threading, zenoh
@@ -345,7 +349,9 @@ class Soak:
         self.monitor = Monitor(self.router.port, self.prefix)
         self.counts = {"calibrations": 0, "sessions_completed": 0, "sessions_killed": 0,
                        "faults_injected": {f: 0 for f in FAULTS}, "faults_survived": {f: 0 for f in FAULTS},
-                       "messages_rejected": 0, "flood_sent": 0, "failures": []}
+                       "messages_rejected": 0, "flood_sent": 0, "failures": [],
+                       "frames_lost": 0, "presses_lost": 0, "internal_errors": 0}
+        self.rss_max_kb = 0
         self._rejected_by_process = 0
         self.rss: list[dict] = []          # per daemon process: _process_rss() entries
         self.stop_s: float | None = None
@@ -429,11 +435,14 @@ class Soak:
             if ready is None:
                 self._fail(f"calibration {self._n}: daemon not ready with the device (fault {fault})")
                 return out
+            before = soak_faults.snapshot(ready)
             scene.release()
             t_rel = time.monotonic()
             press_t = [t_rel + t for t in sc.press_times_s]
             observed = {}
-            if fault == "unplug":
+            if fault in NEW_FAULTS:
+                observed = soak_faults.inject(self, fault, scene, press_t)
+            elif fault == "unplug":
                 observed = self._unplug_between(scene, press_t)
             elif fault == "flood":
                 self._wait_until(press_t[1] + 0.2)
@@ -470,7 +479,18 @@ class Soak:
                 self._fail(f"calibration {self._n} (fault {fault}) did not finish: "
                            f"{st and {k: st[k] for k in ('state', 'presses', 'device', 'last_error')}}")
             out["pid"], out["rss_kb"] = self.daemon.pid, split and split.get("rss")
-            if fault == "unplug":
+            self.rss_max_kb = max(self.rss_max_kb, (split or {}).get("rss") or 0)
+            if fault != "sigkill":   # a killed process's counters start again: nothing to compare
+                out.update(soak_faults.accounting(before, st, scene, len(sc.press_times_s)))
+                if fault not in _LOSSY:
+                    for k in ("frames_lost", "presses_lost", "internal_errors"):
+                        self.counts[k] += out[k]
+            if fault in NEW_FAULTS:
+                mal = {k: (st or {}).get("malformed", {}).get("by_reason", {}).get(k, 0)
+                       - ready.get("malformed", {}).get("by_reason", {}).get(k, 0) for k in ("clock", "schema", "range", "not_json")}
+                out.update(observed, malformed=mal)
+                out["survived"] = soak_faults.judge(fault, out, observed, st, completed, mal)
+            elif fault == "unplug":
                 out["survived"] = bool(completed and observed.get("saw_gone") and observed.get("same_session"))
                 out.update(observed)
             elif fault == "flood":
@@ -500,7 +520,8 @@ class Soak:
                 self._fail(f"calibration {self._n}: fault {fault} not survived: {out}")
         finally:
             scene.stop()
-            self.history.append({k: out.get(k) for k in ("n", "fault", "completed", "pid", "rss_kb")})
+            self.history.append({k: out.get(k) for k in ("n", "fault", "completed", "survived", "pid", "rss_kb", "frames_lost",
+                                                         "presses_lost", "internal_errors")})
             if out.get("rss_kb") is not None:
                 self.history[-1]["shmem_kb"] = (split or {}).get("shmem")
         return out
@@ -579,6 +600,12 @@ class Soak:
             "faults_injected": c["faults_injected"],
             "faults_survived": c["faults_survived"],
             "messages_rejected": c["messages_rejected"],
+            "frames_lost": c["frames_lost"],
+            "presses_lost": c["presses_lost"],
+            "internal_errors": c["internal_errors"],
+            "rss_start_max_end_kb": [next((r["start_kb"] for r in self.rss if r.get("start_kb")), None),
+                                     max(self.rss_max_kb, max((r.get("end_kb") or 0 for r in self.rss), default=0)),
+                                     self.rss[-1].get("end_kb") if self.rss else None],
             "flood_sent": c["flood_sent"],
             "router_restarts": self.router.restarts,
             "daemon_starts": self.daemon.starts,

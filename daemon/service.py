@@ -27,7 +27,7 @@ import numpy as np
 
 from hapticalign import __version__
 from hapticalign.core import Estimate, Pose, StylusState
-from hapticalign.daemon import device_health, payloads, plausible
+from hapticalign.daemon import device_health, ingest, payloads, plausible
 from hapticalign.daemon.capture import Capturer, PressTrigger
 from hapticalign.daemon.config import DaemonConfig
 from hapticalign.daemon.controls import COMMANDS, Button2Gesture, run_command
@@ -72,6 +72,10 @@ MIN_STATUS_GAP_NS = 50_000_000
 WORKER_IDLE_S = 0.05
 # Stream payloads waiting for the worker, at most (a flood beyond it is counted and dropped).
 MAX_INBOX_BYTES = 16 * 1024 * 1024
+# The device reader thread's nice value: ahead of zenoh's, the worker's and any local flooder's.
+READER_NICE = -10
+_RATE_ERR = PayloadError("rate", f"over the per-key budget ({ingest.PER_KEY_PER_S}/s, "
+                                 f"{ingest.PER_KEY_BYTES_PER_S // 1048576} MiB/s); dropped unread")
 
 
 def _quat(s: StylusState) -> tuple:
@@ -228,6 +232,7 @@ class Daemon:
         self._inbox_bytes = 0
         self._inbox_lock = threading.Lock()
         self.inbox_dropped = 0
+        self.ingest = ingest.IngestGate()
         self._edge: tuple[int, int] | None = None          # (device ns, host ns) of the last button-1 edge
         self.memo: EstimateMemo | None = None
         self._stop = threading.Event()
@@ -306,6 +311,8 @@ class Daemon:
         self.session = CalibrationSession(self.cfg.session, self.memo)
         if hasattr(self._reader, "report_edges"):
             self._reader.report_edges = True
+        if hasattr(self._reader, "nice"):
+            self._reader.nice = READER_NICE   # where the unit allows it (docs/service.md: LimitNICE)
         self._worker = named_thread(self._work, "hapticalign-worker", "ha-worker")
         self._worker.start()
         self._reader.add_listener(self._on_device)
@@ -472,6 +479,10 @@ class Daemon:
             if size > self.cfg.xr.max_payload_bytes:   # refused before it is even copied out of zenoh
                 self._on_malformed(key, PayloadError("too_large", f"payload of {size} bytes exceeds the "
                                                      f"{self.cfg.xr.max_payload_bytes}-byte cap"), size, now)
+                return
+            if not self.ingest.admit(key, size, now):   # a flood: dropped unread, counted, not recorded
+                self.malformed.add(key, _RATE_ERR)
+                self._status_dirty.set()
                 return
             with self._inbox_lock:   # several zenoh callback threads may add at once
                 if self._inbox_bytes + size > MAX_INBOX_BYTES:
@@ -852,7 +863,8 @@ class Daemon:
             "device": device,
             "streams": {"hmd": self.hmd.stats(now), "fingertip": self.fingertip.stats(now),
                         "stylus": {"received": self.stylus_states, "published": self.stylus_published, "buttons": self.button_events},
-                        "waiting": len(self._inbox), "dropped_overload": self.inbox_dropped},
+                        "waiting": len(self._inbox), "dropped_overload": self.inbox_dropped,
+                        "rate_limited": self.ingest.stats()["dropped"]},
             "presses": snap["presses"],
             "rejections": snap["rejections"],
             "finish_reason": snap.get("finish_reason"),

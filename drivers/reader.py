@@ -20,7 +20,7 @@ from hapticalign.drivers.events import ButtonEdge, ButtonEvent, ConnectionEvent
 from hapticalign.drivers.ring import StateRing
 from hapticalign.drivers.url import open_device
 from hapticalign.errors import DeviceError, DevicePermissionError
-from hapticalign.threads import named_thread
+from hapticalign.threads import named_thread, raise_priority
 
 log = logging.getLogger("hapticalign.drivers")
 
@@ -53,6 +53,9 @@ class DeviceReader:
         self._open_options = dict(open_options or {})
         self._factory = device_factory or open_device
         self.report_edges = bool(report_edges)
+        # the thread's nice value to ask for (None: leave it); what it got, for stats
+        self.nice: int | None = None
+        self.priority = "unchanged"
         self.ring = StateRing(int(ring_seconds * expected_rate_hz * 1.2) + 16) if ring_seconds > 0 else None
         self._last_state: StylusState | None = None
         # without a ring, rate_hz counts states in whole 1 s windows: the current one's end and count, the last one's count
@@ -168,6 +171,7 @@ class DeviceReader:
             reconnects=max(0, self._connects - 1),
             stalls=self._stalls,
             listener_errors=self._listener_errors,
+            priority=self.priority,
             last_error=self.last_error,
         )
         return out
@@ -242,6 +246,9 @@ class DeviceReader:
             self._emit(ConnectionEvent(False, self.url, reason, now))
 
     def _run(self) -> None:
+        if self.nice is not None:
+            self.priority = raise_priority(self.nice)
+            log.info("%s: reader thread at %s", self.url, self.priority)
         backoff = self.backoff_min
         while not self._stop.is_set():
             if self._dev is None:

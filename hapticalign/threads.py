@@ -33,3 +33,19 @@ def named_thread(target: Callable[[], None], name: str, os_name: str) -> threadi
         target()
 
     return threading.Thread(target=run, name=name, daemon=True)
+
+
+def raise_priority(nice: int) -> str:
+    """Lower the calling thread's nice value to ``nice`` (Linux: per thread). Needs CAP_SYS_NICE or an
+    RLIMIT_NICE that allows it (systemd: ``LimitNICE=``); returns what was done, in words, for status."""
+    import os
+
+    try:
+        now = os.getpriority(os.PRIO_PROCESS, 0)
+        if now <= nice:
+            return f"nice {now}"
+        os.setpriority(os.PRIO_PROCESS, 0, nice)     # who=0: the calling thread only, on Linux
+        return f"nice {os.getpriority(os.PRIO_PROCESS, 0)}"
+    except (OSError, AttributeError) as exc:
+        return f"nice {os.getpriority(os.PRIO_PROCESS, 0) if hasattr(os, 'getpriority') else '?'} " \
+               f"(could not raise to {nice}: {getattr(exc, 'strerror', None) or exc})"
