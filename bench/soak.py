@@ -43,6 +43,10 @@ from hapticalign.bench.soak_faults import NEW_FAULTS
 from hapticalign.processes import stop_process
 
 FAULTS = ("unplug", "zenoh", "flood", "sigkill", "xr_restart") + NEW_FAULTS
+# The simulated Touch's writer thread runs at this nice value (where allowed): it stands for a device
+# that keeps its own time; starved by the bench's own load (the flood sender, on 2 cores) it fell
+# 287 ms behind and dropped the frames itself (its max_late_ms shows in each calibration's record).
+TOUCH_NICE = -15
 # Faults that lose stylus frames by design (the port is gone, the process killed): not in the totals.
 _LOSSY = ("unplug", "sigkill", "frozen")
 FLOOD_N = 10_000
@@ -416,6 +420,7 @@ class Soak:
         finals_before = len(self.monitor.finals())
         scene = Scene(sc, self.xr_session, prefix=self.prefix, link=self.link, publish_truth=False,
                       touch_rate_hz=self.touch_hz, seed=self.seed)
+        scene.touch.nice = TOUCH_NICE
         if self._xr_offset_ns is None:
             self._xr_offset_ns = scene.headset.source_offset_ns
         resets_before = None
@@ -521,7 +526,8 @@ class Soak:
         finally:
             scene.stop()
             self.history.append({k: out.get(k) for k in ("n", "fault", "completed", "survived", "pid", "rss_kb", "frames_lost",
-                                                         "presses_lost", "internal_errors")})
+                                                         "presses_lost", "internal_errors", "sim_max_late_ms",
+                                                         "sim_write_blocked")})
             if out.get("rss_kb") is not None:
                 self.history[-1]["shmem_kb"] = (split or {}).get("shmem")
         return out

@@ -49,11 +49,13 @@ def accounting(before: dict, st: dict | None, scene, n_presses: int) -> dict:
     states missing; a press the scenario put too close to another is its own rejection, not a
     loss), internal errors during this calibration."""
     after = snapshot(st)
-    dropped = int(scene.touch.stats().get("frames_dropped", 0))
+    ts = scene.touch.stats()
+    dropped = int(ts.get("frames_dropped", 0))
     presses = (st or {}).get("presses") or {}
     captured = int(presses.get("accepted", 0)) + int(presses.get("rejected", 0))
     stale = sum(1 for r in (st or {}).get("rejections", []) if r.get("reason") == "stale")
     return {"frames_lost": max(after["lost_frames"] - before["lost_frames"], dropped), "sim_frames_dropped": dropped,
+            "sim_max_late_ms": ts.get("max_late_ms"), "sim_write_blocked": ts.get("write_blocked"),
             "presses_lost": max(0, n_presses - captured) + stale,
             "internal_errors": after["internal_errors"] - before["internal_errors"]}
 

@@ -58,6 +58,8 @@ class SimTouch(SimWorker):
         self._backlog_max = int(backlog_s * rate_hz * 96) + 96
         self.frames_written = 0
         self.frames_dropped = 0
+        self.max_late_ns = 0
+        self.write_blocked = 0
         self.bytes_written = 0
         self.unplugs = 0
         self.started_ns = 0
@@ -138,10 +140,21 @@ class SimTouch(SimWorker):
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive() and not self.source.finished
 
+    # The writer thread's nice value (None: as started). A bench sets it better than the host's
+    # other work, as a real device keeps its own time whatever the host does (threads.raise_priority).
+    nice: int | None = None
+
     def _run(self) -> None:
+        if self.nice is not None:
+            from hapticalign.threads import raise_priority
+
+            raise_priority(self.nice)
         src = self.source
         while not self._stop.is_set() and not src.finished:
             now = time.monotonic_ns()
+            # how late this turn came after its first due tick: the simulator's own starvation,
+            # told apart from a reader that does not drain the pty (write_blocked)
+            self.max_late_ns = max(self.max_late_ns, now - src.next_due_ns())
             elapsed = (now - self.started_ns) / 1e9
             while self._plan and self._plan[0][0] <= elapsed:
                 _, action = self._plan.pop(0)
@@ -183,6 +196,7 @@ class SimTouch(SimWorker):
         try:
             n = os.write(self._master, data)
         except (BlockingIOError, InterruptedError):
+            self.write_blocked += 1
             return
         except OSError:
             return
@@ -207,4 +221,5 @@ class SimTouch(SimWorker):
                 "bytes_written": self.bytes_written, "unplugs": self.unplugs, "pty_path": self.pty_path,
                 "link": self.link, "frames_encoded": self.source.frames_encoded,
                 "ticks": self.source.k,
-                "frames_suppressed": self.source.frames_suppressed}
+                "frames_suppressed": self.source.frames_suppressed,
+                "max_late_ms": round(self.max_late_ns / 1e6, 1), "write_blocked": self.write_blocked}
