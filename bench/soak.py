@@ -474,7 +474,7 @@ class Soak:
             split = rss_split(self.daemon.pid)
             proc = self.rss[-1]
             proc["calibrations"] += 1
-            if fault == "flood" and split:
+            if fault in ("flood", "big_flood") and split:
                 proc["floods"].append({"n": self._n, **split})
             if completed:
                 self.counts["sessions_completed"] += 1
@@ -527,7 +527,7 @@ class Soak:
             scene.stop()
             self.history.append({k: out.get(k) for k in ("n", "fault", "completed", "survived", "pid", "rss_kb", "frames_lost",
                                                          "presses_lost", "internal_errors", "sim_max_late_ms",
-                                                         "sim_write_blocked")})
+                                                         "sim_write_blocked", "xr_seq_gaps", "sim_headset_late_ms")})
             if out.get("rss_kb") is not None:
                 self.history[-1]["shmem_kb"] = (split or {}).get("shmem")
         return out

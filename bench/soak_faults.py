@@ -40,7 +40,8 @@ def snapshot(st: dict | None) -> dict:
     st = st or {}
     stats = (st.get("device") or {}).get("stats") or {}
     return {"lost_frames": int(stats.get("lost_frames", 0)), "internal_errors": int(st.get("internal_errors", 0)),
-            "received": int(((st.get("streams") or {}).get("stylus") or {}).get("received", 0))}
+            "received": int(((st.get("streams") or {}).get("stylus") or {}).get("received", 0)),
+            "xr_seq_gaps": sum(int(((st.get("streams") or {}).get(k) or {}).get("seq_gaps", 0)) for k in ("hmd", "fingertip"))}
 
 
 def accounting(before: dict, st: dict | None, scene, n_presses: int) -> dict:
@@ -57,6 +58,11 @@ def accounting(before: dict, st: dict | None, scene, n_presses: int) -> dict:
     return {"frames_lost": max(after["lost_frames"] - before["lost_frames"], dropped), "sim_frames_dropped": dropped,
             "sim_max_late_ms": ts.get("max_late_ms"), "sim_write_blocked": ts.get("write_blocked"),
             "presses_lost": max(0, n_presses - captured) + stale,
+            # the headset's samples that never arrived (zenoh drops a DROP publisher's samples behind
+            # a BLOCK flooder's on a full link), and how late the simulated headset itself published
+            "xr_seq_gaps": sum(int((((st or {}).get("streams") or {}).get(k) or {}).get("seq_gaps", 0))
+                               for k in ("hmd", "fingertip")) - before.get("xr_seq_gaps", 0),
+            "sim_headset_late_ms": round(float(scene.headset.counts.get("late_ms_max", 0.0)), 1),
             "internal_errors": after["internal_errors"] - before["internal_errors"]}
 
 

@@ -30,6 +30,7 @@ from hapticalign.core import Estimate, Pose, StylusState
 from hapticalign.daemon import device_health, ingest, payloads, plausible
 from hapticalign.daemon.capture import Capturer, PressTrigger
 from hapticalign.daemon.config import DaemonConfig
+from hapticalign.daemon.heap import HeapTrimmer
 from hapticalign.daemon.controls import COMMANDS, Button2Gesture, run_command
 from hapticalign.daemon.payloads import JSON_ENCODING, PayloadError, WorldSample, fill_world_quats
 from hapticalign.daemon.recording_pipe import RecordingPipe
@@ -233,6 +234,7 @@ class Daemon:
         self._inbox_lock = threading.Lock()
         self.inbox_dropped = 0
         self.ingest = ingest.IngestGate()
+        self.heap = HeapTrimmer()
         self._edge: tuple[int, int] | None = None          # (device ns, host ns) of the last button-1 edge
         self.memo: EstimateMemo | None = None
         self._stop = threading.Event()
@@ -476,6 +478,7 @@ class Daemon:
         try:
             key = str(sample.key_expr)
             size = len(sample.payload)
+            self.heap.note(size)
             if size > self.cfg.xr.max_payload_bytes:   # refused before it is even copied out of zenoh
                 self._on_malformed(key, PayloadError("too_large", f"payload of {size} bytes exceeds the "
                                                      f"{self.cfg.xr.max_payload_bytes}-byte cap"), size, now)
@@ -618,6 +621,7 @@ class Daemon:
                     self._run_job(job)
                 self._process_pending()
                 self._process_speculation()
+                self.heap.maybe_trim(idle=not self._inbox and not self._pending)
                 now = self._now()
                 # On change, but at most every MIN_STATUS_GAP_NS: a flood of bad payloads marks it dirty each time.
                 if (self._status_dirty.is_set() and now - last_status >= MIN_STATUS_GAP_NS) or now - last_status >= interval:
@@ -864,7 +868,7 @@ class Daemon:
             "streams": {"hmd": self.hmd.stats(now), "fingertip": self.fingertip.stats(now),
                         "stylus": {"received": self.stylus_states, "published": self.stylus_published, "buttons": self.button_events},
                         "waiting": len(self._inbox), "dropped_overload": self.inbox_dropped,
-                        "rate_limited": self.ingest.stats()["dropped"]},
+                        "rate_limited": self.ingest.stats()["dropped"], "heap_trims": self.heap.trims},
             "presses": snap["presses"],
             "rejections": snap["rejections"],
             "finish_reason": snap.get("finish_reason"),

@@ -107,6 +107,11 @@ class ClockOffset:
         return None if off is None else int(source_time_ns) + off
 
 
+# A stream's samples kept at most, per second of keep_s: 5x the fastest XR stream (the ingest
+# budget lets 1000/s through per key; the oldest beyond this go).
+MAX_RATE_HZ = 500
+
+
 class SampleBuffer:
     """A bounded history of one stream's WorldSamples, queried on the host clock.
 
@@ -117,6 +122,7 @@ class SampleBuffer:
         self.name = name
         self.clock = clock or ClockOffset()
         self._keep_ns = int(keep_s * 1e9)
+        self._max_samples = int(keep_s * MAX_RATE_HZ)
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
         self._times: list[int] = []
@@ -150,6 +156,9 @@ class SampleBuffer:
                 self._times.insert(i, t)
                 self._samples.insert(i, sample)
             cut = bisect.bisect_left(self._times, self._times[-1] - self._keep_ns)
+            if len(self._times) > self._max_samples:
+                # a peer repeating one stamp is never "older than keep_s": bound the count too
+                cut = max(cut, len(self._times) - self._max_samples // 2)
             if cut > len(self._times) // 2 and cut > 256:
                 del self._times[:cut]
                 del self._samples[:cut]

@@ -148,3 +148,12 @@ def test_t_ns_outside_int64_or_negative_is_a_schema_error(t_ns):
 def test_int64_limits_themselves_are_accepted():
     text = json.dumps({"t_ns": 2**63 - 1, "position": [0, 0, 0], "orientation": [0, 0, 0, 1], "seq": 0}).encode()
     assert payloads.parse_hmd(text, convention="openxr", host_time_ns=1, max_bytes=4096).source_time_ns == 2**63 - 1
+
+
+def test_a_peer_repeating_one_stamp_cannot_grow_a_buffer_without_bound():
+    """No estimate yet: the first stamp defines it, and the same stamp again is ordinary; 50,000 of
+    them (100 s at the 500/s the buffer is sized for, over keep_s of 10 s) keep at most 5,000."""
+    buf = SampleBuffer("fingertip", clock=ClockOffset(rules=ClockRules()))
+    for k in range(50_000):
+        buf.add(WorldSample(10**15, HOST0 + k * 10_000, np.zeros(3), None))   # 100 kHz arrivals, within 0.5 s
+    assert buf.received == 50_000 and len(buf.since(0)) <= 5000

@@ -38,7 +38,8 @@ def test_short_soak_survives_every_fault(tmp_path):
     assert by_fault["zenoh"]["completed"] and res["faults_survived"]["sigkill"] == 1
     assert res["sessions_completed"] == 4 and res["sessions_killed"] == 1
     assert res["faults_survived"] == res["faults_injected"] == {"unplug": 1, "zenoh": 1, "flood": 1, "sigkill": 1,
-                                                                "xr_restart": 1}
+                                                                "xr_restart": 1, "stamps": 0, "huge_ints": 0,
+                                                                "big_flood": 0, "frozen": 0, "record_dir": 0}
     # every file reads back whole, the killed session's one repaired at restart
     assert res["mcap_files"] >= 4 and res["mcap_whole"] == res["mcap_files"], res["mcap_not_whole"]
     assert res["mcap_repaired"] >= 1
