@@ -492,7 +492,7 @@ class Soak:
                         self.counts[k] += out[k]
             if fault in NEW_FAULTS:
                 mal = {k: (st or {}).get("malformed", {}).get("by_reason", {}).get(k, 0)
-                       - ready.get("malformed", {}).get("by_reason", {}).get(k, 0) for k in ("clock", "schema", "range", "not_json")}
+                       - ready.get("malformed", {}).get("by_reason", {}).get(k, 0) for k in ("clock", "late", "schema", "range", "not_json")}
                 out.update(observed, malformed=mal)
                 out["survived"] = soak_faults.judge(fault, out, observed, st, completed, mal)
             elif fault == "unplug":

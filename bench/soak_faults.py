@@ -4,7 +4,7 @@
 
 - ``stamps``: fingertip samples stamped 3 s ahead of the headset clock and 2.5 s behind it, 0.3 s
   before presses 2 and 4, and absurd-but-valid ones (t_ns 1e15 and -1e18, a position 99 m away);
-  survived when every press was accepted and each was refused with its reason (clock, schema, range);
+  survived when every press was accepted and each was refused with its reason (clock, late, schema, range);
 - ``huge_ints``: 5,000-digit integers on both streams and as a ``cmd/start`` query payload,
   between presses; survived when each is refused as not_json, the query got a reply with an
   error, and no press was lost;
@@ -82,7 +82,7 @@ def inject(soak, fault: str, scene, press_t: list[float]) -> dict:
         for raw in (_tip(time.monotonic_ns() - 2_500_000_000), _tip(1e15), _tip(-1e18),
                     _tip(time.monotonic_ns(), (0.0, 99.0, 0.0))):
             _put(soak, "xr/fingertip", raw)
-        obs["sent"] = {"clock": 3, "schema": 1, "range": 1}
+        obs["sent"] = {"clock": 2, "late": 1, "schema": 1, "range": 1}
     elif fault == "huge_ints":
         wait(press_t[1] + 0.2)
         _put(soak, "xr/hmd", ('{"t_ns": %s, "position": [0, 0, 0], "orientation": [0, 0, 0, 1]}' % HUGE).encode())

@@ -19,9 +19,10 @@ from hapticalign import conventions
 from hapticalign.core import ABSURD_WORLD_M, QUAT_NORM_TOLERANCE, Estimate, Pose, as_quaternion, as_vector3
 from hapticalign.errors import InputError
 
-# clock: the stamp is an outlier of the stream's clock (daemon/clock_guard.py); range: a position
+# clock: stamped ahead of the stream's clock, late: behind it by more than any useful delay (both
+# daemon/clock_guard.py; late is also what a transport stall of over a second looks like); range: a position
 # no workspace has (daemon/plausible.py); rate: beyond the per-key budget (daemon/ingest.py).
-REASONS = ("too_large", "not_json", "non_finite", "schema", "value", "clock", "range", "rate")
+REASONS = ("too_large", "not_json", "non_finite", "schema", "value", "clock", "late", "range", "rate")
 INT64_MAX = 2**63 - 1
 JSON_ENCODING = "application/json"
 

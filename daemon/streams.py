@@ -136,11 +136,12 @@ class SampleBuffer:
 
     def add(self, sample: WorldSample) -> PayloadError | None:
         """File ``sample``; a clock outlier (``ClockOffset.observe_checked``) is not filed and comes
-        back as a PayloadError (reason ``clock``) for the caller to count, None otherwise."""
+        back as a PayloadError (reason ``clock``: stamped ahead, ``late``: behind) for the caller to
+        count, None otherwise."""
         verdict, detail = self.clock.observe_checked(sample.source_time_ns, sample.host_time_ns)
         if verdict == "outlier":
             self.clock_outliers += 1
-            return PayloadError("clock", f"{self.name}: {detail}")
+            return PayloadError("clock" if "ahead" in detail else "late", f"{self.name}: {detail}")
         jumped = verdict == "reset"    # a "shift" keeps the history: the same clock, a faster path
         with self._cond:
             if jumped:   # samples on the old epoch cannot be aligned with the new one

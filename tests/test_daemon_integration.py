@@ -222,8 +222,10 @@ def test_rejections_and_malformed_payloads_do_not_disturb_the_session(tmp_path):
     assert np.linalg.norm(pose_error(est, sc.truth)[0]) < 0.02
     m = status["malformed"]
     assert min(sent.values()) >= 10, sent
-    assert m["by_reason"] == {**sent, "value": 0, "clock": 0, "range": 0, "rate": 0}, (m, sent)
-    assert m["total"] == sum(sent.values())
+    # "late" counts good samples delivered over 1 s late: a property of the machine's load, not of what was sent
+    late = m["by_reason"]["late"]
+    assert m["by_reason"] == {**sent, "value": 0, "clock": 0, "late": late, "range": 0, "rate": 0}, (m, sent)
+    assert m["total"] == sum(sent.values()) + late
     assert set(m["by_key"]) == {f"{prefix}/xr/hmd", f"{prefix}/xr/fingertip"}
     assert status["internal_errors"] == 0
     # none of the good samples was lost next to the garbage

@@ -54,7 +54,7 @@ def test_one_future_stamp_is_an_outlier_and_moves_nothing():
 def test_absurd_but_valid_stamps_are_outliers(shift_ns, words):
     buf = stream()
     err = buf.add(sample(90, stamp_shift_ns=shift_ns))
-    assert err is not None and err.reason == "clock" and words in str(err)
+    assert err is not None and err.reason == ("clock" if words == "ahead" else "late") and words in str(err)
     assert buf.clock.offset_ns == OFFSET and buf.clock.resets == 0
 
 

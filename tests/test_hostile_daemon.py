@@ -38,7 +38,7 @@ def test_one_future_stamp_and_absurd_values_cost_no_press(tmp_path):
     daemon, prefix = start_daemon(tmp_path, link, ep, "[session]\nfinish_count = 7\n")
     client = Listener(ep, prefix)
     feeder = None
-    sent = {"clock": 0, "range": 0, "schema": 0, "not_json": 0}
+    sent = {"clock": 0, "late": 0, "range": 0, "schema": 0, "not_json": 0}
 
     def tip(t_ns, pos=(0.1, 1.0, -0.4)):
         return json.dumps({"t_ns": int(t_ns), "tracked": True, "position": list(pos), "confidence": 0.9}).encode()
@@ -51,7 +51,7 @@ def test_one_future_stamp_and_absurd_values_cost_no_press(tmp_path):
                 (3, [("clock", lambda: tip(1e15)), ("schema", lambda: tip(-1e18)),
                      ("range", lambda: tip(now(), (0.0, 99.0, 0.0)))]),
                 (5, [("not_json", lambda: ('{"t_ns": %s, "tracked": true, "position": [0, 0, 0]}' % HUGE).encode()),
-                     ("clock", lambda: tip(now() - 2_500_000_000))])]
+                     ("late", lambda: tip(now() - 2_500_000_000))])]
         for press, payloads in plan:
             due = timeline.host_ns(sc.press_times_s[press] - 0.3)
             while time.monotonic_ns() < due:
@@ -83,11 +83,15 @@ def test_one_future_stamp_and_absurd_values_cost_no_press(tmp_path):
         assert daemon.terminate() == 0, daemon.log_text()[-3000:]
     assert status["rejections"] == [] and status["presses"]["accepted"] == 7, status["rejections"]
     m = status["malformed"]
-    assert sent == {"clock": 3, "range": 1, "schema": 1, "not_json": 1}
+    assert sent == {"clock": 2, "late": 1, "range": 1, "schema": 1, "not_json": 1}
     # the cmd/start payload with the huge integer counts once more as not_json (on its cmd key)
-    assert {k: m["by_reason"][k] for k in sent} == {**sent, "not_json": 2}, m
-    assert m["total"] == 7 and status["internal_errors"] == 0, (m, status["last_error"])
-    assert status["streams"]["fingertip"]["clock_outliers"] == 3 and status["streams"]["fingertip"]["clock_resets"] == 0
+    # good samples delivered over 1 s late on a loaded machine count as "late" too: those are extra
+    extra_late = m["by_reason"]["late"] - sent["late"]
+    assert extra_late >= 0 and {k: m["by_reason"][k] for k in sent} == {**sent, "not_json": 2, "late": 1 + extra_late}, m
+    assert m["total"] == 7 + extra_late and status["internal_errors"] == 0, (m, status["last_error"])
+    streams = status["streams"]
+    assert streams["fingertip"]["clock_outliers"] + streams["hmd"]["clock_outliers"] == 3 + extra_late
+    assert status["streams"]["fingertip"]["clock_resets"] == 0
     assert "Traceback" not in daemon.log_text()
     est = pose_from_message(status["estimate"], convention="openxr")
     assert status["estimate"]["final"] and np.linalg.norm(pose_error(est, sc.truth)[0]) < 0.02

@@ -24,7 +24,7 @@ def test_hostile_faults_are_survived_and_counted(tmp_path):
                                                                           "presses_lost", "reply", "stalled_after_s",
                                                                           "exit_status", "message")} for r in results], log[-2000:])
     # each bad stamp refused with its reason, no press lost to it
-    assert by["stamps"]["malformed"]["clock"] >= 3 and by["stamps"]["malformed"]["range"] >= 1
+    assert by["stamps"]["malformed"]["clock"] >= 2 and by["stamps"]["malformed"]["late"] >= 1 and by["stamps"]["malformed"]["range"] >= 1
     assert by["stamps"]["presses_lost"] == 0 and by["huge_ints"]["presses_lost"] == 0
     # the cmd/start query with a 5,000-digit integer was answered with an error
     assert by["huge_ints"]["reply"]["ok"] is False and "digits" in by["huge_ints"]["reply"]["error"]
