@@ -440,7 +440,7 @@ class Soak:
             if ready is None:
                 self._fail(f"calibration {self._n}: daemon not ready with the device (fault {fault})")
                 return out
-            before = soak_faults.snapshot(ready)
+            acct_before = soak_faults.snapshot(ready)
             scene.release()
             t_rel = time.monotonic()
             press_t = [t_rel + t for t in sc.press_times_s]
@@ -486,7 +486,7 @@ class Soak:
             out["pid"], out["rss_kb"] = self.daemon.pid, split and split.get("rss")
             self.rss_max_kb = max(self.rss_max_kb, (split or {}).get("rss") or 0)
             if fault != "sigkill":   # a killed process's counters start again: nothing to compare
-                out.update(soak_faults.accounting(before, st, scene, len(sc.press_times_s)))
+                out.update(soak_faults.accounting(acct_before, st, scene, len(sc.press_times_s)))
                 if fault not in _LOSSY:
                     for k in ("frames_lost", "presses_lost", "internal_errors"):
                         self.counts[k] += out[k]

@@ -76,11 +76,11 @@ def inject(soak, fault: str, scene, press_t: list[float]) -> dict:
     wait = soak._wait_until
     obs: dict = {}
     if fault == "stamps":
+        clock = lambda: time.monotonic_ns() + scene.headset.source_offset_ns   # noqa: E731 (the headset's own clock)
         wait(press_t[1] - 0.3)
-        _put(soak, "xr/fingertip", _tip(time.monotonic_ns() + 3_000_000_000))
+        _put(soak, "xr/fingertip", _tip(clock() + 3_000_000_000))
         wait(press_t[3] - 0.3)
-        for raw in (_tip(time.monotonic_ns() - 2_500_000_000), _tip(1e15), _tip(-1e18),
-                    _tip(time.monotonic_ns(), (0.0, 99.0, 0.0))):
+        for raw in (_tip(clock() - 2_500_000_000), _tip(1e15), _tip(-1e18), _tip(clock(), (0.0, 99.0, 0.0))):
             _put(soak, "xr/fingertip", raw)
         obs["sent"] = {"clock": 2, "late": 1, "schema": 1, "range": 1}
     elif fault == "huge_ints":

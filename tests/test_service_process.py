@@ -116,16 +116,21 @@ def test_sighup_applies_safe_settings_and_keeps_running_on_a_bad_file(tmp_path):
     assert code == 0
 
 
-def test_unwritable_records_dir_is_reported_and_the_daemon_goes_on(tmp_path):
+def test_records_dir_broken_while_running_is_reported_and_the_daemon_goes_on(tmp_path):
+    """At start an unwritable records dir is refused (tests/test_hostile_faults.py); one that breaks
+    while the daemon runs (here: replaced by a regular file) turns into a loud status instead."""
     link, ep, station = tmp_path / "touch", loopback_endpoint(), _station()
     blocker = tmp_path / "not-a-dir"
-    blocker.write_text("a file where the records directory should be")
+    blocker.mkdir()
     touch = SimTouch(Scenario(2, n_presses=6), rate_hz=250.0, link=str(link), loop=True).start()
     d = Daemon(tmp_path, device=str(link), endpoint=ep, station=station, record_dir=blocker / "records",
                preexec_fn=preexec(), toml=NO_AUTO_START)
     c = Client(ep, d.prefix)
     try:
         c.wait_status(lambda s: s["device"]["connected"], 30, d.proc)
+        (blocker / "records").rmdir()
+        blocker.rmdir()
+        blocker.write_text("a file where the records directory's parent should be")
         assert c.command("start")["ok"]
         st = c.wait_status(lambda s: s["recording"]["ok"] is False, 10, d.proc)
         assert st["state"] == "collecting" and "not a directory" in st["recording"]["error"].lower(), st["recording"]

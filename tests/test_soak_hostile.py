@@ -3,6 +3,8 @@
 fault survived as bench/soak_faults.py defines it, no internal error anywhere, the counts in the
 summary. Whether a flood costs stylus frames is a performance figure: `hapticalign bench soak
 --schedule none,big_flood,big_flood,big_flood --touch-hz 1000` measures it (docs/service.md)."""
+import json
+
 import pytest
 
 from hapticalign.bench.soak import Soak
@@ -20,9 +22,8 @@ def test_hostile_faults_are_survived_and_counted(tmp_path):
         res = soak.finish()
     by = {r["fault"]: r for r in results}
     log = soak.daemon.log_text()
-    assert all(r["survived"] for r in results), ([{k: r.get(k) for k in ("fault", "survived", "completed", "malformed",
-                                                                          "presses_lost", "reply", "stalled_after_s",
-                                                                          "exit_status", "message")} for r in results], log[-2000:])
+    failed = [{k: v for k, v in r.items() if k not in ("flood_by_kind",)} for r in results if not r["survived"]]
+    assert not failed, json.dumps(failed) + log[-1500:]
     # each bad stamp refused with its reason, no press lost to it
     assert by["stamps"]["malformed"]["clock"] >= 2 and by["stamps"]["malformed"]["late"] >= 1 and by["stamps"]["malformed"]["range"] >= 1
     assert by["stamps"]["presses_lost"] == 0 and by["huge_ints"]["presses_lost"] == 0
