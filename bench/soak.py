@@ -500,7 +500,12 @@ class Soak:
                 out.update(observed)
             elif fault == "flood":
                 after = (st or {}).get("malformed", {}).get("total", 0)
-                out["rejected"] = after - observed["malformed_before"]
+                # good samples refused for their timing (over 1 s late, or ahead of a clock estimate a
+                # load spike left behind) count as late / clock: not the flood's, which has no stamps
+                timing = sum((st or {}).get("malformed", {}).get("by_reason", {}).get(k, 0)
+                             - (ready or {}).get("malformed", {}).get("by_reason", {}).get(k, 0) for k in ("late", "clock"))
+                out["refused_for_timing"] = timing
+                out["rejected"] = after - observed["malformed_before"] - timing
                 out["survived"] = bool(completed and out["rejected"] > 0)
             elif fault == "zenoh":
                 out["survived"] = bool(completed and self.daemon.pid == pid_before and self.daemon.alive())

@@ -32,7 +32,10 @@ def test_short_soak_survives_every_fault(tmp_path):
     x = by_fault["xr_restart"]
     assert x["completed"] and x["clock_resets"] > 0 and x["stale_rejections"] == 0, x
     # every malformed payload was refused and counted, and the calibration still finished
-    assert by_fault["flood"]["completed"] and by_fault["flood"]["rejected"] == FLOOD_N
+    # (beyond them: good samples of the same keys dropped over the per-key budget while the flood
+    # lasted, each of which shows as a sequence gap of its stream)
+    fl = by_fault["flood"]
+    assert fl["completed"] and FLOOD_N <= fl["rejected"] <= FLOOD_N + fl["xr_seq_gaps"], fl
     assert res["messages_rejected"] >= FLOOD_N
     # killed mid-session, restarted, and the next calibration finished
     assert by_fault["zenoh"]["completed"] and res["faults_survived"]["sigkill"] == 1
