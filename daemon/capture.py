@@ -109,9 +109,11 @@ class Capturer:
         """A capturer over fresh stream histories sized and clocked from a ``DaemonConfig``
         (``xr.clock``, ``xr.buffer_seconds``, ``device.ring_seconds``): the daemon's and replay's."""
         fixed = 0 if cfg.xr.clock == "host" else None
+        # a sample later than any capture waits for (capture.max_wait_ms) is refused as late
+        rules = ClockRules(late_s=max(ClockRules.late_s, cfg.capture.max_wait_ms / 1000.0))
         return cls(cfg.capture, cfg.xr,
-                   fingertip=SampleBuffer("fingertip", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed, rules=ClockRules())),
-                   hmd=SampleBuffer("hmd", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed, rules=ClockRules())),
+                   fingertip=SampleBuffer("fingertip", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed, rules=rules)),
+                   hmd=SampleBuffer("hmd", keep_s=cfg.xr.buffer_seconds, clock=ClockOffset(fixed_ns=fixed, rules=rules)),
                    stylus=StylusHistory(keep_s=max(cfg.device.ring_seconds, 2.0)))
 
     def windows(self, t_ns: int) -> CaptureWindows:

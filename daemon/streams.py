@@ -140,7 +140,9 @@ class SampleBuffer:
         count, None otherwise."""
         verdict, detail = self.clock.observe_checked(sample.source_time_ns, sample.host_time_ns)
         if verdict == "outlier":
-            self.clock_outliers += 1
+            with self._lock:
+                self.clock_outliers += 1
+                self._count_seq(sample.seq)   # it arrived: refused for its stamp, not lost on the way
             return PayloadError("clock" if "ahead" in detail else "late", f"{self.name}: {detail}")
         jumped = verdict == "reset"    # a "shift" keeps the history: the same clock, a faster path
         with self._cond:
@@ -166,12 +168,16 @@ class SampleBuffer:
             self.received += 1
             self.last_arrival_ns = sample.host_time_ns
             self._arrivals.append(sample.host_time_ns)
-            if sample.seq is not None:
-                if self._seq_last is not None and sample.seq > self._seq_last + 1:
-                    self.seq_gaps += sample.seq - self._seq_last - 1
-                self._seq_last = sample.seq
+            self._count_seq(sample.seq)
             self._cond.notify_all()
         return None
+
+    def _count_seq(self, seq: int | None) -> None:
+        """Sequence gaps: samples the source numbered that never arrived (lock held)."""
+        if seq is not None:
+            if self._seq_last is not None and seq > self._seq_last + 1:
+                self.seq_gaps += seq - self._seq_last - 1
+            self._seq_last = seq
 
     def window(self, start_host_ns: int, end_host_ns: int) -> list[WorldSample]:
         """Samples whose source time, mapped to the host clock, lies in [start, end]."""

@@ -157,3 +157,23 @@ def test_a_peer_repeating_one_stamp_cannot_grow_a_buffer_without_bound():
     for k in range(50_000):
         buf.add(WorldSample(10**15, HOST0 + k * 10_000, np.zeros(3), None))   # 100 kHz arrivals, within 0.5 s
     assert buf.received == 50_000 and len(buf.since(0)) <= 5000
+
+
+def test_a_sample_refused_for_its_stamp_is_no_sequence_gap():
+    buf = SampleBuffer("fingertip", clock=ClockOffset(rules=ClockRules()))
+    for k in range(10):
+        s = sample(k, stamp_shift_ns=3 * S if k == 5 else 0)
+        buf.add(WorldSample(s.source_time_ns, s.host_time_ns, s.position, None, seq=k))
+    assert buf.clock_outliers == 1 and buf.seq_gaps == 0
+    s12 = sample(12)
+    buf.add(WorldSample(s12.source_time_ns, s12.host_time_ns, s12.position, None, seq=12))   # 10 and 11 never came
+    assert buf.seq_gaps == 2
+
+
+def test_late_follows_the_longest_capture_wait():
+    from hapticalign.daemon.capture import Capturer
+    from hapticalign.daemon.config import load_config
+
+    cfg = load_config(None, flags={"capture": {"max_wait_ms": 2500.0}})
+    assert Capturer.from_config(cfg).fingertip.clock.guard.rules.late_s == 2.5
+    assert Capturer.from_config(load_config(None)).hmd.clock.guard.rules.late_s == 1.0
