@@ -26,7 +26,7 @@ DOCUMENTED_COMMANDS = (
     "estimate", "dataset build", "train", "export", "device monitor", "daemon", "config check", "config defaults",
     "bench estimators", "bench accuracy", "bench latency", "bench drivers", "bench recorder", "bench soak",
     "bench daemon", "sim touch", "sim xr", "sim scene", "sim sessions", "sim replay", "demo", "replay", "collect",
-    "status", "cmd", "keys",
+    "status", "cmd", "keys", "recording repair",
 )
 
 
