@@ -38,9 +38,17 @@ import time
 import uuid
 from pathlib import Path
 
+from hapticalign.bench import soak_faults
+from hapticalign.bench.soak_faults import NEW_FAULTS
 from hapticalign.processes import stop_process
 
-FAULTS = ("unplug", "zenoh", "flood", "sigkill", "xr_restart")
+FAULTS = ("unplug", "zenoh", "flood", "sigkill", "xr_restart") + NEW_FAULTS
+# The simulated Touch's writer thread runs at this nice value (where allowed): it stands for a device
+# that keeps its own time; starved by the bench's own load (the flood sender, on 2 cores) it fell
+# 287 ms behind and dropped the frames itself (its max_late_ms shows in each calibration's record).
+TOUCH_NICE = -15
+# Faults that lose stylus frames by design (the port is gone, the process killed): not in the totals.
+_LOSSY = ("unplug", "sigkill", "frozen")
 FLOOD_N = 10_000
 ROUTER_CODE = """
 import json, signal, sys, threading, zenoh
@@ -347,7 +355,10 @@ class Soak:
         self.monitor = Monitor(self.router.port, self.prefix)
         self.counts = {"calibrations": 0, "sessions_completed": 0, "sessions_killed": 0,
                        "faults_injected": {f: 0 for f in FAULTS}, "faults_survived": {f: 0 for f in FAULTS},
-                       "messages_rejected": 0, "flood_sent": 0, "failures": [], "restored_after_sigkill": 0}
+                       "messages_rejected": 0, "flood_sent": 0, "failures": [],
+                       "frames_lost": 0, "presses_lost": 0, "internal_errors": 0,
+                       "restored_after_sigkill": 0}
+        self.rss_max_kb = 0
         self._rejected_by_process = 0
         self.rss: list[dict] = []          # per daemon process: _process_rss() entries
         self.stop_s: float | None = None
@@ -412,6 +423,7 @@ class Soak:
         finals_before = len(self.monitor.finals())
         scene = Scene(sc, self.xr_session, prefix=self.prefix, link=self.link, publish_truth=False,
                       touch_rate_hz=self.touch_hz, seed=self.seed)
+        scene.touch.nice = TOUCH_NICE
         if self._xr_offset_ns is None:
             self._xr_offset_ns = scene.headset.source_offset_ns
         resets_before = None
@@ -431,11 +443,14 @@ class Soak:
             if ready is None:
                 self._fail(f"calibration {self._n}: daemon not ready with the device (fault {fault})")
                 return out
+            acct_before = soak_faults.snapshot(ready)
             scene.release()
             t_rel = time.monotonic()
             press_t = [t_rel + t for t in sc.press_times_s]
             observed = {}
-            if fault == "unplug":
+            if fault in NEW_FAULTS:
+                observed = soak_faults.inject(self, fault, scene, press_t)
+            elif fault == "unplug":
                 observed = self._unplug_between(scene, press_t)
             elif fault == "flood":
                 self._wait_until(press_t[1] + 0.2)
@@ -465,7 +480,7 @@ class Soak:
             split = rss_split(self.daemon.pid)
             proc = self.rss[-1]
             proc["calibrations"] += 1
-            if fault == "flood" and split:
+            if fault in ("flood", "big_flood") and split:
                 proc["floods"].append({"n": self._n, **split})
             if completed:
                 self.counts["sessions_completed"] += 1
@@ -475,12 +490,28 @@ class Soak:
                 self._fail(f"calibration {self._n} (fault {fault}) did not finish: "
                            f"{st and {k: st[k] for k in ('state', 'presses', 'device', 'last_error')}}")
             out["pid"], out["rss_kb"] = self.daemon.pid, split and split.get("rss")
-            if fault == "unplug":
+            self.rss_max_kb = max(self.rss_max_kb, (split or {}).get("rss") or 0)
+            if fault != "sigkill":   # a killed process's counters start again: nothing to compare
+                out.update(soak_faults.accounting(acct_before, st, scene, len(sc.press_times_s)))
+                if fault not in _LOSSY:
+                    for k in ("frames_lost", "presses_lost", "internal_errors"):
+                        self.counts[k] += out[k]
+            if fault in NEW_FAULTS:
+                mal = {k: (st or {}).get("malformed", {}).get("by_reason", {}).get(k, 0)
+                       - ready.get("malformed", {}).get("by_reason", {}).get(k, 0) for k in ("clock", "late", "schema", "range", "not_json")}
+                out.update(observed, malformed=mal)
+                out["survived"] = soak_faults.judge(fault, out, observed, st, completed, mal)
+            elif fault == "unplug":
                 out["survived"] = bool(completed and observed.get("saw_gone") and observed.get("same_session"))
                 out.update(observed)
             elif fault == "flood":
                 after = (st or {}).get("malformed", {}).get("total", 0)
-                out["rejected"] = after - observed["malformed_before"]
+                # good samples refused for their timing (over 1 s late, or ahead of a clock estimate a
+                # load spike left behind) count as late / clock: not the flood's, which has no stamps
+                timing = sum((st or {}).get("malformed", {}).get("by_reason", {}).get(k, 0)
+                             - (ready or {}).get("malformed", {}).get("by_reason", {}).get(k, 0) for k in ("late", "clock"))
+                out["refused_for_timing"] = timing
+                out["rejected"] = after - observed["malformed_before"] - timing
                 out["survived"] = bool(completed and out["rejected"] > 0)
             elif fault == "zenoh":
                 out["survived"] = bool(completed and self.daemon.pid == pid_before and self.daemon.alive())
@@ -505,7 +536,9 @@ class Soak:
                 self._fail(f"calibration {self._n}: fault {fault} not survived: {out}")
         finally:
             scene.stop()
-            self.history.append({k: out.get(k) for k in ("n", "fault", "completed", "pid", "rss_kb")})
+            self.history.append({k: out.get(k) for k in ("n", "fault", "completed", "survived", "pid", "rss_kb", "frames_lost",
+                                                         "presses_lost", "internal_errors", "sim_max_late_ms",
+                                                         "sim_write_blocked", "xr_seq_gaps", "sim_headset_late_ms")})
             if out.get("rss_kb") is not None:
                 self.history[-1]["shmem_kb"] = (split or {}).get("shmem")
         return out
@@ -585,6 +618,12 @@ class Soak:
             "faults_injected": c["faults_injected"],
             "faults_survived": c["faults_survived"],
             "messages_rejected": c["messages_rejected"],
+            "frames_lost": c["frames_lost"],
+            "presses_lost": c["presses_lost"],
+            "internal_errors": c["internal_errors"],
+            "rss_start_max_end_kb": [next((r["start_kb"] for r in self.rss if r.get("start_kb")), None),
+                                     max(self.rss_max_kb, max((r.get("end_kb") or 0 for r in self.rss), default=0)),
+                                     self.rss[-1].get("end_kb") if self.rss else None],
             "flood_sent": c["flood_sent"],
             "router_restarts": self.router.restarts,
             "daemon_starts": self.daemon.starts,

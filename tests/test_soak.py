@@ -32,7 +32,10 @@ def test_short_soak_survives_every_fault(tmp_path):
     x = by_fault["xr_restart"]
     assert x["completed"] and x["clock_resets"] > 0 and x["stale_rejections"] == 0, x
     # every malformed payload was refused and counted, and the calibration still finished
-    assert by_fault["flood"]["completed"] and by_fault["flood"]["rejected"] == FLOOD_N
+    # (beyond them: good samples of the same keys dropped over the per-key budget while the flood
+    # lasted, each of which shows as a sequence gap of its stream)
+    fl = by_fault["flood"]
+    assert fl["completed"] and FLOOD_N <= fl["rejected"] <= FLOOD_N + fl["xr_seq_gaps"], fl
     assert res["messages_rejected"] >= FLOOD_N
     # killed mid-session, restarted, and the next calibration finished
     assert by_fault["zenoh"]["completed"] and res["faults_survived"]["sigkill"] == 1
@@ -40,7 +43,8 @@ def test_short_soak_survives_every_fault(tmp_path):
     # the calibration made before the kill came back from the state directory (restored: true)
     assert res["restored_after_sigkill"] == 1
     assert res["faults_survived"] == res["faults_injected"] == {"unplug": 1, "zenoh": 1, "flood": 1, "sigkill": 1,
-                                                                "xr_restart": 1}
+                                                                "xr_restart": 1, "stamps": 0, "huge_ints": 0,
+                                                                "big_flood": 0, "frozen": 0, "record_dir": 0}
     # every file reads back whole, the killed session's one repaired at restart
     assert res["mcap_files"] >= 4 and res["mcap_whole"] == res["mcap_files"], res["mcap_not_whole"]
     assert res["mcap_repaired"] >= 1
