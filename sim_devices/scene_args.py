@@ -9,7 +9,7 @@ import argparse
 
 from hapticalign.errors import ConfigError
 
-NOISE_PROFILES = ("low", "default", "none")
+NOISE_PROFILES = ("low", "default", "field", "legacy", "none")
 
 
 def _indices(text: str) -> tuple[int, ...]:
@@ -60,7 +60,8 @@ def noise_profile(name: str):
     from hapticalign.sim_devices.physical.noise import NoiseProfile
 
     try:
-        return {"low": NoiseProfile.low, "default": NoiseProfile.default, "none": NoiseProfile.noise_free}[name]()
+        return {"low": NoiseProfile.low, "default": NoiseProfile.default, "field": NoiseProfile.field,
+                "legacy": NoiseProfile.legacy, "none": NoiseProfile.noise_free}[name]()
     except KeyError:
         raise ConfigError(f"noise: {name!r} is not one of {', '.join(NOISE_PROFILES)}") from None
 

@@ -11,11 +11,23 @@ def test_workspace_matches_published_size_within_15_percent_per_axis():
     assert np.all(np.abs(ratio - 1.0) < 0.15), f"W×H×D {ext.round()} mm vs {PUBLISHED_WORKSPACE_MM}"
 
 
-def test_stylus_in_the_inkwell_reports_the_origin_with_pen_axes_aligned_to_the_device():
+def test_stylus_in_the_inkwell_reads_the_openhaptics_home_with_pen_axes_aligned_to_the_device():
+    # research (physical-facts.md): the OpenHaptics origin is not the inkwell; a docked stylus reads
+    # about (0, -65.5, -88.1) mm (a Touch driver's comment; drivers/vectors.py home_inkwell)
     kin = TouchKinematics()
     pose = kin.forward(kin.home_joints_rad)
-    assert np.allclose(pose.translation, 0.0, atol=1e-12)
+    assert np.allclose(pose.translation * 1000, [0.0, -65.51, -88.11], atol=0.01)
     assert pose.rotation.magnitude() < 1e-12
+
+
+def test_presses_stay_in_the_usable_workspace():
+    # spec sheet (research): usable workspace 160 W x 120 H x 70 D mm
+    from hapticalign.sim_devices.physical import simulate_press_session
+
+    pen = np.array([p.pen_position for i in range(20)
+                    for p in simulate_press_session(np.random.default_rng([3, i])).presses])
+    assert np.all(np.ptp(pen, axis=0) * 1000 <= np.array([160.0, 120.0, 70.0]) + 1e-9)
+    assert np.all(np.ptp(pen, axis=0) * 1000 >= 0.6 * np.array([160.0, 120.0, 70.0]))
 
 
 def test_inverse_reproduces_every_sampled_pose():

@@ -1,4 +1,5 @@
-"""Hand-tracking, HMD and QR measurement models."""
+"""Hand-tracking, HMD and QR measurement models: the mechanics, on the legacy profile (the field
+profile against published figures: test_sim_noise_field.py)."""
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -22,7 +23,7 @@ def _split(err: np.ndarray):
 
 
 def test_white_error_is_larger_along_the_view_ray_than_across_it():
-    prof = _white_only(NoiseProfile.default())
+    prof = _white_only(NoiseProfile.legacy())
     sn = prof.sample_session(np.random.default_rng(0))
     rng = np.random.default_rng(1)
     n = 4000
@@ -36,7 +37,7 @@ def test_white_error_is_larger_along_the_view_ray_than_across_it():
 
 
 def test_single_and_vectorised_measurements_share_the_covariance():
-    prof = _white_only(NoiseProfile.default())
+    prof = _white_only(NoiseProfile.legacy())
     cov = prof.fingertip_white_covariance(HMD, TIP)
     assert np.allclose(cov, cov.T)
     w, v = np.linalg.eigh(cov)
@@ -49,7 +50,7 @@ def test_single_and_vectorised_measurements_share_the_covariance():
 
 
 def test_bias_is_systematic_smooth_and_differs_between_sessions():
-    prof = NoiseProfile.default()
+    prof = NoiseProfile.legacy()
     a = prof.sample_session(np.random.default_rng(3))
     b = prof.sample_session(np.random.default_rng(4))
     near = TIP + np.array([0.002, 0.0, 0.0])
@@ -66,7 +67,7 @@ def test_bias_is_systematic_smooth_and_differs_between_sessions():
 
 
 def test_gross_errors_are_rare_and_1_to_3_cm():
-    prof = NoiseProfile.default().replace(
+    prof = NoiseProfile.legacy().replace(
         fingertip_sigma_across_m=0.0, fingertip_sigma_along_m=0.0, fingertip_bias_std_m=0.0,
         fingertip_bias_field_m=0.0, gross_error_prob=0.05)
     sn = prof.sample_session(np.random.default_rng(6))
@@ -76,7 +77,7 @@ def test_gross_errors_are_rare_and_1_to_3_cm():
     assert 0.03 < gross.mean() < 0.07
     assert np.all((size[gross] >= 0.01) & (size[gross] <= 0.03))
     assert np.all(size[~gross] < 1e-12)
-    assert NoiseProfile.default().gross_error_prob <= 0.02  # rare by default
+    assert NoiseProfile.legacy().gross_error_prob <= 0.02  # rare by default
 
 
 def test_low_profile_is_about_a_millimetre_and_noise_free_is_exact():
@@ -93,7 +94,7 @@ def test_low_profile_is_about_a_millimetre_and_noise_free_is_exact():
 
 
 def test_orientation_error_matches_its_sigma():
-    prof = NoiseProfile.default().replace(fingertip_rot_bias_deg=0.0)
+    prof = NoiseProfile.legacy().replace(fingertip_rot_bias_deg=0.0)
     sn = prof.sample_session(np.random.default_rng(8))
     n = 3000
     _, rot, _ = sn.measure_fingertips(np.random.default_rng(9), np.tile(TIP, (n, 1)), Rotation.identity(n), np.tile(HMD, (n, 1)))
@@ -102,7 +103,7 @@ def test_orientation_error_matches_its_sigma():
 
 
 def test_qr_ground_truth_within_2_5_mm_plus_size_error():
-    prof = NoiseProfile.default()
+    prof = NoiseProfile.legacy()
     sn = prof.sample_session(np.random.default_rng(10))
     truth = Pose(Rotation.from_rotvec([0.0, 0.0, 0.5]), np.array([0.5, 0.0, -0.4]))
     rng = np.random.default_rng(11)
@@ -113,7 +114,7 @@ def test_qr_ground_truth_within_2_5_mm_plus_size_error():
 
 
 def test_bias_covariance_matches_the_spread_of_session_biases():
-    prof = NoiseProfile.default()
+    prof = NoiseProfile.legacy()
     rng = np.random.default_rng(12)
     biases = np.array([prof.sample_session(rng).bias_at(TIP, HMD) for _ in range(4000)])
     assert np.allclose(np.cov(biases.T), prof.fingertip_bias_covariance(), atol=0.12 * prof.fingertip_bias_covariance().max())
@@ -121,7 +122,7 @@ def test_bias_covariance_matches_the_spread_of_session_biases():
 
 
 def test_joint_bias_covariance_between_samples_matches_the_spread_of_session_biases():
-    prof = NoiseProfile.default()
+    prof = NoiseProfile.legacy()
     rng = np.random.default_rng(13)
     hmd = np.zeros((4, 3))
     tips = np.array([[0.5, 0.0, -0.4], [0.55, 0.05, -0.4], [0.45, -0.1, -0.3], [0.6, 0.2, -0.2]])

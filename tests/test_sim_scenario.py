@@ -61,7 +61,7 @@ def test_fingertip_truth_follows_device_pen_and_grip_and_the_head_looks_at_it():
     q = sc.joints(sc.press_times_s[0])
     assert np.allclose(sc.kin.forward(q).translation, sc.stylus_pose(sc.press_times_s[0]).translation)
     # starts docked in the inkwell
-    assert np.allclose(sc.stylus_pose(0.0).translation, 0.0)
+    assert np.allclose(sc.stylus_pose(0.0).translation * 1000, [0.0, -65.51, -88.11], atol=0.01)
 
 
 def test_latency_is_visible_in_measured_fingertips():

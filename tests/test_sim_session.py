@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from hapticalign.core import check_presses, press_from_json
+from hapticalign.core import Pose, check_presses, press_from_json
 from hapticalign.errors import InputError
 from hapticalign.sim_devices.physical import NoiseProfile, sample_user, simulate_press_session
 
@@ -63,8 +63,9 @@ def test_clustered_mode_keeps_every_fingertip_within_the_radius_of_one_point(rad
 
 def test_fingertip_truth_is_device_pose_times_pen_pose_times_grip():
     s = simulate_press_session(np.random.default_rng(8), n_presses=7)
-    for p, grip, f in zip(s.presses, s.true_grips, s.true_fingertips_W):
-        assert np.allclose((s.truth @ p.T_D_P @ grip).translation, f, atol=1e-12)
+    for p, r_true, grip, f in zip(s.presses, s.true_pen_rotations, s.true_grips, s.true_fingertips_W):
+        T_D_P = Pose(r_true, p.pen_position)   # the reported rotation carries the gimbal's error
+        assert np.allclose((s.truth @ T_D_P @ grip).translation, f, atol=1e-12)
         # the grip is the user's, varied a little per press
         assert np.linalg.norm(grip.translation - s.user.fingertip_offset_P) < 0.01
 

@@ -151,10 +151,12 @@ class SimulatedPressSource:
 
 def paper_user(seed: int = 0):
     """The one simulated user of the ``paper`` profile (the paper collected from a single user);
-    the accuracy benchmark's ``paper`` protocol uses the same user."""
+    the accuracy benchmark's ``paper`` protocol uses the same user. Its grip rotation is the one
+    fitted to the paper's Table 8 (``user.PAPER_GRIP_ROTVEC_DEG``)."""
     from hapticalign.sim_devices import physical
+    from hapticalign.sim_devices.physical.user import paper_grip
 
-    return physical.sample_user(np.random.default_rng([seed, 101]))
+    return paper_grip(physical.sample_user(np.random.default_rng([seed, 101])))
 
 
 def samples_from_collection(rng: np.random.Generator, col, n_samples: int, *, label: str = "qr") -> dict:

@@ -15,14 +15,14 @@ import numpy as np
 
 from hapticalign.errors import ConfigError
 
-NOISE = ("default", "low", "none")
+NOISE = ("default", "field", "legacy", "low", "none")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--count", type=int, default=10, help="number of sessions (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     parser.add_argument("--placement", choices=("desk", "paper"), default="desk", help="placement profile (default desk)")
-    parser.add_argument("--noise", choices=NOISE, default="default", help="measurement noise profile (default default)")
+    parser.add_argument("--noise", choices=NOISE, default="default", help="measurement noise profile: default = field (measured error structure), legacy (before issue 19), low, none")
     parser.add_argument("--presses", type=int, default=None, help="presses per session (default: random 6–9)")
     parser.add_argument("--cluster-radius", type=float, default=None, metavar="M",
                         help="clustered mode: all fingertips within M metres of one point (paper §3.4)")
@@ -40,7 +40,7 @@ def run(args) -> int:
         raise ConfigError(f"--count: must be ≥ 0, got {args.count}")
     if args.presses is not None and not 1 <= args.presses <= 50:
         raise ConfigError(f"--presses: must be within 1…50, got {args.presses}")
-    noise = {"default": NoiseProfile.default, "low": NoiseProfile.low, "none": NoiseProfile.noise_free}[args.noise]()
+    noise = NoiseProfile.named(args.noise)
     out = sys.stdout if args.out == "-" else open(args.out, "w", encoding="utf-8")
     truth = open(args.truth, "w", encoding="utf-8") if args.truth else None
     try:

@@ -65,23 +65,27 @@ def simulate_collection(
     sway_phase = rng.uniform(0, 2 * np.pi, (3, 3))
 
     def world(t: np.ndarray):
-        """Pen T_D_P, fingertip T_W_F and HMD T_W_H at the times, all true, vectorised."""
+        """Pen T_D_P (its rotation as the device reports it: the gimbal's gain errors), fingertip
+        T_W_F and HMD T_W_H at the times, all true, vectorised."""
         q, off, r_pf = traj.sample(t)
         p_dp, r_dp = kin.positions(q), kin.rotations(q)
+        r_dp_reported = kin.rotations(sn.reported_joints(q)) if np.any(sn.gimbal_gain) else r_dp
         f_pos = truth.apply(p_dp + r_dp.apply(off))
         f_rot = truth.rotation * r_dp * r_pf
         eye = eye0 + (sway_amp[None] * np.sin(2 * np.pi * sway_hz[None] * t[:, None, None] + sway_phase[None])).sum(axis=2)
         h_rot = look_at_many(eye, f_pos)
-        return p_dp, r_dp, f_pos, f_rot, eye + h_rot.apply(user.hmd_offset_H), h_rot
+        return p_dp, r_dp_reported, f_pos, f_rot, eye + h_rot.apply(user.hmd_offset_H), h_rot
 
     # The first samples show the hand before t = 0: start the clock one latency in.
     times = noise.latency_s + np.arange(int(round(duration_s * rate_hz))) / rate_hz
     n = len(times)
     p_dp, r_dp, f_true, _, h_pos, h_rot = world(times)
-    _, _, f_shown, f_rot_shown, h_shown, _ = world(times - noise.latency_s)
+    # each hand sample shows the hand one latency earlier, the latency drawn per sample
+    latency = noise.sample_latency(rng, n) if noise.latency_std_s > 0 else noise.latency_s
+    _, _, f_shown, f_rot_shown, h_shown, _ = world(times - latency)
     h_meas, h_rot_meas = sn.measure_hmds(rng, h_pos, h_rot)
     f_meas, f_rot_meas, gross = sn.measure_fingertips(rng, f_shown, f_rot_shown, h_shown)
-    tracked = _tracked_mask(rng, times - noise.latency_s, noise)
+    tracked = _tracked_mask(rng, times - latency, noise)
     f_meas[~tracked] = np.nan
     f_quat = f_rot_meas.as_quat()
     f_quat[~tracked] = np.nan

@@ -1,8 +1,9 @@
 """Forward and inverse kinematics of the 3D Systems Touch: 3 arm joints + 3 gimbal joints.
 
 Everything is in the device frame {D} (metres): OpenHaptics axes, x right, y up, z toward the user,
-origin at the inkwell (the gimbal centre with the stylus docked), so ``forward(home_joints)`` is the
-identity pose. The reported point is the gimbal centre (hapticalign.stylus).
+origin where OpenHaptics puts it: a docked stylus reads (0, −65.51, −88.11) mm (research: a
+driver's comment; the project's ``home_inkwell`` protocol vector), so ``forward(home_joints)`` is
+that point with the identity rotation. The reported point is the gimbal centre (hapticalign.stylus).
 
 Joint vector (radians), OpenHaptics order ``(waist, shoulder, elbow, yaw, pitch, roll)``:
 - waist, shoulder, elbow follow the sawSensablePhantom URDF (``models/urdf/omni.urdf``): waist about
@@ -44,8 +45,14 @@ HOME_JOINTS_RAD = np.array([0.0, 0.25, -0.80, 0.0, 0.0, 0.0])
 # alone overstate the height and depth the casing and cables allow, so these bound the reach too.
 MEASURED_RANGE_MM = np.array([[-215.0, 215.0], [-112.0, 203.0], [-123.0, 95.0]])
 MEASURED_INKWELL_MM = np.array([0.0, -65.51, -88.11])
-# The same box in {D} (metres, relative to the inkwell).
-REACH_BOX_M = (MEASURED_RANGE_MM - MEASURED_INKWELL_MM[:, None]) / 1000.0
+# The docked gimbal centre in {D} (m): {D} is the OpenHaptics frame, whose origin is not the inkwell.
+INKWELL_M = MEASURED_INKWELL_MM / 1000.0
+# The same box in {D} (metres).
+REACH_BOX_M = MEASURED_RANGE_MM / 1000.0
+# The box users press in: the Touch's usable (force-feedback) workspace, 160 W × 120 H × 70 D mm
+# (spec sheet, research), centred on the OpenHaptics origin (assumed: OpenHaptics' usable-workspace
+# box is reported about its origin; unverified). Press positions are drawn inside it.
+USABLE_BOX_M = np.array([[-0.080, 0.080], [-0.060, 0.060], [-0.035, 0.035]])
 
 PUBLISHED_WORKSPACE_MM = np.array([431.0, 348.0, 165.0])  # W × H × D, paper §2.4
 
@@ -110,7 +117,7 @@ class TouchKinematics:
         fwd, up = fu[:, 0], fu[:, 1]
         # Waist about +y: a positive angle swings the arm toward +x.
         p = np.stack([np.sin(q[:, 0]) * fwd, up, np.cos(q[:, 0]) * fwd], axis=-1)
-        return p - _HOME_FROM_SHOULDER
+        return p - _HOME_FROM_SHOULDER + INKWELL_M
 
     def rotations(self, joints_rad: np.ndarray) -> Rotation:
         """Stylus orientations R_D_P for joints ``(N, 6)``."""
@@ -130,7 +137,7 @@ class TouchKinematics:
     # -- inverse ---------------------------------------------------------------------------
     def inverse(self, T_D_P: Pose) -> np.ndarray | None:
         """Joint vector ``(6,)`` reaching T_D_P within the limits, or None if it is unreachable."""
-        p = np.asarray(T_D_P.translation, dtype=float) + _HOME_FROM_SHOULDER
+        p = np.asarray(T_D_P.translation, dtype=float) - INKWELL_M + _HOME_FROM_SHOULDER
         waist = float(np.arctan2(p[0], p[2]))
         fwd = float(np.hypot(p[0], p[2]))
         up = float(p[1])
@@ -158,6 +165,12 @@ class TouchKinematics:
         return bool(np.all(q >= limits[:, 0] - 1e-9) and np.all(q <= limits[:, 1] + 1e-9))
 
     # -- sampling --------------------------------------------------------------------------
+    @staticmethod
+    def in_usable_box(positions_D: np.ndarray) -> np.ndarray:
+        """Boolean ``(N,)``: gimbal-centre positions (m, {D}) inside the usable workspace box."""
+        p = np.atleast_2d(positions_D)
+        return np.all((p >= USABLE_BOX_M[:, 0]) & (p <= USABLE_BOX_M[:, 1]), axis=1)
+
     @staticmethod
     def in_reach_box(positions_D: np.ndarray) -> np.ndarray:
         """Boolean ``(N,)``: gimbal-centre positions (m, {D}) inside the measured reach box."""

@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from hapticalign.core import Pose
 from hapticalign.errors import InputError
-from hapticalign.sim_devices.physical.kinematics import TouchKinematics
+from hapticalign.sim_devices.physical.kinematics import USABLE_BOX_M, TouchKinematics
 from hapticalign.sim_devices.physical.user import SimUser
 
 # Assumed: how a right-handed user holds the stylus, in {D}: the back end up, toward the user
@@ -87,7 +87,8 @@ def sample_press_targets(
     cluster_radius_m: float | None = None,
     max_tries: int = 3_000,
 ) -> list[PressTarget]:
-    """n reachable press poses with their fingertips ≥ min_separation_m apart, or, in clustered
+    """n reachable press poses, the gimbal centre in the usable box (kinematics.USABLE_BOX_M), with
+    their fingertips ≥ min_separation_m apart, or, in clustered
     mode, all within cluster_radius_m of one reference point (paper §3.4; no separation rule).
 
     Raises InputError after ``max_tries`` consecutive candidates fail to fit.
@@ -97,8 +98,8 @@ def sample_press_targets(
     def candidate() -> tuple[Pose, Pose]:
         """A pen pose and grip: anywhere in reach, or with the fingertip near the reference."""
         rot, grip = sample_pen_orientation(rng), user.press_grip(rng)
-        if ref is None:
-            return Pose(rot, kin.positions(kin.sample_joints(rng, 1))[0]), grip
+        if ref is None:   # users press inside the usable workspace, not anywhere the arm reaches
+            return Pose(rot, rng.uniform(USABLE_BOX_M[:, 0], USABLE_BOX_M[:, 1])), grip
         d = rng.normal(size=3)
         f_W = ref + d / np.linalg.norm(d) * cluster_radius_m * rng.uniform() ** (1 / 3)
         return Pose(rot, T_D_W.apply(f_W) - rot.apply(grip.translation)), grip

@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Pose
 from hapticalign.errors import InputError
-from hapticalign.sim_devices.physical.kinematics import TABLE_Y_M
+from hapticalign.sim_devices.physical.kinematics import INKWELL_M, TABLE_Y_M
 from hapticalign.sim_devices.physical.user import SimUser
 
 # Columns of R_W_D: D's x (right) = −y_W, D's y (up) = +z_W, D's z (toward the user) = −x_W.
@@ -37,8 +37,10 @@ def _paper_biases() -> np.ndarray:
 PAPER_BIASES = _paper_biases()
 PAPER_BIASES.setflags(write=False)
 
-# Assumed: the paper's one physical placement, 0.5 m ahead of the headset and 0.40 m below it.
-_PAPER_BASE_TRANSLATION = np.array([0.50, 0.0, -0.40])
+# Assumed: the paper's one physical placement, its inkwell 0.5 m ahead of the headset and 0.40 m
+# below it. {D}'s origin is the OpenHaptics origin, INKWELL_M away from the inkwell.
+_PAPER_INKWELL_W = np.array([0.50, 0.0, -0.40])
+_PAPER_BASE_TRANSLATION = _PAPER_INKWELL_W - R_W_D_FACING_USER.apply(INKWELL_M)
 
 # Assumed ranges for `desk` placements.
 DESK_YAW_DEG = 30.0
@@ -80,11 +82,16 @@ def sample_placement(
         arm = user.arm_length_m if user is not None else rng.uniform(0.62, 0.80)
         forward = rng.uniform(*DESK_REACH_FRACTION) * arm
         lateral = rng.uniform(*DESK_LATERAL_M)
-        # The inkwell sits -TABLE_Y_M above the table top.
+        # {D}'s origin sits -TABLE_Y_M above the table top.
         up = -head - TABLE_Y_M
         yaw = Rotation.from_rotvec([0.0, 0.0, np.radians(rng.uniform(-DESK_YAW_DEG, DESK_YAW_DEG))])
         axis_angle = rng.uniform(0, 2 * np.pi)
         tilt_axis = np.array([np.cos(axis_angle), np.sin(axis_angle), 0.0])
         tilt = Rotation.from_rotvec(tilt_axis * np.radians(rng.uniform(*DESK_TILT_DEG)))
-        return Pose(tilt * yaw * R_W_D_FACING_USER, np.array([forward, lateral, up]))
+        rot = tilt * yaw * R_W_D_FACING_USER
+        # forward and lateral place the inkwell; {D}'s origin lies INKWELL_M from it, level with it
+        # plus the inkwell's height below the origin
+        inkwell_h = R_W_D_FACING_USER.apply(INKWELL_M)
+        t = np.array([forward, lateral, up]) - (yaw.apply(inkwell_h) * np.array([1.0, 1.0, 0.0]))
+        return Pose(rot, t)
     raise InputError(f"placement profile: {profile!r} is not 'paper' or 'desk'")

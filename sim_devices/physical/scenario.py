@@ -110,6 +110,9 @@ class Scenario:
         self._roll = np.radians(rng.normal(0.0, HEAD_ROLL_STD_DEG))
         self._dropouts = self._draw_dropouts(rng)
         self._gross_vectors = {i: self.session_noise.gross_error(rng) for i in self.gross_press_indices}
+        self._bounces = self._draw_bounces(rng)
+        # where a docked stylus sits in {D}: the simulated Touch flags the inkwell there
+        self.inkwell_position_m = self.kin.forward(self.kin.home_joints_rad).translation
 
     # -- script construction -------------------------------------------------------------------
     def _swing(self, rng: np.random.Generator, q: np.ndarray) -> np.ndarray:
@@ -137,6 +140,32 @@ class Scenario:
             out.append((tp - PRESS_VISIBLE_MARGIN_S, tp + PRESS_VISIBLE_MARGIN_S))
         return sorted(out)
 
+    def _draw_bounces(self, rng: np.random.Generator) -> list[tuple[float, np.ndarray]]:
+        """Per button edge: (edge time s, the extra level toggles in the bounce after it, s).
+
+        A bounce of U(button_bounce_s) after each edge, 1–4 toggles at random times within it
+        (an even number, so the level settles where the edge put it). Drawn only when modelled,
+        so that profiles without bounce keep their random streams."""
+        lo, hi = self.noise.button_bounce_s
+        if hi <= 0:
+            return []
+        edges = list(self.press_times_s) + list(self.press_times_s + self.button_hold_s)
+        if self.end_tap_time_s is not None:
+            edges += [self.end_tap_time_s, self.end_tap_time_s + self.button_hold_s]
+        out = []
+        for t in sorted(edges):
+            dur = rng.uniform(lo, hi)
+            k = 2 * int(rng.integers(1, 3))
+            out.append((float(t), np.sort(t + rng.uniform(0.0, dur, k))))
+        return out
+
+    def _bounced(self, t_s: float) -> bool:
+        """Whether the level at t is flipped by a bounce (an odd number of toggles passed)."""
+        for t0, toggles in self._bounces:
+            if t0 <= t_s < toggles[-1]:
+                return bool(np.sum(toggles <= t_s) % 2)
+        return False
+
     # -- truth ---------------------------------------------------------------------------------
     @property
     def true_fingertips_W(self) -> np.ndarray:
@@ -156,12 +185,29 @@ class Scenario:
         """T_D_P (m) at t."""
         return self.trajectory.stylus_pose(t_s)
 
+    def reported_stylus_pose(self, t_s: float) -> Pose:
+        """T_D_P as the device reports it at t: the rotation through the gimbal's gain errors."""
+        q = self.trajectory.joints(t_s)
+        if not np.any(self.session_noise.gimbal_gain):
+            return self.kin.forward(q)
+        return self.kin.forward(self.session_noise.reported_joints(q))
+
     def buttons(self, t_s: float) -> int:
-        """Button bitmask at t: bit 0 = button 1 (each press), bit 1 = button 2 (end tap)."""
+        """Button bitmask at t: bit 0 = button 1 (each press), bit 1 = button 2 (end tap); with the
+        profile's contact bounce after each edge."""
         mask = 0
-        if np.any((self.press_times_s <= t_s) & (t_s < self.press_times_s + self.button_hold_s)):
+        b1 = bool(np.any((self.press_times_s <= t_s) & (t_s < self.press_times_s + self.button_hold_s)))
+        b2 = self.end_tap_time_s is not None and self.end_tap_time_s <= t_s < self.end_tap_time_s + self.button_hold_s
+        if self._bounces and self._bounced(t_s):
+            near_tap = self.end_tap_time_s is not None and (
+                abs(t_s - self.end_tap_time_s) < 0.05 or abs(t_s - self.end_tap_time_s - self.button_hold_s) < 0.05)
+            if near_tap:
+                b2 = not b2
+            else:
+                b1 = not b1
+        if b1:
             mask |= BUTTON_1
-        if self.end_tap_time_s is not None and self.end_tap_time_s <= t_s < self.end_tap_time_s + self.button_hold_s:
+        if b2:
             mask |= BUTTON_2
         return mask
 
@@ -194,7 +240,8 @@ class Scenario:
         """
         if not self.is_tracked(t_s):
             return None, False
-        shown = t_s - self.noise.latency_s
+        # the latency varies per sample (mean noise.latency_s); is_tracked uses the mean
+        shown = t_s - (self.noise.sample_latency(rng) if self.noise.latency_std_s > 0 else self.noise.latency_s)
         pose, _ = self.session_noise.measure_fingertip(rng, self.fingertip_pose_true(shown), self.hmd_pose(shown).translation)
         for i, vec in self._gross_vectors.items():
             tp = self.press_times_s[i]

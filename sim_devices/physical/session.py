@@ -28,6 +28,7 @@ class SimSession:
     """A simulated session: the presses as measured plus everything true behind them.
 
     ``truth`` is T_W_D; ``true_fingertips_W`` (N, 3) the true fingertip positions in {W} (m);
+    ``true_pen_rotations`` R_D_P per press as it was (the presses carry the reported one);
     ``gross_indices`` the presses given a gross fingertip error; ``true_grips`` T_P_F per press;
     ``true_hmd`` T_W_H per press; ``joints`` (N, 6) the Touch joints at each press.
     """
@@ -41,6 +42,7 @@ class SimSession:
     true_grips: list[Pose] = field(default_factory=list)
     true_hmd: list[Pose] = field(default_factory=list)
     joints: np.ndarray | None = None
+    true_pen_rotations: list = field(default_factory=list)
 
     def to_json(self, convention: str = "internal") -> dict:
         """The session as one ``hapticalign estimate`` input object, world values in ``convention``
@@ -116,7 +118,8 @@ def simulate_press_session(
             hmd_position=hmd_meas.translation,
             fingertip_position=pos,
             pen_position=tgt.T_D_P.translation.copy(),
-            pen_orientation=tgt.T_D_P.rotation,
+            # the device reports the gimbal through its potentiometers' gain errors
+            pen_orientation=kin.rotations(sn.reported_joints(tgt.joints))[0],
             fingertip_orientation=f_meas.rotation,
             device_time_ns=t_ns,
             host_time_ns=t_ns + host_offset_ns,
@@ -132,4 +135,5 @@ def simulate_press_session(
         true_grips=[t.grip for t in targets],
         true_hmd=hmds,
         joints=np.array([t.joints for t in targets]),
+        true_pen_rotations=[t.T_D_P.rotation for t in targets],
     )

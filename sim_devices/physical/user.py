@@ -21,6 +21,19 @@ from hapticalign.stylus import FINGERTIP_OFFSET_PRIOR_STD_M, NOMINAL_FINGERTIP_O
 # and its mean: the finger meets the pen at a small pitch angle.
 GRIP_ROTATION_MEAN_DEG = np.array([12.0, 0.0, 0.0])
 GRIP_ROTATION_STD_DEG = np.array([8.0, 8.0, 12.0])
+# The paper's one user's grip R_P_F (rotation vector, deg, {P}), fitted so that the deterministic
+# chain's rotation error on noise-free `paper` sessions matches the paper's Table 8 (rx / ry / rz
+# RMSE 17.817 / 4.648 / 4.465°, Unity axes): 20.3°, in the world mostly about the user's
+# left-right axis. Fit: Nelder-Mead over 30 sessions (docs/simulation.md); it reproduces
+# 17.805 / 4.641 / 4.473°.
+PAPER_GRIP_ROTVEC_DEG = np.array([1.33, -11.35, 16.83])
+
+
+def paper_grip(user: "SimUser") -> "SimUser":
+    """``user`` with the paper user's fitted grip rotation (PAPER_GRIP_ROTVEC_DEG)."""
+    from dataclasses import replace
+
+    return replace(user, fingertip_rotation_P=Rotation.from_rotvec(np.radians(PAPER_GRIP_ROTVEC_DEG)))
 
 
 @dataclass(frozen=True)

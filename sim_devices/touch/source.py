@@ -47,7 +47,7 @@ class FrameSource:
         self.last_sequences: list[int] = []
         self.frames_encoded = 0
         self.frames_suppressed = 0
-        # {D} has its origin at the inkwell, so a docked stylus reports ~0 (hapticalign.core)
+        # where a docked stylus sits in {D} (the OpenHaptics origin is not the inkwell)
         self.home = np.asarray(getattr(scenario, "inkwell_position_m", np.zeros(3)), dtype=float)
 
     @property
@@ -86,7 +86,8 @@ class FrameSource:
         if cached is not None:
             return cached
         t = self.scenario_time_s(k)
-        pose = self.scenario.stylus_pose(t)
+        # what the device reports (gimbal errors included) where the scenario models it
+        pose = getattr(self.scenario, "reported_stylus_pose", self.scenario.stylus_pose)(t)
         joints = self.scenario.joints(t) if self.joints and hasattr(self.scenario, "joints") else None
         if joints is not None and len(joints) < 6:
             joints = None
