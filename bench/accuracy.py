@@ -1,7 +1,8 @@
 """``hapticalign bench accuracy``: the paper's tables for every method; regenerates docs/benchmarks.md.
 
-Two protocols, every method on the same simulated sessions (``hapticalign.sim_devices.physical``,
-default noise):
+Two protocols, every method on the same simulated sessions (``hapticalign.sim_devices.physical``),
+under each noise profile of ``PROFILES`` (``field``, the default, fitted to measured hand-tracking
+error; ``legacy``, the model before issue 19), beside the oracle fit (``hapticalign.bench.oracle``):
 
 * ``paper`` — the paper's setup: its one simulated user (the one the ``paper`` dataset was built
   from) and its base placement shifted by one of the 74 biases, fresh presses. The ``paper``
@@ -29,8 +30,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from hapticalign.bench import bounds, metrics
+from hapticalign.bench import bounds, metrics, oracle, scoreboard
 from hapticalign.bench.bounds import BOUNDS
+from hapticalign.bench.oracle import ORACLE
 from hapticalign.core import Pose, Press
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import get_estimator
@@ -39,6 +41,10 @@ SHIPPED = Path(__file__).resolve().parents[1] / "models" / "shipped"
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 CLUSTERS_M = (0.03, 0.06, 0.09, 0.10, 0.12)
 NOISE_COUNTS = (1, 2, 3, 4, 5)
+# Noise profiles every scoreboard shows: the first is the default the detailed tables describe.
+PROFILES = ("field", "legacy")
+# Sessions with gross errors have this many presses, as has the clean condition they are set against.
+NOISE_PRESSES = 9
 NOISE_SIZES_M = (0.01, 0.02, 0.03)
 # Presses clustered within a few cm cannot keep the 3.2 cm rule; assumed floor between presses.
 CLUSTER_MIN_SEPARATION_M = 0.005
@@ -100,6 +106,9 @@ class Result:
     q: np.ndarray
     failures: int = 0
     seconds: float = 0.0
+    pos_std: np.ndarray | None = None      # (N, 3) m, the method's reported σ (NaN where none)
+    rot_std: np.ndarray | None = None      # (N, 3) deg
+    outliers: list | None = None           # per session, the presses the method named as outliers
 
 
 @dataclass
@@ -116,10 +125,12 @@ class Condition:
         return np.array([s.truth.quat_xyzw for s in self.sessions])
 
 
-def simulate(protocol: str, rng: np.random.Generator, n: int, **kw) -> list:
+def simulate(protocol: str, rng: np.random.Generator, n: int, profile: str | None = None, **kw) -> list:
     from hapticalign.models.network.dataset import paper_user
     from hapticalign.sim_devices import physical
 
+    if profile is not None:
+        kw["noise"] = physical.NoiseProfile.named(profile)
     out = []
     for _ in range(n):
         if protocol == "paper":
@@ -204,14 +215,22 @@ def run_methods(cond: Condition, estimators: dict) -> None:
     for name, est in estimators.items():
         t = np.full((len(cond.sessions), 3), np.nan)
         q = np.tile([0.0, 0.0, 0.0, 1.0], (len(cond.sessions), 1))
+        ps, rs = np.full_like(t, np.nan), np.full_like(t, np.nan)
+        outl = [[] for _ in cond.sessions]
         fails, t0 = 0, time.perf_counter()
         for i, s in enumerate(cond.sessions):
             try:
                 e = est.estimate(s.presses)
                 t[i], q[i] = e.pose.translation, e.pose.quat_xyzw
+                if e.position_std_m is not None and e.rotation_std_deg is not None:
+                    ps[i], rs[i] = e.position_std_m, e.rotation_std_deg
+                outl[i] = list(e.outliers or [])
             except HapticAlignError:
                 fails += 1
-        cond.results[name] = Result(t, q, fails, time.perf_counter() - t0)
+        cond.results[name] = Result(t, q, fails, time.perf_counter() - t0, ps, rs, outl)
+    if cond.sessions and hasattr(cond.sessions[0], "user"):   # simulated sessions: the oracle too
+        ot, oq = oracle.oracle_estimates(cond.sessions)
+        cond.results[ORACLE] = Result(ot, oq, int(np.sum(~np.all(np.isfinite(ot), axis=1))))
 
 
 def errors(cond: Condition, name: str) -> dict:
@@ -380,28 +399,37 @@ def run_benchmark(seed: int = 0, quick: bool = False, method_args: dict | None =
         estimators[name] = get_estimator(a.pop("method"), **a)
     methods = list(estimators)
     t_start = time.time()
-    res = {"main": {}, "clusters": {}, "noise": {}, "fisher": {}}
-    for k, proto in enumerate(("paper", "desk")):
-        rng = np.random.default_rng([seed, 1000 + k])
-        main = Condition(simulate(proto, rng, sizes["main"]))
-        run_methods(main, estimators)
-        res["main"][proto] = main
-        res["fisher"][proto] = fisher(main)
-        progress(f"{proto}: main {len(main.sessions)} sessions ({time.time() - t_start:.0f} s)")
-        res["clusters"][proto] = {}
-        for r in CLUSTERS_M:
-            c = Condition(simulate(proto, rng, sizes["cluster"], cluster_radius_m=r, min_separation_m=CLUSTER_MIN_SEPARATION_M))
-            run_methods(c, estimators)
-            res["clusters"][proto][r] = c
-        progress(f"{proto}: clusters ({time.time() - t_start:.0f} s)")
-        res["noise"][proto] = {}
-        for cnt in NOISE_COUNTS:
-            for size in NOISE_SIZES_M:
-                c = Condition(simulate(proto, rng, sizes["noise"], gross_errors=cnt, gross_error_m=(size, size),
-                                       n_presses=None))
+    res = {"profiles": {}}
+    for j, prof in enumerate(PROFILES):
+        pr = res["profiles"][prof] = {"main": {}, "clusters": {}, "noise": {}, "fisher": {}}
+        for k, proto in enumerate(("paper", "desk")):
+            rng = np.random.default_rng([seed, 1000 + k, j])
+            main = Condition(simulate(proto, rng, sizes["main"], prof))
+            run_methods(main, estimators)
+            pr["main"][proto] = main
+            pr["fisher"][proto] = fisher(main)
+            progress(f"{prof} {proto}: main {len(main.sessions)} sessions ({time.time() - t_start:.0f} s)")
+            pr["clusters"][proto] = {}
+            for r in CLUSTERS_M:
+                c = Condition(simulate(proto, rng, sizes["cluster"], prof, cluster_radius_m=r,
+                                       min_separation_m=CLUSTER_MIN_SEPARATION_M))
                 run_methods(c, estimators)
-                res["noise"][proto][(cnt, round(size * 100))] = c
-        progress(f"{proto}: noisy presses ({time.time() - t_start:.0f} s)")
+                pr["clusters"][proto][r] = c
+            progress(f"{prof} {proto}: clusters ({time.time() - t_start:.0f} s)")
+            pr["noise"][proto] = {}
+            # the clean condition gross errors are measured against: same count of presses, none forced
+            clean = Condition(simulate(proto, rng, sizes["noise"] * len(NOISE_SIZES_M), prof, n_presses=NOISE_PRESSES))
+            run_methods(clean, estimators)
+            pr["noise"][proto][(0, 0)] = clean
+            for cnt in NOISE_COUNTS:
+                for size in NOISE_SIZES_M:
+                    c = Condition(simulate(proto, rng, sizes["noise"], prof, gross_errors=cnt, gross_error_m=(size, size),
+                                           n_presses=NOISE_PRESSES))
+                    run_methods(c, estimators)
+                    pr["noise"][proto][(cnt, round(size * 100))] = c
+            progress(f"{prof} {proto}: noisy presses ({time.time() - t_start:.0f} s)")
+    # the detailed tables describe the default profile
+    res.update(res["profiles"][PROFILES[0]])
     paper_card = SHIPPED / "paper.json"
     if PAPER_NET in estimators and paper_card.exists():
         try:
@@ -473,17 +501,22 @@ def write_markdown(res: dict, out: Path) -> Path:
     (out / "img").mkdir(exist_ok=True)
     methods = res["methods"]
     cmd = "hapticalign bench accuracy" + (" --quick" if res["quick"] else "") + f" --seed {res['seed']}"
-    plot_clusters(res["clusters"], methods, out / "img" / "fig7_clusters.png")
-    plot_distribution(res["main"], methods, out / "img" / "fig9_distance_distribution.png")
+    with_oracle = methods + [ORACLE]   # simulated protocols only: the split's samples have no true offset
+    plot_clusters(res["clusters"], with_oracle, out / "img" / "fig7_clusters.png")
+    plot_distribution(res["main"], with_oracle, out / "img" / "fig9_distance_distribution.png")
     s = res["sizes"]
     parts = [
         "# Accuracy scoreboard",
         "",
         f"Generated by `{cmd}` ({res['seconds']:.0f} s); do not edit by hand. Every method runs on the same simulated "
-        "sessions (`hapticalign.sim_devices.physical`, default noise: hand-tracking jitter, a per-session bias field, "
-        "grip rotation per user and press, 1 % gross errors). "
+        "sessions (`hapticalign.sim_devices.physical`) under each noise profile: `field` (the default, fitted to "
+        "measured hand-tracking error: 1 mm jitter, 5 mm session bias per axis, a 10 mm smooth error field, glitches "
+        "toward the edge of view, ±5 % gimbal gain; docs/simulation.md) and `legacy` (the model before issue 19: "
+        "mostly white jitter, 2/6 mm across/along the view ray, a small bias field, 1 % gross errors). The summary "
+        "scoreboard shows both; the detailed tables after it describe `field`. "
         f"Sessions: {s['main']} per protocol for the main tables, {s['cluster']} per cluster radius, {s['noise']} per "
-        "noise condition. Per-axis figures use the paper's (Unity) axes: x right, y up, z forward; rotation errors are "
+        f"gross-error condition ({NOISE_PRESSES} presses each; {s['noise'] * len(NOISE_SIZES_M)} clean {NOISE_PRESSES}-press "
+        "sessions as their reference). Per-axis figures use the paper's (Unity) axes: x right, y up, z forward; rotation errors are "
         "the paper's (Euler per axis, wrapped to ±180°) plus the geodesic angle. The paper's column is its own figure "
         "(its Tables 1–8), shown beside the `network:paper` rows (the faithful reproduction).",
         "",
@@ -493,7 +526,10 @@ def write_markdown(res: dict, out: Path) -> Path:
         "new noise and new presses), against the true pose; **desk** — held-out desk placements (yaw ±30°, 1–2° tilt) "
         "with new simulated users, against the true pose.",
         "",
-        "Methods: " + ", ".join(f"`{m}`" for m in methods) + " (`network:<name>` = `models/shipped/<name>.onnx`).",
+        "Methods: " + ", ".join(f"`{m}`" for m in methods) + " (`network:<name>` = `models/shipped/<name>.onnx`), "
+        "and `oracle` (`hapticalign.bench.oracle`) on the simulated protocols.",
+        "",
+        *scoreboard.section(res, methods, out / "img"),
     ]
     if "split" in res:
         lab, tru = res["split"]["label"], res["split"]["truth"]
@@ -523,9 +559,9 @@ def write_markdown(res: dict, out: Path) -> Path:
         parts += ["", "## Protocol `paper split` — the paper's own evaluation", "", f"Not run: {res['split_error']}."]
     for proto in ("paper", "desk"):
         main = res["main"][proto]
-        parts += ["", f"## Protocol `{proto}`" + (" — fresh sessions" if proto == "paper" else " — held-out placements"), "", f"### Table 1 — error statistics ({len(main.sessions)} sessions)", "",
-                  table1(main, methods, proto == "paper"), "",
-                  "### Tables 3–4 — RMSE by number of presses", "", by_count(main, methods, proto == "paper"), "",
+        parts += ["", f"## Profile `{PROFILES[0]}`, protocol `{proto}`" + (" — fresh sessions" if proto == "paper" else " — held-out placements"), "", f"### Table 1 — error statistics ({len(main.sessions)} sessions)", "",
+                  table1(main, with_oracle, proto == "paper"), "",
+                  "### Tables 3–4 — RMSE by number of presses", "", by_count(main, with_oracle, proto == "paper"), "",
                   "### Lower bounds and each method's ratio to them", "",
                   "First order, at the true pose, mean over the sessions (`hapticalign.bench.bounds`). *White noise "
                   "only* is the Fisher bound for independent fingertip errors (the white part of the simulator's "
@@ -533,19 +569,20 @@ def write_markdown(res: dict, out: Path) -> Path:
                   "per-session constant bias and the smooth bias field, with their exact covariance between presses) "
                   "as a Gaussian error the presses share: a shift common to every press looks like a shift of the "
                   "device, so no estimator can average it out. Gross errors are in neither.", "",
-                  fisher_table(res["fisher"][proto], main, methods), "",
+                  fisher_table(res["fisher"][proto], main, with_oracle), "",
                   "### Table 5 / Figure 7 — presses clustered within a radius", ""]
         hdr = ["condition", "method", "sessions", "dist RMSE mm", "x mm", "y mm", "z mm", "rx °", "ry °", "rz °", "geodesic °", "paper"]
         p5 = {k: v for k, v in PAPER_T5.items()} if proto == "paper" else None
-        parts.append(table(hdr, cond_table(res["clusters"][proto], methods, lambda r: f"{r * 100:.0f} cm", p5, slice(None))))
+        parts.append(table(hdr, cond_table(res["clusters"][proto], with_oracle, lambda r: f"{r * 100:.0f} cm", p5, slice(None))))
         parts += ["", "Paper column: Table 5's rotation RMSE (rx / ry / rz °).", "",
                   "### Tables 6–7 — presses with an added error (count / size)", ""]
         p6 = None
         if proto == "paper":
             p6 = {k: PAPER_T6[k] + (PAPER_T7.get(k, ())) for k in PAPER_T6}
-        parts.append(table(hdr, cond_table(res["noise"][proto], methods, lambda k: f"{k[0]} / {k[1]} cm", p6, slice(None))))
+        parts.append(table(hdr, cond_table(res["noise"][proto], with_oracle,
+                                     lambda k: "none (9 presses)" if k == (0, 0) else f"{k[0]} / {k[1]} cm", p6, slice(None))))
         parts += ["", "Paper column: Table 6 (dist / x / y / z RMSE mm), then Table 7 (rx / ry / rz °) where it has one."]
-        parts += ["", "### Table 8 — network vs deterministic", "", *table8(main, methods, proto == "paper")]
+        parts += ["", "### Table 8 — network vs deterministic", "", *table8(main, with_oracle, proto == "paper")]
     parts += ["", "## Figures", "", "![Figure 7](img/fig7_clusters.png)", "", "![Figure 9](img/fig9_distance_distribution.png)", ""]
     path = out / "benchmarks.md"
     path.write_text("\n".join(parts))
@@ -591,6 +628,17 @@ def run(args) -> int:
             e = errors(cond, m)
             print(f"  split vs {ref:<5} {m:<16} distance RMSE {rms(e['distance']):8.3f} mm  rotation RMSE (Euler x y z) "
                   f"{rms(e['rx']):.3f} {rms(e['ry']):.3f} {rms(e['rz']):.3f} °  failures {e['failures']}")
+    for prof, pr in res["profiles"].items():
+        for proto, cond in pr["main"].items():
+            orc = scoreboard.figures(cond, ORACLE)
+            print(f"  [{prof} {proto}] oracle {orc['dist']:.3f} mm {orc['geo']:.3f} °; white bound "
+                  f"{pr['fisher'][proto]['known']['distance_rmse_mm']:.3f} mm, full bound "
+                  f"{pr['fisher'][proto]['known_full']['distance_rmse_mm']:.3f} mm")
+            for m in res["methods"]:
+                x = scoreboard.figures(cond, m)
+                cost = scoreboard.pooled_gross_cost(pr["noise"][proto], m)
+                print(f"  [{prof} {proto}] {m:<16} {x['dist']:8.3f} mm {x['geo']:.3f} °  × oracle {x['dist'] / orc['dist']:.3f}"
+                      f"  σ z-RMS {x['z_pos']:.2f} / {x['z_rot']:.2f}  gross cost (1-3) {cost:.3f}")
     for proto, fb in res["fisher"].items():
         print(f"  {proto:<5} bound distance RMSE, white noise: offset known {fb['known']['distance_rmse_mm']:.3f} mm, "
               f"unknown {fb['unknown']['distance_rmse_mm']:.3f} mm; full noise model: known "

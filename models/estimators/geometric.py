@@ -351,28 +351,23 @@ class GeometricEstimator(Estimator):
 
         drop_cut = _chi2_ppf(1 - self.alpha / n, 3)
         k_sel = 0
-        s2 = None
-        for k in range(1, kmax + 1):
-            if best_of(k_sel)[0] <= drop_cut:
-                break   # no subset's χ² is below 0: no gain can pass the test, so none is searched
-            # Likelihood ratio of leaving one more press out (a Grubbs-style test: the global χ²
-            # misses a single 2 cm error among 9 presses too often to gate on it).
-            gain = best_of(k_sel)[0] - best_of(k)[0]
-            if gain <= drop_cut:
-                break
-            if s2 is None:
-                # Noise scale from the cleanest subset, so that outliers still in the set do not
-                # inflate it and mask each other; its χ² is corrected for having dropped the
-                # kmax worst presses (the mean of χ²₃ truncated at the kept fraction's quantile),
-                # so that tracking merely noisier than modelled does not get good presses dropped.
-                q = _chi2_ppf((n - kmax) / n, 3)
-                trim = _chi2_cdf(q, 5) / _chi2_cdf(q, 3)
-                s2 = max(1.0, (self.nu0 + best_of(kmax)[0] / trim) / (self.nu0 + _dof(n - kmax)))
-            if gain / s2 > drop_cut:
+        # Step down from the most presses that may be left out: take the largest k whose last
+        # drop is still significant. Each step is a likelihood-ratio (mean-shift) test of one press
+        # against the noise scale of the presses kept at that k, which are the ones assumed clean
+        # there; outliers among the dropped cannot inflate it and mask each other.
+        for k in range(kmax, 0, -1):
+            chi_k = best_of(k)[0]
+            gain = best_of(k - 1)[0] - chi_k
+            if gain / self._selection_scale(chi_k, n - k) > drop_cut:
                 k_sel = k
-            else:
                 break
         return np.array(best_of(k_sel)[1], dtype=int)
+
+    def _selection_scale(self, chi_sq: float, m: int) -> float:
+        """The noise scale the outlier test divides by: the residual variance factor of m presses
+        taken as clean, shrunk toward the noise model by ``variance_prior_dof``, within 0.1…100
+        (below 1 on sessions quieter than modelled, so that their errors of 1 cm still show)."""
+        return float(np.clip((self.nu0 + chi_sq) / (self.nu0 + _dof(m)), 0.1, 100.0))
 
     # -- the estimator ----------------------------------------------------------------------
 
