@@ -146,7 +146,8 @@ def test_larger_noise_than_modelled_inflates_sigma():
     # Tracking 2.5× worse than the model: the variance factor must grow the σ, keeping it honest.
     rng = np.random.default_rng(22)
     model = FingertipNoiseModel()
-    worse = dataclasses.replace(model, along_ray_std_m=0.015, across_ray_std_m=0.006, jitter_std_m=0.004)
+    worse = dataclasses.replace(model, along_ray_std_m=2.5 * model.along_ray_std_m,
+                                across_ray_std_m=2.5 * model.across_ray_std_m, jitter_std_m=2.5 * model.jitter_std_m)
     est = get_estimator("geometric", noise=model)
     z, factors = [], []
     for _ in range(60):

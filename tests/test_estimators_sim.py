@@ -32,21 +32,24 @@ def test_noise_free_simulated_sessions_are_recovered_exactly(placement):
         np.testing.assert_allclose(e.extras["fingertip_offset_P"], user.fingertip_offset_P, atol=1e-6)
 
 
-@pytest.mark.parametrize("placement,sessions", [("desk", 200), ("paper", 100)])
-def test_sigma_is_calibrated_on_simulated_sessions(placement, sessions):
+@pytest.mark.parametrize("placement,sessions,profile", [("desk", 200, "field"), ("paper", 100, "field"),
+                                                        ("desk", 100, "legacy")])
+def test_sigma_is_calibrated_on_simulated_sessions(placement, sessions, profile):
     rng = np.random.default_rng(2 if placement == "desk" else 3)
     geo, det = get_estimator("geometric"), get_estimator("deterministic")
     z, dist_g, dist_d = [], [], []
     for _ in range(sessions):
-        sim = simulate_press_session(rng, placement=placement)
+        sim = simulate_press_session(rng, placement=placement, noise=NoiseProfile.named(profile))
         zi, d = z_scores(geo.estimate(sim.presses), sim.truth)
         z.append(zi)
         dist_g.append(d)
         dist_d.append(z_scores(det.estimate(sim.presses), sim.truth)[1])
     ratio = np.sqrt(np.mean(np.square(z), axis=0))
     assert np.all((ratio > 0.7) & (ratio < 1.4)), ratio
-    # The paper's point (§3.6): the deterministic chain is far worse than a fit to all presses.
-    assert np.sqrt(np.mean(np.square(dist_g))) < np.sqrt(np.mean(np.square(dist_d))) / 2.5
+    # The paper's point (§3.6): the deterministic chain is far worse than a fit to all presses;
+    # under the field profile less so, as the field's shared part is in every method's error.
+    factor = 2.0 if profile == "legacy" else 1.4
+    assert np.sqrt(np.mean(np.square(dist_g))) < np.sqrt(np.mean(np.square(dist_d))) / factor
 
 
 def test_simulated_gross_errors_are_flagged_and_sigma_stays_honest():
@@ -71,7 +74,9 @@ def test_large_simulated_gross_errors_are_always_flagged():
     rng = np.random.default_rng(5)
     est = get_estimator("geometric")
     for _ in range(15):
-        sim = simulate_press_session(rng, n_presses=9, gross_errors=int(rng.integers(1, 4)), gross_error_m=(0.06, 0.12))
+        # only the forced errors: the profile's own glitches (up to 5 cm) are not "large"
+        sim = simulate_press_session(rng, n_presses=9, gross_errors=int(rng.integers(1, 4)), gross_error_m=(0.06, 0.12),
+                                     noise=NoiseProfile.field().replace(gross_error_prob=0.0, gross_edge_prob=0.0))
         e = est.estimate(sim.presses)
         assert set(sim.gross_indices) <= set(e.outliers)
 

@@ -12,10 +12,17 @@ used: the grip's rotation varies between users (paper §2), its position on the 
 
 Steps: closed-form starts (Kabsch on the nominal offset, over all presses and every triple, scored
 robustly); a Gauss-Newton search over the subsets that leave out up to ``max_outliers`` presses
-(linearised once, every subset scored in one batch; a likelihood-ratio test per dropped press
-against a robust noise scale); a Levenberg-Marquardt refit on the inliers (scipy.optimize.least_squares). The covariance is the
-inverse Gauss-Newton information, with the white part scaled by a per-session variance factor
-from the residuals.
+(linearised once, every subset scored in one batch; stepping down from the most presses left
+out, a likelihood-ratio test of the last one dropped against the noise scale of the presses
+kept); a Levenberg-Marquardt refit on the inliers (scipy.optimize.least_squares). The
+covariance is the inverse Gauss-Newton information, with the three parts of the noise model
+(white along the view ray, the rest of the white part, the shared bias and field) scaled per
+session by factors estimated from the residuals (REML, ``_noise_scales``).
+
+Where a prior enters: the fingertip offset's Gaussian prior is the three rows of
+``_Session.prior_rows`` (their Jacobian there too), shared by the refit (``_refine``), the subset
+search (``subset_chi2``) and the covariance (``_report``); a calibrated per-user prior replaces
+``o_prior`` / ``o_std`` or adds rows there.
 """
 from __future__ import annotations
 
@@ -38,6 +45,9 @@ from hapticalign.models.estimators.noise import FingertipNoiseModel
 from hapticalign.stylus import FINGERTIP_OFFSET_PRIOR_STD_M, NOMINAL_FINGERTIP_OFFSET_P
 
 N_PARAMS = 9  # δθ (3, rad), t (3, m), o (3, m)
+# The grids (log10 of the factor) the two noise scales are estimated on: coarse, then fine around the best.
+_SCALE_COARSE = np.linspace(-2.0, 2.0, 9)
+_SCALE_FINE = np.linspace(-0.25, 0.25, 5)
 # Leave-k-out subsets tried exhaustively up to this many (C(9, 3) = 84); beyond it, greedily.
 MAX_SUBSETS = 300
 # Beyond this rotation σ (deg, any axis) the presses do not determine the device's orientation.
@@ -96,12 +106,15 @@ class _Session:
         self.h = np.array([p.hmd_position for p in presses], dtype=float)
         self.p = np.array([p.pen_position for p in presses], dtype=float)
         self.rp = np.stack([p.pen_orientation.as_matrix() for p in presses])
-        white = noise.white_covariances(self.h, self.f)
-        self.white_cov = np.zeros((3 * self.n, 3 * self.n))
-        for i, c in enumerate(white):
-            self.white_cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = c
+        ray, rest = noise.white_parts(self.h, self.f)
+        self.ray_cov = np.zeros((3 * self.n, 3 * self.n))
+        self.rest_cov = np.zeros((3 * self.n, 3 * self.n))
+        for i in range(self.n):
+            self.ray_cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = ray[i]
+            self.rest_cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = rest[i]
+        self.white_cov = self.ray_cov + self.rest_cov
         self.bias_cov = noise.bias_covariance(self.f)
-        self.white_scale = 1.0
+        self.scales = (1.0, 1.0, 1.0)
         self.cov = self.white_cov + self.bias_cov
         self.o_prior = o_prior
         self.o_std = o_std
@@ -112,11 +125,17 @@ class _Session:
         idx = np.asarray(idx, dtype=int)
         return (3 * idx[:, None] + np.arange(3)).ravel()
 
-    def set_white_scale(self, scale: float) -> None:
-        """Scale the independent (white + jitter) part of the covariance; the bias part stays."""
-        self.white_scale = float(scale)
-        self.cov = self.white_scale * self.white_cov + self.bias_cov
+    def set_scales(self, ray: float, rest: float, bias: float) -> None:
+        """Scale the three parts of the covariance: the independent error along the view ray, the
+        rest of the independent part (across the ray, grip jitter), the shared part (bias, field)."""
+        self.scales = (float(ray), float(rest), float(bias))
+        self.cov = ray * self.ray_cov + rest * self.rest_cov + bias * self.bias_cov
         self._whiteners.clear()
+
+    @property
+    def white_scale(self) -> float:
+        """The larger factor on the independent part (the residuals' excess over the model)."""
+        return max(self.scales[0], self.scales[1])
 
     def whitener(self, idx) -> np.ndarray:
         """W with Wᵀ W = C⁻¹ over the presses ``idx`` (inverse Cholesky factor, cached)."""
@@ -207,11 +226,12 @@ class GeometricEstimator(Estimator):
       [FINGERTIP_OFFSET_PRIOR_STD_M]: the prior on the fingertip offset in {P}, metres.
     * ``max_outliers`` [3]: most presses dropped as gross errors; ``min_inliers`` [5] kept at least.
     * ``alpha`` [0.01]: false-alarm rate of the outlier test per session: leaving a press out must
-      lower χ² by more than χ²₃(1 − ``alpha``/N) (Bonferroni over the presses), after scaling by
-      the variance factor of the cleanest subset.
+      lower χ² by more than χ²₃(1 − ``alpha``/N) (Bonferroni over the presses: 16.0 for 9), after
+      scaling by the variance factor of the presses kept (``_selection_scale``).
     * ``variance_prior_dof`` [5]: how many residual degrees of freedom the noise model is worth
-      when the per-session factor λ on the white part of the covariance is estimated from the
-      residuals (λ = (ν₀ + λ·χ²_data + χ²_prior)/(ν₀ + ν), iterated, clipped to 0.01…100).
+      when the per-session factors on its three parts (white along the view ray, the rest of the
+      white part, the shared bias and field) are estimated from the residuals (REML,
+      ``_noise_scales``), and in the outlier test's noise scale (``_selection_scale``).
     * warnings: ``cluster_radius_m`` [0.05] (all presses within it of their centre),
       ``depth_spread_m`` [0.02] (σ of the presses along the mean view ray),
       ``offset_prior_ratio`` [0.8] (posterior/prior σ of the offset above it: stylus rotation
@@ -377,41 +397,71 @@ class GeometricEstimator(Estimator):
         s = _Session(presses, self.noise, self.o_prior, self.o_std)
         state, inliers = self._start(s)
         state = self._refine(s, state, inliers)
-        fitted = (inliers.tolist(), s.white_scale)   # what ``state`` is the optimum of
+        fitted = (inliers.tolist(), s.scales)   # what ``state`` is the optimum of
         for _ in range(4):
-            scale = s.white_scale
-            if scale > 1.0:
+            scales = s.scales
+            if scales != (1.0, 1.0, 1.0):
                 # Judge outliers against the noise model, not against a scale they inflated
-                # themselves; _select has its own robust scale for sessions noisier than modelled.
-                s.set_white_scale(1.0)
+                # themselves; _select has its own robust scale for sessions noisier or quieter.
+                s.set_scales(1.0, 1.0, 1.0)
             chosen = self._select(s, state)
-            if scale > 1.0:
-                s.set_white_scale(scale)
-            if fitted != (chosen.tolist(), s.white_scale):   # the same fit again would not move
+            s.set_scales(*scales)
+            if fitted != (chosen.tolist(), s.scales):   # the same fit again would not move
                 state = self._refine(s, state, chosen)
-                fitted = (chosen.tolist(), s.white_scale)
-            scale = self._white_scale(s, state, chosen)
-            settled = abs(np.log(scale / s.white_scale)) < 0.05
+                fitted = (chosen.tolist(), s.scales)
+            new = self._noise_scales(s, state, chosen)
+            settled = all(abs(np.log(a / b)) < 0.05 for a, b in zip(new, s.scales))
             if not settled:
-                s.set_white_scale(scale)
+                s.set_scales(*new)
                 state = self._refine(s, state, chosen)
-                fitted = (chosen.tolist(), s.white_scale)
+                fitted = (chosen.tolist(), s.scales)
             if np.array_equal(chosen, inliers) and settled:
                 break
             inliers = chosen
         return self._report(s, state, chosen)
 
-    def _white_scale(self, s: _Session, state: _State, idx) -> float:
-        """Per-session variance factor of the white part, from the residuals (clipped to 0.01…100).
+    def _noise_scales(self, s: _Session, state: _State, idx) -> tuple[float, float, float]:
+        """Per-session factors on the three parts of the noise model (along the view ray, the
+        rest of the independent part, the shared part), from the inliers' residuals.
 
-        λ = (ν₀ + λ·χ²_data + χ²_prior)/(ν₀ + ν): a posterior-mean-like blend of the noise model
-        (worth ν₀ degrees of freedom) and this session's residuals; iterated by the caller. The
-        bias part is not scaled: one session's residuals cannot see an error shared by its presses.
+        Restricted (REML) likelihood of the residuals at the fit, C = Σₖ λₖ·Cₖ, the 9 parameters
+        integrated out (the offset under its prior), times a prior on each factor worth
+        ``variance_prior_dof`` unit-variance residuals (mode at 1); maximised one factor at a time
+        on a grid (0.01…100 in half decades, then ±0.25 decades), three rounds. What a session's
+        residuals show of the shared part is its non-rigid part only (a shift common to every
+        press lies in the fit's translation); its factor scales the whole shared part, constant
+        included: the assumption is that a tracker whose error field is larger has a larger bias.
         """
-        r, _ = s.residual_and_jacobian(state, idx, s.whitener(idx))
-        data, prior = float(r[:-3] @ r[:-3]), float(r[-3:] @ r[-3:])
-        lam = (self.nu0 + s.white_scale * data + prior) / (self.nu0 + _dof(len(idx)))
-        return float(np.clip(lam, 0.01, 100.0))
+        rows = s.rows(idx)
+        raw, j = s.raw_linearisation(state, idx)
+        parts = np.stack([c[np.ix_(rows, rows)] for c in (s.ray_cov, s.rest_cov, s.bias_cov)])
+        rhs = np.concatenate([raw[:, None], j], axis=1)
+        # the offset prior's information, so that an offset the presses cannot see stays defined
+        prior_info = s.prior_rows(state)[1].T @ s.prior_rows(state)[1]
+        nu0 = self.nu0
+
+        def objective(lam: np.ndarray) -> np.ndarray:
+            """Log posterior of K candidate factor triples (K, 3)."""
+            cov = np.einsum("kp,pij->kij", lam, parts)
+            lower = np.linalg.cholesky(cov)
+            w = np.linalg.solve(lower, np.broadcast_to(rhs, (len(lam),) + rhs.shape))
+            rw, jw = w[:, :, 0], w[:, :, 1:]
+            info = np.swapaxes(jw, 1, 2) @ jw + prior_info
+            g = np.einsum("kij,ki->kj", jw, rw)
+            quad = np.einsum("ki,ki->k", rw, rw) - np.einsum("kj,kj->k", np.linalg.solve(info, g[..., None])[..., 0], g)
+            logdet = 2 * np.sum(np.log(np.diagonal(lower, axis1=1, axis2=2)), axis=1) + np.linalg.slogdet(info)[1]
+            # ν₀ pseudo-residuals of unit variance per factor: mode at 1
+            prior = -nu0 / 2 * np.sum(np.log(lam) + 1 / lam, axis=1)
+            return -0.5 * (logdet + quad) + prior
+
+        log_lam = np.zeros(3)
+        for grid in (_SCALE_COARSE, _SCALE_COARSE, _SCALE_FINE):
+            for p in range(3):
+                cand = np.repeat(log_lam[None], len(grid), axis=0)
+                cand[:, p] = grid if grid is _SCALE_COARSE else log_lam[p] + grid
+                log_lam[p] = cand[int(np.argmax(objective(10.0**cand))), p]
+        lam = np.clip(10.0**log_lam, 0.01, 100.0)
+        return float(lam[0]), float(lam[1]), float(lam[2])
 
     def _report(self, s: _Session, state: _State, inliers: np.ndarray) -> Estimate:
         r, j = s.residual_and_jacobian(state, inliers, s.whitener(inliers))
@@ -446,6 +496,7 @@ class GeometricEstimator(Estimator):
             "chi2": chi_sq,
             "dof": nu,
             "variance_factor": s2,
+            "noise_factors": {"along_ray": s.scales[0], "rest_white": s.scales[1], "shared": s.scales[2]},
             "predicted_workspace_error_m": predicted_workspace_error(pose, cov6),
         }
         return Estimate(

@@ -13,8 +13,17 @@ On top of that white part sit two terms that make the presses of one session cor
   bias shared by all presses is indistinguishable from a shift of the device, so residuals cannot
   reveal it; only this prior term keeps the reported translation σ honest.
 
-The defaults are assumptions sized to published hand-tracking figures (≈1 cm total error, depth
-several times worse than lateral); a lab that has measured its tracker should pass its own.
+The defaults sit between the two simulated profiles (docs/simulation.md), closer to the measured
+one (Abdlkarim et al. 2023, Quest 2 against motion capture; shared/research/physical-facts.md:
+about 1 mm of white jitter, a per-session bias of about 5 mm per axis, a smooth field of about
+10 mm RMS over a Touch-sized workspace, correlated over 0.1–0.3 m): white 3 / 1.2 mm along /
+across the ray (the tracker's jitter plus what the grip and the gimbal add per press; assumed),
+grip jitter 1.5 mm (assumed), a shared bias of 4 mm per axis and a field of 5 mm per axis
+correlated over 0.18 m. Chosen so that σ stays within 0.7–1.4 × the error on both profiles
+(bench accuracy). The geometric estimator scales the parts per session from the residuals
+(``GeometricEstimator._noise_scales``), which meets a tracker noisier or quieter than this half
+way; no session can reveal the shared bias, so on a tracker with none σ is conservative. A lab
+that has measured its tracker should pass its own.
 """
 from __future__ import annotations
 
@@ -37,14 +46,14 @@ class FingertipNoiseModel:
     part, correlated between two presses d apart by exp(−d²/(2·bias_length_m²)).
     """
 
-    along_ray_std_m: float = 0.006
-    across_ray_std_m: float = 0.0025
+    along_ray_std_m: float = 0.003
+    across_ray_std_m: float = 0.0012
     reference_range_m: float = 0.45
     range_growth: float = 0.0
     jitter_std_m: float = 0.0015
-    bias_std_m: float = 0.003
-    bias_field_std_m: float = 0.0025
-    bias_length_m: float = 0.25
+    bias_std_m: float = 0.004
+    bias_field_std_m: float = 0.005
+    bias_length_m: float = 0.18
 
     def __post_init__(self) -> None:
         from hapticalign.errors import ConfigError
@@ -60,6 +69,12 @@ class FingertipNoiseModel:
 
     def white_covariances(self, hmd_W: np.ndarray, fingertip_W: np.ndarray) -> np.ndarray:
         """(N, 3, 3) independent part per press: view-ray white error plus grip jitter (m²)."""
+        along, rest = self.white_parts(hmd_W, fingertip_W)
+        return along + rest
+
+    def white_parts(self, hmd_W: np.ndarray, fingertip_W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The independent part per press split in two (N, 3, 3) (m²): the error along the
+        HMD→fingertip ray, and the rest (across the ray, plus grip jitter every way)."""
         hmd_W = np.atleast_2d(np.asarray(hmd_W, dtype=float))
         fingertip_W = np.atleast_2d(np.asarray(fingertip_W, dtype=float))
         ray = fingertip_W - hmd_W
@@ -70,9 +85,12 @@ class FingertipNoiseModel:
         u = ray / np.where(short, 1.0, rng)[:, None]
         uu = u[:, :, None] * u[:, None, :]
         eye = np.eye(3)
-        out = (along**2)[:, None, None] * uu + (across**2)[:, None, None] * (eye - uu)
-        out[short] = eye * (along[short] ** 2)[:, None, None]
-        return out + eye * self.jitter_std_m**2
+        ray_part = (along**2)[:, None, None] * uu
+        rest = (across**2)[:, None, None] * (eye - uu)
+        # no usable view direction: the along-ray σ every way
+        ray_part[short] = eye * (along[short] ** 2)[:, None, None]
+        rest[short] = 0.0
+        return ray_part, rest + eye * self.jitter_std_m**2
 
     def bias_covariance(self, fingertip_W: np.ndarray) -> np.ndarray:
         """(3N, 3N) covariance of the shared smooth bias between the presses (m²)."""
