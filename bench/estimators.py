@@ -1,11 +1,14 @@
 """``hapticalign bench estimators``: accuracy of every estimator and the Fisher bound on the same sessions.
 
-Sessions come from the physical-setup simulator (``hapticalign.sim_devices.physical``) with its
-default noise; for each method it prints the distance error (RMSE, mean, median, p99.9, mm), the
+Sessions come from the physical-setup simulator (``hapticalign.sim_devices.physical``) under each
+noise profile asked for (``--noise``: ``field``, the default profile, and ``legacy``, both by
+default); for each method it prints the distance error (RMSE, mean, median, p99.9, mm), the
 per-axis position RMSE (mm), the per-axis rotation RMSE (deg) both as the paper defines it (Euler,
 Unity axes) and as the left rotation vector in internal {W}, and the σ calibration: the RMS of
 error/σ per axis (1 is ideal). The Fisher rows are the first-order bound for the simulator's white
-fingertip noise, with the user's true offset known and unknown (marginalised, no prior).
+fingertip noise, with the user's true offset known and unknown (marginalised, no prior); the
+oracle row is the rigid fit with the true offset on the inlier presses (``hapticalign.bench.oracle``),
+and each method's RMSE is also given as a multiple of it.
 
 ``--latency``: instead, the wall time of one ``estimate`` as the daemon calls it (on the first 6, 7,
 8, 9 presses of each simulated session), p50 / p99 / max per press count.
@@ -20,7 +23,7 @@ import time
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from hapticalign.bench import bounds, metrics
+from hapticalign.bench import bounds, metrics, oracle
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import get_estimator
 
@@ -31,15 +34,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--profile", choices=("desk", "paper"), default="desk", help="device placements [desk]")
     parser.add_argument("--sessions", type=int, default=1000, help="number of simulated sessions [1000]")
     parser.add_argument("--seed", type=int, default=0, help="random seed [0]")
+    parser.add_argument("--noise", default="field,legacy", help="comma-separated noise profiles [field,legacy]")
     parser.add_argument("--methods", default=",".join(DEFAULT_METHODS), help="comma-separated methods [geometric,deterministic]")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     parser.add_argument("--latency", action="store_true",
                         help="time each estimate as the daemon calls it (presses 6…9 of 9-press sessions) instead of the accuracy table")
 
 
-def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, methods=DEFAULT_METHODS) -> dict:
-    """Simulate ``sessions`` sessions, estimate each with every method, return the figures (mm, deg)."""
-    from hapticalign.sim_devices.physical import simulate_press_session
+def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, methods=DEFAULT_METHODS,
+                  noise: str = "field") -> dict:
+    """Simulate ``sessions`` sessions under the noise profile ``noise``, estimate each with every
+    method, return the figures (mm, deg)."""
+    from hapticalign.sim_devices.physical import NoiseProfile, simulate_press_session
 
     rng = np.random.default_rng(seed)
     estimators = {m: get_estimator(m) for m in methods}
@@ -47,8 +53,13 @@ def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, me
     per_session_bounds = []
     truths_t, truths_r = [], []
     gross_total = gross_found = 0
+    profile_noise = NoiseProfile.named(noise)
+    oracle_err = []
     for _ in range(sessions):
-        sim = simulate_press_session(rng, placement=profile)
+        sim = simulate_press_session(rng, placement=profile, noise=profile_noise)
+        o = oracle.oracle_pose(sim)
+        if o is not None:
+            oracle_err.append(o.translation - sim.truth.translation)
         truths_t.append(sim.truth.translation)
         truths_r.append(sim.truth.rotation)
         per_session_bounds.append(bounds.session_bounds(sim))
@@ -73,7 +84,9 @@ def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, me
             row["outliers"] += len(e.outliers)
             if m == "geometric":
                 gross_found += len(gross & set(e.outliers))
-    out = {"profile": profile, "sessions": sessions, "seed": seed, "methods": {}, "fisher": {}}
+    out = {"profile": profile, "noise": noise, "sessions": sessions, "seed": seed, "methods": {}, "fisher": {},
+           "oracle": {"distance_rmse_mm": float(np.sqrt(np.mean(np.sum(np.square(oracle_err), axis=1))) * 1000)
+                      if oracle_err else float("nan"), "sessions": len(oracle_err)}}
     for m, row in rows.items():
         if not row["t"]:
             out["methods"][m] = {"failures": row["failures"]}
@@ -98,6 +111,7 @@ def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, me
             "failures": row["failures"],
             "outliers_reported": row["outliers"],
             "ms_per_session": 1000 * row["seconds"] / max(1, len(row["t"]) + row["failures"]),
+            "x_oracle": dist["rmse"] / out["oracle"]["distance_rmse_mm"],
         }
     if "geometric" in rows:
         out["methods"]["geometric"]["gross_errors_injected"] = gross_total
@@ -158,7 +172,8 @@ def _fmt3(v, digits=3) -> str:
 
 def format_table(res: dict) -> str:
     lines = [
-        f"estimators on {res['sessions']} simulated '{res['profile']}' sessions (seed {res['seed']}, default noise)",
+        f"estimators on {res['sessions']} simulated '{res['profile']}' sessions (seed {res['seed']}, noise profile "
+        f"'{res.get('noise', 'field')}')",
         "distance error mm: RMSE mean median p99.9 | position RMSE mm (W x fwd, y left, z up) | "
         "rotation RMSE deg: Euler (paper, Unity x y z) | δθ (W x y z) | error/σ RMS pos, rot",
     ]
@@ -172,10 +187,13 @@ def format_table(res: dict) -> str:
             f"{_fmt3(r['rotation_euler_rmse_deg'], 4)} | {_fmt3(r['rotation_rotvec_rmse_deg'], 4)} | "
             + (f"{_fmt3(r['sigma_ratio_position'], 2)}, {_fmt3(r['sigma_ratio_rotation'], 2)}" if r["sigma_ratio_position"] else "no σ")
         )
-        extra = f"failures {r['failures']}, outliers reported {r['outliers_reported']}, {r['ms_per_session']:.1f} ms/session"
+        extra = (f"× oracle {r['x_oracle']:.3f}, failures {r['failures']}, outliers reported {r['outliers_reported']}, "
+                 f"{r['ms_per_session']:.1f} ms/session")
         if "gross_errors_injected" in r:
             extra += f", gross errors flagged {r['gross_errors_flagged']}/{r['gross_errors_injected']}"
         lines.append(f"  {'':<14} {extra}")
+    if "oracle" in res:
+        lines.append(f"  oracle (true offset, inliers) distance RMSE {res['oracle']['distance_rmse_mm']:.3f} mm")
     for k, b in res["fisher"].items():
         lines.append(
             f"  bound ({bounds.BOUNDS[k][2]}) distance RMSE {b['distance_rmse_mm']:.3f} mm | position {_fmt3(b['position_rmse_mm'])} mm"
@@ -193,6 +211,10 @@ def run(args: argparse.Namespace) -> int:
         res = run_latency(args.profile, args.sessions, args.seed, methods)
         print(json.dumps(res) if args.json else format_latency(res))
         return 0
-    res = run_benchmark(args.profile, args.sessions, args.seed, methods)
-    print(json.dumps(res) if args.json else format_table(res))
+    profiles = [n for n in args.noise.split(",") if n]
+    results = {n: run_benchmark(args.profile, args.sessions, args.seed, methods, noise=n) for n in profiles}
+    if args.json:
+        print(json.dumps(results[profiles[0]] if len(profiles) == 1 else {"profiles": results}))
+    else:
+        print("\n".join(format_table(r) for r in results.values()))
     return 0

@@ -32,8 +32,11 @@ def test_bench_command_prints_json():
         capture_output=True, text=True, timeout=120,
     )
     assert out.returncode == 0, out.stderr
-    res = json.loads(out.stdout)
-    assert res["sessions"] == 3 and list(res["methods"]) == ["geometric"]
+    both = json.loads(out.stdout)["profiles"]   # every profile by default
+    assert set(both) == {"field", "legacy"}
+    res = both["field"]
+    assert res["sessions"] == 3 and list(res["methods"]) == ["geometric"] and res["noise"] == "field"
+    assert res["oracle"]["sessions"] == 3 and res["methods"]["geometric"]["x_oracle"] > 0
     bad = subprocess.run([sys.executable, "-m", "hapticalign", "bench", "estimators", "--methods", "nope", "--sessions", "1"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "unknown estimation method" in bad.stderr
