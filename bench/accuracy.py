@@ -528,6 +528,7 @@ def write_markdown(res: dict, out: Path) -> Path:
         "",
         "Methods: " + ", ".join(f"`{m}`" for m in methods) + " (`network:<name>` = `models/shipped/<name>.onnx`), "
         "and `oracle` (`hapticalign.bench.oracle`) on the simulated protocols.",
+        *network_provenance(res),
         "",
         *scoreboard.section(res, methods, out / "img"),
     ]
@@ -587,6 +588,22 @@ def write_markdown(res: dict, out: Path) -> Path:
     path = out / "benchmarks.md"
     path.write_text("\n".join(parts))
     return path
+
+
+def network_provenance(res: dict) -> list[str]:
+    """A line per shipped network trained on a simulator other than today's default (its card's
+    dataset names no noise profile, as before issue 19): what its rows do and do not measure."""
+    out = []
+    for name, a in res["method_args"].items():
+        if a.get("method") != "network":
+            continue
+        card_p = Path(a["model"]).with_suffix(".json")
+        data = json.loads(card_p.read_text()).get("data", {}) if card_p.exists() else {}
+        if data.get("noise_profile") != PROFILES[0]:
+            out.append(f"`{name}` was trained on the simulator before issue 19 (legacy noise, {{D}} at the inkwell, "
+                       "presses over the whole reach) and is not retrained: its rows measure it on sessions unlike its "
+                       "training data, and it is not shipped as better than `geometric` (the daemon's default).")
+    return ["", *out] if out else []
 
 
 def update_cards(res: dict) -> list[str]:

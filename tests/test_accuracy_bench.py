@@ -25,7 +25,15 @@ def test_quick_scoreboard_covers_every_protocol_and_both_kinds_of_bound(tmp_path
     assert card["paper_split_vs_label"]["samples"] == accuracy.SIZES["quick"]["split"]
     assert np.isfinite(card["desk"]["distance_rmse_over_bound_known_full"])
     text = accuracy.write_markdown(res, tmp_path).read_text()
-    for heading in ("Protocol `paper split`", "Protocol `paper` — fresh sessions", "Protocol `desk` — held-out placements",
-                    "full noise model", "Table 8"):
+    for heading in ("Protocol `paper split`", "protocol `paper` — fresh sessions", "protocol `desk` — held-out placements",
+                    "full noise model", "Table 8", "### Profile `field`", "### Profile `legacy`", "× oracle",
+                    "σ z-RMS pos", "gross cost (1–3 errors)", "img/scoreboard_field.png", "img/scoreboard_legacy.png"):
         assert heading in text, heading
+    assert (tmp_path / "img" / "scoreboard_legacy.png").stat().st_size > 0
+    # every profile on every protocol, each with its oracle and the clean reference of the gross conditions
+    assert set(res["profiles"]) == set(accuracy.PROFILES)
+    for pr in res["profiles"].values():
+        for proto in ("paper", "desk"):
+            assert accuracy.ORACLE in pr["main"][proto].results and (0, 0) in pr["noise"][proto]
+            assert all(len(s.presses) == accuracy.NOISE_PRESSES for s in pr["noise"][proto][(2, 3)].sessions)
     json.dumps(card)  # the card's figures are plain JSON

@@ -45,9 +45,8 @@ from hapticalign.models.estimators.noise import FingertipNoiseModel
 from hapticalign.stylus import FINGERTIP_OFFSET_PRIOR_STD_M, NOMINAL_FINGERTIP_OFFSET_P
 
 N_PARAMS = 9  # δθ (3, rad), t (3, m), o (3, m)
-# The grids (log10 of the factor) the two noise scales are estimated on: coarse, then fine around the best.
-_SCALE_COARSE = np.linspace(-2.0, 2.0, 9)
-_SCALE_FINE = np.linspace(-0.25, 0.25, 5)
+# Most Fisher-scoring steps the three noise factors get per estimate (they settle in 3–6).
+_SCALE_ITERATIONS = 12
 # Leave-k-out subsets tried exhaustively up to this many (C(9, 3) = 84); beyond it, greedily.
 MAX_SUBSETS = 300
 # Beyond this rotation σ (deg, any axis) the presses do not determine the device's orientation.
@@ -426,8 +425,8 @@ class GeometricEstimator(Estimator):
 
         Restricted (REML) likelihood of the residuals at the fit, C = Σₖ λₖ·Cₖ, the 9 parameters
         integrated out (the offset under its prior), times a prior on each factor worth
-        ``variance_prior_dof`` unit-variance residuals (mode at 1); maximised one factor at a time
-        on a grid (0.01…100 in half decades, then ±0.25 decades), three rounds. What a session's
+        ``variance_prior_dof`` unit-variance residuals (mode at 1); maximised by Fisher scoring in
+        log λ (steps of at most a factor e, λ kept within 0.01…100). What a session's
         residuals show of the shared part is its non-rigid part only (a shift common to every
         press lies in the fit's translation); its factor scales the whole shared part, constant
         included: the assumption is that a tracker whose error field is larger has a larger bias.
@@ -435,32 +434,29 @@ class GeometricEstimator(Estimator):
         rows = s.rows(idx)
         raw, j = s.raw_linearisation(state, idx)
         parts = np.stack([c[np.ix_(rows, rows)] for c in (s.ray_cov, s.rest_cov, s.bias_cov)])
-        rhs = np.concatenate([raw[:, None], j], axis=1)
         # the offset prior's information, so that an offset the presses cannot see stays defined
-        prior_info = s.prior_rows(state)[1].T @ s.prior_rows(state)[1]
+        prior_j = s.prior_rows(state)[1]
+        prior_info = prior_j.T @ prior_j
         nu0 = self.nu0
-
-        def objective(lam: np.ndarray) -> np.ndarray:
-            """Log posterior of K candidate factor triples (K, 3)."""
-            cov = np.einsum("kp,pij->kij", lam, parts)
-            lower = np.linalg.cholesky(cov)
-            w = np.linalg.solve(lower, np.broadcast_to(rhs, (len(lam),) + rhs.shape))
-            rw, jw = w[:, :, 0], w[:, :, 1:]
-            info = np.swapaxes(jw, 1, 2) @ jw + prior_info
-            g = np.einsum("kij,ki->kj", jw, rw)
-            quad = np.einsum("ki,ki->k", rw, rw) - np.einsum("kj,kj->k", np.linalg.solve(info, g[..., None])[..., 0], g)
-            logdet = 2 * np.sum(np.log(np.diagonal(lower, axis1=1, axis2=2)), axis=1) + np.linalg.slogdet(info)[1]
-            # ν₀ pseudo-residuals of unit variance per factor: mode at 1
-            prior = -nu0 / 2 * np.sum(np.log(lam) + 1 / lam, axis=1)
-            return -0.5 * (logdet + quad) + prior
-
-        log_lam = np.zeros(3)
-        for grid in (_SCALE_COARSE, _SCALE_COARSE, _SCALE_FINE):
-            for p in range(3):
-                cand = np.repeat(log_lam[None], len(grid), axis=0)
-                cand[:, p] = grid if grid is _SCALE_COARSE else log_lam[p] + grid
-                log_lam[p] = cand[int(np.argmax(objective(10.0**cand))), p]
-        lam = np.clip(10.0**log_lam, 0.01, 100.0)
+        eta = np.zeros(3)   # log factors
+        lo, hi = np.log(0.01), np.log(100.0)
+        for _ in range(_SCALE_ITERATIONS):
+            lam = np.exp(eta)
+            c_inv = np.linalg.inv(np.einsum("p,pij->ij", lam, parts))
+            c_inv_j = c_inv @ j
+            # P: the precision of the residuals with the 9 parameters integrated out
+            proj = c_inv - c_inv_j @ np.linalg.solve(j.T @ c_inv_j + prior_info, c_inv_j.T)
+            pr = proj @ raw
+            pc = proj[None] @ parts                                  # P·Cₖ
+            # score and expected information of log λ; prior −ν₀/2·(log λ + 1/λ) per factor
+            grad = lam * (0.5 * np.einsum("i,pij,j->p", pr, parts, pr) - 0.5 * np.trace(pc, axis1=1, axis2=2))
+            grad -= 0.5 * nu0 * (1.0 - 1.0 / lam)
+            info = 0.5 * np.outer(lam, lam) * np.einsum("pij,qji->pq", pc, pc) + np.diag(0.5 * nu0 / lam)
+            step = np.clip(np.linalg.solve(info, grad), -1.0, 1.0)
+            eta = np.clip(eta + step, lo, hi)
+            if np.max(np.abs(step)) < 0.01:
+                break
+        lam = np.exp(eta)
         return float(lam[0]), float(lam[1]), float(lam[2])
 
     def _report(self, s: _Session, state: _State, inliers: np.ndarray) -> Estimate:
