@@ -7,7 +7,7 @@ frame a: ``T_a_b.apply(p_b) == p_a``.
 Internal convention: SI units (metres, seconds, radians unless a name says ``_deg``), right-handed
 frames, quaternions as (x, y, z, w), timestamps as int64 nanoseconds. {W} internal is right-handed
 z-up, x forward, y left (ROS REP-103); {D} keeps the OpenHaptics axes (x right, y up, z toward the
-user, origin at the inkwell) in metres. Conversions from millimetres, Unity or OpenXR happen at the
+user, origin at the OpenHaptics origin: a docked stylus reads about (0, −65.5, −88.1) mm) in metres. Conversions from millimetres, Unity or OpenXR happen at the
 edges only (``hapticalign.conventions``, the drivers).
 """
 from __future__ import annotations

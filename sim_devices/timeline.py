@@ -109,6 +109,12 @@ class TimelineScenario:
     def stylus_pose(self, t_s: float):
         return self._cached("stylus_pose", t_s)
 
+    def reported_stylus_pose(self, t_s: float):
+        """The pose as the device reports it (gimbal errors) where the scenario models that, on the
+        shared scenario time like every other pose (``__getattr__`` would pass Touch time through)."""
+        name = "reported_stylus_pose" if hasattr(self._scenario, "reported_stylus_pose") else "stylus_pose"
+        return self._cached(name, t_s)
+
     def buttons(self, t_s: float) -> int:
         """The button mask at Touch time ``t_s``, with clicks the simulator skipped over latched.
 

@@ -152,3 +152,14 @@ def test_gimbal_angles_are_reported_within_the_five_percent_linearity():
     # and the error is not nothing: a few degrees of stylus orientation
     ang = np.degrees((kin.rotations(q).inv() * kin.rotations(sn.reported_joints(q))).magnitude())
     assert 0.3 < np.median(ang) < 6.0
+
+
+def test_the_simulated_touch_reports_the_gimbal_error_and_an_exact_position():
+    sc = Scenario(8, n_presses=6, noise=FIELD)
+    for t in sc.press_times_s:
+        true, rep = sc.stylus_pose(t), sc.reported_stylus_pose(t)
+        assert np.allclose(true.translation, rep.translation, atol=1e-12)   # arm encoders
+        assert 0.0 < np.degrees((true.rotation.inv() * rep.rotation).magnitude()) < 15.0
+    legacy = Scenario(8, n_presses=6, noise=NoiseProfile.legacy())
+    t = legacy.press_times_s[0]
+    assert (legacy.stylus_pose(t).rotation.inv() * legacy.reported_stylus_pose(t).rotation).magnitude() < 1e-12

@@ -15,6 +15,9 @@ from hapticalign.sim_devices.physical.user import SimUser
 # and to the right; the top (buttons) facing up and away from the user.
 _BACK_END_D = np.array([0.25, 0.75, 0.60])
 _TOP_HINT_D = np.array([0.0, 0.6, -0.8])
+# Assumed: how far apart a user puts the fingertip between presses: a margin over the daemon's
+# 3.2 cm rule (paper §2.4, §3.4), which rejects a press closer than that to an accepted one.
+PRESS_SEPARATION_M = 0.040
 # Assumed spread of the pen orientation between presses (uniform, ± deg about x, y, z of {P}).
 PEN_ORIENTATION_SPREAD_DEG = np.array([25.0, 30.0, 35.0])
 
@@ -83,7 +86,7 @@ def sample_press_targets(
     user: SimUser,
     n: int,
     *,
-    min_separation_m: float = 0.032,
+    min_separation_m: float = PRESS_SEPARATION_M,
     cluster_radius_m: float | None = None,
     max_tries: int = 3_000,
 ) -> list[PressTarget]:

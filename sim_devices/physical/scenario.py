@@ -17,7 +17,7 @@ import numpy as np
 from hapticalign.core import Pose
 from hapticalign.errors import InputError
 from hapticalign.sim_devices.physical.kinematics import TouchKinematics
-from hapticalign.sim_devices.physical.motion import hmd_from_eye, sample_press_targets
+from hapticalign.sim_devices.physical.motion import PRESS_SEPARATION_M, hmd_from_eye, sample_press_targets
 from hapticalign.sim_devices.physical.noise import NoiseProfile
 from hapticalign.sim_devices.physical.session import HEAD_POSITION_STD_M, HEAD_ROLL_STD_DEG, resolve_placement
 from hapticalign.sim_devices.physical.trajectory import Trajectory
@@ -50,7 +50,7 @@ class Scenario:
         gross_press_indices=(),
         user: SimUser | None = None,
         cluster_radius_m: float | None = None,
-        min_separation_m: float = 0.032,
+        min_separation_m: float = PRESS_SEPARATION_M,
         hold_s: float = 0.5,
         button_hold_s: float = 0.15,
         move_s: tuple[float, float] = (1.0, 2.0),

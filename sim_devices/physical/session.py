@@ -9,7 +9,7 @@ from hapticalign.conventions import position_from_internal, quat_from_internal, 
 from hapticalign.core import Press, Pose
 from hapticalign.errors import InputError
 from hapticalign.sim_devices.physical.kinematics import TouchKinematics
-from hapticalign.sim_devices.physical.motion import hmd_from_eye, sample_press_targets
+from hapticalign.sim_devices.physical.motion import PRESS_SEPARATION_M, hmd_from_eye, sample_press_targets
 from hapticalign.sim_devices.physical.noise import NoiseProfile
 from hapticalign.sim_devices.physical.placement import sample_placement
 from hapticalign.sim_devices.physical.user import SimUser, sample_user
@@ -80,7 +80,7 @@ def simulate_press_session(
     cluster_radius_m: float | None = None,
     gross_errors: int = 0,
     gross_error_m: tuple[float, float] = (0.01, 0.03),
-    min_separation_m: float = 0.032,
+    min_separation_m: float = PRESS_SEPARATION_M,
 ) -> SimSession:
     """Simulate one calibration session; see SimSession. Deterministic for a given rng state."""
     noise = NoiseProfile.default() if noise is None else noise
