@@ -123,7 +123,7 @@ def test_buttons_bounce_under_ten_milliseconds_and_a_ten_ms_debounce_recovers_ev
     changes = t[1:][np.diff(b1) != 0]
     edges = np.concatenate([sc.press_times_s, sc.press_times_s + sc.button_hold_s])
     # every raw transition lies within 10 ms after a true edge, and some edges do bounce
-    assert all(np.min(np.abs(c - edges[edges <= c + 1e-9]) if np.any(edges <= c + 1e-9) else 1.0) <= 0.0105
+    assert all(np.min(np.abs(c - edges[edges <= c + 1e-9]) if np.any(edges <= c + 1e-9) else 1.0) <= 0.011  # + one 1 ms tick
                for c in changes)
     assert len(changes) > 2 * len(sc.press_times_s)
     # a debounce written out here: a level counts once it has held for 10 ms

@@ -18,7 +18,7 @@ one (Abdlkarim et al. 2023, Quest 2 against motion capture; shared/research/phys
 about 1 mm of white jitter, a per-session bias of about 5 mm per axis, a smooth field of about
 10 mm RMS over a Touch-sized workspace, correlated over 0.1–0.3 m): white 3 / 1.2 mm along /
 across the ray (the tracker's jitter plus what the grip and the gimbal add per press; assumed),
-grip jitter 1.5 mm (assumed), a shared bias of 3.5 mm per axis and a field of 5 mm per axis
+grip jitter 1.5 mm (assumed), a shared bias of 3.25 mm per axis and a field of 5 mm per axis
 correlated over 0.18 m. Chosen so that σ stays within 0.7–1.4 × the error on both profiles
 (bench accuracy). The geometric estimator scales the parts per session from the residuals
 (``GeometricEstimator._noise_scales``), which meets a tracker noisier or quieter than this half
@@ -51,7 +51,7 @@ class FingertipNoiseModel:
     reference_range_m: float = 0.45
     range_growth: float = 0.0
     jitter_std_m: float = 0.0015
-    bias_std_m: float = 0.0035
+    bias_std_m: float = 0.00325
     bias_field_std_m: float = 0.005
     bias_length_m: float = 0.18
 
