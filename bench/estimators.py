@@ -35,6 +35,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sessions", type=int, default=1000, help="number of simulated sessions [1000]")
     parser.add_argument("--seed", type=int, default=0, help="random seed [0]")
     parser.add_argument("--noise", default="field,legacy", help="comma-separated noise profiles [field,legacy]")
+    parser.add_argument("--presses", type=int, default=None, help="presses per session [random 6-9]")
+    parser.add_argument("--gross", default=None, metavar="K or K1-K2",
+                        help="also run sessions with this many forced 1-3 cm gross errors (uniform in K1-K2) and print "
+                             "what they cost: (RMSE / oracle) with them over the same without")
     parser.add_argument("--methods", default=",".join(DEFAULT_METHODS), help="comma-separated methods [geometric,deterministic]")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     parser.add_argument("--latency", action="store_true",
@@ -42,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, methods=DEFAULT_METHODS,
-                  noise: str = "field") -> dict:
+                  noise: str = "field", presses: int | None = None, gross_span: tuple[int, int] = (0, 0)) -> dict:
     """Simulate ``sessions`` sessions under the noise profile ``noise``, estimate each with every
     method, return the figures (mm, deg)."""
     from hapticalign.sim_devices.physical import NoiseProfile, simulate_press_session
@@ -56,7 +60,9 @@ def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, me
     profile_noise = NoiseProfile.named(noise)
     oracle_err = []
     for _ in range(sessions):
-        sim = simulate_press_session(rng, placement=profile, noise=profile_noise)
+        k = int(rng.integers(gross_span[0], gross_span[1] + 1)) if gross_span[1] > 0 else 0
+        sim = simulate_press_session(rng, placement=profile, noise=profile_noise, n_presses=presses, gross_errors=k,
+                                     gross_error_m=(0.01, 0.03))
         o = oracle.oracle_pose(sim)
         if o is not None:
             oracle_err.append(o.translation - sim.truth.translation)
@@ -84,7 +90,7 @@ def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, me
             row["outliers"] += len(e.outliers)
             if m == "geometric":
                 gross_found += len(gross & set(e.outliers))
-    out = {"profile": profile, "noise": noise, "sessions": sessions, "seed": seed, "methods": {}, "fisher": {},
+    out = {"profile": profile, "noise": noise, "presses": presses, "gross": list(gross_span), "sessions": sessions, "seed": seed, "methods": {}, "fisher": {},
            "oracle": {"distance_rmse_mm": float(np.sqrt(np.mean(np.sum(np.square(oracle_err), axis=1))) * 1000)
                       if oracle_err else float("nan"), "sessions": len(oracle_err)}}
     for m, row in rows.items():
@@ -212,9 +218,31 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(res) if args.json else format_latency(res))
         return 0
     profiles = [n for n in args.noise.split(",") if n]
-    results = {n: run_benchmark(args.profile, args.sessions, args.seed, methods, noise=n) for n in profiles}
+    results = {n: run_benchmark(args.profile, args.sessions, args.seed, methods, noise=n, presses=args.presses)
+               for n in profiles}
+    if args.gross:
+        lo, _, hi = args.gross.partition("-")
+        span = (int(lo), int(hi or lo))
+        costs = {}
+        for n in profiles:
+            g = run_benchmark(args.profile, args.sessions, args.seed + 1, methods, noise=n, presses=args.presses, gross_span=span)
+            results[n]["with_gross"] = g
+            costs[n] = {m: (g["methods"][m]["x_oracle"] / results[n]["methods"][m]["x_oracle"])
+                        for m in methods if "x_oracle" in g["methods"].get(m, {}) and "x_oracle" in results[n]["methods"].get(m, {})}
     if args.json:
         print(json.dumps(results[profiles[0]] if len(profiles) == 1 else {"profiles": results}))
     else:
         print("\n".join(format_table(r) for r in results.values()))
+        if args.gross:
+            for n in profiles:
+                g = results[n]["with_gross"]
+                lines = [f"with {args.gross} gross errors of 1-3 cm per session ({n}): "
+                         f"oracle (inliers) {g['oracle']['distance_rmse_mm']:.3f} mm"]
+                for m, c in costs[n].items():
+                    gm = g["methods"][m]
+                    lines.append(f"  {m:<14} {gm['distance_mm']['rmse']:.3f} mm, × oracle {gm['x_oracle']:.3f}; gross cost "
+                                 f"{c:.3f} (× oracle {gm['x_oracle']:.3f} over {results[n]['methods'][m]['x_oracle']:.3f} "
+                                 f"clean); gross flagged {gm.get('gross_errors_flagged', '–')}/"
+                                 f"{gm.get('gross_errors_injected', '–')}, presses named {gm['outliers_reported']}")
+                print("\n".join(lines))
     return 0
