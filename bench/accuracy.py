@@ -451,7 +451,8 @@ def run_benchmark(seed: int = 0, quick: bool = False, method_args: dict | None =
 
 def card_figures(res: dict, name: str) -> dict:
     """The figures a model card carries: per protocol RMSEs; σ for runtime from the held-out ``desk`` protocol."""
-    out = {"command": "hapticalign bench accuracy" + (" --quick" if res["quick"] else "") + f" --seed {res['seed']}"}
+    out = {"command": "hapticalign bench accuracy" + (" --quick" if res["quick"] else "") + f" --seed {res['seed']}",
+           "noise_profile": PROFILES[0]}
     for proto, cond in res["main"].items():
         e = errors(cond, name)
         out[proto] = {

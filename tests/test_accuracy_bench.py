@@ -28,11 +28,17 @@ def test_quick_scoreboard_covers_every_protocol_and_both_kinds_of_bound(tmp_path
     # the figures a card carries are the network's error against the truth: the quick run's agree
     # with the shipped paper card's full run (models/shipped/paper.json) within the small sample's spread
     shipped = json.loads((accuracy.SHIPPED / "paper.json").read_text())["scoreboard"]
-    for proto in ("paper", "desk"):
-        ratio = card[proto]["distance_rmse_mm"] / shipped[proto]["distance_rmse_mm"]
-        assert 0.6 < ratio < 1.5, (proto, card[proto]["distance_rmse_mm"], shipped[proto]["distance_rmse_mm"])
-    ratio = card["paper_split_vs_label"]["distance_rmse_mm"] / shipped["paper_split_vs_label"]["distance_rmse_mm"]
-    assert 0.6 < ratio < 1.5, ratio
+    assert card["noise_profile"] == accuracy.PROFILES[0]
+    if shipped.get("noise_profile") == card["noise_profile"]:
+        for proto in ("paper", "desk"):
+            ratio = card[proto]["distance_rmse_mm"] / shipped[proto]["distance_rmse_mm"]
+            assert 0.6 < ratio < 1.5, (proto, card[proto]["distance_rmse_mm"], shipped[proto]["distance_rmse_mm"])
+        ratio = card["paper_split_vs_label"]["distance_rmse_mm"] / shipped["paper_split_vs_label"]["distance_rmse_mm"]
+        assert 0.6 < ratio < 1.5, ratio
+    else:
+        # the card's figures were measured on the simulator before issue 19 (no noise profile
+        # recorded): they cannot agree with today's; the scoreboard must say so beside its rows
+        assert any("before issue 19" in line for line in accuracy.network_provenance(res))
     text = accuracy.write_markdown(res, tmp_path).read_text()
     for heading in ("Protocol `paper split`", "protocol `paper` — fresh sessions", "protocol `desk` — held-out placements",
                     "full noise model", "Table 8", "### Profile `field`", "### Profile `legacy`", "× oracle",

@@ -199,10 +199,11 @@ def test_sim_url_paces_frames_in_real_time():
 def test_sim_url_uses_the_physical_scenario_by_default():
     with open_device("sim://?seed=3&rate=1000") as dev:
         s = dev.recv(1.0)
-    # the physical script starts with the stylus docked: {D}'s origin is the inkwell (docs/protocol.md),
-    # so the first state is at 0 (float32 mm on the wire), flagged in the inkwell and calibrated
-    # (status bits 0 and 1); the placeholder scenario's stylus is 6 cm away, never docked
-    assert s is not None and np.linalg.norm(s.position) < 1e-6, s.position
+    # the physical script starts with the stylus docked, where OpenHaptics reads it: about
+    # (0, -65.5, -88.1) mm, not {D}'s origin (research: a Touch driver's comment; the home_inkwell
+    # protocol vector), flagged in the inkwell and calibrated (status bits 0 and 1); the
+    # placeholder scenario's stylus is 6 cm away, never docked
+    assert s is not None and np.allclose(np.asarray(s.position) * 1000, [0.0, -65.51, -88.11], atol=0.01), s.position
     assert s.flags == p.STATUS_INKWELL | p.STATUS_CALIBRATED == 0b11 and s.buttons == 0
 
 
