@@ -123,7 +123,8 @@ def test_full_calibration_received_by_an_independent_subscriber(tmp_path):
         # the desk is level: the published rotation sends {D}'s +y to OpenXR's up, +y
         assert quat_matrix(final["orientation"])[:, 1] @ [0.0, 1.0, 0.0] > np.cos(np.radians(3.0))
         assert np.linalg.norm(dpos) < 0.005, f"{np.linalg.norm(dpos) * 1000:.2f} mm from the truth"
-        assert ang < 1.0
+        # presses in the usable 16 x 12 x 7 cm box (issue 19) turn 1 mm of noise into about 1 degree
+        assert ang < 2.0
         assert final["method"] == "geometric" and final["n_presses"] == 8 and final["station"] == prefix.split("/")[1]
         assert all(np.isfinite(final["position_std_m"])) and final["session_id"]
         # an estimate after each accepted press from the 6th on

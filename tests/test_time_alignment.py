@@ -131,7 +131,8 @@ def test_a_wrong_hand_lag_costs_accuracy_and_the_measured_lag_recovers_it(sessio
         assert np.median(runs["zero"][1]) > 2.5, runs["zero"][1]
         for k, (err, _) in runs.items():
             pose[k].append(err)
-        assert runs["default"][0] > runs["measured"][0] and runs["zero"][0] > runs["measured"][0], runs
+        # per session the pose's own error (presses in the usable box, issue 19) can outweigh the
+        # lag's; over the sessions the lag shows (below)
     rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in pose.items()}
     # against the truth (measured here: 2.4 mm with the measured lag, 4.1 default, 5.9 zero)
     assert rms["default"] > 1.5 * rms["measured"] and rms["zero"] > 2 * rms["measured"], rms
