@@ -12,10 +12,17 @@ used: the grip's rotation varies between users (paper §2), its position on the 
 
 Steps: closed-form starts (Kabsch on the nominal offset, over all presses and every triple, scored
 robustly); a Gauss-Newton search over the subsets that leave out up to ``max_outliers`` presses
-(linearised once, every subset scored in one batch; a likelihood-ratio test per dropped press
-against a robust noise scale); a Levenberg-Marquardt refit on the inliers (scipy.optimize.least_squares). The covariance is the
-inverse Gauss-Newton information, with the white part scaled by a per-session variance factor
-from the residuals.
+(linearised once, every subset scored in one batch; stepping down from the most presses left
+out, a likelihood-ratio test of the last one dropped against the noise scale of the presses
+kept); a Levenberg-Marquardt refit on the inliers (scipy.optimize.least_squares). The
+covariance is the inverse Gauss-Newton information, with the three parts of the noise model
+(white along the view ray, the rest of the white part, the shared bias and field) scaled per
+session by factors estimated from the residuals (REML, ``_noise_scales``).
+
+Where a prior enters: the fingertip offset's Gaussian prior is the three rows of
+``_Session.prior_rows`` (their Jacobian there too), shared by the refit (``_refine``), the subset
+search (``subset_chi2``) and the covariance (``_report``); a calibrated per-user prior replaces
+``o_prior`` / ``o_std`` or adds rows there.
 """
 from __future__ import annotations
 
@@ -38,6 +45,8 @@ from hapticalign.models.estimators.noise import FingertipNoiseModel
 from hapticalign.stylus import FINGERTIP_OFFSET_PRIOR_STD_M, NOMINAL_FINGERTIP_OFFSET_P
 
 N_PARAMS = 9  # δθ (3, rad), t (3, m), o (3, m)
+# Most Fisher-scoring steps the three noise factors get per estimate (they settle in 3–6).
+_SCALE_ITERATIONS = 12
 # Leave-k-out subsets tried exhaustively up to this many (C(9, 3) = 84); beyond it, greedily.
 MAX_SUBSETS = 300
 # Beyond this rotation σ (deg, any axis) the presses do not determine the device's orientation.
@@ -96,12 +105,15 @@ class _Session:
         self.h = np.array([p.hmd_position for p in presses], dtype=float)
         self.p = np.array([p.pen_position for p in presses], dtype=float)
         self.rp = np.stack([p.pen_orientation.as_matrix() for p in presses])
-        white = noise.white_covariances(self.h, self.f)
-        self.white_cov = np.zeros((3 * self.n, 3 * self.n))
-        for i, c in enumerate(white):
-            self.white_cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = c
+        ray, rest = noise.white_parts(self.h, self.f)
+        self.ray_cov = np.zeros((3 * self.n, 3 * self.n))
+        self.rest_cov = np.zeros((3 * self.n, 3 * self.n))
+        for i in range(self.n):
+            self.ray_cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = ray[i]
+            self.rest_cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = rest[i]
+        self.white_cov = self.ray_cov + self.rest_cov
         self.bias_cov = noise.bias_covariance(self.f)
-        self.white_scale = 1.0
+        self.scales = (1.0, 1.0, 1.0)
         self.cov = self.white_cov + self.bias_cov
         self.o_prior = o_prior
         self.o_std = o_std
@@ -112,11 +124,17 @@ class _Session:
         idx = np.asarray(idx, dtype=int)
         return (3 * idx[:, None] + np.arange(3)).ravel()
 
-    def set_white_scale(self, scale: float) -> None:
-        """Scale the independent (white + jitter) part of the covariance; the bias part stays."""
-        self.white_scale = float(scale)
-        self.cov = self.white_scale * self.white_cov + self.bias_cov
+    def set_scales(self, ray: float, rest: float, bias: float) -> None:
+        """Scale the three parts of the covariance: the independent error along the view ray, the
+        rest of the independent part (across the ray, grip jitter), the shared part (bias, field)."""
+        self.scales = (float(ray), float(rest), float(bias))
+        self.cov = ray * self.ray_cov + rest * self.rest_cov + bias * self.bias_cov
         self._whiteners.clear()
+
+    @property
+    def white_scale(self) -> float:
+        """The larger factor on the independent part (the residuals' excess over the model)."""
+        return max(self.scales[0], self.scales[1])
 
     def whitener(self, idx) -> np.ndarray:
         """W with Wᵀ W = C⁻¹ over the presses ``idx`` (inverse Cholesky factor, cached)."""
@@ -207,11 +225,12 @@ class GeometricEstimator(Estimator):
       [FINGERTIP_OFFSET_PRIOR_STD_M]: the prior on the fingertip offset in {P}, metres.
     * ``max_outliers`` [3]: most presses dropped as gross errors; ``min_inliers`` [5] kept at least.
     * ``alpha`` [0.01]: false-alarm rate of the outlier test per session: leaving a press out must
-      lower χ² by more than χ²₃(1 − ``alpha``/N) (Bonferroni over the presses), after scaling by
-      the variance factor of the cleanest subset.
+      lower χ² by more than χ²₃(1 − ``alpha``/N) (Bonferroni over the presses: 16.0 for 9), after
+      scaling by the variance factor of the presses kept (``_selection_scale``).
     * ``variance_prior_dof`` [5]: how many residual degrees of freedom the noise model is worth
-      when the per-session factor λ on the white part of the covariance is estimated from the
-      residuals (λ = (ν₀ + λ·χ²_data + χ²_prior)/(ν₀ + ν), iterated, clipped to 0.01…100).
+      when the per-session factors on its three parts (white along the view ray, the rest of the
+      white part, the shared bias and field) are estimated from the residuals (REML,
+      ``_noise_scales``), and in the outlier test's noise scale (``_selection_scale``).
     * warnings: ``cluster_radius_m`` [0.05] (all presses within it of their centre),
       ``depth_spread_m`` [0.02] (σ of the presses along the mean view ray),
       ``offset_prior_ratio`` [0.8] (posterior/prior σ of the offset above it: stylus rotation
@@ -351,28 +370,23 @@ class GeometricEstimator(Estimator):
 
         drop_cut = _chi2_ppf(1 - self.alpha / n, 3)
         k_sel = 0
-        s2 = None
-        for k in range(1, kmax + 1):
-            if best_of(k_sel)[0] <= drop_cut:
-                break   # no subset's χ² is below 0: no gain can pass the test, so none is searched
-            # Likelihood ratio of leaving one more press out (a Grubbs-style test: the global χ²
-            # misses a single 2 cm error among 9 presses too often to gate on it).
-            gain = best_of(k_sel)[0] - best_of(k)[0]
-            if gain <= drop_cut:
-                break
-            if s2 is None:
-                # Noise scale from the cleanest subset, so that outliers still in the set do not
-                # inflate it and mask each other; its χ² is corrected for having dropped the
-                # kmax worst presses (the mean of χ²₃ truncated at the kept fraction's quantile),
-                # so that tracking merely noisier than modelled does not get good presses dropped.
-                q = _chi2_ppf((n - kmax) / n, 3)
-                trim = _chi2_cdf(q, 5) / _chi2_cdf(q, 3)
-                s2 = max(1.0, (self.nu0 + best_of(kmax)[0] / trim) / (self.nu0 + _dof(n - kmax)))
-            if gain / s2 > drop_cut:
+        # Step down from the most presses that may be left out: take the largest k whose last
+        # drop is still significant. Each step is a likelihood-ratio (mean-shift) test of one press
+        # against the noise scale of the presses kept at that k, which are the ones assumed clean
+        # there; outliers among the dropped cannot inflate it and mask each other.
+        for k in range(kmax, 0, -1):
+            chi_k = best_of(k)[0]
+            gain = best_of(k - 1)[0] - chi_k
+            if gain / self._selection_scale(chi_k, n - k) > drop_cut:
                 k_sel = k
-            else:
                 break
         return np.array(best_of(k_sel)[1], dtype=int)
+
+    def _selection_scale(self, chi_sq: float, m: int) -> float:
+        """The noise scale the outlier test divides by: the residual variance factor of m presses
+        taken as clean, shrunk toward the noise model by ``variance_prior_dof``, within 0.1…100
+        (below 1 on sessions quieter than modelled, so that their errors of 1 cm still show)."""
+        return float(np.clip((self.nu0 + chi_sq) / (self.nu0 + _dof(m)), 0.1, 100.0))
 
     # -- the estimator ----------------------------------------------------------------------
 
@@ -382,41 +396,68 @@ class GeometricEstimator(Estimator):
         s = _Session(presses, self.noise, self.o_prior, self.o_std)
         state, inliers = self._start(s)
         state = self._refine(s, state, inliers)
-        fitted = (inliers.tolist(), s.white_scale)   # what ``state`` is the optimum of
+        fitted = (inliers.tolist(), s.scales)   # what ``state`` is the optimum of
         for _ in range(4):
-            scale = s.white_scale
-            if scale > 1.0:
+            scales = s.scales
+            if scales != (1.0, 1.0, 1.0):
                 # Judge outliers against the noise model, not against a scale they inflated
-                # themselves; _select has its own robust scale for sessions noisier than modelled.
-                s.set_white_scale(1.0)
+                # themselves; _select has its own robust scale for sessions noisier or quieter.
+                s.set_scales(1.0, 1.0, 1.0)
             chosen = self._select(s, state)
-            if scale > 1.0:
-                s.set_white_scale(scale)
-            if fitted != (chosen.tolist(), s.white_scale):   # the same fit again would not move
+            s.set_scales(*scales)
+            if fitted != (chosen.tolist(), s.scales):   # the same fit again would not move
                 state = self._refine(s, state, chosen)
-                fitted = (chosen.tolist(), s.white_scale)
-            scale = self._white_scale(s, state, chosen)
-            settled = abs(np.log(scale / s.white_scale)) < 0.05
+                fitted = (chosen.tolist(), s.scales)
+            new = self._noise_scales(s, state, chosen)
+            settled = all(abs(np.log(a / b)) < 0.05 for a, b in zip(new, s.scales))
             if not settled:
-                s.set_white_scale(scale)
+                s.set_scales(*new)
                 state = self._refine(s, state, chosen)
-                fitted = (chosen.tolist(), s.white_scale)
+                fitted = (chosen.tolist(), s.scales)
             if np.array_equal(chosen, inliers) and settled:
                 break
             inliers = chosen
         return self._report(s, state, chosen)
 
-    def _white_scale(self, s: _Session, state: _State, idx) -> float:
-        """Per-session variance factor of the white part, from the residuals (clipped to 0.01…100).
+    def _noise_scales(self, s: _Session, state: _State, idx) -> tuple[float, float, float]:
+        """Per-session factors on the three parts of the noise model (along the view ray, the
+        rest of the independent part, the shared part), from the inliers' residuals.
 
-        λ = (ν₀ + λ·χ²_data + χ²_prior)/(ν₀ + ν): a posterior-mean-like blend of the noise model
-        (worth ν₀ degrees of freedom) and this session's residuals; iterated by the caller. The
-        bias part is not scaled: one session's residuals cannot see an error shared by its presses.
+        Restricted (REML) likelihood of the residuals at the fit, C = Σₖ λₖ·Cₖ, the 9 parameters
+        integrated out (the offset under its prior), times a prior on each factor worth
+        ``variance_prior_dof`` unit-variance residuals (mode at 1); maximised by Fisher scoring in
+        log λ (steps of at most a factor e, λ kept within 0.01…100). What a session's
+        residuals show of the shared part is its non-rigid part only (a shift common to every
+        press lies in the fit's translation); its factor scales the whole shared part, constant
+        included: the assumption is that a tracker whose error field is larger has a larger bias.
         """
-        r, _ = s.residual_and_jacobian(state, idx, s.whitener(idx))
-        data, prior = float(r[:-3] @ r[:-3]), float(r[-3:] @ r[-3:])
-        lam = (self.nu0 + s.white_scale * data + prior) / (self.nu0 + _dof(len(idx)))
-        return float(np.clip(lam, 0.01, 100.0))
+        rows = s.rows(idx)
+        raw, j = s.raw_linearisation(state, idx)
+        parts = np.stack([c[np.ix_(rows, rows)] for c in (s.ray_cov, s.rest_cov, s.bias_cov)])
+        # the offset prior's information, so that an offset the presses cannot see stays defined
+        prior_j = s.prior_rows(state)[1]
+        prior_info = prior_j.T @ prior_j
+        nu0 = self.nu0
+        eta = np.zeros(3)   # log factors
+        lo, hi = np.log(0.01), np.log(100.0)
+        for _ in range(_SCALE_ITERATIONS):
+            lam = np.exp(eta)
+            c_inv = np.linalg.inv(np.einsum("p,pij->ij", lam, parts))
+            c_inv_j = c_inv @ j
+            # P: the precision of the residuals with the 9 parameters integrated out
+            proj = c_inv - c_inv_j @ np.linalg.solve(j.T @ c_inv_j + prior_info, c_inv_j.T)
+            pr = proj @ raw
+            pc = proj[None] @ parts                                  # P·Cₖ
+            # score and expected information of log λ; prior −ν₀/2·(log λ + 1/λ) per factor
+            grad = lam * (0.5 * np.einsum("i,pij,j->p", pr, parts, pr) - 0.5 * np.trace(pc, axis1=1, axis2=2))
+            grad -= 0.5 * nu0 * (1.0 - 1.0 / lam)
+            info = 0.5 * np.outer(lam, lam) * np.einsum("pij,qji->pq", pc, pc) + np.diag(0.5 * nu0 / lam)
+            step = np.clip(np.linalg.solve(info, grad), -1.0, 1.0)
+            eta = np.clip(eta + step, lo, hi)
+            if np.max(np.abs(step)) < 0.01:
+                break
+        lam = np.exp(eta)
+        return float(lam[0]), float(lam[1]), float(lam[2])
 
     def _report(self, s: _Session, state: _State, inliers: np.ndarray) -> Estimate:
         r, j = s.residual_and_jacobian(state, inliers, s.whitener(inliers))
@@ -451,6 +492,7 @@ class GeometricEstimator(Estimator):
             "chi2": chi_sq,
             "dof": nu,
             "variance_factor": s2,
+            "noise_factors": {"along_ray": s.scales[0], "rest_white": s.scales[1], "shared": s.scales[2]},
             "predicted_workspace_error_m": predicted_workspace_error(pose, cov6),
         }
         return Estimate(

@@ -8,7 +8,7 @@ import numpy as np
 from hapticalign.core import Press, Pose
 from hapticalign.errors import InputError
 from hapticalign.sim_devices.physical.kinematics import TouchKinematics
-from hapticalign.sim_devices.physical.motion import hmd_from_eye, sample_press_targets
+from hapticalign.sim_devices.physical.motion import PRESS_SEPARATION_M, hmd_from_eye, sample_press_targets
 from hapticalign.sim_devices.physical.noise import NoiseProfile
 from hapticalign.sim_devices.physical.placement import sample_placement
 from hapticalign.sim_devices.physical.user import SimUser, sample_user
@@ -28,6 +28,7 @@ class SimSession:
     """A simulated session: the presses as measured plus everything true behind them.
 
     ``truth`` is T_W_D; ``true_fingertips_W`` (N, 3) the true fingertip positions in {W} (m);
+    ``true_pen_rotations`` R_D_P per press as it was (the presses carry the reported one);
     ``gross_indices`` the presses given a gross fingertip error; ``true_grips`` T_P_F per press;
     ``true_hmd`` T_W_H per press; ``joints`` (N, 6) the Touch joints at each press.
     """
@@ -41,6 +42,7 @@ class SimSession:
     true_grips: list[Pose] = field(default_factory=list)
     true_hmd: list[Pose] = field(default_factory=list)
     joints: np.ndarray | None = None
+    true_pen_rotations: list = field(default_factory=list)
 
     def to_json(self, convention: str = "internal") -> dict:
         """The session as one ``hapticalign estimate`` input object, world values in ``convention``
@@ -81,7 +83,7 @@ def simulate_press_session(
     cluster_radius_m: float | None = None,
     gross_errors: int = 0,
     gross_error_m: tuple[float, float] = (0.01, 0.03),
-    min_separation_m: float = 0.032,
+    min_separation_m: float = PRESS_SEPARATION_M,
 ) -> SimSession:
     """Simulate one calibration session; see SimSession. Deterministic for a given rng state."""
     noise = NoiseProfile.default() if noise is None else noise
@@ -119,7 +121,8 @@ def simulate_press_session(
             hmd_position=hmd_meas.translation,
             fingertip_position=pos,
             pen_position=tgt.T_D_P.translation.copy(),
-            pen_orientation=tgt.T_D_P.rotation,
+            # the device reports the gimbal through its potentiometers' gain errors
+            pen_orientation=kin.rotations(sn.reported_joints(tgt.joints))[0],
             fingertip_orientation=f_meas.rotation,
             device_time_ns=t_ns,
             host_time_ns=t_ns + host_offset_ns,
@@ -135,4 +138,5 @@ def simulate_press_session(
         true_grips=[t.grip for t in targets],
         true_hmd=hmds,
         joints=np.array([t.joints for t in targets]),
+        true_pen_rotations=[t.T_D_P.rotation for t in targets],
     )
