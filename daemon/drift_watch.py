@@ -37,8 +37,8 @@ from hapticalign.core import Estimate, Press
 from hapticalign.models.estimators.noise import FingertipNoiseModel
 from hapticalign.stylus import FINGERTIP_OFFSET_PRIOR_STD_M, NOMINAL_FINGERTIP_OFFSET_P
 
-DEFAULT_K = 4.0
-DEFAULT_H = 15.0
+DEFAULT_K = 8.0
+DEFAULT_H = 20.0
 DEFAULT_CAP = 9.0
 DEFAULT_BASELINE = 15
 DEFAULT_KV = 1.0
