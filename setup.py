@@ -6,7 +6,7 @@ name), and likewise for the other parts. Sub-packages are found, so adding a fol
 """
 from setuptools import find_packages, setup
 
-PARTS = ("daemon", "drivers", "models", "sim_devices", "bench")
+PARTS = ("daemon", "drivers", "models", "sim_devices", "bench", "gateway")
 
 package_dir = {"hapticalign": "hapticalign"}
 packages = ["hapticalign"] + [f"hapticalign.{sub}" for sub in find_packages("hapticalign")]

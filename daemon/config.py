@@ -111,6 +111,19 @@ class RecordingConfig:
 
 
 @dataclass
+class GatewayConfig:
+    listen: str = _opt("127.0.0.1:8780", "`hapticalign gateway ws`: HOST:PORT of the WebSocket gateway for XR apps without zenoh (docs/clients.md); beyond loopback a token is required")
+    token: str = _opt("", "the token a client must send (?token= or Authorization: Bearer); required unless listen is loopback; better from $HAPTICALIGN_GATEWAY_TOKEN or token_file")
+    token_file: str = _opt("", "a file holding the token (first line), instead of token")
+    rate_hz: float = _opt(300.0, "frames a connection may send per second on average (HMD 60-90 Hz + fingertip 30-90 Hz fit)", lo=1.0, hi=100000.0)
+    burst: int = _opt(300, "frames a connection may send at once above rate_hz", lo=1, hi=100000)
+    flood_close_after: int = _opt(1000, "a connection that had this many frames refused by the rate limit is closed (1008)", lo=1, hi=10**9)
+    max_queue_bytes: int = _opt(1 << 20, "frames waiting to go out to one connection; more and it is closed as a slow reader (1008, bytes)", lo=1024, hi=1 << 30)
+    max_queries: int = _opt(8, "queries (get, commands) one connection may have in flight at once", lo=1, hi=1000)
+    send_buffer_bytes: int = _opt(65536, "the socket send buffer of each connection (bytes; bounds what the kernel holds for a slow reader)", lo=4096, hi=1 << 26)
+
+
+@dataclass
 class DaemonConfig:
     station: str = _opt("default", "station name: zenoh key prefix hapticalign/<station>")
     device: DeviceConfig = field(default_factory=DeviceConfig)
@@ -120,6 +133,7 @@ class DaemonConfig:
     session: SessionConfig = field(default_factory=SessionConfig)
     publish: PublishConfig = field(default_factory=PublishConfig)
     recording: RecordingConfig = field(default_factory=RecordingConfig)
+    gateway: GatewayConfig = field(default_factory=GatewayConfig)
 
     @property
     def prefix(self) -> str:

@@ -46,6 +46,7 @@ COMMANDS: dict[str, object] = {
     },
     "demo": ("hapticalign.daemon.demo", "scene + daemon as separate processes: 8 scripted presses, truth vs estimate"),
     "replay": ("hapticalign.daemon.replay_cli", "replay a recorded session through the capture code; compare decisions and pose"),
+    "gateway": {"ws": ("hapticalign.gateway.cli", "WebSocket gateway for XR apps without zenoh: the zenoh API's keys and payloads")},
     "collect": ("hapticalign.daemon.collect", "collect mode: record stylus, HMD, fingertip and ground truth for training"),
 }
 

@@ -1,0 +1,1 @@
+"""Bridges for XR apps that cannot run zenoh: ``hapticalign gateway ws`` (docs/clients.md)."""
