@@ -29,6 +29,8 @@ log = logging.getLogger("hapticalign.gateway")
 JSON_ENCODING = "application/json"
 POLICY_VIOLATION = 1008      # RFC 6455 close code for a client that broke the gateway's rules
 QUERY_TIMEOUT_S = 5.0
+# How long a closing handshake may take before the socket is dropped (also bounds a shutdown).
+CLOSE_TIMEOUT_S = 5.0
 
 
 def split_listen(listen: str) -> tuple[str, int]:
@@ -87,6 +89,7 @@ class Connection:
         self.ready = asyncio.Event()
         self.inflight = 0
         self.closing = False
+        self.close_task: asyncio.Task | None = None
         self.last_rate_error = -1e9
         self.counts = collections.Counter()
 
@@ -104,12 +107,24 @@ class Connection:
         self.ready.set()
         return True
 
-    def close(self, code: int, reason: str) -> None:
+    def close(self, code: int, reason: str, *, flush: bool = False) -> None:
+        """Close with ``code`` and ``reason``; ``flush``: the frames already queued go first (a flood's
+        error frames; never for a slow reader, whose queue is the problem)."""
         if not self.closing:
             self.closing = True
             self.counts["closed_" + str(code)] += 1
             log.warning("gateway: closing %s: %d %s", self.peer, code, reason)
-            asyncio.get_running_loop().create_task(self.ws.close(code, reason[:120]))
+            self.close_task = asyncio.get_running_loop().create_task(self._close(code, reason[:120], flush))
+
+    async def _close(self, code: int, reason: str, flush: bool) -> None:
+        if flush:
+            try:
+                async with asyncio.timeout(CLOSE_TIMEOUT_S):
+                    while self.queue:
+                        await self.ws.send(self.queue.popleft())
+            except Exception:
+                pass
+        await self.ws.close(code, reason)
 
     async def writer(self) -> None:
         while not self.closing:
@@ -221,13 +236,16 @@ class Gateway:
             self.conns.discard(conn)
             writer.cancel()
             self.stats.update(conn.counts)
+        if conn.close_task is not None:
+            # returning first would let websockets close with 1000 and lose the code and reason
+            await asyncio.shield(conn.close_task)
 
     def _on_frame(self, conn: Connection, frame) -> None:
         if not conn.bucket.take():
             conn.counts["rate_limited"] += 1
             if conn.bucket.refused >= self.gw.flood_close_after:
                 conn.close(POLICY_VIOLATION, f"flood: {conn.bucket.refused} frames over the rate limit of "
-                                             f"{self.gw.rate_hz:g}/s (burst {self.gw.burst})")
+                                             f"{self.gw.rate_hz:g}/s (burst {self.gw.burst})", flush=True)
             elif time.monotonic() - conn.last_rate_error >= 1.0:     # one error a second, not one per frame
                 conn.last_rate_error = time.monotonic()
                 conn.enqueue(protocol.error_frame(
@@ -281,7 +299,7 @@ class Gateway:
         self._open_zenoh()
         try:
             async with serve(self._handle, self.host, self.port, max_size=self.max_frame,
-                             process_request=self._process_request, close_timeout=10,
+                             process_request=self._process_request, close_timeout=CLOSE_TIMEOUT_S,
                              max_queue=16) as server:
                 self.bound_port = next(iter(server.sockets)).getsockname()[1]
                 if on_ready is not None:

@@ -50,7 +50,7 @@ class GatewayProcess:
         self.log.seek(0)
         return self.log.read()
 
-    def terminate(self, timeout: float = 5.0) -> int:
+    def terminate(self, timeout: float = 10.0) -> int:
         from hapticalign.processes import stop_process
 
         code, _ = stop_process(self.proc, timeout)
