@@ -6,70 +6,19 @@ import socket
 import subprocess
 import sys
 import time
-import uuid
 
 import numpy as np
 import pytest
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
-from daemon_scene import DaemonProcess
-from gateway_support import GatewayProcess, WsClient, WsFeeder
+from gateway_support import Station, WsClient, WsFeeder, wait_ready
 from hapticalign.core import pose_error
 from hapticalign.daemon.payloads import pose_from_message
-from hapticalign.daemon.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
-from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
-from hapticalign.sim_devices.touch import SimTouch
 
 pytestmark = pytest.mark.timeout(120)
-TOUCH_HZ = 250.0   # as in test_daemon_integration: honest on a loaded 2-core machine
-
-
-class Station:
-    """Touch on a pty (world frozen until ``release``) + daemon + gateway, torn down in reverse."""
-
-    def __init__(self, tmp_path, sc, toml="", gateway_extra=(), gateway_env=None):
-        self.sc = sc
-        self.station = "g" + uuid.uuid4().hex[:8]
-        ep, link = loopback_endpoint(), tmp_path / "touch"
-        self.timeline = Timeline(sc.duration_s)
-        view = TimelineScenario(sc, self.timeline, 0)
-        self.touch = SimTouch(view, rate_hz=TOUCH_HZ, clock="monotonic", loop=False, link=str(link))
-        self.touch.start()
-        view.origin_ns = self.touch.started_ns
-        self.daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=self.station, toml=toml)
-        self.gateway = None
-        try:
-            self.gateway = GatewayProcess(tmp_path, config=self.daemon.config, endpoint=ep, station=self.station,
-                                          extra=gateway_extra, env=gateway_env)
-        except BaseException:
-            self.stop()
-            raise
-
-    def stop(self):
-        self.touch.stop()
-        gw_code = self.gateway.terminate() if self.gateway is not None else 0
-        d_code = self.daemon.terminate()
-        assert d_code == 0, self.daemon.log_text()[-3000:]
-        assert gw_code == 0, self.gateway.log_text()[-3000:]
-
-
-def wait_ready(client, station, timeout=20.0):
-    """Until the daemon answers through the gateway and reads the simulated Touch."""
-    end = time.monotonic() + timeout
-    st = None
-    while time.monotonic() < end:
-        assert station.daemon.proc.poll() is None, station.daemon.log_text()[-3000:]
-        try:
-            kind, st = client.get("status", timeout=2.0)
-        except AssertionError:
-            continue
-        if kind == "ok" and st["device"]["connected"] and st["streams"]["stylus"]["received"] > 10:
-            return st
-        time.sleep(0.1)
-    raise AssertionError(f"daemon never came up: {st}\n" + station.daemon.log_text()[-3000:])
 
 
 def test_whole_calibration_through_the_gateway(tmp_path):

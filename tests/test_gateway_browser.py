@@ -1,0 +1,79 @@
+"""A page in a real browser (Debian's headless Chromium, driven over its DevTools protocol) runs a
+whole calibration through the WebSocket gateway: it connects, publishes the scripted HMD and
+fingertip samples, shows the guidance and the final pose, and the test reads them off the page.
+Skipped where Chromium is not installed (``apt-get install chromium``)."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from browser_support import Chromium
+from hapticalign import conventions
+from hapticalign.core import Pose, pose_error
+from hapticalign.sim_devices.physical import NoiseProfile
+from hapticalign.sim_devices.physical.scenario import Scenario
+from gateway_support import Station, WsClient, wait_ready
+
+pytestmark = pytest.mark.timeout(150)
+PAGE = Path(__file__).resolve().parents[1] / "clients" / "browser" / "index.html"
+CHROMIUM = Chromium.find()
+
+
+def scripted_samples(sc, seed=1):
+    """The scenario's headset, as the page will play it: HMD at hmd_rate_hz and fingertip at
+    hand_rate_hz over the whole script, openxr convention, each without its t_ns (the page stamps it)."""
+    rng = np.random.default_rng(seed)
+    out = []
+
+    def pose(p):
+        w = conventions.world_pose_from_internal(p, "openxr")
+        return {"position": w.translation.tolist(), "orientation": w.quat_xyzw.tolist()}
+
+    for i, t in enumerate(np.arange(0.0, sc.duration_s, 1.0 / sc.noise.hmd_rate_hz)):
+        out.append({"t_s": float(t), "key": "xr/hmd", "payload": {**pose(sc.measure_hmd(t, rng)), "seq": i}})
+    for i, t in enumerate(np.arange(0.0, sc.duration_s, 1.0 / sc.noise.hand_rate_hz)):
+        p, tracked = sc.measure_fingertip(t, rng)
+        payload = {**pose(p), "tracked": True, "confidence": 0.9} if tracked else {"tracked": False}
+        out.append({"t_s": float(t), "key": "xr/fingertip", "payload": {**payload, "seq": i}})
+    out.sort(key=lambda s: s["t_s"])
+    return out
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="no chromium here (Debian: apt-get install chromium)")
+def test_a_page_in_headless_chromium_calibrates_through_the_gateway(tmp_path):
+    sc = Scenario(9, n_presses=8, noise=NoiseProfile.low(), move_s=(0.5, 0.8))
+    st = Station(tmp_path, sc, "[session]\nfinish_count = 8\n")
+    browser = probe = None
+    try:
+        probe = WsClient(st.gateway.url)
+        wait_ready(probe, st)     # the daemon reads the Touch (the page alone cannot see the device)
+        profile = tmp_path / "chromium"
+        profile.mkdir()
+        browser = Chromium(CHROMIUM, f"{PAGE.as_uri()}?gateway={st.gateway.url}", profile)
+        conn = "document.getElementById('conn') && document.getElementById('conn').textContent"
+        assert browser.wait(f"({conn}) === 'connected'", 20), browser.evaluate(conn)
+        n = browser.evaluate(f"hapticalign.load({json.dumps(scripted_samples(sc))})")
+        assert n > 500
+        # the world starts moving and the page starts playing together (DevTools' round trip apart)
+        st.timeline.release()
+        assert browser.evaluate("hapticalign.play()") is True
+        guidance = browser.wait("document.getElementById('state').textContent === 'collecting' && "
+                                "document.getElementById('guidance').textContent", sc.duration_s)
+        final = browser.wait("hapticalign.finalPose && document.getElementById('pose').textContent", sc.duration_s + 15)
+        errors = browser.evaluate("hapticalign.errors")
+        shown = {k: browser.evaluate(f"document.getElementById('{k}').textContent") for k in ("state", "accepted", "rejected")}
+        assert final, (shown, errors, probe.get("status")[1]["rejections"])
+    finally:
+        if browser is not None:
+            browser.stop()
+        if probe is not None:
+            probe.close()
+        st.stop()
+    assert errors == [] and guidance and len(guidance) > 10, (errors, guidance)
+    assert shown == {"state": "finished", "accepted": "8", "rejected": "0"}, shown
+    pose = json.loads(final)      # what the page shows, read off the page
+    assert pose["final"] and pose["n_presses"] == 8 and pose["method"] == "geometric"
+    est = conventions.world_pose_to_internal(Pose.from_quat(pose["position"], pose["orientation"]), "openxr")
+    dpos, ang = pose_error(est, sc.truth)
+    assert np.linalg.norm(dpos) < 0.006 and ang < 1.5, (np.linalg.norm(dpos), ang)
