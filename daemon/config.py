@@ -111,6 +111,11 @@ class RecordingConfig:
 
 
 @dataclass
+class FoxgloveConfig:
+    listen: str = _opt("", "live Foxglove view: HOST:PORT for the foxglove-sdk WebSocket server serving what each session's MCAP gets, e.g. 127.0.0.1:8765 (needs hapticalign[foxglove]); empty: off")
+
+
+@dataclass
 class GatewayConfig:
     listen: str = _opt("127.0.0.1:8780", "`hapticalign gateway ws`: HOST:PORT of the WebSocket gateway for XR apps without zenoh (docs/clients.md); beyond loopback a token is required")
     token: str = _opt("", "the token a client must send (?token= or Authorization: Bearer); required unless listen is loopback; better from $HAPTICALIGN_GATEWAY_TOKEN or token_file")
@@ -133,6 +138,7 @@ class DaemonConfig:
     session: SessionConfig = field(default_factory=SessionConfig)
     publish: PublishConfig = field(default_factory=PublishConfig)
     recording: RecordingConfig = field(default_factory=RecordingConfig)
+    foxglove: FoxgloveConfig = field(default_factory=FoxgloveConfig)
     gateway: GatewayConfig = field(default_factory=GatewayConfig)
 
     @property

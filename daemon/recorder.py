@@ -12,7 +12,11 @@ summary and index. With an mcap library older than ``Writer.flush`` the recorder
 un-chunked records straight to the file and flushes the file object on the same timer instead.
 
 Times: ``log_time_ns`` is whatever clock the caller logs on (the daemon uses host monotonic ns);
-message fields keep both device and host times where the message has them.
+message fields keep both device and host times where the message has them. When the session
+metadata has ``log_time_offset_ns`` (the daemon gives Unix-epoch ns minus host monotonic ns), it is
+added to every MCAP log and publish time and to the Foxglove messages' own timestamps, so the file
+shows real dates in Foxglove while the payloads keep their monotonic stamps; the reader
+(``recording_reader``) subtracts it again.
 """
 from __future__ import annotations
 
@@ -35,6 +39,7 @@ from mcap.writer import CompressionType, Writer
 from hapticalign import __version__
 from hapticalign.core import Pose
 from hapticalign.daemon import foxglove
+from hapticalign.daemon.foxglove_scene import SCENE_UPDATE, SCENE_UPDATE_SCHEMA
 from hapticalign.errors import RecordingError
 from hapticalign.threads import named_thread
 
@@ -42,6 +47,8 @@ log = logging.getLogger(__name__)
 
 # Written first, outside any chunk, so even a file cut short names its session and provenance.
 SESSION_METADATA_NAME = "hapticalign.session"
+# In that record: what was added to the caller's log times (ns); absent or 0 in older files.
+LOG_TIME_OFFSET_KEY = "log_time_offset_ns"
 PROFILE = ""  # no ROS profile: plain JSON channels
 LIBRARY = f"hapticalign/{__version__}"
 # Chunks close on the timer long before this; the size bound only caps memory in a burst.
@@ -122,6 +129,7 @@ class SessionRecorder:
         compression: str = "zstd",
         fsync: bool = True,
         chunked: bool | None = None,
+        tee=None,
     ) -> None:
         if not (flush_interval_s > 0 and math.isfinite(flush_interval_s)):
             raise RecordingError(f"flush_interval_s must be a positive number of seconds, got {flush_interval_s!r}")
@@ -149,6 +157,10 @@ class SessionRecorder:
             self.path = None
             self._stream = path  # type: ignore[assignment]
         self._name = str(self.path) if self.path else "<stream>"
+        # tee(topic, schema name, schema bytes, message bytes, log time): each message written, also
+        # handed on (the live Foxglove view, daemon/foxglove_live.py)
+        self._tee = tee
+        self.log_time_offset_ns = self._time(metadata.get(LOG_TIME_OFFSET_KEY, 0) or 0, "(metadata)", LOG_TIME_OFFSET_KEY)
         self._fsync = fsync and self._own_stream
         self.flush_interval_s = float(flush_interval_s)
 
@@ -156,7 +168,7 @@ class SessionRecorder:
         self._schema_ids: dict[str, tuple[int, bytes]] = {}  # schema name -> (id, data)
         self._channels: dict[str, tuple[int, str]] = {}  # topic -> (channel id, schema name)
         self._counts: dict[str, int] = {}
-        self._known = {**_packaged_schemas(), **foxglove.SCHEMAS}
+        self._known = {**_packaged_schemas(), **foxglove.SCHEMAS, SCENE_UPDATE: SCENE_UPDATE_SCHEMA}
         # (topic, schema name) -> channel id for writes already checked: serialising the schema
         # to compare it costs more than the rest of a write, and /stylus/state comes at 1 kHz.
         # Only named schemas are cached; register_schema empties it, so a redefinition is caught.
@@ -266,11 +278,12 @@ class SessionRecorder:
         """
         if not isinstance(topic, str) or not topic:
             raise RecordingError(f"topic must be a non-empty string, got {topic!r}")
-        if type(log_time_ns) is int and 0 <= log_time_ns < 2**64:   # the common case, checked inline
-            log_t = log_time_ns
+        off = self.log_time_offset_ns
+        if type(log_time_ns) is int and 0 <= log_time_ns + off < 2**64:   # the common case, checked inline
+            log_t = log_time_ns + off
         else:
-            log_t = self._time(log_time_ns, topic, "log_time_ns")
-        pub_t = log_t if publish_time_ns is None else self._time(publish_time_ns, topic, "publish_time_ns")
+            log_t = self._time(log_time_ns, topic, "log_time_ns") + off
+        pub_t = log_t if publish_time_ns is None else self._time(publish_time_ns, topic, "publish_time_ns") + off
         data = message if type(message) is bytes else encode_json(message, f"topic {topic!r}")
         with self._lock:
             self._check_open()
@@ -283,13 +296,17 @@ class SessionRecorder:
                 raise RecordingError(self._error) from None
             self._counts[topic] = seq + 1
             self._dirty = True
+            if self._tee is not None:
+                name = self._channels[topic][1]
+                self._tee(topic, name, self._schema_ids[name][1], data, log_t)
 
     def write_pose(self, topic: str, pose: Pose, *, parent_frame: str, child_frame: str, time_ns: int) -> None:
         """``pose`` = T_parent_child as foxglove.PoseInFrame on ``topic`` and FrameTransform on /tf."""
         if topic == foxglove.TF_TOPIC:
             raise RecordingError(f"topic {topic!r} is the transform channel; give the pose its own topic")
+        # Foxglove draws transforms at their own timestamp: on the file's clock, like the log time
         in_frame, transform = foxglove.pose_messages_json(pose, parent_frame=parent_frame, child_frame=child_frame,
-                                                          time_ns=time_ns)
+                                                          time_ns=time_ns + self.log_time_offset_ns)
         with self._lock:
             self.write(topic, in_frame, time_ns, schema=foxglove.POSE_IN_FRAME)
             self.write(foxglove.TF_TOPIC, transform, time_ns, schema=foxglove.FRAME_TRANSFORM)

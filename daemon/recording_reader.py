@@ -25,7 +25,7 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from hapticalign.daemon.recorder import SESSION_METADATA_NAME
+from hapticalign.daemon.recorder import LOG_TIME_OFFSET_KEY, SESSION_METADATA_NAME
 from hapticalign.errors import RecordingError
 
 log = logging.getLogger(__name__)
@@ -37,7 +37,10 @@ _VALID_OPCODES = {int(op) for op in Opcode}
 
 @dataclass(frozen=True)
 class RecordedMessage:
-    """One decoded message: ``message`` is the JSON object, times are the MCAP ns stamps."""
+    """One decoded message: ``message`` is the JSON object; the times are the MCAP ns stamps less the
+    session's ``log_time_offset_ns`` (the recorder's clock again: host monotonic for the daemon's
+    files, whose MCAP stamps are Unix-epoch ns); ``log_time_ns + Recording.log_time_offset_ns`` is
+    the stamp in the file."""
 
     topic: str
     schema: str
@@ -86,6 +89,11 @@ class Recording:
     @property
     def message_count(self) -> int:
         return len(self._messages)
+
+    @property
+    def log_time_offset_ns(self) -> int:
+        """What the recorder added to its callers' log times (0 for files from before it did)."""
+        return int(self.metadata.get(SESSION_METADATA_NAME, {}).get(LOG_TIME_OFFSET_KEY, 0) or 0)
 
 
 def decode_metadata(strings: dict[str, str]) -> dict:
@@ -182,6 +190,10 @@ def read_recording(
         if type(exc).__module__.split(".")[0] in ("zstandard", "zstd", "lz4", "_lz4"):
             raise RecordingError(f"{name}: corrupt chunk: cannot decompress: {exc}") from None
         raise
+    offset = rec.log_time_offset_ns
+    if offset:
+        rec._messages = [RecordedMessage(m.topic, m.schema, m.log_time_ns - offset, m.publish_time_ns - offset, m.sequence,
+                                         m.message) for m in rec._messages]
     rec.warnings.extend(warnings)
     for w in warnings:
         log.warning("%s", w)

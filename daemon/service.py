@@ -31,6 +31,8 @@ from hapticalign.daemon import payloads
 from hapticalign.daemon.capture import Capturer, PressTrigger
 from hapticalign.daemon.config import DaemonConfig
 from hapticalign.daemon.controls import COMMANDS, Button2Gesture, run_command
+from hapticalign.daemon.foxglove_live import LiveView
+from hapticalign.daemon.foxglove_scene import MARKERS_TOPIC, SCENE_UPDATE, press_markers
 from hapticalign.daemon.payloads import JSON_ENCODING, PayloadError, WorldSample, fill_world_quats
 from hapticalign.daemon.recording_pipe import RecordingPipe
 from hapticalign.daemon.session import CalibrationSession
@@ -59,6 +61,7 @@ TOPICS = {
     "/base_pose": "hapticalign.BasePose",
     "/status": "hapticalign.Status",
     "/command": "hapticalign.CommandRecord",
+    MARKERS_TOPIC: SCENE_UPDATE,
 }
 # Foxglove frame names for the 3D view.
 FRAMES = {"world": "world", "device": "device", "stylus": "stylus", "hmd": "hmd", "fingertip": "fingertip",
@@ -253,6 +256,10 @@ class Daemon:
         self.button_events = 0
 
         self._malformed_recorded = 0
+        # [foxglove] listen: every recorded message also goes to a live foxglove-sdk server
+        self.live = LiveView(cfg.foxglove.listen, name=f"hapticalign {cfg.station}") if cfg.foxglove.listen else None
+        if self.live is not None:
+            recorder_factory = self.live.wrap(recorder_factory)
         self.recording = RecordingPipe(
             schemas={**TOPICS}, preroll_topics=_PREROLL_TOPICS, pre_roll_s=cfg.recording.pre_roll_s,
             flush_interval_s=cfg.recording.flush_interval_s, enabled=cfg.recording.enabled, factory=recorder_factory,
@@ -271,6 +278,8 @@ class Daemon:
 
         if self._started:
             return self
+        if self.live is not None:
+            self.live.start()
         if self._estimator is None:
             from hapticalign.models.estimators import get_estimator
 
@@ -335,6 +344,8 @@ class Daemon:
             except Exception as exc:
                 self._internal_error("final status", exc)
         self.recording.stop()
+        if self.live is not None:
+            self.live.stop()
         for d in reversed(self._decls):
             try:
                 d.undeclare()
@@ -665,7 +676,13 @@ class Daemon:
                 result = self.capturer.capture(trig, self.session.presses)
                 outcome = self.session.add(result)
                 index = self.session.captures
+                presses = list(self.session.presses)
             self._record("/capture", {"index": index, **result.to_json()}, ready_ns)
+            if result.accepted:     # each press drawn in Foxglove's 3D panel, with its residual once estimated
+                est = outcome.estimate
+                self._record(MARKERS_TOPIC, press_markers(presses, frame_id=FRAMES["world"], time_ns=self._unix(ready_ns),
+                                                          T_W_D=None if est is None else est.pose,
+                                                          residuals_m=None if est is None else est.residuals_m), ready_ns)
             if not result.accepted:
                 log.info("press %d rejected (%s): %s", index, result.reason, result.detail)
             if outcome.estimate is not None:
@@ -866,7 +883,9 @@ class Daemon:
             "session_id": self.session.session_id if self.session else "",
             "world_convention_recorded": "internal",
             "world_convention_published": self.cfg.xr.world_convention,
-            "log_time_clock": "host CLOCK_MONOTONIC ns",
+            # MCAP log times in Unix-epoch ns (Foxglove shows dates); payload stamps stay monotonic
+            "log_time_clock": "Unix epoch ns = host CLOCK_MONOTONIC ns + log_time_offset_ns",
+            "log_time_offset_ns": self._wall_offset,
             "wall_minus_monotonic_ns": self._wall_offset,
         }
 
