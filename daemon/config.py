@@ -118,8 +118,7 @@ class FoxgloveConfig:
 @dataclass
 class GatewayConfig:
     listen: str = _opt("127.0.0.1:8780", "`hapticalign gateway ws`: HOST:PORT of the WebSocket gateway for XR apps without zenoh (docs/clients.md); beyond loopback a token is required")
-    token: str = _opt("", "the token a client must send (?token= or Authorization: Bearer); required unless listen is loopback; better from $HAPTICALIGN_GATEWAY_TOKEN or token_file")
-    token_file: str = _opt("", "a file holding the token (first line), instead of token")
+    token_file: str = _opt("", "a file whose first line is the token every client must send (?token= or Authorization: Bearer); required unless listen is loopback. A file, never the token itself: the configuration is recorded in every session's MCAP")
     rate_hz: float = _opt(300.0, "frames a connection may send per second on average (HMD 60-90 Hz + fingertip 30-90 Hz fit)", lo=1.0, hi=100000.0)
     burst: int = _opt(300, "frames a connection may send at once above rate_hz", lo=1, hi=100000)
     flood_close_after: int = _opt(1000, "a connection that had this many frames refused by the rate limit is closed (1008)", lo=1, hi=10**9)

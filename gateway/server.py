@@ -52,9 +52,7 @@ def is_loopback(host: str) -> bool:
 
 
 def resolve_token(gw) -> str:
-    """The token from ``gateway.token`` or ``gateway.token_file`` ('' for none); ConfigError when unreadable."""
-    if gw.token and gw.token_file:
-        raise ConfigError("gateway.token and gateway.token_file: give one, not both")
+    """The token from ``gateway.token_file`` ('' for none); ConfigError when unreadable or empty."""
     if gw.token_file:
         try:
             with open(gw.token_file, encoding="utf-8") as f:
@@ -64,7 +62,7 @@ def resolve_token(gw) -> str:
         if not token:
             raise ConfigError(f"gateway.token_file: {gw.token_file} is empty")
         return token
-    return gw.token
+    return ""
 
 
 def check_exposure(host: str, token: str) -> None:
@@ -72,7 +70,7 @@ def check_exposure(host: str, token: str) -> None:
     drive calibrations and inject hand samples."""
     if not is_loopback(host) and not token:
         raise ConfigError(f"gateway.listen: {host} is not loopback, so a token is required "
-                          "(gateway.token_file, or $HAPTICALIGN_GATEWAY_TOKEN)")
+                          "(gateway.token_file or --token-file)")
 
 
 class Connection:

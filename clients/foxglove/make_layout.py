@@ -6,7 +6,7 @@
 Left, the 3D panel in the world frame: {W} and {D} (``/tf``, ``/pose/base``), the stylus and the
 fingertip (``/pose/stylus``, ``/pose/fingertip``), the HMD, and each press as a marker with its
 residual line (``/markers/presses``). Right, plots: each press's residual (``/base_pose``
-``residuals_m``, mm) and the per-axis 1σ of the position (``position_std_m``, mm) over the session.
+``residuals_m``, m) and the per-axis 1σ of the position (``position_std_m``, m) over the session.
 """
 from __future__ import annotations
 
