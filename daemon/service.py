@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from hapticalign import __version__
+from hapticalign.conventions import FRAME_CONTRACT_VERSION
 from hapticalign.core import Estimate, Pose, StylusState
 from hapticalign.daemon import payloads
 from hapticalign.daemon.capture import Capturer, PressTrigger
@@ -883,6 +884,7 @@ class Daemon:
             "session_id": self.session.session_id if self.session else "",
             "world_convention_recorded": "internal",
             "world_convention_published": self.cfg.xr.world_convention,
+            "frame_contract": FRAME_CONTRACT_VERSION,
             # MCAP log times in Unix-epoch ns (Foxglove shows dates); payload stamps stay monotonic
             "log_time_clock": "Unix epoch ns = host CLOCK_MONOTONIC ns + log_time_offset_ns",
             "log_time_offset_ns": self._wall_offset,
