@@ -15,7 +15,7 @@ import uuid
 import numpy as np
 
 from daemon_scene import DaemonProcess
-from hapticalign import conventions
+from hapticalign.sim_devices import xr_frames
 from hapticalign.daemon.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.touch import SimTouch
@@ -159,8 +159,8 @@ class WsFeeder:
         self.client.close()
 
     def _pose(self, pose, now):
-        p = conventions.world_pose_from_internal(pose, self.conv)
-        return {"t_ns": now, "position": p.translation.tolist(), "orientation": p.quat_xyzw.tolist()}
+        position, quat = xr_frames.app_pose(pose, self.conv)     # as an XR runtime writes the scene
+        return {"t_ns": now, "position": position, "orientation": quat}
 
     def _run(self):
         hmd_dt = int(1e9 / self.sc.noise.hmd_rate_hz)

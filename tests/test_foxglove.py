@@ -19,8 +19,7 @@ import zenoh
 from mcap.reader import make_reader
 
 from daemon_scene import DaemonProcess
-from hapticalign.core import pose_error
-from hapticalign.daemon.payloads import pose_from_message
+from physics import base_pose_internal
 from hapticalign.daemon.zenoh_config import build_config, free_tcp_port, loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
@@ -166,9 +165,9 @@ def test_live_server_advertises_the_recorded_channels_and_streams_the_calibratio
     finals = [m for _, m in fox.decoded("/base_pose") if m["final"]]
     assert finals, "no final base pose came over the live view"
     # physical invariant: the pose shown live is the true device pose, within 5 mm / 1 deg
-    est = pose_from_message(finals[0], convention=finals[0]["convention"])
-    dpos, ang = pose_error(est, sc.truth)
-    assert np.linalg.norm(dpos) < 0.005 and ang < 1.0
+    t_est, R_est = base_pose_internal(finals[0])       # the frame contract as the tests write it
+    assert np.linalg.norm(t_est - sc.truth.translation) < 0.005
+    assert np.degrees(np.arccos(np.clip((np.trace(R_est.T @ sc.truth.rotation.as_matrix()) - 1) / 2, -1, 1))) < 1.0
     # log times in Unix-epoch ns, inside the run
     times = [t for msgs in fox.messages.values() for t, _ in msgs]
     assert calibrated["t_release"] - 10e9 < min(times) and max(times) < calibrated["t_end"] + 1e9

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from browser_support import Chromium
-from hapticalign import conventions
-from hapticalign.core import Pose, pose_error
+from frame_fixtures import internal_from_app
+from hapticalign.sim_devices import xr_frames
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from gateway_support import Station, WsClient, wait_ready
@@ -27,8 +27,8 @@ def scripted_samples(sc, seed=1):
     out = []
 
     def pose(p):
-        w = conventions.world_pose_from_internal(p, "openxr")
-        return {"position": w.translation.tolist(), "orientation": w.quat_xyzw.tolist()}
+        position, quat = xr_frames.app_pose(p, "openxr")     # as an XR runtime writes the scene
+        return {"position": position, "orientation": quat}
 
     for i, t in enumerate(np.arange(0.0, sc.duration_s, 1.0 / sc.noise.hmd_rate_hz)):
         out.append({"t_s": float(t), "key": "xr/hmd", "payload": {**pose(sc.measure_hmd(t, rng)), "seq": i}})
@@ -74,6 +74,8 @@ def test_a_page_in_headless_chromium_calibrates_through_the_gateway(tmp_path):
     assert shown == {"state": "finished", "accepted": "8", "rejected": "0"}, shown
     pose = json.loads(final)      # what the page shows, read off the page
     assert pose["final"] and pose["n_presses"] == 8 and pose["method"] == "geometric"
-    est = conventions.world_pose_to_internal(Pose.from_quat(pose["position"], pose["orientation"]), "openxr")
-    dpos, ang = pose_error(est, sc.truth)
-    assert np.linalg.norm(dpos) < 0.006 and ang < 1.5, (np.linalg.norm(dpos), ang)
+    # decoded by the frame contract written in the tests: within 6 mm of where the device truly is
+    t_est, R_est = internal_from_app(pose["position"], pose["orientation"], "openxr")
+    dpos = np.linalg.norm(t_est - sc.truth.translation)
+    ang = np.degrees(np.arccos(np.clip((np.trace(R_est.T @ sc.truth.rotation.as_matrix()) - 1) / 2, -1, 1)))
+    assert dpos < 0.006 and ang < 1.5, (dpos, ang)

@@ -13,8 +13,8 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
 from gateway_support import Station, WsClient, WsFeeder, wait_ready
-from hapticalign.core import pose_error
-from hapticalign.daemon.payloads import pose_from_message
+from frame_fixtures import internal_from_app
+from physics import base_pose_internal
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 
@@ -47,17 +47,18 @@ def test_whole_calibration_through_the_gateway(tmp_path):
         assert status["streams"]["hmd"]["seq_gaps"] == 0 and status["streams"]["fingertip"]["seq_gaps"] == 0
         assert status["streams"]["hmd"]["received"] > 100
         final = next(f["payload"] for f in app.of("sample", "base_pose") if f["payload"]["final"])
-        est = pose_from_message(final, convention="openxr")
-        dpos, ang = pose_error(est, sc.truth)
-        assert np.linalg.norm(dpos) < 0.005, f"{np.linalg.norm(dpos) * 1000:.2f} mm from the truth"
-        assert ang < 1.0
+        # decoded by the frame contract written in the tests, not by the daemon's converter
+        t_est, R_est = base_pose_internal(final)
+        dpos = np.linalg.norm(t_est - sc.truth.translation)
+        assert dpos < 0.005, f"{dpos * 1000:.2f} mm from the truth"
+        assert np.degrees(np.arccos(np.clip((np.trace(R_est.T @ sc.truth.rotation.as_matrix()) - 1) / 2, -1, 1))) < 1.0
         assert [f["payload"]["n_presses"] for f in app.of("sample", "base_pose")] == [6, 7, 8]
         # physical invariant: the stylus the app is sent sits where the simulated stylus is in the world
         assert app.wait(lambda: len(app.of("sample", "stylus")) >= 30, 3.0)
         stylus = app.of("sample", "stylus")[-1]["payload"]
-        w = pose_from_message(stylus, convention="openxr")
+        w_pos, _ = internal_from_app(stylus["position"], stylus["orientation"], stylus["convention"])
         truth_w = sc.truth @ sc.stylus_pose(st.timeline.scenario_time_s(stylus["t_ns"]))
-        assert np.linalg.norm(w.translation - truth_w.translation) < 0.01
+        assert np.linalg.norm(w_pos - truth_w.translation) < 0.01
         # guidance reached the app while collecting
         assert any(f["payload"]["guidance"]["next"] for f in app.of("sample", "status")
                    if f["payload"]["state"] == "collecting")
