@@ -3,7 +3,7 @@
 The keys are the zenoh keys without the ``hapticalign/<station>/`` prefix and the payloads are the
 zenoh payloads as JSON values, unchanged (docs/zenoh-api.md, docs/clients.md):
 
-    client -> gateway   {"op": "put", "key": "xr/hmd", "payload": {...hmd.json...}}
+    client -> gateway   {"op": "put", "key": "xr/hmd" | "xr/fingertip", "payload": {...hmd.json...}}
                         {"op": "sub", "keys": ["base_pose", "status", "stylus"]}
                         {"op": "get", "key": "status" | "base_pose" | "cmd/<name>", "payload"?: {...}, "id"?: any}
     gateway -> client   {"op": "hello", "station", "prefix", "convention", "put", "sub", "get", "limits"}
@@ -23,12 +23,13 @@ from dataclasses import dataclass
 from hapticalign.daemon import payloads
 from hapticalign.daemon.payloads import PayloadError
 
-# key -> how the daemon parses it (xr/ground_truth is hmd-shaped: docs/zenoh-api.md)
-PUT_KEYS = {"xr/hmd": "hmd", "xr/fingertip": "fingertip", "xr/ground_truth": "hmd"}
+# key -> how the daemon parses it. Not xr/ground_truth nor sim/truth: like the lab's zenoh access
+# control (docs/service.md), the gateway takes no simulator or collect-mode keys from the network.
+PUT_KEYS = {"xr/hmd": "hmd", "xr/fingertip": "fingertip"}
 SUB_KEYS = ("base_pose", "status", "stylus")
 COMMANDS = ("start", "cancel", "finish", "reset")
 GET_KEYS = ("base_pose", "status") + tuple(f"cmd/{c}" for c in COMMANDS)
-# The envelope around a payload: {"op":"put","key":"xr/ground_truth","payload":...} and an id.
+# The envelope around a payload: {"op":"put","key":"xr/fingertip","payload":...} and an id.
 ENVELOPE_SLACK_BYTES = 1024
 # Reasons of an "error" frame beyond the payload reasons (payloads.REASONS).
 FRAME_REASONS = ("frame", "unknown_key", "rate_limited", "busy", "zenoh")
