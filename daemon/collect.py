@@ -56,7 +56,10 @@ def collect_metadata(cfg: DaemonConfig, **extra) -> dict:
     return {"mode": MODE, "config": cfg.to_dict(), "software_version": __version__, "station": cfg.station,
             "host": socket.gethostname(), "world_convention_recorded": "internal",
             "world_convention_published": cfg.xr.world_convention,
-            "frame_contract": FRAME_CONTRACT_VERSION, "log_time_clock": "host CLOCK_MONOTONIC ns", **extra}
+            "frame_contract": FRAME_CONTRACT_VERSION,
+            # as the daemon's sessions: Unix-epoch MCAP log times, monotonic stamps in the payloads
+            "log_time_clock": "Unix epoch ns = host CLOCK_MONOTONIC ns + log_time_offset_ns",
+            "log_time_offset_ns": time.time_ns() - time.monotonic_ns(), **extra}
 
 
 class Collector:
