@@ -51,6 +51,13 @@ def is_loopback(host: str) -> bool:
         return False                     # a name other than localhost may resolve anywhere
 
 
+def _loopback_origin(origin: str) -> bool:
+    """An Origin of a page served from this host (http(s)://localhost, 127.0.0.1, [::1]); not "null"
+    (file:// pages, but also any site's sandboxed frames)."""
+    host = urlsplit(origin).hostname
+    return bool(host) and urlsplit(origin).scheme in ("http", "https") and is_loopback(host)
+
+
 def resolve_token(gw) -> str:
     """The token from ``gateway.token_file`` ('' for none); ConfigError when unreadable or empty."""
     if gw.token_file:
@@ -193,6 +200,14 @@ class Gateway:
     # --- WebSocket side ----------------------------------------------------------------------
     def _process_request(self, connection, request):
         if not self.token:
+            # No token (loopback only): a web page the station's own browser opens from another site
+            # must not drive calibrations through it. Browsers always send Origin; native apps do not.
+            origin = request.headers.get("Origin")
+            if origin is not None and not _loopback_origin(origin):
+                self.stats["refused_origin"] += 1
+                return connection.respond(HTTPStatus.FORBIDDEN,
+                                          f"hapticalign gateway: a page from {origin[:100]} may not connect without a "
+                                          "token (serve it from localhost, or set gateway.token_file)\n")
             return None
         given = parse_qs(urlsplit(request.path).query).get("token", [""])[0]
         auth = request.headers.get("Authorization", "")

@@ -2,7 +2,10 @@
 whole calibration through the WebSocket gateway: it connects, publishes the scripted HMD and
 fingertip samples, shows the guidance and the final pose, and the test reads them off the page.
 Skipped where Chromium is not installed (``apt-get install chromium``)."""
+import functools
+import http.server
 import json
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -40,17 +43,27 @@ def scripted_samples(sc, seed=1):
     return out
 
 
+def serve_page_dir():
+    """The page's folder over HTTP on loopback: the gateway without a token admits pages from this host only."""
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(PAGE.parent))
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    return httpd
+
+
 @pytest.mark.skipif(CHROMIUM is None, reason="no chromium here (Debian: apt-get install chromium)")
 def test_a_page_in_headless_chromium_calibrates_through_the_gateway(tmp_path):
     sc = Scenario(9, n_presses=8, noise=NoiseProfile.low(), move_s=(0.5, 0.8))
     st = Station(tmp_path, sc, "[session]\nfinish_count = 8\n")
-    browser = probe = None
+    browser = probe = httpd = None
     try:
+        httpd = serve_page_dir()
         probe = WsClient(st.gateway.url)
         wait_ready(probe, st)     # the daemon reads the Touch (the page alone cannot see the device)
         profile = tmp_path / "chromium"
         profile.mkdir()
-        browser = Chromium(CHROMIUM, f"{PAGE.as_uri()}?gateway={st.gateway.url}", profile)
+        page = f"http://127.0.0.1:{httpd.server_address[1]}/{PAGE.name}?gateway={st.gateway.url}"
+        browser = Chromium(CHROMIUM, page, profile)
         conn = "document.getElementById('conn') && document.getElementById('conn').textContent"
         assert browser.wait(f"({conn}) === 'connected'", 20), browser.evaluate(conn)
         n = browser.evaluate(f"hapticalign.load({json.dumps(scripted_samples(sc))})")
@@ -69,6 +82,8 @@ def test_a_page_in_headless_chromium_calibrates_through_the_gateway(tmp_path):
             browser.stop()
         if probe is not None:
             probe.close()
+        if httpd is not None:
+            httpd.shutdown()
         st.stop()
     assert errors == [] and guidance and len(guidance) > 10, (errors, guidance)
     assert shown == {"state": "finished", "accepted": "8", "rejected": "0"}, shown

@@ -69,6 +69,10 @@ def test_whole_calibration_through_the_gateway(tmp_path):
         assert kind == "err" and "not calibrated" in err["error"]
         kind, reply = app.get("cmd/finish")
         assert kind == "ok" and not reply["ok"] and reply["error"], reply
+        # without a token, a page from another site (its Origin) may not drive the station
+        with pytest.raises(InvalidStatus) as exc:
+            connect(st.gateway.url, origin="https://example.org").__enter__()
+        assert exc.value.response.status_code == 403 and b"example.org" in exc.value.response.body
     finally:
         for c in (feeder, app):
             if c is not None:
