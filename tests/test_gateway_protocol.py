@@ -85,11 +85,12 @@ def test_exposure_beyond_loopback_needs_a_token(tmp_path):
 
 
 def test_gateway_zenoh_session_connects_where_the_daemon_listens_through_the_one_builder(tmp_path):
-    cfg = load_config(None, environ={}, flags={"zenoh": {"listen": ["tcp/127.0.0.1:7447"]}})
-    conf = json.loads(zenoh_config(cfg).get_json("connect/endpoints"))
-    assert conf == ["tcp/127.0.0.1:7447"]
+    cfg = load_config(None, environ={}, flags={"station": "nokeys" + tmp_path.name[-6:],
+                                                "zenoh": {"listen": ["tcp/127.0.0.1:7447"]}})
+    conf, how = zenoh_config(cfg)
+    assert how == "no credentials" and json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
     # never the daemon's listen endpoints as its own: the builder's loopback default instead
-    assert json.loads(zenoh_config(cfg).get_json("listen/endpoints")) == ["tcp/127.0.0.1:0"]
-    # a zenoh config file (TLS, access control) is the builder's business, as for the daemon
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:0"]
+    # credentials are a zenoh client config file, read by the builder as for the operator's commands
     with pytest.raises(ConfigError, match="not found"):
-        zenoh_config(load_config(None, environ={}, flags={"zenoh": {"config_file": str(tmp_path / "none.json5")}}))
+        zenoh_config(cfg, str(tmp_path / "none.json5"))

@@ -12,7 +12,7 @@ import pytest
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
-from gateway_support import Station, WsClient, WsFeeder, wait_ready
+from gateway_support import GatewayProcess, Station, WsClient, WsFeeder, wait_ready
 from frame_fixtures import internal_from_app
 from physics import base_pose_internal
 from hapticalign.sim_devices.physical import NoiseProfile
@@ -226,3 +226,50 @@ def test_gateway_refuses_to_listen_beyond_loopback_without_a_token(tmp_path):
     out = subprocess.run([sys.executable, "-m", "hapticalign", "gateway", "ws", "--config", str(tmp_path / "s.toml"),
                           "--listen", "0.0.0.0:0"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "a token is required" in out.stderr and "0.0.0.0" in out.stderr, out.stderr
+
+
+def test_gateway_joins_an_authenticated_station_with_its_client_keys_and_not_without(tmp_path):
+    """The station's zenoh keys (hapticalign keys): the gateway with client.json5 reaches the daemon;
+    without them it is refused by zenoh, and its app hears that the daemon did not answer."""
+    import grp
+    import os
+
+    from daemon_scene import DaemonProcess
+    from hapticalign.daemon.keys import generate
+    from hapticalign.daemon.zenoh_config import free_tcp_port
+
+    port = free_tcp_port()
+    keys = tmp_path / "keys" / "lab1"
+    generate(keys, "lab1", port=port, group=grp.getgrgid(os.getgid()).gr_name)
+    ep = f"tcp/127.0.0.1:{port}"
+    daemon = DaemonProcess(tmp_path, device=str(tmp_path / "no-touch-here"), endpoint=ep, station="lab1",
+                           extra=("--zenoh-config", str(keys / "zenoh.json5"), "--no-record"))
+    with_keys = without = None
+    try:
+        with_keys = GatewayProcess(tmp_path, config=daemon.config, endpoint=ep, station="lab1",
+                                   extra=("--zenoh-config", str(keys / "client.json5")))
+        app = WsClient(with_keys.url)
+        try:
+            deadline, kind = time.monotonic() + 30, None
+            while kind != "ok" and time.monotonic() < deadline:
+                try:
+                    kind, st = app.get("status", timeout=7)
+                except AssertionError:
+                    time.sleep(0.2)
+            assert kind == "ok" and st["state"] == "idle", daemon.log_text()[-2000:]
+        finally:
+            app.close()
+        (tmp_path / "plain").mkdir()
+        without = GatewayProcess(tmp_path / "plain", config=daemon.config, endpoint=ep, station="lab1")
+        app = WsClient(without.url)
+        try:
+            app.send({"op": "get", "key": "status", "id": 1})
+            assert app.wait(lambda: app.of("error"), 10)
+            assert "no reply from the daemon" in app.of("error")[0]["message"], app.of("error")
+        finally:
+            app.close()
+    finally:
+        for g in (with_keys, without):
+            if g is not None:
+                g.terminate()
+        daemon.terminate()
