@@ -2,7 +2,7 @@
 calibration with ``[foxglove] listen`` on, watched by a client speaking the Foxglove WebSocket
 protocol (subprotocol foxglove.sdk.v1, the SDK's name for foxglove.websocket.v1, with the ``websockets`` library); its MCAP read back
 with the mcap library; the layout built by foxglove-sdk's layout builder; the markers and poses
-checked against the official JSON schemas (npm @foxglove/schemas, tests/fixtures/foxglove_schemas)."""
+checked against the official JSON schemas (npm @foxglove/schemas, tests/fixtures/foxglove)."""
 import json
 import re
 import struct
@@ -28,7 +28,7 @@ from hapticalign.sim_devices.scene import Scene
 pytest.importorskip("foxglove")
 pytestmark = pytest.mark.timeout(150)
 ROOT = Path(__file__).resolve().parents[1]
-OFFICIAL = ROOT / "tests" / "fixtures" / "foxglove_schemas"
+OFFICIAL = ROOT / "tests" / "fixtures" / "foxglove"
 LAYOUT = ROOT / "clients" / "foxglove" / "hapticalign-layout.json"
 # foxglove-sdk's server speaks the Foxglove WebSocket protocol under its newer name foxglove.sdk.v1
 # (the same protocol as foxglove.websocket.v1, renamed; older servers and apps use the old name)
@@ -246,7 +246,14 @@ def _property_names(schema, path=""):
     return out
 
 
+# sha256 of SceneUpdate.json as copied from @foxglove/schemas 2.1.0 (the others: tests/test_recorder.py)
+SCENE_UPDATE_SHA256 = "bc563208a8b4bb2eaecd17713405ef2d9ba87264ac73ae375ba5ab30368c8991"
+
+
 def test_recorded_foxglove_messages_and_schemas_match_the_official_schemas(calibrated):
+    import hashlib
+
+    assert hashlib.sha256((OFFICIAL / "SceneUpdate.json").read_bytes()).hexdigest() == SCENE_UPDATE_SHA256
     schemas, channels, messages, _ = _recorded(calibrated["mcap"])
     used = {name for name in channels.values() if name.startswith("foxglove.")}
     assert used == {"foxglove.PoseInFrame", "foxglove.FrameTransform", "foxglove.SceneUpdate"}

@@ -17,7 +17,7 @@ def test_wheel_has_only_hapticalign_top_level(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     top = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert top == {"hapticalign"}, top
-    for part in ("daemon", "drivers", "models", "sim_devices", "bench"):
+    for part in ("daemon", "drivers", "models", "sim_devices", "bench", "gateway"):
         assert f"hapticalign/{part}/__init__.py" in names
 
 
@@ -26,7 +26,7 @@ DOCUMENTED_COMMANDS = (
     "estimate", "dataset build", "train", "export", "device monitor", "daemon", "config check", "config defaults",
     "bench estimators", "bench accuracy", "bench latency", "bench drivers", "bench recorder", "bench soak",
     "bench daemon", "sim touch", "sim xr", "sim scene", "sim sessions", "sim replay", "demo", "replay", "collect",
-    "status", "cmd", "keys",
+    "status", "cmd", "keys", "gateway ws",
 )
 
 
