@@ -38,7 +38,10 @@ class LiveView:
         self.failed: str | None = None
         self.logged = 0
 
-    def start(self) -> "LiveView":
+    def start(self, topics: dict | None = None) -> "LiveView":
+        """Serve; ``topics`` (topic -> schema name) are advertised at once, so a viewer connected
+        before a session subscribes in time for its first message on each (a channel made on its
+        first message would go out before anyone could subscribe to it)."""
         try:
             import foxglove
         except ImportError:
@@ -49,7 +52,20 @@ class LiveView:
         except Exception as exc:
             raise ConfigError(f"foxglove.listen: cannot serve on {self.host}:{self.port}: {exc}") from None
         log.info("foxglove live view on ws://%s:%d (Foxglove: Open connection)", self.host, self._server.port)
+        from hapticalign.daemon.recorder import named_schema_bytes
+
+        for topic, name in (topics or {}).items():
+            self._channel(topic, name, named_schema_bytes(name))
         return self
+
+    def _channel(self, topic: str, schema_name: str, schema_data: bytes):
+        ch = self._channels.get(topic)
+        if ch is None:
+            import foxglove
+
+            schema = foxglove.Schema(name=schema_name, encoding="jsonschema", data=schema_data)
+            ch = self._channels[topic] = foxglove.Channel(topic, schema=schema, message_encoding="json", context=self._ctx)
+        return ch
 
     def stop(self) -> None:
         if self._server is not None:
@@ -67,14 +83,7 @@ class LiveView:
         if self.failed is not None or self._server is None:
             return
         try:
-            ch = self._channels.get(topic)
-            if ch is None:
-                import foxglove
-
-                schema = foxglove.Schema(name=schema_name, encoding="jsonschema", data=schema_data)
-                ch = self._channels[topic] = foxglove.Channel(topic, schema=schema, message_encoding="json",
-                                                              context=self._ctx)
-            ch.log(data, log_time=log_time_ns)
+            self._channel(topic, schema_name, schema_data).log(data, log_time=log_time_ns)
             self.logged += 1
         except Exception as exc:
             self.failed = f"{topic}: {exc}"

@@ -111,6 +111,12 @@ def _packaged_schemas() -> dict[str, dict]:
     return found
 
 
+def named_schema_bytes(name: str) -> bytes:
+    """The schema data a recorder registers for the schema ``name``, byte for byte (for the live view)."""
+    known = {**_packaged_schemas(), **foxglove.SCHEMAS, SCENE_UPDATE: SCENE_UPDATE_SCHEMA}
+    return json.dumps(known.get(name, {"title": name, "type": "object"}), sort_keys=True, separators=(",", ":")).encode()
+
+
 class SessionRecorder:
     """Record one calibration session to an MCAP file (or a binary stream, e.g. io.BytesIO).
 

@@ -281,7 +281,8 @@ class Daemon:
         if self._started:
             return self
         if self.live is not None:
-            self.live.start()
+            self.live.start({**TOPICS, **{f"/pose/{f}": "foxglove.PoseInFrame" for f in ("base", "stylus", "hmd", "fingertip")},
+                             "/tf": "foxglove.FrameTransform"})
         if self._estimator is None:
             from hapticalign.models.estimators import get_estimator
 

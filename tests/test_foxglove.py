@@ -154,12 +154,17 @@ def _recorded(path):
 def test_live_server_advertises_the_recorded_channels_and_streams_the_calibration(calibrated):
     fox, sc = calibrated["fox"], calibrated["sc"]
     assert fox.subprotocol in SUBPROTOCOLS and fox.server_info["name"].startswith("hapticalign ")
-    _, channels, _, _ = _recorded(calibrated["mcap"])
+    _, channels, recorded, _ = _recorded(calibrated["mcap"])
     advertised = {ch["topic"]: ch for ch in fox.channels.values()}
-    # the same channels as the file, with the same schema names, JSON with JSON Schemas
-    assert set(advertised) == set(channels)
+    # a viewer connected before the session got every estimate and marker, the first ones included
+    for topic in ("/base_pose", "/markers/presses", "/capture"):
+        assert len(fox.messages.get(topic, [])) == sum(1 for t, _, _ in recorded if t == topic), topic
+    # every channel of the file, with the same schema names, JSON with JSON Schemas (the daemon's
+    # topics are advertised from the start, some, e.g. /network/input, only used by some sessions)
+    assert set(channels) <= set(advertised), set(channels) - set(advertised)
     for topic, ch in advertised.items():
-        assert ch["schemaName"] == channels[topic] and ch["encoding"] == "json" and ch["schemaEncoding"] == "jsonschema"
+        assert ch["encoding"] == "json" and ch["schemaEncoding"] == "jsonschema"
+        assert topic not in channels or ch["schemaName"] == channels[topic], topic
     for topic in ("/base_pose", "/markers/presses", "/tf", "/pose/base", "/pose/stylus", "/stylus/state", "/capture", "/status"):
         assert fox.messages.get(topic), topic
     finals = [m for _, m in fox.decoded("/base_pose") if m["final"]]
