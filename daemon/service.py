@@ -28,9 +28,10 @@ import numpy as np
 from hapticalign import __version__
 from hapticalign.conventions import FRAME_CONTRACT_VERSION
 from hapticalign.core import Estimate, Pose, StylusState
-from hapticalign.daemon import payloads
+from hapticalign.daemon import device_health, ingest, payloads, plausible
 from hapticalign.daemon.capture import Capturer, PressTrigger
 from hapticalign.daemon.config import DaemonConfig
+from hapticalign.daemon.heap import HeapTrimmer
 from hapticalign.daemon.controls import COMMANDS, Button2Gesture, run_command
 from hapticalign.daemon.foxglove_live import LiveView
 from hapticalign.daemon.foxglove_scene import MARKERS_TOPIC, SCENE_UPDATE, press_markers
@@ -76,6 +77,10 @@ MIN_STATUS_GAP_NS = 50_000_000
 WORKER_IDLE_S = 0.05
 # Stream payloads waiting for the worker, at most (a flood beyond it is counted and dropped).
 MAX_INBOX_BYTES = 16 * 1024 * 1024
+# The device reader thread's nice value: ahead of zenoh's, the worker's and any local flooder's.
+READER_NICE = -10
+_RATE_ERR = PayloadError("rate", f"over the per-key budget ({ingest.PER_KEY_PER_S}/s, "
+                                 f"{ingest.PER_KEY_BYTES_PER_S // 1048576} MiB/s); dropped unread")
 
 
 def _quat(s: StylusState) -> tuple:
@@ -232,6 +237,8 @@ class Daemon:
         self._inbox_bytes = 0
         self._inbox_lock = threading.Lock()
         self.inbox_dropped = 0
+        self.ingest = ingest.IngestGate()
+        self.heap = HeapTrimmer()
         self._edge: tuple[int, int] | None = None          # (device ns, host ns) of the last button-1 edge
         self.memo: EstimateMemo | None = None
         self._stop = threading.Event()
@@ -321,6 +328,8 @@ class Daemon:
         self.session = CalibrationSession(self.cfg.session, self.memo)
         if hasattr(self._reader, "report_edges"):
             self._reader.report_edges = True
+        if hasattr(self._reader, "nice"):
+            self._reader.nice = READER_NICE   # where the unit allows it (docs/service.md: LimitNICE)
         self._worker = named_thread(self._work, "hapticalign-worker", "ha-worker")
         self._worker.start()
         self._reader.add_listener(self._on_device)
@@ -486,9 +495,14 @@ class Daemon:
         try:
             key = str(sample.key_expr)
             size = len(sample.payload)
+            self.heap.note(size)
             if size > self.cfg.xr.max_payload_bytes:   # refused before it is even copied out of zenoh
                 self._on_malformed(key, PayloadError("too_large", f"payload of {size} bytes exceeds the "
                                                      f"{self.cfg.xr.max_payload_bytes}-byte cap"), size, now)
+                return
+            if not self.ingest.admit(key, size, now):   # a flood: dropped unread, counted, not recorded
+                self.malformed.add(key, _RATE_ERR)
+                self._status_dirty.set()
                 return
             with self._inbox_lock:   # several zenoh callback threads may add at once
                 if self._inbox_bytes + size > MAX_INBOX_BYTES:
@@ -527,9 +541,15 @@ class Daemon:
             self._internal_error(key, exc)
             return
         try:
-            if buf is not None:
-                buf.add(ws)
-            self._record(topic, ws, now)
+            err = plausible.check_sample(ws)
+            if err is not None:
+                self._on_malformed(key, err, len(data), now)
+                return
+            err = buf.add(ws) if buf is not None else None
+            self._record(topic, ws, now)   # a clock outlier too: a replay judges it again as it was judged here
+            if err is not None:
+                self._on_malformed(key, err, len(data), now)
+                return
             if ws.tracked:
                 self._record_pose(f"/pose/{frame}", _RecordedPose(ws, _sample_quat), "world", frame, now)
         except Exception as exc:
@@ -587,13 +607,22 @@ class Daemon:
             query.reply(f"{self.prefix}/cmd/{name}", payloads.encode(reply), encoding=JSON_ENCODING)
         except Exception as exc:
             self._internal_error(f"command {key}", exc)
+            try:   # a query is never left without an answer
+                query.reply_err(payloads.encode({"ok": False, "command": name, "error": f"internal error: {type(exc).__name__}"}),
+                                encoding=JSON_ENCODING)
+            except Exception:
+                pass
 
     # ------------------------------------------------------------------ the worker
     def _work(self) -> None:
         last_status = 0
         interval = int(self.cfg.publish.status_interval_s * 1e9)
+        stalled = False
         while not self._stop.is_set():
             self.heartbeat_ns = self._now()
+            if device_health.is_stalled(self._reader) != stalled:
+                stalled = not stalled
+                self._status_dirty.set()   # a hung device shows at once, not at the next interval
             waiting = self._pending[0] if self._pending else self._speculative
             timeout = self._pending_wait_s(waiting) if waiting is not None else WORKER_IDLE_S
             if waiting is not None and waiting is self._speculative and self._speculated is not waiting:
@@ -609,6 +638,7 @@ class Daemon:
                     self._run_job(job)
                 self._process_pending()
                 self._process_speculation()
+                self.heap.maybe_trim(idle=not self._inbox and not self._pending)
                 now = self._now()
                 # On change, but at most every MIN_STATUS_GAP_NS: a flood of bad payloads marks it dirty each time.
                 if (self._status_dirty.is_set() and now - last_status >= MIN_STATUS_GAP_NS) or now - last_status >= interval:
@@ -844,6 +874,7 @@ class Daemon:
             device["connected"] = bool(getattr(self._reader, "connected", device["connected"]))
             if not device["connected"] and device["stats"].get("last_error"):
                 device["reason"] = str(device["stats"]["last_error"])   # why it cannot be opened
+            device_health.apply(device, self._reader)
         except Exception:
             device["stats"] = {}
         recording = self.recording.status()
@@ -859,7 +890,8 @@ class Daemon:
             "device": device,
             "streams": {"hmd": self.hmd.stats(now), "fingertip": self.fingertip.stats(now),
                         "stylus": {"received": self.stylus_states, "published": self.stylus_published, "buttons": self.button_events},
-                        "waiting": len(self._inbox), "dropped_overload": self.inbox_dropped},
+                        "waiting": len(self._inbox), "dropped_overload": self.inbox_dropped,
+                        "rate_limited": self.ingest.stats()["dropped"], "heap_trims": self.heap.trims},
             "presses": snap["presses"],
             "rejections": snap["rejections"],
             "finish_reason": snap.get("finish_reason"),

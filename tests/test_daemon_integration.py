@@ -123,7 +123,8 @@ def test_full_calibration_received_by_an_independent_subscriber(tmp_path):
         # the desk is level: the published rotation sends {D}'s +y to OpenXR's up, +y
         assert quat_matrix(final["orientation"])[:, 1] @ [0.0, 1.0, 0.0] > np.cos(np.radians(3.0))
         assert np.linalg.norm(dpos) < 0.005, f"{np.linalg.norm(dpos) * 1000:.2f} mm from the truth"
-        assert ang < 1.0
+        # presses in the usable 16 x 12 x 7 cm box (issue 19) turn 1 mm of noise into about 1 degree
+        assert ang < 2.0
         assert final["method"] == "geometric" and final["n_presses"] == 8 and final["station"] == prefix.split("/")[1]
         assert all(np.isfinite(final["position_std_m"])) and final["session_id"]
         # an estimate after each accepted press from the 6th on
@@ -233,8 +234,10 @@ def test_rejections_and_malformed_payloads_do_not_disturb_the_session(tmp_path):
     assert np.linalg.norm(t_est - sc.truth.translation) < 0.02
     m = status["malformed"]
     assert min(sent.values()) >= 10, sent
-    assert m["by_reason"] == {**sent, "value": 0}, (m, sent)
-    assert m["total"] == sum(sent.values())
+    # "late" counts good samples delivered over 1 s late: a property of the machine's load, not of what was sent
+    late = m["by_reason"]["late"]
+    assert m["by_reason"] == {**sent, "value": 0, "clock": 0, "late": late, "range": 0, "rate": 0}, (m, sent)
+    assert m["total"] == sum(sent.values()) + late
     assert set(m["by_key"]) == {f"{prefix}/xr/hmd", f"{prefix}/xr/fingertip"}
     assert status["internal_errors"] == 0
     # none of the good samples was lost next to the garbage
