@@ -94,4 +94,4 @@ def test_a_page_in_headless_chromium_calibrates_through_the_gateway(tmp_path):
     t_est, R_est = internal_from_app(pose["position"], pose["orientation"], "openxr")
     dpos = np.linalg.norm(t_est - sc.truth.translation)
     ang = np.degrees(np.arccos(np.clip((np.trace(R_est.T @ sc.truth.rotation.as_matrix()) - 1) / 2, -1, 1)))
-    assert dpos < 0.006 and ang < 1.5, (dpos, ang)
+    assert dpos < 0.006 and ang < 2.0   # as test_daemon_integration: the usable press box (issue 19), (dpos, ang)

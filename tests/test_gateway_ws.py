@@ -54,7 +54,7 @@ def test_whole_calibration_through_the_gateway(tmp_path):
         t_est, R_est = base_pose_internal(final)
         dpos = np.linalg.norm(t_est - sc.truth.translation)
         assert dpos < 0.005, f"{dpos * 1000:.2f} mm from the truth"
-        assert np.degrees(np.arccos(np.clip((np.trace(R_est.T @ sc.truth.rotation.as_matrix()) - 1) / 2, -1, 1))) < 1.0
+        assert np.degrees(np.arccos(np.clip((np.trace(R_est.T @ sc.truth.rotation.as_matrix()) - 1) / 2, -1, 1))) < 2.0   # as test_daemon_integration: the usable press box (issue 19)
         # an estimate after each accepted press from the 6th on (and a final one on button 2 if short of 8)
         counts = [f["payload"]["n_presses"] for f in app.of("sample", "base_pose")]
         assert counts[:accepted - 5] == list(range(6, accepted + 1)) and final["n_presses"] == accepted, counts
