@@ -100,7 +100,9 @@ def test_sighup_applies_safe_settings_and_keeps_running_on_a_bad_file(tmp_path):
         assert n.wait(lambda r: any("STATUS=reloaded:" in l for l in r.lines()), 10), n.lines()[-5:]
         line = next(l for l in n.lines() if "STATUS=reloaded:" in l)
         assert "capture.window_ms=80.0" in line and "needs a restart (not applied): session.method" in line
-        assert "RELOADING=1" in n.lines() and n.lines().count("READY=1") >= 2
+        # READY=1 closes the reload (sd_notify(3)); it may arrive just after the STATUS datagram
+        assert n.wait(lambda r: r.lines().count("READY=1") >= 2, 5), n.lines()[-5:]
+        assert "RELOADING=1" in n.lines()
         d.config.write_text("[capture]\nwindow_ms = -1.0\n")
         d.signal(signal.SIGHUP)
         assert n.wait(lambda r: any("reload refused" in l and "capture.window_ms" in l for l in r.lines()), 10)
