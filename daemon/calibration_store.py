@@ -89,14 +89,12 @@ def make_record(est: Estimate, *, station: str, session_id: str, mcap_path: str 
     return {**body, "sha256": _digest(body)}
 
 
-def save(directory: str | os.PathLike, record: dict) -> Path:
-    """Write ``record`` as ``<directory>/calibration.json`` atomically (temp file, fsync, rename,
-    fsync of the directory); returns the path. OSError when the directory cannot be written."""
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
-    final = d / FILENAME
-    data = json.dumps(record, indent=1, allow_nan=False).encode("utf-8")
-    fd, tmp = tempfile.mkstemp(prefix=".calibration-", suffix=".tmp", dir=d)
+def write_atomically(final: Path, data: bytes) -> Path:
+    """Write ``data`` to ``final`` atomically: a temp file in the same directory, fsync, rename,
+    fsync of the directory. Either the old file or the whole new one is there after a crash."""
+    final = Path(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{final.stem}-", suffix=".tmp", dir=final.parent)
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
@@ -110,7 +108,7 @@ def save(directory: str | os.PathLike, record: dict) -> Path:
             pass
         raise
     try:
-        dfd = os.open(d, os.O_RDONLY)
+        dfd = os.open(final.parent, os.O_RDONLY)
         try:
             os.fsync(dfd)
         finally:
@@ -118,6 +116,12 @@ def save(directory: str | os.PathLike, record: dict) -> Path:
     except OSError:
         pass   # some filesystems refuse a directory fsync; the rename itself is still atomic
     return final
+
+
+def save(directory: str | os.PathLike, record: dict) -> Path:
+    """Write ``record`` as ``<directory>/calibration.json`` atomically; returns the path. OSError
+    when the directory cannot be written."""
+    return write_atomically(Path(directory) / FILENAME, json.dumps(record, indent=1, allow_nan=False).encode("utf-8"))
 
 
 def _check(rec, station: str) -> str | None:

@@ -18,12 +18,12 @@ Files: ``<state dir>/grip/<user>.json``, written atomically as the calibration f
 from __future__ import annotations
 
 import json
-import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from hapticalign.daemon.calibration_store import write_atomically
 
 FORMAT = "hapticalign.grip_profile"
 # Assumed: how much one user's fingertip position on the stylus differs between sessions, per axis
@@ -86,20 +86,7 @@ def add_session(state_dir, user: str, offset_P, std_m, session_id: str) -> dict:
         {"offset_P": [float(x) for x in offset_P], "std_m": [float(x) for x in std_m], "session_id": str(session_id)}]
     sessions = sessions[-MAX_SESSIONS:]
     rec = {"format": FORMAT, "user": user, "frame": "P", "unit": "m", "sessions": sessions, **combine(sessions)}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{user}-", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(rec, f, indent=1)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    write_atomically(path, json.dumps(rec, indent=1).encode("utf-8"))
     return {"user": user, **rec}
 
 
