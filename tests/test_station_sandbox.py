@@ -35,8 +35,18 @@ def _sandbox_ok() -> bool:
     return r.returncode == 0
 
 
+def _under_tmp(path) -> bool:
+    return Path(os.path.realpath(path)).is_relative_to("/tmp")
+
+
+# The unit's private /tmp hides whatever lies under the host's /tmp, as it would hide a service
+# installed there (the recipe installs under /opt): a checkout or venv under /tmp cannot run in it.
+_HIDDEN = _under_tmp(sys.executable) or _under_tmp(Path(__file__).resolve().parents[1])
+
 pytestmark = [needs_cc, pytest.mark.timeout(180),
-              pytest.mark.skipif(not _sandbox_ok(), reason="needs root, unshare --mount and setpriv (the unit's sandbox)")]
+              pytest.mark.skipif(not _sandbox_ok(), reason="needs root, unshare --mount and setpriv (the unit's sandbox)"),
+              pytest.mark.skipif(_HIDDEN, reason="this checkout or its venv lies under /tmp, which the unit's private "
+                                                 "/tmp hides (install or check out elsewhere to run these)")]
 
 
 def _free_gid() -> int:
