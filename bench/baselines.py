@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 
-def _cpu_s(pid: int) -> float:
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far (/proc/<pid>/stat)."""
     with open(f"/proc/{pid}/stat") as f:
         fields = f.read().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
@@ -39,9 +40,9 @@ def bare_reader_cpu(link: str, seconds: float, env=None) -> dict:
         if proc.stdout.readline().strip() != "ready":
             raise RuntimeError("bare reader did not start: " + proc.stderr.read()[-2000:])
         time.sleep(1.0)    # past its start-up and the first buffered burst
-        c0, t0 = _cpu_s(proc.pid), time.monotonic()
+        c0, t0 = cpu_s(proc.pid), time.monotonic()
         time.sleep(seconds)
-        c1, t1 = _cpu_s(proc.pid), time.monotonic()
+        c1, t1 = cpu_s(proc.pid), time.monotonic()
         out, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:

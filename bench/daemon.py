@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from hapticalign.bench import baselines
-from hapticalign.bench.baselines import ratio
+from hapticalign.bench.baselines import cpu_s, ratio
 
 
 def add_arguments(parser) -> None:
@@ -54,12 +54,6 @@ def add_arguments(parser) -> None:
                         help="seconds of the bare-reader CPU baseline after the daemon's window (0: none)")
     parser.add_argument("--keep", action="store_true", help="keep the records directory and logs")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-
-
-def _cpu_s(pid: int) -> float:
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _thread_cpu_s(pid: int) -> dict[int, tuple[str, float, float]]:
@@ -197,13 +191,13 @@ def run(args) -> int:
         released = time.monotonic()
         time.sleep(args.warmup)
 
-        cpu0, threads0, wall0 = _cpu_s(proc.pid), _thread_cpu_s(proc.pid), time.monotonic()
+        cpu0, threads0, wall0 = cpu_s(proc.pid), _thread_cpu_s(proc.pid), time.monotonic()
         rss = []
         t_begin = time.monotonic_ns()
         while time.monotonic() - wall0 < args.seconds:
             rss.append(_rss_mb(proc.pid))
             time.sleep(min(1.0, max(0.0, args.seconds - (time.monotonic() - wall0))))
-        cpu1, threads1, wall1 = _cpu_s(proc.pid), _thread_cpu_s(proc.pid), time.monotonic()
+        cpu1, threads1, wall1 = cpu_s(proc.pid), _thread_cpu_s(proc.pid), time.monotonic()
         t_end = time.monotonic_ns()
         window = [(t, m) for t, m in poses() if t_begin <= t <= t_end]
         # Losses are counted over the whole run: stop both sources, let what is in flight arrive

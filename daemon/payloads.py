@@ -222,11 +222,8 @@ def _world_position(value, name: str, convention: str) -> np.ndarray:
     return conventions.position_to_internal(as_vector3(value, name, limit_m=ABSURD_WORLD_M), convention)
 
 
-@lru_cache(maxsize=None)
-def _world_rotation(convention: str) -> Rotation:
-    """The OpenXR axis map M as a Rotation: the world side of both external conventions."""
-    conventions.axis_map(convention)
-    return Rotation.from_matrix(conventions.axis_map("openxr"))
+# The OpenXR axis map M as a Rotation: the world side of both external conventions.
+_OPENXR_WORLD = Rotation.from_matrix(conventions.axis_map("openxr"))
 
 
 def _to_internal(r: Rotation, convention: str) -> Rotation:
@@ -237,7 +234,9 @@ def _to_internal(r: Rotation, convention: str) -> Rotation:
         return r
     if convention == "unity":
         r = Rotation.from_quat(r.as_quat() * np.array([-1.0, -1.0, 1.0, 1.0]))
-    return _world_rotation(convention) * r
+    elif convention != "openxr":
+        conventions.axis_map(convention)   # InputError naming the unknown convention
+    return _OPENXR_WORLD * r
 
 
 def _checked_quaternion(value, name: str) -> tuple:

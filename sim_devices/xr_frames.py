@@ -47,32 +47,24 @@ def unity_from_openxr(position, quat_xyzw) -> tuple[list, list]:
     return [x, y, -z], [-qx, -qy, qz, qw]
 
 
-def app_pose(pose_scene: Pose, convention: str) -> tuple[list, list]:
-    """(position, quaternion x, y, z, w) of a scene pose as an app in ``convention`` sends it."""
-    if convention == "internal":
-        return pose_scene.translation.tolist(), pose_scene.quat_xyzw.tolist()
-    pos = openxr_position(pose_scene.translation).tolist()
-    quat = openxr_rotation(pose_scene.rotation).as_quat().tolist()
-    if convention == "openxr":
-        return pos, quat
-    if convention == "unity":
-        return unity_from_openxr(pos, quat)
-    raise InputError(f"unknown world convention {convention!r}; expected one of {', '.join(APP_CONVENTIONS)}")
-
-
-def app_position(p_scene, convention: str) -> list:
-    """A scene point (m) as an app in ``convention`` sends it."""
-    if convention == "internal":
-        return np.asarray(p_scene, dtype=float).tolist()
-    pos = openxr_position(p_scene)
-    if convention == "openxr":
-        return pos.tolist()
-    if convention == "unity":
-        return (pos * np.array([1.0, 1.0, -1.0])).tolist()
-    raise InputError(f"unknown world convention {convention!r}; expected one of {', '.join(APP_CONVENTIONS)}")
-
-
 def check_convention(convention: str) -> str:
     if convention not in APP_CONVENTIONS:
         raise InputError(f"unknown world convention {convention!r}; expected one of {', '.join(APP_CONVENTIONS)}")
     return convention
+
+
+def app_position(p_scene, convention: str) -> list:
+    """A scene point (m) as an app in ``convention`` sends it."""
+    if check_convention(convention) == "internal":
+        return np.asarray(p_scene, dtype=float).tolist()
+    pos = openxr_position(p_scene)
+    return (pos if convention == "openxr" else pos * np.array([1.0, 1.0, -1.0])).tolist()
+
+
+def app_pose(pose_scene: Pose, convention: str) -> tuple[list, list]:
+    """(position, quaternion x, y, z, w) of a scene pose as an app in ``convention`` sends it."""
+    if check_convention(convention) == "internal":
+        return pose_scene.translation.tolist(), pose_scene.quat_xyzw.tolist()
+    pos = openxr_position(pose_scene.translation).tolist()
+    quat = openxr_rotation(pose_scene.rotation).as_quat().tolist()
+    return (pos, quat) if convention == "openxr" else unity_from_openxr(pos, quat)

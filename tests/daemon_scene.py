@@ -98,8 +98,29 @@ class XrFeeder:
             self._stop.wait(0.002)
 
 
-class DaemonProcess:
+class LoggedProcess:
+    """A hapticalign process of a test (``self.proc``) whose output goes to ``self.log``; ``what`` names it."""
+
+    what = "process"
+
+    def log_text(self) -> str:
+        self.log.flush()
+        self.log.seek(0)
+        return self.log.read()
+
+    def terminate(self, timeout: float = 5.0) -> int:
+        from hapticalign.processes import stop_process
+
+        code, _ = stop_process(self.proc, timeout)
+        if code is None:
+            raise AssertionError(f"{self.what} did not stop on SIGTERM:\n" + self.log_text()[-3000:])
+        return code
+
+
+class DaemonProcess(LoggedProcess):
     """``hapticalign daemon`` as its own process (as in production and the demo), output to a log file."""
+
+    what = "daemon"
 
     def __init__(self, tmp_path, *, device: str, endpoint: str, station: str, toml: str = "", extra=()):
         import os
@@ -114,16 +135,3 @@ class DaemonProcess:
             [sys.executable, "-m", "hapticalign", "daemon", "--config", str(self.config), "--device", device,
              "--listen", endpoint, "--station", station, "--record-dir", str(tmp_path / "records"), *extra],
             stdout=self.log, stderr=subprocess.STDOUT, env=env)
-
-    def log_text(self) -> str:
-        self.log.flush()
-        self.log.seek(0)
-        return self.log.read()
-
-    def terminate(self, timeout: float = 5.0) -> int:
-        from hapticalign.processes import stop_process
-
-        code, _ = stop_process(self.proc, timeout)
-        if code is None:
-            raise AssertionError("daemon did not stop on SIGTERM:\n" + self.log_text()[-3000:])
-        return code

@@ -14,7 +14,7 @@ import uuid
 
 import numpy as np
 
-from daemon_scene import DaemonProcess
+from daemon_scene import DaemonProcess, LoggedProcess
 from hapticalign.sim_devices import xr_frames
 from hapticalign.daemon.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
@@ -23,8 +23,10 @@ from hapticalign.sim_devices.touch import SimTouch
 TOUCH_HZ = 250.0   # as in test_daemon_integration: honest on a loaded 2-core machine
 
 
-class GatewayProcess:
+class GatewayProcess(LoggedProcess):
     """``hapticalign gateway ws`` on a free loopback port, its stdout's ready line read for the URL."""
+
+    what = "gateway"
 
     def __init__(self, tmp_path, *, config, endpoint: str, station: str, extra=(), env=None, timeout=20.0):
         self.log = open(tmp_path / f"gateway-{station}.log", "w+")
@@ -53,18 +55,8 @@ class GatewayProcess:
             raise AssertionError("gateway never said ready:\n" + self.log_text()[-3000:])
         return got
 
-    def log_text(self) -> str:
-        self.log.flush()
-        self.log.seek(0)
-        return self.log.read()
-
     def terminate(self, timeout: float = 10.0) -> int:
-        from hapticalign.processes import stop_process
-
-        code, _ = stop_process(self.proc, timeout)
-        if code is None:
-            raise AssertionError("gateway did not stop on SIGTERM:\n" + self.log_text()[-3000:])
-        return code
+        return super().terminate(timeout)
 
 
 class WsClient:
