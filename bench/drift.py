@@ -3,10 +3,13 @@
 Each trial: one simulated user and device placement; a 9-press session calibrated with
 ``geometric``; then ``--quiet`` check presses with the device where it was (any alarm is a false
 alarm), then the device bumped (``--bump-mm`` along a random direction, or ``--bump-deg`` about a
-random axis through the device origin) and check presses until the alarm (``--max-after`` at most:
-a miss). Check presses are measured as the simulator measures session presses, with a new draw of the
-hand tracker's session noise per trial (its bias the same before and after the bump, and not the
-calibration session's own).
+random axis through ``--pivot``: ``base``, the middle of the Touch's base on the table, where a
+knock turns it, or ``origin``, the OpenHaptics origin in the middle of the workspace, the smallest
+lever) and check presses until the alarm (``--max-after`` at most: a miss). Check presses are
+measured as the simulator measures session presses (the ``field`` noise profile), with a new draw
+of the hand tracker's session noise per trial (its bias and field the same before and after the
+bump, and not the calibration session's own). The output gives, per bump, how far it moved the
+fingertips of the check presses after it (mm), so a miss can be read against the noise.
 """
 from __future__ import annotations
 
@@ -18,7 +21,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Pose
-from hapticalign.daemon.drift_watch import DEFAULT_BASELINE, DEFAULT_CAP, DEFAULT_H, DEFAULT_HV, DEFAULT_K, DEFAULT_KV, DriftWatch
+from hapticalign.daemon.drift_watch import DEFAULT_GATE, DEFAULT_H, DEFAULT_H_NOISE, DEFAULT_K, DriftWatch
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import get_estimator
 
@@ -28,13 +31,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", type=int, default=50, help="check presses per trial with the device in place [50]")
     parser.add_argument("--max-after", type=int, default=30, help="check presses after the bump before it counts as missed [30]")
     parser.add_argument("--bump-mm", type=float, default=10.0, help="translation bump (mm) [10]")
-    parser.add_argument("--bump-deg", type=float, default=2.0, help="rotation bump about the device origin (deg) [2]")
-    parser.add_argument("--k", type=float, default=DEFAULT_K, help=f"CUSUM reference (d² units) [{DEFAULT_K}]")
-    parser.add_argument("--h", type=float, default=DEFAULT_H, help=f"CUSUM alarm threshold [{DEFAULT_H}]")
-    parser.add_argument("--kv", type=float, default=DEFAULT_KV, help=f"vector CUSUM reference (Mahalanobis length) [{DEFAULT_KV}]")
-    parser.add_argument("--hv", type=float, default=DEFAULT_HV, help=f"vector CUSUM alarm threshold [{DEFAULT_HV}]")
-    parser.add_argument("--baseline", type=int, default=DEFAULT_BASELINE, help=f"check presses of the baseline [{DEFAULT_BASELINE}]")
-    parser.add_argument("--cap", type=float, default=DEFAULT_CAP, help=f"per-press d² cap [{DEFAULT_CAP}]")
+    parser.add_argument("--bump-deg", type=float, default=2.0, help="rotation bump (deg) [2]")
+    parser.add_argument("--pivot", choices=("base", "origin"), default="base",
+                        help="what the rotation bump turns about: the base on the table, or the OpenHaptics origin [base]")
+    parser.add_argument("--h", type=float, default=DEFAULT_H, help=f"change statistic's alarm threshold (χ²₆ units) [{DEFAULT_H}]")
+    parser.add_argument("--gate", type=float, default=DEFAULT_GATE, help=f"d² over which a press is kept out of the model [{DEFAULT_GATE}]")
+    parser.add_argument("--k", type=float, default=DEFAULT_K, help=f"innovation CUSUM reference (d² units) [{DEFAULT_K}]")
+    parser.add_argument("--h-noise", type=float, default=DEFAULT_H_NOISE, help=f"innovation CUSUM threshold [{DEFAULT_H_NOISE}]")
     parser.add_argument("--seed", type=int, default=0, help="random seed [0]")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
 
@@ -58,25 +61,42 @@ def _checks(rng, sn, truth: Pose, user, n: int):
     return out
 
 
-def _bumped(truth: Pose, rng, mm: float, deg: float) -> Pose:
+def base_pivot_D() -> np.ndarray:
+    """The middle of the Touch's base on the table, in {D} (m): below the waist axis (through the
+    shoulder), at the simulated table's height."""
+    from hapticalign.sim_devices.physical.kinematics import ELBOW_OFFSET_RAD, LOWER_ARM_M, TABLE_Y_M, UPPER_ARM_M, TouchKinematics
+
+    # upper arm straight up, lower arm straight down: the gimbal centre sits on the waist axis
+    up_down = TouchKinematics().positions([[0.0, np.pi / 2, -np.pi - ELBOW_OFFSET_RAD, 0.0, 0.0, 0.0]])[0]
+    shoulder = up_down - np.array([0.0, UPPER_ARM_M - LOWER_ARM_M, 0.0])
+    return np.array([shoulder[0], TABLE_Y_M, shoulder[2]])
+
+
+def _bumped(truth: Pose, rng, mm: float, deg: float, pivot_D: np.ndarray) -> Pose:
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)
     if mm:
         return Pose(truth.rotation, truth.translation + axis * mm * 1e-3)
-    # about the device origin, an axis in {D}: T_W_D' = T_W_D · Rot
-    return truth @ Pose(Rotation.from_rotvec(np.radians(deg) * axis), np.zeros(3))
+    # about a point c of {D}, an axis in {D}: T_W_D' = T_W_D · T(c) · Rot · T(−c)
+    rot = Rotation.from_rotvec(np.radians(deg) * axis)
+    return truth @ Pose(rot, pivot_D - rot.apply(pivot_D))
 
 
-def run_benchmark(trials=100, quiet=50, max_after=30, bump_mm=10.0, bump_deg=2.0, k=DEFAULT_K, h=DEFAULT_H,
-                  cap=DEFAULT_CAP, seed=0, kv=DEFAULT_KV, hv=DEFAULT_HV, baseline=DEFAULT_BASELINE) -> dict:
+def run_benchmark(trials=100, quiet=50, max_after=30, bump_mm=10.0, bump_deg=2.0, pivot="base", h=DEFAULT_H,
+                  gate=DEFAULT_GATE, k=DEFAULT_K, h_noise=DEFAULT_H_NOISE, seed=0) -> dict:
     from hapticalign.sim_devices.physical import NoiseProfile, sample_placement, sample_user, simulate_press_session
 
     rng = np.random.default_rng(seed)
     est = get_estimator("geometric")
-    out = {"trials": 0, "quiet_presses": quiet, "max_after": max_after, "k": k, "h": h, "cap": cap, "kv": kv, "hv": hv, "baseline": baseline, "seed": seed,
-           "false_alarms": 0, "failed_calibrations": 0, "bumps": {}}
-    detect = {f"{bump_mm:g} mm": [], f"{bump_deg:g} deg": []}
-    quiet_d2 = []
+    pivot_D = base_pivot_D() if pivot == "base" else np.zeros(3)
+    out = {"trials": 0, "quiet_presses": quiet, "max_after": max_after, "h": h, "gate": gate, "k": k, "h_noise": h_noise,
+           "pivot": pivot, "pivot_D_m": [round(float(v), 4) for v in pivot_D], "seed": seed,
+           "false_alarms": 0, "false_alarm_reasons": {}, "failed_calibrations": 0, "bumps": {}}
+    labels = {f"{bump_mm:g} mm": (bump_mm, 0.0), f"{bump_deg:g} deg about the {pivot}": (0.0, bump_deg)}
+    detect = {label: [] for label in labels}
+    moved_mm = {label: [] for label in labels}
+    missed_mm = {label: [] for label in labels}
+    quiet_d2, quiet_glr, gated = [], [], 0
     for trial in range(trials):
         user = sample_user(rng)
         truth = sample_placement(rng, "desk", user=user)
@@ -86,46 +106,69 @@ def run_benchmark(trials=100, quiet=50, max_after=30, bump_mm=10.0, bump_deg=2.0
             out["failed_calibrations"] += 1
             continue
         out["trials"] += 1
-        for label, (mm, deg) in ((f"{bump_mm:g} mm", (bump_mm, 0.0)), (f"{bump_deg:g} deg", (0.0, bump_deg))):
-            watch = DriftWatch(cal, k=k, h=h, cap=cap, kv=kv, hv=hv, baseline=baseline)
+        for label, (mm, deg) in labels.items():
+            watch = DriftWatch(cal, h=h, gate=gate, k=k, h_noise=h_noise)
             sn = NoiseProfile.default().sample_session(rng)
-            false = False
             for press in _checks(rng, sn, truth, user, quiet):
                 r = watch.check(press)
                 quiet_d2.append(r.d2)
-                false |= r.alarm
-            out["false_alarms"] += false
-            if false:
+                gated += r.gated
+            quiet_glr.append(watch.glr)
+            if watch.alarm:
+                out["false_alarms"] += 1
+                out["false_alarm_reasons"][watch.reason] = out["false_alarm_reasons"].get(watch.reason, 0) + 1
                 continue   # a trial that alarmed already cannot time the bump
-            n = None
-            for i, press in enumerate(_checks(rng, sn, _bumped(truth, rng, mm, deg), user, max_after), 1):
+            n, run_mm = None, []
+            bumped = _bumped(truth, rng, mm, deg, pivot_D)
+            for i, press in enumerate(_checks(rng, sn, bumped, user, max_after), 1):
+                # how far the bump moved this fingertip: where the old placement puts the same stylus pose
+                x_D = press.pen_position + press.pen_orientation.apply(user.fingertip_offset_P)
+                run_mm.append(float(np.linalg.norm(bumped.apply(x_D) - truth.apply(x_D)) * 1e3))
                 if watch.check(press).alarm:
                     n = i
                     break
             detect[label].append(n)
+            moved_mm[label] += run_mm
+            if n is None:
+                missed_mm[label].append(float(np.median(run_mm)))
     for label, ns in detect.items():
         found = np.array([n for n in ns if n is not None], dtype=float)
+        mv = np.array(moved_mm[label])
         out["bumps"][label] = {
             "trials": len(ns), "missed": sum(n is None for n in ns),
             "presses_p50": float(np.median(found)) if len(found) else None,
             "presses_p95": float(np.percentile(found, 95)) if len(found) else None,
             "presses_max": int(found.max()) if len(found) else None,
+            "fingertip_moved_mm_p5_p50_p95": [round(float(np.percentile(mv, q)), 2) for q in (5, 50, 95)] if len(mv) else None,
+            # per missed bump: the median over its check presses of how far it moved their fingertips
+            "missed_moved_mm": [round(v, 2) for v in missed_mm[label]],
         }
-    d2 = np.array(quiet_d2)
-    out["quiet_d2_mean"] = float(d2.mean()) if len(d2) else None
+    d2 = np.array([v for v in quiet_d2 if np.isfinite(v)])
+    out["quiet_runs"] = len(labels) * out["trials"]
+    out["quiet_checks"] = out["quiet_runs"] * quiet
+    out["quiet_gated"] = int(gated)
+    out["quiet_d2_median"] = float(np.median(d2)) if len(d2) else None
+    # χ²₃'s mean is 3; of one capped at the gate (99.9 %) about 2.98; its median 2.37
+    out["quiet_d2_mean_ungated"] = float(d2[d2 <= gate].mean()) if len(d2) else None
     out["quiet_d2_p99"] = float(np.percentile(d2, 99)) if len(d2) else None
-    out["quiet_runs"] = 2 * out["trials"]
+    out["quiet_glr_at_end_p50_p99"] = [round(float(np.percentile(quiet_glr, q)), 2) for q in (50, 99)] if quiet_glr else None
     return out
 
 
 def format_table(res: dict) -> str:
-    lines = [f"drift watch (CUSUM k={res['k']:g}, h={res['h']:g}, cap={res['cap']:g}; vector CUSUM kv={res['kv']:g}, hv={res['hv']:g}, baseline {res['baseline']}) on {res['trials']} simulated "
-             f"users/placements (seed {res['seed']}, geometric 9-press calibrations, {res['failed_calibrations']} failed)",
+    lines = [f"drift watch (change statistic h={res['h']:g}, gate d²={res['gate']:g}, innovation CUSUM k={res['k']:g} "
+             f"h={res['h_noise']:g}) on {res['trials']} simulated users/placements (seed {res['seed']}, geometric 9-press "
+             f"calibrations, {res['failed_calibrations']} failed; field noise)",
              f"no bump: {res['false_alarms']} false alarms in {res['quiet_runs']} runs of {res['quiet_presses']} check presses "
-             f"(d² mean {res['quiet_d2_mean']:.2f}, χ²₃ expects 3; p99 {res['quiet_d2_p99']:.1f}, χ²₃ 11.3)"]
+             f"({res['quiet_checks']} presses; {res['false_alarm_reasons']}); innovation d² median {res['quiet_d2_median']:.2f} "
+             f"(χ²₃ 2.37), mean below the gate {res['quiet_d2_mean_ungated']:.2f} (χ²₃ 2.98), p99 {res['quiet_d2_p99']:.1f} "
+             f"(χ²₃ 11.3); {res['quiet_gated']} gated (χ²₃ expects {res['quiet_checks'] / 1000:.0f}); "
+             f"change statistic at the end p50/p99 {res['quiet_glr_at_end_p50_p99']}"]
     for label, b in res["bumps"].items():
         lines.append(f"bump {label}: flagged within p50 {b['presses_p50']}, p95 {b['presses_p95']}, max {b['presses_max']} "
-                     f"check presses; missed {b['missed']} of {b['trials']} (max {res['max_after']})")
+                     f"check presses; missed {b['missed']} of {b['trials']} (max {res['max_after']}); "
+                     f"the fingertips moved p5/p50/p95 {b['fingertip_moved_mm_p5_p50_p95']} mm"
+                     + (f"; the missed ones moved them {b['missed_moved_mm']} mm (median per bump)" if b['missed_moved_mm'] else ""))
     return "\n".join(lines)
 
 
@@ -133,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
     if args.trials < 1 or args.quiet < 0 or args.max_after < 1:
         print("hapticalign bench drift: error: --trials and --max-after must be ≥ 1, --quiet ≥ 0", file=sys.stderr)
         return 2
-    res = run_benchmark(args.trials, args.quiet, args.max_after, args.bump_mm, args.bump_deg, args.k, args.h, args.cap,
-                        args.seed, args.kv, args.hv, args.baseline)
+    res = run_benchmark(args.trials, args.quiet, args.max_after, args.bump_mm, args.bump_deg, args.pivot, args.h,
+                        args.gate, args.k, args.h_noise, args.seed)
     print(json.dumps(res) if args.json else format_table(res))
     return 0

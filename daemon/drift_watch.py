@@ -1,30 +1,32 @@
 """Drift watch: is the calibration still right? A sequential test on check presses. No threads, no I/O.
 
 After a calibration every button-1 press outside a session is a check press: the fingertip the
-headset tracks, fᵢ (internal {W}, m), against the one the calibration predicts from the stylus,
+headset tracks, f (internal {W}, m), against the one the calibration predicts from the stylus,
 
-    f̂ᵢ = R_W_D (pᵢ + Rᵢ o) + t_W_D        (pᵢ, Rᵢ: T_D_P; o: the fingertip offset in {P}).
+    f̂ = R_W_D (p + R_D_P o) + t_W_D        (p, R_D_P: T_D_P; o: the fingertip offset in {P}).
 
-Its squared Mahalanobis distance dᵢ² = rᵢᵀ Sᵢ⁻¹ rᵢ, r = f − f̂, with Sᵢ the fingertip noise of the
-geometric estimator's model (white part scaled by the calibration's variance factor, plus the
-shared bias) plus the calibration's own uncertainty carried to the press (J Σ Jᵀ, J = [−[R x]×, I]
-over the pose covariance, and R Rᵢ diag(σ_o²) Rᵢᵀ Rᵀ for the offset). While the calibration holds,
-d² follows χ²₃ (mean 3).
+The residual r = f − f̂ is not white: it carries the calibration's own error, the tracker's bias
+and its smooth error field, several mm that stay where they are press after press (drift_model.py
+writes the model out). So each press is predicted from the earlier ones under that model (a
+Gaussian process: the nuisance and the field are learnt as presses come), and what it adds is
+judged:
 
-That distance carries the calibration's own error and the tracker's bias, several mm that stay the
-same press after press; a bump of 1 cm hides in them. So a second distance compares each check
-press with the first ``baseline`` check presses: uᵢ = rᵢ − r̄₀ (r̄₀ their mean), whose covariance
-is the white part, the bias field's variation between places and the calibration's error carried
-to a place other than the baseline's: Wᵢ + W̄/n₀ + σ_field²·I + (Jᵢ − J̄₀) Σ (Jᵢ − J̄₀)ᵀ; a bump after the baseline shows in it against mm, not cm.
+* its innovation e = r − E[r | earlier], covariance V: d² = eᵀV⁻¹e follows χ²₃ while the device
+  stays put. A press with d² over ``gate`` (a gross glitch of the tracker, or a big move) is kept
+  out of the model;
+* a move of the device at some check τ adds J δξ to every residual after it (J = [−[x]×, I], x the
+  press's lever from the device origin; δξ = (δθ, δt), a rotation about the device origin and a
+  translation, so any rigid bump). The generalised likelihood ratio of "moved before press τ" on
+  the presses in the model, maximised over δξ and over τ in the last ``window`` (at least
+  ``min_after`` presses after τ), is Λ = max_τ sᵀF⁻¹s, s = Bᵀ K⁻¹ r, F = Bᵀ K⁻¹ B; for one τ it
+  follows χ²₆ while the device stays put. Alarm at Λ > ``h``;
+* ``run`` gated presses in a row that one rigid move explains (their χ² after fitting δξ under
+  χ²₃ₙ₋₆ at 99.9 %): a move too big for the gate. ``run_tracking`` gated presses in a row, whatever
+  they say: the tracking is degraded;
+* a CUSUM on the innovations of the presses let in, Sₖ = max(0, Sₖ₋₁ + min(d², cap) − k), alarm
+  at Sₖ > ``h_noise``: presses noisier than the model, every way.
 
-The distance to the calibration feeds a one-sided CUSUM (Page): Sₖ = max(0, Sₖ₋₁ + min(dₖ², cap) − k)
-with reference ``k``, alarm at Sₖ > ``h``; the cap keeps one gross hand-tracking glitch (a press of
-5 cm) from raising the alarm on its own (9: about χ²₃ at 97 %). The residuals against the baseline
-feed a multivariate CUSUM (Crosier 1988) on their whitened vectors zᵢ = Lᵢ⁻¹uᵢ (LᵢLᵢᵀ their
-covariance): Cₖ = ‖Vₖ₋₁ + zₖ‖, Vₖ = 0 if Cₖ ≤ ``kv`` else (Vₖ₋₁ + zₖ)(1 − kv/Cₖ), alarm at
-‖Vₖ‖ > ``hv``: a moved device shifts every press the same way, which adds up in V while the noise
-of single presses, pointing anywhere, does not. ‖V‖ is a Mahalanobis length; a glitch's zₖ is
-capped at √cap. The defaults are those measured in ``hapticalign bench drift`` (docs/benchmarks.md).
+The thresholds are those measured in ``hapticalign bench drift`` (docs/benchmarks.md).
 """
 from __future__ import annotations
 
@@ -32,150 +34,304 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import cho_factor, cho_solve
+from scipy.stats import chi2
 
 from hapticalign.core import Estimate, Press
-from hapticalign.models.estimators.noise import FingertipNoiseModel
+from hapticalign.daemon.drift_model import ResidualModel, TrackerError
 from hapticalign.stylus import FINGERTIP_OFFSET_PRIOR_STD_M, NOMINAL_FINGERTIP_OFFSET_P
 
-DEFAULT_K = 8.0
-DEFAULT_H = 20.0
-DEFAULT_CAP = 9.0
-DEFAULT_BASELINE = 15
-DEFAULT_KV = 1.0
-DEFAULT_HV = 5.0
+DEFAULT_H = 40.0          # Λ: χ²₆ exceeds it with probability 5.4e-7 (for one τ)
+DEFAULT_GATE = 16.27      # d²: χ²₃ at 99.9 %
+DEFAULT_RUN = 3
+DEFAULT_RUN_TRACKING = 5
+DEFAULT_K = 6.0
+DEFAULT_H_NOISE = 25.0
+DEFAULT_CAP = 12.0
+DEFAULT_MEMORY = 60       # presses the model keeps (the oldest go)
+DEFAULT_WINDOW = 40       # change points tried, back from the last press
+DEFAULT_MIN_AFTER = 4
+READMIT_MAX_MODEL = 12     # a run of gated presses is weighed against a model without each of its presses up to this size
+DEFAULT_INFLATE = 4.0      # the calibration's covariance and the offset's variance, times this
+REASONS = {"moved": "the check presses moved together, as a rigid move of the device would move them",
+           "jump": "several check presses in a row far off, as one rigid move of the device would put them",
+           "tracking": "several check presses in a row far off, each its own way: hand tracking degraded",
+           "noise": "the check presses scatter more than the calibration and the tracker allow"}
 GUIDANCE = ("device moved or tracking degraded: the check presses no longer agree with the calibration; "
             "check the Touch's place and the headset's tracking, then recalibrate (the next button-1 press "
             "starts a session)")
 
 
-def _finite(x: float, cap: float) -> float:
-    return x if math.isfinite(x) else cap
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
 @dataclass
 class CheckResult:
-    """One check press: its residual (m), distances² to the calibration (d2) and to the baseline
-    (d2_rel, None until it exists), the larger CUSUM after it and the alarm."""
+    """One check press: its residual (m), its innovation's d² (χ²₃ while nothing moved), whether it
+    was gated out, the change statistic Λ after it, the watch's level (1: the alarm) and the alarm."""
 
     residual_m: float
     d2: float
-    d2_rel: float | None
+    gated: bool
+    glr: float
     cusum: float
     alarm: bool
 
 
 class DriftWatch:
-    """CUSUM on the Mahalanobis distance of check presses against one calibration ``est`` (internal {W})."""
+    """Check presses against one calibration ``est`` (internal {W}); see the module doc."""
 
-    def __init__(self, est: Estimate, *, noise: FingertipNoiseModel | None = None, k: float = DEFAULT_K,
-                 h: float = DEFAULT_H, cap: float = DEFAULT_CAP, baseline: int = DEFAULT_BASELINE,
-                 kv: float = DEFAULT_KV, hv: float = DEFAULT_HV):
+    def __init__(self, est: Estimate, *, tracker: TrackerError | None = None, h: float = DEFAULT_H,
+                 gate: float = DEFAULT_GATE, run: int = DEFAULT_RUN, run_tracking: int = DEFAULT_RUN_TRACKING,
+                 k: float = DEFAULT_K, h_noise: float = DEFAULT_H_NOISE, cap: float = DEFAULT_CAP,
+                 memory: int = DEFAULT_MEMORY, window: int = DEFAULT_WINDOW, min_after: int = DEFAULT_MIN_AFTER,
+                 inflate: float = DEFAULT_INFLATE):
         self.R = est.pose.rotation.as_matrix()
         self.t = np.asarray(est.pose.translation, dtype=float)
         extras = est.extras or {}
         self.o = np.asarray(extras.get("fingertip_offset_P", NOMINAL_FINGERTIP_OFFSET_P), dtype=float)
-        self.o_std = np.asarray(extras.get("fingertip_offset_std_m", FINGERTIP_OFFSET_PRIOR_STD_M), dtype=float)
-        self.o_std = np.where(np.isfinite(self.o_std), self.o_std, FINGERTIP_OFFSET_PRIOR_STD_M)
-        cov = est.covariance
-        self.cov6 = np.zeros((6, 6)) if cov is None or not np.all(np.isfinite(cov)) else np.asarray(cov, dtype=float)
-        self.white_scale = max(1.0, float(extras.get("variance_factor") or 1.0))
-        self.noise = noise or FingertipNoiseModel()
-        self.k, self.h, self.cap = float(k), float(h), float(cap)
-        self.baseline = max(1, int(baseline))
-        self.kv, self.hv = float(kv), float(hv)
-        self._v = np.zeros(3)
-        self._base_r: list[np.ndarray] = []
-        self._base_w: list[np.ndarray] = []
-        self._base_j: list[tuple[np.ndarray, np.ndarray]] = []
-        # (r̄₀, W̄/n₀, J̄₀, Ḡ₀) once the baseline is in
-        self._mean: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
-        self.cusum_abs = 0.0
-        self.cusum_rel = 0.0
+        o_std = np.asarray(extras.get("fingertip_offset_std_m", FINGERTIP_OFFSET_PRIOR_STD_M), dtype=float)
+        o_std = np.where(np.isfinite(o_std), o_std, FINGERTIP_OFFSET_PRIOR_STD_M)
+        self.tracker = tracker or TrackerError()
+        self.model = ResidualModel(self.tracker, est.covariance, o_std, inflate)
+        self.h, self.gate, self.k, self.h_noise, self.cap = float(h), float(gate), float(k), float(h_noise), float(cap)
+        self.run, self.run_tracking = max(2, int(run)), max(2, int(run_tracking))
+        self.memory, self.window, self.min_after = max(4, int(memory)), max(1, int(window)), max(2, int(min_after))
+        # the presses in the model: residual, design A, HMD→fingertip vector, white W, check number
+        self._r: list[np.ndarray] = []
+        self._a: list[np.ndarray] = []
+        self._rel: list[np.ndarray] = []
+        self._w: list[np.ndarray] = []
+        self._n: list[int] = []
+        self._cache = None
+        self._gated: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []   # the current run
+        self.cusum_noise = 0.0
+        self.glr = 0.0
+        self.change_at: int | None = None
+        self.move: dict | None = None
         self.cusum = 0.0
         self.checks = 0
+        self.gated = 0
+        self.screened = 0
         self.alarm = False
         self.alarm_at: int | None = None
+        self.reason: str | None = None
         self.last: CheckResult | None = None
 
+    # ------------------------------------------------------------------ one press
     def predicted(self, press: Press) -> np.ndarray:
         """f̂ in {W} (m) for a press's stylus pose."""
-        x = self.R @ (np.asarray(press.pen_position, dtype=float) + press.pen_orientation.as_matrix() @ self.o)
-        return x + self.t
+        return self.R @ (np.asarray(press.pen_position, dtype=float) + press.pen_orientation.as_matrix() @ self.o) + self.t
 
-    def white(self, press: Press) -> np.ndarray:
-        """W (3×3, m²): the fingertip's independent noise at this press."""
-        f = np.asarray(press.fingertip_position, dtype=float)
-        h = np.asarray(press.hmd_position, dtype=float)
-        return self.noise.white_covariances(h[None], f[None])[0] * self.white_scale
-
-    def jacobians(self, press: Press) -> tuple[np.ndarray, np.ndarray]:
-        """(J 3×6 over the pose's δθ, δt; G = R Rᵢ 3×3 over the offset): how the calibration's
-        errors move this press's predicted fingertip."""
+    def _terms(self, press: Press):
         rp = press.pen_orientation.as_matrix()
         x = self.R @ (np.asarray(press.pen_position, dtype=float) + rp @ self.o)
-        return np.hstack([-_skew(x), np.eye(3)]), self.R @ rp
-
-    def _carried(self, j: np.ndarray, g: np.ndarray) -> np.ndarray:
-        return j @ self.cov6 @ j.T + g @ np.diag(self.o_std**2) @ g.T
-
-    def covariance(self, press: Press) -> np.ndarray:
-        """S (3×3, m²): fingertip noise plus the calibration's uncertainty at this press."""
         f = np.asarray(press.fingertip_position, dtype=float)
-        return self.white(press) + self.noise.bias_covariance(f[None]) + self._carried(*self.jacobians(press))
+        h = np.asarray(press.hmd_position, dtype=float)
+        return f - (x + self.t), self.model.design(x, self.R @ rp), f - h, self.tracker.white(h, f)
+
+    def _factor(self):
+        """(designs, HMD→fingertip vectors, K⁻¹, K⁻¹r) of the presses in the model, kept until it changes."""
+        if self._cache is None:
+            a, rel = np.array(self._a), np.array(self._rel)
+            k = self.model.cov(a, rel, a, rel)
+            for i, w in enumerate(self._w):
+                k[3 * i:3 * i + 3, 3 * i:3 * i + 3] += w
+            kinv = cho_solve(cho_factor(k, lower=True), np.eye(len(k)))
+            self._cache = (a, rel, kinv, kinv @ np.concatenate(self._r))
+        return self._cache
+
+    def _innovation(self, r, a, rel, w) -> tuple[np.ndarray, np.ndarray]:
+        """(mean, covariance) of a new block of residuals (N presses) given the presses in the model."""
+        a, rel = np.reshape(a, (-1, 3, 12)), np.atleast_2d(rel)
+        knn = self.model.cov(a, rel, a, rel)
+        for i, wi in enumerate(np.reshape(w, (-1, 3, 3))):
+            knn[3 * i:3 * i + 3, 3 * i:3 * i + 3] += wi
+        if not self._r:
+            return np.zeros(3 * len(a)), knn
+        ad, reld, kinv, alpha = self._factor()
+        knd = self.model.cov(a, rel, ad, reld)
+        return knd @ alpha, knn - knd @ kinv @ knd.T
+
+    def _append(self, r, a, rel, w, n: int) -> None:
+        self._r.append(r)
+        self._a.append(a)
+        self._rel.append(rel)
+        self._w.append(w)
+        self._n.append(n)
+        self._cache = None
+
+    def _set_model(self, lists) -> None:
+        self._r, self._a, self._rel, self._w, self._n = (list(x) for x in lists)
+        self._cache = None
 
     def check(self, press: Press) -> CheckResult:
         """Feed one check press; the alarm, once raised, stays until a new calibration."""
-        r = np.asarray(press.fingertip_position, dtype=float) - self.predicted(press)
-        d2 = _finite(float(r @ np.linalg.solve(self.covariance(press), r)), self.cap)
-        w = self.white(press)
-        d2_rel = None
-        if self._mean is not None:
-            u = r - self._mean[0]
-            # the tracker's smooth bias field differs between two places of the workspace: once more its
-            # variance; the calibration's error moves a press elsewhere than the baseline's: (J − J̄₀) Σ (J − J̄₀)ᵀ
-            field = np.eye(3) * self.noise.bias_field_std_m**2
-            j, g = self.jacobians(press)
-            moved = self._carried(j - self._mean[2], g - self._mean[3])
-            z = np.linalg.solve(np.linalg.cholesky(w + self._mean[1] + field + moved), u)
-            d2_rel = _finite(float(z @ z), self.cap)
-            if not np.all(np.isfinite(z)) or d2_rel > self.cap:
-                z = (z / np.sqrt(d2_rel) if np.all(np.isfinite(z)) else np.zeros(3)) * np.sqrt(self.cap)
-            c = float(np.linalg.norm(self._v + z))
-            self._v = np.zeros(3) if c <= self.kv else (self._v + z) * (1.0 - self.kv / c)
-            self.cusum_rel = float(np.linalg.norm(self._v))
-        elif d2 < self.cap:   # a gross glitch does not make the baseline
-            self._base_r.append(r)
-            self._base_w.append(w)
-            self._base_j.append(self.jacobians(press))
-            if len(self._base_r) == self.baseline:
-                n = len(self._base_r)
-                self._mean = (np.mean(self._base_r, axis=0), np.sum(self._base_w, axis=0) / n**2,
-                              np.mean([a for a, _ in self._base_j], axis=0), np.mean([b for _, b in self._base_j], axis=0))
+        r, a, rel, w = self._terms(press)
         self.checks += 1
-        self.cusum_abs = max(0.0, self.cusum_abs + min(d2, self.cap) - self.k)
-        self.cusum = max(self.cusum_abs / self.h, self.cusum_rel / self.hv)   # 1: the alarm
-        if not self.alarm and self.cusum > 1.0:
-            self.alarm, self.alarm_at = True, self.checks
-        self.last = CheckResult(float(np.linalg.norm(r)), d2, d2_rel, self.cusum, self.alarm)
+        if not np.all(np.isfinite(r)):
+            d2, gated = math.inf, True
+        else:
+            self._screen()
+            mean, v = self._innovation(r, a, rel, w)
+            e = r - mean
+            d2 = float(e @ np.linalg.solve(v, e))
+            gated = not (math.isfinite(d2) and d2 <= self.gate)
+        if gated:
+            self.gated += 1
+            if np.all(np.isfinite(r)):
+                self._gated.append((r, a, rel, w))
+            self._judge_run()
+        else:
+            self._gated.clear()
+            self._append(r, a, rel, w, self.checks)
+            if len(self._r) > self.memory:
+                self._drop(0)
+            self._change_statistic()
+        if not gated:   # a gated press is judged by the run rules, not here: one glitch would add cap − k
+            self.cusum_noise = max(0.0, self.cusum_noise + min(d2, self.cap) - self.k)
+        if not self.alarm and self.glr > self.h:
+            self._raise("moved")
+        elif not self.alarm and self.cusum_noise > self.h_noise:
+            self._raise("noise")
+        self.cusum = max(self.glr / self.h, self.cusum_noise / self.h_noise, 1.0 if self.alarm else 0.0)
+        res = float(np.linalg.norm(r)) if np.all(np.isfinite(r)) else math.inf
+        self.last = CheckResult(res, d2, gated, self.glr, self.cusum, self.alarm)
         return self.last
 
+    def _raise(self, reason: str) -> None:
+        self.alarm, self.alarm_at, self.reason = True, self.checks, reason
+
+    def _drop(self, i: int) -> None:
+        for lst in (self._r, self._a, self._rel, self._w, self._n):
+            del lst[i]
+        self._cache = None
+
+    def _screen(self) -> None:
+        """Take out of the model a press that the others, now, do not explain (leave-one-out d² over
+        the gate): a glitch let in while the model knew little (its first presses) would otherwise
+        skew every later prediction. One at a time, the worst first, two at most per check."""
+        for _ in range(2):
+            m = len(self._r)
+            if m < 4:
+                return
+            _, _, kinv, alpha = self._factor()
+            alpha = alpha.reshape(m, 3)
+            loo = [float(alpha[i] @ np.linalg.solve(kinv[3 * i:3 * i + 3, 3 * i:3 * i + 3], alpha[i])) for i in range(m)]
+            worst = int(np.argmax(loo))
+            if loo[worst] <= self.gate:
+                return
+            self._drop(worst)
+            self.screened += 1
+
+    # ------------------------------------------------------------------ the tests
+    def _change_statistic(self) -> None:
+        """Λ = max over τ of the GLR of a rigid move before the τ-th press in the model."""
+        m = len(self._r)
+        last = m - self.min_after
+        first = max(0, m - self.window)
+        if last < first:
+            self.glr, self.change_at, self.move = 0.0, None, None
+            return
+        a, _, kinv, g = self._factor()
+        j = a[:, :, 3:9]                                        # (m, 3, 6)
+        g = g.reshape(m, 3)
+        kinv = kinv.reshape(m, 3, m, 3)
+        s_i = np.einsum("iap,ia->ip", j, g)                    # Jᵢᵀ (K⁻¹r)ᵢ
+        z = np.einsum("iap,iajq->ipjq", j, np.einsum("iajb,jbq->iajq", kinv, j)).transpose(0, 2, 1, 3)   # Jᵢᵀ (K⁻¹)ᵢⱼ Jⱼ
+        s_suf = np.cumsum(s_i[::-1], axis=0)[::-1]
+        z_suf = np.cumsum(np.cumsum(z[::-1, ::-1], axis=0), axis=1)[::-1, ::-1]
+        best, best_tau, best_x = 0.0, None, None
+        for tau in range(first, last + 1):
+            f, s = z_suf[tau, tau], s_suf[tau]
+            vals, vecs = np.linalg.eigh(f)
+            keep = vals > vals.max() * 1e-9
+            x = vecs[:, keep] @ ((vecs[:, keep].T @ s) / vals[keep])
+            lam = float(s @ x)
+            if lam > best:
+                best, best_tau, best_x = lam, tau, x
+        self.glr = best
+        self.change_at = None if best_tau is None else self._n[best_tau]
+        self.move = None if best_x is None else {"rotation_deg": round(float(np.degrees(np.linalg.norm(best_x[:3]))), 3),
+                                                 "translation_mm": round(float(np.linalg.norm(best_x[3:]) * 1e3), 2)}
+
+    def _judge_run(self) -> None:
+        """A run of gated presses: one rigid move, or the tracking?"""
+        n = len(self._gated)
+        if self.alarm or n < self.run:
+            self._run_tracking_check()
+            return
+        if self._readmit():
+            return
+        r = np.concatenate([g[0] for g in self._gated[-self.run:]])
+        a = np.array([g[1] for g in self._gated[-self.run:]])
+        rel = np.array([g[2] for g in self._gated[-self.run:]])
+        w = np.array([g[3] for g in self._gated[-self.run:]])
+        mean, v = self._innovation(r, a, rel, w)
+        e = r - mean
+        b = a[:, :, 3:9].reshape(-1, 6)
+        vb = np.linalg.solve(v, b)
+        f, s = b.T @ vb, vb.T @ e
+        x = np.linalg.lstsq(f, s, rcond=None)[0]
+        rest = float(e @ np.linalg.solve(v, e) - s @ x)
+        if rest <= chi2.ppf(0.999, 3 * self.run - 6):
+            self.move = {"rotation_deg": round(float(np.degrees(np.linalg.norm(x[:3]))), 3),
+                         "translation_mm": round(float(np.linalg.norm(x[3:]) * 1e3), 2)}
+            self.change_at = self.checks - self.run + 1
+            self._raise("jump")
+            return
+        self._run_tracking_check()
+
+    def _readmit(self) -> bool:
+        """A run of gated presses that agree with the model once one press is taken out of it: that
+        press was the glitch (one let in while the model knew little), not the run. True when it was
+        dropped and the run taken in instead."""
+        m = len(self._r)
+        if m > READMIT_MAX_MODEL:
+            return False
+        keep = (list(self._r), list(self._a), list(self._rel), list(self._w), list(self._n))
+        run = list(self._gated)
+        for i in range(m):
+            self._set_model(lst[:i] + lst[i + 1:] for lst in keep)
+            ok = True
+            for r, a, rel, w in run:
+                mean, v = self._innovation(r, a, rel, w)
+                e = r - mean
+                if not float(e @ np.linalg.solve(v, e)) <= self.gate:
+                    ok = False
+                    break
+            if ok:
+                first = self.checks - len(run) + 1
+                for j, (r, a, rel, w) in enumerate(run):
+                    self._append(r, a, rel, w, first + j)
+                self._gated.clear()
+                self.screened += 1
+                self._change_statistic()
+                return True
+        self._set_model(keep)
+        return False
+
+    def _run_tracking_check(self) -> None:
+        if not self.alarm and len(self._gated) >= self.run_tracking:
+            self._raise("tracking")
+
+    # ------------------------------------------------------------------ status
     def status_json(self) -> dict:
         """The status message's ``drift`` object (docs/zenoh-api.md)."""
         last = self.last
         return {
             "checks": self.checks,
+            "in_model": len(self._r),
+            "gated": self.gated,
+            "screened": self.screened,
             "cusum": round(self.cusum, 3),
-            "cusum_calibration": round(self.cusum_abs, 3),
-            "cusum_baseline": None if self._mean is None else round(self.cusum_rel, 3),
             "threshold": 1.0,
+            "glr": round(self.glr, 3),
+            "glr_threshold": self.h,
+            "cusum_noise": round(self.cusum_noise, 3),
+            "change_at_check": self.change_at,
+            "move": self.move,
             "alarm": self.alarm,
             "alarm_at_check": self.alarm_at,
-            "last_residual_m": None if last is None else round(last.residual_m, 5),
-            "last_d2": None if last is None else round(last.d2, 3),
-            "last_d2_baseline": None if last is None or last.d2_rel is None else round(last.d2_rel, 3),
+            "reason": None if self.reason is None else REASONS[self.reason],
+            "last_residual_m": None if last is None or not math.isfinite(last.residual_m) else round(last.residual_m, 5),
+            "last_d2": None if last is None or not math.isfinite(last.d2) else round(last.d2, 3),
             "guidance": GUIDANCE if self.alarm else "",
         }

@@ -190,7 +190,8 @@ class LifecycleMixin:
             rec = {"check": True, "index": self.drift.checks + 1, **result.to_json()}
             if result.accepted:
                 r = self.drift.check(result.press)
-                rec["drift"] = {"residual_m": r.residual_m, "d2": r.d2, "d2_baseline": r.d2_rel, "cusum": r.cusum, "alarm": r.alarm}
+                rec["drift"] = {"residual_m": r.residual_m if np.isfinite(r.residual_m) else None, "d2": r.d2 if np.isfinite(r.d2) else None, "gated": r.gated,
+                                "glr": r.glr, "cusum": r.cusum, "alarm": r.alarm}
                 if r.alarm and self.drift.alarm_at == self.drift.checks:
                     log.warning("drift watch: %s", self.drift.status_json()["guidance"])
                     self._status_note("drift watch: device moved or tracking degraded; recalibrate")
