@@ -29,7 +29,8 @@ class Scene:
 
     def __init__(self, scenario, session, *, prefix: str = "hapticalign/default", link: str | None = None,
                  convention: str = "openxr", seed: int = 0, touch_rate_hz: float = 1000.0,
-                 touch_clock: "str | int" = "scenario", touch_faults=None, publish_truth: bool = True) -> None:
+                 touch_clock: "str | int" = "scenario", touch_faults=None, publish_truth: bool = True,
+                 anchor_id: str | None = None, send_world_id: bool = True) -> None:
         from hapticalign.sim_devices.touch import SimTouch
 
         self.scenario = scenario
@@ -39,7 +40,8 @@ class Scene:
         self.touch = SimTouch(self._touch_view, touch_rate_hz, touch_faults, link=link, seed=seed,
                               clock=touch_clock, loop=False)
         self.headset = SimHeadset(scenario, session, prefix=prefix, convention=convention, seed=seed,
-                                  timeline=self.timeline, publish_truth=publish_truth)
+                                  timeline=self.timeline, publish_truth=publish_truth, anchor_id=anchor_id,
+                                  send_world_id=send_world_id)
         self.convention = convention
 
     def start(self) -> "Scene":
@@ -72,6 +74,7 @@ class Scene:
             "press_times_s": [float(t) for t in self.scenario.press_times_s],
             "duration_s": float(self.scenario.duration_s),
             "seed": int(getattr(self.scenario, "seed", 0)),
+            "world_id": self.headset.world_id,
         }
 
     def stats(self) -> dict:
@@ -112,10 +115,11 @@ def _emit(event: str, **fields) -> None:
 
 
 def add_arguments(parser) -> None:
-    from hapticalign.sim_devices.scene_args import add_scenario_arguments, add_zenoh_arguments
+    from hapticalign.sim_devices.scene_args import add_app_arguments, add_scenario_arguments, add_zenoh_arguments
 
     add_scenario_arguments(parser)
     add_zenoh_arguments(parser)
+    add_app_arguments(parser)
     parser.add_argument("--link", default=None, metavar="PATH", help="keep a symlink to the Touch's pty at PATH")
     parser.add_argument("--touch-clock", default="scenario", choices=("scenario", "monotonic", "wall"),
                         help="the simulated Touch's device clock (default: its own, from 0)")
@@ -141,7 +145,8 @@ def run(args) -> int:
     prefix = key_prefix(args.station)
     with open_session(conf) as session:
         scene = Scene(scenario, session, prefix=prefix, link=args.link, convention=args.convention, seed=args.seed,
-                      touch_clock=args.touch_clock, publish_truth=not args.no_truth)
+                      touch_clock=args.touch_clock, publish_truth=not args.no_truth, anchor_id=args.anchor_id,
+                      send_world_id=not args.no_world_id)
         scene.start()
         try:
             _emit("ready", **scene.describe())

@@ -56,6 +56,15 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--convention", choices=("openxr", "unity"), default="openxr", help="world convention of the XR app")
 
 
+def add_app_arguments(parser: argparse.ArgumentParser) -> None:
+    """What the simulated XR app says about its world (``world_id`` on every HMD sample)."""
+    g = parser.add_argument_group("the XR app's world").add_mutually_exclusive_group()
+    g.add_argument("--anchor-id", default=None, metavar="ID",
+                   help="the app's persisted spatial anchor: its id is the world_id of every HMD sample, at every "
+                        "launch (default: a new world_id per launch, as an app without an anchor)")
+    g.add_argument("--no-world-id", action="store_true", help="send no world_id (an app that does not say its world)")
+
+
 def noise_profile(name: str):
     from hapticalign.sim_devices.physical.noise import NoiseProfile
 

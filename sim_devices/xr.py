@@ -11,7 +11,12 @@ module adds what the XR app and the network add:
   published in capture order;
 - untracked frames: while the tracker has lost the hand the app still sends a sample, with
   ``tracked: false``, confidence 0 and the joint snapped to the origin (what trackers do);
-- the world convention of the app (``openxr`` default, or ``unity``), metres.
+- the world convention of the app (``openxr`` default, or ``unity``), metres;
+- the app's world: every HMD sample carries ``world_id``, the id of the world its origin belongs
+  to. An app without a spatial anchor gets a new origin at each launch and says so with a new id
+  per launch (``sim-xr-<random>``); one that persists an anchor (``anchor_id``) sends that id at
+  every launch. ``restart_app()`` is the app started again: a new per-launch id (the anchor's
+  stays) and a new clock epoch. ``send_world_id=False``: an app that sends none.
 
 Keys (``<prefix>`` = ``hapticalign/<station>``): ``<prefix>/xr/hmd``, ``<prefix>/xr/fingertip``
 and, with ``publish_truth``, ``<prefix>/sim/truth`` (the scenario's true T_W_D, ``"sim": true``,
@@ -24,6 +29,7 @@ import json
 import logging
 import threading
 import time
+import uuid
 
 import numpy as np
 
@@ -49,7 +55,8 @@ def _rates(scenario) -> tuple[float, float]:
     return hmd, hand
 
 
-def pose_message(pose_W: Pose, *, t_ns: int, convention: str, seq: int | None = None, sim: bool = False) -> dict:
+def pose_message(pose_W: Pose, *, t_ns: int, convention: str, seq: int | None = None, sim: bool = False,
+                 world_id: str | None = None) -> dict:
     """An hmd-shaped message (schema ``hapticalign.xr.Hmd``) for a pose in internal {W}."""
     position, quat = xr_frames.app_pose(pose_W, convention)
     msg = {"t_ns": int(t_ns), "position": position, "orientation": quat}
@@ -57,7 +64,14 @@ def pose_message(pose_W: Pose, *, t_ns: int, convention: str, seq: int | None = 
         msg["seq"] = int(seq)
     if sim:
         msg["sim"] = True
+    if world_id is not None:
+        msg["world_id"] = str(world_id)
     return msg
+
+
+def launch_world_id() -> str:
+    """A new world id for one launch of an app without an anchor (its XR session's id)."""
+    return f"sim-xr-{uuid.uuid4().hex[:12]}"
 
 
 def fingertip_message(pose_W: Pose | None, tracked: bool, *, t_ns: int, convention: str, seq: int) -> dict:
@@ -96,6 +110,8 @@ class SimHeadset(SimWorker):
         source_offset_ns: int | None = None,
         transport_delay_s: tuple[float, float] = DEFAULT_TRANSPORT_DELAY_S,
         publish_truth: bool = False,
+        anchor_id: str | None = None,
+        send_world_id: bool = True,
     ) -> None:
         from hapticalign.sim_devices.timeline import Timeline
 
@@ -120,6 +136,12 @@ class SimHeadset(SimWorker):
         self._own_timeline = timeline is None
         self.timeline = timeline or Timeline(float(getattr(scenario, "duration_s", 60.0)))
         self.publish_truth = publish_truth
+        if anchor_id is not None and not (isinstance(anchor_id, str) and 1 <= len(anchor_id) <= 200):
+            raise ValueError(f"anchor_id must be a string of 1-200 characters, got {anchor_id!r}")
+        self.anchor_id = anchor_id
+        self.send_world_id = bool(send_world_id)
+        self.launch_id = launch_world_id()   # this launch's world (an app without an anchor)
+        self.app_restarts = 0
         self._init_worker()
         self._pubs: dict = {}
         self._queryable = None
@@ -154,12 +176,28 @@ class SimHeadset(SimWorker):
         self._pubs, self._queryable = {}, None
 
     @property
+    def world_id(self) -> str | None:
+        """What the HMD samples say now: the anchor's id, else this launch's; None when not sent."""
+        if not self.send_world_id:
+            return None
+        return self.anchor_id if self.anchor_id is not None else self.launch_id
+
+    def restart_app(self, clock_jump_ns: int = 0) -> str | None:
+        """The XR app is started again: a new per-launch world (an anchor's id stays) and its clock
+        a new epoch, ``clock_jump_ns`` away. Returns the world_id sent from now on."""
+        self.launch_id = launch_world_id()
+        self.source_offset_ns += int(clock_jump_ns)
+        self.app_restarts += 1
+        return self.world_id
+
+    @property
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
     def stats(self) -> dict:
         return dict(self.counts, hmd_rate_hz=self.hmd_rate_hz, hand_rate_hz=self.hand_rate_hz,
-                    source_offset_ns=self.source_offset_ns, convention=self.convention)
+                    source_offset_ns=self.source_offset_ns, convention=self.convention, world_id=self.world_id,
+                    app_restarts=self.app_restarts)
 
     # --- samples -------------------------------------------------------------------------------
 
@@ -180,7 +218,8 @@ class SimHeadset(SimWorker):
         t_s = self.timeline.scenario_time_s(host_ns)
         t_ns = host_ns + self.source_offset_ns
         if kind == "hmd":
-            msg = pose_message(self.scenario.measure_hmd(t_s, self.rng), t_ns=t_ns, convention=self.convention, seq=seq)
+            msg = pose_message(self.scenario.measure_hmd(t_s, self.rng), t_ns=t_ns, convention=self.convention, seq=seq,
+                               world_id=self.world_id)
         else:
             pose, tracked = self.scenario.measure_fingertip(t_s, self.rng)
             msg = fingertip_message(pose, tracked, t_ns=t_ns, convention=self.convention, seq=seq)
@@ -237,10 +276,11 @@ class SimHeadset(SimWorker):
 
 
 def add_arguments(parser) -> None:
-    from hapticalign.sim_devices.scene_args import add_scenario_arguments, add_zenoh_arguments
+    from hapticalign.sim_devices.scene_args import add_app_arguments, add_scenario_arguments, add_zenoh_arguments
 
     add_scenario_arguments(parser)
     add_zenoh_arguments(parser)
+    add_app_arguments(parser)
     parser.add_argument("--truth", action="store_true", help="also publish <prefix>/sim/truth (simulation only)")
     parser.add_argument("--loop", action="store_true", help="repeat the script until stopped")
     parser.add_argument("--linger", type=float, default=1.0, metavar="S", help="keep publishing S seconds after the script")
@@ -265,7 +305,8 @@ def run(args) -> int:
     timeline = Timeline(scenario.duration_s, loop=args.loop)
     with open_session(conf) as session:
         headset = SimHeadset(scenario, session, prefix=key_prefix(args.station), convention=args.convention,
-                             seed=args.seed, timeline=timeline, publish_truth=args.truth)
+                             seed=args.seed, timeline=timeline, publish_truth=args.truth, anchor_id=args.anchor_id,
+                             send_world_id=not args.no_world_id)
         headset.start()
         if args.release_from_stdin:
             print("ready", flush=True)
@@ -277,7 +318,7 @@ def run(args) -> int:
                 raise ConfigError(f"sim xr: expected a release time (ns) on stdin, got {line.strip()!r}") from None
         else:
             timeline.release()
-        print(f"sim xr: publishing {headset.prefix}/xr/hmd at {headset.hmd_rate_hz:g} Hz and "
+        print(f"sim xr: publishing {headset.prefix}/xr/hmd at {headset.hmd_rate_hz:g} Hz (world_id {headset.world_id}) and "
               f"{headset.prefix}/xr/fingertip at {headset.hand_rate_hz:g} Hz for {scenario.duration_s:.1f} s",
               file=sys.stderr, flush=True)
         try:
