@@ -137,7 +137,7 @@ def run_benchmark(trials=100, quiet=50, max_after=30, bump_mm=10.0, bump_deg=2.0
         out["bumps"][label] = {
             "trials": len(ns), "missed": sum(n is None for n in ns),
             "presses_p50": float(np.median(found)) if len(found) else None,
-            "presses_p95": float(np.percentile(found, 95)) if len(found) else None,
+            "presses_p95": round(float(np.percentile(found, 95)), 1) if len(found) else None,
             "presses_max": int(found.max()) if len(found) else None,
             "fingertip_moved_mm_p5_p50_p95": [round(float(np.percentile(mv, q)), 2) for q in (5, 50, 95)] if len(mv) else None,
             # per missed bump: the median over its check presses of how far it moved their fingertips

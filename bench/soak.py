@@ -7,17 +7,26 @@ and a monitor as zenoh clients of the router. For ``--minutes`` it repeats calib
 one fault per calibration, drawn at random (``--faults``):
 
 - ``unplug``: the Touch's pty vanishes for 0.2–0.5 s between two presses; survived when status
-  showed the device gone with the session still collecting and the same session then finished;
+  showed the device gone with the session still collecting and the same session then finished.
+  The world is the headset's, so a calibration made before stays valid through it and the drift
+  watch stays on (``pose_valid_after_replug``, ``drift_kept``: None when there was none yet);
 - ``zenoh``: the router is SIGKILLed and restarted between calibrations; survived when the next
   calibration finishes with the same daemon process (no restart);
 - ``flood``: 10,000 malformed payloads (not JSON, wrong schema, NaN, oversize) during a calibration;
   survived when the calibration finishes and the daemon counted the refused payloads;
 - ``sigkill``: the daemon is SIGKILLed mid-session and started again; survived when the new process
   comes up and the next calibration finishes. The killed session's file is repaired at restart;
-- ``xr_restart``: the XR app restarts between calibrations, so its clock starts a new epoch (the
-  source timestamps jump by 1–60 minutes, forwards or backwards); survived when the
-  calibration finishes with no press rejected as stale and the daemon's status counts the jump
+  the last final calibration comes back from the state directory (``restored_after_sigkill``) and
+  is valid again once the headset's samples confirm its world (``restored_valid_after_sigkill``);
+- ``xr_restart``: the XR app (one without a spatial anchor) restarts between calibrations: its
+  clock starts a new epoch (the source timestamps jump by 1–60 minutes, forwards or backwards) and
+  its HMD samples carry a new ``world_id``; survived when the calibration made before turned
+  ``stale`` (status, and one base_pose with ``"stale": true``), the calibration then finishes with
+  no press rejected as stale, bound to the new world, and the daemon's status counts the jump
   (``streams.*.clock_resets``: the offset estimate started afresh).
+
+The simulated headset is one app throughout: each calibration's scene sends the same clock epoch
+and the same per-launch ``world_id`` until an ``xr_restart``.
 
 At the end the daemon gets SIGTERM (the stop time is measured), every MCAP file in the records
 directory is read back with the mcap reader (``allow_truncated=False``: whole files only), and
@@ -229,8 +238,9 @@ class Monitor:
 
     def finals(self) -> list[dict]:
         with self._lock:
-            # a calibration restored from the state directory after a restart is no new one
-            return [m for m in self.base_poses if m.get("final") and not m.get("restored")]
+            # a calibration restored from the state directory after a restart is no new one, nor is
+            # one withdrawn as stale (the headset in another world)
+            return [m for m in self.base_poses if m.get("final") and not m.get("restored") and not m.get("stale")]
 
     def status(self, timeout: float = 1.0) -> dict | None:
         try:
@@ -357,7 +367,7 @@ class Soak:
                        "faults_injected": {f: 0 for f in FAULTS}, "faults_survived": {f: 0 for f in FAULTS},
                        "messages_rejected": 0, "flood_sent": 0, "failures": [],
                        "frames_lost": 0, "presses_lost": 0, "internal_errors": 0,
-                       "restored_after_sigkill": 0}
+                       "restored_after_sigkill": 0, "restored_valid_after_sigkill": 0, "stale_after_xr_restart": 0}
         self.rss_max_kb = 0
         self._rejected_by_process = 0
         self.rss: list[dict] = []          # per daemon process: _process_rss() entries
@@ -366,6 +376,7 @@ class Soak:
         self._n = 0
         self._pending_kill = False
         self._xr_offset_ns: int | None = None   # the headset's clock epoch; xr_restart moves it
+        self._xr_world: str | None = None       # the app's per-launch world_id; xr_restart gives a new one
         self.history: list[dict] = []      # per calibration: n, fault, completed, pid, rss_kb
         self.daemon.start()
         self._await_daemon(first=True)
@@ -425,13 +436,19 @@ class Soak:
                       touch_rate_hz=self.touch_hz, seed=self.seed)
         scene.touch.nice = TOUCH_NICE
         if self._xr_offset_ns is None:
-            self._xr_offset_ns = scene.headset.source_offset_ns
+            self._xr_offset_ns, self._xr_world = scene.headset.source_offset_ns, scene.headset.world_id
         resets_before = None
+        scene.headset.source_offset_ns, scene.headset.launch_id = self._xr_offset_ns, self._xr_world
+        stale_before = None
         if fault == "xr_restart":
             resets_before = self._xr_clock_resets()
-            self._xr_offset_ns += int(self.rng.uniform(60, 3600) * 1e9) * self.rng.choice((-1, 1))
-        scene.headset.source_offset_ns = self._xr_offset_ns
+            stale_before = self.monitor.status() or {}
+            n_poses = len(self.monitor.base_poses)
+            scene.headset.restart_app(int(self.rng.uniform(60, 3600) * 1e9) * self.rng.choice((-1, 1)))
+            self._xr_offset_ns, self._xr_world = scene.headset.source_offset_ns, scene.headset.world_id
         scene.start()
+        if fault == "xr_restart":
+            out.update(self._stale_after_restart(stale_before, n_poses))
         try:
             st = self.monitor.status()
             if st is not None and st.get("state") == "collecting":
@@ -468,8 +485,14 @@ class Soak:
                 had = bool((st or {}).get("calibrated"))
                 self.daemon.start()
                 back = self._await_daemon()
-                # the calibration before the kill (if any) is back from the state directory
-                self.counts["restored_after_sigkill"] += had and bool((back.get("calibration") or {}).get("restored"))
+                # the calibration before the kill (if any) is back from the state directory, and valid
+                # again once the headset's samples (the same app, the same world) confirm its world
+                restored = had and bool((back.get("calibration") or {}).get("restored"))
+                self.counts["restored_after_sigkill"] += restored
+                if restored:
+                    valid = self.monitor.wait_status(lambda s: (s.get("calibration") or {}).get("world") == "valid", 5.0)
+                    out["restored_world"] = (valid or back).get("calibration", {}).get("world")
+                    self.counts["restored_valid_after_sigkill"] += valid is not None
             deadline = t_rel + sc.duration_s + 8.0
             while time.monotonic() < deadline and len(self.monitor.finals()) == finals_before:
                 time.sleep(0.1)
@@ -502,7 +525,8 @@ class Soak:
                 out.update(observed, malformed=mal)
                 out["survived"] = soak_faults.judge(fault, out, observed, st, completed, mal)
             elif fault == "unplug":
-                out["survived"] = bool(completed and observed.get("saw_gone") and observed.get("same_session"))
+                out["survived"] = bool(completed and observed.get("saw_gone") and observed.get("same_session")
+                                       and observed.get("pose_valid_after_replug") is not False and observed.get("drift_kept") is not False)
                 out.update(observed)
             elif fault == "flood":
                 after = (st or {}).get("malformed", {}).get("total", 0)
@@ -521,7 +545,12 @@ class Soak:
                 stale = [r for r in (st or {}).get("rejections", []) if r.get("reason") == "stale"]
                 out["clock_resets"] = self._xr_clock_resets() - resets_before
                 out["stale_rejections"] = len(stale)
-                out["survived"] = bool(completed and out["clock_resets"] > 0 and not stale)
+                final = (self.monitor.finals() or [{}])[-1] if completed else {}
+                out["new_world_bound"] = final.get("world_id") == self._xr_world and final.get("stale") is False
+                # with no calibration before it there was nothing to turn stale
+                went_stale = out.get("stale_seen") is not False
+                out["survived"] = bool(completed and out["clock_resets"] > 0 and not stale and went_stale
+                                       and out["new_world_bound"])
             if fault != "sigkill" and self._pending_kill:
                 self._pending_kill = False
                 if completed:
@@ -548,6 +577,22 @@ class Soak:
         if dt > 0:
             time.sleep(dt)
 
+    def _stale_after_restart(self, before: dict, n_poses: int) -> dict:
+        """After an app restart in a new world: the calibration made before (if any) turns stale in
+        status, and one base_pose withdraws it with ``"stale": true``."""
+        if not before.get("calibrated"):
+            return {"stale_seen": None}
+        st = self.monitor.wait_status(lambda s: (s.get("calibration") or {}).get("stale")
+                                      and s["calibration"].get("current_world_id") == self._xr_world, 5.0, poll=0.05)
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end and not any(m.get("stale") for m in self.monitor.base_poses[n_poses:]):
+            time.sleep(0.05)
+        withdrawn = any(m.get("stale") for m in self.monitor.base_poses[n_poses:])
+        seen = bool(st is not None and withdrawn)
+        self.counts["stale_after_xr_restart"] += seen
+        return {"stale_seen": seen, "stale_status": st is not None, "stale_base_pose": withdrawn,
+                "world_before": (before.get("calibration") or {}).get("world_id"), "world_after": self._xr_world}
+
     def _unplug_between(self, scene, press_t: list[float]) -> dict:
         """Unplug after press 3 was captured, replug before press 4; watch status meanwhile."""
         self._wait_until(press_t[2] + 0.3)
@@ -558,7 +603,12 @@ class Soak:
         self._wait_until(t_un + self.rng.uniform(0.2, 0.5))
         scene.touch.replug()
         back = self.monitor.wait_status(lambda s: s["device"]["connected"], 5.0, poll=0.05)
+        had = bool(before.get("calibrated")) and (before.get("calibration") or {}).get("world") == "valid"
+        cal = (back or {}).get("calibration") or {}
         return {"saw_gone": seen is not None, "gone_reason": seen and seen["device"].get("reason"),
+                "pose_valid_after_replug": None if not had else bool(back and back.get("calibrated") and cal.get("world") == "valid"
+                                                                     and cal.get("session_id") == before["calibration"].get("session_id")),
+                "drift_kept": None if not had else bool(back and back.get("drift") is not None),
                 "same_session": bool(seen and before.get("session_id") and seen["session_id"] == before["session_id"]
                                      and seen["state"] == "collecting"),
                 "reconnected": back is not None}
@@ -615,6 +665,8 @@ class Soak:
             "sessions_completed": c["sessions_completed"],
             "sessions_killed": c["sessions_killed"],
             "restored_after_sigkill": c["restored_after_sigkill"],
+            "restored_valid_after_sigkill": c["restored_valid_after_sigkill"],
+            "stale_after_xr_restart": c["stale_after_xr_restart"],
             "faults_injected": c["faults_injected"],
             "faults_survived": c["faults_survived"],
             "messages_rejected": c["messages_rejected"],
