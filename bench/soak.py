@@ -487,7 +487,10 @@ class Soak:
                 back = self._await_daemon()
                 # the calibration before the kill (if any) is back from the state directory, and valid
                 # again once the headset's samples (the same app, the same world) confirm its world
-                restored = had and bool((back.get("calibration") or {}).get("restored"))
+                # ... and it is the last final one: the session killed mid-way left none
+                last_final = (self.monitor.finals() or [{}])[-1].get("session_id")
+                restored = (had and bool((back.get("calibration") or {}).get("restored"))
+                            and back["calibration"].get("session_id") == last_final)
                 self.counts["restored_after_sigkill"] += restored
                 if restored:
                     valid = self.monitor.wait_status(lambda s: (s.get("calibration") or {}).get("world") == "valid", 5.0)

@@ -37,6 +37,9 @@ DEFAULT_METHOD = "geometric"
 DEFAULT_TIMEOUT_S = 55.0
 METHODS = ("geometric", "deterministic", "network")
 CONVENTION = "openxr"
+# The demo's XR app keeps a spatial anchor (docs/daemon.md, "the anchor pattern"): its HMD samples
+# carry this world_id at every launch, so the restarted daemon's stored pose is valid at once.
+ANCHOR_ID = "demo-anchor"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -237,6 +240,7 @@ def run_demo(args) -> dict:
                 scene = subprocess.Popen(
                     _python_cli("sim", "scene", "--seed", str(args.seed), "--noise", args.noise, "--link", str(link),
                                 "--station", args.station, "--listen", endpoint, "--convention", CONVENTION,
+                                "--anchor-id", ANCHOR_ID,
                                 "--wait-for-daemon", str(max(5.0, args.timeout - 10)), "--settle", "1.0",
                                 "--linger", "3.0"),
                     stdout=subprocess.PIPE, stderr=slog, text=True)

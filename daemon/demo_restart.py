@@ -2,10 +2,12 @@
 state directory and must publish the stored calibration at once, ``restored: true``, the same pose (to 1e-9 m and
 in the quaternion).
 
-The scene (Touch and headset) is gone by then, so the new daemon waits for its device and hears no
-headset: a calibration made without a ``world_id`` (the simulated headset sends none) is published
-as soon as it is read. The new daemon listens on a zenoh endpoint of its own and this process
-connects to it.
+The scene (Touch and headset) is gone by then, so the new daemon waits for its device. The
+calibration was bound to the world the scene's app said (its anchor's ``world_id``): the restored
+pose is held until a headset confirms that world, so this process stands in for the XR app
+launched again that found its anchor, and publishes HMD samples with the same ``world_id`` (a
+headset at rest, 1.6 m up). A calibration made without a ``world_id`` is published as soon as it
+is read. The new daemon listens on a zenoh endpoint of its own and this process connects to it.
 """
 from __future__ import annotations
 
@@ -27,6 +29,8 @@ def restart_check(daemon_args: list[str], env: dict, prefix: str, final: dict, l
     if "--connect" in args:
         i = args.index("--connect")
         del args[i:i + 2]
+    import zenoh
+
     endpoint = loopback_endpoint()
     got: list[dict] = []
     arrived = threading.Event()
@@ -42,6 +46,9 @@ def restart_check(daemon_args: list[str], env: dict, prefix: str, final: dict, l
                 arrived.set()
 
         sub = session.declare_subscriber(f"{prefix}/base_pose", on_pose)
+        world_id = final.get("world_id")
+        hmd = session.declare_publisher(f"{prefix}/xr/hmd", encoding=zenoh.Encoding.APPLICATION_JSON) if world_id else None
+        seq = 0
         t0 = time.monotonic()
         with open(log_path, "w") as log:
             proc = subprocess.Popen([sys.executable, "-m", "hapticalign", *args, "--listen", endpoint],
@@ -49,6 +56,10 @@ def restart_check(daemon_args: list[str], env: dict, prefix: str, final: dict, l
         try:
             # the first put may go out before this subscriber has met the new daemon: ask the queryable too
             while not arrived.wait(0.2) and time.monotonic() - t0 < timeout_s and proc.poll() is None:
+                if hmd is not None:   # the app again, in its anchor's world
+                    hmd.put(json.dumps({"t_ns": time.monotonic_ns(), "position": [0.0, 1.6, 0.0],
+                                        "orientation": [0.0, 0.0, 0.0, 1.0], "seq": seq, "world_id": world_id}))
+                    seq += 1
                 for r in session.get(f"{prefix}/base_pose", timeout=0.5):
                     if r.ok is not None:
                         msg = json.loads(r.ok.payload.to_bytes())
@@ -58,6 +69,8 @@ def restart_check(daemon_args: list[str], env: dict, prefix: str, final: dict, l
         finally:
             code, _ = stop_process(proc, 5.0)
             sub.undeclare()
+            if hmd is not None:
+                hmd.undeclare()
     restored = next((m for m in got if m.get("restored")), None)
     out["seconds"] = round(time.monotonic() - t0, 2)
     out["daemon_exit"] = code

@@ -134,7 +134,8 @@ def test_demo_restart_publishes_the_stored_calibration_again(demo_run):
     x = r["restart"]
     # the daemon started again on the same state dir: the pose just made (to 1e-9), restored: true
     assert x["ok"] and x["same_pose"] and x["session_id"] == r["estimate"]["session_id"] and x["age_s"] > 0
-    assert x["daemon_exit"] == 0 and x["world_id"] is None      # the simulated headset sends no world_id
+    # the demo's app keeps an anchor: the pose is bound to it, and the same id brings it back
+    assert x["daemon_exit"] == 0 and x["world_id"] == "demo-anchor"
     # physics: that pose is the calibration's, near the scene's true placement (low noise)
     assert r["estimate"]["position_error_mm"] < 20 and r["estimate"]["rotation_error_deg"] < 5
     assert "restart   the stored calibration came back" in format_summary(r)
