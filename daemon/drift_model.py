@@ -15,7 +15,7 @@ calibration predicts from the stylus) is, while the device stays put,
 * ``g``: the tracker's smooth error field, a function of the HMD→fingertip vector f − h (research:
   lens-distortion-like, about 10 mm RMS over a Touch-sized workspace, correlated over 0.1–0.3 m):
   a zero-mean Gaussian field, σ_field per axis, squared-exponential correlation averaged over
-  lengths uniform in ``field_length_m``;
+  lengths uniform in ``field_length_m`` (0.1–0.15 m: see ``TrackerError``);
 * ``w``: what is new at each press: the tracker's jitter (research: repeated touches agree to
   under 1 mm; across / along the view ray) and the grip's variation on the button (assumed 1.5 mm).
 
@@ -45,15 +45,19 @@ class TrackerError:
 
     Defaults: research (shared/research/physical-facts.md, Abdlkarim et al. 2023, Quest 2 against
     motion capture) for the jitter (about 1 mm), the shared bias (4–6 mm RMS per axis: 6 mm), the
-    field (10 mm RMS as a vector, so 5.77 mm per axis, over 0.1–0.3 m); the grip's variation per
-    press assumed (1.5 mm per axis, as the simulated user's)."""
+    field (10 mm RMS as a vector, so 5.77 mm per axis); its correlation length the short end of the
+    research's 0.1–0.3 m (0.1–0.15 m): a model that thinks the field smoother than it is predicts
+    presses too well and raises false alarms (``bench drift``: a session whose field varied over
+    0.115 m alarmed with 0.1–0.3 m assumed, and not with 0.1–0.15 m), while one that thinks it
+    rougher only learns it more slowly. The grip's variation per press assumed (1.5 mm per axis,
+    as the simulated user's)."""
 
     white_across_m: float = 0.0008
     white_along_m: float = 0.0010
     grip_jitter_m: float = 0.0015
     bias_std_m: float = 0.006
     field_std_m: float = 0.010 / np.sqrt(3.0)
-    field_length_m: tuple[float, float] = (0.1, 0.3)
+    field_length_m: tuple[float, float] = (0.1, 0.15)
 
     def __post_init__(self) -> None:
         for name in ("white_across_m", "white_along_m", "grip_jitter_m", "bias_std_m", "field_std_m"):

@@ -13,7 +13,9 @@ judged:
 
 * its innovation e = r − E[r | earlier], covariance V: d² = eᵀV⁻¹e follows χ²₃ while the device
   stays put. A press with d² over ``gate`` (a gross glitch of the tracker, or a big move) is kept
-  out of the model;
+  out of the model; one let in with d² over ``SURPRISE_D2`` counts with its jitter's covariance
+  times d² / SURPRISE_D2 (a glitch of a cm or so, under the gate, does not steer the model); one
+  that the later presses do not explain (leave-one-out d² over the gate) is taken out again;
 * a move of the device at some check τ adds J δξ to every residual after it (J = [−[x]×, I], x the
   press's lever from the device origin; δξ = (δθ, δt), a rotation about the device origin and a
   translation, so any rigid bump). The generalised likelihood ratio of "moved before press τ" on
@@ -51,8 +53,9 @@ DEFAULT_CAP = 12.0
 DEFAULT_MEMORY = 60       # presses the model keeps (the oldest go)
 DEFAULT_WINDOW = 40       # change points tried, back from the last press
 DEFAULT_MIN_AFTER = 4
+SURPRISE_D2 = 9.0          # d² (χ²₃ at 97 %) over which a press's jitter counts for more, in proportion
 READMIT_MAX_MODEL = 12     # a run of gated presses is weighed against a model without each of its presses up to this size
-DEFAULT_INFLATE = 4.0      # the calibration's covariance and the offset's variance, times this
+DEFAULT_INFLATE = 4.0       # the calibration's covariance and the offset's variance, times this
 REASONS = {"moved": "the check presses moved together, as a rigid move of the device would move them",
            "jump": "several check presses in a row far off, as one rigid move of the device would put them",
            "tracking": "several check presses in a row far off, each its own way: hand tracking degraded",
@@ -100,6 +103,7 @@ class DriftWatch:
         self._rel: list[np.ndarray] = []
         self._w: list[np.ndarray] = []
         self._n: list[int] = []
+        self._lam: list[float] = []   # how much less each is trusted than the model says: its surprise at entry
         self._cache = None
         self._gated: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []   # the current run
         self.cusum_noise = 0.0
@@ -132,8 +136,8 @@ class DriftWatch:
         if self._cache is None:
             a, rel = np.array(self._a), np.array(self._rel)
             k = self.model.cov(a, rel, a, rel)
-            for i, w in enumerate(self._w):
-                k[3 * i:3 * i + 3, 3 * i:3 * i + 3] += w
+            for i, (w, lam) in enumerate(zip(self._w, self._lam)):
+                k[3 * i:3 * i + 3, 3 * i:3 * i + 3] += w * lam
             kinv = cho_solve(cho_factor(k, lower=True), np.eye(len(k)))
             self._cache = (a, rel, kinv, kinv @ np.concatenate(self._r))
         return self._cache
@@ -150,8 +154,9 @@ class DriftWatch:
         knd = self.model.cov(a, rel, ad, reld)
         return knd @ alpha, knn - knd @ kinv @ knd.T
 
-    def _append(self, r, a, rel, w, n: int) -> None:
+    def _append(self, r, a, rel, w, n: int, lam: float = 1.0) -> None:
         self._r.append(r)
+        self._lam.append(lam)
         self._a.append(a)
         self._rel.append(rel)
         self._w.append(w)
@@ -159,7 +164,7 @@ class DriftWatch:
         self._cache = None
 
     def _set_model(self, lists) -> None:
-        self._r, self._a, self._rel, self._w, self._n = (list(x) for x in lists)
+        self._r, self._a, self._rel, self._w, self._n, self._lam = (list(x) for x in lists)
         self._cache = None
 
     def check(self, press: Press) -> CheckResult:
@@ -181,7 +186,9 @@ class DriftWatch:
             self._judge_run()
         else:
             self._gated.clear()
-            self._append(r, a, rel, w, self.checks)
+            # a press that surprised the model (a tracker glitch of a cm or so, under the gate) counts
+            # with its jitter scaled up by its surprise: heavy tails, one press at a time
+            self._append(r, a, rel, w, self.checks, max(1.0, d2 / SURPRISE_D2))
             if len(self._r) > self.memory:
                 self._drop(0)
             self._change_statistic()
@@ -200,7 +207,7 @@ class DriftWatch:
         self.alarm, self.alarm_at, self.reason = True, self.checks, reason
 
     def _drop(self, i: int) -> None:
-        for lst in (self._r, self._a, self._rel, self._w, self._n):
+        for lst in (self._r, self._a, self._rel, self._w, self._n, self._lam):
             del lst[i]
         self._cache = None
 
@@ -286,7 +293,7 @@ class DriftWatch:
         m = len(self._r)
         if m > READMIT_MAX_MODEL:
             return False
-        keep = (list(self._r), list(self._a), list(self._rel), list(self._w), list(self._n))
+        keep = (list(self._r), list(self._a), list(self._rel), list(self._w), list(self._n), list(self._lam))
         run = list(self._gated)
         for i in range(m):
             self._set_model(lst[:i] + lst[i + 1:] for lst in keep)
