@@ -14,10 +14,13 @@ Steps: closed-form starts (Kabsch on the nominal offset, over all presses and ev
 robustly); a Gauss-Newton search over the subsets that leave out up to ``max_outliers`` presses
 (linearised once, every subset scored in one batch; stepping down from the most presses left
 out, a likelihood-ratio test of the last one dropped against the noise scale of the presses
-kept); a Levenberg-Marquardt refit on the inliers (scipy.optimize.least_squares). The
-covariance is the inverse Gauss-Newton information, with the three parts of the noise model
-(white along the view ray, the rest of the white part, the shared bias and field) scaled per
-session by factors estimated from the residuals (REML, ``_noise_scales``).
+kept); a Levenberg-Marquardt refit on the inliers (scipy.optimize.least_squares). The three
+parts of the noise model (white along the view ray, the rest of the white part, the shared bias
+and field) are scaled per session by factors estimated from the residuals (REML,
+models/estimators/noise_scales.py): the fit is weighted at their mode, and the covariance, the
+inverse Gauss-Newton information, is taken at their posterior mean, so that it carries what one
+session leaves unknown about its own noise level. The model's arithmetic (residuals, Jacobians,
+the batched subset χ²) is in models/estimators/geometric_model.py.
 
 Where a prior enters: the fingertip offset's Gaussian prior is the three rows of
 ``_Session.prior_rows`` (their Jacobian there too), shared by the refit (``_refine``), the subset
@@ -26,9 +29,7 @@ search (``subset_chi2``) and the covariance (``_report``); a calibrated per-user
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from functools import lru_cache
-from itertools import combinations
 from math import comb
 from typing import Sequence
 
@@ -41,12 +42,11 @@ from hapticalign.core import Estimate, Pose, Press
 from hapticalign.errors import ConfigError, EstimationError
 from hapticalign.models.estimators.base import Estimator, validate_presses
 from hapticalign.models.estimators.closed_form import kabsch, kabsch_many
+from hapticalign.models.estimators.geometric_model import _dof, _left_jacobian, _linearise, _Session, _skew, _State, _subsets
 from hapticalign.models.estimators.noise import FingertipNoiseModel
+from hapticalign.models.estimators.noise_scales import NoiseFactors, estimate_noise_factors
 from hapticalign.stylus import FINGERTIP_OFFSET_PRIOR_STD_M, NOMINAL_FINGERTIP_OFFSET_P
 
-N_PARAMS = 9  # δθ (3, rad), t (3, m), o (3, m)
-# Most Fisher-scoring steps the three noise factors get per estimate (they settle in 3–6).
-_SCALE_ITERATIONS = 12
 # Leave-k-out subsets tried exhaustively up to this many (C(9, 3) = 84); beyond it, greedily.
 MAX_SUBSETS = 300
 # Beyond this rotation σ (deg, any axis) the presses do not determine the device's orientation.
@@ -65,153 +65,6 @@ def _chi2_ppf(q: float, dof: int) -> float:
 @lru_cache(maxsize=1024)
 def _chi2_cdf(x: float, dof: int) -> float:
     return float(chi2.cdf(x, dof))
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    """(…, 3) → (…, 3, 3) cross-product matrices."""
-    out = np.zeros(v.shape + (3,))
-    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
-    return out
-
-
-def _left_jacobian(phi: np.ndarray) -> np.ndarray:
-    """SO(3) left Jacobian: d/dφ of exp([φ]×)R·x is −[exp([φ]×)R·x]× · J_l(φ)."""
-    theta = float(np.sqrt(phi @ phi))
-    k = _skew(phi)
-    if theta < 1e-8:
-        return np.eye(3) + 0.5 * k
-    return np.eye(3) + (1 - np.cos(theta)) / theta**2 * k + (theta - np.sin(theta)) / theta**3 * (k @ k)
-
-
-@dataclass
-class _State:
-    R: np.ndarray  # R_W_D as a 3×3 matrix (the fit's inner loops multiply matrices, not Rotations)
-    t: np.ndarray  # t_W_D (m)
-    o: np.ndarray  # fingertip offset in {P} (m)
-
-    @property
-    def rotation(self) -> Rotation:
-        return Rotation.from_matrix(self.R)
-
-
-class _Session:
-    """The numbers of one session, arranged for the fit."""
-
-    def __init__(self, presses: Sequence[Press], noise: FingertipNoiseModel, o_prior: np.ndarray, o_std: np.ndarray):
-        self.n = len(presses)
-        self.f = np.array([p.fingertip_position for p in presses], dtype=float)
-        self.h = np.array([p.hmd_position for p in presses], dtype=float)
-        self.p = np.array([p.pen_position for p in presses], dtype=float)
-        self.rp = np.stack([p.pen_orientation.as_matrix() for p in presses])
-        ray, rest = noise.white_parts(self.h, self.f)
-        self.ray_cov = np.zeros((3 * self.n, 3 * self.n))
-        self.rest_cov = np.zeros((3 * self.n, 3 * self.n))
-        for i in range(self.n):
-            self.ray_cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = ray[i]
-            self.rest_cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = rest[i]
-        self.white_cov = self.ray_cov + self.rest_cov
-        self.bias_cov = noise.bias_covariance(self.f)
-        self.scales = (1.0, 1.0, 1.0)
-        self.cov = self.white_cov + self.bias_cov
-        self.o_prior = o_prior
-        self.o_std = o_std
-        self._whiteners: dict[tuple, np.ndarray] = {}
-
-    @staticmethod
-    def rows(idx) -> np.ndarray:
-        idx = np.asarray(idx, dtype=int)
-        return (3 * idx[:, None] + np.arange(3)).ravel()
-
-    def set_scales(self, ray: float, rest: float, bias: float) -> None:
-        """Scale the three parts of the covariance: the independent error along the view ray, the
-        rest of the independent part (across the ray, grip jitter), the shared part (bias, field)."""
-        self.scales = (float(ray), float(rest), float(bias))
-        self.cov = ray * self.ray_cov + rest * self.rest_cov + bias * self.bias_cov
-        self._whiteners.clear()
-
-    @property
-    def white_scale(self) -> float:
-        """The larger factor on the independent part (the residuals' excess over the model)."""
-        return max(self.scales[0], self.scales[1])
-
-    def whitener(self, idx) -> np.ndarray:
-        """W with Wᵀ W = C⁻¹ over the presses ``idx`` (inverse Cholesky factor, cached)."""
-        key = tuple(int(i) for i in idx)
-        w = self._whiteners.get(key)
-        if w is None:
-            rows = self.rows(key)
-            w = np.linalg.inv(np.linalg.cholesky(self.cov[np.ix_(rows, rows)]))
-            self._whiteners[key] = w
-        return w
-
-    def points_D(self, o: np.ndarray, idx=None) -> np.ndarray:
-        """Fingertip positions in {D} implied by offset o (m)."""
-        idx = slice(None) if idx is None else idx
-        return self.p[idx] + self.rp[idx] @ o
-
-    def residual_and_jacobian(self, state: _State, idx, white):
-        """Whitened residuals (predicted − measured, then prior rows) and their Jacobian in x = (φ, t, o).
-
-        φ is a left rotation increment at the state (R ← exp([φ]×) R, taken at φ = 0).
-        """
-        raw, j = self.raw_linearisation(state, idx)
-        prior_r, prior_j = self.prior_rows(state)
-        return np.concatenate([white @ raw, prior_r]), np.vstack([white @ j, prior_j])
-
-    def raw_linearisation(self, state: _State, idx=None) -> tuple[np.ndarray, np.ndarray]:
-        """Unwhitened residuals (3m,) and Jacobian (3m, 9) of the presses ``idx`` (all when None)."""
-        sel = slice(None) if idx is None else idx
-        return _linearise(state.R, state.t, state.o, self.p[sel], self.rp[sel], self.f[sel])
-
-    def prior_rows(self, state: _State) -> tuple[np.ndarray, np.ndarray]:
-        """The offset prior as 3 whitened residual rows and their Jacobian."""
-        prior_j = np.zeros((3, N_PARAMS))
-        prior_j[:, 6:9] = np.diag(1.0 / self.o_std)
-        return (state.o - self.o_prior) / self.o_std, prior_j
-
-    def subset_chi2(self, raw: np.ndarray, j: np.ndarray, prior_r: np.ndarray, prior_j: np.ndarray, subsets: np.ndarray) -> np.ndarray:
-        """χ² of each subset (K, m) of presses after one Gauss-Newton step from one linearisation.
-
-        ``raw`` / ``j``: unwhitened residuals and Jacobian of all presses (``raw_linearisation``).
-        All K subsets at once: batched Cholesky of each subset's covariance, then the part of the
-        whitened residual that the whitened Jacobian's column space cannot explain (QR).
-        """
-        subsets = np.asarray(subsets, dtype=int)
-        k, m = subsets.shape
-        rows = (3 * subsets[:, :, None] + np.arange(3)).reshape(k, 3 * m)
-        cov = self.cov[rows[:, :, None], rows[:, None, :]]
-        lower = np.linalg.cholesky(cov)
-        rhs = np.concatenate([raw[rows][..., None], j[rows]], axis=2)
-        w = np.linalg.solve(lower, rhs)
-        b = np.concatenate([w[:, :, 0], np.broadcast_to(prior_r, (k, 3))], axis=1)
-        a = np.concatenate([w[:, :, 1:], np.broadcast_to(prior_j, (k, 3, N_PARAMS))], axis=1)
-        q, _ = np.linalg.qr(a)
-        left = b - np.einsum("kij,kj->ki", q, np.einsum("kij,ki->kj", q, b))
-        return np.einsum("ki,ki->k", left, left)
-
-
-@lru_cache(maxsize=256)
-def _subsets(n: int, size: int) -> tuple:
-    """Every ``size``-subset of range(n), in ``itertools.combinations`` order (reused: sessions repeat n)."""
-    return tuple(combinations(range(n), size))
-
-
-def _linearise(R: np.ndarray, t: np.ndarray, o: np.ndarray, p: np.ndarray, rp: np.ndarray, f: np.ndarray):
-    """The model's unwhitened residuals (3m,) and Jacobian (3m, 9) in x = (φ, t, o) at (R, t, o), for
-    presses with pen positions ``p`` (m, 3), pen rotations ``rp`` (m, 3, 3) and fingertips ``f``."""
-    ra = (p + rp @ o) @ R.T
-    m = len(p)
-    j = np.empty((m, 3, N_PARAMS))
-    j[:, :, 0:3] = -_skew(ra)
-    j[:, :, 3:6] = np.eye(3)
-    j[:, :, 6:9] = R @ rp
-    return (ra + t - f).ravel(), j.reshape(3 * m, N_PARAMS)
-
-
-def _dof(m: int) -> int:
-    return 3 * m + 3 - N_PARAMS
 
 
 class GeometricEstimator(Estimator):
@@ -408,56 +261,26 @@ class GeometricEstimator(Estimator):
             if fitted != (chosen.tolist(), s.scales):   # the same fit again would not move
                 state = self._refine(s, state, chosen)
                 fitted = (chosen.tolist(), s.scales)
-            new = self._noise_scales(s, state, chosen)
-            settled = all(abs(np.log(a / b)) < 0.05 for a, b in zip(new, s.scales))
+            factors = self._noise_scales(s, state, chosen)
+            settled = all(abs(np.log(a / b)) < 0.05 for a, b in zip(factors.mode, s.scales))
             if not settled:
-                s.set_scales(*new)
+                s.set_scales(*factors.mode)
                 state = self._refine(s, state, chosen)
                 fitted = (chosen.tolist(), s.scales)
             if np.array_equal(chosen, inliers) and settled:
                 break
             inliers = chosen
+        # The fit is weighted by the factors' mode; its σ is taken at their posterior mean, so
+        # that the factors' own uncertainty is in it (noise_scales.py).
+        s.set_scales(*factors.mean)
         return self._report(s, state, chosen)
 
-    def _noise_scales(self, s: _Session, state: _State, idx) -> tuple[float, float, float]:
-        """Per-session factors on the three parts of the noise model (along the view ray, the
-        rest of the independent part, the shared part), from the inliers' residuals.
-
-        Restricted (REML) likelihood of the residuals at the fit, C = Σₖ λₖ·Cₖ, the 9 parameters
-        integrated out (the offset under its prior), times a prior on each factor worth
-        ``variance_prior_dof`` unit-variance residuals (mode at 1); maximised by Fisher scoring in
-        log λ (steps of at most a factor e, λ kept within 0.01…100). What a session's
-        residuals show of the shared part is its non-rigid part only (a shift common to every
-        press lies in the fit's translation); its factor scales the whole shared part, constant
-        included: the assumption is that a tracker whose error field is larger has a larger bias.
-        """
-        rows = s.rows(idx)
+    def _noise_scales(self, s: _Session, state: _State, idx) -> NoiseFactors:
+        """Per-session factors on the noise model's three parts from the inliers' residuals
+        (models/estimators/noise_scales.py)."""
         raw, j = s.raw_linearisation(state, idx)
-        parts = np.stack([c[np.ix_(rows, rows)] for c in (s.ray_cov, s.rest_cov, s.bias_cov)])
-        # the offset prior's information, so that an offset the presses cannot see stays defined
         prior_j = s.prior_rows(state)[1]
-        prior_info = prior_j.T @ prior_j
-        nu0 = self.nu0
-        eta = np.zeros(3)   # log factors
-        lo, hi = np.log(0.01), np.log(100.0)
-        for _ in range(_SCALE_ITERATIONS):
-            lam = np.exp(eta)
-            c_inv = np.linalg.inv(np.einsum("p,pij->ij", lam, parts))
-            c_inv_j = c_inv @ j
-            # P: the precision of the residuals with the 9 parameters integrated out
-            proj = c_inv - c_inv_j @ np.linalg.solve(j.T @ c_inv_j + prior_info, c_inv_j.T)
-            pr = proj @ raw
-            pc = proj[None] @ parts                                  # P·Cₖ
-            # score and expected information of log λ; prior −ν₀/2·(log λ + 1/λ) per factor
-            grad = lam * (0.5 * np.einsum("i,pij,j->p", pr, parts, pr) - 0.5 * np.trace(pc, axis1=1, axis2=2))
-            grad -= 0.5 * nu0 * (1.0 - 1.0 / lam)
-            info = 0.5 * np.outer(lam, lam) * np.einsum("pij,qji->pq", pc, pc) + np.diag(0.5 * nu0 / lam)
-            step = np.clip(np.linalg.solve(info, grad), -1.0, 1.0)
-            eta = np.clip(eta + step, lo, hi)
-            if np.max(np.abs(step)) < 0.01:
-                break
-        lam = np.exp(eta)
-        return float(lam[0]), float(lam[1]), float(lam[2])
+        return estimate_noise_factors(raw, j, s.parts(idx), prior_j.T @ prior_j, self.nu0)
 
     def _report(self, s: _Session, state: _State, inliers: np.ndarray) -> Estimate:
         r, j = s.residual_and_jacobian(state, inliers, s.whitener(inliers))
