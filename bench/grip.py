@@ -19,6 +19,7 @@ import json
 import sys
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import fisher_bound
@@ -30,8 +31,9 @@ def known_bounds(sim, prior_std_m: float | None = None) -> dict | None:
     which no known mean offset removes) and ``full`` (the same plus the tracker's shared bias, as
     bench/bounds.py's ``known_full``). Without the grip variation the floor of a clean session is
     one no estimator can reach: Kabsch on the true mean offset lands at 2.4× it. With
-    ``prior_std_m``, also ``white_prior``: the floor when the offset is known only to that σ per
-    axis (a Gaussian prior), which is what a grip profile gives."""
+    ``prior_std_m``, also ``white_prior`` and ``full_prior``: the same floors when the offset is
+    known only to that σ per axis (a Gaussian prior), which is what a grip profile gives: a prior
+    1 mm off moves the fit by about 1 mm, which no estimator can tell from the presses."""
     hmd = np.array([p.hmd_position for p in sim.presses])
     grip = np.eye(3) * float(sim.user.press_offset_std_m) ** 2
     white = np.array([sim.noise.fingertip_white_covariance(h, f) + grip for h, f in zip(hmd, sim.true_fingertips_W)])
@@ -41,8 +43,11 @@ def known_bounds(sim, prior_std_m: float | None = None) -> dict | None:
         out = {"white": fisher_bound(sim.presses, sim.truth, white, offset_known=True, offset_P=o),
                "full": fisher_bound(sim.presses, sim.truth, white, offset_known=True, offset_P=o, bias_covariance=shared)}
         if prior_std_m is not None:
+            prior = np.full(3, prior_std_m)
             out["white_prior"] = fisher_bound(sim.presses, sim.truth, white, offset_known=False, offset_P=o,
-                                              offset_prior_std_m=np.full(3, prior_std_m))
+                                              offset_prior_std_m=prior)
+            out["full_prior"] = fisher_bound(sim.presses, sim.truth, white, offset_known=False, offset_P=o,
+                                             offset_prior_std_m=prior, bias_covariance=shared)
         return out
     except HapticAlignError:
         return None
@@ -61,7 +66,7 @@ def _ratios(rows, bounds) -> dict:
     dt = np.array([r[0] for r in rows])
     ang = np.array([r[1] for r in rows])
     out = {"distance_rmse_mm": float(np.sqrt(np.mean(dt**2)) * 1000), "rotation_rmse_deg": float(np.sqrt(np.mean(ang**2)))}
-    for key in ("white", "full", "white_prior"):
+    for key in ("white", "full", "white_prior", "full_prior"):
         c = np.array([b[key] for b in bounds])
         d = np.sqrt(np.mean(np.trace(c[:, 3:, 3:], axis1=1, axis2=2)))
         r = np.degrees(np.sqrt(np.mean(np.trace(c[:, :3, :3], axis1=1, axis2=2))))
@@ -79,7 +84,7 @@ def known_offset(sessions: int, prior_mm: float, seed: int) -> dict:
     out = {}
     for label, noise in (("clean", NoiseProfile.low()), ("noisy", NoiseProfile.default())):
         rng = np.random.default_rng(seed)
-        geo, kab, bounds, failed = [], [], [], 0
+        geo, cen, kab, bounds, failed = [], [], [], [], 0
         for _ in range(sessions):
             sim = simulate_press_session(rng, noise=noise, n_presses=9)
             b = known_bounds(sim, prior_mm * 1e-3)
@@ -87,6 +92,7 @@ def known_offset(sessions: int, prior_mm: float, seed: int) -> dict:
             prior = o + rng.normal(0.0, prior_mm * 1e-3, 3)
             try:
                 est = GeometricEstimator(offset_prior_P=prior, offset_prior_std_m=np.full(3, prior_mm * 1e-3)).estimate(sim.presses)
+                centred = GeometricEstimator(offset_prior_P=o, offset_prior_std_m=np.full(3, prior_mm * 1e-3)).estimate(sim.presses)
             except HapticAlignError:
                 failed += 1
                 continue
@@ -96,16 +102,25 @@ def known_offset(sessions: int, prior_mm: float, seed: int) -> dict:
             k = kabsch(a, np.array([p.fingertip_position for p in sim.presses]))
             dpos, ang = pose_error(est.pose, sim.truth)
             geo.append((np.linalg.norm(dpos), ang))
+            dpos, ang = pose_error(centred.pose, sim.truth)
+            cen.append((np.linalg.norm(dpos), ang))
             dpos, ang = pose_error(k, sim.truth)
             kab.append((np.linalg.norm(dpos), ang))
             bounds.append(b)
         out[label] = {"sessions": len(geo), "failed": failed, "geometric": _ratios(geo, bounds),
-                      "kabsch_true_offset": _ratios(kab, bounds)}
+                      "geometric_prior_on_truth": _ratios(cen, bounds), "kabsch_true_offset": _ratios(kab, bounds)}
     return out
 
 
 def profile_honesty(users: int, per_user: int, seed: int) -> dict:
-    from hapticalign.daemon.grip_profile import combine, session_evidence
+    """Per simulated user, ``per_user`` noisy sessions estimated by ``geometric`` with the default
+    prior, each one's own evidence on the offset and its grip rotation combined as the daemon does
+    (daemon/grip_profile.py); the RMS z of (profile − truth)/σ after 1, 3 and all sessions, for
+    the offset and for the rotation. Then one more session of that user by ``deterministic``,
+    with the nominal grip, with the profile of all ``per_user`` sessions (offset and rotation),
+    and with the user's true grip: distance RMSE (mm) and geodesic rotation RMSE (deg)."""
+    from hapticalign.core import pose_error
+    from hapticalign.daemon.grip_profile import combine, session_evidence, session_grip_rotation
     from hapticalign.models.estimators import get_estimator
     from hapticalign.sim_devices.physical import sample_user, simulate_press_session
 
@@ -113,45 +128,84 @@ def profile_honesty(users: int, per_user: int, seed: int) -> dict:
     est = get_estimator("geometric")
     counts = sorted({1, min(3, per_user), per_user})
     z = {k: [] for k in counts}
-    std1 = []
+    zr = {k: [] for k in counts}
+    std1, rstd1 = [], []
+    det = {"nominal": [], "profile": [], "true_grip": []}
     for _ in range(users):
         user = sample_user(rng)
         o = np.asarray(user.fingertip_offset_P, dtype=float)
+        r_true = user.fingertip_rotation_P.inv()            # R_F_P
         got = []
         for _ in range(per_user):
+            sim = simulate_press_session(rng, user=user, n_presses=9)
             try:
-                e = est.estimate(simulate_press_session(rng, user=user, n_presses=9).presses)
+                e = est.estimate(sim.presses)
             except HapticAlignError:
                 continue
             # as the daemon adds a session: its own evidence, the estimator's prior taken out
             own = session_evidence(e.extras["fingertip_offset_P"], e.extras["fingertip_offset_std_m"], est.o_prior, est.o_std)
-            if own is not None:
-                got.append({"offset_P": own[0].tolist(), "std_m": own[1].tolist()})
+            if own is None:
+                continue
+            keep = [p for i, p in enumerate(sim.presses) if i not in set(e.outliers)]
+            q, rsd = session_grip_rotation(Rotation.concatenate([p.fingertip_orientation for p in keep]),
+                                           Rotation.concatenate([p.pen_orientation for p in keep]),
+                                           e.pose.rotation, e.rotation_std_deg)
+            got.append({"offset_P": own[0].tolist(), "std_m": own[1].tolist(), "rotation_F_P": q.tolist(),
+                        "rotation_std_deg": rsd.tolist()})
         for k in counts:
             if len(got) >= k:
                 p = combine(got[:k])
                 z[k].extend(((np.array(p["mean_m"]) - o) / np.array(p["std_m"])).tolist())
+                dr = (r_true * Rotation.from_quat(p["rotation_F_P"]).inv()).as_rotvec(degrees=True)
+                zr[k].extend((dr / np.array(p["rotation_std_deg"])).tolist())
                 if k == 1:
                     std1.append(p["std_m"])
+                    rstd1.append(p["rotation_std_deg"])
+        if len(got) < per_user:
+            continue
+        p = combine(got)
+        sim = simulate_press_session(rng, user=user, n_presses=9)
+        for key, opts in (("nominal", {}), ("profile", {"offset_P": p["mean_m"], "rotation_F_P": p["rotation_F_P"]}),
+                          ("true_grip", {"offset_P": o, "rotation_F_P": r_true.as_quat()})):
+            dpos, ang = pose_error(get_estimator("deterministic", **opts).estimate(sim.presses).pose, sim.truth)
+            det[key].append((float(np.linalg.norm(dpos)), float(ang)))
+
+    def rms(v):
+        return float(np.sqrt(np.mean(np.square(v)))) if len(v) else float("nan")
+
     return {"users": users, "sessions_per_user": per_user,
-            "z_rms": {str(k): float(np.sqrt(np.mean(np.square(v)))) for k, v in z.items() if v},
-            "one_session_std_mm_median": (np.median(std1, axis=0) * 1000).tolist() if std1 else None}
+            "z_rms": {str(k): rms(v) for k, v in z.items() if v},
+            "rotation_z_rms": {str(k): rms(v) for k, v in zr.items() if v},
+            "one_session_std_mm_median": (np.median(std1, axis=0) * 1000).tolist() if std1 else None,
+            "one_session_rotation_std_deg_median": np.median(rstd1, axis=0).tolist() if rstd1 else None,
+            "deterministic": {k: {"users": len(v), "distance_rmse_mm": rms([x[0] for x in v]) * 1000,
+                                  "rotation_rmse_deg": rms([x[1] for x in v])} for k, v in det.items()}}
 
 
 def format_table(res: dict) -> str:
     lines = [f"known grip: geometric with the fingertip offset known to {res['prior_mm']:g} mm per axis, 9-press sessions (seed {res['seed']})",
-             "profile   sessions  method               distance mm  ×white  ×full  ×white_prior  rotation °  ×white  ×full  ×white_prior"]
+             "floors: white / full = offset known exactly (white errors; plus the tracker's shared bias); "
+             "white_prior / full_prior = offset known to the prior's σ",
+             "profile   sessions  method                    distance mm  ×white  ×full  ×white_prior  ×full_prior  "
+             "rotation °  ×white  ×full  ×white_prior  ×full_prior"]
     for label in ("clean", "noisy"):
         r = res["known_offset"][label]
-        for m in ("geometric", "kabsch_true_offset"):
+        for m in ("geometric", "geometric_prior_on_truth", "kabsch_true_offset"):
             x = r[m]
-            lines.append(f"{label:<9} {r['sessions']:>8}  {m:<20} {x['distance_rmse_mm']:>11.2f}  {x['distance_ratio_white']:>6.2f}  "
-                         f"{x['distance_ratio_full']:>5.2f}  {x['distance_ratio_white_prior']:>12.2f}  {x['rotation_rmse_deg']:>10.3f}  "
-                         f"{x['rotation_ratio_white']:>6.2f}  {x['rotation_ratio_full']:>5.2f}  {x['rotation_ratio_white_prior']:>12.2f}")
+            lines.append(f"{label:<9} {r['sessions']:>8}  {m:<25} {x['distance_rmse_mm']:>11.2f}  {x['distance_ratio_white']:>6.2f}  "
+                         f"{x['distance_ratio_full']:>5.2f}  {x['distance_ratio_white_prior']:>12.2f}  {x['distance_ratio_full_prior']:>11.2f}  "
+                         f"{x['rotation_rmse_deg']:>10.3f}  {x['rotation_ratio_white']:>6.2f}  {x['rotation_ratio_full']:>5.2f}  "
+                         f"{x['rotation_ratio_white_prior']:>12.2f}  {x['rotation_ratio_full_prior']:>11.2f}")
     p = res["profile"]
-    lines.append(f"grip profile over {p['users']} users × {p['sessions_per_user']} noisy sessions: RMS z of (mean − true)/σ "
+    lines.append(f"grip profile over {p['users']} users × {p['sessions_per_user']} noisy sessions: RMS z of (mean − true)/σ, offset "
                  + ", ".join(f"{k} session(s) {v:.2f}" for k, v in p["z_rms"].items())
-                 + f"; σ after one session (median, {{P}} x, y, z) {', '.join(f'{v:.1f}' for v in p['one_session_std_mm_median'])} mm")
+                 + "; rotation " + ", ".join(f"{k} session(s) {v:.2f}" for k, v in p["rotation_z_rms"].items()))
+    lines.append("  σ after one session (median, {P} x, y, z): offset "
+                 + ", ".join(f"{v:.1f}" for v in p["one_session_std_mm_median"]) + " mm; rotation "
+                 + ", ".join(f"{v:.1f}" for v in p["one_session_rotation_std_deg_median"]) + "°")
+    lines.append("deterministic on one more session per user: " + "; ".join(
+        f"{k} grip {v['distance_rmse_mm']:.2f} mm, {v['rotation_rmse_deg']:.2f}° (n {v['users']})"
+        for k, v in p["deterministic"].items()))
     return "\n".join(lines)
 
 

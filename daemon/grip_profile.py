@@ -1,4 +1,4 @@
-"""A user's grip profile: their fingertip offset o in {P} (m) over their sessions. No threads.
+"""A user's grip profile: their fingertip offset o in {P} (m) and grip rotation R_F_P over their sessions. No threads.
 
 Each ``geometric`` session estimates o with a posterior σ (``fingertip_offset_P``,
 ``fingertip_offset_std_m``; a few mm from 9 presses, the prior's where the stylus turned little).
@@ -13,6 +13,14 @@ The prior the next session gets is ō with σ = √(σ_ō² + τ²): the next gr
 profile from one session claims no less than that session's own σ (and τ on top), never 1 mm;
 only many sessions bring σ_ō down, and the prior never below τ.
 
+**Grip rotation** (for ``deterministic``, whose chain needs R_F_P): a session calibrated by
+``geometric`` gives, per press, R_F_P,i = R_W_F,i⁻¹ · R_W_D · R_D_P,i (the tracked fingertip
+rotation against the pen's, through the calibrated base), so its mean over the presses
+(``Rotation.mean``) is that session's grip rotation, with a per-axis σ of the spread over the
+presses / √n and the pose's own rotation σ in quadrature. Sessions combine as the offset does,
+on their rotation vectors relative to the mean, with τ_R = ``BETWEEN_SESSION_ROTATION_STD_DEG``
+for what differs between sessions (the grip, and the tracker's orientation bias of the session).
+
 Files: ``<state dir>/grip/<user>.json``, written atomically as the calibration file is.
 """
 from __future__ import annotations
@@ -22,6 +30,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from hapticalign.daemon.calibration_store import write_atomically
 
@@ -29,6 +38,9 @@ FORMAT = "hapticalign.grip_profile"
 # Assumed: how much one user's fingertip position on the stylus differs between sessions, per axis
 # (m); of the order of the per-press grip jitter of the noise model (1.5 mm).
 BETWEEN_SESSION_STD_M = 0.0015
+# Assumed: how much a user's grip rotation as tracked differs between sessions, per axis (deg): the
+# grip itself, and the hand tracker's orientation bias, which is new each session (a few degrees).
+BETWEEN_SESSION_ROTATION_STD_DEG = 3.0
 MAX_SESSIONS = 50          # the newest kept: a grip changes over months
 USER_RE = re.compile(r"^[A-Za-z0-9._-]{1,64}$")
 
@@ -45,16 +57,56 @@ def combine(sessions: list[dict], tau: float = BETWEEN_SESSION_STD_M) -> dict | 
     if not sessions:
         return None
     o = np.array([s["offset_P"] for s in sessions], dtype=float)
-    s = np.array([s["std_m"] for s in sessions], dtype=float)
-    w = 1.0 / (s**2 + tau**2)
-    mean = (w * o).sum(axis=0) / w.sum(axis=0)
-    std = 1.0 / np.sqrt(w.sum(axis=0))
-    if len(o) >= 2:
-        # sessions that scatter more than their σ say: widen by the scatter (Birge ratio), never narrow
-        birge = (w * (o - mean) ** 2).sum(axis=0) / (len(o) - 1)
-        std = std * np.sqrt(np.maximum(1.0, birge))
-    return {"mean_m": mean.tolist(), "std_m": std.tolist(), "prior_std_m": np.sqrt(std**2 + tau**2).tolist(),
-            "n_sessions": len(sessions)}
+    mean, std = _weighted(o, np.array([s["std_m"] for s in sessions], dtype=float), tau)
+    out = {"mean_m": mean.tolist(), "std_m": std.tolist(), "prior_std_m": np.sqrt(std**2 + tau**2).tolist(),
+           "n_sessions": len(sessions)}
+    rot = combine_rotations([s for s in sessions if s.get("rotation_F_P") is not None])
+    if rot is not None:
+        out.update(rot)
+    return out
+
+
+def _weighted(values: np.ndarray, std: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per-axis weighted mean of K measurements (K, 3) with σ (K, 3) and τ between them, and its σ
+    widened by the Birge ratio where they scatter more than they claim (module doc)."""
+    w = 1.0 / (std**2 + tau**2)
+    mean = (w * values).sum(axis=0) / w.sum(axis=0)
+    sd = 1.0 / np.sqrt(w.sum(axis=0))
+    if len(values) >= 2:
+        sd = sd * np.sqrt(np.maximum(1.0, (w * (values - mean) ** 2).sum(axis=0) / (len(values) - 1)))
+    return mean, sd
+
+
+def combine_rotations(sessions: list[dict], tau_deg: float = BETWEEN_SESSION_ROTATION_STD_DEG) -> dict | None:
+    """The grip rotation of ``sessions`` (each ``{"rotation_F_P": [x, y, z, w], "rotation_std_deg": [3]}``):
+    ``rotation_F_P`` (the weighted mean, quaternion x, y, z, w), its σ per axis of R_F_P's rotation
+    vector (deg) and the prior σ for the next session; None when there are none."""
+    if not sessions:
+        return None
+    rots = Rotation.from_quat([s["rotation_F_P"] for s in sessions])
+    std = np.array([s["rotation_std_deg"] for s in sessions], dtype=float)
+    centre = rots.mean()
+    # small rotations about the plain mean: the weighted mean of their rotation vectors, applied to it
+    vec = (rots * centre.inv()).as_rotvec(degrees=True)
+    mean_vec, sd = _weighted(vec, std, tau_deg)
+    mean = Rotation.from_rotvec(mean_vec, degrees=True) * centre
+    return {"rotation_F_P": mean.as_quat().tolist(), "rotation_std_deg": sd.tolist(),
+            "prior_rotation_std_deg": np.sqrt(sd**2 + tau_deg**2).tolist(), "n_rotation_sessions": len(sessions)}
+
+
+def session_grip_rotation(fingertip_rotations_W: Rotation, pen_rotations_D: Rotation, rotation_W_D: Rotation,
+                          rotation_std_deg) -> tuple[np.ndarray, np.ndarray]:
+    """One session's grip rotation R_F_P (quaternion x, y, z, w) and its σ per axis (deg), from the
+    tracked fingertip rotations R_W_F,i, the pen's R_D_P,i and the calibrated R_W_D with its σ
+    (deg per axis) (module doc). Needs at least 2 presses."""
+    per_press = fingertip_rotations_W.inv() * rotation_W_D * pen_rotations_D
+    n = len(per_press)
+    if n < 2:
+        raise ValueError("a grip rotation needs at least 2 presses with a fingertip rotation")
+    mean = per_press.mean()
+    spread = (per_press * mean.inv()).as_rotvec(degrees=True)
+    sd = np.sqrt(np.var(spread, axis=0, ddof=1) / n + np.asarray(rotation_std_deg, dtype=float) ** 2)
+    return mean.as_quat(), sd
 
 
 def load(state_dir, user: str) -> dict | None:
@@ -69,7 +121,7 @@ def load(state_dir, user: str) -> dict | None:
         return None
     try:
         sessions = [{"offset_P": [float(x) for x in s["offset_P"]], "std_m": [float(x) for x in s["std_m"]],
-                     "session_id": str(s.get("session_id", ""))} for s in rec["sessions"]]
+                     "session_id": str(s.get("session_id", "")), **_rotation_fields(s)} for s in rec["sessions"]]
         if any(len(s["offset_P"]) != 3 or len(s["std_m"]) != 3 or not all(np.isfinite(s["offset_P"] + s["std_m"]))
                or min(s["std_m"]) <= 0 for s in sessions):
             return None
@@ -78,12 +130,27 @@ def load(state_dir, user: str) -> dict | None:
     return {"user": user, "sessions": sessions, **(combine(sessions) or {})}
 
 
-def add_session(state_dir, user: str, offset_P, std_m, session_id: str) -> dict:
-    """Add one session's offset estimate to ``user``'s profile, store it atomically; the new profile."""
+def _rotation_fields(s: dict) -> dict:
+    """A stored session's grip rotation, checked (a unit quaternion, three σ > 0), or nothing."""
+    if s.get("rotation_F_P") is None:
+        return {}
+    q = [float(x) for x in s["rotation_F_P"]]
+    sd = [float(x) for x in s["rotation_std_deg"]]
+    if len(q) != 4 or len(sd) != 3 or not all(np.isfinite(q + sd)) or min(sd) <= 0 or abs(np.linalg.norm(q) - 1) > 1e-6:
+        raise ValueError("bad grip rotation")
+    return {"rotation_F_P": q, "rotation_std_deg": sd}
+
+
+def add_session(state_dir, user: str, offset_P, std_m, session_id: str, rotation_F_P=None, rotation_std_deg=None) -> dict:
+    """Add one session's offset estimate (and, when given, its grip rotation R_F_P as a quaternion
+    x, y, z, w with σ per axis in deg: ``session_grip_rotation``) to ``user``'s profile, store it
+    atomically; the new profile."""
     path = _path(state_dir, user)
     old = load(state_dir, user)
-    sessions = (old["sessions"] if old else []) + [
-        {"offset_P": [float(x) for x in offset_P], "std_m": [float(x) for x in std_m], "session_id": str(session_id)}]
+    new = {"offset_P": [float(x) for x in offset_P], "std_m": [float(x) for x in std_m], "session_id": str(session_id)}
+    if rotation_F_P is not None:
+        new.update(_rotation_fields({"rotation_F_P": rotation_F_P, "rotation_std_deg": rotation_std_deg}))
+    sessions = (old["sessions"] if old else []) + [new]
     sessions = sessions[-MAX_SESSIONS:]
     rec = {"format": FORMAT, "user": user, "frame": "P", "unit": "m", "sessions": sessions, **combine(sessions)}
     write_atomically(path, json.dumps(rec, indent=1).encode("utf-8"))
