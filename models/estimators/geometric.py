@@ -24,7 +24,7 @@ the batched subset χ²) is in models/estimators/geometric_model.py.
 
 Where a prior enters: the fingertip offset's Gaussian prior is the three rows of
 ``_Session.prior_rows`` (their Jacobian there too), shared by the refit (``_refine``), the subset
-search (``subset_chi2``) and the covariance (``_report``); a calibrated per-user prior replaces
+search (``subset_scorer``) and the covariance (``_report``); a calibrated per-user prior replaces
 ``o_prior`` / ``o_std`` or adds rows there.
 """
 from __future__ import annotations
@@ -205,8 +205,7 @@ class GeometricEstimator(Estimator):
         kmax = max(0, min(self.max_outliers, n - self.min_inliers))
         best: dict[int, tuple[float, tuple]] = {}
         # One linearisation of every press serves every subset (they differ only in which rows count).
-        raw, j = s.raw_linearisation(state)
-        prior_r, prior_j = s.prior_rows(state)
+        scorer = s.subset_scorer(*s.raw_linearisation(state), *s.prior_rows(state))
 
         def best_of(k: int) -> tuple[float, tuple]:
             if k not in best:
@@ -216,7 +215,7 @@ class GeometricEstimator(Estimator):
                     # Long sessions: grow the left-out set greedily from the best smaller one.
                     kept = best_of(k - 1)[1]
                     subsets = [tuple(i for i in kept if i != jj) for jj in kept]
-                scores = s.subset_chi2(raw, j, prior_r, prior_j, np.array(subsets, dtype=int))
+                scores = scorer(np.array(subsets, dtype=int))
                 i = int(np.argmin(scores))   # the first of equal scores, as min() over the list was
                 best[k] = (float(scores[i]), subsets[i])
             return best[k]

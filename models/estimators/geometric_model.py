@@ -130,25 +130,45 @@ class _Session:
         prior_j[:, 6:9] = np.diag(1.0 / self.o_std)
         return (state.o - self.o_prior) / self.o_std, prior_j
 
-    def subset_chi2(self, raw: np.ndarray, j: np.ndarray, prior_r: np.ndarray, prior_j: np.ndarray, subsets: np.ndarray) -> np.ndarray:
-        """χ² of each subset (K, m) of presses after one Gauss-Newton step from one linearisation.
+    def subset_scorer(self, raw: np.ndarray, j: np.ndarray, prior_r: np.ndarray, prior_j: np.ndarray):
+        """A function of subsets (K, m) of presses: the χ² of each after one Gauss-Newton step from
+        one linearisation, ``raw`` / ``j`` the unwhitened residuals and Jacobian of all presses
+        (``raw_linearisation``), ``prior_r`` / ``prior_j`` the prior rows.
 
-        ``raw`` / ``j``: unwhitened residuals and Jacobian of all presses (``raw_linearisation``).
-        All K subsets at once: batched Cholesky of each subset's covariance, then the part of the
-        whitened residual that the whitened Jacobian's column space cannot explain (QR).
+        Leaving presses L out is the same as giving each of them a free shift (the mean-shift
+        outlier model): minimising (r − Jx − E_L δ)ᵀ C⁻¹ (r − Jx − E_L δ) over δ leaves the Schur
+        complement of C⁻¹, which is (C_SS)⁻¹ of the presses S kept, however correlated the errors.
+        So one fit of all presses serves every subset: with A, b the whitened Jacobian and
+        residual of all presses (prior rows below), e = (I − A A⁺) b the fit's whitened residual,
+        g = Wᵀ e and N = Wᵀ (I − A A⁺) W over the press rows (WᵀW = C⁻¹), the subset's χ² is
+        |e|² − g_Lᵀ (N_LL)⁻¹ g_L: one 3|L| × 3|L| solve per subset, not a Cholesky of each
+        subset's covariance and a QR of its Jacobian.
         """
-        subsets = np.asarray(subsets, dtype=int)
-        k, m = subsets.shape
-        rows = (3 * subsets[:, :, None] + np.arange(3)).reshape(k, 3 * m)
-        cov = self.cov[rows[:, :, None], rows[:, None, :]]
-        lower = np.linalg.cholesky(cov)
-        rhs = np.concatenate([raw[rows][..., None], j[rows]], axis=2)
-        w = np.linalg.solve(lower, rhs)
-        b = np.concatenate([w[:, :, 0], np.broadcast_to(prior_r, (k, 3))], axis=1)
-        a = np.concatenate([w[:, :, 1:], np.broadcast_to(prior_j, (k, 3, N_PARAMS))], axis=1)
+        n = self.n
+        w = self.whitener(range(n))
+        a = np.vstack([w @ j, prior_j])
+        b = np.concatenate([w @ raw, prior_r])
         q, _ = np.linalg.qr(a)
-        left = b - np.einsum("kij,kj->ki", q, np.einsum("kij,ki->kj", q, b))
-        return np.einsum("ki,ki->k", left, left)
+        e = b - q @ (q.T @ b)
+        chi0 = float(e @ e)
+        qw = q[: 3 * n].T @ w                                   # (9, 3n)
+        nmat = w.T @ w - qw.T @ qw                              # Wᵀ (I − QQᵀ) W over the press rows
+        g = w.T @ e[: 3 * n]
+
+        def scores(subsets) -> np.ndarray:
+            subsets = np.asarray(subsets, dtype=int)
+            k, m = subsets.shape
+            if m == n:
+                return np.full(k, chi0)
+            keep = np.zeros((k, n), dtype=bool)
+            keep[np.arange(k)[:, None], subsets] = True
+            left = np.nonzero(~keep)[1].reshape(k, n - m)
+            rows = (3 * left[:, :, None] + np.arange(3)).reshape(k, 3 * (n - m))
+            g_l = g[rows]
+            solved = np.linalg.solve(nmat[rows[:, :, None], rows[:, None, :]], g_l[..., None])[..., 0]
+            return chi0 - np.einsum("ki,ki->k", g_l, solved)
+
+        return scores
 
 
 @lru_cache(maxsize=256)
