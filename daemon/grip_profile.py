@@ -90,7 +90,7 @@ def combine_rotations(sessions: list[dict], tau_deg: float = BETWEEN_SESSION_ROT
     vec = (rots * centre.inv()).as_rotvec(degrees=True)
     mean_vec, sd = _weighted(vec, std, tau_deg)
     mean = Rotation.from_rotvec(mean_vec, degrees=True) * centre
-    return {"rotation_F_P": mean.as_quat().tolist(), "rotation_std_deg": sd.tolist(),
+    return {"rotation_F_P": mean.as_quat(canonical=True).tolist(), "rotation_std_deg": sd.tolist(),
             "prior_rotation_std_deg": np.sqrt(sd**2 + tau_deg**2).tolist(), "n_rotation_sessions": len(sessions)}
 
 
@@ -106,7 +106,7 @@ def session_grip_rotation(fingertip_rotations_W: Rotation, pen_rotations_D: Rota
     mean = per_press.mean()
     spread = (per_press * mean.inv()).as_rotvec(degrees=True)
     sd = np.sqrt(np.var(spread, axis=0, ddof=1) / n + np.asarray(rotation_std_deg, dtype=float) ** 2)
-    return mean.as_quat(), sd
+    return mean.as_quat(canonical=True), sd
 
 
 def load(state_dir, user: str) -> dict | None:

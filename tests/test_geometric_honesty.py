@@ -1,0 +1,134 @@
+"""The geometric fit's σ against the simulated truth, its subset χ² against a direct computation, and
+the grip rotation of a profile worked by hand (issues 17 item 4, 19)."""
+import numpy as np
+import pytest
+from scipy.linalg import cholesky, solve_triangular
+from scipy.spatial.transform import Rotation
+
+from hapticalign.daemon import grip_profile
+from hapticalign.models.estimators import get_estimator
+from hapticalign.models.estimators.geometric_model import _Session
+from hapticalign.models.estimators.noise import FingertipNoiseModel
+from hapticalign.models.estimators.noise_scales import NoiseFactors
+from hapticalign.sim_devices.physical import NoiseProfile, simulate_press_session
+
+SESSIONS = 40
+
+
+def _z_rms(profile: str, seed: int, **options) -> tuple[float, float]:
+    """Pooled RMS over sessions and axes of (estimate − truth)/σ, position and rotation, on 9-press
+    sessions of one simulated noise profile. The truth is the simulator's, not the estimator's."""
+    rng = np.random.default_rng(seed)
+    est = get_estimator("geometric", **options)
+    zp, zr = [], []
+    for _ in range(SESSIONS):
+        sim = simulate_press_session(rng, noise=NoiseProfile.named(profile), n_presses=9)
+        e = est.estimate(sim.presses)
+        zp.append((e.pose.translation - sim.truth.translation) / e.position_std_m)
+        # rotation error left-multiplied in {W}, the covariance's convention
+        zr.append((sim.truth.rotation * e.pose.rotation.inv()).as_rotvec(degrees=True) / e.rotation_std_deg)
+    return float(np.sqrt(np.mean(np.square(zp)))), float(np.sqrt(np.mean(np.square(zr))))
+
+
+@pytest.mark.parametrize("profile,seed", [("field", 5), ("legacy", 6)])
+def test_sigma_is_honest_on_the_simulated_profiles(profile, seed):
+    # 0.7–1.4 is issue 19's band, held by the benchmark (bench estimators, docs/estimators.md); the
+    # 120 pooled values here carry about ±7 % of sampling error, so the test allows 0.65–1.5.
+    # Measured here: field 1.11 / 0.92, legacy 0.71 / 1.05 (position / rotation); with the tracker's
+    # shared bias left out of the model (bias_std_m=0) field measured 1.32 / 0.92.
+    zp, zr = _z_rms(profile, seed)
+    assert 0.65 <= zp <= 1.5 and 0.65 <= zr <= 1.5, (zp, zr)
+
+
+def test_a_bias_free_tracker_needs_a_bias_free_model():
+    # No session can see a bias shared by every press: on a tracker without one (``low``) the
+    # default model's prior for it makes σ about 3× too large (measured 0.30); given a model without
+    # it, σ is honest (0.80 / 0.98).
+    zp_default, _ = _z_rms("low", 7)
+    assert zp_default < 0.5
+    zp, zr = _z_rms("low", 7, bias_std_m=0.0, bias_field_std_m=0.0)
+    assert 0.65 <= zp <= 1.5 and 0.65 <= zr <= 1.5, (zp, zr)
+
+
+def _direct_chi2(s: _Session, raw, j, prior_r, prior_j, kept) -> float:
+    """The χ² of one subset after one Gauss-Newton step, the plain way: Cholesky of that subset's
+    covariance, whitened least squares with the prior rows, the residual's squared norm."""
+    rows = s.rows(kept)
+    lower = cholesky(s.cov[np.ix_(rows, rows)], lower=True)
+    a = np.vstack([solve_triangular(lower, j[rows], lower=True), prior_j])
+    b = np.concatenate([solve_triangular(lower, raw[rows], lower=True), prior_r])
+    x, *_ = np.linalg.lstsq(a, -b, rcond=None)
+    return float(np.sum((b + a @ x) ** 2))
+
+
+def test_subset_chi2_from_one_fit_equals_each_subset_fitted_alone():
+    rng = np.random.default_rng(31)
+    sim = simulate_press_session(rng, noise=NoiseProfile.named("field"), n_presses=9, gross_errors=2)
+    est = get_estimator("geometric")
+    s = _Session(sim.presses, est.noise, est.o_prior, est.o_std)
+    s.set_scales(2.0, 0.5, 1.5)
+    state, _ = est._start(s)
+    raw, j = s.raw_linearisation(state)
+    prior_r, prior_j = s.prior_rows(state)
+    scores = s.subset_scorer(raw, j, prior_r, prior_j)
+    subsets = [tuple(range(9)), (0, 1, 2, 3, 4, 5, 6, 7), (1, 2, 4, 5, 7, 8), (0, 2, 3, 5, 6, 8)]
+    for kept in subsets:
+        got = scores(np.array([kept]))[0]
+        assert got == pytest.approx(_direct_chi2(s, raw, j, prior_r, prior_j, list(kept)), rel=1e-9)
+
+
+def test_noise_factor_posterior_mean_by_hand():
+    # lognormal: E[λ] = exp(μ + v/2): mode 2 with v 0.5 gives 2·e^0.25 = 2.5681; v 0 leaves the mode
+    f = NoiseFactors(mode=(2.0, 1.0, 0.5), log_var=(0.5, 0.0, 2.0))
+    assert f.mean == pytest.approx((2.568051, 1.0, 0.5 * np.e), rel=1e-6)
+
+
+def test_a_fixed_noise_model_keeps_its_factors():
+    # variance_prior_dof → ∞ pins every factor to 1 and their uncertainty to 0: σ is the model's
+    rng = np.random.default_rng(3)
+    sim = simulate_press_session(rng, noise=NoiseProfile.named("field"), n_presses=9)
+    e = get_estimator("geometric", variance_prior_dof=1e9).estimate(sim.presses)
+    assert all(v == pytest.approx(1.0, abs=1e-6) for v in e.extras["noise_factors"].values())
+
+
+# -- grip rotation ---------------------------------------------------------------------------------
+
+
+def test_session_grip_rotation_recovers_a_known_grip():
+    # R_W_F = R_W_D · R_D_P · R_P_F exactly: R_F_P comes back, and with no spread its σ is the pose's
+    r_wd = Rotation.from_euler("zyx", [30, -10, 5], degrees=True)
+    r_pf = Rotation.from_euler("x", 19, degrees=True)          # a paper-like grip (Table 8, ~19°)
+    pens = Rotation.from_euler("xyz", np.random.default_rng(1).uniform(-40, 40, (9, 3)), degrees=True)
+    q, sd = grip_profile.session_grip_rotation(r_wd * pens * r_pf, pens, r_wd, [1.0, 2.0, 0.5])
+    assert (Rotation.from_quat(q) * r_pf).magnitude() < 1e-9
+    assert np.allclose(sd, [1.0, 2.0, 0.5], atol=1e-6)
+
+
+def test_grip_rotation_profile_by_hand():
+    # two sessions ±2° about z, each σ 1°, τ 3°: w = 1/(1 + 9) = 0.1 each, mean 0°, σ = 1/√0.2 =
+    # 2.236°; their scatter (0.1·4 + 0.1·4)/1 = 0.8 < 1 widens nothing; prior √(5 + 9) = 3.742°
+    sessions = [{"rotation_F_P": Rotation.from_euler("z", a, degrees=True).as_quat().tolist(), "rotation_std_deg": [1.0] * 3}
+                for a in (2.0, -2.0)]
+    p = grip_profile.combine_rotations(sessions, tau_deg=3.0)
+    assert Rotation.from_quat(p["rotation_F_P"]).magnitude() < 1e-9
+    assert np.allclose(p["rotation_std_deg"], 2.2361, atol=1e-4) and np.allclose(p["prior_rotation_std_deg"], 3.7417, atol=1e-4)
+    # one session never claims less than τ
+    one = grip_profile.combine_rotations(sessions[:1])
+    assert min(one["rotation_std_deg"]) >= grip_profile.BETWEEN_SESSION_ROTATION_STD_DEG
+
+
+def test_grip_rotation_is_stored_and_read_back(tmp_path):
+    q = Rotation.from_euler("x", 19, degrees=True).as_quat().tolist()
+    grip_profile.add_session(tmp_path, "ada", [0.0, 0.014, -0.036], [0.003] * 3, "s1", rotation_F_P=q, rotation_std_deg=[2.0] * 3)
+    p = grip_profile.add_session(tmp_path, "ada", [0.0, 0.014, -0.036], [0.003] * 3, "s2")   # no rotation this time
+    got = grip_profile.load(tmp_path, "ada")
+    assert got["n_sessions"] == 2 and got["n_rotation_sessions"] == 1 == p["n_rotation_sessions"]
+    assert (Rotation.from_quat(got["rotation_F_P"]) * Rotation.from_quat(q).inv()).magnitude() < 1e-9 and got["rotation_std_deg"][0] == pytest.approx(np.sqrt(4 + 9))
+    with pytest.raises(ValueError, match="grip rotation"):
+        grip_profile.add_session(tmp_path, "ada", [0.0] * 3, [0.003] * 3, "s3", rotation_F_P=[0, 0, 0, 2], rotation_std_deg=[1] * 3)
+    # a deterministic estimate with the profile's grip undoes the grip (presses made with it)
+    from estimator_fixtures import make_session
+
+    presses, truth, _ = make_session(np.random.default_rng(4), 9, fingertip_rotation_P=Rotation.from_quat(q).inv())
+    e = get_estimator("deterministic", rotation_F_P=got["rotation_F_P"]).estimate(presses)
+    assert (e.pose.rotation * truth.rotation.inv()).magnitude() < 1e-9
