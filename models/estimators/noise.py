@@ -19,11 +19,12 @@ about 1 mm of white jitter, a per-session bias of about 5 mm per axis, a smooth 
 10 mm RMS over a Touch-sized workspace, correlated over 0.1–0.3 m): white 3 / 1.2 mm along /
 across the ray (the tracker's jitter plus what the grip and the gimbal add per press; assumed),
 grip jitter 1.5 mm (assumed), a shared bias of 3.25 mm per axis and a field of 5 mm per axis
-correlated over 0.18 m. Chosen so that σ stays within 0.7–1.4 × the error on both profiles
-(bench accuracy). The geometric estimator scales the parts per session from the residuals
-(``GeometricEstimator._noise_scales``), which meets a tracker noisier or quieter than this half
-way; no session can reveal the shared bias, so on a tracker with none σ is conservative. A lab
-that has measured its tracker should pass its own.
+correlated over 0.18 m. Chosen so that σ stays near 0.7–1.4 × the error on both profiles (per-axis
+z-RMS 1.18–1.37 on ``field``, 0.67–0.75 on ``legacy``: docs/estimators.md). The geometric
+estimator scales the parts per session from the residuals (models/estimators/noise_scales.py),
+which meets a tracker noisier or quieter than this half way; no session can reveal the shared
+bias, so on a tracker with none σ is conservative. A lab that has measured its tracker should
+pass its own.
 """
 from __future__ import annotations
 
