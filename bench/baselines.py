@@ -55,7 +55,7 @@ def bare_reader_cpu(link: str, seconds: float, env=None) -> dict:
 def recorded_press_sets(files, n_min: int = 6) -> list[list]:
     """Per recorded session, the accepted presses as the estimator got them, each prefix of >= n_min."""
     from hapticalign.core import press_from_json
-    from hapticalign.daemon.recording_reader import read_recording
+    from hapticalign.recording.reader import read_recording
 
     sets = []
     for path in files:

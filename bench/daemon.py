@@ -328,7 +328,7 @@ def _daemon_toml(args) -> str:
 
 def _capture_decisions(files) -> dict:
     """Accepted presses and rejections by reason over the recorded sessions (the /capture records)."""
-    from hapticalign.daemon.recording_reader import read_recording
+    from hapticalign.recording.reader import read_recording
 
     out: dict = {"accepted": 0, "rejected": {}}
     for path in files:

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hapticalign.daemon.recorder import SessionRecorder
-from hapticalign.daemon.recording_reader import read_recording
+from hapticalign.recording.writer import SessionRecorder
+from hapticalign.recording.reader import read_recording
 
 
 def add_arguments(parser) -> None:

@@ -584,7 +584,7 @@ class Soak:
             k += 1
 
     def finish(self) -> dict:
-        from hapticalign.daemon.recording_reader import read_recording
+        from hapticalign.recording.reader import read_recording
         from hapticalign.errors import RecordingError
 
         st = self.monitor.status()

@@ -1,7 +1,7 @@
 """``hapticalign daemon``: run one station's daemon until SIGTERM / SIGINT.
 
 Flags override the configuration file and the environment (see hapticalign.daemon.config).
-At start, session files a killed daemon left cut short are repaired (hapticalign.daemon.salvage);
+At start, session files a killed daemon left cut short are repaired (hapticalign.recording.salvage);
 the main thread then runs the systemd supervisor loop (readiness, watchdog, STATUS; a no-op
 outside systemd) and SIGHUP reloads the safe settings (hapticalign.daemon.reload). On SIGTERM the
 open session recording is finished (summary and index) before the process exits.
@@ -62,7 +62,7 @@ def run(args) -> int:
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     from hapticalign.daemon.record_dir import check_writable
     from hapticalign.daemon.reload import reloader
-    from hapticalign.daemon.salvage import SalvagingRecorder, repair_dir
+    from hapticalign.recording.salvage import SalvagingRecorder, repair_dir
     from hapticalign.daemon.service import Daemon
     from hapticalign.daemon.supervisor import Supervisor
 

@@ -1,7 +1,7 @@
 """Collect mode (paper §2.3): record what a training set needs while the user moves the stylus freely.
 
 ``hapticalign collect --device URL --duration 120`` records, into one MCAP file with the session
-recorder (``hapticalign.daemon.recorder.SessionRecorder``) and on the daemon's own topics and
+recorder (``hapticalign.recording.writer.SessionRecorder``) and on the daemon's own topics and
 schemas (``hapticalign.daemon.service.TOPICS``): the raw stylus states (``/stylus/state``), button
 and connection events, the HMD and fingertip samples from zenoh (``/xr/hmd``, ``/xr/fingertip``)
 and the ground-truth base pose from the XR app's QR tracking (``<prefix>/xr/ground_truth`` ->
@@ -34,7 +34,7 @@ from hapticalign.core import StylusState
 from hapticalign.daemon import payloads
 from hapticalign.daemon.config import DaemonConfig, load_config
 from hapticalign.daemon.payloads import PayloadError
-from hapticalign.daemon.recorder import SessionRecorder
+from hapticalign.recording.writer import SessionRecorder
 from hapticalign.daemon.service import TOPICS
 from hapticalign.errors import ConfigError
 

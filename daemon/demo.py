@@ -197,7 +197,7 @@ def _reestimate(presses_json: list[dict], methods, truth: Pose) -> dict:
 
 
 def _read_session(path: Path) -> dict:
-    from hapticalign.daemon.recording_reader import read_recording
+    from hapticalign.recording.reader import read_recording
 
     rec = read_recording(path)
     captures = [m.message for m in rec.messages("/capture")]

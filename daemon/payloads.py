@@ -8,15 +8,13 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
 from functools import lru_cache
-from importlib import resources
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from hapticalign import conventions
-from hapticalign.core import ABSURD_WORLD_M, QUAT_NORM_TOLERANCE, Estimate, Pose, as_quaternion, as_vector3
+from hapticalign import conventions, schemas
+from hapticalign.core import ABSURD_WORLD_M, QUAT_NORM_TOLERANCE, Estimate, Pose, WorldSample, as_quaternion, as_vector3
 from hapticalign.errors import InputError
 
 # clock: stamped ahead of the stream's clock, late: behind it by more than any useful delay (both
@@ -35,49 +33,9 @@ class PayloadError(InputError):
         self.reason = reason
 
 
-@dataclass(frozen=True)
-class WorldSample:
-    """One HMD or fingertip sample in internal {W} (m); times int64 ns.
-
-    ``source_time_ns`` is the sender's ``t_ns`` on its own clock; ``host_time_ns`` is host
-    CLOCK_MONOTONIC on arrival. ``orientation`` is R_W_H / R_W_F (None when not sent).
-    """
-
-    source_time_ns: int
-    host_time_ns: int
-    position: np.ndarray
-    orientation: Rotation | None
-    tracked: bool = True
-    confidence: float | None = None
-    seq: int | None = None
-    world_id: str | None = None   # HMD only: the XR app's world (anchor or session id), when sent
-
-    def to_json(self) -> dict:
-        out = {
-            "source_time_ns": int(self.source_time_ns),
-            "host_time_ns": int(self.host_time_ns),
-            "position": self.position.tolist(),
-            "tracked": bool(self.tracked),
-        }
-        q = self.__dict__.get("_quat")
-        if q is not None:
-            out["orientation"] = list(q)
-        elif self.orientation is not None:
-            out["orientation"] = self.orientation.as_quat().tolist()
-        if self.confidence is not None:
-            out["confidence"] = float(self.confidence)
-        if self.seq is not None:
-            out["seq"] = int(self.seq)
-        if self.world_id is not None:
-            out["world_id"] = str(self.world_id)
-        return out
-
-
-@lru_cache(maxsize=None)
 def schema(name: str) -> dict:
-    """The published JSON Schema ``daemon/schemas/<name>.json`` as a dict."""
-    text = resources.files("hapticalign.daemon.schemas").joinpath(f"{name}.json").read_text(encoding="utf-8")
-    return json.loads(text)
+    """The published JSON Schema ``hapticalign/schemas/<name>.json`` as a dict."""
+    return schemas.load(name)
 
 
 @lru_cache(maxsize=None)

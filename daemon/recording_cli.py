@@ -6,7 +6,7 @@ mcap's default ``make_reader(f).iter_messages()`` orders by log time, which need
 nothing before its error. ``iter_messages(log_time_order=False)`` reads the cut file as it is
 (docs/recording.md). The daemon repairs such files in its records directory when it starts; this
 command does the same for a file anywhere, with the mcap library's own stream reader and writer
-(hapticalign.daemon.salvage): the file is cut back to its last whole record and rebuilt with summary
+(hapticalign.recording.salvage): the file is cut back to its last whole record and rebuilt with summary
 and index, a ``hapticalign.repair`` metadata record saying so. ``--out`` leaves the original as it
 was and writes the repaired copy there. Exit status 0 when the result reads whole, 2 otherwise.
 """
@@ -38,7 +38,7 @@ def _topics(path: Path) -> dict[str, int]:
 
 def repair_file(src: Path, out: Path | None = None) -> dict:
     """Repair ``src`` in place, or a copy of it at ``out``; the report (see ``run``)."""
-    from hapticalign.daemon.salvage import repair
+    from hapticalign.recording.salvage import repair
 
     if not src.is_file():
         raise InputError(f"{src}: no such file")

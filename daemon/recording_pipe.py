@@ -149,7 +149,7 @@ class RecordingPipe:
             try:
                 factory = self._factory
                 if factory is None:
-                    from hapticalign.daemon.recorder import SessionRecorder as factory
+                    from hapticalign.recording.writer import SessionRecorder as factory
                 self._rec = factory(path, metadata, flush_interval_s=self.flush_interval_s)
             except Exception as exc:
                 with self._lock:

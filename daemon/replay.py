@@ -1,21 +1,14 @@
-"""Offline replay of a recorded calibration session through the daemon's own capture code.
+"""Offline replay of a recorded calibration session through the daemon's own station core.
 
-A session file (``hapticalign.daemon.recorder`` / the daemon's MCAP) holds the raw streams — stylus
+A session file (``hapticalign.recording``; the daemon's MCAP) holds the raw streams — stylus
 states, button events, HMD and fingertip samples, device connection events, zenoh commands — and
 what the daemon decided: one ``/capture`` per press (accepted or rejected and why) and every
 ``/base_pose`` it published. ``replay`` feeds the raw streams, in log-time order (host monotonic
-ns, the daemon's arrival clock), into the same building blocks the service runs
-(``streams.SampleBuffer`` / ``StylusHistory`` / ``ClockOffset``, ``capture.Capturer``,
-``session.CalibrationSession``), with the same rules the service applies around them:
-
-- a stylus state is filed under its device time mapped to the host clock (min-delay offset,
-  reset on reconnect; never later than its read time nor more than 1 s earlier);
-- button 1 down is a press at the recorded press time, with the state of that device sample;
-  while no session collects, it starts one (``session.auto_start``); button 2 clicked finishes,
-  held ``cancel_hold_s`` cancels; recorded zenoh commands run at their log time;
-- a press is captured as soon as its windows are complete (``Capturer.ready``, checked at every
-  message time and at the wait deadline), in press order; a finish first judges pending presses;
-  at the end of the file pending presses are judged on what is there (as at daemon stop).
+ns, the daemon's arrival clock), into ``station.StationCore``: the very rules the daemon runs
+(see that module for them), with the recorded press times and the state of each press's device
+sample; recorded zenoh commands run at their log time; a press whose wait ran out before a
+message is judged without it; at the end of the file pending presses are judged on what is
+there (as at daemon stop).
 
 It then re-estimates (the recorded method, or another one) and compares with the recording: per
 press accepted/rejected and the reason, and the final pose. **Tolerance** (``Tolerance``): the
@@ -31,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,20 +32,19 @@ from scipy.spatial.transform import Rotation
 
 from hapticalign.conventions import axis_map, position_to_internal
 from hapticalign.core import Estimate, Pose, StylusState, pose_error
-from hapticalign.daemon.capture import Capturer, CaptureResult, PressTrigger
+from hapticalign.daemon.capture import CaptureResult
 from hapticalign.daemon.config import DaemonConfig, apply_overrides, check
-from hapticalign.daemon.controls import Button2Gesture, run_command
-from hapticalign.daemon.payloads import WorldSample, pose_from_message
-from hapticalign.daemon.recording_reader import Recording, read_recording
-from hapticalign.daemon.session import CalibrationSession
-from hapticalign.daemon.streams import ClockOffset
-from hapticalign.errors import ConfigError, EstimationError, InputError, RecordingError
+from hapticalign.daemon.payloads import pose_from_message
+from hapticalign.daemon.station import Captured, CommandDone, Published, StationCore
+from hapticalign.errors import ConfigError, RecordingError
+from hapticalign.recording.reader import Recording, read_recording
+from hapticalign.recording.topics import sample_from_json, state_from_json
 
 log = logging.getLogger(__name__)
 
 # The topics replay needs from a calibration session, and the ones it only compares against.
 RAW_TOPICS = ("/stylus/state", "/stylus/button", "/xr/hmd", "/xr/fingertip")
-MAX_DEVICE_LAG_NS = 1_000_000_000
+_STREAM_TOPICS = frozenset(RAW_TOPICS)
 CONFIG_SOURCES = ("recorded", "current")
 
 
@@ -292,32 +283,8 @@ def recorded_base_pose(msg: dict) -> Pose:
     if "frame_contract" in msg or convention == "internal":
         return pose_from_message(msg, convention=convention)
     m = axis_map(convention)
-    rot = Rotation.from_matrix(m @ _rotation(msg["orientation"]).as_matrix() @ m.T)
+    rot = Rotation.from_matrix(m @ Rotation.from_quat(np.asarray(msg["orientation"], dtype=float)).as_matrix() @ m.T)
     return Pose(rot, position_to_internal(msg["position"], convention))
-
-
-def _rotation(q) -> Rotation:
-    return Rotation.from_quat(np.asarray(q, dtype=float))
-
-
-def state_from_json(m: dict) -> StylusState:
-    """A recorded ``/stylus/state`` message back to a core.StylusState."""
-    joints = m.get("joints_rad")
-    return StylusState(
-        device_time_ns=int(m["device_time_ns"]), host_time_ns=int(m["host_time_ns"]),
-        position=np.asarray(m["position"], dtype=float), orientation=_rotation(m["orientation"]),
-        buttons=int(m.get("buttons", 0)), flags=int(m.get("flags", 0)), sequence=int(m.get("sequence", 0)),
-        joints_rad=None if joints is None else np.asarray(joints, dtype=float))
-
-
-def sample_from_json(m: dict) -> WorldSample:
-    """A recorded ``/xr/hmd`` or ``/xr/fingertip`` message (internal {W}) back to a WorldSample."""
-    ori = m.get("orientation")
-    return WorldSample(
-        source_time_ns=int(m["source_time_ns"]), host_time_ns=int(m["host_time_ns"]),
-        position=np.asarray(m["position"], dtype=float), orientation=None if ori is None else _rotation(ori),
-        tracked=bool(m.get("tracked", True)), confidence=None if m.get("confidence") is None else float(m["confidence"]),
-        seq=m.get("seq"))
 
 
 def _press_json(result: CaptureResult) -> dict | None:
@@ -332,83 +299,51 @@ def _press_json(result: CaptureResult) -> dict | None:
 
 
 class _Replayer:
-    """The service's event handling, driven by recorded messages instead of threads (see module doc)."""
+    """The station core driven by recorded messages instead of threads (see the module doc); it
+    keeps what the core decided, for the report."""
 
-    def __init__(self, cfg: DaemonConfig, estimator, states_by_device_time: dict[int, StylusState]):
+    def __init__(self, cfg: DaemonConfig, estimator, states_by_device_time):
         self.cfg = cfg
-        self.capturer = Capturer.from_config(cfg)
-        self.hmd, self.fingertip, self.stylus = self.capturer.hmd, self.capturer.fingertip, self.capturer.stylus
-        self.device_clock = ClockOffset(window_s=10.0)
-        self.session = CalibrationSession(cfg.session, estimator.estimate)
+        self.core = StationCore(cfg, estimator.estimate)
+        self.session = self.core.session
         self.states = states_by_device_time
-        self.pending: deque[PressTrigger] = deque()
         self.results: list[tuple[int, CaptureResult]] = []
         self.estimates: list[dict] = []
         self.commands: list[dict] = []
-        self.button2 = Button2Gesture(cfg.session)
-
-    # --- the service's rules -------------------------------------------------------------------
-    def _device_to_host(self, device_ns: int, host_ns: int) -> int:
-        t = self.device_clock.to_host(device_ns)
-        return host_ns if t is None or t > host_ns or host_ns - t > MAX_DEVICE_LAG_NS else t
 
     def on_state(self, m: dict) -> None:
-        s = state_from_json(m)
-        self.device_clock.observe(s.device_time_ns, s.host_time_ns)
-        self.stylus.add(s, self._device_to_host(s.device_time_ns, s.host_time_ns))
+        self.core.on_state(state_from_json(m))
 
-    def on_connection(self, m: dict) -> None:
-        if m.get("connected"):
-            self.device_clock = ClockOffset(window_s=10.0)
+    def on_sample(self, stream: str, m: dict) -> None:
+        (self.core.hmd if stream == "hmd" else self.core.fingertip).add(sample_from_json(m))
 
     def on_button(self, m: dict, now: int) -> None:
+        device_ns = int(m["device_time_ns"])
         t = int(m.get("press_time_ns", m["host_time_ns"]))
-        button, pressed = int(m["button"]), bool(m["pressed"])
-        if button == 1 and pressed:
-            if self.session.state != "collecting":
-                if not self.cfg.session.auto_start:
-                    return
-                self.command("start", "auto-start (button 1)", now)
-            self.pending.append(PressTrigger(t, int(m["device_time_ns"]), self.states.get(int(m["device_time_ns"]))))
-        elif button == 2:
-            gesture = self.button2.update(pressed, t)
-            if gesture is not None:
-                self.command(*gesture, now)
+        self._take(self.core.on_button(int(m["button"]), bool(m["pressed"]), t, device_ns, self.states.get(device_ns), now))
 
     def command(self, name: str, source: str, now: int) -> None:
-        err = None
-        try:
-            est = run_command(name, source, self.session, self.pending, lambda force: self.process(now, force=force))
-            if est is not None:
-                self._note_estimate(est)
-        except (InputError, EstimationError) as exc:
-            err = str(exc)
-        self.commands.append({"command": name, "source": source, "ok": err is None, "error": err or "", "t_ns": now})
+        self._take(self.core.command(name, source, None, now)[1])
+
+    def advance(self, now: int) -> None:
+        self._take(self.core.advance(now))
+
+    def finish(self) -> None:
+        self._take(self.core.advance(0, force=True))
+
+    def _take(self, outputs: list) -> None:
+        for o in outputs:
+            if isinstance(o, Captured):
+                self.results.append((o.index, o.result))
+            elif isinstance(o, Published):
+                self._note_estimate(o.estimate)
+            elif isinstance(o, CommandDone):
+                self.commands.append({"command": o.command, "source": o.source, "ok": o.ok, "error": o.error, "t_ns": o.t_ns})
 
     def _note_estimate(self, est: Estimate) -> None:
         n = len(self.session.presses)
         if not self.estimates or self.estimates[-1]["n_presses"] != n or self.estimates[-1]["position"] != est.pose.translation.tolist():
             self.estimates.append(estimate_json(est, n))
-
-    def process(self, now: int, force: bool = False) -> None:
-        while self.pending:
-            trig = self.pending[0]
-            if not force and not self.capturer.ready(trig, now):
-                return
-            self.pending.popleft()
-            if self.session.state != "collecting":
-                continue
-            result = self.capturer.capture(trig, self.session.presses)
-            outcome = self.session.add(result)
-            self.results.append((self.session.captures, result))
-            if outcome.estimate is not None:
-                self._note_estimate(outcome.estimate)
-
-    def advance(self, now: int) -> None:
-        """Judge presses whose wait ran out before ``now`` at their deadline, then those ready at ``now``."""
-        while self.pending and self.capturer.deadline_ns(self.pending[0]) <= now:
-            self.process(self.capturer.deadline_ns(self.pending[0]))
-        self.process(now)
 
 
 def replay(rec: Recording, *, estimator=None, method: str | None = None, model: str | None = None,
@@ -450,22 +385,20 @@ def replay(rec: Recording, *, estimator=None, method: str | None = None, model: 
         now = m.log_time_ns
         topic, msg = m.topic, m.message
         try:
-            if topic in ("/stylus/state", "/xr/hmd", "/xr/fingertip", "/stylus/button"):
-                r.advance(now)
+            if topic in _STREAM_TOPICS:
+                r.advance(now)   # presses whose wait ran out before this message are judged without it
             if topic == "/stylus/state":
                 r.on_state(msg)
-            elif topic == "/xr/hmd":
-                r.hmd.add(sample_from_json(msg))
-            elif topic == "/xr/fingertip":
-                r.fingertip.add(sample_from_json(msg))
+            elif topic in ("/xr/hmd", "/xr/fingertip"):
+                r.on_sample(topic[4:], msg)
             elif topic == "/stylus/button":
                 r.on_button(msg, now)
             elif topic == "/device/connection":
-                r.on_connection(msg)
+                r.core.on_connection(bool(msg.get("connected")))
             elif topic == "/command" and msg.get("source") == "zenoh" and msg.get("ok"):
                 r.advance(now)
                 r.command(str(msg["command"]), "zenoh", now)
-            elif topic == "/capture":
+            elif topic == "/capture" and not msg.get("check"):
                 recorded_captures[int(msg["index"])] = msg
             elif topic == "/base_pose":
                 base_poses.append(msg)
@@ -475,8 +408,8 @@ def replay(rec: Recording, *, estimator=None, method: str | None = None, model: 
             raise RecordingError(f"{rec.path}: message on {topic} at log time {now} ns is not what the daemon writes: "
                                  f"{type(exc).__name__}: {exc}") from None
         if topic in ("/stylus/state", "/xr/hmd", "/xr/fingertip"):
-            r.process(now)
-    r.process(0, force=True)
+            r.advance(now)
+    r.finish()
 
     finals = [b for b in base_poses if b.get("final")]
     recorded_final = finals[-1] if finals else None

@@ -34,7 +34,7 @@ from hapticalign.daemon.config import DaemonConfig
 from hapticalign.daemon.heap import HeapTrimmer
 from hapticalign.daemon.controls import COMMANDS, Button2Gesture, run_command
 from hapticalign.daemon.foxglove_live import LiveView
-from hapticalign.daemon.foxglove_scene import MARKERS_TOPIC, SCENE_UPDATE, press_markers
+from hapticalign.recording.foxglove_scene import MARKERS_TOPIC, SCENE_UPDATE, press_markers
 from hapticalign.daemon.payloads import JSON_ENCODING, PayloadError, WorldSample, fill_world_quats
 from hapticalign.daemon.recording_pipe import RecordingPipe
 from hapticalign.daemon.service_lifecycle import LifecycleMixin

@@ -107,6 +107,36 @@ class ClockOffset:
         return None if off is None else int(source_time_ns) + off
 
 
+class DeviceClock:
+    """The stylus device's tick times on the host clock (CLOCK_MONOTONIC ns).
+
+    The port delivers frames in bursts stamped with one read time; the device's own tick times
+    mapped through the min-delay offset over ``window_s`` do not bunch. A mapped time is never
+    later than its read (a device clock that jumped) and never more than ``MAX_DEVICE_LAG_NS``
+    earlier; a reconnected device may restart its clock, so ``reset`` starts the offset anew.
+    """
+
+    MAX_DEVICE_LAG_NS = 1_000_000_000
+
+    def __init__(self, window_s: float = 10.0):
+        self._window_s = window_s
+        self.offset = ClockOffset(window_s=window_s)
+
+    def reset(self) -> None:
+        self.offset = ClockOffset(window_s=self._window_s)
+
+    def _clamped(self, t: int | None, host_ns: int) -> int:
+        return host_ns if t is None or t > host_ns or host_ns - t > self.MAX_DEVICE_LAG_NS else t
+
+    def observe(self, device_ns: int, host_ns: int) -> int:
+        """A stylus state read at ``host_ns``: observed, and its device time on the host clock."""
+        return self._clamped(self.offset.observe_to_host(device_ns, host_ns), host_ns)
+
+    def to_host(self, device_ns: int, host_ns: int) -> int:
+        """An event's device time on the host clock (no observation: only states set the offset)."""
+        return self._clamped(self.offset.to_host(device_ns), host_ns)
+
+
 # A stream's samples kept at most, per second of keep_s: 5x the fastest XR stream (the ingest
 # budget lets 1000/s through per key; the oldest beyond this go).
 MAX_RATE_HZ = 500

@@ -223,6 +223,45 @@ class StylusState:
         return Pose(self.orientation, self.position)
 
 
+@dataclass(frozen=True)
+class WorldSample:
+    """One HMD or fingertip sample in internal {W} (m); times int64 ns.
+
+    ``source_time_ns`` is the sender's ``t_ns`` on its own clock; ``host_time_ns`` is host
+    CLOCK_MONOTONIC on arrival. ``orientation`` is R_W_H / R_W_F (None when not sent).
+    """
+
+    source_time_ns: int
+    host_time_ns: int
+    position: np.ndarray
+    orientation: Rotation | None
+    tracked: bool = True
+    confidence: float | None = None
+    seq: int | None = None
+    world_id: str | None = None   # HMD only: the XR app's world (anchor or session id), when sent
+
+    def to_json(self) -> dict:
+        """The recorded ``/xr/*`` message (schema hapticalign.XrSample)."""
+        out = {
+            "source_time_ns": int(self.source_time_ns),
+            "host_time_ns": int(self.host_time_ns),
+            "position": self.position.tolist(),
+            "tracked": bool(self.tracked),
+        }
+        q = getattr(self, "quat_xyzw", None)
+        if q is not None:
+            out["orientation"] = list(q)
+        elif self.orientation is not None:
+            out["orientation"] = self.orientation.as_quat().tolist()
+        if self.confidence is not None:
+            out["confidence"] = float(self.confidence)
+        if self.seq is not None:
+            out["seq"] = int(self.seq)
+        if self.world_id is not None:
+            out["world_id"] = str(self.world_id)
+        return out
+
+
 @dataclass
 class Estimate:
     """An estimated T_W_D with its uncertainty, as every estimator returns it.

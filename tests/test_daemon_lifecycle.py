@@ -19,7 +19,7 @@ from physics import accepted_presses, assert_pose_explains_presses
 from hapticalign.core import pose_error
 from hapticalign.daemon import payloads
 from hapticalign.daemon.payloads import pose_from_message
-from hapticalign.daemon.recording_reader import read_recording
+from hapticalign.recording.reader import read_recording
 from hapticalign.daemon.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario

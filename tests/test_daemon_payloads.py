@@ -136,7 +136,7 @@ def test_published_messages_are_the_worked_examples(case, conv):
 def test_every_schema_is_a_valid_json_schema():
     from importlib import resources
 
-    names = [p.name[:-5] for p in resources.files("hapticalign.daemon.schemas").iterdir() if p.name.endswith(".json")]
+    names = [p.name[:-5] for p in resources.files("hapticalign.schemas").iterdir() if p.name.endswith(".json")]
     assert {"hmd", "fingertip", "base_pose", "status", "stylus", "command"} <= set(names)
     titles = set()
     for n in names:

@@ -10,8 +10,8 @@ from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Pose, StylusState
 from hapticalign.daemon import service
-from hapticalign.daemon.recorder import SessionRecorder, encode_json
-from hapticalign.daemon.recording_reader import read_recording
+from hapticalign.recording.writer import SessionRecorder, encode_json
+from hapticalign.recording.reader import read_recording
 from hapticalign.drivers import protocol as p
 from hapticalign.errors import RecordingError
 

@@ -10,7 +10,7 @@ from mcap.reader import make_reader
 from scipy.spatial.transform import Rotation
 
 from hapticalign.daemon.demo import format_summary
-from hapticalign.daemon.recording_reader import read_recording
+from hapticalign.recording.reader import read_recording
 from physics import accepted_presses, assert_pose_explains_presses
 
 # The axis map written out (frame contract, docs/conventions.md): internal x forward, y left, z up;

@@ -1,5 +1,5 @@
 """What `hapticalign status` shows a person at the station, from status messages written by hand
-(the fields of daemon/schemas/status.json)."""
+(the fields of hapticalign/schemas/status.json)."""
 from hapticalign.daemon.operator import press_events, summary
 
 

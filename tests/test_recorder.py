@@ -14,9 +14,9 @@ from mcap.writer import Writer
 from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Pose
-from hapticalign.daemon import foxglove
-from hapticalign.daemon.recorder import SESSION_METADATA_NAME, SessionRecorder
-from hapticalign.daemon.recording_reader import read_recording
+from hapticalign.recording import foxglove
+from hapticalign.recording.writer import SESSION_METADATA_NAME, SessionRecorder
+from hapticalign.recording.reader import read_recording
 from hapticalign.errors import RecordingError
 
 META = {"station": "bench-1", "config": {"method": "geometric", "lag_ms": 40}, "model_sha256": "ab" * 32}
@@ -344,7 +344,7 @@ def test_a_full_disk_at_close_is_a_recording_error_not_a_bare_oserror(tmp_path, 
 
 
 def test_pre_encoded_pose_messages_are_the_compact_json_of_the_foxglove_dicts():
-    from hapticalign.daemon.recorder import encode_json
+    from hapticalign.recording.writer import encode_json
 
     rng = np.random.default_rng(2)
     names = [("world", "stylus"), ("device", "fingertip"), ('we"ird', "främé\\x")]

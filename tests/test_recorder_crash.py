@@ -8,13 +8,13 @@ import time
 
 import pytest
 
-from hapticalign.daemon.recording_reader import read_recording
+from hapticalign.recording.reader import read_recording
 
 # A stand-in for the daemon: writes stylus states at ~1 kHz with host monotonic times
 # (CLOCK_MONOTONIC is shared by every process on the machine, so the test can compare).
 CHILD = r"""
 import signal, sys, time
-from hapticalign.daemon.recorder import SessionRecorder
+from hapticalign.recording.writer import SessionRecorder
 path, chunked, interval, rate = sys.argv[1], sys.argv[2] == "1", float(sys.argv[3]), float(sys.argv[4])
 rec = SessionRecorder(path, {"station": "crash-test"}, flush_interval_s=interval, chunked=chunked)
 def on_term(signum, frame):

@@ -11,7 +11,7 @@ import time
 
 import zenoh
 
-from hapticalign.daemon.recording_reader import read_recording
+from hapticalign.recording.reader import read_recording
 from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
 
 STATION = "test-rec-kill"

@@ -6,7 +6,7 @@ import pytest
 from mcap.writer import Writer
 
 from hapticalign import cli
-from hapticalign.daemon.recorder import SessionRecorder
+from hapticalign.recording.writer import SessionRecorder
 from hapticalign.daemon.replay import load_session, replay, replay_file
 from hapticalign.errors import RecordingError
 
@@ -133,7 +133,7 @@ def test_replay_with_this_versions_defaults(tmp_path):
 
 WRITER = r"""
 import sys, time
-from hapticalign.daemon.recorder import SessionRecorder
+from hapticalign.recording.writer import SessionRecorder
 from hapticalign.daemon.replay import load_session
 src = load_session(sys.argv[1])
 msgs = list(src.messages())
@@ -173,7 +173,7 @@ def test_a_recording_from_before_capture_align_existed_replays_centred():
     from types import SimpleNamespace
 
     from hapticalign.daemon.config import DaemonConfig
-    from hapticalign.daemon.recording_reader import read_recording
+    from hapticalign.recording.reader import read_recording
     from hapticalign.daemon.replay import config_from_recording
 
     recorded = DaemonConfig().to_dict()

@@ -7,9 +7,9 @@ import uuid
 
 import pytest
 
-from hapticalign.daemon.recorder import SessionRecorder
-from hapticalign.daemon.recording_reader import read_recording
-from hapticalign.daemon.salvage import whole_prefix
+from hapticalign.recording.writer import SessionRecorder
+from hapticalign.recording.reader import read_recording
+from hapticalign.recording.salvage import whole_prefix
 from hapticalign.daemon.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario

@@ -3,9 +3,9 @@ import resource
 
 import pytest
 
-from hapticalign.daemon.recorder import SessionRecorder
-from hapticalign.daemon.recording_reader import read_recording
-from hapticalign.daemon.salvage import REPAIR_METADATA, repair, repair_dir, whole_prefix
+from hapticalign.recording.writer import SessionRecorder
+from hapticalign.recording.reader import read_recording
+from hapticalign.recording.salvage import REPAIR_METADATA, repair, repair_dir, whole_prefix
 
 
 def _session(path, n_flushes=4, per_flush=50):
@@ -94,7 +94,7 @@ def _limited(limit):
 
 
 def test_salvaging_recorder_leaves_a_whole_file_when_the_disk_fills_mid_session(tmp_path):
-    from hapticalign.daemon.salvage import SalvagingRecorder
+    from hapticalign.recording.salvage import SalvagingRecorder
     from hapticalign.errors import RecordingError
 
     p = tmp_path / "s.mcap"
@@ -125,7 +125,7 @@ def test_salvaging_recorder_leaves_a_whole_file_when_the_disk_fills_mid_session(
 
 
 def test_salvaging_recorder_removes_a_file_the_full_disk_cut_inside_its_header(tmp_path):
-    from hapticalign.daemon.salvage import SalvagingRecorder
+    from hapticalign.recording.salvage import SalvagingRecorder
     from hapticalign.errors import RecordingError
 
     p = tmp_path / "h.mcap"
@@ -139,7 +139,7 @@ def test_salvaging_recorder_removes_a_file_the_full_disk_cut_inside_its_header(t
 
 
 def test_salvaging_recorder_is_a_plain_recorder_when_all_goes_well(tmp_path):
-    from hapticalign.daemon.salvage import SalvagingRecorder
+    from hapticalign.recording.salvage import SalvagingRecorder
 
     p = tmp_path / "ok.mcap"
     rec = SalvagingRecorder(p, {"station": "t", "session_id": "s4"}, flush_interval_s=0.1)

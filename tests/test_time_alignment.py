@@ -152,7 +152,7 @@ def test_the_lag_measured_in_each_golden_recording_is_the_simulators(name):
     from pathlib import Path
 
     from hapticalign.daemon.hand_lag import from_recording
-    from hapticalign.daemon.recording_reader import read_recording
+    from hapticalign.recording.reader import read_recording
 
     lag = from_recording(read_recording(Path(__file__).parent / "sessions" / f"{name}.mcap"))
     assert lag is not None and abs(lag - 40.0) <= 10, lag

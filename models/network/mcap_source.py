@@ -50,7 +50,7 @@ def _nearest(times: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def read_collection(path: str | Path, *, hand_lag_ms: float = 0.0, max_gap_ms: float = 50.0) -> RecordedCollection:
     """Read one collect-mode recording (RecordingError naming what is missing when it is not one)."""
-    from hapticalign.daemon.recording_reader import read_recording
+    from hapticalign.recording.reader import read_recording
 
     rec = read_recording(path, allow_truncated=True, require_session=True)
     mode = rec.session.get("mode")

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from hapticalign.daemon.foxglove import _quaternion, _TIME, _vector3, time_from_ns
+from hapticalign.recording.foxglove import _quaternion, _TIME, _vector3, time_from_ns
 
 SCENE_UPDATE = "foxglove.SceneUpdate"
 MARKERS_TOPIC = "/markers/presses"

@@ -22,7 +22,6 @@ from __future__ import annotations
 import io
 import logging
 import os
-import struct
 from pathlib import Path
 
 from mcap.exceptions import EndOfFile
@@ -31,28 +30,17 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from hapticalign.errors import RecordingError
+from hapticalign.recording.mcap_scan import scan
 
 log = logging.getLogger("hapticalign.daemon")
 
-MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
-OP_FOOTER = 0x02
 REPAIR_METADATA = "hapticalign.repair"
 
 
 def whole_prefix(data: bytes) -> tuple[int, bool]:
     """(bytes up to the end of the last whole record, whether the file is complete)."""
-    if len(data) < len(MAGIC) or data[: len(MAGIC)] != MAGIC:
-        return 0, False
-    pos, size = len(MAGIC), len(data)
-    while size - pos >= 9:
-        opcode, length = struct.unpack_from("<BQ", data, pos)
-        end = pos + 9 + length
-        if end > size:
-            break
-        if opcode == OP_FOOTER:
-            return (end + len(MAGIC), True) if data[end:end + len(MAGIC)] == MAGIC else (pos, False)
-        pos = end
-    return pos, False
+    framing = scan(data)
+    return framing.whole_bytes, framing.complete
 
 
 def _records(prefix: bytes) -> list:
@@ -162,7 +150,7 @@ def repair_dir(directory: str | os.PathLike, *, exclude=()) -> list[dict]:
 
 
 def _session_recorder():
-    from hapticalign.daemon.recorder import SessionRecorder
+    from hapticalign.recording.writer import SessionRecorder
 
     return SessionRecorder
 

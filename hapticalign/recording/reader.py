@@ -20,19 +20,16 @@ from pathlib import Path
 from typing import Iterable, Iterator
 
 from mcap.exceptions import EndOfFile, McapError
-from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Channel, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from hapticalign.daemon.recorder import LOG_TIME_OFFSET_KEY, SESSION_METADATA_NAME
+from hapticalign.recording.mcap_scan import MAGIC, scan
+from hapticalign.recording.writer import LOG_TIME_OFFSET_KEY, SESSION_METADATA_NAME
 from hapticalign.errors import RecordingError
 
 log = logging.getLogger(__name__)
 
-MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
-_RECORD_HEAD = 9  # opcode u8 + length u64
-_VALID_OPCODES = {int(op) for op in Opcode}
 
 
 @dataclass(frozen=True)
@@ -107,32 +104,6 @@ def decode_metadata(strings: dict[str, str]) -> dict:
     return out
 
 
-def _scan_boundaries(data: bytes, name: str) -> tuple[int, bool]:
-    """(end of the last complete record, whether the file ends with footer + magic)."""
-    size = len(data)
-    pos = len(MAGIC)
-    while pos < size:
-        if size - pos < _RECORD_HEAD:
-            return pos, False
-        opcode, length = struct.unpack_from("<BQ", data, pos)
-        if opcode not in _VALID_OPCODES and opcode < 0x80:
-            # 0x80..0xFF are reserved for user records; below that, an unknown opcode is damage.
-            raise RecordingError(f"{name}: corrupt record at byte {pos}: opcode {opcode:#04x} is not an MCAP record")
-        end = pos + _RECORD_HEAD + length
-        if end > size:
-            if data.endswith(MAGIC) and size > 2 * len(MAGIC):
-                raise RecordingError(
-                    f"{name}: corrupt record at byte {pos}: length {length} runs past the end of the file"
-                )
-            return pos, False
-        pos = end
-        if opcode == Opcode.FOOTER:
-            if data[pos : pos + len(MAGIC)] == MAGIC:
-                return pos, True
-            raise RecordingError(f"{name}: corrupt footer at byte {end - length - _RECORD_HEAD}: end magic missing")
-    return pos, False
-
-
 def _decode(message: Message, channel: Channel, schema: Schema | None, name: str) -> RecordedMessage:
     schema_name = schema.name if schema is not None else ""
     if channel.message_encoding != "json":
@@ -169,7 +140,11 @@ def read_recording(
     if len(data) < len(MAGIC) or data[: len(MAGIC)] != MAGIC:
         raise RecordingError(f"{name}: not an MCAP file (starts with {data[:8]!r}, expected the MCAP magic)")
 
-    end, complete = _scan_boundaries(data, name)
+    framing = scan(data)
+    if framing.damage is not None:
+        raise RecordingError(f"{name}: {framing.damage}")
+    complete = framing.complete
+    end = framing.whole_bytes
     warnings: list[str] = []
     try:
         if complete:

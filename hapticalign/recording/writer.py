@@ -16,7 +16,7 @@ message fields keep both device and host times where the message has them. When 
 metadata has ``log_time_offset_ns`` (the daemon gives Unix-epoch ns minus host monotonic ns), it is
 added to every MCAP log and publish time and to the Foxglove messages' own timestamps, so the file
 shows real dates in Foxglove while the payloads keep their monotonic stamps; the reader
-(``recording_reader``) subtracts it again.
+(``recording.reader``) subtracts it again.
 """
 from __future__ import annotations
 
@@ -28,7 +28,6 @@ import os
 import socket
 import threading
 import time
-from importlib import resources
 from pathlib import Path
 from typing import IO, Any
 
@@ -38,8 +37,9 @@ from mcap.writer import CompressionType, Writer
 
 from hapticalign import __version__
 from hapticalign.core import Pose
-from hapticalign.daemon import foxglove
-from hapticalign.daemon.foxglove_scene import SCENE_UPDATE, SCENE_UPDATE_SCHEMA
+from hapticalign import schemas
+from hapticalign.recording import foxglove
+from hapticalign.recording.foxglove_scene import SCENE_UPDATE, SCENE_UPDATE_SCHEMA
 from hapticalign.errors import RecordingError
 from hapticalign.threads import named_thread
 
@@ -88,32 +88,9 @@ def _metadata_strings(metadata: dict) -> dict[str, str]:
     return out
 
 
-def _packaged_schemas() -> dict[str, dict]:
-    """JSON Schemas shipped under hapticalign/daemon/schemas/, by title and by file stem."""
-    found: dict[str, dict] = {}
-    try:
-        folder = resources.files("hapticalign.daemon").joinpath("schemas")
-        entries = list(folder.iterdir()) if folder.is_dir() else []
-    except (ModuleNotFoundError, FileNotFoundError, NotADirectoryError):
-        return found
-    for entry in entries:
-        if not entry.name.endswith(".json"):
-            continue
-        try:
-            schema = json.loads(entry.read_text())
-        except (OSError, ValueError):
-            log.warning("schema file %s is not valid JSON; not used for recording", entry.name)
-            continue
-        if isinstance(schema, dict):
-            found.setdefault(entry.name[: -len(".json")], schema)
-            if isinstance(schema.get("title"), str):
-                found.setdefault(schema["title"], schema)
-    return found
-
-
 def named_schema_bytes(name: str) -> bytes:
     """The schema data a recorder registers for the schema ``name``, byte for byte (for the live view)."""
-    known = {**_packaged_schemas(), **foxglove.SCHEMAS, SCENE_UPDATE: SCENE_UPDATE_SCHEMA}
+    known = {**schemas.packaged(), **foxglove.SCHEMAS, SCENE_UPDATE: SCENE_UPDATE_SCHEMA}
     return json.dumps(known.get(name, {"title": name, "type": "object"}), sort_keys=True, separators=(",", ":")).encode()
 
 
@@ -177,7 +154,7 @@ class SessionRecorder:
         self._schema_ids: dict[str, tuple[int, bytes]] = {}  # schema name -> (id, data)
         self._channels: dict[str, tuple[int, str]] = {}  # topic -> (channel id, schema name)
         self._counts: dict[str, int] = {}
-        self._known = {**_packaged_schemas(), **foxglove.SCHEMAS, SCENE_UPDATE: SCENE_UPDATE_SCHEMA}
+        self._known = {**schemas.packaged(), **foxglove.SCHEMAS, SCENE_UPDATE: SCENE_UPDATE_SCHEMA}
         # (topic, schema name) -> channel id for writes already checked: serialising the schema
         # to compare it costs more than the rest of a write, and /stylus/state comes at 1 kHz.
         # Only named schemas are cached; register_schema empties it, so a redefinition is caught.

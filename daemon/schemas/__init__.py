@@ -1,1 +1,0 @@
-"""JSON Schemas of every zenoh payload (a package so the wheel carries them)."""
