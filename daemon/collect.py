@@ -2,7 +2,7 @@
 
 ``hapticalign collect --device URL --duration 120`` records, into one MCAP file with the session
 recorder (``hapticalign.recording.writer.SessionRecorder``) and on the daemon's own topics and
-schemas (``hapticalign.daemon.service.TOPICS``): the raw stylus states (``/stylus/state``), button
+schemas (``hapticalign.recording.topics``): the raw stylus states (``/stylus/state``), button
 and connection events, the HMD and fingertip samples from zenoh (``/xr/hmd``, ``/xr/fingertip``)
 and the ground-truth base pose from the XR app's QR tracking (``<prefix>/xr/ground_truth`` ->
 ``/xr/ground_truth``; shaped like an HMD sample, T_W_D in the configured world convention). XR
@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import logging
 import signal
-import socket
 import sys
 import threading
 import time
@@ -28,38 +27,18 @@ from pathlib import Path
 
 import numpy as np
 
-from hapticalign import __version__
-from hapticalign.conventions import FRAME_CONTRACT_VERSION
 from hapticalign.core import StylusState
 from hapticalign.daemon import payloads
 from hapticalign.daemon.config import DaemonConfig, load_config
 from hapticalign.daemon.payloads import PayloadError
-from hapticalign.recording.writer import SessionRecorder
-from hapticalign.daemon.service import TOPICS
+from hapticalign.daemon.streams import DeviceClock
 from hapticalign.errors import ConfigError
+from hapticalign.recording.metadata import session_metadata
+from hapticalign.recording.topics import TOPICS, button_json, connection_json, state_json
+from hapticalign.recording.writer import SessionRecorder
 
 log = logging.getLogger("hapticalign.collect")
 MODE = "collect"
-
-
-def state_json(s: StylusState) -> dict:
-    """A StylusState as the daemon records it on ``/stylus/state`` (T_D_P, metres, quaternion x, y, z, w)."""
-    out = {"device_time_ns": int(s.device_time_ns), "host_time_ns": int(s.host_time_ns),
-           "position": np.asarray(s.position, dtype=float).tolist(), "orientation": s.orientation.as_quat().tolist(),
-           "buttons": int(s.buttons), "flags": int(s.flags), "sequence": int(s.sequence)}
-    if s.joints_rad is not None:
-        out["joints_rad"] = np.asarray(s.joints_rad, dtype=float).tolist()
-    return out
-
-
-def collect_metadata(cfg: DaemonConfig, **extra) -> dict:
-    return {"mode": MODE, "config": cfg.to_dict(), "software_version": __version__, "station": cfg.station,
-            "host": socket.gethostname(), "world_convention_recorded": "internal",
-            "world_convention_published": cfg.xr.world_convention,
-            "frame_contract": FRAME_CONTRACT_VERSION,
-            # as the daemon's sessions: Unix-epoch MCAP log times, monotonic stamps in the payloads
-            "log_time_clock": "Unix epoch ns = host CLOCK_MONOTONIC ns + log_time_offset_ns",
-            "log_time_offset_ns": time.time_ns() - time.monotonic_ns(), **extra}
 
 
 class Collector:
@@ -80,6 +59,7 @@ class Collector:
         self.counts = {"stylus": 0, "buttons": 0, "hmd": 0, "fingertip": 0, "ground_truth": 0, "malformed": 0}
         self.last_error: str | None = None
         self._stopped = False
+        self._clock = DeviceClock()   # press_time_ns as the daemon records it: the device time on the host clock
 
     def start(self) -> "Collector":
         import zenoh
@@ -90,7 +70,7 @@ class Collector:
             if not self.cfg.device.url:
                 raise ConfigError("device.url: not set; give --device URL or [device] url in the config file")
             self._reader = self.cfg.device.make_reader()
-        self._rec = SessionRecorder(self.path, collect_metadata(self.cfg), flush_interval_s=self.cfg.recording.flush_interval_s)
+        self._rec = SessionRecorder(self.path, session_metadata(self.cfg, mode=MODE), flush_interval_s=self.cfg.recording.flush_interval_s)
         conf = self._zconf if self._zconf is not None else build_config(
             self.cfg.zenoh.config_file or None, self.cfg.zenoh.connect, self.cfg.zenoh.listen, self.cfg.zenoh.mode)
         try:
@@ -119,16 +99,18 @@ class Collector:
         try:
             if isinstance(ev, StylusState):
                 self.counts["stylus"] += 1
+                self._clock.observe(ev.device_time_ns, ev.host_time_ns)
                 self._write("/stylus/state", state_json(ev), ev.host_time_ns)
             elif hasattr(ev, "button"):
                 self.counts["buttons"] += 1
-                self._write("/stylus/button", {"button": int(ev.button), "pressed": bool(ev.pressed),
-                                               "device_time_ns": int(ev.device_time_ns), "host_time_ns": int(ev.host_time_ns),
-                                               "press_time_ns": int(ev.host_time_ns)}, ev.host_time_ns)
+                t = self._clock.to_host(ev.device_time_ns, ev.host_time_ns)
+                self._write("/stylus/button", button_json(ev, t), t)
             elif hasattr(ev, "connected"):
                 t = int(getattr(ev, "host_time_ns", time.monotonic_ns()))
-                self._write("/device/connection", {"connected": bool(ev.connected), "url": str(getattr(ev, "url", "")),
-                                                   "reason": str(getattr(ev, "reason", "")), "host_time_ns": t}, t)
+                if ev.connected:
+                    self._clock.reset()
+                self._write("/device/connection", connection_json(ev.connected, getattr(ev, "url", ""),
+                                                                  getattr(ev, "reason", ""), t), t)
         except Exception as exc:
             self.last_error = f"device event: {exc}"
 
@@ -181,7 +163,7 @@ def write_collection(path: str | Path, col, *, metadata: dict | None = None, t0_
     (the label), the true one on ``/sim/truth``.
     """
     cfg = DaemonConfig()
-    meta = collect_metadata(cfg, simulated=True, **(metadata or {}))
+    meta = session_metadata(cfg, mode=MODE, simulated=True, **(metadata or {}))
     times = np.asarray(col.time_ns, dtype=np.int64) + int(t0_ns)
     with SessionRecorder(Path(path), meta, flush_interval_s=1.0) as rec:
         for name, pose in (("/xr/ground_truth", col.truth_qr), ("/sim/truth", col.truth)):

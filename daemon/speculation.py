@@ -97,3 +97,69 @@ class EstimateMemo:
 
     def stats(self) -> dict:
         return {"precomputed": self.precomputed, "hits": self.hits, "misses": self.misses}
+
+
+class Speculator:
+    """Which button-1 edge to estimate ahead of its press, and when (the worker's side of the above).
+
+    ``core`` is the station core (its capturer and session), ``memo`` the session's EstimateMemo,
+    ``lock`` the lock the session is read under. Times are host CLOCK_MONOTONIC ns.
+
+    As soon as the edge's capture is ready (the streams have reached the press), or once
+    ``wait_ms`` has passed since the edge, on the samples then in: a sample stamped before the
+    press that is still in flight (the transport's jitter) would otherwise change the capture
+    after it was estimated, and the estimate must run again once it comes; waiting without bound
+    for the streams could cost up to a quarter of a hand-tracking period. A capture taken before
+    it was ready is taken again once it is, and estimated again only if it came out different.
+    Real presses come first, and nothing in the session changes.
+    """
+
+    def __init__(self, core, memo: EstimateMemo, lock, wait_ms: float):
+        self.core, self.memo, self._lock = core, memo, lock
+        self.wait_ns = int(wait_ms * 1e6)
+        self.waiting = None    # the edge's PressTrigger awaiting its speculative capture
+        self._by = 0           # capture it by then even if samples are still in flight
+        self._estimated = None  # the edge last estimated on the samples then in
+
+    def _estimates_on(self, presses) -> bool:
+        """Collecting, and one more accepted press would be estimated on (the ``min_presses``-th on)."""
+        return self.core.session.state == "collecting" and len(presses) + 1 >= self.core.cfg.session.min_presses
+
+    def edge(self, trigger, now: int) -> None:
+        with self._lock:
+            due = self._estimates_on(self.core.session.presses)
+        self.waiting = trigger if due else None
+        self._by = now + self.wait_ns
+
+    def confirmed(self, device_time_ns: int) -> None:
+        """The debounced press came: its edge needs no speculative capture any more."""
+        if self.waiting is not None and self.waiting.device_time_ns == int(device_time_ns):
+            self.waiting = None
+
+    def wait_s(self, timeout_s: float, now: int) -> float:
+        """The worker's sleep, shortened to when the waiting edge must be captured at the latest."""
+        if self.waiting is not None and self._estimated is not self.waiting:
+            return min(timeout_s, max(0.0005, (self._by - now) / 1e9))
+        return timeout_s
+
+    def process(self, now: int) -> None:
+        trigger = self.waiting
+        if trigger is None or self.core.pending:
+            return
+        ready = self.core.capturer.ready(trigger, now)
+        first = self._estimated is not trigger
+        if not ready and (not first or now < self._by):
+            return   # estimated on what was in, or briefly waiting for samples in flight
+        self._estimated = trigger
+        if ready:
+            self.waiting = None
+        with self._lock:
+            if not self._estimates_on(self.core.session.presses):
+                return
+            presses = list(self.core.session.presses)
+        result = self.core.capturer.capture(trigger, presses)
+        if not result.accepted:
+            return
+        if not first and self.memo.holds(presses + [result.press]):
+            return   # the complete capture is the one already estimated
+        self.memo.precompute(presses + [result.press])

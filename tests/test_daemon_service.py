@@ -9,7 +9,8 @@ from scipy.spatial.transform import Rotation
 from hapticalign.core import Press
 from hapticalign.daemon.config import load_config
 from hapticalign.daemon.recording_pipe import RecordingPipe
-from hapticalign.daemon.service import TOPICS, Daemon
+from hapticalign.daemon.service import Daemon
+from hapticalign.recording.topics import TOPICS
 from hapticalign.models.estimators import get_estimator
 
 MS = 1_000_000
@@ -116,9 +117,9 @@ class _FakeSample:
 
 
 def test_stream_payloads_wait_for_the_worker_and_a_flood_past_the_cap_is_counted_not_queued(monkeypatch):
-    from hapticalign.daemon import service
+    from hapticalign.daemon import xr_input
 
-    monkeypatch.setattr(service, "MAX_INBOX_BYTES", 1000)
+    monkeypatch.setattr(xr_input, "MAX_INBOX_BYTES", 1000)
     d = Daemon(load_config(environ={}, flags={"recording": {"enabled": False}}), estimator=get_estimator("geometric"),
                reader=object())
     try:
@@ -160,38 +161,35 @@ def test_the_edge_capture_waits_briefly_for_samples_in_flight_then_estimates_onc
     # capture.speculate_wait_ms: a capture taken before the streams reach the press and then taken
     # again when they do may come out different and cost a second estimate; so the edge's capture
     # waits for them, but never longer than the setting.
+    import threading
+
     from hapticalign.daemon.capture import PressTrigger
-    from hapticalign.daemon.service import _Job
-    from hapticalign.daemon.session import CalibrationSession
-    from hapticalign.daemon.speculation import EstimateMemo
+    from hapticalign.daemon.speculation import EstimateMemo, Speculator
+    from hapticalign.daemon.station import StationCore
 
     cfg = load_config(environ={}, flags={"recording": {"enabled": False}, "capture": {"speculate_wait_ms": 5.0}})
-    d = Daemon(cfg, estimator=get_estimator("geometric"), reader=object())
-    now = [10_000 * MS]
-    d._mono = lambda: now[0]
-    try:
-        d.memo = EstimateMemo(d._estimator.estimate)     # what start() sets up beside zenoh
-        d.session = CalibrationSession(cfg.session, d.memo)
-        d.session.start()
-        d.session.presses.extend(press(i) for i in range(5))
-        fake = d.capturer = _StreamsInFlight(press(5))
-        trig = PressTrigger(now[0] - 3 * MS, 42, None)
-        d._run_job(_Job("speculate", trig))
-        d._process_speculation()
-        now[0] += 4 * MS                      # still within the wait, streams not there yet
-        d._process_speculation()
-        assert d.memo.precomputed == 0 and fake.captures == 0
-        now[0] += 2 * MS                      # the wait is over: estimate on what is in
-        d._process_speculation()
-        assert d.memo.precomputed == 1 and fake.captures == 1
-        fake.ready_now = True                 # the streams reach the press: captured again, the same press
-        d._process_speculation()
-        assert fake.captures == 2 and d.memo.precomputed == 1
-        assert d.memo.holds(list(d.session.presses) + [fake.press])
+    memo = EstimateMemo(get_estimator("geometric").estimate)
+    core = StationCore(cfg, memo)
+    spec = Speculator(core, memo, threading.RLock(), cfg.capture.speculate_wait_ms)
+    now = 10_000 * MS
+    core.session.start()
+    core.session.presses.extend(press(i) for i in range(5))
+    fake = core.capturer = _StreamsInFlight(press(5))
+    trig = PressTrigger(now - 3 * MS, 42, None)
+    spec.edge(trig, now)
+    spec.process(now)
+    now += 4 * MS                         # still within the wait, streams not there yet
+    spec.process(now)
+    assert memo.precomputed == 0 and fake.captures == 0
+    now += 2 * MS                         # the wait is over: estimate on what is in
+    spec.process(now)
+    assert memo.precomputed == 1 and fake.captures == 1
+    fake.ready_now = True                 # the streams reach the press: captured again, the same press
+    spec.process(now)
+    assert fake.captures == 2 and memo.precomputed == 1
+    assert memo.holds(list(core.session.presses) + [fake.press])
 
-        trig2 = PressTrigger(now[0], 43, None)   # streams already there at the edge: at once
-        d._run_job(_Job("speculate", trig2))
-        d._process_speculation()
-        assert d.memo.precomputed == 2 and fake.captures == 3
-    finally:
-        d.recording.stop()
+    trig2 = PressTrigger(now, 43, None)   # streams already there at the edge: at once
+    spec.edge(trig2, now)
+    spec.process(now)
+    assert memo.precomputed == 2 and fake.captures == 3

@@ -142,3 +142,31 @@ def sample_from_json(m: dict) -> WorldSample:
         orientation=None if ori is None else Rotation.from_quat(np.asarray(ori, dtype=float)),
         tracked=bool(m.get("tracked", True)), confidence=None if m.get("confidence") is None else float(m["confidence"]),
         seq=m.get("seq"), world_id=m.get("world_id"))
+
+
+def sample_quat(ws: WorldSample) -> tuple:
+    """An XR sample's orientation R_W_· as (x, y, z, w); the identity when none was sent."""
+    q = getattr(ws, "quat_xyzw", None)
+    if q is None and ws.orientation is not None:
+        q = tuple(ws.orientation.as_quat().tolist())
+    return q if q is not None else (0.0, 0.0, 0.0, 1.0)
+
+
+class LazyPose:
+    """A stylus state's T_D_P or an XR sample's pose in {W} as the recorder's pose writer reads it
+    (``translation`` m, ``quat_xyzw``), worked out only when written: on the writer thread, where
+    ``fill_quats`` / ``fill_world_quats`` have given the whole drained batch its quaternions in one
+    scipy call. Nothing of it runs on the device reader thread or in the stream parsing."""
+
+    __slots__ = ("_source", "_quat")
+
+    def __init__(self, source, quat):
+        self._source, self._quat = source, quat
+
+    @property
+    def translation(self) -> np.ndarray:
+        return np.asarray(self._source.position, dtype=float)
+
+    @property
+    def quat_xyzw(self) -> tuple:
+        return self._quat(self._source)
