@@ -41,7 +41,8 @@ from hapticalign.core import Press, StylusState
 from hapticalign.daemon.config import CaptureConfig, XrConfig
 from hapticalign.daemon.payloads import WorldSample
 from hapticalign.daemon.clock_guard import ClockRules
-from hapticalign.daemon.streams import ClockOffset, SampleBuffer, StylusHistory
+from hapticalign.daemon.streams import ClockOffset, SampleBuffer
+from hapticalign.drivers.history import StylusHistory
 
 REJECT_REASONS = ("stale", "hand_untracked", "moving", "too_close")
 

@@ -6,7 +6,7 @@
   part of the delay cannot be told from an offset this way; the per-stream lag settings cover it.
 - SampleBuffer holds HMD or fingertip WorldSamples and answers "which samples fall in this host
   time window".
-- StylusHistory holds the device's StylusStates for the speed check around a press.
+- The stylus's history is ``drivers.history.StylusHistory`` (the reader and the daemon share it).
 All are thread-safe: zenoh callbacks and the device reader thread write, the capture worker reads.
 """
 from __future__ import annotations
@@ -14,13 +14,8 @@ from __future__ import annotations
 import bisect
 import threading
 from collections import deque
-from typing import Callable
 
-import numpy as np
-
-from hapticalign.core import StylusState
 from hapticalign.daemon.clock_guard import ClockGuard, ClockRules
-from hapticalign.drivers.protocol import DecodedStylusState, rotation_cm
 from hapticalign.daemon.payloads import PayloadError, WorldSample
 
 
@@ -154,7 +149,6 @@ class SampleBuffer:
         self._keep_ns = int(keep_s * 1e9)
         self._max_samples = int(keep_s * MAX_RATE_HZ)
         self._lock = threading.Lock()
-        self._cond = threading.Condition(self._lock)
         self._times: list[int] = []
         self._samples: list[WorldSample] = []
         self.received = 0
@@ -175,7 +169,7 @@ class SampleBuffer:
                 self._count_seq(sample.seq)   # it arrived: refused for its stamp, not lost on the way
             return PayloadError("clock" if "ahead" in detail else "late", f"{self.name}: {detail}")
         jumped = verdict == "reset"    # a "shift" keeps the history: the same clock, a faster path
-        with self._cond:
+        with self._lock:
             if jumped:   # samples on the old epoch cannot be aligned with the new one
                 self._times.clear()
                 self._samples.clear()
@@ -199,7 +193,6 @@ class SampleBuffer:
             self.last_arrival_ns = sample.host_time_ns
             self._arrivals.append(sample.host_time_ns)
             self._count_seq(sample.seq)
-            self._cond.notify_all()
         return None
 
     def _count_seq(self, seq: int | None) -> None:
@@ -238,15 +231,6 @@ class SampleBuffer:
             best = min((k for k in (i - 1, i) if 0 <= k < len(self._times)), key=lambda k: abs(self._times[k] - t))
             return self._samples[best], abs(self._times[best] - t)
 
-    def since(self, host_ns: int) -> list[WorldSample]:
-        """Samples that arrived at or after host_ns (arrival clock), for the pre-roll."""
-        with self._lock:
-            return [s for s in self._samples if s.host_time_ns >= host_ns]
-
-    def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
-        with self._cond:
-            return self._cond.wait_for(predicate, timeout_s)
-
     def rate_hz(self) -> float:
         with self._lock:
             a = list(self._arrivals)
@@ -264,139 +248,3 @@ class SampleBuffer:
             "clock_resets": self.clock.resets,
             "clock_outliers": self.clock_outliers,
         }
-
-
-_NO_JOINTS = (float("nan"),) * 6
-
-
-class StylusHistory:
-    """Recent StylusStates on the host clock, for the speed check around a press.
-
-    Each state is filed under a host time (by default its ``host_time_ns``; the service passes the
-    device time mapped onto the host clock, which does not bunch when the port delivers frames in
-    bursts). Speeds use the device's own sample times, so a burst read in one go is not mistaken
-    for a fast movement.
-
-    The states are kept as numpy columns, as ``drivers.ring.StateRing`` keeps them, not as objects:
-    ten seconds at 1 kHz would otherwise be 20,000 live objects (a state and its attribute dict
-    each) ageing through every generation of the cyclic GC, whose collections hold the GIL for
-    milliseconds per pass and stall the estimate of a press. States wait in a short list and are
-    filed into the columns a batch at a time (one numpy conversion per ``FILE_BATCH`` states
-    instead of a dozen element writes per state), or at once when a query needs them.
-    """
-
-    FILE_BATCH = 64
-
-    def __init__(self, keep_s: float = 10.0):
-        self._keep_ns = int(keep_s * 1e9)
-        self._lock = threading.Lock()
-        self._waiting: list[tuple[int, StylusState]] = []
-        self._lo = self._hi = 0           # the live rows are [lo, hi)
-        self._columns(4096)
-
-    _COLUMNS = ("_t", "_dev", "_host", "_pos", "_rot", "_ints", "_joints")
-
-    def _columns(self, cap: int) -> None:
-        """Fresh columns of ``cap`` rows holding the live rows at the top (lock held)."""
-        live = [getattr(self, name)[self._lo:self._hi] for name in self._COLUMNS] if self._hi else None
-        self._t = np.zeros(cap, dtype=np.int64)        # filed host time
-        self._dev = np.zeros(cap, dtype=np.int64)
-        self._host = np.zeros(cap, dtype=np.int64)     # the state's own host_time_ns
-        self._pos = np.zeros((cap, 3))
-        self._rot = np.zeros((cap, 9))                 # R_D_P column-major, as on the wire
-        self._ints = np.zeros((cap, 3), dtype=np.int64)   # buttons, flags, sequence
-        self._joints = np.full((cap, 6), np.nan)       # NaN row: no joints sent
-        n = self._hi - self._lo
-        if live is not None:
-            for name, rows in zip(self._COLUMNS, live):
-                getattr(self, name)[:n] = rows
-        self._lo, self._hi = 0, n
-
-    def add(self, state: StylusState, host_ns: int | None = None) -> None:
-        t = int(state.host_time_ns if host_ns is None else host_ns)
-        with self._lock:
-            last = self._waiting[-1][0] if self._waiting else (int(self._t[self._hi - 1]) if self._hi > self._lo else None)
-            if last is not None and t < last:
-                t = last          # keep the index sorted across an offset update
-            self._waiting.append((t, state))
-            if len(self._waiting) >= self.FILE_BATCH:
-                self._file()
-
-    def _file(self) -> None:
-        """Move the waiting states into the columns and drop those older than ``keep_s`` (lock held)."""
-        w = self._waiting
-        if not w:
-            return
-        m = len(w)
-        cut = w[-1][0] - self._keep_ns
-        self._lo += int(np.searchsorted(self._t[self._lo:self._hi], cut, side="left"))
-        cap = len(self._t)
-        if self._hi + m > cap:   # out of rows: move the live ones up, into twice the room if they fill half
-            self._columns(cap * 2 if self._hi - self._lo + m > cap // 2 else cap)
-        a, b = self._hi, self._hi + m
-        states = [s for _, s in w]
-        self._t[a:b] = [t for t, _ in w]
-        self._dev[a:b] = [s.device_time_ns for s in states]
-        self._host[a:b] = [s.host_time_ns for s in states]
-        self._pos[a:b] = [s.position for s in states]
-        self._rot[a:b] = [rotation_cm(s) for s in states]
-        self._ints[a:b] = [(s.buttons, s.flags, s.sequence) for s in states]
-        self._joints[a:b] = [_NO_JOINTS if s.joints_rad is None else s.joints_rad for s in states]
-        self._hi = b
-        self._waiting = []
-
-    def _state(self, i: int) -> StylusState:
-        joints = self._joints[i]
-        return DecodedStylusState(int(self._dev[i]), int(self._host[i]), self._pos[i].copy(), None,
-                                  *(int(v) for v in self._ints[i]),
-                                  None if np.isnan(joints).all() else joints.copy(),
-                                  rotation_cm=tuple(self._rot[i].tolist()))
-
-    def latest(self) -> StylusState | None:
-        with self._lock:
-            if self._waiting:
-                return self._waiting[-1][1]
-            return self._state(self._hi - 1) if self._hi > self._lo else None
-
-    def state_at(self, host_ns: int) -> StylusState | None:
-        """The newest state at or before host_ns (the first one if all are later)."""
-        with self._lock:
-            self._file()
-            if self._hi == self._lo:
-                return None
-            i = int(np.searchsorted(self._t[self._lo:self._hi], host_ns, side="right")) - 1
-            return self._state(self._lo + max(i, 0))
-
-    def newest_host_ns(self) -> int | None:
-        with self._lock:
-            if self._waiting:
-                return self._waiting[-1][0]
-            return int(self._t[self._hi - 1]) if self._hi > self._lo else None
-
-    def max_speed(self, start_ns: int, end_ns: int, step_s: float = 0.02) -> float | None:
-        """Largest speed (m/s) over host times [start, end], from displacements over ``step_s`` segments.
-
-        Segments rather than sample-to-sample differences: 1 kHz position quantisation would
-        otherwise read as speed. None when there are fewer than two states in the window.
-        """
-        with self._lock:
-            self._file()
-            times = self._t[self._lo:self._hi]
-            i = self._lo + int(np.searchsorted(times, start_ns, side="left"))
-            j = self._lo + int(np.searchsorted(times, end_ns, side="right"))
-            if j - i < 2:
-                return None
-            t = self._dev[i:j].copy()
-            if np.any(np.diff(t) <= 0):   # no usable device clock: fall back to host times
-                t = self._t[i:j].copy()
-            p = self._pos[i:j].copy()
-        step_ns = int(step_s * 1e9)
-        if t[-1] - t[0] <= step_ns:
-            dt = (t[-1] - t[0]) * 1e-9
-            return float(np.linalg.norm(p[-1] - p[0]) / dt) if dt > 0 else None
-        k = np.searchsorted(t, t + step_ns)
-        valid = k < len(t)
-        a, b = np.nonzero(valid)[0], k[valid]
-        dt = (t[b] - t[a]) * 1e-9
-        speeds = np.linalg.norm(p[b] - p[a], axis=1) / dt
-        return float(speeds.max())

@@ -3,7 +3,7 @@
 ``open_device(url)`` opens any transport (serial path, pty, loop://, socket://, hid://, sim://)
 and returns a ``StylusDevice`` whose ``recv`` gives ``core.StylusState`` in SI units and {D};
 ``DeviceReader`` keeps one open on a thread, with reconnects, debounced ``ButtonEvent``s,
-``ConnectionEvent``s, a ring buffer (``state_at``, ``speed``) and counters. The wire format is in
+``ConnectionEvent``s, a history of recent states (``history``: ``drivers.history.StylusHistory``) and counters. The wire format is in
 ``hapticalign.drivers.protocol`` and docs/protocol.md.
 """
 from hapticalign.drivers.device import StreamDevice, StylusDevice

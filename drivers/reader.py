@@ -17,7 +17,7 @@ from typing import Callable
 from hapticalign.core import StylusState
 from hapticalign.drivers.device import StylusDevice
 from hapticalign.drivers.events import ButtonEdge, ButtonEvent, ConnectionEvent
-from hapticalign.drivers.ring import StateRing
+from hapticalign.drivers.history import StylusHistory
 from hapticalign.drivers.url import open_device
 from hapticalign.errors import DeviceError, DevicePermissionError
 from hapticalign.threads import named_thread, raise_priority
@@ -33,9 +33,9 @@ class DeviceReader:
     """Reads ``url`` on a thread. ``start()``/``stop()`` (idempotent) or use as a context manager.
 
     ``debounce_ms``: a button level must hold this long (device time) before its edge is reported;
-    the event carries the first sample of the new level. ``ring_seconds``: history kept for
-    ``state_at``/``speed``, sized at ``expected_rate_hz``; 0 keeps none (a listener that keeps
-    its own, as the daemon does: ``latest`` still works, ``state_at`` is None, ``speed`` NaN). ``stall_s``: no frame for this long on an
+    the event carries the first sample of the new level. ``ring_seconds``: how much history
+    ``history`` (a ``StylusHistory`` on read times) keeps; 0 keeps none (a listener that keeps its
+    own, as the daemon does: ``latest`` still works, ``history`` is None). ``stall_s``: no frame for this long on an
     open port counts a stall and reopens the port. ``open_options`` go to ``open_device``.
     ``report_edges``: also emit a ``ButtonEdge`` at the first sample of every new level, before
     the debounce has confirmed it.
@@ -56,9 +56,9 @@ class DeviceReader:
         # the thread's nice value to ask for (None: leave it); what it got, for stats
         self.nice: int | None = None
         self.priority = "unchanged"
-        self.ring = StateRing(int(ring_seconds * expected_rate_hz * 1.2) + 16) if ring_seconds > 0 else None
+        self.history = StylusHistory(keep_s=ring_seconds) if ring_seconds > 0 else None
         self._last_state: StylusState | None = None
-        # without a ring, rate_hz counts states in whole 1 s windows: the current one's end and count, the last one's count
+        # rate_hz counts states in whole 1 s windows: the current one's end and count, the last one's count
         self._rate_end = self._rate_n = self._rate_last = 0
         self._rate_hint = expected_rate_hz
         self._listeners: list = []
@@ -140,19 +140,6 @@ class DeviceReader:
     def latest(self) -> StylusState | None:
         return self._last_state
 
-    def state_at(self, host_time_ns: int) -> StylusState | None:
-        """State at a host monotonic time (ns), interpolated between neighbours; None outside the
-        history or across a gap longer than 50 ms (a stall or an unplug)."""
-        if self.ring is None:
-            return None
-        return self.ring.state_at(int(host_time_ns), max_gap_ns=50_000_000)
-
-    def speed(self, host_time_ns: int, window_s: float) -> float:
-        """Stylus speed (m/s) in a window of ``window_s`` centred on ``host_time_ns``; NaN without data."""
-        if self.ring is None:
-            return float("nan")
-        return self.ring.speed(int(host_time_ns), window_s)
-
     def stats(self) -> dict:
         now = time.monotonic_ns()
         with self._stats_lock:  # not while _close folds a device's counters in
@@ -164,7 +151,7 @@ class DeviceReader:
                         out[k] += v
         connected_ns = self._connected_total_ns + (now - self._connected_since if self._connected else 0)
         out.update(
-            rate_hz=float(self.ring.count_since(now - 1_000_000_000)) if self.ring is not None else self._rate_hz(now),
+            rate_hz=self._rate_hz(now),
             button_events=self._button_events,
             connected=self._connected,
             connected_s=connected_ns / 1e9,
@@ -177,7 +164,7 @@ class DeviceReader:
         return out
 
     def _rate_hz(self, now: int) -> float:
-        """States in the last whole second (no ring to count them in); 0 once none came for 1 s."""
+        """States in the last whole second; 0 once none came for 1 s."""
         if now - self.last_frame_ns > 1_000_000_000:
             return 0.0
         return float(self._rate_last) if now < self._rate_end + 1_000_000_000 else 0.0
@@ -278,14 +265,13 @@ class DeviceReader:
             self._handle_state(state)
 
     def _handle_state(self, s: StylusState) -> None:
-        if self.ring is not None:
-            self.ring.append(s)
+        if self.history is not None:
+            self.history.add(s)
+        if s.host_time_ns < self._rate_end:
+            self._rate_n += 1
         else:
-            if s.host_time_ns < self._rate_end:
-                self._rate_n += 1
-            else:
-                self._rate_last = self._rate_n if s.host_time_ns < self._rate_end + 1_000_000_000 else 0
-                self._rate_end, self._rate_n = s.host_time_ns + 1_000_000_000, 1
+            self._rate_last = self._rate_n if s.host_time_ns < self._rate_end + 1_000_000_000 else 0
+            self._rate_end, self._rate_n = s.host_time_ns + 1_000_000_000, 1
         self._last_state = s
         self.last_frame_ns = s.host_time_ns
         self._emit(s)

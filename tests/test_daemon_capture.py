@@ -6,7 +6,8 @@ from hapticalign.core import Press, StylusState
 from hapticalign.daemon.capture import Capturer, PressTrigger
 from hapticalign.daemon.config import CaptureConfig, XrConfig
 from hapticalign.daemon.payloads import WorldSample
-from hapticalign.daemon.streams import SampleBuffer, StylusHistory
+from hapticalign.daemon.streams import SampleBuffer
+from hapticalign.drivers.history import StylusHistory
 
 MS = 1_000_000
 T = 10_000 * MS            # press time (host ns)

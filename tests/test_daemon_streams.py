@@ -4,7 +4,8 @@ from scipy.spatial.transform import Rotation
 
 from hapticalign.core import StylusState
 from hapticalign.daemon.payloads import WorldSample
-from hapticalign.daemon.streams import ClockOffset, SampleBuffer, StylusHistory
+from hapticalign.daemon.streams import ClockOffset, SampleBuffer
+from hapticalign.drivers.history import StylusHistory
 
 MS = 1_000_000
 

@@ -100,40 +100,24 @@ def test_edges_come_at_the_first_sample_before_their_debounced_event_and_a_blip_
         assert r.report_edges is False
 
 
-def test_ring_buffer_interpolates_and_measures_speed(sim):
+def test_the_readers_history_holds_the_recent_states_and_measures_speed(sim):
     with DeviceReader(sim.link, ring_seconds=2.0) as r:
         assert wait_for(lambda: r.stats()["frames"] > 600)
         latest = r.latest()
         assert latest is not None
-        a = r.state_at(latest.host_time_ns - 200_000_000)
-        assert a is not None and isinstance(a, StylusState)
-        # the placeholder circles with a 50 mm radius every 2 s: 0.157 m/s in x-y plus z motion
-        v = r.speed(latest.host_time_ns - 100_000_000, 0.1)
+        a = r.history.state_at(latest.host_time_ns - 200_000_000)
+        assert a is not None and isinstance(a, StylusState) and a.host_time_ns <= latest.host_time_ns - 200_000_000
+        # the placeholder circles with a 50 mm radius every 2 s: 2π·0.05/2 = 0.157 m/s in x-y, plus z motion
+        v = r.history.max_speed(latest.host_time_ns - 150_000_000, latest.host_time_ns - 50_000_000)
         assert 0.10 < v < 0.25
-        assert r.state_at(latest.host_time_ns + 10_000_000_000) is None
-        assert r.state_at(latest.host_time_ns - 60_000_000_000) is None
-
-
-def test_state_at_interpolates_between_neighbours():
-    from hapticalign.drivers.ring import StateRing
-    from hapticalign.core import Pose
-    from scipy.spatial.transform import Rotation
-    ring = StateRing(10)
-    for i, (pos, deg) in enumerate([([0, 0, 0], 0), ([0.01, 0, 0], 10)]):
-        fr = p.frame_from_pose(i, i * 1_000_000, Pose(Rotation.from_euler("z", deg, degrees=True), pos))
-        ring.append(fr.to_state(1_000 + i * 1_000_000))
-    mid = ring.state_at(1_000 + 250_000, max_gap_ns=10_000_000)
-    np.testing.assert_allclose(mid.position, [0.0025, 0, 0], atol=1e-9)
-    assert abs(mid.orientation.as_euler("xyz", degrees=True)[2] - 2.5) < 1e-4
-    assert mid.device_time_ns == 250_000
-    assert ring.state_at(1_000 + 250_000, max_gap_ns=100_000) is None  # neighbours too far apart
 
 
 def test_speed_of_a_still_stylus_is_near_zero(tmp_path):
     with SimTouch(PlaceholderScenario(still=True), 1000, link=str(tmp_path / "t")) as s:
         with DeviceReader(s.link) as r:
             assert wait_for(lambda: r.stats()["frames"] > 300)
-            assert r.speed(r.latest().host_time_ns - 50_000_000, 0.1) < 1e-4
+            t = r.latest().host_time_ns
+            assert r.history.max_speed(t - 100_000_000, t) < 1e-4
 
 
 def test_faults_are_counted_and_never_raised(tmp_path):
@@ -152,12 +136,11 @@ def test_a_reader_without_a_ring_still_counts_its_rate_and_knows_its_latest_stat
         c = Collect()
         with DeviceReader(s.link, ring_seconds=0) as r:
             r.add_listener(c)
-            assert r.ring is None
+            assert r.history is None
             assert wait_for(lambda: r.stats()["frames"] > 2200)
             st, latest = r.stats(), r.latest()
     assert 500 < st["rate_hz"] < 1100
     assert latest is c.of(StylusState)[-1] or latest.sequence <= c.of(StylusState)[-1].sequence
-    assert r.state_at(latest.host_time_ns) is None and np.isnan(r.speed(latest.host_time_ns, 0.1))
 
 
 def test_unplug_replug_resumes_within_a_second_without_restart(sim):
@@ -239,18 +222,3 @@ def test_reader_counters_add_up_across_reconnects(sim):
         assert st["reconnects"] == 1 and st["connected_s"] > 0.2
 
 
-def test_ring_accepts_plain_stylus_states_and_returns_them_at_their_time():
-    from scipy.spatial.transform import Rotation
-    from hapticalign.drivers.ring import StateRing
-    ring = StateRing(4)
-    for i in range(6):  # wraps around
-        ring.append(StylusState(i * 10, 100 + i * 10, np.array([i, 0.0, 0.0]) * 0.01,
-                                Rotation.from_euler("y", 5 * i, degrees=True), buttons=i % 2, sequence=i,
-                                joints_rad=np.arange(6.0) if i % 2 else None))
-    assert len(ring) == 4 and ring.latest().sequence == 5
-    s = ring.state_at(130, max_gap_ns=20)
-    assert s.sequence == 3 and s.buttons == 1 and s.device_time_ns == 30
-    np.testing.assert_allclose(s.joints_rad, np.arange(6.0))
-    assert abs(s.orientation.as_euler("xyz", degrees=True)[1] - 15) < 1e-6
-    assert ring.state_at(110, max_gap_ns=5) is None  # overwritten: older than the buffer
-    assert ring.state_at(120, max_gap_ns=5).joints_rad is None

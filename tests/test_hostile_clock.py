@@ -80,7 +80,7 @@ def test_a_new_clock_epoch_is_taken_after_five_agreeing_samples_over_100_ms():
     # samples 90..99 arrive within 9 periods = 99.99 ms < 100 ms: outliers; sample 100 (111 ms) confirms
     assert [v is None for v in verdicts] == [False] * 10 + [True]
     assert buf.clock.resets == 1 and buf.clock.offset_ns == OFFSET - jump
-    assert len(buf.since(0)) == 1 and buf.add(sample(101, stamp_shift_ns=jump)) is None   # the old epoch dropped
+    assert len(buf.window(-2**62, 2**62)) == 1 and buf.add(sample(101, stamp_shift_ns=jump)) is None   # the old epoch dropped
 
 
 def test_a_faster_path_for_good_shifts_the_estimate_and_keeps_the_history():
@@ -89,7 +89,7 @@ def test_a_faster_path_for_good_shifts_the_estimate_and_keeps_the_history():
     assert got == [None, None] and buf.clock.offset_ns == OFFSET - 4 * MS    # 2 ms per arrival at most
     got = [buf.add(sample(k, delay_ns=-60 * MS)) for k in range(92, 103)]   # 65 ms faster than before, for good
     assert [g is None for g in got] == [False] * 10 + [True] and buf.clock.resets == 1
-    assert buf.clock.offset_ns == OFFSET - 65 * MS and len(buf.since(0)) == 93    # none of the history dropped
+    assert buf.clock.offset_ns == OFFSET - 65 * MS and len(buf.window(-2**62, 2**62)) == 93    # none of the history dropped
 
 
 def test_a_burst_held_up_in_transport_is_late_but_no_new_epoch():
@@ -156,7 +156,7 @@ def test_a_peer_repeating_one_stamp_cannot_grow_a_buffer_without_bound():
     buf = SampleBuffer("fingertip", clock=ClockOffset(rules=ClockRules()))
     for k in range(50_000):
         buf.add(WorldSample(10**15, HOST0 + k * 10_000, np.zeros(3), None))   # 100 kHz arrivals, within 0.5 s
-    assert buf.received == 50_000 and len(buf.since(0)) <= 5000
+    assert buf.received == 50_000 and len(buf.window(-2**62, 2**62)) <= 5000
 
 
 def test_a_sample_refused_for_its_stamp_is_no_sequence_gap():
