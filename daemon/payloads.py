@@ -375,20 +375,6 @@ class StylusProjector:
                 "frame_contract": conventions.FRAME_CONTRACT_VERSION, "position": pos.tolist(), "orientation": rot.as_quat().tolist(), "buttons": int(buttons)}
 
 
-_STYLUS_FMT = ('{"t_ns":%d,"device_time_ns":%d,"convention":%s,"frame_contract":%d,"position":[%r,%r,%r],'
-               '"orientation":[%r,%r,%r,%r],"buttons":%d}')
-
-
-def stylus_payload(msg: dict) -> bytes:
-    """``encode(msg)`` for a ``project`` message: the same bytes from one %-format (100 Hz on the
-    device reader thread); anything not finite goes to ``encode``, which refuses it."""
-    pos, rot = msg["position"], msg["orientation"]
-    if len(pos) != 3 or len(rot) != 4 or not math.isfinite(sum(pos) + sum(rot)):
-        return encode(msg)
-    return (_STYLUS_FMT % (msg["t_ns"], msg["device_time_ns"], json.dumps(msg["convention"]), msg["frame_contract"], *pos, *rot,
-                           msg["buttons"])).encode()
-
-
 def pose_from_message(msg: dict, *, convention: str) -> Pose:
     """Back from a base_pose / stylus / hmd-shaped message to an internal-{W} Pose (for clients and tests)."""
     return conventions.world_pose_to_internal(Pose.from_quat(msg["position"], msg["orientation"]), convention)

@@ -22,19 +22,15 @@ frame contract they carry (``recorded_base_pose``: v2 ``payloads.pose_from_messa
 """
 from __future__ import annotations
 
-import dataclasses
 import logging
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from hapticalign.conventions import axis_map, position_to_internal
-from hapticalign.core import Estimate, Pose, StylusState, pose_error
+from hapticalign.core import Estimate, StylusState
 from hapticalign.daemon.capture import CaptureResult
 from hapticalign.daemon.config import DaemonConfig, apply_overrides, check
-from hapticalign.daemon.payloads import pose_from_message
+from hapticalign.daemon.replay_report import PressOutcome, ReplayReport, Tolerance, difference, estimate_json  # noqa: F401  (the report types, as callers import them)
 from hapticalign.daemon.station import Captured, CommandDone, Published, StationCore
 from hapticalign.errors import ConfigError, RecordingError
 from hapticalign.recording.reader import Recording, read_recording
@@ -46,171 +42,6 @@ log = logging.getLogger(__name__)
 RAW_TOPICS = ("/stylus/state", "/stylus/button", "/xr/hmd", "/xr/fingertip")
 _STREAM_TOPICS = frozenset(RAW_TOPICS)
 CONFIG_SOURCES = ("recorded", "current")
-
-
-@dataclass(frozen=True)
-class Tolerance:
-    """How far a replay may drift from the recording and still pass: mm and degrees on the final pose."""
-
-    position_mm: float = 0.1
-    rotation_deg: float = 0.01
-
-
-@dataclass
-class PressOutcome:
-    """One replayed capture next to the recorded one (``recorded`` None when the file has none)."""
-
-    index: int
-    press_time_ns: int
-    accepted: bool
-    reason: str | None
-    detail: str
-    info: dict
-    press: dict | None
-    recorded: dict | None
-
-    @property
-    def matches(self) -> bool:
-        r = self.recorded
-        return r is not None and bool(r.get("accepted")) == self.accepted and r.get("reason") == self.reason
-
-    def to_json(self) -> dict:
-        out = {"index": self.index, "press_time_ns": self.press_time_ns, "accepted": self.accepted,
-               "reason": self.reason, "detail": self.detail, "info": self.info, "press": self.press,
-               "recorded": None if self.recorded is None else {
-                   "accepted": bool(self.recorded.get("accepted")), "reason": self.recorded.get("reason"),
-                   "detail": self.recorded.get("detail", "")},
-               "match": self.matches}
-        return out
-
-
-def estimate_json(est: Estimate, n_presses: int) -> dict:
-    """An estimate in internal {W}: position m, quaternion (x, y, z, w) with w >= 0, σ per axis."""
-    q = est.pose.quat_xyzw
-    q = -q if q[3] < 0 else q
-    out = {"n_presses": int(n_presses), "method": est.method, "position": est.pose.translation.tolist(),
-           "orientation": q.tolist(), "position_std_m": np.asarray(est.position_std_m, dtype=float).tolist(),
-           "rotation_std_deg": np.asarray(est.rotation_std_deg, dtype=float).tolist(),
-           "outliers": [int(i) for i in est.outliers]}
-    return out
-
-
-def difference(a: Pose, b: Pose) -> dict:
-    """``a`` against ``b``: position difference (mm, norm and per {W} axis) and geodesic angle (deg)."""
-    dpos, ang = pose_error(a, b)
-    return {"position_mm": float(np.linalg.norm(dpos) * 1e3), "position_axes_mm": (dpos * 1e3).tolist(),
-            "rotation_deg": float(ang)}
-
-
-@dataclass
-class ReplayReport:
-    """What a replay found; ``to_json()`` is the ``hapticalign replay --json`` output."""
-
-    path: str
-    complete: bool
-    warnings: list[str]
-    config_source: str
-    method: str
-    recorded_method: str
-    presses: list[PressOutcome]
-    estimates: list[dict]
-    state: str
-    finish_reason: str | None
-    estimate: Estimate | None
-    estimate_error: str | None
-    recorded_final: dict | None
-    recorded_captures: int
-    truth: dict | None
-    tolerance: Tolerance
-    session: dict = field(default_factory=dict)
-
-    @property
-    def final_pose(self) -> Pose | None:
-        return None if self.estimate is None else self.estimate.pose
-
-    def recorded_pose(self) -> Pose | None:
-        msg = self.recorded_final
-        if msg is None:
-            return None
-        return recorded_base_pose(msg)
-
-    def pose_difference(self) -> dict | None:
-        """Replayed final pose against the recorded final pose (None when either is missing)."""
-        rec = self.recorded_pose()
-        if rec is None or self.estimate is None:
-            return None
-        return difference(self.estimate.pose, rec)
-
-    def problems(self) -> list[str]:
-        """Every way the replay disagrees with the recording beyond the tolerance; empty when it agrees."""
-        out = []
-        recorded = [p for p in self.presses if p.recorded is not None]
-        last_recorded = max((p.index for p in recorded), default=0)
-        for p in self.presses:
-            if p.recorded is None and not self.complete and p.index > last_recorded:
-                continue  # judged after the cut: the daemon's decision was lost with the rest of the file
-            if p.recorded is None:
-                out.append(f"press {p.index}: replay {'accepted' if p.accepted else 'rejected (' + str(p.reason) + ')'} it; the recording has no capture for it")
-            elif not p.matches:
-                r = p.recorded
-                out.append(f"press {p.index}: replay {'accepted' if p.accepted else 'rejected (' + str(p.reason) + ')'} it, "
-                           f"the recording {'accepted' if r.get('accepted') else 'rejected (' + str(r.get('reason')) + ')'} it")
-        if self.recorded_captures > len(recorded):
-            out.append(f"the recording has {self.recorded_captures} captures, replay made {len(self.presses)}")
-        rec = self.recorded_pose()
-        if rec is not None and self.estimate is None:
-            out.append(f"the recording has a final pose, replay has none ({self.estimate_error or 'too few presses'})")
-        elif rec is None and self.estimate is not None and self.state == "finished":
-            out.append("replay finished with a pose; the recording has none")
-        diff = self.pose_difference()
-        if diff is not None:
-            if diff["position_mm"] > self.tolerance.position_mm:
-                out.append(f"final position differs by {diff['position_mm']:.4f} mm (tolerance {self.tolerance.position_mm} mm)")
-            if diff["rotation_deg"] > self.tolerance.rotation_deg:
-                out.append(f"final rotation differs by {diff['rotation_deg']:.5f}° (tolerance {self.tolerance.rotation_deg}°)")
-        return out
-
-    @property
-    def ok(self) -> bool:
-        return not self.problems()
-
-    def to_json(self) -> dict:
-        truth_err = None
-        if self.truth is not None and self.estimate is not None:
-            truth_err = difference(self.estimate.pose, Pose.from_quat(self.truth["position"], self.truth["orientation"]))
-        return {
-            "path": self.path,
-            "complete": self.complete,
-            "warnings": list(self.warnings),
-            "session_id": self.session.get("session_id"),
-            "software_version": self.session.get("software_version"),
-            "config_source": self.config_source,
-            "method": self.method,
-            "recorded_method": self.recorded_method,
-            "presses": [p.to_json() for p in self.presses],
-            "accepted": sum(p.accepted for p in self.presses),
-            "rejected": {r: sum(1 for p in self.presses if not p.accepted and p.reason == r)
-                         for r in sorted({p.reason for p in self.presses if not p.accepted})},
-            "estimates": list(self.estimates),
-            "state": self.state,
-            "finish_reason": self.finish_reason,
-            "estimate": None if self.estimate is None else estimate_json(self.estimate, sum(p.accepted for p in self.presses)),
-            "estimate_error": self.estimate_error,
-            "recorded": {
-                "captures": self.recorded_captures,
-                "final": None if self.recorded_pose() is None else {
-                    **self.recorded_pose().to_json(), "n_presses": self.recorded_final.get("n_presses"),
-                    "method": self.recorded_final.get("method")},
-            },
-            "difference": self.pose_difference(),
-            "truth_error": truth_err,
-            "tolerance": dataclasses.asdict(self.tolerance),
-            "problems": self.problems(),
-            "ok": self.ok,
-        }
-
-
-# ---------------------------------------------------------------------------------- loading
 
 
 def load_session(path: str | Path) -> Recording:
@@ -273,18 +104,6 @@ def config_from_recording(rec: Recording, source: str = "recorded") -> tuple[Dae
 
 
 # ---------------------------------------------------------------------------------- decoding
-
-
-def recorded_base_pose(msg: dict) -> Pose:
-    """A recorded ``/base_pose`` message back to internal T_W_D, under the frame contract it was
-    published with. Messages without ``frame_contract`` are v1 (before 2026-12), whose rotation was
-    published as Mᵀ R M; the XR samples of such a recording are internal values and replay as they are."""
-    convention = msg.get("convention", "internal")
-    if "frame_contract" in msg or convention == "internal":
-        return pose_from_message(msg, convention=convention)
-    m = axis_map(convention)
-    rot = Rotation.from_matrix(m @ Rotation.from_quat(np.asarray(msg["orientation"], dtype=float)).as_matrix() @ m.T)
-    return Pose(rot, position_to_internal(msg["position"], convention))
 
 
 def _press_json(result: CaptureResult) -> dict | None:

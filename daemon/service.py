@@ -44,7 +44,7 @@ from hapticalign.drivers.protocol import fill_quats, rotation_cm
 from hapticalign.errors import ConfigError, HapticAlignError
 from hapticalign.models.estimators import get_estimator
 from hapticalign.recording.topics import (PREROLL_TOPICS, TOPICS, XR_TOPICS, LazyPose, button_json, connection_json,
-                                         sample_json, state_quat, state_record)
+                                         sample_json, state_json, state_quat)
 from hapticalign.threads import named_thread
 
 log = logging.getLogger("hapticalign.daemon")
@@ -127,7 +127,7 @@ class Daemon(LifecycleMixin, XrInputMixin, QueryMixin, StatusMixin, SessionOutpu
             schemas=dict(TOPICS), preroll_topics=PREROLL_TOPICS, pre_roll_s=cfg.recording.pre_roll_s,
             flush_interval_s=cfg.recording.flush_interval_s, enabled=cfg.recording.enabled, factory=recorder_factory,
             prepare={"/stylus/state": fill_quats, **{t: payloads.fill_world_quats for t in XR_TOPICS}},
-            encoders={"/stylus/state": state_record, **{t: sample_json for t in XR_TOPICS}})
+            encoders={"/stylus/state": state_json, **{t: sample_json for t in XR_TOPICS}})
 
         self._zs = None
         self.zenoh_security: dict | None = None   # zenoh_config.security(): how peers are admitted
@@ -281,7 +281,7 @@ class Daemon(LifecycleMixin, XrInputMixin, QueryMixin, StatusMixin, SessionOutpu
             R_D_P = np.array(rotation_cm(s), dtype=float).reshape(3, 3, order="F")
             msg = proj.project_matrix(s.position, R_D_P, host_time_ns=t,
                                       device_time_ns=int(s.device_time_ns), buttons=int(s.buttons))
-            self._pubs["stylus"].put(payloads.stylus_payload(msg))
+            self._pubs["stylus"].put(payloads.encode(msg))
             self.stylus_published += 1
 
     def _on_button(self, ev) -> None:

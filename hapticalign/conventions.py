@@ -18,7 +18,7 @@ axis map of the world (``p_internal = M p_external``):
 ``R_internal = M R B`` covers both, with the body map B = I (OpenXR) or S (Unity). A Unity
 GameObject placed at a Unity ``base_pose`` therefore has local axes = OpenHaptics' with z negated.
 Frame contract v1 (before 2026-12) mapped rotations as ``M R Mᵀ``, which relabels the child's
-axes; ``daemon.replay.recorded_base_pose`` still reads base_pose messages published under it.
+axes; ``daemon.replay_report.recorded_base_pose`` still reads base_pose messages published under it.
 """
 from __future__ import annotations
 

@@ -127,7 +127,7 @@ def test_published_messages_are_the_worked_examples(case, conv):
     T_D_P = Pose.from_quat(pen["position_m"], pen["quat_xyzw"])
     want = case["stylus"][conv]
     for st in (payloads.stylus_message(T_W_D @ T_D_P, convention=conv, host_time_ns=3, device_time_ns=4, buttons=1),
-               json.loads(payloads.stylus_payload(payloads.StylusProjector(T_W_D, conv).project(
+               json.loads(payloads.encode(payloads.StylusProjector(T_W_D, conv).project(
                    pen["position_m"], pen["quat_xyzw"], host_time_ns=3, device_time_ns=4, buttons=1)))):
         np.testing.assert_allclose(st["position"], want["position_m"], atol=1e-9)
         assert quat_angle_deg(st["orientation"], want["quat_xyzw"]) < 1e-4 and st["frame_contract"] == 2
@@ -195,15 +195,9 @@ def test_stylus_projector_from_a_decoded_states_wire_quaternion_and_matrix(conv)
     jsonschema.validate(fast, payloads.schema("stylus"))
 
 
-def test_stylus_payload_is_the_compact_json_encode_gives():
+def test_a_stylus_message_with_a_nan_is_refused_not_published():
     cal = Pose(Rotation.from_euler("xyz", [5, 6, 7], degrees=True), np.array([0.3, 0.2, -0.1]))
-    for conv in ("openxr", "unity", "internal"):
-        proj = payloads.StylusProjector(cal, conv)
-        for k, rot in enumerate(Rotation.random(50, random_state=6)):
-            msg = proj.project([0.01 * k, -0.2, 1e-7], rot.as_quat(), host_time_ns=10**15 + k, device_time_ns=k,
-                               buttons=k % 4)
-            assert payloads.stylus_payload(msg) == payloads.encode(msg)
-            assert json.loads(payloads.stylus_payload(msg)) == msg
-    bad = dict(msg, position=[0.0, float("nan"), 0.0])
+    msg = payloads.StylusProjector(cal, "openxr").project([0.01, -0.2, 1e-7], [0, 0, 0, 1], host_time_ns=1,
+                                                           device_time_ns=2, buttons=0)
     with pytest.raises(ValueError):
-        payloads.stylus_payload(bad)
+        payloads.encode(dict(msg, position=[0.0, float("nan"), 0.0]))

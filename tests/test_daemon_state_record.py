@@ -1,5 +1,5 @@
-"""/stylus/state records: the pre-encoded bytes are exactly what json.dumps makes of the dict,
-the orientation is scipy's from the wire matrix, and a non-finite state is still refused."""
+"""/stylus/state records: the orientation is scipy's quaternion of the wire matrix, a hand-worked
+frame records as the schema says, and a non-finite state is refused while the next is recorded."""
 import io
 import json
 import math
@@ -29,32 +29,24 @@ def _states():
                       np.linspace(0, 1, 6))
 
 
-def test_state_record_is_byte_for_byte_the_compact_json_of_the_dict():
-    for s in _states():
-        rec = topics.state_record(s)
-        assert isinstance(rec, bytes)
-        assert rec == encode_json(topics.state_json(s), "x")
-
-
 def test_recorded_orientation_is_scipys_quaternion_of_the_wire_matrix():
     for s in list(_states())[:50]:
         m = np.array(s._rotation_cm).reshape(3, 3, order="F")
         expected = Rotation.from_matrix(m, assume_valid=True).as_quat().tolist()
-        assert json.loads(topics.state_record(s))["orientation"] == expected
+        assert topics.state_json(s)["orientation"] == expected
 
 
 def test_a_state_with_nan_joints_is_refused_by_the_recorder_and_the_next_one_recorded():
     arm_only = p.decode_frame(p.encode_frame(p.Frame(1, 10, (1.0, 2.0, 3.0), (1, 0, 0, 0, 1, 0, 0, 0, 1),
                                                      joints_rad=(0.1, 0.2, 0.3)))).to_state(20)
     assert math.isnan(arm_only.joints_rad[3])
-    msg = topics.state_record(arm_only)
-    assert isinstance(msg, dict)  # not pre-encoded: the recorder's own check names the problem
+    msg = topics.state_json(arm_only)
     buf = io.BytesIO()
     rec = SessionRecorder(buf, {}, flush_interval_s=10)
     with pytest.raises(RecordingError, match="'/stylus/state'.*NaN"):
         rec.write("/stylus/state", msg, 1, schema="hapticalign.StylusState")
     good = next(_states())
-    rec.write("/stylus/state", topics.state_record(good), 2, schema="hapticalign.StylusState")
+    rec.write("/stylus/state", topics.state_json(good), 2, schema="hapticalign.StylusState")
     rec.close()
     (m,) = read_recording(buf.getvalue()).messages("/stylus/state")
     assert m.message == topics.state_json(good)
@@ -68,8 +60,7 @@ def test_a_hand_worked_state_records_as_these_bytes():
     h = math.sqrt(0.5)
     want = ('{"device_time_ns":-7,"host_time_ns":1000,"position":[0.0125,-0.025,0.05],'
             f'"orientation":[0.0,0.0,{h!r},{h!r}],"buttons":1,"flags":2,"sequence":42}}')
-    got = topics.state_record(s)
-    g = json.loads(got)
+    g = json.loads(encode_json(topics.state_json(s), "/stylus/state"))
     w = json.loads(want)
     assert {k: v for k, v in g.items() if k not in ("position", "orientation")} == \
         {k: v for k, v in w.items() if k not in ("position", "orientation")}

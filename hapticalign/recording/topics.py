@@ -14,8 +14,6 @@ benches write and read sessions only through these, so a field means the same th
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -69,38 +67,6 @@ def state_json(s: StylusState) -> dict:
     if s.joints_rad is not None:
         out["joints_rad"] = np.asarray(s.joints_rad, dtype=float).tolist()
     return out
-
-
-_STATE_FMT = ('{"device_time_ns":%d,"host_time_ns":%d,"position":[%r,%r,%r],"orientation":[%r,%r,%r,%r],'
-              '"buttons":%d,"flags":%d,"sequence":%d')
-_JOINTS6_FMT = ',"joints_rad":[%r,%r,%r,%r,%r,%r]}'
-
-
-def _floats(v) -> list:
-    return v.tolist() if type(v) is np.ndarray and v.dtype == np.float64 else np.asarray(v, dtype=float).tolist()
-
-
-def state_record(s: StylusState):
-    """``state_json(s)`` already encoded: the bytes the recorder's compact json.dumps gives, built by
-    one %-format (json.dumps was the largest cost of recording 1 kHz states). Anything not finite
-    goes back as the dict, for the recorder to refuse with its usual error."""
-    pos = _floats(s.position)
-    q = state_quat(s)
-    j = s.joints_rad
-    jl = None if j is None else _floats(j)
-    if len(pos) != 3 or len(q) != 4:
-        return state_json(s)
-    # a NaN or inf anywhere makes the sum NaN or inf (so may a huge finite value: the slow path then)
-    total = pos[0] + pos[1] + pos[2] + q[0] + q[1] + q[2] + q[3] + (sum(jl) if jl else 0.0)
-    if not math.isfinite(total):
-        return state_json(s)
-    text = _STATE_FMT % (s.device_time_ns, s.host_time_ns, pos[0], pos[1], pos[2], q[0], q[1], q[2], q[3],
-                         s.buttons, s.flags, s.sequence)
-    if jl is None:
-        return (text + "}").encode()
-    if len(jl) == 6:
-        return (text + _JOINTS6_FMT % tuple(jl)).encode()
-    return (text + ',"joints_rad":[' + ",".join(map(repr, jl)) + "]}").encode()
 
 
 def state_from_json(m: dict) -> StylusState:
