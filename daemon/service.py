@@ -40,7 +40,7 @@ from hapticalign.daemon.status_report import StatusMixin
 from hapticalign.daemon.xr_input import XrInputMixin
 from hapticalign.daemon.zenoh_config import UNAUTHENTICATED_WARNING, build_config, security
 from hapticalign.drivers.events import ButtonEdge
-from hapticalign.drivers.protocol import fill_quats, rotation_cm
+from hapticalign.drivers.decoded_state import fill_quats, rotation_cm
 from hapticalign.errors import ConfigError, HapticAlignError
 from hapticalign.models.estimators import get_estimator
 from hapticalign.recording.topics import (PREROLL_TOPICS, TOPICS, XR_TOPICS, LazyPose, button_json, connection_json,

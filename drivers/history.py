@@ -8,7 +8,7 @@ import threading
 import numpy as np
 
 from hapticalign.core import StylusState
-from hapticalign.drivers.protocol import DecodedStylusState, rotation_cm
+from hapticalign.drivers.decoded_state import DecodedStylusState, rotation_cm
 
 _NO_JOINTS = (float("nan"),) * 6
 

@@ -7,6 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from frame_fixtures import CASE_IDS, CASES, quat_angle_deg
+from hapticalign.drivers.decoded_state import rotation_cm
 from hapticalign import conventions
 from hapticalign.core import Estimate, Pose
 from hapticalign.daemon import payloads
@@ -181,7 +182,7 @@ def test_stylus_projector_from_a_decoded_states_wire_quaternion_and_matrix(conv)
         T_D_P = Pose(rot, np.array([0.1, -0.05, 0.02]) * (k % 7 - 3))
         s = protocol.decode_frame(protocol.encode_frame(protocol.frame_from_pose(k, 9, T_D_P))).to_state(1)
         fast = proj.project(s.position, s.quat_xyzw, host_time_ns=1, device_time_ns=2, buttons=3)
-        wire = proj.project_matrix(s.position, np.array(s._rotation_cm).reshape(3, 3, order="F"), host_time_ns=1,
+        wire = proj.project_matrix(s.position, np.array(rotation_cm(s)).reshape(3, 3, order="F"), host_time_ns=1,
                                    device_time_ns=2, buttons=3)
         ref = payloads.stylus_message(cal @ s.T_D_P, convention=conv, host_time_ns=1, device_time_ns=2, buttons=3)
         assert fast.keys() == ref.keys() == wire.keys() and fast["convention"] == conv

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from hapticalign.drivers.decoded_state import rotation_cm
 from hapticalign.core import Pose, StylusState
 from hapticalign.recording import topics
 from hapticalign.recording.writer import SessionRecorder, encode_json
@@ -31,7 +32,7 @@ def _states():
 
 def test_recorded_orientation_is_scipys_quaternion_of_the_wire_matrix():
     for s in list(_states())[:50]:
-        m = np.array(s._rotation_cm).reshape(3, 3, order="F")
+        m = np.array(rotation_cm(s)).reshape(3, 3, order="F")
         expected = Rotation.from_matrix(m, assume_valid=True).as_quat().tolist()
         assert topics.state_json(s)["orientation"] == expected
 
