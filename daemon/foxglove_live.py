@@ -14,6 +14,7 @@ import functools
 import logging
 
 from hapticalign.errors import ConfigError
+from hapticalign.recording.writer import SessionRecorder, named_schema_bytes
 
 log = logging.getLogger("hapticalign.daemon")
 
@@ -52,8 +53,6 @@ class LiveView:
         except Exception as exc:
             raise ConfigError(f"foxglove.listen: cannot serve on {self.host}:{self.port}: {exc}") from None
         log.info("foxglove live view on ws://%s:%d (Foxglove: Open connection)", self.host, self._server.port)
-        from hapticalign.recording.writer import named_schema_bytes
-
         for topic, name in (topics or {}).items():
             self._channel(topic, name, named_schema_bytes(name))
         return self
@@ -74,9 +73,7 @@ class LiveView:
 
     def wrap(self, factory):
         """``factory`` (a SessionRecorder-like class, or None for SessionRecorder) whose recorders tee here."""
-        if factory is None:
-            from hapticalign.recording.writer import SessionRecorder as factory
-        return functools.partial(factory, tee=self.tee)
+        return functools.partial(factory or SessionRecorder, tee=self.tee)
 
     def tee(self, topic: str, schema_name: str, schema_data: bytes, data: bytes, log_time_ns: int) -> None:
         """One recorded message (already JSON bytes) onto its live channel; never raises."""

@@ -15,6 +15,7 @@ from collections import deque
 from pathlib import Path
 from typing import Callable
 
+from hapticalign.recording.writer import SessionRecorder
 from hapticalign.threads import named_thread
 
 log = logging.getLogger("hapticalign.daemon")
@@ -147,9 +148,7 @@ class RecordingPipe:
             self._finish("new session")
             _, path, metadata = item
             try:
-                factory = self._factory
-                if factory is None:
-                    from hapticalign.recording.writer import SessionRecorder as factory
+                factory = self._factory or SessionRecorder
                 self._rec = factory(path, metadata, flush_interval_s=self.flush_interval_s)
             except Exception as exc:
                 with self._lock:

@@ -33,6 +33,7 @@ from hapticalign.daemon.config import DaemonConfig, apply_overrides, check
 from hapticalign.daemon.replay_report import PressOutcome, ReplayReport, Tolerance, difference, estimate_json  # noqa: F401  (the report types, as callers import them)
 from hapticalign.daemon.station import Captured, CommandDone, Published, StationCore
 from hapticalign.errors import ConfigError, RecordingError
+from hapticalign.models.estimators import get_estimator
 from hapticalign.recording.reader import Recording, read_recording
 from hapticalign.recording.topics import sample_from_json, state_from_json
 
@@ -187,8 +188,6 @@ def replay(rec: Recording, *, estimator=None, method: str | None = None, model: 
     recorded_method = str(rec.session.get("method") or cfg.session.method)
     name = method or recorded_method
     if estimator is None:
-        from hapticalign.models.estimators import get_estimator
-
         estimator = get_estimator(name, **({"model": model} if model else {}))
 
     # A button event carries the state of its first sample; that state may be logged after it.

@@ -1,6 +1,6 @@
 """Collection sessions from collect-mode recordings (MCAP): a ``dataset.CollectionSource``.
 
-Each recording (``hapticalign collect``, or ``collect.write_collection`` for simulated ones) is one
+Each recording (``hapticalign collect``, or ``daemon.collect.write_collection`` for simulated ones) is one
 group. Its streams are put on one clock — the host monotonic clock the recording was logged on:
 stylus device time and XR source time are mapped with the smallest host-minus-source offset seen
 on each stream (the daemon's min-delay rule) — and sampled at each fingertip sample: the stylus
@@ -24,6 +24,7 @@ from scipy.spatial.transform import Rotation
 
 from hapticalign.core import CollectionSamples, Pose
 from hapticalign.errors import InputError, RecordingError
+from hapticalign.recording.reader import read_recording
 
 
 @dataclass
@@ -50,8 +51,6 @@ def _nearest(times: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def read_collection(path: str | Path, *, hand_lag_ms: float = 0.0, max_gap_ms: float = 50.0) -> RecordedCollection:
     """Read one collect-mode recording (RecordingError naming what is missing when it is not one)."""
-    from hapticalign.recording.reader import read_recording
-
     rec = read_recording(path, allow_truncated=True, require_session=True)
     mode = rec.session.get("mode")
     if mode != "collect":
