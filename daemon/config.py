@@ -38,13 +38,19 @@ class DeviceConfig:
     ring_seconds: float = _opt(10.0, "how much stylus history the daemon keeps for captures (s)", lo=1.0, hi=600.0)
     read_period_ms: float = _opt(4.0, "serial/pty ports: read every this many ms, taking every frame buffered (fewer wake-ups: less CPU, frames up to this much later); 0: a wake-up per frame; a ?read_period_ms= in the URL wins", lo=0.0, hi=50.0)
 
-    def make_reader(self):
-        """The ``DeviceReader`` these settings describe (not started)."""
-        from hapticalign.drivers import DeviceReader
+    reader_process: bool = _opt(True, "read the device in a process of its own (drivers.reader_process), so a busy daemon never makes the device drop frames; false: a thread of the daemon")
 
+    def make_reader(self):
+        """The device reader these settings describe (not started)."""
+        from hapticalign.drivers import DeviceReader
+        from hapticalign.drivers.reader_process import ProcessReader
+
+        options = {"debounce_ms": self.debounce_ms, "reconnect_backoff": (0.1, 2.0),
+                   "open_options": {"read_period_ms": self.read_period_ms}}
+        if self.reader_process:
+            return ProcessReader(self.url, **options)
         # no ring in the reader: the daemon files every state in its own history (ring_seconds long)
-        return DeviceReader(self.url, debounce_ms=self.debounce_ms, ring_seconds=0,
-                            reconnect_backoff=(0.1, 2.0), open_options={"read_period_ms": self.read_period_ms})
+        return DeviceReader(self.url, ring_seconds=0, **options)
 
 
 @dataclass

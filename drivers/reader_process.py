@@ -1,0 +1,282 @@
+"""A ``DeviceReader`` in a process of its own, so nothing in the host process can starve it.
+
+In one process the reader thread needs the interpreter lock after every read; while other
+threads hold it (a flood of payloads being parsed, an estimate), the port is not read, the
+device's buffer fills and frames are lost. Here a child process (``python -m
+hapticalign.drivers.reader_process``) runs the reader: it reads, stamps, decodes and debounces
+exactly as ``DeviceReader`` does, and writes every event into a pipe. The host's thread takes them
+from the pipe and hands them to its listeners; when the host is slow, events wait in the pipe (1
+MiB: about 6 s of 1 kHz states), never in the device. The child's stats come every 0.2 s.
+
+Records on the pipe: one type byte, a u32 length, the body. States are packed binary (T_D_P as
+the wire gives it: metres and R_D_P column-major, both clocks, buttons, flags, sequence, joints);
+button edges and events are a state plus button and level; connection events and stats are JSON.
+"""
+from __future__ import annotations
+
+import fcntl
+import json
+import logging
+import math
+import os
+import signal
+import struct
+import subprocess
+import sys
+import threading
+import time
+from typing import Callable
+
+import numpy as np
+
+from hapticalign.drivers.decoded_state import DecodedStylusState, rotation_cm
+from hapticalign.drivers.events import ButtonEdge, ButtonEvent, ConnectionEvent
+from hapticalign.threads import named_thread
+
+log = logging.getLogger("hapticalign.drivers")
+
+PIPE_BYTES = 1 << 20
+STATS_EVERY_S = 0.2
+_HEAD = struct.Struct("<cI")
+_STATE = struct.Struct("<qq3d9dHHIB6d")
+_BUTTON = struct.Struct("<BB")
+_NAN6 = (math.nan,) * 6
+_F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
+
+
+def _pack_state(s) -> bytes:
+    j = s.joints_rad
+    return _STATE.pack(int(s.device_time_ns), int(s.host_time_ns), *[float(v) for v in s.position],
+                       *[float(v) for v in rotation_cm(s)], int(s.buttons) & 0xFFFF, int(s.flags) & 0xFFFF,
+                       int(s.sequence) & 0xFFFFFFFF, 0 if j is None else 1, *(_NAN6 if j is None else [float(v) for v in j]))
+
+
+def _unpack_state(body: bytes, offset: int = 0) -> DecodedStylusState:
+    v = _STATE.unpack_from(body, offset)
+    return DecodedStylusState(v[0], v[1], np.array(v[2:5]), None, v[14], v[15], v[16],
+                              np.array(v[18:24]) if v[17] else None, rotation_cm=tuple(v[5:14]))
+
+
+# ----------------------------------------------------------------------------- the host's side
+
+class ProcessReader:
+    """``DeviceReader``'s interface (listeners, start/stop, connected, latest, stats, frame_age_s,
+    ``nice``, ``report_edges``) over a reader in a child process. ``reader_options`` go to the
+    child's ``DeviceReader`` (JSON-able: ``debounce_ms``, ``reconnect_backoff``, ``open_options``)."""
+
+    def __init__(self, url: str, **reader_options) -> None:
+        self.url = url
+        self.options = reader_options
+        self.report_edges = False
+        self.nice: int | None = None
+        self.priority = "unchanged"
+        self.last_error = ""
+        self._listeners: list = []
+        self._lock = threading.Lock()
+        self._proc: subprocess.Popen | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._connected = False
+        self._last_state = None
+        self.last_frame_ns = 0
+        self._awaiting_since = 0
+        self._last_close = ""
+        self._stats: dict = {}
+        self._listener_errors = 0
+        self.restarts = 0
+
+    def add_listener(self, fn: Callable) -> None:
+        with self._lock:
+            self._listeners = self._listeners + [fn]
+
+    def remove_listener(self, fn: Callable) -> None:
+        with self._lock:
+            self._listeners = [f for f in self._listeners if f is not fn]
+
+    def _emit(self, event) -> None:
+        for fn in self._listeners:
+            try:
+                fn(event)
+            except Exception:
+                self._listener_errors += 1
+                log.exception("listener %r failed on %s", fn, type(event).__name__)
+
+    # -- lifecycle
+    def start(self) -> "ProcessReader":
+        if self._thread is None:
+            self._stop.clear()
+            self._thread = named_thread(self._run, f"device-reader-pipe {self.url}", "ha-reader")
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._end_child()
+        t, self._thread = self._thread, None
+        if t is not None:
+            t.join(timeout=3.0)
+
+    def __enter__(self) -> "ProcessReader":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    @property
+    def connected(self) -> bool:
+        return self._connected
+
+    def latest(self):
+        return self._last_state
+
+    def frame_age_s(self, now: int | None = None) -> float | None:
+        """Seconds since the last state was read (or since the port opened, if none came since);
+        None while the port is closed."""
+        if not self._connected:
+            return None
+        now = time.monotonic_ns() if now is None else now
+        return (now - max(self.last_frame_ns, self._awaiting_since)) / 1e9
+
+    def stats(self) -> dict:
+        out = dict(self._stats)
+        out.update(connected=self._connected, listener_errors=out.get("listener_errors", 0) + self._listener_errors,
+                   priority=self.priority, last_error=self.last_error or out.get("last_error", ""),
+                   reader_process_restarts=self.restarts)
+        return out
+
+    # -- the child
+    def _spawn(self) -> int:
+        r, w = os.pipe()
+        try:
+            fcntl.fcntl(w, _F_SETPIPE_SZ, PIPE_BYTES)
+        except OSError:
+            pass   # the system's pipe-max-size: a smaller pipe only means less slack
+        args = json.dumps({"url": self.url, "options": self.options, "report_edges": self.report_edges, "nice": self.nice,
+                           "fd": w})
+        self._proc = subprocess.Popen([sys.executable, "-m", "hapticalign.drivers.reader_process", args],
+                                      pass_fds=(w,), stdin=subprocess.PIPE, close_fds=True)
+        os.close(w)
+        return r
+
+    def _end_child(self) -> None:
+        proc = self._proc
+        if proc is None or proc.poll() is not None:
+            return
+        try:
+            proc.stdin.close()   # the child stops at EOF on its stdin, and closes the port
+            proc.wait(timeout=2.0)
+        except (OSError, subprocess.TimeoutExpired):
+            proc.kill()
+            proc.wait(timeout=2.0)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            fd = self._spawn()
+            try:
+                self._pump(os.fdopen(fd, "rb", buffering=PIPE_BYTES))
+            except Exception as exc:
+                self.last_error = f"{self.url}: reader process: {type(exc).__name__}: {exc}"
+                log.warning("%s", self.last_error)
+            self._end_child()
+            if self._connected:
+                self._connected = False
+                self._emit(ConnectionEvent(False, self.url, "reader process ended", time.monotonic_ns()))
+            if not self._stop.is_set():
+                self.restarts += 1
+                self.last_error = f"{self.url}: reader process ended (exit {self._proc.returncode}); restarting"
+                log.warning("%s", self.last_error)
+                self._stop.wait(0.5)
+
+    def _pump(self, pipe) -> None:
+        read = pipe.read
+        with pipe:
+            while True:
+                head = read(_HEAD.size)
+                if len(head) < _HEAD.size:
+                    return   # the child is gone
+                kind, n = _HEAD.unpack(head)
+                body = read(n)
+                if len(body) < n:
+                    return
+                if kind == b"S":
+                    s = _unpack_state(body)
+                    self._last_state, self.last_frame_ns = s, s.host_time_ns
+                    self._emit(s)
+                elif kind in (b"E", b"B"):
+                    button, pressed = _BUTTON.unpack_from(body)
+                    s = _unpack_state(body, _BUTTON.size)
+                    cls = ButtonEdge if kind == b"E" else ButtonEvent
+                    self._emit(cls(button, bool(pressed), s.device_time_ns, s.host_time_ns, s))
+                elif kind == b"C":
+                    c = json.loads(body)
+                    if c["connected"]:
+                        if self._last_close != "stalled":
+                            self._awaiting_since = int(c["host_time_ns"])
+                    else:
+                        self._last_close = c["reason"]
+                    self._connected = bool(c["connected"])
+                    self._emit(ConnectionEvent(bool(c["connected"]), c["url"], c["reason"], int(c["host_time_ns"])))
+                elif kind == b"T":
+                    st = json.loads(body)
+                    self.priority = st.get("priority", self.priority)
+                    self._stats = st
+
+
+# ----------------------------------------------------------------------------- the child's side
+
+def _child(spec: dict) -> int:
+    from hapticalign.drivers.reader import DeviceReader
+
+    fd = int(spec["fd"])
+    lock = threading.Lock()
+
+    def send(kind: bytes, body: bytes) -> None:
+        data = _HEAD.pack(kind, len(body)) + body
+        with lock:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+
+    def on_event(ev) -> None:
+        try:
+            forward(ev)
+        except BrokenPipeError:
+            done.set()   # the host is gone: stop
+
+    def forward(ev) -> None:
+        if isinstance(ev, ButtonEdge):
+            send(b"E", _BUTTON.pack(ev.button, ev.pressed) + _pack_state(ev.state))
+        elif isinstance(ev, ButtonEvent):
+            send(b"B", _BUTTON.pack(ev.button, ev.pressed) + _pack_state(ev.state))
+        elif isinstance(ev, ConnectionEvent):
+            send(b"C", json.dumps({"connected": ev.connected, "url": ev.url, "reason": ev.reason,
+                                   "host_time_ns": ev.host_time_ns}).encode())
+        else:
+            send(b"S", _pack_state(ev))
+
+    opts = dict(spec.get("options") or {})
+    if "reconnect_backoff" in opts:
+        opts["reconnect_backoff"] = tuple(opts["reconnect_backoff"])
+    reader = DeviceReader(spec["url"], ring_seconds=0, report_edges=bool(spec.get("report_edges")), **opts)
+    reader.nice = spec.get("nice")
+    done = threading.Event()
+    reader.add_listener(on_event)
+    signal.signal(signal.SIGTERM, lambda *a: done.set())
+    threading.Thread(target=lambda: (sys.stdin.buffer.read(), done.set()), daemon=True).start()
+    reader.start()
+    try:
+        while not done.wait(STATS_EVERY_S):
+            send(b"T", json.dumps(reader.stats(), default=str).encode())
+    except BrokenPipeError:
+        pass   # the host is gone
+    finally:
+        reader.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # the host's Ctrl-C stops the host, which stops us
+    try:
+        sys.exit(_child(json.loads(sys.argv[1])))
+    except BrokenPipeError:
+        sys.exit(0)
