@@ -115,7 +115,7 @@ def _pct(values, q):
 def run(args) -> int:
     import zenoh
 
-    from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+    from hapticalign.zenoh_config import build_config, loopback_endpoint
     from hapticalign.sim_devices.physical import NoiseProfile
     from hapticalign.sim_devices.physical.scenario import Scenario
     from hapticalign.sim_devices.timeline import Timeline, TimelineScenario

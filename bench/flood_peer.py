@@ -49,7 +49,7 @@ def plan(small: int, mb1: int, mb10: int) -> list[str]:
 def main(argv=None) -> int:
     import zenoh
 
-    from hapticalign.daemon.zenoh_config import build_config
+    from hapticalign.zenoh_config import build_config
 
     ap = argparse.ArgumentParser(prog="flood_peer")
     ap.add_argument("endpoint")

@@ -20,7 +20,7 @@ import time
 def main(argv=None) -> int:
     import zenoh
 
-    from hapticalign.daemon.zenoh_config import build_config
+    from hapticalign.zenoh_config import build_config
 
     ap = argparse.ArgumentParser(prog="python -m hapticalign.bench.pose_listener")
     ap.add_argument("--connect", required=True, help="zenoh endpoint of the daemon")

@@ -210,7 +210,7 @@ class Monitor:
     def __init__(self, router_port: int, prefix: str):
         import zenoh
 
-        from hapticalign.daemon.zenoh_config import build_config
+        from hapticalign.zenoh_config import build_config
 
         self.zenoh = zenoh
         self.prefix = prefix
@@ -336,7 +336,7 @@ class Soak:
     def __init__(self, workdir: Path, *, seed: int = 1, touch_hz: float = 250.0, log=print):
         import zenoh
 
-        from hapticalign.daemon.zenoh_config import build_config
+        from hapticalign.zenoh_config import build_config
 
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)

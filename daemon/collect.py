@@ -84,7 +84,7 @@ class Collector:
     def start(self) -> "Collector":
         import zenoh
 
-        from hapticalign.daemon.zenoh_config import build_config
+        from hapticalign.zenoh_config import build_config
 
         if self._reader is None:
             if not self.cfg.device.url:

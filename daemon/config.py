@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hapticalign.conventions import WORLD_CONVENTIONS
+from hapticalign.drivers import DeviceReader
+from hapticalign.drivers.url import check_url
 from hapticalign.errors import ConfigError
 
 DEFAULT_CONFIG_PATH = Path("/etc/hapticalign/hapticalign.toml")
@@ -40,8 +42,6 @@ class DeviceConfig:
 
     def make_reader(self):
         """The ``DeviceReader`` these settings describe (not started)."""
-        from hapticalign.drivers import DeviceReader
-
         # no ring in the reader: the daemon files every state in its own history (ring_seconds long)
         return DeviceReader(self.url, debounce_ms=self.debounce_ms, ring_seconds=0,
                             reconnect_backoff=(0.1, 2.0), open_options={"read_period_ms": self.read_period_ms})
@@ -226,8 +226,6 @@ def apply_overrides(cfg: DaemonConfig, values: dict, *, source: str, from_text: 
                 value_ok = _coerce(f"{name}.{key}", v, st, smeta, from_text=from_text)
                 if (name, key) == ("device", "url") and value_ok:
                     # a URL that can never open is a configuration error, not a device to wait for
-                    from hapticalign.drivers.url import check_url
-
                     check_url(value_ok)
                 setattr(sub, key, value_ok)
         else:

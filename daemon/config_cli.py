@@ -79,7 +79,7 @@ def check_file(path: str, *, environ: dict | None = None):
     """(effective DaemonConfig, warnings); raises ConfigError naming the key."""
     cfg = load_config(path, environ=environ)
     if cfg.zenoh.config_file:
-        from hapticalign.daemon.zenoh_config import build_config
+        from hapticalign.zenoh_config import build_config
 
         build_config(cfg.zenoh.config_file, cfg.zenoh.connect, cfg.zenoh.listen, cfg.zenoh.mode)
     return cfg, warnings_for(cfg)

@@ -215,7 +215,7 @@ def _read_session(path: Path) -> dict:
 def run_demo(args) -> dict:
     """Run the demo; returns the result object (``ok`` False with ``error`` when a part failed)."""
     from hapticalign.daemon import payloads
-    from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+    from hapticalign.zenoh_config import build_config, loopback_endpoint
     from hapticalign.sim_devices.scene_args import open_session
 
     t_start = time.monotonic()

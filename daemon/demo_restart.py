@@ -15,7 +15,7 @@ import sys
 import threading
 import time
 
-from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.scene_args import open_session
 from hapticalign.processes import stop_process
 

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from hapticalign.daemon.keys import DEFAULT_PORT, KEYS_ROOT
 from hapticalign.errors import HapticAlignError
+from hapticalign.zenoh_config import build_config
 
 
 class NoDaemon(HapticAlignError):
@@ -40,8 +41,6 @@ def client_config_path(args) -> Path | None:
 def open_session(args):
     """(zenoh session, what it authenticates with) for the operator's command line ``args``."""
     import zenoh
-
-    from hapticalign.daemon.zenoh_config import build_config
 
     path = client_config_path(args)
     if path is not None:

@@ -41,7 +41,7 @@ from hapticalign.daemon.service_lifecycle import LifecycleMixin
 from hapticalign.daemon.session import CalibrationSession
 from hapticalign.daemon.speculation import EstimateMemo
 from hapticalign.daemon.streams import ClockOffset, SampleBuffer
-from hapticalign.daemon.zenoh_config import UNAUTHENTICATED_WARNING, build_config, security
+from hapticalign.zenoh_config import UNAUTHENTICATED_WARNING, build_config, security
 from hapticalign.drivers.events import ButtonEdge
 from hapticalign.drivers.protocol import fill_quats, rotation_cm
 from hapticalign.errors import ConfigError, EstimationError, HapticAlignError, InputError

@@ -36,7 +36,7 @@ def zenoh_config(cfg, zenoh_config_file=None, connect=()):
     from types import SimpleNamespace
 
     from hapticalign.daemon.operator import client_config_path
-    from hapticalign.daemon.zenoh_config import build_config
+    from hapticalign.zenoh_config import build_config
 
     path = client_config_path(SimpleNamespace(zenoh_config=zenoh_config_file, station=cfg.station))
     if path is not None:

@@ -2,7 +2,7 @@
 the daemon through it, with the zenoh API's keys and payloads (``gateway/protocol.py``).
 
 One asyncio loop serves every connection; one zenoh session (from the project's one builder,
-``hapticalign.daemon.zenoh_config.build_config``, so a zenoh config file with TLS or access
+``hapticalign.zenoh_config.build_config``, so a zenoh config file with TLS or access
 control applies here as it does to the daemon) carries their traffic to the daemon. Per connection:
 a token bucket on incoming frames (a flood is refused, then closed), a bound on the bytes waiting
 to go out (a reader that does not keep up is closed, never allowed to grow the gateway's memory or

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 
 from hapticalign.errors import ConfigError
+from hapticalign.zenoh_config import build_config
 
 NOISE_PROFILES = ("low", "default", "field", "legacy", "none")
 
@@ -82,8 +83,6 @@ def scenario_from_args(args):
 
 
 def zenoh_config_from_args(args):
-    from hapticalign.daemon.zenoh_config import build_config
-
     return build_config(args.zenoh_config, connect=args.connect, listen=args.listen)
 
 

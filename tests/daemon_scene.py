@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from hapticalign.sim_devices import xr_frames
-from hapticalign.daemon.zenoh_config import build_config
+from hapticalign.zenoh_config import build_config
 
 
 class XrFeeder:

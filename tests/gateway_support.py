@@ -16,7 +16,7 @@ import numpy as np
 
 from daemon_scene import DaemonProcess, LoggedProcess
 from hapticalign.sim_devices import xr_frames
-from hapticalign.daemon.zenoh_config import loopback_endpoint
+from hapticalign.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.touch import SimTouch
 

@@ -94,7 +94,7 @@ class Client:
     def __init__(self, endpoint: str, prefix: str):
         import zenoh
 
-        from hapticalign.daemon.zenoh_config import build_config
+        from hapticalign.zenoh_config import build_config
 
         self.session = zenoh.open(build_config(connect=[endpoint]))
         self.prefix = prefix

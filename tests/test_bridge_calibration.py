@@ -20,7 +20,7 @@ import pytest
 import zenoh
 
 from hapticalign.daemon.keys import generate
-from hapticalign.daemon.zenoh_config import build_config, free_tcp_port
+from hapticalign.zenoh_config import build_config, free_tcp_port
 from tests.bridge_support import build_stub_bridge, needs_cc, sample_line
 from tests.service_support import Daemon
 

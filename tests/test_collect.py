@@ -13,7 +13,7 @@ from hapticalign import cli
 from hapticalign.daemon.collect import Collector, simulate_recordings
 from hapticalign.daemon.config import load_config
 from hapticalign.daemon.replay import load_session
-from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.errors import RecordingError
 from hapticalign.models.estimators import get_estimator
 from hapticalign.models.network import dataset

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from hapticalign.daemon.zenoh_config import loopback_endpoint
+from hapticalign.zenoh_config import loopback_endpoint
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from daemon_scene import DaemonProcess
 from hapticalign.core import Pose
-from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.touch import SimTouch
 
 pytestmark = pytest.mark.timeout(60)

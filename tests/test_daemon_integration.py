@@ -16,7 +16,7 @@ from frame_fixtures import quat_matrix
 from physics import accepted_presses, assert_pose_explains_presses, base_pose_internal
 from hapticalign.core import Pose, pose_error
 from hapticalign.daemon.recording_reader import read_recording
-from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.scene import Scene

@@ -20,7 +20,7 @@ from hapticalign.core import pose_error
 from hapticalign.daemon import payloads
 from hapticalign.daemon.payloads import pose_from_message
 from hapticalign.daemon.recording_reader import read_recording
-from hapticalign.daemon.zenoh_config import loopback_endpoint
+from hapticalign.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario

@@ -20,7 +20,7 @@ from mcap.reader import make_reader
 
 from daemon_scene import DaemonProcess
 from physics import base_pose_internal
-from hapticalign.daemon.zenoh_config import build_config, free_tcp_port, loopback_endpoint
+from hapticalign.zenoh_config import build_config, free_tcp_port, loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.scene import Scene

@@ -236,7 +236,7 @@ def test_gateway_joins_an_authenticated_station_with_its_client_keys_and_not_wit
 
     from daemon_scene import DaemonProcess
     from hapticalign.daemon.keys import generate
-    from hapticalign.daemon.zenoh_config import free_tcp_port
+    from hapticalign.zenoh_config import free_tcp_port
 
     port = free_tcp_port()
     keys = tmp_path / "keys" / "lab1"

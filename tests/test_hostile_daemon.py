@@ -19,7 +19,7 @@ from daemon_scene import XrFeeder
 from test_daemon_integration import TOUCH_HZ, Listener, start_daemon, wait_ready
 from hapticalign.core import pose_error
 from hapticalign.daemon.payloads import pose_from_message
-from hapticalign.daemon.zenoh_config import loopback_endpoint
+from hapticalign.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario

@@ -18,7 +18,7 @@ import pytest
 
 from service_support import Client, Daemon, NotifyReceiver
 from touch_placeholder import PlaceholderScenario
-from hapticalign.daemon.zenoh_config import loopback_endpoint
+from hapticalign.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.touch import SimTouch
 
 pytestmark = pytest.mark.timeout(90)

@@ -12,7 +12,7 @@ import time
 import zenoh
 
 from hapticalign.daemon.recording_reader import read_recording
-from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+from hapticalign.zenoh_config import build_config, loopback_endpoint
 
 STATION = "test-rec-kill"
 

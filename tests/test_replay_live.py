@@ -12,7 +12,7 @@ import pytest
 from hapticalign.daemon.config import load_config
 from hapticalign.daemon.replay import load_session, replay
 from hapticalign.daemon.service import Daemon
-from hapticalign.daemon.zenoh_config import loopback_endpoint
+from hapticalign.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.replay import RecordedStylus, xr_payload
 
 pytestmark = pytest.mark.timeout(90)

@@ -7,7 +7,7 @@ import uuid
 import pytest
 import zenoh
 
-from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.touch import SimTouch
 from service_support import Client, Daemon, preexec

@@ -10,7 +10,7 @@ import pytest
 from hapticalign.daemon.recorder import SessionRecorder
 from hapticalign.daemon.recording_reader import read_recording
 from hapticalign.daemon.salvage import whole_prefix
-from hapticalign.daemon.zenoh_config import loopback_endpoint
+from hapticalign.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.touch import SimTouch
@@ -152,7 +152,7 @@ def test_full_disk_mid_session_calibration_goes_on_and_no_half_written_file(tmp_
     the unit's MemoryDenyWriteExecute=yes), a whole calibration through."""
     import zenoh
 
-    from hapticalign.daemon.zenoh_config import build_config
+    from hapticalign.zenoh_config import build_config
     from hapticalign.sim_devices.scene import Scene
 
     sc = Scenario(9, n_presses=6, noise=NoiseProfile.low(), move_s=(0.5, 0.7), hold_s=0.4, lead_in_s=0.5)

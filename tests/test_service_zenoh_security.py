@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from hapticalign.daemon.zenoh_config import LOOPBACK_LISTEN, build_config, free_tcp_port
+from hapticalign.zenoh_config import LOOPBACK_LISTEN, build_config, free_tcp_port
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "systemd" / "zenoh-lab-tls.json5"

@@ -10,7 +10,7 @@ import zenoh
 
 from frame_fixtures import MIRROR_Z, internal_from_app, quat_matrix
 from hapticalign.daemon import payloads
-from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.physical.noise import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario

@@ -12,7 +12,7 @@ import numpy as np
 import zenoh
 
 from hapticalign import conventions
-from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.drivers import ButtonEvent, DeviceReader
 from hapticalign.sim_devices.physical.noise import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario

@@ -60,7 +60,7 @@ def test_short_soak_survives_every_fault(tmp_path):
 
 def test_daemon_zenoh_config_has_no_shared_memory():
     """The daemon's built-in zenoh config turns SHM off; other processes keep zenoh's default."""
-    from hapticalign.daemon.zenoh_config import build_config
+    from hapticalign.zenoh_config import build_config
 
     assert build_config(shared_memory=False).get_json("transport/shared_memory/enabled") == "false"
     assert build_config().get_json("transport/shared_memory/enabled") == "true"

@@ -16,7 +16,7 @@ import pytest
 import zenoh
 
 from hapticalign.daemon.keys import generate
-from hapticalign.daemon.zenoh_config import build_config, free_tcp_port, loopback_endpoint
+from hapticalign.zenoh_config import build_config, free_tcp_port, loopback_endpoint
 from tests.service_support import Client, Daemon
 
 pytestmark = pytest.mark.timeout(120)

@@ -15,6 +15,7 @@ import time
 import tty
 
 from hapticalign.sim_devices.touch.faults import parse_faults
+from hapticalign.threads import raise_priority
 from hapticalign.sim_devices.worker import SimWorker
 from hapticalign.sim_devices.touch.source import FrameSource
 
@@ -146,8 +147,6 @@ class SimTouch(SimWorker):
 
     def _run(self) -> None:
         if self.nice is not None:
-            from hapticalign.threads import raise_priority
-
             raise_priority(self.nice)
         src = self.source
         while not self._stop.is_set() and not src.finished:

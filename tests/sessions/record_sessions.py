@@ -45,7 +45,7 @@ def record(name: str, kwargs: dict, out_dir: Path) -> Path:
 
     from hapticalign.daemon.config import load_config
     from hapticalign.daemon.service import Daemon
-    from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+    from hapticalign.zenoh_config import build_config, loopback_endpoint
     from hapticalign.sim_devices.physical import Scenario
     from hapticalign.sim_devices.scene import Scene
 
