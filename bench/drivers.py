@@ -29,6 +29,9 @@ import numpy as np
 from hapticalign.core import Pose, StylusState
 from hapticalign.drivers import protocol as p
 from hapticalign.drivers.reader import DeviceReader
+from hapticalign.drivers import vectors
+from hapticalign.sim_devices.physical import Scenario
+from hapticalign.sim_devices.touch import FrameSource, SimTouch
 
 
 
@@ -188,10 +191,7 @@ def bench_random(mb: float, seed: int) -> dict:
 
 def bench_decode_only(n: int, seed: int) -> dict:
     """Decoding alone (bytes -> StylusState, no I/O, no thread), on frames from the scenario."""
-    from hapticalign.drivers.handler_sim import make_scenario
-    from hapticalign.sim_devices.touch import FrameSource
-
-    src = FrameSource(make_scenario(seed), 1000.0)
+    src = FrameSource(Scenario(seed), 1000.0)
     src.start(0)
     chunks = []
     while len(chunks) < n:
@@ -213,11 +213,9 @@ def _random_frame(rng, seq: int) -> p.Frame:
 
 def bench_interleaved(n: int, seed: int) -> dict:
     rng = np.random.default_rng(seed + 1)
-    # the same vectors as docs/protocol-vectors.json (a test keeps the file equal to build()), which
+    # the same vectors as docs/protocol-vectors.json (a test keeps the file equal to vectors.build()), which
     # an installed wheel does not carry
-    from hapticalign.drivers.vectors import build
-
-    vec = build()["vectors"]
+    vec = vectors.build()["vectors"]
     intact = [bytes.fromhex(v["hex"]) for v in vec if v["kind"] == "frame" and "fields" in v]
     stream = bytearray()
     sent = []
@@ -246,12 +244,9 @@ def bench_interleaved(n: int, seed: int) -> dict:
 
 
 def bench_replug(cycles: int, seed: int) -> dict:
-    from hapticalign.drivers.handler_sim import make_scenario
-    from hapticalign.sim_devices.touch import SimTouch
-
     with tempfile.TemporaryDirectory() as tmp:
         link = os.path.join(tmp, "touch")
-        sim = SimTouch(make_scenario(seed), 1000.0, link=link).start()
+        sim = SimTouch(Scenario(seed), 1000.0, link=link).start()
         first_after = {}
         lock = threading.Lock()
 

@@ -1,7 +1,7 @@
 """hapticalign.drivers: the stylus device layer.
 
-``open_device(url)`` opens any transport (serial path, pty, loop://, socket://, hid://, sim://)
-and returns a ``StylusDevice`` whose ``recv`` gives ``core.StylusState`` in SI units and {D};
+``open_device(url)`` opens any transport (serial path, pty, loop://, socket://, hid://, unix://,
+and sim://, which ``hapticalign.sim_devices`` registers) and returns a ``StylusDevice`` whose ``recv`` gives ``core.StylusState`` in SI units and {D};
 ``DeviceReader`` keeps one open on a thread, with reconnects, debounced ``ButtonEvent``s,
 ``ConnectionEvent``s, a ring buffer (``state_at``, ``speed``) and counters. The wire format is in
 ``hapticalign.drivers.protocol`` and docs/protocol.md.

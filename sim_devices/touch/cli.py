@@ -11,6 +11,7 @@ import sys
 import threading
 
 from hapticalign.errors import ConfigError
+from hapticalign.sim_devices.physical import Scenario
 from hapticalign.sim_devices.touch.faults import __doc__ as FAULTS_DOC
 from hapticalign.sim_devices.touch.faults import parse_faults
 from hapticalign.sim_devices.touch.pty_touch import CLOCKS, SimTouch
@@ -39,15 +40,13 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from hapticalign.drivers.handler_sim import make_scenario
-
     if args.rate <= 0:
         raise ConfigError(f"--rate must be > 0, got {args.rate}")
     faults = parse_faults(args.faults)
     kwargs = {"n_presses": args.presses}
     if args.placement:
         kwargs["placement"] = args.placement
-    scenario = make_scenario(args.seed, **kwargs)
+    scenario = Scenario(args.seed, **kwargs)
     sim = SimTouch(scenario, args.rate, faults, link=args.link, seed=args.seed, clock=args.clock,
                    loop=not args.once, joints=not args.no_joints)
     if args.precompute:
