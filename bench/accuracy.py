@@ -126,7 +126,7 @@ class Condition:
 
 
 def simulate(protocol: str, rng: np.random.Generator, n: int, profile: str | None = None, **kw) -> list:
-    from hapticalign.models.network.dataset import paper_user
+    from hapticalign.sim_devices.training_data import paper_user
     from hapticalign.sim_devices import physical
 
     if profile is not None:
@@ -155,12 +155,13 @@ def paper_split(card: dict, n: int, rng: np.random.Generator, quick: bool) -> tu
     (Condition against the QR label — what the paper measured —, Condition against the true pose)
     sharing one results dict, and the dataset's meta."""
     from hapticalign.models.network import dataset
+    from hapticalign.sim_devices import training_data
 
     d = card["data"]
     if d.get("source") not in ("simulator", "simulator collections") or d.get("profile") != "paper":
         raise HapticAlignError(f"the paper split is rebuilt from a simulated paper dataset; this card's is {d.get('source')!r}")
     per_group = QUICK_SPLIT_SAMPLES_PER_GROUP if quick else d["samples_per_group"]
-    src = dataset.SimulatorSource(profile="paper", groups=d["groups"], seed=d["seed"], duration_s=d["duration_s"],
+    src = training_data.SimulatorSource(profile="paper", groups=d["groups"], seed=d["seed"], duration_s=d["duration_s"],
                                   augmentation=d.get("augmentation") or "sessions")
     ds = dataset.build(src, per_group, seed=d["seed"], split=d["split"], test_fraction=d["test_fraction"], label=d["label"])
     if quick:

@@ -4,7 +4,7 @@ This VM's speed drifts by tens of percent over tens of minutes: an absolute CPU 
 quoted from one hour cannot be compared with another hour's. Beside each absolute figure the bench
 therefore measures, on the same machine minutes later, what the work costs at the least:
 
-- **CPU**: ``python -m hapticalign.bench.baselines reader LINK SECONDS``, a bare reader of the same
+- **CPU**: ``python -m hapticalign.bench.bare_reader LINK SECONDS``, a bare reader of the same
   pty at the same rate: pyserial reads, the protocol's own StreamDecoder decodes, nothing else. Its
   CPU share is the floor any Python reader of that stream pays.
 - **Latency**: the estimator run back to back, in this process, on the presses the daemon itself
@@ -24,6 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
+from hapticalign.core import press_from_json
+from hapticalign.daemon.recording_reader import read_recording
+from hapticalign.models.estimators import get_estimator
+
 
 def cpu_s(pid: int) -> float:
     """User + system CPU seconds of process ``pid`` so far (/proc/<pid>/stat)."""
@@ -34,7 +38,7 @@ def cpu_s(pid: int) -> float:
 
 def bare_reader_cpu(link: str, seconds: float, env=None) -> dict:
     """CPU (% of one core) of a bare reader process on ``link`` over ``seconds``, and its frames/s."""
-    proc = subprocess.Popen([sys.executable, "-m", "hapticalign.bench.baselines", "reader", link, str(seconds + 2.0)],
+    proc = subprocess.Popen([sys.executable, "-m", "hapticalign.bench.bare_reader", link, str(seconds + 2.0)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
         if proc.stdout.readline().strip() != "ready":
@@ -54,9 +58,6 @@ def bare_reader_cpu(link: str, seconds: float, env=None) -> dict:
 
 def recorded_press_sets(files, n_min: int = 6) -> list[list]:
     """Per recorded session, the accepted presses as the estimator got them, each prefix of >= n_min."""
-    from hapticalign.core import press_from_json
-    from hapticalign.daemon.recording_reader import read_recording
-
     sets = []
     for path in files:
         try:
@@ -71,8 +72,6 @@ def recorded_press_sets(files, n_min: int = 6) -> list[list]:
 
 def estimator_back_to_back(method: str, press_sets: list[list], repeats: int = 3) -> dict:
     """Wall time (ms) of ``method`` on each press set, back to back in this process."""
-    from hapticalign.models.estimators import get_estimator
-
     est = get_estimator(method)
     times = []
     for _ in range(repeats):
@@ -87,25 +86,3 @@ def estimator_back_to_back(method: str, press_sets: list[list], repeats: int = 3
 
 def ratio(value, baseline):
     return None if value is None or not baseline else round(float(value) / float(baseline), 2)
-
-
-def _reader_main(link: str, seconds: float) -> int:
-    import serial
-
-    from hapticalign.drivers.protocol import StreamDecoder
-
-    port = serial.serial_for_url(link, timeout=0.05)
-    dec = StreamDecoder()
-    print("ready", flush=True)
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < seconds:
-        dec.feed(port.read(max(1, port.in_waiting)))
-    port.close()
-    print(json.dumps({"frames": dec.frames, "crc_failures": dec.crc_failures, "seconds": time.monotonic() - t0}))
-    return 0
-
-
-if __name__ == "__main__":
-    if len(sys.argv) == 4 and sys.argv[1] == "reader":
-        sys.exit(_reader_main(sys.argv[2], float(sys.argv[3])))
-    sys.exit("usage: python -m hapticalign.bench.baselines reader LINK SECONDS")

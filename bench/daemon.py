@@ -37,6 +37,12 @@ import numpy as np
 
 from hapticalign.bench import baselines
 from hapticalign.bench.baselines import cpu_s, ratio
+from hapticalign.daemon.recording_reader import read_recording
+from hapticalign.sim_devices.physical import NoiseProfile
+from hapticalign.sim_devices.physical.scenario import Scenario
+from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
+from hapticalign.sim_devices.touch import SimTouch
+from hapticalign.zenoh_config import build_config, loopback_endpoint
 
 
 def add_arguments(parser) -> None:
@@ -114,12 +120,6 @@ def _pct(values, q):
 
 def run(args) -> int:
     import zenoh
-
-    from hapticalign.zenoh_config import build_config, loopback_endpoint
-    from hapticalign.sim_devices.physical import NoiseProfile
-    from hapticalign.sim_devices.physical.scenario import Scenario
-    from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
-    from hapticalign.sim_devices.touch import SimTouch
 
     work = Path(tempfile.mkdtemp(prefix="hapticalign-bench-daemon-"))
     station = "bench" + uuid.uuid4().hex[:6]
@@ -328,8 +328,6 @@ def _daemon_toml(args) -> str:
 
 def _capture_decisions(files) -> dict:
     """Accepted presses and rejections by reason over the recorded sessions (the /capture records)."""
-    from hapticalign.daemon.recording_reader import read_recording
-
     out: dict = {"accepted": 0, "rejected": {}}
     for path in files:
         try:

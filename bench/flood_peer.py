@@ -15,6 +15,8 @@ import json
 import sys
 import time
 
+from hapticalign.zenoh_config import build_config
+
 HUGE = "9" * 5000
 
 
@@ -48,8 +50,6 @@ def plan(small: int, mb1: int, mb10: int) -> list[str]:
 
 def main(argv=None) -> int:
     import zenoh
-
-    from hapticalign.zenoh_config import build_config
 
     ap = argparse.ArgumentParser(prog="flood_peer")
     ap.add_argument("endpoint")

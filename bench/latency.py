@@ -19,6 +19,7 @@ import numpy as np
 
 from hapticalign.models.network import inputs
 from hapticalign.models.network.runtime import DEFAULT_MODEL, NetworkEstimator
+from hapticalign.sim_devices.physical import simulate_press_session
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -38,8 +39,6 @@ def _percentiles(t: list[float]) -> dict:
 
 
 def _sessions(rng, n):
-    from hapticalign.sim_devices.physical import simulate_press_session
-
     out = []
     for _ in range(n):
         sim = simulate_press_session(rng, placement="desk")

@@ -16,11 +16,11 @@ import sys
 import threading
 import time
 
+from hapticalign.zenoh_config import build_config
+
 
 def main(argv=None) -> int:
     import zenoh
-
-    from hapticalign.zenoh_config import build_config
 
     ap = argparse.ArgumentParser(prog="python -m hapticalign.bench.pose_listener")
     ap.add_argument("--connect", required=True, help="zenoh endpoint of the daemon")

@@ -20,6 +20,8 @@ import numpy as np
 
 from hapticalign.daemon.recorder import SessionRecorder
 from hapticalign.daemon.recording_reader import read_recording
+from hapticalign.sim_devices.physical.noise import NoiseProfile
+from hapticalign.sim_devices.physical.scenario import Scenario
 
 
 def add_arguments(parser) -> None:
@@ -32,9 +34,6 @@ def add_arguments(parser) -> None:
 
 def _session_messages(seconds: float):
     """(log_time_ns, kind, message) on the real-time grid, in time order."""
-    from hapticalign.sim_devices.physical.noise import NoiseProfile
-    from hapticalign.sim_devices.physical.scenario import Scenario
-
     sc = Scenario(1, noise=NoiseProfile.default())
     rng = np.random.default_rng(1)
     # One script's poses, reused round-robin: the bench measures the recorder, not the simulator.

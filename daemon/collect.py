@@ -209,7 +209,7 @@ def write_collection(path: str | Path, col, *, metadata: dict | None = None, t0_
 
 def simulate_recordings(out_dir: str | Path, n: int, *, seed: int = 0, duration_s: float = 60.0, profile: str = "desk") -> list[Path]:
     """N simulated collections (the dataset builder's simulator source, same seed) as recordings in ``out_dir``."""
-    from hapticalign.models.network.dataset import SimulatorSource
+    from hapticalign.sim_devices.training_data import SimulatorSource
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -19,7 +19,7 @@ from hapticalign.errors import HapticAlignError
 # command -> (module, help) or {subcommand: (module, help)}
 COMMANDS: dict[str, object] = {
     "estimate": ("hapticalign.models.estimate_cli", "estimate T_W_D from JSON Lines sessions (offline contract)"),
-    "dataset": {"build": ("hapticalign.models.network.dataset_cli", "simulate collection sessions into a training dataset")},
+    "dataset": {"build": ("hapticalign.sim_devices.dataset_cli", "simulate collection sessions into a training dataset")},
     "train": ("hapticalign.models.network.train_cli", "train a network recipe (resumable)"),
     "export": ("hapticalign.models.network.export_cli", "export a checkpoint to ONNX + model card"),
     "device": {"monitor": ("hapticalign.drivers.monitor_cli", "read a stylus device URL and print its frame statistics")},
@@ -46,7 +46,7 @@ COMMANDS: dict[str, object] = {
         "sessions": ("hapticalign.sim_devices.physical.cli", "simulated press sessions as `estimate` input lines (+ truth)"),
         "replay": ("hapticalign.sim_devices.replay", "play a recorded session back live: Touch on a pty + headset on zenoh"),
     },
-    "demo": ("hapticalign.daemon.demo", "scene + daemon as separate processes: 8 scripted presses, truth vs estimate"),
+    "demo": ("hapticalign.demo.run", "scene + daemon as separate processes: 8 scripted presses, truth vs estimate"),
     "recording": {"repair": ("hapticalign.daemon.recording_cli", "repair a session MCAP cut short (SIGKILL, power loss), in place or to a copy")},
     "replay": ("hapticalign.daemon.replay_cli", "replay a recorded session through the capture code; compare decisions and pose"),
     "gateway": {"ws": ("hapticalign.gateway.cli", "WebSocket gateway for XR apps without zenoh: the zenoh API's keys and payloads")},

@@ -28,9 +28,10 @@ import time
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from hapticalign.sim_devices import xr_frames
 from hapticalign.core import Pose
-from hapticalign.daemon.replay import Tolerance
+from hapticalign.daemon.payloads import pose_from_message
+from hapticalign.daemon.replay import Tolerance, difference, load_session, replay
+from hapticalign.sim_devices import xr_frames
 
 LIVE_TOLERANCE = Tolerance(position_mm=1.0, rotation_deg=0.1)
 # A tick samples the script this long after a recorded state's time (ns): safely on the state.
@@ -197,9 +198,6 @@ class LiveReplay:
 
 def compare(live_base_pose: dict | None, offline, tolerance: Tolerance = LIVE_TOLERANCE) -> dict:
     """The live daemon's final base_pose message against an offline ReplayReport."""
-    from hapticalign.daemon.payloads import pose_from_message
-    from hapticalign.daemon.replay import difference
-
     out = {"live": live_base_pose is not None, "offline": offline.estimate is not None,
            "tolerance": {"position_mm": tolerance.position_mm, "rotation_deg": tolerance.rotation_deg}}
     if live_base_pose is None or offline.estimate is None:
@@ -239,7 +237,6 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     import zenoh
 
-    from hapticalign.daemon.replay import load_session, replay
     from hapticalign.sim_devices.scene import wait_for_liveliness
     from hapticalign.sim_devices.scene_args import zenoh_config_from_args
     from hapticalign.sim_devices.xr import install_stop_signals, key_prefix

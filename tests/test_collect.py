@@ -19,6 +19,7 @@ from hapticalign.models.estimators import get_estimator
 from hapticalign.models.network import dataset
 from hapticalign.models.network.mcap_source import McapSource, read_collection
 from hapticalign.sim_devices import xr as simxr
+from hapticalign.sim_devices import training_data
 from hapticalign.sim_devices.physical import NoiseProfile, Scenario
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.touch import SimTouch
@@ -79,7 +80,7 @@ def test_simulated_recordings_give_the_simulators_training_set(recorded):
     d, paths = recorded
     assert len(paths) == 6 and all(p.stat().st_size > 0 for p in paths)
     kw = dict(seed=2, split="group", label="qr")
-    from_sim = dataset.build(dataset.SimulatorSource(profile="desk", groups=6, seed=4, duration_s=20.0), 150, **kw)
+    from_sim = dataset.build(training_data.SimulatorSource(profile="desk", groups=6, seed=4, duration_s=20.0), 150, **kw)
     from_rec = dataset.build(McapSource.from_path(d / "rec"), 150, **kw)
     for k in dataset.REQUIRED:
         assert from_rec[k].shape == from_sim[k].shape, k

@@ -9,7 +9,7 @@ import pytest
 from mcap.reader import make_reader
 from scipy.spatial.transform import Rotation
 
-from hapticalign.daemon.demo import format_summary
+from hapticalign.demo.run import format_summary
 from hapticalign.daemon.recording_reader import read_recording
 from physics import accepted_presses, assert_pose_explains_presses
 

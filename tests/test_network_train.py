@@ -9,6 +9,7 @@ from hapticalign.models.estimators import get_estimator
 from hapticalign.models.network import dataset
 from hapticalign.models.network.export import export
 from hapticalign.models.network.train import TrainConfig, train
+from hapticalign.sim_devices import training_data
 
 from network_fixtures import FixtureSource, random_session
 
@@ -96,7 +97,7 @@ def test_tampered_model_is_refused(tiny_data, tmp_path):
 
 @pytest.mark.parametrize("profile", ["paper", "desk"])
 def test_simulator_collections_build_a_dataset(profile):
-    src = dataset.SimulatorSource(profile=profile, groups=2, seed=4, duration_s=15.0)
+    src = training_data.SimulatorSource(profile=profile, groups=2, seed=4, duration_s=15.0)
     ds = dataset.build(src, 50, seed=4, split="group" if profile == "desk" else "random",
                        label="qr" if profile == "paper" else "true", gross_fraction=0.5)
     assert ds["fingertip_W"].shape == (100, 9, 3) and np.all(np.isfinite(ds["fingertip_W"]))  # untracked rows never drawn
@@ -113,7 +114,7 @@ def test_simulator_collections_build_a_dataset(profile):
 def test_paper_shift_augmentation_is_one_recording_moved_by_each_bias():
     from hapticalign.sim_devices.physical import PAPER_BIASES
 
-    shift = list(dataset.SimulatorSource(profile="paper", groups=3, seed=5, duration_s=10.0).collections())
+    shift = list(training_data.SimulatorSource(profile="paper", groups=3, seed=5, duration_s=10.0).collections())
     (_, a), (_, b), (_, c) = shift
     ok = a.tracked
     np.testing.assert_allclose(b.fingertip_W[ok] - a.fingertip_W[ok], np.broadcast_to(PAPER_BIASES[1] - PAPER_BIASES[0], (ok.sum(), 3)), atol=1e-12)
@@ -123,17 +124,17 @@ def test_paper_shift_augmentation_is_one_recording_moved_by_each_bias():
     np.testing.assert_allclose(qr_error[1], qr_error[0], atol=1e-12)  # one QR measurement, as in the paper
     np.testing.assert_allclose(b.truth.translation - a.truth.translation, PAPER_BIASES[1] - PAPER_BIASES[0], atol=1e-12)
 
-    sessions = list(dataset.SimulatorSource(profile="paper", groups=2, seed=5, duration_s=10.0, augmentation="sessions").collections())
+    sessions = list(training_data.SimulatorSource(profile="paper", groups=2, seed=5, duration_s=10.0, augmentation="sessions").collections())
     errs = [col.truth_qr.translation - col.truth.translation for _, col in sessions]
     assert np.linalg.norm(errs[1] - errs[0]) > 1e-6  # a QR measurement per placement
     with pytest.raises(ConfigError, match="augmentation"):
-        dataset.SimulatorSource(profile="paper", augmentation="mirror")
+        training_data.SimulatorSource(profile="paper", augmentation="mirror")
 
 
 def test_a_rebuilt_dataset_has_the_fingerprint_of_the_first():
     src = dict(profile="paper", groups=2, seed=6, duration_s=8.0)
-    one = dataset.build(dataset.SimulatorSource(**src), 40, seed=6)
-    two = dataset.build(dataset.SimulatorSource(**src), 40, seed=6)
-    other = dataset.build(dataset.SimulatorSource(**src), 40, seed=7)
+    one = dataset.build(training_data.SimulatorSource(**src), 40, seed=6)
+    two = dataset.build(training_data.SimulatorSource(**src), 40, seed=6)
+    other = dataset.build(training_data.SimulatorSource(**src), 40, seed=7)
     assert one["meta"]["fingerprint"] == two["meta"]["fingerprint"] != other["meta"]["fingerprint"]
     assert one["fingertip_quat_W"].shape == (80, 9, 4)

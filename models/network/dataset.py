@@ -5,8 +5,8 @@ the streams of one session sampled periodically while the user moves the stylus 
 (M,), ``hmd_W`` (M, 3), ``fingertip_W`` (M, 3) in {W} (m), ``pen_position_D`` (M, 3) m and
 ``pen_quat_D`` (M, 4) (x, y, z, w) in {D}, ``tracked`` (M,) bool — and the base pose ``truth``
 (T_W_D, a core.Pose) with ``truth_qr`` (T_W_D as the QR code measured it, the paper's label).
-The simulator (``SimulatorSource``) gives them now; a recorded session with the same streams
-trains the same way.
+The simulator gives them (``hapticalign.sim_devices.training_data``: the models part never
+imports the simulator); a recorded session with the same streams trains the same way.
 
 From each collection, ``samples_per_group`` samples of N ∈ {6..9} rows (uniform) are drawn with
 fingertips pairwise more than 3.2 cm apart (``inputs.select_separated``). Stored as one ``.npz``:
@@ -17,89 +17,20 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator, Protocol
 
 import numpy as np
 
-from hapticalign.core import Pose
 from hapticalign.errors import ConfigError, InputError
 from hapticalign.models.network import inputs
-
-PROFILES = ("paper", "desk")
-AUGMENTATIONS = ("shift", "sessions")
 
 
 class CollectionSource(Protocol):
     """Yields ``(group, collection)``: one collection session per base configuration."""
 
     def collections(self) -> Iterator[tuple[int, object]]: ...
-
-
-@dataclass
-class SimulatorSource:
-    """Simulated collection sessions from ``hapticalign.sim_devices.physical``.
-
-    ``paper``: the paper's protocol — one user, the paper's base placement and its 74 translation
-    biases (§2.3). ``augmentation`` says how a bias enters:
-
-    * ``shift`` (the paper's way): one collection at the base placement, recorded once with one QR
-      measurement; each bias is added to that recording's fingertip positions and to both labels
-      (the device moves, the headset stays), so the 74 configurations share one noise realisation.
-    * ``sessions`` (ours, stricter): a separate collection per biased placement, each with its own
-      noise and its own QR measurement.
-
-    ``desk``: a new desk placement (with yaw) and a new simulated user per group.
-    """
-
-    profile: str = "paper"
-    groups: int = 74
-    seed: int = 0
-    duration_s: float = 120.0
-    rate_hz: float = 30.0
-    augmentation: str = "shift"
-
-    def __post_init__(self) -> None:
-        if self.augmentation not in AUGMENTATIONS:
-            raise ConfigError(f"augmentation must be one of {', '.join(AUGMENTATIONS)}, got {self.augmentation!r}")
-
-    def collections(self) -> Iterator[tuple[int, object]]:
-        from hapticalign.sim_devices import physical
-
-        rng = np.random.default_rng([self.seed, PROFILES.index(self.profile)])
-        user = paper_user(self.seed)
-        if self.profile == "paper" and self.augmentation == "shift":
-            col = physical.simulate_collection(
-                rng, placement=physical.paper_base_placement(), user=user, duration_s=self.duration_s,
-                rate_hz=self.rate_hz, noise=physical.NoiseProfile.default(),
-            )
-            for g in range(self.groups):
-                yield g, shifted_collection(col, physical.PAPER_BIASES[g % len(physical.PAPER_BIASES)])
-            return
-        for g in range(self.groups):
-            if self.profile == "paper":
-                placement = physical.sample_placement(rng, "paper", g % len(physical.PAPER_BIASES))
-            else:
-                user = physical.sample_user(rng)
-                placement = physical.sample_placement(rng, "desk", None, user=user)
-            col = physical.simulate_collection(
-                rng, placement=placement, user=user, duration_s=self.duration_s, rate_hz=self.rate_hz,
-                noise=physical.NoiseProfile.default(),
-            )
-            yield g, col
-
-
-def shifted_collection(col, bias_W):
-    """``col`` with the device moved by ``bias_W`` (m, {W}): fingertip positions and both labels
-    shifted, the headset's samples and the stylus in {D} unchanged (the paper's augmentation)."""
-    b = np.asarray(bias_W, dtype=float)
-
-    def move(pose):
-        return Pose(pose.rotation, pose.translation + b)
-
-    return replace(col, fingertip_W=np.asarray(col.fingertip_W, dtype=float) + b, truth=move(col.truth),
-                   truth_qr=move(col.truth_qr))
 
 
 @dataclass
@@ -126,37 +57,6 @@ class PressStream:
             tracked=np.ones(len(presses), dtype=bool),
             truth=truth, truth_qr=truth if truth_qr is None else truth_qr,
         )
-
-
-@dataclass
-class SimulatedPressSource:
-    """Long simulated press sessions (``presses`` still presses each, at spread-out places), one per
-    group, each with a new ``desk`` placement and a new user: what a lab that records its own
-    calibration sessions against a reference pose would train on. Samples are then drawn from each
-    session's presses like from a collection's stream. Labels are the true pose (no QR here)."""
-
-    groups: int = 1000
-    presses: int = 60
-    seed: int = 0
-    profile: str = "desk"
-
-    def collections(self) -> Iterator[tuple[int, object]]:
-        from hapticalign.sim_devices import physical
-
-        rng = np.random.default_rng([self.seed, 11])
-        for g in range(self.groups):
-            sim = physical.simulate_press_session(rng, placement=self.profile, n_presses=self.presses, min_separation_m=0.0)
-            yield g, PressStream.from_presses(sim.presses, sim.truth)
-
-
-def paper_user(seed: int = 0):
-    """The one simulated user of the ``paper`` profile (the paper collected from a single user);
-    the accuracy benchmark's ``paper`` protocol uses the same user. Its grip rotation is the one
-    fitted to the paper's Table 8 (``user.PAPER_GRIP_ROTVEC_DEG``)."""
-    from hapticalign.sim_devices import physical
-    from hapticalign.sim_devices.physical.user import paper_grip
-
-    return paper_grip(physical.sample_user(np.random.default_rng([seed, 101])))
 
 
 def samples_from_collection(rng: np.random.Generator, col, n_samples: int, *, label: str = "qr") -> dict:

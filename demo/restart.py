@@ -15,9 +15,9 @@ import sys
 import threading
 import time
 
-from hapticalign.zenoh_config import build_config, loopback_endpoint
-from hapticalign.sim_devices.scene_args import open_session
 from hapticalign.processes import stop_process
+from hapticalign.sim_devices.scene_args import open_session
+from hapticalign.zenoh_config import build_config, loopback_endpoint
 
 
 def restart_check(daemon_args: list[str], env: dict, prefix: str, final: dict, log_path, timeout_s: float) -> dict:

@@ -1,21 +1,23 @@
-"""``hapticalign dataset build``: simulate collection sessions and write a training dataset (.npz)."""
+"""``hapticalign dataset build``: simulate collection sessions (or read recorded ones) and write a
+training dataset (.npz). Here, above the models part, because it drives the simulator."""
 from __future__ import annotations
 
 import time
 
 from hapticalign.models.network import dataset
 from hapticalign.models.network import mcap_source
+from hapticalign.sim_devices import training_data
 
 
 def add_arguments(p) -> None:
     p.add_argument("--source", choices=("collections", "presses"), default="collections",
                    help="collections: simulated §2.3 collection sessions; presses: long simulated press sessions [collections]")
     p.add_argument("--presses", type=int, default=60, help="presses per session with --source presses [60]")
-    p.add_argument("--profile", choices=dataset.PROFILES, default="paper",
+    p.add_argument("--profile", choices=training_data.PROFILES, default="paper",
                    help="paper: one user, the paper's placement × 74 biases; desk: new placement + user per group")
     p.add_argument("--groups", type=int, default=74, help="collection sessions (base configurations); paper: 74")
     p.add_argument("--samples-per-group", type=int, default=10000, help="samples per configuration (paper: 10,000)")
-    p.add_argument("--augmentation", choices=dataset.AUGMENTATIONS, default="shift",
+    p.add_argument("--augmentation", choices=training_data.AUGMENTATIONS, default="shift",
                    help="paper profile: shift = one recording, each bias added to it (the paper's way); "
                         "sessions = a separate simulated collection per biased placement [shift]")
     p.add_argument("--duration", type=float, default=120.0, help="seconds of stylus motion per collection session")
@@ -35,11 +37,11 @@ def run(args) -> int:
     split = args.split or ("random" if args.profile == "paper" else "group")
     label = args.label or ("qr" if args.profile == "paper" else "true")
     if args.source == "presses":
-        src = dataset.SimulatedPressSource(groups=args.groups, presses=args.presses, seed=args.seed, profile=args.profile)
+        src = training_data.SimulatedPressSource(groups=args.groups, presses=args.presses, seed=args.seed, profile=args.profile)
         label = "true"
     else:
-        src = dataset.SimulatorSource(profile=args.profile, groups=args.groups, seed=args.seed, duration_s=args.duration,
-                                      augmentation=args.augmentation)
+        src = training_data.SimulatorSource(profile=args.profile, groups=args.groups, seed=args.seed, duration_s=args.duration,
+                                            augmentation=args.augmentation)
     src = mcap_source.source_from_args(args) or src
     t0 = time.time()
     ds = dataset.build(src, args.samples_per_group, seed=args.seed, split=split, label=label,

@@ -29,8 +29,15 @@ from pathlib import Path
 
 import numpy as np
 
+from hapticalign.conventions import axis_map
 from hapticalign.core import Pose, pose_error, press_from_json
+from hapticalign.daemon import payloads
+from hapticalign.daemon.recording_reader import read_recording
+from hapticalign.demo.restart import restart_check
 from hapticalign.errors import HapticAlignError
+from hapticalign.models.estimators import get_estimator
+from hapticalign.sim_devices.scene_args import open_session
+from hapticalign.zenoh_config import build_config, loopback_endpoint
 
 DEFAULT_STATION = "demo"
 DEFAULT_METHOD = "geometric"
@@ -159,8 +166,6 @@ def _mm(values) -> list[float | None]:
 
 def _std_to_internal(std_ext) -> list:
     """Per-axis σ published in the CONVENTION's axes -> internal {W} axes (a signed permutation)."""
-    from hapticalign.conventions import axis_map
-
     values = [np.nan if v is None else float(v) for v in std_ext]
     return [None if not np.isfinite(v) else float(v) for v in np.abs(axis_map(CONVENTION)) @ np.array(values)]
 
@@ -178,8 +183,6 @@ def _error_json(est: Pose, truth: Pose) -> dict:
 
 def _reestimate(presses_json: list[dict], methods, truth: Pose) -> dict:
     """Each method on the captured presses (internal {W}); failures are reported, not raised."""
-    from hapticalign.models.estimators import get_estimator
-
     presses = [press_from_json(p, i) for i, p in enumerate(presses_json)]
     out = {}
     for name in methods:
@@ -197,8 +200,6 @@ def _reestimate(presses_json: list[dict], methods, truth: Pose) -> dict:
 
 
 def _read_session(path: Path) -> dict:
-    from hapticalign.daemon.recording_reader import read_recording
-
     rec = read_recording(path)
     captures = [m.message for m in rec.messages("/capture")]
     return {
@@ -214,10 +215,6 @@ def _read_session(path: Path) -> dict:
 
 def run_demo(args) -> dict:
     """Run the demo; returns the result object (``ok`` False with ``error`` when a part failed)."""
-    from hapticalign.daemon import payloads
-    from hapticalign.zenoh_config import build_config, loopback_endpoint
-    from hapticalign.sim_devices.scene_args import open_session
-
     t_start = time.monotonic()
     deadline = t_start + args.timeout
     work = Path(tempfile.mkdtemp(prefix="hapticalign-demo-"))
@@ -308,8 +305,6 @@ def run_demo(args) -> dict:
         if scene_rc not in (0, None):
             raise DemoFailure(f"the scene did not stop cleanly (exit {scene_rc}):\n{_tail(scene_log)}")
         if args.restart:
-            from hapticalign.daemon.demo_restart import restart_check
-
             result["restart"] = restart_check(daemon_args, env, prefix, final, work / "daemon-restart.log",
                                               max(10.0, deadline - time.monotonic()))
             if not result["restart"]["ok"]:
