@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from hapticalign.core import press_from_json
-from hapticalign.daemon.recording_reader import read_recording
+from hapticalign.recording.reader import read_recording
 from hapticalign.models.estimators import get_estimator
 
 

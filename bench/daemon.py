@@ -37,7 +37,7 @@ import numpy as np
 
 from hapticalign.bench import baselines
 from hapticalign.bench.baselines import cpu_s, ratio
-from hapticalign.daemon.recording_reader import read_recording
+from hapticalign.recording.reader import read_recording
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario

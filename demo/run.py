@@ -32,7 +32,7 @@ import numpy as np
 from hapticalign.conventions import axis_map
 from hapticalign.core import Pose, pose_error, press_from_json
 from hapticalign.daemon import payloads
-from hapticalign.daemon.recording_reader import read_recording
+from hapticalign.recording.reader import read_recording
 from hapticalign.demo.restart import restart_check
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import get_estimator

@@ -40,7 +40,9 @@ ALLOWED = {
     ("daemon/replay.py", "hapticalign.models.estimators"),
     ("daemon/collect.py", "hapticalign.zenoh_config"),
     ("daemon/collect.py", "hapticalign.sim_devices.training_data"),  # simulate_recordings belongs in sim_devices
-    ("models/network/mcap_source.py", "hapticalign.daemon.recording_reader"),
+    ("models/network/mcap_source.py", "hapticalign.recording.reader"),
+    ("daemon/recording_pipe.py", "hapticalign.recording.writer"),
+    ("daemon/foxglove_live.py", "hapticalign.recording.writer"),
     # helper "estimators"' files in this round (issue 19 / 17.4): imports to move to module level
     ("models/estimators/noise.py", "hapticalign.errors"),
     ("bench/accuracy.py", "hapticalign.sim_devices.training_data"),
@@ -65,7 +67,7 @@ ALLOWED = {
     ("bench/soak.py", "hapticalign.sim_devices.scene"),
     ("bench/soak.py", "hapticalign.errors"),
     ("bench/soak.py", "hapticalign.zenoh_config"),
-    ("bench/soak.py", "hapticalign.daemon.recording_reader"),
+    ("bench/soak.py", "hapticalign.recording.reader"),
 }
 
 
@@ -76,8 +78,13 @@ def _parts() -> list[str]:
 
 def _modules():
     """(path relative to ROOT, part, dotted module name) of every module of the package."""
-    for f in sorted((ROOT / "hapticalign").glob("*.py")):
-        yield f"hapticalign/{f.name}", "core", "hapticalign" if f.stem == "__init__" else f"hapticalign.{f.stem}"
+    core = [ROOT / "hapticalign"]  # its own modules and real subpackages (e.g. recording/), not the links
+    core_files = [*core[0].glob("*.py"), *(f for d in core[0].iterdir() if d.is_dir() and not d.is_symlink()
+                                              for f in d.rglob("*.py"))]
+    for f in sorted(core_files):
+        rel = f.relative_to(ROOT)
+        dotted = list(rel.with_suffix("").parts)
+        yield rel.as_posix(), "core", ".".join(dotted[:-1] if dotted[-1] == "__init__" else dotted)
     for part in _parts():
         for f in sorted((ROOT / part).rglob("*.py")):
             rel = f.relative_to(ROOT)
