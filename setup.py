@@ -1,7 +1,7 @@
 """One import name, `hapticalign`, over the design's top-level folders.
 
-`daemon/`, `drivers/`, `models/`, `sim_devices/` and `bench/` stay at the top of the tree, where a
-newcomer looks for them, and are reached as `hapticalign.<part>` through committed symlinks
+`daemon/`, `drivers/`, `models/`, `sim_devices/`, `gateway/`, `demo/` and `bench/` stay at the top
+of the tree, where a newcomer looks for them, and are reached as `hapticalign.<part>` through committed symlinks
 `hapticalign/<part> -> ../<part>` (never as a bare `daemon`: python-daemon owns that name). Plain
 package discovery follows the links, so static tools and IDEs resolve every import, an editable
 install is a plain path entry, and the wheel holds real files. A new part is a folder plus one link.

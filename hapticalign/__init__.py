@@ -1,8 +1,10 @@
 """hapticalign: markerless alignment of a grounded haptic device with a mixed-reality headset.
 
-Parts (each a folder at the repository root, each imported as ``hapticalign.<part>``):
-``core`` shared types, ``conventions`` world conventions, ``sim_devices`` the physical-setup
-simulator and simulated hardware, ``models`` the estimators and the network, ``drivers`` the
-stylus device layer, ``daemon`` the service, ``bench`` the benchmarks.
+This package's own modules are the core (shared types, ``conventions``, errors, the zenoh config
+builder, the recording format, the CLI dispatcher). The parts, each a folder at the repository
+root imported as ``hapticalign.<part>``, stack on it: ``drivers`` the stylus device layer and
+``models`` the estimators and the network; ``daemon`` the service; ``gateway`` the WebSocket
+bridge; ``sim_devices`` the physical-setup simulator and simulated hardware; ``demo`` and
+``bench`` on top (DEVELOPERS.md, "Layering").
 """
 __version__ = "0.1.0"

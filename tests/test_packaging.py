@@ -17,7 +17,7 @@ def test_wheel_has_only_hapticalign_top_level(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     top = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert top == {"hapticalign"}, top
-    for part in ("daemon", "drivers", "models", "sim_devices", "bench", "gateway"):
+    for part in ("daemon", "drivers", "models", "sim_devices", "bench", "gateway", "demo"):
         assert f"hapticalign/{part}/__init__.py" in names
 
 
