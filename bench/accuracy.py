@@ -25,6 +25,7 @@ import argparse
 import json
 import time
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,7 @@ from hapticalign.core import Pose, Press
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import get_estimator
 
-SHIPPED = Path(__file__).resolve().parents[1] / "models" / "shipped"
+SHIPPED = Path(str(resources.files("hapticalign.models.shipped")))
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 CLUSTERS_M = (0.03, 0.06, 0.09, 0.10, 0.12)
 NOISE_COUNTS = (1, 2, 3, 4, 5)

@@ -192,3 +192,18 @@ def test_the_reader_sees_every_kind_of_import(tmp_path, source, expected):
     f = tmp_path / "m.py"
     f.write_text(source)
     assert [(m, fn) for m, _, fn in _imports(f, "hapticalign.drivers.m")] == expected
+
+
+# Where __file__ may still be read: not package data, but the checkout's own docs/ folder, which
+# `bench accuracy` regenerates in place (a wheel has no docs/ to find).
+FILE_PATHS_ALLOWED = {"bench/accuracy.py": 1}
+
+
+def test_package_data_is_found_with_importlib_resources_not_file_paths():
+    uses = {}
+    for rel, _, _ in _modules():
+        tree = ast.parse((ROOT / rel).read_text(encoding="utf-8"))
+        n = sum(isinstance(node, ast.Name) and node.id == "__file__" for node in ast.walk(tree))
+        if n:
+            uses[rel] = n
+    assert uses == FILE_PATHS_ALLOWED
