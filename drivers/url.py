@@ -42,7 +42,13 @@ _looked_up: set[str] = set()  # schemes whose entry points were loaded already
 def _registered(scheme: str) -> ModuleType | None:
     for package in list(protocol_handler_packages):
         name = f"{package}.protocol_{scheme}"
-        if importlib.util.find_spec(name) is not None:
+        try:
+            found = importlib.util.find_spec(name) is not None
+        except ModuleNotFoundError as exc:  # the package itself is gone: pyserial skips it too
+            if exc.name != package:
+                raise
+            continue
+        if found:
             return importlib.import_module(name)
     return None
 
@@ -63,7 +69,6 @@ def registered_handler(scheme: str) -> ModuleType | None:
     module = _registered(scheme)
     if module is not None or scheme in _looked_up:
         return module
-    _looked_up.add(scheme)
     for ep in _entry_points(scheme):
         try:
             importlib.import_module(ep.value)
@@ -72,6 +77,7 @@ def registered_handler(scheme: str) -> ModuleType | None:
                               f"does not import: {exc}") from None
         if ep.value not in protocol_handler_packages:
             protocol_handler_packages.append(ep.value)
+    _looked_up.add(scheme)
     return _registered(scheme)
 
 
