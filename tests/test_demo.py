@@ -9,7 +9,7 @@ import pytest
 from mcap.reader import make_reader
 from scipy.spatial.transform import Rotation
 
-from hapticalign.demo.run import format_summary
+from hapticalign.demo.summary import format_summary
 from hapticalign.recording.reader import read_recording
 from physics import accepted_presses, assert_pose_explains_presses
 

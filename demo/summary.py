@@ -1,0 +1,65 @@
+"""The demo's result object (``hapticalign.demo.run.run_demo``) as the text ``hapticalign demo`` prints:
+truth and estimate of T_W_D (m, quaternion x, y, z, w, internal {W}), errors (mm, deg), σ, each
+press, every method on the same presses, the links, the MCAP file and the restart check."""
+from __future__ import annotations
+
+import json
+
+
+def format_summary(r: dict) -> str:
+    out = []
+    add = out.append
+    add(f"hapticalign demo: seed {r['seed']}, station {r['station']}, zenoh {r['endpoint']}")
+    if "truth" in r:
+        t = r["truth"]
+        add(f"  truth     T_W_D  position {_fmt3(t['position_m'])} m  orientation {_fmt4(t['orientation_xyzw'])} (internal {{W}})")
+    e = r.get("estimate")
+    if e:
+        add(f"  estimate  T_W_D  position {_fmt3(e['position_m'])} m  orientation {_fmt4(e['orientation_xyzw'])}"
+            f"  ({e['method']}, {e['n_presses']} presses, received over zenoh)")
+        add(f"  error     {e['position_error_mm']:.2f} mm, {e['rotation_error_deg']:.3f} deg"
+            f"   (x y z: {_fmt3(e['position_error_xyz_mm'], 2)} mm)")
+        add(f"  sigma     position {_fmt3(e['position_std_mm'], 2)} mm, rotation {_fmt3(e['rotation_std_deg'], 3)} deg (internal axes)")
+    if r.get("presses"):
+        add("  presses:")
+        for p in r["presses"]:
+            if p["accepted"]:
+                res = "-" if p.get("residual_mm") is None else f"{p['residual_mm']:.2f} mm"
+                add(f"    #{p['index']:<2} accepted  residual {res}{'  (outlier)' if p.get('outlier') else ''}")
+            else:
+                add(f"    #{p['index']:<2} rejected  {p['reason']}: {p['detail']}")
+    if r.get("methods"):
+        add("  methods on the same captured presses:")
+        for name, m in r["methods"].items():
+            if m["ok"]:
+                add(f"    {name:<14} {m['position_error_mm']:8.2f} mm  {m['rotation_error_deg']:7.3f} deg"
+                    f"   sigma {_fmt3(m['position_std_mm'], 2)} mm")
+            else:
+                add(f"    {name:<14} unavailable: {m['error']}")
+    if r.get("links"):
+        k = r["links"]
+        add(f"  links     pty: {k['touch_frames_written']} frames written, {k['touch_frames_dropped']} dropped unread "
+            f"(mostly before the daemon opened the port), {k['daemon_lost_frames']} missing in the daemon's stream; "
+            f"zenoh: {k['hmd_published']} HMD + {k['fingertip_published']} fingertip samples")
+    if r.get("mcap"):
+        rec = r.get("recording", {})
+        add(f"  MCAP      {r['mcap']}  ({rec.get('messages')} messages on {len(rec.get('topics', {}))} topics, "
+            f"{'complete' if rec.get('complete') else 'INCOMPLETE'})")
+    if r.get("restart"):
+        x = r["restart"]
+        add(f"  restart   {'the stored calibration came back' if x.get('ok') else 'FAILED'}: restored in "
+            f"{x.get('seconds')} s, age {x.get('age_s')} s, same pose: {x.get('same_pose')}")
+    if r.get("scene_stats"):
+        add(f"  scene     {json.dumps(r['scene_stats'])}")
+    add(f"  {'OK' if r.get('ok') else 'FAILED'} in {r.get('elapsed_s')} s")
+    if r.get("error"):
+        add(f"  error: {r['error']}")
+    return "\n".join(out)
+
+
+def _fmt3(v, nd: int = 4) -> str:
+    return "[" + " ".join("-" if x is None else f"{x:.{nd}f}" for x in v) + "]"
+
+
+def _fmt4(v) -> str:
+    return "[" + " ".join(f"{x:.4f}" for x in v) + "]"
