@@ -34,15 +34,9 @@ MAY_IMPORT = {
 # (file, imported module): known violations, each owned by work in progress elsewhere, to remove
 # as that work lands. Nothing else may be added here.
 ALLOWED = {
-    # lead's issue 14 work (the station core and the recording module move these)
-    ("daemon/service.py", "hapticalign.models.estimators"),
-    ("daemon/service.py", "hapticalign.models.network"),
-    ("daemon/replay.py", "hapticalign.models.estimators"),
+    # lead's issue 14 work
     ("daemon/collect.py", "hapticalign.zenoh_config"),
     ("daemon/collect.py", "hapticalign.sim_devices.training_data"),  # simulate_recordings belongs in sim_devices
-    ("models/network/mcap_source.py", "hapticalign.recording.reader"),
-    ("daemon/recording_pipe.py", "hapticalign.recording.writer"),
-    ("daemon/foxglove_live.py", "hapticalign.recording.writer"),
     # helper "estimators"' files in this round (issue 19 / 17.4): imports to move to module level
     ("models/estimators/noise.py", "hapticalign.errors"),
     ("bench/accuracy.py", "hapticalign.sim_devices.training_data"),

@@ -14,8 +14,6 @@ benches write and read sessions only through these, so a field means the same th
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -71,38 +69,6 @@ def state_json(s: StylusState) -> dict:
     return out
 
 
-_STATE_FMT = ('{"device_time_ns":%d,"host_time_ns":%d,"position":[%r,%r,%r],"orientation":[%r,%r,%r,%r],'
-              '"buttons":%d,"flags":%d,"sequence":%d')
-_JOINTS6_FMT = ',"joints_rad":[%r,%r,%r,%r,%r,%r]}'
-
-
-def _floats(v) -> list:
-    return v.tolist() if type(v) is np.ndarray and v.dtype == np.float64 else np.asarray(v, dtype=float).tolist()
-
-
-def state_record(s: StylusState):
-    """``state_json(s)`` already encoded: the bytes the recorder's compact json.dumps gives, built by
-    one %-format (json.dumps was the largest cost of recording 1 kHz states). Anything not finite
-    goes back as the dict, for the recorder to refuse with its usual error."""
-    pos = _floats(s.position)
-    q = state_quat(s)
-    j = s.joints_rad
-    jl = None if j is None else _floats(j)
-    if len(pos) != 3 or len(q) != 4:
-        return state_json(s)
-    # a NaN or inf anywhere makes the sum NaN or inf (so may a huge finite value: the slow path then)
-    total = pos[0] + pos[1] + pos[2] + q[0] + q[1] + q[2] + q[3] + (sum(jl) if jl else 0.0)
-    if not math.isfinite(total):
-        return state_json(s)
-    text = _STATE_FMT % (s.device_time_ns, s.host_time_ns, pos[0], pos[1], pos[2], q[0], q[1], q[2], q[3],
-                         s.buttons, s.flags, s.sequence)
-    if jl is None:
-        return (text + "}").encode()
-    if len(jl) == 6:
-        return (text + _JOINTS6_FMT % tuple(jl)).encode()
-    return (text + ',"joints_rad":[' + ",".join(map(repr, jl)) + "]}").encode()
-
-
 def state_from_json(m: dict) -> StylusState:
     """A recorded ``/stylus/state`` message back to a StylusState."""
     joints = m.get("joints_rad")
@@ -142,3 +108,31 @@ def sample_from_json(m: dict) -> WorldSample:
         orientation=None if ori is None else Rotation.from_quat(np.asarray(ori, dtype=float)),
         tracked=bool(m.get("tracked", True)), confidence=None if m.get("confidence") is None else float(m["confidence"]),
         seq=m.get("seq"), world_id=m.get("world_id"))
+
+
+def sample_quat(ws: WorldSample) -> tuple:
+    """An XR sample's orientation R_W_· as (x, y, z, w); the identity when none was sent."""
+    q = getattr(ws, "quat_xyzw", None)
+    if q is None and ws.orientation is not None:
+        q = tuple(ws.orientation.as_quat().tolist())
+    return q if q is not None else (0.0, 0.0, 0.0, 1.0)
+
+
+class LazyPose:
+    """A stylus state's T_D_P or an XR sample's pose in {W} as the recorder's pose writer reads it
+    (``translation`` m, ``quat_xyzw``), worked out only when written: on the writer thread, where
+    ``fill_quats`` / ``fill_world_quats`` have given the whole drained batch its quaternions in one
+    scipy call. Nothing of it runs on the device reader thread or in the stream parsing."""
+
+    __slots__ = ("_source", "_quat")
+
+    def __init__(self, source, quat):
+        self._source, self._quat = source, quat
+
+    @property
+    def translation(self) -> np.ndarray:
+        return np.asarray(self._source.position, dtype=float)
+
+    @property
+    def quat_xyzw(self) -> tuple:
+        return self._quat(self._source)
