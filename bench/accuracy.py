@@ -25,6 +25,7 @@ import argparse
 import json
 import time
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,7 @@ from hapticalign.core import Pose, Press
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import get_estimator
 
-SHIPPED = Path(__file__).resolve().parents[1] / "models" / "shipped"
+SHIPPED = Path(str(resources.files("hapticalign.models.shipped")))
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 CLUSTERS_M = (0.03, 0.06, 0.09, 0.10, 0.12)
 NOISE_COUNTS = (1, 2, 3, 4, 5)
@@ -126,7 +127,7 @@ class Condition:
 
 
 def simulate(protocol: str, rng: np.random.Generator, n: int, profile: str | None = None, **kw) -> list:
-    from hapticalign.models.network.dataset import paper_user
+    from hapticalign.sim_devices.training_data import paper_user
     from hapticalign.sim_devices import physical
 
     if profile is not None:
@@ -155,12 +156,13 @@ def paper_split(card: dict, n: int, rng: np.random.Generator, quick: bool) -> tu
     (Condition against the QR label — what the paper measured —, Condition against the true pose)
     sharing one results dict, and the dataset's meta."""
     from hapticalign.models.network import dataset
+    from hapticalign.sim_devices import training_data
 
     d = card["data"]
     if d.get("source") not in ("simulator", "simulator collections") or d.get("profile") != "paper":
         raise HapticAlignError(f"the paper split is rebuilt from a simulated paper dataset; this card's is {d.get('source')!r}")
     per_group = QUICK_SPLIT_SAMPLES_PER_GROUP if quick else d["samples_per_group"]
-    src = dataset.SimulatorSource(profile="paper", groups=d["groups"], seed=d["seed"], duration_s=d["duration_s"],
+    src = training_data.SimulatorSource(profile="paper", groups=d["groups"], seed=d["seed"], duration_s=d["duration_s"],
                                   augmentation=d.get("augmentation") or "sessions")
     ds = dataset.build(src, per_group, seed=d["seed"], split=d["split"], test_fraction=d["test_fraction"], label=d["label"])
     if quick:

@@ -18,6 +18,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hapticalign.conventions import WORLD_CONVENTIONS
+from hapticalign.drivers import DeviceReader
+from hapticalign.drivers.reader_process import ProcessReader
+from hapticalign.drivers.url import check_url
 from hapticalign.errors import ConfigError
 
 DEFAULT_CONFIG_PATH = Path("/etc/hapticalign/hapticalign.toml")
@@ -37,14 +40,10 @@ class DeviceConfig:
     debounce_ms: float = _opt(10.0, "button debounce (ms)", lo=0.0, hi=1000.0)
     ring_seconds: float = _opt(10.0, "how much stylus history the daemon keeps for captures (s)", lo=1.0, hi=600.0)
     read_period_ms: float = _opt(4.0, "serial/pty ports: read every this many ms, taking every frame buffered (fewer wake-ups: less CPU, frames up to this much later); 0: a wake-up per frame; a ?read_period_ms= in the URL wins", lo=0.0, hi=50.0)
-
     reader_process: bool = _opt(True, "read the device in a process of its own (drivers.reader_process), so a busy daemon never makes the device drop frames; false: a thread of the daemon")
 
     def make_reader(self):
         """The device reader these settings describe (not started)."""
-        from hapticalign.drivers import DeviceReader
-        from hapticalign.drivers.reader_process import ProcessReader
-
         options = {"debounce_ms": self.debounce_ms, "reconnect_backoff": (0.1, 2.0),
                    "open_options": {"read_period_ms": self.read_period_ms}}
         if self.reader_process:
@@ -232,8 +231,6 @@ def apply_overrides(cfg: DaemonConfig, values: dict, *, source: str, from_text: 
                 value_ok = _coerce(f"{name}.{key}", v, st, smeta, from_text=from_text)
                 if (name, key) == ("device", "url") and value_ok:
                     # a URL that can never open is a configuration error, not a device to wait for
-                    from hapticalign.drivers.url import check_url
-
                     check_url(value_ok)
                 setattr(sub, key, value_ok)
         else:

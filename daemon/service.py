@@ -38,7 +38,7 @@ from hapticalign.daemon.speculation import EstimateMemo, Speculator
 from hapticalign.daemon.station import StationCore
 from hapticalign.daemon.status_report import StatusMixin
 from hapticalign.daemon.xr_input import XrInputMixin
-from hapticalign.daemon.zenoh_config import UNAUTHENTICATED_WARNING, build_config, security
+from hapticalign.zenoh_config import UNAUTHENTICATED_WARNING, build_config, security
 from hapticalign.drivers.events import ButtonEdge
 from hapticalign.drivers.decoded_state import fill_quats, rotation_cm
 from hapticalign.errors import ConfigError, HapticAlignError
