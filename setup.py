@@ -1,6 +1,6 @@
 """One import name, `hapticalign`, over the design's top-level folders.
 
-`daemon/`, `drivers/`, `models/`, `sim_devices/`, `gateway/`, `demo/` and `bench/` stay at the top
+`daemon/`, `drivers/`, `models/`, `sim_devices/`, `gateway/`, `demo/`, `collect/` and `bench/` stay at the top
 of the tree, where a newcomer looks for them, and are reached as `hapticalign.<part>` through committed symlinks
 `hapticalign/<part> -> ../<part>` (never as a bare `daemon`: python-daemon owns that name). Plain
 package discovery follows the links, so static tools and IDEs resolve every import, an editable

@@ -53,7 +53,7 @@ COMMANDS: dict[str, object] = {
     "status": ("hapticalign.daemon.status_cli", "a station's state, presses, guidance, last pose, device and streams (--watch: live)"),
     "cmd": ("hapticalign.daemon.cmd_cli", "send a station start, finish, cancel or reset over zenoh with its credentials"),
     "keys": ("hapticalign.daemon.keys_cli", "generate a station's zenoh credentials (daemon: 0600; XR apps and operators: 0640)"),
-    "collect": ("hapticalign.daemon.collect", "collect mode: record stylus, HMD, fingertip and ground truth for training"),
+    "collect": ("hapticalign.collect.cli", "collect mode: record stylus, HMD, fingertip and ground truth for training"),
 }
 
 

@@ -10,7 +10,8 @@ import pytest
 import zenoh
 
 from hapticalign import cli
-from hapticalign.daemon.collect import Collector, simulate_recordings
+from hapticalign.collect.live import Collector
+from hapticalign.collect.simulated import simulate_recordings
 from hapticalign.daemon.config import load_config
 from hapticalign.daemon.replay import load_session
 from hapticalign.zenoh_config import build_config, loopback_endpoint

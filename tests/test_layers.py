@@ -28,15 +28,13 @@ MAY_IMPORT = {
     "gateway": {"core", "drivers", "models", "daemon"},
     "sim_devices": {"core", "drivers", "models", "daemon"},
     "demo": {"core", "drivers", "models", "daemon", "sim_devices"},
+    "collect": {"core", "drivers", "models", "daemon", "sim_devices"},
     "bench": {"core", "drivers", "models", "daemon", "gateway", "sim_devices"},
 }
 
 # (file, imported module): known violations, each owned by work in progress elsewhere, to remove
 # as that work lands. Nothing else may be added here.
 ALLOWED = {
-    # lead's issue 14 work
-    ("daemon/collect.py", "hapticalign.zenoh_config"),
-    ("daemon/collect.py", "hapticalign.sim_devices.training_data"),  # simulate_recordings belongs in sim_devices
     # helper "estimators"' files in this round (issue 19 / 17.4): imports to move to module level
     ("models/estimators/noise.py", "hapticalign.errors"),
     ("bench/accuracy.py", "hapticalign.sim_devices.training_data"),
@@ -151,7 +149,7 @@ def _violations():
 
 def test_every_part_has_a_place_in_the_layering():
     parts = _parts()
-    assert {"daemon", "drivers", "models", "sim_devices", "bench", "gateway", "demo"} <= set(parts)
+    assert {"daemon", "drivers", "models", "sim_devices", "bench", "gateway", "demo", "collect"} <= set(parts)
     for part in parts:
         assert (ROOT / "hapticalign" / part).resolve() == (ROOT / part).resolve(), part
         assert part in MAY_IMPORT, f"new part {part!r}: give it its row in MAY_IMPORT (and DEVELOPERS.md)"

@@ -1,6 +1,6 @@
 """Collection sessions from collect-mode recordings (MCAP): a ``dataset.CollectionSource``.
 
-Each recording (``hapticalign collect``, or ``daemon.collect.write_collection`` for simulated ones) is one
+Each recording (``hapticalign collect``, or ``collect.simulated.write_collection`` for simulated ones) is one
 group. Its streams are put on one clock — the host monotonic clock the recording was logged on:
 stylus device time and XR source time are mapped with the smallest host-minus-source offset seen
 on each stream (the daemon's min-delay rule) — and sampled at each fingertip sample: the stylus

@@ -12,30 +12,28 @@ refused ones are counted, never recorded as data. World quantities are recorded 
 The metadata record says ``"mode": "collect"`` so calibration replay refuses such a file and
 ``hapticalign dataset build --recordings DIR`` (``models/network/mcap_source.py``) takes it.
 
-``hapticalign collect --simulate N`` writes N simulated collections (``physical.simulate_collection``)
-through the same recorder and topics instead, for tests and for training from "recordings"
-without hardware; ``/sim/truth`` then carries the true T_W_D beside the QR-measured label.
+``hapticalign collect --simulate N`` writes N simulated collections instead (``collect.simulated``);
+``/sim/truth`` then carries the true T_W_D beside the QR-measured label.
 """
 from __future__ import annotations
 
 import logging
-import signal
-import sys
 import threading
 import time
 from pathlib import Path
 
-import numpy as np
+import zenoh
 
 from hapticalign.core import StylusState
 from hapticalign.daemon import payloads
-from hapticalign.daemon.config import DaemonConfig, load_config
+from hapticalign.daemon.config import DaemonConfig
 from hapticalign.daemon.payloads import PayloadError
 from hapticalign.daemon.streams import DeviceClock
 from hapticalign.errors import ConfigError
 from hapticalign.recording.metadata import session_metadata
 from hapticalign.recording.topics import TOPICS, button_json, connection_json, state_json
 from hapticalign.recording.writer import SessionRecorder
+from hapticalign.zenoh_config import build_config
 
 log = logging.getLogger("hapticalign.collect")
 MODE = "collect"
@@ -62,10 +60,6 @@ class Collector:
         self._clock = DeviceClock()   # press_time_ns as the daemon records it: the device time on the host clock
 
     def start(self) -> "Collector":
-        import zenoh
-
-        from hapticalign.zenoh_config import build_config
-
         if self._reader is None:
             if not self.cfg.device.url:
                 raise ConfigError("device.url: not set; give --device URL or [device] url in the config file")
@@ -153,102 +147,3 @@ class Collector:
 
     def __exit__(self, *exc) -> None:
         self.stop()
-
-
-def write_collection(path: str | Path, col, *, metadata: dict | None = None, t0_ns: int = 1_000_000_000) -> Path:
-    """Write a ``physical.Collection`` as a collect-mode recording, through the same recorder and topics.
-
-    Every stream is stamped at the collection's sample times (+ ``t0_ns``) on one clock, as if
-    each device's clock were the host's; the QR-measured T_W_D goes on ``/xr/ground_truth``
-    (the label), the true one on ``/sim/truth``.
-    """
-    cfg = DaemonConfig()
-    meta = session_metadata(cfg, mode=MODE, simulated=True, **(metadata or {}))
-    times = np.asarray(col.time_ns, dtype=np.int64) + int(t0_ns)
-    with SessionRecorder(Path(path), meta, flush_interval_s=1.0) as rec:
-        for name, pose in (("/xr/ground_truth", col.truth_qr), ("/sim/truth", col.truth)):
-            q = pose.quat_xyzw
-            rec.write(name, {"source_time_ns": int(times[0]), "host_time_ns": int(times[0]),
-                             "position": pose.translation.tolist(), "orientation": q.tolist(), "tracked": True},
-                      int(times[0]), schema=TOPICS[name])
-        for i, t in enumerate(times):
-            t = int(t)
-            rec.write("/stylus/state", {"device_time_ns": t, "host_time_ns": t, "position": col.pen_position_D[i].tolist(),
-                                        "orientation": col.pen_quat_D[i].tolist(), "buttons": 0, "flags": 0, "sequence": i},
-                      t, schema=TOPICS["/stylus/state"])
-            rec.write("/xr/hmd", {"source_time_ns": t, "host_time_ns": t, "position": col.hmd_W[i].tolist(),
-                                  "orientation": col.hmd_quat_W[i].tolist(), "tracked": True, "seq": i},
-                      t, schema=TOPICS["/xr/hmd"])
-            if col.tracked[i]:
-                tip = {"source_time_ns": t, "host_time_ns": t, "position": col.fingertip_W[i].tolist(),
-                       "orientation": col.fingertip_quat_W[i].tolist(), "tracked": True, "confidence": 1.0, "seq": i}
-            else:
-                tip = {"source_time_ns": t, "host_time_ns": t, "position": [0.0, 0.0, 0.0], "tracked": False,
-                       "confidence": 0.0, "seq": i}
-            rec.write("/xr/fingertip", tip, t, schema=TOPICS["/xr/fingertip"])
-    return Path(path)
-
-
-def simulate_recordings(out_dir: str | Path, n: int, *, seed: int = 0, duration_s: float = 60.0, profile: str = "desk") -> list[Path]:
-    """N simulated collections (the dataset builder's simulator source, same seed) as recordings in ``out_dir``."""
-    from hapticalign.sim_devices.training_data import SimulatorSource
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for g, col in SimulatorSource(profile=profile, groups=n, seed=seed, duration_s=duration_s).collections():
-        paths.append(write_collection(out / f"collect-sim-{seed}-{g:03d}.mcap", col,
-                                      metadata={"group": g, "profile": profile, "seed": seed}))
-    return paths
-
-
-# --- `hapticalign collect` -----------------------------------------------------------------------
-
-
-def add_arguments(parser) -> None:
-    parser.add_argument("--config", metavar="FILE", help="the daemon's TOML configuration (device, zenoh, xr sections)")
-    parser.add_argument("--device", metavar="URL", help="stylus device URL (device.url)")
-    parser.add_argument("--station", metavar="S", help="station name: keys hapticalign/<S>/...")
-    parser.add_argument("--connect", metavar="E", action="append", help="zenoh endpoint to connect to (repeatable)")
-    parser.add_argument("--listen", metavar="E", action="append", help="zenoh endpoint to listen on (repeatable)")
-    parser.add_argument("--convention", choices=("openxr", "unity", "internal"), help="world convention on zenoh")
-    parser.add_argument("--out", metavar="PATH", default=None,
-                        help="the recording (.mcap) or, with --simulate, a directory (default: records/collect-<time>.mcap)")
-    parser.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds (default: at SIGTERM/SIGINT)")
-    parser.add_argument("--simulate", type=int, default=None, metavar="N", help="write N simulated collection recordings instead")
-    parser.add_argument("--seed", type=int, default=0, help="--simulate: seed (as `dataset build --seed`)")
-    parser.add_argument("--profile", choices=("desk", "paper"), default="desk", help="--simulate: placement profile")
-
-
-def run(args) -> int:
-    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s: %(message)s")
-    if args.simulate is not None:
-        if args.simulate < 1:
-            raise ConfigError(f"--simulate: {args.simulate} recordings is impossible; give at least 1")
-        paths = simulate_recordings(args.out or "records", args.simulate, seed=args.seed,
-                                    duration_s=args.duration or 60.0, profile=args.profile)
-        for p in paths:
-            print(p)
-        return 0
-    flags: dict = {}
-    for section, key, value in (("device", "url", args.device), ("zenoh", "connect", args.connect),
-                                ("zenoh", "listen", args.listen), ("xr", "world_convention", args.convention)):
-        if value is not None:
-            flags.setdefault(section, {})[key] = value
-    if args.station:
-        flags["station"] = args.station
-    cfg = load_config(args.config, flags=flags)
-    path = Path(args.out or Path(cfg.recording.dir) / f"collect-{cfg.station}-{time.strftime('%Y%m%dT%H%M%S')}.mcap")
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *a: stop.set())
-    signal.signal(signal.SIGINT, lambda *a: stop.set())
-    col = Collector(cfg, path).start()
-    deadline = None if args.duration is None else time.monotonic() + args.duration
-    try:
-        while not stop.wait(0.5):
-            if deadline is not None and time.monotonic() >= deadline:
-                break
-    finally:
-        col.stop()
-    print(f"{path}: {col.counts}" + (f"; last error: {col.last_error}" if col.last_error else ""))
-    return 0
