@@ -36,6 +36,30 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def children(pid: int) -> list[int]:
+    """The live child processes of ``pid`` (/proc/<pid>/task/*/children)."""
+    out: list[int] = []
+    try:
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{tid}/children") as f:
+                out += [int(c) for c in f.read().split()]
+    except OSError:
+        pass
+    return out
+
+
+def tree_cpu_s(pid: int) -> tuple[float, float]:
+    """(CPU seconds of ``pid`` and its live children, of the children alone): a daemon's reader
+    process counts as the daemon's."""
+    kids = 0.0
+    for c in children(pid):
+        try:
+            kids += cpu_s(c)
+        except OSError:
+            pass   # ended between the listing and the read
+    return cpu_s(pid) + kids, kids
+
+
 def bare_reader_cpu(link: str, seconds: float, env=None) -> dict:
     """CPU (% of one core) of a bare reader process on ``link`` over ``seconds``, and its frames/s."""
     proc = subprocess.Popen([sys.executable, "-m", "hapticalign.bench.bare_reader", link, str(seconds + 2.0)],

@@ -11,7 +11,7 @@ press starts the next session). After a warm-up, for ``--seconds`` the bench cou
   and last frame (the loss figure), beside the frames the simulator wrote whole and those it could
   not write because the pty was full (before the daemon attached, or the machine falling behind);
 - zenoh samples (whole run): published by the headset vs received by the daemon, and its sequence gaps;
-- the daemon's CPU (% of one core, from /proc/<pid>/stat), split by kernel thread name
+- the daemon's CPU (% of one core, from /proc/<pid>/stat, with its device reader process), split by kernel thread name
   (``hapticalign.threads``; zenoh's own threads keep theirs) and into user / system time, and its
   largest RSS;
 - press -> base pose: from the press (the button edge's device time on the host clock) to the
@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from hapticalign.bench import baselines
-from hapticalign.bench.baselines import cpu_s, ratio
+from hapticalign.bench.baselines import ratio, tree_cpu_s
 from hapticalign.recording.reader import read_recording
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
@@ -191,13 +191,13 @@ def run(args) -> int:
         released = time.monotonic()
         time.sleep(args.warmup)
 
-        cpu0, threads0, wall0 = cpu_s(proc.pid), _thread_cpu_s(proc.pid), time.monotonic()
+        (cpu0, kids0), threads0, wall0 = tree_cpu_s(proc.pid), _thread_cpu_s(proc.pid), time.monotonic()
         rss = []
         t_begin = time.monotonic_ns()
         while time.monotonic() - wall0 < args.seconds:
             rss.append(_rss_mb(proc.pid))
             time.sleep(min(1.0, max(0.0, args.seconds - (time.monotonic() - wall0))))
-        cpu1, threads1, wall1 = cpu_s(proc.pid), _thread_cpu_s(proc.pid), time.monotonic()
+        (cpu1, kids1), threads1, wall1 = tree_cpu_s(proc.pid), _thread_cpu_s(proc.pid), time.monotonic()
         t_end = time.monotonic_ns()
         window = [(t, m) for t, m in poses() if t_begin <= t <= t_end]
         # Losses are counted over the whole run: stop both sources, let what is in flight arrive
@@ -267,7 +267,8 @@ def run(args) -> int:
         # press's capture, whatever the daemon does
         "sim_headset_late_ms_max": round(h1.get("late_ms_max", 0.0), 2),
         "daemon_cpu_percent_of_one_core": cpu_pct,
-        "daemon_cpu_by_thread": _thread_shares(threads0, threads1, cpu1 - cpu0, dur),
+        "daemon_cpu_by_thread": _thread_shares(threads0, threads1, (cpu1 - kids1) - (cpu0 - kids0), dur),
+        "daemon_reader_process_cpu_percent": round(100.0 * (kids1 - kids0) / dur, 1),
         "daemon_rss_mb_max": round(max(rss), 1) if rss else None,
         "press_to_base_pose_ms": {"n": len(lat_press), "p50": _pct(lat_press, 50), "p99": _pct(lat_press, 99),
                                   "max": _pct(lat_press, 100)},
