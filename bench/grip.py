@@ -120,7 +120,7 @@ def profile_honesty(users: int, per_user: int, seed: int) -> dict:
     with the nominal grip, with the profile of all ``per_user`` sessions (offset and rotation),
     and with the user's true grip: distance RMSE (mm) and geodesic rotation RMSE (deg)."""
     from hapticalign.core import pose_error
-    from hapticalign.daemon.grip_profile import combine, session_evidence, session_grip_rotation
+    from hapticalign.daemon.grip_profile import combine, grip_rotation_of, session_evidence
     from hapticalign.models.estimators import get_estimator
     from hapticalign.sim_devices.physical import sample_user, simulate_press_session
 
@@ -146,10 +146,7 @@ def profile_honesty(users: int, per_user: int, seed: int) -> dict:
             own = session_evidence(e.extras["fingertip_offset_P"], e.extras["fingertip_offset_std_m"], est.o_prior, est.o_std)
             if own is None:
                 continue
-            keep = [p for i, p in enumerate(sim.presses) if i not in set(e.outliers)]
-            q, rsd = session_grip_rotation(Rotation.concatenate([p.fingertip_orientation for p in keep]),
-                                           Rotation.concatenate([p.pen_orientation for p in keep]),
-                                           e.pose.rotation, e.rotation_std_deg)
+            q, rsd = grip_rotation_of(sim.presses, e)
             got.append({"offset_P": own[0].tolist(), "std_m": own[1].tolist(), "rotation_F_P": q.tolist(),
                         "rotation_std_deg": rsd.tolist()})
         for k in counts:

@@ -109,6 +109,19 @@ def session_grip_rotation(fingertip_rotations_W: Rotation, pen_rotations_D: Rota
     return mean.as_quat(canonical=True), sd
 
 
+def grip_rotation_of(presses, estimate) -> tuple[np.ndarray, np.ndarray] | None:
+    """``session_grip_rotation`` of a calibrated session: its presses (``core.Press``) that the
+    estimate kept and that carry a fingertip rotation, through the estimate's pose and rotation σ;
+    None when fewer than 2 such presses remain."""
+    dropped = set(estimate.outliers)
+    keep = [p for i, p in enumerate(presses) if i not in dropped and p.fingertip_orientation is not None]
+    if len(keep) < 2:
+        return None
+    return session_grip_rotation(Rotation.concatenate([p.fingertip_orientation for p in keep]),
+                                 Rotation.concatenate([p.pen_orientation for p in keep]),
+                                 estimate.pose.rotation, estimate.rotation_std_deg)
+
+
 def load(state_dir, user: str) -> dict | None:
     """The stored profile of ``user`` (``sessions`` list plus ``combine``'s figures), or None when
     there is none or it is not a readable profile (ValueError for a bad user id)."""

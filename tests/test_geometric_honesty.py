@@ -1,5 +1,7 @@
 """The geometric fit's σ against the simulated truth, its subset χ² against a direct computation, and
 the grip rotation of a profile worked by hand (issues 17 item 4, 19)."""
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.linalg import cholesky, solve_triangular
@@ -132,3 +134,21 @@ def test_grip_rotation_is_stored_and_read_back(tmp_path):
     presses, truth, _ = make_session(np.random.default_rng(4), 9, fingertip_rotation_P=Rotation.from_quat(q).inv())
     e = get_estimator("deterministic", rotation_F_P=got["rotation_F_P"]).estimate(presses)
     assert (e.pose.rotation * truth.rotation.inv()).magnitude() < 1e-9
+
+
+def test_grip_rotation_of_a_calibrated_session_leaves_out_its_outliers():
+    from estimator_fixtures import make_session
+
+    r_pf = Rotation.from_euler("x", 19, degrees=True)
+    presses, truth, _ = make_session(np.random.default_rng(8), 9, fingertip_rotation_P=r_pf)
+    # a press whose fingertip rotation is 40° off, named an outlier: it must not pull the grip
+    presses[2] = dataclasses.replace(presses[2], fingertip_orientation=presses[2].fingertip_orientation
+                                     * Rotation.from_euler("y", 40, degrees=True))
+
+    class Calibrated:      # what the daemon holds after a session: the pose, its σ, the outliers
+        pose, rotation_std_deg, outliers = truth, np.array([0.5, 0.5, 0.5]), [2]
+
+    q, sd = grip_profile.grip_rotation_of(presses, Calibrated)
+    assert (Rotation.from_quat(q) * r_pf).magnitude() < 1e-9 and np.allclose(sd, 0.5, atol=1e-6)
+    Calibrated.outliers = list(range(8))
+    assert grip_profile.grip_rotation_of(presses, Calibrated) is None
