@@ -37,6 +37,10 @@ from hapticalign.bench.oracle import ORACLE
 from hapticalign.core import Pose, Press
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import get_estimator
+from hapticalign.models.network import dataset
+from hapticalign.models.network.runtime import NetworkEstimator
+from hapticalign.sim_devices import physical, training_data
+from hapticalign.sim_devices.training_data import paper_user
 
 SHIPPED = Path(str(resources.files("hapticalign.models.shipped")))
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -102,7 +106,6 @@ def default_methods() -> dict[str, dict]:
 @dataclass
 class Result:
     """Estimates of one method on a list of sessions (NaN rows where the method failed)."""
-
     t: np.ndarray
     q: np.ndarray
     failures: int = 0
@@ -127,9 +130,6 @@ class Condition:
 
 
 def simulate(protocol: str, rng: np.random.Generator, n: int, profile: str | None = None, **kw) -> list:
-    from hapticalign.sim_devices.training_data import paper_user
-    from hapticalign.sim_devices import physical
-
     if profile is not None:
         kw["noise"] = physical.NoiseProfile.named(profile)
     out = []
@@ -145,7 +145,6 @@ def simulate(protocol: str, rng: np.random.Generator, n: int, profile: str | Non
 @dataclass
 class SplitSample:
     """One held-out sample of a training set seen as a session: its presses and a reference pose."""
-
     presses: list
     truth: Pose
 
@@ -155,9 +154,6 @@ def paper_split(card: dict, n: int, rng: np.random.Generator, quick: bool) -> tu
     from its card (same source, seed and split), ``n`` samples of it as sessions. Returns
     (Condition against the QR label — what the paper measured —, Condition against the true pose)
     sharing one results dict, and the dataset's meta."""
-    from hapticalign.models.network import dataset
-    from hapticalign.sim_devices import training_data
-
     d = card["data"]
     if d.get("source") not in ("simulator", "simulator collections") or d.get("profile") != "paper":
         raise HapticAlignError(f"the paper split is rebuilt from a simulated paper dataset; this card's is {d.get('source')!r}")
@@ -197,8 +193,6 @@ def paper_split(card: dict, n: int, rng: np.random.Generator, quick: bool) -> tu
 def whole_split_figures(ds: dict) -> dict:
     """The shipped ``paper`` network on every test sample at once (batched onnxruntime): the figure
     to set beside the paper's, which is over its whole test split. RMSEs against label and truth."""
-    from hapticalign.models.network.runtime import NetworkEstimator
-
     est = NetworkEstimator(SHIPPED / "paper.onnx", threads=0)
     t = ds["test"]
     pos, rot = est.estimate_batch(ds["hmd_W"][t], ds["fingertip_W"][t], ds["pen_position_D"][t], ds["pen_quat_D"][t],

@@ -26,6 +26,7 @@ from scipy.spatial.transform import Rotation
 from hapticalign.bench import bounds, metrics, oracle
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import get_estimator
+from hapticalign.sim_devices.physical import NoiseProfile, simulate_press_session
 
 DEFAULT_METHODS = ("geometric", "deterministic")
 
@@ -49,8 +50,6 @@ def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, me
                   noise: str = "field", presses: int | None = None, gross_span: tuple[int, int] = (0, 0)) -> dict:
     """Simulate ``sessions`` sessions under the noise profile ``noise``, estimate each with every
     method, return the figures (mm, deg)."""
-    from hapticalign.sim_devices.physical import NoiseProfile, simulate_press_session
-
     rng = np.random.default_rng(seed)
     estimators = {m: get_estimator(m) for m in methods}
     rows = {m: {"t": [], "r": [], "t_true": [], "r_true": [], "pstd": [], "rstd": [], "outliers": 0, "failures": 0, "seconds": 0.0} for m in methods}
@@ -131,8 +130,6 @@ def run_latency(profile: str = "desk", sessions: int = 100, seed: int = 0, metho
     """Wall time (ms) of one ``estimate`` per press count, as the daemon runs it: on the first
     ``min_presses``…``max_presses`` presses of each simulated session, one call each (after one
     untimed warm-up call per method). p50 / p99 / max per press count and over all calls."""
-    from hapticalign.sim_devices.physical import simulate_press_session
-
     rng = np.random.default_rng(seed)
     sims = [simulate_press_session(rng, placement=profile, n_presses=max_presses) for _ in range(sessions)]
     out = {"profile": profile, "sessions": sessions, "seed": seed, "presses": [min_presses, max_presses], "methods": {}}

@@ -21,8 +21,13 @@ import sys
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from hapticalign.core import pose_error
+from hapticalign.daemon.grip_profile import combine, grip_rotation_of, session_evidence
 from hapticalign.errors import HapticAlignError
-from hapticalign.models.estimators import fisher_bound
+from hapticalign.models.estimators import fisher_bound, get_estimator
+from hapticalign.models.estimators.closed_form import kabsch
+from hapticalign.models.estimators.geometric import GeometricEstimator
+from hapticalign.sim_devices.physical import NoiseProfile, sample_user, simulate_press_session
 
 
 def known_bounds(sim, prior_std_m: float | None = None) -> dict | None:
@@ -76,11 +81,6 @@ def _ratios(rows, bounds) -> dict:
 
 
 def known_offset(sessions: int, prior_mm: float, seed: int) -> dict:
-    from hapticalign.core import pose_error
-    from hapticalign.models.estimators.closed_form import kabsch
-    from hapticalign.models.estimators.geometric import GeometricEstimator
-    from hapticalign.sim_devices.physical import NoiseProfile, simulate_press_session
-
     out = {}
     for label, noise in (("clean", NoiseProfile.low()), ("noisy", NoiseProfile.default())):
         rng = np.random.default_rng(seed)
@@ -119,11 +119,6 @@ def profile_honesty(users: int, per_user: int, seed: int) -> dict:
     the offset and for the rotation. Then one more session of that user by ``deterministic``,
     with the nominal grip, with the profile of all ``per_user`` sessions (offset and rotation),
     and with the user's true grip: distance RMSE (mm) and geodesic rotation RMSE (deg)."""
-    from hapticalign.core import pose_error
-    from hapticalign.daemon.grip_profile import combine, grip_rotation_of, session_evidence
-    from hapticalign.models.estimators import get_estimator
-    from hapticalign.sim_devices.physical import sample_user, simulate_press_session
-
     rng = np.random.default_rng(seed + 1)
     est = get_estimator("geometric")
     counts = sorted({1, min(3, per_user), per_user})

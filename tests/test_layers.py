@@ -35,19 +35,6 @@ MAY_IMPORT = {
 # (file, imported module): known violations, each owned by work in progress elsewhere, to remove
 # as that work lands. Nothing else may be added here.
 ALLOWED = {
-    # helper "estimators"' files in this round (issue 19 / 17.4): imports to move to module level
-    ("models/estimators/noise.py", "hapticalign.errors"),
-    ("bench/accuracy.py", "hapticalign.sim_devices.training_data"),
-    ("bench/accuracy.py", "hapticalign.sim_devices"),
-    ("bench/accuracy.py", "hapticalign.models.network"),
-    ("bench/accuracy.py", "hapticalign.models.network.runtime"),
-    ("bench/estimators.py", "hapticalign.sim_devices.physical"),
-    ("bench/grip.py", "hapticalign.core"),
-    ("bench/grip.py", "hapticalign.models.estimators.closed_form"),
-    ("bench/grip.py", "hapticalign.models.estimators.geometric"),
-    ("bench/grip.py", "hapticalign.sim_devices.physical"),
-    ("bench/grip.py", "hapticalign.daemon.grip_profile"),
-    ("bench/grip.py", "hapticalign.models.estimators"),
     # helper "lifecycle"'s files in this round (issue 17.3/17.5): imports to move to module level
     ("sim_devices/xr.py", "hapticalign.errors"),
     ("bench/drift.py", "hapticalign.core"),

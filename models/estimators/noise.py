@@ -32,6 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hapticalign.errors import ConfigError
+
 # Closer than this (m) the HMD→fingertip ray direction is meaningless; fall back to isotropic.
 _MIN_RAY_M = 0.02
 
@@ -46,7 +48,6 @@ class FingertipNoiseModel:
     bias shared by every press of the session. ``bias_field_std_m``: per-axis σ of the smooth
     part, correlated between two presses d apart by exp(−d²/(2·bias_length_m²)).
     """
-
     along_ray_std_m: float = 0.003
     across_ray_std_m: float = 0.0012
     reference_range_m: float = 0.45
@@ -57,8 +58,6 @@ class FingertipNoiseModel:
     bias_length_m: float = 0.18
 
     def __post_init__(self) -> None:
-        from hapticalign.errors import ConfigError
-
         for name in ("along_ray_std_m", "across_ray_std_m", "reference_range_m", "bias_length_m"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
