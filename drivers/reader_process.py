@@ -153,7 +153,11 @@ class ProcessReader:
             pass   # the system's pipe-max-size: a smaller pipe only means less slack
         args = json.dumps({"url": self.url, "options": self.options, "report_edges": self.report_edges, "nice": self.nice,
                            "fd": w})
-        self._proc = subprocess.Popen([sys.executable, "-m", "hapticalign.drivers.reader_process", args],
+        # The running interpreter's own file (/proc/self/exe), named as this process was: a sandboxed
+        # service user may run the binary without being able to reach its install path (a venv whose
+        # interpreter lies under /root), and the name still finds the venv's pyvenv.cfg.
+        exe = "/proc/self/exe" if os.path.exists("/proc/self/exe") else sys.executable
+        self._proc = subprocess.Popen([sys.executable, "-m", "hapticalign.drivers.reader_process", args], executable=exe,
                                       pass_fds=(w,), stdin=subprocess.PIPE, close_fds=True)
         os.close(w)
         return r
