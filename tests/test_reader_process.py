@@ -1,0 +1,114 @@
+"""The device reader in a process of its own (drivers/reader_process.py), against a simulated Touch
+in another process on a real pty.
+
+The physical fact checked: the Touch numbers its frames +1 per servo tick (docs/protocol.md), so
+every frame it wrote while the host was busy must still arrive, in order, with no sequence gap.
+The host is made busy the way a flood or an estimate makes it busy: one thread holds the
+interpreter lock for a whole second (a C loop that never lets it go). A reader thread of the host
+process cannot read the port then; the pty fills within ~50 ms of 1 kHz frames and the Touch
+drops what does not fit — the same test shows that, so it can fail.
+"""
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from hapticalign.core import StylusState
+from hapticalign.drivers import ButtonEvent, ConnectionEvent, DeviceReader
+from hapticalign.drivers.reader_process import ProcessReader
+
+
+@pytest.fixture
+def touch(tmp_path):
+    link = str(tmp_path / "touch")
+    proc = subprocess.Popen([sys.executable, "-m", "hapticalign", "sim", "touch", "--pty", "--link", link,
+                             "--seed", "2", "--seconds", "40"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    path = proc.stdout.readline().strip()
+    assert path.startswith("/dev/pts/"), proc.stderr.read()
+    yield link
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=10)
+
+
+class Collect:
+    def __init__(self):
+        self.events = []
+
+    def __call__(self, ev):
+        self.events.append(ev)
+
+    def states(self):
+        return [e for e in self.events if isinstance(e, StylusState)]
+
+
+def _wait(pred, timeout):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def _hog_the_interpreter(seconds: float) -> None:
+    """Hold the interpreter lock for about ``seconds``: sum() over a range is one C loop that never
+    checks for a thread switch."""
+    n = 30_000_000
+    t0 = time.perf_counter()
+    sum(range(n))
+    per = (time.perf_counter() - t0) / n
+    sum(range(int(seconds / per)))
+
+
+def _gaps(states) -> int:
+    seq = [s.sequence for s in states]
+    return sum(b - a - 1 for a, b in zip(seq, seq[1:]) if b != a + 1)
+
+
+def _run(reader, hog_s: float) -> tuple[list, Collect]:
+    reader.nice = -10   # as the daemon asks (where allowed): both readers ahead of the machine's other load
+    c = Collect()
+    reader.add_listener(c)
+    with reader:
+        assert _wait(lambda: len(c.states()) > 500, 20.0), "no frames"
+        before = len(c.states())
+        hog = threading.Thread(target=_hog_the_interpreter, args=(hog_s,))
+        hog.start()
+        hog.join()
+        assert _wait(lambda: len(c.states()) > before + 1500, 10.0)
+    states = c.states()
+    return states[before - 50:], c
+
+
+def test_frames_written_while_the_host_holds_the_interpreter_all_arrive(touch):
+    states, c = _run(ProcessReader(touch, debounce_ms=10.0, reconnect_backoff=(0.1, 2.0), open_options={}), 1.0)
+    assert _gaps(states) == 0, "frames lost while the host was busy"
+    # every state is T_D_P in metres inside the Touch's reach, a unit rotation, both clocks
+    s = states[-1]
+    assert all(abs(v) < 0.5 for v in s.position) and abs(float(sum(q * q for q in s.orientation.as_quat())) - 1) < 1e-9
+    assert s.host_time_ns > 0 and s.device_time_ns != 0
+    conns = [e for e in c.events if isinstance(e, ConnectionEvent)]
+    assert conns[0].connected and conns[-1].connected is False   # opened, then stopped
+
+
+def test_a_reader_thread_of_the_busy_host_loses_them(touch):
+    states, _ = _run(DeviceReader(touch, ring_seconds=0), 1.0)
+    assert _gaps(states) > 100, "the busy host lost nothing: the test would not tell the process reader's worth"
+
+
+def test_button_events_come_through_with_their_first_sample(touch):
+    c = Collect()
+    r = ProcessReader(touch, debounce_ms=10.0, reconnect_backoff=(0.1, 2.0), open_options={})
+    r.report_edges = True
+    r.add_listener(c)
+    with r:
+        assert _wait(lambda: any(isinstance(e, ButtonEvent) for e in c.events), 30.0), "no button event in 30 s"
+        st = r.stats()
+    ev = next(e for e in c.events if isinstance(e, ButtonEvent))
+    assert ev.state.device_time_ns == ev.device_time_ns and ev.state.buttons & (1 << (ev.button - 1))
+    assert st["frames"] > 0 and st["crc_failures"] == 0 and r.frame_age_s() is None   # closed after the stop
