@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 
-from hapticalign.bench import accuracy
+from hapticalign.bench import accuracy, accuracy_report
 
 
 def test_quick_scoreboard_covers_every_protocol_and_both_kinds_of_bound(tmp_path):
@@ -38,8 +38,8 @@ def test_quick_scoreboard_covers_every_protocol_and_both_kinds_of_bound(tmp_path
     else:
         # the card's figures were measured on the simulator before issue 19 (no noise profile
         # recorded): they cannot agree with today's; the scoreboard must say so beside its rows
-        assert any("before issue 19" in line for line in accuracy.network_provenance(res))
-    text = accuracy.write_markdown(res, tmp_path).read_text()
+        assert any("before issue 19" in line for line in accuracy_report.network_provenance(res))
+    text = accuracy_report.write_markdown(res, tmp_path).read_text()
     for heading in ("Protocol `paper split`", "protocol `paper` — fresh sessions", "protocol `desk` — held-out placements",
                     "full noise model", "Table 8", "### Profile `field`", "### Profile `legacy`", "× oracle",
                     "σ z-RMS pos", "gross cost (1–3 errors)", "img/scoreboard_field.png", "img/scoreboard_legacy.png"):
