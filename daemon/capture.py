@@ -2,15 +2,20 @@
 
 Times are host-clock ns (XR samples mapped onto it, see streams.ClockOffset); positions are in
 the internal world frame {W}, metres. At a press at host time T the stylus state is the one at T
-(the button event carries it). Hand tracking shows the hand ``hand_lag`` late: the fingertip
-sample stamped t shows the hand at t - hand_lag. ``capture.align`` picks which samples describe
-the fingertip at the press:
+(the button event carries it) unless ``before`` pairs another (below). Hand tracking shows the
+hand ``hand_lag`` late: the fingertip sample stamped t shows the hand at t - hand_lag.
+``capture.align`` picks which samples describe the fingertip at the press, and which stylus state
+is paired with them:
 
-- ``before`` (default): the user holds still while pressing, so samples showing the hand just
-  before the press describe it at the press. The fingertip and HMD samples are those stamped in
-  [T - window, T]; the stylus must be still over [T - hand_lag - window, T], everything those
-  fingertip samples show up to the press (or [T - speed_window, T] when that is longer). No
-  sample after T is needed, so the pose follows the press by the debounce and the estimate.
+- ``before`` (default): no sample after T is needed, so the pose follows the press by the
+  debounce and the estimate. The fingertip and HMD samples are those stamped in [T - window, T];
+  they show the hand over [T - hand_lag - window, T - hand_lag], not at T. The stylus pose that
+  goes with them is therefore the one at the median time those samples show (their median stamp
+  minus hand_lag), not the button event's: the finger holds the stylus, so fingertip and stylus
+  seen at one instant are a true pair even while the hand drifts (at 2 cm/s, pairing with the
+  stylus at T instead would be off by 2 cm/s × (hand_lag + window/2) = 1.8 mm). The stylus must
+  be still over [T - hand_lag - window, T], everything those fingertip samples show up to the
+  press (or [T - speed_window, T] when that is longer).
 - ``centred``: the fingertip is the median of the tracked samples stamped within ±window/2 of
   T + hand_lag (they show the hand at T ± window/2); the HMD likewise around T + hmd_lag; the
   stylus speed is checked within ±speed_window of T. The capture can only be judged once samples
@@ -196,6 +201,12 @@ class Capturer:
         info["max_speed_m_s"] = round(speed, 5)
         if speed > self.cfg.max_speed_m_s:
             return reject("moving", f"stylus moved at {speed * 100:.1f} cm/s around the press (limit {self.cfg.max_speed_m_s * 100:.1f} cm/s); hold still while pressing")
+
+        if self.cfg.align == "before":
+            # the stylus as it was when the hand looked as these samples show it (module docstring)
+            off = self.fingertip.clock.offset_ns or 0
+            shown = int(np.median([s.source_time_ns + off for s in good])) - int(self.xr.hand_lag_ms * 1e6)
+            state = self.stylus.state_at(shown) or state
 
         fingertip = np.median(np.array([s.position for s in good]), axis=0)
         hmd_pos = np.median(np.array([s.position for s in hmd]), axis=0)

@@ -70,7 +70,8 @@ class XrConfig:
 class CaptureConfig:
     align: str = _opt("before", "which samples stand for the fingertip at a press: 'centred' = those showing the hand around "
                       "the press (waits ≈ hand_lag + window/2 after it); 'before' = those stamped in the window before the "
-                      "press, the stylus still for hand_lag + window before it (no wait after the press)",
+                      "press, paired with the stylus hand_lag before their median stamp, the stylus still for hand_lag + "
+                      "window before the press (no wait after it)",
                       choices=("centred", "before"))
     window_ms: float = _opt(100.0, "length of the fingertip / HMD median window (ms): before the press, or around press + lag (align)", lo=1.0, hi=2000.0)
     stale_ms: float = _opt(150.0, "no fingertip / HMD sample this close to the press time: stale, rejected (ms)", lo=1.0, hi=10000.0)

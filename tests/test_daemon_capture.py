@@ -249,3 +249,80 @@ def test_before_stale_rule_measures_from_the_window_centre():
     c = make_before(f_last=T - 201 * MS)     # 151 ms from the centre: past stale_ms
     r = c.capture(trigger(c), [])
     assert not r.accepted and r.reason == "stale" and "151 ms" in r.detail
+
+
+# ---------------------------------------------------------------- a hand drifting through the press
+# The finger holds the stylus, so hand and stylus drift together: stylus x = v·(t - T) (m, host s),
+# fingertip x = 0.3 m + v·(t - T). The true fingertip - stylus offset is (0.3, -0.05, 0) m whatever
+# the drift; a capture that pairs the fingertip with the stylus from another instant is off by v × that
+# instant's distance. Numbers below are worked by hand from make_before's streams: fingertip samples
+# at host-aligned times T - 1, T - 34.333, T - 67.667 ms (30 Hz, all in [T - 100 ms, T]); the median
+# is the middle one; the stylus is sampled every 1 ms and state_at takes the newest at or before.
+TRUE_OFFSET = np.array([0.3, -0.05, 0.0])
+
+
+def drifting(v_m_s, tracker_lag_ms, cfg_lag_ms=None):
+    c = make_before(hand=lambda t: np.array([0.3 + v_m_s * (t - T) / 1e9, 0.0, 0.0]),
+                    stylus_x=lambda t: v_m_s * (t - T) / 1e9, lag_ms=tracker_lag_ms)
+    c.xr = XrConfig() if cfg_lag_ms is None else XrConfig(hand_lag_ms=cfg_lag_ms)
+    r = c.capture(trigger(c), [])
+    assert r.accepted, r.detail
+    return r
+
+
+def test_before_pairs_the_fingertip_with_the_stylus_when_the_samples_show_it():
+    # v = 2 cm/s, tracker and setting 40 ms. The middle sample, aligned T - 34.333 ms, shows the hand
+    # at T - 74.333 ms: x = 0.3 - 0.02 × 0.074333 = 0.2985133 m. The stylus at that instant: state_at
+    # (T - 74.333 ms) = the state at T - 75 ms, x = -0.02 × 0.075 = -0.0015 m.
+    r = drifting(0.02, 40.0, 40.0)
+    np.testing.assert_allclose(r.press.fingertip_position, [0.29851333, 0.0, 0.0], atol=1e-8)
+    np.testing.assert_allclose(r.press.pen_position, [-0.0015, 0.05, 0.0], atol=1e-12)
+    # fingertip - stylus = (0.3000133, -0.05, 0): the true offset but for 0.67 ms of the 1 kHz stylus
+    # (13 µm). Paired with the button event's stylus at T it would be 1.49 mm short.
+    pair = r.press.fingertip_position - r.press.pen_position
+    assert np.linalg.norm(pair - TRUE_OFFSET) < 2e-5
+    assert r.press.host_time_ns == T and r.press.device_time_ns == T + 5     # still the press's times
+
+
+def test_before_with_a_wrong_hand_lag_pairs_the_stylus_from_the_wrong_instant():
+    # The same 40 ms tracker read with hand_lag_ms = 0: the stylus at T - 34.333 ms -> state at
+    # T - 35 ms, x = -0.0007 m; fingertip - stylus x = 0.2985133 + 0.0007 = 0.2992133: 0.79 mm short.
+    r = drifting(0.02, 40.0, 0.0)
+    np.testing.assert_allclose(r.press.pen_position, [-0.0007, 0.05, 0.0], atol=1e-12)
+    pair = r.press.fingertip_position - r.press.pen_position
+    np.testing.assert_allclose(pair, [0.29921333, -0.05, 0.0], atol=1e-8)
+
+
+def test_the_default_hand_lag_is_a_real_trackers():
+    """Physics for the default: Quest 2 hand tracking is 38-45 ms late (Abdlkarim et al. 2023,
+    shared/research/physical-facts.md). A tracker in the middle of that range (41.5 ms), hand and
+    stylus drifting 4 cm/s (under the 5 cm/s "moving" limit), read with the default configuration
+    (align = before, the default hand_lag_ms).
+
+    The middle fingertip sample (aligned T - 34.333 ms) shows the hand at T - 75.833 ms:
+    x = 0.3 - 0.04 × 0.075833 = 0.2969667 m, whatever the setting. The stylus paired with it is the
+    one at T - 34.333 ms - hand_lag_ms. A setting off the tracker by d ms leaves the pair 0.04 mm per
+    ms off, so within the published range (±3.5 ms of its middle, 0.14 mm) plus 1 ms of stylus
+    sampling the pair must be within 0.18 mm of the true offset. A default of 0 would be 1.66 mm off."""
+    r = drifting(0.04, 41.5)
+    np.testing.assert_allclose(r.press.fingertip_position, [0.29696667, 0.0, 0.0], atol=1e-8)
+    pair = r.press.fingertip_position - r.press.pen_position
+    assert abs(pair[0] - TRUE_OFFSET[0]) < 1.8e-4, f"pair {pair} m, true {TRUE_OFFSET} m: hand_lag_ms {XrConfig().hand_lag_ms}"
+
+
+def test_centred_with_the_default_hand_lag_captures_the_hand_at_the_press():
+    """The same 41.5 ms tracker and 4 cm/s drift read with align = centred (make's streams: a sample
+    aligned at a shows the hand at a - 2 ms - lag). With the default 40 ms the window is host
+    [T - 10, T + 90] ms: samples aligned T + 2, T + 35.333, T + 68.667 ms; the middle one shows the
+    hand at T + 35.333 - 2 - 41.5 = T - 8.167 ms, x = 0.3 - 0.04 × 0.008167 = 0.2996733 m (the 30 Hz
+    phase leaves 8 ms). With hand_lag_ms = 0 the window [T - 50, T + 50] takes T - 31.333, T + 2,
+    T + 35.333 ms: the hand at T - 41.5 ms, x = 0.29834 m, 1.66 mm behind the press."""
+    v = 0.04
+    hand = lambda t: np.array([0.3 + v * (t - T) / 1e9, 0.0, 0.0])     # noqa: E731
+    c = make(hand=hand, lag_ms=41.5)
+    c.xr = XrConfig()
+    r = c.capture(trigger(c), [])
+    assert r.accepted, r.detail
+    np.testing.assert_allclose(r.press.fingertip_position, [0.29967333, 0.0, 0.0], atol=1e-8)
+    c.xr = XrConfig(hand_lag_ms=0.0)
+    np.testing.assert_allclose(c.capture(trigger(c), []).press.fingertip_position, [0.29834, 0.0, 0.0], atol=1e-8)

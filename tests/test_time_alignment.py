@@ -61,12 +61,12 @@ def _streams(sc: Scenario, seed: int):
     return stylus, fing, hmd
 
 
-def _calibrate(sc: Scenario, streams, hand_lag_ms: float) -> tuple[float, np.ndarray]:
+def _calibrate(sc: Scenario, streams, hand_lag_ms: float, align: str = "centred") -> tuple[float, np.ndarray]:
     """With this hand_lag_ms: the estimate's position error (mm) against the truth, and each
     press's captured fingertip error (mm) against the true fingertip at the press."""
     cfg = DaemonConfig()
     cfg.xr = dataclasses.replace(cfg.xr, hand_lag_ms=hand_lag_ms, clock="host")
-    cfg.capture = dataclasses.replace(cfg.capture, align="centred")
+    cfg.capture = dataclasses.replace(cfg.capture, align=align)
     cap = Capturer.from_config(cfg)
     stylus, fing, hmd = streams
     i_s = i_f = i_h = 0
@@ -135,6 +135,25 @@ def test_a_wrong_hand_lag_costs_accuracy_and_the_measured_lag_recovers_it(sessio
         # lag's; over the sessions the lag shows (below)
     rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in pose.items()}
     # against the truth (measured here: 2.4 mm with the measured lag, 4.1 default, 5.9 zero)
+    assert rms["default"] > 1.5 * rms["measured"] and rms["zero"] > 2 * rms["measured"], rms
+
+
+def test_before_pairs_by_the_lag_too(sessions):
+    """align = before (the default) takes samples stamped before the press, which show the hand
+    hand_lag earlier; it pairs them with the stylus at the instant they show, so here too a wrong
+    setting costs accuracy and the measured lag recovers it. Measured here (2026-12-19 22:28 UTC,
+    machine shared): 0.82 mm RMS with the measured lag, 1.76 default, 3.03 zero; before the pairing
+    (the stylus taken at the press) 4.76 mm whatever the setting. Each 90 ms-late sample pairs a
+    hand drifting 4 cm/s with a stylus 90 + ~50 ms away: ~5.6 mm per press."""
+    pose = {"measured": [], "default": [], "zero": []}
+    for sc, streams in sessions:
+        stylus, fing, _ = streams
+        measured = measure_hand_lag_ms([s.host_time_ns for s in stylus], [s.position for s in stylus],
+                                       [s.host_time_ns for s in fing], [s.position for s in fing])
+        for k, lag in (("measured", measured), ("default", 40.0), ("zero", 0.0)):
+            pose[k].append(_calibrate(sc, streams, lag, align="before")[0])
+    rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in pose.items()}
+    assert rms["measured"] < 1.5, rms
     assert rms["default"] > 1.5 * rms["measured"] and rms["zero"] > 2 * rms["measured"], rms
 
 
