@@ -54,7 +54,8 @@ def test_optional_joint_fields_are_checked():
 def test_fingertip_fields():
     q = Rotation.from_euler("z", 30, degrees=True).as_quat().tolist()
     s = fing({"t_ns": 1, "position": [0.1, 0.2, -0.3], "orientation": q, "tracked": True, "confidence": 0.8, "seq": 4})
-    assert np.allclose(s.position, conventions.position_to_internal([0.1, 0.2, -0.3], "openxr"))
+    # OpenXR (x right, y up, -z forward) -> internal (forward, left, up) = (-z, -x, y), by hand
+    assert np.allclose(s.position, [0.3, -0.1, 0.2])
     assert s.tracked and s.confidence == 0.8 and s.seq == 4 and s.orientation is not None
     # an untracked sample may leave the position out
     s = fing({"t_ns": 2, "tracked": False})

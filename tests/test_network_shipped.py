@@ -37,13 +37,12 @@ def test_estimate_command_uses_the_shipped_default_without_torch():
     from network_fixtures import random_session
 
     presses, truth = random_session(np.random.default_rng(2), 8, noise_m=0.002)
-    from hapticalign.conventions import position_from_internal
-
     rows = []
-    for p in presses:  # world positions in OpenXR axes, as a headset sends them
+    for p in presses:  # world positions in OpenXR axes, as a headset sends them: internal (f, l, u) -> (-l, u, -f)
         d = p.to_json()
         for k in ("hmd_position", "fingertip_position"):
-            d[k] = position_from_internal(d[k], "openxr").tolist()
+            f, l, u = d[k]
+            d[k] = [-l, u, -f]
         rows.append(d)
     line = json.dumps({"id": "s1", "presses": rows})
     code = ("import sys; sys.argv = ['hapticalign', 'estimate', '--method', 'network', '--world', 'openxr'];"

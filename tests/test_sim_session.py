@@ -133,21 +133,23 @@ def test_same_seed_gives_the_same_session_in_another_process():
 
 
 def test_json_in_another_world_convention_converts_world_values_only():
-    from hapticalign.conventions import position_to_internal, quat_to_internal, world_pose_to_internal
-    from hapticalign.core import Pose
+    # the world axes read back by the frame contract written in the tests (frame_fixtures: plain
+    # numpy from the OpenXR and Unity definitions), never through hapticalign.conventions
+    from frame_fixtures import internal_from_app, matrix_quat, world_point_to_internal
 
     s = simulate_press_session(np.random.default_rng(21))
     internal = s.to_json()
     xr = s.to_json("openxr")
     for a, b in zip(internal["presses"], xr["presses"]):
-        assert np.allclose(position_to_internal(b["fingertip_position"], "openxr"), a["fingertip_position"])
-        assert np.allclose(position_to_internal(b["hmd_position"], "openxr"), a["hmd_position"])
-        qa, qb = np.array(a["fingertip_orientation"]), quat_to_internal(b["fingertip_orientation"], "openxr")
+        assert np.allclose(world_point_to_internal(b["fingertip_position"], "openxr"), a["fingertip_position"])
+        assert np.allclose(world_point_to_internal(b["hmd_position"], "openxr"), a["hmd_position"])
+        _, r_b = internal_from_app(b["fingertip_position"], b["fingertip_orientation"], "openxr")
+        qa, qb = np.array(a["fingertip_orientation"]), matrix_quat(r_b)
         assert abs(abs(qa @ qb) - 1) < 1e-12
         assert a["pen_position"] == b["pen_position"] and a["pen_orientation"] == b["pen_orientation"]
     t = s.truth_json("unity")
-    back = world_pose_to_internal(Pose.from_quat(t["position"], t["orientation"]), "unity")
-    assert np.allclose(back.as_matrix(), s.truth.as_matrix())
+    p_back, r_back = internal_from_app(t["position"], t["orientation"], "unity")
+    assert np.allclose(p_back, s.truth.translation) and np.allclose(r_back, s.truth.rotation.as_matrix())
     assert not np.allclose(t["position"], s.truth.translation)
 
 

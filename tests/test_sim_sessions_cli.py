@@ -4,8 +4,8 @@ import json
 import numpy as np
 
 from hapticalign.cli import main
-from hapticalign.conventions import position_to_internal, world_pose_to_internal
-from hapticalign.core import Pose, press_from_json
+from frame_fixtures import internal_from_app, world_point_to_internal
+from hapticalign.core import press_from_json
 from hapticalign.sim_devices.physical import simulate_press_session
 
 
@@ -22,9 +22,9 @@ def test_sessions_and_truth_line_for_line_in_the_chosen_world(tmp_path):
         assert len(s["presses"]) == len(ref.presses)
         for k, p in enumerate(s["presses"]):
             press_from_json(p, k)
-            assert np.allclose(position_to_internal(p["fingertip_position"], "unity"), ref.presses[k].fingertip_position)
-        pose = world_pose_to_internal(Pose.from_quat(t["position"], t["orientation"]), "unity")
-        assert np.allclose(pose.as_matrix(), ref.truth.as_matrix())
+            assert np.allclose(world_point_to_internal(p["fingertip_position"], "unity"), ref.presses[k].fingertip_position)
+        pos, rot = internal_from_app(t["position"], t["orientation"], "unity")     # the contract written in the tests
+        assert np.allclose(pos, ref.truth.translation) and np.allclose(rot, ref.truth.rotation.as_matrix())
         assert t["gross_indices"] == ref.gross_indices and len(t["gross_indices"]) >= 1  # + the profile's rare ones
 
 

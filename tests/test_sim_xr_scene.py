@@ -11,7 +11,6 @@ import time
 import numpy as np
 import zenoh
 
-from hapticalign import conventions
 from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
 from hapticalign.drivers import ButtonEvent, DeviceReader
 from hapticalign.sim_devices.physical.noise import NoiseProfile
@@ -68,7 +67,8 @@ def test_touch_and_headset_show_the_same_world_at_the_same_instant(tmp_path):
         near = min(tips, key=lambda m: abs((m["t_ns"] - offset) - press_host_ns))
     t_tip = ((near["t_ns"] - offset) - release) / 1e9
     assert abs(t_tip - t_press) < 0.02  # one 30 Hz frame apart at most
-    seen = conventions.position_to_internal(near["position"], "openxr")
+    x, y, z = near["position"]
+    seen = np.array([-z, -x, y])      # OpenXR (right, up, back) -> internal (forward, left, up), by hand
     np.testing.assert_allclose(seen, sc.fingertip_pose_true(t_tip).translation, atol=1e-9)
     # the fingertip is where the stylus (through T_W_D) and the grip put it
     via_device = sc.truth.apply(sc.stylus_pose(t_tip).translation)
