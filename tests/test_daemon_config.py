@@ -73,6 +73,12 @@ def test_printed_config_reads_back_identical(tmp_path):
     cfg = load_config(environ={}, flags={"station": "s1", "zenoh": {"connect": ["tcp/127.0.0.1:9"]}, "xr": {"world_convention": "unity"}})
     again = load_config(write(tmp_path, to_toml(cfg)), environ={})
     assert again == cfg
+    # and the text is TOML as the standard library reads it, with the values given above
+    import tomllib
+
+    doc = tomllib.loads(to_toml(cfg))
+    assert doc["station"] == "s1" and doc["zenoh"]["connect"] == ["tcp/127.0.0.1:9"]
+    assert doc["xr"]["world_convention"] == "unity"
 
 
 def test_every_setting_documented():

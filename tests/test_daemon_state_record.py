@@ -3,6 +3,8 @@ the orientation is scipy's from the wire matrix, and a non-finite state is still
 import io
 import json
 import math
+import struct
+import zlib
 
 import numpy as np
 import pytest
@@ -41,6 +43,23 @@ def test_recorded_orientation_is_scipys_quaternion_of_the_wire_matrix():
         m = np.array(s._rotation_cm).reshape(3, 3, order="F")
         expected = Rotation.from_matrix(m, assume_valid=True).as_quat().tolist()
         assert json.loads(service._state_record(s))["orientation"] == expected
+
+
+def test_a_hand_worked_state_records_these_numbers():
+    """The record's fields against numbers worked by hand (docs/protocol.md: the wire's column-major
+    rotation, mm -> m): 90° about z is the matrix [[0, -1, 0], [1, 0, 0], [0, 0, 1]],
+    quaternion (0, 0, sin 45°, cos 45°); translation (100, -50, 25) mm is (0.1, -0.05, 0.025) m."""
+    # the frame built from docs/protocol.md's layout (as tests/test_protocol.py does): content 0,
+    # buttons 1, status 3, reserved, sequence 7, device time 123 µs, position mm, rotation column-major
+    payload = struct.pack("<BBBBIq", 0, 1, 3, 0, 7, 123_000) + struct.pack("<3f", 100.0, -50.0, 25.0)
+    payload += struct.pack("<9f", 0.0, 1.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+    body = struct.pack("<BB", 1, len(payload)) + payload
+    st = p.decode_frame(b"\xa5\x5a" + body + struct.pack("<I", zlib.crc32(body))).to_state(10**12)
+    rec = json.loads(service._state_record(st))
+    np.testing.assert_allclose(rec["position"], [0.1, -0.05, 0.025], atol=1e-12)
+    h = math.sqrt(0.5)
+    assert np.allclose(rec["orientation"], [0, 0, h, h], atol=1e-12) or np.allclose(rec["orientation"], [0, 0, -h, -h], atol=1e-12)
+    assert rec["device_time_ns"] == 123_000 and rec["host_time_ns"] == 10**12 and rec["buttons"] == 1
 
 
 def test_a_state_with_nan_joints_is_refused_by_the_recorder_and_the_next_one_recorded():

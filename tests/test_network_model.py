@@ -104,6 +104,30 @@ def test_target_then_decode_gives_back_the_truth(recipe):
     assert np.max(np.degrees((Rotation.from_quat(arr["q"]).inv() * rot).magnitude())) < 1e-3
 
 
+def test_decode_of_hand_worked_outputs():
+    """decode against numbers worked by hand, not through ``target`` (its inverse)."""
+    # paper: (position × 2/0.431 — the Touch's 431 mm width spans ±1 —, quaternion x, y, z, w)
+    s = 2.0 / 0.431
+    y = np.array([[0.2 * s, -0.1 * s, 0.7 * s, 0.0, 0.0, np.sin(np.radians(15)), np.cos(np.radians(15))]])
+    pos, rot = recipes.decode("paper", recipes.Encoded(np.zeros((1, 10, 13), np.float32)), y)
+    np.testing.assert_allclose(pos, [[0.2, -0.1, 0.7]], atol=1e-12)
+    np.testing.assert_allclose(rot.as_matrix()[0], [[np.sqrt(3) / 2, -0.5, 0], [0.5, np.sqrt(3) / 2, 0], [0, 0, 1]], atol=1e-12)
+    # refine: a correction to the pre-fit T_W_D0 (here 90° about z at (1, 2, 3) m) in D0's axes:
+    # translation × 50, the 6D rotation (Zhou et al. 2019: the first two columns) minus identity's, × 10.
+    # Correction: 1 cm along D0's x, and 30° about z, whose columns are (cos, sin, 0), (-sin, cos, 0).
+    enc = recipes.Encoded(np.zeros((1, 10, 13), np.float32), r_W_D0=np.array([[[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]]),
+                          t_W_D0=np.array([[1.0, 2.0, 3.0]]))
+    c, sn = np.sqrt(3) / 2, 0.5
+    y = np.array([[0.01 * 50, 0, 0, (c - 1) * 10, sn * 10, 0, -sn * 10, (c - 1) * 10, 0]])
+    pos, rot = recipes.decode("refine", enc, y)
+    np.testing.assert_allclose(pos, [[1.0, 2.01, 3.0]], atol=1e-12)          # D0's x is W's y
+    assert np.degrees(rot[0].magnitude()) == pytest.approx(120.0) and np.allclose(rot[0].as_rotvec()[:2], 0)
+    # a zero output is the pre-fit itself
+    pos, rot = recipes.decode("hybrid", enc, np.zeros((1, 9)))
+    np.testing.assert_allclose(pos, [[1.0, 2.0, 3.0]])
+    np.testing.assert_allclose(rot.as_matrix(), enc.r_W_D0, atol=1e-12)
+
+
 def test_refine_input_does_not_depend_on_where_the_device_stands():
     rng = np.random.default_rng(5)
     arr, counts = session_arrays(rng, 4, noise_m=0.01)

@@ -13,6 +13,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 from scipy.spatial.transform import Rotation
 
+from frame_fixtures import quat_matrix
 from hapticalign.core import Pose
 from hapticalign.daemon import foxglove
 from hapticalign.daemon.recorder import SESSION_METADATA_NAME, SessionRecorder
@@ -133,6 +134,21 @@ def test_write_pose_emits_valid_foxglove_pose_in_frame_and_frame_transform():
     for msg in (pif, tf):
         back = foxglove.pose_from_message(msg)
         np.testing.assert_allclose(back.as_matrix(), T_W_D.as_matrix(), atol=1e-12)
+    # the numbers in the messages, read as Foxglove's schemas define them (Vector3 x/y/z, Quaternion
+    # x/y/z/w) and turned into a matrix by the textbook formula, not by our decoder: from_euler
+    # "zyx" (extrinsic) of (30, -10, 5)° is Rx(5°) Ry(-10°) Rz(30°)
+    def rot(axis, deg):
+        c, s_ = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+        i, j = [(1, 2), (2, 0), (0, 1)][axis]
+        m = np.eye(3)
+        m[i, i] = m[j, j] = c
+        m[i, j], m[j, i] = -s_, s_
+        return m
+
+    want = rot(0, 5) @ rot(1, -10) @ rot(2, 30)
+    for p_, q_ in ((pif["pose"]["position"], pif["pose"]["orientation"]), (tf["translation"], tf["rotation"])):
+        assert [p_["x"], p_["y"], p_["z"]] == [0.42, -0.1, 0.75]
+        np.testing.assert_allclose(quat_matrix([q_["x"], q_["y"], q_["z"], q_["w"]]), want, atol=1e-12)
     # the schema stored in the file is the one we validate against
     reader = make_reader(io.BytesIO(buf.getvalue()))
     stored = {s.name: json.loads(s.data) for s in reader.get_summary().schemas.values()}
