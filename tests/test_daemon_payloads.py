@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from frame_fixtures import CASE_IDS, CASES, quat_angle_deg
+from frame_fixtures import CASE_IDS, CASES, quat_angle_deg, quat_matrix
 from hapticalign import conventions
 from hapticalign.core import Estimate, Pose
 from hapticalign.daemon import payloads
@@ -129,7 +129,9 @@ def test_published_messages_are_the_worked_examples(case, conv):
     want = case["stylus"][conv]
     for st in (payloads.stylus_message(T_W_D @ T_D_P, convention=conv, host_time_ns=3, device_time_ns=4, buttons=1),
                json.loads(payloads.stylus_payload(payloads.StylusProjector(T_W_D, conv).project(
-                   pen["position_m"], pen["quat_xyzw"], host_time_ns=3, device_time_ns=4, buttons=1)))):
+                   pen["position_m"], pen["quat_xyzw"], host_time_ns=3, device_time_ns=4, buttons=1))),
+               payloads.StylusProjector(T_W_D, conv).project_matrix(      # the wire-matrix fast path
+                   pen["position_m"], quat_matrix(pen["quat_xyzw"]), host_time_ns=3, device_time_ns=4, buttons=1)):
         np.testing.assert_allclose(st["position"], want["position_m"], atol=1e-9)
         assert quat_angle_deg(st["orientation"], want["quat_xyzw"]) < 1e-4 and st["frame_contract"] == 2
 

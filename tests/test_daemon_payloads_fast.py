@@ -118,6 +118,15 @@ def test_a_recorded_batch_gets_the_quaternions_each_sample_would_give_alone(conv
     assert [s.quat_xyzw for s in batch] == [tuple(s.orientation.as_quat().tolist()) for s in alone]
     assert [s.to_json() for s in batch] == [s.to_json() for s in alone]
     assert untracked.quat_xyzw is None and "orientation" not in untracked.to_json()
+    # by hand: an app's identity orientation is the internal matrix whose rows are internal x, y, z
+    # in the app's world axes, [[0, 0, -1], [-1, 0, 0], [0, 1, 0]] for OpenXR; Unity's S·S cancels
+    # on an identity. Its quaternion: w = √(1 + trace)/2 = 1/2, x = (m21 − m12)/4w = 1/2,
+    # y = (m02 − m20)/4w = −1/2, z = (m10 − m01)/4w = −1/2.
+    ident = payloads.ParsedWorldSample(0, 0, np.zeros(3), (0.0, 0.0, 0.0, 1.0), conv)
+    payloads.fill_world_quats([ident])
+    want = np.array([0.0, 0.0, 0.0, 1.0] if conv == "internal" else [0.5, -0.5, -0.5, 0.5])
+    got = np.array(ident.quat_xyzw)
+    assert min(np.abs(got - want).max(), np.abs(got + want).max()) < 1e-12, got
 
 
 @pytest.mark.parametrize("value, name, match", [

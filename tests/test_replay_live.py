@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from frame_fixtures import internal_from_app, quat_matrix
 from hapticalign.daemon.config import load_config
 from hapticalign.daemon.replay import load_session, replay
 from hapticalign.daemon.service import Daemon
@@ -74,8 +75,16 @@ def test_xr_payload_round_trips_through_the_daemons_parser():
 
     rec = load_session(SESSIONS / "untracked.mcap")
     hmd = next(rec.messages("/xr/hmd")).message
-    got = parse_hmd(xr_payload("/xr/hmd", hmd, "openxr"), convention="openxr", host_time_ns=0, max_bytes=16384)
+    payload = xr_payload("/xr/hmd", hmd, "openxr")
+    got = parse_hmd(payload, convention="openxr", host_time_ns=0, max_bytes=16384)
     assert got.source_time_ns == hmd["source_time_ns"] and np.allclose(got.position, hmd["position"])
+    # what goes on the wire, by the OpenXR axes written here (internal forward, left, up = -z, -x, y),
+    # not through the parser that reads it back (the two would cancel a shared error)
+    sent = json.loads(payload)
+    f, l, u = hmd["position"]
+    np.testing.assert_allclose(sent["position"], [-l, u, -f], atol=1e-12)
+    _, r = internal_from_app(sent["position"], sent["orientation"], "openxr")
+    np.testing.assert_allclose(r, quat_matrix(hmd["orientation"]), atol=1e-9)
     untracked = next(m.message for m in rec.messages("/xr/fingertip") if not m.message["tracked"])
     got = parse_fingertip(xr_payload("/xr/fingertip", untracked, "unity"), convention="unity", host_time_ns=0, max_bytes=16384)
     assert not got.tracked
