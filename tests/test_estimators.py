@@ -296,6 +296,31 @@ def _white_session(seed: int, n: int):
     return presses, truth, WHITE.white_covariances(np.array([p.hmd_position for p in presses]), true_f)
 
 
+def test_fisher_bound_gives_fitzpatricks_target_registration_error():
+    """Outside reference: Fitzpatrick, West & Maurer 1998 (doi 10.1109/42.736021) for identical
+    isotropic fiducial errors, first order and exact there: E[TRE²(r)] = (FLE²/N)(1 + ⅓ Σₖ dₖ²/fₖ²),
+    FLE² = 3σ², dₖ the target's distance from the fiducials' k-th principal axis, fₖ the fiducials'
+    RMS distance from it. The bound's 6×6 (δθ left in {W}, δt) moves a target r by −[r − t]× δθ + δt."""
+    sigma = 0.002
+    for seed, n in ((71, 6), (72, 9)):
+        presses, truth, true_f = make_session(np.random.default_rng(seed), n, noise=WHITE)
+        cov = fisher_bound(presses, truth, np.broadcast_to(sigma**2 * np.eye(3), (n, 3, 3)), offset_known=True)
+        centroid = true_f.mean(axis=0)
+        y = true_f - centroid
+        _, axes = np.linalg.eigh(y.T @ y)
+
+        def dist2(q, v):                         # squared distance of centred points q from the axis v
+            return np.sum(q * q, axis=-1) - (q @ v) ** 2
+
+        f2 = [np.mean(dist2(y, axes[:, k])) for k in range(3)]
+        for r in (centroid, truth.translation, centroid + [0.2, -0.1, 0.05]):
+            d2 = [dist2(r - centroid, axes[:, k]) for k in range(3)]
+            want = 3 * sigma**2 / n * (1 + sum(d / f for d, f in zip(d2, f2)) / 3)
+            a = r - truth.translation
+            j = np.hstack([-np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]]), np.eye(3)])
+            assert np.trace(j @ cov @ j.T) == pytest.approx(want, rel=1e-9), (seed, r)
+
+
 def test_fisher_bound_orders_and_matches_the_estimator_on_white_noise():
     presses, truth, covs = _white_session(60, 9)
     white = WHITE

@@ -20,14 +20,16 @@ def test_rows_in_order_then_zero_padding(n):
     presses, _ = random_session(np.random.default_rng(n), n)
     x = inputs.build_input(presses)
     assert x.shape == (10, 13) and x.dtype == np.float32
-    s = inputs.POSITION_SCALE
+    # the paper's Figure 3: each 1 × 13 row is the HMD position (3), the fingertip (3), then the pen's
+    # position (3) and quaternion (4); positions × 2 / 0.431 m (the 431 mm workspace onto ±1, §2.4)
+    s = 2.0 / 0.431
     for i, p in enumerate(presses):
-        np.testing.assert_allclose(x[i, inputs.HMD], p.hmd_position * s, rtol=1e-6, atol=1e-6)
-        np.testing.assert_allclose(x[i, inputs.FINGERTIP], p.fingertip_position * s, rtol=1e-6, atol=1e-6)
-        np.testing.assert_allclose(x[i, inputs.PEN_POSITION], p.pen_position * s, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(x[i, 0:3], p.hmd_position * s, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(x[i, 3:6], p.fingertip_position * s, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(x[i, 6:9], p.pen_position * s, rtol=1e-6, atol=1e-6)
         q = p.pen_orientation.as_quat()
         q = q if q[3] >= 0 else -q
-        np.testing.assert_allclose(x[i, inputs.PEN_QUAT], q, atol=1e-6)
+        np.testing.assert_allclose(x[i, 9:13], q, atol=1e-6)
     assert np.all(x[n:] == 0)  # at least one zero row, always
     assert np.all(np.abs(x[:n]).sum(-1) > 0)
 
