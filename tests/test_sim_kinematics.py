@@ -73,3 +73,25 @@ def test_openhaptics_joint_convention_round_trips_and_follows_the_driver_mapping
     # arm: waist = −j0, shoulder = j1, elbow = j2 − j1 (omni_state.cpp)
     assert np.allclose(-oh[:, 0], q[:, 0]) and np.allclose(oh[:, 1], q[:, 1])
     assert np.allclose(oh[:, 2] - oh[:, 1], q[:, 2])
+
+
+def test_inverse_of_the_home_pose_turned_about_the_waist_axis_turns_only_the_waist():
+    """Physics, not forward(): the waist is a vertical joint (URDF: about the base's vertical axis;
+    OpenHaptics +y up), so the docked pose turned by θ about the vertical line through the shoulder
+    is reached by the home joints with θ more waist, every other joint as at home. The home pose
+    itself is the driver's docked reading (0, -65.51, -88.11) mm, pen axes along {D}'s."""
+    from scipy.spatial.transform import Rotation
+
+    from hapticalign.core import Pose
+    from hapticalign.sim_devices.physical.kinematics import _HOME_FROM_SHOULDER, INKWELL_M
+
+    kin = TouchKinematics()
+    home = np.array([0.0, -0.06551, -0.08811])
+    shoulder = INKWELL_M - _HOME_FROM_SHOULDER                      # on the waist axis
+    for deg in (-30.0, 15.0, 40.0):
+        turn = Rotation.from_euler("y", deg, degrees=True)
+        q = kin.inverse(Pose(turn, shoulder + turn.apply(home - shoulder)))
+        assert q is not None, deg
+        want = kin.home_joints_rad.copy()
+        want[0] += np.radians(deg)
+        np.testing.assert_allclose(q, want, atol=1e-9)
