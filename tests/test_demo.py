@@ -126,7 +126,8 @@ def test_demo_publishes_the_true_orientation_by_the_frame_contract(demo_run):
     # Within 3σ per {W} axis of the σ the daemon published with the pose (its calibrated claim, as
     # test_golden holds the golden estimates), and within 2.5° in all. One seed is one draw: here
     # 1.8-2.2° (σ ≈ 1.6, 1.5, 1.3° per axis); over 24 low-noise desk sessions captured the
-    # daemon's way the rotation error is 1.26° RMS (2026-12-19 22:50 UTC). 2.5° is twice that.
+    # daemon's way the rotation error is 1.26° RMS (docs/demo.md, 2026-12-19 22:50 UTC). 2.5° is
+    # twice that.
     final = _final_message(r["mcap"])
     dtheta = np.abs(M.T @ np.degrees(err.as_rotvec()))          # back onto the published (OpenXR) axes
     assert np.all(dtheta <= 3 * np.asarray(final["rotation_std_deg"])), (dtheta, final["rotation_std_deg"])
