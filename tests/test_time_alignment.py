@@ -5,7 +5,8 @@ costs accuracy against the simulated truth; the lag measured from the streams th
 
 The streams are the simulated world's, stamped on the host clock as the daemon's buffers hold them
 (stylus 200 Hz, fingertip 30 Hz, HMD 90 Hz); captures go through the daemon's own Capturer with
-``align = centred`` (the mode that uses the lag), estimates through the geometric estimator.
+``align = centred`` (the lag picks the fingertip samples) and ``before`` (the lag picks the stylus
+state paired with them), estimates through the geometric estimator.
 """
 import dataclasses
 
