@@ -25,6 +25,7 @@ import argparse
 import json
 import time
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -36,8 +37,12 @@ from hapticalign.bench.oracle import ORACLE
 from hapticalign.core import Pose, Press
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import get_estimator
+from hapticalign.models.network import dataset
+from hapticalign.models.network.runtime import NetworkEstimator
+from hapticalign.sim_devices import physical, training_data
+from hapticalign.sim_devices.training_data import paper_user
 
-SHIPPED = Path(__file__).resolve().parents[1] / "models" / "shipped"
+SHIPPED = Path(str(resources.files("hapticalign.models.shipped")))
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 CLUSTERS_M = (0.03, 0.06, 0.09, 0.10, 0.12)
 NOISE_COUNTS = (1, 2, 3, 4, 5)
@@ -101,7 +106,6 @@ def default_methods() -> dict[str, dict]:
 @dataclass
 class Result:
     """Estimates of one method on a list of sessions (NaN rows where the method failed)."""
-
     t: np.ndarray
     q: np.ndarray
     failures: int = 0
@@ -126,9 +130,6 @@ class Condition:
 
 
 def simulate(protocol: str, rng: np.random.Generator, n: int, profile: str | None = None, **kw) -> list:
-    from hapticalign.models.network.dataset import paper_user
-    from hapticalign.sim_devices import physical
-
     if profile is not None:
         kw["noise"] = physical.NoiseProfile.named(profile)
     out = []
@@ -144,7 +145,6 @@ def simulate(protocol: str, rng: np.random.Generator, n: int, profile: str | Non
 @dataclass
 class SplitSample:
     """One held-out sample of a training set seen as a session: its presses and a reference pose."""
-
     presses: list
     truth: Pose
 
@@ -154,13 +154,11 @@ def paper_split(card: dict, n: int, rng: np.random.Generator, quick: bool) -> tu
     from its card (same source, seed and split), ``n`` samples of it as sessions. Returns
     (Condition against the QR label — what the paper measured —, Condition against the true pose)
     sharing one results dict, and the dataset's meta."""
-    from hapticalign.models.network import dataset
-
     d = card["data"]
     if d.get("source") not in ("simulator", "simulator collections") or d.get("profile") != "paper":
         raise HapticAlignError(f"the paper split is rebuilt from a simulated paper dataset; this card's is {d.get('source')!r}")
     per_group = QUICK_SPLIT_SAMPLES_PER_GROUP if quick else d["samples_per_group"]
-    src = dataset.SimulatorSource(profile="paper", groups=d["groups"], seed=d["seed"], duration_s=d["duration_s"],
+    src = training_data.SimulatorSource(profile="paper", groups=d["groups"], seed=d["seed"], duration_s=d["duration_s"],
                                   augmentation=d.get("augmentation") or "sessions")
     ds = dataset.build(src, per_group, seed=d["seed"], split=d["split"], test_fraction=d["test_fraction"], label=d["label"])
     if quick:
@@ -195,8 +193,6 @@ def paper_split(card: dict, n: int, rng: np.random.Generator, quick: bool) -> tu
 def whole_split_figures(ds: dict) -> dict:
     """The shipped ``paper`` network on every test sample at once (batched onnxruntime): the figure
     to set beside the paper's, which is over its whole test split. RMSEs against label and truth."""
-    from hapticalign.models.network.runtime import NetworkEstimator
-
     est = NetworkEstimator(SHIPPED / "paper.onnx", threads=0)
     t = ds["test"]
     pos, rot = est.estimate_batch(ds["hmd_W"][t], ds["fingertip_W"][t], ds["pen_position_D"][t], ds["pen_quat_D"][t],

@@ -10,15 +10,17 @@ import pytest
 import zenoh
 
 from hapticalign import cli
-from hapticalign.daemon.collect import Collector, simulate_recordings
+from hapticalign.collect.live import Collector
+from hapticalign.collect.simulated import simulate_recordings
 from hapticalign.daemon.config import load_config
 from hapticalign.daemon.replay import load_session
-from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.errors import RecordingError
 from hapticalign.models.estimators import get_estimator
 from hapticalign.models.network import dataset
 from hapticalign.models.network.mcap_source import McapSource, read_collection
 from hapticalign.sim_devices import xr as simxr
+from hapticalign.sim_devices import training_data
 from hapticalign.sim_devices.physical import NoiseProfile, Scenario
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.touch import SimTouch
@@ -79,7 +81,7 @@ def test_simulated_recordings_give_the_simulators_training_set(recorded):
     d, paths = recorded
     assert len(paths) == 6 and all(p.stat().st_size > 0 for p in paths)
     kw = dict(seed=2, split="group", label="qr")
-    from_sim = dataset.build(dataset.SimulatorSource(profile="desk", groups=6, seed=4, duration_s=20.0), 150, **kw)
+    from_sim = dataset.build(training_data.SimulatorSource(profile="desk", groups=6, seed=4, duration_s=20.0), 150, **kw)
     from_rec = dataset.build(McapSource.from_path(d / "rec"), 150, **kw)
     for k in dataset.REQUIRED:
         assert from_rec[k].shape == from_sim[k].shape, k

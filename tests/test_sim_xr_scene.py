@@ -11,7 +11,7 @@ import time
 import numpy as np
 import zenoh
 
-from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.drivers import ButtonEvent, DeviceReader
 from hapticalign.sim_devices.physical.noise import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
