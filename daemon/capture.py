@@ -13,7 +13,9 @@ is paired with them:
   goes with them is therefore the one at the median time those samples show (their median stamp
   minus hand_lag), not the button event's: the finger holds the stylus, so fingertip and stylus
   seen at one instant are a true pair even while the hand drifts (at 2 cm/s, pairing with the
-  stylus at T instead would be off by 2 cm/s × (hand_lag + window/2) = 1.8 mm). The stylus must
+  stylus at T instead would be off by 2 cm/s × (hand_lag + window/2) = 1.8 mm). Where frames were
+  lost and the history's state at that instant is further from it than T is, the press's state
+  stays. The stylus must
   be still over [T - hand_lag - window, T], everything those fingertip samples show up to the
   press (or [T - speed_window, T] when that is longer).
 - ``centred``: the fingertip is the median of the tracked samples stamped within ±window/2 of
@@ -207,7 +209,11 @@ class Capturer:
             # the stylus as it was when the hand looked as these samples show it (module docstring)
             off = self.fingertip.clock.offset_ns or 0
             shown = int(np.median([s.source_time_ns + off for s in good])) - int(self.xr.hand_lag_ms * 1e6)
-            state = self.stylus.state_at(shown) or state
+            paired = self.stylus.state_at(shown)
+            # a gap in the stylus stream (frames lost) can leave only a state further from that
+            # instant than the press itself is: then the press's own state is the nearer one
+            if paired is not None and abs(shown - paired.host_time_ns) <= abs(t - shown):
+                state = paired
 
         fingertip = np.median(np.array([s.position for s in good]), axis=0)
         hmd_pos = np.median(np.array([s.position for s in hmd]), axis=0)

@@ -327,3 +327,22 @@ def test_centred_with_the_default_hand_lag_captures_the_hand_at_the_press():
     np.testing.assert_allclose(r.press.fingertip_position, [0.29967333, 0.0, 0.0], atol=1e-8)
     c.xr = XrConfig(hand_lag_ms=0.0)
     np.testing.assert_allclose(c.capture(trigger(c), []).press.fingertip_position, [0.29834, 0.0, 0.0], atol=1e-8)
+
+
+def test_before_keeps_the_press_state_when_the_stylus_stream_has_a_gap_there():
+    # The same 2 cm/s drift, but no stylus frames in (T - 300 ms, T - 20 ms): the newest state at
+    # or before T - 74.333 ms is the one at T - 301 ms, 226.7 ms from that instant, further than the
+    # press (74.3 ms). The press's own state stays: x = 0 at T, as without the pairing.
+    c = make_before(hand=lambda t: np.array([0.3 + 0.02 * (t - T) / 1e9, 0.0, 0.0]),
+                    stylus_x=lambda t: 0.02 * (t - T) / 1e9)
+    gappy = StylusHistory()
+    for k in range(-1000, 1):
+        if -300 < k < -20:
+            continue
+        t = T + k * MS
+        gappy.add(StylusState(device_time_ns=t + 5, host_time_ns=t, position=np.array([0.02 * k * 1e-3, 0.05, 0.0]),
+                              orientation=Rotation.from_euler("z", 20, degrees=True)))
+    c.stylus = gappy
+    r = c.capture(trigger(c), [])
+    assert r.accepted, r.detail
+    np.testing.assert_allclose(r.press.pen_position, [0.0, 0.05, 0.0], atol=1e-12)
