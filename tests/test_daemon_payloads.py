@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from frame_fixtures import CASE_IDS, CASES, quat_angle_deg
+from frame_fixtures import CASE_IDS, CASES, quat_angle_deg, quat_matrix
 from hapticalign.drivers.decoded_state import rotation_cm
 from hapticalign import conventions
 from hapticalign.core import Estimate, Pose
@@ -55,7 +55,8 @@ def test_optional_joint_fields_are_checked():
 def test_fingertip_fields():
     q = Rotation.from_euler("z", 30, degrees=True).as_quat().tolist()
     s = fing({"t_ns": 1, "position": [0.1, 0.2, -0.3], "orientation": q, "tracked": True, "confidence": 0.8, "seq": 4})
-    assert np.allclose(s.position, conventions.position_to_internal([0.1, 0.2, -0.3], "openxr"))
+    # OpenXR (x right, y up, -z forward) -> internal (forward, left, up) = (-z, -x, y), by hand
+    assert np.allclose(s.position, [0.3, -0.1, 0.2])
     assert s.tracked and s.confidence == 0.8 and s.seq == 4 and s.orientation is not None
     # an untracked sample may leave the position out
     s = fing({"t_ns": 2, "tracked": False})
@@ -129,7 +130,9 @@ def test_published_messages_are_the_worked_examples(case, conv):
     want = case["stylus"][conv]
     for st in (payloads.stylus_message(T_W_D @ T_D_P, convention=conv, host_time_ns=3, device_time_ns=4, buttons=1),
                json.loads(payloads.encode(payloads.StylusProjector(T_W_D, conv).project(
-                   pen["position_m"], pen["quat_xyzw"], host_time_ns=3, device_time_ns=4, buttons=1)))):
+                   pen["position_m"], pen["quat_xyzw"], host_time_ns=3, device_time_ns=4, buttons=1))),
+               payloads.StylusProjector(T_W_D, conv).project_matrix(      # the wire-matrix fast path
+                   pen["position_m"], quat_matrix(pen["quat_xyzw"]), host_time_ns=3, device_time_ns=4, buttons=1)):
         np.testing.assert_allclose(st["position"], want["position_m"], atol=1e-9)
         assert quat_angle_deg(st["orientation"], want["quat_xyzw"]) < 1e-4 and st["frame_contract"] == 2
 
