@@ -13,6 +13,11 @@ The rules here judge each arrival's delay ``d = arrival - t_ns`` against the cur
   delayed in transport by up to ``late_s``). A faster one lowers the estimate by at most
   ``slew_s`` (the filter's minimum takes ``max(d, m - slew_s)``), so stamps a little ahead cannot
   walk the offset away one after another;
+- for its first ``warmup_n`` arrivals an estimate is young: it rests on the few since it started,
+  and on a loaded host each of those may have waited tens of ms for the daemon's callback, so an
+  honest sample may come faster than all of them by more than ``future_s``. Then up to
+  ``warmup_future_s`` ahead is ordinary too (still lowering the estimate by ``slew_s`` at most, so
+  a stamp from the future gains nothing more than it would later);
 - otherwise an **outlier**: not filed, counted, and named (``future``: stamped ahead of the
   estimate; ``late``: stamped behind it by more than any useful delay);
 - unless it is the start of a new clock epoch (an app restart, a new clock): ``confirm_n``
@@ -37,6 +42,8 @@ class ClockRules:
     """How far a stamp may sit from the estimate (s), and what confirms a new epoch."""
 
     future_s: float = 0.02      # faster than the window's fastest by more than this: stamped in the future
+    warmup_n: int = 90          # an estimate from fewer arrivals than this (1 s at 90 Hz, 3 s at 30 Hz) ...
+    warmup_future_s: float = 0.25   # ... takes arrivals up to this much faster as ordinary
     slew_s: float = 0.002       # the most one ordinary arrival lowers the estimate
     late_s: float = 1.0         # slower by more than this: a stamp from the past (or a stall no capture can use)
     confirm_n: int = 5          # consecutive agreeing outliers that show a new clock epoch ...
@@ -51,6 +58,8 @@ class ClockGuard:
         self.rules = rules or ClockRules()
         r = self.rules
         self._future_ns = int(r.future_s * 1e9)
+        self._warm_future_ns = int(r.warmup_future_s * 1e9)
+        self._age = 0   # arrivals the current estimate rests on
         self._late_ns = int(r.late_s * 1e9)
         self.slew_ns = int(r.slew_s * 1e9)
         self._tol_ns = int(r.confirm_tol_s * 1e9)
@@ -61,10 +70,13 @@ class ClockGuard:
     def judge(self, delay_ns: int, arrival_ns: int, estimate_ns: int | None, *, can_reset: bool) -> tuple[str, str]:
         """("ok" | "shift" | "reset" | "outlier", detail) for one arrival; ``estimate_ns`` None: no estimate yet."""
         if estimate_ns is None:
+            self._age = 1
             return "ok", ""
         off = delay_ns - estimate_ns
-        if -self._future_ns <= off <= self._late_ns:
+        young = can_reset and self._age < self.rules.warmup_n   # a fixed offset is never young
+        if -(self._warm_future_ns if young else self._future_ns) <= off <= self._late_ns:
             self._run.clear()
+            self._age += 1
             return "ok", ""
         run = self._run
         if run and abs(delay_ns - run[0][1]) > self._tol_ns:
@@ -72,6 +84,7 @@ class ClockGuard:
         run.append((arrival_ns, delay_ns))
         if can_reset and len(run) >= self.rules.confirm_n and arrival_ns - run[0][0] >= self._span_ns:
             run.clear()
+            self._age = 1   # the estimate starts afresh from this arrival
             return ("reset" if abs(off) > self._late_ns else "shift"), f"stamps moved by {-off / 1e9:+.3f} s"
         kind = "future" if off < 0 else "late"
         self.outliers[kind] += 1

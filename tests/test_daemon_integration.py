@@ -136,7 +136,7 @@ def test_full_calibration_received_by_an_independent_subscriber(tmp_path):
         ok, late = client.get("base_pose")
         assert ok and late == final
         assert status["state"] == "finished" and status["calibrated"] and status["finish_reason"] == "count"
-        assert status["malformed"]["total"] == 0 and status["internal_errors"] == 0
+        assert status["malformed"]["total"] == 0 and status["internal_errors"] == 0, (status["malformed"], status["last_error"])
         assert status["streams"]["hmd"]["received"] > 100 and status["streams"]["fingertip"]["received"] > 50
         assert status["device"]["stats"]["crc_failures"] == 0 and status["device"]["stats"]["lost_frames"] == 0
         # the virtual stylus: T_W_P at >= 100 Hz once calibrated

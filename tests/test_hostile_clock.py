@@ -177,3 +177,25 @@ def test_late_follows_the_longest_capture_wait():
     cfg = load_config(None, flags={"capture": {"max_wait_ms": 2500.0}})
     assert Capturer.from_config(cfg).fingertip.clock.guard.rules.late_s == 2.5
     assert Capturer.from_config(load_config(None)).hmd.clock.guard.rules.late_s == 1.0
+
+
+def test_a_young_estimate_takes_honest_samples_that_beat_its_busy_start():
+    # A daemon starting under load: its first 10 arrivals each waited 40 ms for the callback
+    # (delay 45 ms), then the host frees up and samples come at the true 5 ms: 40 ms faster than
+    # the estimate, beyond future_s (20 ms) but within warmup_future_s (250 ms) of a young one.
+    buf = SampleBuffer("hmd", clock=ClockOffset(rules=ClockRules()))
+    for k in range(10):
+        assert buf.add(sample(k, delay_ns=45 * MS)) is None
+    got = [buf.add(sample(k)) for k in range(10, 30)]
+    assert got == [None] * 20 and buf.clock_outliers == 0
+    # each lowered the estimate by the 2 ms slew at most: 20 arrivals, the full 40 ms
+    assert buf.clock.offset_ns == OFFSET
+    # one stamped 3 s ahead is no warm-up: an outlier, young estimate or not
+    err = buf.add(sample(30, stamp_shift_ns=3 * S))
+    assert err is not None and err.reason == "clock"
+
+
+def test_a_mature_estimate_refuses_what_a_young_one_takes():
+    buf = stream()                                   # 90 ordinary arrivals: no longer young
+    err = buf.add(sample(90, stamp_shift_ns=40 * MS))   # 40 ms ahead: more than future_s
+    assert err is not None and err.reason == "clock" and "0.040 s ahead" in str(err)
