@@ -219,7 +219,7 @@ class Monitor:
     def __init__(self, router_port: int, prefix: str):
         import zenoh
 
-        from hapticalign.daemon.zenoh_config import build_config
+        from hapticalign.zenoh_config import build_config
 
         self.zenoh = zenoh
         self.prefix = prefix
@@ -346,7 +346,7 @@ class Soak:
     def __init__(self, workdir: Path, *, seed: int = 1, touch_hz: float = 250.0, log=print):
         import zenoh
 
-        from hapticalign.daemon.zenoh_config import build_config
+        from hapticalign.zenoh_config import build_config
 
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
@@ -637,7 +637,7 @@ class Soak:
             k += 1
 
     def finish(self) -> dict:
-        from hapticalign.daemon.recording_reader import read_recording
+        from hapticalign.recording.reader import read_recording
         from hapticalign.errors import RecordingError
 
         st = self.monitor.status()

@@ -15,8 +15,8 @@ from daemon_scene import DaemonProcess, XrFeeder
 from frame_fixtures import quat_matrix
 from physics import accepted_presses, assert_pose_explains_presses, base_pose_internal
 from hapticalign.core import Pose, pose_error
-from hapticalign.daemon.recording_reader import read_recording
-from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+from hapticalign.recording.reader import read_recording
+from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.scene import Scene
@@ -136,7 +136,7 @@ def test_full_calibration_received_by_an_independent_subscriber(tmp_path):
         ok, late = client.get("base_pose")
         assert ok and late == final
         assert status["state"] == "finished" and status["calibrated"] and status["finish_reason"] == "count"
-        assert status["malformed"]["total"] == 0 and status["internal_errors"] == 0
+        assert status["malformed"]["total"] == 0 and status["internal_errors"] == 0, (status["malformed"], status["last_error"])
         assert status["streams"]["hmd"]["received"] > 100 and status["streams"]["fingertip"]["received"] > 50
         assert status["device"]["stats"]["crc_failures"] == 0 and status["device"]["stats"]["lost_frames"] == 0
         # the virtual stylus: T_W_P at >= 100 Hz once calibrated

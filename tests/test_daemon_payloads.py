@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from frame_fixtures import CASE_IDS, CASES, quat_angle_deg
+from frame_fixtures import CASE_IDS, CASES, quat_angle_deg, quat_matrix
+from hapticalign.drivers.decoded_state import rotation_cm
 from hapticalign import conventions
 from hapticalign.core import Estimate, Pose
 from hapticalign.daemon import payloads
@@ -54,7 +55,8 @@ def test_optional_joint_fields_are_checked():
 def test_fingertip_fields():
     q = Rotation.from_euler("z", 30, degrees=True).as_quat().tolist()
     s = fing({"t_ns": 1, "position": [0.1, 0.2, -0.3], "orientation": q, "tracked": True, "confidence": 0.8, "seq": 4})
-    assert np.allclose(s.position, conventions.position_to_internal([0.1, 0.2, -0.3], "openxr"))
+    # OpenXR (x right, y up, -z forward) -> internal (forward, left, up) = (-z, -x, y), by hand
+    assert np.allclose(s.position, [0.3, -0.1, 0.2])
     assert s.tracked and s.confidence == 0.8 and s.seq == 4 and s.orientation is not None
     # an untracked sample may leave the position out
     s = fing({"t_ns": 2, "tracked": False})
@@ -127,8 +129,10 @@ def test_published_messages_are_the_worked_examples(case, conv):
     T_D_P = Pose.from_quat(pen["position_m"], pen["quat_xyzw"])
     want = case["stylus"][conv]
     for st in (payloads.stylus_message(T_W_D @ T_D_P, convention=conv, host_time_ns=3, device_time_ns=4, buttons=1),
-               json.loads(payloads.stylus_payload(payloads.StylusProjector(T_W_D, conv).project(
-                   pen["position_m"], pen["quat_xyzw"], host_time_ns=3, device_time_ns=4, buttons=1)))):
+               json.loads(payloads.encode(payloads.StylusProjector(T_W_D, conv).project(
+                   pen["position_m"], pen["quat_xyzw"], host_time_ns=3, device_time_ns=4, buttons=1))),
+               payloads.StylusProjector(T_W_D, conv).project_matrix(      # the wire-matrix fast path
+                   pen["position_m"], quat_matrix(pen["quat_xyzw"]), host_time_ns=3, device_time_ns=4, buttons=1)):
         np.testing.assert_allclose(st["position"], want["position_m"], atol=1e-9)
         assert quat_angle_deg(st["orientation"], want["quat_xyzw"]) < 1e-4 and st["frame_contract"] == 2
 
@@ -136,7 +140,7 @@ def test_published_messages_are_the_worked_examples(case, conv):
 def test_every_schema_is_a_valid_json_schema():
     from importlib import resources
 
-    names = [p.name[:-5] for p in resources.files("hapticalign.daemon.schemas").iterdir() if p.name.endswith(".json")]
+    names = [p.name[:-5] for p in resources.files("hapticalign.schemas").iterdir() if p.name.endswith(".json")]
     assert {"hmd", "fingertip", "base_pose", "status", "stylus", "command"} <= set(names)
     titles = set()
     for n in names:
@@ -181,7 +185,7 @@ def test_stylus_projector_from_a_decoded_states_wire_quaternion_and_matrix(conv)
         T_D_P = Pose(rot, np.array([0.1, -0.05, 0.02]) * (k % 7 - 3))
         s = protocol.decode_frame(protocol.encode_frame(protocol.frame_from_pose(k, 9, T_D_P))).to_state(1)
         fast = proj.project(s.position, s.quat_xyzw, host_time_ns=1, device_time_ns=2, buttons=3)
-        wire = proj.project_matrix(s.position, np.array(s._rotation_cm).reshape(3, 3, order="F"), host_time_ns=1,
+        wire = proj.project_matrix(s.position, np.array(rotation_cm(s)).reshape(3, 3, order="F"), host_time_ns=1,
                                    device_time_ns=2, buttons=3)
         ref = payloads.stylus_message(cal @ s.T_D_P, convention=conv, host_time_ns=1, device_time_ns=2, buttons=3)
         assert fast.keys() == ref.keys() == wire.keys() and fast["convention"] == conv
@@ -195,15 +199,9 @@ def test_stylus_projector_from_a_decoded_states_wire_quaternion_and_matrix(conv)
     jsonschema.validate(fast, payloads.schema("stylus"))
 
 
-def test_stylus_payload_is_the_compact_json_encode_gives():
+def test_a_stylus_message_with_a_nan_is_refused_not_published():
     cal = Pose(Rotation.from_euler("xyz", [5, 6, 7], degrees=True), np.array([0.3, 0.2, -0.1]))
-    for conv in ("openxr", "unity", "internal"):
-        proj = payloads.StylusProjector(cal, conv)
-        for k, rot in enumerate(Rotation.random(50, random_state=6)):
-            msg = proj.project([0.01 * k, -0.2, 1e-7], rot.as_quat(), host_time_ns=10**15 + k, device_time_ns=k,
-                               buttons=k % 4)
-            assert payloads.stylus_payload(msg) == payloads.encode(msg)
-            assert json.loads(payloads.stylus_payload(msg)) == msg
-    bad = dict(msg, position=[0.0, float("nan"), 0.0])
+    msg = payloads.StylusProjector(cal, "openxr").project([0.01, -0.2, 1e-7], [0, 0, 0, 1], host_time_ns=1,
+                                                           device_time_ns=2, buttons=0)
     with pytest.raises(ValueError):
-        payloads.stylus_payload(bad)
+        payloads.encode(dict(msg, position=[0.0, float("nan"), 0.0]))

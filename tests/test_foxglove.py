@@ -20,7 +20,7 @@ from mcap.reader import make_reader
 
 from daemon_scene import DaemonProcess
 from physics import base_pose_internal
-from hapticalign.daemon.zenoh_config import build_config, free_tcp_port, loopback_endpoint
+from hapticalign.zenoh_config import build_config, free_tcp_port, loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.scene import Scene
@@ -186,7 +186,7 @@ def test_live_server_advertises_the_recorded_channels_and_streams_the_calibratio
 
 
 def test_recording_log_times_are_unix_epoch_payload_stamps_stay_monotonic_and_replay_still_works(calibrated):
-    from hapticalign.daemon.recording_reader import read_recording
+    from hapticalign.recording.reader import read_recording
     from hapticalign.daemon.replay import replay_file
 
     _, _, messages, meta = _recorded(calibrated["mcap"])

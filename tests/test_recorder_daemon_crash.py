@@ -11,8 +11,8 @@ import time
 
 import zenoh
 
-from hapticalign.daemon.recording_reader import read_recording
-from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+from hapticalign.recording.reader import read_recording
+from hapticalign.zenoh_config import build_config, loopback_endpoint
 
 STATION = "test-rec-kill"
 

@@ -5,7 +5,8 @@ costs accuracy against the simulated truth; the lag measured from the streams th
 
 The streams are the simulated world's, stamped on the host clock as the daemon's buffers hold them
 (stylus 200 Hz, fingertip 30 Hz, HMD 90 Hz); captures go through the daemon's own Capturer with
-``align = centred`` (the mode that uses the lag), estimates through the geometric estimator.
+``align = centred`` (the lag picks the fingertip samples) and ``before`` (the lag picks the stylus
+state paired with them), estimates through the geometric estimator.
 """
 import dataclasses
 
@@ -61,12 +62,12 @@ def _streams(sc: Scenario, seed: int):
     return stylus, fing, hmd
 
 
-def _calibrate(sc: Scenario, streams, hand_lag_ms: float) -> tuple[float, np.ndarray]:
+def _calibrate(sc: Scenario, streams, hand_lag_ms: float, align: str = "centred") -> tuple[float, np.ndarray]:
     """With this hand_lag_ms: the estimate's position error (mm) against the truth, and each
     press's captured fingertip error (mm) against the true fingertip at the press."""
     cfg = DaemonConfig()
     cfg.xr = dataclasses.replace(cfg.xr, hand_lag_ms=hand_lag_ms, clock="host")
-    cfg.capture = dataclasses.replace(cfg.capture, align="centred")
+    cfg.capture = dataclasses.replace(cfg.capture, align=align)
     cap = Capturer.from_config(cfg)
     stylus, fing, hmd = streams
     i_s = i_f = i_h = 0
@@ -138,6 +139,25 @@ def test_a_wrong_hand_lag_costs_accuracy_and_the_measured_lag_recovers_it(sessio
     assert rms["default"] > 1.5 * rms["measured"] and rms["zero"] > 2 * rms["measured"], rms
 
 
+def test_before_pairs_by_the_lag_too(sessions):
+    """align = before (the default) takes samples stamped before the press, which show the hand
+    hand_lag earlier; it pairs them with the stylus at the instant they show, so here too a wrong
+    setting costs accuracy and the measured lag recovers it. Measured here (2026-12-19 22:28 UTC,
+    machine shared): 0.82 mm RMS with the measured lag, 1.76 default, 3.03 zero; before the pairing
+    (the stylus taken at the press) 4.76 mm whatever the setting. Each 90 ms-late sample pairs a
+    hand drifting 4 cm/s with a stylus 90 + ~50 ms away: ~5.6 mm per press."""
+    pose = {"measured": [], "default": [], "zero": []}
+    for sc, streams in sessions:
+        stylus, fing, _ = streams
+        measured = measure_hand_lag_ms([s.host_time_ns for s in stylus], [s.position for s in stylus],
+                                       [s.host_time_ns for s in fing], [s.position for s in fing])
+        for k, lag in (("measured", measured), ("default", 40.0), ("zero", 0.0)):
+            pose[k].append(_calibrate(sc, streams, lag, align="before")[0])
+    rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in pose.items()}
+    assert rms["measured"] < 1.5, rms
+    assert rms["default"] > 1.5 * rms["measured"] and rms["zero"] > 2 * rms["measured"], rms
+
+
 def test_no_motion_no_lag():
     t = np.arange(0, 2e9, 4e6, dtype=np.int64)
     still = np.zeros((len(t), 3))
@@ -152,7 +172,7 @@ def test_the_lag_measured_in_each_golden_recording_is_the_simulators(name):
     from pathlib import Path
 
     from hapticalign.daemon.hand_lag import from_recording
-    from hapticalign.daemon.recording_reader import read_recording
+    from hapticalign.recording.reader import read_recording
 
     lag = from_recording(read_recording(Path(__file__).parent / "sessions" / f"{name}.mcap"))
     assert lag is not None and abs(lag - 40.0) <= 10, lag
