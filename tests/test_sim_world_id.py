@@ -10,7 +10,7 @@ import zenoh
 
 from test_sim_xr import PREFIX, Collector, wait_connected
 from hapticalign.daemon import payloads
-from hapticalign.daemon.zenoh_config import build_config, loopback_endpoint
+from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.physical.noise import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.xr import SimHeadset
