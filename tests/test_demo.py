@@ -153,3 +153,16 @@ def test_demo_restart_publishes_the_stored_calibration_again(demo_run):
     # physics: that pose is the calibration's, near the scene's true placement (low noise)
     assert r["estimate"]["position_error_mm"] < 20 and r["estimate"]["rotation_error_deg"] < 5
     assert "restart   the stored calibration came back" in format_summary(r)
+
+
+def test_demo_recording_says_the_apps_world(demo_run):
+    # the recording Foxglove opens: every HMD sample carries the app's anchor, and the final pose is
+    # bound to that world (the simulated headset sends it; the daemon binds the calibration to it)
+    proc, _ = demo_run
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    r = json.loads(proc.stdout)
+    with open(r["mcap"], "rb") as f:
+        hmd = [json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/xr/hmd"])]
+    assert hmd and {m.get("world_id") for m in hmd} == {"demo-anchor"}
+    final = _final_message(r["mcap"])
+    assert final["world_id"] == "demo-anchor" and final["stale"] is False and final["restored"] is False
