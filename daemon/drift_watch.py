@@ -52,10 +52,10 @@ DEFAULT_H_NOISE = 25.0
 DEFAULT_CAP = 12.0
 DEFAULT_MEMORY = 60       # presses the model keeps (the oldest go)
 DEFAULT_WINDOW = 40       # change points tried, back from the last press
-DEFAULT_MIN_AFTER = 4
-SURPRISE_D2 = 9.0          # d² (χ²₃ at 97 %) over which a press's jitter counts for more, in proportion
-READMIT_MAX_MODEL = 12     # a run of gated presses is weighed against a model without each of its presses up to this size
-DEFAULT_INFLATE = 4.0       # the calibration's covariance and the offset's variance, times this
+DEFAULT_MIN_AFTER = 4    # presses after a change point before it is tried
+DEFAULT_INFLATE = 4.0     # the calibration's covariance and the offset's variance, times this
+SURPRISE_D2 = 9.0         # d² (χ²₃ at 97 %) over which a press's jitter counts for more, in proportion
+READMIT_MAX_MODEL = 12    # a gated run is weighed against the model without each of its presses, up to this size
 REASONS = {"moved": "the check presses moved together, as a rigid move of the device would move them",
            "jump": "several check presses in a row far off, as one rigid move of the device would put them",
            "tracking": "several check presses in a row far off, each its own way: hand tracking degraded",
