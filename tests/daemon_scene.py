@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 
+from hapticalign.core import Pose
 from hapticalign.sim_devices import xr_frames
 from hapticalign.zenoh_config import build_config
 
@@ -33,6 +34,9 @@ class XrFeeder:
         self.rng = np.random.default_rng(seed)
         self.world_id = world_id      # sent on every HMD sample when set (may be changed while running)
         self.run_on = run_on          # keep publishing (the scenario's last pose) after the timeline ends
+        # added to every fingertip sample from when it is set (m, internal {W}): the Touch moved by it
+        # (the same stylus motion now puts the fingertip there); may be changed while running
+        self.device_moved_m = np.zeros(3)
         self.gaps = [(scenario.press_times_s[i] - gap_s, scenario.press_times_s[i] + gap_s) for i in stale_press_indices]
         self.session = zenoh.open(build_config(connect=[endpoint]))
         self.hmd_pub = self.session.declare_publisher(f"{prefix}/xr/hmd", encoding="application/json")
@@ -85,6 +89,8 @@ class XrFeeder:
                 next_f = max(next_f + hand_dt, now - hand_dt)
                 if not any(a <= t <= b for a, b in self.gaps):
                     pose, tracked = self.sc.measure_fingertip(t, self.rng)
+                    if tracked and np.any(self.device_moved_m):
+                        pose = Pose(pose.rotation, pose.translation + self.device_moved_m)
                     if tracked:
                         msg = self._pose_msg(pose, now)
                         msg["tracked"] = True

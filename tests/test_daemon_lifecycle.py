@@ -193,3 +193,45 @@ def test_a_damaged_or_foreign_file_is_warned_about_and_never_published(tmp_path,
         client.close()
         assert daemon.terminate() == 0
     assert "stored calibration" in daemon.log_text() and words in daemon.log_text()
+
+
+def test_a_moved_device_raises_the_drift_alarm_with_the_move_it_saw(tmp_path):
+    # 14 presses, finish at 8: three check presses with the Touch in place, then it is moved 3 cm
+    # (the headset's fingertips land 3 cm off for the same stylus motion) and three more
+    sc = Scenario(12, n_presses=14, noise=NoiseProfile.low(), move_s=(0.6, 0.8))
+    ep, link = loopback_endpoint(), tmp_path / "touch"
+    timeline = Timeline(sc.duration_s)
+    view = TimelineScenario(sc, timeline, 0)
+    touch = SimTouch(view, rate_hz=TOUCH_HZ, clock="monotonic", loop=False, link=str(link))
+    station = "l" + uuid.uuid4().hex[:8]
+    prefix = f"hapticalign/{station}"
+    daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, toml="[session]\nfinish_count = 8\n")
+    client = Listener(ep, prefix)
+    feeder = None
+    try:
+        touch.start()
+        view.origin_ns = touch.started_ns
+        feeder = XrFeeder(sc, prefix, ep, timeline=timeline, world_id="anchor-B", run_on=True).start()
+        wait_ready(client, daemon)
+        ok, _ = client.get("cmd/start")
+        assert ok
+        timeline.release()
+        st = _until(lambda: (lambda s: s if (s.get("drift") or {}).get("checks", 0) >= 3 else None)(_status(client)),
+                    sc.duration_s + 10, "three check presses in place")
+        assert not st["drift"]["alarm"] and st["drift"]["gated"] == 0, st["drift"]
+        feeder.device_moved_m = np.array([0.0, 0.03, 0.0])
+        st = _until(lambda: (lambda s: s if (s.get("drift") or {}).get("alarm") else None)(_status(client)),
+                    sc.duration_s + 10, "the drift alarm")
+        d = st["drift"]
+        jsonschema.validate(st, payloads.schema("status"))
+        assert d["alarm_at_check"] <= 6 and "device moved or tracking degraded" in d["guidance"], d
+        # physics: the move the watch fitted to the presses after it is the 3 cm the Touch moved
+        assert 20.0 < d["move"]["translation_mm"] < 40.0, d
+        assert "recalibrate" in st["last_error"] or "drift" in st["last_error"], st["last_error"]
+    finally:
+        if feeder is not None:
+            feeder.stop()
+        touch.stop()
+        client.close()
+        if daemon.proc.poll() is None:
+            assert daemon.terminate() == 0, daemon.log_text()[-3000:]
