@@ -84,7 +84,13 @@ def test_commands_queryables_liveliness_and_sigterm(tmp_path):
         assert ok and st["state"] == "collecting" and st["session_id"] == first
         assert "6 more presses" in st["guidance"]["next"]
         assert st["malformed"]["by_reason"]["not_json"] == 1
-        assert st["device"]["connected"] and st["recording"]["path"]
+        assert st["recording"]["path"]
+        # the device connects on its own time (its reader is a process that starts with the daemon)
+        deadline = time.monotonic() + 15.0
+        while not st["device"]["connected"] and time.monotonic() < deadline:
+            time.sleep(0.1)
+            st = ask(client, f"{prefix}/status")[1]
+        assert st["device"]["connected"], st["device"]
         r = cmd("cancel")
         assert r["ok"] and r["state"] == "cancelled"
         r = cmd("start", json.dumps({"reason": "second try"}).encode())
