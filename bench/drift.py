@@ -24,6 +24,11 @@ from hapticalign.core import Pose
 from hapticalign.daemon.drift_watch import DEFAULT_GATE, DEFAULT_H, DEFAULT_H_NOISE, DEFAULT_K, DriftWatch
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import get_estimator
+from hapticalign.core import Press
+from hapticalign.sim_devices.physical import NoiseProfile, sample_placement, sample_user, simulate_press_session
+from hapticalign.sim_devices.physical.kinematics import ELBOW_OFFSET_RAD, LOWER_ARM_M, TABLE_Y_M, UPPER_ARM_M, TouchKinematics
+from hapticalign.sim_devices.physical.motion import hmd_from_eye, sample_press_targets
+from hapticalign.sim_devices.physical.session import HEAD_MOVE_STD_M, HEAD_ROLL_STD_DEG
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -46,11 +51,6 @@ def _checks(rng, sn, truth: Pose, user, n: int):
     """``n`` check presses at the placement ``truth`` measured with the tracker noise ``sn`` (one
     SessionNoise for the whole use: the same tracking bias before and after a bump), as
     ``simulate_press_session`` measures its presses; places may repeat (no separation rule)."""
-    from hapticalign.core import Press
-    from hapticalign.sim_devices.physical import TouchKinematics
-    from hapticalign.sim_devices.physical.motion import hmd_from_eye, sample_press_targets
-    from hapticalign.sim_devices.physical.session import HEAD_MOVE_STD_M, HEAD_ROLL_STD_DEG
-
     out = []
     for tgt in sample_press_targets(rng, TouchKinematics(), truth, user, n, min_separation_m=0.0):
         f_true = tgt.T_W_F.translation
@@ -64,8 +64,6 @@ def _checks(rng, sn, truth: Pose, user, n: int):
 def base_pivot_D() -> np.ndarray:
     """The middle of the Touch's base on the table, in {D} (m): below the waist axis (through the
     shoulder), at the simulated table's height."""
-    from hapticalign.sim_devices.physical.kinematics import ELBOW_OFFSET_RAD, LOWER_ARM_M, TABLE_Y_M, UPPER_ARM_M, TouchKinematics
-
     # upper arm straight up, lower arm straight down: the gimbal centre sits on the waist axis
     up_down = TouchKinematics().positions([[0.0, np.pi / 2, -np.pi - ELBOW_OFFSET_RAD, 0.0, 0.0, 0.0]])[0]
     shoulder = up_down - np.array([0.0, UPPER_ARM_M - LOWER_ARM_M, 0.0])
@@ -84,8 +82,6 @@ def _bumped(truth: Pose, rng, mm: float, deg: float, pivot_D: np.ndarray) -> Pos
 
 def run_benchmark(trials=100, quiet=50, max_after=30, bump_mm=10.0, bump_deg=2.0, pivot="base", h=DEFAULT_H,
                   gate=DEFAULT_GATE, k=DEFAULT_K, h_noise=DEFAULT_H_NOISE, seed=0) -> dict:
-    from hapticalign.sim_devices.physical import NoiseProfile, sample_placement, sample_user, simulate_press_session
-
     rng = np.random.default_rng(seed)
     est = get_estimator("geometric")
     pivot_D = base_pivot_D() if pivot == "base" else np.zeros(3)

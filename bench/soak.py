@@ -50,6 +50,12 @@ from pathlib import Path
 from hapticalign.bench import soak_faults
 from hapticalign.bench.soak_faults import NEW_FAULTS
 from hapticalign.processes import stop_process
+from hapticalign.errors import InputError, RecordingError
+from hapticalign.recording.reader import read_recording
+from hapticalign.sim_devices.physical import NoiseProfile
+from hapticalign.sim_devices.physical.scenario import Scenario
+from hapticalign.sim_devices.scene import Scene
+from hapticalign.zenoh_config import build_config
 
 FAULTS = ("unplug", "zenoh", "flood", "sigkill", "xr_restart") + NEW_FAULTS
 # The simulated Touch's writer thread runs at this nice value (where allowed): it stands for a device
@@ -131,7 +137,6 @@ def _growth_pct(a: int | None, b: int | None) -> float | None:
 
 class Router:
     """A zenoh router in its own process on tcp/127.0.0.1:<port>; ``kill()`` is a SIGKILL."""
-
     def __init__(self, port: int):
         self.port = port
         self.proc: subprocess.Popen | None = None
@@ -167,7 +172,6 @@ DAEMON_ENV = {"MALLOC_ARENA_MAX": "2"}
 
 class DaemonProc:
     """``hapticalign daemon`` in its own process (environment as under systemd: DAEMON_ENV), log appended to ``log``."""
-
     def __init__(self, workdir: Path, *, link: str, router_port: int, station: str, toml: str = "", env=None):
         self.workdir = workdir
         self.link = link
@@ -215,11 +219,9 @@ class DaemonProc:
 
 class Monitor:
     """A zenoh client of the router: base_pose messages, status queries, and the flood sender."""
-
     def __init__(self, router_port: int, prefix: str):
         import zenoh
 
-        from hapticalign.zenoh_config import build_config
 
         self.zenoh = zenoh
         self.prefix = prefix
@@ -295,9 +297,6 @@ class Monitor:
 
 
 def _scenario(seed: int):
-    from hapticalign.sim_devices.physical import NoiseProfile
-    from hapticalign.sim_devices.physical.scenario import Scenario
-
     return Scenario(seed, n_presses=8, noise=NoiseProfile.low(), move_s=(0.45, 0.65), hold_s=0.4,
                     lead_in_s=0.5, end_tap_delay_s=0.8)
 
@@ -339,14 +338,12 @@ def _rss_summary(procs: list[dict]) -> dict:
 
 class Soak:
     """The run; ``result()`` is the report. Tests drive ``calibration(fault)`` themselves."""
-
     # check_presses off: every calibration here starts by a button-1 press after the last one finished
     DAEMON_TOML = "[session]\nfinish_count = 8\ncheck_presses = false\n[recording]\npre_roll_s = 1.0\n"
 
     def __init__(self, workdir: Path, *, seed: int = 1, touch_hz: float = 250.0, log=print):
         import zenoh
 
-        from hapticalign.zenoh_config import build_config
 
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
@@ -415,8 +412,6 @@ class Soak:
     # ------------------------------------------------------------------ one calibration
     def calibration(self, fault: str | None = None) -> dict:
         """One scripted calibration with ``fault`` injected; returns what happened."""
-        from hapticalign.sim_devices.scene import Scene
-
         self._n += 1
         self.counts["calibrations"] += 1
         if fault:
@@ -637,9 +632,6 @@ class Soak:
             k += 1
 
     def finish(self) -> dict:
-        from hapticalign.recording.reader import read_recording
-        from hapticalign.errors import RecordingError
-
         st = self.monitor.status()
         self._note_rejected(st)
         self._sample_end()
@@ -702,8 +694,6 @@ def run(args) -> int:
     schedule = [s.strip() for s in args.schedule.split(",")] if args.schedule else None
     unknown += [s for s in schedule or [] if s not in FAULTS and s != "none"]
     if unknown:
-        from hapticalign.errors import InputError
-
         raise InputError(f"unknown fault(s) {unknown}; expected {', '.join(FAULTS)} or none")
     say = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
     tmp = None

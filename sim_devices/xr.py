@@ -36,6 +36,7 @@ import numpy as np
 from hapticalign.core import Pose
 from hapticalign.sim_devices import xr_frames
 from hapticalign.sim_devices.worker import SimWorker
+from hapticalign.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -294,7 +295,6 @@ def run(args) -> int:
     import sys
     from pathlib import Path
 
-    from hapticalign.errors import ConfigError
 
     from hapticalign.sim_devices.scene_args import open_session, scenario_from_args, zenoh_config_from_args
     from hapticalign.sim_devices.timeline import Timeline

@@ -34,20 +34,7 @@ MAY_IMPORT = {
 
 # (file, imported module): known violations, each owned by work in progress elsewhere, to remove
 # as that work lands. Nothing else may be added here.
-ALLOWED = {
-    # helper "lifecycle"'s files in this round (issue 17.3/17.5): imports to move to module level
-    ("sim_devices/xr.py", "hapticalign.errors"),
-    ("bench/drift.py", "hapticalign.core"),
-    ("bench/drift.py", "hapticalign.sim_devices.physical"),
-    ("bench/drift.py", "hapticalign.sim_devices.physical.motion"),
-    ("bench/drift.py", "hapticalign.sim_devices.physical.session"),
-    ("bench/soak.py", "hapticalign.sim_devices.physical"),
-    ("bench/soak.py", "hapticalign.sim_devices.physical.scenario"),
-    ("bench/soak.py", "hapticalign.sim_devices.scene"),
-    ("bench/soak.py", "hapticalign.errors"),
-    ("bench/soak.py", "hapticalign.zenoh_config"),
-    ("bench/soak.py", "hapticalign.recording.reader"),
-}
+ALLOWED: set[tuple[str, str]] = set()
 
 
 def _parts() -> list[str]:
