@@ -7,7 +7,8 @@ the end, SIGTERM < 2 s.
 The long run is `hapticalign bench soak --minutes 30`."""
 import pytest
 
-from hapticalign.bench.soak import FLOOD_N, Soak
+from hapticalign.bench.soak import Soak
+from hapticalign.bench.soak_procs import FLOOD_N
 
 pytestmark = pytest.mark.timeout(240)
 

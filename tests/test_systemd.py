@@ -74,7 +74,7 @@ def test_unit_does_not_loop_on_a_config_error_and_stops_fast():
 
 def test_unit_environment_is_the_soaks():
     """The soak launches the daemon with the unit's malloc setting, so its RSS figures are the service's."""
-    from hapticalign.bench.soak import DAEMON_ENV
+    from hapticalign.bench.soak_procs import DAEMON_ENV
 
     env = dict(line.split("=", 2)[1:] for line in UNIT.read_text().splitlines() if line.startswith("Environment="))
     assert env.get("MALLOC_ARENA_MAX") == "2"
