@@ -20,6 +20,7 @@ from hapticalign.drivers.events import ButtonEdge, ButtonEvent, ConnectionEvent
 from hapticalign.drivers.history import StylusHistory
 from hapticalign.drivers.url import open_device
 from hapticalign.errors import DeviceError, DevicePermissionError
+from hapticalign.drivers.listeners import Listeners
 from hapticalign.threads import named_thread, raise_priority
 
 log = logging.getLogger("hapticalign.drivers")
@@ -29,7 +30,7 @@ DECODER_COUNTERS = ("frames", "crc_failures", "resyncs", "bytes_skipped", "inval
 BUTTONS = (1, 2)
 
 
-class DeviceReader:
+class DeviceReader(Listeners):
     """Reads ``url`` on a thread. ``start()``/``stop()`` (idempotent) or use as a context manager.
 
     ``debounce_ms``: a button level must hold this long (device time) before its edge is reported;
@@ -45,6 +46,7 @@ class DeviceReader:
                  reconnect_backoff: tuple = (0.1, 2.0), stall_s: float = 1.0, expected_rate_hz: float = 1000.0,
                  poll_s: float = 0.05, open_options: dict | None = None,
                  device_factory: Callable[..., StylusDevice] | None = None, report_edges: bool = False) -> None:
+        super().__init__()
         self.url = url
         self.debounce_ns = int(debounce_ms * 1e6)
         self.backoff_min, self.backoff_max = float(reconnect_backoff[0]), float(reconnect_backoff[1])
@@ -61,8 +63,6 @@ class DeviceReader:
         # rate_hz counts states in whole 1 s windows: the current one's end and count, the last one's count
         self._rate_end = self._rate_n = self._rate_last = 0
         self._rate_hint = expected_rate_hz
-        self._listeners: list = []
-        self._lock = threading.Lock()
         self._stats_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -79,7 +79,6 @@ class DeviceReader:
         self._awaiting_since = 0
         self._last_close = ""
         self._button_events = 0
-        self._listener_errors = 0
         self.last_error = ""
         # debounce state per button: accepted level, candidate level and its first state
         self._level: dict[int, bool] | None = None
@@ -87,22 +86,6 @@ class DeviceReader:
         self._steady = 0  # buttons of the previous state
 
     # -- listeners ---------------------------------------------------------------------------
-    def add_listener(self, fn: Callable) -> None:
-        with self._lock:
-            self._listeners = self._listeners + [fn]
-
-    def remove_listener(self, fn: Callable) -> None:
-        with self._lock:
-            self._listeners = [f for f in self._listeners if f is not fn]
-
-    def _emit(self, event) -> None:
-        for fn in self._listeners:  # replaced, never mutated: safe to iterate while others add
-            try:
-                fn(event)
-            except Exception:  # a listener's bug must not stop the stylus stream
-                self._listener_errors += 1
-                log.exception("listener %r failed on %s", fn, type(event).__name__)
-
     # -- lifecycle ---------------------------------------------------------------------------
     def start(self) -> "DeviceReader":
         if self._thread is None:

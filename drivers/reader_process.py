@@ -25,12 +25,12 @@ import subprocess
 import sys
 import threading
 import time
-from typing import Callable
 
 import numpy as np
 
 from hapticalign.drivers.decoded_state import DecodedStylusState, rotation_cm
 from hapticalign.drivers.events import ButtonEdge, ButtonEvent, ConnectionEvent
+from hapticalign.drivers.listeners import Listeners
 from hapticalign.threads import named_thread
 
 log = logging.getLogger("hapticalign.drivers")
@@ -59,20 +59,19 @@ def _unpack_state(body: bytes, offset: int = 0) -> DecodedStylusState:
 
 # ----------------------------------------------------------------------------- the host's side
 
-class ProcessReader:
+class ProcessReader(Listeners):
     """``DeviceReader``'s interface (listeners, start/stop, connected, latest, stats, frame_age_s,
     ``nice``, ``report_edges``) over a reader in a child process. ``reader_options`` go to the
     child's ``DeviceReader`` (JSON-able: ``debounce_ms``, ``reconnect_backoff``, ``open_options``)."""
 
     def __init__(self, url: str, **reader_options) -> None:
+        super().__init__()
         self.url = url
         self.options = reader_options
         self.report_edges = False
         self.nice: int | None = None
         self.priority = "unchanged"
         self.last_error = ""
-        self._listeners: list = []
-        self._lock = threading.Lock()
         self._proc: subprocess.Popen | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -82,24 +81,7 @@ class ProcessReader:
         self._awaiting_since = 0
         self._last_close = ""
         self._stats: dict = {}
-        self._listener_errors = 0
         self.restarts = 0
-
-    def add_listener(self, fn: Callable) -> None:
-        with self._lock:
-            self._listeners = self._listeners + [fn]
-
-    def remove_listener(self, fn: Callable) -> None:
-        with self._lock:
-            self._listeners = [f for f in self._listeners if f is not fn]
-
-    def _emit(self, event) -> None:
-        for fn in self._listeners:
-            try:
-                fn(event)
-            except Exception:
-                self._listener_errors += 1
-                log.exception("listener %r failed on %s", fn, type(event).__name__)
 
     # -- lifecycle
     def start(self) -> "ProcessReader":
