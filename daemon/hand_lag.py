@@ -61,7 +61,7 @@ def measure_hand_lag_ms(stylus_times_ns, stylus_positions_D, fingertip_times_ns,
 
 
 def from_recording(rec, **kw) -> float | None:
-    """``measure_hand_lag_ms`` on a read session (``recording_reader.read_recording``)."""
+    """``measure_hand_lag_ms`` on a read session (``recording.reader.read_recording``)."""
     states = sorted((m.message for m in rec.messages("/stylus/state")), key=lambda m: m["host_time_ns"])
     tips = sorted((m.message for m in rec.messages("/xr/fingertip") if m.message.get("tracked") and "position" in m.message),
                   key=lambda m: m["source_time_ns"])

@@ -1,4 +1,4 @@
-"""SessionRecorder + recording_reader: written to memory (or a temp file) and read back with mcap's readers."""
+"""SessionRecorder + recording.reader: written to memory (or a temp file) and read back with mcap's readers."""
 import hashlib
 import io
 import json
