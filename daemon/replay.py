@@ -30,7 +30,7 @@ import numpy as np
 from hapticalign.core import Estimate, StylusState
 from hapticalign.daemon.capture import CaptureResult
 from hapticalign.daemon.config import DaemonConfig, apply_overrides, check
-from hapticalign.daemon.replay_report import PressOutcome, ReplayReport, Tolerance, difference, estimate_json  # noqa: F401  (the report types, as callers import them)
+from hapticalign.daemon.replay_report import PressOutcome, ReplayReport, Tolerance, estimate_json
 from hapticalign.daemon.station import Captured, CommandDone, Published, StationCore
 from hapticalign.errors import ConfigError, RecordingError
 from hapticalign.models.estimators import get_estimator

@@ -18,7 +18,6 @@ import numpy as np
 
 from hapticalign.core import Estimate, Pose
 from hapticalign.daemon import payloads
-from hapticalign.models.network import inputs
 from hapticalign.daemon.station import Captured, CommandDone, Note, Published, Reset, SessionEnded, SessionOpened
 from hapticalign.recording.foxglove_scene import MARKERS_TOPIC, press_markers
 from hapticalign.recording.metadata import session_metadata
@@ -106,13 +105,11 @@ class SessionOutputsMixin:
 
     def _network_input(self, presses) -> np.ndarray | None:
         """The tensor the network ran on (its own public encoder), None for other methods."""
-        encode = getattr(self._estimator, "encode", None)
-        if encode is None or not presses:
+        input_tensor = getattr(self._estimator, "input_tensor", None)
+        if input_tensor is None or not presses:
             return None
         try:
-            ps = presses[-inputs.MAX_PRESSES:]
-            hmd, tip, pen, quat = inputs.press_arrays(ps)
-            return np.asarray(encode(hmd[None], tip[None], pen[None], quat[None], np.array([len(ps)])).x, dtype=float)
+            return input_tensor(presses)
         except Exception as exc:
             self._internal_error("network input for the record", exc)
             return None

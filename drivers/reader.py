@@ -85,7 +85,6 @@ class DeviceReader(Listeners):
         self._candidate: dict[int, StylusState | None] = {b: None for b in BUTTONS}
         self._steady = 0  # buttons of the previous state
 
-    # -- listeners ---------------------------------------------------------------------------
     # -- lifecycle ---------------------------------------------------------------------------
     def start(self) -> "DeviceReader":
         if self._thread is None:

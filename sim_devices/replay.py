@@ -30,7 +30,8 @@ from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Pose
 from hapticalign.daemon.payloads import pose_from_message
-from hapticalign.daemon.replay import Tolerance, difference, load_session, replay
+from hapticalign.daemon.replay import load_session, replay
+from hapticalign.daemon.replay_report import Tolerance, difference
 from hapticalign.sim_devices import xr_frames
 
 LIVE_TOLERANCE = Tolerance(position_mm=1.0, rotation_deg=0.1)

@@ -1,5 +1,32 @@
-"""Shared by the driver tests: collect states from an open device."""
+"""Shared by the driver tests: collect states from an open device, or a reader's events."""
+import threading
 import time
+
+
+class Collect:
+    """A reader listener that keeps every event (thread-safe)."""
+
+    def __init__(self):
+        self.events = []
+        self.lock = threading.Lock()
+
+    def __call__(self, ev):
+        with self.lock:
+            self.events.append(ev)
+
+    def of(self, kind):
+        with self.lock:
+            return [e for e in self.events if isinstance(e, kind)]
+
+
+def wait_for(pred, timeout=5.0):
+    """Poll ``pred`` every 10 ms for up to ``timeout`` s; its last value."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.01)
+    return pred()
 
 
 def recv_n(dev, n: int, timeout: float = 3.0) -> list:

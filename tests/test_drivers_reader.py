@@ -1,39 +1,16 @@
 """DeviceReader on real ptys (and the simulated HID device): events, debounce, ring buffer,
 counters, reconnect after unplug, stall recovery, listener faults."""
-import threading
 import time
 
-import numpy as np
 import pytest
 
 from hapticalign.core import StylusState
-from hapticalign.drivers import ButtonEdge, ButtonEvent, ConnectionEvent, DeviceReader, open_device
-from hapticalign.drivers import protocol as p
+from hapticalign.drivers import ButtonEdge, ButtonEvent, ConnectionEvent, DeviceReader
 from hapticalign.sim_devices.touch import SimHidBus, SimHidTouch, SimTouch
+from driver_support import Collect, wait_for
 from touch_placeholder import PlaceholderScenario
 
 
-class Collect:
-    def __init__(self):
-        self.events = []
-        self.lock = threading.Lock()
-
-    def __call__(self, ev):
-        with self.lock:
-            self.events.append(ev)
-
-    def of(self, kind):
-        with self.lock:
-            return [e for e in self.events if isinstance(e, kind)]
-
-
-def wait_for(pred, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
 
 
 @pytest.fixture

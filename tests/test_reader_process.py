@@ -8,7 +8,6 @@ interpreter lock for a whole second (a C loop that never lets it go). A reader t
 process cannot read the port then; the pty fills within ~50 ms of 1 kHz frames and the Touch
 drops what does not fit — the same test shows that, so it can fail.
 """
-import os
 import signal
 import subprocess
 import sys
@@ -20,6 +19,7 @@ import pytest
 from hapticalign.core import StylusState
 from hapticalign.drivers import ButtonEvent, ConnectionEvent, DeviceReader
 from hapticalign.drivers.reader_process import ProcessReader
+from driver_support import Collect, wait_for
 
 
 @pytest.fixture
@@ -33,26 +33,6 @@ def touch(tmp_path):
     yield link
     proc.send_signal(signal.SIGTERM)
     proc.wait(timeout=10)
-
-
-class Collect:
-    def __init__(self):
-        self.events = []
-
-    def __call__(self, ev):
-        self.events.append(ev)
-
-    def states(self):
-        return [e for e in self.events if isinstance(e, StylusState)]
-
-
-def _wait(pred, timeout):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 def _hog_the_interpreter(seconds: float) -> None:
@@ -75,13 +55,13 @@ def _run(reader, hog_s: float) -> tuple[list, Collect]:
     c = Collect()
     reader.add_listener(c)
     with reader:
-        assert _wait(lambda: len(c.states()) > 500, 20.0), "no frames"
-        before = len(c.states())
+        assert wait_for(lambda: len(c.of(StylusState)) > 500, 20.0), "no frames"
+        before = len(c.of(StylusState))
         hog = threading.Thread(target=_hog_the_interpreter, args=(hog_s,))
         hog.start()
         hog.join()
-        assert _wait(lambda: len(c.states()) > before + 1500, 10.0)
-    states = c.states()
+        assert wait_for(lambda: len(c.of(StylusState)) > before + 1500, 10.0)
+    states = c.of(StylusState)
     return states[before - 50:], c
 
 
@@ -107,7 +87,7 @@ def test_button_events_come_through_with_their_first_sample(touch):
     r.report_edges = True
     r.add_listener(c)
     with r:
-        assert _wait(lambda: any(isinstance(e, ButtonEvent) for e in c.events), 30.0), "no button event in 30 s"
+        assert wait_for(lambda: any(isinstance(e, ButtonEvent) for e in c.events), 30.0), "no button event in 30 s"
         st = r.stats()
     ev = next(e for e in c.events if isinstance(e, ButtonEvent))
     assert ev.state.device_time_ns == ev.device_time_ns and ev.state.buttons & (1 << (ev.button - 1))

@@ -85,6 +85,12 @@ class NetworkEstimator(Estimator):
     def encode(self, hmd_W, fingertip_W, pen_position_D, pen_quat_D, counts) -> recipes.Encoded:
         return recipes.encode(self.recipe, hmd_W, fingertip_W, pen_position_D, pen_quat_D, counts)
 
+    def input_tensor(self, presses: Sequence[Press]) -> np.ndarray:
+        """The (1, 10, 13) input the network runs on for ``presses`` (the last ``MAX_PRESSES`` of them)."""
+        ps = list(presses)[-inputs.MAX_PRESSES:]
+        hmd, tip, pen, quat = inputs.press_arrays(ps)
+        return np.asarray(self.encode(hmd[None], tip[None], pen[None], quat[None], np.array([len(ps)])).x, dtype=float)
+
     def run(self, x: np.ndarray) -> np.ndarray:
         """Raw network outputs for inputs (B, 10, 13) float32."""
         return self.session.run(None, {self.input_name: np.ascontiguousarray(x, dtype=np.float32)})[0]
