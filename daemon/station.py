@@ -55,7 +55,6 @@ class Published:
 
     estimate: Estimate
     final: bool
-    n_presses: int
     press: PressTrigger | None = None
     ready_ns: int | None = None
 
@@ -182,7 +181,7 @@ class StationCore:
             if name == "start":
                 out.append(SessionOpened(s.session_id, args))
             elif name == "finish" and est is not None:
-                out.append(Published(est, True, len(s.presses)))
+                out.append(Published(est, True))
             elif name == "reset":
                 out.append(Reset())
         except (InputError, EstimationError) as exc:
@@ -212,13 +211,9 @@ class StationCore:
             outcome = self.session.add(result)
             out.append(Captured(self.session.captures, result, tuple(self.session.presses), outcome.estimate, ready_ns))
             if outcome.estimate is not None:
-                out.append(Published(outcome.estimate, outcome.finished, len(self.session.presses), trigger, ready_ns))
+                out.append(Published(outcome.estimate, outcome.finished, trigger, ready_ns))
             elif outcome.estimate_error:
                 out.append(Note(f"estimate failed: {outcome.estimate_error}"))
             if outcome.finished:
                 out.append(SessionEnded(outcome.finish_reason or "finished"))
         return out
-
-    def next_due_ns(self) -> int | None:
-        """When the first pending press is due at the latest (its deadline), None when none waits."""
-        return self.capturer.deadline_ns(self.pending[0]) if self.pending else None
