@@ -20,6 +20,7 @@ from hapticalign.daemon import grip_profile, payloads
 from hapticalign.daemon.calibration_life import CalibrationLife
 from hapticalign.daemon.drift_watch import DriftWatch
 from hapticalign.daemon.payloads import JSON_ENCODING
+from hapticalign.models.estimators.deterministic import DeterministicEstimator
 
 log = logging.getLogger("hapticalign.daemon")
 
@@ -44,7 +45,7 @@ class LifecycleMixin:
         self._world_seen: str | None = None
         self.user: str | None = self.cfg.session.user or None
         self._session_user: str | None = None
-        self._default_prior = None        # the estimator's own offset prior, while a profile's is in use
+        self._default_prior = None        # the estimator's own offset prior (or fixed grip), while a profile's is in use
         self._session_prior = None        # (mean, σ) of the offset prior of this session (m, {P})
         self.grip: dict | None = None     # the session user's grip profile, as loaded at start
 
@@ -103,7 +104,7 @@ class LifecycleMixin:
             n_presses=int(msg.get("n_presses", 0)))
         self.drift = DriftWatch(est)
         self._checks.clear()
-        self._final_to_store = (est, msg.get("session_id", ""))
+        self._final_to_store = (est, msg.get("session_id", ""), list(self.core.session.presses))
         msg.update(self.life.message_fields(self._unix(now)))
 
     def _life_store(self) -> None:
@@ -123,27 +124,39 @@ class LifecycleMixin:
         self._checks.clear()
 
     def _life_start_session(self, args: dict | None) -> None:
-        """A session starts: its user is the start command's ``user``, else ``session.user``; that
-        user's grip profile, when there is one, is the estimator's offset prior for it."""
+        """A session starts: its user is the start command's ``user``, else ``session.user``. That
+        user's grip profile, when there is one, is ``geometric``'s offset prior for it, or
+        ``deterministic``'s grip (offset and rotation R_F_P, once the profile has a rotation)."""
         self._session_user = (args or {}).get("user") or self.user
-        est = self._estimator
-        if not hasattr(est, "o_prior"):
-            return   # only geometric estimates the offset
-        if self._default_prior is None:
-            self._default_prior = (est.o_prior, est.o_std)
-        est.o_prior, est.o_std = self._default_prior
         self.grip = None
         if self._session_user:
             try:
                 self.grip = grip_profile.load(self.life.state_dir, self._session_user)
             except ValueError as exc:
                 self._status_note(f"grip profile: {exc}")
-            if self.grip and self.grip.get("n_sessions"):
-                est.o_prior, est.o_std = np.array(self.grip["mean_m"]), np.array(self.grip["prior_std_m"])
+        have = bool(self.grip and self.grip.get("n_sessions"))
+        est = self._estimator
+        if hasattr(est, "T_F_P"):   # deterministic: a fixed grip
+            if self._default_prior is None:
+                self._default_prior = (est.T_F_P, est.offset_P)
+            est.T_F_P, est.offset_P = self._default_prior
+            if have and self.grip.get("rotation_F_P") is not None:
+                grip = DeterministicEstimator(offset_P=self.grip["mean_m"], rotation_F_P=self.grip["rotation_F_P"])
+                est.T_F_P, est.offset_P = grip.T_F_P, grip.offset_P
+            return
+        if not hasattr(est, "o_prior"):
+            return   # the network: neither
+        if self._default_prior is None:
+            self._default_prior = (est.o_prior, est.o_std)
+        est.o_prior, est.o_std = self._default_prior
+        if have:
+            est.o_prior, est.o_std = np.array(self.grip["mean_m"]), np.array(self.grip["prior_std_m"])
         self._session_prior = (est.o_prior, est.o_std)
 
-    def _life_grip_update(self, est: Estimate, session_id: str) -> None:
-        """Add a final geometric estimate's own evidence on the offset to its user's profile."""
+    def _life_grip_update(self, est: Estimate, session_id: str, presses: list) -> None:
+        """Add a final geometric estimate's own evidence on the offset to its user's profile, and
+        the session's grip rotation R_F_P (what ``deterministic`` needs) from its ``presses``
+        through the calibrated pose (``grip_profile.grip_rotation_of``)."""
         extras = est.extras or {}
         if not self._session_user or self._session_prior is None or "fingertip_offset_P" not in extras:
             return
@@ -153,7 +166,14 @@ class LifecycleMixin:
                               "(too little stylus rotation)")
             return
         try:
-            self.grip = grip_profile.add_session(self.life.state_dir, self._session_user, own[0], own[1], session_id)
+            rotation = grip_profile.grip_rotation_of(presses, est)
+        except ValueError:
+            rotation = None   # a rotation σ that is not finite: the offset alone
+        if rotation is not None and not np.all(np.isfinite(rotation[1])):
+            rotation = None
+        try:
+            self.grip = grip_profile.add_session(self.life.state_dir, self._session_user, own[0], own[1], session_id,
+                                                 *(rotation or (None, None)))
         except (OSError, ValueError) as exc:
             self._status_note(f"grip profile of {self._session_user} not stored: {exc}")
 
@@ -205,7 +225,8 @@ class LifecycleMixin:
                 "drift": None if self.drift is None else self.drift.status_json(),
                 "user": self._session_user or self.user,
                 "grip_profile": None if not self.grip else {k: self.grip.get(k) for k in
-                                                           ("user", "n_sessions", "mean_m", "std_m", "prior_std_m")}}
+                                                           ("user", "n_sessions", "mean_m", "std_m", "prior_std_m", "rotation_F_P",
+                                                            "rotation_std_deg", "n_rotation_sessions")}}
 
     def _life_query_refusal(self) -> dict | None:
         """Why the base_pose queryable has no current pose to give, when a calibration exists."""
