@@ -59,6 +59,22 @@ class CalibrationLife:
         self.restored = False
         self.saved_path = None
 
+    def refined(self, est: Estimate, *, reference: Estimate, check_presses, n_presses: int, unix_time_ns: int) -> None:
+        """The calibration refined by check presses (daemon/check_refine.py): the same session,
+        world, user, provenance and time (``age_s`` stays the session's age; ``unix_time_ns`` is
+        used only when there was no record), the new pose, ``reference`` kept for the drift watch."""
+        rec = self.record or {}
+        self.record = store.make_record(
+            est, station=rec.get("station", self.station), session_id=rec.get("session_id", ""),
+            mcap_path=rec.get("mcap_path"), world_convention=rec.get("world_convention", "openxr"),
+            world_id=rec.get("world_id"), user=rec.get("user"), unix_time_ns=int(rec.get("unix_time_ns", unix_time_ns)),
+            model_sha256=rec.get("model_sha256"), n_presses=n_presses, reference=reference, check_presses=check_presses)
+        self.saved_path = None
+
+    def reference(self) -> Estimate | None:
+        """The pose the drift watch keeps as its reference (``calibration_store.reference_from_record``)."""
+        return None if self.record is None else store.reference_from_record(self.record)
+
     def save(self) -> None:
         """Store the current calibration. OSError when the file cannot be written; the calibration
         is current all the same."""
@@ -132,6 +148,7 @@ class CalibrationLife:
             "current_world_id": self.current_world_id,
             "user": rec.get("user"),
             "session_id": rec.get("session_id"),
+            "refined_by_checks": int(rec.get("refined_by_checks") or 0),
             "unix_time_ns": rec.get("unix_time_ns"),
             "file": self.saved_path,
             "store_warning": self.store_warning,
@@ -142,4 +159,5 @@ class CalibrationLife:
         """The fields a base_pose message of this calibration adds (docs/zenoh-api.md)."""
         rec = self.record or {}
         return {"restored": self.restored, "age_s": self.age_s(unix_ns), "stale": self.world_state() == "stale",
-                "world_id": rec.get("world_id"), "user": rec.get("user")}
+                "world_id": rec.get("world_id"), "user": rec.get("user"),
+                "refined_by_checks": int(rec.get("refined_by_checks") or 0)}

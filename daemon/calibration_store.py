@@ -5,7 +5,8 @@ One JSON file per station, ``<state dir>/calibration.json``. It holds the pose T
 world convention still publishes it right; its covariance (6×6 over δθ rad, δt m, internal axes)
 and σ; residuals (m) and outliers; method and model sha256; session id and MCAP path; the world
 convention it was published in, the headset's ``world_id`` it was made in, the user id and the
-wall-clock time (ns since 1970). A ``sha256`` over the rest of the content tells a damaged file
+wall-clock time (ns since 1970); for a pose refined by check presses, how many
+(``refined_by_checks``), those presses and the session's own pose (``reference``). A ``sha256`` over the rest of the content tells a damaged file
 from a good one; ``format`` and ``station`` tell a foreign one, ``frame_contract`` one written
 under another frame contract (docs/conventions.md).
 
@@ -54,12 +55,33 @@ def _digest(body: dict) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
+def _pose_fields(est: Estimate) -> dict:
+    """An estimate's pose, covariance, σ and fingertip offset as the file holds them."""
+    extras = est.extras or {}
+    return {
+        "position": [float(x) for x in est.pose.translation],
+        "orientation": [float(x) for x in est.pose.quat_xyzw],
+        "covariance": None if est.covariance is None else np.asarray(est.covariance, dtype=float).reshape(6, 6).tolist(),
+        "position_std_m": _floats(est.position_std_m),
+        "rotation_std_deg": _floats(est.rotation_std_deg),
+        "fingertip_offset_P": _floats(extras.get("fingertip_offset_P")),
+        "fingertip_offset_std_m": _floats(extras.get("fingertip_offset_std_m")),
+    }
+
+
 def make_record(est: Estimate, *, station: str, session_id: str, mcap_path: str | None, world_convention: str,
                 world_id: str | None, user: str | None, unix_time_ns: int, model_sha256: str | None,
-                n_presses: int) -> dict:
-    """The file's content for one final estimate ``est`` (internal {W}); see the module doc."""
+                n_presses: int, reference: Estimate | None = None, check_presses=()) -> dict:
+    """The file's content for one final estimate ``est`` (internal {W}); see the module doc. A pose
+    refined by check presses (daemon/check_refine.py) also holds the session's own pose the drift
+    watch keeps as its ``reference`` and the ``check_presses`` folded in ((check number, Press)
+    pairs; stored as ``Press.to_json``, internal {W}, with ``check``: the number), ``n_presses``
+    counting them too."""
     extras = est.extras or {}
     cov = None if est.covariance is None else np.asarray(est.covariance, dtype=float).reshape(6, 6).tolist()
+    refined = {} if reference is None else {
+        "refined_by_checks": len(check_presses), "check_presses": [{"check": int(k), **p.to_json()} for k, p in check_presses],
+        "reference": _pose_fields(reference)}
     body = {
         "format": FORMAT,
         "version": VERSION,
@@ -85,6 +107,7 @@ def make_record(est: Estimate, *, station: str, session_id: str, mcap_path: str 
         "fingertip_offset_P": _floats(extras.get("fingertip_offset_P")),
         "fingertip_offset_std_m": _floats(extras.get("fingertip_offset_std_m")),
         "variance_factor": None if extras.get("variance_factor") is None else float(extras["variance_factor"]),
+        **refined,
     }
     return {**body, "sha256": _digest(body)}
 
@@ -144,13 +167,17 @@ def _check(rec, station: str) -> str | None:
     if rec.get("station") != station:
         return f"foreign file: made by station {str(rec.get('station'))[:60]!r}, this is {station!r}"
     try:
-        pos = np.asarray(rec["position"], dtype=float)
-        q = np.asarray(rec["orientation"], dtype=float)
-        if pos.shape != (3,) or q.shape != (4,) or not np.all(np.isfinite(pos)) or not np.all(np.isfinite(q)) \
-                or abs(np.linalg.norm(q) - 1.0) > 1e-6:
-            return "bad pose: position must be 3 finite numbers and orientation a unit quaternion"
-        if rec.get("covariance") is not None and np.asarray(rec["covariance"], dtype=float).shape != (6, 6):
-            return "bad covariance: expected 6×6"
+        ref = rec.get("reference")
+        for where, r in (("", rec),) + ((("reference ", ref),) if ref is not None else ()):
+            if not isinstance(r, dict):
+                return f"bad {where}pose: expected an object"
+            pos = np.asarray(r["position"], dtype=float)
+            q = np.asarray(r["orientation"], dtype=float)
+            if pos.shape != (3,) or q.shape != (4,) or not np.all(np.isfinite(pos)) or not np.all(np.isfinite(q)) \
+                    or abs(np.linalg.norm(q) - 1.0) > 1e-6:
+                return f"bad {where}pose: position must be 3 finite numbers and orientation a unit quaternion"
+            if r.get("covariance") is not None and np.asarray(r["covariance"], dtype=float).shape != (6, 6):
+                return f"bad {where}covariance: expected 6×6"
         int(rec["unix_time_ns"])
         str(rec["method"])
     except (KeyError, TypeError, ValueError) as exc:
@@ -180,6 +207,15 @@ def load(directory: str | os.PathLike, *, station: str) -> Loaded:
     if why is not None:
         return Loaded(None, f"{path}: not restored: {why}")
     return Loaded(rec, None)
+
+
+def reference_from_record(rec: dict) -> Estimate:
+    """The pose the drift watch compares check presses with: a refined calibration's ``reference``
+    (its session's own pose), else the calibration itself."""
+    ref = rec.get("reference")
+    if ref is None:
+        return estimate_from_record(rec)
+    return estimate_from_record({"method": rec["method"], **ref})
 
 
 def estimate_from_record(rec: dict) -> Estimate:

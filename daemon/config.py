@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hapticalign.conventions import WORLD_CONVENTIONS
+from hapticalign.daemon.drift_model import TrackerError
 from hapticalign.drivers import DeviceReader
 from hapticalign.drivers.reader_process import ProcessReader
 from hapticalign.drivers.url import check_url
@@ -106,6 +107,26 @@ class SessionConfig:
 
 
 @dataclass
+class DriftConfig:
+    refine: bool = _opt(True, "check presses the drift watch finds consistent refine the pose as further presses of its session, once confirm_checks later ones came with no alarm; the watch keeps the session's own pose as its reference (docs/daemon.md)")
+    confirm_checks: int = _opt(4, "refine: a check press is folded into the pose once this many later check presses came with no alarm (4: as many as the watch needs after a move before it can test it)", lo=0, hi=100)
+    jitter_across_mm: float = _opt(0.8, "drift watch's tracker model: a press's fingertip jitter across the view ray (mm, 1σ)", lo=0.0, hi=100.0)
+    jitter_along_mm: float = _opt(1.0, "drift watch's tracker model: the same along the view ray (mm, 1σ)", lo=0.0, hi=100.0)
+    grip_jitter_mm: float = _opt(1.5, "drift watch's tracker model: how much the fingertip moves on the stylus between presses, per axis (mm, 1σ)", lo=0.0, hi=100.0)
+    bias_mm: float = _opt(6.0, "drift watch's tracker model: the hand tracker's bias shared by the presses of one use, per axis (mm, 1σ)", lo=0.0, hi=1000.0)
+    field_rms_mm: float = _opt(10.0, "drift watch's tracker model: the tracker's smooth error field over the workspace, as a vector (mm RMS; per axis this / √3)", lo=0.0, hi=1000.0)
+    field_length_min_m: float = _opt(0.1, "drift watch's tracker model: the field's correlation length, shortest (m)", lo=0.0, hi=10.0, lo_open=True)
+    field_length_max_m: float = _opt(0.15, "drift watch's tracker model: the field's correlation length, longest (m; >= field_length_min_m)", lo=0.0, hi=10.0, lo_open=True)
+
+    def tracker(self) -> TrackerError:
+        """The drift watch's tracker error model these settings describe (SI: metres)."""
+        return TrackerError(white_across_m=self.jitter_across_mm * 1e-3, white_along_m=self.jitter_along_mm * 1e-3,
+                            grip_jitter_m=self.grip_jitter_mm * 1e-3, bias_std_m=self.bias_mm * 1e-3,
+                            field_std_m=self.field_rms_mm * 1e-3 / math.sqrt(3.0),
+                            field_length_m=(self.field_length_min_m, self.field_length_max_m))
+
+
+@dataclass
 class PublishConfig:
     stylus_rate_hz: float = _opt(100.0, "rate of <prefix>/stylus once calibrated (Hz)", lo=1.0, hi=1000.0)
     status_interval_s: float = _opt(1.0, "status is published on every change and at least this often (s)", lo=0.05, hi=60.0)
@@ -144,6 +165,7 @@ class DaemonConfig:
     xr: XrConfig = field(default_factory=XrConfig)
     capture: CaptureConfig = field(default_factory=CaptureConfig)
     session: SessionConfig = field(default_factory=SessionConfig)
+    drift: DriftConfig = field(default_factory=DriftConfig)
     publish: PublishConfig = field(default_factory=PublishConfig)
     recording: RecordingConfig = field(default_factory=RecordingConfig)
     foxglove: FoxgloveConfig = field(default_factory=FoxgloveConfig)
@@ -267,6 +289,13 @@ def check(cfg: DaemonConfig) -> DaemonConfig:
         raise ConfigError(
             f"session.finish_count: {cfg.session.finish_count} is impossible; must be >= session.min_presses ({cfg.session.min_presses})"
         )
+    d = cfg.drift
+    if d.field_length_max_m < d.field_length_min_m:
+        raise ConfigError(f"drift.field_length_max_m: {d.field_length_max_m!r} is impossible; must be >= "
+                          f"drift.field_length_min_m ({d.field_length_min_m!r})")
+    if d.jitter_across_mm + d.jitter_along_mm + d.grip_jitter_mm <= 0:
+        raise ConfigError("drift.jitter_across_mm, drift.jitter_along_mm, drift.grip_jitter_mm: all 0 is impossible; "
+                          "the drift watch needs some error new at each press")
     if not cfg.station or any(c in cfg.station for c in "/*$?# "):
         raise ConfigError(f"station: {cfg.station!r} is not a single zenoh key chunk (no / * $ ? # or spaces)")
     return cfg

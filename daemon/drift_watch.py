@@ -114,6 +114,7 @@ class DriftWatch:
         self.checks = 0
         self.gated = 0
         self.screened = 0
+        self.screened_checks: set[int] = set()   # check numbers taken out of the model again as glitches
         self.alarm = False
         self.alarm_at: int | None = None
         self.reason: str | None = None
@@ -203,6 +204,10 @@ class DriftWatch:
         self.last = CheckResult(res, d2, gated, self.glr, self.cusum, self.alarm)
         return self.last
 
+    def model_checks(self) -> list[int]:
+        """The check numbers (1, 2, …) of the presses in the model now: let in, not (yet) screened out."""
+        return list(self._n)
+
     def _raise(self, reason: str) -> None:
         self.alarm, self.alarm_at, self.reason = True, self.checks, reason
 
@@ -225,6 +230,7 @@ class DriftWatch:
             worst = int(np.argmax(loo))
             if loo[worst] <= self.gate:
                 return
+            self.screened_checks.add(self._n[worst])
             self._drop(worst)
             self.screened += 1
 
@@ -305,6 +311,7 @@ class DriftWatch:
                     ok = False
                     break
             if ok:
+                self.screened_checks.add(keep[4][i])
                 first = self.checks - len(run) + 1
                 for j, (r, a, rel, w) in enumerate(run):
                     self._append(r, a, rel, w, first + j)

@@ -18,6 +18,7 @@ import numpy as np
 from hapticalign.core import Estimate
 from hapticalign.daemon import grip_profile, payloads
 from hapticalign.daemon.calibration_life import CalibrationLife
+from hapticalign.daemon.check_refine import CheckRefiner
 from hapticalign.daemon.drift_watch import DriftWatch
 from hapticalign.daemon.payloads import JSON_ENCODING
 from hapticalign.models.estimators.deterministic import DeterministicEstimator
@@ -40,6 +41,8 @@ class LifecycleMixin:
     def _life_init(self) -> None:
         self.life = CalibrationLife(state_dir(self.cfg), self.cfg.station)
         self.drift: DriftWatch | None = None
+        self.refiner: CheckRefiner | None = None   # the check presses folded into this process's calibration
+        self._tracker = self.cfg.drift.tracker()
         self._checks: deque = deque()        # check presses waiting for their samples
         self._final_to_store = None          # (estimate, session id) published, not yet written
         self._world_seen: str | None = None
@@ -62,7 +65,7 @@ class LifecycleMixin:
                  self.life.age_s(self._unix(self._now())) or 0.0, self.life.bound_world_id)
         with self._lock:
             self.calibration = est
-            self.drift = DriftWatch(est)
+            self.drift = DriftWatch(self.life.reference(), tracker=self._tracker)   # the session's own pose
         self._life_apply()
 
     def _life_message(self, est: Estimate) -> dict:
@@ -102,9 +105,12 @@ class LifecycleMixin:
             mcap_path=(self.recording.status() or {}).get("path"), world_convention=self.cfg.xr.world_convention,
             user=self._session_user, unix_time_ns=self._unix(now), model_sha256=msg.get("model_sha256"),
             n_presses=int(msg.get("n_presses", 0)))
-        self.drift = DriftWatch(est)
+        self.drift = DriftWatch(est, tracker=self._tracker)
         self._checks.clear()
-        self._final_to_store = (est, msg.get("session_id", ""), list(self.core.session.presses))
+        presses = list(self.core.session.presses)
+        self.refiner = (CheckRefiner(presses, self._estimator.estimate, confirm=self.cfg.drift.confirm_checks)
+                        if self.cfg.drift.refine else None)
+        self._final_to_store = (est, msg.get("session_id", ""), presses)
         msg.update(self.life.message_fields(self._unix(now)))
 
     def _life_store(self) -> None:
@@ -121,6 +127,7 @@ class LifecycleMixin:
     def _life_reset(self) -> None:
         self.life.forget()
         self.drift = None
+        self.refiner = None
         self._checks.clear()
 
     def _life_start_session(self, args: dict | None) -> None:
@@ -208,6 +215,7 @@ class LifecycleMixin:
             if self.drift is None:
                 continue
             rec = {"check": True, "index": self.drift.checks + 1, **result.to_json()}
+            r = None
             if result.accepted:
                 r = self.drift.check(result.press)
                 rec["drift"] = {"residual_m": r.residual_m if np.isfinite(r.residual_m) else None, "d2": r.d2 if np.isfinite(r.d2) else None, "gated": r.gated,
@@ -216,7 +224,29 @@ class LifecycleMixin:
                     log.warning("drift watch: %s", self.drift.status_json()["guidance"])
                     self._status_note("drift watch: device moved or tracking degraded; recalibrate")
             self._record("/capture", rec, now)
+            if r is not None and self.refiner is not None:
+                refined = self.refiner.observe(self.drift.checks, result.press, r, self.drift)
+                if refined is not None:
+                    self._life_refined(refined)
+                elif self.refiner.error:
+                    self._status_note(f"check presses: refit failed, the pose stays: {self.refiner.error}")
+                    self.refiner.error = None
             self._status_dirty.set()
+
+    def _life_refined(self, est: Estimate) -> None:
+        """A pose refined by check presses (daemon/check_refine.py): published as the current
+        calibration (``refined_by_checks``), stored; the drift watch keeps its reference."""
+        ref = self.life.reference()
+        self.life.refined(est, reference=ref, check_presses=self.refiner.folded,
+                          n_presses=len(self.refiner.session) + self.refiner.n, unix_time_ns=self._unix(self._now()))
+        with self._lock:
+            self.calibration = est
+        log.info("pose refined by %d check presses", self.refiner.n)
+        self._life_apply()
+        try:
+            self.life.save()
+        except (OSError, ValueError) as exc:
+            self._status_note(f"refined calibration not stored in {self.life.state_dir}: {exc}")
 
     # ------------------------------------------------------------------ status and query
     def _life_status(self) -> dict:

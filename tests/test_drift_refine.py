@@ -1,0 +1,94 @@
+"""Consistent check presses refine the pose (daemon/check_refine.py), and the drift watch still
+sees a move: on simulated sessions (the simulator's truth is the reference) and on presses built by
+hand from a known pose (test_drift_watch's ``_press``: fᵢ = R_W_D (pᵢ + Rᵢ o) + t_W_D plus what
+the test adds), never through the watch's or the estimator's own prediction."""
+import numpy as np
+import pytest
+
+from hapticalign.core import pose_error
+from hapticalign.daemon.check_refine import CheckRefiner
+from hapticalign.daemon.drift_watch import DriftWatch
+from hapticalign.models.estimators.geometric import GeometricEstimator
+from hapticalign.sim_devices.physical import NoiseProfile, simulate_press_session
+from physics import press_residuals_mm
+from test_drift_watch import _press
+
+SESSION = 8
+
+
+def _run(session, checks, *, refine=True, estimator=None):
+    """The session's estimate, then ``checks`` through a watch (and a refiner); (session estimate,
+    last refined estimate or None, refiner, the watch's status after each check)."""
+    est = (estimator or GeometricEstimator()).estimate(session)
+    watch = DriftWatch(est)
+    refiner = CheckRefiner(session, (estimator or GeometricEstimator()).estimate) if refine else None
+    refined, statuses = None, []
+    for p in checks:
+        r = watch.check(p)
+        if refiner is not None:
+            refined = refiner.observe(watch.checks, p, r, watch) or refined
+        statuses.append(watch.status_json())
+    return est, refined, refiner, statuses
+
+
+def test_refined_pose_is_closer_to_the_truth_on_average_and_explains_every_press():
+    own, ref = [], []
+    for seed in range(12):
+        sim = simulate_press_session(np.random.default_rng(seed), n_presses=SESSION + 14, noise=NoiseProfile.default())
+        est, refined, refiner, st = _run(sim.presses[:SESSION], sim.presses[SESSION:])
+        assert not st[-1]["alarm"], (seed, st[-1])
+        # 14 checks, each folded in 4 checks later: 10 of them (fewer only where a press was gated)
+        assert refined is not None and 8 <= refiner.n <= 10, (seed, refiner.n)
+        own.append(np.linalg.norm(pose_error(est.pose, sim.truth)[0]))
+        ref.append(np.linalg.norm(pose_error(refined.pose, sim.truth)[0]))
+        # physics: the refined pose explains the session's presses and the folded ones (offset fitted by
+        # least squares here); the default noise profile's few-mm field and jitter, no more
+        used = [p.to_json() for i, p in enumerate(refiner.presses()) if i not in set(refined.outliers)]
+        res, _ = press_residuals_mm(refined.pose.translation, refined.pose.rotation.as_matrix(), used)
+        assert np.median(res) < 10.0 and res.max() < 30.0, (seed, np.round(res, 1))
+    own, ref = np.sqrt(np.mean(np.square(own))), np.sqrt(np.mean(np.square(ref)))
+    assert ref < own, (ref * 1e3, own * 1e3)
+
+
+def _hand_session(rng):
+    return [_press(rng) for _ in range(9)]
+
+
+@pytest.mark.parametrize("size_m", [0.01, 0.03])
+def test_a_bump_is_flagged_as_without_refinement_and_its_presses_stay_out(size_m):
+    rng = np.random.default_rng(21)
+    session = _hand_session(rng)
+    checks = [_press(rng) for _ in range(20)] + [_press(rng, shift=np.array([0.0, size_m, 0.0])) for _ in range(12)]
+    _, refined, refiner, st = _run(session, checks)
+    _, _, _, plain = _run(session, checks, refine=False)
+    assert st[-1]["alarm"] and st == plain      # the watch saw exactly what it sees without refinement
+    n = st[-1]["alarm_at_check"] - 20
+    assert 1 <= n <= 8, st[-1]
+    # the bump's presses (checks 21…) in the refined pose: at most those confirmed before the alarm
+    after = [k for k, _ in refiner.folded if k > 20]
+    assert len(after) <= max(0, n - 1 - refiner.confirm), (after, n)
+    assert refined is not None and refiner.n >= 16
+
+
+def test_a_slow_creep_is_not_absorbed():
+    # the Touch creeps 0.5 mm per check press along y from check 11 on: against the session's pose it
+    # adds up (1 cm after 20 presses); the watch, kept on its reference, alarms, as without refinement
+    rng = np.random.default_rng(22)
+    session = _hand_session(rng)
+    checks = [_press(rng, shift=np.array([0.0, 0.0005 * max(0, i - 10), 0.0])) for i in range(60)]
+    _, _, refiner, st = _run(session, checks)
+    _, _, _, plain = _run(session, checks, refine=False)
+    assert st == plain and st[-1]["alarm"], st[-1]
+    assert st[-1]["alarm_at_check"] <= 40, st[-1]
+
+
+def test_a_glitch_is_never_in_the_refined_pose():
+    # a 2.5 cm glitch as the very first check press passes the gate (the model knows little then);
+    # the presses after it disagree with it, and the watch takes it out again: it is never folded in
+    rng = np.random.default_rng(23)
+    session = _hand_session(rng)
+    checks = [_press(rng, shift=np.array([0.025, 0.0, 0.0]))] + [_press(rng) for _ in range(30)]
+    _, refined, refiner, st = _run(session, checks)
+    assert not st[-1]["alarm"] and (st[-1]["screened"] >= 1 or st[-1]["gated"] >= 1), st[-1]
+    assert 1 not in [k for k, _ in refiner.folded], [k for k, _ in refiner.folded]
+    assert refiner.n >= 25 and refined is not None

@@ -1,0 +1,138 @@
+"""Check presses refine the pose in the daemon process, across an unplug and replug of the Touch,
+and a move is still flagged: the simulated Touch on a real pty, the headset on real zenoh, the
+stored file read back as JSON, the session's presses read back from its MCAP.
+
+Eight session presses, then check presses; the Touch is unplugged after the third and plugged in
+again (the same scene goes on: the same world), the check presses go on counting and refining;
+once the pose has been refined by two, the Touch is moved 3 cm (the headset's fingertips land
+3 cm off for the same stylus motion): the alarm comes, and no press after the move is in the pose."""
+import json
+import signal
+import time
+import uuid
+
+import numpy as np
+import pytest
+
+from daemon_scene import DaemonProcess, XrFeeder
+from physics import accepted_presses, assert_pose_explains_presses
+from hapticalign.core import pose_error
+from hapticalign.daemon.payloads import pose_from_message
+from hapticalign.recording.reader import read_recording
+from hapticalign.sim_devices.physical import NoiseProfile
+from hapticalign.sim_devices.physical.scenario import Scenario
+from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
+from hapticalign.sim_devices.touch import SimTouch
+from hapticalign.zenoh_config import loopback_endpoint
+from test_daemon_integration import TOUCH_HZ, Listener, wait_ready
+
+pytestmark = pytest.mark.timeout(180)
+
+
+def _until(pred, timeout, what):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _status(client):
+    try:
+        ok, st = client.get("status")
+    except AssertionError:
+        return {}
+    return st if ok else {}
+
+
+def _checks(client, n):
+    return (lambda s: s if (s.get("drift") or {}).get("checks", 0) >= n else None)(_status(client))
+
+
+def test_check_presses_refine_the_pose_across_a_replug_and_a_move_is_still_flagged(tmp_path):
+    sc = Scenario(14, n_presses=22, noise=NoiseProfile.low(), move_s=(0.6, 0.9))
+    ep, link = loopback_endpoint(), tmp_path / "touch"
+    timeline = Timeline(sc.duration_s)
+    view = TimelineScenario(sc, timeline, 0)
+    touch = SimTouch(view, rate_hz=TOUCH_HZ, clock="monotonic", loop=False, link=str(link))
+    station = "r" + uuid.uuid4().hex[:8]
+    prefix = f"hapticalign/{station}"
+    toml = "[session]\nfinish_count = 8\n"
+    daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, toml=toml)
+    client = Listener(ep, prefix)
+    feeder = None
+    stored = tmp_path / "records" / "calibration.json"
+    try:
+        touch.start()
+        view.origin_ns = touch.started_ns
+        feeder = XrFeeder(sc, prefix, ep, timeline=timeline, world_id="anchor-R", run_on=True).start()
+        wait_ready(client, daemon)
+        assert client.get("cmd/start")[0]
+        timeline.release()
+        final = _until(lambda: next((m for _, m in client.msgs["base_pose"] if m["final"]), None), sc.duration_s, "the final pose")
+        assert final["refined_by_checks"] == 0 and final["n_presses"] == 8
+        session_rec = _until(lambda: (lambda r: r if r.get("session_id") == final["session_id"] else None)(
+            json.loads(stored.read_text()) if stored.exists() else {}), 5, "the stored calibration")
+
+        # unplug after three check presses, plug in again: the same scene, the same world
+        _until(lambda: _checks(client, 3), sc.duration_s, "three check presses")
+        touch.stop()
+        _until(lambda: (lambda s: s and not s["device"]["connected"])(_status(client)), 10, "the unplug")
+        view = TimelineScenario(sc, timeline, 0)      # the same scene goes on, on its timeline
+        touch = SimTouch(view, rate_hz=TOUCH_HZ, clock="monotonic", loop=False, link=str(link))
+        touch.start()
+        view.origin_ns = touch.started_ns
+        st = _until(lambda: (lambda s: s if s and s["device"]["connected"] else None)(_status(client)), 15, "the replug")
+        assert st["calibration"]["world"] == "valid" and st["drift"] is not None and not st["drift"]["alarm"]
+        n_checks = st["drift"]["checks"]
+
+        # the watch goes on after the replug, and the pose is refined by check presses
+        refined = _until(lambda: next((m for _, m in reversed(client.msgs["base_pose"])
+                                       if m.get("refined_by_checks", 0) >= 2), None), sc.duration_s, "a pose refined by two")
+        st = _status(client)
+        assert st["drift"]["checks"] > n_checks and not st["drift"]["alarm"], st["drift"]
+        assert refined["final"] and refined["session_id"] == final["session_id"] and not refined["stale"]
+        assert refined["n_presses"] == 8 + refined["refined_by_checks"]
+        assert refined["position"] != final["position"]
+        feeder.device_moved_m = np.array([0.0, 0.03, 0.0])
+        moved_from = st["drift"]["checks"] + 1      # the first check press that can be off
+
+        st = _until(lambda: (lambda s: s if (s.get("drift") or {}).get("alarm") else None)(_status(client)),
+                    sc.duration_s, "the drift alarm")
+        d = st["drift"]
+        assert d["alarm_at_check"] <= moved_from + 6 and 20.0 < d["move"]["translation_mm"] < 40.0, d
+        time.sleep(0.5)
+        rec = json.loads(stored.read_text())
+        folded = [p["check"] for p in rec["check_presses"]]
+        assert rec["refined_by_checks"] == len(folded) >= 2 and max(folded) < moved_from, (folded, moved_from)
+        # the drift watch's reference is the session's own pose, kept in the file
+        assert rec["reference"]["position"] == session_rec["position"]
+        assert rec["reference"]["orientation"] == session_rec["orientation"]
+        last = [m for _, m in client.msgs["base_pose"] if m.get("refined_by_checks", 0) == rec["refined_by_checks"]][-1]
+        assert np.allclose(pose_from_message(last, convention="openxr").translation, rec["position"], atol=1e-9)
+
+        # physics: the refined pose explains the session's presses (from its MCAP) and the folded ones
+        presses = accepted_presses(read_recording(rec["mcap_path"])) + rec["check_presses"]
+        assert len(presses) == rec["n_presses"]
+        assert_pose_explains_presses(last, presses, median_mm=6.0, max_mm=15.0)
+        # and it is within 5 mm of the simulated truth, as the session's own pose is
+        assert np.linalg.norm(pose_error(pose_from_message(last, convention="openxr"), sc.truth)[0]) < 0.005
+
+        # SIGKILL, restart: the refined pose comes back as it was stored
+        daemon.proc.send_signal(signal.SIGKILL)
+        daemon.proc.wait(5)
+        n_before = len(client.msgs["base_pose"])
+        daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, toml=toml)
+        _until(lambda: len(client.msgs["base_pose"]) > n_before, 20, "the restored pose")
+        back = client.msgs["base_pose"][-1][1]
+        assert back["restored"] and back["refined_by_checks"] == rec["refined_by_checks"]
+        assert np.allclose(back["position"], last["position"], atol=1e-12)
+    finally:
+        if feeder is not None:
+            feeder.stop()
+        touch.stop()
+        client.close()
+        if daemon.proc.poll() is None:
+            assert daemon.terminate() == 0, daemon.log_text()[-3000:]
