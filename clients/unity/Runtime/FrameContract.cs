@@ -41,6 +41,17 @@ namespace HapticAlign
             return basePosition + baseRotation * local;
         }
 
+        /// <summary>A pose (position, rotation) given in some space, relative to an anchor given in the
+        /// same space: the anchor's inverse applied, p' = q_a⁻¹ (p − p_a), q' = q_a⁻¹ q. An app that
+        /// sends an anchor's id as world_id publishes its HMD and fingertip this way (docs/clients.md).</summary>
+        public static void RelativeTo(Vector3 anchorPosition, Quaternion anchorRotation, Vector3 position, Quaternion rotation,
+                                      out Vector3 relPosition, out Quaternion relRotation)
+        {
+            var inv = new Quaternion(-anchorRotation.x, -anchorRotation.y, -anchorRotation.z, anchorRotation.w);
+            relPosition = inv * new Vector3(position.x - anchorPosition.x, position.y - anchorPosition.y, position.z - anchorPosition.z);
+            relRotation = inv * rotation;
+        }
+
         /// <summary>The stylus pose in the Unity world from the Unity base_pose and T_D_P (position m
         /// and orientation in {D}'s OpenHaptics axes, as the device reports it).</summary>
         public static void StylusInWorld(Vector3 basePosition, Quaternion baseRotation, Vector3 pStylusDevice,
