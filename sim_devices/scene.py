@@ -30,7 +30,7 @@ class Scene:
     def __init__(self, scenario, session, *, prefix: str = "hapticalign/default", link: str | None = None,
                  convention: str = "openxr", seed: int = 0, touch_rate_hz: float = 1000.0,
                  touch_clock: "str | int" = "scenario", touch_faults=None, publish_truth: bool = True,
-                 anchor_id: str | None = None, send_world_id: bool = True) -> None:
+                 anchor_id: str | None = None, send_world_id: bool = True, device_bump=None) -> None:
         from hapticalign.sim_devices.touch import SimTouch
 
         self.scenario = scenario
@@ -41,7 +41,7 @@ class Scene:
                               clock=touch_clock, loop=False)
         self.headset = SimHeadset(scenario, session, prefix=prefix, convention=convention, seed=seed,
                                   timeline=self.timeline, publish_truth=publish_truth, anchor_id=anchor_id,
-                                  send_world_id=send_world_id)
+                                  send_world_id=send_world_id, device_bump=device_bump)
         self.convention = convention
 
     def start(self) -> "Scene":
@@ -75,6 +75,8 @@ class Scene:
             "duration_s": float(self.scenario.duration_s),
             "seed": int(getattr(self.scenario, "seed", 0)),
             "world_id": self.headset.world_id,
+            "bump": None if self.headset.device_bump is None else
+            {"t_s": self.headset.device_bump[0], "shift_m": self.headset.device_bump[1].tolist()},
         }
 
     def stats(self) -> dict:
@@ -135,7 +137,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from hapticalign.sim_devices.scene_args import open_session, scenario_from_args, zenoh_config_from_args
+    from hapticalign.sim_devices.scene_args import bump_from_args, open_session, scenario_from_args, zenoh_config_from_args
 
     if args.nice:
         os.nice(args.nice)
@@ -146,7 +148,7 @@ def run(args) -> int:
     with open_session(conf) as session:
         scene = Scene(scenario, session, prefix=prefix, link=args.link, convention=args.convention, seed=args.seed,
                       touch_clock=args.touch_clock, publish_truth=not args.no_truth, anchor_id=args.anchor_id,
-                      send_world_id=not args.no_world_id)
+                      send_world_id=not args.no_world_id, device_bump=bump_from_args(args, scenario))
         scene.start()
         try:
             _emit("ready", **scene.describe())

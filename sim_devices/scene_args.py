@@ -64,6 +64,37 @@ def add_app_arguments(parser: argparse.ArgumentParser) -> None:
                    help="the app's persisted spatial anchor: its id is the world_id of every HMD sample, at every "
                         "launch (default: a new world_id per launch, as an app without an anchor)")
     g.add_argument("--no-world-id", action="store_true", help="send no world_id (an app that does not say its world)")
+    b = parser.add_argument_group("a knock of the Touch (the drift watch's case, docs/daemon.md)")
+    b.add_argument("--bump-at-press", type=int, default=None, metavar="I",
+                   help="the Touch is knocked between press I-1 and press I (0-based): from then on the headset's "
+                        "fingertips land --bump-mm off for the same stylus motion (default: no knock)")
+    b.add_argument("--bump-mm", type=_vector_mm, default=(0.0, 10.0, 0.0), metavar="X,Y,Z",
+                   help="the knock: the Touch's shift in the world, mm, internal axes x forward, y left, z up (default 0,10,0)")
+
+
+def _vector_mm(text: str) -> tuple[float, float, float]:
+    try:
+        v = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        v = ()
+    if len(v) != 3 or not all(abs(x) < 1000.0 for x in v):
+        raise argparse.ArgumentTypeError(f"expected X,Y,Z in mm (three numbers under 1 m), got {text!r}")
+    return v
+
+
+def bump_from_args(args, scenario):
+    """``--bump-at-press``: (scenario time s of the knock, the Touch's shift in internal {W}, m), or None.
+    The knock comes halfway between the press before and the press itself."""
+    import numpy as np
+
+    i = getattr(args, "bump_at_press", None)
+    if i is None:
+        return None
+    times = scenario.press_times_s
+    if not 0 <= i < len(times):
+        raise ConfigError(f"--bump-at-press: {i} is not a press of the script (0…{len(times) - 1})")
+    t = 0.0 if i == 0 else 0.5 * (float(times[i - 1]) + float(times[i]))
+    return t, np.asarray(args.bump_mm, dtype=float) * 1e-3
 
 
 def noise_profile(name: str):

@@ -113,6 +113,7 @@ class SimHeadset(SimWorker):
         publish_truth: bool = False,
         anchor_id: str | None = None,
         send_world_id: bool = True,
+        device_bump=None,
     ) -> None:
         from hapticalign.sim_devices.timeline import Timeline
 
@@ -141,6 +142,8 @@ class SimHeadset(SimWorker):
             raise ValueError(f"anchor_id must be a string of 1-200 characters, got {anchor_id!r}")
         self.anchor_id = anchor_id
         self.send_world_id = bool(send_world_id)
+        # (scenario time s, shift m in internal {W}): the Touch knocked then; later fingertips land shifted
+        self.device_bump = None if device_bump is None else (float(device_bump[0]), np.asarray(device_bump[1], dtype=float))
         self.launch_id = launch_world_id()   # this launch's world (an app without an anchor)
         self.app_restarts = 0
         self._init_worker()
@@ -223,6 +226,8 @@ class SimHeadset(SimWorker):
                                world_id=self.world_id)
         else:
             pose, tracked = self.scenario.measure_fingertip(t_s, self.rng)
+            if tracked and self.device_bump is not None and t_s >= self.device_bump[0]:
+                pose = Pose(pose.rotation, pose.translation + self.device_bump[1])
             msg = fingertip_message(pose, tracked, t_ns=t_ns, convention=self.convention, seq=seq)
         return json.dumps(msg, separators=(",", ":")).encode(), not msg.get("tracked", True)
 
@@ -296,7 +301,7 @@ def run(args) -> int:
     from pathlib import Path
 
 
-    from hapticalign.sim_devices.scene_args import open_session, scenario_from_args, zenoh_config_from_args
+    from hapticalign.sim_devices.scene_args import bump_from_args, open_session, scenario_from_args, zenoh_config_from_args
     from hapticalign.sim_devices.timeline import Timeline
 
     scenario = scenario_from_args(args)
@@ -306,7 +311,7 @@ def run(args) -> int:
     with open_session(conf) as session:
         headset = SimHeadset(scenario, session, prefix=key_prefix(args.station), convention=args.convention,
                              seed=args.seed, timeline=timeline, publish_truth=args.truth, anchor_id=args.anchor_id,
-                             send_world_id=not args.no_world_id)
+                             send_world_id=not args.no_world_id, device_bump=bump_from_args(args, scenario))
         headset.start()
         if args.release_from_stdin:
             print("ready", flush=True)

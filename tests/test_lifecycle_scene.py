@@ -1,0 +1,71 @@
+"""The calibration's life as ``hapticalign sim scene`` plays it, against ``hapticalign daemon``, both
+as their own processes over real zenoh on loopback: a calibration in the app's anchor world, check
+presses that refine it, then the Touch knocked 3 cm (``--bump-at-press``): the drift alarm, with the
+move it fitted. This is the scenario docs/daemon.md gives for trying the drift watch by hand."""
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+import zenoh
+
+from hapticalign.zenoh_config import build_config, loopback_endpoint
+
+pytestmark = pytest.mark.timeout(180)
+STATION = "lscene"
+
+
+def _cli(*args):
+    return [sys.executable, "-m", "hapticalign", *args]
+
+
+def _status(session):
+    replies = list(session.get(f"hapticalign/{STATION}/status", timeout=2.0))
+    if not replies or replies[0].ok is None:
+        return {}
+    return json.loads(replies[0].ok.payload.to_bytes())
+
+
+def test_sim_scene_with_a_knock_raises_the_drift_alarm_after_refining(tmp_path):
+    ep, link = loopback_endpoint(), tmp_path / "touch"
+    (tmp_path / "d.toml").write_text("[session]\nfinish_count = 8\n")
+    scene = subprocess.Popen(
+        _cli("sim", "scene", "--seed", "5", "--presses", "20", "--noise", "low", "--move-s", "0.6,0.9",
+             "--anchor-id", "desk-anchor", "--bump-at-press", "14", "--bump-mm", "0,30,0", "--link", str(link),
+             "--station", STATION, "--listen", ep, "--wait-for-daemon", "30", "--settle", "4.0", "--linger", "5"),
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    daemon = None
+    try:
+        ready = json.loads(scene.stdout.readline())
+        assert ready["event"] == "ready" and ready["world_id"] == "desk-anchor"
+        assert ready["bump"]["shift_m"] == [0.0, 0.03, 0.0]
+        # the scene holds still until the daemon is up, then 4 s more: the daemon reads the Touch by then
+        daemon = subprocess.Popen(_cli("daemon", "--config", str(tmp_path / "d.toml"), "--device", str(link),
+                                       "--station", STATION, "--connect", ep, "--record-dir", str(tmp_path / "rec")),
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        seen_refined = 0
+        with zenoh.open(build_config(connect=[ep], listen=[])) as session:
+            end = time.monotonic() + 120
+            st = {}
+            scene_done = None
+            while time.monotonic() < end and (scene_done is None or time.monotonic() < scene_done + 10):
+                if scene_done is None and scene.poll() is not None:
+                    scene_done = time.monotonic()     # its last presses may still be judged
+                st = _status(session) or st
+                seen_refined = max(seen_refined, (st.get("calibration") or {}).get("refined_by_checks") or 0)
+                if (st.get("drift") or {}).get("alarm"):
+                    break
+                time.sleep(0.3)
+        d = st.get("drift") or {}
+        assert d.get("alarm"), (st.get("presses"), st.get("rejections"), d)
+        # presses 8…13 are check presses in place (6; 5 when the daemon came up after the first press), then
+        # the knock before press 14: the alarm within 4 check presses of it, fitting the 3 cm
+        assert st["calibration"]["world"] == "valid" and st["calibration"]["world_id"] == "desk-anchor"
+        assert 6 <= d["alarm_at_check"] <= 10 and 20.0 < d["move"]["translation_mm"] < 40.0, d
+        assert seen_refined >= 2, st["calibration"]
+    finally:
+        for proc in (daemon, scene):
+            if proc is not None and proc.poll() is None:
+                proc.terminate()
+                proc.wait(10)
