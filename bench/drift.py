@@ -10,6 +10,12 @@ measured as the simulator measures session presses (the ``field`` noise profile)
 of the hand tracker's session noise per trial (its bias and field the same before and after the
 bump, and not the calibration session's own). The output gives, per bump, how far it moved the
 fingertips of the check presses after it (mm), so a miss can be read against the noise.
+
+Refinement (daemon/check_refine.py): a refiner follows each watch as the daemon's does; at the end of
+the quiet presses the pose is estimated again from the session's presses and the check presses it
+folded in, and its distance error against the simulated truth is compared with the session's own
+(the check presses' tracker bias is not the session's: a later use of the headset, the harder
+case). After the bump: how many of the bump's check presses were folded in before the alarm.
 """
 from __future__ import annotations
 
@@ -20,7 +26,8 @@ import sys
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from hapticalign.core import Pose
+from hapticalign.core import Pose, pose_error
+from hapticalign.daemon.check_refine import CheckRefiner
 from hapticalign.daemon.drift_watch import DEFAULT_GATE, DEFAULT_H, DEFAULT_H_NOISE, DEFAULT_K, DriftWatch
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import get_estimator
@@ -93,23 +100,36 @@ def run_benchmark(trials=100, quiet=50, max_after=30, bump_mm=10.0, bump_deg=2.0
     moved_mm = {label: [] for label in labels}
     missed_mm = {label: [] for label in labels}
     quiet_d2, quiet_glr, gated = [], [], 0
+    own_mm, refined_mm, folded_quiet, folded_bump = [], [], [], {label: [] for label in labels}
     for trial in range(trials):
         user = sample_user(rng)
         truth = sample_placement(rng, "desk", user=user)
         try:
-            cal = est.estimate(simulate_press_session(rng, placement=truth, user=user, n_presses=9).presses)
+            cal_presses = simulate_press_session(rng, placement=truth, user=user, n_presses=9).presses
+            cal = est.estimate(cal_presses)
         except HapticAlignError:
             out["failed_calibrations"] += 1
             continue
         out["trials"] += 1
         for label, (mm, deg) in labels.items():
             watch = DriftWatch(cal, h=h, gate=gate, k=k, h_noise=h_noise)
+            # the daemon's refiner, its refits left out here (one at the end of the quiet presses)
+            refiner = CheckRefiner(cal_presses, lambda presses: None)
             sn = NoiseProfile.default().sample_session(rng)
             for press in _checks(rng, sn, truth, user, quiet):
                 r = watch.check(press)
+                refiner.observe(watch.checks, press, r, watch)
                 quiet_d2.append(r.d2)
                 gated += r.gated
             quiet_glr.append(watch.glr)
+            if not watch.alarm and label == next(iter(labels)):
+                try:
+                    refined = est.estimate(refiner.presses())
+                    own_mm.append(float(np.linalg.norm(pose_error(cal.pose, truth)[0]) * 1e3))
+                    refined_mm.append(float(np.linalg.norm(pose_error(refined.pose, truth)[0]) * 1e3))
+                    folded_quiet.append(refiner.n)
+                except HapticAlignError:
+                    pass
             if watch.alarm:
                 out["false_alarms"] += 1
                 out["false_alarm_reasons"][watch.reason] = out["false_alarm_reasons"].get(watch.reason, 0) + 1
@@ -120,9 +140,12 @@ def run_benchmark(trials=100, quiet=50, max_after=30, bump_mm=10.0, bump_deg=2.0
                 # how far the bump moved this fingertip: where the old placement puts the same stylus pose
                 x_D = press.pen_position + press.pen_orientation.apply(user.fingertip_offset_P)
                 run_mm.append(float(np.linalg.norm(bumped.apply(x_D) - truth.apply(x_D)) * 1e3))
-                if watch.check(press).alarm:
+                r = watch.check(press)
+                refiner.observe(watch.checks, press, r, watch)
+                if r.alarm:
                     n = i
                     break
+            folded_bump[label].append(sum(1 for c, _ in refiner.folded if c > quiet))
             detect[label].append(n)
             moved_mm[label] += run_mm
             if n is None:
@@ -138,7 +161,15 @@ def run_benchmark(trials=100, quiet=50, max_after=30, bump_mm=10.0, bump_deg=2.0
             "fingertip_moved_mm_p5_p50_p95": [round(float(np.percentile(mv, q)), 2) for q in (5, 50, 95)] if len(mv) else None,
             # per missed bump: the median over its check presses of how far it moved their fingertips
             "missed_moved_mm": [round(v, 2) for v in missed_mm[label]],
+            "bump_presses_folded_in": {"max": max(folded_bump[label], default=0),
+                                       "trials_with_any": sum(1 for v in folded_bump[label] if v)},
         }
+    if own_mm:
+        o, r = np.array(own_mm), np.array(refined_mm)
+        out["refined"] = {"trials": len(o), "folded_median": float(np.median(folded_quiet)),
+                          "session_rmse_mm": round(float(np.sqrt(np.mean(o**2))), 2),
+                          "refined_rmse_mm": round(float(np.sqrt(np.mean(r**2))), 2),
+                          "better_fraction": round(float(np.mean(r < o)), 3)}
     d2 = np.array([v for v in quiet_d2 if np.isfinite(v)])
     out["quiet_runs"] = len(labels) * out["trials"]
     out["quiet_checks"] = out["quiet_runs"] * quiet
@@ -164,7 +195,14 @@ def format_table(res: dict) -> str:
         lines.append(f"bump {label}: flagged within p50 {b['presses_p50']}, p95 {b['presses_p95']}, max {b['presses_max']} "
                      f"check presses; missed {b['missed']} of {b['trials']} (max {res['max_after']}); "
                      f"the fingertips moved p5/p50/p95 {b['fingertip_moved_mm_p5_p50_p95']} mm"
-                     + (f"; the missed ones moved them {b['missed_moved_mm']} mm (median per bump)" if b['missed_moved_mm'] else ""))
+                     + (f"; the missed ones moved them {b['missed_moved_mm']} mm (median per bump)" if b['missed_moved_mm'] else "")
+                     + f"; its check presses folded into the refined pose before the alarm: max {b['bump_presses_folded_in']['max']}, "
+                       f"in {b['bump_presses_folded_in']['trials_with_any']} trials")
+    if res.get("refined"):
+        x = res["refined"]
+        lines.append(f"refined by the quiet check presses ({x['folded_median']:g} folded in, median; {x['trials']} trials): distance "
+                     f"RMSE {x['session_rmse_mm']} mm (session's own pose) -> {x['refined_rmse_mm']} mm, closer in "
+                     f"{x['better_fraction'] * 100:.0f} % of trials")
     return "\n".join(lines)
 
 

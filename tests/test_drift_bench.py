@@ -41,3 +41,12 @@ def test_a_short_run_counts_its_trials_and_its_presses():
     b = res["bumps"]["10 mm"]
     assert b["trials"] + res["false_alarms"] <= 2 * res["trials"]
     assert b["fingertip_moved_mm_p5_p50_p95"] == [10.0, 10.0, 10.0]
+
+
+def test_a_short_run_reports_the_refinement_and_the_bump_presses_it_took_in():
+    res = run_benchmark(trials=2, quiet=8, max_after=6, seed=2)
+    x = res["refined"]
+    # 8 quiet check presses, each folded in 4 checks later: at most 4 in the refined pose
+    assert x["trials"] >= 1 and 0 <= x["folded_median"] <= 4 and x["session_rmse_mm"] > 0 and x["refined_rmse_mm"] > 0
+    for b in res["bumps"].values():
+        assert 0 <= b["bump_presses_folded_in"]["max"] <= 6 - 4
