@@ -216,7 +216,9 @@ class LifecycleMixin:
                 continue
             rec = {"check": True, "index": self.drift.checks + 1, **result.to_json()}
             r = None
-            if result.accepted:
+            if not result.accepted:
+                log.info("check press rejected (%s): %s", result.reason, result.detail)
+            else:
                 r = self.drift.check(result.press)
                 rec["drift"] = {"residual_m": r.residual_m if np.isfinite(r.residual_m) else None, "d2": r.d2 if np.isfinite(r.d2) else None, "gated": r.gated,
                                 "glr": r.glr, "cusum": r.cusum, "alarm": r.alarm}

@@ -31,8 +31,8 @@ def test_sim_scene_with_a_knock_raises_the_drift_alarm_after_refining(tmp_path):
     ep, link = loopback_endpoint(), tmp_path / "touch"
     (tmp_path / "d.toml").write_text("[session]\nfinish_count = 8\n")
     scene = subprocess.Popen(
-        _cli("sim", "scene", "--seed", "5", "--presses", "22", "--noise", "low", "--move-s", "0.6,0.9",
-             "--anchor-id", "desk-anchor", "--bump-at-press", "14", "--bump-mm", "0,30,0", "--link", str(link),
+        _cli("sim", "scene", "--seed", "5", "--presses", "32", "--noise", "low", "--move-s", "0.6,0.9",
+             "--anchor-id", "desk-anchor", "--bump-at-press", "20", "--bump-mm", "0,30,0", "--link", str(link),
              "--station", STATION, "--listen", ep, "--wait-for-daemon", "30", "--settle", "4.0", "--linger", "5"),
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     daemon = None
@@ -43,7 +43,7 @@ def test_sim_scene_with_a_knock_raises_the_drift_alarm_after_refining(tmp_path):
         # the scene holds still until the daemon is up, then 4 s more: the daemon reads the Touch by then
         daemon = subprocess.Popen(_cli("daemon", "--config", str(tmp_path / "d.toml"), "--device", str(link),
                                        "--station", STATION, "--connect", ep, "--record-dir", str(tmp_path / "rec")),
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                  stdout=open(tmp_path / "daemon.log", "w"), stderr=subprocess.STDOUT)
         seen_refined = quiet_checks = 0
         with zenoh.open(build_config(connect=[ep], listen=[])) as session:
             end = time.monotonic() + 120
@@ -60,13 +60,14 @@ def test_sim_scene_with_a_knock_raises_the_drift_alarm_after_refining(tmp_path):
                     break
                 time.sleep(0.3)
         d = st.get("drift") or {}
-        assert d.get("alarm"), (st.get("presses"), st.get("rejections"), d)
-        # presses 8…13 are check presses in place (fewer where the machine was too busy to capture one),
-        # then the knock before press 14: the alarm, fitting the 3 cm, after the in-place checks passed
+        log = (tmp_path / "daemon.log").read_text()[-3000:]
+        assert d.get("alarm"), (st.get("presses"), d, log)
+        # presses 8…19 are check presses in place (fewer where the machine was too busy to capture one),
+        # then the knock before press 20: the alarm, fitting the 3 cm, after the in-place checks passed
         assert st["calibration"]["world"] == "valid" and st["calibration"]["world_id"] == "desk-anchor"
         assert quiet_checks >= 3, (quiet_checks, d)
         assert 20.0 < d["move"]["translation_mm"] < 40.0, d
-        assert seen_refined >= 2, st["calibration"]
+        assert seen_refined >= 2, (seen_refined, quiet_checks, d, log)
     finally:
         for proc in (daemon, scene):
             if proc is not None and proc.poll() is None:
