@@ -96,3 +96,29 @@ def test_two_sessions_of_a_user_store_their_grip_rotation(tmp_path):
         client.close()
         if daemon.proc.poll() is None:
             assert daemon.terminate() == 0, daemon.log_text()[-3000:]
+
+
+def test_a_deterministic_session_runs_with_the_users_stored_grip(tmp_path):
+    from hapticalign.daemon import grip_profile
+    from hapticalign.daemon.config import load_config
+    from hapticalign.daemon.service import Daemon
+    from hapticalign.models.estimators.deterministic import DeterministicEstimator
+
+    # ada's profile: one session, offset o = (10, 20, 30) mm, R_F_P = 90° about z of {P}
+    s = np.sqrt(0.5)
+    grip_profile.add_session(tmp_path, "ada", [0.010, 0.020, 0.030], [0.003] * 3, "s1",
+                             [0.0, 0.0, s, s], [2.0, 2.0, 2.0])
+    f = tmp_path / "d.toml"
+    f.write_text(f'[session]\nmethod = "deterministic"\nstate_dir = "{tmp_path}"\n[recording]\nenabled = false\n')
+    est = DeterministicEstimator()
+    d = Daemon(load_config(f, environ={}), estimator=est)
+    try:
+        d._life_start_session({"user": "ada"})
+        # T_F_P = (R_F_P, −R_F_P o): 90° about z takes (10, 20, 30) mm to (−20, 10, 30) mm
+        assert np.allclose(est.T_F_P.rotation.as_quat(), [0.0, 0.0, s, s], atol=1e-9)
+        assert np.allclose(est.T_F_P.translation, [0.020, -0.010, -0.030], atol=1e-9)
+        # a user with no profile: the paper's pen grip again (R_F_P = I, the nominal offset)
+        d._life_start_session({"user": "bob"})
+        assert np.allclose(est.T_F_P.rotation.as_quat(), [0, 0, 0, 1]) and np.allclose(est.offset_P, [0.0, 0.014, -0.036])   # 6 mm stylus radius + 8 mm
+    finally:
+        d.recording.stop()
