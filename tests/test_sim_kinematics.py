@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from hapticalign.sim_devices.physical import PUBLISHED_WORKSPACE_MM, TouchKinematics
+from touch_urdf import DOCKED_READING_MM, gimbal_centre_D
 
 
 def test_workspace_matches_published_size_within_15_percent_per_axis():
@@ -76,36 +77,6 @@ def test_openhaptics_joint_convention_round_trips_and_follows_the_driver_mapping
     assert np.allclose(oh[:, 2] - oh[:, 1], q[:, 2])
 
 
-# The sawSensablePhantom URDF (models/urdf/omni.urdf), typed here: joint origins (m) and fixed
-# rotations about x (rad) of waist (about z), shoulder (x), elbow (x); the gimbal centre is the
-# pitch joint's origin, 0.080 (yaw) + 0.0525 (pitch) along the lower arm's y.
-_URDF_WAIST_Z, _URDF_SHOULDER, _URDF_ELBOW = 0.09, (-0.0075, 0.0, 0.035), (0.0075, 0.134, 0.0)
-_URDF_ELBOW_RX, _URDF_GIMBAL_Y = -1.5, 0.080 + 0.0525
-# URDF base axes in {D} (OpenHaptics: x right, y up, z toward the user): the URDF's z is up and
-# its y is the arm's forward at waist 0, which on a Touch points at the user; x = y × z.
-_URDF_TO_D = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
-# OpenHaptics' docked reading (physical-facts.md: a Touch driver's comment), mm.
-_DOCKED_MM = np.array([0.0, -65.51, -88.11])
-
-
-def _urdf_gimbal_centre(q):
-    """The gimbal centre in the URDF's base frame, rotated into {D} axes (m), for arm joints q."""
-    def rx(a):
-        c, s = np.cos(a), np.sin(a)
-        return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-    def rz(a):
-        c, s = np.cos(a), np.sin(a)
-        return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-
-    r = rz(q[0])
-    p = np.array([0.0, 0.0, _URDF_WAIST_Z]) + r @ np.array(_URDF_SHOULDER)
-    r = r @ rx(q[1])
-    p = p + r @ np.array(_URDF_ELBOW)
-    r = r @ rx(_URDF_ELBOW_RX) @ rx(q[2])
-    p = p + r @ np.array([0.0, _URDF_GIMBAL_Y, 0.0])
-    return _URDF_TO_D @ p
-
 
 def test_inverse_moves_the_urdf_arm_by_the_displacement_asked_for_from_the_docked_reading():
     """Outside references only: OpenHaptics' docked reading, and the URDF's links and limits. The
@@ -116,7 +87,7 @@ def test_inverse_moves_the_urdf_arm_by_the_displacement_asked_for_from_the_docke
     from hapticalign.core import Pose
 
     kin = TouchKinematics()
-    p0 = _DOCKED_MM / 1000
+    p0 = DOCKED_READING_MM / 1000
     q0 = kin.inverse(Pose(Rotation.identity(), p0))
     assert q0 is not None
     assert -0.98 <= q0[0] <= 0.98 and 0.0 <= q0[1] <= 1.75 and -0.81 <= q0[2] <= 1.25   # URDF limits
@@ -125,7 +96,7 @@ def test_inverse_moves_the_urdf_arm_by_the_displacement_asked_for_from_the_docke
         d = np.array(d_mm) / 1000
         q = kin.inverse(Pose(Rotation.identity(), p0 + d))
         assert q is not None, d_mm
-        np.testing.assert_allclose(_urdf_gimbal_centre(q) - _urdf_gimbal_centre(q0), d, atol=1e-9)
+        np.testing.assert_allclose(gimbal_centre_D(q) - gimbal_centre_D(q0), d, atol=1e-9)
 
 
 def test_inverse_of_the_docked_reading_turned_about_the_waist_axis_turns_only_the_waist():
@@ -138,9 +109,9 @@ def test_inverse_of_the_docked_reading_turned_about_the_waist_axis_turns_only_th
     from hapticalign.core import Pose
 
     kin = TouchKinematics()
-    p0 = _DOCKED_MM / 1000
+    p0 = DOCKED_READING_MM / 1000
     q0 = kin.inverse(Pose(Rotation.identity(), p0))
-    axis_point = p0 - _urdf_gimbal_centre(q0)                       # the URDF base origin in {D}
+    axis_point = p0 - gimbal_centre_D(q0)                       # the URDF base origin in {D}
     for deg in (-30.0, 15.0, 40.0):
         turn = Rotation.from_euler("y", deg, degrees=True)
         q = kin.inverse(Pose(turn, axis_point + turn.apply(p0 - axis_point)))

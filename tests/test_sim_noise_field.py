@@ -16,6 +16,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from hapticalign.sim_devices.physical import NoiseProfile, Scenario, TouchKinematics
+from touch_urdf import gimbal_centre_D
 
 HMD = np.zeros(3)
 # The published grid: 18 targets x 3 heights over a 1.1 m reach, about 0.45 m ahead of the eyes
@@ -156,10 +157,18 @@ def test_gimbal_angles_are_reported_within_the_five_percent_linearity():
 
 def test_the_simulated_touch_reports_the_gimbal_error_and_an_exact_position():
     sc = Scenario(8, n_presses=6, noise=FIELD)
+    first = sc.press_times_s[0]
     for t in sc.press_times_s:
         true, rep = sc.stylus_pose(t), sc.reported_stylus_pose(t)
-        assert np.allclose(true.translation, rep.translation, atol=1e-12)   # arm encoders
-        assert 0.0 < np.degrees((true.rotation.inv() * rep.rotation).magnitude()) < 15.0
+        assert np.allclose(true.translation, rep.translation, atol=1e-12)   # arm encoders (guard)
+        # Outside: the reported point moves as the URDF's arm (typed in touch_urdf) moves for the
+        # arm joints the hand went through: the encoders are exact.
+        np.testing.assert_allclose(rep.translation - sc.reported_stylus_pose(first).translation,
+                                   gimbal_centre_D(sc.joints(t)) - gimbal_centre_D(sc.joints(first)), atol=1e-9)
+        # Outside: ±5 % linearity on each of the three gimbal angles bounds the orientation error by
+        # 5 % of their summed size (each rotation of the chain is off by at most that angle).
+        err = (true.rotation.inv() * rep.rotation).magnitude()
+        assert 0.0 < err <= 0.05 * np.abs(sc.joints(t)[3:]).sum() + 1e-12
     legacy = Scenario(8, n_presses=6, noise=NoiseProfile.legacy())
     t = legacy.press_times_s[0]
     assert (legacy.stylus_pose(t).rotation.inv() * legacy.reported_stylus_pose(t).rotation).magnitude() < 1e-12

@@ -6,8 +6,11 @@ import sys
 import numpy as np
 import pytest
 
+from scipy.spatial.transform import Rotation
+
+from hapticalign.core import Pose
 from hapticalign.errors import InputError
-from hapticalign.sim_devices.physical import BUTTON_1, BUTTON_2, NoiseProfile, Scenario
+from hapticalign.sim_devices.physical import BUTTON_1, BUTTON_2, NoiseProfile, Scenario, SimUser
 
 
 def _speed(sc: Scenario, t: float, dt: float = 0.01) -> float:
@@ -49,7 +52,16 @@ def test_button_2_tap_at_the_end_unless_disabled():
 def test_moving_presses_pass_through_the_press_pose_at_speed():
     sc = Scenario(3, moving_press_indices=(2,))
     tp = sc.press_times_s[2]
-    assert _speed(sc, tp) > 0.1  # m/s
+    assert _speed(sc, tp) > 0.1  # m/s, twice the daemon's 5 cm/s "moving" limit
+    # By hand: the pass swings the arm joints 0.12 rad either side of the press in 0.35 s on a
+    # minimum-jerk profile, so at the press, its midpoint, the joints move at 1.875 × 0.24 / 0.35
+    # rad/s, and the profile is point-symmetric about it.
+    dt = 1e-4
+    rate = np.linalg.norm(sc.joints(tp + dt / 2) - sc.joints(tp - dt / 2)) / dt
+    assert rate == pytest.approx(1.875 * 0.24 / 0.35, rel=1e-4)
+    for u in (0.05, 0.1, 0.17):
+        np.testing.assert_allclose(sc.joints(tp - u) + sc.joints(tp + u), 2 * sc.joints(tp), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(sc.joints(tp + 0.175) - sc.joints(tp - 0.175)), 0.24, rtol=1e-9)
     assert np.allclose(sc.stylus_pose(tp).translation, sc.targets[2].T_D_P.translation, atol=1e-12)
     assert sc.buttons(tp) & BUTTON_1
     assert _speed(sc, sc.press_times_s[1]) < 0.03   # a held press only drifts
@@ -72,7 +84,42 @@ def test_fingertip_truth_follows_device_pen_and_grip_and_the_head_looks_at_it():
     assert np.allclose(sc.stylus_pose(0.0).translation * 1000, [0.0, -65.51, -88.11], atol=0.01)
 
 
+# Hand-written world for the outside checks: the Touch 0.45 m ahead of the eyes, 0.40 m below, facing
+# the user ({D}'s x right = −y_W, y up = +z_W, z toward the user = −x_W), and a user whose tracked
+# fingertip point is the gimbal centre itself, the same at every press.
+R_W_D = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+T_W_D = np.array([0.45, -0.05, -0.40])
+POINT_USER = SimUser(head_height_m=0.45, arm_length_m=0.70, hmd_offset_H=np.array([0.01, 0.0, 0.02]),
+                     fingertip_offset_P=np.zeros(3), fingertip_rotation_P=Rotation.identity(),
+                     press_offset_std_m=0.0, press_rotation_std_deg=0.0)
+
+
+def _min_jerk(s):
+    """Flash & Hogan's minimum-jerk position profile, 0 → 1 (peak speed 1.875 × mean at s = ½)."""
+    return 10 * s**3 - 15 * s**4 + 6 * s**5
+
+
+def test_latency_shows_as_the_distance_the_hand_drifted_in_that_time():
+    """Physics, by hand: at a press the hand drifts on a minimum-jerk sweep of ``hold`` (0.5 s) whose
+    peak speed, at the press, is the drift speed v asked for; so the sweep is v·hold/1.875 long and
+    the tracker, showing the hand τ ago, reports it (v·hold/1.875)·(x(½) − x(½ − τ/hold)) short of
+    the Touch's gimbal centre (≈ v·τ). For v = 2 cm/s, τ = 40 ms: 0.787 mm."""
+    hold = 0.5
+    for v, tau in ((0.02, 0.040), (0.05, 0.040), (0.02, 0.080)):
+        sc = Scenario(5, noise=NoiseProfile.noise_free().replace(latency_s=tau), user=POINT_USER,
+                      placement=Pose(Rotation.from_matrix(R_W_D), T_W_D), press_drift_m_s=v)
+        want = v * hold / 1.875 * (_min_jerk(0.5) - _min_jerk(0.5 - tau / hold))
+        rng = np.random.default_rng(0)
+        for tp in sc.press_times_s:
+            meas, tracked = sc.measure_fingertip(tp, rng)
+            touch = R_W_D @ sc.stylus_pose(tp).translation + T_W_D    # where the Touch says the point is
+            assert tracked
+            assert np.linalg.norm(meas.translation - touch) == pytest.approx(want, rel=0.01), (v, tau)
+    assert 0.02 * hold / 1.875 * (0.5 - _min_jerk(0.42)) == pytest.approx(0.000787, abs=1e-6)
+
+
 def test_latency_is_visible_in_measured_fingertips():
+    """A guard beside the test above: the sample is the simulator's truth 40 ms before."""
     noise = NoiseProfile.noise_free().replace(latency_s=0.040)
     sc = Scenario(5, noise=noise)
     rng = np.random.default_rng(0)
@@ -81,9 +128,6 @@ def test_latency_is_visible_in_measured_fingertips():
     assert tracked
     assert np.allclose(meas.translation, sc.fingertip_pose_true(t - 0.040).translation, atol=1e-12)
     assert np.linalg.norm(meas.translation - sc.fingertip_pose_true(t).translation) > 0.002
-    # at a press the hand drifts: the sample shows where it was 40 ms before
-    tp = sc.press_times_s[0]
-    assert np.allclose(sc.measure_fingertip(tp, rng)[0].translation, sc.fingertip_pose_true(tp - 0.040).translation)
     # while the stylus is held still, latency does not matter
     still = Scenario(5, noise=noise, press_drift_m_s=0.0)
     tp = still.press_times_s[0]

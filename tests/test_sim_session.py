@@ -5,10 +5,11 @@ import sys
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Pose, check_presses, press_from_json
 from hapticalign.errors import InputError
-from hapticalign.sim_devices.physical import NoiseProfile, sample_user, simulate_press_session
+from hapticalign.sim_devices.physical import NoiseProfile, SimUser, sample_user, simulate_press_session
 
 
 def _fingerprint(session) -> list:
@@ -70,7 +71,31 @@ def test_fingertip_truth_is_device_pose_times_pen_pose_times_grip():
         assert np.linalg.norm(grip.translation - s.user.fingertip_offset_P) < 0.01
 
 
+def test_noise_free_presses_put_the_fingertip_where_hand_written_geometry_says():
+    """Outside values: a Touch placed by hand (0.45 m ahead, 0.40 m below the eyes, facing the user:
+    {D}'s x = −y_W, y = +z_W, z = −x_W) and a grip typed here (fingertip 13 mm above and 36 mm
+    ahead of the gimbal centre along −z of {P}, the finger pitched 12° about x of {P}). Each
+    noise-free press's fingertip must be f = R (p + R_P o) + t, its orientation R R_P R_x(12°),
+    with (p, R_P) the pen pose the Touch reported: the rigid chain, worked in plain numpy."""
+    R = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    t = np.array([0.45, -0.05, -0.40])
+    o = np.array([0.0, 0.013, -0.036])
+    c, sn = np.cos(np.radians(12.0)), np.sin(np.radians(12.0))
+    rx12 = np.array([[1.0, 0.0, 0.0], [0.0, c, -sn], [0.0, sn, c]])
+    user = SimUser(head_height_m=0.45, arm_length_m=0.70, hmd_offset_H=np.array([0.01, 0.0, 0.02]),
+                   fingertip_offset_P=o, fingertip_rotation_P=Rotation.from_matrix(rx12),
+                   press_offset_std_m=0.0, press_rotation_std_deg=0.0)
+    s = simulate_press_session(np.random.default_rng(9), noise=NoiseProfile.noise_free(), user=user,
+                               placement=Pose(Rotation.from_matrix(R), t), n_presses=8)
+    for p in s.presses:
+        r_p = p.pen_orientation.as_matrix()
+        np.testing.assert_allclose(p.fingertip_position, R @ (np.asarray(p.pen_position) + r_p @ o) + t, atol=1e-12)
+        np.testing.assert_allclose(p.fingertip_orientation.as_matrix(), R @ r_p @ rx12, atol=1e-12)
+    assert s.gross_indices == []
+
+
 def test_noise_free_presses_measure_the_truth_exactly():
+    """A guard beside the test above: the measurement is the simulator's own truth."""
     s = simulate_press_session(np.random.default_rng(9), noise=NoiseProfile.noise_free())
     for p, grip, f, h in zip(s.presses, s.true_grips, s.true_fingertips_W, s.true_hmd):
         assert np.allclose(p.fingertip_position, f, atol=1e-12)

@@ -183,7 +183,15 @@ def test_timeline_scenario_freezes_the_touch_until_release_then_follows_the_scri
     assert view.duration_s == float("inf")
     np.testing.assert_allclose(view.stylus_pose(5.0).translation, sc.stylus_pose(0.0).translation)
     assert view.buttons(sc.press_times_s[0]) == 0  # no press while frozen
+    # Outside: frozen, the stylus sits in the inkwell, where OpenHaptics reads (0, -65.51, -88.11) mm
+    docked_mm = np.array([0.0, -65.51, -88.11])
+    np.testing.assert_allclose(view.stylus_pose(5.0).translation * 1000, docked_mm, atol=1e-9)
+    assert view.stylus_pose(5.0).rotation.magnitude() < 1e-12
     timeline.release(origin + 2_000_000_000)  # script starts 2 s after the Touch did
+    # the script's 1 s lead-in in the inkwell runs from that release: docked until 3 s, lifted after
+    for t in (2.5, 2.99):
+        np.testing.assert_allclose(view.stylus_pose(t).translation * 1000, docked_mm, atol=1e-9)
+    assert np.linalg.norm(view.stylus_pose(3.6).translation * 1000 - docked_mm) > 3.0
     t_touch = 2.0 + sc.press_times_s[0] + 0.01
     assert view.buttons(t_touch) & 1
     np.testing.assert_allclose(view.stylus_pose(t_touch).translation, sc.stylus_pose(t_touch - 2.0).translation)

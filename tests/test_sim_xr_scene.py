@@ -9,6 +9,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 import zenoh
 
 from hapticalign.zenoh_config import build_config, loopback_endpoint
@@ -87,7 +88,21 @@ def test_scene_cli_prints_ready_and_gives_up_without_a_daemon(tmp_path):
     assert lines[0]["event"] == "ready" and lines[0]["link"] == str(link)
     assert lines[0]["prefix"] == "hapticalign/test-scene-cli" and len(lines[0]["press_times_s"]) == 8
     assert lines[-1]["event"] == "done" and lines[-1]["ok"] is False
-    # the world it announces is the Scenario any other process builds from the same seed
+    # Outside: the announced world is the script's spec. A desk tilts 1-2°, so {D}'s +y (up) is
+    # within 2° of the world's up (internal +z), and the Touch faces the user within the 30° yaw:
+    # {D}'s +z (toward the user) within 32° of −x_W. The quaternion is x, y, z, w.
+    x, y, z, w = lines[0]["truth_internal"]["orientation"]
+    assert x * x + y * y + z * z + w * w == pytest.approx(1.0, abs=1e-9)
+    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    assert r[:, 1] @ [0.0, 0.0, 1.0] >= np.cos(np.radians(2.0)) - 1e-12
+    assert r[:, 2] @ [-1.0, 0.0, 0.0] >= np.cos(np.radians(32.0))
+    # presses: a 1 s lead-in, then per press a 1-2 s move and a 0.5 s hold pressed at its middle
+    times = np.array(lines[0]["press_times_s"])
+    assert 1.0 + 1.0 + 0.25 <= times[0] <= 1.0 + 2.0 + 0.25
+    assert np.all((np.diff(times) >= 1.5) & (np.diff(times) <= 2.5))
+    # the world it announces is the Scenario any other process builds from the same seed (a guard)
     same = Scenario(3, noise=NoiseProfile.low())
     np.testing.assert_allclose(lines[0]["truth_internal"]["position"], same.truth.translation, atol=1e-12)
     np.testing.assert_allclose(lines[0]["press_times_s"], same.press_times_s, atol=1e-12)
