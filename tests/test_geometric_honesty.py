@@ -1,4 +1,5 @@
-"""The geometric fit's σ against the simulated truth, its subset χ² against a direct computation, and
+"""The geometric fit's σ against the simulated truth, its subset χ² against the χ² distribution on white noise drawn
+here (and a direct computation, a guard), and
 the grip rotation of a profile worked by hand (issues 17 item 4, 19)."""
 import dataclasses
 
@@ -64,6 +65,7 @@ def _direct_chi2(s: _Session, raw, j, prior_r, prior_j, kept) -> float:
 
 
 def test_subset_chi2_from_one_fit_equals_each_subset_fitted_alone():
+    # a guard beside the white-noise test below: the fast path against its definition
     rng = np.random.default_rng(31)
     sim = simulate_press_session(rng, noise=NoiseProfile.named("field"), n_presses=9, gross_errors=2)
     est = get_estimator("geometric")
@@ -77,6 +79,36 @@ def test_subset_chi2_from_one_fit_equals_each_subset_fitted_alone():
     for kept in subsets:
         got = scores(np.array([kept]))[0]
         assert got == pytest.approx(_direct_chi2(s, raw, j, prior_r, prior_j, list(kept)), rel=1e-9)
+
+
+def test_subset_chi2_on_white_noise_has_the_chi2_distributions_mean_and_variance():
+    """Outside reference: residuals drawn here with the session's covariance C (r = −J x₀ + L ε,
+    L Lᵀ = C, ε ~ N(0, I); the prior rows −J_p x₀ + η, η ~ N(0, I)) around a linear model whose
+    truth x₀ the test chose. Fitted, a subset of m presses leaves χ² with 3m + 3 − 9 degrees of
+    freedom (3 rows per press, 3 prior rows, 9 parameters): mean k, variance 2k."""
+    rng = np.random.default_rng(32)
+    sim = simulate_press_session(rng, noise=NoiseProfile.named("field"), n_presses=9)
+    est = get_estimator("geometric")
+    s = _Session(sim.presses, est.noise, est.o_prior, est.o_std)
+    s.set_scales(2.0, 0.5, 1.5)
+    state, _ = est._start(s)
+    _, j = s.raw_linearisation(state)
+    _, prior_j = s.prior_rows(state)
+    lower = np.linalg.cholesky(s.cov)
+    x0 = np.concatenate([[0.02, -0.01, 0.03], [0.01, 0.02, -0.005], [0.002, -0.003, 0.004]])
+    subsets = [tuple(range(9)), (0, 1, 2, 3, 4, 5, 6, 7), (1, 2, 4, 5, 7, 8), (0, 2, 3, 5, 6, 8)]
+    draws = 3000
+    got = np.empty((draws, len(subsets)))
+    for i in range(draws):
+        raw = -j @ x0 + lower @ rng.standard_normal(27)
+        prior_r = -prior_j @ x0 + rng.standard_normal(3)
+        scores = s.subset_scorer(raw, j, prior_r, prior_j)
+        got[i] = [scores(np.array([kept]))[0] for kept in subsets]
+    for col, kept in enumerate(subsets):
+        k = 3 * len(kept) + 3 - 9
+        # the sample mean's σ is √(2k/draws); the sample variance's about 2k·√((12/k + 2)/draws)
+        assert got[:, col].mean() == pytest.approx(k, abs=4 * np.sqrt(2 * k / draws)), kept
+        assert got[:, col].var() == pytest.approx(2 * k, abs=4 * 2 * k * np.sqrt((12 / k + 2) / draws)), kept
 
 
 def test_noise_factor_posterior_mean_by_hand():
