@@ -1,6 +1,6 @@
-"""The geometric fit's σ against the simulated truth, its subset χ² against the χ² distribution on white noise drawn
-here (and a direct computation, a guard), and
-the grip rotation of a profile worked by hand (issues 17 item 4, 19)."""
+"""The geometric fit's σ against the simulated truth, its subset χ² against the χ² distribution on
+white noise drawn here (and against a direct computation, a guard), and the grip rotation of a
+profile worked by hand (issues 17 item 4, 19)."""
 import dataclasses
 
 import numpy as np
