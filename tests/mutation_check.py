@@ -1,77 +1,190 @@
-"""Mutation check by hand (docs/testing.md): put one deliberate small bug into a core function, run
-the tests that should catch it, then put the file back with ``git checkout``.
+"""Mutation check by hand (docs/testing.md): put one deliberate small bug into the code (or into a
+fixture regenerated from buggy code), run the tests that should catch it, then put every touched
+file back with ``git checkout``.
 
     .venv/bin/python tests/mutation_check.py NAME      # from the repository root; NAME below
+    .venv/bin/python tests/mutation_check.py --all     # every mutation in turn (about 25 min)
     .venv/bin/python tests/mutation_check.py --list
 
-Not collected by pytest (no test_ prefix). Commit or stash first: the mutated file is checked out
-from git afterwards, so uncommitted edits to it would be lost.
+Each mutation is a list of exact text edits (each must occur once), optional commands run after the
+edits (e.g. regenerate a golden file or the protocol vectors with the bug in place, as a careless
+``--regenerate`` would), the test files to run, and extra paths those commands rewrite (restored
+too). Printed: pytest's summary line and each failed test. Not collected by pytest (no test_
+prefix). Commit or stash first: touched files are checked out from git afterwards, so uncommitted
+edits to them would be lost.
 """
-import subprocess, sys, pathlib
+import pathlib
+import subprocess
+import sys
+import time
+
+PY = ".venv/bin/python"
+CONV = "hapticalign/conventions.py"
+CAPTURE = "daemon/capture.py"
+GEOM = "models/estimators/geometric_model.py"
+OPENXR_TESTS = ("tests/test_conventions.py tests/test_daemon_payloads.py tests/test_daemon_payloads_fast.py "
+                "tests/test_estimate_cli.py tests/test_daemon_integration.py tests/test_replay.py tests/test_demo.py")
+REGEN_GOLDEN = [PY, "-m", "hapticalign", "replay", "--regenerate", "tests/sessions"]
+REGEN_VECTORS = [PY, "-m", "hapticalign.drivers.vectors", "--write", "docs/protocol-vectors.json"]
+PROTOCOL_TESTS = ("tests/test_protocol.py tests/test_bridge.py tests/test_daemon_state_record.py "
+                  "tests/test_drivers_quat.py")
+
+
+def m(edits, tests, prepare=(), restore=()):
+    """A mutation: edits [(path, old, new)] (a bare path under hapticalign/ may drop that prefix)."""
+    fixed = [(p if p.startswith(("hapticalign/", "docs/", "tests/")) else "hapticalign/" + p, a, b)
+             for p, a, b in edits]
+    return {"edits": fixed, "tests": tests.split(), "prepare": list(prepare), "restore": list(restore)}
+
+
 M = {
- "unity_body_mirror_dropped": ("hapticalign/conventions.py",
+ # -- conventions (issue items 1, 2, 4, 5, 10): the conversion's signs and mirrors
+ "openxr_left_sign_flipped": m([(CONV,
+    "_OPENXR = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])",
+    "_OPENXR = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])")], OPENXR_TESTS),
+ "unity_body_mirror_dropped": m([(CONV,
     '_BODY = {"internal": np.eye(3), "openxr": np.eye(3), "unity": _MIRROR_Z}',
-    '_BODY = {"internal": np.eye(3), "openxr": np.eye(3), "unity": np.eye(3)}',
+    '_BODY = {"internal": np.eye(3), "openxr": np.eye(3), "unity": np.eye(3)}')],
     "tests/test_conventions.py tests/test_daemon_payloads.py tests/test_daemon_payloads_fast.py tests/test_estimate_cli.py tests/test_sim_xr.py"),
- "openxr_forward_and_up_flipped": ("hapticalign/conventions.py",
-    '_OPENXR = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])',
-    '_OPENXR = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])',
+ "openxr_forward_and_up_flipped": m([(CONV,
+    "_OPENXR = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])",
+    "_OPENXR = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])")],
     "tests/test_conventions.py tests/test_daemon_payloads.py tests/test_daemon_payloads_fast.py tests/test_estimate_cli.py tests/test_sim_xr.py"),
- "centred_window_lag_sign": ("daemon/capture.py",
-    "tf, th = t_ns + lag_f, t_ns + lag_h",
-    "tf, th = t_ns - lag_f, t_ns + lag_h",
+ # -- the published base pose (items 1, 2, 5): T_D_W's rotation sent for T_W_D
+ "base_pose_publishes_the_inverse_rotation": m([("daemon/payloads.py",
+    '"position": pose.translation.tolist(),\n        "orientation": pose.quat_xyzw.tolist(),\n        "position_std_m"',
+    '"position": pose.translation.tolist(),\n        "orientation": pose.rotation.inv().as_quat().tolist(),\n        "position_std_m"')],
+    "tests/test_daemon_payloads.py tests/test_daemon_integration.py tests/test_demo.py tests/test_replay.py"),
+ # -- the simulated headset's output (item 3): the frame-contract v1 defect, M R Mᵀ
+ "sim_openxr_rotation_conjugated": m([("sim_devices/xr_frames.py",
+    "return Rotation.from_matrix(_SCENE_TO_OPENXR @ R_scene_X.as_matrix())",
+    "return Rotation.from_matrix(_SCENE_TO_OPENXR @ R_scene_X.as_matrix() @ _SCENE_TO_OPENXR.T)")],
+    "tests/test_sim_xr.py tests/test_sim_xr_scene.py tests/test_sim_session.py tests/test_sim_sessions_cli.py tests/test_estimate_cli.py"),
+ # -- the estimate CLI's input (item 4)
+ "estimate_cli_fingertip_orientation_not_converted": m([("models/estimate_cli.py",
+    "else conventions.orientation_to_internal(p.fingertip_orientation, world),",
+    "else p.fingertip_orientation,")], "tests/test_estimate_cli.py"),
+ # -- the demo's own error figure (item 5)
+ "demo_error_leaves_out_the_vertical": m([("demo/run.py",
+    'return {"position_error_mm": round(float(np.linalg.norm(dpos)) * 1e3, 2),',
+    'return {"position_error_mm": round(float(np.linalg.norm(dpos[:2])) * 1e3, 2),')], "tests/test_demo.py"),
+ # -- a golden regenerated by a wrong estimator, the estimator still wrong when the tests run (item 6)
+ "golden_regenerated_with_a_wrong_estimate": m([(GEOM, "ra = (p + rp @ o) @ R.T", "ra = (p + rp.transpose(0, 2, 1) @ o) @ R.T")],
+    "tests/test_golden.py tests/test_replay.py", prepare=[REGEN_GOLDEN], restore=["tests/sessions"]),
+ # -- the protocol encoder (item 7), the vectors regenerated with it as drivers/vectors.py would
+ "protocol_encoder_swaps_buttons_and_status": m([("drivers/protocol.py",
+    "frame.buttons & 0xFF,\n            frame.status & 0xFF,", "frame.status & 0xFF,\n            frame.buttons & 0xFF,")],
+    PROTOCOL_TESTS, prepare=[REGEN_VECTORS], restore=["docs/protocol-vectors.json"]),
+ "protocol_big_endian_both_ways": m([
+    ("drivers/protocol.py", '_BASE = struct.Struct("<BBBBIq3f9f")', '_BASE = struct.Struct(">BBBBIq3f9f")'),
+    ("drivers/protocol.py", '_ANGLES = struct.Struct("<3f")', '_ANGLES = struct.Struct(">3f")'),
+    ("drivers/protocol.py", '_FULL = {c: struct.Struct("<BBBBIq3f9f"', '_FULL = {c: struct.Struct(">BBBBIq3f9f"')],
+    PROTOCOL_TESTS, prepare=[REGEN_VECTORS], restore=["docs/protocol-vectors.json"]),
+ # -- Foxglove records (item 8)
+ "foxglove_pose_in_frame_field_renamed": m([("recording/foxglove.py", '"frame_id": str(frame_id),', '"frameId": str(frame_id),')],
+    "tests/test_recorder.py tests/test_foxglove.py"),
+ # -- the shipped network's inputs (item 9)
+ "network_position_scale_wrong": m([("models/network/inputs.py", "POSITION_SCALE = 2.0 / 0.431", "POSITION_SCALE = 2.0 / 0.5")],
+    "tests/test_network_shipped.py tests/test_network_inputs.py"),
+ # -- the offline replay (item 10)
+ "replay_drops_the_fingertip_stream": m([("daemon/replay.py",
+    'elif topic in ("/xr/hmd", "/xr/fingertip"):\n                r.on_sample', 'elif topic in ("/xr/hmd",):\n                r.on_sample')],
+    "tests/test_replay.py tests/test_golden.py"),
+ # -- the default hand lag 40 ms wrong (time alignment)
+ "hand_lag_default_40ms_wrong": m([("daemon/config.py", "hand_lag_ms: float = _opt(40.0,", "hand_lag_ms: float = _opt(80.0,")],
+    "tests/test_daemon_capture.py tests/test_time_alignment.py tests/test_daemon_config.py tests/test_daemon_integration.py "
+    "tests/test_demo.py tests/test_golden.py"),
+ "centred_window_lag_sign": m([(CAPTURE, "tf, th = t_ns + lag_f, t_ns + lag_h", "tf, th = t_ns - lag_f, t_ns + lag_h")],
     "tests/test_daemon_capture.py tests/test_time_alignment.py"),
- "before_window_one_frame_late": ("daemon/capture.py",
+ "before_window_one_frame_late": m([(CAPTURE,
     "return CaptureWindows(fingertip=(t_ns - w, t_ns), hmd=(t_ns - w, t_ns),",
-    "return CaptureWindows(fingertip=(t_ns - w + 34_000_000, t_ns + 34_000_000), hmd=(t_ns - w, t_ns),",
+    "return CaptureWindows(fingertip=(t_ns - w + 34_000_000, t_ns + 34_000_000), hmd=(t_ns - w, t_ns),")],
     "tests/test_daemon_capture.py tests/test_time_alignment.py"),
- "before_pairing_lag_sign": ("daemon/capture.py",
-    "for s in good])) - int(self.xr.hand_lag_ms * 1e6)",
-    "for s in good])) + int(self.xr.hand_lag_ms * 1e6)",
+ "before_pairing_lag_sign": m([(CAPTURE,
+    "for s in good])) - int(self.xr.hand_lag_ms * 1e6)", "for s in good])) + int(self.xr.hand_lag_ms * 1e6)")],
     "tests/test_daemon_capture.py tests/test_time_alignment.py"),
- "clock_offset_max_not_min": ("daemon/streams.py",
-    "        while mins and mins[-1][1] >= delta:\n            mins.pop()",
-    "        while mins and mins[-1][1] <= delta:\n            mins.pop()",
+ "clock_offset_max_not_min": m([("daemon/streams.py",
+    "        while mins and mins[-1][1] >= delta:\n            mins.pop()", "        while mins and mins[-1][1] <= delta:\n            mins.pop()")],
     "tests/test_daemon_streams.py tests/test_hostile_clock.py tests/test_daemon_capture.py"),
- "clock_to_host_sign": ("daemon/streams.py",
-    "return None if off is None else int(source_time_ns) + off",
-    "return None if off is None else int(source_time_ns) - off",
+ "clock_to_host_sign": m([("daemon/streams.py",
+    "return None if off is None else int(source_time_ns) + off", "return None if off is None else int(source_time_ns) - off")],
     "tests/test_daemon_streams.py tests/test_hostile_clock.py tests/test_daemon_capture.py"),
- "geometric_residual_offset_rotated_by_inverse": ("models/estimators/geometric_model.py",
-    "ra = (p + rp @ o) @ R.T",
-    "ra = (p + rp.transpose(0, 2, 1) @ o) @ R.T",
+ # -- estimators
+ "geometric_residual_offset_rotated_by_inverse": m([(GEOM, "ra = (p + rp @ o) @ R.T", "ra = (p + rp.transpose(0, 2, 1) @ o) @ R.T")],
     "tests/test_estimators.py tests/test_estimators_sim.py"),
- "geometric_residual_shifted_1mm": ("models/estimators/geometric_model.py",
-    "return (ra + t - f).ravel(), j.reshape(3 * m, N_PARAMS)",
-    "return (ra + t + 0.001 - f).ravel(), j.reshape(3 * m, N_PARAMS)",
+ "geometric_residual_shifted_1mm": m([(GEOM,
+    "return (ra + t - f).ravel(), j.reshape(3 * m, N_PARAMS)", "return (ra + t + 0.001 - f).ravel(), j.reshape(3 * m, N_PARAMS)")],
     "tests/test_estimators.py tests/test_estimators_sim.py"),
- "fisher_jacobian_rotation_sign": ("models/estimators/fisher.py",
+ "fisher_jacobian_rotation_sign": m([("models/estimators/fisher.py",
     "j[:, 0:3] = -np.array([[0, -x[2], x[1]], [x[2], 0, -x[0]], [-x[1], x[0], 0]])",
-    "j[:, 0:3] = np.array([[0, -x[2], x[1]], [x[2], 0, -x[0]], [-x[1], x[0], 0]])",
+    "j[:, 0:3] = np.array([[0, -x[2], x[1]], [x[2], 0, -x[0]], [-x[1], x[0], 0]])")], "tests/test_estimators.py"),
+ "fisher_lever_arm_without_offset": m([("models/estimators/fisher.py",
+    "x = R @ (np.asarray(p.pen_position, dtype=float) + rp @ o)", "x = R @ np.asarray(p.pen_position, dtype=float)")],
     "tests/test_estimators.py"),
- "fisher_lever_arm_without_offset": ("models/estimators/fisher.py",
-    "x = R @ (np.asarray(p.pen_position, dtype=float) + rp @ o)",
-    "x = R @ np.asarray(p.pen_position, dtype=float)",
-    "tests/test_estimators.py"),
+ "subset_chi2_leaves_out_the_projection": m([(GEOM, "nmat = w.T @ w - qw.T @ qw", "nmat = w.T @ w")],
+    "tests/test_geometric_honesty.py -k chi2"),
+ # -- the simulator (the six former simulator-internal tests, the kinematics inverse)
+ "touch_lower_arm_10mm_long": m([("sim_devices/physical/kinematics.py", "LOWER_ARM_M = 0.080 + 0.0525", "LOWER_ARM_M = 0.080 + 0.0625")],
+    "tests/test_sim_kinematics.py tests/test_sim_noise_field.py"),
+ "press_drift_slower_than_asked": m([("sim_devices/physical/scenario.py", "MIN_JERK_PEAK = 1.875", "MIN_JERK_PEAK = 2.0")],
+    "tests/test_sim_scenario.py"),
+ "moving_pass_swing_smaller": m([("sim_devices/physical/scenario.py", "MOVING_SWING_RAD = 0.12", "MOVING_SWING_RAD = 0.10")],
+    "tests/test_sim_scenario.py"),
+ "press_truth_grip_before_pen": m([("sim_devices/physical/motion.py",
+    "return PressTarget(q, T_D_P, grip, T_W_D @ T_D_P @ grip)", "return PressTarget(q, T_D_P, grip, T_W_D @ grip @ T_D_P)")],
+    "tests/test_sim_session.py tests/test_sim_scenario.py"),
+ "gimbal_gain_error_doubled": m([("sim_devices/physical/noise.py",
+    "q[..., 3:6] = q[..., 3:6] * (1.0 + self.gimbal_gain)", "q[..., 3:6] = q[..., 3:6] * (1.0 + 2 * self.gimbal_gain)")],
+    "tests/test_sim_noise_field.py"),
+ "lead_in_half_a_second": m([("sim_devices/physical/scenario.py", "lead_in_s: float = 1.0,", "lead_in_s: float = 0.5,")],
+    "tests/test_sim_xr.py tests/test_sim_xr_scene.py tests/test_sim_scenario.py"),
+ "desk_tilt_3_to_4_degrees": m([("sim_devices/physical/placement.py", "DESK_TILT_DEG = (1.0, 2.0)", "DESK_TILT_DEG = (3.0, 4.0)")],
+    "tests/test_sim_xr_scene.py tests/test_sim_placement.py"),
 }
-if sys.argv[1:] == ["--list"]:
-    print("\n".join(M))
-    sys.exit(0)
-if len(sys.argv) != 2 or sys.argv[1] not in M:
-    sys.exit(f"usage: {sys.argv[0]} NAME | --list")
-name = sys.argv[1]
-path, old, new, tests = M[name]
-if subprocess.run(["git", "diff", "--quiet", "--", path]).returncode != 0:
-    sys.exit(f"{path} has uncommitted changes; commit or stash them first")
-p = pathlib.Path(path); s = p.read_text()
-assert s.count(old) == 1, (name, s.count(old))
-p.write_text(s.replace(old, new))
-try:
-    r = subprocess.run(["nice", ".venv/bin/python", "-m", "pytest", "-q", "-p", "no:cacheprovider", *tests.split()],
-                       capture_output=True, text=True, timeout=600)
-    lines = r.stdout.strip().splitlines()
-    failed = [l.split("::", 1)[1].split(" ")[0] if "::" in l else l for l in lines if l.startswith("FAILED")]
-    print(f"{name}: {lines[-1] if lines else r.stderr[-300:]}")
-    for f in failed: print("   ", f[:110])
-finally:
-    subprocess.run(["git", "checkout", "-q", "--", path])
+
+
+def restore(mu) -> None:
+    paths = sorted({p for p, _, _ in mu["edits"]} | set(mu["restore"]))
+    subprocess.run(["git", "checkout", "-q", "--", *paths])
+
+
+def run(name: str) -> None:
+    mu = M[name]
+    paths = sorted({p for p, _, _ in mu["edits"]} | set(mu["restore"]))
+    dirty = subprocess.run(["git", "status", "--porcelain", "--", *paths], capture_output=True, text=True).stdout
+    if dirty.strip():
+        sys.exit(f"uncommitted changes in {dirty.split()}; commit or stash them first")
+    start = time.monotonic()
+    try:
+        for path, old, new in mu["edits"]:
+            p = pathlib.Path(path)
+            s = p.read_text()
+            assert s.count(old) == 1, (name, path, s.count(old))
+            p.write_text(s.replace(old, new))
+        for cmd in mu["prepare"]:
+            r = subprocess.run(["nice", *cmd], capture_output=True, text=True, timeout=600)
+            print(f"{name}: prepared `{' '.join(cmd[1:])}` (rc {r.returncode})")
+        r = subprocess.run(["nice", PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", *mu["tests"]],
+                           capture_output=True, text=True, timeout=900)
+        lines = r.stdout.strip().splitlines()
+        failed = [ln.split("::", 1)[1].split(" ")[0] if "::" in ln else ln for ln in lines if ln.startswith("FAILED")]
+        files = sorted({ln.split("::", 1)[0].split("/")[-1] for ln in lines if ln.startswith("FAILED") and "::" in ln})
+        print(f"{name}: {lines[-1] if lines else r.stderr[-300:]} [{time.monotonic() - start:.0f} s] "
+              f"files failing: {', '.join(files) or 'none'}")
+        for f in failed:
+            print("   ", f[:140])
+        sys.stdout.flush()
+    finally:
+        restore(mu)
+
+
+if __name__ == "__main__":
+    if sys.argv[1:] == ["--list"]:
+        print("\n".join(M))
+    elif sys.argv[1:] == ["--all"]:
+        for n in M:
+            run(n)
+    elif len(sys.argv) == 2 and sys.argv[1] in M:
+        run(sys.argv[1])
+    else:
+        sys.exit(f"usage: {sys.argv[0]} NAME | --all | --list")
