@@ -31,10 +31,9 @@ PROTOCOL_TESTS = ("tests/test_protocol.py tests/test_bridge.py tests/test_daemon
 
 
 def m(edits, tests, prepare=(), restore=()):
-    """A mutation: edits [(path, old, new)] (a bare path under hapticalign/ may drop that prefix)."""
-    fixed = [(p if p.startswith(("hapticalign/", "docs/", "tests/")) else "hapticalign/" + p, a, b)
-             for p, a, b in edits]
-    return {"edits": fixed, "tests": tests.split(), "prepare": list(prepare), "restore": list(restore)}
+    """A mutation: edits [(path, old, new)], paths as git tracks them (daemon/, models/, ... sit at
+    the top; hapticalign/ links to them)."""
+    return {"edits": list(edits), "tests": tests.split(), "prepare": list(prepare), "restore": list(restore)}
 
 
 M = {
@@ -81,7 +80,7 @@ M = {
     ("drivers/protocol.py", '_FULL = {c: struct.Struct("<BBBBIq3f9f"', '_FULL = {c: struct.Struct(">BBBBIq3f9f"')],
     PROTOCOL_TESTS, prepare=[REGEN_VECTORS], restore=["docs/protocol-vectors.json"]),
  # -- Foxglove records (item 8)
- "foxglove_pose_in_frame_field_renamed": m([("recording/foxglove.py", '"frame_id": str(frame_id),', '"frameId": str(frame_id),')],
+ "foxglove_pose_in_frame_field_renamed": m([("hapticalign/recording/foxglove.py", '"frame_id": str(frame_id),', '"frameId": str(frame_id),')],
     "tests/test_recorder.py tests/test_foxglove.py"),
  # -- the shipped network's inputs (item 9)
  "network_position_scale_wrong": m([("models/network/inputs.py", "POSITION_SCALE = 2.0 / 0.431", "POSITION_SCALE = 2.0 / 0.5")],
