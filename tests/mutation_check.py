@@ -88,6 +88,8 @@ M = {
  # -- the shipped network's inputs (item 9)
  "network_position_scale_wrong": m([("models/network/inputs.py", "POSITION_SCALE = 2.0 / 0.431", "POSITION_SCALE = 2.0 / 0.5")],
     "tests/test_network_shipped.py tests/test_network_inputs.py"),
+ "network_position_scale_halved": m([("models/network/inputs.py", "POSITION_SCALE = 2.0 / 0.431", "POSITION_SCALE = 1.0 / 0.431")],
+    "tests/test_network_shipped.py tests/test_network_inputs.py"),
  # -- the offline replay (item 10)
  "replay_drops_the_fingertip_stream": m([("daemon/replay.py",
     'elif topic in ("/xr/hmd", "/xr/fingertip"):\n                r.on_sample', 'elif topic in ("/xr/hmd",):\n                r.on_sample')],
