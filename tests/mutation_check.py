@@ -83,8 +83,11 @@ M = {
     ("drivers/protocol.py", '_FULL = {c: struct.Struct("<BBBBIq3f9f"', '_FULL = {c: struct.Struct(">BBBBIq3f9f"')],
     PROTOCOL_TESTS, prepare=[REGEN_VECTORS], restore=["docs/protocol-vectors.json"]),
  # -- Foxglove records (item 8)
+ # the dict builder, which only the tests call (the recorder writes the pre-encoded text below)
  "foxglove_pose_in_frame_field_renamed": m([("hapticalign/recording/foxglove.py", '"frame_id": str(frame_id),', '"frameId": str(frame_id),')],
     "tests/test_recorder.py tests/test_foxglove.py"),
+ "foxglove_encoded_pose_in_frame_field_renamed": m([("hapticalign/recording/foxglove.py",
+    '"frame_id":%s,"pose"', '"frameId":%s,"pose"')], "tests/test_recorder.py tests/test_foxglove.py"),
  # -- the shipped network's inputs (item 9)
  "network_position_scale_wrong": m([("models/network/inputs.py", "POSITION_SCALE = 2.0 / 0.431", "POSITION_SCALE = 2.0 / 0.5")],
     "tests/test_network_shipped.py tests/test_network_inputs.py"),
