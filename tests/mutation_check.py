@@ -93,6 +93,9 @@ M = {
     "tests/test_network_shipped.py tests/test_network_inputs.py"),
  "network_position_scale_halved": m([("models/network/inputs.py", "POSITION_SCALE = 2.0 / 0.431", "POSITION_SCALE = 1.0 / 0.431")],
     "tests/test_network_shipped.py tests/test_network_inputs.py"),
+ "network_correction_decoded_10x": m([("models/network/recipes.py",
+    "t_corr = y[:, :3] / RESIDUAL_SCALE", "t_corr = 10 * y[:, :3] / RESIDUAL_SCALE")],
+    "tests/test_network_shipped.py tests/test_network_model.py"),
  # -- the offline replay (item 10)
  "replay_drops_the_fingertip_stream": m([("daemon/replay.py",
     'elif topic in ("/xr/hmd", "/xr/fingertip"):\n                r.on_sample', 'elif topic in ("/xr/hmd",):\n                r.on_sample')],
