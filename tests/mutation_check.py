@@ -178,6 +178,7 @@ def run(name: str) -> None:
                            capture_output=True, text=True, timeout=900)
         lines = r.stdout.strip().splitlines()
         failed = [ln.split("::", 1)[1].split(" ")[0] if "::" in ln else ln for ln in lines if ln.startswith("FAILED")]
+        failed += [ln for ln in lines if ln.startswith("ERROR")]      # collection errors name the file and why
         files = sorted({ln.split("::", 1)[0].split("/")[-1] for ln in lines if ln.startswith("FAILED") and "::" in ln})
         print(f"{name}: {lines[-1] if lines else r.stderr[-300:]} [{time.monotonic() - start:.0f} s] "
               f"files failing: {', '.join(files) or 'none'}")
