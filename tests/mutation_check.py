@@ -3,7 +3,7 @@ fixture regenerated from buggy code), run the tests that should catch it, then p
 file back with ``git checkout``.
 
     .venv/bin/python tests/mutation_check.py NAME      # from the repository root; NAME below
-    .venv/bin/python tests/mutation_check.py --all     # every mutation in turn (about 25 min)
+    .venv/bin/python tests/mutation_check.py --all     # every mutation in turn (about 15 min on a loaded 2-core machine)
     .venv/bin/python tests/mutation_check.py --list
 
 Each mutation is a list of exact text edits (each must occur once), optional commands run after the
