@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
-from hapticalign.daemon.operator import NoDaemon, add_session_arguments, open_session
+from hapticalign.daemon.operator import NoDaemon, add_session_arguments, exits_1_without_daemon, open_session
 
 NAMES = ("start", "finish", "cancel", "reset")
 
@@ -21,15 +20,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the reply as JSON")
 
 
+@exits_1_without_daemon("hapticalign cmd")
 def run(args) -> int:
-    try:
-        return _run(args)
-    except NoDaemon as exc:
-        print(f"hapticalign cmd: {exc}", file=sys.stderr)
-        return 1
-
-
-def _run(args) -> int:
     session, how = open_session(args)
     key = f"hapticalign/{args.station}/cmd/{args.name}"
     try:

@@ -8,8 +8,10 @@ without authentication (a developer's) admits.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -20,6 +22,20 @@ from hapticalign.zenoh_config import build_config
 
 class NoDaemon(HapticAlignError):
     """No daemon answered for the station (not running, or these credentials are refused)."""
+
+
+def exits_1_without_daemon(tool: str):
+    """Decorate a command's ``run(args)``: a :class:`NoDaemon` prints ``<tool>: <why>`` to stderr and returns 1."""
+    def wrap(run):
+        @functools.wraps(run)
+        def guarded(args) -> int:
+            try:
+                return run(args)
+            except NoDaemon as exc:
+                print(f"{tool}: {exc}", file=sys.stderr)
+                return 1
+        return guarded
+    return wrap
 
 
 def add_session_arguments(parser: argparse.ArgumentParser) -> None:

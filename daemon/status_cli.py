@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import threading
 
-from hapticalign.daemon.operator import NoDaemon, add_session_arguments, open_session, press_events, query, summary
+from hapticalign.daemon.operator import add_session_arguments, exits_1_without_daemon, open_session, press_events, query, summary
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -22,15 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="the status message(s) as JSON")
 
 
+@exits_1_without_daemon("hapticalign status")
 def run(args) -> int:
-    try:
-        return _run(args)
-    except NoDaemon as exc:
-        print(f"hapticalign status: {exc}", file=sys.stderr)
-        return 1
-
-
-def _run(args) -> int:
     session, _how = open_session(args)
     prefix = f"hapticalign/{args.station}"
     try:
