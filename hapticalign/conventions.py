@@ -45,6 +45,18 @@ _BODY = {"internal": np.eye(3), "openxr": np.eye(3), "unity": _MIRROR_Z}
 WORLD_CONVENTIONS = tuple(_AXES)
 
 
+def _check_maps() -> None:
+    """Each M must be orthonormal and M·R·B a proper rotation for every rotation R (det M · det B = +1):
+    a wrong sign in a table above fails here, at import, not as a reflection inside scipy."""
+    for name, m in _AXES.items():
+        b = _BODY[name]
+        if not np.allclose(m @ m.T, np.eye(3)) or not np.isclose(np.linalg.det(m) * np.linalg.det(b), 1.0):
+            raise AssertionError(f"world convention {name!r}: axis map and body map do not make a proper rotation")
+
+
+_check_maps()
+
+
 def axis_map(convention: str) -> np.ndarray:
     """The matrix M with ``p_internal = M @ p_external`` for a world convention name."""
     try:

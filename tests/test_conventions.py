@@ -115,3 +115,16 @@ def test_covariance_and_std_relabel():
 def test_unknown_convention_is_named():
     with pytest.raises(InputError, match="unknown world convention 'ros'"):
         cv.axis_map("ros")
+
+
+def test_a_sign_flipped_in_an_axis_map_is_refused(monkeypatch):
+    """One sign wrong in the OpenXR table (left = +x) makes it a reflection: refused by name."""
+    import numpy as np
+    import pytest
+
+    from hapticalign import conventions
+
+    flipped = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    monkeypatch.setitem(conventions._AXES, "openxr", flipped)
+    with pytest.raises(AssertionError, match="'openxr'"):
+        conventions._check_maps()
