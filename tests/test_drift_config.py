@@ -18,8 +18,9 @@ def _cfg(tmp_path, body: str, environ=None):
 def test_defaults_are_the_research_model():
     # research (docs/daemon.md): ~1 mm jitter, 6 mm shared bias per axis, a 10 mm RMS field over 0.1-0.15 m
     t = load_config(None, environ={"HAPTICALIGN_CONFIG": "/dev/null"}).drift.tracker()
-    assert t == TrackerError(white_across_m=0.0008, white_along_m=0.0010, grip_jitter_m=0.0015, bias_std_m=0.006,
-                             field_std_m=0.010 / math.sqrt(3.0), field_length_m=(0.1, 0.15))
+    assert (t.white_across_m, t.white_along_m, t.grip_jitter_m, t.bias_std_m) == pytest.approx((0.0008, 0.0010, 0.0015, 0.006))
+    assert t.field_std_m == pytest.approx(0.010 / math.sqrt(3.0)) and t.field_length_m == (0.1, 0.15)
+    assert t == TrackerError()      # and the watch's own defaults are those
 
 
 def test_settings_in_mm_become_the_model_in_metres(tmp_path):
