@@ -113,6 +113,20 @@ def summary(st: dict) -> str:
                      f"{est.get('n_presses')} presses, {'final' if est.get('final') else 'provisional'}, {_age(st, est.get('t_ns'))}")
     else:
         lines.append("  last pose: none yet")
+    cal = st.get("calibration") or {}
+    if cal.get("world") not in (None, "none"):
+        lines.append(f"  calibration: {cal['world']}" + (", restored from the state directory" if cal.get("restored") else "")
+                     + (f", {cal['age_s']:.0f} s old" if cal.get("age_s") is not None else "")
+                     + (f", world_id {cal['world_id']}" if cal.get("world_id") else "")
+                     + (f", user {cal['user']}" if cal.get("user") else "")
+                     + (f", refined by {cal['refined_by_checks']} check presses" if cal.get("refined_by_checks") else ""))
+        if cal.get("guidance"):
+            lines.append(f"    {cal['guidance']}")
+    dr = st.get("drift")
+    if dr:
+        lines.append(f"  drift watch: {dr.get('checks', 0)} check presses, "
+                     + (f"ALARM at check {dr.get('alarm_at_check')}: {dr.get('guidance')}" if dr.get("alarm")
+                        else f"no alarm (level {dr.get('cusum', 0):.2f} of 1)"))
     d = st.get("device") or {}
     stats = d.get("stats") or {}
     if d.get("connected"):
