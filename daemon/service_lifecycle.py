@@ -24,6 +24,8 @@ from hapticalign.daemon.payloads import JSON_ENCODING
 from hapticalign.models.estimators.deterministic import DeterministicEstimator
 
 log = logging.getLogger("hapticalign.daemon")
+# what a session sets on its estimator (_life_start_session): geometric's offset prior, deterministic's grip
+_SESSION_ATTRS = ("o_prior", "o_std", "T_F_P", "offset_P")
 
 
 def state_dir(cfg) -> Path:
@@ -108,10 +110,27 @@ class LifecycleMixin:
         self.drift = DriftWatch(est, tracker=self._tracker)
         self._checks.clear()
         presses = list(self.core.session.presses)
-        self.refiner = (CheckRefiner(presses, self._estimator.estimate, confirm=self.cfg.drift.confirm_checks)
+        self.refiner = (CheckRefiner(presses, self._session_estimator(), confirm=self.cfg.drift.confirm_checks)
                         if self.cfg.drift.refine else None)
         self._final_to_store = (est, msg.get("session_id", ""), presses)
         msg.update(self.life.message_fields(self._unix(now)))
+
+    def _session_estimator(self):
+        """The estimator as this session ran it: its offset prior or fixed grip (the user's profile)
+        kept, so a refit by check presses uses them even after another user's session started."""
+        est = self._estimator
+        kept = {k: getattr(est, k) for k in _SESSION_ATTRS if hasattr(est, k)}
+
+        def estimate(presses):
+            now = {k: getattr(est, k) for k in kept}
+            for k, v in kept.items():
+                setattr(est, k, v)
+            try:
+                return est.estimate(presses)
+            finally:
+                for k, v in now.items():
+                    setattr(est, k, v)
+        return estimate
 
     def _life_store(self) -> None:
         """After the final pose was put: the calibration file (temp, fsync, rename) and the grip profile."""

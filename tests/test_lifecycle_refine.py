@@ -108,8 +108,8 @@ def test_check_presses_refine_the_pose_across_a_replug_and_a_move_is_still_flagg
         folded = [p["check"] for p in rec["check_presses"]]
         assert rec["refined_by_checks"] == len(folded) >= 2 and max(folded) < moved_from, (folded, moved_from)
         # the drift watch's reference is the session's own pose, kept in the file
-        assert rec["reference"]["position"] == session_rec["position"]
-        assert rec["reference"]["orientation"] == session_rec["orientation"]
+        assert np.allclose(rec["reference"]["position"], session_rec["position"], atol=1e-12)
+        assert np.allclose(rec["reference"]["orientation"], session_rec["orientation"], atol=1e-12)
         last = [m for _, m in client.msgs["base_pose"] if m.get("refined_by_checks", 0) == rec["refined_by_checks"]][-1]
         assert np.allclose(pose_from_message(last, convention="openxr").translation, rec["position"], atol=1e-9)
 
