@@ -35,6 +35,7 @@ from hapticalign.bench import metrics, oracle, scoreboard
 from hapticalign.bench.accuracy_report import write_markdown
 from hapticalign.bench.accuracy_tables import (NOISE_PRESSES, NOISE_SIZES_M, PAPER_NET, PROFILES, Condition, Result, errors,
                                                fisher, rms)
+from hapticalign.bench.estimators import matched_tracker, with_gross_errors
 from hapticalign.bench.oracle import ORACLE
 from hapticalign.core import Pose, Press
 from hapticalign.errors import HapticAlignError
@@ -46,6 +47,8 @@ from hapticalign.sim_devices.training_data import paper_user
 
 SHIPPED = Path(str(resources.files("hapticalign.models.shipped")))
 DOCS = Path(__file__).resolve().parents[1] / "docs"
+# The geometric fit given each simulated profile's own tracker figures (a lab that measured its tracker).
+MATCHED = "geometric:matched"
 CLUSTERS_M = (0.03, 0.06, 0.09, 0.10, 0.12)
 NOISE_COUNTS = (1, 2, 3, 4, 5)
 # Presses clustered within a few cm cannot keep the 3.2 cm rule; assumed floor between presses.
@@ -186,10 +189,14 @@ def run_benchmark(seed: int = 0, quick: bool = False, method_args: dict | None =
     for name, a in method_args.items():
         a = dict(a)
         estimators[name] = get_estimator(a.pop("method"), **a)
-    methods = list(estimators)
+    # The geometric fit once more per profile, told that profile's tracker figures (bench/estimators.py)
+    matched = {prof: {**estimators, MATCHED: get_estimator("geometric", noise=matched_tracker(physical.NoiseProfile.named(prof)))}
+               for prof in PROFILES} if "geometric" in estimators else {prof: estimators for prof in PROFILES}
+    methods = list(matched[PROFILES[0]])
     t_start = time.time()
     res = {"profiles": {}}
     for j, prof in enumerate(PROFILES):
+        estimators = matched[prof]
         pr = res["profiles"][prof] = {"main": {}, "clusters": {}, "noise": {}, "fisher": {}}
         for k, proto in enumerate(("paper", "desk")):
             rng = np.random.default_rng([seed, 1000 + k, j])
@@ -206,19 +213,23 @@ def run_benchmark(seed: int = 0, quick: bool = False, method_args: dict | None =
                 pr["clusters"][proto][r] = c
             progress(f"{prof} {proto}: clusters ({time.time() - t_start:.0f} s)")
             pr["noise"][proto] = {}
-            # the clean condition gross errors are measured against: same count of presses, none forced
+            # the clean condition gross errors are measured against: the same sessions without them
+            # (paired: the sessions' own spread does not enter the cost), a block per error size
             clean = Condition(simulate(proto, rng, sizes["noise"] * len(NOISE_SIZES_M), prof, n_presses=NOISE_PRESSES))
             run_methods(clean, estimators)
             pr["noise"][proto][(0, 0)] = clean
+            gross_rng = np.random.default_rng([seed, 2000 + k, j])
+            n_block = sizes["noise"]
             for cnt in NOISE_COUNTS:
-                for size in NOISE_SIZES_M:
-                    c = Condition(simulate(proto, rng, sizes["noise"], prof, gross_errors=cnt, gross_error_m=(size, size),
-                                           n_presses=NOISE_PRESSES))
+                for b, size in enumerate(NOISE_SIZES_M):
+                    c = Condition([with_gross_errors(s, gross_rng, cnt, (size, size))
+                                   for s in clean.sessions[b * n_block:(b + 1) * n_block]])
                     run_methods(c, estimators)
                     pr["noise"][proto][(cnt, round(size * 100))] = c
             progress(f"{prof} {proto}: noisy presses ({time.time() - t_start:.0f} s)")
     # the detailed tables describe the default profile
     res.update(res["profiles"][PROFILES[0]])
+    estimators = matched[PROFILES[0]]
     paper_card = SHIPPED / "paper.json"
     if PAPER_NET in estimators and paper_card.exists():
         try:
@@ -232,7 +243,8 @@ def run_benchmark(seed: int = 0, quick: bool = False, method_args: dict | None =
             res["split"], res["split_meta"] = split, meta
             progress(f"paper split: {len(split['label'].sessions)} held-out samples ({time.time() - t_start:.0f} s)")
     res["methods"] = methods
-    res["method_args"] = method_args
+    res["method_args"] = {**method_args, **({MATCHED: {"method": "geometric", "noise": "each profile's own figures (matched_tracker)"}}
+                                            if MATCHED in methods else {})}
     res["seconds"] = time.time() - t_start
     res["seed"], res["quick"], res["sizes"] = seed, quick, sizes
     return res

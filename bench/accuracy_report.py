@@ -174,8 +174,10 @@ def write_markdown(res: dict, out: Path) -> Path:
         "mostly white jitter, 2/6 mm across/along the view ray, a small bias field, 1 % gross errors). The summary "
         "scoreboard shows both; the detailed tables after it describe `field`. "
         f"Sessions: {s['main']} per protocol for the main tables, {s['cluster']} per cluster radius, {s['noise']} per "
-        f"gross-error condition ({NOISE_PRESSES} presses each; {s['noise'] * len(NOISE_SIZES_M)} clean {NOISE_PRESSES}-press "
-        "sessions as their reference). Per-axis figures use the paper's (Unity) axes: x right, y up, z forward; rotation errors are "
+        f"gross-error condition ({NOISE_PRESSES} presses each: {s['noise'] * len(NOISE_SIZES_M)} clean {NOISE_PRESSES}-press "
+        "sessions, their reference, with the errors added, so the cost is measured on paired sessions). "
+        "`geometric:matched` is the geometric fit given each profile's own tracker figures (what a lab that measured "
+        "its tracker gets; `geometric` is told only the published hand-tracking figures, docs/estimators.md). Per-axis figures use the paper's (Unity) axes: x right, y up, z forward; rotation errors are "
         "the paper's (Euler per axis, wrapped to ±180°) plus the geodesic angle. The paper's column is its own figure "
         "(its Tables 1–8), shown beside the `network:paper` rows (the faithful reproduction).",
         "",

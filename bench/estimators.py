@@ -10,6 +10,13 @@ fingertip noise, with the user's true offset known and unknown (marginalised, no
 oracle row is the rigid fit with the true offset on the inlier presses (``hapticalign.bench.oracle``),
 and each method's RMSE is also given as a multiple of it.
 
+Method names beyond the registry's: ``geometric:<tracker>`` (a named tracker model,
+models/estimators/noise.py, e.g. ``geometric:white``); ``geometric:matched``, the geometric fit
+given the simulated profile's own figures as its tracker model (``matched_tracker``: what a lab
+that has measured its tracker gets; the default ``geometric`` is told nothing); and
+``geometric:inliers``, the geometric fit on the presses the simulator did not give a gross error
+(no outlier search): what gross errors cost a fit that knew which presses they hit.
+
 ``--latency``: instead, the wall time of one ``estimate`` as the daemon calls it (on the first 6, 7,
 8, 9 presses of each simulated session), p50 / p99 / max per press count.
 """
@@ -19,16 +26,64 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hapticalign.bench import bounds, metrics, oracle
 from hapticalign.errors import HapticAlignError
-from hapticalign.models.estimators import get_estimator
+from hapticalign.models.estimators import FingertipNoiseModel, get_estimator
 from hapticalign.sim_devices.physical import NoiseProfile, simulate_press_session
 
-DEFAULT_METHODS = ("geometric", "deterministic")
+DEFAULT_METHODS = ("geometric", "geometric:matched", "deterministic")
+
+
+def matched_tracker(profile: NoiseProfile) -> FingertipNoiseModel:
+    """The geometric fit's tracker model with a simulated profile's own figures: its white error
+    along / across the view ray, its constant bias and its field's σ per axis; the field's
+    correlation length is the middle of a ``gaussian`` field's range, or for ``sinusoids`` (plane
+    waves of wavelength λ·U(0.7, 1.3)) the squared-exponential length with the same curvature at
+    0, √3·λ / (2π·√E[u²]). The grip jitter stays the estimator's own (1.5 mm, assumed)."""
+    if profile.field_kind == "gaussian":
+        length = float(np.mean(profile.field_length_range_m))
+    else:
+        length = float(np.sqrt(3.0) * profile.bias_length_scale_m / (2 * np.pi * np.sqrt(1.0 + 0.6**2 / 12)))
+    return FingertipNoiseModel(along_ray_std_m=max(profile.fingertip_sigma_along_m, 1e-4),
+                               across_ray_std_m=max(profile.fingertip_sigma_across_m, 1e-4),
+                               bias_std_m=profile.fingertip_bias_std_m, bias_field_std_m=profile.fingertip_bias_field_m,
+                               bias_length_m=length)
+
+
+def with_gross_errors(sim, rng: np.random.Generator, k: int, size_m: tuple[float, float]):
+    """The same simulated session with ``k`` of its presses given a gross fingertip error (random
+    direction, size uniform in ``size_m``, m), as the simulator's ``gross_errors`` adds them. Set
+    against the session without them, the cost of gross errors is measured on paired sessions:
+    the spread of the sessions themselves (a ratio of RMSEs over a few hundred sessions varies by
+    ±10 % between seeds) does not enter it."""
+    k = int(k)
+    if k <= 0:
+        return sim
+    chosen = set(int(i) for i in rng.choice(len(sim.presses), size=k, replace=False))
+    presses = []
+    for i, p in enumerate(sim.presses):
+        if i in chosen:
+            d = rng.normal(size=3)
+            p = replace(p, fingertip_position=p.fingertip_position + d / np.linalg.norm(d) * rng.uniform(*size_m))
+        presses.append(p)
+    return replace(sim, presses=presses, gross_indices=sorted(set(sim.gross_indices) | chosen))
+
+
+def make_estimator(method: str, profile: NoiseProfile):
+    """The estimator a bench method name stands for (module doc)."""
+    base, _, variant = method.partition(":")
+    if base != "geometric" or not variant:
+        return get_estimator(method)
+    if variant == "matched":
+        return get_estimator("geometric", noise=matched_tracker(profile))
+    if variant == "inliers":
+        return get_estimator("geometric", max_outliers=0)
+    return get_estimator("geometric", tracker=variant)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -38,8 +93,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--noise", default="field,legacy", help="comma-separated noise profiles [field,legacy]")
     parser.add_argument("--presses", type=int, default=None, help="presses per session [random 6-9]")
     parser.add_argument("--gross", default=None, metavar="K or K1-K2",
-                        help="also run sessions with this many forced 1-3 cm gross errors (uniform in K1-K2) and print "
-                             "what they cost: (RMSE / oracle) with them over the same without")
+                        help="also run the same sessions with this many 1-3 cm gross errors added (uniform in K1-K2) and "
+                             "print what they cost: (RMSE / oracle) with them over the same without")
     parser.add_argument("--methods", default=",".join(DEFAULT_METHODS), help="comma-separated methods [geometric,deterministic]")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     parser.add_argument("--latency", action="store_true",
@@ -49,19 +104,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, methods=DEFAULT_METHODS,
                   noise: str = "field", presses: int | None = None, gross_span: tuple[int, int] = (0, 0)) -> dict:
     """Simulate ``sessions`` sessions under the noise profile ``noise``, estimate each with every
-    method, return the figures (mm, deg)."""
+    method, return the figures (mm, deg). With ``gross_span`` the same sessions (same seed) each
+    get K1…K2 gross errors of 1–3 cm (``with_gross_errors``), drawn from a second stream."""
     rng = np.random.default_rng(seed)
-    estimators = {m: get_estimator(m) for m in methods}
+    gross_rng = np.random.default_rng([seed, 1])
+    profile_noise = NoiseProfile.named(noise)
+    estimators = {m: make_estimator(m, profile_noise) for m in methods}
     rows = {m: {"t": [], "r": [], "t_true": [], "r_true": [], "pstd": [], "rstd": [], "outliers": 0, "failures": 0, "seconds": 0.0} for m in methods}
     per_session_bounds = []
     truths_t, truths_r = [], []
-    gross_total = gross_found = 0
-    profile_noise = NoiseProfile.named(noise)
+    gross_total = 0
+    gross_found = {m: 0 for m in methods}
     oracle_err = []
     for _ in range(sessions):
-        k = int(rng.integers(gross_span[0], gross_span[1] + 1)) if gross_span[1] > 0 else 0
-        sim = simulate_press_session(rng, placement=profile, noise=profile_noise, n_presses=presses, gross_errors=k,
-                                     gross_error_m=(0.01, 0.03))
+        sim = simulate_press_session(rng, placement=profile, noise=profile_noise, n_presses=presses)
+        if gross_span[1] > 0:
+            sim = with_gross_errors(sim, gross_rng, int(gross_rng.integers(gross_span[0], gross_span[1] + 1)), (0.01, 0.03))
         o = oracle.oracle_pose(sim)
         if o is not None:
             oracle_err.append(o.translation - sim.truth.translation)
@@ -74,7 +132,8 @@ def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, me
             row = rows[m]
             t0 = time.perf_counter()
             try:
-                e = est.estimate(sim.presses)
+                e = est.estimate([p for i, p in enumerate(sim.presses) if i not in gross] if m == "geometric:inliers"
+                                 else sim.presses)
             except HapticAlignError:
                 row["failures"] += 1
                 continue
@@ -87,8 +146,7 @@ def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, me
             row["pstd"].append(e.position_std_m)
             row["rstd"].append(e.rotation_std_deg)
             row["outliers"] += len(e.outliers)
-            if m == "geometric":
-                gross_found += len(gross & set(e.outliers))
+            gross_found[m] += len(gross & set(e.outliers))
     out = {"profile": profile, "noise": noise, "presses": presses, "gross": list(gross_span), "sessions": sessions, "seed": seed, "methods": {}, "fisher": {},
            "oracle": {"distance_rmse_mm": float(np.sqrt(np.mean(np.sum(np.square(oracle_err), axis=1))) * 1000)
                       if oracle_err else float("nan"), "sessions": len(oracle_err)}}
@@ -118,9 +176,10 @@ def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, me
             "ms_per_session": 1000 * row["seconds"] / max(1, len(row["t"]) + row["failures"]),
             "x_oracle": dist["rmse"] / out["oracle"]["distance_rmse_mm"],
         }
-    if "geometric" in rows:
-        out["methods"]["geometric"]["gross_errors_injected"] = gross_total
-        out["methods"]["geometric"]["gross_errors_flagged"] = gross_found
+    for m in rows:
+        if m.startswith("geometric") and m != "geometric:inliers" and "distance_mm" in out["methods"][m]:
+            out["methods"][m]["gross_errors_injected"] = gross_total
+            out["methods"][m]["gross_errors_flagged"] = gross_found[m]
     out["fisher"] = bounds.summarise(per_session_bounds)
     return out
 
@@ -134,7 +193,7 @@ def run_latency(profile: str = "desk", sessions: int = 100, seed: int = 0, metho
     sims = [simulate_press_session(rng, placement=profile, n_presses=max_presses) for _ in range(sessions)]
     out = {"profile": profile, "sessions": sessions, "seed": seed, "presses": [min_presses, max_presses], "methods": {}}
     for m in methods:
-        est = get_estimator(m)
+        est = make_estimator(m, NoiseProfile.default())
         try:
             est.estimate(sims[0].presses)
         except HapticAlignError:
@@ -165,7 +224,7 @@ def format_latency(res: dict) -> str:
     for m, r in res["methods"].items():
         cells = [f"{k}: {v['p50']:.2f} / {v['p99']:.2f} / {v['max']:.2f}" for k, v in r["by_presses"].items()]
         a = r["all"]
-        lines.append(f"  {m:<14} all {a['p50']:.2f} / {a['p99']:.2f} / {a['max']:.2f} (n {a['n']}, failures {r['failures']}) | " + " | ".join(cells))
+        lines.append(f"  {m:<18} all {a['p50']:.2f} / {a['p99']:.2f} / {a['max']:.2f} (n {a['n']}, failures {r['failures']}) | " + " | ".join(cells))
     return "\n".join(lines)
 
 
@@ -182,11 +241,11 @@ def format_table(res: dict) -> str:
     ]
     for m, r in res["methods"].items():
         if "distance_mm" not in r:
-            lines.append(f"  {m:<14} all {r['failures']} sessions failed")
+            lines.append(f"  {m:<18} all {r['failures']} sessions failed")
             continue
         d = r["distance_mm"]
         lines.append(
-            f"  {m:<14} {d['rmse']:.3f} {d['mean']:.3f} {d['median']:.3f} {d['p99.9']:.3f} | {_fmt3(r['position_rmse_mm'])} | "
+            f"  {m:<18} {d['rmse']:.3f} {d['mean']:.3f} {d['median']:.3f} {d['p99.9']:.3f} | {_fmt3(r['position_rmse_mm'])} | "
             f"{_fmt3(r['rotation_euler_rmse_deg'], 4)} | {_fmt3(r['rotation_rotvec_rmse_deg'], 4)} | "
             + (f"{_fmt3(r['sigma_ratio_position'], 2)}, {_fmt3(r['sigma_ratio_rotation'], 2)}" if r["sigma_ratio_position"] else "no σ")
         )
@@ -194,7 +253,7 @@ def format_table(res: dict) -> str:
                  f"{r['ms_per_session']:.1f} ms/session")
         if "gross_errors_injected" in r:
             extra += f", gross errors flagged {r['gross_errors_flagged']}/{r['gross_errors_injected']}"
-        lines.append(f"  {'':<14} {extra}")
+        lines.append(f"  {'':<18} {extra}")
     if "oracle" in res:
         lines.append(f"  oracle (true offset, inliers) distance RMSE {res['oracle']['distance_rmse_mm']:.3f} mm")
     for k, b in res["fisher"].items():
@@ -222,7 +281,7 @@ def run(args: argparse.Namespace) -> int:
         span = (int(lo), int(hi or lo))
         costs = {}
         for n in profiles:
-            g = run_benchmark(args.profile, args.sessions, args.seed + 1, methods, noise=n, presses=args.presses, gross_span=span)
+            g = run_benchmark(args.profile, args.sessions, args.seed, methods, noise=n, presses=args.presses, gross_span=span)
             results[n]["with_gross"] = g
             costs[n] = {m: (g["methods"][m]["x_oracle"] / results[n]["methods"][m]["x_oracle"])
                         for m in methods if "x_oracle" in g["methods"].get(m, {}) and "x_oracle" in results[n]["methods"].get(m, {})}
@@ -237,7 +296,7 @@ def run(args: argparse.Namespace) -> int:
                          f"oracle (inliers) {g['oracle']['distance_rmse_mm']:.3f} mm"]
                 for m, c in costs[n].items():
                     gm = g["methods"][m]
-                    lines.append(f"  {m:<14} {gm['distance_mm']['rmse']:.3f} mm, × oracle {gm['x_oracle']:.3f}; gross cost "
+                    lines.append(f"  {m:<18} {gm['distance_mm']['rmse']:.3f} mm, × oracle {gm['x_oracle']:.3f}; gross cost "
                                  f"{c:.3f} (× oracle {gm['x_oracle']:.3f} over {results[n]['methods'][m]['x_oracle']:.3f} "
                                  f"clean); gross flagged {gm.get('gross_errors_flagged', '–')}/"
                                  f"{gm.get('gross_errors_injected', '–')}, presses named {gm['outliers_reported']}")

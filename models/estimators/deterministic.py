@@ -7,9 +7,22 @@ identical to the fingertip's rotation") and the pen's centre lies at the fixed n
 from the fingertip (the fingertip sits at ``NOMINAL_FINGERTIP_OFFSET_P`` in {P}, so t_F_P = −o).
 The session's pose is the average over presses: mean translation, ``Rotation.mean`` rotation.
 
-Its σ is the standard error of that mean, from the spread over presses. An error common to all
-presses (the user's grip rotation, the tracker's bias) does not show in the spread, so this σ is
-honest only about the press-to-press part; this is the weakness the paper describes, kept as is.
+Its σ: the chain knows nothing of the user's grip, so the errors common to every press (the grip
+rotation R_F_P and the fingertip offset, which differ between users, and the tracker's bias) do
+not show in the spread over presses, and the standard error of the mean alone is far too small
+(σ z-RMS 2.6 / 6.1 on the scoreboard). The covariance adds them, linearised at each press and
+averaged as the pose is (module ``_common_covariance``):
+
+* the grip rotation, a rotation δ in {F} with σ ``grip_rotation_std_deg`` per axis [12°]: the
+  paper's one user holds the pen 20.3° from the chain's assumption (fitted to Table 8,
+  docs/simulation.md), and no figure exists for a population, so 20.3°/√3 ≈ 12° per axis is
+  assumed, isotropic (the pose's rotation error is R_W_Fᵢ δ, its translation error
+  −R_W_Fᵢ [t_P_Dᵢ − o]× δ);
+* the fingertip offset, σ ``FINGERTIP_OFFSET_PRIOR_STD_M`` per {P} axis (stylus.py, assumed);
+* the tracker's shared bias and field over the presses, from a ``FingertipNoiseModel``
+  (``tracker``, [``hand-tracking``]: the published figures, models/estimators/noise.py).
+
+The mean's rotation, translation and the extra terms are not refitted: the pose is the paper's.
 """
 from __future__ import annotations
 
@@ -21,19 +34,27 @@ from scipy.spatial.transform import Rotation
 from hapticalign.core import Estimate, Pose, Press
 from hapticalign.errors import ConfigError
 from hapticalign.models.estimators.base import Estimator, validate_presses
-from hapticalign.stylus import NOMINAL_FINGERTIP_OFFSET_P
+from hapticalign.models.estimators.noise import DEFAULT_TRACKER, FingertipNoiseModel
+from hapticalign.stylus import FINGERTIP_OFFSET_PRIOR_STD_M, NOMINAL_FINGERTIP_OFFSET_P
+
+# Assumed σ per axis of a user's grip rotation about the chain's R_F_P = I (module doc), degrees.
+GRIP_ROTATION_STD_DEG = 12.0
 
 
 class DeterministicEstimator(Estimator):
     """The chain T_W_F · T_F_P · T_P_D averaged over presses.
 
     Options: ``offset_P`` [NOMINAL_FINGERTIP_OFFSET_P]: the fingertip position in {P} (m);
-    ``rotation_F_P`` [identity]: R_F_P as a quaternion (x, y, z, w).
+    ``rotation_F_P`` [identity]: R_F_P as a quaternion (x, y, z, w); ``grip_rotation_std_deg``
+    [12], ``offset_std_m`` [FINGERTIP_OFFSET_PRIOR_STD_M]: how well those two are known (a grip
+    profile knows them better); ``tracker`` [``hand-tracking``]: the tracker model whose shared
+    bias enters σ (models/estimators/noise.py).
     """
 
     name = "deterministic"
 
-    def __init__(self, *, offset_P=None, rotation_F_P=None):
+    def __init__(self, *, offset_P=None, rotation_F_P=None, grip_rotation_std_deg: float = GRIP_ROTATION_STD_DEG,
+                 offset_std_m=None, tracker: str = DEFAULT_TRACKER):
         o = np.asarray(NOMINAL_FINGERTIP_OFFSET_P if offset_P is None else offset_P, dtype=float)
         if o.shape != (3,) or not np.all(np.isfinite(o)):
             raise ConfigError(f"deterministic: offset_P must be 3 finite numbers (m), got {offset_P!r}")
@@ -41,6 +62,12 @@ class DeterministicEstimator(Estimator):
         # The fingertip is at o in {P}: the pen's origin in {F} is −R_F_P·o.
         self.T_F_P = Pose(r, -r.apply(o))
         self.offset_P = o
+        sd = np.broadcast_to(np.asarray(FINGERTIP_OFFSET_PRIOR_STD_M if offset_std_m is None else offset_std_m, dtype=float), (3,))
+        if not (np.isfinite(grip_rotation_std_deg) and grip_rotation_std_deg >= 0) or not np.all(np.isfinite(sd) & (sd >= 0)):
+            raise ConfigError("deterministic: grip_rotation_std_deg and offset_std_m must be ≥ 0")
+        self.grip_var = np.radians(float(grip_rotation_std_deg)) ** 2
+        self.offset_var = sd.copy() ** 2
+        self.tracker = FingertipNoiseModel.named(tracker)
 
     def estimate(self, presses: Sequence[Press]) -> Estimate:
         presses = list(presses) if presses is not None else None
@@ -56,7 +83,7 @@ class DeterministicEstimator(Estimator):
         # Left-multiplied rotation errors in {W}, as the covariance convention asks.
         dtheta = (rots * rot.inv()).as_rotvec()
         samples = np.hstack([dtheta, trans - pose.translation])
-        cov6 = np.cov(samples, rowvar=False, ddof=1) / n
+        cov6 = np.cov(samples, rowvar=False, ddof=1) / n + self._common_covariance(presses)
         pred = pose.apply(np.array([p.pen_position + p.pen_orientation.apply(self.offset_P) for p in presses]))
         residuals = np.linalg.norm(pred - np.array([p.fingertip_position for p in presses]), axis=1)
         return Estimate(
@@ -70,3 +97,20 @@ class DeterministicEstimator(Estimator):
             warnings=[],
             extras={"per_press_spread_m": float(np.sqrt(np.mean(np.sum((trans - pose.translation) ** 2, axis=1))))},
         )
+
+    def _common_covariance(self, presses) -> np.ndarray:
+        """6×6 (δθ rad, δt m) covariance of the mean pose from the errors every press shares
+        (module doc): grip rotation δ in {F}, fingertip offset in {P}, tracker bias in {W}."""
+        r_f = np.stack([p.fingertip_orientation.as_matrix() for p in presses])      # R_W_Fᵢ
+        # t_P_Dᵢ − o: the base's origin in {P} less the fingertip offset
+        lever = np.stack([-(p.pen_orientation.inv().apply(p.pen_position)) - self.offset_P for p in presses])
+        skew = np.zeros((len(presses), 3, 3))
+        skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -lever[:, 2], lever[:, 1], -lever[:, 0]
+        skew -= np.swapaxes(skew, 1, 2)
+        j_grip = np.concatenate([r_f, -r_f @ skew], axis=1).mean(axis=0)           # (6, 3)
+        j_off = np.concatenate([np.zeros_like(r_f), -r_f], axis=1).mean(axis=0)      # (6, 3)
+        cov = self.grip_var * j_grip @ j_grip.T + j_off @ np.diag(self.offset_var) @ j_off.T
+        n = len(presses)
+        bias = self.tracker.bias_covariance(np.array([p.fingertip_position for p in presses]))
+        cov[3:, 3:] += bias.reshape(n, 3, n, 3).mean(axis=(0, 2))
+        return cov

@@ -43,7 +43,7 @@ from hapticalign.errors import ConfigError, EstimationError
 from hapticalign.models.estimators.base import Estimator, validate_presses
 from hapticalign.models.estimators.closed_form import kabsch, kabsch_many
 from hapticalign.models.estimators.geometric_model import _dof, _left_jacobian, _linearise, _Session, _skew, _State, _subsets
-from hapticalign.models.estimators.noise import FingertipNoiseModel
+from hapticalign.models.estimators.noise import DEFAULT_TRACKER, FingertipNoiseModel
 from hapticalign.models.estimators.noise_scales import NoiseFactors, estimate_noise_factors
 from hapticalign.stylus import FINGERTIP_OFFSET_PRIOR_STD_M, NOMINAL_FINGERTIP_OFFSET_P
 
@@ -72,8 +72,11 @@ class GeometricEstimator(Estimator):
 
     Options (defaults in brackets):
 
-    * ``noise``: a ``FingertipNoiseModel`` [its defaults], or its fields given one by one
-      (``along_ray_std_m``, ``across_ray_std_m``, ``jitter_std_m``, ``bias_std_m``, ...), metres.
+    * ``tracker`` [``hand-tracking``]: the named tracker model (models/estimators/noise.py:
+      ``hand-tracking``, the published figures of a headset's hand tracking, or ``white``, a
+      tracker with no systematic error); its fields may be changed one by one
+      (``along_ray_std_m``, ``across_ray_std_m``, ``jitter_std_m``, ``bias_std_m``, ...), metres;
+      or ``noise``: a whole ``FingertipNoiseModel``.
     * ``offset_prior_P`` [NOMINAL_FINGERTIP_OFFSET_P], ``offset_prior_std_m``
       [FINGERTIP_OFFSET_PRIOR_STD_M]: the prior on the fingertip offset in {P}, metres.
     * ``max_outliers`` [3]: most presses dropped as gross errors; ``min_inliers`` [5] kept at least.
@@ -96,6 +99,7 @@ class GeometricEstimator(Estimator):
         self,
         *,
         noise: FingertipNoiseModel | None = None,
+        tracker: str | None = None,
         offset_prior_P=None,
         offset_prior_std_m=None,
         max_outliers: int = 3,
@@ -107,10 +111,10 @@ class GeometricEstimator(Estimator):
         offset_prior_ratio: float = 0.8,
         **noise_fields,
     ):
-        if noise is not None and noise_fields:
-            raise ConfigError("give either noise= or its fields, not both")
+        if noise is not None and (noise_fields or tracker is not None):
+            raise ConfigError("give either noise= or a tracker and its fields, not both")
         try:
-            self.noise = noise or FingertipNoiseModel(**noise_fields)
+            self.noise = noise or FingertipNoiseModel.named(tracker or DEFAULT_TRACKER, **noise_fields)
         except TypeError as exc:
             raise ConfigError(f"geometric: unknown option: {exc}") from None
         self.o_prior = np.asarray(NOMINAL_FINGERTIP_OFFSET_P if offset_prior_P is None else offset_prior_P, dtype=float)

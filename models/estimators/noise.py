@@ -13,18 +13,22 @@ On top of that white part sit two terms that make the presses of one session cor
   bias shared by all presses is indistinguishable from a shift of the device, so residuals cannot
   reveal it; only this prior term keeps the reported translation σ honest.
 
-The defaults sit between the two simulated profiles (docs/simulation.md), closer to the measured
-one (Abdlkarim et al. 2023, Quest 2 against motion capture; shared/research/physical-facts.md:
-about 1 mm of white jitter, a per-session bias of about 5 mm per axis, a smooth field of about
-10 mm RMS over a Touch-sized workspace, correlated over 0.1–0.3 m): white 3 / 1.2 mm along /
-across the ray (the tracker's jitter plus what the grip and the gimbal add per press; assumed),
-grip jitter 1.5 mm (assumed), a shared bias of 3.25 mm per axis and a field of 5 mm per axis
-correlated over 0.18 m. Chosen so that σ stays near 0.7–1.4 × the error on both profiles (per-axis
-z-RMS 1.18–1.37 on ``field``, 0.67–0.75 on ``legacy``: docs/estimators.md). The geometric
-estimator scales the parts per session from the residuals (models/estimators/noise_scales.py),
-which meets a tracker noisier or quieter than this half way; no session can reveal the shared
-bias, so on a tracker with none σ is conservative. A lab that has measured its tracker should
-pass its own.
+Named tracker models (``FingertipNoiseModel.named``, the geometric estimator's ``tracker``
+option). The systematic part is the one no session can check (module doc above), so it is a
+statement about the tracker, made explicit and chosen by name:
+
+* ``hand-tracking`` (the default): the published figures for a headset's hand tracking
+  (Abdlkarim et al. 2023, Quest 2 against motion capture; shared/research/physical-facts.md, "Real
+  hand-tracking error structure"): a per-session bias of about 5 mm per axis (4–6 mm RMS per
+  axis between groups) and a smooth field of about 10 mm RMS as a vector over a Touch-sized
+  workspace (5.77 mm per axis), correlated over 0.1–0.3 m (0.2 m taken, the middle).
+* ``white``: a tracker with no systematic error (a motion-capture marker on the finger, or a
+  hand tracker a lab has corrected): bias and field zero.
+
+Both share the white part, which the estimator scales per session from the residuals anyway: 3 /
+1.2 mm along / across the view ray (about 1 mm of tracker jitter, published, plus what the grip
+and the gimbal's ±5 % angle error add per press; assumed) and 1.5 mm of grip jitter (assumed). A
+lab that has measured its tracker passes its own figures.
 """
 from __future__ import annotations
 
@@ -33,6 +37,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from hapticalign.errors import ConfigError
+
+# The named tracker models' fields (module doc); the dataclass defaults are ``hand-tracking``.
+TRACKER_MODELS = {"hand-tracking": {}, "white": {"bias_std_m": 0.0, "bias_field_std_m": 0.0}}
+DEFAULT_TRACKER = "hand-tracking"
 
 # Closer than this (m) the HMD→fingertip ray direction is meaningless; fall back to isotropic.
 _MIN_RAY_M = 0.02
@@ -53,9 +61,17 @@ class FingertipNoiseModel:
     reference_range_m: float = 0.45
     range_growth: float = 0.0
     jitter_std_m: float = 0.0015
-    bias_std_m: float = 0.00325
-    bias_field_std_m: float = 0.005
-    bias_length_m: float = 0.18
+    bias_std_m: float = 0.005
+    bias_field_std_m: float = 0.010 / np.sqrt(3.0)
+    bias_length_m: float = 0.2
+
+    @classmethod
+    def named(cls, name: str, **changes) -> "FingertipNoiseModel":
+        """A named tracker model (module doc): ``hand-tracking`` or ``white``; ``changes``
+        override single fields (metres)."""
+        if name not in TRACKER_MODELS:
+            raise ConfigError(f"tracker model {name!r} is not one of {', '.join(TRACKER_MODELS)}")
+        return cls(**{**TRACKER_MODELS[name], **changes})
 
     def __post_init__(self) -> None:
         for name in ("along_ray_std_m", "across_ray_std_m", "reference_range_m", "bias_length_m"):
