@@ -5,7 +5,9 @@
    (``NoiseProfile.low``) and noisy (``NoiseProfile.default``) hand tracking. RMSE of the distance
    and of the rotation (geodesic) against the known-offset Fisher floor (``known_bounds``: ``white``,
    the independent errors; ``full``, with the tracker's shared bias: the floor of a noisy session),
-   and the same ratio for Kabsch on the true offset (the closed form with only the pose to estimate).
+   and the same ratio for ``geometric_matched`` (the same fit told the profile's own tracker
+   figures, bench/estimators.py ``matched_tracker``: on clean sessions a tracker without
+   systematic error) and for Kabsch on the true offset (only the pose to estimate).
 2. Profile honesty: per simulated user, ``--profile-sessions`` noisy sessions estimated with the
    default prior, each one's own evidence (``session_evidence``: the prior taken out) combined by
    daemon/grip_profile.py after 1, 3 and all of them, as the daemon does; the RMS over users
@@ -21,6 +23,7 @@ import sys
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from hapticalign.bench.estimators import matched_tracker
 from hapticalign.core import pose_error
 from hapticalign.daemon.grip_profile import combine, grip_rotation_of, session_evidence
 from hapticalign.errors import HapticAlignError
@@ -84,15 +87,18 @@ def known_offset(sessions: int, prior_mm: float, seed: int) -> dict:
     out = {}
     for label, noise in (("clean", NoiseProfile.low()), ("noisy", NoiseProfile.default())):
         rng = np.random.default_rng(seed)
-        geo, cen, kab, bounds, failed = [], [], [], [], 0
+        geo, mat, cen, kab, bounds, failed = [], [], [], [], [], 0
+        tracker = matched_tracker(noise)
         for _ in range(sessions):
             sim = simulate_press_session(rng, noise=noise, n_presses=9)
             b = known_bounds(sim, prior_mm * 1e-3)
             o = np.asarray(sim.user.fingertip_offset_P, dtype=float)
             prior = o + rng.normal(0.0, prior_mm * 1e-3, 3)
+            prior_std = np.full(3, prior_mm * 1e-3)
             try:
-                est = GeometricEstimator(offset_prior_P=prior, offset_prior_std_m=np.full(3, prior_mm * 1e-3)).estimate(sim.presses)
-                centred = GeometricEstimator(offset_prior_P=o, offset_prior_std_m=np.full(3, prior_mm * 1e-3)).estimate(sim.presses)
+                est = GeometricEstimator(offset_prior_P=prior, offset_prior_std_m=prior_std).estimate(sim.presses)
+                matched = GeometricEstimator(noise=tracker, offset_prior_P=prior, offset_prior_std_m=prior_std).estimate(sim.presses)
+                centred = GeometricEstimator(offset_prior_P=o, offset_prior_std_m=prior_std).estimate(sim.presses)
             except HapticAlignError:
                 failed += 1
                 continue
@@ -102,12 +108,14 @@ def known_offset(sessions: int, prior_mm: float, seed: int) -> dict:
             k = kabsch(a, np.array([p.fingertip_position for p in sim.presses]))
             dpos, ang = pose_error(est.pose, sim.truth)
             geo.append((np.linalg.norm(dpos), ang))
+            dpos, ang = pose_error(matched.pose, sim.truth)
+            mat.append((np.linalg.norm(dpos), ang))
             dpos, ang = pose_error(centred.pose, sim.truth)
             cen.append((np.linalg.norm(dpos), ang))
             dpos, ang = pose_error(k, sim.truth)
             kab.append((np.linalg.norm(dpos), ang))
             bounds.append(b)
-        out[label] = {"sessions": len(geo), "failed": failed, "geometric": _ratios(geo, bounds),
+        out[label] = {"sessions": len(geo), "failed": failed, "geometric": _ratios(geo, bounds), "geometric_matched": _ratios(mat, bounds),
                       "geometric_prior_on_truth": _ratios(cen, bounds), "kabsch_true_offset": _ratios(kab, bounds)}
     return out
 
@@ -182,7 +190,7 @@ def format_table(res: dict) -> str:
              "rotation °  ×white  ×full  ×white_prior  ×full_prior"]
     for label in ("clean", "noisy"):
         r = res["known_offset"][label]
-        for m in ("geometric", "geometric_prior_on_truth", "kabsch_true_offset"):
+        for m in ("geometric", "geometric_matched", "geometric_prior_on_truth", "kabsch_true_offset"):
             x = r[m]
             lines.append(f"{label:<9} {r['sessions']:>8}  {m:<25} {x['distance_rmse_mm']:>11.2f}  {x['distance_ratio_white']:>6.2f}  "
                          f"{x['distance_ratio_full']:>5.2f}  {x['distance_ratio_white_prior']:>12.2f}  {x['distance_ratio_full_prior']:>11.2f}  "

@@ -95,12 +95,17 @@ def test_geometric_survives_a_start_far_from_the_truth():
 def test_deterministic_is_exact_when_its_assumptions_hold():
     rng = np.random.default_rng(3)
     est = get_estimator("deterministic")
+    # told that the grip and the offset are exact and the tracker has no bias, no σ is left
+    exact = get_estimator("deterministic", grip_rotation_std_deg=0.0, offset_std_m=0.0, tracker="white")
     for n in (6, 9):
         presses, truth, _ = make_session(rng, n)
         e = est.estimate(presses)
         dp, _, ang = errors(e, truth)
         assert np.linalg.norm(dp) < 1e-4 and ang < 0.01
-        assert np.all(e.position_std_m < 1e-9)
+        # by default σ still holds what the chain cannot know, the grip's 12° per axis in {F}
+        # (averaged over presses whose {F} point different ways: somewhat less, never ~0)
+        assert np.all(e.rotation_std_deg > 5.0) and np.all(e.rotation_std_deg <= 12.0 + 1e-9)
+        assert np.all(exact.estimate(presses).position_std_m < 1e-9)
 
 
 def test_deterministic_inherits_the_grip_rotation_as_the_paper_describes():

@@ -32,23 +32,78 @@ def _z_rms(profile: str, seed: int, **options) -> tuple[float, float]:
     return float(np.sqrt(np.mean(np.square(zp)))), float(np.sqrt(np.mean(np.square(zr))))
 
 
-@pytest.mark.parametrize("profile,seed", [("field", 5), ("legacy", 6)])
-def test_sigma_is_honest_on_the_simulated_profiles(profile, seed):
+# Each simulated profile's own tracker figures, written out from docs/simulation.md (not read from
+# the simulator): white along / across the view ray, constant bias and field σ per axis (m); the
+# legacy field's four plane waves of 0.25 m wavelength have the curvature at 0 of a
+# squared-exponential of length √3·0.25/(2π·√1.03) = 0.068 m; the field profile's 0.1–0.3 m → 0.2 m.
+MATCHED = {
+    "field": dict(along_ray_std_m=0.0008, across_ray_std_m=0.0005, bias_std_m=0.005, bias_field_std_m=0.010 / np.sqrt(3),
+                  bias_length_m=0.2),
+    "legacy": dict(along_ray_std_m=0.006, across_ray_std_m=0.002, bias_std_m=0.003, bias_field_std_m=0.002,
+                   bias_length_m=0.068),
+    "low": dict(tracker="white", along_ray_std_m=0.001, across_ray_std_m=0.0005),
+}
+
+
+@pytest.mark.parametrize("profile,seed", [("field", 5), ("legacy", 6), ("low", 7)])
+def test_sigma_is_honest_when_the_tracker_model_matches_the_tracker(profile, seed):
     # 0.7–1.4 is issue 19's band, held by the benchmark (bench estimators, docs/estimators.md); the
     # 120 pooled values here carry about ±7 % of sampling error, so the test allows 0.65–1.5.
-    # Measured here: field 1.11 / 0.92, legacy 0.71 / 1.05 (position / rotation); with the tracker's
-    # shared bias left out of the model (bias_std_m=0) field measured 1.32 / 0.92.
-    zp, zr = _z_rms(profile, seed)
+    zp, zr = _z_rms(profile, seed, **MATCHED[profile])
     assert 0.65 <= zp <= 1.5 and 0.65 <= zr <= 1.5, (zp, zr)
 
 
-def test_a_bias_free_tracker_needs_a_bias_free_model():
-    # No session can see a bias shared by every press: on a tracker without one (``low``) the
-    # default model's prior for it makes σ about 3× too large (measured 0.30); given a model without
-    # it, σ is honest (0.80 / 0.98).
-    zp_default, _ = _z_rms("low", 7)
-    assert zp_default < 0.5
-    zp, zr = _z_rms("low", 7, bias_std_m=0.0, bias_field_std_m=0.0)
+def test_the_default_hand_tracking_model_is_honest_on_the_measured_profile():
+    # the field profile is fitted to the published figures the default model carries (5 mm bias,
+    # 10 mm field): σ honest there without telling the estimator anything
+    zp, zr = _z_rms("field", 5)
+    assert 0.65 <= zp <= 1.5 and 0.65 <= zr <= 1.5, (zp, zr)
+
+
+@pytest.mark.parametrize("profile,seed,most", [("legacy", 6, 0.8), ("low", 7, 0.5)])
+def test_a_tracker_with_less_shared_bias_than_modelled_gets_a_conservative_sigma(profile, seed, most):
+    # No session can see a bias shared by every press: on trackers with less of it than the
+    # published 5 mm (legacy 3 mm, low none) the default model's prior makes σ too large, never
+    # too small; the bound is loose on purpose (measured here: position 0.57 legacy, 0.25 low).
+    # Rotation is not shared and stays honest-ish (legacy 1.01, low 0.51: the field's prior also
+    # widens the rotation σ of a tracker without one).
+    zp, zr = _z_rms(profile, seed)
+    assert zp < most and 0.4 <= zr <= 1.5, (zp, zr)
+
+
+def test_deterministic_sigma_of_identical_presses_by_hand():
+    # Every press the same, R_W_F = I, base 0.1 m along x of {P} from the pen with the fingertip at
+    # o: no spread, so σ is the shared part alone. Rotation: the grip's 12° on every axis. Translation:
+    # grip δ moves the base by −[v]× δ with v = t_P_D − o, variance σ_g²(|v|² − vᵢ²) per axis; the
+    # offset (6, 6, 12 mm) adds its own; the tracker's bias adds 5² + 5.77² mm² (one point: field k = 1).
+    from hapticalign.core import Press
+
+    o = np.array([0.0, 0.014, -0.036])
+    v = np.array([0.1, 0.0, 0.0])               # t_P_D − o in {P}
+    t_pd = v + o
+    pen_pos = -t_pd                             # T_D_P with R_D_P = I: t_P_D = −p
+    press = Press(hmd_position=np.array([-0.4, 0.0, 0.3]), fingertip_position=np.array([0.3, 0.0, 0.0]),
+                  pen_position=pen_pos, pen_orientation=Rotation.identity(), fingertip_orientation=Rotation.identity())
+    e = get_estimator("deterministic", offset_P=o).estimate([press] * 6)
+    g = np.radians(12.0) ** 2
+    bias = 0.005**2 + 0.010**2 / 3
+    want_pos = g * (v @ v - v**2) + np.array([0.006, 0.006, 0.012]) ** 2 + bias
+    assert np.allclose(e.rotation_std_deg, 12.0, rtol=1e-9)
+    assert np.allclose(e.position_std_m, np.sqrt(want_pos), rtol=1e-9)
+
+
+def test_deterministic_sigma_is_honest_on_simulated_users():
+    # The simulated desk users' grips are drawn independently of the estimator's assumed 12° per
+    # axis (docs/simulation.md); σ must hold the grip's spread: it was 2.6 / 6.1 without it.
+    rng = np.random.default_rng(9)
+    est = get_estimator("deterministic")
+    zp, zr = [], []
+    for _ in range(SESSIONS):
+        sim = simulate_press_session(rng, noise=NoiseProfile.named("field"), n_presses=9)
+        e = est.estimate(sim.presses)
+        zp.append((e.pose.translation - sim.truth.translation) / e.position_std_m)
+        zr.append((sim.truth.rotation * e.pose.rotation.inv()).as_rotvec(degrees=True) / e.rotation_std_deg)
+    zp, zr = float(np.sqrt(np.mean(np.square(zp)))), float(np.sqrt(np.mean(np.square(zr))))
     assert 0.65 <= zp <= 1.5 and 0.65 <= zr <= 1.5, (zp, zr)
 
 
