@@ -36,7 +36,13 @@ def test_noise_free_simulated_sessions_are_recovered_exactly(placement):
                                                         ("desk", 100, "legacy")])
 def test_sigma_is_calibrated_on_simulated_sessions(placement, sessions, profile):
     rng = np.random.default_rng(2 if placement == "desk" else 3)
-    geo, det = get_estimator("geometric"), get_estimator("deterministic")
+    # field: the default tracker model (the published figures the field profile is fitted to);
+    # legacy: its own figures, written out from docs/simulation.md (6 / 2 mm white along / across
+    # the ray, 3 mm bias, a 2 mm field of 0.25 m waves ≈ a 0.068 m squared-exponential), as a lab
+    # that measured that tracker would pass them: no session can show its smaller shared bias
+    opts = {} if profile == "field" else dict(along_ray_std_m=0.006, across_ray_std_m=0.002, bias_std_m=0.003,
+                                              bias_field_std_m=0.002, bias_length_m=0.068)
+    geo, det = get_estimator("geometric", **opts), get_estimator("deterministic")
     z, dist_g, dist_d = [], [], []
     for _ in range(sessions):
         sim = simulate_press_session(rng, placement=placement, noise=NoiseProfile.named(profile))
@@ -45,9 +51,8 @@ def test_sigma_is_calibrated_on_simulated_sessions(placement, sessions, profile)
         dist_g.append(d)
         dist_d.append(z_scores(det.estimate(sim.presses), sim.truth)[1])
     ratio = np.sqrt(np.mean(np.square(z), axis=0))
-    # issue 19's target: z-RMS of rotation and of position within 0.7-1.4 on every profile; one
-    # noise-model default serves both profiles, whose shared error differs 2x, so each axis gets
-    # a little more room
+    # issue 19's target: z-RMS of rotation and of position within 0.7-1.4 on every profile, each
+    # axis with a little more room for sampling
     z = np.array(z)
     pooled = np.sqrt(np.mean(np.square(z[:, :3]))), np.sqrt(np.mean(np.square(z[:, 3:])))
     assert all(0.7 < v < 1.4 for v in pooled), (pooled, ratio)
