@@ -93,6 +93,10 @@ class CaptureConfig:
 @dataclass
 class SessionConfig:
     method: str = _opt("geometric", "estimator name for hapticalign.models.estimators.get_estimator")
+    tracker: str = _opt("hand-tracking", "tracker model of the fingertip error for geometric and deterministic: 'hand-tracking' "
+                                         "(published headset figures: 5 mm session bias, 10 mm field) or 'white' (no systematic "
+                                         "error); no session can measure the bias, so σ takes it from here (docs/estimators.md)",
+                        choices=("hand-tracking", "white"))
     min_presses: int = _opt(6, "estimate from this many accepted presses on (a 6-DOF pose needs 6)", lo=6, hi=100)
     finish_count: int = _opt(9, "finish the session at this many accepted presses", lo=6, hi=100)
     sigma_target_mm: float = _opt(0.0, "finish as soon as every per-axis position σ is below this (mm); 0: off", lo=0.0, hi=1000.0)

@@ -150,7 +150,9 @@ class Daemon(LifecycleMixin, XrInputMixin, QueryMixin, StatusMixin, SessionOutpu
         if self.live is not None:
             self.live.start(LIVE_TOPICS)
         if self._estimator is None:
-            self._estimator = get_estimator(self.cfg.session.method)
+            method = self.cfg.session.method
+            self._estimator = get_estimator(method, **({"tracker": self.cfg.session.tracker}
+                                                       if method in ("geometric", "deterministic") else {}))
         card = getattr(self._estimator, "card", None)
         self.model_sha256 = getattr(self._estimator, "model_sha256", None) or (card.get("sha256") if isinstance(card, dict) else None)
         if self._reader is None:
