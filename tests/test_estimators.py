@@ -421,3 +421,20 @@ def test_fisher_bound_with_a_shared_bias_adds_it_to_the_translation():
     np.testing.assert_allclose(shared[:3, :3], base[:3, :3], rtol=1e-6, atol=1e-12)
     with pytest.raises(InputError, match="bias_covariance"):
         fisher_bound(presses, truth, covs, offset_known=True, bias_covariance=np.zeros((3, 3)))
+
+
+def test_named_tracker_models():
+    from hapticalign.models.estimators.noise import FingertipNoiseModel
+
+    # hand-tracking: the published figures (physical-facts.md: 5 mm bias per axis, 10 mm RMS field)
+    ht = FingertipNoiseModel.named("hand-tracking")
+    assert ht.bias_std_m == 0.005 and ht.bias_field_std_m == pytest.approx(0.010 / np.sqrt(3))
+    assert ht == FingertipNoiseModel()
+    w = FingertipNoiseModel.named("white", along_ray_std_m=0.002)
+    assert w.bias_std_m == 0 and w.bias_field_std_m == 0 and w.along_ray_std_m == 0.002
+    with pytest.raises(ConfigError, match="tracker model 'mocap' is not one of hand-tracking, white"):
+        get_estimator("geometric", tracker="mocap")
+    with pytest.raises(ConfigError, match="tracker model"):
+        get_estimator("deterministic", tracker="mocap")
+    with pytest.raises(ConfigError, match="not both"):
+        get_estimator("geometric", tracker="white", noise=FingertipNoiseModel())

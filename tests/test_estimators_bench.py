@@ -79,3 +79,31 @@ def test_latency_mode_times_every_press_count_as_the_daemon_calls_it(monkeypatch
     assert r["by_presses"]["9"] == pytest.approx({"p50": 8.0, "p99": 11.92, "max": 12.0, "n": 3})
     assert r["all"] == pytest.approx({"p50": 6.5, "p99": 11.89, "max": 12.0, "n": 12})
     assert "geometric" in eb.format_latency(res) and "9: " in eb.format_latency(res)
+
+
+def test_gross_errors_are_added_to_the_same_session():
+    # paired sessions: only the chosen presses move, each by a vector of the asked size
+    from hapticalign.bench.estimators import with_gross_errors
+    from hapticalign.sim_devices.physical import NoiseProfile, simulate_press_session
+
+    sim = simulate_press_session(np.random.default_rng(5), noise=NoiseProfile.named("low"), n_presses=9)
+    g = with_gross_errors(sim, np.random.default_rng(6), 3, (0.01, 0.03))
+    moved = [i for i, (a, b) in enumerate(zip(sim.presses, g.presses))
+             if not np.array_equal(a.fingertip_position, b.fingertip_position)]
+    assert len(moved) == 3 and set(moved) <= set(g.gross_indices)
+    for i in moved:
+        assert 0.01 <= np.linalg.norm(g.presses[i].fingertip_position - sim.presses[i].fingertip_position) <= 0.03
+        assert np.array_equal(g.presses[i].pen_position, sim.presses[i].pen_position)
+    assert g.truth is sim.truth and with_gross_errors(sim, np.random.default_rng(6), 0, (0.01, 0.03)) is sim
+
+
+def test_matched_tracker_carries_the_profile_figures():
+    # legacy (docs/simulation.md): 6 / 2 mm along / across, 3 mm bias, 2 mm field of 0.25 m waves,
+    # whose curvature at 0 is a squared exponential of √3·0.25/(2π·√(1 + 0.36/12)) = 0.0679 m
+    from hapticalign.bench.estimators import matched_tracker
+    from hapticalign.sim_devices.physical import NoiseProfile
+
+    m = matched_tracker(NoiseProfile.named("legacy"))
+    assert (m.along_ray_std_m, m.across_ray_std_m, m.bias_std_m, m.bias_field_std_m) == (0.006, 0.002, 0.003, 0.002)
+    assert m.bias_length_m == pytest.approx(0.06791, abs=1e-5)
+    assert matched_tracker(NoiseProfile.named("low")).bias_std_m == 0.0
