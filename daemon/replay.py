@@ -188,7 +188,10 @@ def replay(rec: Recording, *, estimator=None, method: str | None = None, model: 
     recorded_method = str(rec.session.get("method") or cfg.session.method)
     name = method or recorded_method
     if estimator is None:
-        estimator = get_estimator(name, **({"model": model} if model else {}))
+        opts = {"model": model} if model else {}
+        if name in ("geometric", "deterministic"):
+            opts["tracker"] = cfg.session.tracker      # the tracker model the session was configured with
+        estimator = get_estimator(name, **opts)
 
     # A button event carries the state of its first sample; that state may be logged after it.
     raw_states = {}
