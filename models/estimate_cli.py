@@ -37,6 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", default="geometric", help="estimation method (geometric, deterministic, network, ...) [geometric]")
     parser.add_argument("--world", default="openxr", help="world convention of the input and output: openxr or unity [openxr]")
     parser.add_argument("--model", default=None, metavar="PATH", help="model file for methods that load one (network)")
+    parser.add_argument("--tracker", default=None, metavar="NAME",
+                        help="tracker model for geometric / deterministic: hand-tracking (published headset figures) or white "
+                             "(no systematic error) [hand-tracking]")
     parser.add_argument("file", nargs="?", default="-", metavar="FILE|-", help="JSON Lines input, '-' for stdin [-]")
 
 
@@ -162,6 +165,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"hapticalign estimate: error: unknown --world {args.world!r}; expected openxr or unity", file=sys.stderr)
         return 2
     options = {} if args.model is None else {"model": args.model}
+    if args.tracker is not None:
+        if args.method not in ("geometric", "deterministic"):
+            print(f"hapticalign estimate: error: method {args.method!r} takes no --tracker", file=sys.stderr)
+            return 2
+        options["tracker"] = args.tracker
     try:
         estimator = get_estimator(args.method, **options)
     except ConfigError as exc:

@@ -438,3 +438,28 @@ def test_named_tracker_models():
         get_estimator("deterministic", tracker="mocap")
     with pytest.raises(ConfigError, match="not both"):
         get_estimator("geometric", tracker="white", noise=FingertipNoiseModel())
+
+
+def test_estimate_cli_takes_a_tracker_model():
+    import json
+    import subprocess
+    import sys
+
+    from hapticalign.sim_devices.physical import NoiseProfile, simulate_press_session
+
+    sim = simulate_press_session(np.random.default_rng(2), noise=NoiseProfile.named("low"), n_presses=9)
+    line = json.dumps(sim.to_json("openxr")) + "\n"
+
+    def run(*args):
+        return subprocess.run([sys.executable, "-m", "hapticalign", "estimate", *args], input=line,
+                              capture_output=True, text=True, timeout=120)
+
+    default, white = run(), run("--tracker", "white")
+    assert default.returncode == 0 and white.returncode == 0, (default.stderr, white.stderr)
+    # no systematic error in the model: the shared bias (5 mm per axis by default) leaves σ
+    sd, sw = json.loads(default.stdout)["position_std_m"], json.loads(white.stdout)["position_std_m"]
+    assert all(w < 0.5 * d for w, d in zip(sw, sd)) and all(d > 0.005 for d in sd), (sd, sw)
+    bad = run("--method", "network", "--tracker", "white")
+    assert bad.returncode == 2 and "takes no --tracker" in bad.stderr
+    bad = run("--tracker", "mocap")
+    assert bad.returncode == 2 and "tracker model 'mocap'" in bad.stderr
