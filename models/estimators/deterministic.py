@@ -11,13 +11,13 @@ Its σ: the chain knows nothing of the user's grip, so the errors common to ever
 rotation R_F_P and the fingertip offset, which differ between users, and the tracker's bias) do
 not show in the spread over presses, and the standard error of the mean alone is far too small
 (σ z-RMS 2.6 / 6.1 on the scoreboard). The covariance adds them, linearised at each press and
-averaged as the pose is (module ``_common_covariance``):
+averaged as the pose is (``_common_covariance``):
 
 * the grip rotation, a rotation δ in {F} with σ ``grip_rotation_std_deg`` per axis [12°]: the
   paper's one user holds the pen 20.3° from the chain's assumption (fitted to Table 8,
   docs/simulation.md), and no figure exists for a population, so 20.3°/√3 ≈ 12° per axis is
   assumed, isotropic (the pose's rotation error is R_W_Fᵢ δ, its translation error
-  −R_W_Fᵢ [t_P_Dᵢ − o]× δ);
+  −R_W_Fᵢ [R_F_P (t_P_Dᵢ − o)]× δ);
 * the fingertip offset, σ ``FINGERTIP_OFFSET_PRIOR_STD_M`` per {P} axis (stylus.py, assumed);
 * the tracker's shared bias and field over the presses, from a ``FingertipNoiseModel``
   (``tracker``, [``hand-tracking``]: the published figures, models/estimators/noise.py).
@@ -102,13 +102,14 @@ class DeterministicEstimator(Estimator):
         """6×6 (δθ rad, δt m) covariance of the mean pose from the errors every press shares
         (module doc): grip rotation δ in {F}, fingertip offset in {P}, tracker bias in {W}."""
         r_f = np.stack([p.fingertip_orientation.as_matrix() for p in presses])      # R_W_Fᵢ
-        # t_P_Dᵢ − o: the base's origin in {P} less the fingertip offset
-        lever = np.stack([-(p.pen_orientation.inv().apply(p.pen_position)) - self.offset_P for p in presses])
+        r_fp = self.T_F_P.rotation.as_matrix()
+        # R_F_P (t_P_Dᵢ − o): the base's origin less the fingertip offset, in {F}
+        lever = np.stack([-(p.pen_orientation.inv().apply(p.pen_position)) - self.offset_P for p in presses]) @ r_fp.T
         skew = np.zeros((len(presses), 3, 3))
         skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -lever[:, 2], lever[:, 1], -lever[:, 0]
         skew -= np.swapaxes(skew, 1, 2)
         j_grip = np.concatenate([r_f, -r_f @ skew], axis=1).mean(axis=0)           # (6, 3)
-        j_off = np.concatenate([np.zeros_like(r_f), -r_f], axis=1).mean(axis=0)      # (6, 3)
+        j_off = np.concatenate([np.zeros_like(r_f), -r_f @ r_fp], axis=1).mean(axis=0)  # (6, 3)
         cov = self.grip_var * j_grip @ j_grip.T + j_off @ np.diag(self.offset_var) @ j_off.T
         n = len(presses)
         bias = self.tracker.bias_covariance(np.array([p.fingertip_position for p in presses]))

@@ -14,7 +14,7 @@ On top of that white part sit two terms that make the presses of one session cor
   reveal it; only this prior term keeps the reported translation σ honest.
 
 Named tracker models (``FingertipNoiseModel.named``, the geometric estimator's ``tracker``
-option). The systematic part is the one no session can check (module doc above), so it is a
+option). The systematic part is the one no session can check (the bias above), so it is a
 statement about the tracker, made explicit and chosen by name:
 
 * ``hand-tracking`` (the default): the published figures for a headset's hand tracking
