@@ -95,12 +95,17 @@ def test_geometric_survives_a_start_far_from_the_truth():
 def test_deterministic_is_exact_when_its_assumptions_hold():
     rng = np.random.default_rng(3)
     est = get_estimator("deterministic")
+    # told that the grip and the offset are exact and the tracker has no bias, no σ is left
+    exact = get_estimator("deterministic", grip_rotation_std_deg=0.0, offset_std_m=0.0, tracker="white")
     for n in (6, 9):
         presses, truth, _ = make_session(rng, n)
         e = est.estimate(presses)
         dp, _, ang = errors(e, truth)
         assert np.linalg.norm(dp) < 1e-4 and ang < 0.01
-        assert np.all(e.position_std_m < 1e-9)
+        # by default σ still holds what the chain cannot know, the grip's 12° per axis in {F}
+        # (averaged over presses whose {F} point different ways: somewhat less, never ~0)
+        assert np.all(e.rotation_std_deg > 5.0) and np.all(e.rotation_std_deg <= 12.0 + 1e-9)
+        assert np.all(exact.estimate(presses).position_std_m < 1e-9)
 
 
 def test_deterministic_inherits_the_grip_rotation_as_the_paper_describes():
@@ -416,3 +421,45 @@ def test_fisher_bound_with_a_shared_bias_adds_it_to_the_translation():
     np.testing.assert_allclose(shared[:3, :3], base[:3, :3], rtol=1e-6, atol=1e-12)
     with pytest.raises(InputError, match="bias_covariance"):
         fisher_bound(presses, truth, covs, offset_known=True, bias_covariance=np.zeros((3, 3)))
+
+
+def test_named_tracker_models():
+    from hapticalign.models.estimators.noise import FingertipNoiseModel
+
+    # hand-tracking: the published figures (physical-facts.md: 5 mm bias per axis, 10 mm RMS field)
+    ht = FingertipNoiseModel.named("hand-tracking")
+    assert ht.bias_std_m == 0.005 and ht.bias_field_std_m == pytest.approx(0.010 / np.sqrt(3))
+    assert ht == FingertipNoiseModel()
+    w = FingertipNoiseModel.named("white", along_ray_std_m=0.002)
+    assert w.bias_std_m == 0 and w.bias_field_std_m == 0 and w.along_ray_std_m == 0.002
+    with pytest.raises(ConfigError, match="tracker model 'mocap' is not one of hand-tracking, white"):
+        get_estimator("geometric", tracker="mocap")
+    with pytest.raises(ConfigError, match="tracker model"):
+        get_estimator("deterministic", tracker="mocap")
+    with pytest.raises(ConfigError, match="not both"):
+        get_estimator("geometric", tracker="white", noise=FingertipNoiseModel())
+
+
+def test_estimate_cli_takes_a_tracker_model():
+    import json
+    import subprocess
+    import sys
+
+    from hapticalign.sim_devices.physical import NoiseProfile, simulate_press_session
+
+    sim = simulate_press_session(np.random.default_rng(2), noise=NoiseProfile.named("low"), n_presses=9)
+    line = json.dumps(sim.to_json("openxr")) + "\n"
+
+    def run(*args):
+        return subprocess.run([sys.executable, "-m", "hapticalign", "estimate", *args], input=line,
+                              capture_output=True, text=True, timeout=120)
+
+    default, white = run(), run("--tracker", "white")
+    assert default.returncode == 0 and white.returncode == 0, (default.stderr, white.stderr)
+    # no systematic error in the model: the shared bias (5 mm per axis by default) leaves σ
+    sd, sw = json.loads(default.stdout)["position_std_m"], json.loads(white.stdout)["position_std_m"]
+    assert all(w < 0.5 * d for w, d in zip(sw, sd)) and all(d > 0.005 for d in sd), (sd, sw)
+    bad = run("--method", "network", "--tracker", "white")
+    assert bad.returncode == 2 and "takes no --tracker" in bad.stderr
+    bad = run("--tracker", "mocap")
+    assert bad.returncode == 2 and "tracker model 'mocap'" in bad.stderr
