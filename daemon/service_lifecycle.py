@@ -25,7 +25,8 @@ from hapticalign.models.estimators.deterministic import DeterministicEstimator
 
 log = logging.getLogger("hapticalign.daemon")
 # what a session sets on its estimator (_life_start_session): geometric's offset prior, deterministic's grip
-_SESSION_ATTRS = ("o_prior", "o_std", "T_F_P", "offset_P")
+_GRIP_ATTRS = ("T_F_P", "offset_P", "grip_var", "offset_var")
+_SESSION_ATTRS = ("o_prior", "o_std") + _GRIP_ATTRS
 
 
 def state_dir(cfg) -> Path:
@@ -162,13 +163,17 @@ class LifecycleMixin:
                 self._status_note(f"grip profile: {exc}")
         have = bool(self.grip and self.grip.get("n_sessions"))
         est = self._estimator
-        if hasattr(est, "T_F_P"):   # deterministic: a fixed grip
+        if hasattr(est, "T_F_P"):   # deterministic: a fixed grip, and how well it is known (its σ)
             if self._default_prior is None:
-                self._default_prior = (est.T_F_P, est.offset_P)
-            est.T_F_P, est.offset_P = self._default_prior
+                self._default_prior = {k: getattr(est, k) for k in _GRIP_ATTRS if hasattr(est, k)}
+            for k, v in self._default_prior.items():
+                setattr(est, k, v)
             if have and self.grip.get("rotation_F_P") is not None:
-                grip = DeterministicEstimator(offset_P=self.grip["mean_m"], rotation_F_P=self.grip["rotation_F_P"])
-                est.T_F_P, est.offset_P = grip.T_F_P, grip.offset_P
+                grip = DeterministicEstimator(offset_P=self.grip["mean_m"], rotation_F_P=self.grip["rotation_F_P"],
+                                              grip_rotation_std_deg=float(max(self.grip["prior_rotation_std_deg"])),
+                                              offset_std_m=self.grip["prior_std_m"])
+                for k in self._default_prior:
+                    setattr(est, k, getattr(grip, k))
             return
         if not hasattr(est, "o_prior"):
             return   # the network: neither
