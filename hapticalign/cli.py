@@ -31,6 +31,7 @@ COMMANDS: dict[str, object] = {
     "bench": {
         "estimators": ("hapticalign.bench.estimators", "accuracy of each estimator vs the Fisher bound on simulated sessions"),
         "accuracy": ("hapticalign.bench.accuracy", "the paper's tables for every method; regenerates docs/benchmarks.md"),
+        "network": ("hapticalign.bench.network", "the shipped networks on fresh held-out sessions vs geometric, their pre-fit and the oracle"),
         "latency": ("hapticalign.bench.latency", "onnxruntime latency and batched throughput of the network"),
         "drivers": ("hapticalign.bench.drivers", "driver layer: 1 kHz pty loss/CPU/latency, random bytes, replug resume"),
         "recorder": ("hapticalign.bench.recorder", "MCAP recording: bytes per minute, write/flush cost, CPU at 1 kHz + 60 + 30 Hz"),

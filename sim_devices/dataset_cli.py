@@ -7,6 +7,11 @@ import time
 from hapticalign.models.network import dataset
 from hapticalign.models.network import mcap_source
 from hapticalign.sim_devices import training_data
+from hapticalign.sim_devices.physical.noise import PROFILES as NOISE_PROFILES
+
+# What a dataset's meta says about the simulator's geometry (it changed with issue 19; a model
+# trained before says nothing): the bench and the model cards tell the two apart by it.
+SIMULATOR_GEOMETRY = "{D} at the OpenHaptics origin; presses in the usable box"
 
 
 def add_arguments(p) -> None:
@@ -27,6 +32,8 @@ def add_arguments(p) -> None:
                    help="training label: the QR-measured pose (paper) or the true one (default per profile)")
     p.add_argument("--gross-fraction", type=float, default=0.0,
                    help="fraction of samples given 1-3 fingertip errors of 1-3 cm (augmentation) [0]")
+    p.add_argument("--noise", choices=NOISE_PROFILES, default=NOISE_PROFILES[0],
+                   help=f"the simulator's noise profile [{NOISE_PROFILES[0]}, its default]")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output .npz (keep it under data/ or runs/, git-ignored)")
     p.add_argument("--no-progress", action="store_true")
@@ -37,18 +44,20 @@ def run(args) -> int:
     split = args.split or ("random" if args.profile == "paper" else "group")
     label = args.label or ("qr" if args.profile == "paper" else "true")
     if args.source == "presses":
-        src = training_data.SimulatedPressSource(groups=args.groups, presses=args.presses, seed=args.seed, profile=args.profile)
+        src = training_data.SimulatedPressSource(groups=args.groups, presses=args.presses, seed=args.seed, profile=args.profile,
+                                                 noise=args.noise)
         label = "true"
     else:
         src = training_data.SimulatorSource(profile=args.profile, groups=args.groups, seed=args.seed, duration_s=args.duration,
-                                            augmentation=args.augmentation)
+                                            augmentation=args.augmentation, noise=args.noise)
     src = mcap_source.source_from_args(args) or src
     t0 = time.time()
     ds = dataset.build(src, args.samples_per_group, seed=args.seed, split=split, label=label,
                        gross_fraction=args.gross_fraction,
                        meta={"source": f"simulator {args.source}", "profile": args.profile, "duration_s": args.duration,
                              "augmentation": args.augmentation if args.profile == "paper" and args.source == "collections" else None,
-                             "presses_per_session": args.presses if args.source == "presses" else None},
+                             "presses_per_session": args.presses if args.source == "presses" else None,
+                             "noise_profile": args.noise, "geometry": SIMULATOR_GEOMETRY},
                        progress=not args.no_progress)
     ds["meta"].update(mcap_source.provenance(args))
     path = dataset.save_dataset(ds, args.out)

@@ -34,6 +34,10 @@ class SimulatorSource:
       noise and its own QR measurement.
 
     ``desk``: a new desk placement (with yaw) and a new simulated user per group.
+
+    ``noise``: the simulator's noise profile by name (``physical.NoiseProfile.named``; ``field``,
+    the simulator's default, unless told otherwise). Geometry is always the simulator's current
+    one ({D} at the OpenHaptics origin, presses and waypoints in the usable box).
     """
 
     profile: str = "paper"
@@ -42,10 +46,12 @@ class SimulatorSource:
     duration_s: float = 120.0
     rate_hz: float = 30.0
     augmentation: str = "shift"
+    noise: str = "field"
 
     def __post_init__(self) -> None:
         if self.augmentation not in AUGMENTATIONS:
             raise ConfigError(f"augmentation must be one of {', '.join(AUGMENTATIONS)}, got {self.augmentation!r}")
+        physical.NoiseProfile.named(self.noise)  # a clear error for an unknown name, before any simulation
 
     def collections(self) -> Iterator[tuple[int, object]]:
         rng = np.random.default_rng([self.seed, PROFILES.index(self.profile)])
@@ -53,7 +59,7 @@ class SimulatorSource:
         if self.profile == "paper" and self.augmentation == "shift":
             col = physical.simulate_collection(
                 rng, placement=physical.paper_base_placement(), user=user, duration_s=self.duration_s,
-                rate_hz=self.rate_hz, noise=physical.NoiseProfile.default(),
+                rate_hz=self.rate_hz, noise=physical.NoiseProfile.named(self.noise),
             )
             for g in range(self.groups):
                 yield g, shifted_collection(col, physical.PAPER_BIASES[g % len(physical.PAPER_BIASES)])
@@ -66,7 +72,7 @@ class SimulatorSource:
                 placement = physical.sample_placement(rng, "desk", None, user=user)
             col = physical.simulate_collection(
                 rng, placement=placement, user=user, duration_s=self.duration_s, rate_hz=self.rate_hz,
-                noise=physical.NoiseProfile.default(),
+                noise=physical.NoiseProfile.named(self.noise),
             )
             yield g, col
 
@@ -86,19 +92,34 @@ def shifted_collection(col, bias_W):
 @dataclass
 class SimulatedPressSource:
     """Long simulated press sessions (``presses`` still presses each, at spread-out places), one per
-    group, each with a new ``desk`` placement and a new user: what a lab that records its own
+    group, each with a new ``desk`` placement and a new user (``paper``: the paper's user at its
+    placement moved by each of the 74 biases in turn, as the accuracy bench's ``paper`` protocol
+    draws them, with fresh noise per session): what a lab that records its own
     calibration sessions against a reference pose would train on. Samples are then drawn from each
-    session's presses like from a collection's stream. Labels are the true pose (no QR here)."""
+    session's presses like from a collection's stream. Labels are the true pose (no QR here).
+    Each session has its own noise realisation (session bias, error field) under the ``noise``
+    profile, so a group split holds out users, placements and noise fields together."""
 
     groups: int = 1000
     presses: int = 60
     seed: int = 0
     profile: str = "desk"
+    noise: str = "field"
+
+    def __post_init__(self) -> None:
+        physical.NoiseProfile.named(self.noise)
 
     def collections(self) -> Iterator[tuple[int, object]]:
         rng = np.random.default_rng([self.seed, 11])
+        noise = physical.NoiseProfile.named(self.noise)
         for g in range(self.groups):
-            sim = physical.simulate_press_session(rng, placement=self.profile, n_presses=self.presses, min_separation_m=0.0)
+            if self.profile == "paper":   # the paper's one user at its placement and 74 biases, in turn
+                placement = physical.sample_placement(rng, "paper", g % len(physical.PAPER_BIASES))
+                user = paper_user(0)
+            else:
+                placement, user = "desk", None
+            sim = physical.simulate_press_session(rng, placement=placement, user=user, n_presses=self.presses,
+                                                  min_separation_m=0.0, noise=noise)
             yield g, PressStream.from_presses(sim.presses, sim.truth)
 
 

@@ -52,8 +52,9 @@ def test_estimate_command_uses_the_shipped_default_without_torch():
     res = json.loads(out.stdout.strip().splitlines()[0])
     assert res["method"] == "network" and res["model"] == DEFAULT_MODEL.name and len(res["position"]) == 3
     # the pose it prints is the true one, in the OpenXR world the presses came in: positions through
-    # the axis map written here (internal = (-z, -x, y) of OpenXR), the limit 3x the card's desk RMSE
-    claim_mm = json.loads(DEFAULT_MODEL.with_suffix(".json").read_text())["scoreboard"]["desk"]["distance_rmse_mm"]
+    # the axis map written here (internal = (-z, -x, y) of OpenXR), the limit 3x the card's held-out
+    # distance RMSE (the norm of its per-axis σ, which is that RMSE per axis)
+    claim_mm = np.linalg.norm(json.loads(DEFAULT_MODEL.with_suffix(".json").read_text())["sigma"]["position_m"]) * 1e3
     x, y, z = res["position"]
     err_mm = np.linalg.norm(np.array([-z, -x, y]) - truth.translation) * 1e3
     assert err_mm < 3 * claim_mm, (err_mm, claim_mm)
@@ -103,8 +104,40 @@ def test_latency_bench_reports_the_percentiles_and_rates_of_what_it_timed(monkey
 
 
 # Protocols as the cards' scoreboard ran them (hapticalign bench accuracy): here with other seeds
-# and 60 sessions each, so the RMSE has ~10 % sampling spread; 1.25x the claim allows for that.
+# and 60 sessions each. The RMSE of 60 sessions has a spread of ~5-8 % (a 3-D error: the spread of
+# an RMS over n sessions is about sqrt(6) / (6 sqrt(n)) for Gaussian errors, more with heavier
+# tails), so a claim is held to within 1.25x either way: a card that claims too little error fails,
+# and so does one that claims too much.
 SAMPLING_MARGIN = 1.25
+
+
+def _card(onnx):
+    return json.loads(onnx.with_suffix(".json").read_text())
+
+
+def _errors(est, sessions):
+    """Distance (mm) and left-multiplied rotation vector (deg, {W}) errors against the simulator's truth,
+    with the σ the estimator reported for each session."""
+    dp, dr, sp, sr = [], [], [], []
+    for s in sessions:
+        e = est.estimate(s.presses)
+        dp.append((e.pose.translation - s.truth.translation) * 1e3)
+        dr.append(np.degrees((s.truth.rotation * e.pose.rotation.inv()).as_rotvec()))
+        sp.append(np.asarray(e.position_std_m) * 1e3)
+        sr.append(np.asarray(e.rotation_std_deg))
+    return np.array(dp), np.array(dr), np.array(sp), np.array(sr)
+
+
+@pytest.mark.parametrize("onnx", SHIPPED, ids=lambda p: p.name)
+def test_each_shipped_model_is_a_finished_training_on_todays_simulator(onnx):
+    card = _card(onnx)
+    assert card["epochs"] == card["epochs_planned"], "a shipped model completes the training it planned"
+    assert card["last_epoch"]["epoch"] == card["epochs"]
+    # trained on the simulator's default noise profile and geometry since issue 19
+    from hapticalign.sim_devices.physical.noise import NoiseProfile
+
+    assert card["data"]["noise_profile"] == NoiseProfile.default().name == "field"
+    assert "OpenHaptics origin" in card["data"]["geometry"] and "usable box" in card["data"]["geometry"]
 
 
 @pytest.mark.parametrize("protocol", ["paper", "desk"])
@@ -113,18 +146,35 @@ def test_each_shipped_model_is_as_accurate_against_the_truth_as_its_card_claims(
     from hapticalign.bench.accuracy import simulate
     from hapticalign.models.estimators import get_estimator
 
-    board = json.loads(onnx.with_suffix(".json").read_text())["scoreboard"]
+    board = _card(onnx).get("scoreboard") or {}
     if board.get("noise_profile") != "field":
-        # the card's figures were measured on the simulator before issue 19 (legacy noise, {D} at
-        # the inkwell); the model is not retrained for today's (docs/network.md), so no claim holds
-        pytest.skip("the card's scoreboard predates the field noise profile (docs/network.md): retrain, then rerun bench accuracy")
+        # `hapticalign bench accuracy --seed 0` writes the scoreboard; until it has run on the field
+        # profile the card makes no accuracy claim to check
+        pytest.skip("the card's scoreboard predates the field noise profile: run `hapticalign bench accuracy --seed 0`")
     claim = board[protocol]
     est = get_estimator("network", model=str(onnx))
-    dist, geo = [], []
-    for s in simulate(protocol, np.random.default_rng([20, 99]), 60):
-        e = est.estimate(s.presses)
-        dist.append(np.linalg.norm(e.pose.translation - s.truth.translation) * 1e3)
-        geo.append(np.degrees((e.pose.rotation * s.truth.rotation.inv()).magnitude()))
-    rmse_mm, rmse_deg = np.sqrt(np.mean(np.square(dist))), np.sqrt(np.mean(np.square(geo)))
-    assert rmse_mm <= SAMPLING_MARGIN * claim["distance_rmse_mm"], (rmse_mm, claim["distance_rmse_mm"])
-    assert rmse_deg <= SAMPLING_MARGIN * claim["geodesic_rmse_deg"], (rmse_deg, claim["geodesic_rmse_deg"])
+    dp, dr, _, _ = _errors(est, simulate(protocol, np.random.default_rng([20, 99]), 60))
+    rmse_mm = np.sqrt(np.mean(np.sum(dp**2, axis=1)))
+    # the geodesic angle is the rotation vector's norm
+    rmse_deg = np.sqrt(np.mean(np.sum(dr**2, axis=1)))
+    for got, want in ((rmse_mm, claim["distance_rmse_mm"]), (rmse_deg, claim["geodesic_rmse_deg"])):
+        assert want / SAMPLING_MARGIN <= got <= SAMPLING_MARGIN * want, (protocol, got, want)
+
+
+@pytest.mark.parametrize("onnx", SHIPPED, ids=lambda p: p.name)
+def test_each_shipped_models_sigma_is_honest_on_fresh_sessions(onnx):
+    """σ z-RMS (error ÷ reported σ, RMS over sessions and axes; 1 is honest) within 0.7–1.4, the
+    issue's target, on 120 fresh sessions of the protocol the σ was calibrated for, errors from the
+    simulator's truth. 360 values: the z-RMS's own spread is ~4 % for Gaussian errors."""
+    from hapticalign.bench.accuracy import simulate
+    from hapticalign.models.estimators import get_estimator
+
+    cal = _card(onnx)["sigma"]
+    assert cal["calibration_noise_profile"] == "field" and cal["calibration_split"] == "group"
+    est = get_estimator("network", model=str(onnx))
+    # the calibration set's profile names the protocol: desk (new users and placements) or paper
+    sessions = simulate(cal["calibration_profile"], np.random.default_rng([21, 7]), 120)
+    dp, dr, sp, sr = _errors(est, sessions)
+    np.testing.assert_allclose(sp[0], np.asarray(cal["position_m"]) * 1e3)   # the card's σ is what it reports
+    z_pos, z_rot = np.sqrt(np.mean((dp / sp) ** 2)), np.sqrt(np.mean((dr / sr) ** 2))
+    assert 0.7 <= z_pos <= 1.4 and 0.7 <= z_rot <= 1.4, (z_pos, z_rot)

@@ -67,6 +67,21 @@ def test_tiny_train_export_estimate(tiny_data, recipe):
     err_mm = np.linalg.norm(e.pose.translation - base.translation) * 1e3
     assert err_mm < (100 if recipe == "paper" else 10), err_mm
     assert e.extras["model_sha256"] == card["sha256"]
+    # σ is the per-axis RMSE on the held-out groups of the dataset, against its true pose: errors
+    # worked out here from the dataset's truth, over every test sample (the card's subset is all of
+    # them: fewer than sigma.MAX_SAMPLES)
+    ds = dataset.load_dataset(path)
+    t = ds["test"]
+    pos, rot = est.estimate_batch(ds["hmd_W"][t], ds["fingertip_W"][t], ds["pen_position_D"][t], ds["pen_quat_D"][t], ds["counts"][t])
+    from scipy.spatial.transform import Rotation
+
+    rmse_pos = np.sqrt(np.mean((pos - ds["truth_position_W"][t]) ** 2, axis=0))
+    dtheta = np.degrees((Rotation.from_quat(ds["truth_quat_W"][t]) * rot.inv()).as_rotvec())
+    np.testing.assert_allclose(card["sigma"]["position_m"], rmse_pos, rtol=1e-4)
+    np.testing.assert_allclose(card["sigma"]["rotation_deg"], np.sqrt(np.mean(dtheta**2, axis=0)), rtol=1e-4)
+    assert card["sigma"]["samples"] == t.sum() and card["sigma"]["groups"] == len(set(ds["group"][t]))
+    np.testing.assert_array_equal(e.position_std_m, card["sigma"]["position_m"])   # what the runtime reports
+    np.testing.assert_array_equal(e.rotation_std_deg, card["sigma"]["rotation_deg"])
     if recipe == "refine":  # the pre-fit alone is within centimetres; the tiny net must not ruin it
         assert np.linalg.norm(e.pose.translation - base.translation) < 0.05
 
@@ -138,3 +153,38 @@ def test_a_rebuilt_dataset_has_the_fingerprint_of_the_first():
     other = dataset.build(training_data.SimulatorSource(**src), 40, seed=7)
     assert one["meta"]["fingerprint"] == two["meta"]["fingerprint"] != other["meta"]["fingerprint"]
     assert one["fingertip_quat_W"].shape == (80, 9, 4)
+
+
+def test_press_sessions_use_the_named_noise_profile_and_the_papers_placements():
+    from hapticalign.errors import InputError
+    from hapticalign.sim_devices.physical import PAPER_BIASES, paper_base_placement
+
+    one = dataset.build(training_data.SimulatedPressSource(groups=2, presses=20, seed=3), 10, seed=3, split="group", label="true")
+    field = dataset.build(training_data.SimulatedPressSource(groups=2, presses=20, seed=3, noise="field"), 10, seed=3,
+                          split="group", label="true")
+    legacy = dataset.build(training_data.SimulatedPressSource(groups=2, presses=20, seed=3, noise="legacy"), 10, seed=3,
+                           split="group", label="true")
+    assert one["meta"]["fingerprint"] == field["meta"]["fingerprint"] != legacy["meta"]["fingerprint"]  # field by default
+    with pytest.raises(InputError, match="'wobbly'"):
+        training_data.SimulatedPressSource(noise="wobbly")
+    # paper: the paper's placement moved by each of its 74 biases in turn (§2.3), the labels the truth
+    paper = list(training_data.SimulatedPressSource(groups=3, presses=12, seed=4, profile="paper").collections())
+    for g, col in paper:
+        np.testing.assert_allclose(col.truth.translation, paper_base_placement().translation + PAPER_BIASES[g], atol=1e-12)
+
+
+def test_dataset_command_records_the_simulator_it_drew_from(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "p.npz"
+    cmd = [sys.executable, "-m", "hapticalign", "dataset", "build", "--source", "presses", "--profile", "desk", "--groups", "5",
+           "--presses", "15", "--samples-per-group", "4", "--seed", "1", "--out", str(out), "--no-progress"]
+    subprocess.run(cmd, check=True, capture_output=True)
+    ds = dataset.load_dataset(out)
+    assert ds["meta"]["noise_profile"] == "field" and "OpenHaptics origin" in ds["meta"]["geometry"]
+    assert ds["meta"]["split"] == "group" and ds["meta"]["groups"] == 5
+    # a group split: every held-out session (a new user at a new placement) is wholly on one side
+    assert not set(ds["group"][ds["test"]]) & set(ds["group"][~ds["test"]])
+    subprocess.run(cmd[:-3] + ["--noise", "legacy", "--out", str(out), "--no-progress"], check=True, capture_output=True)
+    assert dataset.load_dataset(out)["meta"]["noise_profile"] == "legacy"

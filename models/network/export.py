@@ -1,7 +1,8 @@
 """Checkpoint → ONNX (dynamic batch axis) + model card JSON; ``hapticalign export``.
 
 The card sits beside the ``.onnx`` (same stem, ``.json``) and holds the recipe, data profile,
-seed, epochs, training time, the ``.onnx`` file's sha256, the input/output contract and, once
+seed, epochs, training time, the ``.onnx`` file's sha256, the input/output contract, the σ the
+runtime reports (``sigma``: calibrated on a held-out split, ``sigma.py``) and, once
 ``hapticalign bench accuracy`` has run, its scoreboard figures. ``runtime`` refuses a model whose
 sha256 differs from its card's.
 """
@@ -16,7 +17,8 @@ import numpy as np
 import torch
 
 from hapticalign.errors import InputError
-from hapticalign.models.network import inputs, recipes
+from hapticalign.models.network import inputs, recipes, sigma
+from hapticalign.models.network.dataset import load_dataset
 from hapticalign.models.network.train import load_checkpoint
 
 OPSET = 17
@@ -80,8 +82,28 @@ def parity(model: torch.nn.Module, path: str | Path, n: int = 1000, seed: int = 
     return float(np.max(np.abs(got - want)))
 
 
-def export(checkpoint: str | Path, out: str | Path, *, name: str | None = None, notes: str = "") -> dict:
-    """Export a checkpoint to ``out`` (.onnx) and write its card; returns the card."""
+def calibrate_sigma(onnx_path: Path, recipe: str, data: str | Path) -> dict:
+    """The card's ``sigma``: the exported model (in onnxruntime, as it ships) on the test split of
+    dataset ``data`` (``sigma.calibrate``)."""
+    import onnxruntime as ort
+
+    ds = load_dataset(data)
+    sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+
+    def predict(idx):
+        enc = recipes.encode(recipe, ds["hmd_W"][idx], ds["fingertip_W"][idx], ds["pen_position_D"][idx],
+                             ds["pen_quat_D"][idx], ds["counts"][idx])
+        y = np.concatenate([sess.run(None, {INPUT_NAME: enc.x[s : s + 8192]})[0] for s in range(0, len(enc.x), 8192)])
+        return recipes.decode(recipe, enc, y)
+
+    return sigma.calibrate(predict, ds, source=Path(data).name)
+
+
+def export(checkpoint: str | Path, out: str | Path, *, name: str | None = None, notes: str = "",
+           calibration: str | Path | None = None) -> dict:
+    """Export a checkpoint to ``out`` (.onnx) and write its card; returns the card. ``calibration``:
+    the dataset whose test split calibrates σ (default: the one the model trained on, whose test
+    groups it never saw)."""
     model, ckpt = load_checkpoint(checkpoint)
     out = Path(out)
     if out.suffix != ".onnx":
@@ -89,6 +111,9 @@ def export(checkpoint: str | Path, out: str | Path, *, name: str | None = None, 
     export_onnx(model, out)
     diff = parity(model, out)
     cfg = ckpt["train_config"]
+    cal = Path(calibration if calibration is not None else cfg["data"])
+    if not cal.exists():
+        raise InputError(f"no dataset at {cal} to calibrate σ on; pass --calibration")
     card = {
         "name": name or out.stem,
         "file": out.name,
@@ -106,6 +131,7 @@ def export(checkpoint: str | Path, out: str | Path, *, name: str | None = None, 
         "last_epoch": ckpt["history"][-1] if ckpt["history"] else None,
         "onnx": {"opset": OPSET, "parity_max_abs_1000": diff, "torch": torch.__version__},
         **contract(cfg["recipe"]),
+        "sigma": calibrate_sigma(out, cfg["recipe"], cal),
         "scoreboard": None,
         "notes": notes,
     }

@@ -148,4 +148,5 @@ def provenance(args) -> dict:
         return {}
     src = McapSource.from_path(path)
     return {"source": "recordings", "recordings": [Path(p).name for p in src.paths],
-            "hand_lag_ms": getattr(args, "hand_lag_ms", 0.0), "profile": None, "duration_s": None}
+            "hand_lag_ms": getattr(args, "hand_lag_ms", 0.0), "profile": None, "duration_s": None,
+            "noise_profile": None, "geometry": None}

@@ -4,9 +4,11 @@
     get_estimator("network", model=PATH)     # another .onnx, with its card PATH.json beside it
 
 The card's sha256 must match the ``.onnx`` file, or loading fails (a model swapped or corrupted
-on disk is refused, not run). Per-session σ: the network gives none, so ``position_std_m`` /
-``rotation_std_deg`` are the per-axis RMSE the card's scoreboard measured on held-out data
-(NaN when the card has none), and ``extras`` names the model and its sha256 for provenance.
+on disk is refused, not run). Per-session σ: the network gives none, so ``position_std_m`` (m) /
+``rotation_std_deg`` (deg), per internal {W} axis, are the card's ``sigma``: the per-axis RMSE
+measured at export on a held-out split (``sigma.py``). A card from before that carries none falls
+back to its scoreboard's held-out ``desk`` RMSE, and to NaN without either. ``extras`` names the
+model and its sha256 for provenance.
 """
 from __future__ import annotations
 
@@ -78,9 +80,14 @@ class NetworkEstimator(Estimator):
         except Exception as exc:  # onnxruntime raises its own types for a broken graph
             raise ConfigError(f"network model {self.model_path}: onnxruntime cannot load it ({exc})") from None
         self.input_name = self.session.get_inputs()[0].name
-        board = self.card.get("scoreboard") or {}
-        self.position_std_m = np.asarray(board.get("position_rmse_m", [np.nan] * 3), dtype=float)
-        self.rotation_std_deg = np.asarray(board.get("rotation_rmse_deg", [np.nan] * 3), dtype=float)
+        cal = self.card.get("sigma")
+        if cal:
+            pos_std, rot_std = cal["position_m"], cal["rotation_deg"]
+        else:
+            board = self.card.get("scoreboard") or {}
+            pos_std, rot_std = board.get("position_rmse_m", [np.nan] * 3), board.get("rotation_rmse_deg", [np.nan] * 3)
+        self.position_std_m = np.asarray(pos_std, dtype=float)
+        self.rotation_std_deg = np.asarray(rot_std, dtype=float)
 
     def encode(self, hmd_W, fingertip_W, pen_position_D, pen_quat_D, counts) -> recipes.Encoded:
         return recipes.encode(self.recipe, hmd_W, fingertip_W, pen_position_D, pen_quat_D, counts)
