@@ -270,4 +270,16 @@ def network_provenance(res: dict) -> list[str]:
             out.append(f"`{name}` was trained on the simulator before issue 19 (legacy noise, {{D}} at the inkwell, "
                        "presses over the whole reach) and is not retrained: its rows measure it on sessions unlike its "
                        "training data, and it is not shipped as better than `geometric` (the daemon's default).")
+        elif "geometric" in res["method_args"] and "desk" in res.get("main", {}):
+            # trained on today's default: say, from this run's held-out desk sessions, whether it beats geometric
+            # ("beats": its squared errors lower on average by more than two standard errors, sessions paired)
+            desk = res["main"]["desk"]
+            net, geo = scoreboard.figures(desk, name)["dist"], scoreboard.figures(desk, "geometric")["dist"]
+            d2 = {m: np.sum((desk.results[m].t - desk.truth_t) ** 2, axis=1) for m in (name, "geometric")}
+            diff = d2[name] - d2["geometric"]
+            diff = diff[np.isfinite(diff)]
+            verdict = "beats" if diff.mean() < -2 * diff.std(ddof=1) / np.sqrt(len(diff)) else "does not beat"
+            out.append(f"`{name}` was trained on `{PROFILES[0]}` data of today's simulator ({data.get('groups')} "
+                       f"groups, {data.get('split')} split; docs/network.md): on the held-out `desk` sessions here it "
+                       f"{verdict} `geometric` ({net:.3f} mm against {geo:.3f} mm).")
     return ["", *out] if out else []

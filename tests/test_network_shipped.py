@@ -178,3 +178,31 @@ def test_each_shipped_models_sigma_is_honest_on_fresh_sessions(onnx):
     np.testing.assert_allclose(sp[0], np.asarray(cal["position_m"]) * 1e3)   # the card's σ is what it reports
     z_pos, z_rot = np.sqrt(np.mean((dp / sp) ** 2)), np.sqrt(np.mean((dr / sr) ** 2))
     assert 0.7 <= z_pos <= 1.4 and 0.7 <= z_rot <= 1.4, (z_pos, z_rot)
+
+
+@pytest.mark.parametrize("net_err_mm, verdict", [(1.0, "beats"), (2.0, "does not beat"), (2.1, "does not beat")])
+def test_the_scoreboard_says_whether_a_field_trained_network_beats_geometric(net_err_mm, verdict):
+    """docs/benchmarks.md's line per network trained on today's simulator, from hand-made results:
+    40 sessions whose truth is the origin, geometric 2 mm off in x on each, the network a fixed
+    distance off in y (within noise of 1 mm per session, so a tie is no win)."""
+    from types import SimpleNamespace
+
+    from hapticalign.bench import accuracy_report
+    from hapticalign.bench.accuracy_tables import Condition, Result
+    from hapticalign.core import Pose
+    from scipy.spatial.transform import Rotation
+
+    n = 40
+    wobble = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)  # ± 1 mm, so the paired differences have a spread
+    sessions = [SimpleNamespace(truth=Pose(Rotation.identity(), np.zeros(3))) for _ in range(n)]
+    q = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+    geo = np.zeros((n, 3)); geo[:, 0] = 0.002
+    net = np.zeros((n, 3)); net[:, 1] = (net_err_mm + wobble * 0.1) * 1e-3
+    desk = Condition(sessions, {"geometric": Result(geo, q), "network:hybrid": Result(net, q)})
+    res = {"method_args": {"geometric": {"method": "geometric"},
+                           "network:hybrid": {"method": "network", "model": str(SHIPPED_DIR / "hybrid.onnx")}},
+           "main": {"desk": desk}}
+    lines = [l for l in accuracy_report.network_provenance(res) if l]
+    assert len(lines) == 1 and f"it {verdict} `geometric`" in lines[0], lines
+    data = _card(SHIPPED_DIR / "hybrid.onnx")["data"]
+    assert f"{data['groups']} groups, {data['split']} split" in lines[0] and "against 2.000 mm" in lines[0]
