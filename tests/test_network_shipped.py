@@ -206,3 +206,24 @@ def test_the_scoreboard_says_whether_a_field_trained_network_beats_geometric(net
     assert len(lines) == 1 and f"it {verdict} `geometric`" in lines[0], lines
     data = _card(SHIPPED_DIR / "hybrid.onnx")["data"]
     assert f"{data['groups']} groups, {data['split']} split" in lines[0] and "against 2.000 mm" in lines[0]
+
+
+def test_bench_network_scores_every_method_against_the_truth_beside_the_oracle():
+    from hapticalign.bench import network as bench_network
+    from hapticalign.bench.accuracy import simulate
+
+    res = bench_network.run_benchmark(8, 3, "field", ["desk"], [SHIPPED_DIR / "hybrid.onnx"])
+    r = res["protocols"]["desk"]
+    assert set(r["methods"]) == {"geometric", "network:hybrid", bench_network.PREFIT, "oracle"} and r["sessions"] == 8
+    # the very sessions it scored, drawn again from its seed stream; distance RMSE worked out here
+    sessions = simulate("desk", np.random.default_rng([3, 7000]), 8, "field")
+    from hapticalign.models.estimators import get_estimator
+
+    dp, _, _, _ = _errors(get_estimator("network", model=str(SHIPPED_DIR / "hybrid.onnx")), sessions)
+    net = r["methods"]["network:hybrid"]
+    assert net["distance_rmse_mm"] == pytest.approx(np.sqrt(np.mean(np.sum(dp**2, axis=1))), rel=1e-9)
+    # the paired difference of squared errors is, on average, the difference of the squared RMSEs
+    geo = r["methods"]["geometric"]["distance_rmse_mm"]
+    assert net["vs_geometric_mse_diff_mm2"] == pytest.approx(net["distance_rmse_mm"] ** 2 - geo**2, rel=1e-9)
+    assert r["methods"]["oracle"]["over_oracle"] == 1.0 and "z_rms_position" not in r["methods"]["oracle"]
+    assert 0.1 < net["z_rms_position"] < 10   # a network reports a σ; the oracle does not
