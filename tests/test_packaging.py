@@ -24,7 +24,7 @@ def test_wheel_has_only_hapticalign_top_level(tmp_path):
 # The commands README.md and docs/ tell users to run, written out here (not read from cli.COMMANDS).
 DOCUMENTED_COMMANDS = (
     "estimate", "dataset build", "train", "export", "device monitor", "daemon", "config check", "config defaults",
-    "bench estimators", "bench accuracy", "bench latency", "bench drivers", "bench recorder", "bench soak",
+    "bench estimators", "bench accuracy", "bench network", "bench latency", "bench drivers", "bench recorder", "bench soak",
     "bench daemon", "bench drift", "bench grip", "sim touch", "sim xr", "sim scene", "sim sessions", "sim replay", "demo", "replay", "collect",
     "status", "cmd", "keys", "recording repair", "gateway ws",
 )
