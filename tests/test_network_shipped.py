@@ -52,8 +52,9 @@ def test_estimate_command_uses_the_shipped_default_without_torch():
     res = json.loads(out.stdout.strip().splitlines()[0])
     assert res["method"] == "network" and res["model"] == DEFAULT_MODEL.name and len(res["position"]) == 3
     # the pose it prints is the true one, in the OpenXR world the presses came in: positions through
-    # the axis map written here (internal = (-z, -x, y) of OpenXR), the limit 3x the card's desk RMSE
-    claim_mm = json.loads(DEFAULT_MODEL.with_suffix(".json").read_text())["scoreboard"]["desk"]["distance_rmse_mm"]
+    # the axis map written here (internal = (-z, -x, y) of OpenXR), the limit 3x the card's held-out
+    # distance RMSE (the norm of its per-axis σ, which is that RMSE per axis)
+    claim_mm = np.linalg.norm(json.loads(DEFAULT_MODEL.with_suffix(".json").read_text())["sigma"]["position_m"]) * 1e3
     x, y, z = res["position"]
     err_mm = np.linalg.norm(np.array([-z, -x, y]) - truth.translation) * 1e3
     assert err_mm < 3 * claim_mm, (err_mm, claim_mm)
@@ -103,8 +104,40 @@ def test_latency_bench_reports_the_percentiles_and_rates_of_what_it_timed(monkey
 
 
 # Protocols as the cards' scoreboard ran them (hapticalign bench accuracy): here with other seeds
-# and 60 sessions each, so the RMSE has ~10 % sampling spread; 1.25x the claim allows for that.
+# and 60 sessions each. The RMSE of 60 sessions has a spread of ~5-8 % (a 3-D error: the spread of
+# an RMS over n sessions is about sqrt(6) / (6 sqrt(n)) for Gaussian errors, more with heavier
+# tails), so a claim is held to within 1.25x either way: a card that claims too little error fails,
+# and so does one that claims too much.
 SAMPLING_MARGIN = 1.25
+
+
+def _card(onnx):
+    return json.loads(onnx.with_suffix(".json").read_text())
+
+
+def _errors(est, sessions):
+    """Distance (mm) and left-multiplied rotation vector (deg, {W}) errors against the simulator's truth,
+    with the σ the estimator reported for each session."""
+    dp, dr, sp, sr = [], [], [], []
+    for s in sessions:
+        e = est.estimate(s.presses)
+        dp.append((e.pose.translation - s.truth.translation) * 1e3)
+        dr.append(np.degrees((s.truth.rotation * e.pose.rotation.inv()).as_rotvec()))
+        sp.append(np.asarray(e.position_std_m) * 1e3)
+        sr.append(np.asarray(e.rotation_std_deg))
+    return np.array(dp), np.array(dr), np.array(sp), np.array(sr)
+
+
+@pytest.mark.parametrize("onnx", SHIPPED, ids=lambda p: p.name)
+def test_each_shipped_model_is_a_finished_training_on_todays_simulator(onnx):
+    card = _card(onnx)
+    assert card["epochs"] == card["epochs_planned"], "a shipped model completes the training it planned"
+    assert card["last_epoch"]["epoch"] == card["epochs"]
+    # trained on the simulator's default noise profile and geometry since issue 19
+    from hapticalign.sim_devices.physical.noise import NoiseProfile
+
+    assert card["data"]["noise_profile"] == NoiseProfile.default().name == "field"
+    assert "OpenHaptics origin" in card["data"]["geometry"] and "usable box" in card["data"]["geometry"]
 
 
 @pytest.mark.parametrize("protocol", ["paper", "desk"])
@@ -113,18 +146,84 @@ def test_each_shipped_model_is_as_accurate_against_the_truth_as_its_card_claims(
     from hapticalign.bench.accuracy import simulate
     from hapticalign.models.estimators import get_estimator
 
-    board = json.loads(onnx.with_suffix(".json").read_text())["scoreboard"]
+    board = _card(onnx).get("scoreboard") or {}
     if board.get("noise_profile") != "field":
-        # the card's figures were measured on the simulator before issue 19 (legacy noise, {D} at
-        # the inkwell); the model is not retrained for today's (docs/network.md), so no claim holds
-        pytest.skip("the card's scoreboard predates the field noise profile (docs/network.md): retrain, then rerun bench accuracy")
+        # `hapticalign bench accuracy --seed 0` writes the scoreboard; until it has run on the field
+        # profile the card makes no accuracy claim to check
+        pytest.skip("the card's scoreboard predates the field noise profile: run `hapticalign bench accuracy --seed 0`")
     claim = board[protocol]
     est = get_estimator("network", model=str(onnx))
-    dist, geo = [], []
-    for s in simulate(protocol, np.random.default_rng([20, 99]), 60):
-        e = est.estimate(s.presses)
-        dist.append(np.linalg.norm(e.pose.translation - s.truth.translation) * 1e3)
-        geo.append(np.degrees((e.pose.rotation * s.truth.rotation.inv()).magnitude()))
-    rmse_mm, rmse_deg = np.sqrt(np.mean(np.square(dist))), np.sqrt(np.mean(np.square(geo)))
-    assert rmse_mm <= SAMPLING_MARGIN * claim["distance_rmse_mm"], (rmse_mm, claim["distance_rmse_mm"])
-    assert rmse_deg <= SAMPLING_MARGIN * claim["geodesic_rmse_deg"], (rmse_deg, claim["geodesic_rmse_deg"])
+    dp, dr, _, _ = _errors(est, simulate(protocol, np.random.default_rng([20, 99]), 60))
+    rmse_mm = np.sqrt(np.mean(np.sum(dp**2, axis=1)))
+    # the geodesic angle is the rotation vector's norm
+    rmse_deg = np.sqrt(np.mean(np.sum(dr**2, axis=1)))
+    for got, want in ((rmse_mm, claim["distance_rmse_mm"]), (rmse_deg, claim["geodesic_rmse_deg"])):
+        assert want / SAMPLING_MARGIN <= got <= SAMPLING_MARGIN * want, (protocol, got, want)
+
+
+@pytest.mark.parametrize("onnx", SHIPPED, ids=lambda p: p.name)
+def test_each_shipped_models_sigma_is_honest_on_fresh_sessions(onnx):
+    """σ z-RMS (error ÷ reported σ, RMS over sessions and axes; 1 is honest) within 0.7–1.4, the
+    issue's target, on 120 fresh sessions of the protocol the σ was calibrated for, errors from the
+    simulator's truth. 360 values: the z-RMS's own spread is ~4 % for Gaussian errors."""
+    from hapticalign.bench.accuracy import simulate
+    from hapticalign.models.estimators import get_estimator
+
+    cal = _card(onnx)["sigma"]
+    assert cal["calibration_noise_profile"] == "field" and cal["calibration_split"] == "group"
+    est = get_estimator("network", model=str(onnx))
+    # the calibration set's profile names the protocol: desk (new users and placements) or paper
+    sessions = simulate(cal["calibration_profile"], np.random.default_rng([21, 7]), 120)
+    dp, dr, sp, sr = _errors(est, sessions)
+    np.testing.assert_allclose(sp[0], np.asarray(cal["position_m"]) * 1e3)   # the card's σ is what it reports
+    z_pos, z_rot = np.sqrt(np.mean((dp / sp) ** 2)), np.sqrt(np.mean((dr / sr) ** 2))
+    assert 0.7 <= z_pos <= 1.4 and 0.7 <= z_rot <= 1.4, (z_pos, z_rot)
+
+
+@pytest.mark.parametrize("net_err_mm, verdict", [(1.0, "beats"), (2.0, "does not beat"), (2.1, "does not beat")])
+def test_the_scoreboard_says_whether_a_field_trained_network_beats_geometric(net_err_mm, verdict):
+    """docs/benchmarks.md's line per network trained on today's simulator, from hand-made results:
+    40 sessions whose truth is the origin, geometric 2 mm off in x on each, the network a fixed
+    distance off in y (within noise of 1 mm per session, so a tie is no win)."""
+    from types import SimpleNamespace
+
+    from hapticalign.bench import accuracy_report
+    from hapticalign.bench.accuracy_tables import Condition, Result
+    from hapticalign.core import Pose
+    from scipy.spatial.transform import Rotation
+
+    n = 40
+    wobble = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)  # ± 1 mm, so the paired differences have a spread
+    sessions = [SimpleNamespace(truth=Pose(Rotation.identity(), np.zeros(3))) for _ in range(n)]
+    q = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+    geo = np.zeros((n, 3)); geo[:, 0] = 0.002
+    net = np.zeros((n, 3)); net[:, 1] = (net_err_mm + wobble * 0.1) * 1e-3
+    desk = Condition(sessions, {"geometric": Result(geo, q), "network:hybrid": Result(net, q)})
+    res = {"method_args": {"geometric": {"method": "geometric"},
+                           "network:hybrid": {"method": "network", "model": str(SHIPPED_DIR / "hybrid.onnx")}},
+           "main": {"desk": desk}}
+    lines = [l for l in accuracy_report.network_provenance(res) if l]
+    assert len(lines) == 1 and f"it {verdict} `geometric`" in lines[0], lines
+    data = _card(SHIPPED_DIR / "hybrid.onnx")["data"]
+    assert f"{data['groups']} groups, {data['split']} split" in lines[0] and "against 2.000 mm" in lines[0]
+
+
+def test_bench_network_scores_every_method_against_the_truth_beside_the_oracle():
+    from hapticalign.bench import network as bench_network
+    from hapticalign.bench.accuracy import simulate
+
+    res = bench_network.run_benchmark(8, 3, "field", ["desk"], [SHIPPED_DIR / "hybrid.onnx"])
+    r = res["protocols"]["desk"]
+    assert set(r["methods"]) == {"geometric", "network:hybrid", bench_network.PREFIT, "oracle"} and r["sessions"] == 8
+    # the very sessions it scored, drawn again from its seed stream; distance RMSE worked out here
+    sessions = simulate("desk", np.random.default_rng([3, 7000]), 8, "field")
+    from hapticalign.models.estimators import get_estimator
+
+    dp, _, _, _ = _errors(get_estimator("network", model=str(SHIPPED_DIR / "hybrid.onnx")), sessions)
+    net = r["methods"]["network:hybrid"]
+    assert net["distance_rmse_mm"] == pytest.approx(np.sqrt(np.mean(np.sum(dp**2, axis=1))), rel=1e-9)
+    # the paired difference of squared errors is, on average, the difference of the squared RMSEs
+    geo = r["methods"]["geometric"]["distance_rmse_mm"]
+    assert net["vs_geometric_mse_diff_mm2"] == pytest.approx(net["distance_rmse_mm"] ** 2 - geo**2, rel=1e-9)
+    assert r["methods"]["oracle"]["over_oracle"] == 1.0 and "z_rms_position" not in r["methods"]["oracle"]
+    assert 0.1 < net["z_rms_position"] < 10   # a network reports a σ; the oracle does not
