@@ -56,6 +56,9 @@ def load_session(path: str | Path) -> Recording:
     if meta.get("mode") == "collect":
         raise RecordingError(f"{rec.path}: a collect-mode recording (training data), not a calibration session; "
                              "use `hapticalign dataset build --recordings` on it")
+    if meta.get("mode") == "check":
+        raise RecordingError(f"{rec.path}: a check-press recording (the drift watch's presses after calibration "
+                             f"{meta.get('session_id')!r}), not a calibration session; read it with `mcap` or Foxglove")
     if not isinstance(meta.get("config"), dict):
         raise RecordingError(f"{rec.path}: session metadata has no daemon configuration ('config'); not a daemon session")
     missing = [t for t in RAW_TOPICS if rec.count(t) == 0]

@@ -22,6 +22,7 @@ from hapticalign.daemon.check_refine import CheckRefiner
 from hapticalign.daemon.drift_watch import DriftWatch
 from hapticalign.daemon.payloads import JSON_ENCODING
 from hapticalign.models.estimators.deterministic import DeterministicEstimator
+from hapticalign.recording.metadata import session_metadata
 
 log = logging.getLogger("hapticalign.daemon")
 # what a session sets on its estimator (_life_start_session): geometric's offset prior, deterministic's grip
@@ -47,6 +48,7 @@ class LifecycleMixin:
         self.refiner: CheckRefiner | None = None   # the check presses folded into this process's calibration
         self._tracker = self.cfg.drift.tracker()
         self._checks: deque = deque()        # check presses waiting for their samples
+        self._check_file: Path | None = None  # the open recording of the check presses in ``_checks``
         self._final_to_store = None          # (estimate, session id) published, not yet written
         self._world_seen: str | None = None
         self.user: str | None = self.cfg.session.user or None
@@ -149,11 +151,13 @@ class LifecycleMixin:
         self.drift = None
         self.refiner = None
         self._checks.clear()
+        self._close_check_recording()
 
     def _life_start_session(self, args: dict | None) -> None:
         """A session starts: its user is the start command's ``user``, else ``session.user``. That
         user's grip profile, when there is one, is ``geometric``'s offset prior for it, or
         ``deterministic``'s grip (offset and rotation R_F_P, once the profile has a rotation)."""
+        self._life_process_checks(force=True)   # judged and their file closed before the session's opens
         self._session_user = (args or {}).get("user") or self.user
         self.grip = None
         if self._session_user:
@@ -226,7 +230,27 @@ class LifecycleMixin:
                 or not self.life.usable() or self.session.state == "collecting"):
             return False
         self._checks.append(trig)
+        if self._check_file is None:
+            self._open_check_recording()
         return True
+
+    def _open_check_recording(self) -> None:
+        """Check presses are evidence (they move the drift watch and refine the pose), so they are
+        recorded like a session's: a file opened at the press, with the pre-roll of the streams
+        before it, closed once every queued check is judged. ``mode: check`` in its metadata; the
+        calibration it checks is its ``session_id``; replay refuses it by name."""
+        sid = (self.life.record or {}).get("session_id") or "restored"
+        first = (self.drift.checks if self.drift is not None else 0) + 1
+        self._check_file = Path(self.cfg.recording.dir) / "checks" / f"{self.cfg.station}-{sid}-check{first:04d}.mcap"
+        meta = session_metadata(self.cfg, mode="check", log_time_offset_ns=self._wall_offset,
+                                model_sha256=self.model_sha256 or "", method=self.cfg.session.method,
+                                session_id=sid, first_check=first)
+        self.recording.open(self._check_file, meta)
+
+    def _close_check_recording(self) -> None:
+        if self._check_file is not None and not self._checks:
+            self._check_file = None
+            self.recording.close("check presses judged")
 
     def _life_process_checks(self, force: bool = False) -> None:
         while self._checks:
@@ -258,6 +282,7 @@ class LifecycleMixin:
                     self._status_note(f"check presses: refit failed, the pose stays: {self.refiner.error}")
                     self.refiner.error = None
             self._status_dirty.set()
+        self._close_check_recording()
 
     def _life_refined(self, est: Estimate) -> None:
         """A pose refined by check presses (daemon/check_refine.py): published as the current

@@ -18,6 +18,8 @@ from daemon_scene import DaemonProcess, XrFeeder
 from physics import accepted_presses, assert_pose_explains_presses
 from hapticalign.core import pose_error
 from hapticalign.daemon.payloads import pose_from_message
+from hapticalign.daemon.replay import load_session
+from hapticalign.errors import RecordingError
 from hapticalign.recording.reader import read_recording
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
@@ -112,6 +114,30 @@ def test_check_presses_refine_the_pose_across_a_replug_and_a_move_is_still_flagg
         assert np.allclose(rec["reference"]["orientation"], session_rec["orientation"], atol=1e-12)
         last = [m for _, m in client.msgs["base_pose"] if m.get("refined_by_checks", 0) == rec["refined_by_checks"]][-1]
         assert np.allclose(pose_from_message(last, convention="openxr").translation, rec["position"], atol=1e-9)
+
+        # every check press is recorded (it moved the watch, and the folded ones are in the pose): in
+        # check recordings with the streams around it, bound to the calibration they check
+        files = sorted((tmp_path / "records" / "checks").glob("*.mcap"))
+        assert files, "no check recording"
+        caps = []
+        for f in files:
+            r = read_recording(f)
+            assert r.session["mode"] == "check" and r.session["session_id"] == final["session_id"], r.session
+            assert r.count("/stylus/state") > 0 and r.count("/xr/fingertip") > 0, f
+            for m in r.messages("/capture"):
+                c = m.message
+                assert c["check"] is True
+                if c["accepted"]:
+                    states = [s.log_time_ns for s in r.messages("/stylus/state")]
+                    assert min(states) < c["host_time_ns"] < max(states), "the press's stylus states are in its file"
+                caps.append(c)
+        accepted = sorted(c["index"] for c in caps if c["accepted"])
+        assert accepted == list(range(1, d["checks"] + 1)), accepted
+        by_index = {c["index"]: c["press"] for c in caps if c["accepted"]}
+        for p in rec["check_presses"]:
+            assert {k: v for k, v in p.items() if k != "check"} == by_index[p["check"]], p["check"]
+        with pytest.raises(RecordingError, match="check-press recording"):
+            load_session(files[0])
 
         # physics: the refined pose explains the session's presses (from its MCAP) and the folded ones
         presses = accepted_presses(read_recording(rec["mcap_path"])) + rec["check_presses"]
