@@ -141,3 +141,23 @@ class DaemonProcess(LoggedProcess):
             [sys.executable, "-m", "hapticalign", "daemon", "--config", str(self.config), "--device", device,
              "--listen", endpoint, "--station", station, "--record-dir", str(tmp_path / "records"), *extra],
             stdout=self.log, stderr=subprocess.STDOUT, env=env)
+
+
+def until(pred, timeout: float, what: str):
+    """Poll ``pred`` every 0.1 s for up to ``timeout`` s; its first truthy value, else AssertionError naming ``what``."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def status_of(client) -> dict:
+    """The daemon's status by query through a test ``Listener``; {} while the daemon does not answer (starting)."""
+    try:
+        ok, st = client.get("status")
+    except AssertionError:
+        return {}
+    return st if ok else {}

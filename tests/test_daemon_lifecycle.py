@@ -6,7 +6,6 @@ it once the headset confirms its world; the XR app restarts in a new world (stal
 anchor (valid), the Touch is unplugged and plugged in again (still valid, drift watch on)."""
 import json
 import signal
-import threading
 import time
 import uuid
 
@@ -14,7 +13,7 @@ import jsonschema
 import numpy as np
 import pytest
 
-from daemon_scene import DaemonProcess, XrFeeder
+from daemon_scene import DaemonProcess, XrFeeder, status_of, until
 from physics import accepted_presses, assert_pose_explains_presses
 from hapticalign.core import pose_error
 from hapticalign.daemon import payloads
@@ -31,27 +30,8 @@ from test_daemon_integration import TOUCH_HZ, Listener, wait_ready
 pytestmark = pytest.mark.timeout(150)
 
 
-def _until(pred, timeout, what):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
-def _status(client):
-    """The status by query; {} while the daemon does not answer (starting)."""
-    try:
-        ok, st = client.get("status")
-    except AssertionError:
-        return {}
-    return st if ok else {}
-
-
 def _connected(client):
-    st = _status(client)
+    st = status_of(client)
     return st if st and st["device"]["connected"] else None
 
 
@@ -77,12 +57,12 @@ def test_stored_restored_after_sigkill_bound_to_its_world_and_kept_across_a_repl
         ok, _ = client.get("cmd/start", payload=json.dumps({"user": "ada"}))
         assert ok
         timeline.release()
-        _until(lambda: any(m["final"] for _, m in client.msgs["base_pose"]), sc.duration_s + 10, "the final pose")
+        until(lambda: any(m["final"] for _, m in client.msgs["base_pose"]), sc.duration_s + 10, "the final pose")
         final = next(m for _, m in client.msgs["base_pose"] if m["final"])
         assert final["restored"] is False and final["stale"] is False and final["world_id"] == "anchor-A"
         assert final["user"] == "ada" and final["age_s"] == pytest.approx(0.0, abs=1.0)
         # the file: written right after the pose went out; the pose within 5 mm of the simulated truth
-        rec = _until(lambda: (lambda r: r if r.get("session_id") == final["session_id"] else None)(
+        rec = until(lambda: (lambda r: r if r.get("session_id") == final["session_id"] else None)(
             json.loads(stored.read_text()) if stored.exists() else {}), 5, "the stored calibration")
         assert rec["session_id"] == final["session_id"] and rec["world_id"] == "anchor-A" and rec["user"] == "ada"
         assert rec["mcap_path"].endswith(f"{station}-{final['session_id']}.mcap") and rec["station"] == station
@@ -91,7 +71,7 @@ def test_stored_restored_after_sigkill_bound_to_its_world_and_kept_across_a_repl
         est = pose_from_message(final, convention="openxr")
         assert np.linalg.norm(pose_error(est, sc.truth)[0]) < 0.005
         # the presses after it are check presses, not a new session; they agree with the calibration
-        st = _until(lambda: (lambda s: s if (s.get("drift") or {}).get("checks", 0) >= 3 else None)(_status(client)),
+        st = until(lambda: (lambda s: s if (s.get("drift") or {}).get("checks", 0) >= 3 else None)(status_of(client)),
                     sc.duration_s + 10, "three check presses")
         assert st["state"] == "finished" and st["session_id"] == final["session_id"]
         assert st["drift"]["alarm"] is False and st["drift"]["last_residual_m"] < 0.01, st["drift"]
@@ -108,7 +88,7 @@ def test_stored_restored_after_sigkill_bound_to_its_world_and_kept_across_a_repl
         feeder.world_id = None          # the headset does not say its world for a while
         n_before = len(client.msgs["base_pose"])
         daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, toml=toml)
-        st = _until(lambda: _connected(client), 20, "the restart")
+        st = until(lambda: _connected(client), 20, "the restart")
         cal = st["calibration"]
         assert st["calibrated"] and cal["restored"] and cal["world"] == "unconfirmed" and not cal["stale"]
         assert "waiting" in cal["guidance"] and cal["session_id"] == final["session_id"] and cal["age_s"] > 0
@@ -118,7 +98,7 @@ def test_stored_restored_after_sigkill_bound_to_its_world_and_kept_across_a_repl
         assert len(client.msgs["base_pose"]) == n_before, "published before its world was confirmed"
         # the headset says anchor-A: the stored pose is published again, as it was
         feeder.world_id = "anchor-A"
-        _until(lambda: len(client.msgs["base_pose"]) > n_before, 5, "the restored pose")
+        until(lambda: len(client.msgs["base_pose"]) > n_before, 5, "the restored pose")
         restored = client.msgs["base_pose"][-1][1]
         jsonschema.validate(restored, payloads.schema("base_pose"))
         assert restored["restored"] is True and restored["final"] and not restored["stale"]
@@ -129,15 +109,15 @@ def test_stored_restored_after_sigkill_bound_to_its_world_and_kept_across_a_repl
         assert_pose_explains_presses(restored, accepted_presses(read_recording(rec["mcap_path"])), median_mm=6.0, max_mm=15.0)
         ok, q = client.get("base_pose")
         assert ok and q["restored"] and q["session_id"] == final["session_id"]
-        _until(lambda: client.msgs["stylus"] and client.msgs["stylus"][-1][0] > time.monotonic_ns() - 200e6, 5,
+        until(lambda: client.msgs["stylus"] and client.msgs["stylus"][-1][0] > time.monotonic_ns() - 200e6, 5,
                "the virtual stylus again")
 
         # the XR app restarts without its anchor: a new world, the pose is stale
         n_before = len(client.msgs["base_pose"])
         feeder.world_id = "app-session-2"
-        _until(lambda: len(client.msgs["base_pose"]) > n_before, 5, "the withdrawal")
+        until(lambda: len(client.msgs["base_pose"]) > n_before, 5, "the withdrawal")
         assert client.msgs["base_pose"][-1][1]["stale"] is True
-        st = _status(client)
+        st = status_of(client)
         jsonschema.validate(st, payloads.schema("status"))
         assert st["calibration"]["stale"] and st["calibration"]["current_world_id"] == "app-session-2"
         assert "recalibrate" in st["calibration"]["guidance"] and "anchor" in st["calibration"]["guidance"]
@@ -149,13 +129,13 @@ def test_stored_restored_after_sigkill_bound_to_its_world_and_kept_across_a_repl
         assert len(client.msgs["stylus"]) == n_stylus, "the stylus is still projected with a stale pose"
         # the app restores its anchor: the same world, valid again
         feeder.world_id = "anchor-A"
-        _until(lambda: client.get("base_pose")[0], 5, "the pose back")
+        until(lambda: client.get("base_pose")[0], 5, "the pose back")
 
         # unplug the Touch and plug it in again: the same world, the pose and the drift watch stay
         touch.stop()
-        _until(lambda: _status(client) and not _status(client)["device"]["connected"], 10, "the unplug")
+        until(lambda: status_of(client) and not status_of(client)["device"]["connected"], 10, "the unplug")
         touch = SimTouch(Resting(), rate_hz=TOUCH_HZ, clock="monotonic", link=str(link)).start()
-        st = _until(lambda: _connected(client), 15, "the replug")
+        st = until(lambda: _connected(client), 15, "the replug")
         assert st["calibrated"] and st["calibration"]["world"] == "valid" and st["drift"] is not None
         ok, q = client.get("base_pose")
         assert ok and np.allclose(q["position"], final["position"], atol=1e-12)
@@ -181,7 +161,7 @@ def test_a_damaged_or_foreign_file_is_warned_about_and_never_published(tmp_path,
     daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station)
     client = Listener(ep, f"hapticalign/{station}")
     try:
-        st = _until(lambda: _connected(client), 20, "the daemon")
+        st = until(lambda: _connected(client), 20, "the daemon")
         assert not st["calibrated"] and st["calibration"]["restored"] is False
         assert words in st["calibration"]["store_warning"] and "not restored" in st["calibration"]["store_warning"]
         assert words in st["last_error"]
@@ -216,11 +196,11 @@ def test_a_moved_device_raises_the_drift_alarm_with_the_move_it_saw(tmp_path):
         ok, _ = client.get("cmd/start")
         assert ok
         timeline.release()
-        st = _until(lambda: (lambda s: s if (s.get("drift") or {}).get("checks", 0) >= 3 else None)(_status(client)),
+        st = until(lambda: (lambda s: s if (s.get("drift") or {}).get("checks", 0) >= 3 else None)(status_of(client)),
                     sc.duration_s + 10, "three check presses in place")
         assert not st["drift"]["alarm"] and st["drift"]["gated"] == 0, st["drift"]
         feeder.device_moved_m = np.array([0.0, 0.03, 0.0])
-        st = _until(lambda: (lambda s: s if (s.get("drift") or {}).get("alarm") else None)(_status(client)),
+        st = until(lambda: (lambda s: s if (s.get("drift") or {}).get("alarm") else None)(status_of(client)),
                     sc.duration_s + 10, "the drift alarm")
         d = st["drift"]
         jsonschema.validate(st, payloads.schema("status"))

@@ -8,14 +8,13 @@ the rotation vector (−15°, 6°, −10°); 19° from the identity the paper's 
 hand-tracking noise (1° orientation jitter, no orientation bias) and 1.5° of grip change per
 press, 16 presses pin it to about 0.5° per axis, plus the calibrations' own rotation error."""
 import json
-import time
 import uuid
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from daemon_scene import DaemonProcess, XrFeeder
+from daemon_scene import DaemonProcess, XrFeeder, until
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.physical.user import SimUser
@@ -32,16 +31,6 @@ USER = SimUser(head_height_m=0.46, arm_length_m=0.70, hmd_offset_H=np.array([0.0
                fingertip_offset_P=np.array([0.002, 0.019, -0.040]),
                fingertip_rotation_P=Rotation.from_rotvec(np.radians(GRIP_ROTVEC_DEG)),
                press_offset_std_m=0.001, press_rotation_std_deg=1.5)
-
-
-def _until(pred, timeout, what):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_two_sessions_of_a_user_store_their_grip_rotation(tmp_path):
@@ -70,9 +59,9 @@ def test_two_sessions_of_a_user_store_their_grip_rotation(tmp_path):
             ok, reply = client.get("cmd/start", payload=json.dumps({"user": "ada"}))
             assert ok, reply
             timeline.release()
-            _until(lambda: sum(m["final"] for _, m in client.msgs["base_pose"]) > n_final, sc.duration_s + 15,
+            until(lambda: sum(m["final"] for _, m in client.msgs["base_pose"]) > n_final, sc.duration_s + 15,
                    f"session {k + 1}'s final pose")
-            _until(lambda: profile.exists() and len(json.loads(profile.read_text())["sessions"]) == k + 1, 5,
+            until(lambda: profile.exists() and len(json.loads(profile.read_text())["sessions"]) == k + 1, 5,
                    f"session {k + 1} in the profile")
         grip = json.loads(profile.read_text())
         assert grip["n_rotation_sessions"] == 2 and all(s.get("rotation_F_P") for s in grip["sessions"]), grip

@@ -14,7 +14,7 @@ import uuid
 import numpy as np
 import pytest
 
-from daemon_scene import DaemonProcess, XrFeeder
+from daemon_scene import DaemonProcess, XrFeeder, status_of, until
 from physics import accepted_presses, assert_pose_explains_presses
 from hapticalign.core import pose_error
 from hapticalign.daemon.payloads import pose_from_message
@@ -31,26 +31,8 @@ from test_daemon_integration import TOUCH_HZ, Listener, wait_ready
 pytestmark = pytest.mark.timeout(180)
 
 
-def _until(pred, timeout, what):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
-def _status(client):
-    try:
-        ok, st = client.get("status")
-    except AssertionError:
-        return {}
-    return st if ok else {}
-
-
 def _checks(client, n):
-    return (lambda s: s if (s.get("drift") or {}).get("checks", 0) >= n else None)(_status(client))
+    return (lambda s: s if (s.get("drift") or {}).get("checks", 0) >= n else None)(status_of(client))
 
 
 def test_check_presses_refine_the_pose_across_a_replug_and_a_move_is_still_flagged(tmp_path):
@@ -73,27 +55,27 @@ def test_check_presses_refine_the_pose_across_a_replug_and_a_move_is_still_flagg
         wait_ready(client, daemon)
         assert client.get("cmd/start")[0]
         timeline.release()
-        final = _until(lambda: next((m for _, m in client.msgs["base_pose"] if m["final"]), None), sc.duration_s, "the final pose")
+        final = until(lambda: next((m for _, m in client.msgs["base_pose"] if m["final"]), None), sc.duration_s, "the final pose")
         assert final["refined_by_checks"] == 0 and final["n_presses"] == 8
-        session_rec = _until(lambda: (lambda r: r if r.get("session_id") == final["session_id"] else None)(
+        session_rec = until(lambda: (lambda r: r if r.get("session_id") == final["session_id"] else None)(
             json.loads(stored.read_text()) if stored.exists() else {}), 5, "the stored calibration")
 
         # unplug after three check presses, plug in again: the same scene, the same world
-        _until(lambda: _checks(client, 3), sc.duration_s, "three check presses")
+        until(lambda: _checks(client, 3), sc.duration_s, "three check presses")
         touch.stop()
-        _until(lambda: (lambda s: s and not s["device"]["connected"])(_status(client)), 10, "the unplug")
+        until(lambda: (lambda s: s and not s["device"]["connected"])(status_of(client)), 10, "the unplug")
         view = TimelineScenario(sc, timeline, 0)      # the same scene goes on, on its timeline
         touch = SimTouch(view, rate_hz=TOUCH_HZ, clock="monotonic", loop=False, link=str(link))
         touch.start()
         view.origin_ns = touch.started_ns
-        st = _until(lambda: (lambda s: s if s and s["device"]["connected"] else None)(_status(client)), 15, "the replug")
+        st = until(lambda: (lambda s: s if s and s["device"]["connected"] else None)(status_of(client)), 15, "the replug")
         assert st["calibration"]["world"] == "valid" and st["drift"] is not None and not st["drift"]["alarm"]
         n_checks = st["drift"]["checks"]
 
         # the watch goes on after the replug, and the pose is refined by check presses
-        refined = _until(lambda: next((m for _, m in reversed(client.msgs["base_pose"])
+        refined = until(lambda: next((m for _, m in reversed(client.msgs["base_pose"])
                                        if m.get("refined_by_checks", 0) >= 2), None), sc.duration_s, "a pose refined by two")
-        st = _status(client)
+        st = status_of(client)
         assert st["drift"]["checks"] > n_checks and not st["drift"]["alarm"], st["drift"]
         assert refined["final"] and refined["session_id"] == final["session_id"] and not refined["stale"]
         assert refined["n_presses"] == 8 + refined["refined_by_checks"]
@@ -101,7 +83,7 @@ def test_check_presses_refine_the_pose_across_a_replug_and_a_move_is_still_flagg
         feeder.device_moved_m = np.array([0.0, 0.03, 0.0])
         moved_from = st["drift"]["checks"] + 1      # the first check press that can be off
 
-        st = _until(lambda: (lambda s: s if (s.get("drift") or {}).get("alarm") else None)(_status(client)),
+        st = until(lambda: (lambda s: s if (s.get("drift") or {}).get("alarm") else None)(status_of(client)),
                     sc.duration_s, "the drift alarm")
         d = st["drift"]
         assert d["alarm_at_check"] <= moved_from + 6 and 20.0 < d["move"]["translation_mm"] < 40.0, d
@@ -151,7 +133,7 @@ def test_check_presses_refine_the_pose_across_a_replug_and_a_move_is_still_flagg
         daemon.proc.wait(5)
         n_before = len(client.msgs["base_pose"])
         daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, toml=toml)
-        _until(lambda: len(client.msgs["base_pose"]) > n_before, 20, "the restored pose")
+        until(lambda: len(client.msgs["base_pose"]) > n_before, 20, "the restored pose")
         back = client.msgs["base_pose"][-1][1]
         assert back["restored"] and back["refined_by_checks"] == rec["refined_by_checks"]
         assert np.allclose(back["position"], last["position"], atol=1e-12)

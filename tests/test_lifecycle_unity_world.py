@@ -3,19 +3,14 @@ compiled with Mono's C# compiler against the Vector3/Quaternion stand-ins as tes
 does, run, and its HMD payloads read by the daemon's own parser. The anchor-relative pose is
 checked against values worked by hand. Skipped where mcs or mono is absent."""
 import json
-import shutil
-import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from hapticalign.daemon import payloads
+from unity_support import needs_mono, run_driver
 
-ROOT = Path(__file__).resolve().parents[1]
-UNITY = ROOT / "clients" / "unity"
-MCS, MONO = shutil.which("mcs"), shutil.which("mono")
-pytestmark = pytest.mark.skipif(MCS is None or MONO is None, reason="no mcs/mono here (Debian: apt-get install mono-mcs)")
+pytestmark = needs_mono
 
 ANCHOR_ID = '5f0c1e2a-"quoted"\\back\tslash'
 S = float(np.sqrt(0.5))
@@ -47,16 +42,7 @@ static class Driver {
 
 @pytest.fixture(scope="module")
 def out(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("unity_world")
-    (tmp / "Driver.cs").write_text(DRIVER)
-    exe = tmp / "world.exe"
-    build = subprocess.run([MCS, "-nologo", "-warnaserror", f"-out:{exe}", str(tmp / "Driver.cs"),
-                            str(UNITY / "Tests" / "UnityStandIns.cs"), str(UNITY / "Runtime" / "FrameContract.cs"),
-                            str(UNITY / "Runtime" / "Wire.cs")], capture_output=True, text=True, timeout=120)
-    assert build.returncode == 0, build.stdout + build.stderr
-    run = subprocess.run([MONO, str(exe)], capture_output=True, text=True, timeout=60)
-    assert run.returncode == 0, run.stderr
-    return dict(line.split(" ", 1) for line in run.stdout.splitlines())
+    return run_driver(tmp_path_factory.mktemp("unity_world"), DRIVER)
 
 
 def _hmd(text):

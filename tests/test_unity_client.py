@@ -4,20 +4,15 @@ the frame contract's worked examples (clients/fixtures/frames.json): the expecte
 the fixture only; the C# driver gets the inputs. Skipped where mcs or mono is absent.
 (The MonoBehaviours need UnityEngine and XR Hands and are not built here.)"""
 import json
-import shutil
-import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from frame_fixtures import CASES, quat_angle_deg
 from hapticalign.daemon import payloads
+from unity_support import needs_mono, run_driver
 
-ROOT = Path(__file__).resolve().parents[1]
-UNITY = ROOT / "clients" / "unity"
-MCS, MONO = shutil.which("mcs"), shutil.which("mono")
-pytestmark = pytest.mark.skipif(MCS is None or MONO is None, reason="no mcs/mono here (Debian: apt-get install mono-mcs)")
+pytestmark = needs_mono
 
 
 def _v(p):
@@ -69,18 +64,9 @@ static class Driver {{
 
 @pytest.fixture(scope="module")
 def computed(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("unity")
-    (tmp / "Driver.cs").write_text(_driver())
-    exe = tmp / "check.exe"
-    build = subprocess.run([MCS, "-nologo", "-warnaserror", f"-out:{exe}", str(tmp / "Driver.cs"),
-                            str(UNITY / "Tests" / "UnityStandIns.cs"), str(UNITY / "Runtime" / "FrameContract.cs"),
-                            str(UNITY / "Runtime" / "Wire.cs")], capture_output=True, text=True, timeout=120)
-    assert build.returncode == 0, build.stdout + build.stderr
-    run = subprocess.run([MONO, str(exe)], capture_output=True, text=True, timeout=60)
-    assert run.returncode == 0, run.stderr
+    lines = run_driver(tmp_path_factory.mktemp("unity"), _driver())
     out = {}
-    for line in run.stdout.splitlines():
-        name, rest = line.split(" ", 1)
+    for name, rest in lines.items():
         out[name] = rest if ".wire." in name else np.array([float(x) for x in rest.split()])
     return out
 
