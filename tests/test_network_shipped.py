@@ -175,9 +175,30 @@ def test_each_shipped_models_sigma_is_honest_on_fresh_sessions(onnx):
     # the calibration set's profile names the protocol: desk (new users and placements) or paper
     sessions = simulate(cal["calibration_profile"], np.random.default_rng([21, 7]), 120)
     dp, dr, sp, sr = _errors(est, sessions)
-    np.testing.assert_allclose(sp[0], np.asarray(cal["position_m"]) * 1e3)   # the card's σ is what it reports
+    assert np.all(sp >= np.asarray(cal["position_m"]) * 1e3 - 1e-9)   # the card's σ, raised only off its domain
     z_pos, z_rot = np.sqrt(np.mean((dp / sp) ** 2)), np.sqrt(np.mean((dr / sr) ** 2))
     assert 0.7 <= z_pos <= 1.4 and 0.7 <= z_rot <= 1.4, (z_pos, z_rot)
+
+
+def test_the_paper_network_far_from_its_placement_is_flagged_and_its_sigma_covers_the_error():
+    """The paper's network learned one placement; on new desk placements (yaw ±30°) it returns that
+    placement's orientation. Where that leaves it more than 8° off (errors from the simulator's
+    truth), the estimate must warn that the presses are unlike its training and its rotation σ
+    (norm over the axes) must cover at least half the error, where the card's constant ~0.3° had it
+    claim 60× too little (bench accuracy, 2026-12-20)."""
+    from hapticalign.bench.accuracy import simulate
+    from hapticalign.models.estimators import get_estimator
+
+    est = get_estimator("network", model=str(SHIPPED_DIR / "paper.onnx"))
+    far = 0
+    for s in simulate("desk", np.random.default_rng([21, 8]), 60):
+        e = est.estimate(s.presses)
+        err = np.degrees((s.truth.rotation * e.pose.rotation.inv()).magnitude())
+        if err > 8.0:
+            far += 1
+            assert e.extras["off_domain"] and any("unlike its training" in w for w in e.warnings), err
+            assert np.linalg.norm(e.rotation_std_deg) >= err / 2, (err, e.rotation_std_deg)
+    assert far >= 20, "the sessions must be off its placement"
 
 
 @pytest.mark.parametrize("net_err_mm, verdict", [(1.0, "beats"), (2.0, "does not beat"), (2.1, "does not beat")])

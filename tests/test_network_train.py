@@ -80,8 +80,12 @@ def test_tiny_train_export_estimate(tiny_data, recipe):
     np.testing.assert_allclose(card["sigma"]["position_m"], rmse_pos, rtol=1e-4)
     np.testing.assert_allclose(card["sigma"]["rotation_deg"], np.sqrt(np.mean(dtheta**2, axis=0)), rtol=1e-4)
     assert card["sigma"]["samples"] == t.sum() and card["sigma"]["groups"] == len(set(ds["group"][t]))
-    np.testing.assert_array_equal(e.position_std_m, card["sigma"]["position_m"])   # what the runtime reports
-    np.testing.assert_array_equal(e.rotation_std_deg, card["sigma"]["rotation_deg"])
+    # what the runtime reports: the card's σ, or more where its pose is off a rigid fit (a tiny net often is)
+    if e.extras["off_domain"]:
+        assert np.all(e.position_std_m >= card["sigma"]["position_m"]) and np.all(e.rotation_std_deg >= card["sigma"]["rotation_deg"])
+    else:
+        np.testing.assert_array_equal(e.position_std_m, card["sigma"]["position_m"])
+        np.testing.assert_array_equal(e.rotation_std_deg, card["sigma"]["rotation_deg"])
     if recipe == "refine":  # the pre-fit alone is within centimetres; the tiny net must not ruin it
         assert np.linalg.norm(e.pose.translation - base.translation) < 0.05
 

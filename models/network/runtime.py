@@ -9,6 +9,16 @@ on disk is refused, not run). Per-session σ: the network gives none, so ``posit
 measured at export on a held-out split (``sigma.py``). A card from before that carries none falls
 back to its scoreboard's held-out ``desk`` RMSE, and to NaN without either. ``extras`` names the
 model and its sha256 for provenance.
+
+That σ holds only on sessions like the held-out split. Outside its training domain a network can
+be wrong with no sign of it in its output: the ``paper`` network, trained at one placement,
+returns that placement's orientation wherever the device stands (17° off on a new desk, against a
+calibrated 0.3°). So each estimate is checked against a robust rigid fit of the same presses
+(``canonical.gn_fit``, the geometric model vectorised): when they differ on some axis by more than
+3σ of the difference (the card's σ and the rigid fit's own typical error, ``RIGID_FIT_STD``, in
+quadrature), the network is off its domain and each σ becomes the larger of the card's, the
+difference and the rigid fit's typical error, with a warning; one session cannot say which of the
+two is wrong. Inside that, the card's σ stands (``extras["off_domain"]`` says which).
 """
 from __future__ import annotations
 
@@ -25,7 +35,12 @@ from scipy.spatial.transform import Rotation
 from hapticalign.core import Estimate, Pose, Press
 from hapticalign.errors import ConfigError, InputError
 from hapticalign.models.estimators import Estimator, validate_presses
-from hapticalign.models.network import inputs, recipes
+from hapticalign.models.network import canonical, inputs, recipes
+
+# The rigid fit's typical error per internal {W} axis on field-noise sessions (m, deg): geometric's
+# RMSE on held-out desk placements, 13.6 mm and 2.9° (docs/benchmarks.md, bench accuracy), over √3.
+RIGID_FIT_STD = (0.0079, 1.7)
+OFF_DOMAIN_Z = 3.0
 
 # A package of its own, found like the schemas: importlib.resources, in a checkout and a wheel alike.
 SHIPPED_DIR = Path(str(resources.files("hapticalign.models.shipped")))
@@ -123,11 +138,32 @@ class NetworkEstimator(Estimator):
         pos, rot = self.estimate_batch(hmd[None], tip[None], pen[None], quat[None], np.array([len(presses)]))
         if not np.all(np.isfinite(pos)):
             raise InputError("network output is not finite for these presses")
+        pos_std, rot_std, off = self.sigma_off_domain(pos[0], rot[0], hmd, tip, pen, quat)
+        if off:
+            warnings.append(off)
         return Estimate(
             pose=Pose(rot[0], pos[0]),
             method=self.name,
-            position_std_m=self.position_std_m,
-            rotation_std_deg=self.rotation_std_deg,
+            position_std_m=pos_std,
+            rotation_std_deg=rot_std,
             warnings=warnings,
-            extras={"model": self.model_path.name, "model_sha256": self.card["sha256"], "recipe": self.recipe},
+            extras={"model": self.model_path.name, "model_sha256": self.card["sha256"], "recipe": self.recipe,
+                    "off_domain": bool(off)},
         )
+
+    def sigma_off_domain(self, position_W, r_W_D: Rotation, hmd, tip, pen, quat):
+        """Per-axis σ (m, deg; internal {W}) and a warning ("" inside the network's domain).
+
+        Rotation difference: the left rotation vector of R_net·R_fitᵀ, in {W} as the σ is.
+        """
+        card_p, card_r = np.asarray(self.position_std_m, dtype=float), np.asarray(self.rotation_std_deg, dtype=float)
+        r_fit, t_fit, _, _ = canonical.gn_fit(hmd[None], tip[None], pen[None], quat[None], np.array([len(tip)]))
+        d_pos = np.abs(np.asarray(position_W, dtype=float) - t_fit[0])
+        d_rot = np.abs(np.degrees((r_W_D * Rotation.from_matrix(r_fit[0]).inv()).as_rotvec()))
+        fit_p, fit_r = RIGID_FIT_STD
+        if not (np.all(np.isfinite(d_pos)) and np.all(np.isfinite(d_rot))) or not (
+                np.any(d_pos > OFF_DOMAIN_Z * np.hypot(card_p, fit_p)) or np.any(d_rot > OFF_DOMAIN_Z * np.hypot(card_r, fit_r))):
+            return card_p, card_r, ""
+        why = (f"the network's pose differs from a rigid fit of the same presses by {np.linalg.norm(d_pos) * 1000:.1f} mm / "
+               f"{np.linalg.norm(d_rot):.1f}° (beyond 3σ): these presses are unlike its training; σ raised to cover it")
+        return np.fmax.reduce([card_p, d_pos, np.full(3, fit_p)]), np.fmax.reduce([card_r, d_rot, np.full(3, fit_r)]), why
