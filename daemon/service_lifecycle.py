@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import logging
 import os
+import time
+import uuid
 from collections import deque
 from pathlib import Path
 
@@ -39,6 +41,15 @@ def state_dir(cfg) -> Path:
     if env:
         return Path(env.split(":")[0])
     return Path(cfg.recording.dir)
+
+
+def check_recording_path(recording_dir, station: str, calibration_session_id: str) -> Path:
+    """``<recording_dir>/checks/<station>-<calibration session>-check-<UTC time>-<random>.mcap``: a
+    name of its own per file, as a session's is. Check numbers start again at 1 after a restart (a
+    new drift watch on the restored pose), so they cannot name a file: the writer never overwrites
+    one, and a repeated name would lose that check press's recording."""
+    stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime()) + "-" + uuid.uuid4().hex[:6]
+    return Path(recording_dir) / "checks" / f"{station}-{calibration_session_id}-check-{stamp}.mcap"
 
 
 class LifecycleMixin:
@@ -241,7 +252,7 @@ class LifecycleMixin:
         calibration it checks is its ``session_id``; replay refuses it by name."""
         sid = (self.life.record or {}).get("session_id") or "restored"
         first = (self.drift.checks if self.drift is not None else 0) + 1
-        self._check_file = Path(self.cfg.recording.dir) / "checks" / f"{self.cfg.station}-{sid}-check{first:04d}.mcap"
+        self._check_file = check_recording_path(self.cfg.recording.dir, self.cfg.station, sid)
         meta = session_metadata(self.cfg, mode="check", log_time_offset_ns=self._wall_offset,
                                 model_sha256=self.model_sha256 or "", method=self.cfg.session.method,
                                 session_id=sid, first_check=first)

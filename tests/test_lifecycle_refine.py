@@ -144,3 +144,14 @@ def test_check_presses_refine_the_pose_across_a_replug_and_a_move_is_still_flagg
         client.close()
         if daemon.proc.poll() is None:
             assert daemon.terminate() == 0, daemon.log_text()[-3000:]
+
+
+def test_check_recordings_never_share_a_name_across_a_restart(tmp_path):
+    """Check numbers start again at 1 on a restored pose, and the writer never overwrites a file: each
+    check recording gets a name of its own, so the first check after a restart is recorded too."""
+    from hapticalign.daemon.service_lifecycle import check_recording_path
+
+    a = check_recording_path(tmp_path, "lab1", "20261220T010000-abcdef")
+    b = check_recording_path(tmp_path, "lab1", "20261220T010000-abcdef")
+    assert a != b and a.parent == b.parent == tmp_path / "checks"
+    assert a.name.startswith("lab1-20261220T010000-abcdef-check-") and a.suffix == ".mcap"
