@@ -68,7 +68,8 @@ class CalibrationLife:
             est, station=rec.get("station", self.station), session_id=rec.get("session_id", ""),
             mcap_path=rec.get("mcap_path"), world_convention=rec.get("world_convention", "openxr"),
             world_id=rec.get("world_id"), user=rec.get("user"), unix_time_ns=int(rec.get("unix_time_ns", unix_time_ns)),
-            model_sha256=rec.get("model_sha256"), n_presses=n_presses, reference=reference, check_presses=check_presses)
+            model_sha256=rec.get("model_sha256"), n_presses=n_presses, reference=reference, check_presses=check_presses,
+            session_presses=rec.get("session_presses"), offset_prior=rec.get("offset_prior"))
         self.saved_path = None
 
     def reference(self) -> Estimate | None:

@@ -6,7 +6,8 @@ world convention still publishes it right; its covariance (6×6 over δθ rad, �
 and σ; residuals (m) and outliers; method and model sha256; session id and MCAP path; the world
 convention it was published in, the headset's ``world_id`` it was made in, the user id and the
 wall-clock time (ns since 1970); for a pose refined by check presses, how many
-(``refined_by_checks``), those presses and the session's own pose (``reference``). A ``sha256`` over the rest of the content tells a damaged file
+(``refined_by_checks``), those presses and the session's own pose (``reference``); the session's
+presses and offset prior, so refinement goes on after a restart. A ``sha256`` over the rest of the content tells a damaged file
 from a good one; ``format`` and ``station`` tell a foreign one, ``frame_contract`` one written
 under another frame contract (docs/conventions.md).
 
@@ -71,12 +72,15 @@ def _pose_fields(est: Estimate) -> dict:
 
 def make_record(est: Estimate, *, station: str, session_id: str, mcap_path: str | None, world_convention: str,
                 world_id: str | None, user: str | None, unix_time_ns: int, model_sha256: str | None,
-                n_presses: int, reference: Estimate | None = None, check_presses=()) -> dict:
+                n_presses: int, reference: Estimate | None = None, check_presses=(),
+                session_presses: list | None = None, offset_prior: dict | None = None) -> dict:
     """The file's content for one final estimate ``est`` (internal {W}); see the module doc. A pose
     refined by check presses (daemon/check_refine.py) also holds the session's own pose the drift
     watch keeps as its ``reference`` and the ``check_presses`` folded in ((check number, Press)
     pairs; stored as ``Press.to_json``, internal {W}, with ``check``: the number), ``n_presses``
-    counting them too."""
+    counting them too. ``session_presses`` (``Press.to_json`` dicts) and ``offset_prior``
+    (``{"mean_m", "std_m"}``, the session's fingertip-offset prior, {P}) let a restarted daemon go
+    on refining: the session's presses refit with its own prior."""
     extras = est.extras or {}
     cov = None if est.covariance is None else np.asarray(est.covariance, dtype=float).reshape(6, 6).tolist()
     refined = {} if reference is None else {
@@ -108,6 +112,9 @@ def make_record(est: Estimate, *, station: str, session_id: str, mcap_path: str 
         "fingertip_offset_std_m": _floats(extras.get("fingertip_offset_std_m")),
         "variance_factor": None if extras.get("variance_factor") is None else float(extras["variance_factor"]),
         **refined,
+        **({} if session_presses is None else {"session_presses": list(session_presses)}),
+        **({} if offset_prior is None else {"offset_prior": {"mean_m": _floats(offset_prior["mean_m"]),
+                                                             "std_m": _floats(offset_prior["std_m"])}}),
     }
     return {**body, "sha256": _digest(body)}
 

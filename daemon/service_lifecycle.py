@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hapticalign.core import Estimate
+from hapticalign.core import Estimate, press_from_json
+from hapticalign.errors import InputError
 from hapticalign.daemon import grip_profile, payloads
 from hapticalign.daemon.calibration_life import CalibrationLife
 from hapticalign.daemon.check_refine import CheckRefiner
@@ -60,6 +61,7 @@ class LifecycleMixin:
         self._tracker = self.cfg.drift.tracker()
         self._checks: deque = deque()        # check presses waiting for their samples
         self._check_file: Path | None = None  # the open recording of the check presses in ``_checks``
+        self._carried_checks: list = []      # (check number, Press) folded in before a restart, in the refiner's base
         self._final_to_store = None          # (estimate, session id) published, not yet written
         self._world_seen: str | None = None
         self.user: str | None = self.cfg.session.user or None
@@ -82,7 +84,39 @@ class LifecycleMixin:
         with self._lock:
             self.calibration = est
             self.drift = DriftWatch(self.life.reference(), tracker=self._tracker)   # the session's own pose
+        self.refiner = self._restored_refiner()
         self._life_apply()
+
+    def _restored_refiner(self) -> CheckRefiner | None:
+        """Refinement goes on after a restart: the stored session presses and the check presses
+        already folded in are the new refiner's base, refit with the session's stored offset prior.
+        None (the pose is watched, not refined) for a file without them or made by another method."""
+        rec = self.life.record or {}
+        est = self._estimator
+        prior = rec.get("offset_prior")
+        if (not self.cfg.drift.refine or not rec.get("session_presses") or rec.get("method") != est.name
+                or hasattr(est, "o_prior") != (prior is not None)):
+            return None
+        try:
+            base = [press_from_json(p, i) for i, p in enumerate(rec["session_presses"])]
+            carried = [(int(c["check"]), press_from_json({k: v for k, v in c.items() if k != "check"}, i))
+                       for i, c in enumerate(rec.get("check_presses") or [])]
+            mean, std = (None, None) if prior is None else (np.asarray(prior["mean_m"], float), np.asarray(prior["std_m"], float))
+        except (InputError, KeyError, TypeError, ValueError) as exc:
+            log.warning("stored calibration: its presses cannot be read back (%s); it is watched, not refined", exc)
+            return None
+
+        def estimate(presses):
+            if mean is None:
+                return est.estimate(presses)
+            kept = (est.o_prior, est.o_std)
+            est.o_prior, est.o_std = mean, std
+            try:
+                return est.estimate(presses)
+            finally:
+                est.o_prior, est.o_std = kept
+        self._carried_checks = carried
+        return CheckRefiner(base + [p for _, p in carried], estimate, confirm=self.cfg.drift.confirm_checks)
 
     def _life_message(self, est: Estimate) -> dict:
         now = self._now()
@@ -116,14 +150,17 @@ class LifecycleMixin:
         world, restart the drift watch; ``msg`` gets the lifecycle fields. No file I/O here: the
         pose goes out first, ``_life_store`` writes it after."""
         now = self._now()
+        presses = list(self.core.session.presses)
+        est_now = self._estimator
         self.life.finished(
             est, station=self.cfg.station, session_id=msg.get("session_id", ""),
             mcap_path=(self.recording.status() or {}).get("path"), world_convention=self.cfg.xr.world_convention,
             user=self._session_user, unix_time_ns=self._unix(now), model_sha256=msg.get("model_sha256"),
-            n_presses=int(msg.get("n_presses", 0)))
+            n_presses=int(msg.get("n_presses", 0)), session_presses=[p.to_json() for p in presses],
+            offset_prior={"mean_m": est_now.o_prior, "std_m": est_now.o_std} if hasattr(est_now, "o_prior") else None)
         self.drift = DriftWatch(est, tracker=self._tracker)
         self._checks.clear()
-        presses = list(self.core.session.presses)
+        self._carried_checks = []
         self.refiner = (CheckRefiner(presses, self._session_estimator(), confirm=self.cfg.drift.confirm_checks)
                         if self.cfg.drift.refine else None)
         self._final_to_store = (est, msg.get("session_id", ""), presses)
@@ -161,6 +198,7 @@ class LifecycleMixin:
         self.life.forget()
         self.drift = None
         self.refiner = None
+        self._carried_checks = []
         self._checks.clear()
         self._close_check_recording()
 
@@ -237,8 +275,12 @@ class LifecycleMixin:
     # ------------------------------------------------------------------ check presses
     def _life_check_press(self, trig) -> bool:
         """A button-1 press outside a session: True when it is taken as a check press."""
+        # A restored pose waiting for the headset to confirm its world takes check presses too (judged
+        # once their samples are in, and only if the world is then confirmed): a press in the second
+        # after a restart must not start a new calibration over the one that lives on.
         if (not self.cfg.session.check_presses or self.drift is None or self.drift.alarm
-                or not self.life.usable() or self.session.state == "collecting"):
+                or not (self.life.usable() or self.life.world_state() == "unconfirmed")
+                or self.session.state == "collecting"):
             return False
         self._checks.append(trig)
         if self._check_file is None:
@@ -275,7 +317,10 @@ class LifecycleMixin:
                 continue
             rec = {"check": True, "index": self.drift.checks + 1, **result.to_json()}
             r = None
-            if not result.accepted:
+            if result.accepted and not self.life.usable():
+                rec["judged"] = False
+                log.info("check press not judged: the calibration's world is %s", self.life.world_state())
+            elif not result.accepted:
                 log.info("check press rejected (%s): %s", result.reason, result.detail)
             else:
                 r = self.drift.check(result.press)
@@ -299,7 +344,10 @@ class LifecycleMixin:
         """A pose refined by check presses (daemon/check_refine.py): published as the current
         calibration (``refined_by_checks``), stored; the drift watch keeps its reference."""
         ref = self.life.reference()
-        self.life.refined(est, reference=ref, check_presses=self.refiner.folded,
+        # check numbers restart at 1 with a restored pose's watch: this run's go on after the carried ones
+        after = max((k for k, _ in self._carried_checks), default=0)
+        folded = self._carried_checks + [(after + k, p) for k, p in self.refiner.folded]
+        self.life.refined(est, reference=ref, check_presses=folded,
                           n_presses=len(self.refiner.session) + self.refiner.n, unix_time_ns=self._unix(self._now()))
         with self._lock:
             self.calibration = est

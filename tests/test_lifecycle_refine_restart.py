@@ -1,0 +1,88 @@
+"""Refinement goes on after a restart: the simulated Touch on a real pty, the headset on real zenoh,
+the daemon as a process SIGKILLed mid-use, the stored file read back as JSON.
+
+Eight session presses, then check presses until the pose is refined by one; SIGKILL; the restarted
+daemon restores the refined pose and, as check presses go on, folds in more of them on top of the
+ones it carried over, numbered after them; the pose stays within 1 cm and 3σ of the simulated truth and
+explains every press it comes from."""
+import json
+import signal
+import uuid
+
+import numpy as np
+import pytest
+
+from daemon_scene import DaemonProcess, XrFeeder, until
+from physics import assert_pose_explains_presses
+from hapticalign.core import pose_error
+from hapticalign.daemon.payloads import pose_from_message
+from hapticalign.sim_devices.physical import NoiseProfile
+from hapticalign.sim_devices.physical.scenario import Scenario
+from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
+from hapticalign.sim_devices.touch import SimTouch
+from hapticalign.zenoh_config import loopback_endpoint
+from test_daemon_integration import TOUCH_HZ, Listener, wait_ready
+
+pytestmark = pytest.mark.timeout(240)
+
+
+def _refined(client, more_than):
+    return next((m for _, m in reversed(client.msgs["base_pose"]) if m.get("refined_by_checks", 0) > more_than), None)
+
+
+def test_refinement_goes_on_after_a_sigkill_from_the_stored_presses(tmp_path):
+    sc = Scenario(21, n_presses=30, noise=NoiseProfile.low(), move_s=(0.5, 0.8))
+    ep, link = loopback_endpoint(), tmp_path / "touch"
+    timeline = Timeline(sc.duration_s)
+    view = TimelineScenario(sc, timeline, 0)
+    touch = SimTouch(view, rate_hz=TOUCH_HZ, clock="monotonic", loop=False, link=str(link))
+    station = "k" + uuid.uuid4().hex[:8]
+    prefix = f"hapticalign/{station}"
+    toml = "[session]\nfinish_count = 8\n"
+    daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, toml=toml)
+    client = Listener(ep, prefix)
+    feeder = None
+    stored = tmp_path / "records" / "calibration.json"
+    try:
+        touch.start()
+        view.origin_ns = touch.started_ns
+        feeder = XrFeeder(sc, prefix, ep, timeline=timeline, world_id="anchor-K", run_on=True).start()
+        wait_ready(client, daemon)
+        assert client.get("cmd/start")[0]
+        timeline.release()
+        first = until(lambda: _refined(client, 0), sc.duration_s, "a pose refined by a check press")
+        before = until(lambda: (lambda r: r if r.get("refined_by_checks", 0) >= first["refined_by_checks"] else None)(
+            json.loads(stored.read_text()) if stored.exists() else {}), 5, "the refined calibration stored")
+        assert len(before["session_presses"]) == 8 and before["offset_prior"] is not None
+
+        daemon.proc.send_signal(signal.SIGKILL)
+        daemon.proc.wait(5)
+        daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, toml=toml)
+        carried = before["refined_by_checks"]
+        later = until(lambda: _refined(client, carried), sc.duration_s, "a pose refined further after the restart")
+        assert later["session_id"] == first["session_id"] and later["final"] and not later["stale"]
+        assert later["n_presses"] == 8 + later["refined_by_checks"]
+
+        rec = until(lambda: (lambda r: r if r.get("refined_by_checks", 0) >= later["refined_by_checks"] else None)(
+            json.loads(stored.read_text())), 5, "the further refined calibration stored")
+        numbers = [p["check"] for p in rec["check_presses"]]
+        assert numbers[:carried] == [p["check"] for p in before["check_presses"]], "the carried presses kept"
+        assert numbers == sorted(set(numbers)) and len(numbers) > carried, numbers
+        # the reference stays the session's own pose across the restart
+        assert rec["reference"] == before["reference"]
+        # physics: the pose explains every press it comes from, and is within 5 mm of the truth
+        presses = rec["session_presses"] + [{k: v for k, v in p.items() if k != "check"} for p in rec["check_presses"]]
+        assert len(presses) == rec["n_presses"]
+        assert_pose_explains_presses(later, presses, median_mm=6.0, max_mm=15.0)
+        err = pose_error(pose_from_message(later, convention="openxr"), sc.truth)[0]
+        err_openxr = np.array([-err[1], err[2], -err[0]])   # internal x fwd, y left, z up → OpenXR x right, y up, z back
+        assert np.linalg.norm(err) < 0.010 and np.all(np.abs(err_openxr) < 3 * np.asarray(later["position_std_m"])), err
+        # the check presses of both runs are recorded, each run's in files of its own
+        assert len(list((tmp_path / "records" / "checks").glob("*.mcap"))) >= 2
+    finally:
+        if feeder is not None:
+            feeder.stop()
+        touch.stop()
+        client.close()
+        if daemon.proc.poll() is None:
+            assert daemon.terminate() == 0, daemon.log_text()[-3000:]
