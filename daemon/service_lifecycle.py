@@ -64,6 +64,7 @@ class LifecycleMixin:
         self._carried_checks: list = []      # (check number, Press) folded in before a restart, in the refiner's base
         self._final_to_store = None          # (estimate, session id) published, not yet written
         self._world_seen: str | None = None
+        self._hmd_without_world = False      # an HMD sample came without a world_id: this headset never confirms one
         self.user: str | None = self.cfg.session.user or None
         self._session_user: str | None = None
         self._default_prior = None        # the estimator's own offset prior (or fixed grip), while a profile's is in use
@@ -277,10 +278,11 @@ class LifecycleMixin:
         """A button-1 press outside a session: True when it is taken as a check press."""
         # A restored pose waiting for the headset to confirm its world takes check presses too (judged
         # once their samples are in, and only if the world is then confirmed): a press in the second
-        # after a restart must not start a new calibration over the one that lives on.
+        # after a restart must not start a new calibration over the one that lives on. Not from a
+        # headset that sends no world_id: it never will, and its presses must start sessions again.
+        waiting = self.life.world_state() == "unconfirmed" and not self._hmd_without_world
         if (not self.cfg.session.check_presses or self.drift is None or self.drift.alarm
-                or not (self.life.usable() or self.life.world_state() == "unconfirmed")
-                or self.session.state == "collecting"):
+                or not (self.life.usable() or waiting) or self.session.state == "collecting"):
             return False
         self._checks.append(trig)
         if self._check_file is None:

@@ -119,8 +119,11 @@ class XrInputMixin:
             if err is not None:
                 self._on_malformed(key, err, len(data), now)
                 return
-            if stream == "hmd" and ws.world_id != self._world_seen:
-                self._life_world(ws.world_id)
+            if stream == "hmd":
+                if ws.world_id != self._world_seen:
+                    self._life_world(ws.world_id)
+                elif ws.world_id is None:
+                    self._hmd_without_world = True
             err = buf.add(ws) if buf is not None else None
             self._record(topic, ws, now)   # a clock outlier too: a replay judges it again as it was judged here
             if err is not None:

@@ -12,7 +12,7 @@ import uuid
 import numpy as np
 import pytest
 
-from daemon_scene import DaemonProcess, XrFeeder, until
+from daemon_scene import DaemonProcess, XrFeeder, status_of, until
 from physics import assert_pose_explains_presses
 from hapticalign.core import pose_error
 from hapticalign.daemon.payloads import pose_from_message
@@ -79,6 +79,48 @@ def test_refinement_goes_on_after_a_sigkill_from_the_stored_presses(tmp_path):
         assert np.linalg.norm(err) < 0.010 and np.all(np.abs(err_openxr) < 3 * np.asarray(later["position_std_m"])), err
         # the check presses of both runs are recorded, each run's in files of its own
         assert len(list((tmp_path / "records" / "checks").glob("*.mcap"))) >= 2
+    finally:
+        if feeder is not None:
+            feeder.stop()
+        touch.stop()
+        client.close()
+        if daemon.proc.poll() is None:
+            assert daemon.terminate() == 0, daemon.log_text()[-3000:]
+
+
+def test_a_headset_that_sends_no_world_id_starts_a_session_on_a_restored_pose(tmp_path):
+    """A restored pose waits for its headset to confirm the world, and meanwhile button 1 is a check
+    press; but a headset whose HMD samples carry no world_id never confirms one, so its presses must
+    start a calibration session as before, not be held as check presses for ever."""
+    from hapticalign.core import Estimate, Pose
+    from hapticalign.daemon import calibration_store
+
+    sc = Scenario(23, n_presses=4, noise=NoiseProfile.low(), move_s=(0.5, 0.8))
+    ep, link = loopback_endpoint(), tmp_path / "touch"
+    station = "n" + uuid.uuid4().hex[:8]
+    prefix = f"hapticalign/{station}"
+    stored = Estimate(pose=Pose.from_quat([0.5, 0.0, -0.3], [0.0, 0.0, 0.0, 1.0]), method="geometric",
+                      position_std_m=np.full(3, 0.005), rotation_std_deg=np.full(3, 1.0))
+    (tmp_path / "records").mkdir()
+    calibration_store.save(tmp_path / "records", calibration_store.make_record(
+        stored, station=station, session_id="20261219T120000-aaaaaa", mcap_path=None, world_convention="openxr",
+        world_id="anchor-old", user=None, unix_time_ns=1_766_000_000_000_000_000, model_sha256=None, n_presses=8))
+    timeline = Timeline(sc.duration_s)
+    view = TimelineScenario(sc, timeline, 0)
+    touch = SimTouch(view, rate_hz=TOUCH_HZ, clock="monotonic", loop=False, link=str(link))
+    daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station)
+    client = Listener(ep, prefix)
+    feeder = None
+    try:
+        touch.start()
+        view.origin_ns = touch.started_ns
+        feeder = XrFeeder(sc, prefix, ep, timeline=timeline, world_id=None, run_on=True).start()
+        wait_ready(client, daemon)
+        timeline.release()
+        st = until(lambda: (lambda s: s if s.get("session_id") not in (None, "20261219T120000-aaaaaa")
+                            and s["presses"]["accepted"] >= 1 else None)(status_of(client)), sc.duration_s, "a new session")
+        assert st["state"] == "collecting" and st["calibration"]["world"] == "unconfirmed"
+        assert (st.get("drift") or {}).get("checks", 0) == 0
     finally:
         if feeder is not None:
             feeder.stop()
