@@ -91,25 +91,25 @@ class LifecycleMixin:
     def _restored_refiner(self) -> CheckRefiner | None:
         """Refinement goes on after a restart: the stored session presses and the check presses
         already folded in are the new refiner's base, refit with the session's stored offset prior.
-        None (the pose is watched, not refined) for a file without them or made by another method."""
+        None (the pose is watched, not refined) for a file without them, or not made by ``geometric``."""
         rec = self.life.record or {}
         est = self._estimator
         prior = rec.get("offset_prior")
+        # geometric only: its session settings are the offset prior, which the file keeps; deterministic's
+        # grip and the network's inputs are not, and a refit without them would not be the session's
         if (not self.cfg.drift.refine or not rec.get("session_presses") or rec.get("method") != est.name
-                or hasattr(est, "o_prior") != (prior is not None)):
+                or not hasattr(est, "o_prior") or prior is None):
             return None
         try:
             base = [press_from_json(p, i) for i, p in enumerate(rec["session_presses"])]
             carried = [(int(c["check"]), press_from_json({k: v for k, v in c.items() if k != "check"}, i))
                        for i, c in enumerate(rec.get("check_presses") or [])]
-            mean, std = (None, None) if prior is None else (np.asarray(prior["mean_m"], float), np.asarray(prior["std_m"], float))
+            mean, std = np.asarray(prior["mean_m"], float), np.asarray(prior["std_m"], float)
         except (InputError, KeyError, TypeError, ValueError) as exc:
             log.warning("stored calibration: its presses cannot be read back (%s); it is watched, not refined", exc)
             return None
 
         def estimate(presses):
-            if mean is None:
-                return est.estimate(presses)
             kept = (est.o_prior, est.o_std)
             est.o_prior, est.o_std = mean, std
             try:
