@@ -5,7 +5,6 @@ One calibration in world ``anchor-A`` with check presses after it; SIGKILL; a ne
 it once the headset confirms its world; the XR app restarts in a new world (stale), restores its
 anchor (valid), the Touch is unplugged and plugged in again (still valid, drift watch on)."""
 import json
-import signal
 import time
 import uuid
 
@@ -24,6 +23,7 @@ from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.touch import SimTouch
+from lifecycle_rig import LifecycleRig
 from test_daemon_commands import Resting
 from test_daemon_integration import TOUCH_HZ, Listener, wait_ready
 
@@ -38,25 +38,13 @@ def _connected(client):
 def test_stored_restored_after_sigkill_bound_to_its_world_and_kept_across_a_replug(tmp_path):
     # 11 presses, finish at 8: presses 9-11 come after the calibration, as check presses
     sc = Scenario(9, n_presses=11, noise=NoiseProfile.low(), move_s=(0.5, 0.8))
-    ep, link = loopback_endpoint(), tmp_path / "touch"
-    timeline = Timeline(sc.duration_s)
-    view = TimelineScenario(sc, timeline, 0)
-    touch = SimTouch(view, rate_hz=TOUCH_HZ, clock="monotonic", loop=False, link=str(link))
-    station = "l" + uuid.uuid4().hex[:8]
-    prefix = f"hapticalign/{station}"
-    toml = "[session]\nfinish_count = 8\n"
-    daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, toml=toml)
-    client = Listener(ep, prefix)
-    feeder = None
-    stored = tmp_path / "records" / "calibration.json"
+    rig = LifecycleRig(tmp_path, sc, letter="l", world_id="anchor-A", toml="[session]\nfinish_count = 8\n")
+    client, stored, station = rig.client, rig.stored, rig.station
     try:
-        touch.start()
-        view.origin_ns = touch.started_ns
-        feeder = XrFeeder(sc, prefix, ep, timeline=timeline, world_id="anchor-A", run_on=True).start()
-        wait_ready(client, daemon)
+        rig.start()
         ok, _ = client.get("cmd/start", payload=json.dumps({"user": "ada"}))
         assert ok
-        timeline.release()
+        rig.timeline.release()
         until(lambda: any(m["final"] for _, m in client.msgs["base_pose"]), sc.duration_s + 10, "the final pose")
         final = next(m for _, m in client.msgs["base_pose"] if m["final"])
         assert final["restored"] is False and final["stale"] is False and final["world_id"] == "anchor-A"
@@ -83,11 +71,9 @@ def test_stored_restored_after_sigkill_bound_to_its_world_and_kept_across_a_repl
         assert min(st["grip_profile"]["std_m"]) >= 0.0015 and np.allclose(st["grip_profile"]["mean_m"], grip["mean_m"])
 
         # SIGKILL mid-use: nothing is finished, the file is what it was
-        daemon.proc.send_signal(signal.SIGKILL)
-        daemon.proc.wait(5)
-        feeder.world_id = None          # the headset does not say its world for a while
+        rig.feeder.world_id = None          # the headset does not say its world for a while (set before the kill)
         n_before = len(client.msgs["base_pose"])
-        daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, toml=toml)
+        rig.sigkill_and_restart()
         st = until(lambda: _connected(client), 20, "the restart")
         cal = st["calibration"]
         assert st["calibrated"] and cal["restored"] and cal["world"] == "unconfirmed" and not cal["stale"]
@@ -97,7 +83,7 @@ def test_stored_restored_after_sigkill_bound_to_its_world_and_kept_across_a_repl
         time.sleep(0.5)
         assert len(client.msgs["base_pose"]) == n_before, "published before its world was confirmed"
         # the headset says anchor-A: the stored pose is published again, as it was
-        feeder.world_id = "anchor-A"
+        rig.feeder.world_id = "anchor-A"
         until(lambda: len(client.msgs["base_pose"]) > n_before, 5, "the restored pose")
         restored = client.msgs["base_pose"][-1][1]
         jsonschema.validate(restored, payloads.schema("base_pose"))
@@ -114,7 +100,7 @@ def test_stored_restored_after_sigkill_bound_to_its_world_and_kept_across_a_repl
 
         # the XR app restarts without its anchor: a new world, the pose is stale
         n_before = len(client.msgs["base_pose"])
-        feeder.world_id = "app-session-2"
+        rig.feeder.world_id = "app-session-2"
         until(lambda: len(client.msgs["base_pose"]) > n_before, 5, "the withdrawal")
         assert client.msgs["base_pose"][-1][1]["stale"] is True
         st = status_of(client)
@@ -128,24 +114,19 @@ def test_stored_restored_after_sigkill_bound_to_its_world_and_kept_across_a_repl
         time.sleep(0.5)
         assert len(client.msgs["stylus"]) == n_stylus, "the stylus is still projected with a stale pose"
         # the app restores its anchor: the same world, valid again
-        feeder.world_id = "anchor-A"
+        rig.feeder.world_id = "anchor-A"
         until(lambda: client.get("base_pose")[0], 5, "the pose back")
 
         # unplug the Touch and plug it in again: the same world, the pose and the drift watch stay
-        touch.stop()
+        rig.unplug()
         until(lambda: status_of(client) and not status_of(client)["device"]["connected"], 10, "the unplug")
-        touch = SimTouch(Resting(), rate_hz=TOUCH_HZ, clock="monotonic", link=str(link)).start()
+        rig.plug(Resting())
         st = until(lambda: _connected(client), 15, "the replug")
         assert st["calibrated"] and st["calibration"]["world"] == "valid" and st["drift"] is not None
         ok, q = client.get("base_pose")
         assert ok and np.allclose(q["position"], final["position"], atol=1e-12)
     finally:
-        if feeder is not None:
-            feeder.stop()
-        touch.stop()
-        client.close()
-        if daemon.proc.poll() is None:
-            assert daemon.terminate() == 0, daemon.log_text()[-3000:]
+        rig.close()
 
 
 @pytest.mark.parametrize("content, words", [

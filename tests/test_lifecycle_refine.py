@@ -7,14 +7,13 @@ again (the same scene goes on: the same world), the check presses go on counting
 once the pose has been refined by two, the Touch is moved 3 cm (the headset's fingertips land
 3 cm off for the same stylus motion): the alarm comes, and no press after the move is in the pose."""
 import json
-import signal
 import time
-import uuid
 
 import numpy as np
 import pytest
 
-from daemon_scene import DaemonProcess, XrFeeder, status_of, until
+from daemon_scene import status_of, until
+from lifecycle_rig import LifecycleRig
 from physics import accepted_presses, assert_pose_explains_presses
 from hapticalign.core import pose_error
 from hapticalign.daemon.payloads import pose_from_message
@@ -23,10 +22,6 @@ from hapticalign.errors import RecordingError
 from hapticalign.recording.reader import read_recording
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
-from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
-from hapticalign.sim_devices.touch import SimTouch
-from hapticalign.zenoh_config import loopback_endpoint
-from test_daemon_integration import TOUCH_HZ, Listener, wait_ready
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -37,24 +32,12 @@ def _checks(client, n):
 
 def test_check_presses_refine_the_pose_across_a_replug_and_a_move_is_still_flagged(tmp_path):
     sc = Scenario(14, n_presses=22, noise=NoiseProfile.low(), move_s=(0.6, 0.9))
-    ep, link = loopback_endpoint(), tmp_path / "touch"
-    timeline = Timeline(sc.duration_s)
-    view = TimelineScenario(sc, timeline, 0)
-    touch = SimTouch(view, rate_hz=TOUCH_HZ, clock="monotonic", loop=False, link=str(link))
-    station = "r" + uuid.uuid4().hex[:8]
-    prefix = f"hapticalign/{station}"
-    toml = "[session]\nfinish_count = 8\n"
-    daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, toml=toml)
-    client = Listener(ep, prefix)
-    feeder = None
-    stored = tmp_path / "records" / "calibration.json"
+    rig = LifecycleRig(tmp_path, sc, letter="r", world_id="anchor-R", toml="[session]\nfinish_count = 8\n")
+    client, stored = rig.client, rig.stored
     try:
-        touch.start()
-        view.origin_ns = touch.started_ns
-        feeder = XrFeeder(sc, prefix, ep, timeline=timeline, world_id="anchor-R", run_on=True).start()
-        wait_ready(client, daemon)
+        rig.start()
         assert client.get("cmd/start")[0]
-        timeline.release()
+        rig.timeline.release()
         final = until(lambda: next((m for _, m in client.msgs["base_pose"] if m["final"]), None), sc.duration_s, "the final pose")
         assert final["refined_by_checks"] == 0 and final["n_presses"] == 8
         session_rec = until(lambda: (lambda r: r if r.get("session_id") == final["session_id"] else None)(
@@ -62,12 +45,9 @@ def test_check_presses_refine_the_pose_across_a_replug_and_a_move_is_still_flagg
 
         # unplug after three check presses, plug in again: the same scene, the same world
         until(lambda: _checks(client, 3), sc.duration_s, "three check presses")
-        touch.stop()
+        rig.unplug()
         until(lambda: (lambda s: s and not s["device"]["connected"])(status_of(client)), 10, "the unplug")
-        view = TimelineScenario(sc, timeline, 0)      # the same scene goes on, on its timeline
-        touch = SimTouch(view, rate_hz=TOUCH_HZ, clock="monotonic", loop=False, link=str(link))
-        touch.start()
-        view.origin_ns = touch.started_ns
+        rig.plug()      # the same scene goes on, on its timeline
         st = until(lambda: (lambda s: s if s and s["device"]["connected"] else None)(status_of(client)), 15, "the replug")
         assert st["calibration"]["world"] == "valid" and st["drift"] is not None and not st["drift"]["alarm"]
         n_checks = st["drift"]["checks"]
@@ -80,7 +60,7 @@ def test_check_presses_refine_the_pose_across_a_replug_and_a_move_is_still_flagg
         assert refined["final"] and refined["session_id"] == final["session_id"] and not refined["stale"]
         assert refined["n_presses"] == 8 + refined["refined_by_checks"]
         assert refined["position"] != final["position"]
-        feeder.device_moved_m = np.array([0.0, 0.03, 0.0])
+        rig.feeder.device_moved_m = np.array([0.0, 0.03, 0.0])
         moved_from = st["drift"]["checks"] + 1      # the first check press that can be off
 
         st = until(lambda: (lambda s: s if (s.get("drift") or {}).get("alarm") else None)(status_of(client)),
@@ -129,21 +109,14 @@ def test_check_presses_refine_the_pose_across_a_replug_and_a_move_is_still_flagg
         assert np.linalg.norm(pose_error(pose_from_message(last, convention="openxr"), sc.truth)[0]) < 0.005
 
         # SIGKILL, restart: the refined pose comes back as it was stored
-        daemon.proc.send_signal(signal.SIGKILL)
-        daemon.proc.wait(5)
         n_before = len(client.msgs["base_pose"])
-        daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, toml=toml)
+        rig.sigkill_and_restart()
         until(lambda: len(client.msgs["base_pose"]) > n_before, 20, "the restored pose")
         back = client.msgs["base_pose"][-1][1]
         assert back["restored"] and back["refined_by_checks"] == rec["refined_by_checks"]
         assert np.allclose(back["position"], last["position"], atol=1e-12)
     finally:
-        if feeder is not None:
-            feeder.stop()
-        touch.stop()
-        client.close()
-        if daemon.proc.poll() is None:
-            assert daemon.terminate() == 0, daemon.log_text()[-3000:]
+        rig.close()
 
 
 def test_check_recordings_never_share_a_name_across_a_restart(tmp_path):

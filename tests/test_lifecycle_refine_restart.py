@@ -6,22 +6,17 @@ daemon restores the refined pose and, as check presses go on, folds in more of t
 ones it carried over, numbered after them; the pose stays within 1 cm and 3σ of the simulated truth and
 explains every press it comes from."""
 import json
-import signal
-import uuid
 
 import numpy as np
 import pytest
 
-from daemon_scene import DaemonProcess, XrFeeder, status_of, until
+from daemon_scene import status_of, until
+from lifecycle_rig import LifecycleRig
 from physics import assert_pose_explains_presses
 from hapticalign.core import pose_error
 from hapticalign.daemon.payloads import pose_from_message
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
-from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
-from hapticalign.sim_devices.touch import SimTouch
-from hapticalign.zenoh_config import loopback_endpoint
-from test_daemon_integration import TOUCH_HZ, Listener, wait_ready
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -32,32 +27,18 @@ def _refined(client, more_than):
 
 def test_refinement_goes_on_after_a_sigkill_from_the_stored_presses(tmp_path):
     sc = Scenario(21, n_presses=30, noise=NoiseProfile.low(), move_s=(0.5, 0.8))
-    ep, link = loopback_endpoint(), tmp_path / "touch"
-    timeline = Timeline(sc.duration_s)
-    view = TimelineScenario(sc, timeline, 0)
-    touch = SimTouch(view, rate_hz=TOUCH_HZ, clock="monotonic", loop=False, link=str(link))
-    station = "k" + uuid.uuid4().hex[:8]
-    prefix = f"hapticalign/{station}"
-    toml = "[session]\nfinish_count = 8\n"
-    daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, toml=toml)
-    client = Listener(ep, prefix)
-    feeder = None
-    stored = tmp_path / "records" / "calibration.json"
+    rig = LifecycleRig(tmp_path, sc, letter="k", world_id="anchor-K", toml="[session]\nfinish_count = 8\n")
+    client, stored = rig.client, rig.stored
     try:
-        touch.start()
-        view.origin_ns = touch.started_ns
-        feeder = XrFeeder(sc, prefix, ep, timeline=timeline, world_id="anchor-K", run_on=True).start()
-        wait_ready(client, daemon)
+        rig.start()
         assert client.get("cmd/start")[0]
-        timeline.release()
+        rig.timeline.release()
         first = until(lambda: _refined(client, 0), sc.duration_s, "a pose refined by a check press")
         before = until(lambda: (lambda r: r if r.get("refined_by_checks", 0) >= first["refined_by_checks"] else None)(
             json.loads(stored.read_text()) if stored.exists() else {}), 5, "the refined calibration stored")
         assert len(before["session_presses"]) == 8 and before["offset_prior"] is not None
 
-        daemon.proc.send_signal(signal.SIGKILL)
-        daemon.proc.wait(5)
-        daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, toml=toml)
+        rig.sigkill_and_restart()
         carried = before["refined_by_checks"]
         later = until(lambda: _refined(client, carried), sc.duration_s, "a pose refined further after the restart")
         assert later["session_id"] == first["session_id"] and later["final"] and not later["stale"]
@@ -80,12 +61,7 @@ def test_refinement_goes_on_after_a_sigkill_from_the_stored_presses(tmp_path):
         # the check presses of both runs are recorded, each run's in files of its own
         assert len(list((tmp_path / "records" / "checks").glob("*.mcap"))) >= 2
     finally:
-        if feeder is not None:
-            feeder.stop()
-        touch.stop()
-        client.close()
-        if daemon.proc.poll() is None:
-            assert daemon.terminate() == 0, daemon.log_text()[-3000:]
+        rig.close()
 
 
 def test_a_headset_that_sends_no_world_id_starts_a_session_on_a_restored_pose(tmp_path):
@@ -96,35 +72,20 @@ def test_a_headset_that_sends_no_world_id_starts_a_session_on_a_restored_pose(tm
     from hapticalign.daemon import calibration_store
 
     sc = Scenario(23, n_presses=4, noise=NoiseProfile.low(), move_s=(0.5, 0.8))
-    ep, link = loopback_endpoint(), tmp_path / "touch"
-    station = "n" + uuid.uuid4().hex[:8]
-    prefix = f"hapticalign/{station}"
+    rig = LifecycleRig(tmp_path, sc, letter="n", world_id=None)
+    station, client = rig.station, rig.client
     stored = Estimate(pose=Pose.from_quat([0.5, 0.0, -0.3], [0.0, 0.0, 0.0, 1.0]), method="geometric",
                       position_std_m=np.full(3, 0.005), rotation_std_deg=np.full(3, 1.0))
     (tmp_path / "records").mkdir()
     calibration_store.save(tmp_path / "records", calibration_store.make_record(
         stored, station=station, session_id="20261219T120000-aaaaaa", mcap_path=None, world_convention="openxr",
         world_id="anchor-old", user=None, unix_time_ns=1_766_000_000_000_000_000, model_sha256=None, n_presses=8))
-    timeline = Timeline(sc.duration_s)
-    view = TimelineScenario(sc, timeline, 0)
-    touch = SimTouch(view, rate_hz=TOUCH_HZ, clock="monotonic", loop=False, link=str(link))
-    daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station)
-    client = Listener(ep, prefix)
-    feeder = None
     try:
-        touch.start()
-        view.origin_ns = touch.started_ns
-        feeder = XrFeeder(sc, prefix, ep, timeline=timeline, world_id=None, run_on=True).start()
-        wait_ready(client, daemon)
-        timeline.release()
+        rig.start()
+        rig.timeline.release()
         st = until(lambda: (lambda s: s if s.get("session_id") not in (None, "20261219T120000-aaaaaa")
                             and s["presses"]["accepted"] >= 1 else None)(status_of(client)), sc.duration_s, "a new session")
         assert st["state"] == "collecting" and st["calibration"]["world"] == "unconfirmed"
         assert (st.get("drift") or {}).get("checks", 0) == 0
     finally:
-        if feeder is not None:
-            feeder.stop()
-        touch.stop()
-        client.close()
-        if daemon.proc.poll() is None:
-            assert daemon.terminate() == 0, daemon.log_text()[-3000:]
+        rig.close()
