@@ -50,7 +50,8 @@ def test_refinement_goes_on_after_a_sigkill_from_the_stored_presses(tmp_path):
         assert numbers[:carried] == [p["check"] for p in before["check_presses"]], "the carried presses kept"
         assert numbers == sorted(set(numbers)) and len(numbers) > carried, numbers
         # the reference stays the session's own pose across the restart
-        assert rec["reference"] == before["reference"]
+        for key in ("position", "orientation"):   # to the last bits: the pose goes through a quaternion normalisation
+            assert np.allclose(rec["reference"][key], before["reference"][key], atol=1e-12), key
         # physics: the pose explains every press it comes from, and is within 5 mm of the truth
         presses = rec["session_presses"] + [{k: v for k, v in p.items() if k != "check"} for p in rec["check_presses"]]
         assert len(presses) == rec["n_presses"]
