@@ -20,8 +20,8 @@ from hapticalign.drivers.events import ButtonEdge, ButtonEvent, ConnectionEvent
 from hapticalign.drivers.history import StylusHistory
 from hapticalign.drivers.url import open_device
 from hapticalign.errors import DeviceError, DevicePermissionError
-from hapticalign.drivers.listeners import Listeners
-from hapticalign.threads import named_thread, raise_priority
+from hapticalign.drivers.reader_thread import ReaderThread
+from hapticalign.threads import raise_priority
 
 log = logging.getLogger("hapticalign.drivers")
 
@@ -30,7 +30,7 @@ DECODER_COUNTERS = ("frames", "crc_failures", "resyncs", "bytes_skipped", "inval
 BUTTONS = (1, 2)
 
 
-class DeviceReader(Listeners):
+class DeviceReader(ReaderThread):
     """Reads ``url`` on a thread. ``start()``/``stop()`` (idempotent) or use as a context manager.
 
     ``debounce_ms``: a button level must hold this long (device time) before its edge is reported;
@@ -46,8 +46,7 @@ class DeviceReader(Listeners):
                  reconnect_backoff: tuple = (0.1, 2.0), stall_s: float = 1.0, expected_rate_hz: float = 1000.0,
                  poll_s: float = 0.05, open_options: dict | None = None,
                  device_factory: Callable[..., StylusDevice] | None = None, report_edges: bool = False) -> None:
-        super().__init__()
-        self.url = url
+        super().__init__(url)
         self.debounce_ns = int(debounce_ms * 1e6)
         self.backoff_min, self.backoff_max = float(reconnect_backoff[0]), float(reconnect_backoff[1])
         self.stall_ns = int(stall_s * 1e9)
@@ -64,10 +63,7 @@ class DeviceReader(Listeners):
         self._rate_end = self._rate_n = self._rate_last = 0
         self._rate_hint = expected_rate_hz
         self._stats_lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self._dev: StylusDevice | None = None
-        self._connected = False
         self._connected_since = 0
         self._connected_total_ns = 0
         self._closed_counters = {k: 0 for k in DECODER_COUNTERS}
@@ -85,30 +81,9 @@ class DeviceReader(Listeners):
         self._candidate: dict[int, StylusState | None] = {b: None for b in BUTTONS}
         self._steady = 0  # buttons of the previous state
 
-    # -- lifecycle ---------------------------------------------------------------------------
-    def start(self) -> "DeviceReader":
-        if self._thread is None:
-            self._stop.clear()
-            self._thread = named_thread(self._run, f"device-reader {self.url}", "ha-reader")
-            self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        t, self._thread = self._thread, None
-        if t is not None:
-            t.join(timeout=2.0)
+    # -- lifecycle (start / stop / with: ReaderThread) ---------------------------------------
+    def _after_join(self) -> None:
         self._close("stopped")
-
-    def __enter__(self) -> "DeviceReader":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    @property
-    def connected(self) -> bool:
-        return self._connected
 
     def wait_connected(self, timeout: float) -> bool:
         deadline = time.monotonic() + timeout

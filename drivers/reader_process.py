@@ -30,8 +30,7 @@ import numpy as np
 
 from hapticalign.drivers.decoded_state import DecodedStylusState, rotation_cm
 from hapticalign.drivers.events import ButtonEdge, ButtonEvent, ConnectionEvent
-from hapticalign.drivers.listeners import Listeners
-from hapticalign.threads import named_thread
+from hapticalign.drivers.reader_thread import ReaderThread
 
 log = logging.getLogger("hapticalign.drivers")
 
@@ -59,23 +58,22 @@ def _unpack_state(body: bytes, offset: int = 0) -> DecodedStylusState:
 
 # ----------------------------------------------------------------------------- the host's side
 
-class ProcessReader(Listeners):
+class ProcessReader(ReaderThread):
     """``DeviceReader``'s interface (listeners, start/stop, connected, latest, stats, frame_age_s,
     ``nice``, ``report_edges``) over a reader in a child process. ``reader_options`` go to the
     child's ``DeviceReader`` (JSON-able: ``debounce_ms``, ``reconnect_backoff``, ``open_options``)."""
 
+    thread_label = "device-reader-pipe"
+    join_timeout_s = 3.0
+
     def __init__(self, url: str, **reader_options) -> None:
-        super().__init__()
-        self.url = url
+        super().__init__(url)
         self.options = reader_options
         self.report_edges = False
         self.nice: int | None = None
         self.priority = "unchanged"
         self.last_error = ""
         self._proc: subprocess.Popen | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
-        self._connected = False
         self._last_state = None
         self.last_frame_ns = 0
         self._awaiting_since = 0
@@ -83,30 +81,9 @@ class ProcessReader(Listeners):
         self._stats: dict = {}
         self.restarts = 0
 
-    # -- lifecycle
-    def start(self) -> "ProcessReader":
-        if self._thread is None:
-            self._stop.clear()
-            self._thread = named_thread(self._run, f"device-reader-pipe {self.url}", "ha-reader")
-            self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
+    # -- lifecycle (start / stop / with: ReaderThread)
+    def _before_join(self) -> None:
         self._end_child()
-        t, self._thread = self._thread, None
-        if t is not None:
-            t.join(timeout=3.0)
-
-    def __enter__(self) -> "ProcessReader":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    @property
-    def connected(self) -> bool:
-        return self._connected
 
     def latest(self):
         return self._last_state
