@@ -108,16 +108,9 @@ class LifecycleMixin:
         except (InputError, KeyError, TypeError, ValueError) as exc:
             log.warning("stored calibration: its presses cannot be read back (%s); it is watched, not refined", exc)
             return None
-
-        def estimate(presses):
-            kept = (est.o_prior, est.o_std)
-            est.o_prior, est.o_std = mean, std
-            try:
-                return est.estimate(presses)
-            finally:
-                est.o_prior, est.o_std = kept
         self._carried_checks = carried
-        return CheckRefiner(base + [p for _, p in carried], estimate, confirm=self.cfg.drift.confirm_checks)
+        return CheckRefiner(base + [p for _, p in carried], self._estimator_with({"o_prior": mean, "o_std": std}),
+                            confirm=self.cfg.drift.confirm_checks)
 
     def _life_message(self, est: Estimate) -> dict:
         now = self._now()
@@ -171,11 +164,16 @@ class LifecycleMixin:
         """The estimator as this session ran it: its offset prior or fixed grip (the user's profile)
         kept, so a refit by check presses uses them even after another user's session started."""
         est = self._estimator
-        kept = {k: getattr(est, k) for k in _SESSION_ATTRS if hasattr(est, k)}
+        return self._estimator_with({k: getattr(est, k) for k in _SESSION_ATTRS if hasattr(est, k)})
+
+    def _estimator_with(self, settings: dict):
+        """``estimate(presses)`` by the daemon's estimator with ``settings`` (attribute → value) in
+        force for that call only; whatever it had before is put back."""
+        est = self._estimator
 
         def estimate(presses):
-            now = {k: getattr(est, k) for k in kept}
-            for k, v in kept.items():
+            now = {k: getattr(est, k) for k in settings}
+            for k, v in settings.items():
                 setattr(est, k, v)
             try:
                 return est.estimate(presses)
