@@ -11,7 +11,6 @@ from scipy.spatial.transform import Rotation
 from hapticalign.daemon import grip_profile
 from hapticalign.models.estimators import get_estimator
 from hapticalign.models.estimators.geometric_model import _Session
-from hapticalign.models.estimators.noise import FingertipNoiseModel
 from hapticalign.models.estimators.noise_scales import NoiseFactors
 from hapticalign.sim_devices.physical import NoiseProfile, simulate_press_session
 
@@ -119,19 +118,27 @@ def _direct_chi2(s: _Session, raw, j, prior_r, prior_j, kept) -> float:
     return float(np.sum((b + a @ x) ** 2))
 
 
-def test_subset_chi2_from_one_fit_equals_each_subset_fitted_alone():
-    # a guard beside the white-noise test below: the fast path against its definition
-    rng = np.random.default_rng(31)
-    sim = simulate_press_session(rng, noise=NoiseProfile.named("field"), n_presses=9, gross_errors=2)
+SUBSETS = [tuple(range(9)), (0, 1, 2, 3, 4, 5, 6, 7), (1, 2, 4, 5, 7, 8), (0, 2, 3, 5, 6, 8)]
+
+
+def _linearised_field_session(rng, gross_errors: int):
+    """A simulated 9-press field session linearised at the fit's start: (session, raw residuals, J,
+    prior residuals, prior J), the noise scales set to (2, 0.5, 1.5)."""
+    sim = simulate_press_session(rng, noise=NoiseProfile.named("field"), n_presses=9, gross_errors=gross_errors)
     est = get_estimator("geometric")
     s = _Session(sim.presses, est.noise, est.o_prior, est.o_std)
     s.set_scales(2.0, 0.5, 1.5)
     state, _ = est._start(s)
     raw, j = s.raw_linearisation(state)
     prior_r, prior_j = s.prior_rows(state)
+    return s, raw, j, prior_r, prior_j
+
+
+def test_subset_chi2_from_one_fit_equals_each_subset_fitted_alone():
+    # a guard beside the white-noise test below: the fast path against its definition
+    s, raw, j, prior_r, prior_j = _linearised_field_session(np.random.default_rng(31), gross_errors=2)
     scores = s.subset_scorer(raw, j, prior_r, prior_j)
-    subsets = [tuple(range(9)), (0, 1, 2, 3, 4, 5, 6, 7), (1, 2, 4, 5, 7, 8), (0, 2, 3, 5, 6, 8)]
-    for kept in subsets:
+    for kept in SUBSETS:
         got = scores(np.array([kept]))[0]
         assert got == pytest.approx(_direct_chi2(s, raw, j, prior_r, prior_j, list(kept)), rel=1e-9)
 
@@ -142,16 +149,10 @@ def test_subset_chi2_on_white_noise_has_the_chi2_distributions_mean_and_variance
     truth x₀ the test chose. Fitted, a subset of m presses leaves χ² with 3m + 3 − 9 degrees of
     freedom (3 rows per press, 3 prior rows, 9 parameters): mean k, variance 2k."""
     rng = np.random.default_rng(32)
-    sim = simulate_press_session(rng, noise=NoiseProfile.named("field"), n_presses=9)
-    est = get_estimator("geometric")
-    s = _Session(sim.presses, est.noise, est.o_prior, est.o_std)
-    s.set_scales(2.0, 0.5, 1.5)
-    state, _ = est._start(s)
-    _, j = s.raw_linearisation(state)
-    _, prior_j = s.prior_rows(state)
+    s, _, j, _, prior_j = _linearised_field_session(rng, gross_errors=0)
     lower = np.linalg.cholesky(s.cov)
     x0 = np.concatenate([[0.02, -0.01, 0.03], [0.01, 0.02, -0.005], [0.002, -0.003, 0.004]])
-    subsets = [tuple(range(9)), (0, 1, 2, 3, 4, 5, 6, 7), (1, 2, 4, 5, 7, 8), (0, 2, 3, 5, 6, 8)]
+    subsets = SUBSETS
     draws = 3000
     got = np.empty((draws, len(subsets)))
     for i in range(draws):

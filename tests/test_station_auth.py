@@ -17,6 +17,7 @@ import zenoh
 
 from hapticalign.daemon.keys import generate
 from hapticalign.zenoh_config import build_config, free_tcp_port, loopback_endpoint
+from tests.driver_support import wait_for
 from tests.service_support import Client, Daemon
 
 pytestmark = pytest.mark.timeout(120)
@@ -42,15 +43,6 @@ def station(tmp_path):
 
 def _cli(*args):
     return subprocess.run([sys.executable, "-m", "hapticalign", *args], capture_output=True, text=True, timeout=60)
-
-
-def _wait(pred, timeout=15.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.1)
-    return False
 
 
 def _open_when_up(path, proc, timeout=30.0):
@@ -96,7 +88,7 @@ def test_unauthenticated_peer_can_neither_command_nor_inject(station, tmp_path):
     got = {"base_pose": [], "stylus": [], "status": []}
     subs = [xr.declare_subscriber(f"hapticalign/lab1/{k}", lambda s, k=k: got[k].append(s.payload.to_bytes())) for k in got]
     try:
-        assert _wait(lambda: got["status"], 20), "the authorised client never received status"
+        assert wait_for(lambda: got["status"], 20), "the authorised client never received status"
         st = json.loads(got["status"][-1])
         assert st["zenoh"] == {"authenticated": True, "access_control": True, "how": "usrpwd"}
 
@@ -147,7 +139,7 @@ def test_unauthenticated_peer_can_neither_command_nor_inject(station, tmp_path):
         reply = json.loads(r.stdout)
         assert reply["ok"] and reply["state"] == "collecting"
         xr.put("hapticalign/lab1/xr/hmd", b"not json")     # refused by the schema, so counted: it arrived
-        assert _wait(lambda: json.loads(got["status"][-1])["malformed"]["total"] >= 1)
+        assert wait_for(lambda: json.loads(got["status"][-1])["malformed"]["total"] >= 1, 15)
         r = _cli("status", "--station", "lab1", "--zenoh-config", client_file, "--json")
         assert r.returncode == 0 and json.loads(r.stdout)["state"] == "collecting", r.stderr
         # what an XR app also needs through the access control: the daemon's liveliness, the base_pose queryable
@@ -171,7 +163,7 @@ def test_a_daemon_without_keys_says_it_is_unauthenticated(tmp_path):
         c = Client(ep, d.prefix)
         st = c.wait_status(lambda s: True, 20, proc=d.proc)
         assert st["zenoh"]["authenticated"] is False and st["zenoh"]["how"] == "none"
-        assert _wait(lambda: "WITHOUT authentication" in d.log_text())
+        assert wait_for(lambda: "WITHOUT authentication" in d.log_text(), 15)
         from hapticalign.daemon.supervisor import status_line
 
         assert "ZENOH UNAUTHENTICATED" in status_line(st)
