@@ -33,7 +33,7 @@ from hapticalign.daemon.config import DaemonConfig, apply_overrides, check
 from hapticalign.daemon.replay_report import PressOutcome, ReplayReport, Tolerance, estimate_json
 from hapticalign.daemon.station import Captured, CommandDone, Published, StationCore
 from hapticalign.errors import ConfigError, RecordingError
-from hapticalign.models.estimators import get_estimator
+from hapticalign.models.estimators import TRACKER_METHODS, get_estimator
 from hapticalign.recording.reader import Recording, read_recording
 from hapticalign.recording.topics import sample_from_json, state_from_json
 
@@ -192,7 +192,7 @@ def replay(rec: Recording, *, estimator=None, method: str | None = None, model: 
     name = method or recorded_method
     if estimator is None:
         opts = {"model": model} if model else {}
-        if name in ("geometric", "deterministic"):
+        if name in TRACKER_METHODS:
             opts["tracker"] = cfg.session.tracker      # the tracker model the session was configured with
         estimator = get_estimator(name, **opts)
 

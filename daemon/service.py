@@ -42,7 +42,7 @@ from hapticalign.zenoh_config import UNAUTHENTICATED_WARNING, build_config, secu
 from hapticalign.drivers.events import ButtonEdge
 from hapticalign.drivers.decoded_state import fill_quats, rotation_cm
 from hapticalign.errors import ConfigError, HapticAlignError
-from hapticalign.models.estimators import get_estimator
+from hapticalign.models.estimators import TRACKER_METHODS, get_estimator
 from hapticalign.recording.topics import (PREROLL_TOPICS, TOPICS, XR_TOPICS, LazyPose, button_json, connection_json,
                                          sample_json, state_json, state_quat)
 from hapticalign.threads import named_thread
@@ -152,7 +152,7 @@ class Daemon(LifecycleMixin, XrInputMixin, QueryMixin, StatusMixin, SessionOutpu
         if self._estimator is None:
             method = self.cfg.session.method
             self._estimator = get_estimator(method, **({"tracker": self.cfg.session.tracker}
-                                                       if method in ("geometric", "deterministic") else {}))
+                                                       if method in TRACKER_METHODS else {}))
         card = getattr(self._estimator, "card", None)
         self.model_sha256 = getattr(self._estimator, "model_sha256", None) or (card.get("sha256") if isinstance(card, dict) else None)
         if self._reader is None:

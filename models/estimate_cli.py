@@ -30,7 +30,7 @@ import numpy as np
 from hapticalign import conventions
 from hapticalign.core import Press, press_from_json
 from hapticalign.errors import ConfigError, EstimationError, HapticAlignError, InputError
-from hapticalign.models.estimators import get_estimator
+from hapticalign.models.estimators import TRACKER_METHODS, get_estimator
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -166,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     options = {} if args.model is None else {"model": args.model}
     if args.tracker is not None:
-        if args.method not in ("geometric", "deterministic"):
+        if args.method not in TRACKER_METHODS:
             print(f"hapticalign estimate: error: method {args.method!r} takes no --tracker", file=sys.stderr)
             return 2
         options["tracker"] = args.tracker

@@ -24,11 +24,16 @@ from hapticalign.models.estimators.geometric import GeometricEstimator
 register("deterministic", DeterministicEstimator)
 register("geometric", GeometricEstimator)
 
+# The methods that take ``tracker=`` (a named tracker model, noise.TRACKER_MODELS): the ones that
+# model the fingertip's error. The network's σ comes from its card instead.
+TRACKER_METHODS = ("deterministic", "geometric")
+
 __all__ = [
     "Estimator",
     "DeterministicEstimator",
     "GeometricEstimator",
     "FingertipNoiseModel",
+    "TRACKER_METHODS",
     "available_methods",
     "fisher_bound",
     "get_estimator",
