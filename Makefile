@@ -21,6 +21,7 @@ demo: $(STAMP)
 	$(VENV)/bin/hapticalign demo
 
 test: $(STAMP)
+	bash tests/provision.sh
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
