@@ -1,7 +1,7 @@
 """``hapticalign bench drivers``: the driver layer's targets, measured (issue 3).
 
 1. 1 kHz over a real pty for ``--seconds`` (default 60): the simulated Touch runs in its own
-   process (``hapticalign sim touch --pty --clock monotonic --precompute --write-log``), so this
+   process (``hapticalign sim touch --pty --clock monotonic --write-log``), so this
    process's CPU time is the decode cost: lost frames (sequence gaps on a clean link, with the
    emitter's own skips shown apart), decode CPU as % of one core, and frame written → state
    available p50/p99/max (the emitter logs the monotonic time after each write; the clock is
@@ -97,7 +97,7 @@ def bench_pty(seconds: float, rate: float, seed: int, baseline_s: float = 0.0, r
         link = os.path.join(tmp, "touch")
         log_path = os.path.join(tmp, "writes.npy")
         cmd = [sys.executable, "-m", "hapticalign", "sim", "touch", "--pty", "--link", link, "--rate", str(rate),
-               "--seed", str(seed), "--clock", "monotonic", "--seconds", str(seconds + 30), "--precompute",
+               "--seed", str(seed), "--clock", "monotonic", "--seconds", str(seconds + 30),
                "--write-log", log_path, "--stats-json"]
         sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:

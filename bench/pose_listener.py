@@ -17,6 +17,7 @@ import threading
 import time
 
 from hapticalign.zenoh_config import build_config
+from hapticalign.threads import SignalEvent
 
 
 def main(argv=None) -> int:
@@ -27,7 +28,7 @@ def main(argv=None) -> int:
     ap.add_argument("--key", required=True, help="the base_pose key")
     ap.add_argument("--out", required=True, help="JSON-lines file to write")
     args = ap.parse_args(argv)
-    stop = threading.Event()
+    stop = SignalEvent()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
     with open(args.out, "a", encoding="utf-8") as out, zenoh.open(build_config(connect=[args.connect])) as session:

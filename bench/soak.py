@@ -54,10 +54,6 @@ from hapticalign.sim_devices.scene import Scene
 from hapticalign.zenoh_config import build_config
 
 FAULTS = ("unplug", "zenoh", "flood", "sigkill", "xr_restart") + NEW_FAULTS
-# The simulated Touch's writer thread runs at this nice value (where allowed): it stands for a device
-# that keeps its own time; starved by the bench's own load (the flood sender, on 2 cores) it fell
-# 287 ms behind and dropped the frames itself (its max_late_ms shows in each calibration's record).
-TOUCH_NICE = -15
 # Faults that lose stylus frames by design (the port is gone, the process killed): not in the totals.
 _LOSSY = ("unplug", "sigkill", "frozen")
 
@@ -170,7 +166,6 @@ class Soak:
         finals_before = len(self.monitor.finals())
         scene = Scene(sc, self.xr_session, prefix=self.prefix, link=self.link, publish_truth=False,
                       touch_rate_hz=self.touch_hz, seed=self.seed)
-        scene.touch.nice = TOUCH_NICE
         if self._xr_offset_ns is None:
             self._xr_offset_ns, self._xr_world = scene.headset.source_offset_ns, scene.headset.world_id
         resets_before = None

@@ -19,13 +19,14 @@ FLOOD_N = 10_000
 
 ROUTER_CODE = """
 import json, signal, sys, threading, zenoh
+from hapticalign.threads import SignalEvent
 c = zenoh.Config()
 c.insert_json5("mode", '"router"')
 c.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:" + sys.argv[1]]))
 c.insert_json5("scouting/multicast/enabled", "false")
 s = zenoh.open(c)
 print("ready", flush=True)
-stop = threading.Event()
+stop = SignalEvent()
 signal.signal(signal.SIGTERM, lambda *a: stop.set())
 stop.wait()
 s.close()

@@ -4,11 +4,11 @@ from __future__ import annotations
 import logging
 import signal
 import sys
-import threading
 import time
 from pathlib import Path
 
 from hapticalign.errors import ConfigError
+from hapticalign.threads import SignalEvent
 
 
 # --- `hapticalign collect` -----------------------------------------------------------------------
@@ -52,7 +52,7 @@ def run(args) -> int:
         flags["station"] = args.station
     cfg = load_config(args.config, flags=flags)
     path = Path(args.out or Path(cfg.recording.dir) / f"collect-{cfg.station}-{time.strftime('%Y%m%dT%H%M%S')}.mcap")
-    stop = threading.Event()
+    stop = SignalEvent()
     signal.signal(signal.SIGTERM, lambda *a: stop.set())
     signal.signal(signal.SIGINT, lambda *a: stop.set())
     col = Collector(cfg, path).start()

@@ -12,9 +12,9 @@ import argparse
 import logging
 import signal
 import sys
-import threading
 
 from hapticalign.daemon.config import load_config, to_toml
+from hapticalign.threads import SignalEvent
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -67,7 +67,7 @@ def run(args) -> int:
     from hapticalign.daemon.supervisor import Supervisor
 
     log = logging.getLogger("hapticalign.daemon")
-    stop, hup = threading.Event(), threading.Event()
+    stop, hup = SignalEvent(), SignalEvent()
 
     def on_signal(signum, frame):
         (hup if signum == signal.SIGHUP else stop).set()

@@ -200,6 +200,54 @@ def encode_hid_report(frame: Frame) -> bytes:
     return body + bytes(HID_REPORT_SIZE - len(body))
 
 
+def _frame_dtype(content: int, hid: bool) -> np.dtype:
+    """The whole frame as one little-endian record: sync (stream) or report id (HID), header,
+    payload as in the module docstring, CRC, and the HID report's zero padding."""
+    fields = [("id", "u1")] if hid else [("sync", "S2")]
+    fields += [("version", "u1"), ("length", "u1"), ("content", "u1"), ("buttons", "u1"), ("status", "u1"),
+               ("reserved", "u1"), ("sequence", "<u4"), ("device_time_ns", "<i8"), ("position_mm", "<f4", (3,)),
+               ("rotation_cm", "<f4", (9,))]
+    fields += [("angles", "<f4", (3 * bin(content).count("1"),))] if content else []
+    fields += [("crc", "<u4")]
+    size = (1 if hid else 2) + HEADER_SIZE - 2 + PAYLOAD_SIZES[content] + CRC_SIZE
+    if hid:
+        fields += [("pad", "V%d" % (HID_REPORT_SIZE - size))]
+    return np.dtype(fields)
+
+
+def encode_frames(sequences, device_times_ns, positions_mm, rotations_cm, buttons, status,
+                  joints_rad=None, gimbal_rad=None, hid: bool = False) -> list[bytes]:
+    """Many frames at once, byte for byte what ``encode_frame`` (or ``encode_hid_report``) makes
+    of each: arrays of N sequences, device times (ns), positions (N, 3) mm, column-major rotations
+    (N, 9), buttons, status, and optionally joint and gimbal angles (N, 3) rad. For an emitter at
+    1 kHz: one numpy fill and a CRC a frame instead of a struct pack and a Frame a frame."""
+    content = (CONTENT_JOINTS if joints_rad is not None else 0) | (CONTENT_GIMBAL if gimbal_rad is not None else 0)
+    dt = _frame_dtype(content, hid)
+    rec = np.zeros(len(sequences), dtype=dt)
+    if hid:
+        rec["id"] = HID_REPORT_ID
+    else:
+        rec["sync"] = SYNC
+    rec["version"], rec["length"], rec["content"] = VERSION, PAYLOAD_SIZES[content], content
+    rec["buttons"] = np.asarray(buttons, dtype=np.int64) & 0xFF
+    rec["status"] = np.asarray(status, dtype=np.int64) & 0xFF
+    rec["sequence"] = np.asarray(sequences, dtype=np.int64) & 0xFFFFFFFF
+    rec["device_time_ns"] = device_times_ns
+    rec["position_mm"] = positions_mm
+    rec["rotation_cm"] = rotations_cm
+    if content:
+        rec["angles"] = np.concatenate([a for a in (joints_rad, gimbal_rad) if a is not None], axis=1)
+    raw = rec.tobytes()
+    lead = 1 if hid else 2                  # the CRC covers version … payload: after the sync or the id
+    crc_at = dt.fields["crc"][1]
+    size = dt.itemsize
+    crc = np.fromiter((zlib.crc32(raw[i + lead:i + crc_at]) for i in range(0, len(raw), size)),
+                      dtype="<u4", count=len(rec))
+    rec["crc"] = crc
+    raw = rec.tobytes()
+    return [raw[i:i + size] for i in range(0, len(raw), size)]
+
+
 def decode_payload(payload, offset: int = 0, length: int | None = None) -> Frame:
     """Decode and validate a v1 payload (``length`` bytes at ``offset``); FrameError names what is wrong."""
     n = len(payload) - offset if length is None else length

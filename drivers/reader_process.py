@@ -31,6 +31,7 @@ import numpy as np
 from hapticalign.drivers.decoded_state import DecodedStylusState, rotation_cm
 from hapticalign.drivers.events import ButtonEdge, ButtonEvent, ConnectionEvent
 from hapticalign.drivers.reader_thread import ReaderThread
+from hapticalign.threads import SignalEvent
 
 log = logging.getLogger("hapticalign.drivers")
 
@@ -222,7 +223,7 @@ def _child(spec: dict) -> int:
         opts["reconnect_backoff"] = tuple(opts["reconnect_backoff"])
     reader = DeviceReader(spec["url"], ring_seconds=0, report_edges=bool(spec.get("report_edges")), **opts)
     reader.nice = spec.get("nice")
-    done = threading.Event()
+    done = SignalEvent()
     reader.add_listener(on_event)
     signal.signal(signal.SIGTERM, lambda *a: done.set())
     threading.Thread(target=lambda: (sys.stdin.buffer.read(), done.set()), daemon=True).start()

@@ -49,3 +49,54 @@ def raise_priority(nice: int) -> str:
     except (OSError, AttributeError) as exc:
         return f"nice {os.getpriority(os.PRIO_PROCESS, 0) if hasattr(os, 'getpriority') else '?'} " \
                f"(could not raise to {nice}: {getattr(exc, 'strerror', None) or exc})"
+
+
+class SignalEvent:
+    """A stop (or reload) flag that a signal handler may set: ``set``, ``is_set``, ``wait``, ``clear``.
+
+    ``threading.Event.set`` takes the Event's lock. A handler runs in the main thread between two
+    bytecodes, and when those fall inside that thread's own ``Event.wait`` while it holds the lock
+    (entering, or leaving after a timeout), ``set`` waits on a lock its own thread holds: the
+    process hangs for ever on SIGTERM. Here ``set`` takes no lock: it sets a flag and writes a
+    byte to a pipe that ``wait`` selects on.
+    """
+
+    def __init__(self) -> None:
+        import os
+
+        self._flag = False
+        self._r, self._w = os.pipe()
+        os.set_blocking(self._r, False)
+        os.set_blocking(self._w, False)
+
+    def set(self) -> None:
+        import os
+
+        self._flag = True
+        try:
+            os.write(self._w, b"x")
+        except (BlockingIOError, OSError):
+            pass    # the pipe already holds a wake-up, or is closed
+
+    def is_set(self) -> bool:
+        return self._flag
+
+    def clear(self) -> None:
+        import os
+
+        self._flag = False
+        try:
+            while os.read(self._r, 4096):
+                pass
+        except (BlockingIOError, OSError):
+            pass
+
+    def wait(self, timeout: float | None = None) -> bool:
+        import select
+
+        if not self._flag:
+            try:
+                select.select([self._r], [], [], timeout)
+            except InterruptedError:
+                pass
+        return self._flag

@@ -12,6 +12,10 @@ import math
 import threading
 import time
 
+import numpy as np
+
+from hapticalign.sim_devices.physical.ticks import TickSamples, sample_one_by_one
+
 
 class Timeline:
     """Maps host monotonic ns to scenario seconds; thread-safe."""
@@ -60,10 +64,6 @@ class Timeline:
         return (not self.loop) and r is not None and (host_ns - r) / 1e9 >= self.duration_s
 
 
-# Ticks further apart than this (s) mean the Touch skipped some: clicks in between get latched.
-SKIP_S = 0.005
-
-
 class TimelineScenario:
     """The Scenario as the simulated Touch sees it through a Timeline.
 
@@ -78,8 +78,6 @@ class TimelineScenario:
         self._timeline = timeline
         self.origin_ns = int(origin_ns)
         self._cache: dict = {}
-        self._prev_button_t: float | None = None
-        self._latched: dict[int, float] = {}  # button bit -> scenario time it is held until
 
     def _t(self, t_s: float) -> float:
         return self._timeline.scenario_time_s(self.origin_ns + int(round(t_s * 1e9)))
@@ -116,37 +114,32 @@ class TimelineScenario:
         return self._cached(name, t_s)
 
     def buttons(self, t_s: float) -> int:
-        """The button mask at Touch time ``t_s``, with clicks the simulator skipped over latched.
+        return int(self._cached("buttons", t_s))
 
-        When this process is starved the Touch skips ticks to stay on time; a 150 ms click can
-        fall entirely between two ticks it does evaluate. A real Touch's firmware never misses a
-        click for lack of host CPU, so a click that began since the last evaluated tick is
-        reported from now on, for its full length (the stylus is held still around a click).
-        """
-        t = self._t(t_s)
-        mask = int(self._cached("buttons", t_s))
-        prev, self._prev_button_t = self._prev_button_t, t
-        if prev is not None and t - prev > SKIP_S:
-            for bit, start, hold in self._clicks():
-                if prev < start <= t:
-                    self._latched[bit] = t + hold
-        for bit, until in list(self._latched.items()):
-            if t < until:
-                mask |= bit
-            else:
-                del self._latched[bit]
-        return mask
+    @property
+    def sampling_epoch(self) -> tuple:
+        """What the mapping from Touch time to scenario time depends on besides t: ticks sampled
+        ahead under another epoch (before release, or before ``origin_ns`` was set) are stale."""
+        return (self._timeline.release_ns, self.origin_ns)
 
-    def _clicks(self) -> list[tuple[int, float, float]]:
-        """(button bit, start s, length s) of every scripted click; empty if the scenario has none."""
-        hold = float(getattr(self._scenario, "button_hold_s", 0.0) or 0.0)
-        if hold <= 0:
-            return []
-        out = [(1, float(t), hold) for t in getattr(self._scenario, "press_times_s", ())]
-        end_tap = getattr(self._scenario, "end_tap_time_s", None)
-        if end_tap is not None:
-            out.append((2, float(end_tap), hold))
-        return out
+    def scenario_times_s(self, times_s) -> np.ndarray:
+        """``_t`` at many Touch times (s) at once."""
+        host = self.origin_ns + np.round(np.asarray(times_s, dtype=float) * 1e9).astype(np.int64)
+        r = self._timeline.release_ns
+        if r is None:
+            return np.zeros(len(host))
+        t = np.where(host <= r, 0.0, (host - r) / 1e9)
+        d = self._timeline.duration_s
+        return t % d if self._timeline.loop else np.minimum(t, d)
+
+    def sample_ticks(self, times_s, joints: bool = True) -> TickSamples:
+        """The wrapped scenario at the shared scenario time of many Touch times (s): batched where
+        it has ``sample_ticks``; else each distinct time once (frozen stretches are one time)."""
+        t = self.scenario_times_s(times_s)
+        distinct, index = np.unique(t, return_inverse=True)
+        inner = getattr(self._scenario, "sample_ticks", None)
+        rows = inner(distinct, joints) if inner is not None else sample_one_by_one(self._scenario, distinct, joints)
+        return rows.take(index)
 
     def joints(self, t_s: float):
         return self._cached("joints", t_s)

@@ -27,7 +27,6 @@ from __future__ import annotations
 import heapq
 import json
 import logging
-import threading
 import time
 import uuid
 
@@ -35,8 +34,10 @@ import numpy as np
 
 from hapticalign.core import Pose
 from hapticalign.sim_devices import xr_frames
-from hapticalign.sim_devices.worker import SimWorker
+from hapticalign.sim_devices.worker import SimWorker, sleep_until_due
+from hapticalign.sim_devices.xr_samples import MAX_AGE_S, SampleStream
 from hapticalign.errors import ConfigError
+from hapticalign.threads import SignalEvent
 
 log = logging.getLogger(__name__)
 
@@ -122,7 +123,9 @@ class SimHeadset(SimWorker):
         self.session = session
         self.prefix = prefix.rstrip("/")
         self.convention = convention
-        self.rng = np.random.default_rng(seed)
+        # one generator per stream, so each stream's draws do not depend on how the two interleave
+        self._rngs = {"hmd": np.random.default_rng([seed, 1]), "fingertip": np.random.default_rng([seed, 2])}
+        self._transport_rng = np.random.default_rng([seed, 3])
         default_hmd, default_hand = _rates(scenario)
         self.hmd_rate_hz = float(hmd_rate_hz or default_hmd)
         self.hand_rate_hz = float(hand_rate_hz or default_hand)
@@ -149,7 +152,8 @@ class SimHeadset(SimWorker):
         self._init_worker()
         self._pubs: dict = {}
         self._queryable = None
-        self.counts = {"hmd": 0, "fingertip": 0, "fingertip_untracked": 0, "truth": 0, "late_ms_max": 0.0}
+        self.counts = {"hmd": 0, "fingertip": 0, "fingertip_untracked": 0, "truth": 0, "late_ms_max": 0.0,
+                       "skipped": 0, "dropped_late": 0}
 
     # --- lifecycle -----------------------------------------------------------------------------
 
@@ -217,65 +221,83 @@ class SimHeadset(SimWorker):
         except Exception:
             log.exception("sim/truth query could not be answered")
 
-    def _sample(self, kind: str, host_ns: int, seq: int) -> tuple[bytes, bool]:
-        """(payload, untracked) for the sample captured at host monotonic ``host_ns``."""
-        t_s = self.timeline.scenario_time_s(host_ns)
+    def _measure(self, kind: str):
+        """The batched measurement of ``kind`` at host times (ns): positions, rotations, tracked."""
+        rng = self._rngs[kind]
+
+        def measure(host_ns: np.ndarray):
+            t = np.array([self.timeline.scenario_time_s(int(h)) for h in host_ns.tolist()])
+            if kind == "hmd":
+                pos, rot = self.scenario.measure_hmds_at(t, rng)
+                return pos, rot, np.ones(len(t), dtype=bool)
+            pos, rot, tracked = self.scenario.measure_fingertips_at(t, rng)
+            if self.device_bump is not None:
+                pos[t >= self.device_bump[0]] += self.device_bump[1]
+            return pos, rot, tracked
+
+        return measure
+
+    def _message(self, kind: str, seq: int, host_ns: int, position, quat, tracked: bool) -> bytes:
         t_ns = host_ns + self.source_offset_ns
         if kind == "hmd":
-            msg = pose_message(self.scenario.measure_hmd(t_s, self.rng), t_ns=t_ns, convention=self.convention, seq=seq,
-                               world_id=self.world_id)
+            msg = {"t_ns": t_ns, "position": position, "orientation": quat, "seq": seq}
+            if self.world_id is not None:
+                msg["world_id"] = self.world_id
+        elif tracked:
+            msg = {"t_ns": t_ns, "position": position, "orientation": quat, "tracked": True, "confidence": 1.0, "seq": seq}
         else:
-            pose, tracked = self.scenario.measure_fingertip(t_s, self.rng)
-            if tracked and self.device_bump is not None and t_s >= self.device_bump[0]:
-                pose = Pose(pose.rotation, pose.translation + self.device_bump[1])
-            msg = fingertip_message(pose, tracked, t_ns=t_ns, convention=self.convention, seq=seq)
-        return json.dumps(msg, separators=(",", ":")).encode(), not msg.get("tracked", True)
+            msg = fingertip_message(None, False, t_ns=t_ns, convention=self.convention, seq=seq)
+        return json.dumps(msg, separators=(",", ":")).encode()
 
     def _run(self) -> None:
-        periods = {"hmd": int(1e9 / self.hmd_rate_hz), "fingertip": int(1e9 / self.hand_rate_hz)}
-        if self.publish_truth:
-            periods["truth"] = int(TRUTH_PERIOD_S * 1e9)
         start = time.monotonic_ns()
-        next_capture = {k: start for k in periods}
-        seq = {k: 0 for k in periods}
-        last_publish = {k: 0 for k in periods}
-        outbox: list[tuple[int, int, str, bytes, bool]] = []  # (publish host ns, order, key, payload, untracked)
+        epoch = lambda: self.timeline.release_ns  # noqa: E731  (samples drawn before the release are redone)
+        streams = [SampleStream(kind, int(1e9 / rate), start, self._measure(kind), self.convention, epoch)
+                   for kind, rate in (("hmd", self.hmd_rate_hz), ("fingertip", self.hand_rate_hz))]
+        for st in streams:
+            st.prepare()
+        next_truth = start
+        last_publish = {st.kind: 0 for st in streams}
+        outbox: list[tuple[int, int, int, str, bytes, bool]] = []  # (publish ns, order, capture ns, key, payload, untracked)
         order = 0
         lo, hi = self.transport_delay_s
-        while not self._stop.is_set():
+        max_age_ns = int(MAX_AGE_S * 1e9)
+        stop = self._stop
+        while not stop.is_set():
             now = time.monotonic_ns()
-            for kind, due in next_capture.items():
-                while due <= now:
-                    if kind == "truth":
-                        payload, untracked = json.dumps(self.truth_message()).encode(), False
-                        publish_at = due
-                    else:
-                        payload, untracked = self._sample(kind, due, seq[kind])
-                        publish_at = due + int(self.rng.uniform(lo, hi) * 1e9)
+            for st in streams:
+                for seq, host, position, quat, tracked in st.due(now):
+                    payload = self._message(st.kind, seq, host, position, quat, tracked)
                     # keep capture order per stream: a later sample never overtakes an earlier one
-                    publish_at = max(publish_at, last_publish[kind])
-                    last_publish[kind] = publish_at
-                    heapq.heappush(outbox, (publish_at, order, kind, payload, untracked))
+                    publish_at = max(host + int(self._transport_rng.uniform(lo, hi) * 1e9), last_publish[st.kind])
+                    last_publish[st.kind] = publish_at
+                    heapq.heappush(outbox, (publish_at, order, host, st.kind, payload, not tracked))
                     order += 1
-                    seq[kind] += 1
-                    due += periods[kind]
-                next_capture[kind] = due
+            if self.publish_truth and next_truth <= now:
+                heapq.heappush(outbox, (now, order, now, "truth", json.dumps(self.truth_message()).encode(), False))
+                order += 1
+                next_truth = now + int(TRUTH_PERIOD_S * 1e9)
             now = time.monotonic_ns()
             while outbox and outbox[0][0] <= now:
-                publish_at, _, kind, payload, untracked = heapq.heappop(outbox)
+                publish_at, _, host, kind, payload, untracked = heapq.heappop(outbox)
+                if kind != "truth" and now - host > max_age_ns:
+                    self.counts["dropped_late"] += 1      # too old to be of use: a runtime drops it
+                    continue
                 try:
                     self._pubs[kind].put(payload)
                 except Exception as exc:  # session closing under us: stop quietly
-                    if not self._stop.is_set():
+                    if not stop.is_set():
                         log.error("sim xr: publish on %s failed: %s", kind, exc)
                     return
                 self.counts[kind] += 1
                 self.counts["fingertip_untracked"] += untracked
                 self.counts["late_ms_max"] = max(self.counts["late_ms_max"], (now - publish_at) / 1e6)
-            wake = min([*next_capture.values(), *(o[0] for o in outbox[:1])])
-            delay = (wake - time.monotonic_ns()) / 1e9
-            if delay > 0:
-                self._stop.wait(delay)
+            self.counts["skipped"] = sum(st.skipped for st in streams)
+            for st in streams:
+                st.prepare()
+            wake = min([st.next_due_ns() for st in streams] + [o[0] for o in outbox[:1]]
+                       + ([next_truth] if self.publish_truth else []))
+            sleep_until_due(stop, wake)
 
 
 # --- `hapticalign sim xr` ------------------------------------------------------------------------
@@ -338,11 +360,11 @@ def run(args) -> int:
     return 0
 
 
-def install_stop_signals() -> threading.Event:
-    """An Event set by SIGTERM or SIGINT, so a simulator ends cleanly under a supervisor or Ctrl-C."""
+def install_stop_signals() -> SignalEvent:
+    """A flag set by SIGTERM or SIGINT (hapticalign.threads.SignalEvent), so a simulator ends cleanly under a supervisor or Ctrl-C."""
     import signal
 
-    stop = threading.Event()
+    stop = SignalEvent()
 
     def handler(signum, frame):
         stop.set()

@@ -68,3 +68,16 @@ def app_pose(pose_scene: Pose, convention: str) -> tuple[list, list]:
     pos = openxr_position(pose_scene.translation).tolist()
     quat = openxr_rotation(pose_scene.rotation).as_quat().tolist()
     return (pos, quat) if convention == "openxr" else unity_from_openxr(pos, quat)
+
+
+def app_poses(positions_scene, rotations_scene: Rotation, convention: str) -> tuple[list, list]:
+    """``app_pose`` of N scene poses at once (positions (N, 3), N rotations): lists of positions
+    and of quaternions (x, y, z, w), as an app in ``convention`` sends them."""
+    if check_convention(convention) == "internal":
+        return np.asarray(positions_scene, dtype=float).tolist(), rotations_scene.as_quat().tolist()
+    pos = openxr_position(positions_scene)
+    quat = Rotation.from_matrix(_SCENE_TO_OPENXR @ rotations_scene.as_matrix()).as_quat()
+    if convention == "unity":
+        pos, quat = pos * np.array([1.0, 1.0, -1.0]), quat * np.array([-1.0, -1.0, 1.0, 1.0])
+    return pos.tolist(), quat.tolist()
+

@@ -2,7 +2,9 @@
 in another process on a real pty.
 
 The physical fact checked: the Touch numbers its frames +1 per servo tick (docs/protocol.md), so
-every frame it wrote while the host was busy must still arrive, in order, with no sequence gap.
+every frame it wrote while the host was busy must still arrive, in order. The simulated Touch, on
+the same 2 cores, may itself skip a tick it could not write in time (a hardware Touch would not):
+it logs every tick it skipped, and the reader must have received every other frame.
 The host is made busy the way a flood or an estimate makes it busy: one thread holds the
 interpreter lock for a whole second (a C loop that never lets it go). A reader thread of the host
 process cannot read the port then; the pty fills within ~50 ms of 1 kHz frames and the Touch
@@ -14,6 +16,7 @@ import sys
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from hapticalign.core import StylusState
@@ -22,17 +25,33 @@ from hapticalign.drivers.reader_process import ProcessReader
 from driver_support import Collect, wait_for
 
 
+class Touch:
+    """``hapticalign sim touch`` on a pty at ``link``, logging every frame it writes."""
+
+    def __init__(self, tmp_path):
+        self.link, self.log = str(tmp_path / "touch"), tmp_path / "skips.npy"
+        self.proc = subprocess.Popen([sys.executable, "-m", "hapticalign", "sim", "touch", "--pty", "--link", self.link,
+                                      "--seed", "2", "--seconds", "40", "--skip-log", str(self.log)],
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        path = self.proc.stdout.readline().strip()
+        assert path.startswith("/dev/pts/"), self.proc.stderr.read()
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            self.proc.wait(timeout=10)
+
+    def skipped(self) -> set[int]:
+        """The sequence numbers of the ticks it skipped for lack of CPU (stops it)."""
+        self.stop()
+        return {int(first) + i for first, n in np.load(self.log) for i in range(int(n))}
+
+
 @pytest.fixture
 def touch(tmp_path):
-    link = str(tmp_path / "touch")
-    proc = subprocess.Popen([sys.executable, "-m", "hapticalign", "sim", "touch", "--pty", "--link", link,
-                             "--seed", "2", "--seconds", "40"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    path = proc.stdout.readline().strip()
-    assert path.startswith("/dev/pts/"), proc.stderr.read()
-    yield link
-    proc.send_signal(signal.SIGTERM)
-    proc.wait(timeout=10)
+    t = Touch(tmp_path)
+    yield t
+    t.stop()
 
 
 def _hog_the_interpreter(seconds: float) -> None:
@@ -45,9 +64,12 @@ def _hog_the_interpreter(seconds: float) -> None:
     sum(range(int(seconds / per)))
 
 
-def _gaps(states) -> int:
+def _lost(states, skipped: set[int]) -> int:
+    """Frames of the Touch between the first and the last received that never arrived, less the
+    ticks the Touch itself skipped."""
     seq = [s.sequence for s in states]
-    return sum(b - a - 1 for a, b in zip(seq, seq[1:]) if b != a + 1)
+    assert seq == sorted(seq), "frames out of order"
+    return len(set(range(seq[0], seq[-1] + 1)) - set(seq) - skipped)
 
 
 def _run(reader, hog_s: float) -> tuple[list, Collect]:
@@ -66,8 +88,8 @@ def _run(reader, hog_s: float) -> tuple[list, Collect]:
 
 
 def test_frames_written_while_the_host_holds_the_interpreter_all_arrive(touch):
-    states, c = _run(ProcessReader(touch, debounce_ms=10.0, reconnect_backoff=(0.1, 2.0), open_options={}), 1.0)
-    assert _gaps(states) == 0, "frames lost while the host was busy"
+    states, c = _run(ProcessReader(touch.link, debounce_ms=10.0, reconnect_backoff=(0.1, 2.0), open_options={}), 1.0)
+    assert _lost(states, touch.skipped()) == 0, "frames lost while the host was busy"
     # every state is T_D_P in metres inside the Touch's reach, a unit rotation, both clocks
     s = states[-1]
     assert all(abs(v) < 0.5 for v in s.position) and abs(float(sum(q * q for q in s.orientation.as_quat())) - 1) < 1e-9
@@ -77,13 +99,13 @@ def test_frames_written_while_the_host_holds_the_interpreter_all_arrive(touch):
 
 
 def test_a_reader_thread_of_the_busy_host_loses_them(touch):
-    states, _ = _run(DeviceReader(touch, ring_seconds=0), 1.0)
-    assert _gaps(states) > 100, "the busy host lost nothing: the test would not tell the process reader's worth"
+    states, _ = _run(DeviceReader(touch.link, ring_seconds=0), 1.0)
+    assert _lost(states, touch.skipped()) > 100, "the busy host lost nothing: the test would not tell the process reader's worth"
 
 
 def test_button_events_come_through_with_their_first_sample(touch):
     c = Collect()
-    r = ProcessReader(touch, debounce_ms=10.0, reconnect_backoff=(0.1, 2.0), open_options={})
+    r = ProcessReader(touch.link, debounce_ms=10.0, reconnect_backoff=(0.1, 2.0), open_options={})
     r.report_edges = True
     r.add_listener(c)
     with r:

@@ -142,7 +142,9 @@ def test_udev_rule_lines_are_well_formed():
 
 
 def test_a_reader_pausing_longer_than_the_pty_buffer_loses_nothing(tmp_path):
-    """~40 frames fill a pty; the emitter's backlog bridges a 150 ms pause (150 frames)."""
+    """~40 frames fill a pty; the emitter's backlog bridges a 150 ms pause (150 frames). The reader
+    loses nothing the emitter wrote: its gaps are at most the ticks the emitter itself skipped
+    (starved for a tick's period, in this process shared with the reader)."""
     with SimTouch(PlaceholderScenario(), 1000, link=str(tmp_path / "t")) as sim:
         with open_device(sim.link, timeout=0.1) as dev:
             first = dev.recv(1.0)
@@ -154,4 +156,5 @@ def test_a_reader_pausing_longer_than_the_pty_buffer_loses_nothing(tmp_path):
                 last = s or last
             st = dev.stats()
     assert last.sequence >= first.sequence + 400
-    assert st["gaps"] == 0 and st["lost_frames"] == 0 and sim.frames_dropped == 0
+    assert sim.frames_dropped == 0
+    assert st["lost_frames"] <= sim.source.ticks_skipped, (st, sim.stats())

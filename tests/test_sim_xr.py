@@ -216,23 +216,6 @@ def test_bad_settings_are_refused():
         SimHeadset(sc, None, transport_delay_s=(0.004, 0.001))
 
 
-def test_a_click_the_starved_touch_skipped_over_is_still_reported_in_full():
-    sc = Scenario(8, noise=NoiseProfile.low())
-    timeline = Timeline(sc.duration_s)
-    view = TimelineScenario(sc, timeline, 0)
-    timeline.release(0)
-    tp, hold = sc.press_times_s[0], sc.button_hold_s
-    before, after = tp - 0.05, tp + hold + 0.2  # the whole click falls between two evaluated ticks
-    assert view.buttons(before) == 0
-    assert view.buttons(after) & 1  # reported late, rather than lost
-    assert view.buttons(after + hold / 2) & 1
-    assert view.buttons(after + hold + 0.01) & 1 == 0
-    # ticks on time see the click exactly as scripted
-    fresh = TimelineScenario(sc, timeline, 0)
-    seen = [fresh.buttons(t) & 1 for t in np.arange(tp - 0.01, tp + hold + 0.01, 0.001)]
-    assert sum(seen) == pytest.approx(hold * 1000, abs=2)
-
-
 def test_sim_xr_cli_holds_the_scene_until_stdin_gives_the_release_time_and_writes_its_counts(tmp_path):
     # How `hapticalign bench daemon` runs the headset in a process of its own on the bench's timeline.
     import os

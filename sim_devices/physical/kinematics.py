@@ -129,6 +129,19 @@ class TouchKinematics:
         gimbal = Rotation.from_euler("YXZ", q[:, 3:6])
         return waist * tilt * gimbal
 
+    def rotation_matrices(self, joints_rad: np.ndarray) -> np.ndarray:
+        """``rotations`` as (N, 3, 3) matrices R_D_P, for many joint vectors at once: the same chain
+        waist · tilt · gimbal (gimbal = intrinsic YXZ), its five axis rotations made by one batched
+        ``Rotation.from_rotvec`` and composed as matrices (composing N scipy Rotations costs ~1 µs
+        each; a 1 kHz device samples hundreds at a time)."""
+        q = np.atleast_2d(np.asarray(joints_rad, dtype=float))
+        n = len(q)
+        phi = q[:, 1] + q[:, 2] + ELBOW_OFFSET_RAD
+        angles = np.stack([q[:, 0], -(phi - _HOME_PHI), q[:, 3], q[:, 4], q[:, 5]])      # (5, N)
+        axes = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+        m = Rotation.from_rotvec((angles[:, :, None] * axes[:, None, :]).reshape(5 * n, 3)).as_matrix().reshape(5, n, 3, 3)
+        return m[0] @ m[1] @ m[2] @ m[3] @ m[4]
+
     def forward(self, joints_rad) -> Pose:
         """T_D_P (metres) for one joint vector ``(6,)``."""
         q = np.asarray(joints_rad, dtype=float).reshape(6)

@@ -19,11 +19,15 @@ import numpy as np
 from hapticalign.core import Pose
 from hapticalign.errors import InputError
 from hapticalign.sim_devices.physical.kinematics import TouchKinematics
-from hapticalign.sim_devices.physical.motion import PRESS_SEPARATION_M, hmd_from_eye, sample_press_targets
+from scipy.spatial.transform import Rotation
+
+from hapticalign.sim_devices.physical.motion import (PRESS_SEPARATION_M, R_GAZE_VIEW, hmd_from_eye, look_at_many,
+                                                     sample_press_targets)
 
 # Peak / mean speed of a minimum-jerk sweep (at its midpoint): 30 s^2 (1 - s)^2 at s = 1/2.
 MIN_JERK_PEAK = 1.875
 from hapticalign.sim_devices.physical.noise import NoiseProfile
+from hapticalign.sim_devices.physical.ticks import TickSamples
 from hapticalign.sim_devices.physical.session import HEAD_POSITION_STD_M, HEAD_ROLL_STD_DEG, resolve_placement
 from hapticalign.sim_devices.physical.trajectory import Trajectory
 from hapticalign.sim_devices.physical.user import SimUser, sample_user
@@ -222,6 +226,38 @@ class Scenario:
             return self.kin.forward(q)
         return self.kin.forward(self.session_noise.reported_joints(q))
 
+    def sample_ticks(self, times_s, joints: bool = True) -> TickSamples:
+        """``reported_stylus_pose``, ``buttons`` and ``joints`` at many times (s) at once, batched
+        (one ``Rotation`` for all of them): what the simulated Touch sends, a block of ticks a turn."""
+        t = np.asarray(times_s, dtype=float)
+        q = self.trajectory.joints_at(t)
+        q_reported = self.session_noise.reported_joints(q) if np.any(self.session_noise.gimbal_gain) else q
+        return TickSamples(self.kin.positions(q_reported), self.kin.rotation_matrices(q_reported),
+                           self.buttons_at(t), q if joints else None)
+
+    def buttons_at(self, times_s) -> np.ndarray:
+        """``buttons`` at many times (s) at once: (N,) bit masks."""
+        t = np.asarray(times_s, dtype=float)
+        b1 = np.any((self.press_times_s[None, :] <= t[:, None]) &
+                    (t[:, None] < self.press_times_s[None, :] + self.button_hold_s), axis=1)
+        tap = self.end_tap_time_s
+        b2 = np.zeros(len(t), bool) if tap is None else (tap <= t) & (t < tap + self.button_hold_s)
+        if self._bounces and len(t):
+            flipped = np.zeros(len(t), bool)
+            decided = np.zeros(len(t), bool)      # the first bounce window holding t decides, as in _bounced
+            lo, hi = t.min(), t.max()
+            for t0, toggles in self._bounces:
+                if t0 > hi or toggles[-1] <= lo:
+                    continue                      # no tick of this block in its window
+                inside = ~decided & (t0 <= t) & (t < toggles[-1])
+                flipped[inside] = (np.sum(toggles[None, :] <= t[inside, None], axis=1) % 2).astype(bool)
+                decided |= inside
+            near_tap = np.zeros(len(t), bool) if tap is None else (
+                (np.abs(t - tap) < 0.05) | (np.abs(t - tap - self.button_hold_s) < 0.05))
+            b2 = np.where(flipped & near_tap, ~b2, b2)
+            b1 = np.where(flipped & ~near_tap, ~b1, b1)
+        return np.where(b1, BUTTON_1, 0) | np.where(b2, BUTTON_2, 0)
+
     def buttons(self, t_s: float) -> int:
         """Button bitmask at t: bit 0 = button 1 (each press), bit 1 = button 2 (end tap); with the
         profile's contact bounce after each edge."""
@@ -252,6 +288,39 @@ class Scenario:
     def hmd_pose(self, t_s: float) -> Pose:
         """T_W_H at t: the head near the origin, looking at the fingertip."""
         return hmd_from_eye(self.user, self.eye_position(t_s), self.fingertip_pose_true(t_s).translation, self._roll)
+
+    def true_poses_at(self, times_s) -> tuple[np.ndarray, Rotation, np.ndarray, Rotation]:
+        """``fingertip_pose_true`` and ``hmd_pose`` at many times (s) at once: fingertip positions
+        (N, 3) and rotations R_W_F, HMD positions (N, 3) and rotations R_W_H, all {W}, true."""
+        t = np.asarray(times_s, dtype=float)
+        q, grip_offset, R_P_F = self.trajectory.sample(t)
+        R_D_P = Rotation.from_matrix(self.kin.rotation_matrices(q))
+        f_pos = self.truth.apply(self.kin.positions(q) + R_D_P.apply(grip_offset))
+        f_rot = self.truth.rotation * R_D_P * R_P_F
+        eye = self._eye0 + (self._sway_amp[None] * np.sin(2 * np.pi * self._sway_hz[None] * t[:, None, None]
+                                                             + self._sway_phase[None])).sum(axis=2)
+        gaze = look_at_many(eye, f_pos) * Rotation.from_rotvec([self._roll, 0.0, 0.0])
+        return f_pos, f_rot, eye + gaze.apply(self.user.hmd_offset_H), gaze * R_GAZE_VIEW
+
+    def measure_hmds_at(self, times_s, rng: np.random.Generator) -> tuple[np.ndarray, Rotation]:
+        """``measure_hmd`` at many times (s) at once (the session noise's batched draw)."""
+        _, _, h_pos, h_rot = self.true_poses_at(times_s)
+        return self.session_noise.measure_hmds(rng, h_pos, h_rot)
+
+    def measure_fingertips_at(self, times_s, rng: np.random.Generator) -> tuple[np.ndarray, Rotation, np.ndarray]:
+        """``measure_fingertip`` at many times (s) at once: positions (N, 3), rotations, tracked (N,).
+        Each sample shows the hand one latency earlier (drawn per sample); untracked rows are NaN."""
+        t = np.asarray(times_s, dtype=float)
+        n = len(t)
+        tracked = np.array([self.is_tracked(ti) for ti in t.tolist()], dtype=bool)
+        latency = self.noise.sample_latency(rng, n) if self.noise.latency_std_s > 0 else np.full(n, self.noise.latency_s)
+        shown = t - latency
+        f_pos, f_rot, h_pos, _ = self.true_poses_at(shown)
+        pos, rot, _ = self.session_noise.measure_fingertips(rng, f_pos, f_rot, h_pos)
+        for i, vec in self._gross_vectors.items():
+            pos[np.abs(shown - self.press_times_s[i]) < PRESS_VISIBLE_MARGIN_S] += vec
+        pos[~tracked] = np.nan
+        return pos, rot, tracked
 
     # -- measurements --------------------------------------------------------------------------
     def is_tracked(self, t_s: float) -> bool:

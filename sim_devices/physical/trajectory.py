@@ -63,6 +63,26 @@ class Trajectory:
         seg, s = self._segment(t_s)
         return seg.q0 + (seg.q1 - seg.q0) * s
 
+    def joints_at(self, times_s) -> np.ndarray:
+        """``joints`` at many times (s) at once: (N, 6), element for element the scalar form's values."""
+        t = np.asarray(times_s, dtype=float)
+        seg_t0, seg_t1, seg_q0, seg_dq = self._segment_arrays()
+        i = np.clip(np.searchsorted(self._starts, t, side="right") - 1, 0, len(self.segments) - 1)
+        t0, t1 = seg_t0[i], seg_t1[i]
+        moving = t1 > t0
+        s = np.where(moving, min_jerk((t - t0) / np.where(moving, t1 - t0, 1.0)), 0.0)
+        return seg_q0[i] + seg_dq[i] * s[:, None]
+
+    def _segment_arrays(self):
+        """(t0, t1, q0, q1 − q0) of every segment as arrays, built once the script is complete."""
+        cached = getattr(self, "_arrays", None)
+        if cached is None or cached[0] != len(self.segments):
+            segs = self.segments
+            cached = (len(segs), (np.array([g.t0 for g in segs]), np.array([g.t1 for g in segs]),
+                                  np.array([g.q0 for g in segs]), np.array([g.q1 - g.q0 for g in segs])))
+            self._arrays = cached
+        return cached[1]
+
     def grip(self, t_s: float) -> Pose:
         seg, s = self._segment(t_s)
         return seg.g0 if seg.g0 is seg.g1 else slerp_pose(seg.g0, seg.g1, s)

@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import signal
 import sys
-import threading
 
 from hapticalign.errors import ConfigError
 from hapticalign.sim_devices.physical import Scenario
 from hapticalign.sim_devices.touch.faults import __doc__ as FAULTS_DOC
 from hapticalign.sim_devices.touch.faults import parse_faults
 from hapticalign.sim_devices.touch.pty_touch import CLOCKS, SimTouch
+from hapticalign.threads import SignalEvent
 
 
 def add_arguments(parser) -> None:
@@ -30,10 +30,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-joints", action="store_true", help="send no joint or gimbal angles")
     parser.add_argument("--seconds", type=float, default=None, help="stop after this many seconds")
     parser.add_argument("--once", action="store_true", help="stop at the end of the scenario instead of looping")
-    parser.add_argument("--precompute", action="store_true",
-                        help="sample the whole scenario before starting, so the emitter itself stays light (benchmarks)")
     parser.add_argument("--write-log", metavar="PATH",
                         help="at exit, save (monotonic ns after write, first sequence, ticks) per write as .npy (benchmarks)")
+    parser.add_argument("--skip-log", metavar="PATH",
+                        help="at exit, save (first sequence, ticks) of every run of ticks it skipped for lack of CPU as .npy")
     parser.add_argument("--stats-json", action="store_true", help="at exit, print the emitter's counters as JSON on stderr")
     parser.epilog = FAULTS_DOC
     parser.formatter_class = __import__("argparse").RawDescriptionHelpFormatter
@@ -49,11 +49,11 @@ def run(args) -> int:
     scenario = Scenario(args.seed, **kwargs)
     sim = SimTouch(scenario, args.rate, faults, link=args.link, seed=args.seed, clock=args.clock,
                    loop=not args.once, joints=not args.no_joints)
-    if args.precompute:
-        sim.source.precompute()
     if args.write_log:
         sim.write_log = []
-    done = threading.Event()
+    if args.skip_log:
+        sim.source.skip_log = []
+    done = SignalEvent()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
     sim.start()
     print(sim.pty_path, flush=True)
@@ -73,6 +73,9 @@ def run(args) -> int:
     if args.write_log:
         import numpy as np
         np.save(args.write_log, np.array(sim.write_log, dtype=np.int64).reshape(-1, 3))
+    if args.skip_log:
+        import numpy as np
+        np.save(args.skip_log, np.array(sim.source.skip_log, dtype=np.int64).reshape(-1, 2))
     if args.stats_json:
         import json
         print(json.dumps(st), file=sys.stderr)

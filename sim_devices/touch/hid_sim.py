@@ -18,7 +18,7 @@ import time
 from hapticalign.sim_devices.touch.faults import parse_faults
 from hapticalign.sim_devices.touch.pty_touch import clock_offset
 from hapticalign.sim_devices.touch.source import FrameSource
-from hapticalign.sim_devices.worker import SimWorker
+from hapticalign.sim_devices.worker import SimWorker, sleep_until_due
 
 HIDRAW_QUEUE = 64
 TOUCH_VID, TOUCH_PID = 0x2988, 0x0302
@@ -164,7 +164,8 @@ class SimHidTouch(SimWorker):
         self.vendor_id, self.product_id, self.serial = vendor_id, product_id, serial
         self.path = f"sim-hidraw{SimHidTouch._count}".encode()
         self._clock = clock
-        self.source = FrameSource(scenario, rate_hz, self.faults, seed=seed, loop=loop, joints=joints, hid=True)
+        self.source = FrameSource(scenario, rate_hz, self.faults, seed=seed, loop=loop, joints=joints, hid=True,
+                                  skip_late=True)
         self._handles: set = set()
         self._init_worker()
         self.plugged = False
@@ -191,6 +192,7 @@ class SimHidTouch(SimWorker):
     thread_name = "sim-hid-touch"
 
     def _on_start(self) -> None:
+        self.source.warm_up()
         self.replug()
         self.started_ns = time.monotonic_ns()
         self.source.clock_offset_ns = self.started_ns if self._clock == "monotonic" else clock_offset(self._clock)
@@ -214,6 +216,4 @@ class SimHidTouch(SimWorker):
                     self.reports_sent += 1
                     for h in list(self._handles):
                         h._push(report)
-            delay = (src.next_due_ns() - time.monotonic_ns()) / 1e9
-            if delay > 0:
-                self._stop.wait(delay)
+            sleep_until_due(self._stop, src.next_due_ns())

@@ -3,8 +3,9 @@
 Writes protocol frames at ``rate_hz`` to the master side of a pty; readers open the slave path
 (``pty_path``) or the stable symlink ``link``. ``unplug()`` closes the pty (readers see the port
 vanish, the link is removed, as udev removes /dev/hapticalign-touch); ``replug()`` opens a new pty
-behind the same link. A writer thread keeps time; ticks that fall due while it slept are written
-together, so the average rate is exact and device times stay on the tick grid.
+behind the same link. A writer thread keeps time as the device does: one frame a tick, on the
+tick grid; a tick it could not write within its period (the host starved it) is skipped and
+counted, never written late in a burst (FrameSource ``skip_late``).
 """
 from __future__ import annotations
 
@@ -15,8 +16,7 @@ import time
 import tty
 
 from hapticalign.sim_devices.touch.faults import parse_faults
-from hapticalign.threads import raise_priority
-from hapticalign.sim_devices.worker import SimWorker
+from hapticalign.sim_devices.worker import SimWorker, sleep_until_due
 from hapticalign.sim_devices.touch.source import FrameSource
 
 CLOCKS = ("scenario", "monotonic", "wall")
@@ -45,7 +45,7 @@ class SimTouch(SimWorker):
         self.link = link
         self._clock = clock
         self.source = FrameSource(scenario, rate_hz, self.faults, seed=seed, loop=loop, joints=joints,
-                                  first_sequence=first_sequence)
+                                  first_sequence=first_sequence, skip_late=True)
         self.pty_path: str | None = None
         self._master: int | None = None
         self._slave: int | None = None
@@ -123,6 +123,7 @@ class SimTouch(SimWorker):
     thread_name = "sim-touch"
 
     def _on_start(self) -> None:
+        self.source.warm_up()
         self._open_pty()
         self.started_ns = time.monotonic_ns()
         # 'monotonic': tick k is due at exactly started_ns + k * period, and stamped so
@@ -141,23 +142,21 @@ class SimTouch(SimWorker):
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive() and not self.source.finished
 
-    # The writer thread's nice value (None: as started). A bench sets it better than the host's
-    # other work, as a real device keeps its own time whatever the host does (threads.raise_priority).
-    nice: int | None = None
-
     def _run(self) -> None:
-        if self.nice is not None:
-            raise_priority(self.nice)
         src = self.source
-        while not self._stop.is_set() and not src.finished:
+        stop = self._stop
+        while not stop.is_set() and not src.finished:
             now = time.monotonic_ns()
-            # how late this turn came after its first due tick: the simulator's own starvation,
-            # told apart from a reader that does not drain the pty (write_blocked)
-            self.max_late_ns = max(self.max_late_ns, now - src.next_due_ns())
-            elapsed = (now - self.started_ns) / 1e9
-            while self._plan and self._plan[0][0] <= elapsed:
-                _, action = self._plan.pop(0)
-                self.unplug() if action == "unplug" else self.replug()
+            # how late this turn came after its due tick: the simulator's own starvation, told
+            # apart from a reader that does not drain the pty (write_blocked)
+            late = now - src.next_due_ns()
+            if late > self.max_late_ns:
+                self.max_late_ns = late
+            if self._plan:
+                elapsed = (now - self.started_ns) / 1e9
+                while self._plan and self._plan[0][0] <= elapsed:
+                    _, action = self._plan.pop(0)
+                    self.unplug() if action == "unplug" else self.replug()
             chunks = src.due(now)
             if chunks:
                 self._write(chunks, src.last_sequences)
@@ -165,9 +164,8 @@ class SimTouch(SimWorker):
                 with self._lock:
                     if self._master is not None:
                         self._flush_pending()
-            delay = (src.next_due_ns() - time.monotonic_ns()) / 1e9
-            if delay > 0:
-                self._stop.wait(delay)
+            src.prepare()   # the next ticks' work, in this tick's idle time
+            sleep_until_due(stop, src.next_due_ns())
 
     def _write(self, chunks: list[bytes], seqs: list[int]) -> None:
         """Queue chunks and write what the pty takes. Unwritten bytes wait (up to ``backlog_s`` of
@@ -177,6 +175,9 @@ class SimTouch(SimWorker):
             if self._master is None:
                 self.frames_dropped += len(chunks)
                 return
+            if not self._pending and len(chunks) == 1 and self.write_log is None:
+                if self._write_one(chunks[0]):
+                    return
             self._pending.extend(zip(chunks, seqs))
             self._pending_bytes += sum(map(len, chunks))
             while self._pending_bytes > self._backlog_max and len(self._pending) > 1:
@@ -187,6 +188,25 @@ class SimTouch(SimWorker):
                 self._pending_bytes -= len(chunk)
                 self.frames_dropped += 1
             self._flush_pending()
+
+    def _write_one(self, chunk: bytes) -> bool:
+        """The common case, a tick's frame and nothing waiting: one write. False (nothing written)
+        when the pty does not take it whole, for the queue to handle."""
+        try:
+            n = os.write(self._master, chunk)
+        except (BlockingIOError, InterruptedError):
+            return False
+        except OSError:
+            self.frames_dropped += 1    # the port is going away: the frame is gone with it
+            return True
+        self.bytes_written += n
+        if n == len(chunk):
+            self.frames_written += 1
+            return True
+        self._pending.append((chunk, -1))
+        self._pending_off = n
+        self._pending_bytes += len(chunk) - n
+        return True
 
     def _flush_pending(self) -> None:
         if not self._pending:
@@ -220,5 +240,7 @@ class SimTouch(SimWorker):
                 "bytes_written": self.bytes_written, "unplugs": self.unplugs, "pty_path": self.pty_path,
                 "link": self.link, "frames_encoded": self.source.frames_encoded,
                 "ticks": self.source.k,
+                "ticks_skipped": self.source.ticks_skipped,
                 "frames_suppressed": self.source.frames_suppressed,
+                "priority": self.priority,
                 "max_late_ms": round(self.max_late_ns / 1e6, 1), "write_blocked": self.write_blocked}
