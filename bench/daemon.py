@@ -1,15 +1,18 @@
 """``hapticalign bench daemon``: the daemon process under a realistic load, measured from outside.
 
-Setup: ``hapticalign daemon`` as its own process; in this process a looping Scenario drives the
-simulated Touch on a real pty (1 kHz by default) and the simulated headset on zenoh (HMD 60 Hz,
-fingertip 30 Hz, own clock, transport delay), and an independent zenoh subscriber listens in a
-process of its own (``hapticalign.bench.pose_listener``), as an XR app would. The
+Setup: ``hapticalign daemon`` as its own process; a looping Scenario drives the simulated Touch on
+a real pty (1 kHz by default, ``hapticalign sim touch``) and the simulated headset on zenoh (HMD
+60 Hz, fingertip 30 Hz, own clock, transport delay, ``hapticalign sim xr``), each a process of its
+own as a device is, on one timeline; an independent zenoh subscriber listens in a process of its
+own (``hapticalign.bench.pose_listener``), as an XR app would. ``--load N`` adds N busy loops for
+the whole run (the measured window and the baseline), so "under load" is a setting. The
 scripted user calibrates again and again (8 presses, the session finishes at the 8th; the next
 press starts the next session). After a warm-up, for ``--seconds`` the bench counts:
 
 - stylus states (whole run): the sequence gaps and CRC failures the daemon saw between its first
-  and last frame (the loss figure), beside the frames the simulator wrote whole and those it could
-  not write because the pty was full (before the daemon attached, or the machine falling behind);
+  and last frame, beside the ticks the simulated Touch itself skipped (starved of CPU: a hardware
+  Touch would not) and those it could not write because the pty was full (the daemon not
+  draining it); the daemon's loss is its gaps less the Touch's own skips;
 - zenoh samples (whole run): published by the headset vs received by the daemon, and its sequence gaps;
 - the daemon's CPU (% of one core, from /proc/<pid>/stat, with its device reader process), split by kernel thread name
   (``hapticalign.threads``; zenoh's own threads keep theirs) and into user / system time, and its
@@ -38,10 +41,6 @@ import numpy as np
 from hapticalign.bench import baselines
 from hapticalign.bench.baselines import ratio, tree_cpu_s
 from hapticalign.recording.reader import read_recording
-from hapticalign.sim_devices.physical import NoiseProfile
-from hapticalign.sim_devices.physical.scenario import Scenario
-from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
-from hapticalign.sim_devices.touch import SimTouch
 from hapticalign.zenoh_config import build_config, loopback_endpoint
 
 
@@ -58,6 +57,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-record", action="store_true", help="run the daemon with recording off (its share of the CPU)")
     parser.add_argument("--baseline-seconds", type=float, default=15.0,
                         help="seconds of the bare-reader CPU baseline after the daemon's window (0: none)")
+    parser.add_argument("--load", type=int, default=0, metavar="N",
+                        help="N busy-loop processes at normal priority for the whole run (default 0)")
     parser.add_argument("--keep", action="store_true", help="keep the records directory and logs")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -133,18 +134,14 @@ def run(args) -> int:
                              "--method", args.method, "--log-level", "WARNING", *(["--no-record"] if args.no_record else [])],
                             stdout=log, stderr=subprocess.STDOUT, env=env)
 
-    sc = Scenario(args.seed, n_presses=8, noise=NoiseProfile.default(), move_s=MOVE_S)
-    timeline = Timeline(sc.duration_s, loop=True)
-    view = TimelineScenario(sc, timeline, 0)
-    touch = SimTouch(view, args.touch_rate, link=str(link), clock="monotonic", loop=False)
+    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(max(0, args.load))]
+    scenario_args = ["--seed", str(args.seed), "--presses", "8", "--noise", "default", "--move-s", ",".join(map(str, MOVE_S))]
+    touch = _TouchProcess(link, args.touch_rate, scenario_args, work, env, log)
     client = zenoh.open(build_config(connect=[ep]))
-    # The headset is a process of its own, as a real one is a device of its own, so it never waits on
-    # the lock the 1 kHz Touch loop here holds. Same scenario, same timeline. (Its samples still go out
-    # up to ~10 ms late, standalone too: sim_headset_late_ms_max; a late sample delays its press's
-    # capture whatever the daemon does.)
+    # The headset is a process of its own, as a real one is a device of its own. Same scenario, same
+    # timeline (both released with one host time on their stdin).
     headset_stats = work / "headset.json"
-    headset = subprocess.Popen([sys.executable, "-m", "hapticalign", "sim", "xr", "--seed", str(args.seed),
-                                "--presses", "8", "--noise", "default", "--move-s", ",".join(map(str, MOVE_S)),
+    headset = subprocess.Popen([sys.executable, "-m", "hapticalign", "sim", "xr", *scenario_args,
                                 "--loop", "--station", station, "--connect", ep, "--release-from-stdin",
                                 "--stats-out", str(headset_stats)],
                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, env=env, text=True)
@@ -175,7 +172,6 @@ def run(args) -> int:
             if helper.stdout.readline().strip() != "ready":
                 raise RuntimeError(f"the {what} did not start:\n" + log_text(log))
         touch.start()
-        view.origin_ns = touch.started_ns
         end = time.monotonic() + 30
         while time.monotonic() < end:
             if proc.poll() is not None:
@@ -186,8 +182,10 @@ def run(args) -> int:
             time.sleep(0.2)
         else:
             raise RuntimeError("daemon did not come up:\n" + log_text(log))
-        headset.stdin.write(f"{timeline.release()}\n")
-        headset.stdin.flush()
+        release_ns = time.monotonic_ns()
+        for device in (headset, touch.proc):
+            device.stdin.write(f"{release_ns}\n")
+            device.stdin.flush()
         released = time.monotonic()
         time.sleep(args.warmup)
 
@@ -203,15 +201,16 @@ def run(args) -> int:
         # Losses are counted over the whole run: stop both sources, let what is in flight arrive
         # (and the daemon's half-second stats cache refresh), then compare totals.
         _end(headset)
-        touch.stop()
+        t1s = touch.stop()
         stopped = time.monotonic()
-        t1s, h1 = touch.stats(), json.loads(headset_stats.read_text())
+        h1 = json.loads(headset_stats.read_text())
         time.sleep(1.0)
         s1 = status()
         # The CPU baseline: the daemon gone, a bare reader on the same pty at the same rate.
         bare = None
         if args.baseline_seconds > 0:
             _end(proc)
+            touch = _TouchProcess(link, args.touch_rate, scenario_args, work, env, log, released=True)
             touch.start()
             bare = baselines.bare_reader_cpu(str(link), args.baseline_seconds, env=env)
             touch.stop()
@@ -221,6 +220,8 @@ def run(args) -> int:
         _end(listener)
         client.close()
         _end(proc)
+        for b in busy:
+            _end(b)
 
     dur = wall1 - wall0
     d1 = s1["device"]["stats"]
@@ -249,8 +250,12 @@ def run(args) -> int:
         "stylus_whole_run": {
             "sim_written_whole": t1s["frames_written"],
             "sim_dropped_pty_full": t1s["frames_dropped"],
+            "sim_ticks_skipped_starved": t1s["ticks_skipped"],
+            "sim_max_late_ms": t1s["max_late_ms"],
             "daemon_decoded": d1["frames"],
             "daemon_sequence_gaps_frames": d1["lost_frames"],
+            # a gap the Touch made itself is not the daemon's loss
+            "daemon_lost_frames": max(0, d1["lost_frames"] - t1s["ticks_skipped"]),
             "daemon_crc_failures": d1["crc_failures"],
             "daemon_listener_states": s1["streams"]["stylus"]["received"],
         },
@@ -266,6 +271,8 @@ def run(args) -> int:
         # how far behind its schedule the simulated headset put a sample: a late sample delays its
         # press's capture, whatever the daemon does
         "sim_headset_late_ms_max": round(h1.get("late_ms_max", 0.0), 2),
+        "sim_headset_skipped_dropped": [h1.get("skipped"), h1.get("dropped_late")],
+        "busy_loops": args.load,
         "daemon_cpu_percent_of_one_core": cpu_pct,
         "daemon_cpu_by_thread": _thread_shares(threads0, threads1, (cpu1 - kids1) - (cpu0 - kids0), dur),
         "daemon_reader_process_cpu_percent": round(100.0 * (kids1 - kids0) / dur, 1),
@@ -311,6 +318,36 @@ def run(args) -> int:
             if k not in ("seconds", "touch_rate_hz", "method"):
                 print(f"  {k}: {v}")
     return 0
+
+
+class _TouchProcess:
+    """``hapticalign sim touch`` on the bench's pty in a process of its own, on the bench's timeline
+    (released through its stdin) unless ``released`` (the baseline: the script runs at once)."""
+
+    def __init__(self, link, rate_hz, scenario_args, work, env, log, released: bool = False) -> None:
+        self.cmd = [sys.executable, "-m", "hapticalign", "sim", "touch", "--pty", "--link", str(link),
+                    "--rate", str(rate_hz), "--clock", "monotonic", "--stats-json", *scenario_args,
+                    *([] if released else ["--release-from-stdin"])]
+        self.env, self.log, self.stats_file = env, log, work / f"touch-{uuid.uuid4().hex[:6]}.stderr"
+        self.proc: subprocess.Popen | None = None
+
+    def start(self) -> None:
+        self.err = open(self.stats_file, "w+")
+        self.proc = subprocess.Popen(self.cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.err,
+                                     env=self.env, text=True)
+        if not self.proc.stdout.readline().startswith("/dev/"):
+            raise RuntimeError("the simulated Touch did not start:\n" + log_text(self.err))
+
+    def stop(self) -> dict:
+        """Stop it; its counters (``--stats-json``)."""
+        if self.proc is None:
+            return {}
+        _end(self.proc)
+        self.proc = None
+        self.err.seek(0)
+        lines = [ln for ln in self.err.read().splitlines() if ln.startswith("{")]
+        self.err.close()
+        return json.loads(lines[-1]) if lines else {}
 
 
 def _daemon_toml(args) -> str:

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from hapticalign.processes import stop_process
-from hapticalign.zenoh_config import build_config
+from hapticalign.zenoh_config import build_config, free_tcp_port
 
 FLOOD_N = 10_000
 
@@ -34,9 +34,7 @@ s.close()
 
 
 def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return free_tcp_port()
 
 
 def _wait_port(port: int, timeout: float) -> bool:

@@ -39,6 +39,7 @@ from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import get_estimator
 from hapticalign.sim_devices.scene_args import open_session
 from hapticalign.zenoh_config import build_config, loopback_endpoint
+from hapticalign.sim_devices.xr_samples import MAX_AGE_S
 
 DEFAULT_STATION = "demo"
 DEFAULT_METHOD = "geometric"
@@ -65,6 +66,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="then start the daemon again: it must publish the stored calibration (restored: true) at once")
 
 
+# A simulated device that skipped more than this share of its samples did not keep real time.
+STARVED_SHARE = 0.05
+
+
+def starvation(stats: dict | None) -> str | None:
+    """In words, which simulated device could not keep real time and by how much, with what to do;
+    None when both kept it (from the scene's ``stats`` or ``done`` line)."""
+    if not stats:
+        return None
+    out = []
+    touch = stats.get("touch") or {}
+    ticks, skipped = touch.get("ticks") or 0, touch.get("ticks_skipped") or 0
+    if ticks and skipped / ticks > STARVED_SHARE:
+        out.append(f"the simulated Touch skipped {skipped} of {ticks} ticks ({100 * skipped / ticks:.0f} %, "
+                   f"up to {touch.get('max_late_ms')} ms late)")
+    xr = stats.get("headset") or {}
+    sent = (xr.get("hmd") or 0) + (xr.get("fingertip") or 0)
+    lost = (xr.get("skipped") or 0) + (xr.get("dropped_late") or 0)
+    if sent + lost and lost / (sent + lost) > STARVED_SHARE:
+        out.append(f"the simulated headset lost {lost} of {sent + lost} samples ({100 * lost / (sent + lost):.0f} %) "
+                   f"it could not send within {MAX_AGE_S * 1000:.0f} ms")
+    if not out:
+        return None
+    load = os.getloadavg()[0]
+    return (" and ".join(out) + f": this machine is too busy for a real-time scene (load {load:.1f} on "
+            f"{os.cpu_count()} cores); stop the other work, or run the scene as root so its devices can "
+            f"take priority, and run the demo again")
+
+
 class DemoFailure(Exception):
     """A part of the demo that did not work; the message says which and why."""
 
@@ -74,6 +104,7 @@ class _Lines:
 
     def __init__(self, stream):
         self.q: queue.Queue = queue.Queue()
+        self.last_stats: dict | None = None   # the scene's latest ``stats`` line (not queued)
         self._t = threading.Thread(target=self._pump, args=(stream,), daemon=True)
         self._t.start()
 
@@ -82,9 +113,13 @@ class _Lines:
             line = line.strip()
             if line.startswith("{"):
                 try:
-                    self.q.put(json.loads(line))
+                    event = json.loads(line)
                 except ValueError:
-                    pass
+                    continue
+                if event.get("event") == "stats":
+                    self.last_stats = event
+                else:
+                    self.q.put(event)
         self.q.put(None)
 
     def next_event(self, timeout: float) -> dict | None:
@@ -278,7 +313,9 @@ def run_demo(args) -> dict:
                     raise DemoFailure(f"the daemon exited early with status {daemon.returncode}:\n{_tail(daemon_log)}")
                 if time.monotonic() > deadline:
                     st = observer.last_status or {}
+                    starved = starvation(lines.last_stats)
                     raise DemoFailure(
+                        (f"{starved}; so " if starved else "") +
                         f"no final base pose within {args.timeout:g} s (state {st.get('state')}, presses "
                         f"{st.get('presses')}, rejections {st.get('rejections')}); daemon log {daemon_log}:\n"
                         f"{_tail(daemon_log)}")
@@ -304,7 +341,12 @@ def run_demo(args) -> dict:
             "daemon_lost_frames": device_stats.get("lost_frames"),
             "hmd_published": ((done or {}).get("headset") or {}).get("hmd"),
             "fingertip_published": ((done or {}).get("headset") or {}).get("fingertip"),
+            "touch_ticks_skipped": ((done or {}).get("touch") or {}).get("ticks_skipped"),
+            "touch_max_late_ms": ((done or {}).get("touch") or {}).get("max_late_ms"),
+            "headset_skipped": ((done or {}).get("headset") or {}).get("skipped"),
+            "headset_dropped_late": ((done or {}).get("headset") or {}).get("dropped_late"),
         }
+        result["starved"] = starvation(done)
         if daemon_rc != 0:
             raise DemoFailure(f"the daemon did not stop cleanly (exit {daemon_rc}):\n{_tail(daemon_log)}")
         if scene_rc not in (0, None):

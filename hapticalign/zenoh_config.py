@@ -100,9 +100,42 @@ def _insert(conf, key: str, value, name: str) -> None:
         raise ConfigError(f"{name}: {value!r} rejected by zenoh: {exc}") from None
 
 
+# Where listen ports for tests and benches are drawn: below the kernel's ephemeral range. A port
+# that bind(0) reports free comes from that range, and any outgoing connection (every zenoh client
+# of a test suite) may take it before the listener binds it; a port below the range is only ever
+# taken by a listener.
+_LISTEN_PORTS = (20000, 32767)
+_handed_out: set[int] = set()
+
+
+def _ephemeral_low() -> int:
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range") as f:
+            return int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
 def free_tcp_port(host: str = "127.0.0.1") -> int:
-    """A currently free TCP port on loopback, for a test or a bench to give one zenoh peer to listen on."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+    """A free TCP port on loopback for one zenoh peer of a test or a bench to listen on: drawn at
+    random below the ephemeral range (no outgoing connection takes it meanwhile), bound once to
+    check it is free, and never handed out twice by this process."""
+    import random
+
+    lo, hi = _LISTEN_PORTS[0], min(_LISTEN_PORTS[1], _ephemeral_low() - 1)
+    rng = random.SystemRandom()
+    for _ in range(200):
+        port = rng.randint(lo, hi)
+        if port in _handed_out:
+            continue
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind((host, port))
+            except OSError:
+                continue
+        _handed_out.add(port)
+        return port
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:   # all tried were taken: the kernel's pick
         s.bind((host, 0))
         return s.getsockname()[1]
 

@@ -8,8 +8,8 @@ with ``--wait-for-daemon`` once the daemon's liveliness token ``<prefix>/alive``
 settle time for its device reader to attach. The scenario's true T_W_D is published on
 ``<prefix>/sim/truth`` (``"sim": true``; also a queryable).
 
-Progress goes to stdout as one JSON object per line (``event``: ready, released, done) so a
-supervising process (``hapticalign demo``, tests) can follow it.
+Progress goes to stdout as one JSON object per line (``event``: ready, released, stats every
+second, done) so a supervising process (``hapticalign demo``, tests) can follow it.
 """
 from __future__ import annotations
 
@@ -22,6 +22,9 @@ import time
 from hapticalign.sim_devices import xr_frames
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.xr import SimHeadset, install_stop_signals, key_prefix
+
+
+STATS_EVERY_S = 1.0
 
 
 class Scene:
@@ -163,9 +166,13 @@ def run(args) -> int:
             if stop.wait(args.settle):
                 return 0
             _emit("released", at_ns=scene.release())
+            next_stats = time.monotonic() + STATS_EVERY_S
             while not stop.wait(0.05):
                 if scene.finished(args.linger):
                     break
+                if time.monotonic() >= next_stats:
+                    _emit("stats", **scene.stats())   # a supervisor can tell a starved device while it runs
+                    next_stats += STATS_EVERY_S
             _emit("done", ok=True, **scene.stats())
         finally:
             scene.stop()
