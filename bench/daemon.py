@@ -271,7 +271,7 @@ def run(args) -> int:
         # how far behind its schedule the simulated headset put a sample: a late sample delays its
         # press's capture, whatever the daemon does
         "sim_headset_late_ms_max": round(h1.get("late_ms_max", 0.0), 2),
-        "sim_headset_skipped_dropped": [h1.get("skipped"), h1.get("dropped_late")],
+        "sim_headset_dropped_late": h1.get("dropped_late"),
         "busy_loops": args.load,
         "daemon_cpu_percent_of_one_core": cpu_pct,
         "daemon_cpu_by_thread": _thread_shares(threads0, threads1, (cpu1 - kids1) - (cpu0 - kids0), dur),

@@ -83,7 +83,7 @@ def starvation(stats: dict | None) -> str | None:
                    f"up to {touch.get('max_late_ms')} ms late)")
     xr = stats.get("headset") or {}
     sent = (xr.get("hmd") or 0) + (xr.get("fingertip") or 0)
-    lost = (xr.get("skipped") or 0) + (xr.get("dropped_late") or 0)
+    lost = xr.get("dropped_late") or 0
     if sent + lost and lost / (sent + lost) > STARVED_SHARE:
         out.append(f"the simulated headset lost {lost} of {sent + lost} samples ({100 * lost / (sent + lost):.0f} %) "
                    f"it could not send within {MAX_AGE_S * 1000:.0f} ms")
@@ -343,7 +343,6 @@ def run_demo(args) -> dict:
             "fingertip_published": ((done or {}).get("headset") or {}).get("fingertip"),
             "touch_ticks_skipped": ((done or {}).get("touch") or {}).get("ticks_skipped"),
             "touch_max_late_ms": ((done or {}).get("touch") or {}).get("max_late_ms"),
-            "headset_skipped": ((done or {}).get("headset") or {}).get("skipped"),
             "headset_dropped_late": ((done or {}).get("headset") or {}).get("dropped_late"),
         }
         result["starved"] = starvation(done)

@@ -42,8 +42,8 @@ def format_summary(r: dict) -> str:
             f"(mostly before the daemon opened the port), {k['daemon_lost_frames']} missing in the daemon's stream; "
             f"zenoh: {k['hmd_published']} HMD + {k['fingertip_published']} fingertip samples")
         add(f"  real time simulated Touch skipped {k.get('touch_ticks_skipped')} ticks (at most {k.get('touch_max_late_ms')} ms "
-            f"late); simulated headset skipped {k.get('headset_skipped')} and dropped {k.get('headset_dropped_late')} "
-            f"samples it could not send in time")
+            f"late); simulated headset dropped {k.get('headset_dropped_late')} samples "
+            f"it could not send in time")
     if r.get("starved"):
         add(f"  WARNING   {r['starved']}")
     if r.get("mcap"):

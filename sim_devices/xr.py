@@ -24,7 +24,6 @@ also served by a queryable). Encoding application/json on every sample.
 """
 from __future__ import annotations
 
-import heapq
 import json
 import logging
 import time
@@ -35,7 +34,7 @@ import numpy as np
 from hapticalign.core import Pose
 from hapticalign.sim_devices import xr_frames
 from hapticalign.sim_devices.worker import SimWorker, sleep_until_due
-from hapticalign.sim_devices.xr_samples import MAX_AGE_S, SampleStream
+from hapticalign.sim_devices.xr_samples import SampleStream
 from hapticalign.errors import ConfigError
 from hapticalign.threads import SignalEvent
 
@@ -153,7 +152,7 @@ class SimHeadset(SimWorker):
         self._pubs: dict = {}
         self._queryable = None
         self.counts = {"hmd": 0, "fingertip": 0, "fingertip_untracked": 0, "truth": 0, "late_ms_max": 0.0,
-                       "skipped": 0, "dropped_late": 0}
+                       "dropped_late": 0}
 
     # --- lifecycle -----------------------------------------------------------------------------
 
@@ -252,52 +251,42 @@ class SimHeadset(SimWorker):
     def _run(self) -> None:
         start = time.monotonic_ns()
         epoch = lambda: self.timeline.release_ns  # noqa: E731  (samples drawn before the release are redone)
-        streams = [SampleStream(kind, int(1e9 / rate), start, self._measure(kind), self.convention, epoch)
+        lo, hi = self.transport_delay_s
+        delay = lambda: self._transport_rng.uniform(lo, hi) * 1e9  # noqa: E731
+        streams = [SampleStream(kind, int(1e9 / rate), start, self._measure(kind), self.convention, epoch, delay)
                    for kind, rate in (("hmd", self.hmd_rate_hz), ("fingertip", self.hand_rate_hz))]
         for st in streams:
             st.prepare()
         next_truth = start
-        last_publish = {st.kind: 0 for st in streams}
-        outbox: list[tuple[int, int, int, str, bytes, bool]] = []  # (publish ns, order, capture ns, key, payload, untracked)
-        order = 0
-        lo, hi = self.transport_delay_s
-        max_age_ns = int(MAX_AGE_S * 1e9)
         stop = self._stop
         while not stop.is_set():
             now = time.monotonic_ns()
             for st in streams:
                 for seq, host, position, quat, tracked in st.due(now):
-                    payload = self._message(st.kind, seq, host, position, quat, tracked)
-                    # keep capture order per stream: a later sample never overtakes an earlier one
-                    publish_at = max(host + int(self._transport_rng.uniform(lo, hi) * 1e9), last_publish[st.kind])
-                    last_publish[st.kind] = publish_at
-                    heapq.heappush(outbox, (publish_at, order, host, st.kind, payload, not tracked))
-                    order += 1
+                    if not self._publish(st.kind, self._message(st.kind, seq, host, position, quat, tracked)):
+                        return
+                    self.counts["fingertip_untracked"] += not tracked
+                    self.counts["late_ms_max"] = max(self.counts["late_ms_max"], (now - host) / 1e6)
             if self.publish_truth and next_truth <= now:
-                heapq.heappush(outbox, (now, order, now, "truth", json.dumps(self.truth_message()).encode(), False))
-                order += 1
-                next_truth = now + int(TRUTH_PERIOD_S * 1e9)
-            now = time.monotonic_ns()
-            while outbox and outbox[0][0] <= now:
-                publish_at, _, host, kind, payload, untracked = heapq.heappop(outbox)
-                if kind != "truth" and now - host > max_age_ns:
-                    self.counts["dropped_late"] += 1      # too old to be of use: a runtime drops it
-                    continue
-                try:
-                    self._pubs[kind].put(payload)
-                except Exception as exc:  # session closing under us: stop quietly
-                    if not stop.is_set():
-                        log.error("sim xr: publish on %s failed: %s", kind, exc)
+                if not self._publish("truth", json.dumps(self.truth_message()).encode()):
                     return
-                self.counts[kind] += 1
-                self.counts["fingertip_untracked"] += untracked
-                self.counts["late_ms_max"] = max(self.counts["late_ms_max"], (now - publish_at) / 1e6)
-            self.counts["skipped"] = sum(st.skipped for st in streams)
+                next_truth = now + int(TRUTH_PERIOD_S * 1e9)
+            self.counts["dropped_late"] = sum(st.dropped_late for st in streams)
             for st in streams:
                 st.prepare()
-            wake = min([st.next_due_ns() for st in streams] + [o[0] for o in outbox[:1]]
-                       + ([next_truth] if self.publish_truth else []))
-            sleep_until_due(stop, wake)
+            wake = min(st.next_due_ns() for st in streams)
+            sleep_until_due(stop, min(wake, next_truth) if self.publish_truth else wake)
+
+    def _publish(self, kind: str, payload: bytes) -> bool:
+        """Put one sample; False when the session is closing under us (stop quietly)."""
+        try:
+            self._pubs[kind].put(payload)
+        except Exception as exc:
+            if not self._stop.is_set():
+                log.error("sim xr: publish on %s failed: %s", kind, exc)
+            return False
+        self.counts[kind] += 1
+        return True
 
 
 # --- `hapticalign sim xr` ------------------------------------------------------------------------

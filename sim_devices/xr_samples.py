@@ -6,10 +6,10 @@ block of upcoming captures at once (``Scenario.measure_hmds_at`` / ``measure_fin
 batched, from the stream's own random generator), so a capture in real time only formats and
 publishes. Each sample carries the host time it describes.
 
-Time, as a headset keeps it: a stream that falls behind does not work off its backlog. Captures
-older than ``MAX_AGE_S`` when the stream gets to run are skipped and counted (``skipped``), and the
-headset drops a sample it could not publish within ``MAX_AGE_S`` of its capture (``dropped``), as
-a runtime drops a late frame; a stall costs samples, never seconds of lateness.
+Time, as a headset keeps it: a stream that falls behind does not work off its backlog. A sample
+it could not publish within ``MAX_AGE_S`` of its capture is dropped and counted
+(``dropped_late``), as a runtime drops a late frame; a stall costs samples, never seconds of
+lateness.
 """
 from __future__ import annotations
 
@@ -24,21 +24,33 @@ BLOCK_SAMPLES = 32
 
 
 class SampleStream:
-    """Captures ``kind`` ('hmd' or 'fingertip') every ``period_ns`` from host monotonic ``start_ns``.
+    """Captures ``kind`` ('hmd' or 'fingertip') every ``period_ns`` from host monotonic ``start_ns``,
+    each published ``delay_ns()`` after its capture (the app and network; never before the one
+    captured before it).
 
     ``measure(host_ns array) -> (positions (N, 3) in internal {W}, Rotation, tracked (N,))`` is
-    the measurement for a block; ``due(now_ns)`` returns the captures due by now, as (index,
-    host ns, position, quaternion or None, tracked), with the app's convention applied."""
+    the measurement for a block; ``due(now_ns)`` returns the samples to publish by now, as (index,
+    capture host ns, position, quaternion or None, tracked), with the app's convention applied."""
 
-    def __init__(self, kind: str, period_ns: int, start_ns: int, measure, convention: str, epoch=lambda: None) -> None:
+    def __init__(self, kind: str, period_ns: int, start_ns: int, measure, convention: str, epoch=lambda: None,
+                 delay_ns=lambda: 0) -> None:
         self.kind, self.period_ns, self.start_ns = kind, int(period_ns), int(start_ns)
-        self.measure, self.convention, self.epoch = measure, convention, epoch
+        self.measure, self.convention, self.epoch, self.delay_ns = measure, convention, epoch, delay_ns
         self.n = 0                  # the next capture's index
-        self.skipped = 0
+        self.dropped_late = 0
         self._block: tuple | None = None   # (first index, epoch, positions, quats, tracked)
+        self._last_publish_ns = 0
+        self._publish_ns = self._publish_time()
+
+    def capture_ns(self, n: int) -> int:
+        return self.start_ns + n * self.period_ns
+
+    def _publish_time(self) -> int:
+        return max(self.capture_ns(self.n) + int(self.delay_ns()), self._last_publish_ns)
 
     def next_due_ns(self) -> int:
-        return self.start_ns + self.n * self.period_ns
+        """When the next sample is to be published (host monotonic ns)."""
+        return self._publish_ns
 
     def _fill(self, n0: int) -> tuple:
         host = self.start_ns + np.arange(n0, n0 + BLOCK_SAMPLES, dtype=np.int64) * self.period_ns
@@ -61,15 +73,18 @@ class SampleStream:
     def due(self, now_ns: int) -> list[tuple]:
         out = []
         oldest = now_ns - int(MAX_AGE_S * 1e9)
-        if self.next_due_ns() < oldest:      # behind by more than a sample's useful age: skip ahead
+        if self.capture_ns(self.n) < oldest:      # behind by more than a sample's useful age: skip ahead
             first_fresh = -(-(oldest - self.start_ns) // self.period_ns)
-            self.skipped += first_fresh - self.n
+            self.dropped_late += first_fresh - self.n
             self.n = first_fresh
-        while self.next_due_ns() <= now_ns:
-            n, host = self.n, self.next_due_ns()
-            self.n += 1
+            self._publish_ns = self._publish_time()
+        while self._publish_ns <= now_ns:
+            n = self.n
             position, quat, tracked = self._row(n)
-            out.append((n, host, position, quat, tracked))
+            out.append((n, self.capture_ns(n), position, quat, tracked))
+            self._last_publish_ns = self._publish_ns
+            self.n += 1
+            self._publish_ns = self._publish_time()
         return out
 
     def prepare(self) -> None:

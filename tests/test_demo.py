@@ -174,10 +174,10 @@ def test_a_starved_device_is_named_with_how_much_and_what_to_do():
     from hapticalign.demo.run import starvation
 
     calm = {"touch": {"ticks": 10_000, "ticks_skipped": 100, "max_late_ms": 3.0},
-            "headset": {"hmd": 600, "fingertip": 300, "skipped": 5, "dropped_late": 4}}
+            "headset": {"hmd": 600, "fingertip": 300, "dropped_late": 9}}
     assert starvation(calm) is None and starvation(None) is None
     touch = starvation({**calm, "touch": {"ticks": 10_000, "ticks_skipped": 3_000, "max_late_ms": 412.5}})
     assert "simulated Touch skipped 3000 of 10000 ticks (30 %, up to 412.5 ms late)" in touch
     assert "headset" not in touch and "stop the other work" in touch and "load" in touch
-    xr = starvation({**calm, "headset": {"hmd": 600, "fingertip": 200, "skipped": 150, "dropped_late": 50}})
+    xr = starvation({**calm, "headset": {"hmd": 600, "fingertip": 200, "dropped_late": 200}})
     assert "simulated headset lost 200 of 1000 samples (20 %)" in xr and "Touch" not in xr

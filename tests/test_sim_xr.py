@@ -7,6 +7,7 @@ import time
 import numpy as np
 import pytest
 import zenoh
+from scipy.spatial.transform import Rotation
 
 from frame_fixtures import MIRROR_Z, internal_from_app, quat_matrix
 from hapticalign.daemon import payloads
@@ -267,3 +268,38 @@ def test_move_s_wants_two_ordered_positive_seconds():
     for bad in ("0.8,0.5", "fast", "0,1"):
         with pytest.raises(SystemExit):
             ap.parse_args(["--move-s", bad])
+
+
+def test_the_headsets_batched_truth_is_the_scalar_one():
+    """The headset samples a block of captures at once: the true fingertip and HMD poses it
+    measures from are, to float precision, the scenario's per-sample ones."""
+    sc = Scenario(5, noise=NoiseProfile.field())
+    t = np.linspace(0.0, sc.duration_s, 97)
+    f_pos, f_rot, h_pos, h_rot = sc.true_poses_at(t)
+    for i, ti in enumerate(t):
+        F, H = sc.fingertip_pose_true(ti), sc.hmd_pose(ti)
+        np.testing.assert_allclose(f_pos[i], F.translation, atol=1e-12)
+        np.testing.assert_allclose(h_pos[i], H.translation, atol=1e-12)
+        assert (F.rotation.inv() * f_rot[i]).magnitude() < 1e-12 and (H.rotation.inv() * h_rot[i]).magnitude() < 1e-12
+
+
+def test_a_stalled_headset_drops_what_is_too_old_and_never_replays_it():
+    """A headset stream starved for half a second sends, when it runs again, only what it captured
+    in the last 100 ms (a pose that late is no use to an app), and counts the rest as dropped."""
+    from hapticalign.sim_devices.xr_samples import MAX_AGE_S, SampleStream
+
+    period = 16_666_667                       # 60 Hz
+
+    def measure(host_ns):
+        n = len(host_ns)
+        return np.zeros((n, 3)), Rotation.identity(n), np.ones(n, dtype=bool)
+
+    st = SampleStream("hmd", period, 0, measure, "openxr")
+    assert [s[0] for s in st.due(period * 3)] == [0, 1, 2, 3]
+    now = period * 3 + 500_000_000            # half a second later
+    late = st.due(now)
+    captured = [s[1] for s in late]
+    assert captured and min(captured) >= now - MAX_AGE_S * 1e9
+    assert len(late) <= int(MAX_AGE_S * 60) + 1
+    due_in_the_stall = now // period - 3      # captures 4 … now // period
+    assert st.dropped_late + len(late) == due_in_the_stall and st.due(now) == []

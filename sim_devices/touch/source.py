@@ -85,6 +85,8 @@ class FrameSource:
         self.blocks_sampled = 0
         # where a docked stylus sits in {D} (the OpenHaptics origin is not the inkwell)
         self.home = np.asarray(getattr(scenario, "inkwell_position_m", np.zeros(3)), dtype=float)
+        self._has_epoch = hasattr(scenario, "sampling_epoch")
+        self._plain = not (self.faults.stall or self.faults.drop or self.faults.any_frame_fault)
 
     @property
     def duration_s(self) -> float:
@@ -127,7 +129,8 @@ class FrameSource:
 
     # -- sampling ------------------------------------------------------------------------------
     def _key(self) -> tuple:
-        return (getattr(self.scenario, "sampling_epoch", None), self.clock_offset_ns, self.first_sequence)
+        epoch = self.scenario.sampling_epoch if self._has_epoch else None
+        return (epoch, self.clock_offset_ns, self.first_sequence)
 
     def sample(self, ks) -> TickSamples:
         """The scenario at ticks ``ks``, batched where the scenario can be."""
@@ -215,10 +218,20 @@ class FrameSource:
         ``last_sequences`` then holds each chunk's sequence number (-1 for injected garbage)."""
         if self.t0_ns is None:
             self.start(now_ns)
-        self.last_sequences = seqs = []
         n = (now_ns - self.t0_ns) // self.period_ns + 1 - self.k
         if n <= 0:
+            self.last_sequences = []
             return []
+        if n == 1 and self._plain and not self._latched:
+            # the emitter's every tick: the next frame's bytes, from the block made ahead
+            k, b = self.k, self._block
+            if b is not None and b.chunks is not None and b.k0 <= k < b.k0 + b.n and b.key == self._key() and \
+                    (self.loop or k * self.period_ns <= self.duration_s * 1e9):
+                self.k = k + 1
+                self.frames_encoded += 1
+                self.last_sequences = [(self.first_sequence + k) & 0xFFFFFFFF]
+                return [b.chunks[k - b.k0]]
+        self.last_sequences = seqs = []
         if self.skip_late and n > 1:
             self._skip(n - 1)
             n = 1
