@@ -38,6 +38,7 @@ COMMANDS: dict[str, object] = {
         "soak": ("hapticalign.bench.soak", "fault and soak run: calibrations, unplugs, zenoh restarts, floods, SIGKILL; counts and RSS"),
         "drift": ("hapticalign.bench.drift", "drift watch: check presses flag a bumped device (1 cm / 2°) within N, no false alarm in M"),
         "grip": ("hapticalign.bench.grip", "a known grip (offset to 1 mm) vs the Fisher floor; grip-profile σ honesty over a user's sessions"),
+        "sim": ("hapticalign.bench.sim_devices", "what the simulated Touch and headset cost (/proc) and whether they keep time"),
         "daemon": ("hapticalign.bench.daemon", "daemon process under load: states/samples lost, CPU, RSS, press->pose p99, MCAP bytes/min"),
     },
     "sim": {

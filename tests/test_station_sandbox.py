@@ -40,13 +40,13 @@ def _under_tmp(path) -> bool:
 
 
 # The unit's private /tmp hides whatever lies under the host's /tmp, as it would hide a service
-# installed there (the recipe installs under /opt): a checkout or venv under /tmp cannot run in it.
-_HIDDEN = _under_tmp(sys.executable) or _under_tmp(Path(__file__).resolve().parents[1])
+# installed there (the recipe installs under /opt). A checkout or venv under /tmp (where CI may
+# clone) is bound back into the private /tmp at its own path, as an install elsewhere would be seen.
+_UNDER_TMP = sorted({str(p) for p in (Path(__file__).resolve().parents[1], Path(sys.prefix).resolve())
+                     if _under_tmp(p)})
 
 pytestmark = [needs_cc, pytest.mark.timeout(180),
-              pytest.mark.skipif(not _sandbox_ok(), reason="needs root, unshare --mount and setpriv (the unit's sandbox)"),
-              pytest.mark.skipif(_HIDDEN, reason="this checkout or its venv lies under /tmp, which the unit's private "
-                                                 "/tmp hides (install or check out elsewhere to run these)")]
+              pytest.mark.skipif(not _sandbox_ok(), reason="needs root, unshare --mount and setpriv (the unit's sandbox)")]
 
 
 def _free_gid() -> int:
@@ -100,8 +100,13 @@ def _daemon(run: Path, tmp_path: Path, url: str, groups: list[int]):
     conf.write_text(f'[device]\nurl = "{url}"\n')
     os.chmod(conf, 0o644)
     groups_arg = ["--groups", ",".join(map(str, groups))] if groups else ["--clear-groups"]
+    hold = run / "hold"                                    # this checkout, when under /tmp, kept across the tmpfs
+    binds_out = " && ".join(f"mkdir -p {hold}/{i} && mount --bind {p} {hold}/{i}" for i, p in enumerate(_UNDER_TMP))
+    binds_in = " && ".join(f"mkdir -p {p} && mount --bind {hold}/{i} {p}" for i, p in enumerate(_UNDER_TMP))
     inner = " ".join([
-        "mount -t tmpfs -o mode=1777 tmpfs /tmp && exec setpriv", f"--reuid {SERVICE_UID} --regid {SERVICE_UID}",
+        *([binds_out, "&&"] if binds_out else []),
+        "mount -t tmpfs -o mode=1777 tmpfs /tmp &&", *([binds_in, "&&"] if binds_in else []),
+        "exec setpriv", f"--reuid {SERVICE_UID} --regid {SERVICE_UID}",
         *groups_arg, "--inh-caps=-all --bounding-set=-all --no-new-privs",
         sys.executable, "-m hapticalign daemon", f"--config {conf} --station lab1 --record-dir {records}",
         f"--zenoh-config {creds / 'zenoh.json5'}"])
