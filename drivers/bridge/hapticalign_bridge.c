@@ -1,47 +1,67 @@
 /* hapticalign_bridge: reads a 3D Systems Touch through OpenHaptics HDAPI and writes hapticalign
- * stylus frames (docs/protocol.md) at the servo rate to a serial port, a pty or stdout.
+ * stylus frames (docs/protocol.md) at the servo rate to a serial port, a pty, stdout, a Unix
+ * socket or TCP. One source for Linux and Windows.
  *
- *   hapticalign_bridge [--device NAME] [--out PATH|- | --listen SOCKET] [--baud N] [--no-angles]
+ *   hapticalign_bridge [--device NAME] [--out PATH|- | --listen SOCKET | --tcp HOST:PORT [--key FILE]]
+ *                      [--baud N] [--no-angles]
  *     --device  OpenHaptics device name (default: HD_DEFAULT_DEVICE, as set in Touch Setup)
- *     --out     a serial port (/dev/ttyUSB0), a pty slave, a FIFO or '-' for stdout (default '-')
- *     --listen  serve frames on a Unix stream socket it binds (mode 0660): one reader at a time,
- *               the next one is accepted when it goes (the daemon: unix://SOCKET)
+ *     --out     a serial port (/dev/ttyUSB0), a pty slave, a FIFO or '-' for stdout (default '-');
+ *               on Windows '-' or a file
+ *     --listen  (POSIX) serve frames on a Unix stream socket it binds (mode 0660): one reader at a
+ *               time, the next one is accepted when it goes (the daemon: unix://SOCKET)
+ *     --tcp     serve frames on TCP, one reader at a time as --listen does. Without --key only on
+ *               a loopback address (the daemon: socket://HOST:PORT); with --key FILE (the station's
+ *               bridge key, 64 hex digits) the link is keyed: a handshake, then a tag on every
+ *               frame (docs/protocol.md "Keyed link"; the daemon: keyed://HOST:PORT?key=FILE)
  *   Started by systemd through hapticalign-bridge@.socket (LISTEN_FDS=1), it serves the socket
- *   systemd passes instead; --out and --listen are then refused.
+ *   systemd passes instead; --out, --listen and --tcp are then refused.
  *
  * The supported station (docs/service.md): hapticalign-bridge@<station>.socket owns
  * /run/hapticalign/<station>/touch.sock (group hapticalign, 0660), this program runs as
  * hapticalign-bridge@<station>.service with the Touch, and the daemon reads
- * unix:///run/hapticalign/<station>/touch.sock. Tests build it against drivers/bridge/hdstub.
+ * unix:///run/hapticalign/<station>/touch.sock. A Touch on a Windows PC: --tcp with --key
+ * (docs/service.md, "Touch on a Windows PC"). Tests build it against drivers/bridge/hdstub, on
+ * Linux and, cross-built with MinGW-w64, under Wine.
  *
- * Exit status: 0 on SIGTERM/SIGINT, 1 for a bad output or a failed hdInitDevice/scheduler start,
- * 2 usage, 3 when OpenHaptics reports a device error while running (HD_DEVICE_FAULT,
- * HD_COMM_ERROR, HD_COMM_CONFIG_ERROR, HD_TIMER_ERROR: unplugged or failing): systemd restarts it.
+ * Exit status: 0 on SIGTERM/SIGINT (Windows: Ctrl-C, Ctrl-Break, console close, shutdown), 1 for
+ * a bad output or key or a failed hdInitDevice/scheduler start, 2 usage, 3 when OpenHaptics
+ * reports a device error while running (HD_DEVICE_FAULT, HD_COMM_ERROR, HD_COMM_CONFIG_ERROR,
+ * HD_TIMER_ERROR: unplugged or failing): systemd (or the Windows service's recovery) restarts it.
  *
  * The servo callback (1 kHz, hdScheduleAsynchronous) only samples and encodes into a lock-free
- * single-producer ring; the main thread writes, so a slow port never stalls the servo loop (frames
- * that do not fit are dropped and show up as sequence gaps on the daemon side).
- * Build: make bridge (needs the OpenHaptics SDK). In the tests: make stub-bridge, against the
- * stub of the HD API in drivers/bridge/hdstub (no SDK there). POSIX only.
+ * single-producer ring; the main thread writes (and, keyed, tags), so a slow port never stalls the
+ * servo loop (frames that do not fit are dropped and show up as sequence gaps on the daemon side).
+ * Build: make bridge (needs the OpenHaptics SDK), make win-bridge (MinGW-w64 against the SDK's
+ * Windows library). In the tests: make stub-bridge and make win-stub-bridge, against the stub of
+ * the HD API in drivers/bridge/hdstub (no SDK there).
  */
+#if !defined(_WIN32) && !defined(_DEFAULT_SOURCE)
+#define _DEFAULT_SOURCE  /* cfmakeraw, getaddrinfo, MSG_NOSIGNAL */
+#endif
 #include <HD/hd.h>
 
 #include <errno.h>
 #include <fcntl.h>
-#include <poll.h>
-#include <sys/socket.h>
-#include <sys/stat.h>
-#include <sys/un.h>
-#include <signal.h>
 #include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <termios.h>
-#include <time.h>
-#include <unistd.h>
 
+#ifdef _WIN32
+#include <io.h>
+#else
+#include <poll.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/un.h>
+#include <termios.h>
+#include <unistd.h>
+#endif
+
+#include "bridge_platform.h"
+#include "bridge_tcp.h"
 #include "frame_encoder.h"
+#include "link_auth.h"
 
 #define RING_FRAMES 1024  /* about one second at 1 kHz */
 
@@ -56,7 +76,6 @@ static atomic_uint_fast32_t ring_tail;  /* written by the main thread */
 static atomic_uint_fast32_t dropped;
 static uint32_t sequence;
 static int send_angles = 1;
-static volatile sig_atomic_t stop_requested;
 static atomic_uint device_error;   /* an HD device-level error code seen by the servo callback */
 
 /* Errors that mean the device itself is gone or failing (hdDefines.h "Device errors"). Force
@@ -66,13 +85,6 @@ static int is_device_failure(HDerror code)
     return code == HD_DEVICE_FAULT || code == HD_COMM_ERROR || code == HD_COMM_CONFIG_ERROR || code == HD_TIMER_ERROR;
 }
 
-static int64_t monotonic_ns(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
-}
-
 static HDCallbackCode HDCALLBACK servo_callback(void *unused)
 {
     (void)unused;
@@ -80,7 +92,7 @@ static HDCallbackCode HDCALLBACK servo_callback(void *unused)
     HDint buttons = 0, inkwell = 0;
     ha_frame_t f;
     memset(&f, 0, sizeof f);
-    int64_t t_ns = monotonic_ns();
+    int64_t t_ns = ha_monotonic_ns();
 
     hdBeginFrame(hdGetCurrentDevice());
     hdGetDoublev(HD_CURRENT_TRANSFORM, transform);
@@ -124,6 +136,7 @@ static HDCallbackCode HDCALLBACK servo_callback(void *unused)
     return HD_CALLBACK_CONTINUE;
 }
 
+#ifndef _WIN32
 static speed_t baud_constant(long baud)
 {
     switch (baud) {
@@ -163,8 +176,6 @@ static int open_output(const char *path, long baud)
     }
     return fd;
 }
-
-static void on_signal(int sig) { (void)sig; stop_requested = 1; }
 
 /* The listening socket systemd passed (sd_listen_fds without libsystemd), or -1. */
 static int inherited_listener(void)
@@ -216,31 +227,144 @@ static int accept_reader(int listener)
     return fd;
 }
 
+/* Write one frame to the fd or Unix-socket reader: 0 written, -1 the reader went (*fd closed,
+ * set to -1), -2 the output failed (stop, exit 1). */
+static int write_frame(int *fd, int is_socket, const uint8_t *bytes, size_t len)
+{
+    size_t off = 0;
+    while (off < len) {
+        ssize_t n = is_socket ? send(*fd, bytes + off, len - off, MSG_NOSIGNAL) : write(*fd, bytes + off, len - off);
+        if (n < 0) {
+            if (errno == EINTR && !ha_stop_requested) continue;
+            if (errno == EINTR) return 0;
+            if (is_socket) {  /* the reader went: wait for the next one */
+                fprintf(stderr, "hapticalign_bridge: reader gone (%s)\n", strerror(errno));
+                close(*fd);
+                *fd = -1;
+                return -1;
+            }
+            fprintf(stderr, "hapticalign_bridge: write failed: %s\n", strerror(errno));
+            return -2;
+        }
+        off += (size_t)n;
+    }
+    return 0;
+}
+#else  /* Windows: stdout or a file; the Touch's network route is --tcp */
+static int open_output(const char *path, long baud)
+{
+    (void)baud;
+    if (!strcmp(path, "-")) {
+        _setmode(1, _O_BINARY);  /* binary frames: no LF -> CRLF */
+        return 1;
+    }
+    int fd = _open(path, _O_WRONLY | _O_CREAT | _O_TRUNC | _O_BINARY, 0644);
+    if (fd < 0)
+        fprintf(stderr, "hapticalign_bridge: cannot open %s: %s\n", path, strerror(errno));
+    return fd;
+}
+
+static int write_frame(int *fd, int is_socket, const uint8_t *bytes, size_t len)
+{
+    (void)is_socket;
+    size_t off = 0;
+    while (off < len) {
+        int n = _write(*fd, bytes + off, (unsigned)(len - off));
+        if (n < 0) {
+            fprintf(stderr, "hapticalign_bridge: write failed: %s\n", strerror(errno));
+            return -2;
+        }
+        off += (size_t)n;
+    }
+    return 0;
+}
+#endif
+
+/* Drop what the servo loop made while nobody was reading, so a new reader starts with fresh
+ * frames; the count dropped. */
+static uint32_t discard_ring(void)
+{
+    uint32_t head = (uint32_t)atomic_load_explicit(&ring_head, memory_order_acquire);
+    uint32_t n = head - (uint32_t)atomic_load_explicit(&ring_tail, memory_order_relaxed);
+    atomic_store_explicit(&ring_tail, head, memory_order_release);
+    return n;
+}
+
+static const char *device_error_name(unsigned code)
+{
+    return code == HD_COMM_ERROR ? "HD_COMM_ERROR" : code == HD_DEVICE_FAULT ? "HD_DEVICE_FAULT"
+           : code == HD_COMM_CONFIG_ERROR ? "HD_COMM_CONFIG_ERROR" : "HD_TIMER_ERROR";
+}
+
+static int usage(const char *argv0)
+{
+    fprintf(stderr, "usage: %s [--device NAME] [--out PATH|- | --listen SOCKET | --tcp HOST:PORT [--key FILE]] "
+                    "[--baud N] [--no-angles]\n", argv0);
+    return 2;
+}
+
 int main(int argc, char **argv)
 {
-    const char *device = HD_DEFAULT_DEVICE, *out = NULL, *listen_path = NULL;
+    const char *device = HD_DEFAULT_DEVICE, *out = NULL, *listen_path = NULL, *tcp = NULL, *key_path = NULL;
     long baud = 1000000;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--device") && i + 1 < argc) device = argv[++i];
         else if (!strcmp(argv[i], "--out") && i + 1 < argc) out = argv[++i];
         else if (!strcmp(argv[i], "--listen") && i + 1 < argc) listen_path = argv[++i];
+        else if (!strcmp(argv[i], "--tcp") && i + 1 < argc) tcp = argv[++i];
+        else if (!strcmp(argv[i], "--key") && i + 1 < argc) key_path = argv[++i];
         else if (!strcmp(argv[i], "--baud") && i + 1 < argc) baud = strtol(argv[++i], NULL, 10);
         else if (!strcmp(argv[i], "--no-angles")) send_angles = 0;
-        else { fprintf(stderr, "usage: %s [--device NAME] [--out PATH|- | --listen SOCKET] [--baud N] [--no-angles]\n", argv[0]); return 2; }
+        else return usage(argv[0]);
     }
-    int listener = inherited_listener();
-    if (listener >= 0 && (out || listen_path)) {
-        fprintf(stderr, "hapticalign_bridge: started with a socket from systemd; --out/--listen do not apply\n");
+    if (!!out + !!listen_path + !!tcp > 1) {
+        fprintf(stderr, "hapticalign_bridge: --out, --listen and --tcp exclude each other\n");
         return 2;
     }
-    if (out && listen_path) {
-        fprintf(stderr, "hapticalign_bridge: --out and --listen exclude each other\n");
+    if (key_path && !tcp) {
+        fprintf(stderr, "hapticalign_bridge: --key keys a TCP link: give --tcp HOST:PORT with it\n");
+        return 2;
+    }
+    int listener = -1;
+#ifndef _WIN32
+    listener = inherited_listener();
+    if (listener >= 0 && (out || listen_path || tcp)) {
+        fprintf(stderr, "hapticalign_bridge: started with a socket from systemd; --out/--listen/--tcp do not apply\n");
         return 2;
     }
     if (listener < 0 && listen_path && (listener = bind_listener(listen_path)) < 0)
         return 1;
+#else
+    if (listen_path) {
+        fprintf(stderr, "hapticalign_bridge: --listen (a Unix socket) is for Linux; on Windows serve --tcp HOST:PORT\n");
+        return 2;
+    }
+#endif
+    uint8_t key[HA_LINK_KEY_SIZE];
+    char key_error[512];
+    if (key_path && ha_link_load_key(key_path, key, key_error, sizeof key_error) != 0) {
+        fprintf(stderr, "hapticalign_bridge: %s\n", key_error);
+        return 1;
+    }
+    ha_socket_t tcp_listener = HA_NO_SOCKET, reader = HA_NO_SOCKET;
+    if (tcp) {
+        int loopback = 0;
+        if (ha_net_init() != 0) {
+            fprintf(stderr, "hapticalign_bridge: cannot start the network stack: %s\n", ha_socket_error());
+            return 1;
+        }
+        if ((tcp_listener = ha_tcp_listen(tcp, &loopback)) == HA_NO_SOCKET)
+            return 1;
+        /* anyone on the LAN could read (and pose as) an unkeyed link: keyless only on loopback */
+        if (!loopback && !key_path) {
+            fprintf(stderr, "hapticalign_bridge: --tcp %s is not a loopback address: frames leaving this machine "
+                            "must be keyed; give --key FILE (the station's bridge.key, `hapticalign keys`)\n", tcp);
+            ha_close_socket(tcp_listener);
+            return 2;
+        }
+    }
     int fd = -1;
-    if (listener < 0 && (fd = open_output(out ? out : "-", baud)) < 0)
+    if (listener < 0 && !tcp && (fd = open_output(out ? out : "-", baud)) < 0)
         return 1;
 
     HHD hhd = hdInitDevice(device);
@@ -260,71 +384,78 @@ int main(int argc, char **argv)
         hdDisableDevice(hhd);
         return 1;
     }
-    /* no SA_RESTART: SIGTERM must interrupt a write blocked on a reader that stopped reading */
-    struct sigaction sa;
-    memset(&sa, 0, sizeof sa);
-    sa.sa_handler = on_signal;
-    sigemptyset(&sa.sa_mask);
-    sigaction(SIGINT, &sa, NULL);
-    sigaction(SIGTERM, &sa, NULL);
-    signal(SIGPIPE, SIG_IGN);
+    ha_install_stop_handlers();
 
     int rc = 0;
-    unsigned long unread = 0;  /* frames made while no reader was connected */
-    while (!stop_requested) {
+    unsigned long unread = 0;   /* frames made while no reader was connected */
+    unsigned long refused = 0;  /* keyed: readers that did not prove the key */
+    ha_link_t link;
+    uint8_t record[HA_MAX_FRAME + HA_LINK_RECORD_EXTRA];
+    while (!ha_stop_requested) {
         unsigned failed = atomic_load(&device_error);
         if (failed) {
             fprintf(stderr, "hapticalign_bridge: device error 0x%04x (%s): the Touch is gone or failing\n", failed,
-                    failed == HD_COMM_ERROR ? "HD_COMM_ERROR" : failed == HD_DEVICE_FAULT ? "HD_DEVICE_FAULT"
-                    : failed == HD_COMM_CONFIG_ERROR ? "HD_COMM_CONFIG_ERROR" : "HD_TIMER_ERROR");
+                    device_error_name(failed));
             rc = 3;
             break;
         }
-        if (listener >= 0 && fd < 0 && (fd = accept_reader(listener)) < 0) {
-            /* nobody reading: drop what the servo loop made, so a new reader starts with fresh frames */
-            uint32_t head = (uint32_t)atomic_load_explicit(&ring_head, memory_order_acquire);
-            unread += head - (uint32_t)atomic_load_explicit(&ring_tail, memory_order_relaxed);
-            atomic_store_explicit(&ring_tail, head, memory_order_release);
-            struct timespec ts = {0, 1000000};
-            nanosleep(&ts, NULL);
+        int waiting = 0;
+#ifndef _WIN32
+        if (listener >= 0 && fd < 0 && (fd = accept_reader(listener)) < 0)
+            waiting = 1;
+#endif
+        if (tcp_listener != HA_NO_SOCKET && reader == HA_NO_SOCKET) {
+            reader = ha_tcp_accept(tcp_listener, key_path ? key : NULL, &link, &refused);
+            /* what came during the handshake is stale too */
+            unread += discard_ring();
+            waiting = reader == HA_NO_SOCKET;
+        }
+        if (waiting) {
+            unread += discard_ring();
+            ha_sleep_ns(1000000);
             continue;
         }
         uint32_t tail = (uint32_t)atomic_load_explicit(&ring_tail, memory_order_relaxed);
         uint32_t head = (uint32_t)atomic_load_explicit(&ring_head, memory_order_acquire);
         if (tail == head) {
-            struct timespec ts = {0, 200000};  /* 0.2 ms: well under one servo tick */
-            nanosleep(&ts, NULL);
+            ha_sleep_ns(200000);  /* 0.2 ms: well under one servo tick (Windows: 1 ms) */
             continue;
         }
         slot_t *s = &ring[tail % RING_FRAMES];
-        size_t off = 0;
-        while (off < s->len) {
-            ssize_t n = listener >= 0 ? send(fd, s->bytes + off, s->len - off, MSG_NOSIGNAL)
-                                      : write(fd, s->bytes + off, s->len - off);
-            if (n < 0) {
-                if (errno == EINTR && !stop_requested) continue;
-                if (errno == EINTR) break;
-                if (listener >= 0) {  /* the reader went: wait for the next one */
-                    fprintf(stderr, "hapticalign_bridge: reader gone (%s)\n", strerror(errno));
-                    close(fd);
-                    fd = -1;
-                    break;
-                }
-                fprintf(stderr, "hapticalign_bridge: write failed: %s\n", strerror(errno));
-                rc = 1;
-                stop_requested = 1;
-                break;
+        if (reader != HA_NO_SOCKET) {
+            const uint8_t *bytes = s->bytes;
+            size_t len = s->len;
+            if (key_path) {
+                len = ha_link_seal(&link, s->bytes, s->len, record, sizeof record);
+                bytes = record;
             }
-            off += (size_t)n;
+            if (ha_send_all(reader, bytes, len) < 0) {  /* the reader went: wait for the next one */
+                fprintf(stderr, "hapticalign_bridge: reader gone (%s)\n", ha_socket_error());
+                ha_close_socket(reader);
+                reader = HA_NO_SOCKET;
+            }
+        } else if (write_frame(&fd, listener >= 0, s->bytes, s->len) == -2) {
+            rc = 1;
+            ha_stop_requested = 1;
         }
         atomic_store_explicit(&ring_tail, tail + 1, memory_order_release);
     }
     hdStopScheduler();
     hdUnschedule(handle);
     hdDisableDevice(hhd);
+    if (reader != HA_NO_SOCKET)
+        ha_close_socket(reader);
+    if (tcp_listener != HA_NO_SOCKET)
+        ha_close_socket(tcp_listener);
+#ifndef _WIN32
     if (listen_path)
         unlink(listen_path);
-    fprintf(stderr, "hapticalign_bridge: %u frames made, %u dropped (ring full), %lu with no reader\n",
+#endif
+    fprintf(stderr, "hapticalign_bridge: %u frames made, %u dropped (ring full), %lu with no reader",
             (unsigned)sequence, (unsigned)atomic_load(&dropped), unread);
+    if (key_path)
+        fprintf(stderr, ", %lu readers refused (key not proven)", refused);
+    fprintf(stderr, "\n");
+    ha_stopped();
     return rc;
 }

@@ -12,8 +12,14 @@
  *       hdGetError, once, if the device was initialised before T_NS: a bridge started after the
  *       error (restarted, the Touch plugged back in) carries on with the trajectory.
  * HDSTUB_INIT_ERROR=CODE: hdInitDevice fails with CODE (no Touch there).
+ * HDSTUB_CLOCK=monotonic (default) | realtime: the clock T_NS is on. monotonic is the host's
+ *   CLOCK_MONOTONIC (QueryPerformanceCounter on Windows); realtime is ns since 1970 UTC
+ *   (CLOCK_REALTIME; GetSystemTimePreciseAsFileTime on Windows), the one clock a Windows build
+ *   under Wine shares with the Linux host exactly (Wine's QueryPerformanceCounter counts
+ *   CLOCK_MONOTONIC_RAW, which drifts from CLOCK_MONOTONIC by the NTP corrections since boot).
  *
- * The scheduler is a thread calling the scheduled callbacks every 1/rate s on absolute deadlines.
+ * The scheduler is a thread calling the scheduled callbacks every 1/rate s on absolute deadlines
+ * of a monotonic clock. Built as libHD.so on Linux and as HD.dll with MinGW-w64 (winpthreads).
  */
 #define _GNU_SOURCE
 #include <HD/hd.h>
@@ -25,6 +31,10 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#ifdef _WIN32
+#include <windows.h>
+#include <timeapi.h>
+#endif
 
 typedef struct {
     int64_t t_ns;
@@ -54,11 +64,55 @@ static pthread_t thread;
 static atomic_int running;
 static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
 
-static int64_t now_ns(void)
+static int use_realtime;   /* HDSTUB_CLOCK=realtime */
+
+/* the scheduler's clock, ns, any epoch */
+static int64_t monotonic_ns(void)
 {
+#ifdef _WIN32
+    static LARGE_INTEGER freq;
+    LARGE_INTEGER c;
+    if (!freq.QuadPart) QueryPerformanceFrequency(&freq);
+    QueryPerformanceCounter(&c);
+    return (int64_t)(c.QuadPart / freq.QuadPart) * 1000000000LL + (int64_t)(c.QuadPart % freq.QuadPart) * 1000000000LL / freq.QuadPart;
+#else
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
     return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+#endif
+}
+
+/* the trajectory's clock (HDSTUB_CLOCK), ns */
+static int64_t now_ns(void)
+{
+    if (!use_realtime)
+        return monotonic_ns();
+#ifdef _WIN32
+    FILETIME ft;
+    GetSystemTimePreciseAsFileTime(&ft);
+    /* 100 ns ticks since 1601; 11644473600 s from 1601 to 1970 */
+    int64_t ticks = (int64_t)(((uint64_t)ft.dwHighDateTime << 32) | ft.dwLowDateTime) - 116444736000000000LL;
+    return ticks * 100;
+#else
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts);
+    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+#endif
+}
+
+/* Sleep until the monotonic deadline (ns). Windows has no clock_nanosleep on a monotonic clock
+ * (winpthreads refuses it): Sleep whole milliseconds, at least 1 when ahead, so the thread never
+ * spins; a late tick runs at once and the absolute deadlines keep the mean rate. */
+static void sleep_until(int64_t deadline_ns)
+{
+#ifdef _WIN32
+    int64_t left = deadline_ns - monotonic_ns();
+    if (left > 0)
+        Sleep((DWORD)((left + 999999) / 1000000));
+#else
+    struct timespec next = {(time_t)(deadline_ns / 1000000000LL), (long)(deadline_ns % 1000000000LL)};
+    clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL);
+#endif
 }
 
 static void set_error(HDerror code)
@@ -141,6 +195,13 @@ HHD hdInitDevice(HDstring name)
         set_error(HD_DEVICE_ALREADY_INITIATED);
         return HD_INVALID_HANDLE;
     }
+    const char *clock = getenv("HDSTUB_CLOCK");
+    if (clock && *clock && strcmp(clock, "monotonic") && strcmp(clock, "realtime")) {
+        fprintf(stderr, "hdstub: HDSTUB_CLOCK=%s: expected monotonic or realtime\n", clock);
+        set_error(HD_COMM_CONFIG_ERROR);
+        return HD_INVALID_HANDLE;
+    }
+    use_realtime = clock && !strcmp(clock, "realtime");
     const char *path = getenv("HDSTUB_TRAJECTORY");
     if (!path || load(path) < 0) {
         set_error(HD_COMM_CONFIG_ERROR);
@@ -250,9 +311,8 @@ void hdUnschedule(HDSchedulerHandle h)
 static void *servo(void *unused)
 {
     (void)unused;
-    struct timespec next;
-    clock_gettime(CLOCK_MONOTONIC, &next);
-    long period = (long)(1000000000L / rate_hz);
+    int64_t next = monotonic_ns();
+    int64_t period = (int64_t)(1000000000L / rate_hz);
     while (atomic_load(&running)) {
         for (int i = 0; i < MAX_CALLBACKS; i++) {
             pthread_mutex_lock(&lock);
@@ -266,9 +326,8 @@ static void *servo(void *unused)
                 pthread_mutex_unlock(&lock);
             }
         }
-        next.tv_nsec += period;
-        while (next.tv_nsec >= 1000000000L) { next.tv_nsec -= 1000000000L; next.tv_sec++; }
-        clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL);
+        next += period;
+        sleep_until(next);
     }
     return NULL;
 }
@@ -277,6 +336,9 @@ void hdStartScheduler(void)
 {
     if (device == HD_INVALID_HANDLE) { set_error(HD_INVALID_OPERATION); return; }
     if (atomic_exchange(&running, 1)) return;
+#ifdef _WIN32
+    timeBeginPeriod(1);  /* 1 ms sleeps on real Windows (15.6 ms otherwise); Wine's are exact already */
+#endif
     if (pthread_create(&thread, NULL, servo, NULL) != 0) {
         atomic_store(&running, 0);
         set_error(HD_TIMER_ERROR);
