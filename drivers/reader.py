@@ -19,14 +19,14 @@ from hapticalign.drivers.device import StylusDevice
 from hapticalign.drivers.events import ButtonEdge, ButtonEvent, ConnectionEvent
 from hapticalign.drivers.history import StylusHistory
 from hapticalign.drivers.url import open_device
-from hapticalign.errors import DeviceError, DevicePermissionError
+from hapticalign.errors import DeviceError, DevicePermissionError, LinkAuthError
 from hapticalign.drivers.reader_thread import ReaderThread
 from hapticalign.threads import raise_priority
 
 log = logging.getLogger("hapticalign.drivers")
 
 DECODER_COUNTERS = ("frames", "crc_failures", "resyncs", "bytes_skipped", "invalid_frames", "unsupported_version",
-                    "gaps", "lost_frames")
+                    "gaps", "lost_frames", "forged_frames", "replayed_frames")
 BUTTONS = (1, 2)
 
 
@@ -69,6 +69,7 @@ class DeviceReader(ReaderThread):
         self._closed_counters = {k: 0 for k in DECODER_COUNTERS}
         self._connects = 0
         self._stalls = 0
+        self._auth_failures = 0   # keyed links whose other end did not prove the station key
         # host ns of the last state read, and of the last open that did not follow a stall: a port
         # that stays open while its writer is frozen keeps reopening, and must not look fresh
         self.last_frame_ns = 0
@@ -114,6 +115,7 @@ class DeviceReader(ReaderThread):
             connected_s=connected_ns / 1e9,
             reconnects=max(0, self._connects - 1),
             stalls=self._stalls,
+            auth_failures=self._auth_failures,
             listener_errors=self._listener_errors,
             priority=self.priority,
             last_error=self.last_error,
@@ -141,6 +143,10 @@ class DeviceReader(ReaderThread):
             dev = self._factory(self.url, timeout=self.poll_s, **self._open_options)
         except DevicePermissionError as exc:
             self._note_error(str(exc), level=logging.ERROR)
+            return False
+        except LinkAuthError as exc:
+            self._auth_failures += 1
+            self._note_error(str(exc), level=logging.WARNING)
             return False
         except DeviceError as exc:
             self._note_error(str(exc))

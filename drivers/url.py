@@ -1,7 +1,8 @@
 """``open_device(url)``: one call for every transport, the way pyserial's ``serial_for_url`` works.
 
 Schemes of this layer: ``hid://`` (handler_hid), ``unix://`` (handler_unix: the OpenHaptics
-bridge's socket); everything else, including plain paths, ptys, ``loop://`` and ``socket://``,
+bridge's socket), ``keyed://`` (handler_keyed: a bridge across a network, every frame
+authenticated); everything else, including plain paths, ptys, ``loop://`` and ``socket://``,
 goes to pyserial (handler_serial). Each handler module has ``open_url(url, timeout, **options)``
 (and may have ``check_url(url)``) and states its URL format at the top.
 
@@ -30,6 +31,7 @@ from hapticalign.errors import ConfigError, DeviceError
 HANDLERS = {
     "hid": "hapticalign.drivers.handler_hid",
     "unix": "hapticalign.drivers.handler_unix",
+    "keyed": "hapticalign.drivers.handler_keyed",
 }
 DEFAULT_HANDLER = "hapticalign.drivers.handler_serial"
 # Packages searched, in order, for a module protocol_<scheme> (extended by the parts that add schemes).
@@ -101,7 +103,8 @@ def check_url(url: str, key: str = "device.url") -> None:
     """Raise ConfigError naming ``key`` when ``url`` can never open, whatever is plugged in.
 
     Checked: the scheme has a handler (ours or a pyserial URL handler), ``hid://VID:PID`` has two
-    hex ids, ``socket://HOST:PORT`` has a port, ``unix://`` an absolute path, a path's query
+    hex ids, ``socket://HOST:PORT`` has a port, ``unix://`` an absolute path, ``keyed://`` a port
+    and a readable key file that holds a key, a path's query
     options are known. A path that does not exist (yet) passes: the daemon waits for the device.
     """
     if not isinstance(url, str) or not url:
@@ -120,6 +123,10 @@ def check_url(url: str, key: str = "device.url") -> None:
         from hapticalign.drivers.handler_unix import parse_unix_url
 
         _as_config(key, url, parse_unix_url)
+    elif scheme == "keyed":
+        from hapticalign.drivers.handler_keyed import check_url as check_keyed_url
+
+        _as_config(key, url, check_keyed_url)
     elif scheme == "socket":
         host, _, port = url.split("://", 1)[1].partition("/")[0].rpartition(":")
         if not host or not port.isdigit() or not 0 < int(port) < 65536:

@@ -29,6 +29,11 @@ class DevicePermissionError(DeviceError):
     """The device exists but this user may not open it; message names the fix (udev rule, group)."""
 
 
+class LinkAuthError(DeviceError):
+    """A keyed link whose other end did not prove the station key (a wrong key, or not our bridge):
+    refused and counted (``auth_failures``), then tried again like a device that is absent."""
+
+
 class FrameError(HapticAlignError, ValueError):
     """A corrupt, truncated or unknown stylus frame (counted and skipped by the device layer)."""
 

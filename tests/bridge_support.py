@@ -36,3 +36,17 @@ def pose_mm(R: np.ndarray, p_mm) -> np.ndarray:
     T[:3, :3] = R
     T[:3, 3] = p_mm
     return T
+
+
+def scenario_samples(scenario, rate_hz: float) -> list:
+    """(scenario s, T_D_P as a 4x4 in mm, joints, buttons) at ``rate_hz`` over the simulator's script
+    (the stub holds each record until the next; the bridge samples at 1 kHz)."""
+    out = []
+    for k in range(int(scenario.duration_s * rate_hz) + 1):
+        t = k / rate_hz
+        pose = scenario.stylus_pose(t)
+        T = np.eye(4)
+        T[:3, :3] = pose.rotation.as_matrix()
+        T[:3, 3] = pose.translation * 1000.0            # OpenHaptics reports millimetres
+        out.append((t, T, scenario.joints(t), scenario.buttons(t)))
+    return out

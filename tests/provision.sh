@@ -17,6 +17,11 @@ unshare util-linux
 setpriv util-linux
 cc gcc
 make make
+x86_64-w64-mingw32-gcc gcc-mingw-w64-x86-64
+wine wine
+wineboot wine
+wineserver wine
+/usr/lib/wine/wine64 wine64
 "
 missing=()
 while read -r cmd pkg; do

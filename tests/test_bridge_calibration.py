@@ -21,25 +21,12 @@ import zenoh
 
 from hapticalign.daemon.keys import generate
 from hapticalign.zenoh_config import build_config, free_tcp_port
-from tests.bridge_support import build_stub_bridge, needs_cc, sample_line
+from tests.bridge_support import build_stub_bridge, needs_cc, sample_line, scenario_samples
 from tests.service_support import Daemon
 
 pytestmark = [needs_cc, pytest.mark.timeout(240)]
 RATE_HZ = 500          # trajectory records; the stub holds each until the next (the bridge runs at 1 kHz)
 LEAD_S = 10.0          # the daemon and the bridge come up before the scripted user starts
-
-
-def _samples(scenario) -> list:
-    """(scenario s, T_D_P as a 4x4 in mm, joints, buttons) at RATE_HZ over the script."""
-    out = []
-    for k in range(int(scenario.duration_s * RATE_HZ) + 1):
-        t = k / RATE_HZ
-        pose = scenario.stylus_pose(t)
-        T = np.eye(4)
-        T[:3, :3] = pose.rotation.as_matrix()
-        T[:3, 3] = pose.translation * 1000.0            # OpenHaptics reports millimetres
-        out.append((t, T, scenario.joints(t), scenario.buttons(t)))
-    return out
 
 
 def _trajectory(samples, release_ns: int, fault_ns: int) -> str:
@@ -61,7 +48,7 @@ def test_calibration_through_the_bridge_survives_an_unplug(tmp_path):
     gaps = [(press[i + 1] - press[i], i) for i in range(1, 4)]
     _, i = max(gaps)
     t_fault = (press[i] + press[i + 1]) / 2 + 0.1
-    samples = _samples(scenario)
+    samples = scenario_samples(scenario, RATE_HZ)
     release_ns = time.monotonic_ns() + int(LEAD_S * 1e9)
     traj = tmp_path / "trajectory.txt"
     traj.write_text(_trajectory(samples, release_ns, release_ns + int(t_fault * 1e9)))

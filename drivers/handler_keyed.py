@@ -1,0 +1,135 @@
+"""Keyed TCP transport: frames from a bridge across a network, each one authenticated
+(docs/protocol.md, "Keyed link"; drivers/link_auth.py).
+
+URL format:  keyed://HOST:PORT?key=/ABSOLUTE/PATH/bridge.key
+Example:     open_device("keyed://192.0.2.10:7700?key=/etc/hapticalign/keys/lab1/bridge.key")
+             # hapticalign_bridge.exe --tcp 0.0.0.0:7700 --key C:\\ProgramData\\hapticalign\\bridge.key
+
+The daemon connects, answers the bridge's handshake and checks its proof; a bridge that does not
+prove the station key (a wrong key, a keyless bridge, an impostor) raises LinkAuthError, which the
+reader counts (``auth_failures``) and tries again later, as for an absent device. After that
+every record's tag and counter are checked: forged and replayed frames are dropped and counted
+(``forged_frames``, ``replayed_frames``), never decoded. A connection refused is a bridge not
+running (waited for); an end of stream is a disconnect (connected again).
+"""
+from __future__ import annotations
+
+import select
+import socket
+import time
+import urllib.parse
+
+from hapticalign.drivers.device import StreamDevice
+from hapticalign.drivers.link_auth import (
+    ANSWER_SIZE, HELLO_SIZE, PROOF_SIZE, Handshake, KeyedStreamDecoder, load_key)
+from hapticalign.errors import DeviceError, LinkAuthError
+
+READ_CHUNK = 4096
+HANDSHAKE_S = 2.0   # the bridge gives up on an answer after 2 s too (bridge_tcp.c)
+
+
+def parse_keyed_url(url: str) -> tuple[str, int, str]:
+    """(host, port, key path) of ``keyed://HOST:PORT?key=PATH``; DeviceError naming the problem."""
+    parsed = urllib.parse.urlsplit(url)
+    query = urllib.parse.parse_qs(parsed.query)
+    try:
+        port = parsed.port
+    except ValueError:
+        port = None
+    key = query.get("key", [""])[-1]
+    if parsed.scheme != "keyed" or not parsed.hostname or not port or parsed.path not in ("", "/"):
+        raise DeviceError(f"{url}: expected keyed://HOST:PORT?key=/PATH/bridge.key with a port from 1 to 65535")
+    if set(query) - {"key"} or not key.startswith("/"):
+        raise DeviceError(f"{url}: give the bridge key's absolute path as the one option: ?key=/PATH/bridge.key")
+    return parsed.hostname, port, key
+
+
+def check_url(url: str) -> None:
+    """DeviceError unless the URL is well formed and its key file holds a usable key (a missing key
+    is a configuration error, not a device to wait for)."""
+    _, _, key = parse_keyed_url(url)
+    load_key(key)
+
+
+def _recv_exact(sock: socket.socket, n: int, deadline: float, url: str) -> bytes:
+    data = b""
+    while len(data) < n:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise LinkAuthError(f"{url}: no complete handshake from the bridge within {HANDSHAKE_S:g} s")
+        sock.settimeout(left)
+        try:
+            chunk = sock.recv(n - len(data))
+        except socket.timeout:
+            continue
+        except OSError as exc:
+            raise DeviceError(f"{url}: device disconnected during the handshake ({exc})") from None
+        if not chunk:
+            return data
+        data += chunk
+    return data
+
+
+class KeyedLinkDevice(StreamDevice):
+    """Frames from a keyed TCP link, each checked before it is decoded."""
+
+    def __init__(self, url: str, timeout: float = 0.1) -> None:
+        super().__init__(url, timeout)
+        host, port, key_path = parse_keyed_url(url)
+        key = load_key(key_path)
+        try:
+            self._sock = socket.create_connection((host, port), timeout=HANDSHAKE_S)
+        except OSError as exc:
+            raise DeviceError(f"{url}: no such device (bridge not reachable: {exc.strerror or exc})") from None
+        try:
+            self.decoder = KeyedStreamDecoder(self._handshake(key))
+        except BaseException:
+            self._sock.close()
+            raise
+        self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._sock.setblocking(False)
+
+    def _handshake(self, key: bytes) -> bytes:
+        deadline = time.monotonic() + HANDSHAKE_S
+        hello = _recv_exact(self._sock, HELLO_SIZE, deadline, self.url)
+        if len(hello) < HELLO_SIZE:
+            raise DeviceError(f"{self.url}: device disconnected before its handshake")
+        hs = Handshake(key)
+        try:
+            answer = hs.answer(hello)
+        except LinkAuthError as exc:
+            raise LinkAuthError(f"{self.url}: refused: {exc}") from None
+        self._sock.sendall(answer)
+        proof = _recv_exact(self._sock, PROOF_SIZE, deadline, self.url)
+        if len(proof) < PROOF_SIZE:
+            # the bridge closes on an answer made with another key
+            raise LinkAuthError(f"{self.url}: refused: the bridge hung up on our answer: it holds another station key")
+        try:
+            return hs.finish(proof)
+        except LinkAuthError as exc:
+            raise LinkAuthError(f"{self.url}: refused: {exc}") from None
+
+    def _read(self, timeout: float) -> bytes:
+        try:
+            ready, _, _ = select.select([self._sock], [], [], max(0.0, timeout))
+            if not ready:
+                return b""
+            data = self._sock.recv(READ_CHUNK)
+        except BlockingIOError:
+            return b""
+        except OSError as exc:
+            raise DeviceError(f"{self.url}: device disconnected ({exc})") from None
+        if not data:
+            raise DeviceError(f"{self.url}: device disconnected (the bridge closed the link)")
+        return data
+
+    def _shutdown_internal(self) -> None:
+        try:
+            self._sock.close()
+        except OSError:
+            pass
+
+
+def open_url(url: str, timeout: float = 0.1, **options) -> KeyedLinkDevice:
+    # options (the daemon's read_period_ms for serial ports) do not apply: a socket read wakes per chunk
+    return KeyedLinkDevice(url, timeout)
