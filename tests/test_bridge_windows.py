@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from hapticalign.daemon.keys import generate
 from hapticalign.drivers import open_device
-from hapticalign.errors import DeviceError
+from hapticalign.errors import DeviceError, LinkAuthError
 from hapticalign.zenoh_config import build_config, free_tcp_port
 from tests.bridge_support import pose_mm, sample_line, scenario_samples
 from tests.service_support import Daemon
@@ -100,6 +100,50 @@ def test_the_windows_bridge_keeps_the_exit_codes(wine, tmp_path):
     p = start(wine, traj, tmp_path / "c.log", "--tcp", f"0.0.0.0:{port}")
     assert p.wait(30) == 2
     assert "must be keyed" in (tmp_path / "c.log").read_text()
+
+
+def test_the_windows_bridge_and_the_daemon_agree_on_the_keyed_link(wine, tmp_path):
+    """The Windows build's HMAC, nonces (BCryptGenRandom) and handshake against the daemon's
+    Python side; a daemon with another key is refused by it."""
+    key = tmp_path / "bridge.key"
+    key.write_text(os.urandom(32).hex() + "\n")
+    os.chmod(key, 0o600)
+    wrong = tmp_path / "wrong.key"
+    wrong.write_text(os.urandom(32).hex() + "\n")
+    os.chmod(wrong, 0o600)
+    traj = tmp_path / "trajectory.txt"
+    traj.write_text(sample_line(time.time_ns(), pose_mm(np.eye(3), (10.0, 20.0, -30.0)), joints=(0.1, 0.2, 0.3)))
+    port = free_tcp_port()
+    p = start(wine, traj, tmp_path / "k.log", "--tcp", f"127.0.0.1:{port}", "--key", windows_path(key))
+    try:
+        end = time.monotonic() + 30
+        while True:
+            try:
+                open_device(f"keyed://127.0.0.1:{port}?key={wrong}", timeout=0.5)
+                raise AssertionError("a daemon with another key was let in")
+            except LinkAuthError as exc:
+                assert "another station key" in str(exc)
+                break
+            except DeviceError:
+                assert p.poll() is None and time.monotonic() < end, (tmp_path / "k.log").read_text()
+                time.sleep(0.1)
+        dev = open_device(f"keyed://127.0.0.1:{port}?key={key}", timeout=0.5)
+        states = [dev.recv(2.0) for _ in range(500)]
+        st = dev.stats()
+        dev.shutdown()
+        assert all(s is not None for s in states)
+        np.testing.assert_allclose(states[-1].position, [0.010, 0.020, -0.030], atol=1e-7)
+        assert [s.sequence for s in states] == list(range(states[0].sequence, states[0].sequence + 500))
+        assert st["forged_frames"] == st["replayed_frames"] == st["crc_failures"] == 0
+        p.send_signal(signal.SIGINT)
+        assert p.wait(20) == 0
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(10)
+    log = (tmp_path / "k.log").read_text()
+    assert "its answer does not prove the station key" in log and "(keyed)" in log
+    assert "1 readers refused" in log
 
 
 def test_calibration_through_the_windows_bridge_survives_a_kill(wine, tmp_path):
