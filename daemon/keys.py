@@ -1,12 +1,14 @@
 """A station's zenoh credentials: zenoh's own user-password authentication plus its access control.
 
-``generate(keydir, station)`` writes three files, zenoh's own formats (docs/service.md, "Security"):
+``generate(keydir, station)`` writes three files in zenoh's own formats (docs/service.md, "Security")
+and the bridge key:
 
 | file | mode | who reads it | what |
 |---|---|---|---|
 | ``zenoh.json5`` | 0600 root | the daemon (systemd ``LoadCredential=``) | its zenoh config: listens on loopback, usrpwd with the dictionary, ACL default deny |
 | ``zenoh-users`` | 0600 root | the daemon (``LoadCredential=``) | the dictionary: ``user:password`` per line |
 | ``client.json5`` | 0640 root:<xr group> | XR apps, the operator CLI | client mode, the daemon's endpoint, the ``xr`` user's password |
+| ``bridge.key`` | 0600 root | the daemon (``LoadCredential=``, a keyed ``[device] url``) and a bridge on another machine (copied there) | 32 random bytes as 64 hex digits: the keyed link's station key (docs/protocol.md) |
 
 Trusted: whoever can read ``client.json5`` (root and the XR group) may feed ``xr/hmd`` and
 ``xr/fingertip``, send ``cmd/*`` and read ``base_pose``, ``status``, ``stylus``, ``alive``; only the
@@ -22,6 +24,7 @@ import os
 import secrets
 from pathlib import Path
 
+from hapticalign.drivers.link_auth import KEY_SIZE, format_key
 from hapticalign.errors import ConfigError
 
 DAEMON_USER = "hapticalign-daemon"
@@ -29,7 +32,9 @@ XR_USER = "xr"
 DEFAULT_PORT = 7447
 DEFAULT_GROUP = "hapticalign-xr"
 KEYS_ROOT = Path("/etc/hapticalign/keys")   # <root>/<station>/: what `make install` and the operator CLI use
-FILES = ("zenoh.json5", "zenoh-users", "client.json5")
+ZENOH_FILES = ("zenoh.json5", "zenoh-users", "client.json5")
+BRIDGE_KEY = "bridge.key"
+FILES = (*ZENOH_FILES, BRIDGE_KEY)
 
 
 def acl(prefix: str) -> dict:
@@ -114,7 +119,9 @@ def generate(keydir: str | os.PathLike, station: str, *, port: int = DEFAULT_POR
              force: bool = False) -> dict[str, Path]:
     """Write the station's credentials into ``keydir`` (made 0750, group ``group``); the paths by name.
 
-    Existing credentials are kept unless ``force`` (a re-install must not lock the XR apps out).
+    Existing credentials are kept unless ``force`` (a re-install must not lock the XR apps out, nor
+    a bridge on another machine). The zenoh files go together; the bridge key on its own, so a
+    station keyed before bridge keys existed gets one without new zenoh passwords.
     """
     if not station or any(c in station for c in "/*$?# "):
         raise ConfigError(f"station: {station!r} is not a single zenoh key chunk")
@@ -122,17 +129,22 @@ def generate(keydir: str | os.PathLike, station: str, *, port: int = DEFAULT_POR
         raise ConfigError(f"keys: port {port} is impossible")
     d = Path(keydir)
     paths = {name: d / name for name in FILES}
-    if not force and all(p.exists() for p in paths.values()):
+    write_zenoh = force or not all(paths[name].exists() for name in ZENOH_FILES)
+    write_bridge = force or not paths[BRIDGE_KEY].exists()
+    if not (write_zenoh or write_bridge):
         return paths
     gid = resolve_group(group)
     d.mkdir(parents=True, exist_ok=True)
     os.chmod(d, 0o750)
     if gid is not None:
         os.chown(d, -1, gid)
-    daemon_pw, xr_pw = secrets.token_urlsafe(32), secrets.token_urlsafe(32)
-    _write(paths["zenoh-users"], f"{XR_USER}:{xr_pw}\n", 0o600, None)
-    _write(paths["zenoh.json5"], _header(station, "the daemon's zenoh config (secret: the service only)")
-           + json.dumps(daemon_config(station, port, daemon_pw), indent=2) + "\n", 0o600, None)
-    _write(paths["client.json5"], _header(station, "XR apps' and operators' zenoh config (the XR group)")
-           + json.dumps(client_config(port, xr_pw), indent=2) + "\n", 0o640, gid)
+    if write_zenoh:
+        daemon_pw, xr_pw = secrets.token_urlsafe(32), secrets.token_urlsafe(32)
+        _write(paths["zenoh-users"], f"{XR_USER}:{xr_pw}\n", 0o600, None)
+        _write(paths["zenoh.json5"], _header(station, "the daemon's zenoh config (secret: the service only)")
+               + json.dumps(daemon_config(station, port, daemon_pw), indent=2) + "\n", 0o600, None)
+        _write(paths["client.json5"], _header(station, "XR apps' and operators' zenoh config (the XR group)")
+               + json.dumps(client_config(port, xr_pw), indent=2) + "\n", 0o640, gid)
+    if write_bridge:
+        _write(paths[BRIDGE_KEY], format_key(secrets.token_bytes(KEY_SIZE)), 0o600, None)
     return paths

@@ -1,9 +1,11 @@
 """``hapticalign keys``: generate a station's zenoh credentials (hapticalign.daemon.keys).
 
 Writes ``zenoh.json5`` and ``zenoh-users`` (0600, for the service through systemd's
-``LoadCredential=``) and ``client.json5`` (0640, group ``--group``, for XR apps and the operator
-CLI) into ``--dir`` (default /etc/hapticalign/keys/<station>). Existing credentials are kept
-unless ``--force`` (which locks out every client until it has the new client.json5).
+``LoadCredential=``), ``client.json5`` (0640, group ``--group``, for XR apps and the operator
+CLI) and ``bridge.key`` (0600: the keyed link's station key, for the service and a bridge on
+another machine) into ``--dir`` (default /etc/hapticalign/keys/<station>). Existing credentials
+are kept unless ``--force`` (which locks out every client until it has the new client.json5, and
+every remote bridge until it has the new bridge.key).
 """
 from __future__ import annotations
 
@@ -24,9 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     keydir = Path(args.dir) if args.dir else KEYS_ROOT / args.station
-    existed = all((keydir / n).exists() for n in FILES)
+    existed = {n for n in FILES if (keydir / n).exists()}
     paths = generate(keydir, args.station, port=args.port, group=args.group, force=args.force)
-    verb = "kept" if existed and not args.force else "wrote"
     for name, p in paths.items():
-        print(f"{verb} {p}")
+        print(f"{'kept' if name in existed and not args.force else 'wrote'} {p}")
     return 0

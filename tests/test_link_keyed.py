@@ -267,7 +267,7 @@ def test_impostor_bridges_are_refused_and_counted(tmp_path):
         faker.close()
 
 
-def test_bad_keyed_urls_and_key_files_name_the_fault(tmp_path):
+def test_bad_keyed_urls_and_key_files_name_the_fault(tmp_path, monkeypatch):
     from hapticalign.drivers.url import check_url
     from hapticalign.errors import ConfigError
 
@@ -275,7 +275,7 @@ def test_bad_keyed_urls_and_key_files_name_the_fault(tmp_path):
     check_url(f"keyed://127.0.0.1:7700?key={key}")
     with pytest.raises(ConfigError, match="device.url: .*expected keyed://HOST:PORT"):
         check_url(f"keyed://127.0.0.1?key={key}")
-    with pytest.raises(ConfigError, match="absolute path as the one option"):
+    with pytest.raises(ConfigError, match="give the bridge key as the one option"):
         check_url("keyed://127.0.0.1:7700")
     with pytest.raises(ConfigError, match="cannot read the bridge key"):
         check_url(f"keyed://127.0.0.1:7700?key={tmp_path}/absent.key")
@@ -290,3 +290,12 @@ def test_bad_keyed_urls_and_key_files_name_the_fault(tmp_path):
     with pytest.raises(DeviceError, match="bridge not reachable"):
         os.chmod(key, 0o600)
         open_device(f"keyed://127.0.0.1:{free_tcp_port()}?key={key}")
+    # a credential's NAME: the service's $CREDENTIALS_DIRECTORY/NAME
+    monkeypatch.delenv("CREDENTIALS_DIRECTORY", raising=False)
+    check_url("keyed://127.0.0.1:7700?key=bridge.key")          # the operator cannot read it: not checked
+    with pytest.raises(DeviceError, match="names a systemd credential, but .CREDENTIALS_DIRECTORY is not set"):
+        open_device("keyed://127.0.0.1:7700?key=bridge.key")
+    monkeypatch.setenv("CREDENTIALS_DIRECTORY", str(tmp_path))
+    check_url("keyed://127.0.0.1:7700?key=bridge.key")
+    with pytest.raises(ConfigError, match=f"{tmp_path}/short.key: a bridge key is 64 hex digits"):
+        check_url("keyed://127.0.0.1:7700?key=short.key")
