@@ -13,6 +13,9 @@
 4. Unplug then replug (``--replugs`` times, in-process): time from the port coming back to the
    first decoded state.
 5. Decoding alone (no I/O, no thread) in µs per frame, to tell decode cost from wake-up cost.
+6. The OpenHaptics bridge's links (``--link-seconds`` each, default 20; 0 skips): the bridge built
+   against the HD stub, over its Unix socket, TCP on loopback and the keyed TCP link, in the same
+   run: frames lost, write -> state p50/p99/max (``bench.bridge_links``).
 """
 from __future__ import annotations
 
@@ -30,6 +33,8 @@ from hapticalign.core import Pose, StylusState
 from hapticalign.drivers import protocol as p
 from hapticalign.drivers.reader import DeviceReader
 from hapticalign.drivers import vectors
+from hapticalign.bench.bridge_links import LINKS, bench_bridge_links
+from hapticalign.bench.write_log import pct, write_to_state_ms
 from hapticalign.sim_devices.physical import Scenario
 from hapticalign.sim_devices.touch import FrameSource, SimTouch
 
@@ -47,6 +52,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--read-period-ms", type=float, nargs="+", default=[0.0], metavar="P",
                         help="the reader's read_period_ms for the pty run (0: a wake-up per frame); several values "
                              "run one after another, for an A/B on the same machine")
+    parser.add_argument("--link-seconds", type=float, default=20.0,
+                        help="length of each bridge link run: Unix socket, TCP, keyed TCP (s; 0: skip)")
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--json", action="store_true", help="print one JSON object with every figure")
 
@@ -75,21 +82,6 @@ def _bare_loop(path: str, seconds: float) -> list:
             rec += [(f.sequence, now) for f in dec.feed(data)]
     ser.close()
     return rec
-
-
-def _write_to_state_ms(seqs: np.ndarray, hosts: np.ndarray, writes: np.ndarray) -> np.ndarray:
-    """Host receive time minus the emitter's write time, per sequence number found in the write log."""
-    if not len(writes) or not len(seqs):
-        return np.zeros(0)
-    order = np.argsort(writes[:, 1])
-    w = writes[order]
-    j = np.clip(np.searchsorted(w[:, 1], seqs, side="right") - 1, 0, None)
-    ok = (seqs >= w[j, 1]) & (seqs < w[j, 1] + w[j, 2])
-    return (hosts[ok] - w[j[ok], 0]) / 1e6
-
-
-def _pct(x: np.ndarray, q: float):
-    return round(float(np.percentile(x, q)), 3) if len(x) else None
 
 
 def bench_pty(seconds: float, rate: float, seed: int, baseline_s: float = 0.0, read_period_ms: float = 0.0) -> dict:
@@ -139,8 +131,8 @@ def bench_pty(seconds: float, rate: float, seed: int, baseline_s: float = 0.0, r
         writes = np.load(log_path) if os.path.exists(log_path) else np.zeros((0, 3), dtype=np.int64)
     n = count[0]
     seqs, hosts, dues = seqs[:n], hosts[:n], dues[:n]
-    wr_ms = _write_to_state_ms(seqs, hosts, writes)
-    bare_ms = _write_to_state_ms(np.array([a for a, _ in bare], dtype=np.int64),
+    wr_ms = write_to_state_ms(seqs, hosts, writes)
+    bare_ms = write_to_state_ms(np.array([a for a, _ in bare], dtype=np.int64),
                                  np.array([b for _, b in bare], dtype=np.int64), writes)
     due_ms = (hosts - dues) / 1e6
     seq_span = int(seqs[-1] - seqs[0] + 1) if n else 0
@@ -156,13 +148,13 @@ def bench_pty(seconds: float, rate: float, seed: int, baseline_s: float = 0.0, r
         "emitter_frames_dropped": sim_stats.get("frames_dropped"),
         "read_period_ms": read_period_ms,
         "decode_cpu_percent_of_one_core": round(100.0 * (cpu1 - cpu0) / (wall1 - wall0), 2),
-        "write_to_state_ms_p50": _pct(wr_ms, 50),
-        "write_to_state_ms_p99": _pct(wr_ms, 99),
-        "write_to_state_ms_max": _pct(wr_ms, 100),
+        "write_to_state_ms_p50": pct(wr_ms, 50),
+        "write_to_state_ms_p99": pct(wr_ms, 99),
+        "write_to_state_ms_max": pct(wr_ms, 100),
         "bare_loop_seconds": baseline_s,
-        "bare_loop_ms_p50": _pct(bare_ms, 50),
-        "bare_loop_ms_p99": _pct(bare_ms, 99),
-        "bare_loop_ms_max": _pct(bare_ms, 100),
+        "bare_loop_ms_p50": pct(bare_ms, 50),
+        "bare_loop_ms_p99": pct(bare_ms, 99),
+        "bare_loop_ms_max": pct(bare_ms, 100),
         "due_to_state_ms_p50": round(float(np.percentile(due_ms, 50)), 3) if n else None,
         "due_to_state_ms_p99": round(float(np.percentile(due_ms, 99)), 3) if n else None,
         "load_average_1min": round(os.getloadavg()[0], 2),
@@ -317,6 +309,20 @@ def run(args) -> int:
         if r["bare_loop_seconds"]:
             print(f"  baseline, bare select/read loop on the same pty for {r['bare_loop_seconds']} s: write->receipt p50 "
                   f"{r['bare_loop_ms_p50']} ms, p99 {r['bare_loop_ms_p99']} ms, max {r['bare_loop_ms_max']} ms")
+    if args.link_seconds > 0:
+        out["bridge_links"] = links = bench_bridge_links(args.link_seconds)
+        if not args.json:
+            if "skipped" in links:
+                print(f"bridge links: not run: {links['skipped']}")
+            for name in LINKS if "skipped" not in links else ():
+                r = links[name]
+                print(f"bridge {name:5} {r['url']}: {r['frames']} frames in {r['seconds']} s ({r['rate_hz']} Hz), "
+                      f"{r['lost_frames']} lost in {r['gaps']} gaps (bridge ring drops {r['bridge_ring_drops']}), "
+                      f"write->state p50 {r['write_to_state_ms_p50']} ms, p99 {r['write_to_state_ms_p99']} ms, max "
+                      f"{r['write_to_state_ms_max']} ms; sample->state p99 {r['sample_to_state_ms_p99']} ms  "
+                      f"[targets: 1 kHz, 0 lost]")
+            if "skipped" not in links:
+                print(f"  load average {links['load_average_1min']} on {os.cpu_count()} CPUs")
     if args.json:
         print(json.dumps(out))
     return 0

@@ -1,6 +1,11 @@
 """`hapticalign bench drivers` parts run and report the figures they promise (tiny sizes here;
 the targets themselves are measured by the benchmark, never asserted on timing)."""
+import shutil
+
+import pytest
+
 from hapticalign.bench import drivers as bench
+from hapticalign.bench.bridge_links import LINKS, bench_bridge_links
 
 
 def test_random_bytes_part_reports_exceptions_and_false_frames():
@@ -19,3 +24,17 @@ def test_replug_part_measures_a_resume_time():
     # driver promises (docs/drivers.md; measured there 15.5 ms median, 19.8 ms max: 50x headroom)
     assert r["cycles"] == 1 and r["reconnects"] == 1 and r["resumed"] == 1
     assert 0 < r["resume_ms_max"] < 1000
+
+
+@pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make") is None, reason="no C compiler or make on this machine")
+def test_bridge_links_part_reads_every_link_of_the_real_bridge():
+    r = bench_bridge_links(1.0)
+    assert "skipped" not in r, r
+    for link in LINKS:
+        f = r[link]
+        # the stub's servo loop runs at 1 kHz: about a thousand frames a second on every link (wide
+        # bounds: a loaded machine), each one's state after its write (causality), nothing forged
+        assert 800 <= f["rate_hz"] <= 1200, (link, f)
+        assert 0 < f["write_to_state_ms_p50"] <= f["write_to_state_ms_p99"] <= f["write_to_state_ms_max"], (link, f)
+        assert f["forged_frames"] == 0 and f["bridge_ring_drops"] is not None
+    assert r["keyed"]["url"].startswith("keyed://127.0.0.1:") and r["tcp"]["url"].startswith("socket://127.0.0.1:")

@@ -3,7 +3,7 @@
  * socket or TCP. One source for Linux and Windows.
  *
  *   hapticalign_bridge [--device NAME] [--out PATH|- | --listen SOCKET | --tcp HOST:PORT [--key FILE]]
- *                      [--baud N] [--no-angles]
+ *                      [--baud N] [--no-angles] [--write-log FILE]
  *     --device  OpenHaptics device name (default: HD_DEFAULT_DEVICE, as set in Touch Setup)
  *     --out     a serial port (/dev/ttyUSB0), a pty slave, a FIFO or '-' for stdout (default '-');
  *               on Windows '-' or a file
@@ -13,6 +13,9 @@
  *               a loopback address (the daemon: socket://HOST:PORT); with --key FILE (the station's
  *               bridge key, 64 hex digits) the link is keyed: a handshake, then a tag on every
  *               frame (docs/protocol.md "Keyed link"; the daemon: keyed://HOST:PORT?key=FILE)
+ *     --write-log  after each frame written, append (monotonic ns after the write, sequence, 1) as
+ *               three little-endian int64 to FILE: the write -> state latency of `hapticalign bench
+ *               drivers` (the simulated Touch's --write-log, in the same layout)
  *   Started by systemd through hapticalign-bridge@.socket (LISTEN_FDS=1), it serves the socket
  *   systemd passes instead; --out, --listen and --tcp are then refused.
  *
@@ -296,16 +299,31 @@ static const char *device_error_name(unsigned code)
            : code == HD_COMM_CONFIG_ERROR ? "HD_COMM_CONFIG_ERROR" : "HD_TIMER_ERROR";
 }
 
+/* --write-log: one record per frame written; buffered by stdio, so no syscall per frame */
+static FILE *write_log;
+
+static void log_write(const uint8_t *frame)
+{
+    if (!write_log)
+        return;
+    int64_t rec[3];
+    rec[0] = ha_monotonic_ns();
+    rec[1] = (int64_t)((uint32_t)frame[8] | (uint32_t)frame[9] << 8 | (uint32_t)frame[10] << 16 | (uint32_t)frame[11] << 24);
+    rec[2] = 1;
+    fwrite(rec, sizeof rec, 1, write_log);   /* x86-64 and ARM64: little-endian already */
+}
+
 static int usage(const char *argv0)
 {
     fprintf(stderr, "usage: %s [--device NAME] [--out PATH|- | --listen SOCKET | --tcp HOST:PORT [--key FILE]] "
-                    "[--baud N] [--no-angles]\n", argv0);
+                    "[--baud N] [--no-angles] [--write-log FILE]\n", argv0);
     return 2;
 }
 
 int main(int argc, char **argv)
 {
-    const char *device = HD_DEFAULT_DEVICE, *out = NULL, *listen_path = NULL, *tcp = NULL, *key_path = NULL;
+    const char *device = HD_DEFAULT_DEVICE, *out = NULL, *listen_path = NULL, *tcp = NULL, *key_path = NULL,
+               *write_log_path = NULL;
     long baud = 1000000;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--device") && i + 1 < argc) device = argv[++i];
@@ -315,6 +333,7 @@ int main(int argc, char **argv)
         else if (!strcmp(argv[i], "--key") && i + 1 < argc) key_path = argv[++i];
         else if (!strcmp(argv[i], "--baud") && i + 1 < argc) baud = strtol(argv[++i], NULL, 10);
         else if (!strcmp(argv[i], "--no-angles")) send_angles = 0;
+        else if (!strcmp(argv[i], "--write-log") && i + 1 < argc) write_log_path = argv[++i];
         else return usage(argv[0]);
     }
     if (!!out + !!listen_path + !!tcp > 1) {
@@ -362,6 +381,10 @@ int main(int argc, char **argv)
             ha_close_socket(tcp_listener);
             return 2;
         }
+    }
+    if (write_log_path && !(write_log = fopen(write_log_path, "wb"))) {
+        fprintf(stderr, "hapticalign_bridge: cannot write --write-log %s: %s\n", write_log_path, strerror(errno));
+        return 1;
     }
     int fd = -1;
     if (listener < 0 && !tcp && (fd = open_output(out ? out : "-", baud)) < 0)
@@ -429,14 +452,22 @@ int main(int argc, char **argv)
                 len = ha_link_seal(&link, s->bytes, s->len, record, sizeof record);
                 bytes = record;
             }
-            if (ha_send_all(reader, bytes, len) < 0) {  /* the reader went: wait for the next one */
+            int sent = ha_send_all(reader, bytes, len);
+            if (sent < 0) {  /* the reader went: wait for the next one */
                 fprintf(stderr, "hapticalign_bridge: reader gone (%s)\n", ha_socket_error());
                 ha_close_socket(reader);
                 reader = HA_NO_SOCKET;
+            } else if (sent == 0) {
+                log_write(s->bytes);
             }
-        } else if (write_frame(&fd, listener >= 0, s->bytes, s->len) == -2) {
-            rc = 1;
-            ha_stop_requested = 1;
+        } else {
+            int written = write_frame(&fd, listener >= 0, s->bytes, s->len);
+            if (written == 0 && fd >= 0)
+                log_write(s->bytes);
+            if (written == -2) {
+                rc = 1;
+                ha_stop_requested = 1;
+            }
         }
         atomic_store_explicit(&ring_tail, tail + 1, memory_order_release);
     }
@@ -456,6 +487,8 @@ int main(int argc, char **argv)
     if (key_path)
         fprintf(stderr, ", %lu readers refused (key not proven)", refused);
     fprintf(stderr, "\n");
+    if (write_log)
+        fclose(write_log);
     ha_stopped();
     return rc;
 }
