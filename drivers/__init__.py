@@ -1,6 +1,6 @@
 """hapticalign.drivers: the stylus device layer.
 
-``open_device(url)`` opens any transport (serial path, pty, loop://, socket://, hid://, unix://,
+``open_device(url)`` opens any transport (serial path, pty, loop://, socket://, hid://, unix://, keyed://,
 and sim://, which ``hapticalign.sim_devices`` registers) and returns a ``StylusDevice`` whose ``recv`` gives ``core.StylusState`` in SI units and {D};
 ``DeviceReader`` keeps one open on a thread, with reconnects, debounced ``ButtonEvent``s,
 ``ConnectionEvent``s, a history of recent states (``history``: ``drivers.history.StylusHistory``) and counters. The wire format is in

@@ -113,12 +113,6 @@ class Handshake:
         return self._mac(LABEL_SESSION)
 
 
-def seal(session_key: bytes, counter: int, frame_bytes: bytes) -> bytes:
-    """One record (what the bridge sends): frame | counter | tag. For tests that play the bridge."""
-    body = frame_bytes + _COUNTER.pack(counter)
-    return body + hmac_sha256(session_key, body)[:TAG_SIZE]
-
-
 class KeyedStreamDecoder:
     """Records from a keyed link to Frames: a frame reaches the decoder only with a good tag and a
     counter above every one seen on this connection. Never raises for bad bytes.

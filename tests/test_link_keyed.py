@@ -92,8 +92,9 @@ class Relay:
     """The attacker on the path: relays the handshake as it is, then the bridge's records one by
     one, and sends ``inject(n, records)``'s bytes after the n-th record of a connection."""
 
-    def __init__(self, bridge_port: int, inject):
+    def __init__(self, bridge_port: int, inject, tamper_first_answer: bool = False):
         self.bridge_port, self.inject = bridge_port, inject
+        self.tamper_first_answer = tamper_first_answer
         self.server = socket.create_server(("127.0.0.1", 0))
         self.port = self.server.getsockname()[1]
         self.connections: list[list[bytes]] = []   # the records seen, per connection
@@ -125,7 +126,10 @@ class Relay:
                 bridge.settimeout(5)
                 try:
                     daemon.sendall(self._exact(bridge, HELLO_SIZE))
-                    bridge.sendall(self._exact(daemon, ANSWER_SIZE))
+                    answer = self._exact(daemon, ANSWER_SIZE)
+                    if self.tamper_first_answer and len(self.connections) == 1:
+                        answer = answer[:-1] + bytes([answer[-1] ^ 1])   # one bit of the daemon's proof
+                    bridge.sendall(answer)
                     daemon.sendall(self._exact(bridge, PROOF_SIZE))
                     while not self._stop.is_set():
                         rec = self._exact(bridge, RECORD)
@@ -299,3 +303,44 @@ def test_bad_keyed_urls_and_key_files_name_the_fault(tmp_path, monkeypatch):
     check_url("keyed://127.0.0.1:7700?key=bridge.key")
     with pytest.raises(ConfigError, match=f"{tmp_path}/short.key: a bridge key is 64 hex digits"):
         check_url("keyed://127.0.0.1:7700?key=short.key")
+
+
+def test_the_daemon_refuses_and_counts_what_the_attacker_sends(keyed_bridge, tmp_path):
+    """The daemon as its own process (the station's reader process), on the keyed link through the
+    attacker: a handshake it spoiled, then forged and replayed frames every 300 records. Its status
+    counts each kind, and the daemon keeps running on the authentic frames."""
+    from tests.service_support import Client, Daemon
+
+    port, key, _ = keyed_bridge
+
+    def inject(n, connections):
+        records = connections[-1]
+        if n % 300 == 0:
+            return altered(records[n - 100], 123.0) + records[n - 200]
+        return b""
+
+    relay = Relay(port, inject, tamper_first_answer=True)
+    zport = free_tcp_port()
+    daemon = Daemon(tmp_path, device=f"keyed://127.0.0.1:{relay.port}?key={key}", endpoint=f"tcp/127.0.0.1:{zport}",
+                    station="lab1", extra=("--no-record",))
+    client = None
+    try:
+        end = time.monotonic() + 30
+        while client is None:
+            try:
+                client = Client(f"tcp/127.0.0.1:{zport}", daemon.prefix)
+            except Exception:
+                assert time.monotonic() < end and daemon.proc.poll() is None, daemon.log_text()[-2000:]
+                time.sleep(0.2)
+        st = client.wait_status(lambda s: s["device"]["connected"] and s["device"]["stats"].get("forged_frames", 0) >= 3
+                                and s["device"]["stats"].get("replayed_frames", 0) >= 3, 40, daemon.proc)
+        stats = st["device"]["stats"]
+        assert stats["auth_failures"] >= 1, stats                 # the spoiled handshake
+        assert stats["frames"] >= 900 and daemon.proc.poll() is None
+        assert "proof was not made with the station key" in daemon.log_text() or \
+            "hung up on our answer" in daemon.log_text()
+    finally:
+        if client is not None:
+            client.close()
+        daemon.terminate()
+        relay.close()
