@@ -66,6 +66,13 @@ def warnings_for(cfg) -> list[str]:
     if path.startswith(("/tmp/", "/var/tmp/")):
         out.append(f"device.url {cfg.device.url!r} is under /tmp: the unit has PrivateTmp=yes, so the service never "
                    "sees it (the bridge's socket is unix:///run/hapticalign/<station>/touch.sock)")
+    if cfg.device.url.startswith("socket://"):
+        host = cfg.device.url.split("://", 1)[1].partition("/")[0].rpartition(":")[0]
+        if host not in LOOPBACK_HOSTS:
+            # the bridge itself refuses keyless TCP off loopback; another emitter may not
+            out.append(f"device.url {cfg.device.url!r} reads unauthenticated frames across the network: anyone who "
+                       "reaches that port can pose as the Touch; use keyed://HOST:PORT?key=bridge.key with the "
+                       "bridge's --key (docs/service.md, \"Touch on a Windows PC\")")
     if not cfg.zenoh.config_file:
         for ep in cfg.zenoh.listen:
             host = ep.split("/", 1)[-1].rsplit(":", 1)[0]

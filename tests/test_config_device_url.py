@@ -31,7 +31,8 @@ def test_config_check_refuses_an_impossible_url_naming_the_key(tmp_path, url):
 
 
 @pytest.mark.parametrize("url", ["/dev/hapticalign-touch-not-plugged", "unix:///run/hapticalign/lab1/touch.sock",
-                                 "hid://2988:0302", "socket://127.0.0.1:7450", "/dev/pts/9?read_period_ms=2"])
+                                 "hid://2988:0302", "socket://127.0.0.1:7450", "/dev/pts/9?read_period_ms=2",
+                                 "keyed://192.0.2.10:7700?key=bridge.key"])
 def test_config_check_accepts_a_possible_url_even_if_absent(tmp_path, url):
     f = tmp_path / "lab1.toml"
     f.write_text(f'[device]\nurl = "{url}"\n')
@@ -82,3 +83,14 @@ def test_config_check_warns_that_the_unit_cannot_see_a_device_under_tmp(tmp_path
     f.write_text('[device]\nurl = "unix:///run/hapticalign/lab1/touch.sock"\n')
     r = _hapticalign("config", "check", "--no-env", str(f))
     assert r.returncode == 0 and "PrivateTmp" not in r.stderr, r.stderr
+
+
+def test_config_check_warns_about_unauthenticated_frames_from_the_network(tmp_path):
+    f = tmp_path / "lab1.toml"
+    f.write_text('[device]\nurl = "socket://192.0.2.10:7700"\n')
+    r = _hapticalign("config", "check", "--no-env", str(f))
+    assert r.returncode == 0 and "unauthenticated frames across the network" in r.stderr and "keyed://" in r.stderr, r.stderr
+    for url in ("socket://127.0.0.1:7700", "keyed://192.0.2.10:7700?key=bridge.key"):
+        f.write_text(f'[device]\nurl = "{url}"\n')
+        r = _hapticalign("config", "check", "--no-env", str(f))
+        assert r.returncode == 0 and "unauthenticated" not in r.stderr, r.stderr
