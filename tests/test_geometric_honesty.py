@@ -174,10 +174,11 @@ def test_noise_factor_posterior_mean_by_hand():
 
 
 def test_a_fixed_noise_model_keeps_its_factors():
-    # variance_prior_dof → ∞ pins every factor to 1 and their uncertainty to 0: σ is the model's
+    # variance_prior_dof → ∞ and anisotropy_prior_std → 0 pin every factor to 1 and their
+    # uncertainty to 0: σ is the model's
     rng = np.random.default_rng(3)
     sim = simulate_press_session(rng, noise=NoiseProfile.named("field"), n_presses=9)
-    e = get_estimator("geometric", variance_prior_dof=1e9).estimate(sim.presses)
+    e = get_estimator("geometric", variance_prior_dof=1e9, anisotropy_prior_std=1e-9).estimate(sim.presses)
     assert all(v == pytest.approx(1.0, abs=1e-6) for v in e.extras["noise_factors"].values())
 
 

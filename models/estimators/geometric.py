@@ -36,7 +36,7 @@ from typing import Sequence
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
-from scipy.stats import chi2
+from scipy.stats import beta, chi2
 
 from hapticalign.core import Estimate, Pose, Press
 from hapticalign.errors import ConfigError, EstimationError
@@ -44,7 +44,7 @@ from hapticalign.models.estimators.base import Estimator, validate_presses
 from hapticalign.models.estimators.closed_form import kabsch, kabsch_many
 from hapticalign.models.estimators.geometric_model import _dof, _left_jacobian, _linearise, _Session, _skew, _State, _subsets
 from hapticalign.models.estimators.noise import DEFAULT_TRACKER, FingertipNoiseModel
-from hapticalign.models.estimators.noise_scales import NoiseFactors, estimate_noise_factors
+from hapticalign.models.estimators.noise_scales import ANISOTROPY_PRIOR_STD, NoiseFactors, estimate_noise_factors
 from hapticalign.stylus import FINGERTIP_OFFSET_PRIOR_STD_M, NOMINAL_FINGERTIP_OFFSET_P
 
 # Leave-k-out subsets tried exhaustively up to this many (C(9, 3) = 84); beyond it, greedily.
@@ -67,6 +67,22 @@ def _chi2_cdf(x: float, dof: int) -> float:
     return float(chi2.cdf(x, dof))
 
 
+@lru_cache(maxsize=256)
+def _trimmed_fraction(n: int, k: int) -> float:
+    """E[sum of the n − k smallest of n independent χ²₃] over its untrimmed mean 3(n − k): how
+    much of its χ² a clean session keeps when the k largest presses are left out (order
+    statistics, numerically: E[X₍ᵢ₎] = ∫ x·f₍ᵢ₎(x) dx on a grid)."""
+    if k <= 0:
+        return 1.0
+    x = np.linspace(0.0, 60.0, 6001)
+    cdf, pdf = chi2.cdf(x, 3), chi2.pdf(x, 3)
+    total = 0.0
+    for i in range(1, n - k + 1):
+        dens = beta.pdf(cdf, i, n - i + 1) * pdf
+        total += np.trapezoid(x * dens, x)
+    return float(total / (3.0 * (n - k)))
+
+
 class GeometricEstimator(Estimator):
     """MAP fit of R_W_D, t_W_D and the fingertip offset in {P}; robust, with calibrated covariance.
 
@@ -84,9 +100,12 @@ class GeometricEstimator(Estimator):
       lower χ² by more than χ²₃(1 − ``alpha``/N) (Bonferroni over the presses: 16.0 for 9), after
       scaling by the variance factor of the presses kept (``_selection_scale``).
     * ``variance_prior_dof`` [5]: how many residual degrees of freedom the noise model is worth
-      when the per-session factors on its three parts (white along the view ray, the rest of the
-      white part, the shared bias and field) are estimated from the residuals (REML,
-      ``_noise_scales``), and in the outlier test's noise scale (``_selection_scale``).
+      when the per-session factors on its three parts (white along the view ray, white across it,
+      the shared bias and field) are estimated from the residuals (REML, ``_noise_scales``): 2×
+      this on the white level, this on the shared factor; and in the outlier test's noise scale
+      (``_selection_scale``).
+    * ``anisotropy_prior_std`` [1.0]: σ of the prior on the log of the session's view-ray
+      anisotropy (along-ray over across-ray σ) around the model's (noise_scales.py).
     * warnings: ``cluster_radius_m`` [0.05] (all presses within it of their centre),
       ``depth_spread_m`` [0.02] (σ of the presses along the mean view ray),
       ``offset_prior_ratio`` [0.8] (posterior/prior σ of the offset above it: stylus rotation
@@ -106,6 +125,7 @@ class GeometricEstimator(Estimator):
         min_inliers: int = 5,
         alpha: float = 0.01,
         variance_prior_dof: float = 5.0,
+        anisotropy_prior_std: float = ANISOTROPY_PRIOR_STD,
         cluster_radius_m: float = 0.05,
         depth_spread_m: float = 0.02,
         offset_prior_ratio: float = 0.8,
@@ -129,6 +149,9 @@ class GeometricEstimator(Estimator):
         self.min_inliers = int(min_inliers)
         self.alpha = float(alpha)
         self.nu0 = float(variance_prior_dof)
+        if not anisotropy_prior_std > 0:
+            raise ConfigError(f"geometric: anisotropy_prior_std must be > 0, got {anisotropy_prior_std}")
+        self.anisotropy_prior_std = float(anisotropy_prior_std)
         self.cluster_radius_m = float(cluster_radius_m)
         self.depth_spread_m = float(depth_spread_m)
         self.offset_prior_ratio = float(offset_prior_ratio)
@@ -238,10 +261,29 @@ class GeometricEstimator(Estimator):
                 break
         return np.array(best_of(k_sel)[1], dtype=int)
 
+    @staticmethod
+    def _selection_shape(scales: tuple[float, float, float]) -> tuple[float, float, float]:
+        """The factors the outlier search judges with: the session's fitted view-ray anisotropy
+        (λ_along/λ_across) at the model's level (their geometric mean 1) and the shared part as
+        modelled. The level is left to ``_selection_scale``, which takes it from the presses kept
+        at each step, so gross errors cannot hide behind a level they inflated themselves; the
+        shape is kept because judging an anisotropic session (a depth camera's 3× along the ray)
+        against the model's shape names its large along-ray residuals gross."""
+        g = np.sqrt(scales[0] * scales[1])
+        return (scales[0] / g, scales[1] / g, 1.0)
+
     def _selection_scale(self, chi_sq: float, m: int) -> float:
         """The noise scale the outlier test divides by: the residual variance factor of m presses
         taken as clean, shrunk toward the noise model by ``variance_prior_dof``, within 0.1…100
-        (below 1 on sessions quieter than modelled, so that their errors of 1 cm still show)."""
+        (below 1 on sessions quieter than modelled, so that their errors of 1 cm still show).
+
+        Under the step's null hypothesis the press tested is clean too, so the m kept are the m
+        best of m + 1 clean presses: their χ² is trimmed, short of its untrimmed mean by
+        ``_trimmed_fraction(m + 1, 1)`` (0.79 for m = 6, 0.82 for m = 8), and is divided by it.
+        Without the correction the scale came out low wherever the model's level was low for
+        the session, and good presses were named gross (issue 27: 24–46 in 1,000 on sessions of
+        2 / 6 mm across / along the ray judged with the `white` model; 9–15 with it)."""
+        chi_sq = chi_sq / _trimmed_fraction(m + 1, 1)
         return float(np.clip((self.nu0 + chi_sq) / (self.nu0 + _dof(m)), 0.1, 100.0))
 
     # -- the estimator ----------------------------------------------------------------------
@@ -255,10 +297,9 @@ class GeometricEstimator(Estimator):
         fitted = (inliers.tolist(), s.scales)   # what ``state`` is the optimum of
         for _ in range(4):
             scales = s.scales
-            if scales != (1.0, 1.0, 1.0):
-                # Judge outliers against the noise model, not against a scale they inflated
-                # themselves; _select has its own robust scale for sessions noisier or quieter.
-                s.set_scales(1.0, 1.0, 1.0)
+            shape = self._selection_shape(scales)
+            if scales != shape:
+                s.set_scales(*shape)
             chosen = self._select(s, state)
             s.set_scales(*scales)
             if fitted != (chosen.tolist(), s.scales):   # the same fit again would not move
@@ -276,16 +317,16 @@ class GeometricEstimator(Estimator):
         # The fit is weighted by the factors' mode; its σ is taken at their posterior mean, so
         # that the factors' own uncertainty is in it (noise_scales.py).
         s.set_scales(*factors.mean)
-        return self._report(s, state, chosen)
+        return self._report(s, state, chosen, factors)
 
     def _noise_scales(self, s: _Session, state: _State, idx) -> NoiseFactors:
         """Per-session factors on the noise model's three parts from the inliers' residuals
         (models/estimators/noise_scales.py)."""
         raw, j = s.raw_linearisation(state, idx)
         prior_j = s.prior_rows(state)[1]
-        return estimate_noise_factors(raw, j, s.parts(idx), prior_j.T @ prior_j, self.nu0)
+        return estimate_noise_factors(raw, j, s.parts(idx), prior_j.T @ prior_j, self.nu0, self.anisotropy_prior_std)
 
-    def _report(self, s: _Session, state: _State, inliers: np.ndarray) -> Estimate:
+    def _report(self, s: _Session, state: _State, inliers: np.ndarray, factors: NoiseFactors | None = None) -> Estimate:
         r, j = s.residual_and_jacobian(state, inliers, s.whitener(inliers))
         info = j.T @ j
         try:
@@ -318,7 +359,8 @@ class GeometricEstimator(Estimator):
             "chi2": chi_sq,
             "dof": nu,
             "variance_factor": s2,
-            "noise_factors": {"along_ray": s.scales[0], "rest_white": s.scales[1], "shared": s.scales[2]},
+            "noise_factors": {"along_ray": s.scales[0], "across_ray": s.scales[1], "shared": s.scales[2]},
+            "view_ray_std_m": view_ray_std(s, factors),
             "predicted_workspace_error_m": predicted_workspace_error(pose, cov6),
         }
         return Estimate(
@@ -367,6 +409,17 @@ class GeometricEstimator(Estimator):
         if s2 > 4.0:
             out.append(f"residuals are {np.sqrt(s2):.1f}× the noise model's white part; σ inflated accordingly")
         return out
+
+
+def view_ray_std(s: _Session, factors: NoiseFactors | None) -> dict:
+    """The session's fitted white error at the model's reference range (m): σ along and across
+    the view ray at the factors' mode (the structure the fit was weighted with), their ratio ρ
+    (the view-ray anisotropy) and the posterior σ of log ρ."""
+    mode = factors.mode if factors is not None else s.scales
+    along = s.along_std_m * np.sqrt(mode[0])
+    across = s.across_std_m * np.sqrt(mode[1])
+    return {"along": float(along), "across": float(across), "ratio": float(along / across),
+            "ratio_log_std": float(factors.anisotropy_log_std) if factors is not None else 0.0}
 
 
 def predicted_workspace_error(pose: Pose, cov6: np.ndarray) -> float:

@@ -59,13 +59,17 @@ class _Session:
         self.h = np.array([p.hmd_position for p in presses], dtype=float)
         self.p = np.array([p.pen_position for p in presses], dtype=float)
         self.rp = np.stack([p.pen_orientation.as_matrix() for p in presses])
-        ray, rest = noise.white_parts(self.h, self.f)
-        self.ray_cov = np.zeros((3 * self.n, 3 * self.n))
-        self.rest_cov = np.zeros((3 * self.n, 3 * self.n))
+        along, across = noise.view_ray_parts(self.h, self.f)
+        # (3n, 3n) block-diagonal parts of the independent error, along / across each view ray (m²)
+        self.along_cov = np.zeros((3 * self.n, 3 * self.n))
+        self.across_cov = np.zeros((3 * self.n, 3 * self.n))
         for i in range(self.n):
-            self.ray_cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = ray[i]
-            self.rest_cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = rest[i]
-        self.white_cov = self.ray_cov + self.rest_cov
+            self.along_cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = along[i]
+            self.across_cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = across[i]
+        # the model's σ along / across the ray at unit factors (m), for the fitted anisotropy
+        self.along_std_m = float(np.sqrt(noise.along_ray_std_m**2 + noise.jitter_std_m**2))
+        self.across_std_m = float(np.sqrt(noise.across_ray_std_m**2 + noise.jitter_std_m**2))
+        self.white_cov = self.along_cov + self.across_cov
         self.bias_cov = noise.bias_covariance(self.f)
         self.scales = (1.0, 1.0, 1.0)
         self.cov = self.white_cov + self.bias_cov
@@ -78,17 +82,18 @@ class _Session:
         idx = np.asarray(idx, dtype=int)
         return (3 * idx[:, None] + np.arange(3)).ravel()
 
-    def set_scales(self, ray: float, rest: float, bias: float) -> None:
+    def set_scales(self, along: float, across: float, bias: float) -> None:
         """Scale the three parts of the covariance: the independent error along the view ray, the
-        rest of the independent part (across the ray, grip jitter), the shared part (bias, field)."""
-        self.scales = (float(ray), float(rest), float(bias))
-        self.cov = ray * self.ray_cov + rest * self.rest_cov + bias * self.bias_cov
+        independent error across it (each with its share of the grip jitter), the shared part
+        (bias, field)."""
+        self.scales = (float(along), float(across), float(bias))
+        self.cov = along * self.along_cov + across * self.across_cov + bias * self.bias_cov
         self._whiteners.clear()
 
     def parts(self, idx) -> np.ndarray:
         """(3, 3m, 3m): the three unscaled covariance parts over the presses ``idx`` (m²)."""
         rows = self.rows(idx)
-        return np.stack([c[np.ix_(rows, rows)] for c in (self.ray_cov, self.rest_cov, self.bias_cov)])
+        return np.stack([c[np.ix_(rows, rows)] for c in (self.along_cov, self.across_cov, self.bias_cov)])
 
     @property
     def white_scale(self) -> float:

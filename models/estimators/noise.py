@@ -85,28 +85,35 @@ class FingertipNoiseModel:
 
     def white_covariances(self, hmd_W: np.ndarray, fingertip_W: np.ndarray) -> np.ndarray:
         """(N, 3, 3) independent part per press: view-ray white error plus grip jitter (m²)."""
-        along, rest = self.white_parts(hmd_W, fingertip_W)
-        return along + rest
+        along, across = self.view_ray_parts(hmd_W, fingertip_W)
+        return along + across
 
-    def white_parts(self, hmd_W: np.ndarray, fingertip_W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The independent part per press split in two (N, 3, 3) (m²): the error along the
-        HMD→fingertip ray, and the rest (across the ray, plus grip jitter every way)."""
+    def view_ray_parts(self, hmd_W: np.ndarray, fingertip_W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The independent part per press split in two (N, 3, 3) (m²): all of it that lies along
+        the HMD→fingertip ray u, σ_along²·uuᵀ, and all of it across, σ_across²·(I − uuᵀ).
+
+        The grip jitter is isotropic, so it adds to both: σ_along² = along_ray_std_m² + jitter_std_m²
+        and σ_across² = across_ray_std_m² + jitter_std_m², and the two parts sum to the white
+        covariance exactly. Split so, a factor on each is the session's along-ray and across-ray
+        variance, and their ratio its view-ray anisotropy (models/estimators/noise_scales.py).
+        A press with no usable view direction (ray under 2 cm) puts σ_along² every way in the first.
+        """
         hmd_W = np.atleast_2d(np.asarray(hmd_W, dtype=float))
         fingertip_W = np.atleast_2d(np.asarray(fingertip_W, dtype=float))
         ray = fingertip_W - hmd_W
         rng = np.linalg.norm(ray, axis=1)
         scale = 1.0 + self.range_growth * np.maximum(rng - self.reference_range_m, 0.0)
-        along, across = self.along_ray_std_m * scale, self.across_ray_std_m * scale
-        short = rng < _MIN_RAY_M   # no usable view direction: the along-ray σ every way
+        along2 = (self.along_ray_std_m * scale) ** 2 + self.jitter_std_m**2
+        across2 = (self.across_ray_std_m * scale) ** 2 + self.jitter_std_m**2
+        short = rng < _MIN_RAY_M
         u = ray / np.where(short, 1.0, rng)[:, None]
         uu = u[:, :, None] * u[:, None, :]
         eye = np.eye(3)
-        ray_part = (along**2)[:, None, None] * uu
-        rest = (across**2)[:, None, None] * (eye - uu)
-        # no usable view direction: the along-ray σ every way
-        ray_part[short] = eye * (along[short] ** 2)[:, None, None]
-        rest[short] = 0.0
-        return ray_part, rest + eye * self.jitter_std_m**2
+        along = along2[:, None, None] * uu
+        across = across2[:, None, None] * (eye - uu)
+        along[short] = eye * along2[short][:, None, None]
+        across[short] = 0.0
+        return along, across
 
     def bias_covariance(self, fingertip_W: np.ndarray) -> np.ndarray:
         """(3N, 3N) covariance of the shared smooth bias between the presses (m²)."""
