@@ -14,12 +14,15 @@ Steps: closed-form starts (Kabsch on the nominal offset, over all presses and ev
 robustly); a Gauss-Newton search over the subsets that leave out up to ``max_outliers`` presses
 (linearised once, every subset scored in one batch; stepping down from the most presses left
 out, a likelihood-ratio test of the last one dropped against the noise scale of the presses
-kept); a Levenberg-Marquardt refit on the inliers (scipy.optimize.least_squares). The three
-parts of the noise model (white along the view ray, the rest of the white part, the shared bias
-and field) are scaled per session by factors estimated from the residuals (REML,
-models/estimators/noise_scales.py): the fit is weighted at their mode, and the covariance, the
-inverse Gauss-Newton information, is taken at their posterior mean, so that it carries what one
-session leaves unknown about its own noise level. The model's arithmetic (residuals, Jacobians,
+kept, with the session's fitted view-ray anisotropy); a Levenberg-Marquardt refit on the inliers
+(scipy.optimize.least_squares). The three parts of the noise model (white along the view ray,
+white across it, the shared bias and field) are scaled per session by factors estimated from the
+residuals (REML, models/estimators/noise_scales.py): each press has its own HMD→fingertip ray,
+so one session shows how much of its scatter lies along the rays and how much across (its
+anisotropy ρ, reported as ``view_ray_std_m``), while a bias shared by every press stays what the
+tracker model states. The fit is weighted at the factors' mode, and the covariance, the inverse
+Gauss-Newton information, is taken at their posterior mean, so that it carries what one session
+leaves unknown about its own noise level and shape. The model's arithmetic (residuals, Jacobians,
 the batched subset χ²) is in models/estimators/geometric_model.py.
 
 Where a prior enters: the fingertip offset's Gaussian prior is the three rows of
