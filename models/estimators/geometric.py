@@ -283,9 +283,11 @@ class GeometricEstimator(Estimator):
         Under the step's null hypothesis the press tested is clean too, so the m kept are the m
         best of m + 1 clean presses: their χ² is trimmed, short of its untrimmed mean by
         ``_trimmed_fraction(m + 1, 1)`` (0.79 for m = 6, 0.82 for m = 8), and is divided by it.
-        Without the correction the scale came out low wherever the model's level was low for
-        the session, and good presses were named gross (issue 27: 24–46 in 1,000 on sessions of
-        2 / 6 mm across / along the ray judged with the `white` model; 9–15 with it)."""
+        Without the correction (and the fitted shape, ``_selection_shape``) the scale came out
+        low wherever the model's level was low for the session, and good presses were named gross:
+        35 in 1,000 on `legacy`, 30 on `anisotropic` sessions; 18 and 14 with both (issue 27,
+        docs/estimators.md). The price: a larger scale finds fewer of the smaller glitches
+        (sessions with 1–3 gross errors 1.8–3.8 % worse paired, clean ones 0–2.6 % better)."""
         chi_sq = chi_sq / _trimmed_fraction(m + 1, 1)
         return float(np.clip((self.nu0 + chi_sq) / (self.nu0 + _dof(m)), 0.1, 100.0))
 
