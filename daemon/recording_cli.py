@@ -9,11 +9,17 @@ command does the same for a file anywhere, with the mcap library's own stream re
 (hapticalign.recording.salvage): the file is cut back to its last whole record and rebuilt with summary
 and index, a ``hapticalign.repair`` metadata record saying so. ``--out`` leaves the original as it
 was and writes the repaired copy there. Exit status 0 when the result reads whole, 2 otherwise.
+
+It never deletes a file it did not write: a file with nothing to recover (empty, not MCAP, an MCAP
+another tool wrote, a session cut before its metadata) is left byte for byte as it was, exit 2, and
+the message says what was found. With ``--out`` the copy it made is taken away again in that case
+(it wrote that one), and the message says so and that FILE was left as it was.
 """
 from __future__ import annotations
 
 import json
 import shutil
+import sys
 from pathlib import Path
 
 from hapticalign.errors import InputError
@@ -40,8 +46,12 @@ def repair_file(src: Path, out: Path | None = None) -> dict:
     """Repair ``src`` in place, or a copy of it at ``out``; the report (see ``run``)."""
     from hapticalign.recording.salvage import repair
 
-    if not src.is_file():
+    if src.is_dir():
+        raise InputError(f"{src}: is a directory, not a session file; nothing was changed (give one .mcap file)")
+    if not src.exists():
         raise InputError(f"{src}: no such file")
+    if not src.is_file():
+        raise InputError(f"{src}: not a regular file; nothing was changed")
     target = src
     if out is not None:
         if out.exists():
@@ -49,11 +59,13 @@ def repair_file(src: Path, out: Path | None = None) -> dict:
         shutil.copyfile(src, out)
         target = out
     size = target.stat().st_size
-    r = repair(target)
-    report = {"file": str(src), "written": str(target) if r["action"] != "removed" else None,
-              "action": r["action"], "bytes_before": size, "detail": r["detail"]}
-    if r["action"] == "removed":
-        report["messages"] = 0
+    r = repair(target)   # never removes: remove_unrecoverable is the daemon's, for its own files
+    report = {"file": str(src), "written": str(target), "action": r["action"], "bytes_before": size,
+              "detail": r["detail"]}
+    if r["action"] == "unrecoverable":
+        report.update(messages=0, found=r["found"], whole=False, written=None)
+        if target != src:
+            target.unlink()   # the copy this command made: nothing in it worth keeping
         return report
     report["bytes_after"] = target.stat().st_size
     try:
@@ -70,9 +82,12 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(rep))
     else:
+        if rep["action"] == "unrecoverable":
+            copy = f"; no copy written to {args.out}" if args.out else ""
+            print(f"{rep['file']}: {rep['found']}: nothing to recover. Left as it was{copy}.", file=sys.stderr)
+            return 2
         what = {"complete": "already complete, nothing to do", "rebuilt": "repaired: cut back to its last whole record, "
-                "summary and index written", "trimmed": "trimmed to its last whole record but could not be finished",
-                "removed": "cut short before its header and session metadata: nothing to recover, removed"}[rep["action"]]
+                "summary and index written", "trimmed": "trimmed to its last whole record but could not be finished"}[rep["action"]]
         print(f"{rep['written'] or rep['file']}: {what}")
         print(f"  {rep['messages']} messages recovered; {rep['bytes_before']} bytes before, {rep.get('bytes_after', 0)} after"
               + (f" ({rep['detail']})" if rep["detail"] else ""))

@@ -64,3 +64,58 @@ def test_a_sigkilled_file_is_repaired_to_a_copy_and_reports_what_was_recovered(t
     # a copy never overwrites
     r = cli(cut, "--out", copy)
     assert r.returncode == 2 and "already exists" in r.stderr
+
+
+def _foreign_truncated_mcap(path):
+    """An MCAP another tool wrote (mcap's own writer, its own library name, no session metadata),
+    cut short the way a killed writer leaves it: no summary, no footer."""
+    import io
+    from mcap.writer import Writer
+
+    buf = io.BytesIO()
+    w = Writer(buf)
+    w.start(profile="", library="some-other-tool 1.0")
+    sid = w.register_schema("s", "jsonschema", b"{}")
+    cid = w.register_channel("/x", "json", sid)
+    for i in range(200):
+        w.add_message(cid, i, b'{"i": %d}' % i, i)
+    w.finish()
+    data = buf.getvalue()
+    path.write_bytes(data[: len(data) // 2])
+
+
+@pytest.mark.parametrize("kind", ["text.mcap", "text.txt", "foreign.mcap", "empty.mcap"])
+@pytest.mark.parametrize("with_out", [False, True])
+def test_a_file_it_did_not_write_is_left_as_it_was(tmp_path, kind, with_out):
+    """Issue 28: repair once printed 'nothing to recover, removed' and deleted a copy of README.md."""
+    src = tmp_path / kind
+    if kind.startswith("text"):
+        src.write_bytes(b"# hapticalign\n\nMarkerless alignment of a haptic device.\n" * 300)
+        found = "not an MCAP file"
+    elif kind.startswith("foreign"):
+        _foreign_truncated_mcap(src)
+        found = "written by some-other-tool 1.0"
+    else:
+        src.write_bytes(b"")
+        found = "empty file"
+    before = src.read_bytes()
+    out = tmp_path / "copy.mcap"
+    r = cli(src, *(["--out", out] if with_out else []))
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert src.exists() and src.read_bytes() == before          # byte for byte
+    said = r.stdout + r.stderr
+    assert found in said and "left as it was" in said.lower() and "removed" not in said.lower(), said
+    if with_out:
+        assert not out.exists() and f"no copy written to {out}" in said
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([kind])   # nothing else left behind
+    rj = cli(src, "--json", *(["--out", out] if with_out else []))
+    assert rj.returncode == 2 and json.loads(rj.stdout)["action"] == "unrecoverable" and src.read_bytes() == before
+
+
+def test_a_directory_is_refused_and_left_alone(tmp_path):
+    d = tmp_path / "records.mcap"
+    d.mkdir()
+    (d / "inside.mcap").write_bytes(b"keep me")
+    r = cli(d)
+    assert r.returncode == 2 and "is a directory" in r.stderr and "removed" not in r.stderr.lower(), r.stderr
+    assert (d / "inside.mcap").read_bytes() == b"keep me"

@@ -1,5 +1,6 @@
 """Cut-short session files (killed daemon, full disk) are trimmed to whole records and finished."""
 import resource
+from pathlib import Path
 
 import pytest
 
@@ -50,7 +51,9 @@ def test_cut_file_is_rebuilt_whole_with_every_whole_message(tmp_path, cut):
 def test_too_short_to_hold_a_session_is_removed(tmp_path):
     p = tmp_path / "stub.mcap"
     p.write_bytes(b"\x89MCAP0\r\n\x01\x05")
-    assert repair(p)["action"] == "removed" and not p.exists()
+    assert repair(p, remove_unrecoverable=True)["action"] == "removed" and not p.exists()
+    p.write_bytes(b"\x89MCAP0\r\n\x01\x05")
+    assert repair(p)["action"] == "unrecoverable" and p.exists()   # only the daemon, for its own files
 
 
 def test_full_disk_during_rebuild_leaves_the_trimmed_file_readable(tmp_path):
@@ -148,3 +151,15 @@ def test_salvaging_recorder_is_a_plain_recorder_when_all_goes_well(tmp_path):
     rec.close()
     got = read_recording(p, allow_truncated=False)
     assert got.count("/status") == 100 and "hapticalign.repair" not in got.metadata
+
+
+def test_repair_dir_never_removes_a_file_the_daemon_could_not_have_written(tmp_path):
+    """The daemon's start-up repair: a stray text file or another tool's MCAP in the records
+    directory is left as it was; only a stub the daemon itself began goes."""
+    text = tmp_path / "notes.mcap"
+    text.write_bytes(b"lab notes, not a recording\n" * 50)
+    stub = tmp_path / "default-s9.mcap"
+    stub.write_bytes(b"\x89MCAP0\r\n\x01\x05")
+    out = {Path(r["path"]).name: r["action"] for r in repair_dir(tmp_path)}
+    assert out == {"notes.mcap": "unrecoverable", "default-s9.mcap": "removed"}
+    assert text.read_bytes() == b"lab notes, not a recording\n" * 50 and not stub.exists()

@@ -11,7 +11,12 @@ or fails mid-write. ``repair(path)``:
    metadata record saying what happened) and renamed over the original: a complete file with
    summary and index. On a disk that is still full the rebuild fails; the trimmed file stays
    (readable to its last whole chunk, like a crash file) and nothing else is left;
-4. a file too short to hold even the MCAP header and session metadata is removed.
+4. a file with nothing to recover is left as it was and said so (``action: "unrecoverable"``,
+   ``found`` says what it is: empty, not MCAP, an MCAP from another writer, a hapticalign file cut
+   before its session metadata). Only with ``remove_unrecoverable`` (the daemon, on the files of its
+   own records directory) is it removed, and then only when it can be one the daemon itself began:
+   empty, or MCAP cut before a header or with hapticalign's own header. A file that is not MCAP, or
+   an MCAP another library wrote, is never removed by anyone.
 
 ``repair_dir(records_dir)`` does this for every ``*.mcap`` there (the daemon's start-up and the
 recording-failure path call it); it never touches a file another writer holds open, which the
@@ -30,7 +35,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from hapticalign.errors import RecordingError
-from hapticalign.recording.mcap_scan import scan
+from hapticalign.recording.mcap_scan import MAGIC, scan
 
 log = logging.getLogger("hapticalign.daemon")
 
@@ -81,13 +86,33 @@ def _rebuild(records: list, dest: Path, note: dict) -> int:
     return n
 
 
-def repair(path: str | os.PathLike, *, trust_bytes: int | None = None) -> dict:
+def _what_it_is(data: bytes, records: list) -> tuple[str, bool]:
+    """(what an unrecoverable file is, in words; whether the daemon could have begun it itself)."""
+    if not data:
+        return "an empty file (0 bytes)", True
+    if data[: len(MAGIC)] != MAGIC[: len(data)]:
+        return f"not an MCAP file ({len(data)} bytes, no MCAP magic at the start)", False
+    header = next((r for r in records if isinstance(r, Header)), None)
+    if header is None:
+        return f"an MCAP file cut short before its header ({len(data)} bytes)", True
+    ours = header.library.startswith("hapticalign/")
+    if not ours:
+        return (f"an MCAP file written by {header.library or 'an unnamed library'}, not a hapticalign session "
+                f"({len(data)} bytes, no session metadata, no end)"), False
+    return f"a hapticalign session file cut short before its session metadata ({len(data)} bytes)", True
+
+
+def repair(path: str | os.PathLike, *, trust_bytes: int | None = None, remove_unrecoverable: bool = False) -> dict:
     """Make ``path`` a whole MCAP file (see the module doc). Returns what was done:
-    ``{"path", "action": "complete" | "rebuilt" | "trimmed" | "removed", "messages", "detail"}``.
+    ``{"path", "action": "complete" | "rebuilt" | "trimmed" | "unrecoverable" | "removed", "messages",
+    "detail"}``, plus ``found`` (what the file is, in words) for the last two.
 
     ``trust_bytes``: only the first this many bytes are known good (the size at the last flush that
     succeeded); anything after them is dropped even if it looks like records, since a failed write
-    may have left a hole that later writes went on after."""
+    may have left a hole that later writes went on after.
+    ``remove_unrecoverable``: remove a file with nothing to recover if the daemon could have begun it
+    (empty, or MCAP with no header or hapticalign's header); a file that is not MCAP or that another
+    library wrote stays whatever this says. Off, nothing is ever removed or changed in such a file."""
     path = Path(path)
     data = path.read_bytes()
     size0 = len(data)
@@ -102,9 +127,13 @@ def repair(path: str | os.PathLike, *, trust_bytes: int | None = None) -> dict:
     records = _records(data[:end]) if end else []
     has_session = any(isinstance(r, Header) for r in records) and any(isinstance(r, Metadata) for r in records)
     if not has_session:
-        path.unlink()
-        log.warning("removed %s: cut short before its header and session metadata (%d bytes)", path, size0)
-        return {"path": str(path), "action": "removed", "messages": 0, "detail": f"{size0} bytes, no session header"}
+        found, could_be_ours = _what_it_is(data, records)
+        if remove_unrecoverable and could_be_ours:
+            path.unlink()
+            log.warning("removed %s: %s, nothing to recover", path, found)
+            return {"path": str(path), "action": "removed", "messages": 0, "found": found, "detail": found}
+        log.warning("left %s as it was: %s, nothing to recover", path, found)
+        return {"path": str(path), "action": "unrecoverable", "messages": 0, "found": found, "detail": found}
     if end < size0:
         with open(path, "r+b") as f:
             f.truncate(end)
@@ -142,7 +171,7 @@ def repair_dir(directory: str | os.PathLike, *, exclude=()) -> list[dict]:
         if p.resolve() in skip:
             continue
         try:
-            out.append(repair(p))
+            out.append(repair(p, remove_unrecoverable=True))
         except OSError as exc:
             out.append({"path": str(p), "action": "failed", "messages": None, "detail": str(exc)})
             log.error("cannot repair %s: %s", p, exc)
@@ -185,7 +214,7 @@ class SalvagingRecorder:
 
     def _salvage(self, trust: int | None) -> None:
         try:
-            repair(self.path, trust_bytes=trust)
+            repair(self.path, trust_bytes=trust, remove_unrecoverable=True)
         except Exception as exc:  # the original error is what the caller must see
             log.error("could not clean up %s after a recording failure: %s", self.path, exc)
 
