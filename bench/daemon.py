@@ -130,7 +130,7 @@ def run(args) -> int:
     env = {k: v for k, v in os.environ.items() if not k.startswith("HAPTICALIGN_")}
     proc = subprocess.Popen([sys.executable, "-m", "hapticalign", "daemon", "--config", str(work / "daemon.toml"),
                              "--device", str(link), "--listen", ep, "--station", station, "--record-dir", str(records),
-                             "--method", args.method, "--log-level", "WARNING", *(["--no-record"] if args.no_record else [])],
+                             "--method", args.method, "--log-level", "WARNING", "--insecure", *(["--no-record"] if args.no_record else [])],
                             stdout=log, stderr=subprocess.STDOUT, env=env)
 
     sc = Scenario(args.seed, n_presses=8, noise=NoiseProfile.default(), move_s=MOVE_S)

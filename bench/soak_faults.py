@@ -136,7 +136,7 @@ def refused_record_dir(soak) -> dict:
     bad = soak.workdir / "records-is-a-file"
     bad.write_text("not a directory\n")
     r = subprocess.run([sys.executable, "-m", "hapticalign", "daemon", "--device", soak.link, "--station", soak.station + "x",
-                        "--connect", f"tcp/127.0.0.1:{soak.router.port}", "--record-dir", str(bad)],
+                        "--connect", f"tcp/127.0.0.1:{soak.router.port}", "--record-dir", str(bad), "--insecure"],
                        capture_output=True, text=True, timeout=60, env=soak.daemon.env)
     return {"exit_status": r.returncode, "message": r.stderr.strip()[-300:]}
 

@@ -132,7 +132,7 @@ class DaemonProc:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "hapticalign", "daemon", "--config", str(self.config), "--device", self.link,
              "--connect", f"tcp/127.0.0.1:{self.router_port}", "--station", self.station,
-             "--record-dir", str(self.records)],
+             "--record-dir", str(self.records), "--insecure"],
             stdout=log, stderr=subprocess.STDOUT, env={**self.env, **DAEMON_ENV, **(extra_env or {})}, preexec_fn=preexec_fn)
         log.close()
         self.starts += 1

@@ -24,6 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", metavar="E", action="append", help="zenoh endpoint to connect to (repeatable; zenoh.connect)")
     parser.add_argument("--listen", metavar="E", action="append", help="zenoh endpoint to listen on (repeatable; zenoh.listen)")
     parser.add_argument("--zenoh-config", metavar="FILE", help="zenoh's own JSON5 config file (zenoh.config_file)")
+    parser.add_argument("--insecure", action="store_true",
+                        help="start without zenoh credentials: any local process may command the station (zenoh.insecure; development only)")
     parser.add_argument("--record-dir", metavar="D", help="records directory (recording.dir)")
     parser.add_argument("--no-record", action="store_true", help="do not record sessions (recording.enabled = false)")
     parser.add_argument("--method", metavar="M", help="estimator: geometric, deterministic, network, ... (session.method)")
@@ -44,6 +46,8 @@ def flags_from_args(args) -> dict:
     put("zenoh", "connect", args.connect)
     put("zenoh", "listen", args.listen)
     put("zenoh", "config_file", args.zenoh_config)
+    if args.insecure:
+        put("zenoh", "insecure", True)
     put("recording", "dir", args.record_dir)
     if args.no_record:
         put("recording", "enabled", False)
@@ -62,6 +66,7 @@ def run(args) -> int:
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     from hapticalign.daemon.record_dir import check_writable
     from hapticalign.daemon.reload import reloader
+    from hapticalign.daemon.zenoh_lock import refuse_unauthenticated
     from hapticalign.recording.salvage import SalvagingRecorder, repair_dir
     from hapticalign.daemon.service import Daemon
     from hapticalign.daemon.supervisor import Supervisor
@@ -76,6 +81,8 @@ def run(args) -> int:
         signal.signal(sig, on_signal)
     if cfg.recording.enabled:
         check_writable(cfg.recording.dir)   # refuse to start unrecorded (daemon/record_dir.py)
+    refuse_unauthenticated(cfg)             # a bare daemon is locked (daemon/zenoh_lock.py)
+    if cfg.recording.enabled:
         # Files a killed daemon left cut short: trimmed to whole records and finished, before anything new.
         for r in repair_dir(cfg.recording.dir):
             if r.get("action") != "complete":

@@ -59,6 +59,7 @@ class ZenohConfig:
     mode: str = _opt("peer", "zenoh mode", choices=("peer", "client", "router"))
     connect: list = _opt([], "zenoh endpoints to connect to, e.g. tcp/127.0.0.1:7447")
     listen: list = _opt([], "zenoh endpoints to listen on; empty and no config file: tcp/127.0.0.1:0 (loopback only)")
+    insecure: bool = _opt(False, "start even though zenoh has no authentication (no keys, no mutual TLS), so that any local process can command the station and feed its streams: development and the demo only; off, such a daemon refuses to start")
 
 
 @dataclass

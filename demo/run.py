@@ -256,7 +256,8 @@ def run_demo(args) -> dict:
             # a state directory of its own: a calibration stored by an earlier demo is not restored into this one
             env["HAPTICALIGN_SESSION_STATE_DIR"] = str(work / "state")
             daemon_args = ["daemon", "--device", str(link), "--station", args.station, "--connect", endpoint,
-                           "--record-dir", str(record_dir), "--convention", CONVENTION]
+                           "--record-dir", str(record_dir), "--convention", CONVENTION,
+                           "--insecure"]   # the demo's own daemon, on a private loopback endpoint
             if args.method:
                 daemon_args += ["--method", args.method]
             with open(daemon_log, "w") as dlog:

@@ -139,7 +139,7 @@ class DaemonProcess(LoggedProcess):
         env = {k: v for k, v in os.environ.items() if not k.startswith("HAPTICALIGN_")}
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "hapticalign", "daemon", "--config", str(self.config), "--device", device,
-             "--listen", endpoint, "--station", station, "--record-dir", str(tmp_path / "records"), *extra],
+             "--listen", endpoint, "--station", station, "--record-dir", str(tmp_path / "records"), "--insecure", *extra],
             stdout=self.log, stderr=subprocess.STDOUT, env=env)
 
 

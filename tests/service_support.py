@@ -60,7 +60,10 @@ class Daemon:
     """``hapticalign daemon`` in its own process; its output goes to ``<tmp>/<station>.log``."""
 
     def __init__(self, tmp_path, *, device: str, endpoint: str, station: str, toml: str = "", env=None,
-                 record_dir=None, preexec_fn=None, extra=()):
+                 record_dir=None, preexec_fn=None, extra=(), insecure=True):
+        """``insecure``: pass --insecure (a daemon without keys refuses to start otherwise); harmless
+        with keys, where zenoh authenticates every peer whatever it says."""
+        insecure = ["--insecure"] if insecure else []
         self.config = tmp_path / f"{station}.toml"
         self.config.write_text(toml)
         self.records = record_dir if record_dir is not None else tmp_path / "records"
@@ -69,7 +72,7 @@ class Daemon:
         log = open(self.log_path, "w")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "hapticalign", "daemon", "--config", str(self.config), "--device", device,
-             "--listen", endpoint, "--station", station, "--record-dir", str(self.records), *extra],
+             "--listen", endpoint, "--station", station, "--record-dir", str(self.records), *insecure, *extra],
             stdout=log, stderr=subprocess.STDOUT, env={**base, **(env or {})}, preexec_fn=preexec_fn)
         log.close()
         self.prefix = f"hapticalign/{station}"

@@ -42,7 +42,7 @@ def test_sim_scene_with_a_knock_raises_the_drift_alarm_after_refining(tmp_path):
         assert ready["bump"]["shift_m"] == [0.0, 0.03, 0.0]
         # the scene holds still until the daemon is up, then 4 s more: the daemon reads the Touch by then
         daemon = subprocess.Popen(_cli("daemon", "--config", str(tmp_path / "d.toml"), "--device", str(link),
-                                       "--station", STATION, "--connect", ep, "--record-dir", str(tmp_path / "rec")),
+                                       "--station", STATION, "--connect", ep, "--record-dir", str(tmp_path / "rec"), "--insecure"),
                                   stdout=open(tmp_path / "daemon.log", "w"), stderr=subprocess.STDOUT)
         seen_refined = quiet_checks = 0
         with zenoh.open(build_config(connect=[ep], listen=[])) as session:

@@ -46,7 +46,7 @@ class _Accepted:
 
 def _daemon(link, ep, records):
     return subprocess.Popen(_cli("daemon", "--device", str(link), "--station", STATION, "--connect", ep,
-                                 "--record-dir", str(records)),
+                                 "--record-dir", str(records), "--insecure"),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
