@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from hapticalign.daemon import reach
 from hapticalign.daemon.operator import NoDaemon, add_session_arguments, exits_1_without_daemon, open_session
 
 NAMES = ("start", "finish", "cancel", "reset")
@@ -24,9 +25,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     session, how = open_session(args)
     key = f"hapticalign/{args.station}/cmd/{args.name}"
+    timeout = max(args.timeout, 6.0)
     try:
-        for reply in session.get(key, timeout=max(args.timeout, 6.0)):
+        for reply in session.get(key, timeout=timeout):
             if reply.ok is None:
+                if reply.err.payload.to_bytes() == b"Timeout":   # zenoh's own: the daemon did not answer in time
+                    break
                 print(f"hapticalign cmd {args.name}: refused: {reply.err.payload.to_bytes().decode(errors='replace')}")
                 return 1
             msg = json.loads(reply.ok.payload.to_bytes())
@@ -38,4 +42,4 @@ def run(args) -> int:
             return 0 if msg.get("ok") else 1
     finally:
         session.close()
-    raise NoDaemon(f"no answer on {key} ({how}): daemon not running, or it refused these credentials")
+    raise NoDaemon(reach.no_answer_in_time(args.station, key, timeout))

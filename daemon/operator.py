@@ -3,7 +3,8 @@
 Credentials, first found: ``--zenoh-config FILE``; the station's ``client.json5``
 (/etc/hapticalign/keys/<station>/, readable by the XR group; hapticalign.daemon.keys); else a
 plain client session on ``--connect`` (default tcp/127.0.0.1:7447), which only a daemon running
-without authentication (a developer's) admits.
+without authentication (a developer's, ``--insecure``) admits. When the daemon cannot be reached
+the message tells the causes apart (hapticalign.daemon.reach).
 """
 from __future__ import annotations
 
@@ -15,9 +16,10 @@ import sys
 import time
 from pathlib import Path
 
+from hapticalign.daemon import reach
 from hapticalign.daemon.keys import DEFAULT_PORT, KEYS_ROOT
 from hapticalign.errors import HapticAlignError
-from hapticalign.zenoh_config import build_config
+from hapticalign.zenoh_config import build_config, connect_endpoints
 
 
 class NoDaemon(HapticAlignError):
@@ -47,41 +49,60 @@ def add_session_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the daemon's answer")
 
 
-def client_config_path(args) -> Path | None:
-    if args.zenoh_config:
-        return Path(args.zenoh_config)
+def credentials(args) -> reach.Credentials:
+    """The client credentials for ``args`` (``--zenoh-config``, else the station's readable
+    client.json5, else none) and, when the station's file was not used, why."""
     default = KEYS_ROOT / args.station / "client.json5"
-    return default if os.access(default, os.R_OK) else None
+    if args.zenoh_config:
+        return reach.Credentials(Path(args.zenoh_config), default)
+    if os.access(default, os.R_OK):
+        return reach.Credentials(default, default)
+    why = ("it is there but not readable by you: join group hapticalign-xr" if default.exists() else
+           "not there (`sudo hapticalign keys --station " + args.station + "` writes it)")
+    return reach.Credentials(None, default, why)
 
 
-def open_session(args):
-    """(zenoh session, what it authenticates with) for the operator's command line ``args``."""
+def client_config_path(args) -> Path | None:
+    return credentials(args).path
+
+
+def open_session(args, *, require_daemon: bool = True):
+    """(zenoh session, what it authenticates with) for the operator's command line ``args``.
+
+    NoDaemon, saying which of the causes it is (docs: hapticalign.daemon.reach), when the session
+    cannot be opened or, with ``require_daemon``, when no daemon of the station is on it."""
     import zenoh
 
-    path = client_config_path(args)
-    if path is not None:
-        conf = build_config(path, args.connect or ())
-        how = f"credentials {path}"
+    cred = credentials(args)
+    if cred.path is not None:
+        conf = build_config(cred.path, args.connect or ())
     else:
         conf = build_config(connect=args.connect or [f"tcp/127.0.0.1:{DEFAULT_PORT}"], mode="client")
-        default = KEYS_ROOT / args.station / "client.json5"
-        how = "no credentials" + (f" ({default} is there but not readable by you: join group hapticalign-xr)"
-                                  if default.exists() else "")
+    endpoints = connect_endpoints(conf)
     try:
-        return zenoh.open(conf), how
+        session = zenoh.open(conf)
     except Exception as exc:
-        raise NoDaemon(f"station {args.station}: cannot reach the daemon with {how} ({exc})") from None
+        raise NoDaemon(reach.cannot_open(args.station, endpoints, cred, exc)) from None
+    if require_daemon and not reach.station_alive(session, args.station, min(args.timeout, 2.0)):
+        seen = reach.stations_seen(session)
+        session.close()
+        raise NoDaemon(reach.no_daemon_of_station(args.station, endpoints, seen))
+    return session, cred.describe()
 
 
 def query(session, key: str, timeout: float) -> dict:
-    """The first good JSON reply on ``key``; NoDaemon when none came."""
+    """The first good JSON reply on ``key``; NoDaemon when none came (the daemon, checked to be up
+    when the session was opened, did not answer in time)."""
     errors = []
     for reply in session.get(key, timeout=timeout):
         if reply.ok is not None:
             return json.loads(reply.ok.payload.to_bytes())
         errors.append(reply.err.payload.to_bytes().decode(errors="replace"))
-    raise NoDaemon(f"no answer on {key} within {timeout:g} s" + (f": {'; '.join(errors)}" if errors else
-                   " (daemon not running, or it refused these credentials)"))
+    station = key.split("/")[1] if key.count("/") >= 2 else "?"
+    errors = [e for e in errors if e != "Timeout"]   # zenoh's own reply when the timeout passed
+    if errors:
+        raise NoDaemon(f"station {station}: the daemon answered {key} with an error: {'; '.join(errors)}")
+    raise NoDaemon(reach.no_answer_in_time(station, key, timeout))
 
 
 def _age(st: dict, t_ns) -> str:

@@ -7,7 +7,10 @@ commands find them (``--zenoh-config FILE``, else ``/etc/hapticalign/keys/<stati
 when readable: hapticalign.daemon.operator). Without credentials (a developer's daemon without
 authentication) it connects to ``zenoh.connect``, or else to where the daemon listens
 (``zenoh.listen``); never the daemon's own zenoh config file, whose listen endpoints are the
-daemon's. On start it prints one JSON line ``{"event": "ready", "url": ...}`` to stdout.
+daemon's. It prints one JSON line ``{"event": "ready", "url": ...}`` to stdout only once it has
+reached the daemon (its liveliness token ``<prefix>/alive``), and says on stderr every few seconds
+why it is still waiting (hapticalign.daemon.reach); once serving, it tells every connected app
+when the daemon goes and comes back (``{"op": "daemon", ...}``, gateway/server.py).
 """
 from __future__ import annotations
 
@@ -19,6 +22,7 @@ import sys
 import time
 
 ZENOH_WAIT_S = 30.0      # how long the gateway waits for the daemon's zenoh at start
+SAY_WAITING_EVERY_S = 5.0   # while the daemon is not up: one line on stderr saying why, this often
 
 def add_arguments(parser) -> None:
     parser.add_argument("--config", metavar="FILE", help="the station's TOML (default $HAPTICALIGN_CONFIG or /etc/hapticalign/hapticalign.toml)")
@@ -32,18 +36,31 @@ def add_arguments(parser) -> None:
 
 
 def zenoh_config(cfg, zenoh_config_file=None, connect=()):
-    """(zenoh config, what it authenticates with) for the gateway, through the project's one builder."""
+    """(zenoh config, the credentials it uses: hapticalign.daemon.reach.Credentials) for the gateway,
+    through the project's one builder."""
     from types import SimpleNamespace
 
-    from hapticalign.daemon.operator import client_config_path
+    from hapticalign.daemon.operator import credentials
     from hapticalign.zenoh_config import build_config
 
-    path = client_config_path(SimpleNamespace(zenoh_config=zenoh_config_file, station=cfg.station))
-    if path is not None:
-        return build_config(path, connect, shared_memory=False), f"credentials {path}"
+    cred = credentials(SimpleNamespace(zenoh_config=zenoh_config_file, station=cfg.station))
+    if cred.path is not None:
+        return build_config(cred.path, connect, shared_memory=False), cred
     connect = list(connect) or cfg.zenoh.connect or [e for e in cfg.zenoh.listen if not e.endswith(":0")]
     # never the daemon's own listen endpoints as ours: a second listener on them would fail
-    return build_config(None, connect, (), cfg.zenoh.mode, shared_memory=False), "no credentials"
+    return build_config(None, connect, (), cfg.zenoh.mode, shared_memory=False), cred
+
+
+def wait_for_daemon(session, station: str, endpoints: list, cred, log) -> None:
+    """Return once the daemon of ``station`` holds its liveliness token; meanwhile say why not."""
+    from hapticalign.daemon import reach
+
+    next_say = time.monotonic() + 1.0
+    while not reach.station_alive(session, station, 1.0):
+        if time.monotonic() >= next_say:
+            log.warning("gateway: not ready: %s", reach.waiting_for(station, endpoints, cred))
+            next_say = time.monotonic() + SAY_WAITING_EVERY_S
+        time.sleep(0.2)
 
 
 def run(args) -> int:
@@ -65,7 +82,11 @@ def run(args) -> int:
     host, port = split_listen(cfg.gateway.listen)
     token = resolve_token(cfg.gateway)
     check_exposure(host, token)
-    conf, how = zenoh_config(cfg, args.zenoh_config, args.connect or ())
+    from hapticalign.daemon import reach
+    from hapticalign.zenoh_config import connect_endpoints
+
+    conf, cred = zenoh_config(cfg, args.zenoh_config, args.connect or ())
+    endpoints = connect_endpoints(conf)
     log = logging.getLogger("hapticalign.gateway")
     deadline = time.monotonic() + ZENOH_WAIT_S
     while True:
@@ -74,11 +95,18 @@ def run(args) -> int:
             break
         except Exception as exc:
             # a client session needs the daemon up: wait for it as a unit started beside it must
+            why = reach.cannot_open(cfg.station, endpoints, cred, exc)
             if time.monotonic() > deadline:
-                raise ConfigError(f"zenoh: cannot open a session with {how} within {ZENOH_WAIT_S:g} s: {exc}") from None
-            log.info("gateway: zenoh not reachable yet (%s); retrying", str(exc).split("!")[0])
+                raise ConfigError(f"zenoh: gave up after {ZENOH_WAIT_S:g} s: {why}") from None
+            log.warning("gateway: not ready: %s; retrying", why)
             time.sleep(1.0)
-    log.info("gateway: zenoh with %s", how)
+    log.info("gateway: zenoh with %s", cred.describe())
+    try:
+        wait_for_daemon(session, cfg.station, endpoints, cred, log)
+    except KeyboardInterrupt:
+        session.close()
+        return 130
+    log.info("gateway: the daemon of station %s is up", cfg.station)
 
     def ready(gw) -> None:
         h = f"[{host}]" if ":" in host else host

@@ -10,6 +10,7 @@ zenoh payloads as JSON values, unchanged (docs/zenoh-api.md, docs/clients.md):
                         {"op": "sample", "key": "base_pose", "payload": {...}}
                         {"op": "reply", "key", "id", "ok": {...}} or {..., "err": {...}}
                         {"op": "error", "reason", "message", "key"?, "id"?}
+                        {"op": "daemon", "alive": true | false, "message"}   the daemon came or went
 
 An XR payload is checked here exactly as the daemon checks it (``hapticalign.daemon.payloads``:
 size cap, strict JSON, schema, finite values, world-range and unit-quaternion checks) so the
@@ -32,7 +33,7 @@ GET_KEYS = ("base_pose", "status") + tuple(f"cmd/{c}" for c in COMMANDS)
 # The envelope around a payload: {"op":"put","key":"xr/fingertip","payload":...} and an id.
 ENVELOPE_SLACK_BYTES = 1024
 # Reasons of an "error" frame beyond the payload reasons (payloads.REASONS).
-FRAME_REASONS = ("frame", "unknown_key", "rate_limited", "busy", "zenoh")
+FRAME_REASONS = ("frame", "unknown_key", "rate_limited", "busy", "zenoh", "daemon_gone")
 
 
 class FrameError(PayloadError):
@@ -134,6 +135,10 @@ def sample_frame(key: str, payload: bytes) -> str:
 def reply_frame(key: str, request_id, *, ok: bytes | None = None, err: bytes | None = None) -> str:
     body = ok if ok is not None else err
     field = "ok" if ok is not None else "err"
+    try:
+        json.loads(body or b"null")
+    except (ValueError, UnicodeDecodeError):   # an error text (zenoh's own) rather than a JSON payload
+        body = json.dumps(body.decode("utf-8", errors="replace")).encode()
     return '{"op":"reply","key":%s,"id":%s,"%s":%s}' % (json.dumps(key), json.dumps(request_id), field,
                                                         body.decode("utf-8") if body else "null")
 
@@ -145,3 +150,8 @@ def error_frame(reason: str, message: str, *, key: str | None = None, request_id
     if request_id is not None:
         out["id"] = request_id
     return json.dumps(out)
+
+
+def daemon_frame(alive: bool, message: str) -> str:
+    """The frame telling every app that the daemon's liveliness token came (``alive``) or went."""
+    return json.dumps({"op": "daemon", "alive": alive, "message": message})

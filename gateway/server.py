@@ -160,6 +160,10 @@ class Gateway:
         self._pubs = {}
         self._subs = []
         self.bound_port: int | None = None
+        # Whether the daemon's liveliness token <prefix>/alive is there (the CLI waits for it before
+        # serving); a change is told to every connected app.
+        self.daemon_alive = True
+        self.daemon_gone_at: str | None = None
 
     # --- zenoh side --------------------------------------------------------------------------
     def _open_zenoh(self) -> None:
@@ -167,6 +171,36 @@ class Gateway:
             self._pubs[key] = self.session.declare_publisher(f"{self.prefix}/{key}", encoding=JSON_ENCODING)
         for key in protocol.SUB_KEYS:
             self._subs.append(self.session.declare_subscriber(f"{self.prefix}/{key}", self._on_sample(key)))
+        self._subs.append(self.session.liveliness().declare_subscriber(f"{self.prefix}/alive", self._on_alive,
+                                                                        history=True))
+
+    def _on_alive(self, sample) -> None:   # a zenoh thread
+        import zenoh
+
+        alive = sample.kind != zenoh.SampleKind.DELETE
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            loop.call_soon_threadsafe(self._daemon_changed, alive)
+
+    def _daemon_changed(self, alive: bool) -> None:
+        if alive == self.daemon_alive:
+            return
+        self.daemon_alive = alive
+        st = self.cfg.station
+        if alive:
+            self.daemon_gone_at = None
+            message = f"the daemon of station {st} is back"
+            log.info("gateway: %s", message)
+            frames = [protocol.daemon_frame(True, message)]
+        else:
+            self.daemon_gone_at = time.strftime("%H:%M:%S")
+            message = (f"the daemon of station {st} is gone (its liveliness token went at {self.daemon_gone_at}): "
+                       "puts go nowhere and gets get no reply until it is back")
+            log.warning("gateway: %s", message)
+            frames = [protocol.daemon_frame(False, message), protocol.error_frame("daemon_gone", message)]
+        for conn in list(self.conns):
+            for frame in frames:
+                conn.enqueue(frame)
 
     def _on_sample(self, key: str):
         def cb(sample) -> None:        # a zenoh thread
@@ -194,6 +228,8 @@ class Gateway:
         for reply in self.session.get(f"{self.prefix}/{key}", **kwargs):
             if reply.ok is not None:
                 return "ok", reply.ok.payload.to_bytes()
+            if reply.err.payload.to_bytes() == b"Timeout":   # zenoh's own reply: nobody answered in time
+                return None
             return "err", reply.err.payload.to_bytes()
         return None
 
@@ -223,6 +259,7 @@ class Gateway:
         g = self.gw
         return json.dumps({
             "op": "hello", "station": self.cfg.station, "prefix": self.prefix, "convention": self.convention,
+            "daemon_alive": self.daemon_alive,
             "put": list(protocol.PUT_KEYS), "sub": list(protocol.SUB_KEYS), "get": list(protocol.GET_KEYS),
             "limits": {"max_payload_bytes": self.max_payload, "max_frame_bytes": self.max_frame, "rate_hz": g.rate_hz,
                        "burst": g.burst, "max_queue_bytes": g.max_queue_bytes, "max_queries": g.max_queries},
@@ -295,9 +332,12 @@ class Gateway:
             got = exc
         finally:
             conn.inflight -= 1
-        if got is None:
-            conn.enqueue(protocol.error_frame("zenoh", f"get {msg.key}: no reply from the daemon within "
-                                              f"{QUERY_TIMEOUT_S:g} s (is it running on station {self.cfg.station}?)",
+        if got is None and not self.daemon_alive:
+            conn.enqueue(protocol.error_frame("daemon_gone", f"get {msg.key}: the daemon of station {self.cfg.station} "
+                                              f"is gone (since {self.daemon_gone_at})", key=msg.key, request_id=msg.id))
+        elif got is None:
+            conn.enqueue(protocol.error_frame("zenoh", f"get {msg.key}: no reply from the daemon of station "
+                                              f"{self.cfg.station} within {QUERY_TIMEOUT_S:g} s (it is up, but busy)",
                                               key=msg.key, request_id=msg.id))
         elif isinstance(got, Exception):
             conn.enqueue(protocol.error_frame("zenoh", f"get {msg.key}: {got}", key=msg.key, request_id=msg.id))

@@ -78,6 +78,14 @@ def _get(conf, key: str):
         return None
 
 
+def connect_endpoints(conf) -> list[str]:
+    """The endpoints a session with ``conf`` connects to (a list of strings; empty when none)."""
+    value = _get(conf, "connect/endpoints")
+    if isinstance(value, dict):   # zenoh also takes {"router": [...], "peer": [...]} per mode
+        value = [e for eps in value.values() for e in (eps or [])]
+    return [str(e) for e in value] if isinstance(value, list) else []
+
+
 def security(conf) -> dict:
     """How a session with ``conf`` admits peers: ``authenticated`` (user-password with a dictionary,
     or mutual TLS), ``access_control`` (zenoh's ACL enabled) and ``how``."""

@@ -87,8 +87,8 @@ def test_exposure_beyond_loopback_needs_a_token(tmp_path):
 def test_gateway_zenoh_session_connects_where_the_daemon_listens_through_the_one_builder(tmp_path):
     cfg = load_config(None, environ={}, flags={"station": "nokeys" + tmp_path.name[-6:],
                                                 "zenoh": {"listen": ["tcp/127.0.0.1:7447"]}})
-    conf, how = zenoh_config(cfg)
-    assert how == "no credentials" and json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
+    conf, cred = zenoh_config(cfg)
+    assert cred.describe() == "no credentials" and json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
     # never the daemon's listen endpoints as its own: the builder's loopback default instead
     assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:0"]
     # credentials are a zenoh client config file, read by the builder as for the operator's commands

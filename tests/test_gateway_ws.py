@@ -229,8 +229,9 @@ def test_gateway_refuses_to_listen_beyond_loopback_without_a_token(tmp_path):
 
 
 def test_gateway_joins_an_authenticated_station_with_its_client_keys_and_not_without(tmp_path):
-    """The station's zenoh keys (hapticalign keys): the gateway with client.json5 reaches the daemon;
-    without them it is refused by zenoh, and its app hears that the daemon did not answer."""
+    """The station's zenoh keys (hapticalign keys): without them the gateway never says ready and
+    says why on stderr while it waits (issue 28: it once said ready and its app heard only 'no
+    reply'); with client.json5 it reaches the daemon, and tells its app when the daemon goes."""
     import grp
     import os
 
@@ -246,30 +247,35 @@ def test_gateway_joins_an_authenticated_station_with_its_client_keys_and_not_wit
                            extra=("--zenoh-config", str(keys / "zenoh.json5"), "--no-record"))
     with_keys = without = None
     try:
+        env = {k: v for k, v in os.environ.items() if not k.startswith("HAPTICALIGN_")}
+        without = subprocess.Popen([sys.executable, "-m", "hapticalign", "gateway", "ws", "--config", str(daemon.config),
+                                    "--station", "lab1", "--listen", "127.0.0.1:0", "--connect", ep],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         with_keys = GatewayProcess(tmp_path, config=daemon.config, endpoint=ep, station="lab1",
-                                   extra=("--zenoh-config", str(keys / "client.json5")))
+                                   extra=("--zenoh-config", str(keys / "client.json5")), timeout=40)
         app = WsClient(with_keys.url)
         try:
-            deadline, kind = time.monotonic() + 30, None
-            while kind != "ok" and time.monotonic() < deadline:
-                try:
-                    kind, st = app.get("status", timeout=7)
-                except AssertionError:
-                    time.sleep(0.2)
+            assert app.wait(lambda: app.of("hello"), 10) and app.of("hello")[0]["daemon_alive"] is True
+            kind, st = app.get("status", timeout=10)
             assert kind == "ok" and st["state"] == "idle", daemon.log_text()[-2000:]
-        finally:
-            app.close()
-        (tmp_path / "plain").mkdir()
-        without = GatewayProcess(tmp_path / "plain", config=daemon.config, endpoint=ep, station="lab1")
-        app = WsClient(without.url)
-        try:
-            app.send({"op": "get", "key": "status", "id": 1})
-            assert app.wait(lambda: app.of("error"), 10)
-            assert "no reply from the daemon" in app.of("error")[0]["message"], app.of("error")
+            # the keyless gateway has waited as long as the keyed one took and more: still not ready
+            time.sleep(3)
+            without.terminate()
+            out, err = without.communicate(timeout=20)
+            assert "ready" not in out, out
+            assert "not ready: waiting for the daemon of station lab1" in err and "without credentials" in err, err
+            assert "--zenoh-config" in err and "client.json5" in err and ".rs:" not in err, err
+            daemon.terminate()
+            assert app.wait(lambda: [f for f in app.of("daemon") if f["alive"] is False], 10), app.frames
+            assert any(f["reason"] == "daemon_gone" for f in app.of("error"))
+            app.send({"op": "get", "key": "status", "id": 7})
+            assert app.wait(lambda: [f for f in app.of("error") if f.get("id") == 7], 10)
+            assert [f for f in app.of("error") if f.get("id") == 7][0]["reason"] == "daemon_gone"
         finally:
             app.close()
     finally:
-        for g in (with_keys, without):
-            if g is not None:
-                g.terminate()
+        if with_keys is not None:
+            with_keys.terminate()
+        if without is not None and without.poll() is None:
+            without.kill()
         daemon.terminate()
