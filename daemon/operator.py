@@ -130,7 +130,7 @@ def summary(st: dict) -> str:
     if est:
         pos = ", ".join(f"{v:.4f}" for v in est.get("position", []))
         sd = ", ".join(f"{v * 1000:.1f}" for v in est.get("position_std_m", []))
-        lines.append(f"  last pose: position [{pos}] m ({est.get('convention')}), σ [{sd}] mm, "
+        lines.append(f"  last pose: position [{pos}] m ({est.get('convention') or 'world frame not given'}), σ [{sd}] mm, "
                      f"{est.get('n_presses')} presses, {'final' if est.get('final') else 'provisional'}, {_age(st, est.get('t_ns'))}")
     else:
         lines.append("  last pose: none yet")
@@ -154,12 +154,16 @@ def summary(st: dict) -> str:
         lines.append(f"  device: connected {d.get('url')}: {stats.get('rate_hz', '?')} Hz, {stats.get('gaps', 0)} gaps, "
                      f"{stats.get('crc_failures', 0)} CRC failures")
     else:
-        lines.append(f"  device: NOT CONNECTED {d.get('url')} ({d.get('reason')}); waiting for it")
+        lines.append(f"  device: NOT CONNECTED {d.get('url') or '(no URL)'}"
+                     + (f" ({d['reason']})" if d.get("reason") else "") + "; waiting for it")
     streams = st.get("streams") or {}
     parts = []
     for name in ("hmd", "fingertip"):
         s = streams.get(name) or {}
-        parts.append(f"{name} {s.get('rate_hz', 0)} Hz, last {s.get('age_ms')} ms ago")
+        if s.get("age_ms") is None:
+            parts.append(f"{name}: no samples yet")
+        else:
+            parts.append(f"{name} {s.get('rate_hz') or 0:.1f} Hz, last {s['age_ms']:.1f} ms ago")
     lines.append("  streams: " + "; ".join(parts))
     rec = st.get("recording") or {}
     if rec.get("enabled") and not rec.get("ok", True):
@@ -187,7 +191,8 @@ def press_events(prev: dict | None, st: dict) -> list[str]:
                    + (f" ({st['finish_reason']})" if st.get("finish_reason") else ""))
     dev, pdev = st.get("device") or {}, (prev or {}).get("device") or {}
     if prev is not None and bool(dev.get("connected")) != bool(pdev.get("connected")):
-        out.append(f"{now} device {'connected' if dev.get('connected') else 'GONE (' + str(dev.get('reason')) + ')'}")
+        out.append(f"{now} device " + ("connected" if dev.get("connected") else
+                                       "GONE" + (f" ({dev['reason']})" if dev.get("reason") else "")))
     accepted, rejected = p.get("accepted", 0), p.get("rejected", 0)
     for n in range(pp.get("accepted", 0) + 1, accepted + 1):
         est = st.get("estimate") or {}

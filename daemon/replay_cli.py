@@ -7,6 +7,11 @@
 Exit status: 0 the replay agrees with the recording within the tolerance (decisions identical,
 final pose within --tolerance-mm / --tolerance-deg); 1 it does not (or a golden session differs
 from its expected output); 2 the file cannot be replayed (corrupt, foreign, not a session).
+``--method M`` other than the recorded one is a comparison: the decisions must still agree (exit 1
+if not), the pose is compared with the recorded method's and reported, exit 0.
+
+Poses are printed with their world frame named: in the convention the session was published in
+(the app's; ``openxr`` for a recording that does not say), then in internal {W}.
 """
 from __future__ import annotations
 
@@ -14,6 +19,7 @@ import json
 import logging
 import sys
 
+from hapticalign.conventions import axis_std_from_internal, position_from_internal
 from hapticalign.daemon import replay as rp
 
 
@@ -37,9 +43,27 @@ def _decision(accepted: bool, reason) -> str:
     return "accepted" if accepted else f"rejected ({reason})"
 
 
+def _counts(by_reason: dict) -> str:
+    """``{"stale": 1, "moving": 2}`` as words: "1 stale, 2 moving"."""
+    return ", ".join(f"{n} {reason}" for reason, n in by_reason.items()) or "none"
+
+
+def _pose_line(est: dict, convention: str) -> str:
+    """The final pose in the app's convention, labelled, then in internal {W}."""
+    def vec(v, scale=1.0, digits=4):
+        return "[" + ", ".join(f"{x * scale:.{digits}f}" for x in v) + "]"
+
+    shown = [(convention, position_from_internal(est["position"], convention),
+              axis_std_from_internal(est["position_std_m"], convention))] if convention != "internal" else []
+    shown.append(("internal", est["position"], est["position_std_m"]))
+    parts = [f"position {vec(p)} m, σ {vec(sd, 1e3, 2)} mm ({name})" for name, p, sd in shown]
+    return f"  pose T_W_D: {'; '.join(parts)}; {est['n_presses']} presses"
+
+
 def print_report(rep: rp.ReplayReport, out=None) -> None:
     out = out or sys.stdout
     j = rep.to_json()
+    convention = (rep.session or {}).get("world_convention_published") or "openxr"
     print(f"{j['path']}: session {j['session_id']}, recorded by hapticalign {j['software_version']}, "
           f"method {j['method']} (recorded {j['recorded_method']}), {j['config_source']} configuration", file=out)
     for w in j["warnings"]:
@@ -52,23 +76,31 @@ def print_report(rep: rp.ReplayReport, out=None) -> None:
         print(f"{mark} press {p['index']:2d} at {(p['press_time_ns'] - t0) / 1e9:6.2f} s: replay {_decision(p['accepted'], p['reason']):<26}"
               f" recorded {recorded}" + (f"  — {p['detail']}" if p["detail"] else ""), file=out)
     print(f"  state {j['state']}" + (f" ({j['finish_reason']})" if j["finish_reason"] else "")
-          + f"; {j['accepted']} accepted, rejected {j['rejected'] or 'none'}", file=out)
+          + f"; {j['accepted']} accepted, rejected {_counts(j['rejected'])}", file=out)
     est = j["estimate"]
     if est is not None:
-        pos = ", ".join(f"{v:.4f}" for v in est["position"])
-        sig = ", ".join(f"{v * 1e3:.2f}" for v in est["position_std_m"])
-        print(f"  pose T_W_D: position [{pos}] m, σ [{sig}] mm, {est['n_presses']} presses", file=out)
+        print(_pose_line(est, convention), file=out)
     elif j["estimate_error"]:
         print(f"  no pose: {j['estimate_error']}", file=out)
     d = j["difference"]
     if d is not None:
-        print(f"  vs recorded pose: {d['position_mm']:.6f} mm, {d['rotation_deg']:.6f}° "
-              f"(tolerance {j['tolerance']['position_mm']} mm, {j['tolerance']['rotation_deg']}°)", file=out)
+        against = f"the recorded {j['recorded_method']} pose" if j["compares_methods"] else "recorded pose"
+        print(f"  vs {against}: {d['position_mm']:.6f} mm, {d['rotation_deg']:.6f}°"
+              + ("" if j["compares_methods"] else
+                 f" (tolerance {j['tolerance']['position_mm']} mm, {j['tolerance']['rotation_deg']}°)"), file=out)
     if j["truth_error"] is not None:
         print(f"  vs recorded truth: {j['truth_error']['position_mm']:.2f} mm, {j['truth_error']['rotation_deg']:.3f}°", file=out)
+    for note in j["comparison"]:
+        print(f"  {j['method']} vs {j['recorded_method']}: {note}", file=out)
     for problem in j["problems"]:
         print(f"  MISMATCH: {problem}", file=out)
-    print("  replay agrees with the recording" if j["ok"] else "  replay DIFFERS from the recording", file=out)
+    if not j["ok"]:
+        print("  replay DIFFERS from the recording", file=out)
+    elif j["compares_methods"]:
+        print(f"  the capture decisions agree with the recording; the pose above compares {j['method']} with the "
+              f"recorded {j['recorded_method']} (a comparison: exit 0)", file=out)
+    else:
+        print("  replay agrees with the recording", file=out)
 
 
 def run(args) -> int:

@@ -25,7 +25,7 @@ EXPECTED_SUFFIX = ".expected.json"
 ABS_TOL = 1e-9
 REL_TOL = 1e-6
 FLOAT_DIGITS = 10
-_DROPPED = ("path", "software_version", "difference")
+_DROPPED = ("path", "software_version", "difference", "compares_methods", "comparison")
 
 
 def _round(value):

@@ -128,6 +128,13 @@ class ReplayReport:
                            f"the recording {'accepted' if r.get('accepted') else 'rejected (' + str(r.get('reason')) + ')'} it")
         if self.recorded_captures > len(recorded):
             out.append(f"the recording has {self.recorded_captures} captures, replay made {len(self.presses)}")
+        if not self.compares_methods:   # another method's pose is a comparison, not a disagreement
+            out += self._pose_findings()
+        return out
+
+    def _pose_findings(self) -> list[str]:
+        """How the final pose differs from the recorded one beyond the tolerance."""
+        out = []
         rec = self.recorded_pose()
         if rec is not None and self.estimate is None:
             out.append(f"the recording has a final pose, replay has none ({self.estimate_error or 'too few presses'})")
@@ -140,6 +147,17 @@ class ReplayReport:
             if diff["rotation_deg"] > self.tolerance.rotation_deg:
                 out.append(f"final rotation differs by {diff['rotation_deg']:.5f}° (tolerance {self.tolerance.rotation_deg}°)")
         return out
+
+    @property
+    def compares_methods(self) -> bool:
+        """Replayed with another estimator than the recording's (``replay --method``): the capture
+        decisions must still agree, the pose is a comparison between the two methods."""
+        return self.method != self.recorded_method
+
+    def comparison(self) -> list[str]:
+        """With another method: where one of the two methods has no pose (empty otherwise; the pose
+        difference itself is ``difference``)."""
+        return [f for f in self._pose_findings() if "differs by" not in f] if self.compares_methods else []
 
     @property
     def ok(self) -> bool:
@@ -177,6 +195,8 @@ class ReplayReport:
             "truth_error": truth_err,
             "tolerance": dataclasses.asdict(self.tolerance),
             "problems": self.problems(),
+            "compares_methods": self.compares_methods,
+            "comparison": self.comparison(),
             "ok": self.ok,
         }
 

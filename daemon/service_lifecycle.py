@@ -272,15 +272,31 @@ class LifecycleMixin:
             self._life_apply()
 
     # ------------------------------------------------------------------ check presses
+    def _button1_checks(self) -> bool:
+        """Whether a button-1 press now would be a check press (not a new session): the one rule,
+        for the press itself and for what status tells the user."""
+        waiting = self.life.world_state() == "unconfirmed" and not self._hmd_without_world
+        return not (not self.cfg.session.check_presses or self.drift is None or self.drift.alarm
+                    or not (self.life.usable() or waiting) or self.session.state == "collecting")
+
+    def _life_guidance(self, guidance: dict) -> dict:
+        """The session's guidance, made true to a calibration that lives on: once button 1 is a check
+        press, say so, and how a new calibration starts instead."""
+        if self.session.state == "collecting" or not self._button1_checks():
+            return guidance
+        restored = " (restored)" if self.life.restored else ""
+        text = (f"calibrated{restored}: button 1 (grey) is now a check press for the drift watch, not a new "
+                "calibration; button 2 does nothing until a session runs. To calibrate again: send cmd/start "
+                "(`hapticalign cmd start`)")
+        return {**guidance, "next": text}
+
     def _life_check_press(self, trig) -> bool:
         """A button-1 press outside a session: True when it is taken as a check press."""
         # A restored pose waiting for the headset to confirm its world takes check presses too (judged
         # once their samples are in, and only if the world is then confirmed): a press in the second
         # after a restart must not start a new calibration over the one that lives on. Not from a
         # headset that sends no world_id: it never will, and its presses must start sessions again.
-        waiting = self.life.world_state() == "unconfirmed" and not self._hmd_without_world
-        if (not self.cfg.session.check_presses or self.drift is None or self.drift.alarm
-                or not (self.life.usable() or waiting) or self.session.state == "collecting"):
+        if not self._button1_checks():
             return False
         self._checks.append(trig)
         if self._check_file is None:

@@ -166,11 +166,17 @@ class CalibrationSession:
         hints = []
         depth = roll = 0.0
         if self.state != "collecting":
+            # Outside a session button 2 has nothing to finish or cancel. What button 1 does depends on
+            # session.auto_start here, and on the drift watch's check presses, which the daemon's
+            # lifecycle overrides this with (service_lifecycle._life_guidance).
+            start = ("press button 1 (grey) with the index fingertip on it, or send cmd/start (`hapticalign cmd start`)"
+                     if self.cfg.auto_start else
+                     "send cmd/start (`hapticalign cmd start`; button 1 starts nothing: session.auto_start is off)")
             text = {
-                "idle": "press button 1 (grey) with the index fingertip on it to start a calibration",
-                "finished": "calibrated; press button 1 or send cmd/start to calibrate again",
-                "cancelled": "cancelled; press button 1 or send cmd/start to begin again",
-            }[self.state]
+                "idle": f"to start a calibration: {start}",
+                "finished": f"calibrated. To calibrate again: {start}",
+                "cancelled": f"cancelled. To begin again: {start}",
+            }[self.state] + "; button 2 does nothing until a session runs"
             return {"next": text, "hints": [], "presses_needed": 0}
         if n >= 1:
             z = np.array([p.pen_position[2] for p in self.presses])

@@ -35,7 +35,7 @@ class StatusMixin:
         session = self.core.session
         with self._lock:
             snap = session.snapshot()
-            guidance = session.guidance()
+            guidance = self._life_guidance(session.guidance())
             est = self.last_base_pose
         return {
             "t_ns": now,

@@ -135,6 +135,7 @@ class DeviceClock:
 # A stream's samples kept at most, per second of keep_s: 5x the fastest XR stream (the ingest
 # budget lets 1000/s through per key; the oldest beyond this go).
 MAX_RATE_HZ = 500
+RATE_WINDOW_NS = 2_000_000_000   # stream rates in status are counted over this much of the source's stamps
 
 
 class SampleBuffer:
@@ -156,7 +157,6 @@ class SampleBuffer:
         self._seq_last: int | None = None
         self.seq_gaps = 0
         self.clock_outliers = 0
-        self._arrivals: deque[int] = deque(maxlen=64)
 
     def add(self, sample: WorldSample) -> PayloadError | None:
         """File ``sample``; a clock outlier (``ClockOffset.observe_checked``) is not filed and comes
@@ -191,7 +191,6 @@ class SampleBuffer:
                 del self._samples[:cut]
             self.received += 1
             self.last_arrival_ns = sample.host_time_ns
-            self._arrivals.append(sample.host_time_ns)
             self._count_seq(sample.seq)
         return None
 
@@ -231,17 +230,28 @@ class SampleBuffer:
             best = min((k for k in (i - 1, i) if 0 <= k < len(self._times)), key=lambda k: abs(self._times[k] - t))
             return self._samples[best], abs(self._times[best] - t)
 
-    def rate_hz(self) -> float:
+    def rate_hz(self, now_ns: int | None = None) -> float:
+        """Samples per second over the last ``RATE_WINDOW_NS`` of the source's own stamps (Hz); 0 when
+        the stream has stopped (nothing arrived for that long before ``now_ns``) or has < 2 stamps.
+
+        From the stamps, not from arrival times: the worker drains zenoh's samples in batches, so
+        the arrivals of a batch lie microseconds apart and a count over them read 3,000 Hz for a 60 Hz
+        stream (issue 28)."""
         with self._lock:
-            a = list(self._arrivals)
-        if len(a) < 2 or a[-1] == a[0]:
+            if now_ns is not None and (self.last_arrival_ns is None or now_ns - self.last_arrival_ns > RATE_WINDOW_NS):
+                return 0.0
+            if len(self._times) < 2:
+                return 0.0
+            i = bisect.bisect_left(self._times, self._times[-1] - RATE_WINDOW_NS)
+            first, last, n = self._times[i], self._times[-1], len(self._times) - i
+        if n < 2 or last == first:
             return 0.0
-        return (len(a) - 1) / ((a[-1] - a[0]) * 1e-9)
+        return (n - 1) / ((last - first) * 1e-9)
 
     def stats(self, now_ns: int) -> dict:
         return {
             "received": self.received,
-            "rate_hz": round(self.rate_hz(), 2),
+            "rate_hz": round(self.rate_hz(now_ns), 2),
             "age_ms": None if self.last_arrival_ns is None else round((now_ns - self.last_arrival_ns) / 1e6, 1),
             "clock_offset_ns": self.clock.offset_ns,
             "seq_gaps": self.seq_gaps,

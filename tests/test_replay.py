@@ -45,15 +45,44 @@ def test_cli_text_report_names_each_rejection(capsys):
     assert "DIFFERS" not in out and "MISMATCH" not in out
 
 
-def test_another_method_beyond_the_tolerance_exits_nonzero(capsys):
+def test_another_method_is_a_comparison_exit_0(capsys):
+    """Issue 28: `replay --method M` compares methods; only the decisions must agree."""
     rc, out, _ = run_cli(["replay", str(CLEAN), "--method", "deterministic", "--json"], capsys)
     j = json.loads(out)
-    assert j["method"] == "deterministic" and j["recorded_method"] == "geometric"
-    assert rc == 1 and not j["ok"] and any("final position differs" in p for p in j["problems"])
-    # with a tolerance wide enough the same comparison passes
-    rc, out, _ = run_cli(["replay", str(CLEAN), "--method", "deterministic", "--json", "--tolerance-mm", "1000",
-                          "--tolerance-deg", "180"], capsys)
-    assert rc == 0 and json.loads(out)["ok"]
+    assert j["method"] == "deterministic" and j["recorded_method"] == "geometric" and j["compares_methods"]
+    assert rc == 0 and j["ok"] and j["problems"] == [] and j["difference"]["position_mm"] > 1.0
+
+
+def _replay_text(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "hapticalign", "replay", *map(str, args)], capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_text_labels_every_pose_frame_and_prints_no_python_repr():
+    r = _replay_text(SESSIONS / "moving.mcap", *ESTIMATOR_CHANGED)
+    assert r.returncode == 0, r.stdout + r.stderr
+    pose = [ln for ln in r.stdout.splitlines() if "pose T_W_D" in ln]
+    assert len(pose) == 1 and "m, σ" in pose[0] and "mm (openxr)" in pose[0] and "mm (internal)" in pose[0], pose
+    assert "rejected 2 moving" in r.stdout and "{" not in r.stdout and "None" not in r.stdout, r.stdout
+    # the same numbers, in the two frames: openxr (x, y, z) = internal (-y, z, -x) (docs/conventions.md)
+    import re
+
+    nums = [[float(v) for v in m.split(", ")] for m in re.findall(r"position \[([^\]]+)\]", pose[0])]
+    (ox, oy, oz), (ix, iy, iz) = nums
+    assert abs(ox + iy) < 1e-9 and abs(oy - iz) < 1e-9 and abs(oz + ix) < 1e-9, nums
+
+
+def test_a_method_comparison_exits_0_and_a_mismatch_with_its_own_method_exits_1():
+    r = _replay_text(CLEAN, "--method", "deterministic")
+    assert r.returncode == 0 and "MISMATCH" not in r.stdout and "DIFFERS" not in r.stdout, r.stdout
+    assert "vs the recorded geometric pose" in r.stdout and "a comparison: exit 0" in r.stdout
+    # the recording's own method, beyond the default 0.1 mm (the estimator changed since: see above)
+    for own in ([], ["--method", "geometric"]):
+        r = _replay_text(CLEAN, *own)
+        assert r.returncode == 1 and "MISMATCH: final position differs" in r.stdout and "DIFFERS" in r.stdout, r.stdout
 
 
 def test_corrupt_file_is_named(tmp_path, capsys):
