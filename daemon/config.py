@@ -10,6 +10,7 @@ value raises ConfigError naming the key, before anything starts.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import os
 import tomllib
@@ -238,6 +239,12 @@ def _fields(cls) -> dict[str, tuple[type, dict]]:
     return {f.name: (hints[f.name], dict(f.metadata)) for f in dataclasses.fields(cls)}
 
 
+def _nearest(key, valid) -> str:
+    """" (did you mean 'x'?)" for the valid key nearest to a misspelt ``key``, else ""."""
+    near = difflib.get_close_matches(str(key), list(valid), n=1, cutoff=0.6)
+    return f" (did you mean {near[0]!r}?)" if near else ""
+
+
 def apply_overrides(cfg: DaemonConfig, values: dict, *, source: str, from_text: bool = False) -> None:
     """Apply ``{"station": ..., "xr": {"hand_lag_ms": ...}}`` onto cfg, validating every key."""
     if not isinstance(values, dict):
@@ -245,7 +252,7 @@ def apply_overrides(cfg: DaemonConfig, values: dict, *, source: str, from_text: 
     top = _fields(DaemonConfig)
     for name, value in values.items():
         if name not in top:
-            raise ConfigError(f"{source}: unknown key {name!r} (known: {', '.join(top)})")
+            raise ConfigError(f"{source}: unknown key {name!r}{_nearest(name, top)} (known: {', '.join(top)})")
         ftype, meta = top[name]
         if dataclasses.is_dataclass(ftype):
             if not isinstance(value, dict):
@@ -254,7 +261,8 @@ def apply_overrides(cfg: DaemonConfig, values: dict, *, source: str, from_text: 
             known = _fields(ftype)
             for key, v in value.items():
                 if key not in known:
-                    raise ConfigError(f"{source}: unknown key {name}.{key} (known in [{name}]: {', '.join(known)})")
+                    raise ConfigError(f"{source}: unknown key {name}.{key}{_nearest(key, known)} "
+                                      f"(known in [{name}]: {', '.join(known)})")
                 st, smeta = known[key]
                 value_ok = _coerce(f"{name}.{key}", v, st, smeta, from_text=from_text)
                 if (name, key) == ("device", "url") and value_ok:
@@ -288,22 +296,75 @@ def env_overrides(environ: dict | None = None) -> dict:
     return out
 
 
-def check(cfg: DaemonConfig) -> DaemonConfig:
-    """Cross-field checks that no single key can make."""
+def cross_field_errors(cfg: DaemonConfig) -> list[str]:
+    """What no single key can make wrong, every one of them (empty when the whole is consistent)."""
+    out = []
     if cfg.session.finish_count < cfg.session.min_presses:
-        raise ConfigError(
-            f"session.finish_count: {cfg.session.finish_count} is impossible; must be >= session.min_presses ({cfg.session.min_presses})"
-        )
+        out.append(f"session.finish_count: {cfg.session.finish_count} is impossible; must be >= session.min_presses "
+                   f"({cfg.session.min_presses})")
     d = cfg.drift
     if d.field_length_max_m < d.field_length_min_m:
-        raise ConfigError(f"drift.field_length_max_m: {d.field_length_max_m!r} is impossible; must be >= "
-                          f"drift.field_length_min_m ({d.field_length_min_m!r})")
+        out.append(f"drift.field_length_max_m: {d.field_length_max_m!r} is impossible; must be >= "
+                   f"drift.field_length_min_m ({d.field_length_min_m!r})")
     if d.jitter_across_mm + d.jitter_along_mm + d.grip_jitter_mm <= 0:
-        raise ConfigError("drift.jitter_across_mm, drift.jitter_along_mm, drift.grip_jitter_mm: all 0 is impossible; "
-                          "the drift watch needs some error new at each press")
+        out.append("drift.jitter_across_mm, drift.jitter_along_mm, drift.grip_jitter_mm: all 0 is impossible; "
+                   "the drift watch needs some error new at each press")
     if not cfg.station or any(c in cfg.station for c in "/*$?# "):
-        raise ConfigError(f"station: {cfg.station!r} is not a single zenoh key chunk (no / * $ ? # or spaces)")
+        out.append(f"station: {cfg.station!r} is not a single zenoh key chunk (no / * $ ? # or spaces)")
+    return out
+
+
+def check(cfg: DaemonConfig) -> DaemonConfig:
+    """Cross-field checks that no single key can make: ConfigError with the first that fails."""
+    errors = cross_field_errors(cfg)
+    if errors:
+        raise ConfigError(errors[0])
     return cfg
+
+
+def _read_toml(p: Path) -> dict:
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"config file {p}: not found") from None
+    except OSError as exc:
+        raise ConfigError(f"config file {p}: cannot be read: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {p}: not valid TOML: {exc}") from None
+
+
+def every_error(path: str | os.PathLike, *, environ: dict | None = None) -> tuple[DaemonConfig, list[str]]:
+    """(the configuration with every good setting applied, every error in it) for ``config check``:
+    each key of the file and each environment variable is applied on its own, so one bad key does
+    not hide the next; then the cross-field checks. A file that is not TOML is one error."""
+    environ = os.environ if environ is None else environ
+    cfg, errors = DaemonConfig(), []
+    p = Path(path)
+    data = _read_toml(p)
+
+    def one(values: dict, source: str, from_text: bool, prefix: str = "") -> None:
+        try:
+            apply_overrides(cfg, values, source=source, from_text=from_text)
+        except ConfigError as exc:
+            errors.append(f"{prefix}{exc}")
+
+    for name, value in data.items():
+        if isinstance(value, dict) and name in _fields(DaemonConfig):
+            for key, v in value.items():
+                one({name: {key: v}}, str(p), False)
+        else:
+            one({name: value}, str(p), False)
+    for var, text in environ.items():
+        if not var.startswith(ENV_PREFIX) or var == ENV_PREFIX + "CONFIG":
+            continue
+        try:
+            values = env_overrides({var: text})
+        except ConfigError as exc:
+            errors.append(str(exc))
+            continue
+        one(values, "environment", True, f"environment variable {var}: ")
+    errors += cross_field_errors(cfg)   # on the good settings: a bad key keeps its default
+    return cfg, errors
 
 
 def load_config(path: str | os.PathLike | None = None, *, environ: dict | None = None, flags: dict | None = None) -> DaemonConfig:
@@ -316,15 +377,7 @@ def load_config(path: str | os.PathLike | None = None, *, environ: dict | None =
         path = DEFAULT_CONFIG_PATH
     if path is not None:
         p = Path(path)
-        try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise ConfigError(f"config file {p}: not found") from None
-        except OSError as exc:
-            raise ConfigError(f"config file {p}: cannot be read: {exc.strerror}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"config file {p}: not valid TOML: {exc}") from None
-        apply_overrides(cfg, data, source=str(p))
+        apply_overrides(cfg, _read_toml(p), source=str(p))
     for name, value in env_overrides(environ).items():
         items = value.items() if isinstance(value, dict) else [(None, value)]
         for key, text in items:

@@ -2,7 +2,8 @@
 
 Effective = built-in defaults < FILE < ``HAPTICALIGN_*`` environment variables (the precedence of
 ``hapticalign daemon``, whose command-line flags would come last). An unknown key, a wrong type or
-an impossible value is an error naming the key (exit 2). The zenoh config file it names, if any,
+an impossible value is an error naming the key (exit 2); every error of the file and the
+environment is reported in one run, one line each. The zenoh config file it names, if any,
 is parsed by zenoh itself. Warnings (exit 0) point at settings that work but that a lab service
 should not run with: listening beyond loopback without a zenoh config file (no TLS, no access
 control), or no device URL.
@@ -13,7 +14,8 @@ import argparse
 import json
 import sys
 
-from hapticalign.daemon.config import load_config, to_toml
+from hapticalign.daemon.config import every_error, load_config, to_toml
+from hapticalign.errors import ConfigError
 from hapticalign.daemon.reload import flatten
 
 LOOPBACK_HOSTS = ("127.0.0.1", "[::1]", "localhost")
@@ -75,18 +77,39 @@ def warnings_for(cfg) -> list[str]:
     return out
 
 
-def check_file(path: str, *, environ: dict | None = None):
-    """(effective DaemonConfig, warnings); raises ConfigError naming the key."""
-    cfg = load_config(path, environ=environ)
+def errors_in(path: str, *, environ: dict | None = None) -> tuple[object, list[str]]:
+    """(configuration, every error in it: the file's keys, the environment, the zenoh file it names)."""
+    cfg, errors = every_error(path, environ=environ)
     if cfg.zenoh.config_file:
         from hapticalign.zenoh_config import build_config
 
-        build_config(cfg.zenoh.config_file, cfg.zenoh.connect, cfg.zenoh.listen, cfg.zenoh.mode)
+        try:
+            build_config(cfg.zenoh.config_file, cfg.zenoh.connect, cfg.zenoh.listen, cfg.zenoh.mode)
+        except ConfigError as exc:
+            errors.append(str(exc))
+    return cfg, errors
+
+
+def check_file(path: str, *, environ: dict | None = None):
+    """(effective DaemonConfig, warnings); raises ConfigError naming the key (all of them, one a line)."""
+    cfg, errors = errors_in(path, environ=environ)
+    if errors:
+        raise ConfigError("\n".join(errors))
+    # the daemon's own loader, so that what passes here is exactly what the daemon will take
+    cfg = load_config(path, environ=environ)
     return cfg, warnings_for(cfg)
 
 
 def run(args) -> int:
-    cfg, warns = check_file(args.file, environ={} if args.no_env else None)
+    environ = {} if args.no_env else None
+    _, errors = errors_in(args.file, environ=environ)
+    if errors:
+        for e in errors:
+            print(f"hapticalign config check: error: {e}", file=sys.stderr)
+        print(f"hapticalign config check: {args.file}: {len(errors)} error{'s' if len(errors) > 1 else ''}",
+              file=sys.stderr)
+        return 2
+    cfg, warns = check_file(args.file, environ=environ)
     if args.json:
         sys.stdout.write(json.dumps(flatten(cfg), indent=2) + "\n")
     else:

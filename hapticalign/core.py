@@ -198,7 +198,7 @@ def check_presses(presses: Sequence[Press], minimum: int = MIN_PRESSES) -> None:
         for name in ("hmd_position", "fingertip_position", "pen_position"):
             v = np.asarray(getattr(p, name), dtype=float)
             if v.shape != (3,) or not np.all(np.isfinite(v)):
-                raise InputError(f"press {i}.{name}: not 3 finite numbers: {v.tolist()}")
+                raise InputError(f"press {i + 1}.{name}: not 3 finite numbers: {v.tolist()}")
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,10 @@ keeps its own axes (frame contract v2, docs/conventions.md). It is optional exce
 Output, exactly one line per input line, in order: the pose of {D} in {W} in the same convention
 (``position``, ``orientation`` x, y, z, w; {D} keeps the OpenHaptics axes), ``frame_contract``, ``method``, ``position_std_m``, ``rotation_std_deg``
 (per axis of that convention), ``covariance`` (6×6, δθ rad then δt m, same axes), ``outliers``,
-``warnings``, ``residuals_m`` and method extras; or ``{"error": "..."}``.
+``warnings``, ``residuals_m`` and method extras; or ``{"error": "..."}``. An error is also written
+to stderr with its input line number (``hapticalign estimate: line N: ...``). Presses are numbered
+from 1, as the daemon numbers them. A key the contract does not have (a misspelt ``pen_positon``,
+an extra field) is an error naming it and the nearest valid key.
 
 Exit status: 0 every line got a pose, 1 some got errors, 2 usage error (unknown method or world,
 unreadable file, bad ``--model``).
@@ -20,6 +23,7 @@ unreadable file, bad ``--model``).
 from __future__ import annotations
 
 import argparse
+import difflib
 import io
 import json
 import math
@@ -28,7 +32,7 @@ import sys
 import numpy as np
 
 from hapticalign import conventions
-from hapticalign.core import Press, press_from_json
+from hapticalign.core import PRESS_FIELDS, Press, press_from_json
 from hapticalign.errors import ConfigError, EstimationError, HapticAlignError, InputError
 from hapticalign.models.estimators import TRACKER_METHODS, get_estimator
 
@@ -43,17 +47,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", nargs="?", default="-", metavar="FILE|-", help="JSON Lines input, '-' for stdin [-]")
 
 
+SESSION_KEYS = ("presses", "id", "fingertip_offset_prior")
+PRESS_KEYS = PRESS_FIELDS + ("fingertip_orientation",)
+
+
+def refuse_unknown_keys(obj: dict, valid, where: str) -> None:
+    """InputError naming the first key of ``obj`` not in ``valid`` and the nearest valid one."""
+    for key in obj:
+        if key not in valid:
+            near = difflib.get_close_matches(str(key), list(valid), n=1, cutoff=0.6)
+            hint = f"; did you mean {near[0]!r}?" if near else f"; valid keys: {', '.join(valid)}"
+            raise InputError(f"{where}unknown key {str(key)[:60]!r}{hint}")
+
+
 def session_from_json(obj, world: str) -> tuple[list[Press], object]:
-    """Validated internal-convention presses (and the session's id, if any) from one parsed line."""
+    """Validated internal-convention presses (and the session's id, if any) from one parsed line.
+    Presses are numbered from 1 in errors, as the daemon numbers them."""
     if not isinstance(obj, dict):
         raise InputError(f"expected a JSON object with 'presses', got {type(obj).__name__}")
+    refuse_unknown_keys(obj, SESSION_KEYS, "")
     if "presses" not in obj:
         raise InputError("missing field 'presses'")
     raw = obj["presses"]
     if not isinstance(raw, list):
         raise InputError(f"'presses': expected a list, got {type(raw).__name__}")
     presses = []
-    for i, item in enumerate(raw):
+    for i, item in enumerate(raw, start=1):
+        if isinstance(item, dict):
+            refuse_unknown_keys(item, PRESS_KEYS, f"press {i}: ")
         # Validated in the caller's convention first (the axis maps preserve norms), then converted.
         p = press_from_json(item, i)
         presses.append(
@@ -191,10 +212,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"hapticalign estimate: error: cannot read {args.file}: {exc.strerror}", file=sys.stderr)
         return 2
     failed = 0
+    where = "stdin" if args.file == "-" else args.file
     try:
-        for line in stream:
+        for number, line in enumerate(stream, start=1):
             out = process_line(line, estimator, args.world)
-            failed += "error" in out
+            if "error" in out:
+                failed += 1
+                print(f"hapticalign estimate: {where} line {number}: {out['error']}", file=sys.stderr, flush=True)
             sys.stdout.write(json.dumps(out) + "\n")
             sys.stdout.flush()
     finally:

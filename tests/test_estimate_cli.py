@@ -53,7 +53,7 @@ def test_one_line_out_per_line_in_with_errors_in_place(sessions, monkeypatch, ca
     assert "not valid JSON" in lines[1]["error"]
     assert "too few presses: 4" in lines[2]["error"]
     assert "empty line" in lines[4]["error"]
-    assert "press 2.pen_orientation" in lines[5]["error"]
+    assert "press 3.pen_orientation" in lines[5]["error"]
     assert "presses" in lines[6]["error"]
     for line, (_, truth, _) in zip([lines[0], lines[3], lines[7]], sessions):
         assert_pose_close(line, truth, "openxr")
@@ -101,7 +101,7 @@ def test_deterministic_without_fingertip_orientation_is_an_error_line(sessions, 
     presses = sessions[0][0]
     text = json.dumps(session_json(presses, "openxr", with_fingertip_orientation=False)) + "\n"
     rc, lines, _ = run_cli(["--method", "deterministic"], text, monkeypatch, capsys)
-    assert rc == 1 and "press 0.fingertip_orientation: missing" in lines[0]["error"]
+    assert rc == 1 and "press 1.fingertip_orientation: missing" in lines[0]["error"]
     rc, lines, _ = run_cli([], text, monkeypatch, capsys)
     assert rc == 0 and "position" in lines[0]
 
@@ -116,7 +116,7 @@ def test_ids_are_echoed_and_nan_never_reaches_the_output(sessions, monkeypatch, 
     assert lines[0]["outliers"] == [3] and lines[0]["residuals_m"][3] is None
     obj["presses"][0]["hmd_position"] = [float("nan"), 0, 0]
     rc, lines, _ = run_cli([], json.dumps(obj) + "\n", monkeypatch, capsys)
-    assert rc == 1 and lines[0]["id"] == "s-17" and "press 0.hmd_position" in lines[0]["error"]
+    assert rc == 1 and lines[0]["id"] == "s-17" and "press 1.hmd_position" in lines[0]["error"]
 
 
 @pytest.mark.parametrize(

@@ -82,21 +82,21 @@ def validate_presses(presses: Sequence[Press], *, need_fingertip_orientation: bo
     presses = list(presses)
     for i, p in enumerate(presses):
         if not isinstance(p, Press):
-            raise InputError(f"press {i}: expected a Press, got {type(p).__name__}")
+            raise InputError(f"press {i + 1}: expected a Press, got {type(p).__name__}")
     check_presses(presses, MIN_PRESSES)
     for i, p in enumerate(presses):
         for name, limit in (("hmd_position", ABSURD_WORLD_M), ("fingertip_position", ABSURD_WORLD_M), ("pen_position", ABSURD_DEVICE_M)):
             v = np.asarray(getattr(p, name), dtype=float)
             if float(np.linalg.norm(v)) > limit:
                 raise InputError(
-                    f"press {i}.{name}: {np.linalg.norm(v):.3g} m from the origin is absurd (limit {limit} m); "
+                    f"press {i + 1}.{name}: {np.linalg.norm(v):.3g} m from the origin is absurd (limit {limit} m); "
                     "millimetres given as metres?"
                 )
         for name in ("pen_orientation", "fingertip_orientation"):
             r = getattr(p, name)
             if r is None:
                 if name == "fingertip_orientation" and need_fingertip_orientation:
-                    raise InputError(f"press {i}.fingertip_orientation: missing (this method needs the fingertip's rotation)")
+                    raise InputError(f"press {i + 1}.fingertip_orientation: missing (this method needs the fingertip's rotation)")
                 continue
             if not isinstance(r, Rotation) or not r.single:
-                raise InputError(f"press {i}.{name}: expected one rotation, got {type(r).__name__}")
+                raise InputError(f"press {i + 1}.{name}: expected one rotation, got {type(r).__name__}")
