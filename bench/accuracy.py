@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from dataclasses import dataclass
 from importlib import resources
@@ -59,12 +60,17 @@ SIZES = {  # sessions: main, per cluster radius, per noise condition; split: tes
     "full": {"main": 1000, "cluster": 100, "noise": 40, "split": 2000},
     "quick": {"main": 40, "cluster": 6, "noise": 3, "split": 100},
 }
+# What --quick took, measured (its help says so; issue 28: it once claimed "under 60 s").
+QUICK_TOOK = "20 s wall measured 2026-12-25 on the shared 2-core development machine; 105 s seen there under load"
 # --quick rebuilds the split with fewer samples per configuration (same code path, other samples).
 QUICK_SPLIT_SAMPLES_PER_GROUP = 200
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--quick", action="store_true", help="fewer sessions, same code path (under 60 s); writes under runs/")
+    p.add_argument("--quick", action="store_true",
+                   help=f"fewer sessions, same code path ({QUICK_TOOK}); writes under runs/")
+    p.add_argument("--json", action="store_true",
+                   help="print the figures as one JSON object on stdout (what was written goes to stderr)")
     p.add_argument("--seed", type=int, default=0, help="seed of every simulated session [0]")
     p.add_argument("--out", default=None, help="folder for benchmarks.md and img/ [docs/, or runs/bench-quick with --quick]")
     p.add_argument("--methods", default=None, help="comma-separated; default deterministic, geometric and every shipped network")
@@ -295,14 +301,47 @@ def update_cards(res: dict) -> list[str]:
     return written
 
 
+def summary(res: dict, path) -> dict:
+    """The figures the text report prints, as one object (``--json``): per method and protocol the
+    distance RMSE (mm), paper-Euler rotation RMSE (deg), geodesic RMSE (deg) and failures; per noise
+    profile and protocol the oracle's figures and each method's against it."""
+    def fig(e):
+        return {"distance_rmse_mm": rms(e["distance"]), "rotation_rmse_deg_paper_euler": [rms(e["rx"]), rms(e["ry"]), rms(e["rz"])],
+                "geodesic_rmse_deg": rms(e["geodesic"]), "failures": int(e["failures"])}
+
+    out = {"markdown": str(path), "seconds": round(float(res["seconds"]), 1), "methods": list(res["methods"]),
+           "main": {proto: {m: fig(errors(res["main"][proto], m)) for m in res["methods"]} for proto in ("paper", "desk")},
+           "profiles": {}}
+    for prof, pr in res["profiles"].items():
+        out["profiles"][prof] = {}
+        for proto, cond in pr["main"].items():
+            orc = scoreboard.figures(cond, ORACLE)
+            out["profiles"][prof][proto] = {
+                "oracle": {"distance_rmse_mm": orc["dist"], "geodesic_rmse_deg": orc["geo"]},
+                "methods": {m: {"distance_rmse_mm": x["dist"], "geodesic_rmse_deg": x["geo"],
+                                "times_oracle": x["dist"] / orc["dist"], "sigma_z_rms_position": x["z_pos"],
+                                "sigma_z_rms_rotation": x["z_rot"]}
+                            for m in res["methods"] for x in [scoreboard.figures(cond, m)]}}
+    return json.loads(json.dumps(out, default=float).replace("NaN", "null"))
+
+
 def run(args) -> int:
     method_args = default_methods()
     if args.methods:
         wanted = [m for m in args.methods.split(",") if m]
         method_args = {m: method_args.get(m, {"method": m}) for m in wanted}
-    res = run_benchmark(args.seed, args.quick, method_args)
+    # with --json, stdout carries the one object only: progress goes to stderr
+    progress = (lambda *a: print(*a, file=sys.stderr, flush=True)) if args.json else print
+    res = run_benchmark(args.seed, args.quick, method_args, progress=progress)
     out = Path(args.out) if args.out else (Path("runs/bench-quick") if args.quick else DOCS)
     path = write_markdown(res, out)
+    if args.json:
+        print(f"wrote {path} ({res['seconds']:.0f} s)", file=sys.stderr)
+        print(json.dumps(summary(res, path), allow_nan=False))
+        if not args.quick and not args.no_cards and args.out is None:
+            for c in update_cards(res):
+                print(f"scoreboard written into {c}", file=sys.stderr)
+        return 0
     print(f"wrote {path} ({res['seconds']:.0f} s)")
     for m in res["methods"]:
         for proto in ("paper", "desk"):

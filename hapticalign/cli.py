@@ -61,14 +61,14 @@ COMMANDS: dict[str, object] = {
 def _top_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hapticalign", description="Markerless haptic-device-to-headset alignment.")
     parser.add_argument("--version", action="version", version=f"hapticalign {__version__}")
-    lines = []
+    rows = []
     for name, entry in COMMANDS.items():
         if isinstance(entry, dict):
-            for sub, (_, text) in entry.items():
-                lines.append(f"  {name} {sub:<12} {text}")
+            rows += [(f"{name} {sub}", text) for sub, (_, text) in entry.items()]
         else:
-            lines.append(f"  {name:<18} {entry[1]}")
-    parser.epilog = "commands:\n" + "\n".join(lines)
+            rows.append((name, entry[1]))
+    width = max(len(label) for label, _ in rows) + 2   # one column for every description
+    parser.epilog = "commands:\n" + "\n".join(f"  {label:<{width}}{text}" for label, text in rows)
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.add_argument("command", nargs="?", help="one of the commands below")
     return parser
