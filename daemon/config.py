@@ -144,6 +144,9 @@ class RecordingConfig:
     dir: str = _opt("records", "records directory (one MCAP file per calibration session)")
     pre_roll_s: float = _opt(5.0, "stream history written before the session's first message (s)", lo=0.0, hi=60.0)
     flush_interval_s: float = _opt(1.0, "MCAP chunks are flushed at least this often (s)", lo=0.05, hi=1.0)
+    keep_days: float = _opt(0.0, "retention: remove the daemon's recordings older than this (days); never the live calibration's session or its check recordings; 0: keep all", lo=0.0, hi=36500.0)
+    keep_max_bytes: int = _opt(0, "retention: beyond this many bytes of the daemon's recordings, remove the oldest (bytes); never the live calibration's; 0: no limit", lo=0, hi=2**62)
+    warn_free_mb: float = _opt(1024.0, "status warns when the records directory's filesystem has less free space than this (MB)", lo=0.0, hi=1e9)
 
 
 @dataclass

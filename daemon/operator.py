@@ -168,6 +168,8 @@ def summary(st: dict) -> str:
     rec = st.get("recording") or {}
     if rec.get("enabled") and not rec.get("ok", True):
         lines.append(f"  RECORDING FAILED: {rec.get('error')}")
+    if rec.get("enabled") and rec.get("low_space"):
+        lines.append(f"  RECORDING SPACE LOW: {rec.get('warning')}")
     z = st.get("zenoh") or {}
     if z.get("authenticated") is False:
         lines.append("  zenoh: UNAUTHENTICATED (any local process may command this station)")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from hapticalign import __version__
 from hapticalign.daemon import device_health, payloads
+from hapticalign.daemon.retention import free_space
 
 # The reader's counters walk its ring buffer: refreshed at most this often, not per status.
 DEVICE_STATS_EVERY_NS = 500_000_000
@@ -28,6 +29,13 @@ class StatusMixin:
         except Exception:
             device["stats"] = {}
         return device
+
+    def _recording_status(self) -> dict:
+        """The recorder's state, and the room left for it (retention.free_space)."""
+        out = self.recording.status()
+        if out.get("enabled"):
+            out.update(free_space(self.cfg.recording.dir, self.cfg.recording.warn_free_mb))
+        return out
 
     def status(self) -> dict:
         """The status message (schema status)."""
@@ -58,7 +66,7 @@ class StatusMixin:
             "estimate": est,
             "malformed": self.malformed.to_json(),
             "speculation": self.memo.stats() if self.memo is not None else None,
-            "recording": self.recording.status(),
+            "recording": self._recording_status(),
             "zenoh": self.zenoh_security,
             "internal_errors": self.internal_errors,
             "last_error": self.last_error,

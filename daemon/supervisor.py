@@ -19,6 +19,7 @@ import threading
 import time
 from typing import Callable
 
+from hapticalign.daemon.retention import PRUNE_EVERY_S, prune
 from hapticalign.daemon.sd_notify import Notifier
 
 log = logging.getLogger("hapticalign.daemon")
@@ -81,6 +82,21 @@ class Supervisor:
         self.stalled = False
         self.reloads = 0
         self._last_error: str | None = None
+        self._next_prune = 0.0   # time.monotonic() of the next retention pass
+
+    def retain(self) -> None:
+        """Recording retention (daemon/retention.py): at the first turn, then every PRUNE_EVERY_S."""
+        now = time.monotonic()
+        if now < self._next_prune:
+            return
+        self._next_prune = now + PRUNE_EVERY_S
+        d = self.daemon
+        try:
+            life = getattr(d, "life", None)
+            record = getattr(life, "record", None) or {}
+            prune(d.cfg, live_session_id=record.get("session_id"), open_path=d.recording.status().get("path"))
+        except Exception as exc:   # retention is housekeeping: it never stops the daemon
+            log.warning("retention: %s", exc)
 
     def worker_alive(self) -> bool:
         """The worker turned its loop within ``stall_s``."""
@@ -142,6 +158,7 @@ class Supervisor:
                     if str(exc) != self._last_error:
                         log.exception("supervisor: %s", exc)
                         self._last_error = str(exc)
+                self.retain()
                 stop.wait(self.poll_s)
         finally:
             self.notifier.stopping("stopping: finishing recordings")
