@@ -18,18 +18,9 @@ import socket
 from dataclasses import dataclass
 from pathlib import Path
 
+from hapticalign.zenoh_config import zenoh_words
+
 log = logging.getLogger("hapticalign.operator")
-
-# zenoh's errors end with where in its Rust source they were raised: for a developer, not a user.
-_RUST_SOURCE = re.compile(r"\s*\bat\s+\S+\.rs:\d+\.?")
-
-
-def zenoh_words(exc: BaseException) -> str:
-    """zenoh's error text without Rust source locations (those go to the debug log)."""
-    text = str(exc)
-    log.debug("zenoh said: %s", text)
-    return _RUST_SOURCE.sub("", text).strip() or type(exc).__name__
-
 
 @dataclass(frozen=True)
 class Credentials:

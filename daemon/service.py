@@ -38,7 +38,7 @@ from hapticalign.daemon.speculation import EstimateMemo, Speculator
 from hapticalign.daemon.station import StationCore
 from hapticalign.daemon.status_report import StatusMixin
 from hapticalign.daemon.xr_input import XrInputMixin
-from hapticalign.zenoh_config import UNAUTHENTICATED_WARNING, build_config, security
+from hapticalign.zenoh_config import UNAUTHENTICATED_WARNING, build_config, security, zenoh_words
 from hapticalign.drivers.events import ButtonEdge
 from hapticalign.drivers.decoded_state import fill_quats, rotation_cm
 from hapticalign.errors import ConfigError, HapticAlignError
@@ -170,7 +170,7 @@ class Daemon(LifecycleMixin, XrInputMixin, QueryMixin, StatusMixin, SessionOutpu
         try:
             self._zs = zenoh.open(conf)
         except Exception as exc:
-            raise ConfigError(f"zenoh: cannot open a session with this configuration: {exc}") from None
+            raise ConfigError(f"zenoh: cannot open a session with this configuration: {zenoh_words(exc)}") from None
         zs, p = self._zs, self.prefix
         for name in ("base_pose", "status", "stylus"):
             self._pubs[name] = zs.declare_publisher(f"{p}/{name}", encoding=payloads.JSON_ENCODING)

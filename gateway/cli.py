@@ -120,7 +120,8 @@ def run(args) -> int:
             loop.add_signal_handler(sig, stop.set)
         gw = Gateway(cfg, session, host=host, port=port, token=token)
         await gw.serve(stop, on_ready=ready)
-        logging.getLogger("hapticalign.gateway").info("gateway: stopped; %s", dict(gw.stats))
+        served = ", ".join(f"{k} {v}" for k, v in sorted(gw.stats.items())) or "nothing served"
+        logging.getLogger("hapticalign.gateway").info("gateway: stopped; %s", served)
 
     try:
         asyncio.run(main())

@@ -9,6 +9,8 @@ With a file, the file decides everything except the endpoints given as overrides
 from __future__ import annotations
 
 import json
+import logging
+import re
 import socket
 from pathlib import Path
 from typing import Iterable
@@ -16,6 +18,15 @@ from typing import Iterable
 from hapticalign.errors import ConfigError
 
 LOOPBACK_LISTEN = "tcp/127.0.0.1:0"
+# zenoh's errors end with where in its Rust source they were raised: for a developer, not a user.
+_RUST_SOURCE = re.compile(r"\s*\bat\s+\S+\.rs:\d+\.?")
+
+
+def zenoh_words(exc: BaseException) -> str:
+    """zenoh's error text without Rust source locations (those go to the debug log)."""
+    text = str(exc)
+    logging.getLogger("hapticalign.zenoh").debug("zenoh said: %s", text)
+    return _RUST_SOURCE.sub("", text).strip() or type(exc).__name__
 MODES = ("peer", "client", "router")
 
 
@@ -39,7 +50,7 @@ def build_config(config_file: str | Path | None = None, connect: Iterable[str] =
         try:
             conf = zenoh.Config.from_file(str(path))
         except Exception as exc:  # zenoh raises its own ZError / ValueError text
-            raise ConfigError(f"zenoh.config_file: {path}: {exc}") from None
+            raise ConfigError(f"zenoh.config_file: {path}: {zenoh_words(exc)}") from None
         _resolve_dictionary(conf, path)
     else:
         if mode not in MODES:
@@ -105,7 +116,7 @@ def _insert(conf, key: str, value, name: str) -> None:
     try:
         conf.insert_json5(key, json.dumps(value))
     except Exception as exc:
-        raise ConfigError(f"{name}: {value!r} rejected by zenoh: {exc}") from None
+        raise ConfigError(f"{name}: {value!r} rejected by zenoh: {zenoh_words(exc)}") from None
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:
