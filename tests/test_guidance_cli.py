@@ -77,3 +77,32 @@ def test_guidance_says_what_the_buttons_do_now(tmp_path):
         assert "To calibrate again: send cmd/start" in nxt and "to start a calibration" not in nxt, text
     finally:
         d.terminate()
+
+
+def test_after_a_live_calibration_button_1_does_what_status_said(tmp_path):
+    """A whole calibration on the simulated Touch and headset, then three more button-1 presses:
+    status said they would be check presses, and they are (the drift watch counts them; no session
+    starts); the calibrated line is the same before and after."""
+    from daemon_scene import status_of, until
+    from lifecycle_rig import LifecycleRig
+    from hapticalign.sim_devices.physical import NoiseProfile
+    from hapticalign.sim_devices.physical.scenario import Scenario
+
+    sc = Scenario(9, n_presses=11, noise=NoiseProfile.low(), move_s=(0.5, 0.8))
+    rig = LifecycleRig(tmp_path, sc, letter="b", world_id="anchor-B", toml="[session]\nfinish_count = 8\n")
+    try:
+        rig.start()
+        ok, _ = rig.client.get("cmd/start")
+        assert ok
+        rig.timeline.release()
+        until(lambda: any(m["final"] for _, m in rig.client.msgs["base_pose"]), sc.duration_s + 10, "the final pose")
+        final = next(m for _, m in rig.client.msgs["base_pose"] if m["final"])
+        said = _next_line(_status_text(rig.ep, rig.station, rig.daemon.proc))
+        assert "button 1 (grey) is now a check press" in said, said
+        st = until(lambda: (lambda s: s if (s.get("drift") or {}).get("checks", 0) >= 3 else None)(status_of(rig.client)),
+                   sc.duration_s + 10, "three check presses")
+        assert st["state"] == "finished" and st["session_id"] == final["session_id"]   # no new session started
+        text = _status_text(rig.ep, rig.station, rig.daemon.proc)
+        assert "drift watch: 3 check presses" in text and "button 1 (grey) is now a check press" in _next_line(text), text
+    finally:
+        rig.close()
