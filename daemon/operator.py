@@ -62,10 +62,6 @@ def credentials(args) -> reach.Credentials:
     return reach.Credentials(None, default, why)
 
 
-def client_config_path(args) -> Path | None:
-    return credentials(args).path
-
-
 def open_session(args, *, require_daemon: bool = True):
     """(zenoh session, what it authenticates with) for the operator's command line ``args``.
 
