@@ -6,7 +6,7 @@ for n in clean moving untracked gross too_few clustered; do
   .venv/bin/hapticalign sim replay tests/sessions/$n.mcap --station $st --listen tcp/127.0.0.1:$port --link $d/touch --wait-for-daemon 30 --compare > $d/replay.out 2>$d/replay.err &
   rp=$!
   sleep 3
-  .venv/bin/hapticalign daemon --device $d/touch --station $st --connect tcp/127.0.0.1:$port --record-dir $d/rec --log-level WARNING 2>$d/daemon.err &
+  .venv/bin/hapticalign daemon --device $d/touch --station $st --connect tcp/127.0.0.1:$port --record-dir $d/rec --log-level WARNING --insecure 2>$d/daemon.err &
   dp=$!
   wait $rp; rc=$?
   kill -TERM $dp; wait $dp
