@@ -55,6 +55,8 @@ def status_line(st: dict) -> str:
     rec = st.get("recording") or {}
     if rec.get("enabled") and not rec.get("ok", True):
         parts.append(f"RECORDING FAILED: {rec.get('error')}")
+    elif rec.get("enabled") and rec.get("low_space"):
+        parts.append(f"RECORDING SPACE LOW: {(rec.get('free_bytes') or 0) / 1e6:.0f} MB free")
     if st.get("calibrated"):
         parts.append("calibrated")
     mal = (st.get("malformed") or {}).get("total", 0)

@@ -4,6 +4,7 @@ recordings, never a file it did not write; status warns before the records files
 The stored calibration is written by hand from its documented format; a real daemon process."""
 import json
 import os
+from pathlib import Path
 import subprocess
 import sys
 import time
@@ -12,7 +13,7 @@ import pytest
 
 from hapticalign.zenoh_config import loopback_endpoint
 from test_guidance_cli import _calibration, _status_text
-from tests.service_support import Daemon
+from tests.service_support import Daemon, NotifyReceiver
 
 pytestmark = pytest.mark.timeout(120)
 STATION = "r28"
@@ -40,9 +41,13 @@ def test_retention_keeps_the_live_calibration_and_foreign_files(tmp_path):
     for name, (size, age) in files.items():
         _file(rec / name, size, age)
     ep = loopback_endpoint()
+    import tempfile
+
+    sock = Path(tempfile.mkdtemp(prefix="ha28-")) / "notify"   # AF_UNIX paths are short; tmp_path may not be
+    notify = NotifyReceiver(str(sock))
     d = Daemon(tmp_path, device=str(tmp_path / "no-touch"), endpoint=ep, station=STATION, record_dir=rec,
                toml="[recording]\nkeep_days = 7\nkeep_max_bytes = 8000\nwarn_free_mb = 1000000000\n",
-               env={"HAPTICALIGN_SESSION_STATE_DIR": str(state)})
+               env={"HAPTICALIGN_SESSION_STATE_DIR": str(state), "NOTIFY_SOCKET": str(sock)})
     try:
         text = _status_text(ep, STATION, d.proc)
         kept = {f"{STATION}-{live}.mcap", f"checks/{STATION}-{live}-check-a.mcap", f"{STATION}-new.mcap", "notes.mcap"}
@@ -57,5 +62,7 @@ def test_retention_keeps_the_live_calibration_and_foreign_files(tmp_path):
         # the filesystem has less than the (absurd) 10^9 MB asked for: status warns, calibration state untouched
         assert "RECORDING SPACE LOW: only" in text and "MB free for recordings in" in text, text
         assert "calibrated" in text.splitlines()[0]
+        assert notify.wait(lambda n: any(ln.startswith("STATUS=") and "RECORDING SPACE LOW:" in ln for ln in n.lines()), 10)
     finally:
         d.terminate()
+        notify.close()
