@@ -4,10 +4,9 @@ recordings, never a file it did not write; status warns before the records files
 The stored calibration is written by hand from its documented format; a real daemon process."""
 import json
 import os
-from pathlib import Path
-import subprocess
-import sys
+import tempfile
 import time
+from pathlib import Path
 
 import pytest
 
@@ -41,8 +40,6 @@ def test_retention_keeps_the_live_calibration_and_foreign_files(tmp_path):
     for name, (size, age) in files.items():
         _file(rec / name, size, age)
     ep = loopback_endpoint()
-    import tempfile
-
     sock = Path(tempfile.mkdtemp(prefix="ha28-")) / "notify"   # AF_UNIX paths are short; tmp_path may not be
     notify = NotifyReceiver(str(sock))
     d = Daemon(tmp_path, device=str(tmp_path / "no-touch"), endpoint=ep, station=STATION, record_dir=rec,
