@@ -131,7 +131,7 @@ def run(args) -> int:
     env = {k: v for k, v in os.environ.items() if not k.startswith("HAPTICALIGN_")}
     proc = subprocess.Popen([sys.executable, "-m", "hapticalign", "daemon", "--config", str(work / "daemon.toml"),
                              "--device", str(link), "--listen", ep, "--station", station, "--record-dir", str(records),
-                             "--method", args.method, "--log-level", "WARNING", *(["--no-record"] if args.no_record else [])],
+                             "--method", args.method, "--log-level", "WARNING", "--insecure", *(["--no-record"] if args.no_record else [])],
                             stdout=log, stderr=subprocess.STDOUT, env=env)
 
     busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(max(0, args.load))]
