@@ -37,8 +37,10 @@ from hapticalign.demo.restart import restart_check
 from hapticalign.demo.summary import format_summary
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import get_estimator
+from hapticalign.models.estimators.closed_form import kabsch
 from hapticalign.sim_devices.scene_args import open_session
 from hapticalign.zenoh_config import build_config, loopback_endpoint
+from hapticalign.sim_devices.scene_args import DEFAULT_NOISE, NOISE_PROFILES
 from hapticalign.sim_devices.xr_samples import MAX_AGE_S
 
 DEFAULT_STATION = "demo"
@@ -58,7 +60,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--listen", default=None, metavar="ENDPOINT",
                         help="zenoh endpoint the scene listens on and the others connect to (default tcp/127.0.0.1:<free port>)")
     parser.add_argument("--station", default=DEFAULT_STATION, help=f"station name (default {DEFAULT_STATION})")
-    parser.add_argument("--noise", choices=("low", "default"), default="low", help="measurement noise of the scene (default low)")
+    parser.add_argument("--noise", choices=NOISE_PROFILES, default=DEFAULT_NOISE,
+                        help=f"the scene's measurement noise profile (default {DEFAULT_NOISE}: the measured hand-tracking "
+                             "error structure, what a real headset gives; low: 1 mm white jitter only)")
     parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, help=f"give up after this many seconds (default {DEFAULT_TIMEOUT_S:g})")
     parser.add_argument("--json", action="store_true", help="print one JSON object (truth, estimate, mcap, ...) instead of the text summary")
     parser.add_argument("--keep", action="store_true", help="keep the temporary folder (pty link, process logs)")
@@ -238,6 +242,19 @@ def _reestimate(presses_json: list[dict], methods, truth: Pose) -> dict:
     return out
 
 
+def _oracle(presses_json: list[dict], fingertip_offset_P, truth: Pose) -> dict | None:
+    """What no method could beat on these presses: the rigid fit (Kabsch) of the captured
+    fingertips to the stylus points with the user's true fingertip offset (bench/oracle.py's
+    oracle), its error to the truth."""
+    if fingertip_offset_P is None or len(presses_json) < 3:
+        return None
+    o = np.asarray(fingertip_offset_P, dtype=float)
+    presses = [press_from_json(p, i) for i, p in enumerate(presses_json)]
+    a = np.array([p.pen_position + p.pen_orientation.apply(o) for p in presses])
+    b = np.array([p.fingertip_position for p in presses])
+    return _error_json(kabsch(a, b), truth)
+
+
 def _read_session(path: Path) -> dict:
     rec = read_recording(path)
     captures = [m.message for m in rec.messages("/capture")]
@@ -263,7 +280,7 @@ def run_demo(args) -> dict:
     prefix = f"hapticalign/{args.station}"
     link = work / "touch"
     scene_log, daemon_log = work / "scene.log", work / "daemon.log"
-    result: dict = {"ok": False, "seed": args.seed, "station": args.station, "endpoint": endpoint,
+    result: dict = {"ok": False, "seed": args.seed, "noise": args.noise, "station": args.station, "endpoint": endpoint,
                     "record_dir": str(record_dir), "work_dir": str(work)}
     scene = daemon = lines = None
     try:
@@ -394,6 +411,7 @@ def run_demo(args) -> dict:
         result["rejections"] = [p for p in presses if not p["accepted"]]
         others = [m for m in METHODS if m != method]
         result["methods"] = _reestimate(accepted_json, [method, *others], truth)
+        result["oracle"] = _oracle(accepted_json, ready.get("fingertip_offset_P"), truth)
         recording_status = status.get("recording") or {}
         result["status"] = {"state": status.get("state"), "finish_reason": status.get("finish_reason"),
                             "malformed": (status.get("malformed") or {}).get("total"),

@@ -9,7 +9,7 @@ import json
 def format_summary(r: dict) -> str:
     out = []
     add = out.append
-    add(f"hapticalign demo: seed {r['seed']}, station {r['station']}, zenoh {r['endpoint']}")
+    add(f"hapticalign demo: seed {r['seed']}, noise profile {r.get('noise')}, station {r['station']}, zenoh {r['endpoint']}")
     if "truth" in r:
         t = r["truth"]
         add(f"  truth     T_W_D  position {_fmt3(t['position_m'])} m  orientation {_fmt4(t['orientation_xyzw'])} (internal {{W}})")
@@ -20,6 +20,10 @@ def format_summary(r: dict) -> str:
         add(f"  error     {e['position_error_mm']:.2f} mm, {e['rotation_error_deg']:.3f} deg"
             f"   (x y z: {_fmt3(e['position_error_xyz_mm'], 2)} mm)")
         add(f"  sigma     position {_fmt3(e['position_std_mm'], 2)} mm, rotation {_fmt3(e['rotation_std_deg'], 3)} deg (internal axes)")
+    o = r.get("oracle")
+    if o:
+        add(f"  oracle    {o['position_error_mm']:.2f} mm, {o['rotation_error_deg']:.3f} deg: what no method could beat on these "
+            f"presses (a rigid fit with the user's true fingertip offset)")
     if r.get("presses"):
         add("  presses:")
         for p in r["presses"]:

@@ -77,6 +77,9 @@ class Scene:
             "press_times_s": [float(t) for t in self.scenario.press_times_s],
             "duration_s": float(self.scenario.duration_s),
             "seed": int(getattr(self.scenario, "seed", 0)),
+            "noise": getattr(getattr(self.scenario, "noise", None), "name", None),
+            # the user's true fingertip point in {P} (simulation truth): what the demo's oracle fit uses
+            "fingertip_offset_P": [float(v) for v in self.scenario.user.fingertip_offset_P],
             "world_id": self.headset.world_id,
             "bump": None if self.headset.device_bump is None else
             {"t_s": self.headset.device_bump[0], "shift_m": self.headset.device_bump[1].tolist()},

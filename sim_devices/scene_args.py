@@ -32,7 +32,11 @@ def _seconds_range(text: str) -> tuple[float, float]:
     return lo, hi
 
 
-def add_scenario_arguments(parser: argparse.ArgumentParser, *, default_noise: str = "low") -> None:
+# One default profile for every simulated device and the demo: the measured error structure.
+DEFAULT_NOISE = "field"
+
+
+def add_scenario_arguments(parser: argparse.ArgumentParser, *, default_noise: str = DEFAULT_NOISE) -> None:
     g = parser.add_argument_group("scenario (the same values give the same world in every process)")
     g.add_argument("--seed", type=int, default=1, help="scenario seed (default 1)")
     g.add_argument("--placement", choices=("desk", "paper"), default="desk", help="device placement profile")

@@ -50,7 +50,9 @@ def published_final_pose(mcap_path):
 def demo_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("demo")
     # --restart: one demo run serves the restart test too (the restart comes after everything else)
-    proc = _demo("--json", "--seed", str(SEED), "--record-dir", str(tmp), "--station", "test-demo", "--restart")
+    # the low profile (1 mm white jitter): the checks below hold the pose to millimetres
+    proc = _demo("--json", "--seed", str(SEED), "--noise", "low", "--record-dir", str(tmp), "--station", "test-demo",
+                 "--restart")
     return proc, tmp
 
 
@@ -63,8 +65,10 @@ def test_demo_calibrates_end_to_end_and_records_the_session(demo_run):
     proc, tmp_path = demo_run
     assert proc.returncode == 0, proc.stdout + proc.stderr
     r = json.loads(proc.stdout, parse_constant=lambda c: pytest.fail(f"--json printed {c}, not JSON"))
-    assert r["ok"] and r["elapsed_s"] < 60
-    assert {"truth", "estimate", "mcap"} <= set(r)
+    assert r["ok"] and r["elapsed_s"] < 60 and r["noise"] == "low"
+    assert {"truth", "estimate", "mcap", "oracle"} <= set(r)
+    # the oracle (a rigid fit with the true fingertip offset) on 1 mm jitter: about a millimetre
+    assert r["oracle"]["position_error_mm"] < 3.0 and r["oracle"]["rotation_error_deg"] < 2.0
     est = r["estimate"]
     # 8 scripted presses; on a starved machine the pty can drop a whole press, and the user's
     # button-2 tap then finishes the session with the presses that arrived (at least 6)
@@ -181,3 +185,15 @@ def test_a_starved_device_is_named_with_how_much_and_what_to_do():
     assert "headset" not in touch and "stop the other work" in touch and "load" in touch
     xr = starvation({**calm, "headset": {"hmd": 600, "fingertip": 200, "dropped_late": 200}})
     assert "simulated headset lost 200 of 1000 samples (20 %)" in xr and "Touch" not in xr
+
+
+def test_one_default_noise_profile_for_the_demo_and_every_simulated_device():
+    """`demo`, `sim scene`, `sim xr`, `sim touch` and `sim sessions` all default to the measured
+    `field` profile, and each takes every profile by name (their --help, as a user reads it)."""
+    for cmd in (["demo"], ["sim", "scene"], ["sim", "xr"], ["sim", "touch", "--pty"], ["sim", "sessions"]):
+        out = subprocess.run([sys.executable, "-m", "hapticalign", *cmd, "--help"], capture_output=True, text=True,
+                             timeout=60).stdout
+        assert "--noise" in out, cmd
+        words = " ".join(out.split())
+        assert "field" in words and "legacy" in words and "low" in words, (cmd, words)
+        assert "default field" in words or "field (default" in words or "default: field" in words, (cmd, words)

@@ -54,7 +54,7 @@ def test_sigterm_then_sigkill_mid_session(tmp_path):
     ep = loopback_endpoint()
     link = tmp_path / "touch"
     scene = subprocess.Popen(
-        _cli("sim", "scene", "--seed", "4", "--presses", "9", "--link", str(link), "--station", STATION,
+        _cli("sim", "scene", "--seed", "4", "--noise", "low", "--presses", "9", "--link", str(link), "--station", STATION,
              "--listen", ep, "--wait-for-daemon", "30", "--settle", "1.0"),
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     procs = []

@@ -79,7 +79,7 @@ def test_touch_and_headset_show_the_same_world_at_the_same_instant(tmp_path):
 def test_scene_cli_prints_ready_and_gives_up_without_a_daemon(tmp_path):
     link = tmp_path / "touch"
     proc = subprocess.run(
-        [sys.executable, "-m", "hapticalign", "sim", "scene", "--seed", "3", "--link", str(link),
+        [sys.executable, "-m", "hapticalign", "sim", "scene", "--seed", "3", "--noise", "low", "--link", str(link),
          "--station", "test-scene-cli", "--wait-for-daemon", "0.5"],
         capture_output=True, text=True, timeout=30,
     )
@@ -113,7 +113,7 @@ def test_scene_cli_prints_ready_and_gives_up_without_a_daemon(tmp_path):
 def test_scene_waits_for_the_daemon_liveliness_token_then_releases(tmp_path):
     ep = loopback_endpoint()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hapticalign", "sim", "scene", "--seed", "3", "--link", str(tmp_path / "t"),
+        [sys.executable, "-m", "hapticalign", "sim", "scene", "--seed", "3", "--noise", "low", "--link", str(tmp_path / "t"),
          "--station", "test-scene-live", "--listen", ep, "--wait-for-daemon", "20", "--settle", "0.1"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )

@@ -22,7 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--count", type=int, default=10, help="number of sessions (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     parser.add_argument("--placement", choices=("desk", "paper"), default="desk", help="placement profile (default desk)")
-    parser.add_argument("--noise", choices=NOISE, default="default", help="measurement noise profile: default = field (measured error structure), legacy (before issue 19), low, none")
+    parser.add_argument("--noise", choices=NOISE, default="field", help="measurement noise profile: field (default: the measured error structure; 'default' is the same), legacy (before issue 19), low, none")
     parser.add_argument("--presses", type=int, default=None, help="presses per session (default: random 6–9)")
     parser.add_argument("--cluster-radius", type=float, default=None, metavar="M",
                         help="clustered mode: all fingertips within M metres of one point (paper §3.4)")
