@@ -20,17 +20,15 @@ running (waited for); an end of stream is a disconnect (connected again).
 from __future__ import annotations
 
 import os
-import select
 import socket
 import time
 import urllib.parse
 
-from hapticalign.drivers.device import StreamDevice
+from hapticalign.drivers.socket_stream import SocketStreamDevice
 from hapticalign.drivers.link_auth import (
-    ANSWER_SIZE, HELLO_SIZE, PROOF_SIZE, Handshake, KeyedStreamDecoder, load_key)
+    HELLO_SIZE, PROOF_SIZE, Handshake, KeyedStreamDecoder, load_key)
 from hapticalign.errors import DeviceError, LinkAuthError
 
-READ_CHUNK = 4096
 HANDSHAKE_S = 2.0   # the bridge gives up on an answer after 2 s too (bridge_tcp.c)
 
 
@@ -89,7 +87,7 @@ def _recv_exact(sock: socket.socket, n: int, deadline: float, url: str) -> bytes
     return data
 
 
-class KeyedLinkDevice(StreamDevice):
+class KeyedLinkDevice(SocketStreamDevice):
     """Frames from a keyed TCP link, each checked before it is decoded."""
 
     def __init__(self, url: str, timeout: float = 0.1) -> None:
@@ -131,26 +129,6 @@ class KeyedLinkDevice(StreamDevice):
             return hs.finish(proof)
         except LinkAuthError as exc:
             raise LinkAuthError(f"{self.url}: refused: {exc}") from None
-
-    def _read(self, timeout: float) -> bytes:
-        try:
-            ready, _, _ = select.select([self._sock], [], [], max(0.0, timeout))
-            if not ready:
-                return b""
-            data = self._sock.recv(READ_CHUNK)
-        except BlockingIOError:
-            return b""
-        except OSError as exc:
-            raise DeviceError(f"{self.url}: device disconnected ({exc})") from None
-        if not data:
-            raise DeviceError(f"{self.url}: device disconnected (the bridge closed the link)")
-        return data
-
-    def _shutdown_internal(self) -> None:
-        try:
-            self._sock.close()
-        except OSError:
-            pass
 
 
 def open_url(url: str, timeout: float = 0.1, **options) -> KeyedLinkDevice:

@@ -12,14 +12,12 @@ disconnect, and the reader connects again.
 from __future__ import annotations
 
 import errno
-import select
 import socket
 import urllib.parse
 
-from hapticalign.drivers.device import StreamDevice
+from hapticalign.drivers.socket_stream import SocketStreamDevice
 from hapticalign.errors import DeviceError, DevicePermissionError
 
-READ_CHUNK = 4096
 PERMISSION_FIX = ("permission denied on the bridge's socket: the daemon's user must be in the socket's group "
                   "(SupplementaryGroups=hapticalign in hapticalign@.service; SocketGroup= in hapticalign-bridge@.socket)")
 
@@ -32,7 +30,7 @@ def parse_unix_url(url: str) -> str:
     return parsed.path
 
 
-class UnixSocketDevice(StreamDevice):
+class UnixSocketDevice(SocketStreamDevice):
     """Frames read from a connected AF_UNIX stream socket."""
 
     def __init__(self, url: str, timeout: float = 0.1) -> None:
@@ -49,26 +47,6 @@ class UnixSocketDevice(StreamDevice):
                 raise DeviceError(f"{url}: no such device (bridge not running: {exc.strerror})") from None
             raise DeviceError(f"{url}: cannot connect: {exc.strerror or exc}") from None
         self._sock.setblocking(False)
-
-    def _read(self, timeout: float) -> bytes:
-        try:
-            ready, _, _ = select.select([self._sock], [], [], max(0.0, timeout))
-            if not ready:
-                return b""
-            data = self._sock.recv(READ_CHUNK)
-        except BlockingIOError:
-            return b""
-        except OSError as exc:
-            raise DeviceError(f"{self.url}: device disconnected ({exc})") from None
-        if not data:
-            raise DeviceError(f"{self.url}: device disconnected (the bridge closed the stream)")
-        return data
-
-    def _shutdown_internal(self) -> None:
-        try:
-            self._sock.close()
-        except OSError:
-            pass
 
 
 def open_url(url: str, timeout: float = 0.1, **options) -> UnixSocketDevice:

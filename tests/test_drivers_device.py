@@ -84,13 +84,17 @@ def test_socket_url_reads_a_bridge_on_loopback():
 
 
 def test_pty_frames_and_unplug_raise_device_error(tmp_path):
-    sim = SimTouch(PlaceholderScenario(), 1000, link=str(tmp_path / "touch")).start()
+    sim = SimTouch(PlaceholderScenario(), 1000, link=str(tmp_path / "touch"))
+    sim.source.skip_log = []
+    sim.start()
     try:
         dev = open_device(str(tmp_path / "touch"), timeout=0.1)
         got = recv_n(dev, 50)
         assert len(got) == 50
         seqs = [s.sequence for s in got]
-        assert seqs == list(range(seqs[0], seqs[0] + 50))
+        # every tick in order; a gap only where the simulated Touch, starved in this process, skipped one
+        skipped = {first + i for first, n in sim.source.skip_log for i in range(n)}
+        assert seqs == [k for k in range(seqs[0], seqs[-1] + 1) if k not in skipped]
         assert got[0].joints_rad.shape == (6,)
         sim.unplug()
         assert not os.path.lexists(tmp_path / "touch")
