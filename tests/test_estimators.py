@@ -124,7 +124,8 @@ def test_deterministic_needs_the_fingertip_orientation():
     rng = np.random.default_rng(5)
     presses, _, _ = make_session(rng, 6)
     presses[3] = dataclasses.replace(presses[3], fingertip_orientation=None)
-    with pytest.raises(InputError, match=r"press 3\.fingertip_orientation: missing"):
+    # presses are numbered from 1, as the daemon numbers them: the 4th is press 4
+    with pytest.raises(InputError, match=r"press 4\.fingertip_orientation: missing"):
         get_estimator("deterministic").estimate(presses)
     get_estimator("geometric").estimate(presses)  # geometric does not need it
 
@@ -380,17 +381,17 @@ def test_estimators_reject_bad_press_objects_with_press_and_field(method):
     with pytest.raises(InputError, match="too few presses: 5 given, at least 6"):
         est.estimate(presses[:5])
     for field, value, message in [
-        ("fingertip_position", np.array([0.1, np.nan, 0.0]), r"press 2\.fingertip_position"),
-        ("pen_position", np.array([0.1, 0.2]), r"press 2\.pen_position"),
-        ("hmd_position", np.array([1e4, 0.0, 0.0]), r"press 2\.hmd_position: .*absurd"),
-        ("pen_position", np.array([3.0, 0.0, 0.0]), r"press 2\.pen_position: .*absurd"),
-        ("pen_orientation", np.eye(3), r"press 2\.pen_orientation: expected one rotation"),
+        ("fingertip_position", np.array([0.1, np.nan, 0.0]), r"press 3\.fingertip_position"),
+        ("pen_position", np.array([0.1, 0.2]), r"press 3\.pen_position"),
+        ("hmd_position", np.array([1e4, 0.0, 0.0]), r"press 3\.hmd_position: .*absurd"),
+        ("pen_position", np.array([3.0, 0.0, 0.0]), r"press 3\.pen_position: .*absurd"),
+        ("pen_orientation", np.eye(3), r"press 3\.pen_orientation: expected one rotation"),
     ]:
         bad = list(presses)
-        bad[2] = dataclasses.replace(bad[2], **{field: value})
+        bad[2] = dataclasses.replace(bad[2], **{field: value})   # the 3rd press (numbered from 1)
         with pytest.raises(InputError, match=message):
             est.estimate(bad)
-    with pytest.raises(InputError, match=r"press 1: expected a Press"):
+    with pytest.raises(InputError, match=r"press 2: expected a Press"):
         est.estimate([presses[0], {"hmd_position": [0, 0, 0]}] + presses[2:])
     with pytest.raises(HapticAlignError):
         est.estimate(None)

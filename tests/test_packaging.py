@@ -25,7 +25,7 @@ def test_wheel_has_only_hapticalign_top_level(tmp_path):
 DOCUMENTED_COMMANDS = (
     "estimate", "dataset build", "train", "export", "device monitor", "daemon", "config check", "config defaults",
     "bench estimators", "bench accuracy", "bench network", "bench latency", "bench drivers", "bench recorder", "bench soak",
-    "bench daemon", "bench drift", "bench grip", "sim touch", "sim xr", "sim scene", "sim sessions", "sim replay", "demo", "replay", "collect",
+    "bench daemon", "bench drift", "bench grip", "bench sim", "sim touch", "sim xr", "sim scene", "sim sessions", "sim replay", "demo", "replay", "collect",
     "status", "cmd", "keys", "recording repair", "gateway ws",
 )
 

@@ -216,4 +216,5 @@ class SimHidTouch(SimWorker):
                     self.reports_sent += 1
                     for h in list(self._handles):
                         h._push(report)
+            src.prepare()   # the next ticks' work, in this tick's idle time
             sleep_until_due(self._stop, src.next_due_ns())

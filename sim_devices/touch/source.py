@@ -86,7 +86,6 @@ class FrameSource:
         # where a docked stylus sits in {D} (the OpenHaptics origin is not the inkwell)
         self.home = np.asarray(getattr(scenario, "inkwell_position_m", np.zeros(3)), dtype=float)
         self._has_epoch = hasattr(scenario, "sampling_epoch")
-        self._plain = not (self.faults.stall or self.faults.drop or self.faults.any_frame_fault)
 
     @property
     def duration_s(self) -> float:
@@ -222,7 +221,8 @@ class FrameSource:
         if n <= 0:
             self.last_sequences = []
             return []
-        if n == 1 and self._plain and not self._latched:
+        f = self.faults   # read each call: a test may add a stall while the device runs
+        if n == 1 and not (f.stall or f.drop or self._latched or f.any_frame_fault):
             # the emitter's every tick: the next frame's bytes, from the block made ahead
             k, b = self.k, self._block
             if b is not None and b.chunks is not None and b.k0 <= k < b.k0 + b.n and b.key == self._key() and \
