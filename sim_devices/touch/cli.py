@@ -93,6 +93,8 @@ def run(args) -> int:
     if args.stats_json:
         import json
         print(json.dumps(st), file=sys.stderr)
-    print(f"sim touch: {st['frames_written']} frames written, {st['frames_dropped']} dropped, "
-          f"{st['unplugs']} unplugs, {st['frames_suppressed']} ticks skipped (fell behind or faults)", file=sys.stderr)
+    print(f"sim touch: {st['frames_written']} frames written of {st['ticks']} ticks; {st['ticks_skipped']} ticks skipped "
+          f"(starved of CPU, at most {st['max_late_ms']} ms late), {st['frames_dropped']} dropped (pty full or "
+          f"unplugged), {st['frames_suppressed']} taken out by faults, {st['unplugs']} unplugs; thread {st['priority']}",
+          file=sys.stderr)
     return 0
