@@ -299,15 +299,16 @@ static const char *device_error_name(unsigned code)
            : code == HD_COMM_CONFIG_ERROR ? "HD_COMM_CONFIG_ERROR" : "HD_TIMER_ERROR";
 }
 
-/* --write-log: one record per frame written; buffered by stdio, so no syscall per frame */
+/* --write-log: one record per frame written, stamped when its write began (a reader on another
+   core may have the bytes before the write call returns); buffered by stdio, no syscall per frame */
 static FILE *write_log;
 
-static void log_write(const uint8_t *frame)
+static void log_write(const uint8_t *frame, int64_t write_began_ns)
 {
     if (!write_log)
         return;
     int64_t rec[3];
-    rec[0] = ha_monotonic_ns();
+    rec[0] = write_began_ns;
     rec[1] = (int64_t)((uint32_t)frame[8] | (uint32_t)frame[9] << 8 | (uint32_t)frame[10] << 16 | (uint32_t)frame[11] << 24);
     rec[2] = 1;
     fwrite(rec, sizeof rec, 1, write_log);   /* x86-64 and ARM64: little-endian already */
@@ -445,6 +446,7 @@ int main(int argc, char **argv)
             continue;
         }
         slot_t *s = &ring[tail % RING_FRAMES];
+        int64_t write_began_ns = write_log ? ha_monotonic_ns() : 0;
         if (reader != HA_NO_SOCKET) {
             const uint8_t *bytes = s->bytes;
             size_t len = s->len;
@@ -458,12 +460,12 @@ int main(int argc, char **argv)
                 ha_close_socket(reader);
                 reader = HA_NO_SOCKET;
             } else if (sent == 0) {
-                log_write(s->bytes);
+                log_write(s->bytes, write_began_ns);
             }
         } else {
             int written = write_frame(&fd, listener >= 0, s->bytes, s->len);
             if (written == 0 && fd >= 0)
-                log_write(s->bytes);
+                log_write(s->bytes, write_began_ns);
             if (written == -2) {
                 rc = 1;
                 ha_stop_requested = 1;

@@ -64,7 +64,7 @@ class SimTouch(SimWorker):
         self.bytes_written = 0
         self.unplugs = 0
         self.started_ns = 0
-        # optional: [(monotonic ns after the write, first sequence, ticks)] per write, for benchmarks
+        # optional: [(monotonic ns when the write began, sequence, 1)] per frame written, for benchmarks
         self.write_log: list | None = None
 
     # -- pty ---------------------------------------------------------------------------------
@@ -212,6 +212,8 @@ class SimTouch(SimWorker):
         if not self._pending:
             return
         data = b"".join(c for c, _ in self._pending)[self._pending_off:]
+        # stamped when the write began: a reader on the other core may have the bytes before it returns
+        now = time.monotonic_ns()
         try:
             n = os.write(self._master, data)
         except (BlockingIOError, InterruptedError):
@@ -219,7 +221,6 @@ class SimTouch(SimWorker):
             return
         except OSError:
             return
-        now = time.monotonic_ns()
         self.bytes_written += n
         self._pending_bytes -= n
         done = []
