@@ -4,7 +4,7 @@
    process (``hapticalign sim touch --pty --clock monotonic --write-log``), so this
    process's CPU time is the decode cost: lost frames (sequence gaps on a clean link, with the
    emitter's own skips shown apart), decode CPU as % of one core, and frame written → state
-   available p50/p99/max (the emitter logs the monotonic time after each write; the clock is
+   available p50/p99/max (the emitter logs the monotonic time each write began; the clock is
    shared). Tick-due → state is shown too: it adds the emitter's own lateness.
 2. ``--random-mb`` (default 10) of random bytes through the stream decoder: exceptions and
    frames accepted (false frames).
