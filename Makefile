@@ -20,9 +20,11 @@ setup: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/hapticalign demo
 
+# Two workers, one a core: most of the suite is end-to-end runs in real time, waiting on scripted
+# presses, and the simulated devices cost what hardware costs, so two runs share the machine.
 test: $(STAMP)
 	bash tests/provision.sh
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2
 
 bench: $(STAMP)
 	$(VENV)/bin/hapticalign bench accuracy --quick
