@@ -351,8 +351,11 @@ class _TouchProcess:
 
 
 def _daemon_toml(args) -> str:
-    """The bench's daemon configuration: 8 presses a session, plus --align and every --set."""
-    sections: dict[str, list[str]] = {"session": ["finish_count = 8"]}
+    """The bench's daemon configuration: 8 presses a session, sessions back to back (no check
+    presses), plus --align and every --set."""
+    # a calibration after a calibration: with check presses on, every press after the first
+    # session would be a check press and the bench would time one session a run
+    sections: dict[str, list[str]] = {"session": ["finish_count = 8", "check_presses = false"]}
     if args.align:
         sections.setdefault("capture", []).append(f'align = "{args.align}"')
     for item in args.set:
