@@ -8,7 +8,10 @@ Unity axes) and as the left rotation vector in internal {W}, and the σ calibrat
 error/σ per axis (1 is ideal). The Fisher rows are the first-order bound for the simulator's white
 fingertip noise, with the user's true offset known and unknown (marginalised, no prior); the
 oracle row is the rigid fit with the true offset on the inlier presses (``hapticalign.bench.oracle``),
-and each method's RMSE is also given as a multiple of it.
+and each method's RMSE is also given as a multiple of it. ``--noise anisotropic`` is a profile of the
+benches' own (``BENCH_PROFILES``): no shared error, white jitter 3× along the view ray. For the
+geometric methods the table counts the good presses named gross (false exclusions), per 1,000
+good presses.
 
 Method names beyond the registry's: ``geometric:<tracker>`` (a named tracker model,
 models/estimators/noise.py, e.g. ``geometric:white``); ``geometric:matched``, the geometric fit
@@ -37,6 +40,19 @@ from hapticalign.models.estimators import FingertipNoiseModel, get_estimator
 from hapticalign.sim_devices.physical import NoiseProfile, simulate_press_session
 
 DEFAULT_METHODS = ("geometric", "geometric:matched", "deterministic")
+# Profiles only the benches name (the simulator's own are in sim_devices/physical/noise.py):
+# ``anisotropic``, a tracker with no shared error and white jitter 3× larger along the view ray
+# than across (legacy's 2 / 6 mm, its bias and field taken out: a depth-based hand tracker such
+# as HoloLens 2's, issue 27).
+BENCH_PROFILES = {
+    "anisotropic": lambda: NoiseProfile.legacy().replace(name="anisotropic", fingertip_bias_std_m=0.0,
+                                                         fingertip_bias_field_m=0.0),
+}
+
+
+def noise_profile(name: str) -> NoiseProfile:
+    """A simulator profile by name (``NoiseProfile.named``) or one of ``BENCH_PROFILES``."""
+    return BENCH_PROFILES[name]() if name in BENCH_PROFILES else NoiseProfile.named(name)
 
 
 def matched_tracker(profile: NoiseProfile) -> FingertipNoiseModel:
@@ -90,7 +106,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--profile", choices=("desk", "paper"), default="desk", help="device placements [desk]")
     parser.add_argument("--sessions", type=int, default=1000, help="number of simulated sessions [1000]")
     parser.add_argument("--seed", type=int, default=0, help="random seed [0]")
-    parser.add_argument("--noise", default="field,legacy", help="comma-separated noise profiles [field,legacy]")
+    parser.add_argument("--noise", default="field,legacy",
+                        help="comma-separated noise profiles: the simulator's (field, legacy, low, none) or the benches' "
+                             "(anisotropic: legacy's 2 / 6 mm white jitter across / along the view ray, no shared error) "
+                             "[field,legacy]")
     parser.add_argument("--presses", type=int, default=None, help="presses per session [random 6-9]")
     parser.add_argument("--gross", default=None, metavar="K or K1-K2",
                         help="also run the same sessions with this many 1-3 cm gross errors added (uniform in K1-K2) and "
@@ -108,13 +127,15 @@ def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, me
     get K1…K2 gross errors of 1–3 cm (``with_gross_errors``), drawn from a second stream."""
     rng = np.random.default_rng(seed)
     gross_rng = np.random.default_rng([seed, 1])
-    profile_noise = NoiseProfile.named(noise)
+    profile_noise = noise_profile(noise)
     estimators = {m: make_estimator(m, profile_noise) for m in methods}
     rows = {m: {"t": [], "r": [], "t_true": [], "r_true": [], "pstd": [], "rstd": [], "outliers": 0, "failures": 0, "seconds": 0.0} for m in methods}
     per_session_bounds = []
     truths_t, truths_r = [], []
     gross_total = 0
+    good_total = 0
     gross_found = {m: 0 for m in methods}
+    false_named = {m: 0 for m in methods}
     oracle_err = []
     for _ in range(sessions):
         sim = simulate_press_session(rng, placement=profile, noise=profile_noise, n_presses=presses)
@@ -128,6 +149,7 @@ def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, me
         per_session_bounds.append(bounds.session_bounds(sim))
         gross = set(int(i) for i in getattr(sim, "gross_indices", []) or [])
         gross_total += len(gross)
+        good_total += len(sim.presses) - len(gross)
         for m, est in estimators.items():
             row = rows[m]
             t0 = time.perf_counter()
@@ -147,6 +169,7 @@ def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, me
             row["rstd"].append(e.rotation_std_deg)
             row["outliers"] += len(e.outliers)
             gross_found[m] += len(gross & set(e.outliers))
+            false_named[m] += len(set(e.outliers) - gross)
     out = {"profile": profile, "noise": noise, "presses": presses, "gross": list(gross_span), "sessions": sessions, "seed": seed, "methods": {}, "fisher": {},
            "oracle": {"distance_rmse_mm": float(np.sqrt(np.mean(np.sum(np.square(oracle_err), axis=1))) * 1000)
                       if oracle_err else float("nan"), "sessions": len(oracle_err)}}
@@ -180,6 +203,9 @@ def run_benchmark(profile: str = "desk", sessions: int = 1000, seed: int = 0, me
         if m.startswith("geometric") and m != "geometric:inliers" and "distance_mm" in out["methods"][m]:
             out["methods"][m]["gross_errors_injected"] = gross_total
             out["methods"][m]["gross_errors_flagged"] = gross_found[m]
+            # good presses named gross, per 1,000 good presses (sessions that failed count none)
+            out["methods"][m]["false_exclusions"] = false_named[m]
+            out["methods"][m]["false_exclusions_per_1000"] = 1000.0 * false_named[m] / max(1, good_total)
     out["fisher"] = bounds.summarise(per_session_bounds)
     return out
 
@@ -252,7 +278,8 @@ def format_table(res: dict) -> str:
         extra = (f"× oracle {r['x_oracle']:.3f}, failures {r['failures']}, outliers reported {r['outliers_reported']}, "
                  f"{r['ms_per_session']:.1f} ms/session")
         if "gross_errors_injected" in r:
-            extra += f", gross errors flagged {r['gross_errors_flagged']}/{r['gross_errors_injected']}"
+            extra += (f", gross errors flagged {r['gross_errors_flagged']}/{r['gross_errors_injected']}, "
+                      f"good presses named {r['false_exclusions']} ({r['false_exclusions_per_1000']:.1f} per 1,000)")
         lines.append(f"  {'':<18} {extra}")
     if "oracle" in res:
         lines.append(f"  oracle (true offset, inliers) distance RMSE {res['oracle']['distance_rmse_mm']:.3f} mm")
@@ -299,6 +326,8 @@ def run(args: argparse.Namespace) -> int:
                     lines.append(f"  {m:<18} {gm['distance_mm']['rmse']:.3f} mm, × oracle {gm['x_oracle']:.3f}; gross cost "
                                  f"{c:.3f} (× oracle {gm['x_oracle']:.3f} over {results[n]['methods'][m]['x_oracle']:.3f} "
                                  f"clean); gross flagged {gm.get('gross_errors_flagged', '–')}/"
-                                 f"{gm.get('gross_errors_injected', '–')}, presses named {gm['outliers_reported']}")
+                                 f"{gm.get('gross_errors_injected', '–')}, presses named {gm['outliers_reported']}"
+                                 + (f", good presses named {gm['false_exclusions_per_1000']:.1f} per 1,000"
+                                    if "false_exclusions_per_1000" in gm else ""))
                 print("\n".join(lines))
     return 0

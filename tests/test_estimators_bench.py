@@ -107,3 +107,20 @@ def test_matched_tracker_carries_the_profile_figures():
     assert (m.along_ray_std_m, m.across_ray_std_m, m.bias_std_m, m.bias_field_std_m) == (0.006, 0.002, 0.003, 0.002)
     assert m.bias_length_m == pytest.approx(0.06791, abs=1e-5)
     assert matched_tracker(NoiseProfile.named("low")).bias_std_m == 0.0
+
+
+def test_the_anisotropic_bench_profile_and_the_false_exclusion_count():
+    # issue 27: a profile of the benches' own (no shared error, 2 / 6 mm across / along the view
+    # ray, as docs/estimators.md states it), and good presses named gross counted per 1,000
+    from hapticalign.bench.estimators import noise_profile
+
+    p = noise_profile("anisotropic")
+    assert (p.fingertip_bias_std_m, p.fingertip_bias_field_m) == (0.0, 0.0)
+    assert (p.fingertip_sigma_across_m, p.fingertip_sigma_along_m) == (0.002, 0.006)
+    res = run_benchmark("desk", sessions=10, seed=4, methods=("geometric:white",), noise="anisotropic", presses=9,
+                        gross_span=(2, 2))
+    m = res["methods"]["geometric:white"]
+    assert m["gross_errors_injected"] >= 20
+    assert m["false_exclusions"] == m["outliers_reported"] - m["gross_errors_flagged"]
+    good = 10 * 9 - m["gross_errors_injected"]
+    assert m["false_exclusions_per_1000"] == pytest.approx(1000 * m["false_exclusions"] / good)
