@@ -2,7 +2,8 @@
 
 Two protocols, every method on the same simulated sessions (``hapticalign.sim_devices.physical``),
 under each noise profile of ``PROFILES`` (``field``, the default, fitted to measured hand-tracking
-error; ``legacy``, the model before issue 19), beside the oracle fit (``hapticalign.bench.oracle``):
+error; ``legacy``, the model before issue 19; ``low``; ``anisotropic``, the benches' own profile of
+bench/estimators.py), beside the oracle fit (``hapticalign.bench.oracle``):
 
 * ``paper`` — the paper's setup: its one simulated user (the one the ``paper`` dataset was built
   from) and its base placement shifted by one of the 74 biases, fresh presses. The ``paper``
@@ -36,7 +37,7 @@ from hapticalign.bench import metrics, oracle, scoreboard
 from hapticalign.bench.accuracy_report import write_markdown
 from hapticalign.bench.accuracy_tables import (NOISE_PRESSES, NOISE_SIZES_M, PAPER_NET, PROFILES, Condition, Result, errors,
                                                fisher, rms)
-from hapticalign.bench.estimators import matched_tracker, with_gross_errors
+from hapticalign.bench.estimators import matched_tracker, noise_profile, with_gross_errors
 from hapticalign.bench.oracle import ORACLE
 from hapticalign.core import Pose, Press
 from hapticalign.errors import HapticAlignError
@@ -87,7 +88,7 @@ def default_methods() -> dict[str, dict]:
 
 def simulate(protocol: str, rng: np.random.Generator, n: int, profile: str | None = None, **kw) -> list:
     if profile is not None:
-        kw["noise"] = physical.NoiseProfile.named(profile)
+        kw["noise"] = noise_profile(profile)
     out = []
     for _ in range(n):
         if protocol == "paper":
@@ -196,7 +197,7 @@ def run_benchmark(seed: int = 0, quick: bool = False, method_args: dict | None =
         a = dict(a)
         estimators[name] = get_estimator(a.pop("method"), **a)
     # The geometric fit once more per profile, told that profile's tracker figures (bench/estimators.py)
-    matched = {prof: {**estimators, MATCHED: get_estimator("geometric", noise=matched_tracker(physical.NoiseProfile.named(prof)))}
+    matched = {prof: {**estimators, MATCHED: get_estimator("geometric", noise=matched_tracker(noise_profile(prof)))}
                for prof in PROFILES} if "geometric" in estimators else {prof: estimators for prof in PROFILES}
     methods = list(matched[PROFILES[0]])
     t_start = time.time()

@@ -10,7 +10,8 @@ from scipy.spatial.transform import Rotation
 from hapticalign.bench import bounds, metrics
 
 # Noise profiles every scoreboard shows: the first is the default the detailed tables describe.
-PROFILES = ("field", "legacy")
+# low and anisotropic since issue 27 (a tracker with no shared error; one with its jitter 3× along the view ray)
+PROFILES = ("field", "legacy", "low", "anisotropic")
 # Sessions with gross errors have this many presses, as has the clean condition they are set against.
 NOISE_PRESSES = 9
 NOISE_SIZES_M = (0.01, 0.02, 0.03)
