@@ -83,6 +83,19 @@ class Trajectory:
             self._arrays = cached
         return cached[1]
 
+    def _grip_arrays(self):
+        """Every segment's grip ends as arrays (offsets, start rotations, relative rotation
+        vectors), built once the script is complete: scipy takes ~1 µs a rotation, and the
+        simulated headset samples the grip for every block of captures."""
+        cached = getattr(self, "_grips", None)
+        if cached is None or cached[0] != len(self.segments):
+            segs = self.segments
+            cached = (len(segs), (np.array([g.g0.translation for g in segs]), np.array([g.g1.translation for g in segs]),
+                                  Rotation.concatenate([g.g0.rotation for g in segs]),
+                                  np.array([(g.g0.rotation.inv() * g.g1.rotation).as_rotvec() for g in segs])))
+            self._grips = cached
+        return cached[1]
+
     def grip(self, t_s: float) -> Pose:
         seg, s = self._segment(t_s)
         return seg.g0 if seg.g0 is seg.g1 else slerp_pose(seg.g0, seg.g1, s)
@@ -96,11 +109,9 @@ class Trajectory:
         s = min_jerk(np.where(t1 > t0, (t - t0) / np.where(t1 > t0, t1 - t0, 1.0), 0.0))[:, None]
         q0 = np.array([g.q0 for g in self.segments])[idx]
         q1 = np.array([g.q1 for g in self.segments])[idx]
-        o0 = np.array([g.g0.translation for g in self.segments])[idx]
-        o1 = np.array([g.g1.translation for g in self.segments])[idx]
-        r0 = Rotation.concatenate([g.g0.rotation for g in self.segments])
-        rel = np.array([(g.g0.rotation.inv() * g.g1.rotation).as_rotvec() for g in self.segments])
+        o0, o1, r0, rel = self._grip_arrays()
         rot = r0[idx] * Rotation.from_rotvec(rel[idx] * s)
+        o0, o1 = o0[idx], o1[idx]
         return q0 + (q1 - q0) * s, o0 + (o1 - o0) * s, rot
 
     def stylus_pose(self, t_s: float) -> Pose:
