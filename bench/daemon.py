@@ -45,7 +45,8 @@ from hapticalign.zenoh_config import build_config, loopback_endpoint
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--seconds", type=float, default=60.0, help="measured window (s, default 60)")
+    parser.add_argument("--seconds", type=float, default=90.0,
+                        help="measured window (s, default 90: about 24 presses with a pose, 3 a session, for a p99)")
     parser.add_argument("--warmup", type=float, default=3.0, help="seconds of load before measuring")
     parser.add_argument("--seed", type=int, default=9, help="scenario seed")
     parser.add_argument("--method", default="geometric", help="estimator the daemon runs")
@@ -303,6 +304,7 @@ def run(args) -> int:
         "recording": not args.no_record,
         "recording_ok": s1["recording"]["ok"],
         "load_average": os.getloadavg()[0],
+        "utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
     }
     if args.keep:
         out["work_dir"] = str(work)
