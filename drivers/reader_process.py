@@ -4,9 +4,10 @@ In one process the reader thread needs the interpreter lock after every read; wh
 threads hold it (a flood of payloads being parsed, an estimate), the port is not read, the
 device's buffer fills and frames are lost. Here a child process (``python -m
 hapticalign.drivers.reader_process``) runs the reader: it reads, stamps, decodes and debounces
-exactly as ``DeviceReader`` does, and writes every event into a pipe. The host's thread takes them
-from the pipe and hands them to its listeners; when the host is slow, events wait in the pipe (1
-MiB: about 6 s of 1 kHz states), never in the device. The child's stats come every 0.2 s.
+exactly as ``DeviceReader`` does, and writes every event into a pipe: states a few milliseconds
+at a time, anything else at once (``_PipeWriter``). The host's thread takes them from the pipe and
+hands them to its listeners; when the host is slow, events wait in the pipe (1 MiB: about 6 s of
+1 kHz states), never in the device. The child's stats come every 0.2 s.
 
 Records on the pipe: one type byte, a u32 length, the body. States are packed binary (T_D_P as
 the wire gives it: metres and R_D_P column-major, both clocks, buttons, flags, sequence, joints);
@@ -188,18 +189,69 @@ class ProcessReader(ReaderThread):
 
 # ----------------------------------------------------------------------------- the child's side
 
+class _PipeWriter:
+    """The child's end of the pipe. States are held back a few milliseconds and written together;
+    anything else (a button edge or event, a connection change, stats) first writes the states held,
+    then itself, at once. Order is kept.
+
+    Why: the host's thread wakes for every write. A wake-up costs this VM tens of microseconds
+    (docs/realtime.md), more than the host's work on a state, so 1000 writes a second were most of
+    the host's reader CPU. The device itself is still read at every tick here; only the hand-over
+    is batched. Presses are not delayed: a button edge goes at once. A state waits at most
+    ``HOLD_NS`` plus one device period (the hold is decided when a state arrives: if the next one
+    is not expected within the hold, everything held goes now), and at most ``FLUSH_EVERY_S`` if
+    the device falls silent."""
+
+    HOLD_NS = 4_000_000
+    FLUSH_EVERY_S = 0.05
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+        self._lock = threading.Lock()
+        self._held = bytearray()
+        self._first_ns = 0        # host stamp of the oldest state held
+        self._last_ns = 0         # host stamp of the newest state seen
+
+    def state(self, body: bytes, host_time_ns: int) -> None:
+        with self._lock:
+            first_seen = not self._last_ns
+            interval = host_time_ns - self._last_ns
+            self._last_ns = host_time_ns
+            if not self._held:
+                self._first_ns = host_time_ns
+            self._held += _HEAD.pack(b"S", len(body))
+            self._held += body
+            # the next state is expected one interval on: send now if it would come past the hold
+            # (the first state goes at once: no interval is known yet)
+            if first_seen or host_time_ns - self._first_ns + interval > self.HOLD_NS:
+                self._write_held()
+
+    def record(self, kind: bytes, body: bytes) -> None:
+        with self._lock:
+            self._held += _HEAD.pack(kind, len(body))
+            self._held += body
+            self._write_held()
+
+    def flush_stale(self, now_ns: int) -> None:
+        """Write held states older than the hold (the device has gone quiet)."""
+        with self._lock:
+            if self._held and now_ns - self._first_ns >= self.HOLD_NS:
+                self._write_held()
+
+    def _write_held(self) -> None:
+        view = memoryview(self._held)
+        try:
+            while view:
+                view = view[os.write(self.fd, view):]
+        finally:
+            view.release()
+            self._held = bytearray()
+
+
 def _child(spec: dict) -> int:
     from hapticalign.drivers.reader import DeviceReader
 
-    fd = int(spec["fd"])
-    lock = threading.Lock()
-
-    def send(kind: bytes, body: bytes) -> None:
-        data = _HEAD.pack(kind, len(body)) + body
-        with lock:
-            view = memoryview(data)
-            while view:
-                view = view[os.write(fd, view):]
+    pipe = _PipeWriter(int(spec["fd"]))
 
     def on_event(ev) -> None:
         try:
@@ -209,14 +261,14 @@ def _child(spec: dict) -> int:
 
     def forward(ev) -> None:
         if isinstance(ev, ButtonEdge):
-            send(b"E", _BUTTON.pack(ev.button, ev.pressed) + _pack_state(ev.state))
+            pipe.record(b"E", _BUTTON.pack(ev.button, ev.pressed) + _pack_state(ev.state))
         elif isinstance(ev, ButtonEvent):
-            send(b"B", _BUTTON.pack(ev.button, ev.pressed) + _pack_state(ev.state))
+            pipe.record(b"B", _BUTTON.pack(ev.button, ev.pressed) + _pack_state(ev.state))
         elif isinstance(ev, ConnectionEvent):
-            send(b"C", json.dumps({"connected": ev.connected, "url": ev.url, "reason": ev.reason,
-                                   "host_time_ns": ev.host_time_ns}).encode())
+            pipe.record(b"C", json.dumps({"connected": ev.connected, "url": ev.url, "reason": ev.reason,
+                                          "host_time_ns": ev.host_time_ns}).encode())
         else:
-            send(b"S", _pack_state(ev))
+            pipe.state(_pack_state(ev), int(ev.host_time_ns))
 
     opts = dict(spec.get("options") or {})
     if "reconnect_backoff" in opts:
@@ -228,9 +280,13 @@ def _child(spec: dict) -> int:
     signal.signal(signal.SIGTERM, lambda *a: done.set())
     threading.Thread(target=lambda: (sys.stdin.buffer.read(), done.set()), daemon=True).start()
     reader.start()
+    next_stats = time.monotonic() + STATS_EVERY_S
     try:
-        while not done.wait(STATS_EVERY_S):
-            send(b"T", json.dumps(reader.stats(), default=str).encode())
+        while not done.wait(_PipeWriter.FLUSH_EVERY_S):
+            pipe.flush_stale(time.monotonic_ns())
+            if time.monotonic() >= next_stats:
+                next_stats = max(next_stats + STATS_EVERY_S, time.monotonic())
+                pipe.record(b"T", json.dumps(reader.stats(), default=str).encode())
     except BrokenPipeError:
         pass   # the host is gone
     finally:

@@ -114,3 +114,96 @@ def test_button_events_come_through_with_their_first_sample(touch):
     ev = next(e for e in c.events if isinstance(e, ButtonEvent))
     assert ev.state.device_time_ns == ev.device_time_ns and ev.state.buttons & (1 << (ev.button - 1))
     assert st["frames"] > 0 and st["crc_failures"] == 0 and r.frame_age_s() is None   # closed after the stop
+
+
+# ----------------------------------------------------------------------------- the pipe's hand-over
+
+def _records_in(fd) -> list[tuple[bytes, bytes]]:
+    """Every whole record readable now from the pipe (non-blocking), as (type byte, body)."""
+    import os
+    from hapticalign.drivers.reader_process import _HEAD
+    data = b""
+    while True:
+        try:
+            chunk = os.read(fd, 1 << 16)
+        except BlockingIOError:
+            break
+        data += chunk
+    out, i = [], 0
+    while i < len(data):
+        kind, n = _HEAD.unpack_from(data, i)
+        out.append((kind, data[i + _HEAD.size:i + _HEAD.size + n]))
+        i += _HEAD.size + n
+    return out
+
+
+@pytest.fixture
+def pipe():
+    import os
+    r, w = os.pipe()
+    os.set_blocking(r, False)
+    yield r, w
+    os.close(r)
+    os.close(w)
+
+
+def test_states_are_handed_over_in_batches_none_held_past_the_hold(pipe):
+    """A 1 kHz device read at every tick: the host is woken a few times per hold, not per state, and
+    no state is held longer than the hold (4 ms), nor lost, nor reordered."""
+    from hapticalign.drivers.reader_process import _PipeWriter
+    r, w = pipe
+    writer = _PipeWriter(w)
+    hold = 4_000_000
+    assert writer.HOLD_NS == hold
+    period = 1_000_000
+    arrived, writes = {}, 0
+    for k in range(1000):
+        t = 10_000_000_000 + k * period
+        writer.state(k.to_bytes(4, "little"), t)
+        got = _records_in(r)
+        writes += bool(got)
+        for kind, body in got:
+            assert kind == b"S"
+            arrived[int.from_bytes(body, "little")] = t
+    waits = [arrived[k] - (10_000_000_000 + k * period) for k in sorted(arrived)]
+    assert max(waits) <= hold
+    # the device falls silent: what is held goes once the oldest has waited the hold
+    writer.flush_stale(t + hold)
+    for _, body in _records_in(r):
+        arrived[int.from_bytes(body, "little")] = t + hold
+    assert sorted(arrived) == list(range(1000)), "every state arrives once"
+
+    # one write per hold's worth of states (5 states: the first of a batch waits the whole hold)
+    assert 1000 / 5 - 2 <= writes <= 1000 / 5 + 2
+
+
+def test_an_edge_goes_at_once_after_the_states_held_before_it(pipe):
+    from hapticalign.drivers.reader_process import _PipeWriter
+    r, w = pipe
+    writer = _PipeWriter(w)
+    t0 = 5_000_000_000
+    writer.state(b"s0", t0)                    # the first goes at once (no interval known)
+    assert [k for k, _ in _records_in(r)] == [b"S"]
+    writer.state(b"s1", t0 + 1_000_000)
+    writer.state(b"s2", t0 + 2_000_000)
+    assert _records_in(r) == [], "held"
+    writer.record(b"E", b"edge")
+    assert _records_in(r) == [(b"S", b"s1"), (b"S", b"s2"), (b"E", b"edge")]
+
+
+def test_a_slow_device_is_not_held_and_a_silent_one_is_flushed(pipe):
+    from hapticalign.drivers.reader_process import _PipeWriter
+    r, w = pipe
+    writer = _PipeWriter(w)
+    t0 = 1_000_000_000
+    for k in range(5):                         # 100 Hz: the next state is not due within the hold
+        writer.state(b"x", t0 + k * 10_000_000)
+        assert len(_records_in(r)) == 1
+    writer = _PipeWriter(w)
+    writer.state(b"a", t0)
+    _records_in(r)
+    writer.state(b"b", t0 + 1_000_000)         # held, and then the device falls silent
+    writer.flush_stale(t0 + 1_000_000 + 3_000_000)
+    assert _records_in(r) == [], "not yet past the hold"
+    writer.flush_stale(t0 + 1_000_000 + 4_000_000)
+    assert _records_in(r) == [(b"S", b"b")]
