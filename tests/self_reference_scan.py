@@ -25,9 +25,9 @@ for f in sorted(ROOT.glob("test_*.py")):
     tree = ast.parse(f.read_text())
     ours = set()
     for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.module and (node.module.startswith("hapticalign") or node.module in ("frame_fixtures","estimator_fixtures","network_fixtures","daemon_scene","driver_support","physics")):
+        if isinstance(node, ast.ImportFrom) and node.module and (node.module.startswith("hapticalign") or node.module in ("support.frames","support.estimators","support.network","support.daemon_scene","support.drivers","support.physics")):
             for a in node.names:
-                if node.module == "physics": continue
+                if node.module == "support.physics": continue
                 ours.add(a.asname or a.name)
         if isinstance(node, ast.Import):
             for a in node.names:
@@ -122,7 +122,7 @@ GUARDS = {
 }
 # What makes an expected value an outside one: outside software or a reference written in plain
 # numpy in the tests (helper modules that import no hapticalign), the wire layout rebuilt by hand.
-OUTSIDE_NAMES = {"struct", "frame_fixtures", "internal_from_app", "world_point_to_internal", "quat_matrix",
+OUTSIDE_NAMES = {"struct", "frames", "internal_from_app", "world_point_to_internal", "quat_matrix",
                  "accepted_presses", "assert_pose_explains_presses", "press_residuals_mm", "base_pose_internal",
                  "touch_urdf", "gimbal_centre_D", "DOCKED_READING_MM", "tomllib", "jsonschema", "Draft202012Validator",
                  "validate", "make_reader", "hashlib", "crc32", "OFFICIAL", "official_schema", "WORKED", "CASES"}

@@ -21,8 +21,8 @@ import zenoh
 
 from hapticalign.daemon.keys import generate
 from hapticalign.zenoh_config import build_config, free_tcp_port
-from tests.bridge_support import build_stub_bridge, needs_cc, sample_line, scenario_samples
-from tests.service_support import Daemon
+from support.bridge import build_stub_bridge, needs_cc, sample_line, scenario_samples
+from support.service import Daemon
 
 pytestmark = [needs_cc, pytest.mark.timeout(240)]
 RATE_HZ = 500          # trajectory records; the stub holds each until the next (the bridge runs at 1 kHz)

@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 from hapticalign.drivers import open_device
 from hapticalign.drivers.protocol import STATUS_CALIBRATED, STATUS_INKWELL
 from hapticalign.errors import DeviceError
-from tests.bridge_support import build_stub_bridge, needs_cc, pose_mm, sample_line
+from support.bridge import build_stub_bridge, needs_cc, pose_mm, sample_line
 
 pytestmark = [needs_cc, pytest.mark.timeout(120)]
 

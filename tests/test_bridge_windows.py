@@ -25,9 +25,9 @@ from hapticalign.daemon.keys import generate
 from hapticalign.drivers import open_device
 from hapticalign.errors import DeviceError, LinkAuthError
 from hapticalign.zenoh_config import build_config, free_tcp_port
-from tests.bridge_support import pose_mm, sample_line, scenario_samples
-from tests.service_support import Daemon
-from tests.wine_support import build_windows_stub_bridge, make_prefix, needs_wine, stop_wineserver
+from support.bridge import pose_mm, sample_line, scenario_samples
+from support.service import Daemon
+from support.wine import build_windows_stub_bridge, make_prefix, needs_wine, stop_wineserver
 
 pytestmark = [needs_wine, pytest.mark.timeout(420)]
 RATE_HZ = 500          # trajectory records; the stub holds each until the next (the bridge runs at 1 kHz)

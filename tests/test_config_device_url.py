@@ -59,7 +59,7 @@ def test_daemon_exits_2_on_an_impossible_url_from_the_environment(tmp_path):
 
 
 def test_daemon_waits_for_an_absent_device(tmp_path):
-    from tests.service_support import Client, Daemon
+    from support.service import Client, Daemon
 
     ep = loopback_endpoint()
     d = Daemon(tmp_path, device=str(tmp_path / "not-plugged-yet"), endpoint=ep, station="t16w", extra=("--no-record",))

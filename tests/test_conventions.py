@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from frame_fixtures import CASE_IDS, CASES, place_device_point, quat_angle_deg, quat_matrix, world_point_to_internal
+from support.frames import CASE_IDS, CASES, place_device_point, quat_angle_deg, quat_matrix, world_point_to_internal
 from hapticalign import conventions as cv
 from hapticalign.core import Pose
 from hapticalign.errors import InputError

@@ -4,30 +4,15 @@ import json
 import time
 import uuid
 
-import numpy as np
 import pytest
 import zenoh
 from mcap.reader import make_reader
-from scipy.spatial.transform import Rotation
 
-from daemon_scene import DaemonProcess
-from hapticalign.core import Pose
+from support.daemon_scene import DaemonProcess, Resting
 from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.touch import SimTouch
 
 pytestmark = pytest.mark.timeout(60)
-
-
-class Resting:
-    """The stylus lying still out of the inkwell, no buttons, forever."""
-
-    duration_s = float("inf")
-
-    def stylus_pose(self, t):
-        return Pose(Rotation.from_euler("x", 30, degrees=True), np.array([0.02, 0.05, -0.03]))
-
-    def buttons(self, t):
-        return 0
 
 
 def ask(session, key, payload=None):

@@ -3,7 +3,6 @@ client over real zenoh sessions on loopback (a fresh port per test, scouting off
 import json
 import threading
 import time
-import uuid
 
 import numpy as np
 import pytest
@@ -11,9 +10,9 @@ import zenoh
 from mcap.reader import make_reader
 from scipy.spatial.transform import Rotation
 
-from daemon_scene import DaemonProcess, XrFeeder
-from frame_fixtures import quat_matrix
-from physics import accepted_presses, assert_pose_explains_presses, base_pose_internal
+from support.daemon_scene import TOUCH_HZ, Listener, XrFeeder, start_daemon, wait_ready
+from support.frames import quat_matrix
+from support.physics import accepted_presses, assert_pose_explains_presses, base_pose_internal
 from hapticalign.core import Pose, pose_error
 from hapticalign.recording.reader import read_recording
 from hapticalign.zenoh_config import build_config, loopback_endpoint
@@ -24,70 +23,6 @@ from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.touch import SimTouch
 
 pytestmark = pytest.mark.timeout(90)
-# The daemon runs at any rate; 250 Hz keeps these tests honest on a loaded 2-core machine, where a
-# starved 1 kHz simulator overruns the pty. `hapticalign bench daemon` runs the 1 kHz case.
-TOUCH_HZ = 250.0
-
-
-class Listener:
-    """An independent zenoh client: collects base_pose, status and stylus messages."""
-
-    def __init__(self, endpoint, prefix):
-        self.session = zenoh.open(build_config(connect=[endpoint]))
-        self.prefix = prefix
-        self.msgs = {"base_pose": [], "status": [], "stylus": []}
-        self.encodings = set()
-        self._subs = [self.session.declare_subscriber(f"{prefix}/{k}", self._cb(k)) for k in self.msgs]
-
-    def _cb(self, kind):
-        def cb(sample):
-            self.encodings.add(str(sample.encoding))
-            self.msgs[kind].append((time.monotonic_ns(), json.loads(sample.payload.to_bytes())))
-        return cb
-
-    def wait(self, pred, timeout):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if pred():
-                return True
-            time.sleep(0.05)
-        return False
-
-    def get(self, suffix, payload=None):
-        replies = list(self.session.get(f"{self.prefix}/{suffix}", payload=payload, timeout=5.0))
-        assert replies, f"no reply from {suffix}"
-        r = replies[0]
-        return (True, json.loads(r.ok.payload.to_bytes())) if r.ok is not None else (False, json.loads(r.err.payload.to_bytes()))
-
-    def close(self):
-        self.session.close()
-
-
-def start_daemon(tmp_path, link, endpoint, toml=""):
-    station = "t" + uuid.uuid4().hex[:8]
-    return DaemonProcess(tmp_path, device=str(link), endpoint=endpoint, station=station, toml=toml), f"hapticalign/{station}"
-
-
-def wait_ready(client, daemon, timeout=20.0):
-    """Until the daemon answers on zenoh and reads the simulated Touch."""
-    end = time.monotonic() + timeout
-    st = None
-    while time.monotonic() < end:
-        assert daemon.proc.poll() is None, daemon.log_text()[-3000:]
-        try:
-            replies = list(client.session.get(f"{client.prefix}/status", timeout=1.0))
-        except Exception:
-            replies = []
-        if replies and replies[0].ok is not None:
-            st = json.loads(replies[0].ok.payload.to_bytes())
-            streams = st["streams"]
-            if (st["device"]["connected"] and streams["stylus"]["received"] > 10
-                    and streams["hmd"]["received"] > 5 and streams["fingertip"]["received"] > 5):
-                return st
-        time.sleep(0.1)
-    raise AssertionError(f"daemon never came up with the simulated Touch: {st and (st['device'], st['streams'])}\n" + daemon.log_text()[-3000:])
-
-
 def read_mcap(path):
     counts = {}
     with open(path, "rb") as f:

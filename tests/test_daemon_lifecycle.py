@@ -12,8 +12,8 @@ import jsonschema
 import numpy as np
 import pytest
 
-from daemon_scene import DaemonProcess, XrFeeder, status_of, until
-from physics import accepted_presses, assert_pose_explains_presses
+from support.daemon_scene import DaemonProcess, XrFeeder, status_of, until
+from support.physics import accepted_presses, assert_pose_explains_presses
 from hapticalign.core import pose_error
 from hapticalign.daemon import payloads
 from hapticalign.daemon.payloads import pose_from_message
@@ -23,9 +23,9 @@ from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.touch import SimTouch
-from lifecycle_rig import LifecycleRig
-from test_daemon_commands import Resting
-from test_daemon_integration import TOUCH_HZ, Listener, wait_ready
+from support.lifecycle_rig import LifecycleRig
+from support.daemon_scene import Resting
+from support.daemon_scene import TOUCH_HZ, Listener, wait_ready
 
 pytestmark = pytest.mark.timeout(150)
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from frame_fixtures import CASE_IDS, CASES, quat_angle_deg, quat_matrix
+from support.frames import CASE_IDS, CASES, quat_angle_deg, quat_matrix
 from hapticalign.drivers.decoded_state import rotation_cm
 from hapticalign import conventions
 from hapticalign.core import Estimate, Pose

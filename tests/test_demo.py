@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from hapticalign.demo.summary import format_summary
 from hapticalign.recording.reader import read_recording
-from physics import accepted_presses, assert_pose_explains_presses
+from support.physics import accepted_presses, assert_pose_explains_presses
 
 # The axis map written out (frame contract, docs/conventions.md): internal x forward, y left, z up;
 # OpenXR x right, y up, -z forward. p_internal = M p_openxr; a world pose's rotation R_W_D changes

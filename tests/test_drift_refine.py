@@ -10,7 +10,7 @@ from hapticalign.daemon.check_refine import CheckRefiner
 from hapticalign.daemon.drift_watch import DriftWatch
 from hapticalign.models.estimators.geometric import GeometricEstimator
 from hapticalign.sim_devices.physical import NoiseProfile, simulate_press_session
-from physics import press_residuals_mm
+from support.physics import press_residuals_mm
 from test_drift_watch import _press
 
 SESSION = 8

@@ -15,8 +15,8 @@ from hapticalign.drivers import open_device
 from hapticalign.drivers import protocol as p
 from hapticalign.errors import DeviceError, DevicePermissionError
 from hapticalign.sim_devices.touch import SimHidBus, SimHidTouch, SimTouch
-from driver_support import recv_n
-from touch_placeholder import PlaceholderScenario
+from support.drivers import recv_n
+from support.touch_placeholder import PlaceholderScenario
 
 
 def frames(n, start=0):

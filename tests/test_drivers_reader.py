@@ -7,8 +7,8 @@ import pytest
 from hapticalign.core import StylusState
 from hapticalign.drivers import ButtonEdge, ButtonEvent, ConnectionEvent, DeviceReader
 from hapticalign.sim_devices.touch import SimHidBus, SimHidTouch, SimTouch
-from driver_support import Collect, wait_for
-from touch_placeholder import PlaceholderScenario
+from support.drivers import Collect, wait_for
+from support.touch_placeholder import PlaceholderScenario
 
 
 

@@ -14,7 +14,7 @@ from hapticalign.drivers import open_device
 from hapticalign.drivers import protocol as p
 from hapticalign.errors import DeviceError
 
-from driver_support import recv_n
+from support.drivers import recv_n
 
 
 def _frame(seq: int, period_ns: int = 1_000_000) -> bytes:

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from estimator_fixtures import make_session
-from frame_fixtures import (CASE_IDS, CASES, app_session, hand_written_openxr_session, internal_from_app,
+from support.estimators import make_session
+from support.frames import (CASE_IDS, CASES, app_session, hand_written_openxr_session, internal_from_app,
                             mirrored_to_unity, quat_angle_deg)
 from hapticalign.cli import main
 from hapticalign.core import Pose

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from estimator_fixtures import make_session, random_pen_poses
+from support.estimators import make_session, random_pen_poses
 from hapticalign.core import Estimate, Pose, Press, press_from_json
 from hapticalign.errors import ConfigError, EstimationError, HapticAlignError, InputError
 from hapticalign.models.estimators import (

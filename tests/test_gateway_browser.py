@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from browser_support import Chromium
-from frame_fixtures import internal_from_app
+from support.browser import Chromium
+from support.frames import internal_from_app
 from hapticalign.sim_devices import xr_frames
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
-from gateway_support import Station, WsClient, wait_ready
+from support.gateway import Station, WsClient, wait_ready
 
 pytestmark = pytest.mark.timeout(150)
 PAGE = Path(__file__).resolve().parents[1] / "clients" / "browser" / "index.html"

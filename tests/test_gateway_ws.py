@@ -12,9 +12,9 @@ import pytest
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
-from gateway_support import GatewayProcess, Station, WsClient, WsFeeder, wait_ready
-from frame_fixtures import internal_from_app
-from physics import base_pose_internal
+from support.gateway import GatewayProcess, Station, WsClient, WsFeeder, wait_ready
+from support.frames import internal_from_app
+from support.physics import base_pose_internal
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 
@@ -236,7 +236,7 @@ def test_gateway_joins_an_authenticated_station_with_its_client_keys_and_not_wit
     import grp
     import os
 
-    from daemon_scene import DaemonProcess
+    from support.daemon_scene import DaemonProcess
     from hapticalign.daemon.keys import generate
     from hapticalign.zenoh_config import free_tcp_port
 

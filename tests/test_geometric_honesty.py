@@ -217,7 +217,7 @@ def test_grip_rotation_is_stored_and_read_back(tmp_path):
     with pytest.raises(ValueError, match="grip rotation"):
         grip_profile.add_session(tmp_path, "ada", [0.0] * 3, [0.003] * 3, "s3", rotation_F_P=[0, 0, 0, 2], rotation_std_deg=[1] * 3)
     # a deterministic estimate with the profile's grip undoes the grip (presses made with it)
-    from estimator_fixtures import make_session
+    from support.estimators import make_session
 
     presses, truth, _ = make_session(np.random.default_rng(4), 9, fingertip_rotation_P=Rotation.from_quat(q).inv())
     e = get_estimator("deterministic", rotation_F_P=got["rotation_F_P"]).estimate(presses)
@@ -225,7 +225,7 @@ def test_grip_rotation_is_stored_and_read_back(tmp_path):
 
 
 def test_grip_rotation_of_a_calibrated_session_leaves_out_its_outliers():
-    from estimator_fixtures import make_session
+    from support.estimators import make_session
 
     r_pf = Rotation.from_euler("x", 19, degrees=True)
     presses, truth, _ = make_session(np.random.default_rng(8), 9, fingertip_rotation_P=r_pf)

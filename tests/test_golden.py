@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 from scipy.spatial.transform import Rotation
 
 from hapticalign.daemon import replay_golden
-from physics import accepted_presses, assert_pose_explains_presses
+from support.physics import accepted_presses, assert_pose_explains_presses
 from hapticalign.daemon.config import DaemonConfig
 from hapticalign.daemon.replay import load_session, replay
 

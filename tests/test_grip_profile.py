@@ -7,11 +7,11 @@ import sys
 import numpy as np
 import pytest
 
-from estimator_fixtures import make_session
+from support.estimators import make_session
 from hapticalign.cli import main
 from hapticalign.daemon import grip_profile
 from hapticalign.models.estimators.noise import FingertipNoiseModel
-from test_estimate_cli import session_json
+from support.frames import app_session
 
 MM = 1e-3
 
@@ -66,7 +66,7 @@ def test_estimate_takes_a_fingertip_offset_prior_per_line(monkeypatch, capsys):
     rng = np.random.default_rng(11)
     offset = np.array([0.003, 0.021, -0.040])     # a user holding the stylus 4 mm off the nominal grip
     presses, truth, _ = make_session(rng, 9, offset_P=offset, noise=FingertipNoiseModel())
-    plain = session_json(presses, "openxr")
+    plain = app_session(presses, "openxr")
     known = {**plain, "id": "k", "fingertip_offset_prior": {"mean_m": offset.tolist(), "std_m": [MM] * 3}}
     rc, out = _run([plain, known], monkeypatch, capsys)
     assert rc == 0 and out[1]["id"] == "k"
@@ -86,7 +86,7 @@ def test_estimate_takes_a_fingertip_offset_prior_per_line(monkeypatch, capsys):
 def test_a_bad_prior_is_an_error_line_naming_it(monkeypatch, capsys, prior, words):
     rng = np.random.default_rng(12)
     presses, _, _ = make_session(rng, 9)
-    rc, out = _run([{**session_json(presses, "openxr"), "fingertip_offset_prior": prior}], monkeypatch, capsys)
+    rc, out = _run([{**app_session(presses, "openxr"), "fingertip_offset_prior": prior}], monkeypatch, capsys)
     assert rc == 1 and words in out[0]["error"] and "fingertip_offset_prior" in out[0]["error"]
 
 
@@ -94,7 +94,7 @@ def test_a_method_without_an_offset_says_so(monkeypatch, capsys):
     rng = np.random.default_rng(13)
     presses, _, _ = make_session(rng, 9)
     monkeypatch.setattr(sys, "stdin", io.StringIO(json.dumps(
-        {**session_json(presses, "openxr"), "fingertip_offset_prior": {"mean_m": [0, 0.017, -0.036], "std_m": [1e-3] * 3}}) + "\n"))
+        {**app_session(presses, "openxr"), "fingertip_offset_prior": {"mean_m": [0, 0.017, -0.036], "std_m": [1e-3] * 3}}) + "\n"))
     rc = main(["estimate", "--method", "deterministic"])
     out = json.loads(capsys.readouterr().out)
     assert rc == 1 and "takes no offset prior" in out["error"]

@@ -14,14 +14,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from daemon_scene import DaemonProcess, XrFeeder, until
+from support.daemon_scene import DaemonProcess, XrFeeder, until
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.physical.user import SimUser
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.touch import SimTouch
 from hapticalign.zenoh_config import loopback_endpoint
-from test_daemon_integration import TOUCH_HZ, Listener, wait_ready
+from support.daemon_scene import TOUCH_HZ, Listener, wait_ready
 
 pytestmark = pytest.mark.timeout(180)
 

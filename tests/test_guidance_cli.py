@@ -3,46 +3,14 @@ one restored from the state directory), button 1 is a check press for the drift 
 calibration, and a new one starts with cmd/start; with none, button 1 starts one. The stored
 calibration is written by hand from its documented format (docs/daemon.md, "Stored"), not by the
 daemon's own writer. Real daemon process, real zenoh on loopback, the real CLI."""
-import hashlib
 import json
-import os
-import subprocess
-import sys
-import time
 
 import pytest
 
 from hapticalign.zenoh_config import loopback_endpoint
-from tests.service_support import Daemon
+from support.service import Daemon, status_text, stored_calibration
 
 pytestmark = pytest.mark.timeout(120)
-
-
-def _calibration(station: str) -> dict:
-    body = {
-        "format": "hapticalign.calibration", "version": 1, "frame_contract": 2, "station": station,
-        "session_id": "20261224T120000-1", "mcap_path": None, "world_convention": "openxr", "world_id": None,
-        "user": None, "unix_time_ns": time.time_ns() - 3_600_000_000_000, "method": "geometric",
-        "model_sha256": None, "n_presses": 8, "position": [0.45, -0.16, -0.33], "orientation": [0.0, 0.0, 0.0, 1.0],
-        "covariance": [[1e-6 if i == j else 0.0 for j in range(6)] for i in range(6)],
-        "position_std_m": [0.001, 0.001, 0.001], "rotation_std_deg": [0.06, 0.06, 0.06],
-        "residuals_m": [0.001] * 8, "outliers": [], "warnings": [], "fingertip_offset_P": None,
-        "fingertip_offset_std_m": None, "variance_factor": None,
-    }
-    digest = hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
-    return {**body, "sha256": digest}
-
-
-def _status_text(ep: str, station: str, proc, timeout=40.0) -> str:
-    end = time.monotonic() + timeout
-    env = {k: v for k, v in os.environ.items() if not k.startswith("HAPTICALIGN_")}
-    while True:
-        r = subprocess.run([sys.executable, "-m", "hapticalign", "status", "--station", station, "--connect", ep],
-                           capture_output=True, text=True, timeout=60, env=env)
-        if r.returncode == 0 or time.monotonic() > end or proc.poll() is not None:
-            assert r.returncode == 0, r.stderr
-            return r.stdout
-        time.sleep(0.5)
 
 
 def _next_line(text: str) -> str:
@@ -55,7 +23,7 @@ def test_guidance_says_what_the_buttons_do_now(tmp_path):
     d = Daemon(tmp_path / "a", device=str(tmp_path / "no-touch"),
                endpoint=ep, station="g1", extra=("--no-record",), env={"HAPTICALIGN_SESSION_STATE_DIR": str(tmp_path / "s1")})
     try:
-        text = _status_text(ep, "g1", d.proc)
+        text = status_text(ep, "g1", d.proc)
         nxt = _next_line(text)
         assert "to start a calibration: press button 1 (grey)" in nxt and "cmd/start" in nxt, text
         assert "button 2 does nothing until a session runs" in nxt and "check press" not in nxt
@@ -64,13 +32,13 @@ def test_guidance_says_what_the_buttons_do_now(tmp_path):
 
     state = tmp_path / "s2"
     state.mkdir()
-    (state / "calibration.json").write_text(json.dumps(_calibration("g2")))
+    (state / "calibration.json").write_text(json.dumps(stored_calibration("g2")))
     ep = loopback_endpoint()
     (tmp_path / "b").mkdir()
     d = Daemon(tmp_path / "b", device=str(tmp_path / "no-touch"), endpoint=ep, station="g2", extra=("--no-record",),
                env={"HAPTICALIGN_SESSION_STATE_DIR": str(state)})
     try:
-        text = _status_text(ep, "g2", d.proc)
+        text = status_text(ep, "g2", d.proc)
         assert "calibrated" in text.splitlines()[0] and "restored from the state directory" in text, text
         nxt = _next_line(text)
         assert "button 1 (grey) is now a check press for the drift watch, not a new calibration" in nxt, text
@@ -83,8 +51,8 @@ def test_after_a_live_calibration_button_1_does_what_status_said(tmp_path):
     """A whole calibration on the simulated Touch and headset, then three more button-1 presses:
     status said they would be check presses, and they are (the drift watch counts them; no session
     starts); the calibrated line is the same before and after."""
-    from daemon_scene import status_of, until
-    from lifecycle_rig import LifecycleRig
+    from support.daemon_scene import status_of, until
+    from support.lifecycle_rig import LifecycleRig
     from hapticalign.sim_devices.physical import NoiseProfile
     from hapticalign.sim_devices.physical.scenario import Scenario
 
@@ -97,12 +65,12 @@ def test_after_a_live_calibration_button_1_does_what_status_said(tmp_path):
         rig.timeline.release()
         until(lambda: any(m["final"] for _, m in rig.client.msgs["base_pose"]), sc.duration_s + 10, "the final pose")
         final = next(m for _, m in rig.client.msgs["base_pose"] if m["final"])
-        said = _next_line(_status_text(rig.ep, rig.station, rig.daemon.proc))
+        said = _next_line(status_text(rig.ep, rig.station, rig.daemon.proc))
         assert "button 1 (grey) is now a check press" in said, said
         st = until(lambda: (lambda s: s if (s.get("drift") or {}).get("checks", 0) >= 3 else None)(status_of(rig.client)),
                    sc.duration_s + 10, "three check presses")
         assert st["state"] == "finished" and st["session_id"] == final["session_id"]   # no new session started
-        text = _status_text(rig.ep, rig.station, rig.daemon.proc)
+        text = status_text(rig.ep, rig.station, rig.daemon.proc)
         assert "drift watch: 3 check presses" in text and "button 1 (grey) is now a check press" in _next_line(text), text
     finally:
         rig.close()

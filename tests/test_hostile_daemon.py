@@ -15,8 +15,8 @@ import time
 import numpy as np
 import pytest
 
-from daemon_scene import XrFeeder
-from test_daemon_integration import TOUCH_HZ, Listener, start_daemon, wait_ready
+from support.daemon_scene import XrFeeder
+from support.daemon_scene import TOUCH_HZ, Listener, start_daemon, wait_ready
 from hapticalign.core import pose_error
 from hapticalign.daemon.payloads import pose_from_message
 from hapticalign.zenoh_config import loopback_endpoint

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from service_support import Client, Daemon, NotifyReceiver
-from touch_placeholder import PlaceholderScenario
+from support.service import Client, Daemon, NotifyReceiver
+from support.touch_placeholder import PlaceholderScenario
 from hapticalign.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.touch import SimTouch
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from hapticalign.daemon.keys import generate
 from hapticalign.zenoh_config import free_tcp_port
-from tests.bridge_support import build_stub_bridge, needs_cc, pose_mm, sample_line
+from support.bridge import build_stub_bridge, needs_cc, pose_mm, sample_line
 
 
 def _group():

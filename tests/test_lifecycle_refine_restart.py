@@ -10,9 +10,9 @@ import json
 import numpy as np
 import pytest
 
-from daemon_scene import status_of, until
-from lifecycle_rig import LifecycleRig
-from physics import assert_pose_explains_presses
+from support.daemon_scene import status_of, until
+from support.lifecycle_rig import LifecycleRig
+from support.physics import assert_pose_explains_presses
 from hapticalign.core import pose_error
 from hapticalign.daemon.payloads import pose_from_message
 from hapticalign.sim_devices.physical import NoiseProfile

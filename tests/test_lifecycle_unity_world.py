@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hapticalign.daemon import payloads
-from unity_support import needs_mono, run_driver
+from support.unity import needs_mono, run_driver
 
 pytestmark = needs_mono
 

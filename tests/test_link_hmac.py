@@ -8,7 +8,7 @@ import subprocess
 import pytest
 
 from hapticalign.drivers.link_auth import TAG_SIZE, hmac_sha256
-from tests.bridge_support import BRIDGE_DIR, needs_cc
+from support.bridge import BRIDGE_DIR, needs_cc
 
 # (test case, key hex, data hex, HMAC-SHA-256 hex); case 5's result is the RFC's 128-bit truncation
 RFC4231 = [

@@ -22,7 +22,7 @@ from hapticalign.drivers import DeviceReader, open_device
 from hapticalign.drivers.link_auth import HELLO_SIZE, MAGIC, PROOF_SIZE, ANSWER_SIZE
 from hapticalign.errors import DeviceError, LinkAuthError
 from hapticalign.zenoh_config import free_tcp_port
-from tests.bridge_support import build_stub_bridge, needs_cc, pose_mm, sample_line
+from support.bridge import build_stub_bridge, needs_cc, pose_mm, sample_line
 
 pytestmark = [needs_cc, pytest.mark.timeout(120)]
 RECORD = 96 + 8 + 16     # a frame with both angle groups, the link counter, the tag
@@ -309,7 +309,7 @@ def test_the_daemon_refuses_and_counts_what_the_attacker_sends(keyed_bridge, tmp
     """The daemon as its own process (the station's reader process), on the keyed link through the
     attacker: a handshake it spoiled, then forged and replayed frames every 300 records. Its status
     counts each kind, and the daemon keeps running on the authentic frames."""
-    from tests.service_support import Client, Daemon
+    from support.service import Client, Daemon
 
     port, key, _ = keyed_bridge
 

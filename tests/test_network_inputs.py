@@ -7,7 +7,7 @@ from hapticalign.core import Press
 from hapticalign.errors import InputError
 from hapticalign.models.network import inputs
 
-from network_fixtures import random_session
+from support.network import random_session
 
 
 def test_scale_is_the_papers():

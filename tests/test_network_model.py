@@ -8,7 +8,7 @@ from hapticalign.models.network import canonical, inputs, recipes
 from hapticalign.models.network.export import export_onnx, parity
 from hapticalign.models.network.model import ModelArgs, PoseNet, count_parameters
 
-from network_fixtures import random_session
+from support.network import random_session
 
 
 def padded_batch(rng, b):

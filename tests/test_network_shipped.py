@@ -34,7 +34,7 @@ def test_card_matches_the_shipped_file(onnx):
 
 
 def test_estimate_command_uses_the_shipped_default_without_torch():
-    from network_fixtures import random_session
+    from support.network import random_session
 
     presses, truth = random_session(np.random.default_rng(2), 8, noise_m=0.002)
     rows = []

@@ -11,7 +11,7 @@ from hapticalign.models.network.export import export
 from hapticalign.models.network.train import TrainConfig, train
 from hapticalign.sim_devices import training_data
 
-from network_fixtures import FixtureSource, random_session
+from support.network import FixtureSource, random_session
 
 
 @pytest.fixture(scope="module")

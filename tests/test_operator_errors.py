@@ -14,7 +14,7 @@ import zenoh
 
 from hapticalign.daemon.keys import generate
 from hapticalign.zenoh_config import build_config, free_tcp_port, loopback_endpoint
-from tests.service_support import Daemon
+from support.service import Daemon
 
 pytestmark = pytest.mark.timeout(150)
 

@@ -22,7 +22,7 @@ import pytest
 from hapticalign.core import StylusState
 from hapticalign.drivers import ButtonEvent, ConnectionEvent, DeviceReader
 from hapticalign.drivers.reader_process import ProcessReader
-from driver_support import Collect, wait_for
+from support.drivers import Collect, wait_for
 
 
 class Touch:

@@ -13,7 +13,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 from scipy.spatial.transform import Rotation
 
-from frame_fixtures import quat_matrix
+from support.frames import quat_matrix
 from hapticalign.core import Pose
 from hapticalign.recording import foxglove
 from hapticalign.recording.writer import SESSION_METADATA_NAME, SessionRecorder

@@ -12,7 +12,8 @@ import time
 import pytest
 from mcap.reader import NonSeekingReader, make_reader
 
-from test_recorder_crash import _start
+from support.recorder_writer import start_writer
+
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -35,7 +36,7 @@ def cli(*args):
 
 def test_a_sigkilled_file_is_repaired_to_a_copy_and_reports_what_was_recovered(tmp_path):
     cut = tmp_path / "killed.mcap"
-    proc = _start(cut, True, 0.2, 1000)
+    proc = start_writer(cut, True, 0.2, 1000)
     time.sleep(1.5)
     proc.send_signal(signal.SIGKILL)
     proc.wait()

@@ -11,8 +11,7 @@ from pathlib import Path
 import pytest
 
 from hapticalign.zenoh_config import loopback_endpoint
-from test_guidance_cli import _calibration, _status_text
-from tests.service_support import Daemon, NotifyReceiver
+from support.service import Daemon, NotifyReceiver, status_text, stored_calibration
 
 pytestmark = pytest.mark.timeout(120)
 STATION = "r28"
@@ -29,7 +28,7 @@ def _file(path, size, age_s):
 def test_retention_keeps_the_live_calibration_and_foreign_files(tmp_path):
     rec, state = tmp_path / "records", tmp_path / "state"
     state.mkdir()
-    (state / "calibration.json").write_text(json.dumps({**_calibration(STATION)}))
+    (state / "calibration.json").write_text(json.dumps({**stored_calibration(STATION)}))
     live = json.loads((state / "calibration.json").read_text())["session_id"]
     files = {
         f"{STATION}-old1.mcap": (1000, 10 * DAY), f"{STATION}-old2.mcap": (1000, 9 * DAY),
@@ -46,7 +45,7 @@ def test_retention_keeps_the_live_calibration_and_foreign_files(tmp_path):
                toml="[recording]\nkeep_days = 7\nkeep_max_bytes = 8000\nwarn_free_mb = 1000000000\n",
                env={"HAPTICALIGN_SESSION_STATE_DIR": str(state), "NOTIFY_SOCKET": str(sock)})
     try:
-        text = _status_text(ep, STATION, d.proc)
+        text = status_text(ep, STATION, d.proc)
         kept = {f"{STATION}-{live}.mcap", f"checks/{STATION}-{live}-check-a.mcap", f"{STATION}-new.mcap", "notes.mcap"}
         end = time.monotonic() + 20
         while time.monotonic() < end:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from frame_fixtures import internal_from_app, quat_matrix
+from support.frames import internal_from_app, quat_matrix
 from hapticalign.daemon.config import load_config
 from hapticalign.daemon.replay import load_session, replay
 from hapticalign.daemon.service import Daemon

@@ -10,7 +10,7 @@ import zenoh
 from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.touch import SimTouch
-from service_support import Client, Daemon, preexec
+from support.service import Client, Daemon, preexec
 
 pytestmark = pytest.mark.timeout(90)
 

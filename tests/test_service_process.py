@@ -14,7 +14,7 @@ from hapticalign.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.touch import SimTouch
-from service_support import Client, Daemon, NotifyReceiver, preexec
+from support.service import Client, Daemon, NotifyReceiver, preexec
 
 pytestmark = pytest.mark.timeout(120)
 # The looping simulated Touch presses its button now and then: sessions start only when told here.

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from hapticalign.sim_devices.physical import PUBLISHED_WORKSPACE_MM, TouchKinematics
-from touch_urdf import DOCKED_READING_MM, gimbal_centre_D
+from support.touch_urdf import DOCKED_READING_MM, gimbal_centre_D
 
 
 def test_workspace_matches_published_size_within_15_percent_per_axis():

@@ -16,7 +16,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from hapticalign.sim_devices.physical import NoiseProfile, Scenario, TouchKinematics
-from touch_urdf import gimbal_centre_D
+from support.touch_urdf import gimbal_centre_D
 
 HMD = np.zeros(3)
 # The published grid: 18 targets x 3 heights over a 1.1 m reach, about 0.45 m ahead of the eyes

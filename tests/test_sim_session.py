@@ -160,7 +160,7 @@ def test_same_seed_gives_the_same_session_in_another_process():
 def test_json_in_another_world_convention_converts_world_values_only():
     # the world axes read back by the frame contract written in the tests (frame_fixtures: plain
     # numpy from the OpenXR and Unity definitions), never through hapticalign.conventions
-    from frame_fixtures import internal_from_app, matrix_quat, world_point_to_internal
+    from support.frames import internal_from_app, matrix_quat, world_point_to_internal
 
     s = simulate_press_session(np.random.default_rng(21))
     internal = s.to_json()

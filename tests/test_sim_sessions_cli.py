@@ -4,7 +4,7 @@ import json
 import numpy as np
 
 from hapticalign.cli import main
-from frame_fixtures import internal_from_app, world_point_to_internal
+from support.frames import internal_from_app, world_point_to_internal
 from hapticalign.core import press_from_json
 from hapticalign.sim_devices.physical import simulate_press_session
 

@@ -15,7 +15,7 @@ from hapticalign.cli import main as cli_main
 from hapticalign.drivers import open_device
 from hapticalign.errors import ConfigError
 from hapticalign.sim_devices.touch import FrameSource, SimTouch, parse_faults
-from touch_placeholder import PlaceholderScenario
+from support.touch_placeholder import PlaceholderScenario
 
 
 def test_fault_spec_parses_every_fault():

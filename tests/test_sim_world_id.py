@@ -8,12 +8,12 @@ import time
 
 import zenoh
 
-from test_sim_xr import PREFIX, Collector, wait_connected
 from hapticalign.daemon import payloads
 from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.physical.noise import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.xr import SimHeadset
+from support.headset import PREFIX, Collector, wait_connected
 
 JUMP_NS = 600 * 1_000_000_000   # the app's clock starts again 10 minutes later
 

@@ -1,7 +1,6 @@
 """The simulated headset on real zenoh sessions over loopback: rates, encoding, schemas, clock,
 world convention, untracked frames, and the sim/truth key + queryable."""
 import json
-import threading
 import time
 
 import numpy as np
@@ -9,15 +8,14 @@ import pytest
 import zenoh
 from scipy.spatial.transform import Rotation
 
-from frame_fixtures import MIRROR_Z, internal_from_app, quat_matrix
+from support.headset import PREFIX, Collector, wait_connected
+from support.frames import MIRROR_Z, internal_from_app, quat_matrix
 from hapticalign.daemon import payloads
 from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.physical.noise import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.xr import SimHeadset, fingertip_message
-
-PREFIX = "hapticalign/test-xr"
 
 
 def _openxr(v_internal):
@@ -31,32 +29,6 @@ def sessions():
     ep = loopback_endpoint()
     with zenoh.open(build_config(listen=[ep])) as pub, zenoh.open(build_config(connect=[ep])) as sub:
         yield pub, sub
-
-
-class Collector:
-    def __init__(self, session, key):
-        self.samples = []
-        self._lock = threading.Lock()
-        self.sub = session.declare_subscriber(key, self._on)
-
-    def _on(self, sample):
-        with self._lock:
-            self.samples.append((str(sample.key_expr), str(sample.encoding), time.monotonic_ns(), sample.payload.to_bytes()))
-
-    def on(self, suffix):
-        with self._lock:
-            return [(t, json.loads(p), enc) for k, enc, t, p in self.samples if k.endswith(suffix)]
-
-
-def wait_connected(col, pub_session, timeout=3.0):
-    """Publish probes until the subscriber side sees one (zenoh routes declarations asynchronously)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        pub_session.put(f"{PREFIX}/probe", b"{}")
-        time.sleep(0.05)
-        if col.on("/probe"):
-            return
-    raise AssertionError("zenoh sessions on loopback did not connect")
 
 
 def run_headset(sessions, scenario, seconds, *, start_at_s=None, **kw):

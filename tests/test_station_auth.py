@@ -17,8 +17,8 @@ import zenoh
 
 from hapticalign.daemon.keys import generate
 from hapticalign.zenoh_config import build_config, free_tcp_port, loopback_endpoint
-from tests.driver_support import wait_for
-from tests.service_support import Client, Daemon
+from support.drivers import wait_for
+from support.service import Client, Daemon
 
 pytestmark = pytest.mark.timeout(120)
 GROUP = os.getgid()

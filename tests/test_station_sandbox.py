@@ -22,7 +22,7 @@ import zenoh
 
 from hapticalign.daemon.keys import generate
 from hapticalign.zenoh_config import build_config, free_tcp_port
-from tests.bridge_support import build_stub_bridge, needs_cc, pose_mm, sample_line
+from support.bridge import build_stub_bridge, needs_cc, pose_mm, sample_line
 
 SERVICE_UID = 65534   # stands in for the dynamic user
 

@@ -174,7 +174,7 @@ def test_units_verify_and_rate_at_most_2(tmp_path):
 def test_make_install_bridge_builds_the_sdk_target_and_installs_it(tmp_path):
     """`make install` builds the bridge with the SDK's `make bridge` (-lHD from OH_LIB); here the HD
     stub stands in for the SDK's headers and library."""
-    from tests.bridge_support import BRIDGE_DIR, build_stub_bridge
+    from support.bridge import BRIDGE_DIR, build_stub_bridge
 
     build_stub_bridge(tmp_path / "stub")                      # the stub libHD.so, as the SDK's lib
     root = tmp_path / "root"

@@ -15,7 +15,7 @@ import pytest
 import zenoh
 
 from hapticalign.zenoh_config import build_config, loopback_endpoint
-from tests.service_support import Daemon
+from support.service import Daemon
 
 pytestmark = pytest.mark.timeout(120)
 STATION = "w28"

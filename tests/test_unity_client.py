@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from frame_fixtures import CASES, quat_angle_deg
+from support.frames import CASES, quat_angle_deg
 from hapticalign.daemon import payloads
-from unity_support import needs_mono, run_driver
+from support.unity import needs_mono, run_driver
 
 pytestmark = needs_mono
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.bridge_support import BRIDGE_DIR
+from support.bridge import BRIDGE_DIR
 
 MINGW_CC = "x86_64-w64-mingw32-gcc"
 _missing = [name for name in (MINGW_CC, "wine", "wineboot", "wineserver", "make") if shutil.which(name) is None]

@@ -7,11 +7,11 @@ from __future__ import annotations
 import signal
 import uuid
 
-from daemon_scene import DaemonProcess, XrFeeder
+from support.daemon_scene import DaemonProcess, XrFeeder
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.touch import SimTouch
 from hapticalign.zenoh_config import loopback_endpoint
-from test_daemon_integration import TOUCH_HZ, Listener, wait_ready
+from support.daemon_scene import TOUCH_HZ, Listener, wait_ready
 
 
 class LifecycleRig:

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-FRAMES = json.loads((Path(__file__).resolve().parents[1] / "clients" / "fixtures" / "frames.json").read_text())
+FRAMES = json.loads((Path(__file__).resolve().parents[2] / "clients" / "fixtures" / "frames.json").read_text())
 CASES = FRAMES["cases"]
 CASE_IDS = [c["name"] for c in CASES]
 MIRROR_Z = np.diag([1.0, 1.0, -1.0])

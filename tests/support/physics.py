@@ -7,7 +7,7 @@ squares and look at what is left: a pose rotated or shifted wrongly leaves tens 
 """
 import numpy as np
 
-from frame_fixtures import internal_from_app, quat_matrix
+from support.frames import internal_from_app, quat_matrix
 
 
 def press_residuals_mm(position_W, R_W_D, presses) -> tuple[np.ndarray, np.ndarray]:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-UNITY = Path(__file__).resolve().parents[1] / "clients" / "unity"
+UNITY = Path(__file__).resolve().parents[2] / "clients" / "unity"
 MCS, MONO = shutil.which("mcs"), shutil.which("mono")
 needs_mono = pytest.mark.skipif(MCS is None or MONO is None, reason="no mcs/mono here (Debian: apt-get install mono-mcs)")
 

@@ -2,6 +2,7 @@
 and ``hapticalign daemon`` as its own process with a given environment."""
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import socket
@@ -161,3 +162,30 @@ def preexec(*, file_size_limit: int | None = None, deny_write_execute: bool = Tr
         if file_size_limit is not None:
             resource.setrlimit(resource.RLIMIT_FSIZE, (file_size_limit, resource.getrlimit(resource.RLIMIT_FSIZE)[1]))
     return pre
+
+
+def stored_calibration(station: str) -> dict:
+    body = {
+        "format": "hapticalign.calibration", "version": 1, "frame_contract": 2, "station": station,
+        "session_id": "20261224T120000-1", "mcap_path": None, "world_convention": "openxr", "world_id": None,
+        "user": None, "unix_time_ns": time.time_ns() - 3_600_000_000_000, "method": "geometric",
+        "model_sha256": None, "n_presses": 8, "position": [0.45, -0.16, -0.33], "orientation": [0.0, 0.0, 0.0, 1.0],
+        "covariance": [[1e-6 if i == j else 0.0 for j in range(6)] for i in range(6)],
+        "position_std_m": [0.001, 0.001, 0.001], "rotation_std_deg": [0.06, 0.06, 0.06],
+        "residuals_m": [0.001] * 8, "outliers": [], "warnings": [], "fingertip_offset_P": None,
+        "fingertip_offset_std_m": None, "variance_factor": None,
+    }
+    digest = hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+    return {**body, "sha256": digest}
+
+
+def status_text(ep: str, station: str, proc, timeout=40.0) -> str:
+    end = time.monotonic() + timeout
+    env = {k: v for k, v in os.environ.items() if not k.startswith("HAPTICALIGN_")}
+    while True:
+        r = subprocess.run([sys.executable, "-m", "hapticalign", "status", "--station", station, "--connect", ep],
+                           capture_output=True, text=True, timeout=60, env=env)
+        if r.returncode == 0 or time.monotonic() > end or proc.poll() is not None:
+            assert r.returncode == 0, r.stderr
+            return r.stdout
+        time.sleep(0.5)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-BRIDGE_DIR = Path(__file__).resolve().parents[1] / "drivers" / "bridge"
+BRIDGE_DIR = Path(__file__).resolve().parents[2] / "drivers" / "bridge"
 needs_cc = pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make") is None,
                               reason="no C compiler or make on this machine")
 
