@@ -142,7 +142,7 @@ def _cpu_s(pid: int) -> float:
 @pytest.mark.timeout(60)
 def test_a_stopped_touch_process_resumes_on_the_tick_grid_without_a_burst(tmp_path):
     """`hapticalign sim touch` stopped (SIGSTOP) for 300 ms, as a starved host would stop it: once
-    it runs again the reader sees a gap of about 300 sequence numbers and then one frame a
+    it runs again the reader sees a gap of about 300 sequence numbers and then at most one frame a
     millisecond, never the backlog (a burst would be ~300 frames at once)."""
     link = tmp_path / "touch"
     p = subprocess.Popen([sys.executable, "-m", "hapticalign", "sim", "touch", "--pty", "--link", str(link),
@@ -172,6 +172,7 @@ def test_a_stopped_touch_process_resumes_on_the_tick_grid_without_a_burst(tmp_pa
         n_before = len(arrivals)
         os.kill(p.pid, signal.SIGSTOP)
         time.sleep(0.3)
+        t_cont = time.monotonic_ns()
         os.kill(p.pid, signal.SIGCONT)
         read_for(1.0)
         seqs = np.array([s for _, s in arrivals])
@@ -179,9 +180,16 @@ def test_a_stopped_touch_process_resumes_on_the_tick_grid_without_a_burst(tmp_pa
         assert jumps.max() >= 250, "the stop left no gap: the emitter replayed its backlog"
         resume = n_before + int(np.argmax(jumps))    # the first frame after the gap
         t = np.array([a for a, _ in arrivals[resume:]])
-        # in every 50 ms after resuming, about 50 ticks (the reader's own wake-ups bunch a few)
-        counts = [np.sum((t >= t0) & (t < t0 + 50_000_000)) for t0 in t[t < t[-1] - 50_000_000][::10]]
-        assert max(counts) <= 60, f"a burst after the stall: {max(counts)} frames in 50 ms"
+        # A 1 kHz device can have sent at most one frame a millisecond since it resumed: the k-th
+        # frame after the gap cannot arrive before k ms after SIGCONT (a few ticks of slack for
+        # the grid's phase). A late reader only makes frames arrive later, never sooner, so this
+        # holds on a busy machine; a replayed backlog (~300 frames at once) breaks it at once.
+        k = np.arange(1, len(t) + 1)
+        earliest_ms = (t - t_cont) / 1e6
+        worst = int(np.argmax(k - earliest_ms))
+        assert k[worst] <= earliest_ms[worst] + 10, (
+            f"a burst after the stall: {k[worst]} frames within {earliest_ms[worst]:.1f} ms of resuming")
+        assert len(t) >= 500, f"only {len(t)} frames in the second after resuming"
     finally:
         p.send_signal(signal.SIGCONT)
         p.terminate()

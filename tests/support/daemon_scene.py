@@ -41,8 +41,13 @@ class XrFeeder:
         self.device_moved_m = np.zeros(3)
         self.gaps = [(scenario.press_times_s[i] - gap_s, scenario.press_times_s[i] + gap_s) for i in stale_press_indices]
         self.session = zenoh.open(build_config(connect=[endpoint]))
-        self.hmd_pub = self.session.declare_publisher(f"{prefix}/xr/hmd", encoding="application/json")
-        self.fing_pub = self.session.declare_publisher(f"{prefix}/xr/fingertip", encoding="application/json")
+        # BLOCK, not zenoh's default DROP: the tests count the daemon's sequence gaps, and with a
+        # flood of payloads on the same session a busy machine's send queue would otherwise drop a
+        # good sample here, before it ever reached the daemon
+        block = zenoh.CongestionControl.BLOCK
+        self.hmd_pub = self.session.declare_publisher(f"{prefix}/xr/hmd", encoding="application/json", congestion_control=block)
+        self.fing_pub = self.session.declare_publisher(f"{prefix}/xr/fingertip", encoding="application/json",
+                                                       congestion_control=block)
         self.raw_pub = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
