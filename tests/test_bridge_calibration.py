@@ -22,7 +22,7 @@ import zenoh
 from hapticalign.daemon.keys import generate
 from hapticalign.zenoh_config import build_config, free_tcp_port
 from support.bridge import build_stub_bridge, needs_cc, sample_line, scenario_samples
-from support.service import Daemon
+from support.daemon_process import DaemonProcess
 
 pytestmark = [needs_cc, pytest.mark.timeout(240)]
 RATE_HZ = 500          # trajectory records; the stub holds each until the next (the bridge runs at 1 kHz)
@@ -70,7 +70,7 @@ def test_calibration_through_the_bridge_survives_an_unplug(tmp_path):
         return p
 
     bridges = [start_bridge(1)]
-    daemon = Daemon(tmp_path, device=f"unix://{sock}", endpoint=f"tcp/127.0.0.1:{port}", station="lab1",
+    daemon = DaemonProcess(tmp_path, device=f"unix://{sock}", endpoint=f"tcp/127.0.0.1:{port}", station="lab1",
                     extra=("--zenoh-config", str(keys / "zenoh.json5"), "--convention", "internal"))
     session = headset = None
     statuses, poses = [], []

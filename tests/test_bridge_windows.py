@@ -26,7 +26,7 @@ from hapticalign.drivers import open_device
 from hapticalign.errors import DeviceError, LinkAuthError
 from hapticalign.zenoh_config import build_config, free_tcp_port
 from support.bridge import pose_mm, sample_line, scenario_samples
-from support.service import Daemon
+from support.daemon_process import DaemonProcess
 from support.wine import build_windows_stub_bridge, make_prefix, needs_wine, stop_wineserver
 
 pytestmark = [needs_wine, pytest.mark.timeout(420)]
@@ -172,7 +172,7 @@ def test_calibration_through_the_windows_bridge_survives_a_kill(wine, tmp_path):
     keys = tmp_path / "keys"
     generate(keys, "lab1", port=zport, group=grp.getgrgid(os.getgid()).gr_name)
     bridges = [start(wine, traj, tmp_path / "bridge1.log", "--tcp", f"127.0.0.1:{port}")]
-    daemon = Daemon(tmp_path, device=f"socket://127.0.0.1:{port}", endpoint=f"tcp/127.0.0.1:{zport}", station="lab1",
+    daemon = DaemonProcess(tmp_path, device=f"socket://127.0.0.1:{port}", endpoint=f"tcp/127.0.0.1:{zport}", station="lab1",
                     toml="[session]\nfinish_count = 12\n",   # every press of the script (default: 9)
                     extra=("--zenoh-config", str(keys / "zenoh.json5"), "--convention", "internal"))
     session = headset = None

@@ -59,13 +59,14 @@ def test_daemon_exits_2_on_an_impossible_url_from_the_environment(tmp_path):
 
 
 def test_daemon_waits_for_an_absent_device(tmp_path):
-    from support.service import Client, Daemon
+    from support.station_client import StationClient
+    from support.daemon_process import DaemonProcess
 
     ep = loopback_endpoint()
-    d = Daemon(tmp_path, device=str(tmp_path / "not-plugged-yet"), endpoint=ep, station="t16w", extra=("--no-record",))
+    d = DaemonProcess(tmp_path, device=str(tmp_path / "not-plugged-yet"), endpoint=ep, station="t16w", extra=("--no-record",))
     c = None
     try:
-        c = Client(ep, d.prefix)
+        c = StationClient(ep, d.prefix)
         st = c.wait_status(lambda s: s["device"]["connected"] is False, 20, proc=d.proc)
         assert d.proc.poll() is None
         assert "not-plugged-yet" in st["device"]["url"]

@@ -8,7 +8,8 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
-from support.daemon_scene import DaemonProcess, Resting
+from support.daemon_scene import Resting
+from support.daemon_process import DaemonProcess
 from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.touch import SimTouch
 

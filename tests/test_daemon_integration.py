@@ -10,7 +10,8 @@ import zenoh
 from mcap.reader import make_reader
 from scipy.spatial.transform import Rotation
 
-from support.daemon_scene import TOUCH_HZ, Listener, XrFeeder, start_daemon, wait_ready
+from support.daemon_scene import TOUCH_HZ, XrFeeder, start_daemon, wait_ready
+from support.station_client import StationClient
 from support.frames import quat_matrix
 from support.physics import accepted_presses, assert_pose_explains_presses, base_pose_internal
 from hapticalign.core import Pose, pose_error
@@ -39,7 +40,7 @@ def test_full_calibration_received_by_an_independent_subscriber(tmp_path):
     ep, link = loopback_endpoint(), tmp_path / "touch"
     daemon, prefix = start_daemon(tmp_path, link, ep, "[session]\nfinish_count = 8\n")
     xr_session = zenoh.open(build_config(connect=[ep]))
-    client = Listener(ep, prefix)
+    client = StationClient(ep, prefix)
     scene = Scene(sc, xr_session, prefix=prefix, link=str(link), publish_truth=True, touch_rate_hz=TOUCH_HZ).start()
     try:
         wait_ready(client, daemon)
@@ -118,7 +119,7 @@ def test_rejections_and_malformed_payloads_do_not_disturb_the_session(tmp_path):
     view = TimelineScenario(sc, timeline, 0)
     touch = SimTouch(view, rate_hz=TOUCH_HZ, clock="monotonic", loop=False, link=str(link))
     daemon, prefix = start_daemon(tmp_path, link, ep, "[session]\nfinish_count = 9\n")
-    client = Listener(ep, prefix)
+    client = StationClient(ep, prefix)
     bad = {
         "not_json": b"{this is not json",
         "schema": json.dumps({"t_ns": 1, "position": [0, 0, 0]}).encode(),

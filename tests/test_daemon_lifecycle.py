@@ -12,7 +12,9 @@ import jsonschema
 import numpy as np
 import pytest
 
-from support.daemon_scene import DaemonProcess, XrFeeder, status_of, until
+from support.daemon_scene import XrFeeder, status_of
+from support.daemon_process import DaemonProcess
+from support.wait import until
 from support.physics import accepted_presses, assert_pose_explains_presses
 from hapticalign.core import pose_error
 from hapticalign.daemon import payloads
@@ -25,7 +27,8 @@ from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.touch import SimTouch
 from support.lifecycle_rig import LifecycleRig
 from support.daemon_scene import Resting
-from support.daemon_scene import TOUCH_HZ, Listener, wait_ready
+from support.daemon_scene import TOUCH_HZ, wait_ready
+from support.station_client import StationClient
 
 pytestmark = pytest.mark.timeout(150)
 
@@ -140,7 +143,7 @@ def test_a_damaged_or_foreign_file_is_warned_about_and_never_published(tmp_path,
     touch = SimTouch(Resting(), rate_hz=TOUCH_HZ, clock="monotonic", link=str(link)).start()
     station = "l" + uuid.uuid4().hex[:8]
     daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station)
-    client = Listener(ep, f"hapticalign/{station}")
+    client = StationClient(ep, f"hapticalign/{station}")
     try:
         st = until(lambda: _connected(client), 20, "the daemon")
         assert not st["calibrated"] and st["calibration"]["restored"] is False
@@ -167,7 +170,7 @@ def test_a_moved_device_raises_the_drift_alarm_with_the_move_it_saw(tmp_path):
     station = "l" + uuid.uuid4().hex[:8]
     prefix = f"hapticalign/{station}"
     daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, toml="[session]\nfinish_count = 8\n")
-    client = Listener(ep, prefix)
+    client = StationClient(ep, prefix)
     feeder = None
     try:
         touch.start()

@@ -18,7 +18,7 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
-from support.daemon_scene import DaemonProcess
+from support.daemon_process import DaemonProcess
 from support.physics import base_pose_internal
 from hapticalign.zenoh_config import build_config, free_tcp_port, loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile

@@ -14,14 +14,17 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from support.daemon_scene import DaemonProcess, XrFeeder, until
+from support.daemon_scene import XrFeeder
+from support.daemon_process import DaemonProcess
+from support.wait import until
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.physical.user import SimUser
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.touch import SimTouch
 from hapticalign.zenoh_config import loopback_endpoint
-from support.daemon_scene import TOUCH_HZ, Listener, wait_ready
+from support.daemon_scene import TOUCH_HZ, wait_ready
+from support.station_client import StationClient
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -39,7 +42,7 @@ def test_two_sessions_of_a_user_store_their_grip_rotation(tmp_path):
     prefix = f"hapticalign/{station}"
     daemon = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station,
                            toml="[session]\nfinish_count = 8\n")
-    client = Listener(ep, prefix)
+    client = StationClient(ep, prefix)
     touch = feeder = None
     profile = tmp_path / "records" / "grip" / "ada.json"
     try:

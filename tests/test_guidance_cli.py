@@ -8,7 +8,8 @@ import json
 import pytest
 
 from hapticalign.zenoh_config import loopback_endpoint
-from support.service import Daemon, status_text, stored_calibration
+from support.service import status_text, stored_calibration
+from support.daemon_process import DaemonProcess
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -20,7 +21,7 @@ def _next_line(text: str) -> str:
 def test_guidance_says_what_the_buttons_do_now(tmp_path):
     ep = loopback_endpoint()
     (tmp_path / "a").mkdir()
-    d = Daemon(tmp_path / "a", device=str(tmp_path / "no-touch"),
+    d = DaemonProcess(tmp_path / "a", device=str(tmp_path / "no-touch"),
                endpoint=ep, station="g1", extra=("--no-record",), env={"HAPTICALIGN_SESSION_STATE_DIR": str(tmp_path / "s1")})
     try:
         text = status_text(ep, "g1", d.proc)
@@ -35,7 +36,7 @@ def test_guidance_says_what_the_buttons_do_now(tmp_path):
     (state / "calibration.json").write_text(json.dumps(stored_calibration("g2")))
     ep = loopback_endpoint()
     (tmp_path / "b").mkdir()
-    d = Daemon(tmp_path / "b", device=str(tmp_path / "no-touch"), endpoint=ep, station="g2", extra=("--no-record",),
+    d = DaemonProcess(tmp_path / "b", device=str(tmp_path / "no-touch"), endpoint=ep, station="g2", extra=("--no-record",),
                env={"HAPTICALIGN_SESSION_STATE_DIR": str(state)})
     try:
         text = status_text(ep, "g2", d.proc)
@@ -51,7 +52,8 @@ def test_after_a_live_calibration_button_1_does_what_status_said(tmp_path):
     """A whole calibration on the simulated Touch and headset, then three more button-1 presses:
     status said they would be check presses, and they are (the drift watch counts them; no session
     starts); the calibrated line is the same before and after."""
-    from support.daemon_scene import status_of, until
+    from support.daemon_scene import status_of
+    from support.wait import until
     from support.lifecycle_rig import LifecycleRig
     from hapticalign.sim_devices.physical import NoiseProfile
     from hapticalign.sim_devices.physical.scenario import Scenario

@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from support.daemon_scene import XrFeeder
-from support.daemon_scene import TOUCH_HZ, Listener, start_daemon, wait_ready
+from support.daemon_scene import TOUCH_HZ, start_daemon, wait_ready
+from support.station_client import StationClient
 from hapticalign.core import pose_error
 from hapticalign.daemon.payloads import pose_from_message
 from hapticalign.zenoh_config import loopback_endpoint
@@ -36,7 +37,7 @@ def test_one_future_stamp_and_absurd_values_cost_no_press(tmp_path):
     view = TimelineScenario(sc, timeline, 0)
     touch = SimTouch(view, rate_hz=TOUCH_HZ, clock="monotonic", loop=False, link=str(link))
     daemon, prefix = start_daemon(tmp_path, link, ep, "[session]\nfinish_count = 7\n")
-    client = Listener(ep, prefix)
+    client = StationClient(ep, prefix)
     feeder = None
     sent = {"clock": 0, "late": 0, "range": 0, "schema": 0, "not_json": 0}
 

@@ -16,7 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from support.service import Client, Daemon, NotifyReceiver
+from support.service import NotifyReceiver
+from support.station_client import StationClient
+from support.daemon_process import DaemonProcess
 from support.touch_placeholder import PlaceholderScenario
 from hapticalign.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.touch import SimTouch
@@ -29,9 +31,9 @@ def test_a_frozen_writer_on_an_open_port_shows_stalled_within_a_second(tmp_path)
     notify = NotifyReceiver(str(tmp_path / "notify.sock"))
     touch = SimTouch(PlaceholderScenario(), 250.0, link=str(tmp_path / "touch"))
     touch.start()
-    daemon = Daemon(tmp_path, device=touch.link, endpoint=ep, station=station,
+    daemon = DaemonProcess(tmp_path, device=touch.link, endpoint=ep, station=station,
                     env={"NOTIFY_SOCKET": notify.path})
-    client = Client(ep, daemon.prefix)
+    client = StationClient(ep, daemon.prefix)
     try:
         st = client.wait_status(lambda s: s["device"]["connected"], 20, daemon.proc)
         assert st["device"]["state"] == "streaming"
@@ -53,7 +55,7 @@ def test_a_frozen_writer_on_an_open_port_shows_stalled_within_a_second(tmp_path)
         assert notify.wait(lambda n: n.lines()[-1:] and "device connected" in [x for x in n.lines() if x.startswith("STATUS=")][-1], 3)
     finally:
         client.close()
-        code, _ = daemon.terminate()
+        code = daemon.terminate()
         touch.stop()
         notify.close()
     assert code == 0

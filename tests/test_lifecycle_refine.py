@@ -12,7 +12,8 @@ import time
 import numpy as np
 import pytest
 
-from support.daemon_scene import status_of, until
+from support.daemon_scene import status_of
+from support.wait import until
 from support.lifecycle_rig import LifecycleRig
 from support.physics import accepted_presses, assert_pose_explains_presses
 from hapticalign.core import pose_error

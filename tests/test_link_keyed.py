@@ -309,7 +309,8 @@ def test_the_daemon_refuses_and_counts_what_the_attacker_sends(keyed_bridge, tmp
     """The daemon as its own process (the station's reader process), on the keyed link through the
     attacker: a handshake it spoiled, then forged and replayed frames every 300 records. Its status
     counts each kind, and the daemon keeps running on the authentic frames."""
-    from support.service import Client, Daemon
+    from support.station_client import StationClient
+    from support.daemon_process import DaemonProcess
 
     port, key, _ = keyed_bridge
 
@@ -321,14 +322,14 @@ def test_the_daemon_refuses_and_counts_what_the_attacker_sends(keyed_bridge, tmp
 
     relay = Relay(port, inject, tamper_first_answer=True)
     zport = free_tcp_port()
-    daemon = Daemon(tmp_path, device=f"keyed://127.0.0.1:{relay.port}?key={key}", endpoint=f"tcp/127.0.0.1:{zport}",
+    daemon = DaemonProcess(tmp_path, device=f"keyed://127.0.0.1:{relay.port}?key={key}", endpoint=f"tcp/127.0.0.1:{zport}",
                     station="lab1", extra=("--no-record",))
     client = None
     try:
         end = time.monotonic() + 30
         while client is None:
             try:
-                client = Client(f"tcp/127.0.0.1:{zport}", daemon.prefix)
+                client = StationClient(f"tcp/127.0.0.1:{zport}", daemon.prefix)
             except Exception:
                 assert time.monotonic() < end and daemon.proc.poll() is None, daemon.log_text()[-2000:]
                 time.sleep(0.2)

@@ -14,7 +14,7 @@ import zenoh
 
 from hapticalign.daemon.keys import generate
 from hapticalign.zenoh_config import build_config, free_tcp_port, loopback_endpoint
-from support.service import Daemon
+from support.daemon_process import DaemonProcess
 
 pytestmark = pytest.mark.timeout(150)
 
@@ -46,7 +46,7 @@ def test_keyed_daemon_no_credentials_refused_credentials_and_wrong_station(tmp_p
     generate(keys, "lab1", port=port, group=group)
     generate(other, "lab1", port=port, group=group)        # same station and port, another password
     ep = f"tcp/127.0.0.1:{port}"
-    d = Daemon(tmp_path, device=str(tmp_path / "no-touch-here"), endpoint=ep, station="lab1", insecure=False,
+    d = DaemonProcess(tmp_path, device=str(tmp_path / "no-touch-here"), endpoint=ep, station="lab1", insecure=False,
                extra=("--zenoh-config", str(keys / "zenoh.json5"), "--no-record"))
     try:
         r = _until_ok("status", "--station", "lab1", "--zenoh-config", keys / "client.json5")
@@ -78,7 +78,7 @@ def test_no_daemon_and_an_unauthenticated_daemon_of_another_station(tmp_path):
     assert time.monotonic() - t0 < 20
 
     ep = loopback_endpoint()
-    d = Daemon(tmp_path, device=str(tmp_path / "no-touch-here"), endpoint=ep, station="dev", extra=("--no-record",))
+    d = DaemonProcess(tmp_path, device=str(tmp_path / "no-touch-here"), endpoint=ep, station="dev", extra=("--no-record",))
     try:
         assert _until_ok("status", "--station", "dev", "--connect", ep).returncode == 0, d.log_text()[-2000:]
         r = _cli("cmd", "reset", "--station", "lab1", "--connect", ep)

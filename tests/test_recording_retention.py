@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 from hapticalign.zenoh_config import loopback_endpoint
-from support.service import Daemon, NotifyReceiver, status_text, stored_calibration
+from support.service import NotifyReceiver, status_text, stored_calibration
+from support.daemon_process import DaemonProcess
 
 pytestmark = pytest.mark.timeout(120)
 STATION = "r28"
@@ -41,7 +42,7 @@ def test_retention_keeps_the_live_calibration_and_foreign_files(tmp_path):
     ep = loopback_endpoint()
     sock = Path(tempfile.mkdtemp(prefix="ha28-")) / "notify"   # AF_UNIX paths are short; tmp_path may not be
     notify = NotifyReceiver(str(sock))
-    d = Daemon(tmp_path, device=str(tmp_path / "no-touch"), endpoint=ep, station=STATION, record_dir=rec,
+    d = DaemonProcess(tmp_path, device=str(tmp_path / "no-touch"), endpoint=ep, station=STATION, record_dir=rec,
                toml="[recording]\nkeep_days = 7\nkeep_max_bytes = 8000\nwarn_free_mb = 1000000000\n",
                env={"HAPTICALIGN_SESSION_STATE_DIR": str(state), "NOTIFY_SOCKET": str(sock)})
     try:

@@ -10,7 +10,9 @@ import zenoh
 from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.touch import SimTouch
-from support.service import Client, Daemon, preexec
+from support.service import preexec
+from support.station_client import StationClient
+from support.daemon_process import DaemonProcess
 
 pytestmark = pytest.mark.timeout(90)
 
@@ -29,9 +31,9 @@ def test_front_serves_only_its_prefix_and_commands_touch_nothing_else(tmp_path):
     link, ep = tmp_path / "touch", loopback_endpoint()
     station = "f" + uuid.uuid4().hex[:8]
     touch = SimTouch(Scenario(4, n_presses=6), rate_hz=250.0, link=str(link), loop=True).start()
-    d = Daemon(tmp_path, device=str(link), endpoint=ep, station=station, preexec_fn=preexec(),
+    d = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, preexec_fn=preexec(),
                toml="[session]\nauto_start = false\n")
-    c = Client(ep, d.prefix)
+    c = StationClient(ep, d.prefix)
     try:
         st = c.wait_status(lambda s: s["device"]["connected"], 30, d.proc)
         s = c.session
@@ -72,6 +74,6 @@ def test_front_serves_only_its_prefix_and_commands_touch_nothing_else(tmp_path):
         assert files and all(f.startswith(station + "-") and f.endswith(".mcap") for f in files), files
     finally:
         c.close()
-        code, _ = d.terminate()
+        code = d.terminate()
         touch.stop()
     assert code == 0

@@ -14,7 +14,9 @@ from hapticalign.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.touch import SimTouch
-from support.service import Client, Daemon, NotifyReceiver, preexec
+from support.service import NotifyReceiver, preexec
+from support.station_client import StationClient
+from support.daemon_process import DaemonProcess
 
 pytestmark = pytest.mark.timeout(120)
 # The looping simulated Touch presses its button now and then: sessions start only when told here.
@@ -42,9 +44,9 @@ def test_ready_waits_for_the_device_then_watchdog_stopping_and_a_clean_stop_unde
     records = tmp_path / "records"
     records.mkdir()
     _cut_file(records / "old-session.mcap")          # left by a killed daemon
-    d = Daemon(tmp_path, device=str(link), endpoint=ep, station=station, record_dir=records, toml=NO_AUTO_START,
+    d = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, record_dir=records, toml=NO_AUTO_START,
                env={"NOTIFY_SOCKET": n.path, "WATCHDOG_USEC": "2000000"})
-    client = Client(ep, d.prefix)
+    client = StationClient(ep, d.prefix)
     touch = None
     try:
         # no device yet: alive (pings, start timeout extended), says why, not READY
@@ -73,7 +75,7 @@ def test_ready_waits_for_the_device_then_watchdog_stopping_and_a_clean_stop_unde
         assert reply and reply["ok"], reply
         st = client.wait_status(lambda s: s["state"] == "collecting" and s["recording"]["path"], 10, d.proc)
         time.sleep(1.5)
-        code, took = d.terminate()
+        code, took = d.terminate_timed()
         assert code == 0 and took <= 2.0, (code, took, d.log_text()[-2000:])
         assert n.wait(lambda r: "STOPPING=1" in r.lines(), 2)
         rec = read_recording(st["recording"]["path"], allow_truncated=False)
@@ -91,7 +93,7 @@ def test_sighup_applies_safe_settings_and_keeps_running_on_a_bad_file(tmp_path):
     n = NotifyReceiver(str(tmp_path / "notify"))
     link, ep, station = tmp_path / "touch", loopback_endpoint(), _station()
     touch = SimTouch(Scenario(2, n_presses=6), rate_hz=250.0, link=str(link), loop=True).start()
-    d = Daemon(tmp_path, device=str(link), endpoint=ep, station=station, toml="[capture]\nwindow_ms = 100.0\n",
+    d = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, toml="[capture]\nwindow_ms = 100.0\n",
                env={"NOTIFY_SOCKET": n.path})
     try:
         assert n.wait(lambda r: "READY=1" in r.lines(), 30), d.log_text()[-2000:]
@@ -112,7 +114,7 @@ def test_sighup_applies_safe_settings_and_keeps_running_on_a_bad_file(tmp_path):
         assert "configuration reloaded: applied capture.window_ms=80.0" in log
         assert "configuration reload refused" in log
     finally:
-        code, _ = d.terminate()
+        code = d.terminate()
         touch.stop()
         n.close()
     assert code == 0
@@ -125,9 +127,9 @@ def test_records_dir_broken_while_running_is_reported_and_the_daemon_goes_on(tmp
     blocker = tmp_path / "not-a-dir"
     blocker.mkdir()
     touch = SimTouch(Scenario(2, n_presses=6), rate_hz=250.0, link=str(link), loop=True).start()
-    d = Daemon(tmp_path, device=str(link), endpoint=ep, station=station, record_dir=blocker / "records",
+    d = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, record_dir=blocker / "records",
                preexec_fn=preexec(), toml=NO_AUTO_START)
-    c = Client(ep, d.prefix)
+    c = StationClient(ep, d.prefix)
     try:
         c.wait_status(lambda s: s["device"]["connected"], 30, d.proc)
         (blocker / "records").rmdir()
@@ -139,7 +141,7 @@ def test_records_dir_broken_while_running_is_reported_and_the_daemon_goes_on(tmp
         assert c.command("cancel")["ok"] and c.command("start")["ok"]
     finally:
         c.close()
-        code, took = d.terminate()
+        code, took = d.terminate_timed()
         touch.stop()
     assert code == 0 and took <= 2.0
     assert "recording" in d.log_text().lower() and "not a directory" in d.log_text().lower()
@@ -158,11 +160,11 @@ def test_full_disk_mid_session_calibration_goes_on_and_no_half_written_file(tmp_
     sc = Scenario(9, n_presses=6, noise=NoiseProfile.low(), move_s=(0.5, 0.7), hold_s=0.4, lead_in_s=0.5)
     link, ep, station = tmp_path / "touch", loopback_endpoint(), _station()
     records = tmp_path / "records"
-    d = Daemon(tmp_path, device=str(link), endpoint=ep, station=station, record_dir=records,
+    d = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, record_dir=records,
                preexec_fn=preexec(file_size_limit=40_000),
                toml="[session]\nfinish_count = 6\n[recording]\nflush_interval_s = 0.2\npre_roll_s = 0.5\n")
     xr = zenoh.open(build_config(connect=[ep]))
-    client = Client(ep, d.prefix)
+    client = StationClient(ep, d.prefix)
     scene = Scene(sc, xr, prefix=d.prefix, link=str(link), publish_truth=False, touch_rate_hz=250.0).start()
     try:
         client.wait_status(lambda s: s["device"]["connected"] and s["streams"]["fingertip"]["received"] > 5, 30, d.proc)
@@ -178,7 +180,7 @@ def test_full_disk_mid_session_calibration_goes_on_and_no_half_written_file(tmp_
         scene.stop()
         client.close()
         xr.close()
-        code, took = d.terminate()
+        code, took = d.terminate_timed()
     assert code == 0 and took <= 2.0
     assert "too large" in d.log_text().lower()
     files = list(records.glob("*.mcap"))

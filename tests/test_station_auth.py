@@ -18,7 +18,8 @@ import zenoh
 from hapticalign.daemon.keys import generate
 from hapticalign.zenoh_config import build_config, free_tcp_port, loopback_endpoint
 from support.drivers import wait_for
-from support.service import Client, Daemon
+from support.station_client import StationClient
+from support.daemon_process import DaemonProcess
 
 pytestmark = pytest.mark.timeout(120)
 GROUP = os.getgid()
@@ -35,7 +36,7 @@ def station(tmp_path):
     port = free_tcp_port()
     keys = tmp_path / "keys" / "lab1"
     generate(keys, "lab1", port=port, group=_group_name())
-    d = Daemon(tmp_path, device=str(tmp_path / "no-touch-here"), endpoint=f"tcp/127.0.0.1:{port}", station="lab1",
+    d = DaemonProcess(tmp_path, device=str(tmp_path / "no-touch-here"), endpoint=f"tcp/127.0.0.1:{port}", station="lab1",
                extra=("--zenoh-config", str(keys / "zenoh.json5"), "--no-record"))
     yield d, keys, port
     d.terminate()
@@ -157,10 +158,10 @@ def test_unauthenticated_peer_can_neither_command_nor_inject(station, tmp_path):
 
 def test_a_daemon_without_keys_says_it_is_unauthenticated(tmp_path):
     ep = loopback_endpoint()
-    d = Daemon(tmp_path, device=str(tmp_path / "no-touch-here"), endpoint=ep, station="dev", extra=("--no-record",))
+    d = DaemonProcess(tmp_path, device=str(tmp_path / "no-touch-here"), endpoint=ep, station="dev", extra=("--no-record",))
     c = None
     try:
-        c = Client(ep, d.prefix)
+        c = StationClient(ep, d.prefix)
         st = c.wait_status(lambda s: True, 20, proc=d.proc)
         assert st["zenoh"]["authenticated"] is False and st["zenoh"]["how"] == "none"
         assert wait_for(lambda: "WITHOUT authentication" in d.log_text(), 15)

@@ -15,7 +15,7 @@ import pytest
 import zenoh
 
 from hapticalign.zenoh_config import build_config, loopback_endpoint
-from support.service import Daemon
+from support.daemon_process import DaemonProcess
 
 pytestmark = pytest.mark.timeout(120)
 STATION = "w28"
@@ -57,7 +57,7 @@ def test_watch_waits_for_the_daemon_and_says_when_it_is_gone(tmp_path):
         _, where, line = lines.wait(r"waiting for the daemon", 30)
         assert where == "err" and f"nothing listens on {ep}" in line and ".rs:" not in line, line
         assert watch.poll() is None                      # it waits, it does not exit 1
-        d = Daemon(tmp_path, device=str(tmp_path / "no-touch"), endpoint=ep, station=STATION,
+        d = DaemonProcess(tmp_path, device=str(tmp_path / "no-touch"), endpoint=ep, station=STATION,
                    toml='[xr]\nclock = "host"\n', extra=("--no-record",))
         lines.wait(rf"^station {STATION}: idle", 40)
 

@@ -18,6 +18,7 @@ from scipy.spatial.transform import Rotation
 from hapticalign.core import Pose
 from hapticalign.sim_devices import xr_frames
 from hapticalign.zenoh_config import build_config
+from support.daemon_process import DaemonProcess
 
 
 class XrFeeder:
@@ -111,58 +112,8 @@ class XrFeeder:
             self._stop.wait(0.002)
 
 
-class LoggedProcess:
-    """A hapticalign process of a test (``self.proc``) whose output goes to ``self.log``; ``what`` names it."""
-
-    what = "process"
-
-    def log_text(self) -> str:
-        self.log.flush()
-        self.log.seek(0)
-        return self.log.read()
-
-    def terminate(self, timeout: float = 5.0) -> int:
-        from hapticalign.processes import stop_process
-
-        code, _ = stop_process(self.proc, timeout)
-        if code is None:
-            raise AssertionError(f"{self.what} did not stop on SIGTERM:\n" + self.log_text()[-3000:])
-        return code
-
-
-class DaemonProcess(LoggedProcess):
-    """``hapticalign daemon`` as its own process (as in production and the demo), output to a log file."""
-
-    what = "daemon"
-
-    def __init__(self, tmp_path, *, device: str, endpoint: str, station: str, toml: str = "", extra=()):
-        import os
-        import subprocess
-        import sys
-
-        self.config = tmp_path / f"{station}.toml"
-        self.config.write_text(toml)
-        self.log = open(tmp_path / f"{station}.log", "w+")
-        env = {k: v for k, v in os.environ.items() if not k.startswith("HAPTICALIGN_")}
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "hapticalign", "daemon", "--config", str(self.config), "--device", device,
-             "--listen", endpoint, "--station", station, "--record-dir", str(tmp_path / "records"), "--insecure", *extra],
-            stdout=self.log, stderr=subprocess.STDOUT, env=env)
-
-
-def until(pred, timeout: float, what: str):
-    """Poll ``pred`` every 0.1 s for up to ``timeout`` s; its first truthy value, else AssertionError naming ``what``."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
 def status_of(client) -> dict:
-    """The daemon's status by query through a test ``Listener``; {} while the daemon does not answer (starting)."""
+    """The daemon's status by query through a ``StationClient``; {} while the daemon does not answer (starting)."""
     try:
         ok, st = client.get("status")
     except AssertionError:
@@ -175,42 +126,6 @@ def status_of(client) -> dict:
 # The daemon runs at any rate; 250 Hz keeps these tests honest on a loaded 2-core machine, where a
 # starved 1 kHz simulator overruns the pty. `hapticalign bench daemon` runs the 1 kHz case.
 TOUCH_HZ = 250.0
-
-
-class Listener:
-    """An independent zenoh client: collects base_pose, status and stylus messages."""
-
-    def __init__(self, endpoint, prefix):
-        import zenoh
-
-        self.session = zenoh.open(build_config(connect=[endpoint]))
-        self.prefix = prefix
-        self.msgs = {"base_pose": [], "status": [], "stylus": []}
-        self.encodings = set()
-        self._subs = [self.session.declare_subscriber(f"{prefix}/{k}", self._cb(k)) for k in self.msgs]
-
-    def _cb(self, kind):
-        def cb(sample):
-            self.encodings.add(str(sample.encoding))
-            self.msgs[kind].append((time.monotonic_ns(), json.loads(sample.payload.to_bytes())))
-        return cb
-
-    def wait(self, pred, timeout):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if pred():
-                return True
-            time.sleep(0.05)
-        return False
-
-    def get(self, suffix, payload=None):
-        replies = list(self.session.get(f"{self.prefix}/{suffix}", payload=payload, timeout=5.0))
-        assert replies, f"no reply from {suffix}"
-        r = replies[0]
-        return (True, json.loads(r.ok.payload.to_bytes())) if r.ok is not None else (False, json.loads(r.err.payload.to_bytes()))
-
-    def close(self):
-        self.session.close()
 
 
 def start_daemon(tmp_path, link, endpoint, toml=""):

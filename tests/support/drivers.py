@@ -2,6 +2,8 @@
 import threading
 import time
 
+from support.wait import until
+
 
 class Collect:
     """A reader listener that keeps every event (thread-safe)."""
@@ -20,13 +22,8 @@ class Collect:
 
 
 def wait_for(pred, timeout=5.0):
-    """Poll ``pred`` every 10 ms for up to ``timeout`` s; its last value."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
+    """Poll ``pred`` every 10 ms for up to ``timeout`` s (the devices' tests wait on frames, a few ms apart)."""
+    return bool(until(pred, timeout, every=0.01))
 
 
 def recv_n(dev, n: int, timeout: float = 3.0) -> list:

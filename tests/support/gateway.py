@@ -14,7 +14,7 @@ import uuid
 
 import numpy as np
 
-from support.daemon_scene import DaemonProcess, LoggedProcess
+from support.daemon_process import DaemonProcess, LoggedProcess
 from hapticalign.sim_devices import xr_frames
 from hapticalign.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario

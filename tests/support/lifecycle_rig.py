@@ -7,11 +7,13 @@ from __future__ import annotations
 import signal
 import uuid
 
-from support.daemon_scene import DaemonProcess, XrFeeder
+from support.daemon_scene import XrFeeder
+from support.daemon_process import DaemonProcess
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.touch import SimTouch
 from hapticalign.zenoh_config import loopback_endpoint
-from support.daemon_scene import TOUCH_HZ, Listener, wait_ready
+from support.daemon_scene import TOUCH_HZ, wait_ready
+from support.station_client import StationClient
 
 
 class LifecycleRig:
@@ -25,7 +27,7 @@ class LifecycleRig:
         self.view = TimelineScenario(scenario, self.timeline, 0)
         self.touch = SimTouch(self.view, rate_hz=TOUCH_HZ, clock="monotonic", loop=False, link=str(self.link))
         self.daemon: DaemonProcess | None = None
-        self.client = Listener(self.ep, self.prefix)
+        self.client = StationClient(self.ep, self.prefix)
         self.feeder = None
 
     def _daemon(self) -> DaemonProcess:

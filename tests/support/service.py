@@ -1,5 +1,5 @@
-"""Test support for the service tests (not a test module): a stand-in for systemd's notify socket
-and ``hapticalign daemon`` as its own process with a given environment."""
+"""Test support for the service tests: a stand-in for systemd's notify socket, the sandbox's
+memory rule, and the daemon's stored calibration and status text as the operator sees them."""
 from __future__ import annotations
 
 import hashlib
@@ -11,7 +11,7 @@ import sys
 import threading
 import time
 
-from hapticalign.processes import stop_process
+from support.wait import until
 
 
 class NotifyReceiver:
@@ -44,98 +44,12 @@ class NotifyReceiver:
         return [t for t, lines in list(self.msgs) if assignment in lines]
 
     def wait(self, pred, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if pred(self):
-                return True
-            time.sleep(0.05)
-        return False
+        return bool(until(lambda: pred(self), timeout))
 
     def close(self):
         self._stop.set()
         self._t.join(1)
         self.sock.close()
-
-
-class Daemon:
-    """``hapticalign daemon`` in its own process; its output goes to ``<tmp>/<station>.log``."""
-
-    def __init__(self, tmp_path, *, device: str, endpoint: str, station: str, toml: str = "", env=None,
-                 record_dir=None, preexec_fn=None, extra=(), insecure=True):
-        """``insecure``: pass --insecure (a daemon without keys refuses to start otherwise); harmless
-        with keys, where zenoh authenticates every peer whatever it says."""
-        insecure = ["--insecure"] if insecure else []
-        self.config = tmp_path / f"{station}.toml"
-        self.config.write_text(toml)
-        self.records = record_dir if record_dir is not None else tmp_path / "records"
-        self.log_path = tmp_path / f"{station}.log"
-        base = {k: v for k, v in os.environ.items() if not k.startswith(("HAPTICALIGN_", "NOTIFY_SOCKET", "WATCHDOG_"))}
-        log = open(self.log_path, "w")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "hapticalign", "daemon", "--config", str(self.config), "--device", device,
-             "--listen", endpoint, "--station", station, "--record-dir", str(self.records), *insecure, *extra],
-            stdout=log, stderr=subprocess.STDOUT, env={**base, **(env or {})}, preexec_fn=preexec_fn)
-        log.close()
-        self.prefix = f"hapticalign/{station}"
-
-    def log_text(self) -> str:
-        return self.log_path.read_text(errors="replace")
-
-    def signal(self, sig) -> None:
-        self.proc.send_signal(sig)
-
-    def terminate(self, timeout: float = 10.0) -> tuple[int, float]:
-        """SIGTERM; (exit status, seconds from the signal to the exit)."""
-        code, took = stop_process(self.proc, timeout)
-        if code is None:
-            raise AssertionError("daemon did not stop on SIGTERM:\n" + self.log_text()[-3000:])
-        return code, took
-
-
-class Client:
-    """A zenoh peer on the daemon's endpoint: status and commands by query, base_pose by subscription."""
-
-    def __init__(self, endpoint: str, prefix: str):
-        import zenoh
-
-        from hapticalign.zenoh_config import build_config
-
-        self.session = zenoh.open(build_config(connect=[endpoint]))
-        self.prefix = prefix
-        self.base_poses: list[dict] = []
-        self._sub = self.session.declare_subscriber(f"{prefix}/base_pose",
-                                                    lambda s: self.base_poses.append(json.loads(s.payload.to_bytes())))
-
-    def _get(self, key: str, timeout: float = 2.0):
-        try:
-            for r in self.session.get(key, timeout=timeout):
-                if r.ok is not None:
-                    return json.loads(r.ok.payload.to_bytes())
-        except Exception:
-            return None
-        return None
-
-    def status(self):
-        return self._get(f"{self.prefix}/status", 1.0)
-
-    def command(self, name: str):
-        return self._get(f"{self.prefix}/cmd/{name}", 6.0)
-
-    def wait_status(self, pred, timeout: float, proc=None):
-        end = time.monotonic() + timeout
-        st = None
-        while time.monotonic() < end:
-            if proc is not None and proc.poll() is not None:
-                raise AssertionError(f"daemon exited with {proc.returncode}")
-            st = self.status()
-            if st is not None and pred(st):
-                return st
-            time.sleep(0.1)
-        raise AssertionError(f"status never matched; last: {st and {k: st.get(k) for k in ('state', 'device', 'recording', 'last_error')}}")
-
-    def close(self):
-        self._sub.undeclare()
-        self.session.close()
 
 
 PR_SET_MDWE, PR_GET_MDWE, PR_MDWE_REFUSE_EXEC_GAIN = 65, 66, 1
