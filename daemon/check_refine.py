@@ -19,8 +19,13 @@ What makes that sound, and keeps a move from being learnt instead of flagged:
   gated, not screened out as a glitch since). The first presses after a bump are therefore not in
   the pose when the alarm comes, unless the watch needs more than ``confirm`` presses to see it;
   a folded press the watch later screens out as a glitch is taken out again.
-* **Alarm: no more.** Once the watch raises its alarm nothing more is folded in: the device moved
-  or the tracking went bad, and the guidance is to recalibrate.
+* **Alarm: no more, and out with what came after the move.** Once the watch raises its alarm
+  nothing more is folded in: the device moved or the tracking went bad, and the guidance is to
+  recalibrate. A move the watch needs more than ``confirm`` presses to see (a 2° knock about the
+  base: 9 at the median) has had some of its presses confirmed and folded in by then; so when the
+  alarm names its change point (``DriftWatch.alarm_change_at``, a rigid move: ``moved`` or
+  ``jump``), every folded press from that check on is taken out and the pose estimated again from
+  the presses before it: the pose published at the alarm rests only on presses from before the move.
 
 At most ``max_checks`` check presses are kept (the newest), so one refit stays a few ms.
 """
@@ -65,7 +70,11 @@ class CheckRefiner:
         capture). Returns the refined estimate when the folded set changed and the refit succeeded."""
         if watch.alarm:
             self._pending.clear()
-            return None
+            cut = watch.alarm_change_at
+            if cut is None or all(k < cut for k, _ in self.folded):
+                return None
+            self.folded = [(k, p) for k, p in self.folded if k < cut]
+            return self._refit()
         if press is not None and result is not None and not result.gated:
             self._pending[number] = press
         in_model = set(watch.model_checks())
@@ -82,6 +91,9 @@ class CheckRefiner:
         self.folded = kept
         if not changed:
             return None
+        return self._refit()
+
+    def _refit(self) -> Estimate | None:
         try:
             est = self.estimate_fn(self.presses())
         except (InputError, EstimationError) as exc:

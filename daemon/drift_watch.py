@@ -117,6 +117,7 @@ class DriftWatch:
         self.screened_checks: set[int] = set()   # check numbers taken out of the model again as glitches
         self.alarm = False
         self.alarm_at: int | None = None
+        self.alarm_change_at: int | None = None   # the change point the alarm names (moved / jump), else None
         self.reason: str | None = None
         self.last: CheckResult | None = None
 
@@ -210,6 +211,9 @@ class DriftWatch:
 
     def _raise(self, reason: str) -> None:
         self.alarm, self.alarm_at, self.reason = True, self.checks, reason
+        # a rigid move names the check press it came before (kept as it was at the alarm, while
+        # ``change_at`` goes on following the likelihood ratio); a noise or tracking alarm names none
+        self.alarm_change_at = self.change_at if reason in ("moved", "jump") else None
 
     def _drop(self, i: int) -> None:
         for lst in (self._r, self._a, self._rel, self._w, self._n, self._lam):

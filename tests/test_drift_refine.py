@@ -4,6 +4,7 @@ hand from a known pose (test_drift_watch's ``_press``: fᵢ = R_W_D (pᵢ + Rᵢ
 the test adds), never through the watch's or the estimator's own prediction."""
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from hapticalign.core import pose_error
 from hapticalign.daemon.check_refine import CheckRefiner
@@ -92,3 +93,64 @@ def test_a_glitch_is_never_in_the_refined_pose():
     assert not st[-1]["alarm"] and (st[-1]["screened"] >= 1 or st[-1]["gated"] >= 1), st[-1]
     assert 1 not in [k for k, _ in refiner.folded], [k for k, _ in refiner.folded]
     assert refiner.n >= 25 and refined is not None
+
+
+BASE_PIVOT_D = np.array([0.0, -0.13, -0.157])   # test_drift_watch's: the Touch's base, below and behind the workspace
+
+
+@pytest.mark.parametrize("move", ["2 deg about the base", "5 mm"])
+@pytest.mark.parametrize("seed", range(4))
+def test_a_move_past_the_gate_leaves_none_of_its_presses_in_the_pose_published_at_the_alarm(move, seed):
+    """A rigid move small enough to pass the gate press by press (a 2° turn about the base moves the
+    fingertips 5-10 mm; or 5 mm straight) needs more than ``confirm`` (4) presses to be seen, so some
+    of its presses are confirmed and folded in before the alarm. Physics: once the alarm comes, the
+    pose rests only on presses from before the move. The presses are built by hand (test_drift_watch's
+    ``_press``): checks 1-20 with the Touch where it was calibrated, 21 on with it moved, so which
+    press is which is known here, not from the watch; the estimator is wrapped to see what it is fed."""
+    rng = np.random.default_rng(seed)
+    session = _hand_session(rng)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    if move == "5 mm":
+        moved = [_press(rng, shift=0.005 * axis) for _ in range(20)]
+    else:
+        turn = Rotation.from_rotvec(np.radians(2.0) * np.array([0.0, 1.0, 0.0]))   # about the vertical of {D}
+        moved = [_press(rng, turn=turn, pivot_D=BASE_PIVOT_D) for _ in range(20)]
+    quiet = [_press(rng) for _ in range(20)]
+    fed = []
+
+    def estimate(presses):
+        fed.append(list(presses))
+        return GeometricEstimator().estimate(presses)
+
+    watch = DriftWatch(GeometricEstimator().estimate(session))
+    refiner = CheckRefiner(session, estimate)
+    for p in quiet + moved:
+        r = watch.check(p)
+        if r.alarm:
+            break
+        refiner.observe(watch.checks, p, r, watch)
+    assert watch.alarm and watch.reason == "moved" and watch.checks <= 40, watch.status_json()
+    # the move got past the gate: some of its presses are in the pose just before the alarm
+    before = [k for k, _ in refiner.folded if k > 20]
+    assert before, (watch.checks, [k for k, _ in refiner.folded])
+    kept_quiet = [(k, p) for k, p in refiner.folded if k <= 20]
+
+    refit = refiner.observe(watch.checks, p, r, watch)     # the alarm press
+    assert refit is not None, "the pose is not estimated again at the alarm"
+    assert all(k < watch.alarm_change_at for k, _ in refiner.folded), ([k for k, _ in refiner.folded], watch.alarm_change_at)
+    # the pose published at the alarm was fitted on the session's presses and quiet check presses
+    # only, and every quiet one folded before the alarm stays (unless the change point is named early)
+    last = fed[-1]
+    assert all(any(q is x for x in session + quiet) for q in last) and not any(any(q is m for m in moved) for q in last)
+    assert [p for _, p in refiner.folded] == [p for k, p in kept_quiet if k < watch.alarm_change_at]
+    assert last[:len(session)] == session and len(last) == len(session) + refiner.n
+    # and it explains them: 1 mm of white noise per axis (a 7 mm bias shared by all, absorbed), no more
+    res, _ = press_residuals_mm(refit.pose.translation, refit.pose.rotation.as_matrix(), [q.to_json() for q in last])
+    assert np.median(res) < 3.0 and res.max() < 6.0, np.round(res, 1)
+    # after the alarm nothing comes back in, and nothing is fitted again
+    n_fed = len(fed)
+    for q in moved[watch.checks - 20:]:
+        r = watch.check(q)
+        assert refiner.observe(watch.checks, q, r, watch) is None
+    assert len(fed) == n_fed and all(k <= 20 for k, _ in refiner.folded)

@@ -68,8 +68,10 @@ def test_a_3_cm_move_is_flagged_within_four_presses_and_stays_flagged():
     assert w.alarm and n <= 4, (n, st)
     assert w.alarm_at == 30 + n and "device moved or tracking degraded" in st["guidance"]
     assert st["change_at_check"] == 31 and 20 < st["move"]["translation_mm"] < 40, st
-    w.check(_press(rng))
-    assert w.alarm
+    assert w.alarm_change_at == 31      # the change point the alarm named (check_refine cuts there)
+    for _ in range(5):
+        w.check(_press(rng))
+    assert w.alarm and w.alarm_change_at == 31   # kept as named at the alarm, whatever the statistic does after
 
 
 def test_a_2_degree_turn_about_the_base_is_flagged_and_measured():
@@ -114,6 +116,7 @@ def test_tracking_gone_bad_is_flagged_as_such():
     st = w.status_json()
     assert w.alarm and n <= 10, (n, st)
     assert "tracking" in st["reason"] or "scatter" in st["reason"], st["reason"]
+    assert w.alarm_change_at is None    # no rigid move: the alarm names no change point
 
 
 def test_a_tracker_model_without_any_independent_error_is_refused():
