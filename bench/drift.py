@@ -15,7 +15,10 @@ Refinement (daemon/check_refine.py): a refiner follows each watch as the daemon'
 the quiet presses the pose is estimated again from the session's presses and the check presses it
 folded in, and its distance error against the simulated truth is compared with the session's own
 (the check presses' tracker bias is not the session's: a later use of the headset, the harder
-case). After the bump: how many of the bump's check presses were folded in before the alarm.
+case). After the bump: how many of the bump's check presses were folded in before the alarm, and
+how many remain folded once the alarm came (the refiner takes out every press from the change point
+the alarm names on: none should remain), counted both against that change point and against the
+bump itself (the simulator's truth), with how far the named change point lies from the bump.
 """
 from __future__ import annotations
 
@@ -101,6 +104,9 @@ def run_benchmark(trials=100, quiet=50, max_after=30, bump_mm=10.0, bump_deg=2.0
     missed_mm = {label: [] for label in labels}
     quiet_d2, quiet_glr, gated = [], [], 0
     own_mm, refined_mm, folded_quiet, folded_bump = [], [], [], {label: [] for label in labels}
+    # after the alarm: folded presses past the bump (truth), past the alarm's change point, and where
+    # that change point lies against the bump's first press (0: on it; negative: before the bump)
+    after_bump, after_cp, cp_err = ({label: [] for label in labels} for _ in range(3))
     for trial in range(trials):
         user = sample_user(rng)
         truth = sample_placement(rng, "desk", user=user)
@@ -141,11 +147,20 @@ def run_benchmark(trials=100, quiet=50, max_after=30, bump_mm=10.0, bump_deg=2.0
                 x_D = press.pen_position + press.pen_orientation.apply(user.fingertip_offset_P)
                 run_mm.append(float(np.linalg.norm(bumped.apply(x_D) - truth.apply(x_D)) * 1e3))
                 r = watch.check(press)
+                if r.alarm:
+                    folded_bump[label].append(sum(1 for c, _ in refiner.folded if c > quiet))
                 refiner.observe(watch.checks, press, r, watch)
                 if r.alarm:
                     n = i
                     break
-            folded_bump[label].append(sum(1 for c, _ in refiner.folded if c > quiet))
+            if n is None:
+                folded_bump[label].append(sum(1 for c, _ in refiner.folded if c > quiet))
+            else:
+                after_bump[label].append(sum(1 for c, _ in refiner.folded if c > quiet))
+                cp = watch.alarm_change_at
+                after_cp[label].append(0 if cp is None else sum(1 for c, _ in refiner.folded if c >= cp))
+                if cp is not None:
+                    cp_err[label].append(cp - (quiet + 1))
             detect[label].append(n)
             moved_mm[label] += run_mm
             if n is None:
@@ -163,6 +178,12 @@ def run_benchmark(trials=100, quiet=50, max_after=30, bump_mm=10.0, bump_deg=2.0
             "missed_moved_mm": [round(v, 2) for v in missed_mm[label]],
             "bump_presses_folded_in": {"max": max(folded_bump[label], default=0),
                                        "trials_with_any": sum(1 for v in folded_bump[label] if v)},
+            # once the alarm came (flagged trials only)
+            "folded_after_alarm": {"past_change_point_max": max(after_cp[label], default=0),
+                                   "past_bump_max": max(after_bump[label], default=0),
+                                   "past_bump_trials_with_any": sum(1 for v in after_bump[label] if v)},
+            "change_point_minus_bump_min_max": ([int(min(cp_err[label])), int(max(cp_err[label]))]
+                                                if cp_err[label] else None),
         }
     if own_mm:
         o, r = np.array(own_mm), np.array(refined_mm)
@@ -197,7 +218,10 @@ def format_table(res: dict) -> str:
                      f"the fingertips moved p5/p50/p95 {b['fingertip_moved_mm_p5_p50_p95']} mm"
                      + (f"; the missed ones moved them {b['missed_moved_mm']} mm (median per bump)" if b['missed_moved_mm'] else "")
                      + f"; its check presses folded into the refined pose before the alarm: max {b['bump_presses_folded_in']['max']}, "
-                       f"in {b['bump_presses_folded_in']['trials_with_any']} trials")
+                       f"in {b['bump_presses_folded_in']['trials_with_any']} trials; after the alarm still folded: "
+                       f"past its change point max {b['folded_after_alarm']['past_change_point_max']}, past the bump max "
+                       f"{b['folded_after_alarm']['past_bump_max']} (in {b['folded_after_alarm']['past_bump_trials_with_any']} "
+                       f"trials); change point − bump's first press min/max {b['change_point_minus_bump_min_max']}")
     if res.get("refined"):
         x = res["refined"]
         lines.append(f"refined by the quiet check presses ({x['folded_median']:g} folded in, median; {x['trials']} trials): distance "

@@ -50,3 +50,6 @@ def test_a_short_run_reports_the_refinement_and_the_bump_presses_it_took_in():
     assert x["trials"] >= 1 and 0 <= x["folded_median"] <= 4 and x["session_rmse_mm"] > 0 and x["refined_rmse_mm"] > 0
     for b in res["bumps"].values():
         assert 0 <= b["bump_presses_folded_in"]["max"] <= 6 - 4
+        # once the alarm came, none from its change point on is left in the pose
+        assert b["folded_after_alarm"]["past_change_point_max"] == 0, b
+        assert 0 <= b["folded_after_alarm"]["past_bump_max"] <= b["bump_presses_folded_in"]["max"], b
