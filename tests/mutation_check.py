@@ -26,6 +26,9 @@ OPENXR_TESTS = ("tests/test_conventions.py tests/test_daemon_payloads.py tests/t
                 "tests/test_estimate_cli.py tests/test_daemon_integration.py tests/test_replay.py tests/test_demo.py")
 REGEN_GOLDEN = [PY, "-m", "hapticalign", "replay", "--regenerate", "tests/sessions"]
 REGEN_VECTORS = [PY, "-m", "hapticalign.drivers.vectors", "--write", "docs/protocol-vectors.json"]
+DRIFT = "daemon/drift_watch.py"
+REFINE = "daemon/check_refine.py"
+DRIFT_TESTS = "tests/test_drift_statistic.py tests/test_drift_watch.py tests/test_drift_refine.py tests/test_drift_bench.py"
 PROTOCOL_TESTS = ("tests/test_protocol.py tests/test_bridge.py tests/test_daemon_state_record.py "
                   "tests/test_drivers_quat.py")
 
@@ -150,6 +153,23 @@ M = {
     "tests/test_sim_xr.py tests/test_sim_xr_scene.py tests/test_sim_scenario.py"),
  "desk_tilt_3_to_4_degrees": m([("sim_devices/physical/placement.py", "DESK_TILT_DEG = (1.0, 2.0)", "DESK_TILT_DEG = (3.0, 4.0)")],
     "tests/test_sim_xr_scene.py tests/test_sim_placement.py"),
+ # -- the drift watch and the refinement by check presses (issue 26's probe)
+ # the guard that stops refinement at an alarm deleted: folding goes on, nothing is taken out
+ "refine_after_alarm_guard_deleted": m([(REFINE,
+    "        if watch.alarm:\n"
+    "            self._pending.clear()\n"
+    "            cut = watch.alarm_change_at\n"
+    "            if cut is None or all(k < cut for k, _ in self.folded):\n"
+    "                return None\n"
+    "            self.folded = [(k, p) for k, p in self.folded if k < cut]\n"
+    "            return self._refit()\n", "")], DRIFT_TESTS),
+ # the guard as it was before: nothing more folded at the alarm, but the move's presses stay in the pose
+ "refine_keeps_the_moves_presses_at_the_alarm": m([(REFINE,
+    "            self.folded = [(k, p) for k, p in self.folded if k < cut]\n            return self._refit()\n",
+    "            return None\n")], DRIFT_TESTS),
+ "drift_d2_halved": m([(DRIFT, "d2 = float(e @ np.linalg.solve(v, e))", "d2 = 0.5 * float(e @ np.linalg.solve(v, e))")], DRIFT_TESTS),
+ "drift_change_statistic_halved": m([(DRIFT, "lam = float(s @ x)", "lam = 0.5 * float(s @ x)")], DRIFT_TESTS),
+ "drift_threshold_tenfold": m([(DRIFT, "DEFAULT_H = 40.0 ", "DEFAULT_H = 400.0 ")], DRIFT_TESTS),
 }
 
 
