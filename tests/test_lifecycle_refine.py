@@ -16,6 +16,7 @@ from daemon_scene import status_of, until
 from lifecycle_rig import LifecycleRig
 from physics import accepted_presses, assert_pose_explains_presses
 from hapticalign.core import pose_error
+from hapticalign.daemon.drift_watch import REASONS
 from hapticalign.daemon.payloads import pose_from_message
 from hapticalign.daemon.replay import load_session
 from hapticalign.errors import RecordingError
@@ -128,3 +129,48 @@ def test_check_recordings_never_share_a_name_across_a_restart(tmp_path):
     b = check_recording_path(tmp_path, "lab1", "20261220T010000-abcdef")
     assert a != b and a.parent == b.parent == tmp_path / "checks"
     assert a.name.startswith("lab1-20261220T010000-abcdef-check-") and a.suffix == ".mcap"
+
+
+def test_a_small_move_folded_in_before_the_alarm_is_taken_out_of_the_pose_at_the_alarm(tmp_path):
+    """An 8 mm move of the Touch after ten check presses (the watch tests a move against the check
+    presses before it: the fewer, the longer it takes) passes the gate press by press, and with
+    ``drift.confirm_checks = 1`` its presses are folded in one check later, before the watch has seen
+    enough of them to alarm.
+    At the alarm the daemon takes them out again (daemon/check_refine.py): the pose it publishes and
+    stores then rests only on the session's presses and check presses from before the move (the test
+    knows which: it moved the Touch), and explains them."""
+    sc = Scenario(16, n_presses=34, noise=NoiseProfile.low(), move_s=(0.6, 0.9))
+    rig = LifecycleRig(tmp_path, sc, letter="m", world_id="anchor-M",
+                       toml="[session]\nfinish_count = 8\n[drift]\nconfirm_checks = 1\n")
+    client, stored = rig.client, rig.stored
+    try:
+        rig.start()
+        assert client.get("cmd/start")[0]
+        rig.timeline.release()
+        until(lambda: next((m for _, m in client.msgs["base_pose"] if m["final"]), None), sc.duration_s, "the final pose")
+        st = until(lambda: _checks(client, 10), sc.duration_s, "ten check presses")
+        assert not st["drift"]["alarm"], st["drift"]
+        n_msgs = len(client.msgs["base_pose"])
+        rig.feeder.device_moved_m = np.array([0.0064, 0.0, -0.0048])     # 8 mm
+        moved_from = st["drift"]["checks"] + 1      # the first check press that can be off
+
+        st = until(lambda: (lambda s: s if (s.get("drift") or {}).get("alarm") else None)(status_of(client)),
+                   sc.duration_s, "the drift alarm")
+        d = st["drift"]
+        assert d["reason"] == REASONS["moved"] and d["alarm_at_check"] >= moved_from, d
+        time.sleep(0.5)
+        rec = json.loads(stored.read_text())
+        folded = [p["check"] for p in rec["check_presses"]]
+        since = [m for _, m in client.msgs["base_pose"][n_msgs:]]
+        # the move got past the gate: poses with more check presses than the alarm leaves were published
+        # on the way (only check presses from moved_from on can have come in after the move was made)
+        assert max(m["refined_by_checks"] for m in since) > len(folded), ([m["refined_by_checks"] for m in since], folded)
+        # at the alarm: none of the move's presses in the stored pose, nor in the last one published
+        assert folded and max(folded) < moved_from and rec["refined_by_checks"] == len(folded), (folded, moved_from)
+        last = since[-1]
+        assert last["refined_by_checks"] == len(folded) and last["n_presses"] == 8 + len(folded)
+        assert np.allclose(pose_from_message(last, convention="openxr").translation, rec["position"], atol=1e-9)
+        presses = accepted_presses(read_recording(rec["mcap_path"])) + rec["check_presses"]
+        assert_pose_explains_presses(last, presses, median_mm=6.0, max_mm=15.0)
+    finally:
+        rig.close()
