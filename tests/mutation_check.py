@@ -162,11 +162,11 @@ M = {
     "            if cut is None or all(k < cut for k, _ in self.folded):\n"
     "                return None\n"
     "            self.folded = [(k, p) for k, p in self.folded if k < cut]\n"
-    "            return self._refit()\n", "")], DRIFT_TESTS),
+    "            return self._refit()\n", "")], DRIFT_TESTS + " tests/test_lifecycle_refine.py"),
  # the guard as it was before: nothing more folded at the alarm, but the move's presses stay in the pose
  "refine_keeps_the_moves_presses_at_the_alarm": m([(REFINE,
     "            self.folded = [(k, p) for k, p in self.folded if k < cut]\n            return self._refit()\n",
-    "            return None\n")], DRIFT_TESTS),
+    "            return None\n")], DRIFT_TESTS + " tests/test_lifecycle_refine.py"),
  "drift_d2_halved": m([(DRIFT, "d2 = float(e @ np.linalg.solve(v, e))", "d2 = 0.5 * float(e @ np.linalg.solve(v, e))")], DRIFT_TESTS),
  "drift_change_statistic_halved": m([(DRIFT, "lam = float(s @ x)", "lam = 0.5 * float(s @ x)")], DRIFT_TESTS),
  "drift_threshold_tenfold": m([(DRIFT, "DEFAULT_H = 40.0 ", "DEFAULT_H = 400.0 ")], DRIFT_TESTS),
