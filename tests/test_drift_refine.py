@@ -1,18 +1,18 @@
 """Consistent check presses refine the pose (daemon/check_refine.py), and the drift watch still
 sees a move: on simulated sessions (the simulator's truth is the reference) and on presses built by
-hand from a known pose (test_drift_watch's ``_press``: fᵢ = R_W_D (pᵢ + Rᵢ o) + t_W_D plus what
+hand from a known pose (``support.check_presses.check_press``: fᵢ = R_W_D (pᵢ + Rᵢ o) + t_W_D plus what
 the test adds), never through the watch's or the estimator's own prediction."""
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from support.check_presses import check_press
 from hapticalign.core import pose_error
 from hapticalign.daemon.check_refine import CheckRefiner
 from hapticalign.daemon.drift_watch import DriftWatch
 from hapticalign.models.estimators.geometric import GeometricEstimator
 from hapticalign.sim_devices.physical import NoiseProfile, simulate_press_session
 from support.physics import press_residuals_mm
-from test_drift_watch import _press
 
 SESSION = 8
 
@@ -52,14 +52,14 @@ def test_refined_pose_is_closer_to_the_truth_on_average_and_explains_every_press
 
 
 def _hand_session(rng):
-    return [_press(rng) for _ in range(9)]
+    return [check_press(rng) for _ in range(9)]
 
 
 @pytest.mark.parametrize("size_m", [0.01, 0.03])
 def test_a_bump_is_flagged_as_without_refinement_and_its_presses_stay_out(size_m):
     rng = np.random.default_rng(21)
     session = _hand_session(rng)
-    checks = [_press(rng) for _ in range(20)] + [_press(rng, shift=np.array([0.0, size_m, 0.0])) for _ in range(12)]
+    checks = [check_press(rng) for _ in range(20)] + [check_press(rng, shift=np.array([0.0, size_m, 0.0])) for _ in range(12)]
     _, refined, refiner, st = _run(session, checks)
     _, _, _, plain = _run(session, checks, refine=False)
     assert st[-1]["alarm"] and st == plain      # the watch saw exactly what it sees without refinement
@@ -76,7 +76,7 @@ def test_a_slow_creep_is_not_absorbed():
     # adds up (1 cm after 20 presses); the watch, kept on its reference, alarms, as without refinement
     rng = np.random.default_rng(22)
     session = _hand_session(rng)
-    checks = [_press(rng, shift=np.array([0.0, 0.0005 * max(0, i - 10), 0.0])) for i in range(60)]
+    checks = [check_press(rng, shift=np.array([0.0, 0.0005 * max(0, i - 10), 0.0])) for i in range(60)]
     _, _, refiner, st = _run(session, checks)
     _, _, _, plain = _run(session, checks, refine=False)
     assert st == plain and st[-1]["alarm"], st[-1]
@@ -88,7 +88,7 @@ def test_a_glitch_is_never_in_the_refined_pose():
     # the presses after it disagree with it, and the watch takes it out again: it is never folded in
     rng = np.random.default_rng(23)
     session = _hand_session(rng)
-    checks = [_press(rng, shift=np.array([0.025, 0.0, 0.0]))] + [_press(rng) for _ in range(30)]
+    checks = [check_press(rng, shift=np.array([0.025, 0.0, 0.0]))] + [check_press(rng) for _ in range(30)]
     _, refined, refiner, st = _run(session, checks)
     assert not st[-1]["alarm"] and (st[-1]["screened"] >= 1 or st[-1]["gated"] >= 1), st[-1]
     assert 1 not in [k for k, _ in refiner.folded], [k for k, _ in refiner.folded]
@@ -105,18 +105,18 @@ def test_a_move_past_the_gate_leaves_none_of_its_presses_in_the_pose_published_a
     fingertips 5-10 mm; or 5 mm straight) needs more than ``confirm`` (4) presses to be seen, so some
     of its presses are confirmed and folded in before the alarm. Physics: once the alarm comes, the
     pose rests only on presses from before the move. The presses are built by hand (test_drift_watch's
-    ``_press``): checks 1-20 with the Touch where it was calibrated, 21 on with it moved, so which
+    ``check_press``): checks 1-20 with the Touch where it was calibrated, 21 on with it moved, so which
     press is which is known here, not from the watch; the estimator is wrapped to see what it is fed."""
     rng = np.random.default_rng(seed)
     session = _hand_session(rng)
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)
     if move == "5 mm":
-        moved = [_press(rng, shift=0.005 * axis) for _ in range(20)]
+        moved = [check_press(rng, shift=0.005 * axis) for _ in range(20)]
     else:
         turn = Rotation.from_rotvec(np.radians(2.0) * np.array([0.0, 1.0, 0.0]))   # about the vertical of {D}
-        moved = [_press(rng, turn=turn, pivot_D=BASE_PIVOT_D) for _ in range(20)]
-    quiet = [_press(rng) for _ in range(20)]
+        moved = [check_press(rng, turn=turn, pivot_D=BASE_PIVOT_D) for _ in range(20)]
+    quiet = [check_press(rng) for _ in range(20)]
     fed = []
 
     def estimate(presses):

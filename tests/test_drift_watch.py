@@ -5,40 +5,16 @@ own prediction."""
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from hapticalign.core import Estimate, Pose, Press
+from support.check_presses import calibration, check_press
 from hapticalign.daemon.drift_watch import DriftWatch
 from hapticalign.daemon.drift_model import TrackerError
-
-R = Rotation.from_euler("z", 90, degrees=True)      # device x → world y
-T = np.array([0.45, 0.0, -0.25])                     # 45 cm ahead, 25 cm below the head
-O = np.array([0.0, 0.017, -0.036])                   # fingertip in {P}
-HEAD = np.zeros(3)
-BIAS = np.array([0.004, -0.005, 0.003])              # the tracker's bias this use (m), as research puts it
-
-
-def _cal():
-    return Estimate(pose=Pose(R, T), method="geometric", position_std_m=np.full(3, 1e-3),
-                    rotation_std_deg=np.full(3, 0.1), covariance=np.diag([3e-6] * 3 + [1e-6] * 3),
-                    extras={"fingertip_offset_P": O.tolist(), "fingertip_offset_std_m": [1e-3] * 3})
-
-
-def _press(rng, *, noise_m=0.001, bias=BIAS, turn: Rotation | None = None, pivot_D=np.zeros(3), shift=np.zeros(3)):
-    """A press in the Touch's workspace (m, {D}); the device turned by ``turn`` about ``pivot_D`` (a
-    point of {D}) and shifted by ``shift`` (m, {W}) since the calibration."""
-    p = rng.uniform([-0.08, -0.06, -0.035], [0.08, 0.06, 0.035])
-    rp = Rotation.from_rotvec(rng.normal(0, 0.4, 3))
-    x_D = p + rp.apply(O)
-    if turn is not None:   # the device turned about c: a point x of {D} is now at c + turn(x − c)
-        x_D = pivot_D + turn.apply(x_D - pivot_D)
-    f = R.apply(x_D) + T + shift + bias + rng.normal(0, noise_m, 3)
-    return Press(hmd_position=HEAD, fingertip_position=f, pen_position=p, pen_orientation=rp)
 
 
 def test_exact_presses_are_near_zero_and_never_alarm():
     rng = np.random.default_rng(3)
-    w = DriftWatch(_cal())
+    w = DriftWatch(calibration())
     for _ in range(60):
-        r = w.check(_press(rng, noise_m=0.0, bias=np.zeros(3)))
+        r = w.check(check_press(rng, noise_m=0.0, bias=np.zeros(3)))
         assert r.d2 < 1e-9 and r.residual_m < 1e-9 and not r.gated
     st = w.status_json()
     assert not w.alarm and st["checks"] == 60 and st["guidance"] == "" and st["glr"] < 1e-6
@@ -48,8 +24,8 @@ def test_a_tracker_bias_and_jitter_give_a_calibrated_d2_and_no_alarm_in_300_pres
     # 1 mm white per axis under the model's 1.7-1.9 mm, a 7 mm bias within its 6 mm per axis prior:
     # innovations no larger than χ²₃'s (mean 3), and neither statistic climbs
     rng = np.random.default_rng(4)
-    w = DriftWatch(_cal())
-    d2 = [w.check(_press(rng)).d2 for _ in range(300)]
+    w = DriftWatch(calibration())
+    d2 = [w.check(check_press(rng)).d2 for _ in range(300)]
     assert not w.alarm, w.status_json()
     assert 0.5 < np.mean(d2) < 3.5 and w.gated <= 3, (np.mean(d2), w.gated)
     assert w.glr < 25 and w.cusum < 0.7, w.status_json()
@@ -57,12 +33,12 @@ def test_a_tracker_bias_and_jitter_give_a_calibrated_d2_and_no_alarm_in_300_pres
 
 def test_a_3_cm_move_is_flagged_within_four_presses_and_stays_flagged():
     rng = np.random.default_rng(5)
-    w = DriftWatch(_cal())
+    w = DriftWatch(calibration())
     for _ in range(30):
-        w.check(_press(rng))
+        w.check(check_press(rng))
     assert not w.alarm, w.status_json()
     for n in range(1, 11):
-        if w.check(_press(rng, shift=np.array([0.0, 0.03, 0.0]))).alarm:
+        if w.check(check_press(rng, shift=np.array([0.0, 0.03, 0.0]))).alarm:
             break
     st = w.status_json()
     assert w.alarm and n <= 4, (n, st)
@@ -70,7 +46,7 @@ def test_a_3_cm_move_is_flagged_within_four_presses_and_stays_flagged():
     assert st["change_at_check"] == 31 and 20 < st["move"]["translation_mm"] < 40, st
     assert w.alarm_change_at == 31      # the change point the alarm named (check_refine cuts there)
     for _ in range(5):
-        w.check(_press(rng))
+        w.check(check_press(rng))
     assert w.alarm and w.alarm_change_at == 31   # kept as named at the alarm, whatever the statistic does after
 
 
@@ -80,12 +56,12 @@ def test_a_2_degree_turn_about_the_base_is_flagged_and_measured():
     rng = np.random.default_rng(6)
     base = np.array([0.0, -0.13, -0.157])
     turn = Rotation.from_rotvec(np.radians(2.0) * np.array([0.0, 1.0, 0.0]))   # about the vertical of {D}
-    w = DriftWatch(_cal())
+    w = DriftWatch(calibration())
     for _ in range(30):
-        w.check(_press(rng))
+        w.check(check_press(rng))
     assert not w.alarm, w.status_json()
     for n in range(1, 21):
-        if w.check(_press(rng, turn=turn, pivot_D=base)).alarm:
+        if w.check(check_press(rng, turn=turn, pivot_D=base)).alarm:
             break
     st = w.status_json()
     assert w.alarm and n <= 10, (n, st)
@@ -98,20 +74,20 @@ def test_one_gross_glitch_alone_does_not_alarm_even_as_the_first_check_press():
     # disagree with it, not with the calibration: it is taken out again
     rng = np.random.default_rng(7)
     for at, size in ((20, 0.05), (0, 0.025)):
-        w = DriftWatch(_cal())
+        w = DriftWatch(calibration())
         for i in range(40):
-            w.check(_press(rng, shift=np.array([size, 0.0, 0.0]) if i == at else np.zeros(3)))
+            w.check(check_press(rng, shift=np.array([size, 0.0, 0.0]) if i == at else np.zeros(3)))
         assert not w.alarm, (at, w.status_json())
         assert (w.gated if at else w.screened) >= 1, w.status_json()
 
 
 def test_tracking_gone_bad_is_flagged_as_such():
     rng = np.random.default_rng(8)
-    w = DriftWatch(_cal())
+    w = DriftWatch(calibration())
     for _ in range(20):
-        w.check(_press(rng))
+        w.check(check_press(rng))
     for n in range(1, 21):
-        if w.check(_press(rng, noise_m=0.02)).alarm:
+        if w.check(check_press(rng, noise_m=0.02)).alarm:
             break
     st = w.status_json()
     assert w.alarm and n <= 10, (n, st)

@@ -173,3 +173,28 @@ def test_package_data_is_found_with_importlib_resources_not_file_paths():
         if n:
             uses[rel] = n
     assert uses == FILE_PATHS_ALLOWED
+
+
+def _imported_modules(path: Path) -> set[str]:
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.add(node.module)
+    return out
+
+
+def test_no_test_module_imports_another_and_shared_helpers_live_in_support():
+    """A test module is what pytest runs, never a library: what two tests share lives in
+    ``tests/support/`` (one place to find it, and a test file can move room without breaking
+    another)."""
+    tests = ROOT / "tests"
+    offenders = []
+    for path in sorted(tests.rglob("*.py")):
+        for mod in _imported_modules(path):
+            last = mod.split(".")[-1]
+            if last.startswith("test_") or mod.startswith("tests.test_"):
+                offenders.append(f"{path.relative_to(ROOT)} imports {mod}")
+    assert not offenders, "\n".join(offenders)
+    assert (tests / "conftest.py").is_file() and (tests / "support" / "__init__.py").is_file()
