@@ -157,8 +157,8 @@ def run_benchmark(trials=100, quiet=50, max_after=30, bump_mm=10.0, bump_deg=2.0
                 folded_bump[label].append(sum(1 for c, _ in refiner.folded if c > quiet))
             else:
                 after_bump[label].append(sum(1 for c, _ in refiner.folded if c > quiet))
-                cp = watch.alarm_change_at
-                after_cp[label].append(0 if cp is None else sum(1 for c, _ in refiner.folded if c >= cp))
+                cut, cp = watch.alarm_change_from, watch.alarm_change_at
+                after_cp[label].append(0 if cut is None else sum(1 for c, _ in refiner.folded if c >= cut))
                 if cp is not None:
                     cp_err[label].append(cp - (quiet + 1))
             detect[label].append(n)
@@ -219,7 +219,7 @@ def format_table(res: dict) -> str:
                      + (f"; the missed ones moved them {b['missed_moved_mm']} mm (median per bump)" if b['missed_moved_mm'] else "")
                      + f"; its check presses folded into the refined pose before the alarm: max {b['bump_presses_folded_in']['max']}, "
                        f"in {b['bump_presses_folded_in']['trials_with_any']} trials; after the alarm still folded: "
-                       f"past its change point max {b['folded_after_alarm']['past_change_point_max']}, past the bump max "
+                       f"past where it cut (the change point's earliest plausible value) max {b['folded_after_alarm']['past_change_point_max']}, past the bump max "
                        f"{b['folded_after_alarm']['past_bump_max']} (in {b['folded_after_alarm']['past_bump_trials_with_any']} "
                        f"trials); change point − bump's first press min/max {b['change_point_minus_bump_min_max']}")
     if res.get("refined"):

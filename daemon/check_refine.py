@@ -23,9 +23,11 @@ What makes that sound, and keeps a move from being learnt instead of flagged:
   nothing more is folded in: the device moved or the tracking went bad, and the guidance is to
   recalibrate. A move the watch needs more than ``confirm`` presses to see (a 2° knock about the
   base: 9 at the median) has had some of its presses confirmed and folded in by then; so when the
-  alarm names its change point (``DriftWatch.alarm_change_at``, a rigid move: ``moved`` or
-  ``jump``), every folded press from that check on is taken out and the pose estimated again from
-  the presses before it: the pose published at the alarm rests only on presses from before the move.
+  alarm is a rigid move (``moved`` or ``jump``), every folded press from the earliest check the
+  move may have come before (``DriftWatch.alarm_change_from``: the change point's likelihood-ratio
+  set, not only its most likely value, which can land a few presses late) is taken out, and the
+  pose estimated again from the presses before it: the pose published at the alarm rests only on
+  presses from before the move.
 
 At most ``max_checks`` check presses are kept (the newest), so one refit stays a few ms.
 """
@@ -70,7 +72,7 @@ class CheckRefiner:
         capture). Returns the refined estimate when the folded set changed and the refit succeeded."""
         if watch.alarm:
             self._pending.clear()
-            cut = watch.alarm_change_at
+            cut = watch.alarm_change_from
             if cut is None or all(k < cut for k, _ in self.folded):
                 return None
             self.folded = [(k, p) for k, p in self.folded if k < cut]

@@ -44,6 +44,7 @@ from hapticalign.daemon.drift_model import ResidualModel, TrackerError
 from hapticalign.stylus import FINGERTIP_OFFSET_PRIOR_STD_M, NOMINAL_FINGERTIP_OFFSET_P
 
 DEFAULT_H = 40.0          # Λ: χ²₆ exceeds it with probability 5.4e-7 (for one τ)
+CHANGE_SET_MARGIN = float(chi2.ppf(0.95, 1))   # 3.84: the change point's likelihood-ratio set
 DEFAULT_GATE = 16.27      # d²: χ²₃ at 99.9 %
 DEFAULT_RUN = 3
 DEFAULT_RUN_TRACKING = 5
@@ -118,6 +119,9 @@ class DriftWatch:
         self.alarm = False
         self.alarm_at: int | None = None
         self.alarm_change_at: int | None = None   # the change point the alarm names (moved / jump), else None
+        # the earliest check the move may have come before, as far as the presses can tell (below)
+        self.change_from: int | None = None
+        self.alarm_change_from: int | None = None
         self.reason: str | None = None
         self.last: CheckResult | None = None
 
@@ -214,6 +218,7 @@ class DriftWatch:
         # a rigid move names the check press it came before (kept as it was at the alarm, while
         # ``change_at`` goes on following the likelihood ratio); a noise or tracking alarm names none
         self.alarm_change_at = self.change_at if reason in ("moved", "jump") else None
+        self.alarm_change_from = self.change_from if reason in ("moved", "jump") else None
 
     def _drop(self, i: int) -> None:
         for lst in (self._r, self._a, self._rel, self._w, self._n, self._lam):
@@ -245,7 +250,7 @@ class DriftWatch:
         last = m - self.min_after
         first = max(0, m - self.window)
         if last < first:
-            self.glr, self.change_at, self.move = 0.0, None, None
+            self.glr, self.change_at, self.change_from, self.move = 0.0, None, None, None
             return
         a, _, kinv, g = self._factor()
         j = a[:, :, 3:9]                                        # (m, 3, 6)
@@ -256,16 +261,23 @@ class DriftWatch:
         s_suf = np.cumsum(s_i[::-1], axis=0)[::-1]
         z_suf = np.cumsum(np.cumsum(z[::-1, ::-1], axis=0), axis=1)[::-1, ::-1]
         best, best_tau, best_x = 0.0, None, None
+        lams = []
         for tau in range(first, last + 1):
             f, s = z_suf[tau, tau], s_suf[tau]
             vals, vecs = np.linalg.eigh(f)
             keep = vals > vals.max() * 1e-9
             x = vecs[:, keep] @ ((vecs[:, keep].T @ s) / vals[keep])
             lam = float(s @ x)
+            lams.append(lam)
             if lam > best:
                 best, best_tau, best_x = lam, tau, x
         self.glr = best
         self.change_at = None if best_tau is None else self._n[best_tau]
+        # The most likely change point is an estimate: on a 2° knock it lands up to 5 presses after
+        # the move. The likelihood-ratio set for it (Hinkley 1970) holds every τ whose Λ is within
+        # χ²₁(95 %) = 3.84 of the largest; its earliest member is where the move may have begun.
+        within = [first + i for i, lam in enumerate(lams) if lam >= best - CHANGE_SET_MARGIN]
+        self.change_from = None if best_tau is None else self._n[min(within)]
         self.move = None if best_x is None else {"rotation_deg": round(float(np.degrees(np.linalg.norm(best_x[:3]))), 3),
                                                  "translation_mm": round(float(np.linalg.norm(best_x[3:]) * 1e3), 2)}
 
@@ -291,7 +303,7 @@ class DriftWatch:
         if rest <= chi2.ppf(0.999, 3 * self.run - 6):
             self.move = {"rotation_deg": round(float(np.degrees(np.linalg.norm(x[:3]))), 3),
                          "translation_mm": round(float(np.linalg.norm(x[3:]) * 1e3), 2)}
-            self.change_at = self.checks - self.run + 1
+            self.change_at = self.change_from = self.checks - self.run + 1
             self._raise("jump")
             return
         self._run_tracking_check()

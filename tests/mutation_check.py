@@ -158,7 +158,7 @@ M = {
  "refine_after_alarm_guard_deleted": m([(REFINE,
     "        if watch.alarm:\n"
     "            self._pending.clear()\n"
-    "            cut = watch.alarm_change_at\n"
+    "            cut = watch.alarm_change_from\n"
     "            if cut is None or all(k < cut for k, _ in self.folded):\n"
     "                return None\n"
     "            self.folded = [(k, p) for k, p in self.folded if k < cut]\n"

@@ -138,12 +138,15 @@ def test_a_move_past_the_gate_leaves_none_of_its_presses_in_the_pose_published_a
 
     refit = refiner.observe(watch.checks, p, r, watch)     # the alarm press
     assert refit is not None, "the pose is not estimated again at the alarm"
-    assert all(k < watch.alarm_change_at for k, _ in refiner.folded), ([k for k, _ in refiner.folded], watch.alarm_change_at)
+    cut = watch.alarm_change_from
+    assert cut is not None and cut <= watch.alarm_change_at
+    assert all(k < cut for k, _ in refiner.folded), ([k for k, _ in refiner.folded], cut)
     # the pose published at the alarm was fitted on the session's presses and quiet check presses
-    # only, and every quiet one folded before the alarm stays (unless the change point is named early)
+    # only, and every quiet one folded before the alarm stays, unless it lies in the change point's
+    # likelihood-ratio set (the move may have come before it)
     last = fed[-1]
     assert all(any(q is x for x in session + quiet) for q in last) and not any(any(q is m for m in moved) for q in last)
-    assert [p for _, p in refiner.folded] == [p for k, p in kept_quiet if k < watch.alarm_change_at]
+    assert [p for _, p in refiner.folded] == [p for k, p in kept_quiet if k < cut]
     assert last[:len(session)] == session and len(last) == len(session) + refiner.n
     # and it explains them: 1 mm of white noise per axis (a 7 mm bias shared by all, absorbed), no more
     res, _ = press_residuals_mm(refit.pose.translation, refit.pose.rotation.as_matrix(), [q.to_json() for q in last])

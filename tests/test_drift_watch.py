@@ -44,7 +44,9 @@ def test_a_3_cm_move_is_flagged_within_four_presses_and_stays_flagged():
     assert w.alarm and n <= 4, (n, st)
     assert w.alarm_at == 30 + n and "device moved or tracking degraded" in st["guidance"]
     assert st["change_at_check"] == 31 and 20 < st["move"]["translation_mm"] < 40, st
-    assert w.alarm_change_at == 31      # the change point the alarm named (check_refine cuts there)
+    assert w.alarm_change_at == 31      # the change point the alarm named
+    # where check_refine cuts: the earliest the move may have come before, never after the named one
+    assert w.alarm_change_from is not None and 20 < w.alarm_change_from <= 31
     for _ in range(5):
         w.check(check_press(rng))
     assert w.alarm and w.alarm_change_at == 31   # kept as named at the alarm, whatever the statistic does after
