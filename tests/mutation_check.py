@@ -167,6 +167,10 @@ M = {
  "refine_keeps_the_moves_presses_at_the_alarm": m([(REFINE,
     "            self.folded = [(k, p) for k, p in self.folded if k < cut]\n            return self._refit()\n",
     "            return None\n")], DRIFT_TESTS + " tests/test_lifecycle_refine.py"),
+ # the cut at the most likely change point instead of the earliest plausible one: a late-named
+ # change point leaves moved presses in the pose
+ "refine_cuts_at_the_most_likely_change_point": m([(REFINE, "cut = watch.alarm_change_from", "cut = watch.alarm_change_at")],
+    DRIFT_TESTS),
  "drift_d2_halved": m([(DRIFT, "d2 = float(e @ np.linalg.solve(v, e))", "d2 = 0.5 * float(e @ np.linalg.solve(v, e))")], DRIFT_TESTS),
  "drift_change_statistic_halved": m([(DRIFT, "lam = float(s @ x)", "lam = 0.5 * float(s @ x)")], DRIFT_TESTS),
  "drift_threshold_tenfold": m([(DRIFT, "DEFAULT_H = 40.0 ", "DEFAULT_H = 400.0 ")], DRIFT_TESTS),

@@ -99,7 +99,10 @@ BASE_PIVOT_D = np.array([0.0, -0.13, -0.157])   # test_drift_watch's: the Touch'
 
 
 @pytest.mark.parametrize("move", ["2 deg about the base", "5 mm"])
-@pytest.mark.parametrize("seed", range(4))
+# seed 29: the 2° turn's most likely change point lands one press after the move (check 22, the
+# move before 21), so a cut there would keep a moved press; the cut at the earliest plausible one
+# does not
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 29])
 def test_a_move_past_the_gate_leaves_none_of_its_presses_in_the_pose_published_at_the_alarm(move, seed):
     """A rigid move small enough to pass the gate press by press (a 2° turn about the base moves the
     fingertips 5-10 mm; or 5 mm straight) needs more than ``confirm`` (4) presses to be seen, so some
