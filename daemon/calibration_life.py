@@ -19,12 +19,30 @@ World binding: a calibration belongs to the ``world_id`` the HMD samples carried
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 from hapticalign.core import Estimate
 from hapticalign.daemon import calibration_store as store
+from hapticalign.daemon.payloads import StylusProjector
 
 WORLD_STATES = ("none", "valid", "unbound", "unconfirmed", "stale")
+
+
+@dataclass(frozen=True)
+class CurrentCalibration:
+    """The calibration the daemon holds as current, as one value: replaced whole, never changed in
+    place, so a reader on another thread (the stylus projection on the reader's, a query on zenoh's)
+    sees one consistent state without the lock.
+
+    ``estimate``: the last final Estimate (a session's, restored or refined), None before any or
+    after a reset; ``message``: the last base_pose message that may be given out (a session's interim
+    ones too), None while the calibration's world does not allow it; ``projector``: the stylus
+    projection through ``estimate``, None while it may not be used."""
+
+    estimate: Estimate | None = None
+    message: dict | None = None
+    projector: StylusProjector | None = None
 
 
 class CalibrationLife:

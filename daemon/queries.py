@@ -19,7 +19,7 @@ class QueryMixin:
 
     def _on_query_base_pose(self, query) -> None:
         try:
-            msg = self.last_base_pose
+            msg = self.current.message
             refusal = self._life_query_refusal()
             if refusal is not None:
                 self._reply_err(query, refusal)

@@ -27,6 +27,7 @@ import zenoh
 
 from hapticalign.core import StylusState
 from hapticalign.daemon import device_health, payloads
+from hapticalign.daemon.calibration_life import CurrentCalibration
 from hapticalign.daemon.config import DaemonConfig
 from hapticalign.daemon.foxglove_live import LiveView
 from hapticalign.daemon.heap import HeapTrimmer
@@ -106,9 +107,7 @@ class Daemon(LifecycleMixin, XrInputMixin, QueryMixin, StatusMixin, SessionOutpu
         # Stamped on every turn of the worker loop (at most ~WORKER_IDLE_S apart): the systemd watchdog's pulse.
         self.heartbeat_ns: int = time.monotonic_ns()
 
-        self.calibration = None                       # last final Estimate: drives <prefix>/stylus
-        self._stylus_projector: payloads.StylusProjector | None = None
-        self.last_base_pose: dict | None = None       # last published base_pose message
+        self.current = CurrentCalibration()   # replaced only by _set_current
         self._device = {"connected": False, "url": cfg.device.url, "reason": "not started"}
         self._device_stats: tuple[int, dict] = (-(10**18), {})
         self._next_stylus_pub = 0
@@ -175,6 +174,7 @@ class Daemon(LifecycleMixin, XrInputMixin, QueryMixin, StatusMixin, SessionOutpu
         for name in ("base_pose", "status", "stylus"):
             self._pubs[name] = zs.declare_publisher(f"{p}/{name}", encoding=payloads.JSON_ENCODING)
         self.memo = self.speculator.memo = EstimateMemo(self._estimator.estimate)
+        self._session_est = self._estimator
         self._life_start()   # before the queryables: the first status already says what was restored
         self._decls += [
             zs.declare_subscriber(f"{p}/xr/hmd", self._on_hmd),
@@ -273,7 +273,7 @@ class Daemon(LifecycleMixin, XrInputMixin, QueryMixin, StatusMixin, SessionOutpu
         if t - self._last_stylus_rec >= 1e9 / STYLUS_POSE_RECORD_HZ:
             self._last_stylus_rec = t
             self._record_pose("/pose/stylus", LazyPose(s, state_quat), "device", "stylus", t)
-        proj = self._stylus_projector
+        proj = self.current.projector
         if proj is not None and t >= self._next_stylus_pub:
             # Due times on a fixed grid: the average rate is the configured one whatever the device rate.
             period = int(1e9 / self.cfg.publish.stylus_rate_hz)

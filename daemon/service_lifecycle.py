@@ -20,17 +20,13 @@ import numpy as np
 from hapticalign.core import Estimate, press_from_json
 from hapticalign.errors import InputError
 from hapticalign.daemon import grip_profile, payloads
-from hapticalign.daemon.calibration_life import CalibrationLife
+from hapticalign.daemon.calibration_life import CalibrationLife, CurrentCalibration
 from hapticalign.daemon.check_refine import CheckRefiner
 from hapticalign.daemon.drift_watch import DriftWatch
 from hapticalign.daemon.payloads import JSON_ENCODING
-from hapticalign.models.estimators.deterministic import DeterministicEstimator
 from hapticalign.recording.metadata import session_metadata
 
 log = logging.getLogger("hapticalign.daemon")
-# what a session sets on its estimator (_life_start_session): geometric's offset prior, deterministic's grip
-_GRIP_ATTRS = ("T_F_P", "offset_P", "grip_var", "offset_var")
-_SESSION_ATTRS = ("o_prior", "o_std") + _GRIP_ATTRS
 
 
 def state_dir(cfg) -> Path:
@@ -53,6 +49,23 @@ def check_recording_path(recording_dir, station: str, calibration_session_id: st
     return Path(recording_dir) / "checks" / f"{station}-{calibration_session_id}-check-{stamp}.mcap"
 
 
+def session_estimator(estimator, grip: dict | None):
+    """``estimator`` as a session of the user whose grip profile is ``grip`` runs it: the profile
+    is ``geometric``'s offset prior, or ``deterministic``'s grip (offset and rotation R_F_P, once the
+    profile has a rotation); without one, or for the network, the estimator as configured. A new
+    estimator where the profile changes it; ``estimator`` itself never changes."""
+    have = bool(grip and grip.get("n_sessions"))
+    if hasattr(estimator, "T_F_P"):   # deterministic: a fixed grip, and how well it is known (its σ)
+        if have and grip.get("rotation_F_P") is not None:
+            return estimator.with_grip(offset_P=grip["mean_m"], rotation_F_P=grip["rotation_F_P"],
+                                       grip_rotation_std_deg=float(max(grip["prior_rotation_std_deg"])),
+                                       offset_std_m=grip["prior_std_m"])
+        return estimator
+    if hasattr(estimator, "o_prior") and have:
+        return estimator.with_offset_prior(np.array(grip["mean_m"]), np.array(grip["prior_std_m"]))
+    return estimator
+
+
 class LifecycleMixin:
     def _life_init(self) -> None:
         self.life = CalibrationLife(state_dir(self.cfg), self.cfg.station)
@@ -67,7 +80,7 @@ class LifecycleMixin:
         self._hmd_without_world = False      # an HMD sample came without a world_id: this headset never confirms one
         self.user: str | None = self.cfg.session.user or None
         self._session_user: str | None = None
-        self._default_prior = None        # the estimator's own offset prior (or fixed grip), while a profile's is in use
+        self._session_est = self._estimator   # the estimator built for the session (its user's prior), until one starts the daemon's own
         self._session_prior = None        # (mean, σ) of the offset prior of this session (m, {P})
         self.grip: dict | None = None     # the session user's grip profile, as loaded at start
 
@@ -83,10 +96,9 @@ class LifecycleMixin:
         log.info("stored calibration restored: session %s, %.0f s old, world %s", self.life.record.get("session_id"),
                  self.life.age_s(self._unix(self._now())) or 0.0, self.life.bound_world_id)
         with self._lock:
-            self.calibration = est
             self.drift = DriftWatch(self.life.reference(), tracker=self._tracker)   # the session's own pose
         self.refiner = self._restored_refiner()
-        self._life_apply()
+        self._life_apply(est)
 
     def _restored_refiner(self) -> CheckRefiner | None:
         """Refinement goes on after a restart: the stored session presses and the check presses
@@ -109,7 +121,7 @@ class LifecycleMixin:
             log.warning("stored calibration: its presses cannot be read back (%s); it is watched, not refined", exc)
             return None
         self._carried_checks = carried
-        return CheckRefiner(base + [p for _, p in carried], self._estimator_with({"o_prior": mean, "o_std": std}),
+        return CheckRefiner(base + [p for _, p in carried], est.with_offset_prior(mean, std).estimate,
                             confirm=self.cfg.drift.confirm_checks)
 
     def _life_message(self, est: Estimate) -> dict:
@@ -122,17 +134,20 @@ class LifecycleMixin:
         msg.update(self.life.message_fields(self._unix(now)))
         return msg
 
-    def _life_apply(self) -> None:
-        """Publish the current calibration as it now stands: usable (projector on, queryable
-        answers) or not (a stale one withdrawn with ``stale: true``; an unconfirmed one held)."""
-        est = self.calibration
+    def _set_current(self, value: CurrentCalibration) -> None:
+        """The one place the current calibration is replaced."""
+        with self._lock:
+            self.current = value
+
+    def _life_apply(self, est: Estimate | None) -> None:
+        """Publish calibration ``est`` as it now stands: usable (projector on, queryable answers)
+        or not (a stale one withdrawn with ``stale: true``; an unconfirmed one held)."""
         if est is None:
             return
         usable = self.life.usable()
         msg = self._life_message(est)
-        with self._lock:
-            self._stylus_projector = payloads.StylusProjector(est.pose, self.cfg.xr.world_convention) if usable else None
-            self.last_base_pose = msg if usable else None
+        self._set_current(CurrentCalibration(est, msg, payloads.StylusProjector(est.pose, self.cfg.xr.world_convention))
+                          if usable else CurrentCalibration(est))
         if usable or self.life.world_state() == "stale":
             self._pubs["base_pose"].put(payloads.encode(msg))
             self._record("/base_pose", msg, msg["t_ns"])
@@ -145,7 +160,7 @@ class LifecycleMixin:
         pose goes out first, ``_life_store`` writes it after."""
         now = self._now()
         presses = list(self.core.session.presses)
-        est_now = self._estimator
+        est_now = self._session_est
         self.life.finished(
             est, station=self.cfg.station, session_id=msg.get("session_id", ""),
             mcap_path=(self.recording.status() or {}).get("path"), world_convention=self.cfg.xr.world_convention,
@@ -155,32 +170,10 @@ class LifecycleMixin:
         self.drift = DriftWatch(est, tracker=self._tracker)
         self._checks.clear()
         self._carried_checks = []
-        self.refiner = (CheckRefiner(presses, self._session_estimator(), confirm=self.cfg.drift.confirm_checks)
+        self.refiner = (CheckRefiner(presses, self._session_est.estimate, confirm=self.cfg.drift.confirm_checks)
                         if self.cfg.drift.refine else None)
         self._final_to_store = (est, msg.get("session_id", ""), presses)
         msg.update(self.life.message_fields(self._unix(now)))
-
-    def _session_estimator(self):
-        """The estimator as this session ran it: its offset prior or fixed grip (the user's profile)
-        kept, so a refit by check presses uses them even after another user's session started."""
-        est = self._estimator
-        return self._estimator_with({k: getattr(est, k) for k in _SESSION_ATTRS if hasattr(est, k)})
-
-    def _estimator_with(self, settings: dict):
-        """``estimate(presses)`` by the daemon's estimator with ``settings`` (attribute → value) in
-        force for that call only; whatever it had before is put back."""
-        est = self._estimator
-
-        def estimate(presses):
-            now = {k: getattr(est, k) for k in settings}
-            for k, v in settings.items():
-                setattr(est, k, v)
-            try:
-                return est.estimate(presses)
-            finally:
-                for k, v in now.items():
-                    setattr(est, k, v)
-        return estimate
 
     def _life_store(self) -> None:
         """After the final pose was put: the calibration file (temp, fsync, rename) and the grip profile."""
@@ -213,28 +206,10 @@ class LifecycleMixin:
                 self.grip = grip_profile.load(self.life.state_dir, self._session_user)
             except ValueError as exc:
                 self._status_note(f"grip profile: {exc}")
-        have = bool(self.grip and self.grip.get("n_sessions"))
-        est = self._estimator
-        if hasattr(est, "T_F_P"):   # deterministic: a fixed grip, and how well it is known (its σ)
-            if self._default_prior is None:
-                self._default_prior = {k: getattr(est, k) for k in _GRIP_ATTRS if hasattr(est, k)}
-            for k, v in self._default_prior.items():
-                setattr(est, k, v)
-            if have and self.grip.get("rotation_F_P") is not None:
-                grip = DeterministicEstimator(offset_P=self.grip["mean_m"], rotation_F_P=self.grip["rotation_F_P"],
-                                              grip_rotation_std_deg=float(max(self.grip["prior_rotation_std_deg"])),
-                                              offset_std_m=self.grip["prior_std_m"])
-                for k in self._default_prior:
-                    setattr(est, k, getattr(grip, k))
-            return
-        if not hasattr(est, "o_prior"):
-            return   # the network: neither
-        if self._default_prior is None:
-            self._default_prior = (est.o_prior, est.o_std)
-        est.o_prior, est.o_std = self._default_prior
-        if have:
-            est.o_prior, est.o_std = np.array(self.grip["mean_m"]), np.array(self.grip["prior_std_m"])
-        self._session_prior = (est.o_prior, est.o_std)
+        self._session_est = session_estimator(self._estimator, self.grip)
+        self._session_prior = (self._session_est.o_prior, self._session_est.o_std) if hasattr(self._session_est, "o_prior") else None
+        if self.memo is not None:
+            self.memo.use(self._session_est.estimate)
 
     def _life_grip_update(self, est: Estimate, session_id: str, presses: list) -> None:
         """Add a final geometric estimate's own evidence on the offset to its user's profile, and
@@ -269,7 +244,7 @@ class LifecycleMixin:
             log.info("calibration %s in world %r", "usable" if self.life.usable() else state, world_id)
             if state == "stale":
                 self._status_note(self.life.guidance())
-            self._life_apply()
+            self._life_apply(self.current.estimate)
 
     # ------------------------------------------------------------------ check presses
     def _button1_checks(self) -> bool:
@@ -365,10 +340,8 @@ class LifecycleMixin:
         folded = self._carried_checks + [(after + k, p) for k, p in self.refiner.folded]
         self.life.refined(est, reference=ref, check_presses=folded,
                           n_presses=len(self.refiner.session) + self.refiner.n, unix_time_ns=self._unix(self._now()))
-        with self._lock:
-            self.calibration = est
         log.info("pose refined by %d check presses", self.refiner.n)
-        self._life_apply()
+        self._life_apply(est)
         try:
             self.life.save()
         except (OSError, ValueError) as exc:
@@ -386,7 +359,7 @@ class LifecycleMixin:
 
     def _life_query_refusal(self) -> dict | None:
         """Why the base_pose queryable has no current pose to give, when a calibration exists."""
-        if self.calibration is None or self.life.usable():
+        if self.current.estimate is None or self.life.usable():
             return None
         return {"error": self.life.guidance(), "stale": self.life.world_state() == "stale",
                 "world": self.life.world_state(), "station": self.cfg.station}

@@ -12,12 +12,14 @@ lifecycle. A mixin of ``service.Daemon``, run on the worker thread.
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from hapticalign.core import Estimate, Pose
 from hapticalign.daemon import payloads
+from hapticalign.daemon.calibration_life import CurrentCalibration
 from hapticalign.daemon.station import Captured, CommandDone, Note, Published, Reset, SessionEnded, SessionOpened
 from hapticalign.recording.foxglove_scene import MARKERS_TOPIC, press_markers
 from hapticalign.recording.metadata import session_metadata
@@ -48,10 +50,7 @@ class SessionOutputsMixin:
             elif isinstance(o, Note):
                 self._status_note(o.text)
             elif isinstance(o, Reset):
-                with self._lock:
-                    self.calibration = None
-                    self._stylus_projector = None
-                    self.last_base_pose = None
+                self._set_current(CurrentCalibration())
                 self._life_reset()
         if outputs:
             self._status_dirty.set()
@@ -88,10 +87,9 @@ class SessionOutputsMixin:
                 msg["timing"] = timing
             if final:
                 self._life_final(est, msg)
-            self.last_base_pose = msg
-            if final:
-                self.calibration = est
-                self._stylus_projector = payloads.StylusProjector(est.pose, self.cfg.xr.world_convention)
+                self._set_current(CurrentCalibration(est, msg, payloads.StylusProjector(est.pose, self.cfg.xr.world_convention)))
+            else:
+                self._set_current(replace(self.current, message=msg))
         self._pubs["base_pose"].put(payloads.encode(msg))
         if final:
             self._life_store()

@@ -50,6 +50,10 @@ class EstimateMemo:
         self.last_started_ns = 0
         self.last_hit = False
 
+    def use(self, estimate_fn: Callable[[list], Estimate]) -> None:
+        """Estimate with ``estimate_fn`` from now on: the estimator built for the session that starts."""
+        self._fn = estimate_fn
+
     def precompute(self, presses: Sequence[Press]) -> None:
         presses = list(presses)
         started = time.monotonic_ns()

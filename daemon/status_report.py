@@ -44,7 +44,7 @@ class StatusMixin:
         with self._lock:
             snap = session.snapshot()
             guidance = self._life_guidance(session.guidance())
-            est = self.last_base_pose
+            est = self.current.message
         return {
             "t_ns": now,
             "unix_time_ns": self._unix(now),
@@ -53,7 +53,7 @@ class StatusMixin:
             "method": self.cfg.session.method,
             "state": snap["state"],
             "session_id": snap["session_id"],
-            "calibrated": self.calibration is not None,
+            "calibrated": self.current.estimate is not None,
             "device": self._device_status(now),
             "streams": {"hmd": self.core.hmd.stats(now), "fingertip": self.core.fingertip.stats(now),
                         "stylus": {"received": self.stylus_states, "published": self.stylus_published, "buttons": self.button_events},

@@ -103,16 +103,18 @@ def test_a_deterministic_session_runs_with_the_users_stored_grip(tmp_path):
     d = Daemon(load_config(f, environ={}), estimator=est)
     try:
         d._life_start_session({"user": "ada"})
+        ada = d._session_est
         # T_F_P = (R_F_P, −R_F_P o): 90° about z takes (10, 20, 30) mm to (−20, 10, 30) mm
-        assert np.allclose(est.T_F_P.rotation.as_quat(), [0.0, 0.0, s, s], atol=1e-9)
-        assert np.allclose(est.T_F_P.translation, [0.020, -0.010, -0.030], atol=1e-9)
+        assert np.allclose(ada.T_F_P.rotation.as_quat(), [0.0, 0.0, s, s], atol=1e-9)
+        assert np.allclose(ada.T_F_P.translation, [0.020, -0.010, -0.030], atol=1e-9)
         # and its σ is the profile's prior, not the nominal grip's 12°: one session of 2° with τ_R = 3°
         # between sessions is a profile of √(2² + 3²) = 3.606°, a prior of √(3.606² + 3²) = 4.690° for the
         # next session; the offset likewise: 3 mm, τ = 1.5 mm: √(3² + 1.5² + 1.5²) = 3.674 mm
-        assert np.degrees(np.sqrt(est.grip_var)) == pytest.approx(np.sqrt(2.0**2 + 3.0**2 + 3.0**2), rel=1e-6)
-        assert np.allclose(np.sqrt(est.offset_var), np.sqrt(3.0**2 + 1.5**2 + 1.5**2) * 1e-3)
+        assert np.degrees(np.sqrt(ada.grip_var)) == pytest.approx(np.sqrt(2.0**2 + 3.0**2 + 3.0**2), rel=1e-6)
+        assert np.allclose(np.sqrt(ada.offset_var), np.sqrt(3.0**2 + 1.5**2 + 1.5**2) * 1e-3)
         # a user with no profile: the paper's pen grip again (R_F_P = I, the nominal offset)
         d._life_start_session({"user": "bob"})
-        assert np.allclose(est.T_F_P.rotation.as_quat(), [0, 0, 0, 1]) and np.allclose(est.offset_P, [0.0, 0.014, -0.036])   # 6 mm stylus radius + 8 mm
+        bob = d._session_est
+        assert np.allclose(bob.T_F_P.rotation.as_quat(), [0, 0, 0, 1]) and np.allclose(bob.offset_P, [0.0, 0.014, -0.036])   # 6 mm stylus radius + 8 mm
     finally:
         d.recording.stop()

@@ -26,6 +26,7 @@ The mean's rotation, translation and the extra terms are not refitted: the pose 
 """
 from __future__ import annotations
 
+import copy
 from typing import Sequence
 
 import numpy as np
@@ -68,6 +69,15 @@ class DeterministicEstimator(Estimator):
         self.grip_var = np.radians(float(grip_rotation_std_deg)) ** 2
         self.offset_var = sd.copy() ** 2
         self.tracker = FingertipNoiseModel.named(tracker)
+
+    def with_grip(self, *, offset_P, rotation_F_P, grip_rotation_std_deg: float, offset_std_m) -> "DeterministicEstimator":
+        """This estimator with another grip (a user's grip profile: its offset, R_F_P and their σ),
+        the tracker model kept. A new estimator; this one is unchanged."""
+        grip = DeterministicEstimator(offset_P=offset_P, rotation_F_P=rotation_F_P,
+                                      grip_rotation_std_deg=grip_rotation_std_deg, offset_std_m=offset_std_m)
+        new = copy.copy(self)
+        new.T_F_P, new.offset_P, new.grip_var, new.offset_var = grip.T_F_P, grip.offset_P, grip.grip_var, grip.offset_var
+        return new
 
     def estimate(self, presses: Sequence[Press]) -> Estimate:
         presses = list(presses) if presses is not None else None

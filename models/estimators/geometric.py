@@ -29,6 +29,7 @@ search (``subset_scorer``) and the covariance (``_report``); a calibrated per-us
 """
 from __future__ import annotations
 
+import copy
 from functools import lru_cache
 from math import comb
 from typing import Sequence
@@ -243,6 +244,14 @@ class GeometricEstimator(Estimator):
         taken as clean, shrunk toward the noise model by ``variance_prior_dof``, within 0.1…100
         (below 1 on sessions quieter than modelled, so that their errors of 1 cm still show)."""
         return float(np.clip((self.nu0 + chi_sq) / (self.nu0 + _dof(m)), 0.1, 100.0))
+
+    def with_offset_prior(self, mean_m, std_m) -> "GeometricEstimator":
+        """This estimator with another prior on the fingertip offset in {P} (mean and per-axis σ,
+        m): a user's grip profile, or a stored session's own. A new estimator; this one is unchanged,
+        so one daemon can run sessions of several users side by side with their refits."""
+        new = copy.copy(self)
+        new.o_prior, new.o_std = np.asarray(mean_m, dtype=float), np.asarray(std_m, dtype=float)
+        return new
 
     # -- the estimator ----------------------------------------------------------------------
 
