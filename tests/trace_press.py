@@ -21,6 +21,10 @@ packages). Counted, both threads together:
 - ``re_entries``: moves into a file the thread had already left (a return to it, or a new call);
 - ``calls_back``: the re-entries that were a new call into such a file, not a return.
 
+Each is given for every project file and for ``daemon/`` alone (the shell and the core; moves
+into other parts count as staying in the caller's file), and again with loops counted once: a
+stretch of moves repeated right after itself (a capture converting each of its samples) is one.
+
 The figures depend only on what the code does between the edge and the put, not on its names: the
 script touches the daemon only through ``Daemon(cfg, reader=..., zenoh_conf=...)``, its listener,
 ``start`` and ``stop``.
@@ -124,9 +128,10 @@ class Tracer:
             self._move(ident, self._nearest(frame.f_back), "return", frame.f_back)
         return self.local_trace
 
-    def figures(self, only: str | None = None) -> dict:
+    def figures(self, only: str | None = None, loops: bool = False) -> dict:
         """The counts; with ``only`` (a folder), moves to files outside it are left out (the
-        caller's file stands for them)."""
+        caller's file stands for them); with ``loops``, a stretch of moves repeated right after
+        itself (a loop calling the same helpers for each element) counts once."""
         files: set[str] = set()
         re_entries = calls_back = 0
         per_thread = {}
@@ -137,6 +142,8 @@ class Tracer:
                     if f.startswith(only) and (not kept or kept[-1][1] != f):
                         kept.append((how, f))
                 seq = kept
+            if loops:
+                seq = _without_repeats(seq)
             left: set[str] = set()
             prev = None
             r = c = 0
@@ -154,6 +161,23 @@ class Tracer:
                                  "files": sorted({_rel(f) for _, f in seq})}
         return {"files": len(files), "re_entries": re_entries, "calls_back": calls_back,
                 "file_list": sorted(_rel(f) for f in files), "threads": list(per_thread.values())}
+
+
+def _without_repeats(seq: list) -> list:
+    """``seq`` with every stretch (up to 8 moves) that repeats right after itself kept once."""
+    seq = list(seq)
+    changed = True
+    while changed:
+        changed = False
+        for n in range(1, 9):
+            i = 0
+            while i + 2 * n <= len(seq):
+                if seq[i:i + n] == seq[i + n:i + 2 * n]:
+                    del seq[i + n:i + 2 * n]
+                    changed = True
+                else:
+                    i += 1
+    return seq
 
 
 TRACER = Tracer()
@@ -347,7 +371,10 @@ def run(n_traced: int) -> list[dict]:
                 if not watch.done.wait(5.0):
                     TRACER.armed = False
                     raise SystemExit(f"press {i + 1}: no base_pose put within 5 s")
-                figures.append({"all": TRACER.figures(), "daemon": TRACER.figures(str(ROOT / "hapticalign" / "daemon") + os.sep)})
+                daemon_dir = str(ROOT / "hapticalign" / "daemon") + os.sep
+                figures.append({"all": TRACER.figures(), "daemon": TRACER.figures(daemon_dir),
+                                "all_loops_once": TRACER.figures(loops=True),
+                                "daemon_loops_once": TRACER.figures(daemon_dir, loops=True)})
                 reader.resume()
                 headset.resume()
             time.sleep(0.1)
@@ -378,9 +405,11 @@ def main(argv=None) -> int:
         print(json.dumps(figures, indent=1))
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     for k, f in enumerate(figures):
-        a, d = f["all"], f["daemon"]
-        print(f"press {6 + k}: {a['files']} files, {a['re_entries']} re-entries ({a['calls_back']} calls back); "
-              f"daemon/ alone: {d['files']} files, {d['re_entries']} re-entries ({d['calls_back']} calls back)")
+        print(f"press {6 + k}:")
+        for name, what in (("all", "every project file"), ("daemon", "daemon/ alone"),
+                           ("all_loops_once", "every project file, loops once"), ("daemon_loops_once", "daemon/ alone, loops once")):
+            x = f[name]
+            print(f"  {what}: {x['files']} files, {x['re_entries']} re-entries ({x['calls_back']} calls back)")
     print(f"files of press 6: {', '.join(figures[0]['all']['file_list'])}")
     print(f"({stamp})")
     return 0
