@@ -1,10 +1,10 @@
-"""The daemon's hooks for a calibration that lives on (issue 17): stored and restored, bound to the
-headset's world, watched for drift by check presses, a grip profile per user.
+"""The daemon's keeper of a calibration that lives on (issue 17): stored and restored, bound to
+the headset's world, watched for drift by check presses, a grip profile per user; and the current
+calibration itself (``CurrentCalibration``), which only ``CalibrationKeeper._set_current`` replaces.
 
-A mixin of ``service.Daemon``: its methods run on the daemon's worker thread (``_life_start`` in
-``start()``, before the worker exists) and use the daemon's publishers, lock, recorder and
-capturer; the logic lives in the pure modules ``calibration_store``, ``calibration_life``,
-``drift_watch`` and ``grip_profile``.
+``CalibrationKeeper`` runs on the daemon's worker thread (``restore`` in ``start()``, before the
+worker exists), with the parts it is handed; the logic lives in the pure modules
+``calibration_store``, ``calibration_life``, ``drift_watch``, ``check_refine`` and ``grip_profile``.
 """
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ import os
 import time
 import uuid
 from collections import deque
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +24,6 @@ from hapticalign.daemon import grip_profile, payloads
 from hapticalign.daemon.calibration_life import CalibrationLife, CurrentCalibration
 from hapticalign.daemon.check_refine import CheckRefiner
 from hapticalign.daemon.drift_watch import DriftWatch
-from hapticalign.daemon.payloads import JSON_ENCODING
 from hapticalign.recording.metadata import session_metadata
 
 log = logging.getLogger("hapticalign.daemon")
@@ -66,46 +66,64 @@ def session_estimator(estimator, grip: dict | None):
     return estimator
 
 
-class LifecycleMixin:
-    def _life_init(self) -> None:
-        self.life = CalibrationLife(state_dir(self.cfg), self.cfg.station)
+class CalibrationKeeper:
+    """The current calibration and its life (see the module doc).
+
+    ``life``: the calibration's provenance, world and file (``CalibrationLife``); ``estimator``:
+    the configured one, ``memo`` the EstimateMemo the session estimates through; ``core``: the
+    station core (its capturer judges check presses, its session says what runs); ``recording``,
+    ``publish_base_pose(msg)``, ``clock``, ``notes``: where its outputs go; ``lock``: the lock the
+    session and the current calibration are read under; ``model_sha256``: for the check
+    recordings' metadata."""
+
+    def __init__(self, cfg, *, life: CalibrationLife, estimator, memo, core, recording, publish_base_pose,
+                 clock, notes, lock, model_sha256: str | None):
+        self.cfg, self.life, self.estimator, self.memo, self.core = cfg, life, estimator, memo, core
+        self.recording, self.publish_base_pose, self.clock, self.notes, self._lock = recording, publish_base_pose, clock, notes, lock
+        self.model_sha256 = model_sha256
+        self.current = CurrentCalibration()   # replaced only by _set_current
         self.drift: DriftWatch | None = None
         self.refiner: CheckRefiner | None = None   # the check presses folded into this process's calibration
-        self._tracker = self.cfg.drift.tracker()
+        self.tracker = cfg.drift.tracker()
         self._checks: deque = deque()        # check presses waiting for their samples
         self._check_file: Path | None = None  # the open recording of the check presses in ``_checks``
         self._carried_checks: list = []      # (check number, Press) folded in before a restart, in the refiner's base
         self._final_to_store = None          # (estimate, session id) published, not yet written
         self._world_seen: str | None = None
         self._hmd_without_world = False      # an HMD sample came without a world_id: this headset never confirms one
-        self.user: str | None = self.cfg.session.user or None
+        self.user: str | None = cfg.session.user or None
         self._session_user: str | None = None
-        self._session_est = self._estimator   # the estimator built for the session (its user's prior), until one starts the daemon's own
+        self.session_estimator = estimator   # built for the session that runs (its user's prior); the configured one before any
         self._session_prior = None        # (mean, σ) of the offset prior of this session (m, {P})
         self.grip: dict | None = None     # the session user's grip profile, as loaded at start
 
+    def _set_current(self, value: CurrentCalibration) -> None:
+        """The one place the current calibration is replaced."""
+        with self._lock:
+            self.current = value
+
     # ------------------------------------------------------------------ start: restore
-    def _life_start(self) -> None:
+    def restore(self) -> None:
         """Read the stored calibration; publish it at once unless it waits for its world."""
         est = self.life.restore()
         if self.life.store_warning:
             log.warning("stored calibration: %s", self.life.store_warning)
-            self._status_note(f"stored calibration: {self.life.store_warning}")
+            self.notes.note(f"stored calibration: {self.life.store_warning}")
         if est is None:
             return
         log.info("stored calibration restored: session %s, %.0f s old, world %s", self.life.record.get("session_id"),
-                 self.life.age_s(self._unix(self._now())) or 0.0, self.life.bound_world_id)
+                 self.life.age_s(self.clock.unix(self.clock.now())) or 0.0, self.life.bound_world_id)
         with self._lock:
-            self.drift = DriftWatch(self.life.reference(), tracker=self._tracker)   # the session's own pose
+            self.drift = DriftWatch(self.life.reference(), tracker=self.tracker)   # the session's own pose
         self.refiner = self._restored_refiner()
-        self._life_apply(est)
+        self._apply(est)
 
     def _restored_refiner(self) -> CheckRefiner | None:
         """Refinement goes on after a restart: the stored session presses and the check presses
         already folded in are the new refiner's base, refit with the session's stored offset prior.
         None (the pose is watched, not refined) for a file without them, or not made by ``geometric``."""
         rec = self.life.record or {}
-        est = self._estimator
+        est = self.estimator
         prior = rec.get("offset_prior")
         # geometric only: its session settings are the offset prior, which the file keeps; deterministic's
         # grip and the network's inputs are not, and a refit without them would not be the session's
@@ -124,58 +142,56 @@ class LifecycleMixin:
         return CheckRefiner(base + [p for _, p in carried], est.with_offset_prior(mean, std).estimate,
                             confirm=self.cfg.drift.confirm_checks)
 
-    def _life_message(self, est: Estimate) -> dict:
-        now = self._now()
+    def _message(self, est: Estimate) -> dict:
+        now = self.clock.now()
         rec = self.life.record or {}
         msg = payloads.base_pose_message(
             est, convention=self.cfg.xr.world_convention, station=self.cfg.station,
             session_id=rec.get("session_id", ""), n_presses=int(rec.get("n_presses", 0)), final=True,
-            t_ns=now, unix_time_ns=self._unix(now), model_sha256=rec.get("model_sha256"))
-        msg.update(self.life.message_fields(self._unix(now)))
+            t_ns=now, unix_time_ns=self.clock.unix(now), model_sha256=rec.get("model_sha256"))
+        msg.update(self.life.message_fields(self.clock.unix(now)))
         return msg
 
-    def _set_current(self, value: CurrentCalibration) -> None:
-        """The one place the current calibration is replaced."""
-        with self._lock:
-            self.current = value
-
-    def _life_apply(self, est: Estimate | None) -> None:
+    def _apply(self, est: Estimate | None) -> None:
         """Publish calibration ``est`` as it now stands: usable (projector on, queryable answers)
         or not (a stale one withdrawn with ``stale: true``; an unconfirmed one held)."""
         if est is None:
             return
         usable = self.life.usable()
-        msg = self._life_message(est)
+        msg = self._message(est)
         self._set_current(CurrentCalibration(est, msg, payloads.StylusProjector(est.pose, self.cfg.xr.world_convention))
                           if usable else CurrentCalibration(est))
         if usable or self.life.world_state() == "stale":
-            self._pubs["base_pose"].put(payloads.encode(msg))
-            self._record("/base_pose", msg, msg["t_ns"])
-        self._status_dirty.set()
+            self.publish_base_pose(msg)
+        self.notes.dirty.set()
 
-    # ------------------------------------------------------------------ a new final calibration
-    def _life_final(self, est: Estimate, msg: dict) -> None:
-        """A session's final estimate (in ``_publish_estimate``, before it is put): bind it to the
-        world, restart the drift watch; ``msg`` gets the lifecycle fields. No file I/O here: the
-        pose goes out first, ``_life_store`` writes it after."""
-        now = self._now()
+    # ------------------------------------------------------------------ a session's estimates
+    def published(self, est: Estimate, msg: dict, *, final: bool) -> None:
+        """A session's estimate ``msg`` is about to be put (under the lock): the current message; a
+        final one becomes the calibration, bound to the world, with a new drift watch, and ``msg``
+        gets the lifecycle fields. No file I/O here: the pose goes out first, ``store`` writes it after."""
+        if not final:
+            self._set_current(replace(self.current, message=msg))
+            return
+        now = self.clock.now()
         presses = list(self.core.session.presses)
-        est_now = self._session_est
+        est_now = self.session_estimator
         self.life.finished(
             est, station=self.cfg.station, session_id=msg.get("session_id", ""),
             mcap_path=(self.recording.status() or {}).get("path"), world_convention=self.cfg.xr.world_convention,
-            user=self._session_user, unix_time_ns=self._unix(now), model_sha256=msg.get("model_sha256"),
+            user=self._session_user, unix_time_ns=self.clock.unix(now), model_sha256=msg.get("model_sha256"),
             n_presses=int(msg.get("n_presses", 0)), session_presses=[p.to_json() for p in presses],
             offset_prior={"mean_m": est_now.o_prior, "std_m": est_now.o_std} if hasattr(est_now, "o_prior") else None)
-        self.drift = DriftWatch(est, tracker=self._tracker)
+        self.drift = DriftWatch(est, tracker=self.tracker)
         self._checks.clear()
         self._carried_checks = []
-        self.refiner = (CheckRefiner(presses, self._session_est.estimate, confirm=self.cfg.drift.confirm_checks)
+        self.refiner = (CheckRefiner(presses, self.session_estimator.estimate, confirm=self.cfg.drift.confirm_checks)
                         if self.cfg.drift.refine else None)
         self._final_to_store = (est, msg.get("session_id", ""), presses)
-        msg.update(self.life.message_fields(self._unix(now)))
+        msg.update(self.life.message_fields(self.clock.unix(now)))
+        self._set_current(CurrentCalibration(est, msg, payloads.StylusProjector(est.pose, self.cfg.xr.world_convention)))
 
-    def _life_store(self) -> None:
+    def store(self) -> None:
         """After the final pose was put: the calibration file (temp, fsync, rename) and the grip profile."""
         pending, self._final_to_store = self._final_to_store, None
         if pending is None:
@@ -183,10 +199,12 @@ class LifecycleMixin:
         try:
             self.life.save()
         except (OSError, ValueError) as exc:
-            self._status_note(f"calibration not stored in {self.life.state_dir}: {exc}")
-        self._life_grip_update(*pending)
+            self.notes.note(f"calibration not stored in {self.life.state_dir}: {exc}")
+        self._grip_update(*pending)
 
-    def _life_reset(self) -> None:
+    def forget(self) -> None:
+        """``reset``: nothing current, nothing watched, nothing stored to restore."""
+        self._set_current(CurrentCalibration())
         self.life.forget()
         self.drift = None
         self.refiner = None
@@ -194,24 +212,24 @@ class LifecycleMixin:
         self._checks.clear()
         self._close_check_recording()
 
-    def _life_start_session(self, args: dict | None) -> None:
+    def start_session(self, args: dict | None) -> None:
         """A session starts: its user is the start command's ``user``, else ``session.user``. That
         user's grip profile, when there is one, is ``geometric``'s offset prior for it, or
         ``deterministic``'s grip (offset and rotation R_F_P, once the profile has a rotation)."""
-        self._life_process_checks(force=True)   # judged and their file closed before the session's opens
+        self.process_checks(force=True)   # judged and their file closed before the session's opens
         self._session_user = (args or {}).get("user") or self.user
         self.grip = None
         if self._session_user:
             try:
                 self.grip = grip_profile.load(self.life.state_dir, self._session_user)
             except ValueError as exc:
-                self._status_note(f"grip profile: {exc}")
-        self._session_est = session_estimator(self._estimator, self.grip)
-        self._session_prior = (self._session_est.o_prior, self._session_est.o_std) if hasattr(self._session_est, "o_prior") else None
-        if self.memo is not None:
-            self.memo.use(self._session_est.estimate)
+                self.notes.note(f"grip profile: {exc}")
+        self.session_estimator = session_estimator(self.estimator, self.grip)
+        self._session_prior = ((self.session_estimator.o_prior, self.session_estimator.o_std)
+                               if hasattr(self.session_estimator, "o_prior") else None)
+        self.memo.use(self.session_estimator.estimate)
 
-    def _life_grip_update(self, est: Estimate, session_id: str, presses: list) -> None:
+    def _grip_update(self, est: Estimate, session_id: str, presses: list) -> None:
         """Add a final geometric estimate's own evidence on the offset to its user's profile, and
         the session's grip rotation R_F_P (what ``deterministic`` needs) from its ``presses``
         through the calibrated pose (``grip_profile.grip_rotation_of``)."""
@@ -220,8 +238,8 @@ class LifecycleMixin:
             return
         own = grip_profile.session_evidence(extras["fingertip_offset_P"], extras["fingertip_offset_std_m"], *self._session_prior)
         if own is None:
-            self._status_note(f"grip profile of {self._session_user}: this session's presses added nothing to it "
-                              "(too little stylus rotation)")
+            self.notes.note(f"grip profile of {self._session_user}: this session's presses added nothing to it "
+                            "(too little stylus rotation)")
             return
         try:
             rotation = grip_profile.grip_rotation_of(presses, est)
@@ -233,18 +251,24 @@ class LifecycleMixin:
             self.grip = grip_profile.add_session(self.life.state_dir, self._session_user, own[0], own[1], session_id,
                                                  *(rotation or (None, None)))
         except (OSError, ValueError) as exc:
-            self._status_note(f"grip profile of {self._session_user} not stored: {exc}")
+            self.notes.note(f"grip profile of {self._session_user} not stored: {exc}")
 
     # ------------------------------------------------------------------ world
-    def _life_world(self, world_id: str | None) -> None:
-        """An HMD sample's world_id differs from the last one seen (worker thread)."""
+    def hmd_world(self, world_id: str | None) -> None:
+        """An HMD sample's world_id (worker thread)."""
+        if world_id != self._world_seen:
+            self._new_world(world_id)
+        elif world_id is None:
+            self._hmd_without_world = True
+
+    def _new_world(self, world_id: str | None) -> None:
         self._world_seen = world_id
         if self.life.observe_world(world_id):
             state = self.life.world_state()
             log.info("calibration %s in world %r", "usable" if self.life.usable() else state, world_id)
             if state == "stale":
-                self._status_note(self.life.guidance())
-            self._life_apply(self.current.estimate)
+                self.notes.note(self.life.guidance())
+            self._apply(self.current.estimate)
 
     # ------------------------------------------------------------------ check presses
     def _button1_checks(self) -> bool:
@@ -252,12 +276,12 @@ class LifecycleMixin:
         for the press itself and for what status tells the user."""
         waiting = self.life.world_state() == "unconfirmed" and not self._hmd_without_world
         return not (not self.cfg.session.check_presses or self.drift is None or self.drift.alarm
-                    or not (self.life.usable() or waiting) or self.session.state == "collecting")
+                    or not (self.life.usable() or waiting) or self.core.session.state == "collecting")
 
-    def _life_guidance(self, guidance: dict) -> dict:
+    def guidance(self, guidance: dict) -> dict:
         """The session's guidance, made true to a calibration that lives on: once button 1 is a check
         press, say so, and how a new calibration starts instead."""
-        if self.session.state == "collecting" or not self._button1_checks():
+        if self.core.session.state == "collecting" or not self._button1_checks():
             return guidance
         restored = " (restored)" if self.life.restored else ""
         text = (f"calibrated{restored}: button 1 (grey) is now a check press for the drift watch, not a new "
@@ -265,7 +289,7 @@ class LifecycleMixin:
                 "(`hapticalign cmd start`)")
         return {**guidance, "next": text}
 
-    def _life_check_press(self, trig) -> bool:
+    def check_press(self, trig) -> bool:
         """A button-1 press outside a session: True when it is taken as a check press."""
         # A restored pose waiting for the headset to confirm its world takes check presses too (judged
         # once their samples are in, and only if the world is then confirmed): a press in the second
@@ -286,7 +310,7 @@ class LifecycleMixin:
         sid = (self.life.record or {}).get("session_id") or "restored"
         first = (self.drift.checks if self.drift is not None else 0) + 1
         self._check_file = check_recording_path(self.cfg.recording.dir, self.cfg.station, sid)
-        meta = session_metadata(self.cfg, mode="check", log_time_offset_ns=self._wall_offset,
+        meta = session_metadata(self.cfg, mode="check", log_time_offset_ns=self.clock.wall_offset,
                                 model_sha256=self.model_sha256 or "", method=self.cfg.session.method,
                                 session_id=sid, first_check=first)
         self.recording.open(self._check_file, meta)
@@ -296,14 +320,15 @@ class LifecycleMixin:
             self._check_file = None
             self.recording.close("check presses judged")
 
-    def _life_process_checks(self, force: bool = False) -> None:
+    def process_checks(self, force: bool = False) -> None:
+        capturer = self.core.capturer
         while self._checks:
             trig = self._checks[0]
-            if not force and not self.capturer.ready(trig, self._now()):
+            if not force and not capturer.ready(trig, self.clock.now()):
                 return
             self._checks.popleft()
-            now = self._now()
-            result = self.capturer.capture(trig, [])
+            now = self.clock.now()
+            result = capturer.capture(trig, [])
             if self.drift is None:
                 continue
             rec = {"check": True, "index": self.drift.checks + 1, **result.to_json()}
@@ -319,19 +344,19 @@ class LifecycleMixin:
                                 "glr": r.glr, "cusum": r.cusum, "alarm": r.alarm}
                 if r.alarm and self.drift.alarm_at == self.drift.checks:
                     log.warning("drift watch: %s", self.drift.status_json()["guidance"])
-                    self._status_note("drift watch: device moved or tracking degraded; recalibrate")
-            self._record("/capture", rec, now)
+                    self.notes.note("drift watch: device moved or tracking degraded; recalibrate")
+            self.recording.log("/capture", rec, now)
             if r is not None and self.refiner is not None:
                 refined = self.refiner.observe(self.drift.checks, result.press, r, self.drift)
                 if refined is not None:
-                    self._life_refined(refined)
+                    self._refined(refined)
                 elif self.refiner.error:
-                    self._status_note(f"check presses: refit failed, the pose stays: {self.refiner.error}")
+                    self.notes.note(f"check presses: refit failed, the pose stays: {self.refiner.error}")
                     self.refiner.error = None
-            self._status_dirty.set()
+            self.notes.dirty.set()
         self._close_check_recording()
 
-    def _life_refined(self, est: Estimate) -> None:
+    def _refined(self, est: Estimate) -> None:
         """A pose refined by check presses (daemon/check_refine.py): published as the current
         calibration (``refined_by_checks``), stored; the drift watch keeps its reference."""
         ref = self.life.reference()
@@ -339,17 +364,17 @@ class LifecycleMixin:
         after = max((k for k, _ in self._carried_checks), default=0)
         folded = self._carried_checks + [(after + k, p) for k, p in self.refiner.folded]
         self.life.refined(est, reference=ref, check_presses=folded,
-                          n_presses=len(self.refiner.session) + self.refiner.n, unix_time_ns=self._unix(self._now()))
+                          n_presses=len(self.refiner.session) + self.refiner.n, unix_time_ns=self.clock.unix(self.clock.now()))
         log.info("pose refined by %d check presses", self.refiner.n)
-        self._life_apply(est)
+        self._apply(est)
         try:
             self.life.save()
         except (OSError, ValueError) as exc:
-            self._status_note(f"refined calibration not stored in {self.life.state_dir}: {exc}")
+            self.notes.note(f"refined calibration not stored in {self.life.state_dir}: {exc}")
 
     # ------------------------------------------------------------------ status and query
-    def _life_status(self) -> dict:
-        unix = self._unix(self._now())
+    def status_json(self) -> dict:
+        unix = self.clock.unix(self.clock.now())
         return {"calibration": self.life.status_json(unix),
                 "drift": None if self.drift is None else self.drift.status_json(),
                 "user": self._session_user or self.user,
@@ -357,7 +382,7 @@ class LifecycleMixin:
                                                            ("user", "n_sessions", "mean_m", "std_m", "prior_std_m", "rotation_F_P",
                                                             "rotation_std_deg", "n_rotation_sessions")}}
 
-    def _life_query_refusal(self) -> dict | None:
+    def query_refusal(self) -> dict | None:
         """Why the base_pose queryable has no current pose to give, when a calibration exists."""
         if self.current.estimate is None or self.life.usable():
             return None
@@ -365,4 +390,4 @@ class LifecycleMixin:
                 "world": self.life.world_state(), "station": self.cfg.station}
 
 
-__all__ = ["LifecycleMixin", "state_dir", "JSON_ENCODING"]
+__all__ = ["CalibrationKeeper", "CurrentCalibration", "session_estimator", "state_dir", "check_recording_path"]

@@ -168,7 +168,7 @@ class CalibrationSession:
         if self.state != "collecting":
             # Outside a session button 2 has nothing to finish or cancel. What button 1 does depends on
             # session.auto_start here, and on the drift watch's check presses, which the daemon's
-            # lifecycle overrides this with (service_lifecycle._life_guidance).
+            # lifecycle overrides this with (service_lifecycle.CalibrationKeeper.guidance).
             start = ("press button 1 (grey) with the index fingertip on it, or send cmd/start (`hapticalign cmd start`)"
                      if self.cfg.auto_start else
                      "send cmd/start (`hapticalign cmd start`; button 1 starts nothing: session.auto_start is off)")

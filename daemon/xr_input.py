@@ -1,9 +1,10 @@
 """The daemon's XR input streams: zenoh's callbacks take the bytes, the worker parses them.
 
-A mixin of ``service.Daemon``. ``_take`` runs on zenoh's callback threads: it stamps the
-arrival, refuses an oversize payload unread, applies the per-key budget (``ingest``) and leaves
-the bytes in a bounded inbox; the worker's ``_drain_inbox`` parses them in batches, checks them
-(``payloads``, ``plausible``), files them in the station core's buffers and records them.
+``XrInput.take`` runs on zenoh's callback threads: it stamps the arrival, refuses an oversize
+payload unread, applies the per-key budget (``ingest``) and leaves the bytes in a bounded inbox;
+the worker's ``drain`` parses them in batches, checks them (``payloads``, ``plausible``), files
+them in the station core's buffers, tells the calibration keeper each HMD sample's world and
+records them.
 Parsing in the callback, one sample per wake-up of zenoh's thread, cost several times more.
 Every refusal is counted per reason and key (``Malformed``) and, up to a cap, recorded.
 """
@@ -13,6 +14,7 @@ import threading
 
 from hapticalign.daemon import ingest, payloads, plausible
 from hapticalign.daemon.payloads import PayloadError, WorldSample
+from hapticalign.daemon.shell import FRAMES
 from hapticalign.recording.topics import LazyPose, sample_quat
 
 # A flood of garbage must not fill the disk: malformed payloads recorded per session at most.
@@ -50,93 +52,104 @@ class Malformed:
             return {"total": self.total, "by_reason": dict(self.by_reason), "by_key": dict(self.by_key), "last_error": self.last_error}
 
 
-class XrInputMixin:
-    def _xr_init(self) -> None:
+class XrInput:
+    """The XR streams' inbox and parser (see the module doc).
+
+    ``core``: the station core (its sample buffers, and whether a press waits on the streams);
+    ``press_waiting()``: whether a speculative capture waits on them too; ``wake()``: wakes the
+    worker; ``hmd_world(world_id)``: told every HMD sample's world; ``recording``, ``clock``,
+    ``notes``, ``heap``: where arrivals are recorded, stamped, counted and noted."""
+
+    def __init__(self, cfg, *, core, recording, clock, notes, heap, hmd_world, wake, press_waiting):
+        self.cfg, self.core, self.recording, self.clock, self.notes, self.heap = cfg, core, recording, clock, notes, heap
+        self.hmd_world, self.wake, self.press_waiting = hmd_world, wake, press_waiting
         self.malformed = Malformed()
         # (stream, key, payload bytes, arrival ns) from the zenoh callbacks, parsed by the worker
-        self._inbox: list = []
-        self._inbox_bytes = 0
+        self.inbox: list = []
+        self.inbox_bytes = 0
         self._inbox_lock = threading.Lock()
         self.inbox_dropped = 0
         self.ingest = ingest.IngestGate()
         self._malformed_recorded = 0
 
-    def _on_hmd(self, sample) -> None:
-        self._take(sample, "hmd")
+    def new_recording(self) -> None:
+        """A session's recording opens: it may hold MAX_MALFORMED_RECORDED refusals again."""
+        self._malformed_recorded = 0
 
-    def _on_fingertip(self, sample) -> None:
-        self._take(sample, "fingertip")
+    def on_hmd(self, sample) -> None:
+        self.take(sample, "hmd")
 
-    def _take(self, sample, stream: str) -> None:
+    def on_fingertip(self, sample) -> None:
+        self.take(sample, "fingertip")
+
+    def take(self, sample, stream: str) -> None:
         """zenoh's callback for the input streams (see the module doc)."""
-        now = self._now()
+        now = self.clock.now()
         try:
             key = str(sample.key_expr)
             size = len(sample.payload)
             self.heap.note(size)
             if size > self.cfg.xr.max_payload_bytes:   # refused before it is even copied out of zenoh
-                self._on_malformed(key, PayloadError("too_large", f"payload of {size} bytes exceeds the "
-                                                     f"{self.cfg.xr.max_payload_bytes}-byte cap"), size, now)
+                self.refused(key, PayloadError("too_large", f"payload of {size} bytes exceeds the "
+                                               f"{self.cfg.xr.max_payload_bytes}-byte cap"), size, now)
                 return
             if not self.ingest.admit(key, size, now):   # a flood: dropped unread, counted, not recorded
                 self.malformed.add(key, _RATE_ERR)
-                self._status_dirty.set()
+                self.notes.dirty.set()
                 return
             with self._inbox_lock:   # several zenoh callback threads may add at once
-                if self._inbox_bytes + size > MAX_INBOX_BYTES:
+                if self.inbox_bytes + size > MAX_INBOX_BYTES:
                     self.inbox_dropped += 1   # the worker is far behind (a flood): counted, never queued without bound
-                    self._status_dirty.set()
+                    self.notes.dirty.set()
                     return
-                self._inbox_bytes += size
-                self._inbox.append((stream, key, sample.payload.to_bytes(), now))
-            if self.core.pending or self.speculator.waiting is not None:
-                self._wake()   # a press waits on the streams: judge it now, not at a poll
+                self.inbox_bytes += size
+                self.inbox.append((stream, key, sample.payload.to_bytes(), now))
+            if self.core.pending or self.press_waiting():
+                self.wake()   # a press waits on the streams: judge it now, not at a poll
         except Exception as exc:
-            self._internal_error(f"zenoh sample for {stream}", exc)
+            self.notes.internal_error(f"zenoh sample for {stream}", exc)
 
-    def _drain_inbox(self, limit: int = 5000) -> None:
+    def drain(self, limit: int = 5000) -> None:
         """Parse and file what the stream callbacks left (worker thread), at most ``limit`` per turn."""
         with self._inbox_lock:
-            batch, self._inbox = self._inbox[:limit], self._inbox[limit:]
-            self._inbox_bytes -= sum(len(item[2]) for item in batch)
+            batch, self.inbox = self.inbox[:limit], self.inbox[limit:]
+            self.inbox_bytes -= sum(len(item[2]) for item in batch)
         for stream, key, data, now in batch:
-            self._on_world(stream, key, data, now)
+            self._parse(stream, key, data, now)
 
-    def _on_world(self, stream: str, key: str, data: bytes, now: int) -> None:
+    def _parse(self, stream: str, key: str, data: bytes, now: int) -> None:
         topic, parse, frame = _STREAMS[stream]
         buf = self.core.hmd if stream == "hmd" else self.core.fingertip if stream == "fingertip" else None
         try:
             ws: WorldSample = parse(data, convention=self.cfg.xr.world_convention, host_time_ns=now,
                                     max_bytes=self.cfg.xr.max_payload_bytes)
         except PayloadError as err:
-            self._on_malformed(key, err, len(data), now)
+            self.refused(key, err, len(data), now)
             return
         except Exception as exc:
-            self._internal_error(key, exc)
+            self.notes.internal_error(key, exc)
             return
         try:
             err = plausible.check_sample(ws)
             if err is not None:
-                self._on_malformed(key, err, len(data), now)
+                self.refused(key, err, len(data), now)
                 return
             if stream == "hmd":
-                if ws.world_id != self._world_seen:
-                    self._life_world(ws.world_id)
-                elif ws.world_id is None:
-                    self._hmd_without_world = True
+                self.hmd_world(ws.world_id)
             err = buf.add(ws) if buf is not None else None
-            self._record(topic, ws, now)   # a clock outlier too: a replay judges it again as it was judged here
+            self.recording.log(topic, ws, now)   # a clock outlier too: a replay judges it again as it was judged here
             if err is not None:
-                self._on_malformed(key, err, len(data), now)
+                self.refused(key, err, len(data), now)
                 return
             if ws.tracked:
-                self._record_pose(f"/pose/{frame}", LazyPose(ws, sample_quat), "world", frame, now)
+                self.recording.pose(f"/pose/{frame}", LazyPose(ws, sample_quat), FRAMES["world"], FRAMES[frame], now)
         except Exception as exc:
-            self._internal_error(key, exc)
+            self.notes.internal_error(key, exc)
 
-    def _on_malformed(self, key: str, err: PayloadError, size: int, now: int) -> None:
+    def refused(self, key: str, err: PayloadError, size: int, now: int) -> None:
+        """A payload refused: counted per reason and key, recorded up to the cap."""
         self.malformed.add(key, err)
         if self._malformed_recorded < MAX_MALFORMED_RECORDED:
             self._malformed_recorded += 1
-            self._record("/xr/malformed", {"key": key, "reason": err.reason, "detail": str(err)[:300], "size": int(size), "host_time_ns": now}, now)
-        self._status_dirty.set()
+            self.recording.log("/xr/malformed", {"key": key, "reason": err.reason, "detail": str(err)[:300], "size": int(size), "host_time_ns": now}, now)
+        self.notes.dirty.set()

@@ -10,6 +10,7 @@ from hapticalign.core import Press
 from hapticalign.daemon.config import load_config
 from hapticalign.daemon.recording_pipe import RecordingPipe
 from hapticalign.daemon.service import Daemon
+from hapticalign.daemon.station import Published
 from hapticalign.recording.topics import TOPICS
 from hapticalign.models.estimators import get_estimator
 
@@ -94,9 +95,9 @@ def press(i):
 @pytest.mark.parametrize("method, shape", [("network", (1, 10, 13)), ("geometric", None)])
 def test_network_input_is_recorded_only_for_the_network(method, shape):
     d = Daemon(load_config(environ={}, flags={"recording": {"enabled": False}}), estimator=get_estimator(method), reader=object())
-    x = d._network_input([press(i) for i in range(7)])
+    x = d.outputs.handlers[Published].network_input([press(i) for i in range(7)])
     assert (x is None) if shape is None else (x.shape == shape and np.all(np.isfinite(x)))
-    assert d.internal_errors == 0
+    assert d.notes.internal_errors == 0
     d.recording.stop()
 
 
@@ -124,18 +125,18 @@ def test_stream_payloads_wait_for_the_worker_and_a_flood_past_the_cap_is_counted
                reader=object())
     try:
         good = b'{"t_ns": 5, "position": [0.1, 1.5, 0.2], "orientation": [0, 0, 0, 1]}'
-        d._on_hmd(_FakeSample("hapticalign/default/xr/hmd", good))
+        d.xr.on_hmd(_FakeSample("hapticalign/default/xr/hmd", good))
         for _ in range(10):
-            d._on_fingertip(_FakeSample("hapticalign/default/xr/fingertip", b"x" * 300))
-        assert d.hmd.received == 0                      # nothing parsed on zenoh's thread
+            d.xr.on_fingertip(_FakeSample("hapticalign/default/xr/fingertip", b"x" * 300))
+        assert d.core.hmd.received == 0                      # nothing parsed on zenoh's thread
         assert len(good) + 3 * 300 <= 1000 < len(good) + 4 * 300
-        assert d.status()["streams"]["waiting"] == 4 and d.inbox_dropped == 7
-        d._drain_inbox()
+        assert d.status()["streams"]["waiting"] == 4 and d.xr.inbox_dropped == 7
+        d.xr.drain()
         st = d.status()
-        assert d.hmd.received == 1 and st["streams"]["waiting"] == 0 and st["streams"]["dropped_overload"] == 7
-        assert st["malformed"]["by_reason"]["not_json"] == 3 and d._inbox_bytes == 0
-        d._on_fingertip(_FakeSample("hapticalign/default/xr/fingertip", b"y" * 300))   # room again
-        assert st["streams"]["dropped_overload"] == d.inbox_dropped == 7 and len(d._inbox) == 1
+        assert d.core.hmd.received == 1 and st["streams"]["waiting"] == 0 and st["streams"]["dropped_overload"] == 7
+        assert st["malformed"]["by_reason"]["not_json"] == 3 and d.xr.inbox_bytes == 0
+        d.xr.on_fingertip(_FakeSample("hapticalign/default/xr/fingertip", b"y" * 300))   # room again
+        assert st["streams"]["dropped_overload"] == d.xr.inbox_dropped == 7 and len(d.xr.inbox) == 1
     finally:
         d.recording.stop()
 

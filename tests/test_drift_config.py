@@ -56,6 +56,6 @@ def test_the_daemon_watches_with_the_configured_model(tmp_path):
     cfg = _cfg(tmp_path, f"[drift]\nbias_mm = 9.0\n[recording]\nenabled = false\ndir = \"{tmp_path}\"\n")
     d = Daemon(cfg)
     try:
-        assert d._tracker.bias_std_m == pytest.approx(0.009)
+        assert d.keeper.tracker.bias_std_m == pytest.approx(0.009)
     finally:
         d.recording.stop()

@@ -102,8 +102,8 @@ def test_a_deterministic_session_runs_with_the_users_stored_grip(tmp_path):
     est = DeterministicEstimator()
     d = Daemon(load_config(f, environ={}), estimator=est)
     try:
-        d._life_start_session({"user": "ada"})
-        ada = d._session_est
+        d.keeper.start_session({"user": "ada"})
+        ada = d.keeper.session_estimator
         # T_F_P = (R_F_P, −R_F_P o): 90° about z takes (10, 20, 30) mm to (−20, 10, 30) mm
         assert np.allclose(ada.T_F_P.rotation.as_quat(), [0.0, 0.0, s, s], atol=1e-9)
         assert np.allclose(ada.T_F_P.translation, [0.020, -0.010, -0.030], atol=1e-9)
@@ -113,8 +113,8 @@ def test_a_deterministic_session_runs_with_the_users_stored_grip(tmp_path):
         assert np.degrees(np.sqrt(ada.grip_var)) == pytest.approx(np.sqrt(2.0**2 + 3.0**2 + 3.0**2), rel=1e-6)
         assert np.allclose(np.sqrt(ada.offset_var), np.sqrt(3.0**2 + 1.5**2 + 1.5**2) * 1e-3)
         # a user with no profile: the paper's pen grip again (R_F_P = I, the nominal offset)
-        d._life_start_session({"user": "bob"})
-        bob = d._session_est
+        d.keeper.start_session({"user": "bob"})
+        bob = d.keeper.session_estimator
         assert np.allclose(bob.T_F_P.rotation.as_quat(), [0, 0, 0, 1]) and np.allclose(bob.offset_P, [0.0, 0.014, -0.036])   # 6 mm stylus radius + 8 mm
     finally:
         d.recording.stop()
