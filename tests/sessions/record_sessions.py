@@ -59,7 +59,7 @@ def record(name: str, kwargs: dict, out_dir: Path) -> Path:
         scene = Scene(sc, xr, prefix=cfg.prefix, link=link, publish_truth=True, touch_rate_hz=TOUCH_RATE_HZ).start()
         try:
             end = time.monotonic() + 5
-            while not (daemon.status()["device"]["connected"] and daemon.stylus_states > 10) and time.monotonic() < end:
+            while not (daemon.status()["device"]["connected"] and daemon.device.stylus_states > 10) and time.monotonic() < end:
                 time.sleep(0.02)
             time.sleep(1.0)  # a second of pre-roll: clocks settle before the first press
             scene.release()
