@@ -34,14 +34,13 @@ from hapticalign.core import Pose, pose_error, press_from_json
 from hapticalign.daemon import payloads
 from hapticalign.recording.reader import read_recording
 from hapticalign.demo.restart import restart_check
-from hapticalign.demo.summary import format_summary
+from hapticalign.demo.summary import format_summary, starvation
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import get_estimator
 from hapticalign.models.estimators.closed_form import kabsch
 from hapticalign.sim_devices.scene_args import open_session
 from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.scene_args import DEFAULT_NOISE, NOISE_PROFILES
-from hapticalign.sim_devices.xr_samples import MAX_AGE_S
 
 DEFAULT_STATION = "demo"
 DEFAULT_METHOD = "geometric"
@@ -68,35 +67,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--keep", action="store_true", help="keep the temporary folder (pty link, process logs)")
     parser.add_argument("--restart", action="store_true",
                         help="then start the daemon again: it must publish the stored calibration (restored: true) at once")
-
-
-# A simulated device that skipped more than this share of its samples did not keep real time.
-STARVED_SHARE = 0.05
-
-
-def starvation(stats: dict | None) -> str | None:
-    """In words, which simulated device could not keep real time and by how much, with what to do;
-    None when both kept it (from the scene's ``stats`` or ``done`` line)."""
-    if not stats:
-        return None
-    out = []
-    touch = stats.get("touch") or {}
-    ticks, skipped = touch.get("ticks") or 0, touch.get("ticks_skipped") or 0
-    if ticks and skipped / ticks > STARVED_SHARE:
-        out.append(f"the simulated Touch skipped {skipped} of {ticks} ticks ({100 * skipped / ticks:.0f} %, "
-                   f"up to {touch.get('max_late_ms')} ms late)")
-    xr = stats.get("headset") or {}
-    sent = (xr.get("hmd") or 0) + (xr.get("fingertip") or 0)
-    lost = xr.get("dropped_late") or 0
-    if sent + lost and lost / (sent + lost) > STARVED_SHARE:
-        out.append(f"the simulated headset lost {lost} of {sent + lost} samples ({100 * lost / (sent + lost):.0f} %) "
-                   f"it could not send within {MAX_AGE_S * 1000:.0f} ms")
-    if not out:
-        return None
-    load = os.getloadavg()[0]
-    return (" and ".join(out) + f": this machine is too busy for a real-time scene (load {load:.1f} on "
-            f"{os.cpu_count()} cores); stop the other work, or run the scene as root so its devices can "
-            f"take priority, and run the demo again")
 
 
 class DemoFailure(Exception):

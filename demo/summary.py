@@ -1,9 +1,13 @@
 """The demo's result object (``hapticalign.demo.run.run_demo``) as the text ``hapticalign demo`` prints:
 truth and estimate of T_W_D (m, quaternion x, y, z, w, internal {W}), errors (mm, deg), σ, each
-press, every method on the same presses, the links, the MCAP file and the restart check."""
+press, every method on the same presses, the links, the MCAP file and the restart check; and, when
+a simulated device could not keep real time, what to do about it (``starvation``)."""
 from __future__ import annotations
 
 import json
+import os
+
+from hapticalign.sim_devices.xr_samples import MAX_AGE_S
 
 
 def format_summary(r: dict) -> str:
@@ -72,3 +76,32 @@ def _fmt3(v, nd: int = 4) -> str:
 
 def _fmt4(v) -> str:
     return "[" + " ".join(f"{x:.4f}" for x in v) + "]"
+
+
+# A simulated device that skipped more than this share of its samples did not keep real time.
+STARVED_SHARE = 0.05
+
+
+def starvation(stats: dict | None) -> str | None:
+    """In words, which simulated device could not keep real time and by how much, with what to do;
+    None when both kept it (from the scene's ``stats`` or ``done`` line)."""
+    if not stats:
+        return None
+    out = []
+    touch = stats.get("touch") or {}
+    ticks, skipped = touch.get("ticks") or 0, touch.get("ticks_skipped") or 0
+    if ticks and skipped / ticks > STARVED_SHARE:
+        out.append(f"the simulated Touch skipped {skipped} of {ticks} ticks ({100 * skipped / ticks:.0f} %, "
+                   f"up to {touch.get('max_late_ms')} ms late)")
+    xr = stats.get("headset") or {}
+    sent = (xr.get("hmd") or 0) + (xr.get("fingertip") or 0)
+    lost = xr.get("dropped_late") or 0
+    if sent + lost and lost / (sent + lost) > STARVED_SHARE:
+        out.append(f"the simulated headset lost {lost} of {sent + lost} samples ({100 * lost / (sent + lost):.0f} %) "
+                   f"it could not send within {MAX_AGE_S * 1000:.0f} ms")
+    if not out:
+        return None
+    load = os.getloadavg()[0]
+    return (" and ".join(out) + f": this machine is too busy for a real-time scene (load {load:.1f} on "
+            f"{os.cpu_count()} cores); stop the other work, or run the scene as root so its devices can "
+            f"take priority, and run the demo again")
