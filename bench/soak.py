@@ -44,7 +44,7 @@ import uuid
 from pathlib import Path
 
 from hapticalign.bench import soak_faults
-from hapticalign.bench.soak_faults import NEW_FAULTS
+from hapticalign.bench.soak_faults import FAULTS, LOSSY_FAULTS, NEW_FAULTS
 from hapticalign.bench.soak_procs import DaemonProc, Monitor, Router, free_port, process_rss, rss_split, rss_summary
 from hapticalign.errors import InputError, RecordingError
 from hapticalign.recording.reader import read_recording
@@ -52,10 +52,6 @@ from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.scene import Scene
 from hapticalign.zenoh_config import build_config
-
-FAULTS = ("unplug", "zenoh", "flood", "sigkill", "xr_restart") + NEW_FAULTS
-# Faults that lose stylus frames by design (the port is gone, the process killed): not in the totals.
-_LOSSY = ("unplug", "sigkill", "frozen")
 
 
 def add_arguments(parser) -> None:
@@ -250,7 +246,7 @@ class Soak:
             self.rss_max_kb = max(self.rss_max_kb, (split or {}).get("rss") or 0)
             if fault != "sigkill":   # a killed process's counters start again: nothing to compare
                 out.update(soak_faults.accounting(acct_before, st, scene, len(sc.press_times_s)))
-                if fault not in _LOSSY:
+                if fault not in LOSSY_FAULTS:
                     for k in ("frames_lost", "presses_lost", "internal_errors"):
                         self.counts[k] += out[k]
             if fault in NEW_FAULTS:

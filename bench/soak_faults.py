@@ -28,6 +28,10 @@ import sys
 import time
 
 NEW_FAULTS = ("stamps", "huge_ints", "big_flood", "frozen", "record_dir")
+# Every fault the soak draws from: the first five are run by bench/soak.py itself, the rest here.
+FAULTS = ("unplug", "zenoh", "flood", "sigkill", "xr_restart") + NEW_FAULTS
+# Faults that lose stylus frames by design (the port is gone, the process killed): not in the totals.
+LOSSY_FAULTS = ("unplug", "sigkill", "frozen")
 HUGE = "9" * 5000
 
 
