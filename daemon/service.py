@@ -40,8 +40,8 @@ from hapticalign.daemon.recording_pipe import RecordingPipe
 from hapticalign.daemon.service_lifecycle import CalibrationKeeper, state_dir
 from hapticalign.daemon.shell import HostClock, Job, StatusNotes
 from hapticalign.daemon.speculation import EstimateMemo, Speculator
-from hapticalign.daemon.station import (Captured, CommandDone, Note, Published, Reset, SessionEnded, SessionOpened,
-                                        StationCore)
+from hapticalign.daemon.station import (Captured, CheckCaptured, CheckPress, CommandDone, Note, Published, Reset,
+                                        SessionEnded, SessionOpened, StationCore)
 from hapticalign.daemon.status_report import StatusReport
 from hapticalign.daemon.xr_input import XrInput
 from hapticalign.zenoh_config import UNAUTHENTICATED_WARNING, build_config, security, zenoh_words
@@ -121,7 +121,7 @@ class Daemon:
             encoders={"/stylus/state": state_json, **{t: sample_json for t in XR_TOPICS}})
 
         self.memo = EstimateMemo(self.estimator.estimate)   # the estimator, with one speculative answer kept aside
-        self.core = StationCore(cfg, self.memo, check_press=lambda trigger: self.keeper.check_press(trigger))
+        self.core = StationCore(cfg, self.memo)
         self.speculator = Speculator(self.core, self.memo, self._lock, cfg.capture.speculate_wait_ms)
         self.life = CalibrationLife(state_dir(cfg), cfg.station)
         self.keeper = CalibrationKeeper(
@@ -150,6 +150,8 @@ class Daemon:
             SessionEnded: outputs.end_session(self.recording, self.report.publish),
             Note: outputs.take_note(self.notes),
             Reset: outputs.forget(self.keeper),
+            CheckPress: self.keeper.check_press_taken,
+            CheckCaptured: self.keeper.check_captured,
         }, self.notes)
 
     def status(self) -> dict:
@@ -273,7 +275,8 @@ class Daemon:
             if button == 1 and pressed:
                 self.speculator.confirmed(device_ns)   # confirmed before its speculative capture was ready
             with self._lock:
-                outputs = self.core.on_button(button, pressed, t, device_ns, state, now)
+                checks = button == 1 and pressed and self.keeper.takes_check_presses()
+                outputs = self.core.on_button(button, pressed, t, device_ns, state, now, check_presses=checks)
             self.outputs.apply(outputs)
         elif job.kind == "command":
             with self._lock:
@@ -284,7 +287,8 @@ class Daemon:
     def _advance(self, force: bool = False) -> None:
         with self._lock:
             outputs = self.core.advance(self.clock.now(), force=force)
-        self.outputs.apply(outputs)
+        if outputs:
+            self.outputs.apply(outputs)
 
     def _work(self) -> None:
         last_status = 0
@@ -308,7 +312,6 @@ class Daemon:
                 if job is not None and job is not _WAKE:
                     self._run_job(job)
                 self._advance()
-                self.keeper.process_checks()
                 self.speculator.process(self.clock.now())
                 self.heap.maybe_trim(idle=not self.xr.inbox and not self.core.pending)
                 now = self.clock.now()
@@ -326,7 +329,6 @@ class Daemon:
         try:
             self.xr.drain(limit=len(self.xr.inbox))
             self._advance(force=True)
-            self.keeper.process_checks(force=True)
         except Exception as exc:
             self.notes.internal_error("worker shutdown", exc)
 

@@ -12,7 +12,6 @@ import logging
 import os
 import time
 import uuid
-from collections import deque
 from dataclasses import replace
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from hapticalign.daemon import grip_profile, payloads
 from hapticalign.daemon.calibration_life import CalibrationLife, CurrentCalibration
 from hapticalign.daemon.check_refine import CheckRefiner
 from hapticalign.daemon.drift_watch import DriftWatch
+from hapticalign.daemon.station import CheckCaptured, CheckPress
 from hapticalign.recording.metadata import session_metadata
 
 log = logging.getLogger("hapticalign.daemon")
@@ -71,7 +71,7 @@ class CalibrationKeeper:
 
     ``life``: the calibration's provenance, world and file (``CalibrationLife``); ``estimator``:
     the configured one, ``memo`` the EstimateMemo the session estimates through; ``core``: the
-    station core (its capturer judges check presses, its session says what runs); ``recording``,
+    station core (its session: what runs, and the presses of a final estimate); ``recording``,
     ``publish_base_pose(msg)``, ``clock``, ``notes``: where its outputs go; ``lock``: the lock the
     session and the current calibration are read under; ``model_sha256``: for the check
     recordings' metadata."""
@@ -85,8 +85,7 @@ class CalibrationKeeper:
         self.drift: DriftWatch | None = None
         self.refiner: CheckRefiner | None = None   # the check presses folded into this process's calibration
         self.tracker = cfg.drift.tracker()
-        self._checks: deque = deque()        # check presses waiting for their samples
-        self._check_file: Path | None = None  # the open recording of the check presses in ``_checks``
+        self._check_file: Path | None = None  # the open recording of the check presses the core holds
         self._carried_checks: list = []      # (check number, Press) folded in before a restart, in the refiner's base
         self._final_to_store = None          # (estimate, session id) published, not yet written
         self._world_seen: str | None = None
@@ -183,7 +182,6 @@ class CalibrationKeeper:
             n_presses=int(msg.get("n_presses", 0)), session_presses=[p.to_json() for p in presses],
             offset_prior={"mean_m": est_now.o_prior, "std_m": est_now.o_std} if hasattr(est_now, "o_prior") else None)
         self.drift = DriftWatch(est, tracker=self.tracker)
-        self._checks.clear()
         self._carried_checks = []
         self.refiner = (CheckRefiner(presses, self.session_estimator.estimate, confirm=self.cfg.drift.confirm_checks)
                         if self.cfg.drift.refine else None)
@@ -209,14 +207,12 @@ class CalibrationKeeper:
         self.drift = None
         self.refiner = None
         self._carried_checks = []
-        self._checks.clear()
-        self._close_check_recording()
+        self._close_check_recording()   # the core dropped the check presses still waiting
 
     def start_session(self, args: dict | None) -> None:
         """A session starts: its user is the start command's ``user``, else ``session.user``. That
         user's grip profile, when there is one, is ``geometric``'s offset prior for it, or
         ``deterministic``'s grip (offset and rotation R_F_P, once the profile has a rotation)."""
-        self.process_checks(force=True)   # judged and their file closed before the session's opens
         self._session_user = (args or {}).get("user") or self.user
         self.grip = None
         if self._session_user:
@@ -271,17 +267,23 @@ class CalibrationKeeper:
             self._apply(self.current.estimate)
 
     # ------------------------------------------------------------------ check presses
-    def _button1_checks(self) -> bool:
+    def takes_check_presses(self) -> bool:
         """Whether a button-1 press now would be a check press (not a new session): the one rule,
         for the press itself and for what status tells the user."""
+        # A restored pose waiting for the headset to confirm its world takes check presses too (judged
+        # once their samples are in, and only if the world is then confirmed): a press in the second
+        # after a restart must not start a new calibration over the one that lives on. Not from a
+        # headset that sends no world_id: it never will, and its presses must start sessions again.
+        if (not self.cfg.session.check_presses or self.drift is None or self.drift.alarm
+                or self.core.session.state == "collecting"):
+            return False
         waiting = self.life.world_state() == "unconfirmed" and not self._hmd_without_world
-        return not (not self.cfg.session.check_presses or self.drift is None or self.drift.alarm
-                    or not (self.life.usable() or waiting) or self.core.session.state == "collecting")
+        return self.life.usable() or waiting
 
     def guidance(self, guidance: dict) -> dict:
         """The session's guidance, made true to a calibration that lives on: once button 1 is a check
         press, say so, and how a new calibration starts instead."""
-        if self.core.session.state == "collecting" or not self._button1_checks():
+        if not self.takes_check_presses():
             return guidance
         restored = " (restored)" if self.life.restored else ""
         text = (f"calibrated{restored}: button 1 (grey) is now a check press for the drift watch, not a new "
@@ -289,18 +291,10 @@ class CalibrationKeeper:
                 "(`hapticalign cmd start`)")
         return {**guidance, "next": text}
 
-    def check_press(self, trig) -> bool:
-        """A button-1 press outside a session: True when it is taken as a check press."""
-        # A restored pose waiting for the headset to confirm its world takes check presses too (judged
-        # once their samples are in, and only if the world is then confirmed): a press in the second
-        # after a restart must not start a new calibration over the one that lives on. Not from a
-        # headset that sends no world_id: it never will, and its presses must start sessions again.
-        if not self._button1_checks():
-            return False
-        self._checks.append(trig)
+    def check_press_taken(self, o: CheckPress) -> None:
+        """The core took a button-1 press as a check press: its recording opens with it."""
         if self._check_file is None:
             self._open_check_recording()
-        return True
 
     def _open_check_recording(self) -> None:
         """Check presses are evidence (they move the drift watch and refine the pose), so they are
@@ -316,45 +310,43 @@ class CalibrationKeeper:
         self.recording.open(self._check_file, meta)
 
     def _close_check_recording(self) -> None:
-        if self._check_file is not None and not self._checks:
+        if self._check_file is not None:
             self._check_file = None
             self.recording.close("check presses judged")
 
-    def process_checks(self, force: bool = False) -> None:
-        capturer = self.core.capturer
-        while self._checks:
-            trig = self._checks[0]
-            if not force and not capturer.ready(trig, self.clock.now()):
-                return
-            self._checks.popleft()
-            now = self.clock.now()
-            result = capturer.capture(trig, [])
-            if self.drift is None:
-                continue
-            rec = {"check": True, "index": self.drift.checks + 1, **result.to_json()}
-            r = None
-            if result.accepted and not self.life.usable():
-                rec["judged"] = False
-                log.info("check press not judged: the calibration's world is %s", self.life.world_state())
-            elif not result.accepted:
-                log.info("check press rejected (%s): %s", result.reason, result.detail)
-            else:
-                r = self.drift.check(result.press)
-                rec["drift"] = {"residual_m": r.residual_m if np.isfinite(r.residual_m) else None, "d2": r.d2 if np.isfinite(r.d2) else None, "gated": r.gated,
-                                "glr": r.glr, "cusum": r.cusum, "alarm": r.alarm}
-                if r.alarm and self.drift.alarm_at == self.drift.checks:
-                    log.warning("drift watch: %s", self.drift.status_json()["guidance"])
-                    self.notes.note("drift watch: device moved or tracking degraded; recalibrate")
-            self.recording.log("/capture", rec, now)
-            if r is not None and self.refiner is not None:
-                refined = self.refiner.observe(self.drift.checks, result.press, r, self.drift)
-                if refined is not None:
-                    self._refined(refined)
-                elif self.refiner.error:
-                    self.notes.note(f"check presses: refit failed, the pose stays: {self.refiner.error}")
-                    self.refiner.error = None
-            self.notes.dirty.set()
-        self._close_check_recording()
+    def check_captured(self, o: CheckCaptured) -> None:
+        """A check press captured by the core: judged by the drift watch, recorded on ``/capture``,
+        perhaps folded into a refined pose; the check recording closes once none waits."""
+        self._judge_check(o.result)
+        if not o.waiting:
+            self._close_check_recording()
+
+    def _judge_check(self, result) -> None:
+        now = self.clock.now()
+        if self.drift is None:
+            return
+        rec = {"check": True, "index": self.drift.checks + 1, **result.to_json()}
+        r = None
+        if result.accepted and not self.life.usable():
+            rec["judged"] = False
+            log.info("check press not judged: the calibration's world is %s", self.life.world_state())
+        elif not result.accepted:
+            log.info("check press rejected (%s): %s", result.reason, result.detail)
+        else:
+            r = self.drift.check(result.press)
+            rec["drift"] = {"residual_m": r.residual_m if np.isfinite(r.residual_m) else None, "d2": r.d2 if np.isfinite(r.d2) else None, "gated": r.gated,
+                            "glr": r.glr, "cusum": r.cusum, "alarm": r.alarm}
+            if r.alarm and self.drift.alarm_at == self.drift.checks:
+                log.warning("drift watch: %s", self.drift.status_json()["guidance"])
+                self.notes.note("drift watch: device moved or tracking degraded; recalibrate")
+        self.recording.log("/capture", rec, now)
+        if r is not None and self.refiner is not None:
+            refined = self.refiner.observe(self.drift.checks, result.press, r, self.drift)
+            if refined is not None:
+                self._refined(refined)
+            elif self.refiner.error:
+                self.notes.note(f"check presses: refit failed, the pose stays: {self.refiner.error}")
+                self.refiner.error = None
 
     def _refined(self, est: Estimate) -> None:
         """A pose refined by check presses (daemon/check_refine.py): published as the current

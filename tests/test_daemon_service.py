@@ -194,3 +194,37 @@ def test_the_edge_capture_waits_briefly_for_samples_in_flight_then_estimates_onc
     spec.edge(trig2, now)
     spec.process(now)
     assert memo.precomputed == 2 and fake.captures == 3
+
+
+def test_check_presses_wait_in_the_core_and_a_start_or_reset_settles_them_first():
+    # The core holds the check presses itself (the host only says whether a press outside a session
+    # is one) and hands each out captured once its streams reached it, in press order.
+    from hapticalign.daemon.capture import PressTrigger
+    from hapticalign.daemon.station import CheckCaptured, CheckPress, Reset, SessionOpened, StationCore
+
+    cfg = load_config(environ={}, flags={"recording": {"enabled": False}})
+    core = StationCore(cfg, get_estimator("geometric").estimate)
+    fake = core.capturer = _StreamsInFlight(press(0))
+    now = 10_000 * MS
+    out = core.on_button(1, True, now, 41, None, now, check_presses=True)
+    assert [type(o) for o in out] == [CheckPress] and out[0].trigger.device_time_ns == 41 and core.session.state == "idle"
+    assert core.on_button(1, True, now + MS, 42, None, now + MS, check_presses=True)[0].trigger.device_time_ns == 42
+    assert core.advance(now + 2 * MS) == [] and fake.captures == 0     # its samples are not in yet
+    fake.ready_now = True
+    got = core.advance(now + 3 * MS)
+    assert [(type(o), o.waiting) for o in got] == [(CheckCaptured, 1), (CheckCaptured, 0)]
+    assert [o.result.trigger.device_time_ns for o in got] == [41, 42] and not core.checks
+
+    fake.ready_now = False   # waiting ones are captured before a session starts, on what is there
+    core.on_button(1, True, now + 4 * MS, 43, None, now + 4 * MS, check_presses=True)
+    _, out = core.command("start", "test", None, now + 5 * MS)
+    kinds = [type(o) for o in out]
+    assert kinds.index(CheckCaptured) < kinds.index(SessionOpened) and not core.checks
+    # without check presses a button-1 press outside a session starts one (session.auto_start)
+    _, out = core.command("cancel", "test", None, now + 6 * MS)
+    assert not any(isinstance(o, CheckPress) for o in core.on_button(1, True, now + 7 * MS, 44, None, now + 7 * MS))
+    assert core.session.state == "collecting"
+    _, out = core.command("reset", "test", None, now + 8 * MS)
+    core.on_button(1, True, now + 9 * MS, 45, None, now + 9 * MS, check_presses=True)
+    _, out = core.command("reset", "test", None, now + 10 * MS)   # a reset drops them uncaptured
+    assert any(isinstance(o, Reset) for o in out) and not core.checks and not any(isinstance(o, CheckCaptured) for o in out)
