@@ -81,7 +81,7 @@ class CalibrationKeeper:
         self.cfg, self.life, self.estimator, self.memo, self.core = cfg, life, estimator, memo, core
         self.recording, self.publish_base_pose, self.clock, self.notes, self._lock = recording, publish_base_pose, clock, notes, lock
         self.model_sha256 = model_sha256
-        self.current = CurrentCalibration()   # replaced only by _set_current
+        self._set_current(CurrentCalibration())   # nothing current until restored or calibrated
         self.drift: DriftWatch | None = None
         self.refiner: CheckRefiner | None = None   # the check presses folded into this process's calibration
         self.tracker = cfg.drift.tracker()
