@@ -38,11 +38,13 @@ class CurrentCalibration:
     ``estimate``: the last final Estimate (a session's, restored or refined), None before any or
     after a reset; ``message``: the last base_pose message that may be given out (a session's interim
     ones too), None while the calibration's world does not allow it; ``projector``: the stylus
-    projection through ``estimate``, None while it may not be used."""
+    projection through ``estimate``, None while it may not be used; ``world``: the calibration's
+    world state (``WORLD_STATES``), kept true as the headset's world changes."""
 
     estimate: Estimate | None = None
     message: dict | None = None
     projector: StylusProjector | None = None
+    world: str = "none"
 
 
 class CalibrationLife:

@@ -156,10 +156,10 @@ class CalibrationKeeper:
         or not (a stale one withdrawn with ``stale: true``; an unconfirmed one held)."""
         if est is None:
             return
-        usable = self.life.usable()
+        usable, world = self.life.usable(), self.life.world_state()
         msg = self._message(est)
-        self._set_current(CurrentCalibration(est, msg, payloads.StylusProjector(est.pose, self.cfg.xr.world_convention))
-                          if usable else CurrentCalibration(est))
+        self._set_current(CurrentCalibration(est, msg, payloads.StylusProjector(est.pose, self.cfg.xr.world_convention), world)
+                          if usable else CurrentCalibration(est, world=world))
         if usable or self.life.world_state() == "stale":
             self.publish_base_pose(msg)
         self.notes.dirty.set()
@@ -187,7 +187,8 @@ class CalibrationKeeper:
                         if self.cfg.drift.refine else None)
         self._final_to_store = (est, msg.get("session_id", ""), presses)
         msg.update(self.life.message_fields(self.clock.unix(now)))
-        self._set_current(CurrentCalibration(est, msg, payloads.StylusProjector(est.pose, self.cfg.xr.world_convention)))
+        self._set_current(CurrentCalibration(est, msg, payloads.StylusProjector(est.pose, self.cfg.xr.world_convention),
+                                             self.life.world_state()))
 
     def store(self) -> None:
         """After the final pose was put: the calibration file (temp, fsync, rename) and the grip profile."""
@@ -265,6 +266,8 @@ class CalibrationKeeper:
             if state == "stale":
                 self.notes.note(self.life.guidance())
             self._apply(self.current.estimate)
+        elif self.current.world != self.life.world_state():   # e.g. unconfirmed -> stale: still held back
+            self._set_current(replace(self.current, world=self.life.world_state()))
 
     # ------------------------------------------------------------------ check presses
     def takes_check_presses(self) -> bool:
@@ -376,10 +379,11 @@ class CalibrationKeeper:
 
     def query_refusal(self) -> dict | None:
         """Why the base_pose queryable has no current pose to give, when a calibration exists."""
-        if self.current.estimate is None or self.life.usable():
+        current = self.current
+        if current.estimate is None or current.world in ("valid", "unbound"):
             return None
-        return {"error": self.life.guidance(), "stale": self.life.world_state() == "stale",
-                "world": self.life.world_state(), "station": self.cfg.station}
+        return {"error": self.life.guidance(), "stale": current.world == "stale",
+                "world": current.world, "station": self.cfg.station}
 
 
 __all__ = ["CalibrationKeeper", "CurrentCalibration", "session_estimator", "state_dir", "check_recording_path"]
