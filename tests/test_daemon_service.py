@@ -10,6 +10,7 @@ from hapticalign.core import Press
 from hapticalign.daemon.config import load_config
 from hapticalign.daemon.recording_pipe import RecordingPipe
 from hapticalign.daemon.service import Daemon
+from hapticalign.daemon.station import Published
 from hapticalign.recording.topics import TOPICS
 from hapticalign.models.estimators import get_estimator
 
@@ -94,9 +95,9 @@ def press(i):
 @pytest.mark.parametrize("method, shape", [("network", (1, 10, 13)), ("geometric", None)])
 def test_network_input_is_recorded_only_for_the_network(method, shape):
     d = Daemon(load_config(environ={}, flags={"recording": {"enabled": False}}), estimator=get_estimator(method), reader=object())
-    x = d._network_input([press(i) for i in range(7)])
+    x = d.outputs.handlers[Published].network_input([press(i) for i in range(7)])
     assert (x is None) if shape is None else (x.shape == shape and np.all(np.isfinite(x)))
-    assert d.internal_errors == 0
+    assert d.notes.internal_errors == 0
     d.recording.stop()
 
 
@@ -124,18 +125,18 @@ def test_stream_payloads_wait_for_the_worker_and_a_flood_past_the_cap_is_counted
                reader=object())
     try:
         good = b'{"t_ns": 5, "position": [0.1, 1.5, 0.2], "orientation": [0, 0, 0, 1]}'
-        d._on_hmd(_FakeSample("hapticalign/default/xr/hmd", good))
+        d.xr.on_hmd(_FakeSample("hapticalign/default/xr/hmd", good))
         for _ in range(10):
-            d._on_fingertip(_FakeSample("hapticalign/default/xr/fingertip", b"x" * 300))
-        assert d.hmd.received == 0                      # nothing parsed on zenoh's thread
+            d.xr.on_fingertip(_FakeSample("hapticalign/default/xr/fingertip", b"x" * 300))
+        assert d.core.hmd.received == 0                      # nothing parsed on zenoh's thread
         assert len(good) + 3 * 300 <= 1000 < len(good) + 4 * 300
-        assert d.status()["streams"]["waiting"] == 4 and d.inbox_dropped == 7
-        d._drain_inbox()
+        assert d.status()["streams"]["waiting"] == 4 and d.xr.inbox_dropped == 7
+        d.xr.drain()
         st = d.status()
-        assert d.hmd.received == 1 and st["streams"]["waiting"] == 0 and st["streams"]["dropped_overload"] == 7
-        assert st["malformed"]["by_reason"]["not_json"] == 3 and d._inbox_bytes == 0
-        d._on_fingertip(_FakeSample("hapticalign/default/xr/fingertip", b"y" * 300))   # room again
-        assert st["streams"]["dropped_overload"] == d.inbox_dropped == 7 and len(d._inbox) == 1
+        assert d.core.hmd.received == 1 and st["streams"]["waiting"] == 0 and st["streams"]["dropped_overload"] == 7
+        assert st["malformed"]["by_reason"]["not_json"] == 3 and d.xr.inbox_bytes == 0
+        d.xr.on_fingertip(_FakeSample("hapticalign/default/xr/fingertip", b"y" * 300))   # room again
+        assert st["streams"]["dropped_overload"] == d.xr.inbox_dropped == 7 and len(d.xr.inbox) == 1
     finally:
         d.recording.stop()
 
@@ -193,3 +194,37 @@ def test_the_edge_capture_waits_briefly_for_samples_in_flight_then_estimates_onc
     spec.edge(trig2, now)
     spec.process(now)
     assert memo.precomputed == 2 and fake.captures == 3
+
+
+def test_check_presses_wait_in_the_core_and_a_start_or_reset_settles_them_first():
+    # The core holds the check presses itself (the host only says whether a press outside a session
+    # is one) and hands each out captured once its streams reached it, in press order.
+    from hapticalign.daemon.capture import PressTrigger
+    from hapticalign.daemon.station import CheckCaptured, CheckPress, Reset, SessionOpened, StationCore
+
+    cfg = load_config(environ={}, flags={"recording": {"enabled": False}})
+    core = StationCore(cfg, get_estimator("geometric").estimate)
+    fake = core.capturer = _StreamsInFlight(press(0))
+    now = 10_000 * MS
+    out = core.on_button(1, True, now, 41, None, now, check_presses=True)
+    assert [type(o) for o in out] == [CheckPress] and out[0].trigger.device_time_ns == 41 and core.session.state == "idle"
+    assert core.on_button(1, True, now + MS, 42, None, now + MS, check_presses=True)[0].trigger.device_time_ns == 42
+    assert core.advance(now + 2 * MS) == [] and fake.captures == 0     # its samples are not in yet
+    fake.ready_now = True
+    got = core.advance(now + 3 * MS)
+    assert [(type(o), o.waiting) for o in got] == [(CheckCaptured, 1), (CheckCaptured, 0)]
+    assert [o.result.trigger.device_time_ns for o in got] == [41, 42] and not core.checks
+
+    fake.ready_now = False   # waiting ones are captured before a session starts, on what is there
+    core.on_button(1, True, now + 4 * MS, 43, None, now + 4 * MS, check_presses=True)
+    _, out = core.command("start", "test", None, now + 5 * MS)
+    kinds = [type(o) for o in out]
+    assert kinds.index(CheckCaptured) < kinds.index(SessionOpened) and not core.checks
+    # without check presses a button-1 press outside a session starts one (session.auto_start)
+    _, out = core.command("cancel", "test", None, now + 6 * MS)
+    assert not any(isinstance(o, CheckPress) for o in core.on_button(1, True, now + 7 * MS, 44, None, now + 7 * MS))
+    assert core.session.state == "collecting"
+    _, out = core.command("reset", "test", None, now + 8 * MS)
+    core.on_button(1, True, now + 9 * MS, 45, None, now + 9 * MS, check_presses=True)
+    _, out = core.command("reset", "test", None, now + 10 * MS)   # a reset drops them uncaptured
+    assert any(isinstance(o, Reset) for o in out) and not core.checks and not any(isinstance(o, CheckCaptured) for o in out)
