@@ -17,6 +17,7 @@ from support.touch_placeholder import PlaceholderScenario
 def sim(tmp_path):
     s = SimTouch(PlaceholderScenario(duration_s=1.2, press_times_s=(0.3, 0.8), hold_s=0.1), 1000,
                  link=str(tmp_path / "touch"), loop=True)
+    s.source.skip_log = []
     s.start()
     yield s
     s.stop()
@@ -32,13 +33,22 @@ def test_button_edges_carry_the_first_sample_of_the_new_level(sim):
     presses = [e for e in c.of(ButtonEvent) if e.pressed]
     releases = [e for e in c.of(ButtonEvent) if not e.pressed]
     assert presses and releases
-    period = 1.2e9
+    # The scripted instants (ms into each 1.2 s loop). The edge's sample is the tick at that instant,
+    # or, where the simulated Touch starved in this process skipped it, the first tick it sent after:
+    # every tick in between is in its skip log (tick k is sequence k, at k ms).
+    skipped = {first + i for first, n in sim.source.skip_log for i in range(n)}
+
+    def first_sent_tick_at(e, instants_ms):
+        k = round(e.device_time_ns / 1e6)
+        return any(k >= k0 and all(j in skipped for j in range(k0, k))
+                   for k0 in (k - (k % 1200) + t for t in instants_ms))
+
     for e in presses:
         assert e.button == 1 and e.state.buttons & 1
         assert isinstance(e.state, StylusState) and e.device_time_ns == e.state.device_time_ns
-        assert round((e.device_time_ns % period) / 1e6) in (300, 800)  # the scripted press instants, in ms
+        assert first_sent_tick_at(e, (300, 800)), (e.device_time_ns, sorted(skipped))
     for e in releases:
-        assert round((e.device_time_ns % period) / 1e6) in (400, 900)
+        assert first_sent_tick_at(e, (400, 900)), (e.device_time_ns, sorted(skipped))
     assert st["button_events"] >= 4
     assert isinstance(c.of(ConnectionEvent)[0], ConnectionEvent) and c.of(ConnectionEvent)[0].connected
 
