@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hapticalign.conventions import WORLD_CONVENTIONS
-from hapticalign.daemon.drift_model import TrackerError
 from hapticalign.drivers import DeviceReader
 from hapticalign.drivers.reader_process import ProcessReader
 from hapticalign.drivers.url import check_url
@@ -123,13 +122,6 @@ class DriftConfig:
     field_rms_mm: float = _opt(10.0, "drift watch's tracker model: the tracker's smooth error field over the workspace, as a vector (mm RMS; per axis this / √3)", lo=0.0, hi=1000.0)
     field_length_min_m: float = _opt(0.1, "drift watch's tracker model: the field's correlation length, shortest (m)", lo=0.0, hi=10.0, lo_open=True)
     field_length_max_m: float = _opt(0.15, "drift watch's tracker model: the field's correlation length, longest (m; >= field_length_min_m)", lo=0.0, hi=10.0, lo_open=True)
-
-    def tracker(self) -> TrackerError:
-        """The drift watch's tracker error model these settings describe (SI: metres)."""
-        return TrackerError(white_across_m=self.jitter_across_mm * 1e-3, white_along_m=self.jitter_along_mm * 1e-3,
-                            grip_jitter_m=self.grip_jitter_mm * 1e-3, bias_std_m=self.bias_mm * 1e-3,
-                            field_std_m=self.field_rms_mm * 1e-3 / math.sqrt(3.0),
-                            field_length_m=(self.field_length_min_m, self.field_length_max_m))
 
 
 @dataclass

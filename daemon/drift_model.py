@@ -70,6 +70,15 @@ class TrackerError:
         if self.white_across_m + self.white_along_m + self.grip_jitter_m <= 0:
             raise ConfigError("drift tracker error: some independent error per press is needed (all three are 0)")
 
+    @classmethod
+    def from_settings(cls, drift) -> "TrackerError":
+        """The model the ``[drift]`` settings describe (``config.DriftConfig``: mm, and the field as a
+        vector RMS, per axis that / √3), in SI."""
+        return cls(white_across_m=drift.jitter_across_mm * 1e-3, white_along_m=drift.jitter_along_mm * 1e-3,
+                   grip_jitter_m=drift.grip_jitter_mm * 1e-3, bias_std_m=drift.bias_mm * 1e-3,
+                   field_std_m=drift.field_rms_mm * 1e-3 / np.sqrt(3.0),
+                   field_length_m=(drift.field_length_min_m, drift.field_length_max_m))
+
     def white(self, hmd_W: np.ndarray, fingertip_W: np.ndarray) -> np.ndarray:
         """W (3×3, m²): the error new at this press, the view ray's jitter plus the grip's."""
         ray = np.asarray(fingertip_W, dtype=float) - np.asarray(hmd_W, dtype=float)

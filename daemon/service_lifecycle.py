@@ -22,6 +22,7 @@ from hapticalign.errors import InputError
 from hapticalign.daemon import grip_profile, payloads
 from hapticalign.daemon.calibration_life import CalibrationLife, CurrentCalibration
 from hapticalign.daemon.check_refine import CheckRefiner
+from hapticalign.daemon.drift_model import TrackerError
 from hapticalign.daemon.drift_watch import DriftWatch
 from hapticalign.daemon.station import CheckCaptured, CheckPress
 from hapticalign.recording.metadata import session_metadata
@@ -84,7 +85,7 @@ class CalibrationKeeper:
         self._set_current(CurrentCalibration())   # nothing current until restored or calibrated
         self.drift: DriftWatch | None = None
         self.refiner: CheckRefiner | None = None   # the check presses folded into this process's calibration
-        self.tracker = cfg.drift.tracker()
+        self.tracker = TrackerError.from_settings(cfg.drift)
         self._check_file: Path | None = None  # the open recording of the check presses the core holds
         self._carried_checks: list = []      # (check number, Press) folded in before a restart, in the refiner's base
         self._final_to_store = None          # (estimate, session id) published, not yet written

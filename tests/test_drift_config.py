@@ -17,7 +17,7 @@ def _cfg(tmp_path, body: str, environ=None):
 
 def test_defaults_are_the_research_model():
     # research (docs/daemon.md): ~1 mm jitter, 6 mm shared bias per axis, a 10 mm RMS field over 0.1-0.15 m
-    t = load_config(None, environ={"HAPTICALIGN_CONFIG": "/dev/null"}).drift.tracker()
+    t = TrackerError.from_settings(load_config(None, environ={"HAPTICALIGN_CONFIG": "/dev/null"}).drift)
     assert (t.white_across_m, t.white_along_m, t.grip_jitter_m, t.bias_std_m) == pytest.approx((0.0008, 0.0010, 0.0015, 0.006))
     assert t.field_std_m == pytest.approx(0.010 / math.sqrt(3.0)) and t.field_length_m == (0.1, 0.15)
     assert t == TrackerError()      # and the watch's own defaults are those
@@ -28,7 +28,7 @@ def test_settings_in_mm_become_the_model_in_metres(tmp_path):
                          "bias_mm = 9.0\nfield_rms_mm = 12.0\nfield_length_min_m = 0.2\nfield_length_max_m = 0.3\n"
                          "refine = false\nconfirm_checks = 6\n",
                environ={"HAPTICALIGN_DRIFT_BIAS_MM": "4"})
-    t = cfg.drift.tracker()
+    t = TrackerError.from_settings(cfg.drift)
     assert t.white_across_m == pytest.approx(0.002) and t.white_along_m == pytest.approx(0.0035)
     assert t.grip_jitter_m == pytest.approx(0.0005) and t.bias_std_m == pytest.approx(0.004)   # the environment wins
     # 12 mm RMS as a vector: 12/√3 = 6.928 mm per axis
