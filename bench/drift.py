@@ -1,4 +1,4 @@
-"""``hapticalign bench drift``: the drift watch (daemon/drift_watch.py) on simulated check presses.
+"""``hapticalign bench drift``: the drift watch (daemon/calibration/drift_watch.py) on simulated check presses.
 
 Each trial: one simulated user and device placement; a 9-press session calibrated with
 ``geometric``; then ``--quiet`` check presses with the device where it was (any alarm is a false
@@ -11,7 +11,7 @@ of the hand tracker's session noise per trial (its bias and field the same befor
 bump, and not the calibration session's own). The output gives, per bump, how far it moved the
 fingertips of the check presses after it (mm), so a miss can be read against the noise.
 
-Refinement (daemon/check_refine.py): a refiner follows each watch as the daemon's does; at the end of
+Refinement (daemon/calibration/check_refine.py): a refiner follows each watch as the daemon's does; at the end of
 the quiet presses the pose is estimated again from the session's presses and the check presses it
 folded in, and its distance error against the simulated truth is compared with the session's own
 (the check presses' tracker bias is not the session's: a later use of the headset, the harder
@@ -30,8 +30,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Pose, pose_error
-from hapticalign.daemon.check_refine import CheckRefiner
-from hapticalign.daemon.drift_watch import DEFAULT_GATE, DEFAULT_H, DEFAULT_H_NOISE, DEFAULT_K, DriftWatch
+from hapticalign.daemon.calibration.check_refine import CheckRefiner
+from hapticalign.daemon.calibration.drift_watch import DEFAULT_GATE, DEFAULT_H, DEFAULT_H_NOISE, DEFAULT_K, DriftWatch
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import get_estimator
 from hapticalign.core import Press

@@ -10,7 +10,7 @@
    systematic error) and for Kabsch on the true offset (only the pose to estimate).
 2. Profile honesty: per simulated user, ``--profile-sessions`` noisy sessions estimated with the
    default prior, each one's own evidence (``session_evidence``: the prior taken out) combined by
-   daemon/grip_profile.py after 1, 3 and all of them, as the daemon does; the RMS over users
+   daemon/calibration/grip_profile.py after 1, 3 and all of them, as the daemon does; the RMS over users
    and axes of (profile mean − true offset) / profile σ should be ≤ 1 (honest), and its σ after one
    session is quoted.
 """
@@ -25,7 +25,7 @@ from scipy.spatial.transform import Rotation
 
 from hapticalign.bench.estimators import matched_tracker
 from hapticalign.core import pose_error
-from hapticalign.daemon.grip_profile import combine, grip_rotation_of, session_evidence
+from hapticalign.daemon.calibration.grip_profile import combine, grip_rotation_of, session_evidence
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import fisher_bound, get_estimator
 from hapticalign.models.estimators.closed_form import kabsch
@@ -123,7 +123,7 @@ def known_offset(sessions: int, prior_mm: float, seed: int) -> dict:
 def profile_honesty(users: int, per_user: int, seed: int) -> dict:
     """Per simulated user, ``per_user`` noisy sessions estimated by ``geometric`` with the default
     prior, each one's own evidence on the offset and its grip rotation combined as the daemon does
-    (daemon/grip_profile.py); the RMS z of (profile − truth)/σ after 1, 3 and all sessions, for
+    (daemon/calibration/grip_profile.py); the RMS z of (profile − truth)/σ after 1, 3 and all sessions, for
     the offset and for the rotation. Then one more session of that user by ``deterministic``,
     with the nominal grip, with the profile of all ``per_user`` sessions (offset and rotation),
     and with the user's true grip: distance RMSE (mm) and geodesic rotation RMSE (deg)."""

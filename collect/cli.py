@@ -32,7 +32,7 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from hapticalign.collect.live import Collector
     from hapticalign.collect.simulated import simulate_recordings
-    from hapticalign.daemon.config import load_config
+    from hapticalign.daemon.wire.config import load_config
 
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     if args.simulate is not None:

@@ -25,10 +25,10 @@ from pathlib import Path
 import zenoh
 
 from hapticalign.core import StylusState
-from hapticalign.daemon import payloads
-from hapticalign.daemon.config import DaemonConfig
-from hapticalign.daemon.payloads import PayloadError
-from hapticalign.daemon.streams import DeviceClock
+from hapticalign.daemon.wire import payloads
+from hapticalign.daemon.wire.config import DaemonConfig
+from hapticalign.daemon.wire.payloads import PayloadError
+from hapticalign.daemon.core.streams import DeviceClock
 from hapticalign.errors import ConfigError
 from hapticalign.recording.metadata import session_metadata
 from hapticalign.recording.topics import TOPICS, button_json, connection_json, state_json

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hapticalign.daemon.config import DaemonConfig
+from hapticalign.daemon.wire.config import DaemonConfig
 from hapticalign.recording.metadata import session_metadata
 from hapticalign.recording.topics import TOPICS
 from hapticalign.recording.writer import SessionRecorder

@@ -31,7 +31,7 @@ import numpy as np
 
 from hapticalign.conventions import axis_map
 from hapticalign.core import Pose, pose_error, press_from_json
-from hapticalign.daemon import payloads
+from hapticalign.daemon.wire import payloads
 from hapticalign.recording.reader import read_recording
 from hapticalign.demo.restart import restart_check
 from hapticalign.demo.summary import format_summary, starvation

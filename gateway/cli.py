@@ -4,12 +4,12 @@ It reads the station's TOML (the daemon's file: ``station``, ``xr.world_conventi
 ``xr.max_payload_bytes`` and its own ``[gateway]`` section) and joins the daemon's zenoh network
 as an XR app does (docs/clients.md), with the station's client credentials found as the operator's
 commands find them (``--zenoh-config FILE``, else ``/etc/hapticalign/keys/<station>/client.json5``
-when readable: hapticalign.daemon.operator). Without credentials (a developer's daemon without
+when readable: hapticalign.daemon.operator.station_link). Without credentials (a developer's daemon without
 authentication) it connects to ``zenoh.connect``, or else to where the daemon listens
 (``zenoh.listen``); never the daemon's own zenoh config file, whose listen endpoints are the
 daemon's. It prints one JSON line ``{"event": "ready", "url": ...}`` to stdout only once it has
 reached the daemon (its liveliness token ``<prefix>/alive``), and says on stderr every few seconds
-why it is still waiting (hapticalign.daemon.reach); once serving, it tells every connected app
+why it is still waiting (hapticalign.daemon.operator.reach); once serving, it tells every connected app
 when the daemon goes and comes back (``{"op": "daemon", ...}``, gateway/server.py).
 """
 from __future__ import annotations
@@ -36,11 +36,11 @@ def add_arguments(parser) -> None:
 
 
 def zenoh_config(cfg, zenoh_config_file=None, connect=()):
-    """(zenoh config, the credentials it uses: hapticalign.daemon.reach.Credentials) for the gateway,
+    """(zenoh config, the credentials it uses: hapticalign.daemon.operator.reach.Credentials) for the gateway,
     through the project's one builder."""
     from types import SimpleNamespace
 
-    from hapticalign.daemon.operator import credentials
+    from hapticalign.daemon.operator.station_link import credentials
     from hapticalign.zenoh_config import build_config
 
     cred = credentials(SimpleNamespace(zenoh_config=zenoh_config_file, station=cfg.station))
@@ -53,7 +53,7 @@ def zenoh_config(cfg, zenoh_config_file=None, connect=()):
 
 def wait_for_daemon(session, station: str, endpoints: list, cred, log) -> None:
     """Return once the daemon of ``station`` holds its liveliness token; meanwhile say why not."""
-    from hapticalign.daemon import reach
+    from hapticalign.daemon.operator import reach
 
     next_say = time.monotonic() + 1.0
     while not reach.station_alive(session, station, 1.0):
@@ -66,7 +66,7 @@ def wait_for_daemon(session, station: str, endpoints: list, cred, log) -> None:
 def run(args) -> int:
     import zenoh
 
-    from hapticalign.daemon.config import load_config
+    from hapticalign.daemon.wire.config import load_config
     from hapticalign.errors import ConfigError
     from hapticalign.gateway.server import Gateway, check_exposure, resolve_token, split_listen
 
@@ -82,7 +82,7 @@ def run(args) -> int:
     host, port = split_listen(cfg.gateway.listen)
     token = resolve_token(cfg.gateway)
     check_exposure(host, token)
-    from hapticalign.daemon import reach
+    from hapticalign.daemon.operator import reach
     from hapticalign.zenoh_config import connect_endpoints
 
     conf, cred = zenoh_config(cfg, args.zenoh_config, args.connect or ())

@@ -12,7 +12,7 @@ zenoh payloads as JSON values, unchanged (docs/zenoh-api.md, docs/clients.md):
                         {"op": "error", "reason", "message", "key"?, "id"?}
                         {"op": "daemon", "alive": true | false, "message"}   the daemon came or went
 
-An XR payload is checked here exactly as the daemon checks it (``hapticalign.daemon.payloads``:
+An XR payload is checked here exactly as the daemon checks it (``hapticalign.daemon.wire.payloads``:
 size cap, strict JSON, schema, finite values, world-range and unit-quaternion checks) so the
 sender hears what was wrong, and only payloads the daemon would take are put on zenoh.
 """
@@ -21,8 +21,8 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
-from hapticalign.daemon import payloads
-from hapticalign.daemon.payloads import PayloadError
+from hapticalign.daemon.wire import payloads
+from hapticalign.daemon.wire.payloads import PayloadError
 
 # key -> how the daemon parses it. Not xr/ground_truth nor sim/truth: like the lab's zenoh access
 # control (docs/service.md), the gateway takes no simulator or collect-mode keys from the network.

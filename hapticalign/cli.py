@@ -23,10 +23,10 @@ COMMANDS: dict[str, object] = {
     "train": ("hapticalign.models.network.train_cli", "train a network recipe (resumable)"),
     "export": ("hapticalign.models.network.export_cli", "export a checkpoint to ONNX + model card"),
     "device": {"monitor": ("hapticalign.drivers.monitor_cli", "read a stylus device URL and print its frame statistics")},
-    "daemon": ("hapticalign.daemon.cli", "run the station daemon: stylus + zenoh in, base pose out, sessions to MCAP"),
+    "daemon": ("hapticalign.daemon.service.cli", "run the station daemon: stylus + zenoh in, base pose out, sessions to MCAP"),
     "config": {
-        "check": ("hapticalign.daemon.config_cli", "validate a daemon TOML file and print the effective configuration"),
-        "defaults": ("hapticalign.daemon.config_defaults_cli", "print the default configuration file, every setting documented"),
+        "check": ("hapticalign.daemon.operator.config_cli", "validate a daemon TOML file and print the effective configuration"),
+        "defaults": ("hapticalign.daemon.operator.config_defaults_cli", "print the default configuration file, every setting documented"),
     },
     "bench": {
         "estimators": ("hapticalign.bench.estimators", "accuracy of each estimator vs the Fisher bound on simulated sessions"),
@@ -49,12 +49,12 @@ COMMANDS: dict[str, object] = {
         "replay": ("hapticalign.sim_devices.replay", "play a recorded session back live: Touch on a pty + headset on zenoh"),
     },
     "demo": ("hapticalign.demo.run", "scene + daemon as separate processes: 8 scripted presses, truth vs estimate"),
-    "recording": {"repair": ("hapticalign.daemon.recording_cli", "repair a session MCAP cut short (SIGKILL, power loss), in place or to a copy")},
-    "replay": ("hapticalign.daemon.replay_cli", "replay a recorded session through the capture code; compare decisions and pose"),
+    "recording": {"repair": ("hapticalign.daemon.operator.recording_cli", "repair a session MCAP cut short (SIGKILL, power loss), in place or to a copy")},
+    "replay": ("hapticalign.daemon.replay.cli", "replay a recorded session through the capture code; compare decisions and pose"),
     "gateway": {"ws": ("hapticalign.gateway.cli", "WebSocket gateway for XR apps without zenoh: the zenoh API's keys and payloads")},
-    "status": ("hapticalign.daemon.status_cli", "a station's state, presses, guidance, last pose, device and streams (--watch: live)"),
-    "cmd": ("hapticalign.daemon.cmd_cli", "send a station start, finish, cancel or reset over zenoh with its credentials"),
-    "keys": ("hapticalign.daemon.keys_cli", "generate a station's zenoh credentials (daemon: 0600; XR apps and operators: 0640)"),
+    "status": ("hapticalign.daemon.operator.status_cli", "a station's state, presses, guidance, last pose, device and streams (--watch: live)"),
+    "cmd": ("hapticalign.daemon.operator.cmd_cli", "send a station start, finish, cancel or reset over zenoh with its credentials"),
+    "keys": ("hapticalign.daemon.operator.keys_cli", "generate a station's zenoh credentials (daemon: 0600; XR apps and operators: 0640)"),
     "collect": ("hapticalign.collect.cli", "collect mode: record stylus, HMD, fingertip and ground truth for training"),
 }
 

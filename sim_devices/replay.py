@@ -12,7 +12,7 @@ The recording's raw streams go out the way the devices sent them:
 
 Like ``sim scene`` the world is frozen at the first recorded state until released (at once, or
 once the daemon's ``<prefix>/alive`` token appears). With ``--compare`` the command also listens to
-``<prefix>/base_pose``, replays the file offline (``hapticalign.daemon.replay``) and reports the
+``<prefix>/base_pose``, replays the file offline (``hapticalign.daemon.replay.session``) and reports the
 live pose against the offline one; the live timing (scheduling, loopback transport) differs from
 the recorded one by about a millisecond, which can move a sample across a window edge, so live vs
 offline is held to ``LIVE_TOLERANCE`` (1 mm, 0.1°), looser than offline vs recorded.
@@ -29,9 +29,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Pose
-from hapticalign.daemon.payloads import pose_from_message
-from hapticalign.daemon.replay import load_session, replay
-from hapticalign.daemon.replay_report import Tolerance, difference
+from hapticalign.daemon.wire.payloads import pose_from_message
+from hapticalign.daemon.replay.session import load_session, replay
+from hapticalign.daemon.replay.report import Tolerance, difference
 from hapticalign.sim_devices import xr_frames
 
 LIVE_TOLERANCE = Tolerance(position_mm=1.0, rotation_deg=0.1)

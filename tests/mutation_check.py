@@ -20,14 +20,14 @@ import time
 
 PY = ".venv/bin/python"
 CONV = "hapticalign/conventions.py"
-CAPTURE = "daemon/capture.py"
+CAPTURE = "daemon/core/capture.py"
 GEOM = "models/estimators/geometric_model.py"
 OPENXR_TESTS = ("tests/test_conventions.py tests/test_daemon_payloads.py tests/test_daemon_payloads_fast.py "
                 "tests/test_estimate_cli.py tests/test_daemon_integration.py tests/test_replay.py tests/test_demo.py")
 REGEN_GOLDEN = [PY, "-m", "hapticalign", "replay", "--regenerate", "tests/sessions"]
 REGEN_VECTORS = [PY, "-m", "hapticalign.drivers.vectors", "--write", "docs/protocol-vectors.json"]
-DRIFT = "daemon/drift_watch.py"
-REFINE = "daemon/check_refine.py"
+DRIFT = "daemon/calibration/drift_watch.py"
+REFINE = "daemon/calibration/check_refine.py"
 DRIFT_TESTS = "tests/test_drift_statistic.py tests/test_drift_watch.py tests/test_drift_refine.py tests/test_drift_bench.py"
 PROTOCOL_TESTS = ("tests/test_protocol.py tests/test_bridge.py tests/test_daemon_state_record.py "
                   "tests/test_drivers_quat.py")
@@ -56,7 +56,7 @@ M = {
     "_OPENXR = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])")],
     "tests/test_conventions.py tests/test_daemon_payloads.py tests/test_daemon_payloads_fast.py tests/test_estimate_cli.py tests/test_sim_xr.py"),
  # -- the published base pose (items 1, 2, 5): T_D_W's rotation sent for T_W_D
- "base_pose_publishes_the_inverse_rotation": m([("daemon/payloads.py",
+ "base_pose_publishes_the_inverse_rotation": m([("daemon/wire/payloads.py",
     '"position": pose.translation.tolist(),\n        "orientation": pose.quat_xyzw.tolist(),\n        "position_std_m"',
     '"position": pose.translation.tolist(),\n        "orientation": pose.rotation.inv().as_quat().tolist(),\n        "position_std_m"')],
     "tests/test_daemon_payloads.py tests/test_daemon_integration.py tests/test_demo.py tests/test_replay.py"),
@@ -100,11 +100,11 @@ M = {
     "t_corr = y[:, :3] / RESIDUAL_SCALE", "t_corr = 10 * y[:, :3] / RESIDUAL_SCALE")],
     "tests/test_network_shipped.py tests/test_network_model.py"),
  # -- the offline replay (item 10)
- "replay_drops_the_fingertip_stream": m([("daemon/replay.py",
+ "replay_drops_the_fingertip_stream": m([("daemon/replay/session.py",
     'elif topic in ("/xr/hmd", "/xr/fingertip"):\n                r.on_sample', 'elif topic in ("/xr/hmd",):\n                r.on_sample')],
     "tests/test_replay.py tests/test_golden.py"),
  # -- the default hand lag 40 ms wrong (time alignment)
- "hand_lag_default_40ms_wrong": m([("daemon/config.py", "hand_lag_ms: float = _opt(40.0,", "hand_lag_ms: float = _opt(80.0,")],
+ "hand_lag_default_40ms_wrong": m([("daemon/wire/config.py", "hand_lag_ms: float = _opt(40.0,", "hand_lag_ms: float = _opt(80.0,")],
     "tests/test_daemon_capture.py tests/test_time_alignment.py tests/test_daemon_config.py tests/test_daemon_integration.py "
     "tests/test_demo.py tests/test_golden.py"),
  "centred_window_lag_sign": m([(CAPTURE, "tf, th = t_ns + lag_f, t_ns + lag_h", "tf, th = t_ns - lag_f, t_ns + lag_h")],
@@ -116,10 +116,10 @@ M = {
  "before_pairing_lag_sign": m([(CAPTURE,
     "for s in good])) - int(self.xr.hand_lag_ms * 1e6)", "for s in good])) + int(self.xr.hand_lag_ms * 1e6)")],
     "tests/test_daemon_capture.py tests/test_time_alignment.py"),
- "clock_offset_max_not_min": m([("daemon/streams.py",
+ "clock_offset_max_not_min": m([("daemon/core/streams.py",
     "        while mins and mins[-1][1] >= delta:\n            mins.pop()", "        while mins and mins[-1][1] <= delta:\n            mins.pop()")],
     "tests/test_daemon_streams.py tests/test_hostile_clock.py tests/test_daemon_capture.py"),
- "clock_to_host_sign": m([("daemon/streams.py",
+ "clock_to_host_sign": m([("daemon/core/streams.py",
     "return None if off is None else int(source_time_ns) + off", "return None if off is None else int(source_time_ns) - off")],
     "tests/test_daemon_streams.py tests/test_hostile_clock.py tests/test_daemon_capture.py"),
  # -- estimators

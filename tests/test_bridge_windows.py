@@ -21,7 +21,7 @@ import pytest
 import zenoh
 from scipy.spatial.transform import Rotation
 
-from hapticalign.daemon.keys import generate
+from hapticalign.daemon.operator.keys import generate
 from hapticalign.drivers import open_device
 from hapticalign.errors import DeviceError, LinkAuthError
 from hapticalign.zenoh_config import build_config, free_tcp_port

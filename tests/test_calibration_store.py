@@ -1,5 +1,5 @@
-"""The stored calibration file (daemon/calibration_store.py) and its world binding
-(daemon/calibration_life.py): real files in a temporary directory, values written out by hand."""
+"""The stored calibration file (daemon/calibration/store.py) and its world binding
+(daemon/calibration/life.py): real files in a temporary directory, values written out by hand."""
 import json
 import os
 
@@ -8,8 +8,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Estimate, Pose
-from hapticalign.daemon import calibration_store as store
-from hapticalign.daemon.calibration_life import CalibrationLife
+from hapticalign.daemon.calibration import store as store
+from hapticalign.daemon.calibration.life import CalibrationLife
 
 
 def _estimate():
@@ -128,7 +128,7 @@ def test_world_binding(tmp_path):
 
 
 def test_an_hmd_sample_carries_its_world_id_into_the_record():
-    from hapticalign.daemon import payloads
+    from hapticalign.daemon.wire import payloads
 
     raw = json.dumps({"t_ns": 5, "position": [0, 1.6, 0], "orientation": [0, 0, 0, 1], "world_id": "anchor-1"}).encode()
     ws = payloads.parse_hmd(raw, convention="openxr", host_time_ns=9, max_bytes=4096)

@@ -12,8 +12,8 @@ import zenoh
 from hapticalign import cli
 from hapticalign.collect.live import Collector
 from hapticalign.collect.simulated import simulate_recordings
-from hapticalign.daemon.config import load_config
-from hapticalign.daemon.replay import load_session
+from hapticalign.daemon.wire.config import load_config
+from hapticalign.daemon.replay.session import load_session
 from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.errors import RecordingError
 from hapticalign.models.estimators import get_estimator

@@ -5,7 +5,7 @@ import tomllib
 import pytest
 
 from hapticalign.bench.daemon import _daemon_toml
-from hapticalign.daemon.config import DaemonConfig, apply_overrides, check
+from hapticalign.daemon.wire.config import DaemonConfig, apply_overrides, check
 
 
 def test_align_and_set_become_a_configuration_the_daemon_accepts():

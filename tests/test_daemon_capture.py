@@ -3,10 +3,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Press, StylusState
-from hapticalign.daemon.capture import Capturer, PressTrigger
-from hapticalign.daemon.config import CaptureConfig, XrConfig
-from hapticalign.daemon.payloads import WorldSample
-from hapticalign.daemon.streams import SampleBuffer
+from hapticalign.daemon.core.capture import Capturer, PressTrigger
+from hapticalign.daemon.wire.config import CaptureConfig, XrConfig
+from hapticalign.daemon.wire.payloads import WorldSample
+from hapticalign.daemon.core.streams import SampleBuffer
 from hapticalign.drivers.history import StylusHistory
 
 MS = 1_000_000

@@ -1,7 +1,7 @@
 """Daemon configuration: precedence defaults < TOML < environment < flags; errors name the key."""
 import pytest
 
-from hapticalign.daemon.config import DaemonConfig, describe, load_config, to_toml
+from hapticalign.daemon.wire.config import DaemonConfig, describe, load_config, to_toml
 from hapticalign.errors import ConfigError
 
 

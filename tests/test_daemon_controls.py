@@ -3,9 +3,9 @@ from collections import deque
 
 import pytest
 
-from hapticalign.daemon.config import SessionConfig
-from hapticalign.daemon.controls import Button2Gesture, run_command
-from hapticalign.daemon.session import CalibrationSession
+from hapticalign.daemon.wire.config import SessionConfig
+from hapticalign.daemon.core.controls import Button2Gesture, run_command
+from hapticalign.daemon.core.session import CalibrationSession
 from hapticalign.errors import InputError
 
 

@@ -17,8 +17,8 @@ from support.daemon_process import DaemonProcess
 from support.wait import until
 from support.physics import accepted_presses, assert_pose_explains_presses
 from hapticalign.core import pose_error
-from hapticalign.daemon import payloads
-from hapticalign.daemon.payloads import pose_from_message
+from hapticalign.daemon.wire import payloads
+from hapticalign.daemon.wire.payloads import pose_from_message
 from hapticalign.recording.reader import read_recording
 from hapticalign.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile

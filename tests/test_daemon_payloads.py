@@ -10,8 +10,8 @@ from support.frames import CASE_IDS, CASES, quat_angle_deg, quat_matrix
 from hapticalign.drivers.decoded_state import rotation_cm
 from hapticalign import conventions
 from hapticalign.core import Estimate, Pose
-from hapticalign.daemon import payloads
-from hapticalign.daemon.payloads import PayloadError, parse_fingertip, parse_hmd
+from hapticalign.daemon.wire import payloads
+from hapticalign.daemon.wire.payloads import PayloadError, parse_fingertip, parse_hmd
 
 CAP = 4096
 

@@ -7,8 +7,8 @@ import json
 import jsonschema
 import pytest
 
-from hapticalign.daemon import payloads
-from hapticalign.daemon.payloads import PayloadError
+from hapticalign.daemon.wire import payloads
+from hapticalign.daemon.wire.payloads import PayloadError
 
 GOOD = {
     "hmd": [

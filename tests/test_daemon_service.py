@@ -7,10 +7,10 @@ from mcap.reader import make_reader
 from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Press
-from hapticalign.daemon.config import load_config
-from hapticalign.daemon.recording_pipe import RecordingPipe
-from hapticalign.daemon.service import Daemon
-from hapticalign.daemon.station import Published
+from hapticalign.daemon.wire.config import load_config
+from hapticalign.daemon.service.recording_pipe import RecordingPipe
+from hapticalign.daemon.service.daemon import Daemon
+from hapticalign.daemon.core.station import Published
 from hapticalign.recording.topics import TOPICS
 from hapticalign.models.estimators import get_estimator
 
@@ -118,7 +118,7 @@ class _FakeSample:
 
 
 def test_stream_payloads_wait_for_the_worker_and_a_flood_past_the_cap_is_counted_not_queued(monkeypatch):
-    from hapticalign.daemon import xr_input
+    from hapticalign.daemon.service import xr_input
 
     monkeypatch.setattr(xr_input, "MAX_INBOX_BYTES", 1000)
     d = Daemon(load_config(environ={}, flags={"recording": {"enabled": False}}), estimator=get_estimator("geometric"),
@@ -152,7 +152,7 @@ class _StreamsInFlight:
         return self.ready_now
 
     def capture(self, trig, accepted):
-        from hapticalign.daemon.capture import CaptureResult
+        from hapticalign.daemon.core.capture import CaptureResult
 
         self.captures += 1
         return CaptureResult(trig, True, press=self.press)
@@ -164,9 +164,9 @@ def test_the_edge_capture_waits_briefly_for_samples_in_flight_then_estimates_onc
     # waits for them, but never longer than the setting.
     import threading
 
-    from hapticalign.daemon.capture import PressTrigger
-    from hapticalign.daemon.speculation import EstimateMemo, Speculator
-    from hapticalign.daemon.station import StationCore
+    from hapticalign.daemon.core.capture import PressTrigger
+    from hapticalign.daemon.core.speculation import EstimateMemo, Speculator
+    from hapticalign.daemon.core.station import StationCore
 
     cfg = load_config(environ={}, flags={"recording": {"enabled": False}, "capture": {"speculate_wait_ms": 5.0}})
     memo = EstimateMemo(get_estimator("geometric").estimate)
@@ -199,8 +199,8 @@ def test_the_edge_capture_waits_briefly_for_samples_in_flight_then_estimates_onc
 def test_check_presses_wait_in_the_core_and_a_start_or_reset_settles_them_first():
     # The core holds the check presses itself (the host only says whether a press outside a session
     # is one) and hands each out captured once its streams reached it, in press order.
-    from hapticalign.daemon.capture import PressTrigger
-    from hapticalign.daemon.station import CheckCaptured, CheckPress, Reset, SessionOpened, StationCore
+    from hapticalign.daemon.core.capture import PressTrigger
+    from hapticalign.daemon.core.station import CheckCaptured, CheckPress, Reset, SessionOpened, StationCore
 
     cfg = load_config(environ={}, flags={"recording": {"enabled": False}})
     core = StationCore(cfg, get_estimator("geometric").estimate)

@@ -4,9 +4,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Estimate, Pose, Press
-from hapticalign.daemon.capture import CaptureResult, PressTrigger
-from hapticalign.daemon.config import SessionConfig
-from hapticalign.daemon.session import CalibrationSession, circular_spread_deg, roll_deg
+from hapticalign.daemon.core.capture import CaptureResult, PressTrigger
+from hapticalign.daemon.wire.config import SessionConfig
+from hapticalign.daemon.core.session import CalibrationSession, circular_spread_deg, roll_deg
 from hapticalign.errors import EstimationError, InputError
 
 

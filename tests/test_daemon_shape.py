@@ -32,14 +32,27 @@ def test_the_current_calibration_is_replaced_in_one_place():
                         for a in (x for x in ast.walk(t) if isinstance(x, ast.Attribute) and isinstance(x.ctx, ast.Store)):
                             if a.attr == "current":
                                 where.append((path, cls.name, fn.name))
-    assert sorted(set(where)) == [("daemon/service_lifecycle.py", "CalibrationKeeper", "_set_current")]
+    assert sorted(set(where)) == [("daemon/calibration/keeper.py", "CalibrationKeeper", "_set_current")]
     assert len(where) == 1
 
 
 def test_the_station_core_takes_its_estimator_and_nothing_that_calls_the_shell():
-    tree = ast.parse((DAEMON / "station.py").read_text(encoding="utf-8"))
+    tree = ast.parse((DAEMON / "core" / "station.py").read_text(encoding="utf-8"))
     core = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "StationCore")
     init = next(n for n in core.body if isinstance(n, ast.FunctionDef) and n.name == "__init__")
     args = init.args
     assert [a.arg for a in args.posonlyargs + args.args] == ["self", "cfg", "estimate"]
     assert args.kwonlyargs == [] and args.vararg is None and args.kwarg is None
+
+
+def test_no_module_outside_the_tests_is_over_450_lines():
+    """Small modules with one job: a module that outgrows 450 lines holds two."""
+    big = []
+    for f in sorted(ROOT.rglob("*.py")):
+        rel = f.relative_to(ROOT)
+        if rel.parts[0] in ("tests", "build", ".venv") or f.is_symlink() or any(p.is_symlink() for p in f.parents if ROOT in p.parents):
+            continue
+        n = len(f.read_text(encoding="utf-8").splitlines())
+        if n > 450:
+            big.append((rel.as_posix(), n))
+    assert big == []

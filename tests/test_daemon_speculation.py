@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Press
-from hapticalign.daemon.speculation import EstimateMemo
+from hapticalign.daemon.core.speculation import EstimateMemo
 from hapticalign.errors import EstimationError
 
 

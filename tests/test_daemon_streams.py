@@ -3,8 +3,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hapticalign.core import StylusState
-from hapticalign.daemon.payloads import WorldSample
-from hapticalign.daemon.streams import ClockOffset, SampleBuffer
+from hapticalign.daemon.wire.payloads import WorldSample
+from hapticalign.daemon.core.streams import ClockOffset, SampleBuffer
 from hapticalign.drivers.history import StylusHistory
 
 MS = 1_000_000
@@ -91,7 +91,7 @@ def test_a_restarted_source_clock_is_followed_at_once():
 def test_observe_to_host_is_observe_then_to_host():
     import random
 
-    from hapticalign.daemon.streams import ClockOffset
+    from hapticalign.daemon.core.streams import ClockOffset
 
     rnd = random.Random(3)
     for fixed in (None, 0, 123):

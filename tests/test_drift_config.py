@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from hapticalign.daemon.config import load_config
-from hapticalign.daemon.drift_model import TrackerError
+from hapticalign.daemon.wire.config import load_config
+from hapticalign.daemon.calibration.drift_model import TrackerError
 from hapticalign.errors import ConfigError
 
 
@@ -51,7 +51,7 @@ def test_a_bad_value_is_refused_naming_the_key(tmp_path, body, words):
 
 
 def test_the_daemon_watches_with_the_configured_model(tmp_path):
-    from hapticalign.daemon.service import Daemon
+    from hapticalign.daemon.service.daemon import Daemon
 
     cfg = _cfg(tmp_path, f"[drift]\nbias_mm = 9.0\n[recording]\nenabled = false\ndir = \"{tmp_path}\"\n")
     d = Daemon(cfg)

@@ -1,4 +1,4 @@
-"""Consistent check presses refine the pose (daemon/check_refine.py), and the drift watch still
+"""Consistent check presses refine the pose (daemon/calibration/check_refine.py), and the drift watch still
 sees a move: on simulated sessions (the simulator's truth is the reference) and on presses built by
 hand from a known pose (``support.check_presses.check_press``: fᵢ = R_W_D (pᵢ + Rᵢ o) + t_W_D plus what
 the test adds), never through the watch's or the estimator's own prediction."""
@@ -8,8 +8,8 @@ from scipy.spatial.transform import Rotation
 
 from support.check_presses import check_press
 from hapticalign.core import pose_error
-from hapticalign.daemon.check_refine import CheckRefiner
-from hapticalign.daemon.drift_watch import DriftWatch
+from hapticalign.daemon.calibration.check_refine import CheckRefiner
+from hapticalign.daemon.calibration.drift_watch import DriftWatch
 from hapticalign.models.estimators.geometric import GeometricEstimator
 from hapticalign.sim_devices.physical import NoiseProfile, simulate_press_session
 from support.physics import press_residuals_mm

@@ -1,5 +1,5 @@
 """The drift watch's statistics follow their χ² distributions on bump-free check presses
-(daemon/drift_watch.py, daemon/drift_model.py): mean and variance over many checks against the
+(daemon/calibration/drift_watch.py, daemon/calibration/drift_model.py): mean and variance over many checks against the
 distribution's, χ²ₖ having mean k and variance 2k, with tolerances from the sampling error of N
 draws. A "no alarm" test passes a statistic that is too small; these do not.
 
@@ -25,7 +25,7 @@ from scipy.spatial.transform import Rotation
 
 from hapticalign.bench.drift import _checks
 from hapticalign.core import Estimate, Pose, Press
-from hapticalign.daemon.drift_watch import DriftWatch
+from hapticalign.daemon.calibration.drift_watch import DriftWatch
 from hapticalign.models.estimators import get_estimator
 from hapticalign.sim_devices.physical import NoiseProfile, sample_placement, sample_user, simulate_press_session
 

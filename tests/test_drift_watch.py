@@ -1,4 +1,4 @@
-"""The drift watch (daemon/drift_watch.py) on check presses built by hand from a known pose:
+"""The drift watch (daemon/calibration/drift_watch.py) on check presses built by hand from a known pose:
 fᵢ = R_W_D (pᵢ + Rᵢ o) + t_W_D, plus what the test adds (a tracker bias, white noise drawn here, a
 glitch, a move of the device written out as a rotation about a point), never through the watch's
 own prediction."""
@@ -6,8 +6,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from support.check_presses import calibration, check_press
-from hapticalign.daemon.drift_watch import DriftWatch
-from hapticalign.daemon.drift_model import TrackerError
+from hapticalign.daemon.calibration.drift_watch import DriftWatch
+from hapticalign.daemon.calibration.drift_model import TrackerError
 
 
 def test_exact_presses_are_near_zero_and_never_alarm():

@@ -187,7 +187,7 @@ def test_live_server_advertises_the_recorded_channels_and_streams_the_calibratio
 
 def test_recording_log_times_are_unix_epoch_payload_stamps_stay_monotonic_and_replay_still_works(calibrated):
     from hapticalign.recording.reader import read_recording
-    from hapticalign.daemon.replay import replay_file
+    from hapticalign.daemon.replay.session import replay_file
 
     _, _, messages, meta = _recorded(calibrated["mcap"])
     offset = int(meta["hapticalign.session"]["log_time_offset_ns"])

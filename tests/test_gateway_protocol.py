@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from hapticalign.daemon.config import load_config
+from hapticalign.daemon.wire.config import load_config
 from hapticalign.errors import ConfigError
 from hapticalign.gateway import protocol
 from hapticalign.gateway.cli import zenoh_config

@@ -237,7 +237,7 @@ def test_gateway_joins_an_authenticated_station_with_its_client_keys_and_not_wit
     import os
 
     from support.daemon_process import DaemonProcess
-    from hapticalign.daemon.keys import generate
+    from hapticalign.daemon.operator.keys import generate
     from hapticalign.zenoh_config import free_tcp_port
 
     port = free_tcp_port()

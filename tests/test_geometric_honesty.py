@@ -8,7 +8,7 @@ import pytest
 from scipy.linalg import cholesky, solve_triangular
 from scipy.spatial.transform import Rotation
 
-from hapticalign.daemon import grip_profile
+from hapticalign.daemon.calibration import grip_profile
 from hapticalign.models.estimators import get_estimator
 from hapticalign.models.estimators.geometric_model import _Session
 from hapticalign.models.estimators.noise_scales import NoiseFactors

@@ -13,10 +13,10 @@ import pytest
 from mcap.reader import make_reader
 from scipy.spatial.transform import Rotation
 
-from hapticalign.daemon import replay_golden
+from hapticalign.daemon.replay import golden as replay_golden
 from support.physics import accepted_presses, assert_pose_explains_presses
-from hapticalign.daemon.config import DaemonConfig
-from hapticalign.daemon.replay import load_session, replay
+from hapticalign.daemon.wire.config import DaemonConfig
+from hapticalign.daemon.replay.session import load_session, replay
 
 SESSIONS = Path(__file__).parent / "sessions"
 NAMES = ("clean", "moving", "untracked", "gross", "too_few", "clustered")

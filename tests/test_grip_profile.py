@@ -1,4 +1,4 @@
-"""Grip profiles (daemon/grip_profile.py) with figures worked by hand, and the per-line
+"""Grip profiles (daemon/calibration/grip_profile.py) with figures worked by hand, and the per-line
 ``fingertip_offset_prior`` of ``hapticalign estimate``."""
 import io
 import json
@@ -9,7 +9,7 @@ import pytest
 
 from support.estimators import make_session
 from hapticalign.cli import main
-from hapticalign.daemon import grip_profile
+from hapticalign.daemon.calibration import grip_profile
 from hapticalign.models.estimators.noise import FingertipNoiseModel
 from support.frames import app_session
 

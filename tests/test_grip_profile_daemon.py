@@ -91,9 +91,9 @@ def test_two_sessions_of_a_user_store_their_grip_rotation(tmp_path):
 
 
 def test_a_deterministic_session_runs_with_the_users_stored_grip(tmp_path):
-    from hapticalign.daemon import grip_profile
-    from hapticalign.daemon.config import load_config
-    from hapticalign.daemon.service import Daemon
+    from hapticalign.daemon.calibration import grip_profile
+    from hapticalign.daemon.wire.config import load_config
+    from hapticalign.daemon.service.daemon import Daemon
     from hapticalign.models.estimators.deterministic import DeterministicEstimator
 
     # ada's profile: one session, offset o = (10, 20, 30) mm, R_F_P = 90° about z of {P}

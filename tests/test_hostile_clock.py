@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 
-from hapticalign.daemon import payloads
-from hapticalign.daemon.payloads import PayloadError, WorldSample
-from hapticalign.daemon.plausible import check_sample
-from hapticalign.daemon.clock_guard import ClockRules
-from hapticalign.daemon.streams import ClockOffset, SampleBuffer
+from hapticalign.daemon.wire import payloads
+from hapticalign.daemon.wire.payloads import PayloadError, WorldSample
+from hapticalign.daemon.wire.plausible import check_sample
+from hapticalign.daemon.core.clock_guard import ClockRules
+from hapticalign.daemon.core.streams import ClockOffset, SampleBuffer
 
 MS = 1_000_000
 S = 1_000_000_000
@@ -171,8 +171,8 @@ def test_a_sample_refused_for_its_stamp_is_no_sequence_gap():
 
 
 def test_late_follows_the_longest_capture_wait():
-    from hapticalign.daemon.capture import Capturer
-    from hapticalign.daemon.config import load_config
+    from hapticalign.daemon.core.capture import Capturer
+    from hapticalign.daemon.wire.config import load_config
 
     cfg = load_config(None, flags={"capture": {"max_wait_ms": 2500.0}})
     assert Capturer.from_config(cfg).fingertip.clock.guard.rules.late_s == 2.5

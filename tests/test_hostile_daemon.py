@@ -19,7 +19,7 @@ from support.daemon_scene import XrFeeder
 from support.daemon_scene import TOUCH_HZ, start_daemon, wait_ready
 from support.station_client import StationClient
 from hapticalign.core import pose_error
-from hapticalign.daemon.payloads import pose_from_message
+from hapticalign.daemon.wire.payloads import pose_from_message
 from hapticalign.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from hapticalign.daemon.keys import generate
+from hapticalign.daemon.operator.keys import generate
 from hapticalign.zenoh_config import free_tcp_port
 from support.bridge import build_stub_bridge, needs_cc, pose_mm, sample_line
 

@@ -32,6 +32,18 @@ MAY_IMPORT = {
     "bench": {"core", "drivers", "models", "daemon", "gateway", "sim_devices"},
 }
 
+# daemon/'s rooms -> the rooms they may import (besides themselves): what crosses the edges (wire:
+# payloads, configuration) at the bottom, the station's rules on it, a calibration's life on the
+# rules, replay beside it, the process on all three, the operator's commands on top.
+DAEMON_ROOMS_MAY_IMPORT = {
+    "wire": set(),
+    "core": {"wire"},
+    "calibration": {"wire", "core"},
+    "replay": {"wire", "core"},
+    "service": {"wire", "core", "calibration"},
+    "operator": {"wire", "core", "calibration", "service"},
+}
+
 # (file, imported module): known violations, each owned by work in progress elsewhere, to remove
 # as that work lands. Nothing else may be added here.
 ALLOWED: set[tuple[str, str]] = set()
@@ -198,3 +210,31 @@ def test_no_test_module_imports_another_and_shared_helpers_live_in_support():
                 offenders.append(f"{path.relative_to(ROOT)} imports {mod}")
     assert not offenders, "\n".join(offenders)
     assert (tests / "conftest.py").is_file() and (tests / "support" / "__init__.py").is_file()
+
+
+def test_every_daemon_module_lives_in_a_room_of_the_layering():
+    loose = sorted(p.name for p in (ROOT / "daemon").glob("*.py") if p.name != "__init__.py")
+    assert not loose, f"daemon modules outside a room: {loose}"
+    rooms = sorted(p.name for p in (ROOT / "daemon").iterdir() if p.is_dir() and (p / "__init__.py").exists())
+    assert rooms == sorted(DAEMON_ROOMS_MAY_IMPORT), rooms
+    for room, below in DAEMON_ROOMS_MAY_IMPORT.items():
+        for other in below:
+            assert room not in DAEMON_ROOMS_MAY_IMPORT[other], (room, other)
+
+
+def test_no_import_goes_up_the_daemons_rooms():
+    dispatcher = _dispatcher_modules()
+    bad = []
+    for rel, part, dotted in _modules():
+        if part != "daemon" or dotted.count(".") < 3:
+            continue
+        room = dotted.split(".")[2]
+        for target, line, in_function in _imports(ROOT / rel, dotted):
+            seg = target.split(".")
+            if seg[:2] != ["hapticalign", "daemon"] or len(seg) < 3 or seg[2] == room:
+                continue
+            if seg[2] not in DAEMON_ROOMS_MAY_IMPORT[room]:
+                bad.append(f"{rel}:{line}: {target}: daemon.{room} may not import daemon.{seg[2]}")
+            elif in_function and dotted not in dispatcher:
+                bad.append(f"{rel}:{line}: {target}: a function-level import across rooms")
+    assert not bad, "\n" + "\n".join(bad)

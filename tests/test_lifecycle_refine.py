@@ -17,9 +17,9 @@ from support.wait import until
 from support.lifecycle_rig import LifecycleRig
 from support.physics import accepted_presses, assert_pose_explains_presses
 from hapticalign.core import pose_error
-from hapticalign.daemon.drift_watch import REASONS
-from hapticalign.daemon.payloads import pose_from_message
-from hapticalign.daemon.replay import load_session
+from hapticalign.daemon.calibration.drift_watch import REASONS
+from hapticalign.daemon.wire.payloads import pose_from_message
+from hapticalign.daemon.replay.session import load_session
 from hapticalign.errors import RecordingError
 from hapticalign.recording.reader import read_recording
 from hapticalign.sim_devices.physical import NoiseProfile
@@ -124,7 +124,7 @@ def test_check_presses_refine_the_pose_across_a_replug_and_a_move_is_still_flagg
 def test_check_recordings_never_share_a_name_across_a_restart(tmp_path):
     """Check numbers start again at 1 on a restored pose, and the writer never overwrites a file: each
     check recording gets a name of its own, so the first check after a restart is recorded too."""
-    from hapticalign.daemon.service_lifecycle import check_recording_path
+    from hapticalign.daemon.calibration.keeper import check_recording_path
 
     a = check_recording_path(tmp_path, "lab1", "20261220T010000-abcdef")
     b = check_recording_path(tmp_path, "lab1", "20261220T010000-abcdef")
@@ -137,7 +137,7 @@ def test_a_small_move_folded_in_before_the_alarm_is_taken_out_of_the_pose_at_the
     presses before it: the fewer, the longer it takes) passes the gate press by press, and with
     ``drift.confirm_checks = 1`` its presses are folded in one check later, before the watch has seen
     enough of them to alarm.
-    At the alarm the daemon takes them out again (daemon/check_refine.py): the pose it publishes and
+    At the alarm the daemon takes them out again (daemon/calibration/check_refine.py): the pose it publishes and
     stores then rests only on the session's presses and check presses from before the move (the test
     knows which: it moved the Touch), and explains them."""
     sc = Scenario(16, n_presses=34, noise=NoiseProfile.low(), move_s=(0.6, 0.9))

@@ -15,7 +15,7 @@ from support.wait import until
 from support.lifecycle_rig import LifecycleRig
 from support.physics import assert_pose_explains_presses
 from hapticalign.core import pose_error
-from hapticalign.daemon.payloads import pose_from_message
+from hapticalign.daemon.wire.payloads import pose_from_message
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 
@@ -71,7 +71,7 @@ def test_a_headset_that_sends_no_world_id_starts_a_session_on_a_restored_pose(tm
     press; but a headset whose HMD samples carry no world_id never confirms one, so its presses must
     start a calibration session as before, not be held as check presses for ever."""
     from hapticalign.core import Estimate, Pose
-    from hapticalign.daemon import calibration_store
+    from hapticalign.daemon.calibration import store as calibration_store
 
     sc = Scenario(23, n_presses=4, noise=NoiseProfile.low(), move_s=(0.5, 0.8))
     rig = LifecycleRig(tmp_path, sc, letter="n", world_id=None)

@@ -1,6 +1,6 @@
-"""``hapticalign status``'s text shows the calibration's life and the drift watch (daemon/operator.py
+"""``hapticalign status``'s text shows the calibration's life and the drift watch (daemon/operator/station_link.py
 ``summary``), on status messages written here by hand as docs/zenoh-api.md describes them."""
-from hapticalign.daemon.operator import summary
+from hapticalign.daemon.operator.station_link import summary
 
 
 def _status(**kw):

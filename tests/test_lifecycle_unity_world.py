@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from hapticalign.daemon import payloads
+from hapticalign.daemon.wire import payloads
 from support.unity import needs_mono, run_driver
 
 pytestmark = needs_mono

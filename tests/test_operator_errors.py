@@ -12,7 +12,7 @@ import time
 import pytest
 import zenoh
 
-from hapticalign.daemon.keys import generate
+from hapticalign.daemon.operator.keys import generate
 from hapticalign.zenoh_config import build_config, free_tcp_port, loopback_endpoint
 from support.daemon_process import DaemonProcess
 

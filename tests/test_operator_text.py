@@ -1,6 +1,6 @@
 """What `hapticalign status` shows a person at the station, from status messages written by hand
 (the fields of hapticalign/schemas/status.json)."""
-from hapticalign.daemon.operator import press_events, summary
+from hapticalign.daemon.operator.station_link import press_events, summary
 
 
 def _status(**kw):

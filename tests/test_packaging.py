@@ -63,7 +63,7 @@ def test_runtime_commands_never_import_torch():
     """The daemon's runtime path runs ONNX with onnxruntime; torch is for training only."""
     code = (
         "import sys, importlib\n"
-        "for m in ['hapticalign.daemon.cli', 'hapticalign.daemon.service', 'hapticalign.models.estimate_cli',"
+        "for m in ['hapticalign.daemon.service.cli', 'hapticalign.daemon.service.daemon', 'hapticalign.models.estimate_cli',"
         " 'hapticalign.models.network.runtime', 'hapticalign.drivers']:\n"
         "    importlib.import_module(m)\n"
         "assert 'torch' not in sys.modules, [k for k in sys.modules if k.startswith('torch')][:3]\n"

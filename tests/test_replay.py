@@ -7,7 +7,7 @@ from mcap.writer import Writer
 
 from hapticalign import cli
 from hapticalign.recording.writer import SessionRecorder
-from hapticalign.daemon.replay import load_session, replay, replay_file
+from hapticalign.daemon.replay.session import load_session, replay, replay_file
 from hapticalign.errors import RecordingError
 
 SESSIONS = Path(__file__).parent / "sessions"
@@ -163,7 +163,7 @@ def test_replay_with_this_versions_defaults(tmp_path):
 WRITER = r"""
 import sys, time
 from hapticalign.recording.writer import SessionRecorder
-from hapticalign.daemon.replay import load_session
+from hapticalign.daemon.replay.session import load_session
 src = load_session(sys.argv[1])
 msgs = list(src.messages())
 rec = SessionRecorder(sys.argv[2], dict(src.session), flush_interval_s=0.2)
@@ -201,9 +201,9 @@ def test_a_recording_killed_mid_write_replays_up_to_the_kill(tmp_path):
 def test_a_recording_from_before_capture_align_existed_replays_centred():
     from types import SimpleNamespace
 
-    from hapticalign.daemon.config import DaemonConfig
+    from hapticalign.daemon.wire.config import DaemonConfig
     from hapticalign.recording.reader import read_recording
-    from hapticalign.daemon.replay import config_from_recording
+    from hapticalign.daemon.replay.session import config_from_recording
 
     recorded = DaemonConfig().to_dict()
     assert recorded["capture"]["align"] == "before"  # this version's default

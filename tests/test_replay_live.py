@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from support.frames import internal_from_app, quat_matrix
-from hapticalign.daemon.config import load_config
-from hapticalign.daemon.replay import load_session, replay
-from hapticalign.daemon.service import Daemon
+from hapticalign.daemon.wire.config import load_config
+from hapticalign.daemon.replay.session import load_session, replay
+from hapticalign.daemon.service.daemon import Daemon
 from hapticalign.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.replay import RecordedStylus, xr_payload
 
@@ -71,7 +71,7 @@ def test_recorded_stylus_script_follows_the_recorded_states():
 
 
 def test_xr_payload_round_trips_through_the_daemons_parser():
-    from hapticalign.daemon.payloads import parse_fingertip, parse_hmd
+    from hapticalign.daemon.wire.payloads import parse_fingertip, parse_hmd
 
     rec = load_session(SESSIONS / "untracked.mcap")
     hmd = next(rec.messages("/xr/hmd")).message

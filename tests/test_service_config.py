@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from hapticalign.daemon.config import DaemonConfig, describe, load_config
-from hapticalign.daemon.config_cli import check_file, defaults_text
-from hapticalign.daemon.reload import RELOADABLE, apply_reload, flatten
+from hapticalign.daemon.wire.config import DaemonConfig, describe, load_config
+from hapticalign.daemon.operator.config_cli import check_file, defaults_text
+from hapticalign.daemon.service.config_reload import RELOADABLE, apply_reload, flatten
 from hapticalign.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -116,7 +116,7 @@ def test_reloadable_keys_exist():
 
 
 def test_docs_list_every_setting_with_its_default():
-    from hapticalign.daemon.config_cli import settings_table
+    from hapticalign.daemon.operator.config_cli import settings_table
 
     text = (ROOT / "docs" / "service.md").read_text()
     begin, end = "<!-- settings:begin -->\n", "<!-- settings:end -->"
@@ -125,7 +125,7 @@ def test_docs_list_every_setting_with_its_default():
 
 
 def test_reloader_validates_the_whole_file_before_changing_anything(tmp_path):
-    from hapticalign.daemon.reload import reloader
+    from hapticalign.daemon.service.config_reload import reloader
 
     f = tmp_path / "s.toml"
     f.write_text("[capture]\nwindow_ms = 90.0\n")

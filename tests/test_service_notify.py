@@ -5,7 +5,7 @@ import uuid
 
 import pytest
 
-from hapticalign.daemon.sd_notify import Notifier, parse_address, watchdog_interval_s
+from hapticalign.daemon.service.sd_notify import Notifier, parse_address, watchdog_interval_s
 
 
 @pytest.fixture

@@ -8,8 +8,8 @@ import time
 
 import pytest
 
-from hapticalign.daemon.sd_notify import Notifier
-from hapticalign.daemon.supervisor import Supervisor, status_line
+from hapticalign.daemon.service.sd_notify import Notifier
+from hapticalign.daemon.service.supervisor import Supervisor, status_line
 from hapticalign.errors import ConfigError
 
 

@@ -8,7 +8,7 @@ import time
 
 import zenoh
 
-from hapticalign.daemon import payloads
+from hapticalign.daemon.wire import payloads
 from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.physical.noise import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario

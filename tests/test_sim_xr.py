@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from support.headset import PREFIX, Collector, wait_connected
 from support.frames import MIRROR_Z, internal_from_app, quat_matrix
-from hapticalign.daemon import payloads
+from hapticalign.daemon.wire import payloads
 from hapticalign.zenoh_config import build_config, loopback_endpoint
 from hapticalign.sim_devices.physical.noise import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario

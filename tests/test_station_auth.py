@@ -15,7 +15,7 @@ import time
 import pytest
 import zenoh
 
-from hapticalign.daemon.keys import generate
+from hapticalign.daemon.operator.keys import generate
 from hapticalign.zenoh_config import build_config, free_tcp_port, loopback_endpoint
 from support.drivers import wait_for
 from support.station_client import StationClient
@@ -165,7 +165,7 @@ def test_a_daemon_without_keys_says_it_is_unauthenticated(tmp_path):
         st = c.wait_status(lambda s: True, 20, proc=d.proc)
         assert st["zenoh"]["authenticated"] is False and st["zenoh"]["how"] == "none"
         assert wait_for(lambda: "WITHOUT authentication" in d.log_text(), 15)
-        from hapticalign.daemon.supervisor import status_line
+        from hapticalign.daemon.service.supervisor import status_line
 
         assert "ZENOH UNAUTHENTICATED" in status_line(st)
         r = _cli("status", "--station", "dev", "--connect", ep, "--zenoh-config", "/nonexistent/client.json5")

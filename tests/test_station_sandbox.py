@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from hapticalign.daemon.keys import generate
+from hapticalign.daemon.operator.keys import generate
 from hapticalign.zenoh_config import build_config, free_tcp_port
 from support.bridge import build_stub_bridge, needs_cc, pose_mm, sample_line
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from hapticalign.daemon.keys import KEYS_ROOT, daemon_config
+from hapticalign.daemon.operator.keys import KEYS_ROOT, daemon_config
 
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMD = ROOT / "systemd"

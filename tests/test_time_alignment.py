@@ -1,7 +1,7 @@
 """Time alignment end to end: the simulated hand drifts through every press and hand tracking shows
 it 90 ms late (not the daemon's default 40 ms), so the hand-lag setting matters. A wrong setting
 costs accuracy against the simulated truth; the lag measured from the streams themselves
-(daemon.hand_lag) recovers it.
+(support.hand_lag) recovers it.
 
 The streams are the simulated world's, stamped on the host clock as the daemon's buffers hold them
 (stylus 200 Hz, fingertip 30 Hz, HMD 90 Hz); captures go through the daemon's own Capturer with
@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from hapticalign.core import StylusState
-from hapticalign.daemon.capture import Capturer, PressTrigger
-from hapticalign.daemon.config import DaemonConfig
-from hapticalign.daemon.hand_lag import measure_hand_lag_ms
-from hapticalign.daemon.payloads import WorldSample
+from hapticalign.daemon.core.capture import Capturer, PressTrigger
+from hapticalign.daemon.wire.config import DaemonConfig
+from support.hand_lag import measure_hand_lag_ms
+from hapticalign.daemon.wire.payloads import WorldSample
 from hapticalign.models.estimators import get_estimator
 from hapticalign.sim_devices.physical import NoiseProfile, Scenario
 from hapticalign.sim_devices.physical.user import sample_user
@@ -171,7 +171,7 @@ def test_the_lag_measured_in_each_golden_recording_is_the_simulators(name):
     times, occlusions. Measured 36-47 ms."""
     from pathlib import Path
 
-    from hapticalign.daemon.hand_lag import from_recording
+    from support.hand_lag import from_recording
     from hapticalign.recording.reader import read_recording
 
     lag = from_recording(read_recording(Path(__file__).parent / "sessions" / f"{name}.mcap"))

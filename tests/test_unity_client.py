@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from support.frames import CASES, quat_angle_deg
-from hapticalign.daemon import payloads
+from hapticalign.daemon.wire import payloads
 from support.unity import needs_mono, run_driver
 
 pytestmark = needs_mono

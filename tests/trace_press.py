@@ -49,7 +49,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from hapticalign.core import StylusState  # noqa: E402
-from hapticalign.daemon.config import load_config  # noqa: E402
+from hapticalign.daemon.wire.config import load_config  # noqa: E402
 from hapticalign.drivers.events import ButtonEdge, ButtonEvent  # noqa: E402
 from hapticalign.stylus import NOMINAL_FINGERTIP_OFFSET_P  # noqa: E402
 from hapticalign.zenoh_config import build_config, loopback_endpoint  # noqa: E402
@@ -335,7 +335,7 @@ def run(n_traced: int) -> list[dict]:
     records = tempfile.mkdtemp(prefix="trace-press-")
     cfg = load_config(environ={}, flags={"station": station, "zenoh": {"listen": [ep]},
                                          "recording": {"dir": records}, "session": {"state_dir": records}})
-    from hapticalign.daemon import service
+    from hapticalign.daemon.service import daemon as service
     watch = PutWatch()
     zenoh.open = watch.open   # undone below
     reader = ScriptedReader()

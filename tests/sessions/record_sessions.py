@@ -43,8 +43,8 @@ def scenarios() -> dict:
 def record(name: str, kwargs: dict, out_dir: Path) -> Path:
     import zenoh
 
-    from hapticalign.daemon.config import load_config
-    from hapticalign.daemon.service import Daemon
+    from hapticalign.daemon.wire.config import load_config
+    from hapticalign.daemon.service.daemon import Daemon
     from hapticalign.zenoh_config import build_config, loopback_endpoint
     from hapticalign.sim_devices.physical import Scenario
     from hapticalign.sim_devices.scene import Scene
