@@ -86,7 +86,7 @@ def decode(payload: bytes, schema_name: str, *, max_bytes: int) -> dict:
 # Hand-written equivalents of the hmd and fingertip JSON Schemas (which stay the contract and the
 # documentation): jsonschema costs ~100 µs per sample, these a few µs. They only say "valid";
 # anything else goes through jsonschema, so a rejection carries jsonschema's own message.
-# tests/test_daemon_payloads_fast.py holds them to the schemas on good and bad payloads.
+# tests/daemon/wire/test_daemon_payloads_fast.py holds them to the schemas on good and bad payloads.
 def _is_number(v) -> bool:
     return type(v) is int or type(v) is float          # JSON numbers; a bool is not one
 

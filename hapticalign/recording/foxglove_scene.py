@@ -9,7 +9,7 @@ misfit; the label is the misfit the estimator itself reports.
 
 Field layout from Foxglove's published schemas (foxglove-sdk ``schemas/jsonschema``, npm
 ``@foxglove/schemas``), which list every field as required: every field is written, unused
-primitive lists empty. tests/test_foxglove.py holds these messages to the official schema.
+primitive lists empty. tests/core/test_foxglove.py holds these messages to the official schema.
 """
 from __future__ import annotations
 

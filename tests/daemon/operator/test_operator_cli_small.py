@@ -4,9 +4,9 @@ what --quick takes as measured and offers --json."""
 import re
 import subprocess
 import sys
-from pathlib import Path
+from support.paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 
 
 def _cli(*args):

@@ -1,11 +1,11 @@
 """The C frame encoder (drivers/bridge) is byte-compatible with docs/protocol-vectors.json."""
 import shutil
 import subprocess
-from pathlib import Path
 
 import pytest
+from support.paths import REPO
 
-BRIDGE = Path(__file__).resolve().parents[1] / "drivers" / "bridge"
+BRIDGE = REPO / "drivers" / "bridge"
 
 
 @pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler on this machine")

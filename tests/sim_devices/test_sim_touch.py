@@ -16,6 +16,7 @@ from hapticalign.drivers import open_device
 from hapticalign.errors import ConfigError
 from hapticalign.sim_devices.touch import FrameSource, SimTouch, parse_faults
 from support.touch_placeholder import PlaceholderScenario
+from support.paths import REPO
 
 
 def test_fault_spec_parses_every_fault():
@@ -127,8 +128,7 @@ def test_sim_touch_cli_rejects_bad_faults(capsys):
 def test_udev_rule_lines_are_well_formed():
     """No udevadm here: check each rule line's KEY==/= "value" syntax and the ids it names."""
     import re
-    from pathlib import Path
-    text = (Path(__file__).resolve().parents[1] / "systemd" / "99-hapticalign-touch.rules").read_text()
+    text = (REPO / "systemd" / "99-hapticalign-touch.rules").read_text()
     rules = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
     assert len(rules) >= 5
     pair = re.compile(r'^\s*([A-Z_]+(\{[A-Za-z_]+\})?)\s*(==|!=|\+=|=)\s*"([^"]*)"\s*$')

@@ -9,7 +9,6 @@ import struct
 import zlib
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,8 +17,9 @@ from scipy.spatial.transform import Rotation
 from hapticalign.core import Pose, StylusState
 from hapticalign.drivers import protocol as p
 from hapticalign.errors import FrameError
+from support.paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 VECTORS = json.loads((ROOT / "docs" / "protocol-vectors.json").read_text())["vectors"]
 BY_KIND = {k: [v for v in VECTORS if v["kind"] == k] for k in ("frame", "hid", "stream")}
 

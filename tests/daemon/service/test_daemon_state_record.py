@@ -43,7 +43,7 @@ def test_a_hand_worked_state_records_these_numbers():
     """The record's fields against numbers worked by hand, from bytes built without the encoder
     (docs/protocol.md: the wire's column-major rotation, mm -> m): 90° about z is the matrix
     [[0, -1, 0], [1, 0, 0], [0, 0, 1]], quaternion (0, 0, sin 45°, cos 45°); translation (100, -50, 25) mm is (0.1, -0.05, 0.025) m."""
-    # the frame built from docs/protocol.md's layout (as tests/test_protocol.py does): content 0,
+    # the frame built from docs/protocol.md's layout (as tests/drivers/test_protocol.py does): content 0,
     # buttons 1, status 3, reserved, sequence 7, device time 123 µs, position mm, rotation column-major
     payload = struct.pack("<BBBBIq", 0, 1, 3, 0, 7, 123_000) + struct.pack("<3f", 100.0, -50.0, 25.0)
     payload += struct.pack("<9f", 0.0, 1.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0)

@@ -1,5 +1,5 @@
 """The Unity package sends the headset's world (clients/unity/Runtime/Wire.cs, FrameContract.cs):
-compiled with Mono's C# compiler against the Vector3/Quaternion stand-ins as tests/test_unity_client.py
+compiled with Mono's C# compiler against the Vector3/Quaternion stand-ins as tests/clients/test_unity_client.py
 does, run, and its HMD payloads read by the daemon's own parser. The anchor-relative pose is
 checked against values worked by hand. Skipped where mcs or mono is absent."""
 import json

@@ -4,7 +4,6 @@ import json
 import subprocess
 import sys
 import uuid
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,9 +14,10 @@ from hapticalign.daemon.replay.session import load_session, replay
 from hapticalign.daemon.service.daemon import Daemon
 from hapticalign.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.replay import RecordedStylus, xr_payload
+from support.paths import TESTS
 
 pytestmark = pytest.mark.timeout(90)
-SESSIONS = Path(__file__).parent / "sessions"
+SESSIONS = TESTS / "sessions"
 
 
 def test_sim_replay_drives_an_unmodified_daemon_to_the_offline_result(tmp_path):

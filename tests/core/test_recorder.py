@@ -4,7 +4,6 @@ import io
 import json
 import threading
 import time
-from pathlib import Path
 
 import jsonschema
 import numpy as np
@@ -19,6 +18,7 @@ from hapticalign.recording import foxglove
 from hapticalign.recording.writer import SESSION_METADATA_NAME, SessionRecorder
 from hapticalign.recording.reader import read_recording
 from hapticalign.errors import RecordingError
+from support.paths import TESTS
 
 META = {"station": "bench-1", "config": {"method": "geometric", "lag_ms": 40}, "model_sha256": "ab" * 32}
 
@@ -158,7 +158,7 @@ def test_write_pose_emits_valid_foxglove_pose_in_frame_and_frame_transform():
         assert _constraints(ours) == _constraints(official_schema(name)), name
 
 
-FOXGLOVE_SCHEMAS = Path(__file__).parent / "fixtures" / "foxglove"
+FOXGLOVE_SCHEMAS = TESTS / "fixtures" / "foxglove"
 # sha256 of the files as copied from @foxglove/schemas 2.1.0 (see fixtures/foxglove/README.md)
 FOXGLOVE_SHA256 = {
     "PoseInFrame": "608bb6dfe9fc59cd285b71756304b9ed27a412f9612031d88e81b9821d213d42",

@@ -21,6 +21,7 @@ from hapticalign.daemon.wire.payloads import WorldSample
 from hapticalign.models.estimators import get_estimator
 from hapticalign.sim_devices.physical import NoiseProfile, Scenario
 from hapticalign.sim_devices.physical.user import sample_user
+from support.paths import TESTS
 
 TRUE_LAG_S = 0.090          # differs from the daemon's default hand_lag_ms (40)
 DRIFT_M_S = 0.04            # through each press, under the 5 cm/s "moving" limit
@@ -169,10 +170,9 @@ def test_the_lag_measured_in_each_golden_recording_is_the_simulators(name):
     """Real recordings (tests/sessions, the daemon's own MCAPs of the simulated scene, whose hand
     tracking is 40 ms late: NoiseProfile low / default): jittery 200 Hz pty stamps, zenoh arrival
     times, occlusions. Measured 36-47 ms."""
-    from pathlib import Path
 
     from support.hand_lag import from_recording
     from hapticalign.recording.reader import read_recording
 
-    lag = from_recording(read_recording(Path(__file__).parent / "sessions" / f"{name}.mcap"))
+    lag = from_recording(read_recording(TESTS / "sessions" / f"{name}.mcap"))
     assert lag is not None and abs(lag - 40.0) <= 10, lag

@@ -2,9 +2,9 @@
 import subprocess
 import sys
 import zipfile
-from pathlib import Path
+from support.paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 
 
 def test_wheel_has_only_hapticalign_top_level(tmp_path):

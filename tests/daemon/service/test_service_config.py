@@ -3,7 +3,6 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -11,8 +10,9 @@ from hapticalign.daemon.wire.config import DaemonConfig, describe, load_config
 from hapticalign.daemon.operator.config_cli import check_file, defaults_text
 from hapticalign.daemon.service.config_reload import RELOADABLE, apply_reload, flatten
 from hapticalign.errors import ConfigError
+from support.paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 DEFAULT_FILE = ROOT / "systemd" / "hapticalign.toml"
 
 

@@ -121,7 +121,7 @@ def test_sighup_applies_safe_settings_and_keeps_running_on_a_bad_file(tmp_path):
 
 
 def test_records_dir_broken_while_running_is_reported_and_the_daemon_goes_on(tmp_path):
-    """At start an unwritable records dir is refused (tests/test_hostile_faults.py); one that breaks
+    """At start an unwritable records dir is refused (tests/daemon/service/test_hostile_faults.py); one that breaks
     while the daemon runs (here: replaced by a regular file) turns into a loud status instead."""
     link, ep, station = tmp_path / "touch", loopback_endpoint(), _station()
     blocker = tmp_path / "not-a-dir"

@@ -2,9 +2,9 @@
 ``test_layers`` reads the imports: no mixins, one place that replaces the current calibration, and a
 station core that takes no callback into the shell."""
 import ast
-from pathlib import Path
+from support.paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 DAEMON = ROOT / "daemon"
 
 

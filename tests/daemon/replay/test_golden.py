@@ -17,8 +17,9 @@ from hapticalign.daemon.replay import golden as replay_golden
 from support.physics import accepted_presses, assert_pose_explains_presses
 from hapticalign.daemon.wire.config import DaemonConfig
 from hapticalign.daemon.replay.session import load_session, replay
+from support.paths import TESTS
 
-SESSIONS = Path(__file__).parent / "sessions"
+SESSIONS = TESTS / "sessions"
 NAMES = ("clean", "moving", "untracked", "gross", "too_few", "clustered")
 SESSION_FILES = replay_golden.sessions(SESSIONS)
 

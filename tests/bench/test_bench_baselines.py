@@ -1,13 +1,13 @@
 """The same-run baselines of ``bench daemon``: a bare reader of a real pty, the estimator back to back
 on the presses a recorded session captured."""
-from pathlib import Path
 
 from hapticalign.bench import baselines
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.touch import SimTouch
+from support.paths import TESTS
 
-CLEAN = Path(__file__).parent / "sessions" / "clean.mcap"
+CLEAN = TESTS / "sessions" / "clean.mcap"
 
 
 def test_press_sets_are_the_prefixes_the_daemon_estimated():

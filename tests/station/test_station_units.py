@@ -19,8 +19,9 @@ from pathlib import Path
 import pytest
 
 from hapticalign.daemon.operator.keys import KEYS_ROOT, daemon_config
+from support.paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 SYSTEMD = ROOT / "systemd"
 ANALYZE = shutil.which("systemd-analyze")
 STATION = "lab1"

@@ -23,6 +23,7 @@ import zenoh
 from hapticalign.daemon.operator.keys import generate
 from hapticalign.zenoh_config import build_config, free_tcp_port
 from support.bridge import build_stub_bridge, needs_cc, pose_mm, sample_line
+from support.paths import REPO
 
 SERVICE_UID = 65534   # stands in for the dynamic user
 
@@ -42,7 +43,7 @@ def _under_tmp(path) -> bool:
 # The unit's private /tmp hides whatever lies under the host's /tmp, as it would hide a service
 # installed there (the recipe installs under /opt). A checkout or venv under /tmp (where CI may
 # clone) is bound back into the private /tmp at its own path, as an install elsewhere would be seen.
-_UNDER_TMP = sorted({str(p) for p in (Path(__file__).resolve().parents[1], Path(sys.prefix).resolve())
+_UNDER_TMP = sorted({str(p) for p in (REPO, Path(sys.prefix).resolve())
                      if _under_tmp(p)})
 
 pytestmark = [needs_cc, pytest.mark.timeout(180),

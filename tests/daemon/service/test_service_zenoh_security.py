@@ -15,8 +15,9 @@ import pytest
 import zenoh
 
 from hapticalign.zenoh_config import LOOPBACK_LISTEN, build_config, free_tcp_port
+from support.paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 SAMPLE = ROOT / "systemd" / "zenoh-lab-tls.json5"
 needs_openssl = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl not installed")
 pytestmark = pytest.mark.timeout(60)

@@ -10,7 +10,6 @@ import sys
 import threading
 import time
 import uuid
-from pathlib import Path
 
 import jsonschema
 import numpy as np
@@ -24,10 +23,11 @@ from hapticalign.zenoh_config import build_config, free_tcp_port, loopback_endpo
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from hapticalign.sim_devices.scene import Scene
+from support.paths import REPO
 
 pytest.importorskip("foxglove")
 pytestmark = pytest.mark.timeout(150)
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 OFFICIAL = ROOT / "tests" / "fixtures" / "foxglove"
 LAYOUT = ROOT / "clients" / "foxglove" / "hapticalign-layout.json"
 # foxglove-sdk's server speaks the Foxglove WebSocket protocol under its newer name foxglove.sdk.v1
@@ -251,7 +251,7 @@ def _property_names(schema, path=""):
     return out
 
 
-# sha256 of SceneUpdate.json as copied from @foxglove/schemas 2.1.0 (the others: tests/test_recorder.py)
+# sha256 of SceneUpdate.json as copied from @foxglove/schemas 2.1.0 (the others: tests/core/test_recorder.py)
 SCENE_UPDATE_SHA256 = "bc563208a8b4bb2eaecd17713405ef2d9ba87264ac73ae375ba5ab30368c8991"
 
 

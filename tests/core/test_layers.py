@@ -16,8 +16,9 @@ import re
 from pathlib import Path
 
 import pytest
+from support.paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 
 # part -> the parts it may import (besides itself). The specification, not read from the code.
 MAY_IMPORT = {

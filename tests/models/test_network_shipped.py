@@ -3,7 +3,6 @@ and reachable as `hapticalign estimate --method network [--model PATH]`."""
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest

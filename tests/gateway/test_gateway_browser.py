@@ -6,7 +6,6 @@ import functools
 import http.server
 import json
 import threading
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,9 +16,10 @@ from hapticalign.sim_devices import xr_frames
 from hapticalign.sim_devices.physical import NoiseProfile
 from hapticalign.sim_devices.physical.scenario import Scenario
 from support.gateway import Station, WsClient, wait_ready
+from support.paths import REPO
 
 pytestmark = pytest.mark.timeout(150)
-PAGE = Path(__file__).resolve().parents[1] / "clients" / "browser" / "index.html"
+PAGE = REPO / "clients" / "browser" / "index.html"
 CHROMIUM = Chromium.find()
 
 

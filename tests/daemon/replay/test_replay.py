@@ -1,6 +1,5 @@
 """Offline replay: the CLI, its exit codes, and clear errors for corrupt, truncated and foreign files."""
 import json
-from pathlib import Path
 
 import pytest
 from mcap.writer import Writer
@@ -9,8 +8,9 @@ from hapticalign import cli
 from hapticalign.recording.writer import SessionRecorder
 from hapticalign.daemon.replay.session import load_session, replay, replay_file
 from hapticalign.errors import RecordingError
+from support.paths import TESTS
 
-SESSIONS = Path(__file__).parent / "sessions"
+SESSIONS = TESTS / "sessions"
 CLEAN = SESSIONS / "clean.mcap"
 
 
@@ -218,7 +218,7 @@ def test_a_recording_from_before_capture_align_existed_replays_centred():
 def test_a_recording_made_under_frame_contract_v1_still_replays():
     """A session recorded before the frame contract fix (no ``frame_contract`` in its metadata, its
     base_pose published with the v1 rotation rule) replays and agrees with what it published."""
-    path = Path(__file__).parent / "legacy_sessions" / "clean-contract-v1.mcap"
+    path = TESTS / "legacy_sessions" / "clean-contract-v1.mcap"
     rep = replay_file(path)
     assert "frame_contract" not in rep.session
     assert any("frame contract v1" in w for w in rep.warnings), rep.warnings
