@@ -17,17 +17,12 @@ from scipy.spatial.transform import Rotation
 from hapticalign.drivers import open_device
 from hapticalign.drivers.protocol import STATUS_CALIBRATED, STATUS_INKWELL
 from hapticalign.errors import DeviceError
-from support.bridge import build_stub_bridge, needs_cc, pose_mm, sample_line
+from support.bridge import needs_cc, pose_mm, sample_line
 
 pytestmark = [needs_cc, pytest.mark.timeout(120)]
 
 # 90 degrees about the device's +y (up): stylus x -> -z, z -> +x
 R_Y90 = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
-
-
-@pytest.fixture(scope="module")
-def bridge(tmp_path_factory):
-    return build_stub_bridge(tmp_path_factory.mktemp("bridge-build"))
 
 
 def _start(bridge, tmp_path, lines, *args, env=None):

@@ -22,15 +22,10 @@ from hapticalign.drivers import DeviceReader, open_device
 from hapticalign.drivers.link_auth import HELLO_SIZE, MAGIC, PROOF_SIZE, ANSWER_SIZE
 from hapticalign.errors import DeviceError, LinkAuthError
 from hapticalign.zenoh_config import free_tcp_port
-from support.bridge import build_stub_bridge, needs_cc, pose_mm, sample_line
+from support.bridge import needs_cc, pose_mm, sample_line
 
 pytestmark = [needs_cc, pytest.mark.timeout(120)]
 RECORD = 96 + 8 + 16     # a frame with both angle groups, the link counter, the tag
-
-
-@pytest.fixture(scope="module")
-def bridge(tmp_path_factory):
-    return build_stub_bridge(tmp_path_factory.mktemp("bridge-build"))
 
 
 def write_key(path, key: bytes):

@@ -21,7 +21,7 @@ import zenoh
 
 from hapticalign.daemon.operator.keys import generate
 from hapticalign.zenoh_config import build_config, free_tcp_port
-from support.bridge import build_stub_bridge, needs_cc, sample_line, scenario_samples
+from support.bridge import needs_cc, sample_line, scenario_samples
 from support.daemon_process import DaemonProcess
 
 pytestmark = [needs_cc, pytest.mark.timeout(240)]
@@ -35,13 +35,12 @@ def _trajectory(samples, release_ns: int, fault_ns: int) -> str:
     return "".join(lines)
 
 
-def test_calibration_through_the_bridge_survives_an_unplug(tmp_path):
+def test_calibration_through_the_bridge_survives_an_unplug(tmp_path, bridge):
     from hapticalign.sim_devices.physical.noise import NoiseProfile
     from hapticalign.sim_devices.physical.scenario import Scenario
     from hapticalign.sim_devices.timeline import Timeline
     from hapticalign.sim_devices.xr import SimHeadset
 
-    bridge = build_stub_bridge(tmp_path / "build")
     scenario = Scenario(1, placement="desk", n_presses=8, noise=NoiseProfile.low())
     press = scenario.press_times_s
     # the unplug: in the widest gap between presses 2..5, so no press falls into the outage

@@ -12,7 +12,7 @@ import numpy as np
 
 from hapticalign.daemon.operator.keys import generate
 from hapticalign.zenoh_config import free_tcp_port
-from support.bridge import build_stub_bridge, needs_cc, pose_mm, sample_line
+from support.bridge import needs_cc, pose_mm, sample_line
 
 
 def _group():
@@ -40,9 +40,8 @@ def test_keys_writes_a_bridge_key_only_the_service_reads(tmp_path):
 
 
 @needs_cc
-def test_the_bridge_reads_the_key_keys_wrote(tmp_path):
+def test_the_bridge_reads_the_key_keys_wrote(tmp_path, bridge):
     paths = generate(tmp_path / "k", "lab1", group=_group())
-    bridge = build_stub_bridge(tmp_path / "build")
     traj = tmp_path / "trajectory.txt"
     traj.write_text(sample_line(time.monotonic_ns(), pose_mm(np.eye(3), (0.0, 0.0, 0.0))))
     env = {**os.environ, "HDSTUB_TRAJECTORY": str(traj)}

@@ -22,7 +22,7 @@ import zenoh
 
 from hapticalign.daemon.operator.keys import generate
 from hapticalign.zenoh_config import build_config, free_tcp_port
-from support.bridge import build_stub_bridge, needs_cc, pose_mm, sample_line
+from support.bridge import needs_cc, pose_mm, sample_line
 from support.paths import REPO
 
 SERVICE_UID = 65534   # stands in for the dynamic user
@@ -53,11 +53,6 @@ pytestmark = [needs_cc, pytest.mark.timeout(180),
 def _free_gid() -> int:
     used = {g.gr_gid for g in grp.getgrall()}
     return next(g for g in range(64990, 60000, -1) if g not in used)
-
-
-@pytest.fixture(scope="module")
-def bridge(tmp_path_factory):
-    return build_stub_bridge(tmp_path_factory.mktemp("bridge-build"))
 
 
 @pytest.fixture
