@@ -21,17 +21,18 @@ from hapticalign.zenoh_config import build_config
 from support.daemon_process import DaemonProcess
 
 
-class XrFeeder:
-    """Publishes ``scenario``'s HMD (hmd_rate_hz) and fingertip (hand_rate_hz) on ``<prefix>/xr/*``,
-    at the scenario time of ``timeline`` (hapticalign.sim_devices.timeline.Timeline)."""
+class HeadsetFeeder:
+    """The scenario's HMD (hmd_rate_hz) and fingertip (hand_rate_hz) samples as an XR app sends them
+    (``convention``, t_ns on the host monotonic clock), at the scenario time of ``timeline``
+    (hapticalign.sim_devices.timeline.Timeline), through a transport's ``_send(kind, message)``.
+    Test-only faults: a fingertip gap around chosen presses (stale samples), a world_id on every
+    HMD sample, a device moved since the calibration, and samples going on after the timeline."""
 
-    def __init__(self, scenario, prefix: str, endpoint: str, *, timeline, convention: str = "openxr",
-                 stale_press_indices=(), gap_s: float = 0.45, seed: int = 1, world_id: str | None = None,
-                 run_on: bool = False):
-        import zenoh
+    untracked_position = [0.0, 0.0, 0.0]   # what an untracked fingertip sample carries (None: none)
 
+    def __init__(self, scenario, *, timeline, convention: str = "openxr", stale_press_indices=(), gap_s: float = 0.45,
+                 seed: int = 1, world_id: str | None = None, run_on: bool = False):
         self.sc = scenario
-        self.prefix = prefix
         self.timeline = timeline
         self.conv = convention
         self.rng = np.random.default_rng(seed)
@@ -41,15 +42,6 @@ class XrFeeder:
         # (the same stylus motion now puts the fingertip there); may be changed while running
         self.device_moved_m = np.zeros(3)
         self.gaps = [(scenario.press_times_s[i] - gap_s, scenario.press_times_s[i] + gap_s) for i in stale_press_indices]
-        self.session = zenoh.open(build_config(connect=[endpoint]))
-        # BLOCK, not zenoh's default DROP: the tests count the daemon's sequence gaps, and with a
-        # flood of payloads on the same session a busy machine's send queue would otherwise drop a
-        # good sample here, before it ever reached the daemon
-        block = zenoh.CongestionControl.BLOCK
-        self.hmd_pub = self.session.declare_publisher(f"{prefix}/xr/hmd", encoding="application/json", congestion_control=block)
-        self.fing_pub = self.session.declare_publisher(f"{prefix}/xr/fingertip", encoding="application/json",
-                                                       congestion_control=block)
-        self.raw_pub = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self.sent = {"hmd": 0, "fingertip": 0}
@@ -62,18 +54,23 @@ class XrFeeder:
     def stop(self):
         self._stop.set()
         self._thread.join(timeout=2)
-        self.session.close()
+        self._close()
 
-    def put_raw(self, key_suffix: str, payload: bytes) -> None:
-        import zenoh
+    def _send(self, kind: str, msg: dict) -> None:
+        raise NotImplementedError
 
-        # BLOCK: the test counts every malformed payload, so none may be dropped on the way
-        self.session.put(f"{self.prefix}/{key_suffix}", payload, encoding="application/json",
-                         congestion_control=zenoh.CongestionControl.BLOCK)
+    def _close(self) -> None:
+        pass
 
     def _pose_msg(self, pose, now):
-        position, quat = xr_frames.app_pose(pose, self.conv)
+        position, quat = xr_frames.app_pose(pose, self.conv)     # as an XR runtime writes the scene
         return {"t_ns": now, "position": position, "orientation": quat}
+
+    def _emit(self, kind: str, msg: dict) -> None:
+        msg["seq"] = self.seq[kind]
+        self.seq[kind] += 1
+        self._send(kind, msg)
+        self.sent[kind] += 1
 
     def _run(self):
         hmd_dt = int(1e9 / self.sc.noise.hmd_rate_hz)
@@ -87,12 +84,9 @@ class XrFeeder:
             if now >= next_h:
                 next_h = max(next_h + hmd_dt, now - hmd_dt)
                 msg = self._pose_msg(self.sc.measure_hmd(t, self.rng), now)
-                msg["seq"] = self.seq["hmd"]
                 if self.world_id is not None:
                     msg["world_id"] = self.world_id
-                self.seq["hmd"] += 1
-                self.hmd_pub.put(json.dumps(msg))
-                self.sent["hmd"] += 1
+                self._emit("hmd", msg)
             if now >= next_f:
                 next_f = max(next_f + hand_dt, now - hand_dt)
                 if not any(a <= t <= b for a, b in self.gaps):
@@ -100,16 +94,43 @@ class XrFeeder:
                     if tracked and np.any(self.device_moved_m):
                         pose = Pose(pose.rotation, pose.translation + self.device_moved_m)
                     if tracked:
-                        msg = self._pose_msg(pose, now)
-                        msg["tracked"] = True
-                        msg["confidence"] = 0.9
+                        msg = {**self._pose_msg(pose, now), "tracked": True, "confidence": 0.9}
                     else:
-                        msg = {"t_ns": now, "tracked": False, "position": [0.0, 0.0, 0.0], "confidence": 0.0}
-                    msg["seq"] = self.seq["fingertip"]
-                    self.seq["fingertip"] += 1
-                    self.fing_pub.put(json.dumps(msg))
-                    self.sent["fingertip"] += 1
+                        msg = {"t_ns": now, "tracked": False, "confidence": 0.0}
+                        if self.untracked_position is not None:
+                            msg["position"] = list(self.untracked_position)
+                    self._emit("fingertip", msg)
             self._stop.wait(0.002)
+
+
+class XrFeeder(HeadsetFeeder):
+    """``HeadsetFeeder`` over zenoh: on ``<prefix>/xr/hmd`` and ``<prefix>/xr/fingertip``."""
+
+    def __init__(self, scenario, prefix: str, endpoint: str, **kw):
+        import zenoh
+
+        super().__init__(scenario, **kw)
+        self.prefix = prefix
+        self.session = zenoh.open(build_config(connect=[endpoint]))
+        # BLOCK, not zenoh's default DROP: the tests count the daemon's sequence gaps, and with a
+        # flood of payloads on the same session a busy machine's send queue would otherwise drop a
+        # good sample here, before it ever reached the daemon
+        block = zenoh.CongestionControl.BLOCK
+        self._pubs = {kind: self.session.declare_publisher(f"{prefix}/xr/{kind}", encoding="application/json",
+                                                           congestion_control=block) for kind in ("hmd", "fingertip")}
+
+    def _send(self, kind: str, msg: dict) -> None:
+        self._pubs[kind].put(json.dumps(msg))
+
+    def _close(self) -> None:
+        self.session.close()
+
+    def put_raw(self, key_suffix: str, payload: bytes) -> None:
+        import zenoh
+
+        # BLOCK: the test counts every malformed payload, so none may be dropped on the way
+        self.session.put(f"{self.prefix}/{key_suffix}", payload, encoding="application/json",
+                         congestion_control=zenoh.CongestionControl.BLOCK)
 
 
 def status_of(client) -> dict:

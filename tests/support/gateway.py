@@ -12,15 +12,11 @@ import time
 
 import uuid
 
-import numpy as np
-
 from support.daemon_process import DaemonProcess, LoggedProcess
-from hapticalign.sim_devices import xr_frames
+from support.daemon_scene import TOUCH_HZ, HeadsetFeeder
 from hapticalign.zenoh_config import loopback_endpoint
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.touch import SimTouch
-
-TOUCH_HZ = 250.0   # as in test_daemon_integration: honest on a loaded 2-core machine
 
 
 class GatewayProcess(LoggedProcess):
@@ -127,59 +123,21 @@ class WsClient:
         self._thread.join(timeout=2)
 
 
-class WsFeeder:
-    """The scenario's HMD and fingertip over the gateway (openxr convention, t_ns on host monotonic),
-    at the scenario time of ``timeline``: the zenoh-free twin of daemon_scene.XrFeeder."""
+class WsFeeder(HeadsetFeeder):
+    """``HeadsetFeeder`` over the gateway's WebSocket (the zenoh-free twin of ``XrFeeder``); an
+    untracked fingertip sample carries no position."""
+
+    untracked_position = None
 
     def __init__(self, scenario, url: str, *, timeline, convention: str = "openxr", seed: int = 1):
-        self.sc = scenario
-        self.timeline = timeline
-        self.conv = convention
-        self.rng = np.random.default_rng(seed)
+        super().__init__(scenario, timeline=timeline, convention=convention, seed=seed)
         self.client = WsClient(url)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self.sent = {"hmd": 0, "fingertip": 0}
 
-    def start(self):
-        self._thread.start()
-        return self
+    def _send(self, kind: str, msg: dict) -> None:
+        self.client.send({"op": "put", "key": f"xr/{kind}", "payload": msg})
 
-    def stop(self):
-        self._stop.set()
-        self._thread.join(timeout=2)
+    def _close(self) -> None:
         self.client.close()
-
-    def _pose(self, pose, now):
-        position, quat = xr_frames.app_pose(pose, self.conv)     # as an XR runtime writes the scene
-        return {"t_ns": now, "position": position, "orientation": quat}
-
-    def _run(self):
-        hmd_dt = int(1e9 / self.sc.noise.hmd_rate_hz)
-        hand_dt = int(1e9 / self.sc.noise.hand_rate_hz)
-        next_h = next_f = time.monotonic_ns()
-        while not self._stop.is_set():
-            now = time.monotonic_ns()
-            if self.timeline.finished(now - 1_000_000_000):
-                break
-            t = self.timeline.scenario_time_s(now)
-            if now >= next_h:
-                next_h = max(next_h + hmd_dt, now - hmd_dt)
-                msg = self._pose(self.sc.measure_hmd(t, self.rng), now)
-                msg["seq"] = self.sent["hmd"]
-                self.client.send({"op": "put", "key": "xr/hmd", "payload": msg})
-                self.sent["hmd"] += 1
-            if now >= next_f:
-                next_f = max(next_f + hand_dt, now - hand_dt)
-                pose, tracked = self.sc.measure_fingertip(t, self.rng)
-                if tracked:
-                    msg = {**self._pose(pose, now), "tracked": True, "confidence": 0.9}
-                else:
-                    msg = {"t_ns": now, "tracked": False, "confidence": 0.0}
-                msg["seq"] = self.sent["fingertip"]
-                self.client.send({"op": "put", "key": "xr/fingertip", "payload": msg})
-                self.sent["fingertip"] += 1
-            self._stop.wait(0.002)
 
 
 class Station:
