@@ -17,12 +17,12 @@ import time
 
 import numpy as np
 import pytest
-import zenoh
 
 from hapticalign.daemon.operator.keys import generate
-from hapticalign.zenoh_config import build_config, free_tcp_port
+from hapticalign.zenoh_config import free_tcp_port
 from support.bridge import needs_cc, sample_line, scenario_samples
 from support.daemon_process import DaemonProcess
+from support.station_client import open_as_client
 
 pytestmark = [needs_cc, pytest.mark.timeout(240)]
 RATE_HZ = 500          # trajectory records; the stub holds each until the next (the bridge runs at 1 kHz)
@@ -74,14 +74,7 @@ def test_calibration_through_the_bridge_survives_an_unplug(tmp_path, bridge):
     session = headset = None
     statuses, poses = [], []
     try:
-        end = time.monotonic() + 30
-        while True:
-            try:
-                session = zenoh.open(build_config(keys / "client.json5"))
-                break
-            except Exception:
-                assert time.monotonic() < end and daemon.proc.poll() is None, daemon.log_text()[-2000:]
-                time.sleep(0.2)
+        session = open_as_client(keys / "client.json5", daemon)
         subs = [session.declare_subscriber("hapticalign/lab1/status", lambda s: statuses.append(json.loads(s.payload.to_bytes()))),
                 session.declare_subscriber("hapticalign/lab1/base_pose", lambda s: poses.append(json.loads(s.payload.to_bytes())))]
         # the operator at the station: one line per press, with the station's credentials

@@ -18,15 +18,15 @@ import time
 
 import numpy as np
 import pytest
-import zenoh
 from scipy.spatial.transform import Rotation
 
 from hapticalign.daemon.operator.keys import generate
 from hapticalign.drivers import open_device
 from hapticalign.errors import DeviceError, LinkAuthError
-from hapticalign.zenoh_config import build_config, free_tcp_port
+from hapticalign.zenoh_config import free_tcp_port
 from support.bridge import pose_mm, sample_line, scenario_samples
 from support.daemon_process import DaemonProcess
+from support.station_client import open_as_client
 from support.wine import build_windows_stub_bridge, make_prefix, needs_wine, stop_wineserver
 
 pytestmark = [needs_wine, pytest.mark.timeout(420)]
@@ -178,14 +178,7 @@ def test_calibration_through_the_windows_bridge_survives_a_kill(wine, tmp_path):
     session = headset = None
     statuses, poses = [], []
     try:
-        end = time.monotonic() + 30
-        while True:
-            try:
-                session = zenoh.open(build_config(keys / "client.json5"))
-                break
-            except Exception:
-                assert time.monotonic() < end and daemon.proc.poll() is None, daemon.log_text()[-2000:]
-                time.sleep(0.2)
+        session = open_as_client(keys / "client.json5", daemon)
         session.declare_subscriber("hapticalign/lab1/status", lambda s: statuses.append(json.loads(s.payload.to_bytes())))
         session.declare_subscriber("hapticalign/lab1/base_pose", lambda s: poses.append(json.loads(s.payload.to_bytes())))
         timeline = Timeline(scenario.duration_s)

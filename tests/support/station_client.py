@@ -81,3 +81,24 @@ class StationClient:
             except Exception:
                 pass
         self.session.close()
+
+
+def open_as_client(zenoh_config, daemon, timeout: float = 30.0):
+    """A zenoh session from ``zenoh_config`` (a station's ``client.json5``: its credentials), tried
+    until ``daemon`` (a ``DaemonProcess``) listens; AssertionError with its log if it exits first or
+    ``timeout`` s pass."""
+    import zenoh
+
+    from hapticalign.zenoh_config import build_config
+
+    def opened():
+        try:
+            return zenoh.open(build_config(zenoh_config))
+        except Exception:
+            assert daemon.proc.poll() is None, daemon.log_text()[-2000:]
+            return None
+
+    try:
+        return until(opened, timeout, f"a zenoh session with {zenoh_config}", every=0.2)
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}\n{daemon.log_text()[-2000:]}") from None
