@@ -74,6 +74,9 @@ def test_a_page_in_headless_chromium_calibrates_through_the_gateway(tmp_path):
         guidance = browser.wait("document.getElementById('state').textContent === 'collecting' && "
                                 "document.getElementById('guidance').textContent", sc.duration_s)
         final = browser.wait("hapticalign.finalPose && document.getElementById('pose').textContent", sc.duration_s + 15)
+        # the final pose and the status that says "finished" are two messages: on a busy machine
+        # the page may show the one a moment before the other
+        browser.wait("document.getElementById('state').textContent === 'finished'", 5)
         errors = browser.evaluate("hapticalign.errors")
         shown = {k: browser.evaluate(f"document.getElementById('{k}').textContent") for k in ("state", "accepted", "rejected")}
         assert final, (shown, errors, probe.get("status")[1]["rejections"])

@@ -6,6 +6,8 @@ import json
 import shutil
 import subprocess
 import time
+
+from support.wait import until
 import urllib.request
 
 
@@ -62,13 +64,7 @@ class Chromium:
 
     def wait(self, expression: str, timeout: float):
         """Until ``expression`` is truthy in the page; its value, or None on timeout."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            value = self.evaluate(expression)
-            if value:
-                return value
-            time.sleep(0.1)
-        return None
+        return until(lambda: self.evaluate(expression), timeout, every=0.1)
 
     def stop(self) -> None:
         from hapticalign.processes import stop_process
