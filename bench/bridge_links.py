@@ -17,14 +17,12 @@ import re
 import shutil
 import subprocess
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
-from hapticalign.bench.write_log import pct, write_to_state_ms
-from hapticalign.core import StylusState
+from hapticalign.bench.write_log import StateLog, pct, write_to_state_ms
 from hapticalign.drivers.reader import DeviceReader
 from hapticalign.zenoh_config import free_tcp_port
 
@@ -74,32 +72,24 @@ def _one_link(bridge: Path, tmp: Path, link: str, seconds: float) -> dict:
             args += ["--key", str(key)]
             url = f"keyed://127.0.0.1:{port}?key={key}"
     n_max = int(seconds * 1000 * 1.2) + 2000
-    seqs, hosts, devs = (np.empty(n_max, dtype=np.int64) for _ in range(3))
-    count = [0]
-    recording = threading.Event()
-
-    def on_event(ev) -> None:
-        if recording.is_set() and isinstance(ev, StylusState) and count[0] < n_max:
-            i = count[0]
-            seqs[i], hosts[i], devs[i] = ev.sequence, ev.host_time_ns, ev.device_time_ns
-            count[0] = i + 1
+    states = StateLog(n_max)
 
     proc = subprocess.Popen([str(bridge), *args], env={**os.environ, "HDSTUB_TRAJECTORY": str(traj)},
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         reader = DeviceReader(url, stall_s=5.0, ring_seconds=0, reconnect_backoff=(0.05, 0.2))
-        reader.add_listener(on_event)
+        reader.add_listener(states)
         reader.start()
         try:
             if not reader.wait_connected(10.0):
                 raise RuntimeError(f"{link}: could not open {url}: {reader.stats()['last_error']}")
             time.sleep(0.5)   # past the connection's first burst
             s0 = reader.stats()
-            recording.set()
+            states.recording.set()
             t0 = time.monotonic()
             time.sleep(seconds)
             elapsed = time.monotonic() - t0
-            recording.clear()
+            states.recording.clear()
             s1 = reader.stats()
         finally:
             reader.stop()
@@ -108,8 +98,7 @@ def _one_link(bridge: Path, tmp: Path, link: str, seconds: float) -> dict:
         _, err = proc.communicate(timeout=30)
     m = re.search(r"(\d+) frames made, (\d+) dropped \(ring full\)", err)
     writes = np.fromfile(log, dtype="<i8").reshape(-1, 3) if log.exists() else np.zeros((0, 3), dtype=np.int64)
-    n = count[0]
-    seqs, hosts, devs = seqs[:n], hosts[:n], devs[:n]
+    seqs, hosts, devs = states.kept()
     wr_ms = write_to_state_ms(seqs, hosts, writes)
     return {
         "url": url.split("?")[0],

@@ -34,7 +34,7 @@ from hapticalign.drivers import protocol as p
 from hapticalign.drivers.reader import DeviceReader
 from hapticalign.drivers import vectors
 from hapticalign.bench.bridge_links import LINKS, bench_bridge_links
-from hapticalign.bench.write_log import pct, write_to_state_ms
+from hapticalign.bench.write_log import StateLog, pct, write_to_state_ms
 from hapticalign.sim_devices.physical import Scenario
 from hapticalign.sim_devices.touch import FrameSource, SimTouch
 
@@ -98,30 +98,20 @@ def bench_pty(seconds: float, rate: float, seed: int, baseline_s: float = 0.0, r
                 raise RuntimeError(f"sim touch did not start: {sim.stderr.read()}")
             bare = _bare_loop(link, baseline_s) if baseline_s > 0 else []
             n_max = int(seconds * rate * 1.2) + 1000
-            seqs = np.empty(n_max, dtype=np.int64)
-            hosts = np.empty(n_max, dtype=np.int64)
-            dues = np.empty(n_max, dtype=np.int64)
-            count = [0]
-            recording = threading.Event()
-
-            def on_event(ev) -> None:
-                if recording.is_set() and isinstance(ev, StylusState) and count[0] < n_max:
-                    i = count[0]
-                    seqs[i], hosts[i], dues[i] = ev.sequence, ev.host_time_ns, ev.device_time_ns
-                    count[0] = i + 1
+            states = StateLog(n_max)
 
             reader = DeviceReader(link, stall_s=5.0, open_options={"read_period_ms": read_period_ms})
-            reader.add_listener(on_event)
+            reader.add_listener(states)
             reader.start()
             if not reader.wait_connected(5.0):
                 raise RuntimeError(f"could not open {link}: {reader.stats()['last_error']}")
             time.sleep(0.5)  # let the first buffer flush settle
             s0 = reader.stats()
-            recording.set()
+            states.recording.set()
             wall0, cpu0 = time.monotonic(), time.process_time()
             time.sleep(seconds)
             wall1, cpu1 = time.monotonic(), time.process_time()
-            recording.clear()
+            states.recording.clear()
             s1 = reader.stats()
             reader.stop()
         finally:
@@ -129,8 +119,8 @@ def bench_pty(seconds: float, rate: float, seed: int, baseline_s: float = 0.0, r
             _, err = sim.communicate(timeout=30)
         sim_stats = next((json.loads(ln) for ln in err.splitlines() if ln.startswith("{")), {})
         writes = np.load(log_path) if os.path.exists(log_path) else np.zeros((0, 3), dtype=np.int64)
-    n = count[0]
-    seqs, hosts, dues = seqs[:n], hosts[:n], dues[:n]
+    seqs, hosts, dues = states.kept()
+    n = len(seqs)
     wr_ms = write_to_state_ms(seqs, hosts, writes)
     bare_ms = write_to_state_ms(np.array([a for a, _ in bare], dtype=np.int64),
                                  np.array([b for _, b in bare], dtype=np.int64), writes)

@@ -3,7 +3,11 @@
 the emitter and this process share CLOCK_MONOTONIC)."""
 from __future__ import annotations
 
+import threading
+
 import numpy as np
+
+from hapticalign.core import StylusState
 
 
 def write_to_state_ms(seqs: np.ndarray, hosts: np.ndarray, writes: np.ndarray) -> np.ndarray:
@@ -20,3 +24,25 @@ def write_to_state_ms(seqs: np.ndarray, hosts: np.ndarray, writes: np.ndarray) -
 def pct(x: np.ndarray, q: float):
     """The q-th percentile rounded to µs (ms with 3 decimals); None for no samples."""
     return round(float(np.percentile(x, q)), 3) if len(x) else None
+
+
+class StateLog:
+    """A device reader's listener that keeps, while ``recording`` is set, each stylus state's
+    sequence, host time and device time (ns) in arrays made once: the 1 kHz path allocates nothing.
+    At most ``n_max`` states."""
+
+    def __init__(self, n_max: int) -> None:
+        self.seqs, self.hosts, self.devices = (np.empty(n_max, dtype=np.int64) for _ in range(3))
+        self.count = 0
+        self.recording = threading.Event()
+
+    def __call__(self, ev) -> None:
+        i = self.count
+        if self.recording.is_set() and isinstance(ev, StylusState) and i < len(self.seqs):
+            self.seqs[i], self.hosts[i], self.devices[i] = ev.sequence, ev.host_time_ns, ev.device_time_ns
+            self.count = i + 1
+
+    def kept(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(sequences, host times, device times) of the states kept."""
+        n = self.count
+        return self.seqs[:n], self.hosts[:n], self.devices[:n]

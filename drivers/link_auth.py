@@ -25,7 +25,8 @@ import struct
 import zlib
 from pathlib import Path
 
-from hapticalign.drivers.protocol import CRC_SIZE, HEADER_SIZE, SYNC, VALID_LENGTHS, VERSION, Frame, decode_payload
+from hapticalign.drivers.protocol import (CRC_SIZE, HEADER_SIZE, SYNC, VALID_LENGTHS, VERSION, Frame, StreamDecoder,
+                                          decode_payload)
 from hapticalign.errors import DeviceError, FrameError, LinkAuthError
 
 MAGIC = b"HAL1"
@@ -113,36 +114,24 @@ class Handshake:
         return self._mac(LABEL_SESSION)
 
 
-class KeyedStreamDecoder:
+class KeyedStreamDecoder(StreamDecoder):
     """Records from a keyed link to Frames: a frame reaches the decoder only with a good tag and a
     counter above every one seen on this connection. Never raises for bad bytes.
 
-    Counters as ``protocol.StreamDecoder``'s plus ``forged_frames`` (a well-formed frame, CRC
-    right, whose tag is not the session key's: injected, altered, or replayed from an earlier
-    connection) and ``replayed_frames`` (a good tag on a counter already seen).
+    Counters as ``protocol.StreamDecoder``'s (its buffer, resync and counting are this one's) plus
+    ``forged_frames`` (a well-formed frame, CRC right, whose tag is not the session key's:
+    injected, altered, or replayed from an earlier connection) and ``replayed_frames`` (a good
+    tag on a counter already seen).
     """
 
     def __init__(self, session_key: bytes) -> None:
+        super().__init__()
         self._key = session_key
-        self._buf = bytearray()
-        self._skipping = False
         self._next_counter = 0
-        self.frames = self.crc_failures = self.resyncs = self.bytes_skipped = 0
-        self.invalid = self.unsupported_version = self.forged = self.replayed = 0
-        self.last_error = ""
+        self.forged = self.replayed = 0
 
     def counters(self) -> dict:
-        return {"frames": self.frames, "crc_failures": self.crc_failures, "resyncs": self.resyncs,
-                "bytes_skipped": self.bytes_skipped, "invalid_frames": self.invalid,
-                "unsupported_version": self.unsupported_version, "forged_frames": self.forged,
-                "replayed_frames": self.replayed}
-
-    def _skip(self, n: int) -> None:
-        del self._buf[:n]
-        self.bytes_skipped += n
-        if n and not self._skipping:
-            self._skipping = True
-            self.resyncs += 1
+        return {**super().counters(), "forged_frames": self.forged, "replayed_frames": self.replayed}
 
     def feed(self, data) -> list[Frame]:
         """Append bytes; every authentic new frame now complete (possibly none)."""

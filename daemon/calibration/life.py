@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hapticalign.core import Estimate
-from hapticalign.daemon.calibration import store as store
+from hapticalign.daemon.calibration import store
 from hapticalign.daemon.wire.payloads import StylusProjector
 
 WORLD_STATES = ("none", "valid", "unbound", "unconfirmed", "stale")

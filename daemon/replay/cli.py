@@ -106,13 +106,13 @@ def print_report(rep: rp.ReplayReport, out=None) -> None:
 def run(args) -> int:
     logging.basicConfig(level=logging.ERROR, stream=sys.stderr, format="%(levelname)s: %(message)s")
     if args.regenerate or args.check:
-        from hapticalign.daemon.replay import golden as replay_golden
+        from hapticalign.daemon.replay import golden
 
         if args.regenerate:
-            for p in replay_golden.regenerate(args.regenerate):
+            for p in golden.regenerate(args.regenerate):
                 print(f"wrote {p}")
             return 0
-        results = replay_golden.check_dir(args.check)
+        results = golden.check_dir(args.check)
         if not results:
             print(f"{args.check}: no *.mcap sessions", file=sys.stderr)
             return 1

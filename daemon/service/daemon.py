@@ -31,7 +31,7 @@ import zenoh
 
 from hapticalign.daemon.core import device_health
 from hapticalign.daemon.wire import payloads
-from hapticalign.daemon.service import outputs as outputs
+from hapticalign.daemon.service import outputs
 from hapticalign.daemon.calibration.life import CalibrationLife
 from hapticalign.daemon.wire.config import DaemonConfig
 from hapticalign.daemon.service.device_input import DeviceInput

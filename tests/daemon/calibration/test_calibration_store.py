@@ -8,7 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from hapticalign.core import Estimate, Pose
-from hapticalign.daemon.calibration import store as store
+from hapticalign.daemon.calibration import store
 from hapticalign.daemon.calibration.life import CalibrationLife
 
 

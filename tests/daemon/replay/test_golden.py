@@ -13,7 +13,7 @@ import pytest
 from mcap.reader import make_reader
 from scipy.spatial.transform import Rotation
 
-from hapticalign.daemon.replay import golden as replay_golden
+from hapticalign.daemon.replay import golden
 from support.physics import accepted_presses, assert_pose_explains_presses
 from hapticalign.daemon.wire.config import DaemonConfig
 from hapticalign.daemon.replay.session import load_session, replay
@@ -21,7 +21,7 @@ from support.paths import TESTS
 
 SESSIONS = TESTS / "sessions"
 NAMES = ("clean", "moving", "untracked", "gross", "too_few", "clustered")
-SESSION_FILES = replay_golden.sessions(SESSIONS)
+SESSION_FILES = golden.sessions(SESSIONS)
 
 
 def test_the_golden_set_is_complete_and_small():
@@ -33,13 +33,13 @@ def test_the_golden_set_is_complete_and_small():
 
 @pytest.mark.parametrize("session", SESSION_FILES, ids=lambda p: p.name)
 def test_golden_session_replays_to_its_expected_output(session):
-    problems = replay_golden.check_session(session)
+    problems = golden.check_session(session)
     assert not problems, "\n".join(problems[:40])
 
 
 def test_a_missing_expected_file_is_a_failure(tmp_path):
     (tmp_path / "clean.mcap").write_bytes((SESSIONS / "clean.mcap").read_bytes())
-    problems = replay_golden.check_dir(tmp_path)["clean.mcap"]
+    problems = golden.check_dir(tmp_path)["clean.mcap"]
     assert len(problems) == 1 and "missing expected output" in problems[0] and "--regenerate" in problems[0]
 
 
@@ -78,7 +78,7 @@ def test_a_changed_capture_threshold_changes_a_golden_output():
     cfg.capture = dataclasses.replace(cfg.capture, max_speed_m_s=0.5)
     rep = replay(load_session(SESSIONS / "moving.mcap"), cfg=cfg)
     expected = json.loads((SESSIONS / "moving.expected.json").read_text())
-    problems = replay_golden.diff(expected, replay_golden.golden_view(rep))
+    problems = golden.diff(expected, golden.golden_view(rep))
     assert any(".presses[2].accepted" in d for d in problems), problems[:5]
 
 
