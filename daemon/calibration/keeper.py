@@ -338,12 +338,14 @@ class CalibrationKeeper:
         elif not result.accepted:
             log.info("check press rejected (%s): %s", result.reason, result.detail)
         else:
-            r = self.drift.check(result.press)
+            # a status that shows the alarm shows its note: both change under the lock it is read under
+            with self._lock:
+                r = self.drift.check(result.press)
+                if r.alarm and self.drift.alarm_at == self.drift.checks:
+                    log.warning("drift watch: %s", self.drift.status_json()["guidance"])
+                    self.notes.note("drift watch: device moved or tracking degraded; recalibrate")
             rec["drift"] = {"residual_m": r.residual_m if np.isfinite(r.residual_m) else None, "d2": r.d2 if np.isfinite(r.d2) else None, "gated": r.gated,
                             "glr": r.glr, "cusum": r.cusum, "alarm": r.alarm}
-            if r.alarm and self.drift.alarm_at == self.drift.checks:
-                log.warning("drift watch: %s", self.drift.status_json()["guidance"])
-                self.notes.note("drift watch: device moved or tracking degraded; recalibrate")
         self.recording.log("/capture", rec, now)
         if r is not None and self.refiner is not None:
             refined = self.refiner.observe(self.drift.checks, result.press, r, self.drift)

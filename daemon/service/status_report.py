@@ -36,6 +36,8 @@ class StatusReport:
             snap = session.snapshot()
             guidance = keeper.guidance(session.guidance())
             current = keeper.current
+            life = keeper.status_json()
+            last_error, internal_errors = self.notes.last_error, self.notes.internal_errors
         return {
             "t_ns": now,
             "unix_time_ns": self.clock.unix(now),
@@ -60,9 +62,9 @@ class StatusReport:
             "speculation": self.memo.stats() if self.memo is not None else None,
             "recording": self._recording_status(),
             "zenoh": self.zenoh_security,
-            "internal_errors": self.notes.internal_errors,
-            "last_error": self.notes.last_error,
-            **keeper.status_json(),
+            "internal_errors": internal_errors,
+            "last_error": last_error,
+            **life,
         }
 
     def publish(self) -> None:
