@@ -75,7 +75,7 @@ def run(args) -> int:
             raise ConfigError(f"sim touch: expected a release time (ns) on stdin, got {line.strip()!r}") from None
     try:
         while not done.wait(0.1):
-            if args.seconds is not None and (sim.source.k * sim.source.period_ns) / 1e9 >= args.seconds:
+            if args.seconds is not None and (sim.ticks * sim.source.period_ns) / 1e9 >= args.seconds:
                 break
             if not sim.running or (timeline is not None and timeline.finished(time.monotonic_ns())):
                 break
@@ -95,6 +95,7 @@ def run(args) -> int:
         print(json.dumps(st), file=sys.stderr)
     print(f"sim touch: {st['frames_written']} frames written of {st['ticks']} ticks; {st['ticks_skipped']} ticks skipped "
           f"(starved of CPU, at most {st['max_late_ms']} ms late), {st['frames_dropped']} dropped (pty full or "
-          f"unplugged), {st['frames_suppressed']} taken out by faults, {st['unplugs']} unplugs; thread {st['priority']}",
+          f"unplugged), {st['frames_suppressed']} taken out by faults, {st['unplugs']} unplugs; {st['clock']} clock, "
+          f"thread {st['priority']}",
           file=sys.stderr)
     return 0

@@ -36,6 +36,11 @@ class FaultSpec:
     def any_frame_fault(self) -> bool:
         return bool(self.garbage or self.bitflip or self.truncate or self.drop or self.stall)
 
+    def frame_faults_key(self) -> tuple:
+        """What decides the frames a tick makes (an emitter that makes ticks ahead makes them again
+        when it changes: a test may add a stall while the device runs)."""
+        return (self.garbage, self.bitflip, self.truncate, self.drop, tuple(self.stall))
+
     def stalled(self, t_s: float) -> bool:
         return any(at <= t_s < at + dur for at, dur in self.stall)
 

@@ -288,28 +288,67 @@ class FrameSource:
         return data
 
     def _emit(self, k: int) -> list[bytes]:
+        parts = self.made(k)
+        if parts is None:
+            return []
+        garbage, data, _ = parts
+        return [garbage, data] if garbage else [data]
+
+    def made(self, k: int) -> "tuple[bytes, bytes, bool] | None":
+        """Tick k as the firmware makes it, faults applied: (injected garbage before it, the
+        frame's bytes, whether the frame is whole and honest), or None when a fault took the tick
+        out. Clicks latched by ``_skip`` are set in first; the native clock latches its own."""
         f = self.faults
         if f.stall and f.stalled(k * self.period_ns / 1e9):
             self.frames_suppressed += 1
-            return []
+            return None
         if f.drop and self.rng.random() < f.drop:
             self.frames_suppressed += 1
-            return []
+            return None
         data = self._chunk(k)
         if self._latched:
             data = self._with_latched(k, data)
         self.frames_encoded += 1
         if not f.any_frame_fault:
-            return [data]
-        out = []
+            return b"", data, True
+        garbage = b""
+        whole = True
         if f.garbage and self.rng.random() < f.garbage:
-            out.append(self.rng.bytes(int(self.rng.integers(1, 65))))
+            garbage = self.rng.bytes(int(self.rng.integers(1, 65)))
         if f.bitflip and self.rng.random() < f.bitflip:
             b = bytearray(data)
             bit = int(self.rng.integers(0, len(b) * 8))
             b[bit // 8] ^= 1 << (bit % 8)
-            data = bytes(b)
+            data, whole = bytes(b), False
         if f.truncate and self.rng.random() < f.truncate:
-            data = data[: int(self.rng.integers(1, len(data)))]
-        out.append(data)
-        return out
+            data, whole = data[: int(self.rng.integers(1, len(data)))], False
+        return garbage, data, whole
+
+    def clean_run(self, k: int, end: int) -> "tuple[bytes, bytes, int] | None":
+        """Ticks k … up to ``end`` − 1 within k's block, when no fault or latched click touches
+        them: (their bytes, their button masks, the frame length); else None (``made`` a tick at a time)."""
+        f = self.faults
+        if f.stall or f.drop or f.any_frame_fault or self._latched:
+            return None
+        b = self._block_for(k)
+        if b.chunks is None:
+            b.chunks = self._encode(b)
+        i, j = k - b.k0, min(end, b.k0 + b.n) - b.k0
+        return b"".join(b.chunks[i:j]), (b.buttons[i:j] & 0xFF).astype(np.uint8).tobytes(), len(b.chunks[i])
+
+    def buttons_at(self, k: int) -> int:
+        """Tick k's sampled button mask."""
+        b = self._block_for(k)
+        return int(b.buttons[k - b.k0])
+
+    def buttons_down(self, k0: int, k1: int) -> dict[int, int]:
+        """Ticks in [k0, k1) each button bit was down (the newest LATCH_SCAN_TICKS of them): the
+        clicks to latch when those ticks were skipped."""
+        scan = np.arange(max(k0, k1 - LATCH_SCAN_TICKS), k1)
+        last = self._last_tick()
+        if last is not None:
+            scan = scan[scan <= last]
+        if not len(scan):
+            return {}
+        masks = self.sample(scan).buttons
+        return {bit: int(np.count_nonzero(masks & bit)) for bit in BUTTON_BITS}

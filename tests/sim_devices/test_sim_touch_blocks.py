@@ -140,13 +140,16 @@ def _cpu_s(pid: int) -> float:
 
 
 @pytest.mark.timeout(60)
-def test_a_stopped_touch_process_resumes_on_the_tick_grid_without_a_burst(tmp_path):
+@pytest.mark.parametrize("clock", ["native", "python"])
+def test_a_stopped_touch_process_resumes_on_the_tick_grid_without_a_burst(tmp_path, clock):
     """`hapticalign sim touch` stopped (SIGSTOP) for 300 ms, as a starved host would stop it: once
     it runs again the reader sees a gap of about 300 sequence numbers and then at most one frame a
-    millisecond, never the backlog (a burst would be ~300 frames at once)."""
+    millisecond, never the backlog (a burst would be ~300 frames at once). Both clocks: the C one
+    (native_clock) and the Python one it stands in for where there is no compiler."""
     link = tmp_path / "touch"
     p = subprocess.Popen([sys.executable, "-m", "hapticalign", "sim", "touch", "--pty", "--link", str(link),
-                          "--seconds", "20"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                          "--seconds", "20"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                         env={**os.environ, "HAPTICALIGN_SIM_CLOCK": clock})
     try:
         end = time.monotonic() + 15
         while not link.exists():
