@@ -45,7 +45,8 @@ from hapticalign.zenoh_config import build_config, loopback_endpoint
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--seconds", type=float, default=60.0, help="measured window (s, default 60)")
+    parser.add_argument("--seconds", type=float, default=90.0,
+                        help="measured window (s, default 90: about 24 presses with a pose, 3 a session, for a p99)")
     parser.add_argument("--warmup", type=float, default=3.0, help="seconds of load before measuring")
     parser.add_argument("--seed", type=int, default=9, help="scenario seed")
     parser.add_argument("--method", default="geometric", help="estimator the daemon runs")
@@ -131,7 +132,7 @@ def run(args) -> int:
     env = {k: v for k, v in os.environ.items() if not k.startswith("HAPTICALIGN_")}
     proc = subprocess.Popen([sys.executable, "-m", "hapticalign", "daemon", "--config", str(work / "daemon.toml"),
                              "--device", str(link), "--listen", ep, "--station", station, "--record-dir", str(records),
-                             "--method", args.method, "--log-level", "WARNING", *(["--no-record"] if args.no_record else [])],
+                             "--method", args.method, "--log-level", "WARNING", "--insecure", *(["--no-record"] if args.no_record else [])],
                             stdout=log, stderr=subprocess.STDOUT, env=env)
 
     busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(max(0, args.load))]
@@ -303,6 +304,7 @@ def run(args) -> int:
         "recording": not args.no_record,
         "recording_ok": s1["recording"]["ok"],
         "load_average": os.getloadavg()[0],
+        "utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
     }
     if args.keep:
         out["work_dir"] = str(work)
@@ -351,8 +353,11 @@ class _TouchProcess:
 
 
 def _daemon_toml(args) -> str:
-    """The bench's daemon configuration: 8 presses a session, plus --align and every --set."""
-    sections: dict[str, list[str]] = {"session": ["finish_count = 8"]}
+    """The bench's daemon configuration: 8 presses a session, sessions back to back (no check
+    presses), plus --align and every --set."""
+    # a calibration after a calibration: with check presses on, every press after the first
+    # session would be a check press and the bench would time one session a run
+    sections: dict[str, list[str]] = {"session": ["finish_count = 8", "check_presses = false"]}
     if args.align:
         sections.setdefault("capture", []).append(f'align = "{args.align}"')
     for item in args.set:

@@ -28,6 +28,10 @@ import sys
 import time
 
 NEW_FAULTS = ("stamps", "huge_ints", "big_flood", "frozen", "record_dir")
+# Every fault the soak draws from: the first five are run by bench/soak.py itself, the rest here.
+FAULTS = ("unplug", "zenoh", "flood", "sigkill", "xr_restart") + NEW_FAULTS
+# Faults that lose stylus frames by design (the port is gone, the process killed): not in the totals.
+LOSSY_FAULTS = ("unplug", "sigkill", "frozen")
 HUGE = "9" * 5000
 
 
@@ -136,7 +140,7 @@ def refused_record_dir(soak) -> dict:
     bad = soak.workdir / "records-is-a-file"
     bad.write_text("not a directory\n")
     r = subprocess.run([sys.executable, "-m", "hapticalign", "daemon", "--device", soak.link, "--station", soak.station + "x",
-                        "--connect", f"tcp/127.0.0.1:{soak.router.port}", "--record-dir", str(bad)],
+                        "--connect", f"tcp/127.0.0.1:{soak.router.port}", "--record-dir", str(bad), "--insecure"],
                        capture_output=True, text=True, timeout=60, env=soak.daemon.env)
     return {"exit_status": r.returncode, "message": r.stderr.strip()[-300:]}
 

@@ -31,15 +31,16 @@ import numpy as np
 
 from hapticalign.conventions import axis_map
 from hapticalign.core import Pose, pose_error, press_from_json
-from hapticalign.daemon import payloads
+from hapticalign.daemon.wire import payloads
 from hapticalign.recording.reader import read_recording
 from hapticalign.demo.restart import restart_check
-from hapticalign.demo.summary import format_summary
+from hapticalign.demo.summary import format_summary, starvation
 from hapticalign.errors import HapticAlignError
 from hapticalign.models.estimators import get_estimator
+from hapticalign.models.estimators.closed_form import kabsch
 from hapticalign.sim_devices.scene_args import open_session
 from hapticalign.zenoh_config import build_config, loopback_endpoint
-from hapticalign.sim_devices.xr_samples import MAX_AGE_S
+from hapticalign.sim_devices.scene_args import DEFAULT_NOISE, NOISE_PROFILES
 
 DEFAULT_STATION = "demo"
 DEFAULT_METHOD = "geometric"
@@ -58,41 +59,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--listen", default=None, metavar="ENDPOINT",
                         help="zenoh endpoint the scene listens on and the others connect to (default tcp/127.0.0.1:<free port>)")
     parser.add_argument("--station", default=DEFAULT_STATION, help=f"station name (default {DEFAULT_STATION})")
-    parser.add_argument("--noise", choices=("low", "default"), default="low", help="measurement noise of the scene (default low)")
+    parser.add_argument("--noise", choices=NOISE_PROFILES, default=DEFAULT_NOISE,
+                        help=f"the scene's measurement noise profile (default {DEFAULT_NOISE}: the measured hand-tracking "
+                             "error structure, what a real headset gives; low: 1 mm white jitter only)")
     parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, help=f"give up after this many seconds (default {DEFAULT_TIMEOUT_S:g})")
     parser.add_argument("--json", action="store_true", help="print one JSON object (truth, estimate, mcap, ...) instead of the text summary")
     parser.add_argument("--keep", action="store_true", help="keep the temporary folder (pty link, process logs)")
     parser.add_argument("--restart", action="store_true",
                         help="then start the daemon again: it must publish the stored calibration (restored: true) at once")
-
-
-# A simulated device that skipped more than this share of its samples did not keep real time.
-STARVED_SHARE = 0.05
-
-
-def starvation(stats: dict | None) -> str | None:
-    """In words, which simulated device could not keep real time and by how much, with what to do;
-    None when both kept it (from the scene's ``stats`` or ``done`` line)."""
-    if not stats:
-        return None
-    out = []
-    touch = stats.get("touch") or {}
-    ticks, skipped = touch.get("ticks") or 0, touch.get("ticks_skipped") or 0
-    if ticks and skipped / ticks > STARVED_SHARE:
-        out.append(f"the simulated Touch skipped {skipped} of {ticks} ticks ({100 * skipped / ticks:.0f} %, "
-                   f"up to {touch.get('max_late_ms')} ms late)")
-    xr = stats.get("headset") or {}
-    sent = (xr.get("hmd") or 0) + (xr.get("fingertip") or 0)
-    lost = xr.get("dropped_late") or 0
-    if sent + lost and lost / (sent + lost) > STARVED_SHARE:
-        out.append(f"the simulated headset lost {lost} of {sent + lost} samples ({100 * lost / (sent + lost):.0f} %) "
-                   f"it could not send within {MAX_AGE_S * 1000:.0f} ms")
-    if not out:
-        return None
-    load = os.getloadavg()[0]
-    return (" and ".join(out) + f": this machine is too busy for a real-time scene (load {load:.1f} on "
-            f"{os.cpu_count()} cores); stop the other work, or run the scene as root so its devices can "
-            f"take priority, and run the demo again")
 
 
 class DemoFailure(Exception):
@@ -238,6 +212,19 @@ def _reestimate(presses_json: list[dict], methods, truth: Pose) -> dict:
     return out
 
 
+def _oracle(presses_json: list[dict], fingertip_offset_P, truth: Pose) -> dict | None:
+    """What no method could beat on these presses: the rigid fit (Kabsch) of the captured
+    fingertips to the stylus points with the user's true fingertip offset (bench/oracle.py's
+    oracle), its error to the truth."""
+    if fingertip_offset_P is None or len(presses_json) < 3:
+        return None
+    o = np.asarray(fingertip_offset_P, dtype=float)
+    presses = [press_from_json(p, i) for i, p in enumerate(presses_json)]
+    a = np.array([p.pen_position + p.pen_orientation.apply(o) for p in presses])
+    b = np.array([p.fingertip_position for p in presses])
+    return _error_json(kabsch(a, b), truth)
+
+
 def _read_session(path: Path) -> dict:
     rec = read_recording(path)
     captures = [m.message for m in rec.messages("/capture")]
@@ -263,7 +250,7 @@ def run_demo(args) -> dict:
     prefix = f"hapticalign/{args.station}"
     link = work / "touch"
     scene_log, daemon_log = work / "scene.log", work / "daemon.log"
-    result: dict = {"ok": False, "seed": args.seed, "station": args.station, "endpoint": endpoint,
+    result: dict = {"ok": False, "seed": args.seed, "noise": args.noise, "station": args.station, "endpoint": endpoint,
                     "record_dir": str(record_dir), "work_dir": str(work)}
     scene = daemon = lines = None
     try:
@@ -291,7 +278,8 @@ def run_demo(args) -> dict:
             # a state directory of its own: a calibration stored by an earlier demo is not restored into this one
             env["HAPTICALIGN_SESSION_STATE_DIR"] = str(work / "state")
             daemon_args = ["daemon", "--device", str(link), "--station", args.station, "--connect", endpoint,
-                           "--record-dir", str(record_dir), "--convention", CONVENTION]
+                           "--record-dir", str(record_dir), "--convention", CONVENTION,
+                           "--insecure"]   # the demo's own daemon, on a private loopback endpoint
             if args.method:
                 daemon_args += ["--method", args.method]
             with open(daemon_log, "w") as dlog:
@@ -393,6 +381,7 @@ def run_demo(args) -> dict:
         result["rejections"] = [p for p in presses if not p["accepted"]]
         others = [m for m in METHODS if m != method]
         result["methods"] = _reestimate(accepted_json, [method, *others], truth)
+        result["oracle"] = _oracle(accepted_json, ready.get("fingertip_offset_P"), truth)
         recording_status = status.get("recording") or {}
         result["status"] = {"state": status.get("state"), "finish_reason": status.get("finish_reason"),
                             "malformed": (status.get("malformed") or {}).get("total"),

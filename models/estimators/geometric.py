@@ -32,6 +32,7 @@ search (``subset_scorer``) and the covariance (``_report``); a calibrated per-us
 """
 from __future__ import annotations
 
+import copy
 from functools import lru_cache
 from math import comb
 from typing import Sequence
@@ -290,6 +291,14 @@ class GeometricEstimator(Estimator):
         (sessions with 1–3 gross errors 1.8–3.8 % worse paired, clean ones 0–2.6 % better)."""
         chi_sq = chi_sq / _trimmed_fraction(m + 1, 1)
         return float(np.clip((self.nu0 + chi_sq) / (self.nu0 + _dof(m)), 0.1, 100.0))
+
+    def with_offset_prior(self, mean_m, std_m) -> "GeometricEstimator":
+        """This estimator with another prior on the fingertip offset in {P} (mean and per-axis σ,
+        m): a user's grip profile, or a stored session's own. A new estimator; this one is unchanged,
+        so one daemon can run sessions of several users side by side with their refits."""
+        new = copy.copy(self)
+        new.o_prior, new.o_std = np.asarray(mean_m, dtype=float), np.asarray(std_m, dtype=float)
+        return new
 
     # -- the estimator ----------------------------------------------------------------------
 
