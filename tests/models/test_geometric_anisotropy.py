@@ -1,6 +1,6 @@
 """The geometric fit's view-ray anisotropy, from the outside (issue 27).
 
-Sessions are built here: the geometry from tests/estimator_fixtures.py with no noise (physics
+Sessions are built here: the geometry from tests/support/estimators.py with no noise (physics
 only), and each fingertip's error drawn in this file from a covariance written out by hand,
 σ_across²·(I − uuᵀ) + σ_along²·uuᵀ with u the press's HMD→fingertip ray — neither the estimator's
 noise model (models/estimators/noise.py) nor the simulator's (sim_devices) draws anything. The
@@ -14,7 +14,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from estimator_fixtures import make_session
+from support.estimators import make_session
 from hapticalign.models.estimators import get_estimator
 
 ACROSS_M, ALONG_M = 0.001, 0.003     # the hand-written tracker: 1 mm across, 3 mm along the ray
