@@ -40,7 +40,7 @@ from typing import Sequence
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
-from scipy.stats import beta, chi2
+from scipy.stats import chi2
 
 from hapticalign.core import Estimate, Pose, Press
 from hapticalign.errors import ConfigError, EstimationError
@@ -69,22 +69,6 @@ def _chi2_ppf(q: float, dof: int) -> float:
 @lru_cache(maxsize=1024)
 def _chi2_cdf(x: float, dof: int) -> float:
     return float(chi2.cdf(x, dof))
-
-
-@lru_cache(maxsize=256)
-def _trimmed_fraction(n: int, k: int) -> float:
-    """E[sum of the n − k smallest of n independent χ²₃] over its untrimmed mean 3(n − k): how
-    much of its χ² a clean session keeps when the k largest presses are left out (order
-    statistics, numerically: E[X₍ᵢ₎] = ∫ x·f₍ᵢ₎(x) dx on a grid)."""
-    if k <= 0:
-        return 1.0
-    x = np.linspace(0.0, 60.0, 6001)
-    cdf, pdf = chi2.cdf(x, 3), chi2.pdf(x, 3)
-    total = 0.0
-    for i in range(1, n - k + 1):
-        dens = beta.pdf(cdf, i, n - i + 1) * pdf
-        total += np.trapezoid(x * dens, x)
-    return float(total / (3.0 * (n - k)))
 
 
 class GeometricEstimator(Estimator):
@@ -281,15 +265,19 @@ class GeometricEstimator(Estimator):
         taken as clean, shrunk toward the noise model by ``variance_prior_dof``, within 0.1…100
         (below 1 on sessions quieter than modelled, so that their errors of 1 cm still show).
 
-        Under the step's null hypothesis the press tested is clean too, so the m kept are the m
-        best of m + 1 clean presses: their χ² is trimmed, short of its untrimmed mean by
-        ``_trimmed_fraction(m + 1, 1)`` (0.79 for m = 6, 0.82 for m = 8), and is divided by it.
-        Without the correction (and the fitted shape, ``_selection_shape``) the scale came out
-        low wherever the model's level was low for the session, and good presses were named gross:
-        35 in 1,000 on `legacy`, 30 on `anisotropic` sessions; 18 and 14 with both (issue 27,
-        docs/estimators.md). The price: a larger scale finds fewer of the smaller glitches
-        (sessions with 1–3 gross errors 1.8–3.8 % worse paired, clean ones 0–2.6 % better)."""
-        chi_sq = chi_sq / _trimmed_fraction(m + 1, 1)
+        The m kept are the m best of the presses at that step, so under the step's null
+        hypothesis (the press tested is clean too) their χ² is trimmed: a clean session's is short
+        of its mean by about a fifth (E of the 8 smallest of 9 χ²₃ over 3·8 is 0.82). The scale is
+        not corrected for it, on purpose. At the step that finds a glitch the kept presses are all
+        good and their χ² is *not* trimmed, so a correction (dividing by 0.79–0.82) raises the
+        scale exactly where the test must see the glitch. Measured paired against the uncorrected
+        scale on 1,000 sessions per profile (issue 27, docs/estimators.md): the correction named
+        half as many good presses gross and made clean sessions up to 3.8 % better, but sessions
+        with 1–3 gross errors of 1–3 cm up to 4.5 % worse (1.9–3.2 standard errors); a lower
+        ``alpha`` or half the correction trade the same way, and a scale from the median of the
+        kept presses' deletion statistics (which trimming hardly moves) gained nothing on clean
+        sessions and lost 1.5–3.4 % with gross errors (300 sessions). What this scale does take
+        from the session is the shape (``_selection_shape``)."""
         return float(np.clip((self.nu0 + chi_sq) / (self.nu0 + _dof(m)), 0.1, 100.0))
 
     def with_offset_prior(self, mean_m, std_m) -> "GeometricEstimator":

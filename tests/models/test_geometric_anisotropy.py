@@ -54,8 +54,9 @@ def _fit(n: int, seed: int, gross: int = 0, **options):
 
 @pytest.mark.parametrize("n,seed", [(9, 2027), (6, 2028)])
 def test_the_fitted_along_across_ratio_comes_back_within_20_percent(n, seed):
-    # measured (2026-12-25): median 3.03 with 9 presses, 2.65 with 6 (the prior's pull toward
-    # 1.75 is larger with fewer residuals); the median of 200 has a sampling σ of about 3 %
+    # measured (2026-12-25, the outlier test's trimmed scale): median 3.03 with 9 presses, 2.64
+    # with 6 (the prior's pull toward 1.75 is larger with fewer residuals), 2 of 1,800 and 1 of
+    # 1,200 good presses named gross; the median of 200 has a sampling σ of about 3 %
     ratios, false, good, _, _ = _fit(n, seed)
     assert abs(np.median(ratios) / (ALONG_M / ACROSS_M) - 1.0) <= 0.20, np.median(ratios)
     # stable: no session's ratio runs off to the factors' limits (0.01…100 on each variance)
@@ -65,8 +66,8 @@ def test_the_fitted_along_across_ratio_comes_back_within_20_percent(n, seed):
 
 
 def test_gross_errors_are_still_found_on_anisotropic_sessions():
-    # 2 of 9 presses 1–3 cm off: the stepping-down search finds most (measured 387 of 400) and
-    # names few good presses (measured 1 of 1,400)
+    # 2 of 9 presses 1–3 cm off: the stepping-down search finds most (measured 393 of 400) and
+    # names few good presses (measured 2 of 1,400)
     _, false, good, found, planted = _fit(9, 2029, gross=2)
     assert found >= 0.9 * planted and false <= good / 200, (found, planted, false, good)
 
