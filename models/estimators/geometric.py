@@ -276,7 +276,7 @@ class GeometricEstimator(Estimator):
         with 1–3 gross errors of 1–3 cm up to 4.5 % worse (1.9–3.2 standard errors); a lower
         ``alpha`` or half the correction trade the same way, and a scale from the median of the
         kept presses' deletion statistics (which trimming hardly moves) gained nothing on clean
-        sessions and lost 1.5–3.4 % with gross errors (300 sessions). What this scale does take
+        sessions and lost up to 3.4 % with gross errors (300 sessions). What this scale does take
         from the session is the shape (``_selection_shape``)."""
         return float(np.clip((self.nu0 + chi_sq) / (self.nu0 + _dof(m)), 0.1, 100.0))
 
