@@ -7,8 +7,9 @@ module adds what the XR app and the network add:
 
 - the app's own clock: ``t_ns`` is host CLOCK_MONOTONIC + ``source_offset_ns`` (a seeded offset
   by default), so the daemon has to synchronise clocks the way it must with a real headset;
-- a transport delay per sample (uniform in ``transport_delay_s``, assumed 1–4 ms on a LAN),
-  published in capture order;
+- a transport delay per app frame (uniform in ``transport_delay_s``, assumed 1–4 ms on a LAN),
+  published in capture order: the HMD and fingertip samples an app captures in one frame (within
+  1 ms of each other) go out together, as an app's update loop sends them (``frame_delay_ns``);
 - untracked frames: while the tracker has lost the hand the app still sends a sample, with
   ``tracked: false``, confidence 0 and the joint snapped to the origin (what trackers do);
 - the world convention of the app (``openxr`` default, or ``unity``), metres;
@@ -43,6 +44,7 @@ log = logging.getLogger(__name__)
 JSON = "application/json"
 DEFAULT_TRANSPORT_DELAY_S = (0.001, 0.004)  # assumed: Wi-Fi/LAN one-way delay of a small UDP/TCP sample
 TRUTH_PERIOD_S = 1.0
+_MASK64 = (1 << 64) - 1
 
 
 def key_prefix(station: str = "default") -> str:
@@ -124,7 +126,7 @@ class SimHeadset(SimWorker):
         self.convention = convention
         # one generator per stream, so each stream's draws do not depend on how the two interleave
         self._rngs = {"hmd": np.random.default_rng([seed, 1]), "fingertip": np.random.default_rng([seed, 2])}
-        self._transport_rng = np.random.default_rng([seed, 3])
+        self._delay_key = int(np.random.default_rng([seed, 3]).integers(0, 2**63))
         default_hmd, default_hand = _rates(scenario)
         self.hmd_rate_hz = float(hmd_rate_hz or default_hmd)
         self.hand_rate_hz = float(hand_rate_hz or default_hand)
@@ -236,6 +238,18 @@ class SimHeadset(SimWorker):
 
         return measure
 
+    def frame_delay_ns(self, capture_ns: int) -> float:
+        """The send delay of the app frame captured at host ``capture_ns`` (ns): uniform in
+        ``transport_delay_s``, one per frame, shared by the samples captured within the same
+        millisecond (the HMD's and the fingertip's of one update), drawn from the seed by the
+        frame's time so the two streams agree however they interleave."""
+        lo, hi = self.transport_delay_s
+        x = ((capture_ns + 500_000) // 1_000_000 * 0x9E3779B97F4A7C15 + self._delay_key) & _MASK64
+        x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & _MASK64     # splitmix64's finaliser
+        x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & _MASK64
+        x ^= x >> 31
+        return (lo + (hi - lo) * (x / 2.0**64)) * 1e9
+
     def _message(self, kind: str, seq: int, host_ns: int, position, quat, tracked: bool) -> bytes:
         t_ns = host_ns + self.source_offset_ns
         if kind == "hmd":
@@ -251,8 +265,7 @@ class SimHeadset(SimWorker):
     def _run(self) -> None:
         start = time.monotonic_ns()
         epoch = lambda: self.timeline.release_ns  # noqa: E731  (samples drawn before the release are redone)
-        lo, hi = self.transport_delay_s
-        delay = lambda: self._transport_rng.uniform(lo, hi) * 1e9  # noqa: E731
+        delay = self.frame_delay_ns
         streams = [SampleStream(kind, int(1e9 / rate), start, self._measure(kind), self.convention, epoch, delay)
                    for kind, rate in (("hmd", self.hmd_rate_hz), ("fingertip", self.hand_rate_hz))]
         for st in streams:

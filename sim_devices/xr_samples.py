@@ -25,15 +25,15 @@ BLOCK_SAMPLES = 32
 
 class SampleStream:
     """Captures ``kind`` ('hmd' or 'fingertip') every ``period_ns`` from host monotonic ``start_ns``,
-    each published ``delay_ns()`` after its capture (the app and network; never before the one
-    captured before it).
+    each published ``delay_ns(capture ns)`` after its capture (the app and network; never before
+    the one captured before it).
 
     ``measure(host_ns array) -> (positions (N, 3) in internal {W}, Rotation, tracked (N,))`` is
     the measurement for a block; ``due(now_ns)`` returns the samples to publish by now, as (index,
     capture host ns, position, quaternion or None, tracked), with the app's convention applied."""
 
     def __init__(self, kind: str, period_ns: int, start_ns: int, measure, convention: str, epoch=lambda: None,
-                 delay_ns=lambda: 0) -> None:
+                 delay_ns=lambda capture_ns: 0) -> None:
         self.kind, self.period_ns, self.start_ns = kind, int(period_ns), int(start_ns)
         self.measure, self.convention, self.epoch, self.delay_ns = measure, convention, epoch, delay_ns
         self.n = 0                  # the next capture's index
@@ -46,7 +46,8 @@ class SampleStream:
         return self.start_ns + n * self.period_ns
 
     def _publish_time(self) -> int:
-        return max(self.capture_ns(self.n) + int(self.delay_ns()), self._last_publish_ns)
+        t = self.capture_ns(self.n)
+        return max(t + int(self.delay_ns(t)), self._last_publish_ns)
 
     def next_due_ns(self) -> int:
         """When the next sample is to be published (host monotonic ns)."""

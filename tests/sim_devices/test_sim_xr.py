@@ -74,6 +74,26 @@ def test_t_ns_is_the_headset_clock_with_a_small_transport_delay(sessions):
     assert np.median(delays_ms) < 30.0, np.median(delays_ms)  # a loaded box publishes late, not early
 
 
+def test_an_app_frames_hmd_and_fingertip_go_out_together_after_one_delay():
+    """The delay of an app frame is shared by the samples it captured (an app's update loop sends
+    its HMD and hand poses together), uniform over the stated range, and the frames' delays are
+    independent: what a 1–4 ms LAN is assumed to add."""
+    headset = SimHeadset(Scenario(6, noise=NoiseProfile.low()), None, seed=6, transport_delay_s=(0.001, 0.004))
+    hmd_period, tip_period = int(1e9 / 60), int(1e9 / 30)    # as the streams' grids are made
+    tips = [k * tip_period for k in range(3000)]
+    hmds = [2 * k * hmd_period for k in range(3000)]          # the HMD capture of the same frame, ns apart
+    assert max(abs(a - b) for a, b in zip(tips, hmds)) < 1_000_000
+    d_tip = np.array([headset.frame_delay_ns(t) for t in tips]) / 1e6
+    d_hmd = np.array([headset.frame_delay_ns(t) for t in hmds]) / 1e6
+    np.testing.assert_array_equal(d_tip, d_hmd)
+    assert d_tip.min() >= 1.0 and d_tip.max() <= 4.0
+    # uniform on [1, 4] ms: mean 2.5, variance 0.75 (3² / 12); neighbours uncorrelated
+    assert abs(d_tip.mean() - 2.5) < 0.05 and abs(d_tip.var() - 0.75) < 0.06
+    assert abs(np.corrcoef(d_tip[:-1], d_tip[1:])[0, 1]) < 0.06
+    other = SimHeadset(Scenario(6, noise=NoiseProfile.low()), None, seed=7)
+    assert [other.frame_delay_ns(t) for t in tips[:20]] != [headset.frame_delay_ns(t) for t in tips[:20]]
+
+
 @pytest.mark.parametrize("convention", ["openxr", "unity"])
 def test_samples_are_the_scenario_world_in_the_app_convention(sessions, convention):
     sc = Scenario(5, noise=NoiseProfile.noise_free())
