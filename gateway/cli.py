@@ -55,11 +55,17 @@ def wait_for_daemon(session, station: str, endpoints: list, cred, log) -> None:
     """Return once the daemon of ``station`` holds its liveliness token; meanwhile say why not."""
     from hapticalign.daemon.operator import reach
 
-    next_say = time.monotonic() + 1.0
+    # the reason is looked at every second and said at once when it changes (the daemon came up,
+    # but does not answer a session without its keys), and again every SAY_WAITING_EVERY_S
+    said, said_at, looked_at = None, 0.0, time.monotonic()
     while not reach.station_alive(session, station, 1.0):
-        if time.monotonic() >= next_say:
-            log.warning("gateway: not ready: %s", reach.waiting_for(station, endpoints, cred))
-            next_say = time.monotonic() + SAY_WAITING_EVERY_S
+        now = time.monotonic()
+        if now - looked_at >= 1.0:
+            looked_at = now
+            why = reach.waiting_for(station, endpoints, cred)
+            if why != said or now - said_at >= SAY_WAITING_EVERY_S:
+                log.warning("gateway: not ready: %s", why)
+                said, said_at = why, now
         time.sleep(0.2)
 
 

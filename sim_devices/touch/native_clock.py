@@ -1,4 +1,4 @@
-"""The simulated Touch's clock in C (``native/touch_emitter.c``), for a pty Touch at hardware cost.
+"""The simulated Touch's clock in C (``touch_emitter.c``), for a pty Touch at hardware cost.
 
 A Python loop that wakes 1000 times a second costs about 5 % of a core here before it does any
 work (time.sleep, the GIL's hand-over, one os.write), more than a device that stands in for
@@ -26,11 +26,12 @@ import shutil
 import subprocess
 import tempfile
 import threading
+from importlib import resources
 from pathlib import Path
 
 log = logging.getLogger(__name__)
 
-SOURCE = Path(__file__).with_name("native") / "touch_emitter.c"
+SOURCE = resources.files(__package__).joinpath("touch_emitter.c")   # package data, as pyproject ships it
 SLOT_BYTES = 256          # as the C file's: garbage before a frame, and the frame
 RING_TICKS = 2048         # the ring's room: 2 s at 1 kHz
 LEAD_TICKS = 200          # ticks made ahead of the clock (0.2 s at 1 kHz): 4 of the feeder's periods
@@ -54,8 +55,9 @@ def _build(out: Path) -> None:
         raise OSError("no C compiler (cc or gcc) on PATH")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f"{out.name}.{os.getpid()}.tmp")
-    run = subprocess.run([cc, "-O2", "-Wall", "-shared", "-fPIC", "-o", str(tmp), str(SOURCE), "-lpthread"],
-                         capture_output=True, text=True)
+    with resources.as_file(SOURCE) as src:
+        run = subprocess.run([cc, "-O2", "-Wall", "-shared", "-fPIC", "-o", str(tmp), str(src), "-lpthread"],
+                             capture_output=True, text=True)
     if run.returncode != 0:
         raise OSError(f"{cc} failed on {SOURCE.name}: {run.stderr.strip()[:500]}")
     os.replace(tmp, out)    # whole or not at all: two processes may build at once

@@ -24,6 +24,7 @@ from hapticalign.sim_devices import training_data
 from hapticalign.sim_devices.physical import NoiseProfile, Scenario
 from hapticalign.sim_devices.timeline import Timeline, TimelineScenario
 from hapticalign.sim_devices.touch import SimTouch
+from support.wait import until
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -46,6 +47,8 @@ def test_collect_records_stylus_xr_and_ground_truth_from_live_devices(tmp_path):
     gt = xs.declare_publisher(f"{cfg.prefix}/xr/ground_truth", encoding="application/json")
     try:
         head.start()
+        # the reader process starts in seconds on a busy box: the 3 s below count from its first state
+        until(lambda: col.counts["stylus"] > 0, 30, "the collector's first stylus state")
         timeline.release()
         for _ in range(6):
             gt.put(json.dumps(simxr.pose_message(sc.truth, t_ns=time.monotonic_ns() + head.source_offset_ns, convention="openxr")))

@@ -1,4 +1,4 @@
-"""The simulated Touch's clock in C (sim_devices/touch/native_clock.py, native/touch_emitter.c).
+"""The simulated Touch's clock in C (sim_devices/touch/native_clock.py, touch_emitter.c).
 
 Checked against what the C code does not compute: the bytes are ``FrameSource``'s (the Python
 model of the frames, itself checked against the per-tick physics in test_sim_touch_blocks.py),

@@ -61,16 +61,31 @@ def test_watch_waits_for_the_daemon_and_says_when_it_is_gone(tmp_path):
                    toml='[xr]\nclock = "host"\n', extra=("--no-record",))
         lines.wait(rf"^station {STATION}: idle", 40)
 
-        # 120 HMD samples stamped 1/60 s apart over the last 2 s, put all at once
+        # HMD samples stamped 1/60 s apart, put in bursts: the last 2 s at once, then every 0.5 s
+        # what was stamped since, for as long as `status` takes to start (seconds on a busy box).
+        # Arrivals are bursts, stamps are 60 Hz: a rate counted from arrivals would be far off.
         with zenoh.open(build_config(connect=[ep], listen=[], mode="client")) as z:
-            now = time.monotonic_ns()
-            for i in range(120):
-                t = now - int((119 - i) * 1e9 / 60)
-                z.put(f"hapticalign/{STATION}/xr/hmd", json.dumps({"t_ns": t, "position": [0.0, 1.6, 0.0],
-                                                                   "orientation": [0.0, 0.0, 0.0, 1.0]}))
+            done = threading.Event()
+
+            def bursts():
+                t = time.monotonic_ns() - 2 * 10**9
+                while not done.is_set():
+                    now = time.monotonic_ns()
+                    while t <= now:
+                        z.put(f"hapticalign/{STATION}/xr/hmd", json.dumps({"t_ns": t, "position": [0.0, 1.6, 0.0],
+                                                                           "orientation": [0.0, 0.0, 0.0, 1.0]}))
+                        t += int(1e9 / 60)
+                    done.wait(0.5)
+
+            putter = threading.Thread(target=bursts, daemon=True)
+            putter.start()
             time.sleep(0.5)
-            r = subprocess.run([sys.executable, "-m", "hapticalign", "status", "--station", STATION, "--connect", ep],
-                               capture_output=True, text=True, timeout=60, env=_env())
+            try:
+                r = subprocess.run([sys.executable, "-m", "hapticalign", "status", "--station", STATION, "--connect", ep],
+                                   capture_output=True, text=True, timeout=60, env=_env())
+            finally:
+                done.set()
+                putter.join(5)
         streams = next(ln for ln in r.stdout.splitlines() if ln.strip().startswith("streams:"))
         m = re.search(r"hmd (\d+\.\d) Hz, last \d+\.\d ms ago", streams)
         assert m and 55.0 <= float(m.group(1)) <= 65.0, streams

@@ -147,6 +147,12 @@ def test_records_dir_broken_while_running_is_reported_and_the_daemon_goes_on(tmp
     assert "recording" in d.log_text().lower() and "not a directory" in d.log_text().lower()
 
 
+# The disk's room in the full-disk test: the session's first chunks fit, its later ones do not. A
+# chunk holds what came in a flush interval (0.2 s) and more when the writer is late on a busy
+# box: at 40 KB the first chunk alone overflowed under load 6 (fresh-clone CI, 15:14 UTC).
+FULL_DISK_BYTES = 150_000
+
+
 def test_full_disk_mid_session_calibration_goes_on_and_no_half_written_file(tmp_path):
     """The disk fills up mid-session (RLIMIT_FSIZE makes every write past the limit fail with EFBIG,
     as ENOSPC would): status and log say so, the base pose is still published, and no file is left
@@ -161,7 +167,7 @@ def test_full_disk_mid_session_calibration_goes_on_and_no_half_written_file(tmp_
     link, ep, station = tmp_path / "touch", loopback_endpoint(), _station()
     records = tmp_path / "records"
     d = DaemonProcess(tmp_path, device=str(link), endpoint=ep, station=station, record_dir=records,
-               preexec_fn=preexec(file_size_limit=40_000),
+               preexec_fn=preexec(file_size_limit=FULL_DISK_BYTES),
                toml="[session]\nfinish_count = 6\n[recording]\nflush_interval_s = 0.2\npre_roll_s = 0.5\n")
     xr = zenoh.open(build_config(connect=[ep]))
     client = StationClient(ep, d.prefix)
