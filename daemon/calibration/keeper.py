@@ -4,7 +4,8 @@ calibration itself (``CurrentCalibration``), which only ``CalibrationKeeper._set
 
 ``CalibrationKeeper`` runs on the daemon's worker thread (``restore`` in ``start()``, before the
 worker exists), with the parts it is handed; the logic lives in the pure modules
-``calibration_store``, ``calibration_life``, ``drift_watch``, ``check_refine`` and ``grip_profile``.
+``calibration_store``, ``calibration_life``, ``drift_watch``, ``check_refine``, ``grip_profile`` and
+``check_judge`` (a check press's judgement and refinement, the sequence offline replay runs too).
 """
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from hapticalign.errors import InputError
 from hapticalign.daemon.calibration import grip_profile
 from hapticalign.daemon.wire import payloads
 from hapticalign.daemon.calibration.life import CalibrationLife, CurrentCalibration
+from hapticalign.daemon.calibration.check_judge import CheckJudge
 from hapticalign.daemon.calibration.check_refine import CheckRefiner
 from hapticalign.daemon.calibration.drift_model import TrackerError
 from hapticalign.daemon.calibration.drift_watch import DriftWatch
@@ -84,11 +86,10 @@ class CalibrationKeeper:
         self.recording, self.publish_base_pose, self.clock, self.notes, self._lock = recording, publish_base_pose, clock, notes, lock
         self.model_sha256 = model_sha256
         self._set_current(CurrentCalibration())   # nothing current until restored or calibrated
-        self.drift: DriftWatch | None = None
-        self.refiner: CheckRefiner | None = None   # the check presses folded into this process's calibration
+        # the drift watch and refiner of the current calibration (check_judge.py), None before one
+        self.judge: CheckJudge | None = None
         self.tracker = TrackerError.from_settings(cfg.drift)
         self._check_file: Path | None = None  # the open recording of the check presses the core holds
-        self._carried_checks: list = []      # (check number, Press) folded in before a restart, in the refiner's base
         self._final_to_store = None          # (estimate, session id) published, not yet written
         self._world_seen: str | None = None
         self._hmd_without_world = False      # an HMD sample came without a world_id: this headset never confirms one
@@ -114,15 +115,24 @@ class CalibrationKeeper:
             return
         log.info("stored calibration restored: session %s, %.0f s old, world %s", self.life.record.get("session_id"),
                  self.life.age_s(self.clock.unix(self.clock.now())) or 0.0, self.life.bound_world_id)
-        with self._lock:
-            self.drift = DriftWatch(self.life.reference(), tracker=self.tracker)   # the session's own pose
-        self.refiner = self._restored_refiner()
+        refiner, carried = self._restored_refiner()
+        with self._lock:   # the watch on the session's own pose
+            self.judge = CheckJudge(self.life.reference(), tracker=self.tracker, refiner=refiner, carried=carried)
         self._apply(est)
 
-    def _restored_refiner(self) -> CheckRefiner | None:
+    @property
+    def drift(self) -> DriftWatch | None:
+        return None if self.judge is None else self.judge.drift
+
+    @property
+    def refiner(self) -> CheckRefiner | None:
+        return None if self.judge is None else self.judge.refiner
+
+    def _restored_refiner(self) -> tuple[CheckRefiner | None, list]:
         """Refinement goes on after a restart: the stored session presses and the check presses
-        already folded in are the new refiner's base, refit with the session's stored offset prior.
-        None (the pose is watched, not refined) for a file without them, or not made by ``geometric``."""
+        already folded in (returned as the carried (check number, Press)) are the new refiner's
+        base, refit with the session's stored offset prior. (None, []) (the pose is watched, not
+        refined) for a file without them, or not made by ``geometric``."""
         rec = self.life.record or {}
         est = self.estimator
         prior = rec.get("offset_prior")
@@ -130,7 +140,7 @@ class CalibrationKeeper:
         # grip and the network's inputs are not, and a refit without them would not be the session's
         if (not self.cfg.drift.refine or not rec.get("session_presses") or rec.get("method") != est.name
                 or not hasattr(est, "o_prior") or prior is None):
-            return None
+            return None, []
         try:
             base = [press_from_json(p, i) for i, p in enumerate(rec["session_presses"])]
             carried = [(int(c["check"]), press_from_json({k: v for k, v in c.items() if k != "check"}, i))
@@ -138,10 +148,9 @@ class CalibrationKeeper:
             mean, std = np.asarray(prior["mean_m"], float), np.asarray(prior["std_m"], float)
         except (InputError, KeyError, TypeError, ValueError) as exc:
             log.warning("stored calibration: its presses cannot be read back (%s); it is watched, not refined", exc)
-            return None
-        self._carried_checks = carried
+            return None, []
         return CheckRefiner(base + [p for _, p in carried], est.with_offset_prior(mean, std).estimate,
-                            confirm=self.cfg.drift.confirm_checks)
+                            confirm=self.cfg.drift.confirm_checks), carried
 
     def _message(self, est: Estimate) -> dict:
         now = self.clock.now()
@@ -183,10 +192,7 @@ class CalibrationKeeper:
             user=self._session_user, unix_time_ns=self.clock.unix(now), model_sha256=msg.get("model_sha256"),
             n_presses=int(msg.get("n_presses", 0)), session_presses=[p.to_json() for p in presses],
             offset_prior={"mean_m": est_now.o_prior, "std_m": est_now.o_std} if hasattr(est_now, "o_prior") else None)
-        self.drift = DriftWatch(est, tracker=self.tracker)
-        self._carried_checks = []
-        self.refiner = (CheckRefiner(presses, self.session_estimator.estimate, confirm=self.cfg.drift.confirm_checks)
-                        if self.cfg.drift.refine else None)
+        self.judge = CheckJudge.for_session(est, presses, self.session_estimator.estimate, self.cfg.drift)
         self._final_to_store = (est, msg.get("session_id", ""), presses)
         msg.update(self.life.message_fields(self.clock.unix(now)))
         self._set_current(CurrentCalibration(est, msg, payloads.StylusProjector(est.pose, self.cfg.xr.world_convention),
@@ -207,9 +213,7 @@ class CalibrationKeeper:
         """``reset``: nothing current, nothing watched, nothing stored to restore."""
         self._set_current(CurrentCalibration())
         self.life.forget()
-        self.drift = None
-        self.refiner = None
-        self._carried_checks = []
+        self.judge = None
         self._close_check_recording()   # the core dropped the check presses still waiting
 
     def start_session(self, args: dict | None) -> None:
@@ -328,27 +332,22 @@ class CalibrationKeeper:
 
     def _judge_check(self, result) -> None:
         now = self.clock.now()
-        if self.drift is None:
+        judge = self.judge
+        if judge is None:
             return
-        rec = {"check": True, "index": self.drift.checks + 1, **result.to_json()}
-        r = None
-        if result.accepted and not self.life.usable():
-            rec["judged"] = False
+        # a status that shows the alarm shows its note: both change under the lock it is read under
+        with self._lock:
+            j = judge.judge(result, usable=self.life.usable())
+            if j.alarm_raised:
+                log.warning("drift watch: %s", judge.drift.status_json()["guidance"])
+                self.notes.note("drift watch: device moved or tracking degraded; recalibrate")
+        if j.record.get("judged") is False:
             log.info("check press not judged: the calibration's world is %s", self.life.world_state())
         elif not result.accepted:
             log.info("check press rejected (%s): %s", result.reason, result.detail)
-        else:
-            # a status that shows the alarm shows its note: both change under the lock it is read under
-            with self._lock:
-                r = self.drift.check(result.press)
-                if r.alarm and self.drift.alarm_at == self.drift.checks:
-                    log.warning("drift watch: %s", self.drift.status_json()["guidance"])
-                    self.notes.note("drift watch: device moved or tracking degraded; recalibrate")
-            rec["drift"] = {"residual_m": r.residual_m if np.isfinite(r.residual_m) else None, "d2": r.d2 if np.isfinite(r.d2) else None, "gated": r.gated,
-                            "glr": r.glr, "cusum": r.cusum, "alarm": r.alarm}
-        self.recording.log("/capture", rec, now)
-        if r is not None and self.refiner is not None:
-            refined = self.refiner.observe(self.drift.checks, result.press, r, self.drift)
+        self.recording.log("/capture", j.record, now)
+        if j.result is not None and self.refiner is not None:
+            refined = judge.refine(result.press, j.result)
             if refined is not None:
                 self._refined(refined)
             elif self.refiner.error:
@@ -360,10 +359,8 @@ class CalibrationKeeper:
         calibration (``refined_by_checks``), stored; the drift watch keeps its reference."""
         ref = self.life.reference()
         # check numbers restart at 1 with a restored pose's watch: this run's go on after the carried ones
-        after = max((k for k, _ in self._carried_checks), default=0)
-        folded = self._carried_checks + [(after + k, p) for k, p in self.refiner.folded]
-        self.life.refined(est, reference=ref, check_presses=folded,
-                          n_presses=len(self.refiner.session) + self.refiner.n, unix_time_ns=self.clock.unix(self.clock.now()))
+        self.life.refined(est, reference=ref, check_presses=self.judge.folded(),
+                          n_presses=self.judge.n_presses(), unix_time_ns=self.clock.unix(self.clock.now()))
         log.info("pose refined by %d check presses", self.refiner.n)
         self._apply(est)
         try:
