@@ -1,11 +1,14 @@
 """``hapticalign replay``: re-run a recorded session through the daemon's capture code and compare.
 
     hapticalign replay SESSION.mcap [--method M] [--model PATH] [--json]
+    hapticalign replay SESSION.mcap --checks CHECK.mcap ...   # with these check recordings (default: found in checks/)
+    hapticalign replay RECORD_DIR                      # every session in it, each with its check recordings
     hapticalign replay --check tests/sessions          # golden suite: replay + diff every session
     hapticalign replay --regenerate tests/sessions     # rewrite the expected outputs (review the diff)
 
 Exit status: 0 the replay agrees with the recording within the tolerance (decisions identical,
-final pose within --tolerance-mm / --tolerance-deg); 1 it does not (or a golden session differs
+final pose within --tolerance-mm / --tolerance-deg; with check recordings also every check press's
+judgement, the alarm, each refined pose and the final published one); 1 it does not (or a golden session differs
 from its expected output); 2 the file cannot be replayed (corrupt, foreign, not a session).
 ``--method M`` other than the recorded one is a comparison: the decisions must still agree (exit 1
 if not), the pose is compared with the recorded method's and reported, exit 0.
@@ -19,12 +22,19 @@ import json
 import logging
 import sys
 
+from pathlib import Path
+
 from hapticalign.conventions import axis_std_from_internal, position_from_internal
 from hapticalign.daemon.replay import session as rp
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("session", nargs="?", metavar="SESSION.mcap", help="a session recorded by the daemon")
+    parser.add_argument("session", nargs="?", metavar="SESSION.mcap|DIR",
+                        help="a session recorded by the daemon, or a record directory (its sessions and checks/)")
+    c = parser.add_mutually_exclusive_group()
+    c.add_argument("--checks", nargs="+", metavar="CHECK.mcap",
+                   help="replay these check recordings after the session (default: those in checks/ beside it)")
+    c.add_argument("--no-checks", action="store_true", help="the session alone, without its check recordings")
     parser.add_argument("--method", metavar="M", help="estimate with M instead of the recorded method")
     parser.add_argument("--model", metavar="PATH", help="ONNX model for --method network")
     parser.add_argument("--json", action="store_true", help="print the full report as one JSON object")
@@ -60,7 +70,8 @@ def _pose_line(est: dict, convention: str) -> str:
     return f"  pose T_W_D: {'; '.join(parts)}; {est['n_presses']} presses"
 
 
-def print_report(rep: rp.ReplayReport, out=None) -> None:
+def print_report(rep: rp.ReplayReport, out=None, checks=None) -> None:
+    """The text report of a session's replay, then (``checks``: a ``ChecksReport``) of its check presses."""
     out = out or sys.stdout
     j = rep.to_json()
     convention = (rep.session or {}).get("world_convention_published") or "openxr"
@@ -94,6 +105,9 @@ def print_report(rep: rp.ReplayReport, out=None) -> None:
         print(f"  {j['method']} vs {j['recorded_method']}: {note}", file=out)
     for problem in j["problems"]:
         print(f"  MISMATCH: {problem}", file=out)
+    if checks is not None:
+        _print_checks(checks, convention, out)
+        j["ok"] = j["ok"] and checks.ok
     if not j["ok"]:
         print("  replay DIFFERS from the recording", file=out)
     elif j["compares_methods"]:
@@ -101,6 +115,46 @@ def print_report(rep: rp.ReplayReport, out=None) -> None:
               f"recorded {j['recorded_method']} (a comparison: exit 0)", file=out)
     else:
         print("  replay agrees with the recording", file=out)
+
+
+def _print_checks(checks, convention: str, out) -> None:
+    """The check presses after the session: each judgement, each refinement, the alarm, the final pose."""
+    j = checks.to_json()
+    print(f"  check presses: {len(j['presses'])} in {len(j['files'])} check recording(s), {j['judged']} judged by the drift watch",
+          file=out)
+    refined = {r["after_check"]: r for r in j["refinements"]}
+    for p in j["presses"]:
+        d, rec = p["drift"], p["recorded"]
+        if not p["accepted"]:
+            mine = f"rejected ({p['reason']})"
+        elif not p["judged"]:
+            mine = "not judged (the calibration's world is not confirmed)"
+        else:
+            mine = ("ALARM" if d["alarm"] else "gated" if d["gated"] else "let in") + f", d² {d['d2'] if d['d2'] is None else round(d['d2'], 2)}"
+        theirs = "not recorded" if rec is None else (
+            f"rejected ({rec['reason']})" if not rec["accepted"] else "not judged" if not rec["judged"] else
+            "ALARM" if rec["alarm"] else "gated" if rec["gated"] else "let in")
+        print(f"{'  ' if p['match'] else '!!'} check {p['index']:2d}: replay {mine:<24} recorded {theirs}", file=out)
+        r = refined.get(p["index"]) if p["judged"] else None
+        if r is not None:
+            d = r["difference"]
+            print(f"     refined pose: refined_by_checks {r['refined_by_checks']} (checks {r['folded_checks']}), "
+                  f"{r['n_presses']} presses" + ("" if d is None else f"; vs recorded {d['position_mm']:.6f} mm, {d['rotation_deg']:.6f}°"),
+                  file=out)
+    a = j["alarm"]
+    if a is not None:
+        print(f"  drift alarm at check {a['at_check']} ({a['reason']}), change point at check {a['change_at_check']} "
+              f"(from check {a['change_from_check']}), move {a['move']}; recorded at check {j['recorded_alarm_at_check']}",
+              file=out)
+    final = checks.refinements[-1]["estimate"] if checks.refinements else None
+    if final is not None:
+        print("  final published pose (refined by check presses):", file=out)
+        print(_pose_line(final, convention), file=out)
+    d = j["final_difference"]
+    if d is not None:
+        print(f"  final published pose vs recorded: {d['position_mm']:.6f} mm, {d['rotation_deg']:.6f}°", file=out)
+    for w in j["problems"]:
+        print(f"  MISMATCH: {w}", file=out)
 
 
 def run(args) -> int:
@@ -122,14 +176,25 @@ def run(args) -> int:
                 print(f"     {p}")
         return 0 if all(not p for p in results.values()) else 1
     if not args.session:
-        print("hapticalign replay: give SESSION.mcap, --check DIR or --regenerate DIR", file=sys.stderr)
+        print("hapticalign replay: give SESSION.mcap, a record DIR, --check DIR or --regenerate DIR", file=sys.stderr)
         return 2
+    from hapticalign.daemon.replay import life
+
     tol = rp.Tolerance(args.tolerance_mm, args.tolerance_deg)
-    rep = rp.replay_file(args.session, method=args.method, model=args.model, config_source=args.config_source, tolerance=tol)
+    kwargs = dict(method=args.method, model=args.model, config_source=args.config_source, tolerance=tol)
+    is_dir = Path(args.session).is_dir()
+    if is_dir and args.checks:
+        print("hapticalign replay: --checks goes with SESSION.mcap; a record directory's checks/ are found in it",
+              file=sys.stderr)
+        return 2
+    reports = (life.replay_dir(args.session, **kwargs) if is_dir else
+               [life.replay_life(args.session, checks=args.checks, discover=not args.no_checks, **kwargs)])
     if args.json:
-        print(json.dumps(rep.to_json(), allow_nan=False))
+        j = {"sessions": [r.to_json() for r in reports], "ok": all(r.ok for r in reports)} if is_dir else reports[0].to_json()
+        print(json.dumps(j, allow_nan=False))
     else:
-        for w in rep.warnings:
-            print(f"hapticalign replay: warning: {w}", file=sys.stderr)
-        print_report(rep)
-    return 0 if rep.ok else 1
+        for r in reports:
+            for w in r.warnings:
+                print(f"hapticalign replay: warning: {w}", file=sys.stderr)
+            print_report(r.session, checks=r.checks)
+    return 0 if all(r.ok for r in reports) else 1

@@ -12,6 +12,11 @@ floating-point noise of the replay-vs-recording difference (kept as ``ok`` and `
 float round-off: numbers compare with ``|a - b| <= ABS_TOL + REL_TOL * |b|``. Everything else —
 every decision and its reason and detail text, every estimate, σ, outliers, the state and the
 finish reason — must be equal.
+
+A session with check recordings (``checks/`` beside it, found by their metadata: ``replay.life``)
+is replayed with them, and its view gains ``checks``: every check press's capture and drift
+judgement (d², Λ, CUSUM), the alarm, every refined pose; the replay-vs-recording differences there
+are dropped as at the top level (they stay in ``checks.ok`` / ``checks.problems``).
 """
 from __future__ import annotations
 
@@ -19,13 +24,15 @@ import json
 import math
 from pathlib import Path
 
-from hapticalign.daemon.replay.session import ReplayReport, Tolerance, replay_file
+from hapticalign.daemon.replay.life import replay_life
+from hapticalign.daemon.replay.session import Tolerance
 
 EXPECTED_SUFFIX = ".expected.json"
 ABS_TOL = 1e-9
 REL_TOL = 1e-6
 FLOAT_DIGITS = 10
 _DROPPED = ("path", "software_version", "difference", "compares_methods", "comparison")
+_CHECKS_DROPPED = ("final_difference",)
 
 
 def _round(value):
@@ -38,14 +45,25 @@ def _round(value):
     return value
 
 
-def golden_view(report: ReplayReport | dict) -> dict:
-    """The part of a replay report a golden file pins down (see the module doc)."""
-    j = report.to_json() if isinstance(report, ReplayReport) else dict(report)
+def golden_view(report) -> dict:
+    """The part of a replay report (``ReplayReport``, ``LifeReport`` or its JSON) a golden file pins
+    down (see the module doc)."""
+    j = dict(report) if isinstance(report, dict) else report.to_json()
     name = Path(j.get("path", "")).name
     out = {k: v for k, v in j.items() if k not in _DROPPED}
     out["session"] = name
     out["warnings"] = [w.replace(j.get("path", "") or "\0", name) for w in j.get("warnings", [])]
+    if isinstance(out.get("checks"), dict):
+        checks = {k: v for k, v in out["checks"].items() if k not in _CHECKS_DROPPED}
+        checks["refinements"] = [{k: v for k, v in r.items() if k != "difference"} for r in checks["refinements"]]
+        checks["warnings"] = [_short(w) for w in checks["warnings"]]
+        out["checks"] = checks
     return _round(out)
+
+
+def _short(text: str) -> str:
+    """A warning without the directories of the paths it names (they differ from checkout to checkout)."""
+    return " ".join(Path(w).name if "/" in w and w.endswith((".mcap", ".mcap:")) else w for w in text.split(" "))
 
 
 def diff(expected, actual, where: str = "") -> list[str]:
@@ -88,7 +106,7 @@ def expected_path(session: Path) -> Path:
 
 def replay_golden(session: str | Path) -> dict:
     """Replay one golden session the way the golden check does and return its golden view."""
-    return golden_view(replay_file(session, config_source="current", tolerance=Tolerance()))
+    return golden_view(replay_life(session, config_source="current", tolerance=Tolerance()))
 
 
 def check_session(session: str | Path) -> list[str]:

@@ -94,6 +94,10 @@ class ReplayReport:
     truth: dict | None
     tolerance: Tolerance
     session: dict = field(default_factory=dict)
+    # what the replay ran with, for the replay of the check presses after it (``replay.checks``); not in to_json
+    config: object = None
+    estimator: object = None
+    session_presses: list = field(default_factory=list)
 
     @property
     def final_pose(self) -> Pose | None:

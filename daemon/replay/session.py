@@ -58,7 +58,8 @@ def load_session(path: str | Path) -> Recording:
                              "use `hapticalign dataset build --recordings` on it")
     if meta.get("mode") == "check":
         raise RecordingError(f"{rec.path}: a check-press recording (the drift watch's presses after calibration "
-                             f"{meta.get('session_id')!r}), not a calibration session; read it with `mcap` or Foxglove")
+                             f"{meta.get('session_id')!r}), not a calibration session; replay it with its session: "
+                             "`hapticalign replay SESSION.mcap --checks FILE...` or `hapticalign replay RECORD_DIR`")
     if not isinstance(meta.get("config"), dict):
         raise RecordingError(f"{rec.path}: session metadata has no daemon configuration ('config'); not a daemon session")
     missing = [t for t in RAW_TOPICS if rec.count(t) == 0]
@@ -200,7 +201,7 @@ def replay(rec: Recording, *, estimator=None, method: str | None = None, model: 
     raw_states = {}
     for m in rec.messages("/stylus/state"):
         raw_states.setdefault(int(m.message.get("device_time_ns", -1)), m.message)
-    r = _Replayer(cfg, estimator, _LazyStates(raw_states))
+    r = _Replayer(cfg, estimator, LazyStates(raw_states))
 
     recorded_captures: dict[int, dict] = {}
     base_poses: list[dict] = []
@@ -248,10 +249,11 @@ def replay(rec: Recording, *, estimator=None, method: str | None = None, model: 
         estimates=r.estimates, state=s.state, finish_reason=s.finish_reason,
         estimate=s.estimate,
         estimate_error=s.estimate_error, recorded_final=recorded_final, recorded_captures=len(recorded_captures),
-        truth=truth, tolerance=tolerance, session=rec.session)
+        truth=truth, tolerance=tolerance, session=rec.session,
+        config=cfg, estimator=estimator, session_presses=list(s.presses))
 
 
-class _LazyStates:
+class LazyStates:
     """device time -> StylusState, decoded on first use (a press needs only a handful)."""
 
     def __init__(self, raw: dict[int, dict]):

@@ -40,7 +40,9 @@ DAEMON_ROOMS_MAY_IMPORT = {
     "wire": set(),
     "core": {"wire"},
     "calibration": {"wire", "core"},
-    "replay": {"wire", "core"},
+    # replay re-runs a calibration's check presses through the daemon's own drift watch and refiner
+    # (calibration.check_judge), so a replayed check press is judged by the code that judged it
+    "replay": {"wire", "core", "calibration"},
     "service": {"wire", "core", "calibration"},
     "operator": {"wire", "core", "calibration", "service"},
 }
