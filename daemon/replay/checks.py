@@ -174,6 +174,7 @@ class ChecksReport:
     presses: list[CheckOutcome]
     refinements: list[dict]            # replayed: after_check, refined_by_checks, n_presses, estimate, pose
     recorded_refinements: list[dict]   # the /base_pose messages of the check files
+    recorded_after: list               # the check each was published after (the last /capture logged before it)
     alarm: dict | None
     session_final: object               # the session's replayed final Estimate
     recorded_session_final: dict | None
@@ -230,13 +231,17 @@ class ChecksReport:
         rec_ref = self.recorded_refinements
         if len(rec_ref) != len(self.refinements) and (self.complete or len(rec_ref) > len(self.refinements)):
             out.append(f"{len(self.refinements)} refined poses in replay, {len(rec_ref)} recorded")
-        for i, (mine, theirs) in enumerate(zip(self.refinements, rec_ref), 1):
+        for i, (mine, theirs, after) in enumerate(zip(self.refinements, rec_ref, self.recorded_after), 1):
+            if mine["after_check"] != after:
+                out.append(f"refinement {i}: published after check {mine['after_check']} in replay, after check {after} "
+                           "in the recording")
             for k in ("refined_by_checks", "n_presses"):
                 if mine[k] != theirs.get(k):
                     out.append(f"refinement {i}: {k} {mine[k]} in replay, {theirs.get(k)} recorded")
             out += self._pose_problems(f"refinement {i} (refined_by_checks {mine['refined_by_checks']})",
                                        mine["pose"], recorded_base_pose(theirs))
-        out += self._pose_problems("final published pose", self.final(), self.recorded_final())
+        if self.complete:   # a truncated check file lost what the daemon published after its cut
+            out += self._pose_problems("final published pose", self.final(), self.recorded_final())
         return out
 
     @property
@@ -250,7 +255,8 @@ class ChecksReport:
             theirs = self.recorded_refinements[i] if i < len(self.recorded_refinements) else None
             refinements.append({k: v for k, v in r.items() if k != "pose"} | {
                 "recorded": None if theirs is None else {"refined_by_checks": theirs.get("refined_by_checks"),
-                                                         "n_presses": theirs.get("n_presses")},
+                                                         "n_presses": theirs.get("n_presses"),
+                                                         "after_check": self.recorded_after[i]},
                 "difference": None if theirs is None else difference(r["pose"], recorded_base_pose(theirs))})
         return {
             "files": [Path(f).name for f in self.files],
@@ -306,7 +312,7 @@ def replay_checks(session: Recording, session_report, checks: list[Recording]) -
                           for c in reversed(checks) for m in c.messages("/stylus/state")})
     session_buttons = {int(m.message.get("device_time_ns", -1)) for m in session.messages("/stylus/button")}
     recorded = {}
-    recorded_refinements, seen_poses = [], set()
+    recorded_refinements, seen_poses, capture_log = [], set(), []
     presses: list[CheckOutcome] = []
     refinements: list[dict] = []
     files: dict[int, str] = {}
@@ -337,10 +343,15 @@ def replay_checks(session: Recording, session_report, checks: list[Recording]) -
     for c in checks:   # what the daemon decided: the captures by their press, the refined poses in order
         for m in c.messages(("/capture", "/base_pose")):
             if m.topic == "/capture" and m.message.get("check"):
-                recorded.setdefault(int(m.message.get("device_time_ns", -1)), m.message)
+                if recorded.setdefault(int(m.message.get("device_time_ns", -1)), m.message) is m.message:
+                    capture_log.append((m.log_time_ns, m.message.get("index")))
             elif m.topic == "/base_pose" and m.message.get("final") and m.message.get("t_ns") not in seen_poses:
                 seen_poses.add(m.message.get("t_ns"))
-                recorded_refinements.append(m.message)
+                recorded_refinements.append((m.log_time_ns, m.message))
+    recorded_refinements.sort(key=lambda tm: tm[0])
+    capture_log.sort()
+    recorded_after = [max((c for c in capture_log if c[0] <= t), default=(0, None))[1] for t, _ in recorded_refinements]
+    recorded_refinements = [m for _, m in recorded_refinements]
     # the session's streams first: the daemon's core had heard them (its clocks learnt from them) when
     # the first check came, and a check file's pre-roll may be short (it holds only what came after the session's file closed)
     for path, m in merged([session, *checks]):
@@ -379,7 +390,7 @@ def replay_checks(session: Recording, session_report, checks: list[Recording]) -
     alarm = None if not w.alarm else {"at_check": w.alarm_at, "reason": w.reason, "change_at_check": w.alarm_change_at,
                                       "change_from_check": w.alarm_change_from, "move": w.move}
     return ChecksReport(files=[c.path for c in checks], presses=presses, refinements=refinements,
-                        recorded_refinements=recorded_refinements, alarm=alarm, session_final=session_report.estimate,
+                        recorded_refinements=recorded_refinements, recorded_after=recorded_after, alarm=alarm, session_final=session_report.estimate,
                         recorded_session_final=session_report.recorded_final, tolerance=session_report.tolerance,
                         complete=all(c.complete for c in checks), compares_methods=session_report.compares_methods,
                         warnings=warnings)
