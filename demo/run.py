@@ -4,7 +4,8 @@ Three processes meet over zenoh on loopback: the simulated scene (``hapticalign 
 Touch on a real pty, the headset on zenoh, one seeded world), the daemon (``hapticalign daemon``,
 reading the pty through the driver layer and the headset streams through zenoh), and this process,
 an independent zenoh subscriber waiting for the final ``<prefix>/base_pose``. The scripted user
-presses 8 times and taps button 2 to finish. Then the daemon is stopped with SIGTERM (its MCAP is
+presses 8 times and taps button 2 to finish; with ``--checks N`` it then makes N check presses
+for the drift watch (``demo/checks.py``). Then the daemon is stopped with SIGTERM (its MCAP is
 finished), the session file is read back with the mcap reader, the accepted presses in it are
 re-estimated with every other available method, and a summary is printed: truth vs estimate (mm,
 deg), σ, per-press residuals and rejections, the MCAP path.
@@ -33,6 +34,7 @@ from hapticalign.conventions import axis_map
 from hapticalign.core import Pose, pose_error, press_from_json
 from hapticalign.daemon.wire import payloads
 from hapticalign.recording.reader import read_recording
+from hapticalign.demo import checks as demo_checks
 from hapticalign.demo.restart import restart_check
 from hapticalign.demo.summary import format_summary, starvation
 from hapticalign.errors import HapticAlignError
@@ -67,6 +69,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--keep", action="store_true", help="keep the temporary folder (pty link, process logs)")
     parser.add_argument("--restart", action="store_true",
                         help="then start the daemon again: it must publish the stored calibration (restored: true) at once")
+    demo_checks.add_arguments(parser)
 
 
 class DemoFailure(Exception):
@@ -135,10 +138,11 @@ class _Observer:
         with self._lock:
             self.last_status = msg
 
-    def final_pose(self) -> dict | None:
+    def final_pose(self, first: bool = False) -> dict | None:
+        """The last final pose (a refined one once check presses refined it), or the session's (``first``)."""
         with self._lock:
             finals = [m for m in self.base_poses if m.get("final")]
-            return finals[-1] if finals else None
+            return (finals[0] if first else finals[-1]) if finals else None
 
 
 def _python_cli(*args: str) -> list[str]:
@@ -242,7 +246,7 @@ def _read_session(path: Path) -> dict:
 def run_demo(args) -> dict:
     """Run the demo; returns the result object (``ok`` False with ``error`` when a part failed)."""
     t_start = time.monotonic()
-    deadline = t_start + args.timeout
+    deadline = t_start + args.timeout + demo_checks.SECONDS_PER_PRESS * max(0, args.checks)
     work = Path(tempfile.mkdtemp(prefix="hapticalign-demo-"))
     record_dir = Path(args.record_dir) if args.record_dir else work / "records"
     record_dir.mkdir(parents=True, exist_ok=True)
@@ -251,9 +255,11 @@ def run_demo(args) -> dict:
     link = work / "touch"
     scene_log, daemon_log = work / "scene.log", work / "daemon.log"
     result: dict = {"ok": False, "seed": args.seed, "noise": args.noise, "station": args.station, "endpoint": endpoint,
-                    "record_dir": str(record_dir), "work_dir": str(work)}
+                    "record_dir": str(record_dir), "work_dir": str(work), "bump_at_check": args.bump_at_check}
     scene = daemon = lines = None
     try:
+        if demo_checks.check_arguments(args):
+            raise DemoFailure(demo_checks.check_arguments(args))
         with open_session(build_config(connect=[endpoint], listen=[])) as session:
             # The scene listens; it holds its world still until the daemon's liveliness token appears.
             with open(scene_log, "w") as slog:
@@ -262,7 +268,7 @@ def run_demo(args) -> dict:
                                 "--station", args.station, "--listen", endpoint, "--convention", CONVENTION,
                                 "--anchor-id", ANCHOR_ID,
                                 "--wait-for-daemon", str(max(5.0, args.timeout - 10)), "--settle", "1.0",
-                                "--linger", "3.0"),
+                                "--linger", "3.0", *demo_checks.scene_arguments(args)),
                     stdout=subprocess.PIPE, stderr=slog, text=True)
             lines = _Lines(scene.stdout)
             ready = lines.next_event(min(20.0, deadline - time.monotonic()))
@@ -273,7 +279,8 @@ def run_demo(args) -> dict:
                           truth_openxr=ready["truth"], press_times_s=ready["press_times_s"])
 
             observer = _Observer(session, prefix)
-            env = dict(os.environ, HAPTICALIGN_SESSION_FINISH_COUNT=str(len(ready["press_times_s"])))
+            env = dict(os.environ, HAPTICALIGN_SESSION_FINISH_COUNT=str(
+                demo_checks.finish_count(args, len(ready["press_times_s"]))))
             env.pop("HAPTICALIGN_CONFIG", None)
             # a state directory of its own: a calibration stored by an earlier demo is not restored into this one
             env["HAPTICALIGN_SESSION_STATE_DIR"] = str(work / "state")
@@ -307,7 +314,9 @@ def run_demo(args) -> dict:
                         f"no final base pose within {args.timeout:g} s (state {st.get('state')}, presses "
                         f"{st.get('presses')}, rejections {st.get('rejections')}); daemon log {daemon_log}:\n"
                         f"{_tail(daemon_log)}")
-            final = observer.final_pose()
+            if args.checks and not demo_checks.wait_for_script(scene, deadline):
+                raise DemoFailure(f"the scene's check presses did not end within the timeout; scene log {scene_log}")
+            final, last_final = observer.final_pose(first=True), observer.final_pose()
             # the daemon publishes its closing status right after the final pose
             settle = time.monotonic() + 1.0
             while time.monotonic() < settle and (observer.last_status or {}).get("state") == "collecting":
@@ -339,7 +348,7 @@ def run_demo(args) -> dict:
         if scene_rc not in (0, None):
             raise DemoFailure(f"the scene did not stop cleanly (exit {scene_rc}):\n{_tail(scene_log)}")
         if args.restart:
-            result["restart"] = restart_check(daemon_args, env, prefix, final, work / "daemon-restart.log",
+            result["restart"] = restart_check(daemon_args, env, prefix, last_final, work / "daemon-restart.log",
                                               max(10.0, deadline - time.monotonic()))
             if not result["restart"]["ok"]:
                 raise DemoFailure(f"restart: {result['restart'].get('error')}")
@@ -379,6 +388,8 @@ def run_demo(args) -> dict:
             presses.append(row)
         result["presses"] = presses
         result["rejections"] = [p for p in presses if not p["accepted"]]
+        if args.checks:
+            result["checks"] = demo_checks.read_checks(record_dir, final["session_id"], truth, CONVENTION)
         others = [m for m in METHODS if m != method]
         result["methods"] = _reestimate(accepted_json, [method, *others], truth)
         result["oracle"] = _oracle(accepted_json, ready.get("fingertip_offset_P"), truth)

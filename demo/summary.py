@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 
+from hapticalign.demo.checks import format_checks
 from hapticalign.sim_devices.xr_samples import MAX_AGE_S
 
 
@@ -36,6 +37,8 @@ def format_summary(r: dict) -> str:
                 add(f"    #{p['index']:<2} accepted  residual {res}{'  (outlier)' if p.get('outlier') else ''}")
             else:
                 add(f"    #{p['index']:<2} rejected  {p['reason']}: {p['detail']}")
+    if r.get("checks"):
+        out.extend(format_checks(r["checks"], r.get("bump_at_check")))
     if r.get("methods"):
         add("  methods on the same captured presses:")
         for name, m in r["methods"].items():
