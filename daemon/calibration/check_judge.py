@@ -59,12 +59,13 @@ class CheckJudge:
         self.carried: list[tuple[int, Press]] = list(carried)
 
     @classmethod
-    def for_session(cls, est: Estimate, presses, estimate_fn, drift_cfg) -> "CheckJudge":
-        """A session's final estimate ``est`` from its accepted ``presses``: the watch on it, and
-        (``drift_cfg.refine``) a refiner re-estimating with the session's ``estimate_fn``."""
+    def for_session(cls, est: Estimate, presses, estimate_fn, drift_cfg, *, tracker: TrackerError | None = None) -> "CheckJudge":
+        """A session's final estimate ``est`` from its accepted ``presses``: the watch on it (its tracker
+        model ``tracker``, else ``drift_cfg``'s), and (``drift_cfg.refine``) a refiner re-estimating
+        with the session's ``estimate_fn``."""
         refiner = (CheckRefiner(list(presses), estimate_fn, confirm=drift_cfg.confirm_checks)
                    if drift_cfg.refine else None)
-        return cls(est, tracker=TrackerError.from_settings(drift_cfg), refiner=refiner)
+        return cls(est, tracker=tracker or TrackerError.from_settings(drift_cfg), refiner=refiner)
 
     def judge(self, result, *, usable: bool) -> CheckJudgement:
         """Check press ``result`` (a ``CaptureResult``): its record and the watch's judgement (the

@@ -192,7 +192,8 @@ class CalibrationKeeper:
             user=self._session_user, unix_time_ns=self.clock.unix(now), model_sha256=msg.get("model_sha256"),
             n_presses=int(msg.get("n_presses", 0)), session_presses=[p.to_json() for p in presses],
             offset_prior={"mean_m": est_now.o_prior, "std_m": est_now.o_std} if hasattr(est_now, "o_prior") else None)
-        self.judge = CheckJudge.for_session(est, presses, self.session_estimator.estimate, self.cfg.drift)
+        self.judge = CheckJudge.for_session(est, presses, self.session_estimator.estimate, self.cfg.drift,
+                                            tracker=self.tracker)
         self._final_to_store = (est, msg.get("session_id", ""), presses)
         msg.update(self.life.message_fields(self.clock.unix(now)))
         self._set_current(CurrentCalibration(est, msg, payloads.StylusProjector(est.pose, self.cfg.xr.world_convention),
