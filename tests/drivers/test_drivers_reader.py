@@ -2,6 +2,8 @@
 counters, reconnect after unplug, stall recovery, listener faults."""
 import time
 
+import numpy as np
+
 import pytest
 
 from hapticalign.core import StylusState
@@ -94,9 +96,22 @@ def test_the_readers_history_holds_the_recent_states_and_measures_speed(sim):
         assert latest is not None
         a = r.history.state_at(latest.host_time_ns - 200_000_000)
         assert a is not None and isinstance(a, StylusState) and a.host_time_ns <= latest.host_time_ns - 200_000_000
-        # the placeholder circles with a 50 mm radius every 2 s: 2π·0.05/2 = 0.157 m/s in x-y, plus z motion
+        # The placeholder's script: p(t) = (0.05 cos πt, 0.05 + 0.02 sin πt, 0.03) m, t the tick's
+        # ms into its 1.2 s loop (1201 ticks), so its speed runs from 0.02π to 0.05π m/s with the
+        # phase, and jumps where the loop starts again. The reader's largest 20 ms displacement in
+        # the window must be what the script's own 20 ms chords there give: at least their largest
+        # over the window's middle, at most their largest over it widened by the host/device jitter.
         v = r.history.max_speed(latest.host_time_ns - 150_000_000, latest.host_time_ns - 50_000_000)
-        assert 0.10 < v < 0.25
+        last_tick = int(latest.sequence)
+
+        def chords(lo_ms, hi_ms):
+            k = np.arange(last_tick - hi_ms, last_tick - lo_ms - 20)
+            t0, t1 = (k % 1201) / 1000, ((k + 20) % 1201) / 1000
+            p0 = np.stack([0.05 * np.cos(np.pi * t0), 0.05 + 0.02 * np.sin(np.pi * t0)], axis=1)
+            p1 = np.stack([0.05 * np.cos(np.pi * t1), 0.05 + 0.02 * np.sin(np.pi * t1)], axis=1)
+            return np.linalg.norm(p1 - p0, axis=1) / 0.02
+
+        assert 0.95 * chords(60, 140).max() <= v <= 1.05 * chords(40, 160).max(), (v, chords(60, 140).max())
 
 
 def test_speed_of_a_still_stylus_is_near_zero(tmp_path):
