@@ -38,7 +38,9 @@ def test_touch_and_headset_show_the_same_world_at_the_same_instant(tmp_path):
     with zenoh.open(build_config(listen=[ep])) as a, zenoh.open(build_config(connect=[ep])) as b:
         b.declare_subscriber(f"{PREFIX}/xr/fingertip", on_tip)
         link = str(tmp_path / "touch")
-        with Scene(sc, a, prefix=PREFIX, link=link, seed=11) as scene:
+        scene = Scene(sc, a, prefix=PREFIX, link=link, seed=11)
+        scene.touch.source.skip_log = []     # the ticks a starved Touch could not send
+        with scene:
             assert os.path.islink(link)
             with DeviceReader(link) as reader:
                 reader.add_listener(on_event)
@@ -58,7 +60,13 @@ def test_touch_and_headset_show_the_same_world_at_the_same_instant(tmp_path):
     # press maps back onto host time exactly, however late the pty delivered it
     press_host_ns = touch_started_ns + press.device_time_ns
     expected_ns = release + int(sc.press_times_s[0] * 1e9)
-    assert -2e6 <= press_host_ns - expected_ns <= 2e6, (press_host_ns - expected_ns) / 1e6
+    # within 2 ms (the release's phase on the 1 ms tick grid), or later by ticks the Touch skipped
+    # for lack of CPU: their click is reported from the first tick sent after them
+    skipped = {first + i for first, n in scene.touch.source.skip_log for i in range(n)}
+    k_press, k_due = press.device_time_ns // 1_000_000, (expected_ns - touch_started_ns) / 1e6
+    late_by_skips = all(k in skipped for k in range(int(k_due + 2) + 1, k_press))
+    assert -2e6 <= press_host_ns - expected_ns <= 2e6 or (press_host_ns > expected_ns and late_by_skips), (
+        (press_host_ns - expected_ns) / 1e6, sorted(k for k in skipped if k_due - 5 <= k <= k_press))
     assert 0 <= press.host_time_ns - press_host_ns < 500e6  # delivered through the pty, not before
     # the device reports the scenario's stylus pose at that instant
     t_press = (press_host_ns - release) / 1e9
