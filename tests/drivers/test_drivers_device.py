@@ -93,7 +93,7 @@ def test_pty_frames_and_unplug_raise_device_error(tmp_path):
         assert len(got) == 50
         seqs = [s.sequence for s in got]
         # every tick in order; a gap only where the simulated Touch, starved in this process, skipped one
-        skipped = {first + i for first, n in sim.source.skip_log for i in range(n)}
+        skipped = {first + i for first, n in sim.skip_log() for i in range(n)}
         assert seqs == [k for k in range(seqs[0], seqs[-1] + 1) if k not in skipped]
         assert got[0].joints_rad.shape == (6,)
         sim.unplug()

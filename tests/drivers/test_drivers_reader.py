@@ -38,7 +38,7 @@ def test_button_edges_carry_the_first_sample_of_the_new_level(sim):
     # The scripted instants (ms into each 1.2 s loop). The edge's sample is the tick at that instant,
     # or, where the simulated Touch starved in this process skipped it, the first tick it sent after:
     # every tick in between is in its skip log (tick k is sequence k, at k ms).
-    skipped = {first + i for first, n in sim.source.skip_log for i in range(n)}
+    skipped = {first + i for first, n in sim.skip_log() for i in range(n)}
 
     def first_sent_tick_at(e, instants_ms):
         k = round(e.device_time_ns / 1e6)

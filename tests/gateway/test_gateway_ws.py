@@ -210,7 +210,7 @@ def test_bad_input_gets_clear_errors_and_leaves_the_daemon_unharmed(tmp_path):
         # nothing but what the bucket lets through reached zenoh: burst + rate x time, far below what was sent
         assert received <= 50 + 50 * (flood_s + 1.0) < sent, (received, sent, flood_s)
         # no frame the Touch wrote was lost (a gap is at most a tick the simulated Touch skipped, starved)
-        assert after["device"]["connected"] and after["device"]["stats"]["lost_frames"] <= st.touch.source.ticks_skipped
+        assert after["device"]["connected"] and after["device"]["stats"]["lost_frames"] <= st.touch.stats()["ticks_skipped"]
         assert after["device"]["stats"]["crc_failures"] == 0
         assert after["streams"]["stylus"]["received"] > before["streams"]["stylus"]["received"]
         assert after["internal_errors"] == 0

@@ -157,4 +157,4 @@ def test_a_reader_pausing_longer_than_the_pty_buffer_loses_nothing(tmp_path):
             st = dev.stats()
     assert last.sequence >= first.sequence + 400
     assert sim.frames_dropped == 0
-    assert st["lost_frames"] <= sim.source.ticks_skipped, (st, sim.stats())
+    assert st["lost_frames"] <= sim.stats()["ticks_skipped"], (st, sim.stats())

@@ -62,7 +62,7 @@ def test_touch_and_headset_show_the_same_world_at_the_same_instant(tmp_path):
     expected_ns = release + int(sc.press_times_s[0] * 1e9)
     # within 2 ms (the release's phase on the 1 ms tick grid), or later by ticks the Touch skipped
     # for lack of CPU: their click is reported from the first tick sent after them
-    skipped = {first + i for first, n in scene.touch.source.skip_log for i in range(n)}
+    skipped = {first + i for first, n in scene.touch.skip_log() for i in range(n)}
     k_press, k_due = press.device_time_ns // 1_000_000, (expected_ns - touch_started_ns) / 1e6
     late_by_skips = all(k in skipped for k in range(int(k_due + 2) + 1, k_press))
     assert -2e6 <= press_host_ns - expected_ns <= 2e6 or (press_host_ns > expected_ns and late_by_skips), (

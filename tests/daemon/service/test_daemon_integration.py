@@ -77,7 +77,7 @@ def test_full_calibration_received_by_an_independent_subscriber(tmp_path):
         # no frame the Touch wrote was lost: a gap is at most a tick the simulated Touch itself
         # skipped, starved in this process (a hardware Touch would not)
         assert status["device"]["stats"]["crc_failures"] == 0
-        assert status["device"]["stats"]["lost_frames"] <= scene.touch.source.ticks_skipped, scene.touch.stats()
+        assert status["device"]["stats"]["lost_frames"] <= scene.touch.stats()["ticks_skipped"], scene.touch.stats()
         # the virtual stylus: T_W_P at >= 100 Hz once calibrated
         assert client.wait(lambda: len(client.msgs["stylus"]) >= 50, 2.0), len(client.msgs["stylus"])
         t = np.array([m["t_ns"] for _, m in client.msgs["stylus"]])
